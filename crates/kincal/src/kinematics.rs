@@ -1,0 +1,633 @@
+//! Forward kinematics and exact derivatives.
+//!
+//! [`Chain`] caches each link's constant transform; build it once per parameter update, then
+//! evaluate any number of joint readings against it. Every function takes an explicit
+//! [`Workspace`] for its buffers, so nothing allocates per reading and nothing hides state.
+//!
+//! Frames: `world` is the measurement frame (for the ball-bar, the chuck fixture's), `endpoint`
+//! is the frame after the last link `L(n+1)`. Points on the end-point are given in `endpoint`.
+//! Derivatives are per interface unit: per mm, per degree, per unit of encoder scale.
+
+use nalgebra::{Matrix3, Vector3};
+
+use crate::model::{JointKind, LINK_PARAMS, Model};
+
+/// Degrees to radians.
+pub const DEG: f64 = std::f64::consts::PI / 180.0;
+
+/// A rigid transform: `p_to = rotation * p_from + translation_mm`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Pose {
+    pub rotation: Matrix3<f64>,
+    pub translation_mm: Vector3<f64>,
+}
+
+impl Pose {
+    pub fn identity() -> Pose {
+        Pose {
+            rotation: Matrix3::identity(),
+            translation_mm: Vector3::zeros(),
+        }
+    }
+    /// Maps a point from the right-hand frame into the left-hand one.
+    pub fn transform_point(&self, p: &Vector3<f64>) -> Vector3<f64> {
+        self.rotation * p + self.translation_mm
+    }
+    /// `self * other`: `a_from_c = a_from_b * b_from_c`.
+    pub fn compose(&self, other: &Pose) -> Pose {
+        Pose {
+            rotation: self.rotation * other.rotation,
+            translation_mm: self.rotation * other.translation_mm + self.translation_mm,
+        }
+    }
+    pub fn inverse(&self) -> Pose {
+        let rt = self.rotation.transpose();
+        Pose {
+            rotation: rt,
+            translation_mm: -(rt * self.translation_mm),
+        }
+    }
+    /// The link transform `Trans(x, y, z) * Rz(alpha) * Ry(beta) * Rx(gamma)`, angles in degrees.
+    pub fn from_link_params(p: &[f64; 6]) -> Pose {
+        Pose {
+            rotation: rotation_zyx_deg(p[3], p[4], p[5]),
+            translation_mm: Vector3::new(p[0], p[1], p[2]),
+        }
+    }
+    /// The inverse of [`Pose::from_link_params`]: (x, y, z, alpha, beta, gamma) in mm and deg.
+    /// At `beta = ±90` (gimbal lock) alpha takes the whole rotation about z and gamma is zero.
+    pub fn to_link_params(&self) -> [f64; 6] {
+        let (alpha, beta, gamma) = zyx_deg_from_rotation(&self.rotation);
+        let t = self.translation_mm;
+        [t.x, t.y, t.z, alpha, beta, gamma]
+    }
+}
+
+/// `Rz(alpha) * Ry(beta) * Rx(gamma)`, angles in degrees.
+pub fn rotation_zyx_deg(alpha_deg: f64, beta_deg: f64, gamma_deg: f64) -> Matrix3<f64> {
+    rot_z(alpha_deg * DEG) * rot_y(beta_deg * DEG) * rot_x(gamma_deg * DEG)
+}
+
+/// ZYX Euler angles (alpha about z, beta about y, gamma about x), degrees, of a rotation matrix.
+pub fn zyx_deg_from_rotation(r: &Matrix3<f64>) -> (f64, f64, f64) {
+    // r = Rz(a) Ry(b) Rx(g): r20 = -sin b, r21 = cos b sin g, r22 = cos b cos g,
+    // r10 = sin a cos b, r00 = cos a cos b.
+    let sb = (-r[(2, 0)]).clamp(-1.0, 1.0);
+    let cb = r[(2, 1)].hypot(r[(2, 2)]);
+    let beta = sb.atan2(cb);
+    if cb > 1e-12 {
+        let alpha = r[(1, 0)].atan2(r[(0, 0)]);
+        let gamma = r[(2, 1)].atan2(r[(2, 2)]);
+        (alpha / DEG, beta / DEG, gamma / DEG)
+    } else {
+        // Gimbal lock: only alpha - gamma (or alpha + gamma) is defined; put it all in alpha.
+        let alpha = (-r[(0, 1)]).atan2(r[(1, 1)]);
+        (alpha / DEG, beta / DEG, 0.0)
+    }
+}
+
+pub fn rot_x(a: f64) -> Matrix3<f64> {
+    let (s, c) = a.sin_cos();
+    Matrix3::new(1.0, 0.0, 0.0, 0.0, c, -s, 0.0, s, c)
+}
+pub fn rot_y(a: f64) -> Matrix3<f64> {
+    let (s, c) = a.sin_cos();
+    Matrix3::new(c, 0.0, s, 0.0, 1.0, 0.0, -s, 0.0, c)
+}
+pub fn rot_z(a: f64) -> Matrix3<f64> {
+    let (s, c) = a.sin_cos();
+    Matrix3::new(c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0)
+}
+
+/// The rotation vector (axis times angle, radians) of a rotation matrix.
+pub fn rotation_vector(r: &Matrix3<f64>) -> Vector3<f64> {
+    // The skew part gives sin(angle) * axis to full precision at small angles, where an
+    // acos of the trace would lose half the digits.
+    let v = Vector3::new(
+        r[(2, 1)] - r[(1, 2)],
+        r[(0, 2)] - r[(2, 0)],
+        r[(1, 0)] - r[(0, 1)],
+    ) * 0.5;
+    let s = v.norm();
+    let c = 0.5 * (r.trace() - 1.0);
+    if c > -0.9 {
+        let angle = s.atan2(c);
+        if s < 1e-300 { v } else { v * (angle / s) }
+    } else {
+        // Near a half turn the skew part vanishes; nalgebra takes the axis from the symmetric part.
+        nalgebra::Rotation3::from_matrix_unchecked(*r).scaled_axis()
+    }
+}
+
+/// One link's constant transform and the local axes its three angles turn about.
+#[derive(Clone, Copy, Debug)]
+struct LinkCache {
+    rotation: Matrix3<f64>,
+    translation_mm: Vector3<f64>,
+    /// Axes of alpha, beta, gamma in the proximal frame: z, Rz*y, Rz*Ry*x.
+    angle_axes: [Vector3<f64>; 3],
+}
+
+#[derive(Clone, Copy, Debug)]
+struct JointCache {
+    kind: JointKind,
+    offset: f64,
+    scale: f64,
+}
+
+/// A model's link transforms, built once per parameter update.
+#[derive(Clone, Debug)]
+pub struct Chain {
+    links: Vec<LinkCache>,
+    joints: Vec<JointCache>,
+}
+
+impl Chain {
+    /// Caches the transforms of `model` at its current parameters.
+    pub fn new(model: &Model) -> Chain {
+        Chain::with_params(model, model.params())
+    }
+
+    /// Caches the transforms of `model`'s structure at parameter values `params` (flat layout of
+    /// [`crate::model`]); `params` must have `model.n_params()` entries.
+    pub fn with_params(model: &Model, params: &[f64]) -> Chain {
+        assert_eq!(params.len(), model.n_params(), "parameter vector length");
+        let stride = LINK_PARAMS + 2;
+        let links = (0..model.n_links())
+            .map(|l| {
+                let p = &params[stride * l..stride * l + 6];
+                let (rz, ry, rx) = (rot_z(p[3] * DEG), rot_y(p[4] * DEG), rot_x(p[5] * DEG));
+                let rzy = rz * ry;
+                LinkCache {
+                    rotation: rzy * rx,
+                    translation_mm: Vector3::new(p[0], p[1], p[2]),
+                    angle_axes: [Vector3::z(), rz * Vector3::y(), rzy * Vector3::x()],
+                }
+            })
+            .collect();
+        let joints = model
+            .joints()
+            .iter()
+            .enumerate()
+            .map(|(j, joint)| JointCache {
+                kind: joint.kind,
+                offset: params[stride * j + 6],
+                scale: params[stride * j + 7],
+            })
+            .collect();
+        Chain { links, joints }
+    }
+
+    pub fn n_joints(&self) -> usize {
+        self.joints.len()
+    }
+
+    /// Number of parameters the derivatives have columns for.
+    pub fn n_params(&self) -> usize {
+        crate::model::param_count(self.joints.len())
+    }
+
+    /// The joint variable (deg for revolute, mm for prismatic) at reading `q`.
+    pub fn joint_value(&self, joint: usize, q: f64) -> f64 {
+        let j = &self.joints[joint];
+        j.offset + j.scale * q
+    }
+}
+
+/// Frames of one evaluation, filled by [`forward_kinematics`].
+#[derive(Clone, Debug)]
+pub struct Workspace {
+    /// Rotation of the frame just before each link (world_from_proximal), one per link.
+    link_base_rotation: Vec<Matrix3<f64>>,
+    /// Origin (world, mm) of each link's distal frame; its rotations turn about it.
+    link_origin_mm: Vec<Vector3<f64>>,
+    /// Joint axis (world, unit) and the frame origin on it (world, mm), one per joint.
+    joint_axis: Vec<Vector3<f64>>,
+    joint_origin_mm: Vec<Vector3<f64>>,
+    /// Joint readings of the last evaluation.
+    q: Vec<f64>,
+    world_from_endpoint: Pose,
+}
+
+impl Workspace {
+    /// Buffers sized for `chain`.
+    pub fn new(chain: &Chain) -> Workspace {
+        let n = chain.n_joints();
+        Workspace {
+            link_base_rotation: vec![Matrix3::identity(); n + 1],
+            link_origin_mm: vec![Vector3::zeros(); n + 1],
+            joint_axis: vec![Vector3::zeros(); n],
+            joint_origin_mm: vec![Vector3::zeros(); n],
+            q: vec![0.0; n],
+            world_from_endpoint: Pose::identity(),
+        }
+    }
+
+    /// The end-point pose of the last [`forward_kinematics`] call.
+    pub fn world_from_endpoint(&self) -> &Pose {
+        &self.world_from_endpoint
+    }
+
+    /// Joint `j`'s axis (unit, world frame) at the last evaluation.
+    pub fn joint_axis_world(&self, j: usize) -> Vector3<f64> {
+        self.joint_axis[j]
+    }
+    /// A point on joint `j`'s axis (world frame, mm) at the last evaluation.
+    pub fn joint_origin_world_mm(&self, j: usize) -> Vector3<f64> {
+        self.joint_origin_mm[j]
+    }
+}
+
+/// Pose of the end-point frame in the world frame at joint readings `q`, also recording every
+/// intermediate frame in `ws` for the derivative functions below.
+pub fn forward_kinematics(chain: &Chain, ws: &mut Workspace, q: &[f64]) -> Pose {
+    let n = chain.n_joints();
+    assert_eq!(q.len(), n, "joint reading count");
+    let mut rot = Matrix3::identity();
+    let mut pos = Vector3::zeros();
+    for l in 0..=n {
+        let link = &chain.links[l];
+        ws.link_base_rotation[l] = rot;
+        pos += rot * link.translation_mm;
+        ws.link_origin_mm[l] = pos;
+        rot *= link.rotation;
+        if l == n {
+            break;
+        }
+        let joint = &chain.joints[l];
+        let axis = rot.column(2).into_owned();
+        ws.joint_axis[l] = axis;
+        ws.joint_origin_mm[l] = pos;
+        let value = joint.offset + joint.scale * q[l];
+        match joint.kind {
+            JointKind::Revolute => rot *= rot_z(value * DEG),
+            JointKind::Prismatic => pos += axis * value,
+        }
+    }
+    ws.q.copy_from_slice(q);
+    let pose = Pose {
+        rotation: rot,
+        translation_mm: pos,
+    };
+    ws.world_from_endpoint = pose;
+    pose
+}
+
+/// World position (mm) of `point_in_endpoint_mm` at joint readings `q`.
+pub fn point_world_mm(
+    chain: &Chain,
+    ws: &mut Workspace,
+    q: &[f64],
+    point_in_endpoint_mm: &Vector3<f64>,
+) -> Vector3<f64> {
+    forward_kinematics(chain, ws, q).transform_point(point_in_endpoint_mm)
+}
+
+/// Derivative of a world point `point_world_mm` (fixed to the end-point) with respect to every
+/// parameter, projected on `direction`: writes `direction . d(point)/d(param_j)` into `row[j]`.
+/// Call after [`forward_kinematics`] on the same `ws`. Cost O(links).
+pub fn point_param_row(
+    chain: &Chain,
+    ws: &Workspace,
+    point_world_mm: &Vector3<f64>,
+    direction: &Vector3<f64>,
+    row: &mut [f64],
+) {
+    let n = chain.n_joints();
+    assert_eq!(row.len(), chain.n_params(), "row length");
+    let stride = LINK_PARAMS + 2;
+    for l in 0..=n {
+        let base = &ws.link_base_rotation[l];
+        let c = &mut row[stride * l..];
+        // d/d(x,y,z): the proximal frame's axes.
+        let d_world = base.transpose() * direction;
+        c[0] = d_world.x;
+        c[1] = d_world.y;
+        c[2] = d_world.z;
+        // d/d(angle) = (axis x lever) . dir = axis . (lever x dir).
+        let lever_cross_dir = (point_world_mm - ws.link_origin_mm[l]).cross(direction);
+        let lcd_local = base.transpose() * lever_cross_dir;
+        let axes = &chain.links[l].angle_axes;
+        c[3] = axes[0].dot(&lcd_local) * DEG;
+        c[4] = axes[1].dot(&lcd_local) * DEG;
+        c[5] = axes[2].dot(&lcd_local) * DEG;
+        if l == n {
+            break;
+        }
+        let d_value = match chain.joints[l].kind {
+            JointKind::Revolute => {
+                let lever = point_world_mm - ws.joint_origin_mm[l];
+                ws.joint_axis[l].dot(&lever.cross(direction)) * DEG
+            }
+            JointKind::Prismatic => ws.joint_axis[l].dot(direction),
+        };
+        c[6] = d_value;
+        c[7] = d_value * ws.q[l];
+    }
+}
+
+/// The full 3 x P derivative of a point fixed to the end-point: `rows[k][j] = d point_k /
+/// d param_j` for k = x, y, z. Call after [`forward_kinematics`].
+pub fn point_param_jacobian(
+    chain: &Chain,
+    ws: &Workspace,
+    point_world_mm: &Vector3<f64>,
+    rows: [&mut [f64]; 3],
+) {
+    let n = chain.n_joints();
+    let stride = LINK_PARAMS + 2;
+    let [rx, ry, rz] = rows;
+    for r in [&*rx, &*ry, &*rz] {
+        assert_eq!(r.len(), chain.n_params(), "row length");
+    }
+    let mut put = |j: usize, v: Vector3<f64>| {
+        rx[j] = v.x;
+        ry[j] = v.y;
+        rz[j] = v.z;
+    };
+    for l in 0..=n {
+        let base = &ws.link_base_rotation[l];
+        let s = stride * l;
+        for k in 0..3 {
+            put(s + k, base.column(k).into_owned());
+        }
+        let lever = point_world_mm - ws.link_origin_mm[l];
+        for (k, axis) in chain.links[l].angle_axes.iter().enumerate() {
+            put(s + 3 + k, (base * axis).cross(&lever) * DEG);
+        }
+        if l == n {
+            break;
+        }
+        let axis = ws.joint_axis[l];
+        let d_value = match chain.joints[l].kind {
+            JointKind::Revolute => axis.cross(&(point_world_mm - ws.joint_origin_mm[l])) * DEG,
+            JointKind::Prismatic => axis,
+        };
+        put(s + 6, d_value);
+        put(s + 7, d_value * ws.q[l]);
+    }
+}
+
+/// Derivative of the end-point orientation with respect to every parameter, as the world-frame
+/// rotation vector per unit parameter (rad per mm, deg, or unit scale): `rows[k][j]` for k = x, y,
+/// z. Translations have zero columns. Call after [`forward_kinematics`].
+pub fn orientation_param_jacobian(chain: &Chain, ws: &Workspace, rows: [&mut [f64]; 3]) {
+    let n = chain.n_joints();
+    let stride = LINK_PARAMS + 2;
+    let [rx, ry, rz] = rows;
+    let mut put = |j: usize, v: Vector3<f64>| {
+        rx[j] = v.x;
+        ry[j] = v.y;
+        rz[j] = v.z;
+    };
+    for l in 0..=n {
+        let base = &ws.link_base_rotation[l];
+        let s = stride * l;
+        for k in 0..3 {
+            put(s + k, Vector3::zeros());
+        }
+        for (k, axis) in chain.links[l].angle_axes.iter().enumerate() {
+            put(s + 3 + k, base * axis * DEG);
+        }
+        if l == n {
+            break;
+        }
+        let d_value = match chain.joints[l].kind {
+            JointKind::Revolute => ws.joint_axis[l] * DEG,
+            JointKind::Prismatic => Vector3::zeros(),
+        };
+        put(s + 6, d_value);
+        put(s + 7, d_value * ws.q[l]);
+    }
+}
+
+/// Joint-space Jacobian of a point fixed to the end-point and of the end-point orientation:
+/// column j is `(d point / d q_j [mm per reading unit], d rotation vector / d q_j [rad per reading
+/// unit])`. Call after [`forward_kinematics`].
+pub fn joint_jacobian(
+    chain: &Chain,
+    ws: &Workspace,
+    point_world_mm: &Vector3<f64>,
+) -> Vec<[f64; 6]> {
+    (0..chain.n_joints())
+        .map(|j| {
+            let axis = ws.joint_axis[j];
+            let scale = chain.joints[j].scale;
+            let (lin, ang) = match chain.joints[j].kind {
+                JointKind::Revolute => (
+                    axis.cross(&(point_world_mm - ws.joint_origin_mm[j])) * (scale * DEG),
+                    axis * (scale * DEG),
+                ),
+                JointKind::Prismatic => (axis * scale, Vector3::zeros()),
+            };
+            [lin.x, lin.y, lin.z, ang.x, ang.y, ang.z]
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::{Joint, Model};
+    use crate::samples::puma560;
+    use rand::{RngExt, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    /// A random chain of `n` joints, some prismatic, with arbitrary geometry.
+    fn random_model(rng: &mut ChaCha8Rng, n: usize) -> Model {
+        let joints = (0..n)
+            .map(|j| Joint {
+                name: format!("j{j}"),
+                kind: if rng.random_range(0.0..1.0) < 0.3 {
+                    JointKind::Prismatic
+                } else {
+                    JointKind::Revolute
+                },
+                lower: -180.0,
+                upper: 180.0,
+            })
+            .collect();
+        let mut params = Vec::new();
+        for l in 0..=n {
+            for _ in 0..3 {
+                params.push(rng.random_range(-400.0..400.0));
+            }
+            for _ in 0..3 {
+                params.push(rng.random_range(-180.0..180.0));
+            }
+            if l < n {
+                params.push(rng.random_range(-90.0..90.0));
+                params.push(rng.random_range(0.8..1.2));
+            }
+        }
+        Model::try_new("random", joints, params).unwrap()
+    }
+
+    fn random_q(rng: &mut ChaCha8Rng, n: usize) -> Vec<f64> {
+        (0..n).map(|_| rng.random_range(-170.0..170.0)).collect()
+    }
+
+    /// Central differences of `f` over every parameter, step scaled to the parameter's size.
+    fn numeric_columns(model: &Model, f: impl Fn(&Chain) -> Vec<f64>) -> Vec<Vec<f64>> {
+        let p0 = model.params().to_vec();
+        (0..p0.len())
+            .map(|j| {
+                let h = 1e-5 * p0[j].abs().max(1.0);
+                let mut plus = p0.clone();
+                plus[j] += h;
+                let mut minus = p0.clone();
+                minus[j] -= h;
+                let fp = f(&Chain::with_params(model, &plus));
+                let fm = f(&Chain::with_params(model, &minus));
+                fp.iter()
+                    .zip(&fm)
+                    .map(|(a, b)| (a - b) / (2.0 * h))
+                    .collect()
+            })
+            .collect()
+    }
+
+    fn assert_close(analytic: f64, numeric: f64, scale: f64, what: &str) {
+        let err = (analytic - numeric).abs() / scale.max(1.0);
+        assert!(
+            err < 1e-7,
+            "{what}: analytic {analytic} vs numeric {numeric} (rel {err:e})"
+        );
+    }
+
+    #[test]
+    fn point_and_orientation_jacobians_match_central_differences() {
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        for trial in 0..12 {
+            let n = 1 + trial % 7;
+            let model = if trial == 0 {
+                puma560()
+            } else {
+                random_model(&mut rng, n)
+            };
+            let n = model.n_joints();
+            let q = random_q(&mut rng, n);
+            let p_e = Vector3::new(
+                rng.random_range(-100.0..100.0),
+                rng.random_range(-100.0..100.0),
+                rng.random_range(-100.0..100.0),
+            );
+            let chain = Chain::new(&model);
+            let mut ws = Workspace::new(&chain);
+            let pose = forward_kinematics(&chain, &mut ws, &q);
+            let p_w = pose.transform_point(&p_e);
+            let np = model.n_params();
+            let (mut jx, mut jy, mut jz) = (vec![0.0; np], vec![0.0; np], vec![0.0; np]);
+            point_param_jacobian(&chain, &ws, &p_w, [&mut jx, &mut jy, &mut jz]);
+            let (mut ox, mut oy, mut oz) = (vec![0.0; np], vec![0.0; np], vec![0.0; np]);
+            orientation_param_jacobian(&chain, &ws, [&mut ox, &mut oy, &mut oz]);
+            let dir = Vector3::new(0.3, -0.5, 0.8).normalize();
+            let mut row = vec![0.0; np];
+            point_param_row(&chain, &ws, &p_w, &dir, &mut row);
+
+            let r0 = pose.rotation;
+            let num = numeric_columns(&model, |c| {
+                let mut w = Workspace::new(c);
+                let pose = forward_kinematics(c, &mut w, &q);
+                let p = pose.transform_point(&p_e);
+                // Orientation change as a world-frame rotation vector: log(R R0^T).
+                let dr = rotation_vector(&(pose.rotation * r0.transpose()));
+                vec![p.x, p.y, p.z, dr.x, dr.y, dr.z]
+            });
+            let scale = p_w.norm();
+            for j in 0..np {
+                let name = model.param_name(j);
+                assert_close(jx[j], num[j][0], scale, &format!("x/{name}"));
+                assert_close(jy[j], num[j][1], scale, &format!("y/{name}"));
+                assert_close(jz[j], num[j][2], scale, &format!("z/{name}"));
+                assert_close(ox[j], num[j][3], 1.0, &format!("rx/{name}"));
+                assert_close(oy[j], num[j][4], 1.0, &format!("ry/{name}"));
+                assert_close(oz[j], num[j][5], 1.0, &format!("rz/{name}"));
+                let projected = dir.x * num[j][0] + dir.y * num[j][1] + dir.z * num[j][2];
+                assert_close(row[j], projected, scale, &format!("row/{name}"));
+            }
+        }
+    }
+
+    #[test]
+    fn joint_jacobian_matches_central_differences() {
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        for trial in 0..8 {
+            let model = if trial == 0 {
+                puma560()
+            } else {
+                random_model(&mut rng, 2 + trial)
+            };
+            let n = model.n_joints();
+            let q = random_q(&mut rng, n);
+            let p_e = Vector3::new(10.0, -20.0, 30.0);
+            let chain = Chain::new(&model);
+            let mut ws = Workspace::new(&chain);
+            let pose = forward_kinematics(&chain, &mut ws, &q);
+            let p_w = pose.transform_point(&p_e);
+            let jac = joint_jacobian(&chain, &ws, &p_w);
+            for j in 0..n {
+                let h = 1e-6;
+                let eval = |dq: f64| {
+                    let mut qq = q.clone();
+                    qq[j] += dq;
+                    let mut w = Workspace::new(&chain);
+                    let pose = forward_kinematics(&chain, &mut w, &qq);
+                    (pose.transform_point(&p_e), pose.rotation)
+                };
+                let (pp, rp) = eval(h);
+                let (pm, rm) = eval(-h);
+                let dp = (pp - pm) / (2.0 * h);
+                let dr = rotation_vector(&(rp * rm.transpose())) / (2.0 * h);
+                for k in 0..3 {
+                    assert_close(jac[j][k], dp[k], p_w.norm(), "dq linear");
+                    assert_close(jac[j][3 + k], dr[k], 1.0, "dq angular");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn euler_angles_round_trip() {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        for _ in 0..200 {
+            let a = rng.random_range(-179.0..179.0);
+            let b = rng.random_range(-89.0..89.0);
+            let g = rng.random_range(-179.0..179.0);
+            let (a2, b2, g2) = zyx_deg_from_rotation(&rotation_zyx_deg(a, b, g));
+            assert!((a - a2).abs() < 1e-9 && (b - b2).abs() < 1e-9 && (g - g2).abs() < 1e-9);
+        }
+        // Gimbal lock keeps the rotation even though the angles are not unique.
+        let r = rotation_zyx_deg(30.0, 90.0, 10.0);
+        let (a, b, g) = zyx_deg_from_rotation(&r);
+        assert!((rotation_zyx_deg(a, b, g) - r).norm() < 1e-12);
+    }
+
+    #[test]
+    fn puma_wrist_axes_are_consistent_with_table_two() {
+        // paper-notes.md, "Order check": at zero joint angles joint 4 lies along the forearm,
+        // joint 5 is perpendicular to it and joint 6 is parallel to joint 4.
+        let model = puma560();
+        let chain = Chain::new(&model);
+        let mut ws = Workspace::new(&chain);
+        forward_kinematics(&chain, &mut ws, &[0.0; 6]);
+        let elbow = ws.joint_origin_world_mm(2);
+        let wrist = ws.joint_origin_world_mm(3);
+        let forearm = (wrist - elbow).normalize();
+        let (z4, z5, z6) = (ws.joint_axis[3], ws.joint_axis[4], ws.joint_axis[5]);
+        // The forearm is x4 = 433.07 mm along joint 4 plus the 20.32 mm offset across it.
+        let along = (wrist - elbow).dot(&z4);
+        assert!(
+            (along - 433.07).abs() < 1e-9,
+            "forearm along joint 4: {along}"
+        );
+        assert!(forearm.dot(&z4) > 0.998);
+        assert!(z4.dot(&z5).abs() < 1e-12);
+        assert!((z4.dot(&z6) - 1.0).abs() < 1e-12);
+        // The other Euler order does not give this geometry.
+        let p = model.link_params(3);
+        let r_xyz = rot_x(p[5] * DEG) * rot_y(p[4] * DEG) * rot_z(p[3] * DEG);
+        let r_zyx = rotation_zyx_deg(p[3], p[4], p[5]);
+        assert!((r_xyz - r_zyx).norm() > 0.5);
+    }
+}

@@ -1,0 +1,146 @@
+//! Measurement data: one reading per row, each the controller's joint readings plus what an
+//! instrument saw at that moment.
+
+use nalgebra::Vector3;
+
+/// What the instrument measured at one reading.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Observation {
+    /// A ball-bar length (mm, centre to centre) between chuck `chuck` and sphere `sphere`
+    /// (indices into the [`crate::fixture::Fixture`]), read with bar `bar`.
+    BallBar {
+        chuck: usize,
+        sphere: usize,
+        bar: usize,
+        length_mm: f64,
+    },
+    /// The world position (mm) of sphere `sphere` (a point on the end-point), as a laser tracker
+    /// reports it.
+    Position {
+        sphere: usize,
+        position_mm: Vector3<f64>,
+    },
+    /// The full end-point pose: world position (mm) of the end-point frame's origin and its
+    /// orientation as a world-frame rotation vector (deg).
+    Pose {
+        position_mm: Vector3<f64>,
+        rotation_vector_deg: Vector3<f64>,
+    },
+}
+
+/// The kinds of observation, for per-kind weights and reports.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum ObservationKind {
+    BallBar,
+    Position,
+    Pose,
+}
+
+impl Observation {
+    pub fn kind(&self) -> ObservationKind {
+        match self {
+            Observation::BallBar { .. } => ObservationKind::BallBar,
+            Observation::Position { .. } => ObservationKind::Position,
+            Observation::Pose { .. } => ObservationKind::Pose,
+        }
+    }
+    /// Number of scalar residuals this observation gives.
+    pub fn dim(&self) -> usize {
+        match self {
+            Observation::BallBar { .. } => 1,
+            Observation::Position { .. } => 3,
+            Observation::Pose { .. } => 6,
+        }
+    }
+}
+
+/// One reading: the robot pose id it was taken at and what was observed.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Reading {
+    /// The planned pose this reading belongs to (several readings may share one).
+    pub pose_id: u64,
+    pub observation: Observation,
+}
+
+/// A data set: readings with their joint readings stored contiguously (`n_joints` per reading,
+/// in controller units: deg for revolute joints, mm for prismatic ones), plus any extra columns
+/// carried for reports (shell radius, latitude, longitude, ...).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Dataset {
+    n_joints: usize,
+    q: Vec<f64>,
+    readings: Vec<Reading>,
+    /// Names of extra columns kept from the input (not used by the solver).
+    pub extra_names: Vec<String>,
+    /// Extra values, `extra_names.len()` per reading, row-major.
+    pub extra_values: Vec<String>,
+}
+
+impl Dataset {
+    pub fn new(n_joints: usize) -> Dataset {
+        Dataset {
+            n_joints,
+            ..Dataset::default()
+        }
+    }
+    pub fn n_joints(&self) -> usize {
+        self.n_joints
+    }
+    pub fn len(&self) -> usize {
+        self.readings.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.readings.is_empty()
+    }
+    /// Appends a reading; `q` must have `n_joints` entries.
+    pub fn push(&mut self, q: &[f64], reading: Reading) {
+        assert_eq!(q.len(), self.n_joints, "joint reading count");
+        self.q.extend_from_slice(q);
+        self.readings.push(reading);
+    }
+    /// Appends a reading with its extra column values.
+    pub fn push_with_extra(&mut self, q: &[f64], reading: Reading, extra: &[String]) {
+        assert_eq!(extra.len(), self.extra_names.len(), "extra column count");
+        self.push(q, reading);
+        self.extra_values.extend_from_slice(extra);
+    }
+    /// Joint readings of reading `i`.
+    pub fn q(&self, i: usize) -> &[f64] {
+        &self.q[i * self.n_joints..(i + 1) * self.n_joints]
+    }
+    pub fn reading(&self, i: usize) -> &Reading {
+        &self.readings[i]
+    }
+    pub fn readings(&self) -> &[Reading] {
+        &self.readings
+    }
+    /// Total number of scalar residuals.
+    pub fn n_residuals(&self) -> usize {
+        self.readings.iter().map(|r| r.observation.dim()).sum()
+    }
+    /// Extra column `name` parsed as numbers, where present and numeric.
+    pub fn extra_f64(&self, name: &str) -> Option<Vec<Option<f64>>> {
+        let k = self.extra_names.iter().position(|n| n == name)?;
+        let w = self.extra_names.len();
+        Some(
+            (0..self.len())
+                .map(|i| self.extra_values[i * w + k].trim().parse().ok())
+                .collect(),
+        )
+    }
+    /// The readings for which `keep` is true, with their extra values.
+    pub fn filter(&self, mut keep: impl FnMut(usize, &Reading) -> bool) -> Dataset {
+        let mut out = Dataset::new(self.n_joints);
+        out.extra_names = self.extra_names.clone();
+        let w = self.extra_names.len();
+        for i in 0..self.len() {
+            if keep(i, &self.readings[i]) {
+                out.q.extend_from_slice(self.q(i));
+                out.readings.push(self.readings[i]);
+                out.extra_values
+                    .extend_from_slice(&self.extra_values[i * w..(i + 1) * w]);
+            }
+        }
+        out
+    }
+}
