@@ -4,6 +4,7 @@ pub mod fixture;
 pub mod kinematics;
 pub mod measurement;
 pub mod model;
+pub mod problem;
 pub mod residual;
 pub mod samples;
 
@@ -11,4 +12,5 @@ pub use fixture::{BallBar, Fixture};
 pub use kinematics::{Chain, Pose, Workspace, forward_kinematics};
 pub use measurement::{Dataset, Observation, ObservationKind, Reading};
 pub use model::{Joint, JointKind, Model, ModelError, ParamKind, Unit};
+pub use problem::Problem;
 pub use residual::NoiseSigmas;
