@@ -6,6 +6,8 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 mod commands;
+#[allow(dead_code)] // Used by `kincal demo` (next).
+mod plots;
 
 #[derive(Parser)]
 #[command(

@@ -201,7 +201,7 @@ impl Model {
             });
         }
         for (i, j) in joints.iter().enumerate() {
-            if !(j.lower <= j.upper) {
+            if j.lower.is_nan() || j.upper.is_nan() || j.lower > j.upper {
                 return Err(ModelError::Limits {
                     name: j.name.clone(),
                     lower: j.lower,

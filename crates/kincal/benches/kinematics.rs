@@ -1,0 +1,92 @@
+//! Forward kinematics and parameter Jacobians per configuration (issue: FK of one point under
+//! 0.5 us, FK plus its full parameter Jacobian under 1.5 us).
+
+use divan::{Bencher, black_box};
+use kincal::kinematics::{
+    Chain, Workspace, forward_kinematics, point_param_jacobian, point_param_row,
+};
+use kincal::samples::{paper_fixture, puma560};
+use nalgebra::Vector3;
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+fn main() {
+    divan::main();
+}
+
+fn configurations(n: usize) -> Vec<[f64; 6]> {
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    (0..n)
+        .map(|_| std::array::from_fn(|_| rng.random_range(-150.0..150.0)))
+        .collect()
+}
+
+const N: usize = 1024;
+
+/// World position of one sphere: FK of one point.
+#[divan::bench]
+fn fk_point(b: Bencher) {
+    let model = puma560();
+    let chain = Chain::new(&model);
+    let mut ws = Workspace::new(&chain);
+    let qs = configurations(N);
+    let sphere = paper_fixture().spheres_mm[0];
+    b.counter(divan::counter::ItemsCount::new(N))
+        .bench_local(|| {
+            let mut acc = Vector3::zeros();
+            for q in &qs {
+                acc += forward_kinematics(&chain, &mut ws, black_box(q)).transform_point(&sphere);
+            }
+            acc
+        });
+}
+
+/// FK of one point plus its full 3 x 54 parameter Jacobian.
+#[divan::bench]
+fn fk_point_and_full_jacobian(b: Bencher) {
+    let model = puma560();
+    let chain = Chain::new(&model);
+    let mut ws = Workspace::new(&chain);
+    let qs = configurations(N);
+    let sphere = paper_fixture().spheres_mm[0];
+    let (mut jx, mut jy, mut jz) = (vec![0.0; 54], vec![0.0; 54], vec![0.0; 54]);
+    b.counter(divan::counter::ItemsCount::new(N))
+        .bench_local(|| {
+            let mut acc = 0.0;
+            for q in &qs {
+                let p = forward_kinematics(&chain, &mut ws, black_box(q)).transform_point(&sphere);
+                point_param_jacobian(&chain, &ws, &p, [&mut jx, &mut jy, &mut jz]);
+                acc += jx[20] + jy[30] + jz[40];
+            }
+            acc
+        });
+}
+
+/// FK of one point plus the ball-bar row (the Jacobian projected on the bar direction).
+#[divan::bench]
+fn fk_point_and_ballbar_row(b: Bencher) {
+    let model = puma560();
+    let chain = Chain::new(&model);
+    let mut ws = Workspace::new(&chain);
+    let qs = configurations(N);
+    let sphere = paper_fixture().spheres_mm[0];
+    let mut row = vec![0.0; 54];
+    b.counter(divan::counter::ItemsCount::new(N))
+        .bench_local(|| {
+            let mut acc = 0.0;
+            for q in &qs {
+                let p = forward_kinematics(&chain, &mut ws, black_box(q)).transform_point(&sphere);
+                let u = p.normalize();
+                point_param_row(&chain, &ws, &p, &u, &mut row);
+                acc += row[20];
+            }
+            acc
+        });
+}
+
+/// Building the link cache: once per parameter update.
+#[divan::bench]
+fn chain_from_params(b: Bencher) {
+    let model = puma560();
+    b.bench_local(|| Chain::with_params(&model, black_box(model.params())));
+}
