@@ -5,8 +5,10 @@ pub mod kinematics;
 pub mod measurement;
 pub mod model;
 pub mod problem;
+pub mod random;
 pub mod residual;
 pub mod samples;
+pub mod stewart;
 
 pub use fixture::{BallBar, Fixture};
 pub use kinematics::{Chain, Pose, Workspace, forward_kinematics};
