@@ -1,14 +1,20 @@
 #![doc = include_str!("../README.md")]
 
 pub mod fixture;
+pub mod identifiability;
 pub mod kinematics;
 pub mod measurement;
 pub mod model;
 pub mod problem;
+pub mod qr;
 pub mod residual;
 pub mod samples;
 
 pub use fixture::{BallBar, Fixture};
+pub use identifiability::{
+    Identifiability, IdentifiabilityError, IdentifiabilityOptions, analyze, count_identified,
+    pairing_table,
+};
 pub use kinematics::{Chain, Pose, Workspace, forward_kinematics};
 pub use measurement::{Dataset, Observation, ObservationKind, Reading};
 pub use model::{Joint, JointKind, Model, ModelError, ParamKind, Unit};

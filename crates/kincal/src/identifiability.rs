@@ -1,0 +1,883 @@
+//! Identifiability analysis: how many parameters a data set identifies, which ones to hold fixed,
+//! and what the held ones cannot be told apart from.
+//!
+//! The number of identified parameters is the numerical rank of the weighted Jacobian `J`
+//! (paper.md: "the number of non-zero singular values"). Three steps make that number robust:
+//!
+//! 1. **Column scaling.** The columns of `J` are in different units (per mm, per degree, per unit
+//!    of encoder scale) and differ in size by orders of magnitude, which would make any singular
+//!    value threshold depend on the choice of units. Each column is divided by its Euclidean norm,
+//!    so that every parameter counts alike (`J_s = J D^-1`, `D = diag(|J e_j|)`). A column whose
+//!    norm is at most `rank_tolerance` times the largest column norm is a parameter the data do
+//!    not see at all: it stays zero (it is never blown up to unit size) and counts as
+//!    unidentifiable.
+//! 2. **A streamed R factor.** `J` is folded into the `P x P` triangular factor `R` of its QR
+//!    decomposition block by block ([`crate::qr::StreamedQr`]), so a million readings never need
+//!    the full `J` in memory. `R` has the singular values of `J` to working precision, where the
+//!    eigenvalues of `J^T J` would square the condition number (see [`crate::qr`]). Householder QR
+//!    is backward stable column by column, so scaling the columns of `R` after the factorisation
+//!    (`R D^-1` is the factor of `J D^-1`) is as accurate as scaling `J` first, and one pass over
+//!    the data suffices.
+//! 3. **A relative rank tolerance** ([`DEFAULT_RANK_TOLERANCE`]): singular values of `J_s` at or
+//!    below `rank_tolerance * sigma_max` count as zero.
+//!
+//! The held-fixed set is chosen by greedy Gram-Schmidt over the columns of `J_s` in a preference
+//! order (see [`default_free_order`]): a parameter is kept free when its column is not, to the
+//! tolerance, a combination of the columns already kept. The default order keeps free what is
+//! physically meaningful and holds fixed, in the spirit of paper.md's Table II, the parameters
+//! that only duplicate others: translations along and rotations about a joint's axis in the link
+//! after the joint, and the joint offsets that duplicate a link rotation.
+
+use std::fmt;
+
+use nalgebra::{DMatrix, DVector};
+use rayon::prelude::*;
+use serde::Serialize;
+
+use crate::fixture::Fixture;
+use crate::kinematics::Workspace;
+use crate::measurement::{Dataset, Observation};
+use crate::model::{JointKind, JointParam, LinkParam, Model, ModelError, ParamKind};
+use crate::problem::Problem;
+use crate::qr::StreamedQr;
+use crate::residual::NoiseSigmas;
+
+/// Default rank tolerance, relative to the largest singular value of the column-scaled Jacobian.
+///
+/// Measured on noise-free PUMA 560 data (150 to 450 readings per data set at random
+/// configurations within the joint limits, see `tests/identifiability.rs`): the exact
+/// redundancies of the 54-parameter model sit at or below 1e-15 of `sigma_max` for every kind of
+/// data (one to nine ball-bar pairings, positions, poses), while the weakest identified direction
+/// sits at 4e-2 to 1.3e-1 (the 36th singular value with all nine pairings is 3.7e-2). `1e-9`
+/// lies six decades above the first group, so rounding (which grows slowly with the number of
+/// readings) never adds to the count; and seven below the second, so that data confined to a few
+/// shells, whose weakest directions are much weaker than random configurations give, are still
+/// counted in full. It is also well below `sqrt(eps) = 1.5e-8`, the floor of any analysis through
+/// `J^T J`, which is why that route is not taken. [`Identifiability::rank_gap`] reports how
+/// clearly a given data set separates the two groups.
+pub const DEFAULT_RANK_TOLERANCE: f64 = 1e-9;
+
+/// How [`analyze`] counts the rank and chooses the held-fixed set.
+#[derive(Clone, Debug, PartialEq)]
+pub struct IdentifiabilityOptions {
+    /// Singular values of the column-scaled Jacobian at or below `rank_tolerance * sigma_max`
+    /// count as zero; columns whose norm is at or below `rank_tolerance` times the largest
+    /// column norm count as unseen. Default [`DEFAULT_RANK_TOLERANCE`] (1e-9). Must be in (0, 1).
+    pub rank_tolerance: f64,
+    /// Parameter names (`L3.x`, `J2.offset`, `bar460.offset`) to try first when choosing the free
+    /// set, most wanted first; every other parameter follows in [`default_free_order`]. Default
+    /// empty.
+    pub prefer_free: Vec<String>,
+    /// Parameters to hold fixed whatever the data say. Default empty.
+    pub force_fixed: Vec<String>,
+    /// Parameters to keep free whatever the data say; it is an error if they are not independent
+    /// of one another. Default empty.
+    pub force_free: Vec<String>,
+    /// Terms of an unidentifiable combination whose coefficient, in column-scaled units (the
+    /// held parameter's column has norm 1), is below this are dropped. Default 1e-6.
+    pub combination_drop: f64,
+    /// Readings per block of the streamed factorisation. The blocks are fixed by this number
+    /// alone, never by the thread count, so results do not depend on the machine. Default 1024.
+    pub block_readings: usize,
+}
+
+impl Default for IdentifiabilityOptions {
+    fn default() -> Self {
+        IdentifiabilityOptions {
+            rank_tolerance: DEFAULT_RANK_TOLERANCE,
+            prefer_free: Vec::new(),
+            force_fixed: Vec::new(),
+            force_free: Vec::new(),
+            combination_drop: 1e-6,
+            block_readings: 1024,
+        }
+    }
+}
+
+impl IdentifiabilityOptions {
+    /// Checks the numbers (names are checked against a problem by [`analyze`]).
+    pub fn validate(&self) -> Result<(), IdentifiabilityError> {
+        let bad = |field: &'static str, value: f64, want: &'static str| {
+            Err(IdentifiabilityError::InvalidOption {
+                field,
+                value: value.to_string(),
+                want,
+            })
+        };
+        if !(self.rank_tolerance > 0.0 && self.rank_tolerance < 1.0) {
+            return bad("rank_tolerance", self.rank_tolerance, "a number in (0, 1)");
+        }
+        if !(self.combination_drop >= 0.0 && self.combination_drop < 1.0) {
+            return bad(
+                "combination_drop",
+                self.combination_drop,
+                "a number in [0, 1)",
+            );
+        }
+        if self.block_readings == 0 {
+            return bad("block_readings", 0.0, "at least 1");
+        }
+        for name in &self.force_free {
+            if self.force_fixed.contains(name) {
+                return Err(IdentifiabilityError::ForcedBoth(name.clone()));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Why an analysis could not be made.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum IdentifiabilityError {
+    #[error("option {field} = {value}: want {want}")]
+    InvalidOption {
+        field: &'static str,
+        value: String,
+        want: &'static str,
+    },
+    #[error("no readings: an empty data set identifies nothing")]
+    NoReadings,
+    #[error("the data have {data} joint readings per row but the model has {model} joints")]
+    JointCount { data: usize, model: usize },
+    #[error("expected {expected} unknowns, got {got}")]
+    ParamCount { expected: usize, got: usize },
+    #[error("parameters: {0}")]
+    Model(#[from] ModelError),
+    #[error("unknown {field} = {value} is not finite")]
+    NotFinite { field: String, value: f64 },
+    #[error("noise sigma {field} = {value} must be positive and finite")]
+    BadSigma { field: &'static str, value: f64 },
+    #[error("reading {reading}: {field} {index} does not exist (the fixture has {available})")]
+    BadIndex {
+        reading: usize,
+        field: &'static str,
+        index: usize,
+        available: usize,
+    },
+    #[error(
+        "reading {reading}: the Jacobian has a non-finite entry for {param} (check its joint readings)"
+    )]
+    NonFiniteJacobian { reading: usize, param: String },
+    #[error(
+        "{field}: unknown parameter {name:?} (names look like L3.x, L2.beta, J2.offset, J6.scale, bar460.offset)"
+    )]
+    UnknownParam { field: &'static str, name: String },
+    #[error("parameter {0} is both forced fixed and forced free")]
+    ForcedBoth(String),
+    #[error(
+        "forcing {name} free makes the free set singular: the data cannot tell it from {combination}"
+    )]
+    ForcedFreeSingular { name: String, combination: String },
+}
+
+/// A parameter by flat index (into the problem's unknowns) and name.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ParamRef {
+    pub index: usize,
+    pub name: String,
+}
+
+/// One term of an unidentifiable combination.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Term {
+    pub param: ParamRef,
+    /// Change of this free parameter that mimics a unit change of the held one, in this
+    /// parameter's units per the held parameter's unit (mm/mm, mm/deg, deg/deg, ...).
+    pub coefficient: f64,
+    /// The same coefficient in column-scaled units (both columns of norm 1): its size says how
+    /// much of the held column this term carries.
+    pub scaled_coefficient: f64,
+}
+
+/// What a held-fixed parameter cannot be told apart from: to first order, changing `fixed` by
+/// `d` changes every residual as changing each term's parameter by `coefficient * d` does.
+/// This is the null-space basis vector with a 1 at `fixed` and 0 at every other held column (the
+/// reduced row echelon form of the null space over the held columns).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Combination {
+    pub fixed: ParamRef,
+    /// Terms by decreasing scaled coefficient; those below `combination_drop` are dropped.
+    pub terms: Vec<Term>,
+    /// Norm of the part of the held column the free columns do not reproduce (column-scaled, so
+    /// 0 = an exact redundancy, 1 = independent of the free set). Zero for a column the data do
+    /// not see.
+    pub residual: f64,
+    /// Whether the data do not see this parameter at all (a zero column).
+    pub unseen: bool,
+    /// The combination in words, e.g. `L3.z ~ 1.000 L2.z - 0.017 L2.x`.
+    pub text: String,
+}
+
+impl fmt::Display for Combination {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.text)
+    }
+}
+
+/// The result of [`analyze`].
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Identifiability {
+    pub n_readings: usize,
+    /// Rows of the Jacobian (scalar residuals).
+    pub n_residuals: usize,
+    /// Unknowns: model parameters plus bar offsets if identified.
+    pub n_params: usize,
+    /// Norm of each column of the weighted Jacobian before scaling (per unit of the parameter).
+    pub column_norms: Vec<f64>,
+    /// Singular values of the column-scaled weighted Jacobian, descending.
+    pub singular_values: Vec<f64>,
+    /// The relative rank tolerance asked for.
+    pub rank_tolerance: f64,
+    /// The absolute threshold used: `rank_tolerance * singular_values[0]`.
+    pub tolerance: f64,
+    /// Numerical rank: the number of identified parameters.
+    pub rank: usize,
+    /// `singular_values[rank - 1] / singular_values[rank]`: how clearly the rank stands out
+    /// (`None` when either side is missing or the next value is exactly zero).
+    pub rank_gap: Option<f64>,
+    /// The most that end-point data can identify: `5 n_r + 3 n_p + 6` (paper eq. 1), plus one
+    /// offset per bar used in the data when bar offsets are identified.
+    pub max_identifiable: usize,
+    /// The parameters kept free, by index.
+    pub free: Vec<ParamRef>,
+    /// The parameters held fixed, by index.
+    pub fixed: Vec<ParamRef>,
+    /// Condition number of the column-scaled Jacobian restricted to the free set (`None` when the
+    /// free set is empty).
+    pub condition_number: Option<f64>,
+    /// Smallest singular value of the free set's scaled columns, relative to `sigma_max` of all.
+    pub free_min_singular_value: f64,
+    /// For each held parameter, what it cannot be told apart from.
+    pub combinations: Vec<Combination>,
+    /// Plain-language diagnoses (rank below the maximum, nothing identified, a forced choice
+    /// that costs a direction, an unclear rank gap).
+    pub notes: Vec<String>,
+}
+
+impl Identifiability {
+    /// A mask over the unknowns: `true` for a held-fixed one.
+    pub fn fixed_mask(&self) -> Vec<bool> {
+        let mut mask = vec![false; self.n_params];
+        for p in &self.fixed {
+            mask[p.index] = true;
+        }
+        mask
+    }
+}
+
+/// The column-scaled `R` factor of a problem's weighted Jacobian.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ScaledFactor {
+    /// `P x P` upper-triangular `R D^-1`, whose singular values are those of `J D^-1`.
+    pub r_scaled: DMatrix<f64>,
+    /// `|J e_j|` of the weighted, unscaled Jacobian.
+    pub column_norms: Vec<f64>,
+    /// Columns the data do not see (norm at or below `rank_tolerance` times the largest): left
+    /// at zero in `r_scaled`.
+    pub unseen: Vec<bool>,
+    pub n_rows: usize,
+}
+
+/// Checks the problem's data and unknowns before any evaluation, so that bad input gives an
+/// error rather than a panic.
+fn check_problem(problem: &Problem, params: &[f64]) -> Result<(), IdentifiabilityError> {
+    let (model, fixture, data) = (problem.model, problem.fixture, problem.data);
+    if params.len() != problem.n_params() {
+        return Err(IdentifiabilityError::ParamCount {
+            expected: problem.n_params(),
+            got: params.len(),
+        });
+    }
+    let np_model = model.n_params();
+    model.check_params(&params[..np_model])?;
+    for (i, &v) in params.iter().enumerate().skip(np_model) {
+        if !v.is_finite() {
+            return Err(IdentifiabilityError::NotFinite {
+                field: problem.param_name(i),
+                value: v,
+            });
+        }
+    }
+    if data.is_empty() {
+        return Err(IdentifiabilityError::NoReadings);
+    }
+    if data.n_joints() != model.n_joints() {
+        return Err(IdentifiabilityError::JointCount {
+            data: data.n_joints(),
+            model: model.n_joints(),
+        });
+    }
+    let s = &problem.sigmas;
+    let mut used = [false; 3];
+    for (i, reading) in data.readings().iter().enumerate() {
+        let check = |field, index: usize, available: usize| {
+            if index < available {
+                Ok(())
+            } else {
+                Err(IdentifiabilityError::BadIndex {
+                    reading: i,
+                    field,
+                    index,
+                    available,
+                })
+            }
+        };
+        match reading.observation {
+            Observation::BallBar {
+                chuck, sphere, bar, ..
+            } => {
+                check("chuck", chuck, fixture.chucks_mm.len())?;
+                check("sphere", sphere, fixture.spheres_mm.len())?;
+                if problem.identify_bar_offsets {
+                    check("bar", bar, fixture.bars.len())?;
+                }
+                used[0] = true;
+            }
+            Observation::Position { sphere, .. } => {
+                check("sphere", sphere, fixture.spheres_mm.len())?;
+                used[1] = true;
+            }
+            Observation::Pose { .. } => used[2] = true,
+        }
+    }
+    let sigmas: [(&'static str, f64, bool); 4] = [
+        ("ballbar_mm", s.ballbar_mm, used[0]),
+        ("position_mm", s.position_mm, used[1]),
+        ("pose_position_mm", s.pose_position_mm, used[2]),
+        ("pose_orientation_deg", s.pose_orientation_deg, used[2]),
+    ];
+    for (field, value, in_use) in sigmas {
+        if in_use && !(value > 0.0 && value.is_finite()) {
+            return Err(IdentifiabilityError::BadSigma { field, value });
+        }
+    }
+    Ok(())
+}
+
+/// Folds the weighted Jacobian of `problem` at unknowns `params` into its column-scaled `R`
+/// factor, in blocks of `opts.block_readings` readings (evaluated in parallel, merged in block
+/// order, so the result does not depend on the thread count).
+pub fn scaled_factor(
+    problem: &Problem,
+    params: &[f64],
+    opts: &IdentifiabilityOptions,
+) -> Result<ScaledFactor, IdentifiabilityError> {
+    opts.validate()?;
+    check_problem(problem, params)?;
+    let np = problem.n_params();
+    let chain = problem.chain(params);
+    let n = problem.data.len();
+    let block = opts.block_readings;
+    let n_blocks = n.div_ceil(block);
+    // Waves of blocks bound the memory held at once (one R per block in flight).
+    const WAVE: usize = 64;
+    let mut qr = StreamedQr::new(np);
+    for wave_start in (0..n_blocks).step_by(WAVE) {
+        let wave: Vec<Result<StreamedQr, IdentifiabilityError>> = (wave_start
+            ..(wave_start + WAVE).min(n_blocks))
+            .into_par_iter()
+            .map(|b| {
+                let range = b * block..((b + 1) * block).min(n);
+                let mut ws = Workspace::new(&chain);
+                let mut residuals = Vec::new();
+                let mut rows = Vec::new();
+                problem.evaluate_rows(
+                    &chain,
+                    &mut ws,
+                    params,
+                    range.clone(),
+                    &mut residuals,
+                    Some(&mut rows),
+                );
+                if let Some(bad) = rows.iter().position(|v| !v.is_finite()) {
+                    // Map the row back to its reading.
+                    let (row, col) = (bad / np, bad % np);
+                    let mut seen = 0;
+                    let mut reading = range.start;
+                    for i in range {
+                        seen += problem.data.reading(i).observation.dim();
+                        reading = i;
+                        if seen > row {
+                            break;
+                        }
+                    }
+                    return Err(IdentifiabilityError::NonFiniteJacobian {
+                        reading,
+                        param: problem.param_name(col),
+                    });
+                }
+                let mut part = StreamedQr::new(np);
+                part.add_rows(&rows);
+                Ok(part)
+            })
+            .collect();
+        for part in wave {
+            qr.merge(&part?);
+        }
+    }
+    let column_norms = qr.column_norms();
+    let largest = column_norms.iter().fold(0.0f64, |m, &v| m.max(v));
+    let unseen: Vec<bool> = column_norms
+        .iter()
+        .map(|&v| v <= opts.rank_tolerance * largest)
+        .collect();
+    let mut r_scaled = qr.r();
+    for j in 0..np {
+        let s = if unseen[j] {
+            0.0
+        } else {
+            1.0 / column_norms[j]
+        };
+        r_scaled.column_mut(j).scale_mut(s);
+    }
+    Ok(ScaledFactor {
+        r_scaled,
+        column_norms,
+        unseen,
+        n_rows: qr.n_rows(),
+    })
+}
+
+/// Singular values of a matrix, descending.
+fn sorted_singular_values(m: &DMatrix<f64>) -> Vec<f64> {
+    if m.ncols() == 0 || m.nrows() == 0 {
+        return Vec::new();
+    }
+    let mut s: Vec<f64> = m.singular_values().iter().copied().collect();
+    s.sort_by(|a, b| b.total_cmp(a));
+    s
+}
+
+/// The number of parameters `problem`'s data identify at `params`: the numerical rank of the
+/// column-scaled Jacobian (the fast path of [`analyze`]: no free set, no combinations).
+pub fn count_identified(
+    problem: &Problem,
+    params: &[f64],
+    opts: &IdentifiabilityOptions,
+) -> Result<usize, IdentifiabilityError> {
+    let factor = scaled_factor(problem, params, opts)?;
+    let s = sorted_singular_values(&factor.r_scaled);
+    Ok(numerical_rank(&s, opts.rank_tolerance))
+}
+
+fn numerical_rank(s: &[f64], rank_tolerance: f64) -> usize {
+    let smax = s.first().copied().unwrap_or(0.0);
+    s.iter().filter(|&&v| v > rank_tolerance * smax).count()
+}
+
+/// Whether parameter `i` of `model` is one that, in most chains, only duplicates others: the
+/// translation along and rotation about a joint's axis in the link right after the joint (for a
+/// prismatic joint also the translations across it, which commute with it), and the joint's
+/// offset (a rotation about, or travel along, its own axis).
+fn redundancy_prone(model: &Model, i: usize) -> bool {
+    match model.kind(i) {
+        ParamKind::Joint {
+            which: JointParam::Offset,
+            ..
+        } => true,
+        ParamKind::Joint { .. } => false,
+        ParamKind::Link { link: 0, .. } => false,
+        ParamKind::Link { link, which } => match model.joints()[link - 1].kind {
+            JointKind::Revolute => matches!(which, LinkParam::Z | LinkParam::Alpha),
+            JointKind::Prismatic => matches!(
+                which,
+                LinkParam::X | LinkParam::Y | LinkParam::Z | LinkParam::Alpha
+            ),
+        },
+    }
+}
+
+/// The default order in which [`analyze`] tries to keep parameters free, most wanted first:
+/// 1. every model parameter that is not redundancy-prone, in flat order (link translations before
+///    link angles, each link before the next), then the bar offsets;
+/// 2. the redundancy-prone link translations (along the previous joint's axis, or across it for
+///    a prismatic joint), in flat order;
+/// 3. the redundancy-prone link rotations (about the previous joint's axis), in flat order;
+/// 4. the joint offsets.
+///
+/// For the PUMA 560 with complete data, groups 2 to 4 are exactly the 18 parameters paper.md's
+/// Table II holds fixed (`J_i.offset`, `L(i+1).z`, `L(i+1).alpha`), and group 1 the 36 it frees.
+pub fn default_free_order(problem: &Problem) -> Vec<usize> {
+    let model = problem.model;
+    let m = model.n_params();
+    let prone_translation = |i: usize| matches!(model.kind(i), ParamKind::Link { which, .. } if which.unit() == crate::model::Unit::Mm);
+    let is_offset = |i: usize| matches!(model.kind(i), ParamKind::Joint { .. });
+    let mut order: Vec<usize> = (0..m).filter(|&i| !redundancy_prone(model, i)).collect();
+    order.extend(m..problem.n_params());
+    let prone: Vec<usize> = (0..m).filter(|&i| redundancy_prone(model, i)).collect();
+    order.extend(prone.iter().filter(|&&i| prone_translation(i)));
+    order.extend(
+        prone
+            .iter()
+            .filter(|&&i| !prone_translation(i) && !is_offset(i)),
+    );
+    order.extend(prone.iter().filter(|&&i| is_offset(i)));
+    order
+}
+
+/// Flat index of an unknown by name: a model parameter or `BAR.offset` for an identified bar.
+fn find_unknown(
+    problem: &Problem,
+    field: &'static str,
+    name: &str,
+) -> Result<usize, IdentifiabilityError> {
+    if let Ok(i) = problem.model.find_param(name) {
+        return Ok(i);
+    }
+    (problem.model.n_params()..problem.n_params())
+        .find(|&i| problem.param_name(i) == name)
+        .ok_or_else(|| IdentifiabilityError::UnknownParam {
+            field,
+            name: name.to_string(),
+        })
+}
+
+/// Formats a coefficient compactly: three decimals in the everyday range, else scientific.
+fn format_coefficient(c: f64) -> String {
+    let a = c.abs();
+    if (1e-3..1e4).contains(&a) {
+        format!("{a:.3}")
+    } else {
+        format!("{a:.3e}")
+    }
+}
+
+/// `name ~ c1 n1 + c2 n2 - ...` from terms.
+fn combination_text(fixed: &str, terms: &[Term], unseen: bool) -> String {
+    if unseen {
+        return format!("{fixed} ~ 0 (the data do not see it)");
+    }
+    if terms.is_empty() {
+        return format!("{fixed} ~ (no combination of the free parameters)");
+    }
+    let mut s = format!("{fixed} ~");
+    for (k, t) in terms.iter().enumerate() {
+        let sign = if t.coefficient < 0.0 { "-" } else { "+" };
+        if k == 0 {
+            if t.coefficient < 0.0 {
+                s.push_str(" -");
+            }
+        } else {
+            s.push(' ');
+            s.push_str(sign);
+        }
+        s.push(' ');
+        s.push_str(&format_coefficient(t.coefficient));
+        s.push(' ');
+        s.push_str(&t.param.name);
+    }
+    s
+}
+
+/// Least-squares coefficients of `target` on `columns` (independent), and the residual norm.
+fn express(columns: &DMatrix<f64>, target: &DVector<f64>) -> (DVector<f64>, f64) {
+    if columns.ncols() == 0 {
+        return (DVector::zeros(0), target.norm());
+    }
+    let qr = columns.clone().qr();
+    let qt_b = qr.q().transpose() * target;
+    let r = qr.r();
+    // Back substitution on the (independent, hence non-singular) square R.
+    let k = columns.ncols();
+    let mut c = DVector::zeros(k);
+    for i in (0..k).rev() {
+        let mut v = qt_b[i];
+        for j in i + 1..k {
+            v -= r[(i, j)] * c[j];
+        }
+        c[i] = if r[(i, i)] != 0.0 { v / r[(i, i)] } else { 0.0 };
+    }
+    let residual = (columns * &c - target).norm();
+    (c, residual)
+}
+
+/// Builds the combination of a held column `f` on the free columns `free`.
+fn combination(
+    problem: &Problem,
+    factor: &ScaledFactor,
+    free: &[usize],
+    free_columns: &DMatrix<f64>,
+    f: usize,
+    drop: f64,
+) -> Combination {
+    let fixed = ParamRef {
+        index: f,
+        name: problem.param_name(f),
+    };
+    let unseen = factor.unseen[f];
+    let target = factor.r_scaled.column(f).into_owned();
+    let (c, residual) = if unseen {
+        (DVector::zeros(free.len()), 0.0)
+    } else {
+        express(free_columns, &target)
+    };
+    let mut terms: Vec<Term> = free
+        .iter()
+        .zip(c.iter())
+        .filter(|&(_, &cs)| cs.abs() >= drop && cs != 0.0)
+        .map(|(&j, &cs)| Term {
+            param: ParamRef {
+                index: j,
+                name: problem.param_name(j),
+            },
+            // J_f = n_f Js_f ~ n_f sum cs_j Js_j = sum cs_j (n_f / n_j) J_j.
+            coefficient: cs * factor.column_norms[f] / factor.column_norms[j],
+            scaled_coefficient: cs,
+        })
+        .collect();
+    terms.sort_by(|a, b| {
+        b.scaled_coefficient
+            .abs()
+            .total_cmp(&a.scaled_coefficient.abs())
+            .then(a.param.index.cmp(&b.param.index))
+    });
+    let text = combination_text(&fixed.name, &terms, unseen);
+    Combination {
+        fixed,
+        terms,
+        residual,
+        unseen,
+        text,
+    }
+}
+
+/// Columns `cols` of `m`.
+fn select_columns(m: &DMatrix<f64>, cols: &[usize]) -> DMatrix<f64> {
+    DMatrix::from_fn(m.nrows(), cols.len(), |i, k| m[(i, cols[k])])
+}
+
+/// Number of ball-bars referenced by the data's ball-bar readings (each adds an identifiable
+/// offset when offsets are estimated).
+fn bars_used(problem: &Problem) -> usize {
+    let mut used = vec![false; problem.fixture.bars.len()];
+    for r in problem.data.readings() {
+        if let Observation::BallBar { bar, .. } = r.observation
+            && bar < used.len()
+        {
+            used[bar] = true;
+        }
+    }
+    used.iter().filter(|&&u| u).count()
+}
+
+/// The full identifiability analysis of `problem`'s data at unknowns `params` (model parameters,
+/// then bar offsets if identified; usually [`Problem::initial_params`]).
+pub fn analyze(
+    problem: &Problem,
+    params: &[f64],
+    opts: &IdentifiabilityOptions,
+) -> Result<Identifiability, IdentifiabilityError> {
+    opts.validate()?;
+    // Resolve names before the (possibly long) pass over the data.
+    let resolve = |field, names: &[String]| -> Result<Vec<usize>, IdentifiabilityError> {
+        names
+            .iter()
+            .map(|n| find_unknown(problem, field, n))
+            .collect()
+    };
+    let force_free = resolve("force_free", &opts.force_free)?;
+    let force_fixed = resolve("force_fixed", &opts.force_fixed)?;
+    let prefer_free = resolve("prefer_free", &opts.prefer_free)?;
+    if let Some(&i) = force_free.iter().find(|i| force_fixed.contains(i)) {
+        return Err(IdentifiabilityError::ForcedBoth(problem.param_name(i)));
+    }
+
+    let factor = scaled_factor(problem, params, opts)?;
+    let np = problem.n_params();
+    let s = sorted_singular_values(&factor.r_scaled);
+    let smax = s.first().copied().unwrap_or(0.0);
+    let tolerance = opts.rank_tolerance * smax;
+    let rank = numerical_rank(&s, opts.rank_tolerance);
+    let rank_gap = (rank > 0 && rank < s.len() && s[rank] > 0.0).then(|| s[rank - 1] / s[rank]);
+
+    // The order to try: forced free, preferred, then the default order; forced fixed never.
+    let mut order: Vec<usize> = Vec::with_capacity(np);
+    for i in force_free
+        .iter()
+        .chain(&prefer_free)
+        .copied()
+        .chain(default_free_order(problem))
+    {
+        if !order.contains(&i) && !force_fixed.contains(&i) {
+            order.push(i);
+        }
+    }
+
+    // Greedy Gram-Schmidt (twice, for orthogonality to working precision) in that order.
+    let mut basis: Vec<DVector<f64>> = Vec::new();
+    let mut free: Vec<usize> = Vec::new();
+    for &i in &order {
+        if factor.unseen[i] {
+            if force_free.contains(&i) {
+                return Err(IdentifiabilityError::ForcedFreeSingular {
+                    name: problem.param_name(i),
+                    combination: "nothing (the data do not see it)".into(),
+                });
+            }
+            continue;
+        }
+        let mut v = factor.r_scaled.column(i).into_owned();
+        for _ in 0..2 {
+            for q in &basis {
+                let d = q.dot(&v);
+                v.axpy(-d, q, 1.0);
+            }
+        }
+        let norm = v.norm();
+        if norm > tolerance {
+            basis.push(v / norm);
+            free.push(i);
+        } else if force_free.contains(&i) {
+            let cols = select_columns(&factor.r_scaled, &free);
+            let c = combination(problem, &factor, &free, &cols, i, opts.combination_drop);
+            let text = c
+                .text
+                .split_once('~')
+                .map_or(c.text.clone(), |(_, t)| t.trim().to_string());
+            return Err(IdentifiabilityError::ForcedFreeSingular {
+                name: problem.param_name(i),
+                combination: text,
+            });
+        }
+    }
+    free.sort_unstable();
+    let fixed: Vec<usize> = (0..np).filter(|i| !free.contains(i)).collect();
+
+    let free_columns = select_columns(&factor.r_scaled, &free);
+    let sf = sorted_singular_values(&free_columns);
+    let free_min = sf.last().copied().unwrap_or(0.0);
+    let condition_number = (!free.is_empty() && free_min > 0.0).then(|| sf[0] / free_min);
+    let free_min_singular_value = if smax > 0.0 { free_min / smax } else { 0.0 };
+
+    let combinations: Vec<Combination> = fixed
+        .iter()
+        .map(|&f| {
+            combination(
+                problem,
+                &factor,
+                &free,
+                &free_columns,
+                f,
+                opts.combination_drop,
+            )
+        })
+        .collect();
+
+    let mut max_identifiable = problem.model.max_identifiable();
+    if problem.identify_bar_offsets {
+        max_identifiable += bars_used(problem);
+    }
+
+    let mut notes = Vec::new();
+    if rank == 0 {
+        notes.push(
+            "the data identify nothing: every column of the Jacobian is zero (are the readings \
+             all at one configuration, or the weights infinite?)"
+                .to_string(),
+        );
+    } else if rank < max_identifiable {
+        notes.push(format!(
+            "rank {rank} is below the {max_identifiable} end-point data can identify: the data \
+             do not excite every independent parameter"
+        ));
+    } else if rank > max_identifiable {
+        notes.push(format!(
+            "rank {rank} exceeds the theoretical maximum {max_identifiable}: the rank tolerance \
+             may be too loose"
+        ));
+    }
+    if let Some(g) = rank_gap
+        && g < 1e3
+    {
+        notes.push(format!(
+            "the rank is not clear-cut: singular value {rank} is only {g:.1} times singular \
+             value {}",
+            rank + 1
+        ));
+    }
+    if free.len() < rank {
+        notes.push(format!(
+            "the free set has {} members for rank {rank}: forcing parameters fixed loses {} \
+             identifiable direction(s)",
+            free.len(),
+            rank - free.len()
+        ));
+    }
+    for c in &combinations {
+        if force_fixed.contains(&c.fixed.index) && c.residual > opts.rank_tolerance.sqrt() {
+            notes.push(format!(
+                "{} is held fixed by request, but the free parameters reproduce only part of \
+                 its effect (residual {:.3}): the data could identify it",
+                c.fixed.name, c.residual
+            ));
+        }
+    }
+
+    let refs = |ix: &[usize]| -> Vec<ParamRef> {
+        ix.iter()
+            .map(|&i| ParamRef {
+                index: i,
+                name: problem.param_name(i),
+            })
+            .collect()
+    };
+    Ok(Identifiability {
+        n_readings: problem.data.len(),
+        n_residuals: factor.n_rows,
+        n_params: np,
+        column_norms: factor.column_norms.clone(),
+        singular_values: s,
+        rank_tolerance: opts.rank_tolerance,
+        tolerance,
+        rank,
+        rank_gap,
+        max_identifiable,
+        free: refs(&free),
+        fixed: refs(&fixed),
+        condition_number,
+        free_min_singular_value,
+        combinations,
+        notes,
+    })
+}
+
+/// Table I of paper.md: parameters identified from the ball-bar readings of the first `k`
+/// chucks with the first `m` spheres.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct PairingTable {
+    /// `counts[k - 1][m - 1]`: rank from chucks `0..k` with spheres `0..m`.
+    pub counts: Vec<Vec<usize>>,
+    /// Ball-bar readings behind each count.
+    pub readings: Vec<Vec<usize>>,
+}
+
+/// Table I: for `k` = 1..(chucks) and `m` = 1..(spheres) of `fixture`, the number of parameters
+/// identified by the ball-bar readings of `data` that join one of the first `k` chucks to one of
+/// the first `m` spheres, at `model`'s parameter values. A pairing subset without readings
+/// counts 0. Other kinds of reading are ignored.
+pub fn pairing_table(
+    model: &Model,
+    fixture: &Fixture,
+    data: &Dataset,
+    opts: &IdentifiabilityOptions,
+) -> Result<PairingTable, IdentifiabilityError> {
+    opts.validate()?;
+    let (nc, ns) = (fixture.chucks_mm.len(), fixture.spheres_mm.len());
+    let mut counts = vec![vec![0; ns]; nc];
+    let mut readings = vec![vec![0; ns]; nc];
+    for k in 1..=nc {
+        for m in 1..=ns {
+            let subset = data.filter(|_, r| {
+                matches!(r.observation, Observation::BallBar { chuck, sphere, .. }
+                    if chuck < k && sphere < m)
+            });
+            readings[k - 1][m - 1] = subset.len();
+            if subset.is_empty() {
+                continue;
+            }
+            let problem = Problem::new(model, fixture, &subset, NoiseSigmas::default());
+            counts[k - 1][m - 1] = count_identified(&problem, model.params(), opts)?;
+        }
+    }
+    Ok(PairingTable { counts, readings })
+}
