@@ -27,6 +27,30 @@
 //! physically meaningful and holds fixed, in the spirit of paper.md's Table II, the parameters
 //! that only duplicate others: translations along and rotations about a joint's axis in the link
 //! after the joint, and the joint offsets that duplicate a link rotation.
+//!
+//! ```
+//! use kincal::identifiability::{IdentifiabilityOptions, analyze};
+//! use kincal::{Dataset, NoiseSigmas, Observation, Problem, Reading, samples};
+//!
+//! let (model, fixture) = (samples::puma560(), samples::paper_fixture());
+//! // Pose readings at a few dozen configurations (the measured values do not enter the rank).
+//! let mut data = Dataset::new(6);
+//! for k in 0..40 {
+//!     let t = k as f64;
+//!     let q = [7.0 * t - 140.0, 3.0 * t, -4.0 * t, 5.0 * t - 100.0, 4.0 * t - 80.0, 11.0 * t - 200.0];
+//!     let observation = Observation::Pose {
+//!         position_mm: Default::default(),
+//!         rotation_vector_deg: Default::default(),
+//!     };
+//!     data.push(&q, Reading { pose_id: k, observation });
+//! }
+//! let problem = Problem::new(&model, &fixture, &data, NoiseSigmas::default());
+//! let report = analyze(&problem, model.params(), &IdentifiabilityOptions::default()).unwrap();
+//! assert_eq!(report.rank, 36);
+//! assert_eq!(report.fixed.len(), 18);
+//! let j1 = report.combinations.iter().find(|c| c.fixed.name == "J1.offset").unwrap();
+//! assert!(j1.text.starts_with("J1.offset ~ 1.000 L1.alpha"));
+//! ```
 
 use std::fmt;
 
@@ -554,14 +578,15 @@ fn combination_text(fixed: &str, terms: &[Term], unseen: bool) -> String {
     for (k, t) in terms.iter().enumerate() {
         let sign = if t.coefficient < 0.0 { "-" } else { "+" };
         if k == 0 {
+            s.push(' ');
             if t.coefficient < 0.0 {
-                s.push_str(" -");
+                s.push('-');
             }
         } else {
             s.push(' ');
             s.push_str(sign);
+            s.push(' ');
         }
-        s.push(' ');
         s.push_str(&format_coefficient(t.coefficient));
         s.push(' ');
         s.push_str(&t.param.name);
@@ -793,6 +818,13 @@ pub fn analyze(
             "the rank is not clear-cut: singular value {rank} is only {g:.1} times singular \
              value {}",
             rank + 1
+        ));
+    }
+    if free.len() > rank {
+        notes.push(format!(
+            "the free set has {} members for rank {rank}: some kept directions are borderline \
+             (see the condition number)",
+            free.len()
         ));
     }
     if free.len() < rank {

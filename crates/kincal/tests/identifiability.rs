@@ -639,3 +639,23 @@ fn a_single_configuration_identifies_little_and_the_report_says_so() {
         report.notes
     );
 }
+
+#[test]
+fn the_factor_does_not_depend_on_the_thread_count() {
+    let (model, fixture) = (puma560(), paper_fixture());
+    let data = pairing_data(&model, &fixture, &all_pairings(), 17);
+    let problem = Problem::new(&model, &fixture, &data, NoiseSigmas::default());
+    let opts = IdentifiabilityOptions {
+        block_readings: 50,
+        ..IdentifiabilityOptions::default()
+    };
+    let run = |threads: usize| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(|| scaled_factor(&problem, model.params(), &opts).unwrap())
+    };
+    // Bit for bit: blocks are fixed by `block_readings` and merged in order.
+    assert_eq!(run(1), run(3));
+}
