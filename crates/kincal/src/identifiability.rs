@@ -886,7 +886,8 @@ pub struct PairingTable {
 /// Table I: for `k` = 1..(chucks) and `m` = 1..(spheres) of `fixture`, the number of parameters
 /// identified by the ball-bar readings of `data` that join one of the first `k` chucks to one of
 /// the first `m` spheres, at `model`'s parameter values. A pairing subset without readings
-/// counts 0. Other kinds of reading are ignored.
+/// counts 0. Other kinds of reading are ignored. Every ball-bar row gets the same weight (the
+/// default sigmas), which cannot change a rank.
 pub fn pairing_table(
     model: &Model,
     fixture: &Fixture,
