@@ -1,16 +1,19 @@
 #![doc = include_str!("../README.md")]
 
 pub mod fixture;
+pub mod identifiability;
 pub mod kinematics;
 pub mod measurement;
 pub mod model;
 pub mod problem;
+pub mod qr;
 pub mod random;
 pub mod residual;
 pub mod samples;
 pub mod stewart;
 
 pub use fixture::{BallBar, Fixture};
+pub use identifiability::{Identifiability, IdentifiabilityError, IdentifiabilityOptions};
 pub use kinematics::{Chain, Pose, Workspace, forward_kinematics};
 pub use measurement::{Dataset, Observation, ObservationKind, Reading};
 pub use model::{Joint, JointKind, Model, ModelError, ParamKind, Unit};
