@@ -7,6 +7,7 @@ pub mod model;
 pub mod problem;
 pub mod residual;
 pub mod samples;
+pub mod urdf;
 
 pub use fixture::{BallBar, Fixture};
 pub use kinematics::{Chain, Pose, Workspace, forward_kinematics};
