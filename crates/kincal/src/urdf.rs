@@ -737,7 +737,7 @@ impl<'a, 'input> Parser<'a, 'input> {
                     Some([1.0, 0.0, 0.0]),
                 )?);
                 let norm = v.norm();
-                if !(norm > 1e-9) {
+                if norm <= 1e-9 {
                     return Err(self.attr_error(
                         a,
                         "xyz",

@@ -306,8 +306,8 @@ fn random_model(rng: &mut ChaCha8Rng, n: usize) -> Model {
             _ => rng.random_range(-90.0..90.0),
         });
         params.push(rng.random_range(-180.0..180.0));
-        if l < n {
-            params.push(match joints[l].kind {
+        if let Some(joint) = joints.get(l) {
+            params.push(match joint.kind {
                 JointKind::Revolute => rng.random_range(-180.0..180.0),
                 JointKind::Prismatic => rng.random_range(-100.0..100.0),
             });

@@ -14,10 +14,16 @@ pub enum ModelCommand {
         #[arg(long)]
         json: bool,
     },
+    /// Import a serial chain from a URDF file and print it.
+    ImportUrdf(super::urdf::ImportUrdfArgs),
+    /// Write a model as URDF, its encoder scales in <stem>.scales.toml.
+    ExportUrdf(super::urdf::ExportUrdfArgs),
 }
 
 pub fn run(cmd: ModelCommand) -> Result<()> {
     match cmd {
+        ModelCommand::ImportUrdf(args) => super::urdf::run_import(args),
+        ModelCommand::ExportUrdf(args) => super::urdf::run_export(args),
         ModelCommand::Show { model, json } => {
             let Some(m) = samples::model(&model) else {
                 bail!(
