@@ -350,6 +350,15 @@ fn random_urdf(rng: &mut ChaCha8Rng, n_moving: usize) -> String {
     let mut k = 0;
     let mut moving = 0;
     let r = |rng: &mut ChaCha8Rng, a: f64| rng.random_range(-a..a);
+    // A third of the pitches lie within 1e-12 .. 1e-6 rad of ±pi/2, where a naive Euler
+    // extraction of the re-parameterised link loses digits.
+    let pitch = |rng: &mut ChaCha8Rng| match rng.random_range(0..3usize) {
+        0 => {
+            let eps = 10f64.powf(rng.random_range(-12.0..-6.0));
+            (std::f64::consts::FRAC_PI_2 - eps) * if rng.random_bool(0.5) { 1.0 } else { -1.0 }
+        }
+        _ => rng.random_range(-1.6..1.6),
+    };
     while moving < n_moving {
         let fixed = rng.random_range(0.0..1.0) < 0.3;
         let kind = if fixed {
@@ -373,7 +382,7 @@ fn random_urdf(rng: &mut ChaCha8Rng, n_moving: usize) -> String {
             r(rng, 0.5),
             r(rng, 0.5),
             r(rng, 3.2),
-            r(rng, 1.6),
+            pitch(rng),
             r(rng, 3.2),
         ));
         links.push(child);
