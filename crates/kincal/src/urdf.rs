@@ -33,6 +33,9 @@
 //! ignores the scales gets the robot with every scale equal to 1. kincal's own importer does not
 //! read the comment: load the side file with [`read_scales`] and apply it with [`apply_scales`].
 //!
+//! Joint limits are written on the URDF joint position, i.e. on the reading `q` (in rad or m);
+//! `effort` and `velocity` are written as 0, for kincal knows no dynamics.
+//!
 //! Export names: the model's joint names for the moving joints; links `link_0 .. link_n` and
 //! `tool` (joined to `link_n` by the fixed joint `tool_joint`), or the names an import recorded
 //! ([`UrdfImport::link_names`]). `link_0` is the model's world frame.
@@ -209,6 +212,13 @@ pub enum UrdfError {
     Options(String),
     #[error("{file}: {source}")]
     Model { file: String, source: ModelError },
+    /// A scales list names a joint the model does not have.
+    #[error("{file}: joint {joint:?} is not in model {model:?}")]
+    UnknownJoint {
+        file: String,
+        joint: String,
+        model: String,
+    },
     #[error("{file}:{line}: {message}")]
     Scales {
         file: String,
@@ -922,6 +932,15 @@ pub fn urdf_string(model: &Model, options: &ExportOptions) -> Result<String, Urd
     };
     let robot = options.robot_name.as_deref().unwrap_or(model.name());
     let robot = if robot.is_empty() { "robot" } else { robot };
+    // XML 1.0 cannot carry control characters, escaped or not.
+    let joint_names = model.joints().iter().map(|j| &j.name);
+    for name in names.iter().chain(joint_names).chain([&robot.to_string()]) {
+        if name.chars().any(char::is_control) {
+            return Err(UrdfError::Options(format!(
+                "name {name:?} has control characters, which XML cannot hold"
+            )));
+        }
+    }
 
     let mut out = String::new();
     out.push_str("<?xml version=\"1.0\" encoding=\"utf-8\"?>\n");
@@ -1052,7 +1071,10 @@ pub fn parse_scales(text: &str, file: &str) -> Result<Vec<JointScale>, UrdfError
         file: file.into(),
         line: e
             .span()
-            .map(|s| text[..s.start.min(text.len())].matches('\n').count() as u32 + 1)
+            .map(|s| {
+                let before = &text.as_bytes()[..s.start.min(text.len())];
+                before.iter().filter(|&&b| b == b'\n').count() as u32 + 1
+            })
             .unwrap_or(0),
         message: e.message().to_string(),
     })?;
@@ -1087,10 +1109,10 @@ pub fn apply_scales(model: &mut Model, scales: &[JointScale], file: &str) -> Res
     let mut params = model.params().to_vec();
     for s in scales {
         let Some(j) = model.joints().iter().position(|jt| jt.name == s.name) else {
-            return Err(UrdfError::Scales {
+            return Err(UrdfError::UnknownJoint {
                 file: file.into(),
-                line: 0,
-                message: format!("joint {:?} is not in model {:?}", s.name, model.name()),
+                joint: s.name.clone(),
+                model: model.name().to_string(),
             });
         };
         params[model.index(ParamKind::Joint {

@@ -227,6 +227,24 @@ fn puma_with_offsets_round_trips_exactly() {
         assert_eq!(back.param(p), 0.0);
     }
     assert_same_fk(&model, &back, 1, "PUMA 560 with offsets");
+
+    // The export alone, read by the independent FK rather than our importer.
+    let text = urdf_string(&model, &ExportOptions::default()).unwrap();
+    let path = reference_path(&text, "link_0", "tool");
+    let chain = Chain::new(&model);
+    let mut ws = Workspace::new(&chain);
+    let mut rng = ChaCha8Rng::seed_from_u64(16);
+    for _ in 0..200 {
+        let q = random_readings(&model, &mut rng);
+        let (dp, dr) = pose_error(
+            &forward_kinematics(&chain, &mut ws, &q),
+            &reference_fk(&path, &to_urdf_units(&model, &q)),
+        );
+        assert!(
+            dp < POSITION_TOL_MM && dr < ORIENTATION_TOL_RAD,
+            "{dp:e} mm, {dr:e} rad"
+        );
+    }
 }
 
 #[test]
@@ -733,5 +751,12 @@ fn bad_scales_files_report_line() {
     assert!(matches!(e, UrdfError::Scales { line: 2, .. }), "{e:?}");
     let mut model = puma560();
     let unknown = parse_scales("[[joint]]\nname = \"J9\"\nscale = 1.0\n", "s.toml").unwrap();
-    assert!(apply_scales(&mut model, &unknown, "s.toml").is_err());
+    let e = apply_scales(&mut model, &unknown, "s.toml").unwrap_err();
+    assert!(matches!(e, UrdfError::UnknownJoint { .. }), "{e:?}");
+    // A control character cannot go into XML.
+    let mut joints = model.joints().to_vec();
+    joints[0].name = "J\u{1}".into();
+    let odd = Model::try_new("odd", joints, model.params().to_vec()).unwrap();
+    let e = urdf_string(&odd, &ExportOptions::default()).unwrap_err();
+    assert!(matches!(e, UrdfError::Options(_)), "{e:?}");
 }
