@@ -11,6 +11,7 @@ pub mod random;
 pub mod residual;
 pub mod samples;
 pub mod stewart;
+pub mod urdf;
 
 pub use fixture::{BallBar, Fixture};
 pub use identifiability::{Identifiability, IdentifiabilityError, IdentifiabilityOptions};
