@@ -68,22 +68,22 @@ pub fn rotation_zyx_deg(alpha_deg: f64, beta_deg: f64, gamma_deg: f64) -> Matrix
     rot_z(alpha_deg * DEG) * rot_y(beta_deg * DEG) * rot_x(gamma_deg * DEG)
 }
 
-/// ZYX Euler angles (alpha about z, beta about y, gamma about x), degrees, of a rotation matrix.
+/// ZYX Euler angles (alpha about z, beta about y, gamma about x), degrees, of a rotation matrix,
+/// with beta in [-90, 90]. Alpha is taken first, then beta and gamma from `Rz(-alpha) * r`, so
+/// that near gimbal lock (cos beta tiny, alpha ill-determined) gamma absorbs alpha's error instead
+/// of the rebuilt rotation tilting. At exact lock alpha takes the whole turn about z.
 pub fn zyx_deg_from_rotation(r: &Matrix3<f64>) -> (f64, f64, f64) {
-    // r = Rz(a) Ry(b) Rx(g): r20 = -sin b, r21 = cos b sin g, r22 = cos b cos g,
-    // r10 = sin a cos b, r00 = cos a cos b.
-    let sb = (-r[(2, 0)]).clamp(-1.0, 1.0);
-    let cb = r[(2, 1)].hypot(r[(2, 2)]);
-    let beta = sb.atan2(cb);
-    if cb > 1e-12 {
-        let alpha = r[(1, 0)].atan2(r[(0, 0)]);
-        let gamma = r[(2, 1)].atan2(r[(2, 2)]);
-        (alpha / DEG, beta / DEG, gamma / DEG)
+    let horizontal = r[(0, 0)].hypot(r[(1, 0)]);
+    let alpha = if horizontal > 0.0 {
+        r[(1, 0)].atan2(r[(0, 0)])
     } else {
-        // Gimbal lock: only alpha - gamma (or alpha + gamma) is defined; put it all in alpha.
-        let alpha = (-r[(0, 1)]).atan2(r[(1, 1)]);
-        (alpha / DEG, beta / DEG, 0.0)
-    }
+        (-r[(0, 1)]).atan2(r[(1, 1)])
+    };
+    // n = Ry(beta) Rx(gamma) = [[cb, sb sg, sb cg], [0, cg, -sg], [-sb, cb sg, cb cg]].
+    let n = rot_z(-alpha) * r;
+    let beta = (-n[(2, 0)]).atan2(n[(0, 0)]);
+    let gamma = (-n[(1, 2)]).atan2(n[(1, 1)]);
+    (alpha / DEG, beta / DEG, gamma / DEG)
 }
 
 pub fn rot_x(a: f64) -> Matrix3<f64> {

@@ -538,7 +538,7 @@ fn build_model<'j>(
             translation_mm: Vector3::zeros(),
         };
         let link = pending.compose(&j.parent_from_joint).compose(&z_onto_axis);
-        params.extend_from_slice(&link_params(&link));
+        params.extend_from_slice(&Pose::to_link_params(&link));
         params.extend_from_slice(&[0.0, 1.0]);
         joints.push(crate::model::Joint {
             name: j.name.clone(),
@@ -556,7 +556,7 @@ fn build_model<'j>(
             tip: tip.into(),
         });
     }
-    params.extend_from_slice(&link_params(&pending));
+    params.extend_from_slice(&Pose::to_link_params(&pending));
     let tool_name = if link_names.last().map(String::as_str) == Some(tip) {
         format!("{tip}_tip")
     } else {
@@ -816,32 +816,6 @@ fn rotation_z_onto(axis: &Vector3<f64>) -> Matrix3<f64> {
     Matrix3::identity() + k + k * k / (1.0 + axis.z)
 }
 
-/// Link parameters (mm, deg) of a pose, like [`Pose::to_link_params`] but well conditioned near
-/// `beta = ±90`: alpha is taken first, then beta and gamma from `Rz(-alpha) * R`, so an error in
-/// alpha (large when cos(beta) is tiny) is absorbed by gamma instead of tilting the rotation.
-fn link_params(pose: &Pose) -> [f64; 6] {
-    let (alpha, beta, gamma) = zyx_rad(&pose.rotation);
-    let t = pose.translation_mm;
-    [t.x, t.y, t.z, alpha / DEG, beta / DEG, gamma / DEG]
-}
-
-/// `(alpha, beta, gamma)` in radians with `r = Rz(alpha) Ry(beta) Rx(gamma)`, beta in
-/// [-pi/2, pi/2]; at gimbal lock alpha takes the whole turn about z (as in kinematics.rs).
-fn zyx_rad(r: &Matrix3<f64>) -> (f64, f64, f64) {
-    let horizontal = r[(0, 0)].hypot(r[(1, 0)]);
-    // Any alpha works once gamma absorbs its error; only an exact zero needs the lock rule.
-    let alpha = if horizontal > 0.0 {
-        r[(1, 0)].atan2(r[(0, 0)])
-    } else {
-        (-r[(0, 1)]).atan2(r[(1, 1)])
-    };
-    // n = Ry(beta) Rx(gamma) = [[cb, sb sg, sb cg], [0, cg, -sg], [-sb, cb sg, cb cg]].
-    let n = rot_z(-alpha) * r;
-    let beta = (-n[(2, 0)]).atan2(n[(0, 0)]);
-    let gamma = (-n[(1, 2)]).atan2(n[(1, 1)]);
-    (alpha, beta, gamma)
-}
-
 // ---------------------------------------------------------------------------------------------
 // Export
 
@@ -1012,7 +986,8 @@ pub fn urdf_string(model: &Model, options: &ExportOptions) -> Result<String, Urd
 
 /// `<origin xyz rpy>` of a pose: metres, radians, shortest round-trip decimals.
 fn origin_element(pose: &Pose) -> String {
-    let (alpha, beta, gamma) = zyx_rad(&pose.rotation);
+    let (a, b, g) = crate::kinematics::zyx_deg_from_rotation(&pose.rotation);
+    let (alpha, beta, gamma) = (a * DEG, b * DEG, g * DEG);
     let t = pose.translation_mm / MM_PER_M;
     format!(
         "<origin xyz=\"{} {} {}\" rpy=\"{} {} {}\"/>",
@@ -1234,8 +1209,8 @@ mod tests {
             // The same rotation through a detour, so it carries the round-off of a product.
             let m = rotation_z_onto(&random_unit(&mut rng));
             let r = (r * m) * m.transpose();
-            let (a, b, g) = zyx_rad(&r);
-            let back = rot_z(a) * crate::kinematics::rot_y(b) * crate::kinematics::rot_x(g);
+            let (a, b, g) = crate::kinematics::zyx_deg_from_rotation(&r);
+            let back = rotation_zyx_deg(a, b, g);
             let err = rotation_vector(&(back.transpose() * r)).norm();
             assert!(err < 1e-14, "beta {beta}: error {err} rad");
         }
