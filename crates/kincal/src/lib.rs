@@ -1,6 +1,7 @@
 #![doc = include_str!("../README.md")]
 
 pub mod fixture;
+pub mod ik;
 pub mod kinematics;
 pub mod measurement;
 pub mod model;
