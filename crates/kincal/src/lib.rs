@@ -5,6 +5,7 @@ pub mod ik;
 pub mod kinematics;
 pub mod measurement;
 pub mod model;
+pub mod plan;
 pub mod problem;
 pub mod residual;
 pub mod samples;

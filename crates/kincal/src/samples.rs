@@ -17,21 +17,29 @@ pub fn model(name: &str) -> Option<Model> {
 }
 
 /// The PUMA 560 of paper.md Table II, with paper-notes.md's documented choices for the rows the
-/// paper lacks: the base 500 mm behind the chuck fixture, the shoulder 660 mm up and a 180 mm
-/// shoulder offset (so that with z3 = -30.91 mm the arm plane is 149.09 mm from joint 1's axis).
+/// paper lacks: the shoulder 660 mm up and a 180 mm shoulder offset (so that with z3 = -30.91 mm
+/// the arm plane is 149.09 mm from joint 1's axis). The base placement L1 is moved from
+/// paper-notes.md's 500 mm (as the notes allow) so that the 460 mm and 610 mm shells are mostly
+/// reachable: joint 1's axis stands 800 mm behind chuck 1 (world x = -800 mm) and the robot's
+/// mounting plane is 200 mm below the chuck table (world z = -200 mm), so the shoulder is 460 mm
+/// above the table. With the base at 500 mm, the shell's near side comes within the pedestal and
+/// its far side beyond the arm's reach (see `kincal::plan`).
 ///
 /// World frame: the chuck fixture's (chuck 1 at the origin, z up). End-point frame: 56.25 mm
 /// along joint 6's axis from the wrist centre (L7).
 ///
-/// Joint limits are Corke's PUMA 560 limits mapped into this zero convention: joints 2 and 3 turn
-/// about the opposite axis to Corke's (so their ranges are negated); joints 1, 4, 5 and 6 share
-/// Corke's zero and sense.
+/// Joint limits are Corke's PUMA 560 limits (Robotics Toolbox `mdl_puma560`: J2 [-45, 225],
+/// J3 [-225, 45] deg) mapped into this zero convention: joints 2 and 3 turn about the opposite
+/// axis to Corke's (here `q = (0, -90, 90, 0, 0, 0)` is Corke's arm-up `qr = (0, 90, -90, ...)`),
+/// so their ranges are negated, J2 [-225, 45] and J3 [-45, 225]; joints 1, 4, 5 and 6 share
+/// Corke's zero and sense. (paper-notes.md lists J2 and J3 the other way round; with those the
+/// upper arm could point down into the pedestal but not up.)
 pub fn puma560() -> Model {
     // (name, limits in deg), then the links as rows x, y, z (mm), alpha, beta, gamma (deg).
     let joints = [
         ("J1", -160.0, 160.0),
-        ("J2", -45.0, 225.0),
-        ("J3", -225.0, 45.0),
+        ("J2", -225.0, 45.0),
+        ("J3", -45.0, 225.0),
         ("J4", -110.0, 170.0),
         ("J5", -100.0, 100.0),
         ("J6", -266.0, 266.0),
@@ -45,7 +53,7 @@ pub fn puma560() -> Model {
     })
     .collect();
     let links: [[f64; 6]; 7] = [
-        [-500.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        [-800.0, 0.0, -200.0, 0.0, 0.0, 0.0],
         [-180.0, 0.0, 660.0, 90.0, 0.0, -90.0],
         [431.8, 0.0, -30.91, 0.0, 0.0, 0.0],
         [433.07, -20.32, 0.0, 90.0, 0.0, 90.0],
