@@ -9,6 +9,7 @@ pub mod plan;
 pub mod problem;
 pub mod residual;
 pub mod samples;
+pub mod simulate;
 
 pub use fixture::{BallBar, Fixture};
 pub use kinematics::{Chain, Pose, Workspace, forward_kinematics};

@@ -1,165 +1,439 @@
+//! The calibration cell: shell plans, the simulated robot and a calibration that recovers it.
+
+use std::sync::OnceLock;
+
+use kincal::kinematics::{Chain, Workspace, forward_kinematics, point_param_jacobian};
 use kincal::plan::*;
 use kincal::samples::{paper_fixture, puma560};
+use kincal::simulate::*;
+use kincal::*;
+use nalgebra::{DMatrix, DVector};
+
+/// The default plans on both bars, computed once for all tests.
+fn plans() -> &'static [(Plan, PlanReport); 2] {
+    static PLANS: OnceLock<[(Plan, PlanReport); 2]> = OnceLock::new();
+    PLANS.get_or_init(|| {
+        let (model, fixture) = (puma560(), paper_fixture());
+        [0, 1].map(|bar| {
+            plan_shells(
+                &model,
+                &fixture,
+                &PlanOptions {
+                    bar,
+                    ..PlanOptions::default()
+                },
+            )
+            .expect("the default plan is valid")
+        })
+    })
+}
+
+/// Checks every point and every move of `plan` independently of the planner: limits, the data
+/// points on the shell, and the bar's length inside its travel on 0.25-deg samples of each
+/// straight joint move between consecutive points of one pairing.
+fn check_plan(plan: &Plan, bar: usize) -> f64 {
+    let (model, fixture) = (puma560(), paper_fixture());
+    let chain = Chain::new(&model);
+    let mut ws = Workspace::new(&chain);
+    let b = &fixture.bars[bar];
+    let length = |ws: &mut Workspace, q: &[f64], c: usize, s: usize| {
+        let p = forward_kinematics(&chain, ws, q).transform_point(&fixture.spheres_mm[s]);
+        (p - fixture.chucks_mm[c]).norm()
+    };
+    let mut worst: f64 = 0.0;
+    for (i, p) in plan.points.iter().enumerate() {
+        assert!(
+            model.within_limits(&p.q),
+            "point {i} outside limits: {:?}",
+            p.q
+        );
+        assert_eq!(p.bar, bar);
+        if p.kind == PointKind::Data {
+            let l = length(&mut ws, &p.q, p.chuck, p.sphere);
+            assert!(
+                (l - b.reference_length_mm).abs() < 1e-6,
+                "point {i}: {l} mm"
+            );
+        }
+        let Some(prev) = i.checked_sub(1).map(|k| &plan.points[k]) else {
+            continue;
+        };
+        if (prev.chuck, prev.sphere) != (p.chuck, p.sphere) {
+            continue; // The bar is moved to the next pairing by hand.
+        }
+        let step = prev
+            .q
+            .iter()
+            .zip(&p.q)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        let n = (step / 0.25).ceil().max(1.0) as usize;
+        for s in 0..=n {
+            let t = s as f64 / n as f64;
+            let q: Vec<f64> = prev
+                .q
+                .iter()
+                .zip(&p.q)
+                .map(|(a, b)| a + (b - a) * t)
+                .collect();
+            let l = length(&mut ws, &q, p.chuck, p.sphere);
+            assert!(
+                b.in_travel(l),
+                "move {}->{i} at t = {t}: bar length {l} mm outside travel",
+                i - 1
+            );
+            worst = worst.max((l - b.reference_length_mm).abs());
+        }
+    }
+    worst
+}
 
 #[test]
-fn explore() {
-    let fixture = paper_fixture();
-    let scan: Vec<(f64, f64)> = std::env::var("SCAN")
-        .unwrap_or("-500,0".into())
-        .split(';')
-        .map(|s| {
-            let v: Vec<f64> = s.split(',').map(|x| x.parse().unwrap()).collect();
-            (v[0], v[1])
+fn nine_pairings_on_460_mm_shells_give_about_800_points_in_travel_along_every_move() {
+    let (plan, report) = &plans()[0];
+    assert_eq!(report.pairings.len(), 9);
+    assert_eq!(plan.n_data(), report.planned);
+    assert!(
+        (780..=1000).contains(&plan.n_data()),
+        "{} data points",
+        plan.n_data()
+    );
+    // Every pairing contributes, every grid point is accounted for.
+    for p in &report.pairings {
+        assert!(
+            p.planned >= 60,
+            "pairing {}-{}: {}",
+            p.chuck,
+            p.sphere,
+            p.planned
+        );
+        assert_eq!(p.planned + p.rejected.total(), p.grid_points);
+        assert!(p.min_manipulability >= PlanOptions::default().min_manipulability);
+    }
+    let worst = check_plan(plan, 0);
+    assert!(worst <= 37.5 - PlanOptions::default().travel_margin_mm + 1e-9);
+}
+
+#[test]
+fn the_610_mm_shells_are_mostly_reachable_and_in_travel() {
+    let (plan, report) = &plans()[1];
+    assert!(plan.n_data() >= 650, "{} data points", plan.n_data());
+    assert_eq!(report.shell_radius_mm, 610.0);
+    check_plan(plan, 1);
+}
+
+#[test]
+fn wrist_orientations_vary_along_a_shell() {
+    // The plate normal's angle to the bar takes several values: the data excite the wrist.
+    let (plan, _) = &plans()[0];
+    let (model, fixture) = (puma560(), paper_fixture());
+    let chain = Chain::new(&model);
+    let mut ws = Workspace::new(&chain);
+    let mut tilts: Vec<i64> = plan
+        .points
+        .iter()
+        .filter(|p| p.kind == PointKind::Data)
+        .map(|p| {
+            let pose = forward_kinematics(&chain, &mut ws, &p.q);
+            let s = pose.transform_point(&fixture.spheres_mm[p.sphere]);
+            let bar = (fixture.chucks_mm[p.chuck] - s).normalize();
+            let normal = pose.rotation * nalgebra::Vector3::z();
+            let angle = bar.dot(&normal).clamp(-1.0, 1.0).acos().to_degrees();
+            assert!(angle <= 60.0 + 1e-6, "bar leans {angle} deg from the plate");
+            (angle / 5.0).round() as i64
         })
         .collect();
-    let lon: Vec<f64> = std::env::var("LON")
-        .unwrap_or("90,270,13".into())
-        .split(',')
-        .map(|x| x.parse().unwrap())
-        .collect();
-    let lat: Vec<f64> = std::env::var("LAT")
-        .unwrap_or("12,72,7".into())
-        .split(',')
-        .map(|x| x.parse().unwrap())
-        .collect();
-    let verbose = std::env::var("V").is_ok();
-    for (x, z) in scan {
-        let mut model = puma560();
-        let ix = model.find_param("L1.x").unwrap();
-        let iz = model.find_param("L1.z").unwrap();
-        model.set_param(model.kind(ix), x);
-        model.set_param(model.kind(iz), z);
-        for bar in [0, 1] {
-            let opts = PlanOptions {
-                bar,
-                longitudes_deg: linspace(lon[0], lon[1], lon[2] as usize),
-                latitudes_deg: linspace(lat[0], lat[1], lat[2] as usize),
-                ..Default::default()
-            };
-            let t = std::time::Instant::now();
-            let (plan, report) = plan_shells(&model, &fixture, &opts).unwrap();
-            println!(
-                "x {x} z {z} bar {bar}: {:?} data {} via {} rejected {:?}",
-                t.elapsed(),
-                plan.n_data(),
-                plan.n_via(),
-                report.rejected
-            );
-            if verbose {
-                for p in &report.pairings {
-                    println!(
-                        "  {} {} planned {} via {} rej {:?} minm {:.3} dev {:.2}",
-                        p.chuck,
-                        p.sphere,
-                        p.planned,
-                        p.via_points,
-                        p.rejected,
-                        p.min_manipulability,
-                        p.max_bar_deviation_mm
-                    );
-                }
-            }
-        }
-    }
+    tilts.sort();
+    tilts.dedup();
+    assert!(tilts.len() >= 5, "tilt classes {tilts:?}");
 }
 
 #[test]
-fn diag() {
-    use kincal::ik::*;
-    use kincal::kinematics::*;
-    use nalgebra::Vector3;
-    let fixture = paper_fixture();
-    let mut model = puma560();
-    let v: Vec<f64> = std::env::var("PL")
-        .unwrap_or("-800,-200".into())
-        .split(',')
-        .map(|x| x.parse().unwrap())
-        .collect();
-    let ix = model.find_param("L1.x").unwrap();
-    let iz = model.find_param("L1.z").unwrap();
-    model.set_param(model.kind(ix), v[0]);
-    model.set_param(model.kind(iz), v[1]);
-    let chain = Chain::new(&model);
-    let mut ws = Workspace::new(&chain);
-    forward_kinematics(&chain, &mut ws, &[0.0; 6]);
-    for j in 0..6 {
-        println!(
-            "q=0 joint {j} origin {:?} axis {:?}",
-            ws.joint_origin_world_mm(j).as_slice(),
-            ws.joint_axis_world(j).as_slice()
-        );
-    }
-    println!(
-        "endpoint {:?}",
-        ws.world_from_endpoint().translation_mm.as_slice()
+fn plans_round_trip_through_csv_and_bad_files_name_line_and_column() {
+    let (plan, _) = &plans()[0];
+    let (model, fixture) = (puma560(), paper_fixture());
+    let mut bytes = Vec::new();
+    write_plan_csv(plan, &model, &mut bytes).unwrap();
+    let text = String::from_utf8(bytes).unwrap();
+    assert!(text.starts_with(
+        "index,kind,chuck,sphere,bar,shell_radius_mm,latitude_deg,longitude_deg,q1_deg,"
+    ));
+    let back = read_plan_csv(text.as_bytes(), "plan.csv", &model, &fixture).unwrap();
+    assert_eq!(&back, plan);
+
+    let mut lines: Vec<String> = text.lines().map(String::from).collect();
+    lines[3] = lines[3]
+        .replacen(",data,", ",dta,", 1)
+        .replacen(",via,", ",vua,", 1);
+    let err = read_plan_csv(lines.join("\n").as_bytes(), "plan.csv", &model, &fixture)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("plan.csv:4") && err.contains("column kind"),
+        "{err}"
     );
-    let opts = IkOptions {
-        random_restarts: 30,
-        ..Default::default()
-    };
-    let r = 460.0;
-    for lat in [12.0, 32.0, 52.0, 72.0] {
-        let mut line = format!("lat {lat}:");
-        for lon in [90.0, 120.0, 150.0, 180.0, 210.0, 240.0, 270.0] {
-            let (sl, cl) = (lat * DEG).sin_cos();
-            let (so, co) = (lon * DEG as f64).sin_cos();
-            let dir = Vector3::new(cl * co, cl * so, sl);
-            let t = dir * r;
-            let mut s = String::new();
-            for goal in [
-                OrientationGoal::Free,
-                OrientationGoal::AxisWithin {
-                    axis_endpoint: Vector3::z(),
-                    direction_world: -dir,
-                    cone_deg: 60.0,
-                },
-                OrientationGoal::AxisWithin {
-                    axis_endpoint: Vector3::z(),
-                    direction_world: -dir,
-                    cone_deg: 1.0,
-                },
-            ] {
-                let target = IkTarget {
-                    point_endpoint_mm: fixture.spheres_mm[0],
-                    target_world_mm: t,
-                    orientation: goal,
-                };
-                let ok = solve_ik(
-                    &model,
-                    &chain,
-                    &mut ws,
-                    &target,
-                    &[&[0.0, 90.0, -90.0, 30.0, 45.0, 0.0]],
-                    &opts,
-                );
-                s.push(if ok.is_ok() { 'Y' } else { '.' });
-            }
-            line += &format!(" {lon}:{s}");
-        }
-        println!("{line}");
+
+    let mut lines: Vec<String> = text.lines().map(String::from).collect();
+    let mut fields: Vec<&str> = lines[5].split(',').collect();
+    fields[9] = "abc";
+    lines[5] = fields.join(",");
+    let err = read_plan_csv(lines.join("\n").as_bytes(), "plan.csv", &model, &fixture)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("plan.csv:6") && err.contains("q2_deg"),
+        "{err}"
+    );
+
+    let mut lines: Vec<String> = text.lines().map(String::from).collect();
+    let mut fields: Vec<&str> = lines[2].split(',').collect();
+    fields[2] = "4";
+    lines[2] = fields.join(",");
+    let err = read_plan_csv(lines.join("\n").as_bytes(), "plan.csv", &model, &fixture)
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("plan.csv:3") && err.contains("chuck"), "{err}");
+
+    let err = read_plan_csv("index,kind\n".as_bytes(), "p.csv", &model, &fixture).unwrap_err();
+    assert!(err.to_string().contains("p.csv:1"), "{err}");
+}
+
+#[test]
+fn bad_plan_options_are_errors() {
+    let (model, fixture) = (puma560(), paper_fixture());
+    let bad = [
+        PlanOptions {
+            bar: 5,
+            ..PlanOptions::default()
+        },
+        PlanOptions {
+            latitudes_deg: vec![95.0],
+            ..PlanOptions::default()
+        },
+        PlanOptions {
+            travel_margin_mm: 40.0,
+            ..PlanOptions::default()
+        },
+        PlanOptions {
+            pairings: vec![Pairing {
+                chuck: 3,
+                sphere: 0,
+            }],
+            ..PlanOptions::default()
+        },
+    ];
+    for opts in bad {
+        assert!(matches!(
+            plan_shells(&model, &fixture, &opts),
+            Err(PlanError::InvalidOptions(_))
+        ));
     }
 }
 
 #[test]
-fn diag2() {
-    use kincal::kinematics::*;
-    let model = puma560();
-    let chain = Chain::new(&model);
-    let mut ws = Workspace::new(&chain);
-    for q in [
-        [0.0, -90.0, 90.0, 0.0, 0.0, 0.0],
-        [0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-        [0.0, 30.0, 0.0, 0.0, 0.0, 0.0],
-        [0.0, 0.0, 30.0, 0.0, 0.0, 0.0],
-        [0.0, -90.0, 0.0, 0.0, 0.0, 0.0],
-    ] {
-        forward_kinematics(&chain, &mut ws, &q);
-        println!(
-            "q {:?}: shoulder {:?} elbow {:?} wrist {:?}",
-            q,
-            ws.joint_origin_world_mm(1).as_slice(),
-            ws.joint_origin_world_mm(2).as_slice(),
-            ws.joint_origin_world_mm(4).as_slice()
+fn same_seed_same_data_different_seed_different_truth() {
+    let (plan, _) = &plans()[0];
+    let (nominal, fixture) = (puma560(), paper_fixture());
+    let tol = ToleranceModel::default();
+    let noise = NoiseModel {
+        compliance_deg_per_nmm: Some(1e-6),
+        ..NoiseModel::default()
+    };
+    let t1 = perturb(&nominal, &tol, 7);
+    assert_eq!(t1, perturb(&nominal, &tol, 7));
+    let t2 = perturb(&nominal, &tol, 8);
+    // Every parameter differs from the nominal and between seeds.
+    for i in 0..nominal.n_params() {
+        assert_ne!(
+            t1.params()[i],
+            nominal.params()[i],
+            "{}",
+            nominal.param_name(i)
         );
+        assert_ne!(t1.params()[i], t2.params()[i], "{}", nominal.param_name(i));
     }
+    let a = simulate(&t1, &fixture, plan, &noise, 3).unwrap();
+    let b = simulate(&t1, &fixture, plan, &noise, 3).unwrap();
+    assert_eq!(a, b);
+    let bits = |d: &Dataset| -> Vec<u64> {
+        (0..d.len())
+            .flat_map(|i| {
+                let l = match d.reading(i).observation {
+                    Observation::BallBar { length_mm, .. } => length_mm,
+                    _ => unreachable!(),
+                };
+                d.q(i)
+                    .iter()
+                    .map(|v| v.to_bits())
+                    .chain([l.to_bits()])
+                    .collect::<Vec<_>>()
+            })
+            .collect()
+    };
+    assert_eq!(bits(&a.data), bits(&b.data));
+    let c = simulate(&t1, &fixture, plan, &noise, 4).unwrap();
+    assert_ne!(bits(&a.data), bits(&c.data));
+    // The readings are in the bar's travel; the logged joints differ from the commanded ones.
+    assert_eq!(a.data.len() + a.out_of_travel.len(), plan.n_data());
+    assert!(a.data.len() > 700);
+    assert_eq!(a.data.extra_names[3], "q1_cmd_deg");
+    let cmd = a.data.extra_f64("q2_cmd_deg").unwrap();
+    assert!((0..a.data.len()).any(|i| cmd[i].unwrap() != a.data.q(i)[1]));
+
+    let r1 = random_ballbar_dataset(&t1, &fixture, 0, 500, &noise, 9).unwrap();
+    assert_eq!(
+        r1,
+        random_ballbar_dataset(&t1, &fixture, 0, 500, &noise, 9).unwrap()
+    );
+    assert_eq!(r1.len(), 500);
+    assert!(matches!(
+        r1.reading(4).observation,
+        Observation::BallBar {
+            chuck: 1,
+            sphere: 1,
+            ..
+        }
+    ));
+}
+
+/// The 18 parameters held fixed: the 15 marked in paper.md's Table II (alpha2, J2.offset, z3,
+/// alpha3, J3.offset, z4, alpha4, J4.offset, z5, alpha5, J5.offset, z6, alpha6, z7, alpha7), J6's
+/// offset (Table II shows it optimised to exactly 0, so "#17" is taken to be it), and for the
+/// rows the paper does not print, J1's offset (redundant with L1.alpha) and z2 (with L1.z).
+fn table_two_fixed(model: &Model) -> Vec<bool> {
+    let names = [
+        "L2.alpha",
+        "J2.offset",
+        "L3.z",
+        "L3.alpha",
+        "J3.offset",
+        "L4.z",
+        "L4.alpha",
+        "J4.offset",
+        "L5.z",
+        "L5.alpha",
+        "J5.offset",
+        "L6.z",
+        "L6.alpha",
+        "L7.z",
+        "L7.alpha",
+        "J6.offset",
+        "J1.offset",
+        "L2.z",
+    ];
+    let mut mask = vec![false; model.n_params()];
+    for n in names {
+        mask[model.find_param(n).unwrap()] = true;
+    }
+    mask
+}
+
+/// Residuals and Jacobian (free columns only) of `data` at `params`.
+fn rows(problem: &Problem, params: &[f64], free: &[usize]) -> (DVector<f64>, DMatrix<f64>) {
+    let chain = problem.chain(params);
+    let mut ws = Workspace::new(&chain);
+    let (mut r, mut j) = (Vec::new(), Vec::new());
+    problem.evaluate_rows(
+        &chain,
+        &mut ws,
+        params,
+        0..problem.data.len(),
+        &mut r,
+        Some(&mut j),
+    );
+    let n = r.len();
+    let jm = DMatrix::from_row_slice(n, problem.n_params(), &j);
+    (DVector::from_vec(r), jm.select_columns(free.iter()))
+}
+
+#[test]
+fn gauss_newton_recovers_the_truth_within_the_noise() {
+    let (nominal, fixture) = (puma560(), paper_fixture());
+    let truth = perturb(&nominal, &ToleranceModel::default(), 11);
+    let sigma_mm = 0.01;
+    let noise = NoiseModel {
+        lvdt_mm: sigma_mm,
+        ..NoiseModel::none()
+    };
+    let run = simulate(&truth, &fixture, &plans()[0].0, &noise, 12).unwrap();
+    let sigmas = NoiseSigmas {
+        ballbar_mm: sigma_mm,
+        ..NoiseSigmas::default()
+    };
+    let problem = Problem::new(&nominal, &fixture, &run.data, sigmas);
+    let fixed = table_two_fixed(&nominal);
+    let free: Vec<usize> = (0..nominal.n_params()).filter(|&i| !fixed[i]).collect();
+    assert_eq!(free.len(), 36);
+
+    let mut p = problem.initial_params();
+    let (r0, _) = rows(&problem, &p, &free);
+    for _ in 0..8 {
+        let (r, j) = rows(&problem, &p, &free);
+        let dp = (j.transpose() * &j)
+            .cholesky()
+            .expect("36 free parameters are identifiable")
+            .solve(&(j.transpose() * r));
+        for (k, &i) in free.iter().enumerate() {
+            p[i] += dp[k];
+        }
+        if dp.amax() < 1e-10 {
+            break;
+        }
+    }
+    let (r, j) = rows(&problem, &p, &free);
+    let n = r.len() as f64;
+    let rms_mm = (r.norm_squared() / n).sqrt() * sigma_mm;
+    assert!(
+        (0.9 * sigma_mm..1.1 * sigma_mm).contains(&rms_mm),
+        "fit RMS {rms_mm} mm for noise {sigma_mm} mm (start {} mm)",
+        (r0.norm_squared() / n).sqrt() * sigma_mm
+    );
+    // Parameter covariance of the whitened problem.
+    let cov = (j.transpose() * &j).try_inverse().unwrap();
+
+    // Held out: the sphere positions at the 610 mm shell's configurations.
+    let calibrated = nominal.with_params(&p).unwrap();
+    let chains = [
+        Chain::new(&nominal),
+        Chain::new(&calibrated),
+        Chain::new(&truth),
+    ];
+    let mut ws = Workspace::new(&chains[0]);
+    let (mut before, mut after, mut predicted, mut count) = (0.0, 0.0, 0.0, 0.0);
+    let np = nominal.n_params();
+    let (mut jx, mut jy, mut jz) = (vec![0.0; np], vec![0.0; np], vec![0.0; np]);
+    for point in plans()[1]
+        .0
+        .points
+        .iter()
+        .filter(|p| p.kind == PointKind::Data)
+    {
+        let s = fixture.spheres_mm[point.sphere];
+        let pos =
+            |c: &Chain, ws: &mut Workspace| forward_kinematics(c, ws, &point.q).transform_point(&s);
+        let p_true = pos(&chains[2], &mut ws);
+        before += (pos(&chains[0], &mut ws) - p_true).norm_squared();
+        let p_cal = pos(&chains[1], &mut ws);
+        after += (p_cal - p_true).norm_squared();
+        point_param_jacobian(&chains[1], &ws, &p_cal, [&mut jx, &mut jy, &mut jz]);
+        let jp = DMatrix::from_fn(3, free.len(), |row, k| [&jx, &jy, &jz][row][free[k]]);
+        predicted += (&jp * &cov * jp.transpose()).trace();
+        count += 1.0;
+    }
+    let (before, after, predicted) = (
+        (before / count).sqrt(),
+        (after / count).sqrt(),
+        (predicted / count).sqrt(),
+    );
+    println!(
+        "fit RMS {rms_mm} mm; held-out RMS before {before} mm, after {after} mm, predicted {predicted} mm"
+    );
+    assert!(
+        after < 3.0 * predicted && after > predicted / 3.0,
+        "held-out position RMS {after} mm vs predicted {predicted} mm"
+    );
+    assert!(
+        after < before / 50.0,
+        "after {after} mm, before {before} mm"
+    );
 }
