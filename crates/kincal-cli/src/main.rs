@@ -23,12 +23,15 @@ enum Command {
     /// Inspect robot models: `kincal model show puma560`.
     #[command(subcommand)]
     Model(commands::model::ModelCommand),
+    /// Plan ball-bar shells off-line: `kincal plan --out plan.csv`.
+    Plan(commands::plan::PlanArgs),
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Model(cmd) => commands::model::run(cmd),
+        Command::Plan(args) => commands::plan::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

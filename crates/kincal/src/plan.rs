@@ -250,7 +250,7 @@ impl PlanOptions {
             }
             if tilts_deg
                 .iter()
-                .any(|t| !(t.abs() <= self.max_bar_angle_deg))
+                .any(|t| t.is_nan() || t.abs() > self.max_bar_angle_deg)
                 || rolls_deg.iter().any(|r| !r.is_finite())
             {
                 return bad("tilts must lie within max_bar_angle_deg, rolls be finite".into());
@@ -279,17 +279,20 @@ impl PlanOptions {
                 bar.name
             ));
         }
-        if !(self.min_manipulability >= 0.0) || !self.min_endpoint_height_mm.is_finite() {
+        if self.min_manipulability.is_nan()
+            || self.min_manipulability < 0.0
+            || !self.min_endpoint_height_mm.is_finite()
+        {
             return bad("min_manipulability must be >= 0, min_endpoint_height_mm finite".into());
         }
-        if let Some(q) = &self.start_q {
-            if q.len() != model.n_joints() {
-                return bad(format!(
-                    "start_q has {} values, the model {} joints",
-                    q.len(),
-                    model.n_joints()
-                ));
-            }
+        if let Some(q) = &self.start_q
+            && q.len() != model.n_joints()
+        {
+            return bad(format!(
+                "start_q has {} values, the model {} joints",
+                q.len(),
+                model.n_joints()
+            ));
         }
         if model.n_joints() != 6 {
             return bad("shell planning needs a 6-joint arm".into());
