@@ -2,14 +2,17 @@
 
 pub mod fixture;
 pub mod identifiability;
+pub mod ik;
 pub mod kinematics;
 pub mod measurement;
 pub mod model;
+pub mod plan;
 pub mod problem;
 pub mod qr;
 pub mod random;
 pub mod residual;
 pub mod samples;
+pub mod simulate;
 pub mod stewart;
 pub mod urdf;
 
