@@ -16,6 +16,8 @@
 use nalgebra::Vector3;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+
+use crate::random::standard_normal;
 use serde::Serialize;
 
 use crate::fixture::Fixture;
@@ -46,14 +48,6 @@ impl Default for ToleranceModel {
             scale: 5e-4,
         }
     }
-}
-
-/// A standard normal draw (Box-Muller; one of the pair is discarded to keep the draw order
-/// simple).
-pub fn standard_normal(rng: &mut ChaCha8Rng) -> f64 {
-    let u1: f64 = rng.random_range(f64::EPSILON..1.0);
-    let u2: f64 = rng.random_range(0.0..1.0);
-    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
 }
 
 /// The "true" robot: every parameter of `nominal` plus a Gaussian error with the tolerance of
