@@ -1,6 +1,7 @@
 #![doc = include_str!("../README.md")]
 
 pub mod fixture;
+pub mod io;
 pub mod kinematics;
 pub mod measurement;
 pub mod model;

@@ -1,0 +1,1045 @@
+//! The measurement CSV: one reading per row, with a header naming the columns.
+//!
+//! ```text
+//! pose,chuck,sphere,bar,q1_deg,q2_deg,q3_deg,q4_deg,q5_deg,q6_deg,length_mm
+//! 1,1,1,bar460,10.5,-30.25,120.0,0.0,45.0,0.0,460.0132
+//! ```
+//!
+//! Columns (names are matched without regard to case or surrounding spaces):
+//! - `kind` (optional): `ballbar`, `position` or `pose` for each row. Without it every row is of
+//!   the kind the columns imply: `length_mm` ball-bar, `rx_deg..` pose, `x_mm..` position.
+//! - `pose` (optional): the planned pose id, an integer >= 0 (default: the row's 1-based number).
+//! - `chuck`, `sphere`: 1-based ids into the fixture. `bar`: a bar name or 1-based index
+//!   (names first); optional, blank or absent means bar 1.
+//! - `q1 .. qN` or `q1_deg` / `q1_mm`: the controller's joint readings, deg for revolute joints,
+//!   mm for prismatic ones; exactly the model's joints.
+//! - `length_mm`; `x_mm, y_mm, z_mm` (world frame); `rx_deg, ry_deg, rz_deg` (rotation vector of
+//!   `world_from_endpoint`).
+//! - Anything else is kept, verbatim and in order, in `Dataset::extra_names/extra_values`.
+//!
+//! Lines starting with `#` are comments; blank lines are skipped; a UTF-8 byte order mark and
+//! CRLF line ends are accepted. Cells a row's kind does not use are ignored (the writer leaves
+//! them blank).
+//!
+//! Errors (reading stops): bad header, wrong column counts, non-numbers, NaN or infinity,
+//! ids outside the fixture, joint columns that do not match the model, and values whose scale
+//! says they are metres or radians (see [`CsvOptions::check_units`]). Warnings (reading goes on):
+//! a repeated (pose, chuck, sphere), a ball-bar length outside its bar's travel, a joint reading
+//! outside its limits.
+
+use std::collections::HashMap;
+use std::path::Path;
+
+use nalgebra::Vector3;
+
+use super::{
+    Field, IoError, IoErrorKind, Loaded, Warning, WarningKind, atomic, fmt_f64, read_text,
+};
+use crate::fixture::Fixture;
+use crate::measurement::{Dataset, Observation, ObservationKind, Reading};
+use crate::model::{JointKind, Model};
+
+/// How to read a measurement CSV.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct CsvOptions {
+    /// Reject data whose scale points to a unit mistake (default `true`):
+    /// - every ball-bar length below 1/100 of its bar's reference length (metres, not mm);
+    /// - every position within 1/100 of the model's reach, when that reach is at least 100 mm
+    ///   (metres, not mm; needs two rows or more);
+    /// - every revolute reading within ±2π while some revolute joint's limits span 180 deg or
+    ///   more (radians, not degrees; needs two rows or more and a reading that is not zero).
+    pub check_units: bool,
+}
+
+impl Default for CsvOptions {
+    fn default() -> Self {
+        CsvOptions { check_units: true }
+    }
+}
+
+/// What a header column means.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+enum Col {
+    Kind,
+    Pose,
+    Chuck,
+    Sphere,
+    Bar,
+    /// A joint's reading (0-based joint).
+    Joint(usize),
+    Length,
+    X,
+    Y,
+    Z,
+    Rx,
+    Ry,
+    Rz,
+}
+
+/// A header name's meaning: a known column, a unit mistake (the message), or an extra column.
+enum Class {
+    Known(Col),
+    /// A joint reading (0-based joint) and the unit its suffix gave (`None` for a bare `q1`).
+    Joint(usize, Option<JointKind>),
+    WrongUnit(String),
+    Extra,
+}
+
+fn classify(raw: &str) -> Class {
+    let name = raw.trim().to_ascii_lowercase();
+    let known = match name.as_str() {
+        "kind" => Some(Col::Kind),
+        "pose" => Some(Col::Pose),
+        "chuck" => Some(Col::Chuck),
+        "sphere" => Some(Col::Sphere),
+        "bar" => Some(Col::Bar),
+        "length_mm" => Some(Col::Length),
+        "x_mm" => Some(Col::X),
+        "y_mm" => Some(Col::Y),
+        "z_mm" => Some(Col::Z),
+        "rx_deg" => Some(Col::Rx),
+        "ry_deg" => Some(Col::Ry),
+        "rz_deg" => Some(Col::Rz),
+        _ => None,
+    };
+    if let Some(c) = known {
+        return Class::Known(c);
+    }
+    for base in ["length", "x", "y", "z"] {
+        for unit in ["m", "cm", "in"] {
+            if name == format!("{base}_{unit}") {
+                return Class::WrongUnit(format!(
+                    "kincal expects mm: name the column {base}_mm and give the values in mm"
+                ));
+            }
+        }
+    }
+    for base in ["rx", "ry", "rz"] {
+        if name == format!("{base}_rad") {
+            return Class::WrongUnit(format!(
+                "kincal expects degrees: name the column {base}_deg and give the values in deg"
+            ));
+        }
+    }
+    if let Some(rest) = name.strip_prefix('q') {
+        let digits = rest.bytes().take_while(u8::is_ascii_digit).count();
+        if digits > 0 {
+            let (num, unit) = rest.split_at(digits);
+            if let Ok(k) = num.parse::<usize>()
+                && k >= 1
+            {
+                match unit {
+                    "" => return Class::Joint(k - 1, None),
+                    "_deg" => return Class::Joint(k - 1, Some(JointKind::Revolute)),
+                    "_mm" => return Class::Joint(k - 1, Some(JointKind::Prismatic)),
+                    "_rad" => {
+                        return Class::WrongUnit(format!(
+                            "kincal expects revolute joint readings in degrees: name the column q{k}_deg (or q{k}) and give the values in deg"
+                        ));
+                    }
+                    _ => {}
+                }
+            }
+        }
+    }
+    Class::Extra
+}
+
+/// The layout the header declares.
+struct Layout {
+    n_cols: usize,
+    /// For each file column, its meaning (`None`: extra column).
+    cols: Vec<Option<Col>>,
+    /// File column of each known column.
+    at: HashMap<Col, usize>,
+    /// File column of each joint, in joint order.
+    joints: Vec<usize>,
+    /// File columns of the extra columns, in order.
+    extras: Vec<usize>,
+    /// Header names, as written (trimmed), for messages.
+    names: Vec<String>,
+}
+
+impl Layout {
+    fn has(&self, c: Col) -> bool {
+        self.at.contains_key(&c)
+    }
+    fn col(&self, c: Col) -> Option<usize> {
+        self.at.get(&c).copied()
+    }
+}
+
+fn kind_word(kind: ObservationKind) -> &'static str {
+    match kind {
+        ObservationKind::BallBar => "ballbar",
+        ObservationKind::Position => "position",
+        ObservationKind::Pose => "pose",
+    }
+}
+
+/// Columns each kind of row needs.
+fn required(kind: ObservationKind) -> &'static [Col] {
+    match kind {
+        ObservationKind::BallBar => &[Col::Chuck, Col::Sphere, Col::Length],
+        ObservationKind::Position => &[Col::X, Col::Y, Col::Z],
+        ObservationKind::Pose => &[Col::X, Col::Y, Col::Z, Col::Rx, Col::Ry, Col::Rz],
+    }
+}
+
+fn col_label(c: Col) -> &'static str {
+    match c {
+        Col::Kind => "kind",
+        Col::Pose => "pose",
+        Col::Chuck => "chuck",
+        Col::Sphere => "sphere",
+        Col::Bar => "bar",
+        Col::Joint(..) => "q",
+        Col::Length => "length_mm",
+        Col::X => "x_mm",
+        Col::Y => "y_mm",
+        Col::Z => "z_mm",
+        Col::Rx => "rx_deg",
+        Col::Ry => "ry_deg",
+        Col::Rz => "rz_deg",
+    }
+}
+
+/// Reads a measurement CSV file against a model and fixture.
+pub fn load_dataset(
+    path: &Path,
+    model: &Model,
+    fixture: &Fixture,
+    options: &CsvOptions,
+) -> Result<Loaded<Dataset>, IoError> {
+    parse_dataset(&read_text(path)?, path, model, fixture, options)
+}
+
+/// Errors and warnings about one file.
+struct Ctx<'a> {
+    path: &'a Path,
+    warnings: Vec<Warning>,
+}
+
+impl Ctx<'_> {
+    fn err(&self, kind: IoErrorKind, line: usize, column: Option<&str>, msg: String) -> IoError {
+        let mut e = IoError::new(kind, self.path, msg).at_line(line);
+        if let Some(c) = column {
+            e = e.with_field(Field::Column(c.to_string()));
+        }
+        e
+    }
+    fn warn(&mut self, kind: WarningKind, line: usize, column: &str, message: String) {
+        self.warnings.push(Warning {
+            kind,
+            path: self.path.to_path_buf(),
+            line: Some(line),
+            field: Some(Field::Column(column.to_string())),
+            message,
+        });
+    }
+}
+
+/// Parses measurement CSV text; `path` names the file in errors and warnings.
+pub fn parse_dataset(
+    text: &str,
+    path: &Path,
+    model: &Model,
+    fixture: &Fixture,
+    options: &CsvOptions,
+) -> Result<Loaded<Dataset>, IoError> {
+    let text = text.strip_prefix('\u{FEFF}').unwrap_or(text);
+    let mut ctx = Ctx {
+        path,
+        warnings: Vec::new(),
+    };
+    let mut reader = csv::ReaderBuilder::new()
+        .has_headers(false)
+        .flexible(true)
+        .comment(Some(b'#'))
+        .from_reader(text.as_bytes());
+    let mut records = Vec::new();
+    for rec in reader.records() {
+        let rec = rec.map_err(|e| {
+            let line = e.position().map_or(1, |p| p.line() as usize);
+            ctx.err(IoErrorKind::Syntax, line, None, format!("CSV syntax: {e}"))
+        })?;
+        let line = rec.position().map_or(1, |p| p.line() as usize);
+        // Blank lines (or lines of only separators and spaces) carry nothing.
+        if rec.iter().all(|f| f.trim().is_empty()) {
+            continue;
+        }
+        records.push((line, rec));
+    }
+    let Some((header_line, header)) = records.first() else {
+        return Err(IoError::new(
+            IoErrorKind::Empty,
+            path,
+            "the file is empty; expected a header line and one reading per row",
+        ));
+    };
+    let layout = parse_header(&ctx, *header_line, header, model)?;
+    if records.len() == 1 {
+        return Err(ctx.err(
+            IoErrorKind::Empty,
+            *header_line,
+            None,
+            "the file has a header but no readings".into(),
+        ));
+    }
+    // Without a `kind` column, the columns say what every row is.
+    let fixed_kind = if layout.has(Col::Kind) {
+        None
+    } else {
+        Some(implied_kind(&ctx, *header_line, &layout)?)
+    };
+
+    let mut data = Dataset::new(model.n_joints());
+    data.extra_names = layout.extras.iter().map(|&c| header[c].to_string()).collect();
+    let mut q = vec![0.0; model.n_joints()];
+    let mut extra = Vec::with_capacity(layout.extras.len());
+    let mut first_line: HashMap<(u8, u64, usize, usize), usize> = HashMap::new();
+    // For the unit checks: (line, length, bar) of ball-bar rows, (line, |p|) of positions.
+    let mut lengths: Vec<(usize, f64, usize)> = Vec::new();
+    let mut positions: Vec<(usize, f64)> = Vec::new();
+    let mut lines = Vec::new();
+
+    for (row, (line, rec)) in records.iter().enumerate().skip(1) {
+        let line = *line;
+        if rec.len() != layout.n_cols {
+            return Err(ctx.err(
+                IoErrorKind::ColumnCount,
+                line,
+                None,
+                format!(
+                    "{} columns, but the header (line {header_line}) has {}",
+                    rec.len(),
+                    layout.n_cols
+                ),
+            ));
+        }
+        let cell = |c: usize| rec.get(c).unwrap_or("");
+        let kind = match fixed_kind {
+            Some(k) => k,
+            None => {
+                let c = layout.col(Col::Kind).expect("kind column");
+                let k = parse_kind(&ctx, line, cell(c))?;
+                if let Some(&missing) = required(k).iter().find(|&&r| !layout.has(r)) {
+                    return Err(ctx.err(
+                        IoErrorKind::Missing,
+                        line,
+                        Some("kind"),
+                        format!(
+                            "a {} row needs a {} column, and the header has none",
+                            kind_word(k),
+                            col_label(missing)
+                        ),
+                    ));
+                }
+                k
+            }
+        };
+        let pose_id = match layout.col(Col::Pose) {
+            Some(c) => parse_u64(&ctx, line, &layout.names[c], cell(c))?,
+            None => row as u64,
+        };
+        for (j, &c) in layout.joints.iter().enumerate() {
+            q[j] = parse_num(&ctx, line, &layout.names[c], cell(c))?;
+        }
+        let num = |col: Col| -> Result<f64, IoError> {
+            let c = layout.col(col).expect("required column present");
+            parse_num(&ctx, line, &layout.names[c], cell(c))
+        };
+        let vec3 = |a: Col, b: Col, c: Col| -> Result<Vector3<f64>, IoError> {
+            Ok(Vector3::new(num(a)?, num(b)?, num(c)?))
+        };
+        let (observation, key) = match kind {
+            ObservationKind::BallBar => {
+                let c = layout.col(Col::Chuck).expect("chuck column");
+                let chuck =
+                    parse_id(&ctx, line, &layout.names[c], cell(c), fixture.chucks_mm.len(), "chucks")?;
+                let c = layout.col(Col::Sphere).expect("sphere column");
+                let sphere = parse_id(
+                    &ctx,
+                    line,
+                    &layout.names[c],
+                    cell(c),
+                    fixture.spheres_mm.len(),
+                    "spheres",
+                )?;
+                let bar = parse_bar(&ctx, line, &layout, cell, fixture)?;
+                let length_mm = num(Col::Length)?;
+                let length_col = &layout.names[layout.col(Col::Length).expect("length")];
+                if length_mm <= 0.0 {
+                    return Err(ctx.err(
+                        IoErrorKind::Invalid,
+                        line,
+                        Some(length_col),
+                        format!("{length_mm} is not a length; a ball-bar length is positive"),
+                    ));
+                }
+                let b = &fixture.bars[bar];
+                if !b.in_travel(length_mm) {
+                    ctx.warn(
+                        WarningKind::OutsideTravel,
+                        line,
+                        length_col,
+                        format!(
+                            "{length_mm} mm is outside the travel of bar {} ({}..{} mm)",
+                            b.name,
+                            b.min_length_mm(),
+                            b.max_length_mm()
+                        ),
+                    );
+                }
+                lengths.push((line, length_mm, bar));
+                (
+                    Observation::BallBar {
+                        chuck,
+                        sphere,
+                        bar,
+                        length_mm,
+                    },
+                    (0u8, pose_id, chuck, sphere),
+                )
+            }
+            ObservationKind::Position => {
+                let sphere = match layout.col(Col::Sphere) {
+                    Some(c) => parse_id(
+                        &ctx,
+                        line,
+                        &layout.names[c],
+                        cell(c),
+                        fixture.spheres_mm.len(),
+                        "spheres",
+                    )?,
+                    None if fixture.spheres_mm.is_empty() => {
+                        return Err(ctx.err(
+                            IoErrorKind::UnknownId,
+                            line,
+                            None,
+                            "a position row measures sphere 1 (there is no sphere column), but the fixture has no spheres".into(),
+                        ));
+                    }
+                    None => 0,
+                };
+                let position_mm = vec3(Col::X, Col::Y, Col::Z)?;
+                positions.push((line, position_mm.norm()));
+                (
+                    Observation::Position {
+                        sphere,
+                        position_mm,
+                    },
+                    (1, pose_id, 0, sphere),
+                )
+            }
+            ObservationKind::Pose => {
+                let position_mm = vec3(Col::X, Col::Y, Col::Z)?;
+                let rotation_vector_deg = vec3(Col::Rx, Col::Ry, Col::Rz)?;
+                positions.push((line, position_mm.norm()));
+                (
+                    Observation::Pose {
+                        position_mm,
+                        rotation_vector_deg,
+                    },
+                    (2, pose_id, 0, 0),
+                )
+            }
+        };
+        if let Some(&first) = first_line.get(&key) {
+            let what = match observation {
+                Observation::BallBar { chuck, sphere, .. } => format!(
+                    "pose {pose_id}, chuck {}, sphere {}",
+                    chuck + 1,
+                    sphere + 1
+                ),
+                Observation::Position { sphere, .. } => {
+                    format!("position of sphere {} at pose {pose_id}", sphere + 1)
+                }
+                Observation::Pose { .. } => format!("pose {pose_id}"),
+            };
+            let column = if layout.has(Col::Pose) { "pose" } else { "kind" };
+            ctx.warn(
+                WarningKind::Duplicate,
+                line,
+                column,
+                format!("{what} repeats line {first}"),
+            );
+        } else {
+            first_line.insert(key, line);
+        }
+        for (j, joint) in model.joints().iter().enumerate() {
+            if !joint.within_limits(q[j]) {
+                let unit = joint.kind.unit();
+                ctx.warn(
+                    WarningKind::OutsideLimits,
+                    line,
+                    &layout.names[layout.joints[j]],
+                    format!(
+                        "{} {unit} is outside joint {}'s limits [{}, {}] {unit}",
+                        q[j], joint.name, joint.lower, joint.upper
+                    ),
+                );
+            }
+        }
+        extra.clear();
+        extra.extend(layout.extras.iter().map(|&c| cell(c).to_string()));
+        data.push_with_extra(&q, Reading { pose_id, observation }, &extra);
+        lines.push(line);
+    }
+
+    if options.check_units {
+        check_units(&ctx, &layout, &data, &lines, &lengths, &positions, model, fixture)?;
+    }
+    Ok(Loaded {
+        value: data,
+        warnings: ctx.warnings,
+    })
+}
+
+fn parse_header(
+    ctx: &Ctx,
+    line: usize,
+    header: &csv::StringRecord,
+    model: &Model,
+) -> Result<Layout, IoError> {
+    let mut layout = Layout {
+        n_cols: header.len(),
+        cols: Vec::with_capacity(header.len()),
+        at: HashMap::new(),
+        joints: vec![usize::MAX; model.n_joints()],
+        extras: Vec::new(),
+        names: header.iter().map(|s| s.trim().to_string()).collect(),
+    };
+    let classes: Vec<Class> = header.iter().map(classify).collect();
+    if !classes
+        .iter()
+        .any(|c| matches!(c, Class::Known(_) | Class::Joint(..)))
+        && header.iter().any(|f| f.trim().parse::<f64>().is_ok())
+    {
+        return Err(ctx.err(
+            IoErrorKind::MissingHeader,
+            line,
+            None,
+            "the first line is data, not a header; start the file with the column names, e.g. pose,chuck,sphere,q1_deg,...,length_mm".into(),
+        ));
+    }
+    for (c, class) in classes.into_iter().enumerate() {
+        let name = &layout.names[c];
+        let dup = |first: usize| {
+            ctx.err(
+                IoErrorKind::Invalid,
+                line,
+                Some(name),
+                format!(
+                    "appears twice in the header (columns {} and {})",
+                    first + 1,
+                    c + 1
+                ),
+            )
+        };
+        match class {
+            Class::WrongUnit(msg) => {
+                return Err(ctx.err(IoErrorKind::Units, line, Some(name), msg));
+            }
+            Class::Extra => {
+                if let Some(first) = layout.extras.iter().find(|&&e| header[e] == header[c]) {
+                    return Err(dup(*first));
+                }
+                layout.extras.push(c);
+                layout.cols.push(None);
+            }
+            Class::Joint(j, unit) => {
+                let Some(joint) = model.joints().get(j) else {
+                    return Err(ctx.err(
+                        IoErrorKind::JointCount,
+                        line,
+                        Some(name),
+                        format!(
+                            "the model {} has {} joints, so its readings are q1..q{}",
+                            model.name(),
+                            model.n_joints(),
+                            model.n_joints()
+                        ),
+                    ));
+                };
+                if let Some(u) = unit
+                    && u != joint.kind
+                {
+                    let (kind, want) = match joint.kind {
+                        JointKind::Revolute => ("revolute", "deg"),
+                        JointKind::Prismatic => ("prismatic", "mm"),
+                    };
+                    return Err(ctx.err(
+                        IoErrorKind::Units,
+                        line,
+                        Some(name),
+                        format!(
+                            "joint {} ({}) is {kind}: its readings are in {want} (q{}_{want})",
+                            j + 1,
+                            joint.name,
+                            j + 1
+                        ),
+                    ));
+                }
+                if layout.joints[j] != usize::MAX {
+                    return Err(dup(layout.joints[j]));
+                }
+                layout.joints[j] = c;
+                layout.cols.push(Some(Col::Joint(j)));
+            }
+            Class::Known(col) => {
+                if let Some(&first) = layout.at.get(&col) {
+                    return Err(dup(first));
+                }
+                layout.at.insert(col, c);
+                layout.cols.push(Some(col));
+            }
+        }
+    }
+    if let Some(j) = layout.joints.iter().position(|&c| c == usize::MAX) {
+        let found = layout.joints.iter().filter(|&&c| c != usize::MAX).count();
+        return Err(ctx.err(
+            IoErrorKind::JointCount,
+            line,
+            None,
+            format!(
+                "no column for joint {} (q{}): the model {} has {} joints and the header names {found} joint columns",
+                j + 1,
+                j + 1,
+                model.name(),
+                model.n_joints()
+            ),
+        ));
+    }
+    Ok(layout)
+}
+
+/// The kind of every row of a file without a `kind` column.
+fn implied_kind(ctx: &Ctx, line: usize, layout: &Layout) -> Result<ObservationKind, IoError> {
+    let has_pos = layout.has(Col::X) || layout.has(Col::Y) || layout.has(Col::Z);
+    let has_rot = layout.has(Col::Rx) || layout.has(Col::Ry) || layout.has(Col::Rz);
+    let kind = match (layout.has(Col::Length), has_pos || has_rot) {
+        (true, true) => {
+            return Err(ctx.err(
+                IoErrorKind::Missing,
+                line,
+                None,
+                "the header has both ball-bar (length_mm) and position columns; add a kind column (ballbar|position|pose) to say which each row is".into(),
+            ));
+        }
+        (true, false) => ObservationKind::BallBar,
+        (false, true) if has_rot => ObservationKind::Pose,
+        (false, true) => ObservationKind::Position,
+        (false, false) => {
+            return Err(ctx.err(
+                IoErrorKind::Missing,
+                line,
+                None,
+                "no measurement columns: expected length_mm (ball-bar), x_mm,y_mm,z_mm (position) or x_mm..rz_deg (pose)".into(),
+            ));
+        }
+    };
+    if let Some(&missing) = required(kind).iter().find(|&&r| !layout.has(r)) {
+        return Err(ctx.err(
+            IoErrorKind::Missing,
+            line,
+            None,
+            format!(
+                "{} data needs a {} column",
+                kind_word(kind),
+                col_label(missing)
+            ),
+        ));
+    }
+    Ok(kind)
+}
+
+fn parse_kind(ctx: &Ctx, line: usize, cell: &str) -> Result<ObservationKind, IoError> {
+    match cell.trim().to_ascii_lowercase().as_str() {
+        "ballbar" | "ball-bar" | "ball_bar" => Ok(ObservationKind::BallBar),
+        "position" => Ok(ObservationKind::Position),
+        "pose" => Ok(ObservationKind::Pose),
+        "" => Err(ctx.err(
+            IoErrorKind::Missing,
+            line,
+            Some("kind"),
+            "blank; expected ballbar, position or pose".into(),
+        )),
+        other => Err(ctx.err(
+            IoErrorKind::Invalid,
+            line,
+            Some("kind"),
+            format!("{other:?} is not a kind; expected ballbar, position or pose"),
+        )),
+    }
+}
+
+fn parse_num(ctx: &Ctx, line: usize, column: &str, cell: &str) -> Result<f64, IoError> {
+    let s = cell.trim();
+    if s.is_empty() {
+        return Err(ctx.err(
+            IoErrorKind::Missing,
+            line,
+            Some(column),
+            "blank; a number is needed".into(),
+        ));
+    }
+    match s.parse::<f64>() {
+        Err(_) => Err(ctx.err(
+            IoErrorKind::Type,
+            line,
+            Some(column),
+            format!("{s:?} is not a number"),
+        )),
+        Ok(v) if !v.is_finite() => Err(ctx.err(
+            IoErrorKind::NotFinite,
+            line,
+            Some(column),
+            format!("{s:?} is not a finite number"),
+        )),
+        Ok(v) => Ok(v),
+    }
+}
+
+fn parse_u64(ctx: &Ctx, line: usize, column: &str, cell: &str) -> Result<u64, IoError> {
+    let s = cell.trim();
+    if s.is_empty() {
+        return Err(ctx.err(
+            IoErrorKind::Missing,
+            line,
+            Some(column),
+            "blank; an id is needed".into(),
+        ));
+    }
+    s.parse::<u64>().map_err(|_| {
+        ctx.err(
+            IoErrorKind::Type,
+            line,
+            Some(column),
+            format!("{s:?} is not a whole number >= 0"),
+        )
+    })
+}
+
+/// A 1-based id in the file, 0-based in the result; `what` is the fixture's list ("chucks").
+fn parse_id(
+    ctx: &Ctx,
+    line: usize,
+    column: &str,
+    cell: &str,
+    available: usize,
+    what: &str,
+) -> Result<usize, IoError> {
+    let id = parse_u64(ctx, line, column, cell)?;
+    if id == 0 || id > available as u64 {
+        return Err(ctx.err(
+            IoErrorKind::UnknownId,
+            line,
+            Some(column),
+            format!("{id} is not in the fixture, which has {available} {what} (ids are 1-based: 1..{available})"),
+        ));
+    }
+    Ok(id as usize - 1)
+}
+
+/// A bar cell: a bar's name, else its 1-based index.
+fn resolve_bar(cell: &str, fixture: &Fixture) -> Option<usize> {
+    let s = cell.trim();
+    fixture.bar_index(cell).or_else(|| fixture.bar_index(s)).or_else(|| {
+        s.parse::<usize>()
+            .ok()
+            .filter(|&k| k >= 1 && k <= fixture.bars.len())
+            .map(|k| k - 1)
+    })
+}
+
+fn parse_bar<'r>(
+    ctx: &Ctx,
+    line: usize,
+    layout: &Layout,
+    cell: impl Fn(usize) -> &'r str,
+    fixture: &Fixture,
+) -> Result<usize, IoError> {
+    let names: Vec<&str> = fixture.bars.iter().map(|b| b.name.as_str()).collect();
+    let column = layout.col(Col::Bar);
+    let text = column.map_or("", &cell);
+    if fixture.bars.is_empty() {
+        return Err(ctx.err(
+            IoErrorKind::UnknownId,
+            line,
+            column.map(|c| layout.names[c].as_str()),
+            "a ball-bar row needs a bar, and the fixture has no [[bar]]".into(),
+        ));
+    }
+    if text.trim().is_empty() {
+        return Ok(0);
+    }
+    resolve_bar(text, fixture).ok_or_else(|| {
+        ctx.err(
+            IoErrorKind::UnknownId,
+            line,
+            column.map(|c| layout.names[c].as_str()),
+            format!(
+                "{:?} is not a bar of the fixture; expected a name ({}) or an index 1..{}",
+                text.trim(),
+                names.join(", "),
+                names.len()
+            ),
+        )
+    })
+}
+
+/// The largest distance (mm) the end-point can be from the world origin, roughly: every link
+/// offset plus every prismatic travel.
+fn reach_mm(model: &Model) -> f64 {
+    let links: f64 = (0..model.n_links())
+        .map(|l| {
+            let p = model.link_params(l);
+            Vector3::new(p[0], p[1], p[2]).norm()
+        })
+        .sum();
+    let travel: f64 = model
+        .joints()
+        .iter()
+        .filter(|j| j.kind == JointKind::Prismatic)
+        .map(|j| j.lower.abs().max(j.upper.abs()))
+        .filter(|t| t.is_finite())
+        .sum();
+    links + travel
+}
+
+#[allow(clippy::too_many_arguments)]
+fn check_units(
+    ctx: &Ctx,
+    layout: &Layout,
+    data: &Dataset,
+    lines: &[usize],
+    lengths: &[(usize, f64, usize)],
+    positions: &[(usize, f64)],
+    model: &Model,
+    fixture: &Fixture,
+) -> Result<(), IoError> {
+    if let Some(&(line, _, bar)) = lengths.first()
+        && lengths
+            .iter()
+            .all(|&(_, l, b)| l < 0.01 * fixture.bars[b].reference_length_mm)
+    {
+        let longest = lengths.iter().map(|t| t.1).fold(0.0, f64::max);
+        let b = &fixture.bars[bar];
+        return Err(ctx.err(
+            IoErrorKind::Units,
+            line,
+            Some(&layout.names[layout.col(Col::Length).expect("length")]),
+            format!(
+                "all {} ball-bar lengths are at most {longest}, while bar {} reads {}..{} mm: they look like metres; kincal expects mm",
+                lengths.len(),
+                b.name,
+                b.min_length_mm(),
+                b.max_length_mm()
+            ),
+        ));
+    }
+    let reach = reach_mm(model);
+    if positions.len() >= 2 && reach >= 100.0 && positions.iter().all(|p| p.1 < 0.01 * reach) {
+        let farthest = positions.iter().map(|p| p.1).fold(0.0, f64::max);
+        return Err(ctx.err(
+            IoErrorKind::Units,
+            positions[0].0,
+            Some(&layout.names[layout.col(Col::X).expect("x column")]),
+            format!(
+                "all {} measured positions lie within {farthest} of the origin, while the robot reaches about {reach:.0} mm: they look like metres; kincal expects mm",
+                positions.len()
+            ),
+        ));
+    }
+    let revolute: Vec<usize> = (0..model.n_joints())
+        .filter(|&j| model.joints()[j].kind == JointKind::Revolute)
+        .collect();
+    let widest = revolute
+        .iter()
+        .map(|&j| (j, model.joints()[j].upper - model.joints()[j].lower))
+        .filter(|(_, span)| span.is_finite())
+        .max_by(|a, b| a.1.total_cmp(&b.1));
+    if let Some((j_wide, span)) = widest
+        && data.len() >= 2
+        && span >= 180.0
+    {
+        let largest = (0..data.len())
+            .flat_map(|i| revolute.iter().map(move |&j| data.q(i)[j].abs()))
+            .fold(0.0, f64::max);
+        if largest > 0.0 && largest <= std::f64::consts::TAU {
+            return Err(ctx.err(
+                IoErrorKind::Units,
+                lines[0],
+                Some(&layout.names[layout.joints[j_wide]]),
+                format!(
+                    "every revolute joint reading is within ±2π (the largest |q| is {largest}), while joint {}'s limits span {span} deg: they look like radians; kincal expects degrees",
+                    model.joints()[j_wide].name
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// The dataset as CSV in the format [`parse_dataset`] reads, floats written so that they read
+/// back bit for bit. The header holds only the columns the readings use (a `kind` column only
+/// when kinds are mixed); bars are written by name, or by index where a name would not read back.
+pub fn write_dataset(data: &Dataset, model: &Model, fixture: &Fixture) -> Result<String, IoError> {
+    let here = Path::new("<csv writer>");
+    if data.n_joints() != model.n_joints() {
+        return Err(IoError::new(
+            IoErrorKind::JointCount,
+            here,
+            format!(
+                "the data has {} joint readings per row and the model {} has {} joints",
+                data.n_joints(),
+                model.name(),
+                model.n_joints()
+            ),
+        ));
+    }
+    let kinds: Vec<ObservationKind> = {
+        let mut k: Vec<_> = data.readings().iter().map(|r| r.observation.kind()).collect();
+        k.sort();
+        k.dedup();
+        k
+    };
+    let has = |k| kinds.contains(&k);
+    let ballbar = has(ObservationKind::BallBar);
+    let position = has(ObservationKind::Position);
+    let pose = has(ObservationKind::Pose);
+    let mut header: Vec<String> = Vec::new();
+    if kinds.len() > 1 {
+        header.push("kind".into());
+    }
+    header.push("pose".into());
+    if ballbar {
+        header.push("chuck".into());
+    }
+    if ballbar || position {
+        header.push("sphere".into());
+    }
+    if ballbar {
+        header.push("bar".into());
+    }
+    for (j, joint) in model.joints().iter().enumerate() {
+        header.push(format!("q{}_{}", j + 1, joint.kind.unit()));
+    }
+    if ballbar {
+        header.push("length_mm".into());
+    }
+    if position || pose {
+        header.extend(["x_mm", "y_mm", "z_mm"].map(String::from));
+    }
+    if pose {
+        header.extend(["rx_deg", "ry_deg", "rz_deg"].map(String::from));
+    }
+    let n_known = header.len();
+    for (k, name) in data.extra_names.iter().enumerate() {
+        if !matches!(classify(name), Class::Extra) || data.extra_names[..k].contains(name) {
+            return Err(IoError::new(
+                IoErrorKind::Invalid,
+                here,
+                format!("extra column {name:?} would not read back as an extra column (it is a known column name, a unit mistake or a repeat)"),
+            )
+            .with_field(Field::Column(name.clone())));
+        }
+        header.push(name.clone());
+    }
+    // Bar cells, by name where the name reads back as the same bar.
+    let bar_cells: Vec<String> = (0..fixture.bars.len())
+        .map(|i| {
+            let name = &fixture.bars[i].name;
+            if resolve_bar(name, fixture) == Some(i) && !name.trim().is_empty() {
+                name.clone()
+            } else {
+                (i + 1).to_string()
+            }
+        })
+        .collect();
+
+    let mut w = csv::WriterBuilder::new()
+        .terminator(csv::Terminator::Any(b'\n'))
+        .from_writer(Vec::new());
+    let write_err = |e: csv::Error| IoError::new(IoErrorKind::Io, here, e.to_string());
+    w.write_record(&header).map_err(write_err)?;
+    let n_extra = data.extra_names.len();
+    let mut row: Vec<String> = Vec::with_capacity(header.len());
+    for i in 0..data.len() {
+        let r = data.reading(i);
+        row.clear();
+        row.resize(n_known, String::new());
+        let mut c = 0;
+        let mut put = |row: &mut Vec<String>, on: bool, v: String| {
+            if on {
+                row[c] = v;
+                c += 1;
+            }
+        };
+        let obs = r.observation;
+        put(&mut row, kinds.len() > 1, kind_word(obs.kind()).into());
+        put(&mut row, true, r.pose_id.to_string());
+        let (chuck, sphere, bar) = match obs {
+            Observation::BallBar {
+                chuck, sphere, bar, ..
+            } => (
+                (chuck + 1).to_string(),
+                (sphere + 1).to_string(),
+                match bar_cells.get(bar) {
+                    Some(cell) => cell.clone(),
+                    None => (bar + 1).to_string(),
+                },
+            ),
+            Observation::Position { sphere, .. } => {
+                (String::new(), (sphere + 1).to_string(), String::new())
+            }
+            Observation::Pose { .. } => Default::default(),
+        };
+        put(&mut row, ballbar, chuck);
+        put(&mut row, ballbar || position, sphere);
+        put(&mut row, ballbar, bar);
+        for &v in data.q(i) {
+            put(&mut row, true, fmt_f64(v));
+        }
+        let (length, p, rv) = match obs {
+            Observation::BallBar { length_mm, .. } => (Some(length_mm), None, None),
+            Observation::Position { position_mm, .. } => (None, Some(position_mm), None),
+            Observation::Pose {
+                position_mm,
+                rotation_vector_deg,
+            } => (None, Some(position_mm), Some(rotation_vector_deg)),
+        };
+        put(&mut row, ballbar, length.map(fmt_f64).unwrap_or_default());
+        for k in 0..3 {
+            put(
+                &mut row,
+                position || pose,
+                p.map(|v| fmt_f64(v[k])).unwrap_or_default(),
+            );
+        }
+        for k in 0..3 {
+            put(&mut row, pose, rv.map(|v| fmt_f64(v[k])).unwrap_or_default());
+        }
+        row.extend_from_slice(&data.extra_values[i * n_extra..(i + 1) * n_extra]);
+        w.write_record(&row).map_err(write_err)?;
+    }
+    let bytes = w
+        .into_inner()
+        .map_err(|e| IoError::new(IoErrorKind::Io, here, e.to_string()))?;
+    Ok(String::from_utf8(bytes).expect("CSV of UTF-8 strings is UTF-8"))
+}
+
+/// Writes the dataset CSV atomically.
+pub fn save_dataset(
+    path: &Path,
+    data: &Dataset,
+    model: &Model,
+    fixture: &Fixture,
+) -> Result<(), IoError> {
+    let text = write_dataset(data, model, fixture).map_err(|mut e| {
+        e.path = path.to_path_buf();
+        e
+    })?;
+    atomic::write_atomic(path, text.as_bytes())
+}

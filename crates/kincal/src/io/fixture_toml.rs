@@ -1,0 +1,279 @@
+//! The fixture TOML: chucks (world frame, mm), spheres (end-point frame, mm), ball-bars, the noise
+//! sigma of each kind of observation and, for URDF robots, where the URDF root sits in the world.
+//!
+//! ```toml
+//! [[chuck]]              # chuck 1 (ids are 1-based, in file order)
+//! x_mm = 0.0
+//! y_mm = 0.0
+//! z_mm = 0.0
+//!
+//! [[sphere]]             # sphere 1, in the end-point frame
+//! x_mm = 0.0
+//! y_mm = 49.07
+//! z_mm = 25.0
+//!
+//! [[bar]]                # bar 1
+//! name = "bar460"
+//! reference_length_mm = 460.0
+//! travel_mm = 75.0
+//!
+//! [sigma]                # optional; each key defaults to 0.01
+//! ballbar_mm = 0.01
+//!
+//! [root_in_world]        # optional; like a link: Trans(x, y, z) Rz(alpha) Ry(beta) Rx(gamma)
+//! x_mm = -500.0
+//! ```
+
+use std::path::Path;
+
+use nalgebra::Vector3;
+
+use super::model_toml::quote;
+use super::toml_doc::{Doc, Section};
+use super::{IoError, IoErrorKind, atomic, fmt_f64, read_text};
+use crate::fixture::{BallBar, Fixture};
+use crate::kinematics::Pose;
+use crate::residual::NoiseSigmas;
+
+/// A pose in interface units, laid out like a link: `Trans(x, y, z) * Rz(alpha) * Ry(beta) *
+/// Rx(gamma)` (mm, deg).
+#[derive(Clone, Copy, Debug, PartialEq, Default, serde::Serialize)]
+pub struct PoseMmDeg {
+    pub x_mm: f64,
+    pub y_mm: f64,
+    pub z_mm: f64,
+    pub alpha_deg: f64,
+    pub beta_deg: f64,
+    pub gamma_deg: f64,
+}
+
+impl PoseMmDeg {
+    /// The six values in link order (x, y, z, alpha, beta, gamma).
+    pub fn to_array(&self) -> [f64; 6] {
+        [
+            self.x_mm,
+            self.y_mm,
+            self.z_mm,
+            self.alpha_deg,
+            self.beta_deg,
+            self.gamma_deg,
+        ]
+    }
+    pub fn to_pose(&self) -> Pose {
+        Pose::from_link_params(&self.to_array())
+    }
+}
+
+/// Everything a fixture file holds.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FixtureFile {
+    pub fixture: Fixture,
+    /// Noise sigma per kind of observation (the weights); [`NoiseSigmas::default`] for keys the
+    /// file leaves out.
+    pub sigmas: NoiseSigmas,
+    /// `world_from_root` of a URDF robot, if the file gives one. kincal's own models start at
+    /// the world frame (their first link places the base), so they leave it out.
+    pub root_in_world: Option<PoseMmDeg>,
+}
+
+const POINT_KEYS: [&str; 4] = ["id", "x_mm", "y_mm", "z_mm"];
+const POSE_KEYS: [&str; 6] = ["x_mm", "y_mm", "z_mm", "alpha_deg", "beta_deg", "gamma_deg"];
+const SIGMA_KEYS: [&str; 4] = [
+    "ballbar_mm",
+    "position_mm",
+    "pose_position_mm",
+    "pose_orientation_deg",
+];
+
+/// Reads a fixture TOML file.
+pub fn load_fixture(path: &Path) -> Result<FixtureFile, IoError> {
+    parse_fixture(&read_text(path)?, path)
+}
+
+/// Parses fixture TOML text; `path` names the file in errors.
+pub fn parse_fixture(text: &str, path: &Path) -> Result<FixtureFile, IoError> {
+    let (doc, root) = Doc::parse(text, path)?;
+    let top = Section::new(&doc, (root.get_ref(), 0), None);
+    top.check_keys(&["chuck", "sphere", "bar", "sigma", "root_in_world"], |_| {
+        None
+    })?;
+    let chucks_mm = points(&top, "chuck")?;
+    let spheres_mm = points(&top, "sphere")?;
+
+    let mut bars: Vec<BallBar> = Vec::new();
+    for (k, &table) in top.tables("bar")?.iter().enumerate() {
+        let sec = Section::new(&doc, table, Some(format!("bar {}", k + 1)));
+        sec.check_keys(&["name", "reference_length_mm", "travel_mm"], |_| None)?;
+        let name = match sec.str_opt("name")? {
+            None => return Err(sec.missing("name")),
+            Some((s, span)) => {
+                if s.trim().is_empty() || s.trim() != s {
+                    return Err(sec.err(
+                        IoErrorKind::Invalid,
+                        span.start,
+                        "name",
+                        format!("{s:?}: a bar name must be non-empty, without surrounding spaces"),
+                    ));
+                }
+                if let Some(other) = bars.iter().position(|b| b.name == s) {
+                    return Err(sec.err(
+                        IoErrorKind::Invalid,
+                        span.start,
+                        "name",
+                        format!("bar {} is already named {s:?}", other + 1),
+                    ));
+                }
+                s.to_string()
+            }
+        };
+        let positive = |key: &str| -> Result<f64, IoError> {
+            let (v, span) = sec.f64_req(key)?;
+            if v <= 0.0 {
+                return Err(sec.err(
+                    IoErrorKind::Invalid,
+                    span.start,
+                    key,
+                    format!("must be positive, found {v}"),
+                ));
+            }
+            Ok(v)
+        };
+        let reference_length_mm = positive("reference_length_mm")?;
+        let travel_mm = positive("travel_mm")?;
+        bars.push(BallBar {
+            name,
+            reference_length_mm,
+            travel_mm,
+        });
+    }
+
+    let mut sigmas = NoiseSigmas::default();
+    if let Some(table) = top.table_opt("sigma")? {
+        let sec = Section::new(&doc, table, Some("sigma".into()));
+        sec.check_keys(&SIGMA_KEYS, |_| None)?;
+        let slots = [
+            &mut sigmas.ballbar_mm,
+            &mut sigmas.position_mm,
+            &mut sigmas.pose_position_mm,
+            &mut sigmas.pose_orientation_deg,
+        ];
+        for (key, slot) in SIGMA_KEYS.iter().zip(slots) {
+            if let Some((v, span)) = sec.f64_opt(key)? {
+                if v <= 0.0 {
+                    return Err(sec.err(
+                        IoErrorKind::Invalid,
+                        span.start,
+                        key,
+                        format!("a noise sigma must be positive, found {v}"),
+                    ));
+                }
+                *slot = v;
+            }
+        }
+    }
+
+    let root_in_world = match top.table_opt("root_in_world")? {
+        None => None,
+        Some(table) => {
+            let sec = Section::new(&doc, table, Some("root_in_world".into()));
+            sec.check_keys(&POSE_KEYS, |_| None)?;
+            let v: Vec<f64> = POSE_KEYS
+                .iter()
+                .map(|k| sec.f64_or(k, 0.0))
+                .collect::<Result<_, _>>()?;
+            Some(PoseMmDeg {
+                x_mm: v[0],
+                y_mm: v[1],
+                z_mm: v[2],
+                alpha_deg: v[3],
+                beta_deg: v[4],
+                gamma_deg: v[5],
+            })
+        }
+    };
+
+    Ok(FixtureFile {
+        fixture: Fixture {
+            chucks_mm,
+            spheres_mm,
+            bars,
+        },
+        sigmas,
+        root_in_world,
+    })
+}
+
+/// The `[[chuck]]` or `[[sphere]]` points: x, y, z required; an `id`, if given, must be the
+/// table's 1-based position (ids are positions; the key only guards against reordering).
+fn points(top: &Section, key: &str) -> Result<Vec<Vector3<f64>>, IoError> {
+    let mut out = Vec::new();
+    for (k, &table) in top.tables(key)?.iter().enumerate() {
+        let sec = Section::new(top.doc, table, Some(format!("{key} {}", k + 1)));
+        sec.check_keys(&POINT_KEYS, |_| None)?;
+        if let Some((id, span)) = sec.f64_opt("id")?
+            && id != (k + 1) as f64
+        {
+            return Err(sec.err(
+                IoErrorKind::Invalid,
+                span.start,
+                "id",
+                format!(
+                    "is {id}, but this is [[{key}]] number {}: ids are 1-based and in file order",
+                    k + 1
+                ),
+            ));
+        }
+        out.push(Vector3::new(
+            sec.f64_req("x_mm")?.0,
+            sec.f64_req("y_mm")?.0,
+            sec.f64_req("z_mm")?.0,
+        ));
+    }
+    Ok(out)
+}
+
+/// The fixture file as TOML that [`parse_fixture`] reads back exactly (bit for bit).
+pub fn fixture_to_toml(file: &FixtureFile) -> String {
+    let mut out = String::from("# kincal fixture: chucks in the world frame, spheres in the end-point frame (mm).\n");
+    for (what, frame, points) in [
+        ("chuck", "world frame", &file.fixture.chucks_mm),
+        ("sphere", "end-point frame", &file.fixture.spheres_mm),
+    ] {
+        for (k, p) in points.iter().enumerate() {
+            out.push_str(&format!("\n[[{what}]] # {frame}\nid = {}\n", k + 1));
+            for (key, v) in ["x_mm", "y_mm", "z_mm"].iter().zip(p.iter()) {
+                out.push_str(&format!("{key} = {}\n", fmt_f64(*v)));
+            }
+        }
+    }
+    for bar in &file.fixture.bars {
+        out.push_str(&format!(
+            "\n[[bar]]\nname = {}\nreference_length_mm = {}\ntravel_mm = {}\n",
+            quote(&bar.name),
+            fmt_f64(bar.reference_length_mm),
+            fmt_f64(bar.travel_mm)
+        ));
+    }
+    let s = &file.sigmas;
+    out.push_str("\n[sigma] # noise per kind of observation: the least-squares weights\n");
+    for (key, v) in SIGMA_KEYS.iter().zip([
+        s.ballbar_mm,
+        s.position_mm,
+        s.pose_position_mm,
+        s.pose_orientation_deg,
+    ]) {
+        out.push_str(&format!("{key} = {}\n", fmt_f64(v)));
+    }
+    if let Some(root) = &file.root_in_world {
+        out.push_str("\n[root_in_world] # world_from_root of a URDF robot\n");
+        for (key, v) in POSE_KEYS.iter().zip(root.to_array()) {
+            out.push_str(&format!("{key} = {}\n", fmt_f64(v)));
+        }
+    }
+    out
+}
+
+/// Writes the fixture TOML atomically.
+pub fn save_fixture(path: &Path, file: &FixtureFile) -> Result<(), IoError> {
+    atomic::write_atomic(path, fixture_to_toml(file).as_bytes())
+}

@@ -1,0 +1,316 @@
+//! The model TOML: a robot's joints and links in interface units, the units in the keys.
+//!
+//! ```toml
+//! name = "puma560"
+//!
+//! [[link]]            # L1: world -> joint 1
+//! x_mm = -500.0
+//! fixed = ["z_mm"]    # optional: parameters held at their value
+//!
+//! [[joint]]           # J1
+//! name = "J1"
+//! kind = "revolute"   # or "prismatic": then lower_mm, upper_mm, offset_mm
+//! lower_deg = -160.0
+//! upper_deg = 160.0
+//! offset_deg = 0.0    # optional, default 0
+//! scale = 1.0         # optional, default 1
+//! ```
+//!
+//! There are `n` `[[joint]]` tables and `n + 1` `[[link]]` tables (the chain is
+//! `L1 J1 L2 ... Jn L(n+1)`); a link's keys are `x_mm y_mm z_mm alpha_deg beta_deg gamma_deg`,
+//! each 0 when absent. `docs/formats.md` has the full description.
+
+use std::path::Path;
+
+use super::toml_doc::{Doc, Section};
+use super::{IoError, IoErrorKind, atomic, fmt_f64, read_text};
+use crate::model::{
+    JOINT_PARAMS, Joint, JointKind, JointParam, LINK_PARAMS, LinkParam, Model, ParamKind,
+    param_index,
+};
+
+/// Keys of a link table, in parameter order.
+const LINK_KEYS: [&str; 6] = ["x_mm", "y_mm", "z_mm", "alpha_deg", "beta_deg", "gamma_deg"];
+
+/// The unit suffix of a joint kind's keys.
+fn suffix(kind: JointKind) -> &'static str {
+    match kind {
+        JointKind::Revolute => "deg",
+        JointKind::Prismatic => "mm",
+    }
+}
+
+fn kind_name(kind: JointKind) -> &'static str {
+    match kind {
+        JointKind::Revolute => "revolute",
+        JointKind::Prismatic => "prismatic",
+    }
+}
+
+/// Reads a model TOML file.
+pub fn load_model(path: &Path) -> Result<Model, IoError> {
+    parse_model(&read_text(path)?, path)
+}
+
+/// Parses model TOML text; `path` names the file in errors (and gives the default model name).
+pub fn parse_model(text: &str, path: &Path) -> Result<Model, IoError> {
+    let (doc, root) = Doc::parse(text, path)?;
+    let top = Section::new(&doc, (root.get_ref(), 0), None);
+    top.check_keys(&["name", "joint", "link", "fixed"], |_| None)?;
+    let name = match top.str_opt("name")? {
+        Some((s, _)) => s.to_string(),
+        None => path
+            .file_stem()
+            .map_or("model".to_string(), |s| s.to_string_lossy().into_owned()),
+    };
+
+    let joint_tables = top.tables("joint")?;
+    let link_tables = top.tables("link")?;
+    if joint_tables.is_empty() {
+        return Err(top
+            .missing("joint")
+            .with_message("no [[joint]] tables; a model needs at least one joint"));
+    }
+    let n = joint_tables.len();
+    if link_tables.len() != n + 1 {
+        let at = link_tables.last().map_or(0, |t| t.1);
+        return Err(IoError::new(
+            IoErrorKind::Invalid,
+            path,
+            format!(
+                "{n} joints need {} [[link]] tables (the chain is L1 J1 ... J{n} L{}), found {}",
+                n + 1,
+                n + 1,
+                link_tables.len()
+            ),
+        )
+        .at_line(doc.line(at))
+        .with_field(super::Field::Key("link".into())));
+    }
+
+    let mut joints: Vec<Joint> = Vec::with_capacity(n);
+    let mut params = vec![0.0; crate::model::param_count(n)];
+    let mut fixed = vec![false; params.len()];
+
+    for (l, &table) in link_tables.iter().enumerate() {
+        let sec = Section::new(&doc, table, Some(format!("link {}", l + 1)));
+        let mut keys = LINK_KEYS.to_vec();
+        keys.push("fixed");
+        sec.check_keys(&keys, |_| None)?;
+        for (k, which) in LinkParam::ALL.iter().enumerate() {
+            let i = param_index(ParamKind::Link { link: l, which: *which });
+            params[i] = sec.f64_or(LINK_KEYS[k], 0.0)?;
+        }
+        for (item, span) in sec.str_list("fixed")? {
+            let Some(k) = LINK_KEYS.iter().position(|&key| key == item) else {
+                return Err(sec.err(
+                    IoErrorKind::Unknown,
+                    span.start,
+                    "fixed",
+                    format!(
+                        "{item:?} is not a link parameter; expected one of: {}",
+                        LINK_KEYS.join(", ")
+                    ),
+                ));
+            };
+            fixed[param_index(ParamKind::Link {
+                link: l,
+                which: LinkParam::ALL[k],
+            })] = true;
+        }
+    }
+
+    for (j, &table) in joint_tables.iter().enumerate() {
+        let sec = Section::new(&doc, table, Some(format!("joint {}", j + 1)));
+        let kind = match sec.str_opt("kind")? {
+            None => return Err(sec.missing("kind")),
+            Some(("revolute", _)) => JointKind::Revolute,
+            Some(("prismatic", _)) => JointKind::Prismatic,
+            Some((other, span)) => {
+                return Err(sec.err(
+                    IoErrorKind::Invalid,
+                    span.start,
+                    "kind",
+                    format!("{other:?} is not a joint kind; expected \"revolute\" or \"prismatic\""),
+                ));
+            }
+        };
+        let u = suffix(kind);
+        let (lower_key, upper_key, offset_key) =
+            (format!("lower_{u}"), format!("upper_{u}"), format!("offset_{u}"));
+        let allowed = [
+            "name",
+            "kind",
+            &lower_key,
+            &upper_key,
+            &offset_key,
+            "scale",
+            "fixed",
+        ];
+        sec.check_keys(&allowed, |key| {
+            let other = if u == "deg" { "_mm" } else { "_deg" };
+            key.strip_suffix(other).map(|base| {
+                format!(
+                    "joint {} is {}: its keys end in _{u} ({base}_{u}), not {other}",
+                    j + 1,
+                    kind_name(kind)
+                )
+            })
+        })?;
+        let joint_name = match sec.str_opt("name")? {
+            Some((s, span)) => {
+                if s.is_empty() {
+                    return Err(sec.err(IoErrorKind::Invalid, span.start, "name", "is empty"));
+                }
+                if let Some(k) = joints.iter().position(|o| o.name == s) {
+                    return Err(sec.err(
+                        IoErrorKind::Invalid,
+                        span.start,
+                        "name",
+                        format!("joint {} is already named {s:?}", k + 1),
+                    ));
+                }
+                s.to_string()
+            }
+            None => format!("J{}", j + 1),
+        };
+        // Limits may be infinite (a joint without stops); NaN is not a limit.
+        let lower = sec
+            .f64_opt_ext(&lower_key, true)?
+            .ok_or_else(|| sec.missing(&lower_key))?;
+        let upper = sec
+            .f64_opt_ext(&upper_key, true)?
+            .ok_or_else(|| sec.missing(&upper_key))?;
+        if lower.0 > upper.0 {
+            return Err(sec.err(
+                IoErrorKind::Invalid,
+                upper.1.start,
+                &upper_key,
+                format!("{} is below {lower_key} = {}", upper.0, lower.0),
+            ));
+        }
+        let offset_i = param_index(ParamKind::Joint {
+            joint: j,
+            which: JointParam::Offset,
+        });
+        params[offset_i] = sec.f64_or(&offset_key, 0.0)?;
+        let scale = sec.f64_opt("scale")?;
+        params[offset_i + 1] = match scale {
+            None => 1.0,
+            Some((s, span)) if s == 0.0 => {
+                return Err(sec.err(
+                    IoErrorKind::Invalid,
+                    span.start,
+                    "scale",
+                    "the encoder scale must not be zero",
+                ));
+            }
+            Some((s, _)) => s,
+        };
+        for (item, span) in sec.str_list("fixed")? {
+            let i = if item == offset_key {
+                offset_i
+            } else if item == "scale" {
+                offset_i + 1
+            } else {
+                return Err(sec.err(
+                    IoErrorKind::Unknown,
+                    span.start,
+                    "fixed",
+                    format!("{item:?} is not a joint parameter; expected {offset_key} or scale"),
+                ));
+            };
+            fixed[i] = true;
+        }
+        joints.push(Joint {
+            name: joint_name,
+            kind,
+            lower: lower.0,
+            upper: upper.0,
+        });
+    }
+
+    let mut model = Model::try_new(name, joints, params)
+        .map_err(|e| IoError::new(IoErrorKind::Invalid, path, e.to_string()))?;
+    // Top-level `fixed = ["L1.x", "J6.offset"]`, by parameter name, adds to the per-table lists.
+    for (item, span) in top.str_list("fixed")? {
+        let i = model.find_param(item).map_err(|e| {
+            top.err(IoErrorKind::Unknown, span.start, "fixed", e.to_string())
+        })?;
+        fixed[i] = true;
+    }
+    model.set_fixed_mask(&fixed);
+    Ok(model)
+}
+
+/// The model as TOML, in chain order (`L1, J1, L2, ..., L(n+1)`), every value written so that
+/// [`parse_model`] gives back exactly this model (bit for bit).
+pub fn model_to_toml(model: &Model) -> String {
+    let mut out = String::new();
+    out.push_str("# kincal model: the chain L1 J1 L2 J2 ... Jn L(n+1).\n");
+    out.push_str(
+        "# Link = Trans(x, y, z) * Rz(alpha) * Ry(beta) * Rx(gamma); joint: theta = offset + scale * q.\n",
+    );
+    out.push_str(&format!("name = {}\n", quote(model.name())));
+    let p = model.params();
+    let fixed = model.fixed();
+    let n = model.n_joints();
+    for l in 0..model.n_links() {
+        let what = if l == 0 {
+            "world -> joint 1".to_string()
+        } else if l == n {
+            format!("joint {n} -> end-point")
+        } else {
+            format!("joint {l} -> joint {}", l + 1)
+        };
+        out.push_str(&format!("\n[[link]] # L{} ({what})\n", l + 1));
+        let base = l * (LINK_PARAMS + JOINT_PARAMS);
+        for (k, key) in LINK_KEYS.iter().enumerate() {
+            out.push_str(&format!("{key} = {}\n", fmt_f64(p[base + k])));
+        }
+        let held: Vec<&str> = (0..LINK_PARAMS)
+            .filter(|&k| fixed[base + k])
+            .map(|k| LINK_KEYS[k])
+            .collect();
+        push_fixed(&mut out, &held);
+        if l < n {
+            let joint = &model.joints()[l];
+            let u = suffix(joint.kind);
+            let off = base + LINK_PARAMS;
+            out.push_str(&format!("\n[[joint]] # J{}\n", l + 1));
+            out.push_str(&format!("name = {}\n", quote(&joint.name)));
+            out.push_str(&format!("kind = \"{}\"\n", kind_name(joint.kind)));
+            out.push_str(&format!("lower_{u} = {}\n", fmt_f64(joint.lower)));
+            out.push_str(&format!("upper_{u} = {}\n", fmt_f64(joint.upper)));
+            out.push_str(&format!("offset_{u} = {}\n", fmt_f64(p[off])));
+            out.push_str(&format!("scale = {}\n", fmt_f64(p[off + 1])));
+            let offset_key = format!("offset_{u}");
+            let mut held = Vec::new();
+            if fixed[off] {
+                held.push(offset_key.as_str());
+            }
+            if fixed[off + 1] {
+                held.push("scale");
+            }
+            push_fixed(&mut out, &held);
+        }
+    }
+    out
+}
+
+/// Writes the model TOML atomically (see [`atomic::write_atomic`]).
+pub fn save_model(path: &Path, model: &Model) -> Result<(), IoError> {
+    atomic::write_atomic(path, model_to_toml(model).as_bytes())
+}
+
+fn push_fixed(out: &mut String, keys: &[&str]) {
+    if !keys.is_empty() {
+        let list: Vec<String> = keys.iter().map(|k| quote(k)).collect();
+        out.push_str(&format!("fixed = [{}]\n", list.join(", ")));
+    }
+}
+
+/// A TOML basic string with every needed escape.
+pub(crate) fn quote(s: &str) -> String {
+    toml::Value::String(s.to_string()).to_string()
+}
