@@ -294,7 +294,11 @@ pub fn parse_dataset(
     };
 
     let mut data = Dataset::new(model.n_joints());
-    data.extra_names = layout.extras.iter().map(|&c| header[c].to_string()).collect();
+    data.extra_names = layout
+        .extras
+        .iter()
+        .map(|&c| header[c].to_string())
+        .collect();
     let mut q = vec![0.0; model.n_joints()];
     let mut extra = Vec::with_capacity(layout.extras.len());
     let mut first_line: HashMap<(u8, u64, usize, usize), usize> = HashMap::new();
@@ -355,8 +359,14 @@ pub fn parse_dataset(
         let (observation, key) = match kind {
             ObservationKind::BallBar => {
                 let c = layout.col(Col::Chuck).expect("chuck column");
-                let chuck =
-                    parse_id(&ctx, line, &layout.names[c], cell(c), fixture.chucks_mm.len(), "chucks")?;
+                let chuck = parse_id(
+                    &ctx,
+                    line,
+                    &layout.names[c],
+                    cell(c),
+                    fixture.chucks_mm.len(),
+                    "chucks",
+                )?;
                 let c = layout.col(Col::Sphere).expect("sphere column");
                 let sphere = parse_id(
                     &ctx,
@@ -447,17 +457,19 @@ pub fn parse_dataset(
         };
         if let Some(&first) = first_line.get(&key) {
             let what = match observation {
-                Observation::BallBar { chuck, sphere, .. } => format!(
-                    "pose {pose_id}, chuck {}, sphere {}",
-                    chuck + 1,
-                    sphere + 1
-                ),
+                Observation::BallBar { chuck, sphere, .. } => {
+                    format!("pose {pose_id}, chuck {}, sphere {}", chuck + 1, sphere + 1)
+                }
                 Observation::Position { sphere, .. } => {
                     format!("position of sphere {} at pose {pose_id}", sphere + 1)
                 }
                 Observation::Pose { .. } => format!("pose {pose_id}"),
             };
-            let column = if layout.has(Col::Pose) { "pose" } else { "kind" };
+            let column = if layout.has(Col::Pose) {
+                "pose"
+            } else {
+                "kind"
+            };
             ctx.warn(
                 WarningKind::Duplicate,
                 line,
@@ -483,12 +495,21 @@ pub fn parse_dataset(
         }
         extra.clear();
         extra.extend(layout.extras.iter().map(|&c| cell(c).to_string()));
-        data.push_with_extra(&q, Reading { pose_id, observation }, &extra);
+        data.push_with_extra(
+            &q,
+            Reading {
+                pose_id,
+                observation,
+            },
+            &extra,
+        );
         lines.push(line);
     }
 
     if options.check_units {
-        check_units(&ctx, &layout, &data, &lines, &lengths, &positions, model, fixture)?;
+        check_units(
+            &ctx, &layout, &data, &lines, &lengths, &positions, model, fixture,
+        )?;
     }
     Ok(Loaded {
         value: data,
@@ -745,12 +766,15 @@ fn parse_id(
 /// A bar cell: a bar's name, else its 1-based index.
 fn resolve_bar(cell: &str, fixture: &Fixture) -> Option<usize> {
     let s = cell.trim();
-    fixture.bar_index(cell).or_else(|| fixture.bar_index(s)).or_else(|| {
-        s.parse::<usize>()
-            .ok()
-            .filter(|&k| k >= 1 && k <= fixture.bars.len())
-            .map(|k| k - 1)
-    })
+    fixture
+        .bar_index(cell)
+        .or_else(|| fixture.bar_index(s))
+        .or_else(|| {
+            s.parse::<usize>()
+                .ok()
+                .filter(|&k| k >= 1 && k <= fixture.bars.len())
+                .map(|k| k - 1)
+        })
 }
 
 fn parse_bar<'r>(
@@ -900,7 +924,11 @@ pub fn write_dataset(data: &Dataset, model: &Model, fixture: &Fixture) -> Result
         ));
     }
     let kinds: Vec<ObservationKind> = {
-        let mut k: Vec<_> = data.readings().iter().map(|r| r.observation.kind()).collect();
+        let mut k: Vec<_> = data
+            .readings()
+            .iter()
+            .map(|r| r.observation.kind())
+            .collect();
         k.sort();
         k.dedup();
         k
@@ -1019,7 +1047,11 @@ pub fn write_dataset(data: &Dataset, model: &Model, fixture: &Fixture) -> Result
             );
         }
         for k in 0..3 {
-            put(&mut row, pose, rv.map(|v| fmt_f64(v[k])).unwrap_or_default());
+            put(
+                &mut row,
+                pose,
+                rv.map(|v| fmt_f64(v[k])).unwrap_or_default(),
+            );
         }
         row.extend_from_slice(&data.extra_values[i * n_extra..(i + 1) * n_extra]);
         w.write_record(&row).map_err(write_err)?;

@@ -94,9 +94,10 @@ pub fn load_fixture(path: &Path) -> Result<FixtureFile, IoError> {
 pub fn parse_fixture(text: &str, path: &Path) -> Result<FixtureFile, IoError> {
     let (doc, root) = Doc::parse(text, path)?;
     let top = Section::new(&doc, (root.get_ref(), 0), None);
-    top.check_keys(&["chuck", "sphere", "bar", "sigma", "root_in_world"], |_| {
-        None
-    })?;
+    top.check_keys(
+        &["chuck", "sphere", "bar", "sigma", "root_in_world"],
+        |_| None,
+    )?;
     let chucks_mm = points(&top, "chuck")?;
     let spheres_mm = points(&top, "sphere")?;
 
@@ -234,7 +235,9 @@ fn points(top: &Section, key: &str) -> Result<Vec<Vector3<f64>>, IoError> {
 
 /// The fixture file as TOML that [`parse_fixture`] reads back exactly (bit for bit).
 pub fn fixture_to_toml(file: &FixtureFile) -> String {
-    let mut out = String::from("# kincal fixture: chucks in the world frame, spheres in the end-point frame (mm).\n");
+    let mut out = String::from(
+        "# kincal fixture: chucks in the world frame, spheres in the end-point frame (mm).\n",
+    );
     for (what, frame, points) in [
         ("chuck", "world frame", &file.fixture.chucks_mm),
         ("sphere", "end-point frame", &file.fixture.spheres_mm),

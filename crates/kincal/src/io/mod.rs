@@ -79,9 +79,15 @@ impl Field {
     }
 }
 
-/// A file that could not be read or written, with where the problem is.
+/// A file that could not be read or written, with where the problem is. It dereferences to its
+/// [`IoErrorDetail`] (`err.kind`, `err.line`, ...); the box keeps `Result`s small.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
-pub struct IoError {
+#[error("{0}")]
+pub struct IoError(Box<IoErrorDetail>);
+
+/// What an [`IoError`] says.
+#[derive(Clone, Debug, PartialEq)]
+pub struct IoErrorDetail {
     pub kind: IoErrorKind,
     /// The file, as the caller named it.
     pub path: PathBuf,
@@ -93,7 +99,20 @@ pub struct IoError {
     pub message: String,
 }
 
-impl fmt::Display for IoError {
+impl std::ops::Deref for IoError {
+    type Target = IoErrorDetail;
+    fn deref(&self) -> &IoErrorDetail {
+        &self.0
+    }
+}
+
+impl std::ops::DerefMut for IoError {
+    fn deref_mut(&mut self) -> &mut IoErrorDetail {
+        &mut self.0
+    }
+}
+
+impl fmt::Display for IoErrorDetail {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         write_located(
             f,
@@ -108,14 +127,14 @@ impl fmt::Display for IoError {
 
 impl IoError {
     pub(crate) fn new(kind: IoErrorKind, path: &Path, message: impl Into<String>) -> IoError {
-        IoError {
+        IoError(Box::new(IoErrorDetail {
             kind,
             path: path.to_path_buf(),
             line: None,
             section: None,
             field: None,
             message: message.into(),
-        }
+        }))
     }
     pub(crate) fn at_line(mut self, line: usize) -> IoError {
         self.line = Some(line);

@@ -78,7 +78,7 @@ pub fn parse_model(text: &str, path: &Path) -> Result<Model, IoError> {
             IoErrorKind::Invalid,
             path,
             format!(
-                "{n} joints need {} [[link]] tables (the chain is L1 J1 ... J{n} L{}), found {}",
+                "the chain L1 J1 ... J{n} L{} has {} links, but the file has {} [[link]] tables",
                 n + 1,
                 n + 1,
                 link_tables.len()
@@ -98,7 +98,10 @@ pub fn parse_model(text: &str, path: &Path) -> Result<Model, IoError> {
         keys.push("fixed");
         sec.check_keys(&keys, |_| None)?;
         for (k, which) in LinkParam::ALL.iter().enumerate() {
-            let i = param_index(ParamKind::Link { link: l, which: *which });
+            let i = param_index(ParamKind::Link {
+                link: l,
+                which: *which,
+            });
             params[i] = sec.f64_or(LINK_KEYS[k], 0.0)?;
         }
         for (item, span) in sec.str_list("fixed")? {
@@ -131,13 +134,18 @@ pub fn parse_model(text: &str, path: &Path) -> Result<Model, IoError> {
                     IoErrorKind::Invalid,
                     span.start,
                     "kind",
-                    format!("{other:?} is not a joint kind; expected \"revolute\" or \"prismatic\""),
+                    format!(
+                        "{other:?} is not a joint kind; expected \"revolute\" or \"prismatic\""
+                    ),
                 ));
             }
         };
         let u = suffix(kind);
-        let (lower_key, upper_key, offset_key) =
-            (format!("lower_{u}"), format!("upper_{u}"), format!("offset_{u}"));
+        let (lower_key, upper_key, offset_key) = (
+            format!("lower_{u}"),
+            format!("upper_{u}"),
+            format!("offset_{u}"),
+        );
         let allowed = [
             "name",
             "kind",
@@ -197,7 +205,7 @@ pub fn parse_model(text: &str, path: &Path) -> Result<Model, IoError> {
         let scale = sec.f64_opt("scale")?;
         params[offset_i + 1] = match scale {
             None => 1.0,
-            Some((s, span)) if s == 0.0 => {
+            Some((0.0, span)) => {
                 return Err(sec.err(
                     IoErrorKind::Invalid,
                     span.start,
@@ -234,9 +242,9 @@ pub fn parse_model(text: &str, path: &Path) -> Result<Model, IoError> {
         .map_err(|e| IoError::new(IoErrorKind::Invalid, path, e.to_string()))?;
     // Top-level `fixed = ["L1.x", "J6.offset"]`, by parameter name, adds to the per-table lists.
     for (item, span) in top.str_list("fixed")? {
-        let i = model.find_param(item).map_err(|e| {
-            top.err(IoErrorKind::Unknown, span.start, "fixed", e.to_string())
-        })?;
+        let i = model
+            .find_param(item)
+            .map_err(|e| top.err(IoErrorKind::Unknown, span.start, "fixed", e.to_string()))?;
         fixed[i] = true;
     }
     model.set_fixed_mask(&fixed);

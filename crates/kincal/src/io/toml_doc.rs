@@ -107,9 +107,8 @@ impl<'d, 'a, 'i> Section<'d, 'a, 'i> {
             .min_by_key(|(k, _)| k.span().start);
         if let Some((k, _)) = unknown {
             let key: &str = k.get_ref();
-            let message = hint(key).unwrap_or_else(|| {
-                format!("unknown key; expected one of: {}", allowed.join(", "))
-            });
+            let message = hint(key)
+                .unwrap_or_else(|| format!("unknown key; expected one of: {}", allowed.join(", ")));
             return Err(self.err(IoErrorKind::Unknown, k.span().start, key, message));
         }
         Ok(())

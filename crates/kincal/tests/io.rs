@@ -1,0 +1,1112 @@
+//! File formats: lossless round trips, the bad-input corpus (tests/data/bad/), atomic writes,
+//! and fuzzing every parser for panics.
+
+use std::path::{Path, PathBuf};
+
+use kincal::fixture::{BallBar, Fixture};
+use kincal::io::{
+    self, CsvOptions, Field, FixtureFile, IoError, IoErrorKind, PoseMmDeg, WarningKind,
+};
+use kincal::measurement::{Dataset, Observation, Reading};
+use kincal::model::{Joint, JointKind, Model, param_count};
+use kincal::residual::NoiseSigmas;
+use kincal::samples::{paper_fixture, puma560};
+use nalgebra::Vector3;
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+fn data_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data")
+}
+
+fn bad(name: &str) -> PathBuf {
+    data_dir().join("bad").join(name)
+}
+
+/// Set KINCAL_BLESS=1 to rewrite the checked-in files that mirror a writer's output.
+fn blessing() -> bool {
+    std::env::var_os("KINCAL_BLESS").is_some()
+}
+
+/// An f64 drawn to stress printing: ordinary values, extremes, subnormals, negative zero, and
+/// arbitrary bit patterns.
+fn nasty_f64(rng: &mut ChaCha8Rng) -> f64 {
+    match rng.random_range(0..8) {
+        0 => rng.random_range(-1000.0..1000.0),
+        1 => -0.0,
+        2 => f64::MIN_POSITIVE / rng.random_range(1.0..1e10), // subnormal
+        3 => 0.1 + 0.2,
+        4 => rng.random_range(-1.0..1.0) * 1e300,
+        5 => rng.random_range(-1.0..1.0) * 1e-200,
+        _ => loop {
+            let v = f64::from_bits(rng.random::<u64>());
+            if v.is_finite() {
+                break v;
+            }
+        },
+    }
+}
+
+const NASTY_NAMES: &[&str] = &[
+    "J",
+    "wrist \"roll\"",
+    "back\\slash",
+    "tab\there",
+    "new\nline",
+    "çà軸",
+    "'single'",
+    "a,b",
+    " spaced ",
+];
+
+fn random_model(rng: &mut ChaCha8Rng) -> Model {
+    let n = rng.random_range(1..9);
+    let joints: Vec<Joint> = (0..n)
+        .map(|j| {
+            let (a, b) = (nasty_f64(rng), nasty_f64(rng));
+            let (mut lower, mut upper) = (a.min(b), a.max(b));
+            if rng.random_bool(0.1) {
+                lower = f64::NEG_INFINITY;
+            }
+            if rng.random_bool(0.1) {
+                upper = f64::INFINITY;
+            }
+            Joint {
+                name: format!("{}{j}", NASTY_NAMES[rng.random_range(0..NASTY_NAMES.len())]),
+                kind: if rng.random_bool(0.3) {
+                    JointKind::Prismatic
+                } else {
+                    JointKind::Revolute
+                },
+                lower,
+                upper,
+            }
+        })
+        .collect();
+    let mut params: Vec<f64> = (0..param_count(n)).map(|_| nasty_f64(rng)).collect();
+    for j in 0..n {
+        let scale = &mut params[8 * j + 7];
+        if *scale == 0.0 {
+            *scale = 1.0;
+        }
+    }
+    let name = NASTY_NAMES[rng.random_range(0..NASTY_NAMES.len())];
+    let mut m = Model::try_new(name, joints, params).expect("random model is valid");
+    let mask: Vec<bool> = (0..m.n_params()).map(|_| rng.random_bool(0.3)).collect();
+    m.set_fixed_mask(&mask);
+    m
+}
+
+fn assert_same_bits(a: &[f64], b: &[f64], what: &str) {
+    assert_eq!(a.len(), b.len(), "{what}: length");
+    for (i, (x, y)) in a.iter().zip(b).enumerate() {
+        assert_eq!(x.to_bits(), y.to_bits(), "{what}[{i}]: {x:?} vs {y:?}");
+    }
+}
+
+fn assert_models_identical(a: &Model, b: &Model) {
+    assert_eq!(a, b);
+    assert_same_bits(a.params(), b.params(), "params");
+    let limits =
+        |m: &Model| -> Vec<f64> { m.joints().iter().flat_map(|j| [j.lower, j.upper]).collect() };
+    assert_same_bits(&limits(a), &limits(b), "limits");
+}
+
+#[test]
+fn model_toml_round_trips_random_models_bit_for_bit() {
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    for case in 0..300 {
+        let m = random_model(&mut rng);
+        let text = io::model_to_toml(&m);
+        let back = io::parse_model(&text, Path::new("random.toml"))
+            .unwrap_or_else(|e| panic!("case {case}: {e}\n{text}"));
+        assert_models_identical(&m, &back);
+        // Writing again gives the same text.
+        assert_eq!(io::model_to_toml(&back), text, "case {case}");
+    }
+}
+
+#[test]
+fn puma_model_file_is_the_writer_output_and_loads() {
+    let path = data_dir().join("puma560.toml");
+    let mut m = puma560();
+    m.set_fixed(m.find_param("L1.z").unwrap(), true);
+    m.set_fixed(m.find_param("J6.scale").unwrap(), true);
+    if blessing() {
+        std::fs::write(&path, io::model_to_toml(&m)).unwrap();
+    }
+    let loaded = io::load_model(&path).unwrap();
+    assert_models_identical(&m, &loaded);
+    assert_eq!(
+        std::fs::read_to_string(&path).unwrap(),
+        io::model_to_toml(&m)
+    );
+}
+
+#[test]
+fn model_toml_accepts_a_hand_written_file_with_defaults() {
+    let text = r#"
+name = "two-link"
+fixed = ["L1.x"]
+[[link]]
+[[joint]]
+kind = "revolute"
+lower_deg = -90
+upper_deg = 0x5A   # 90
+[[link]]
+x_mm = 300
+fixed = ["y_mm"]
+[[joint]]
+name = "slide"
+kind = "prismatic"
+lower_mm = 0
+upper_mm = 1_000.5
+offset_mm = 12.5
+fixed = ["offset_mm", "scale"]
+[[link]]
+z_mm = -5e1
+"#;
+    let m = io::parse_model(text, Path::new("hand.toml")).unwrap();
+    assert_eq!(m.name(), "two-link");
+    assert_eq!(m.n_joints(), 2);
+    assert_eq!(m.joints()[0].name, "J1");
+    assert_eq!(m.joints()[0].upper, 90.0);
+    assert_eq!(m.joints()[1].kind, JointKind::Prismatic);
+    assert_eq!(m.joints()[1].upper, 1000.5);
+    let p = |name: &str| m.params()[m.find_param(name).unwrap()];
+    let f = |name: &str| m.fixed()[m.find_param(name).unwrap()];
+    assert_eq!(p("L2.x"), 300.0);
+    assert_eq!(p("L3.z"), -50.0);
+    assert_eq!(p("J1.scale"), 1.0);
+    assert_eq!(p("J2.offset"), 12.5);
+    assert!(f("L1.x") && f("L2.y") && f("J2.offset") && f("J2.scale"));
+    assert_eq!(m.fixed().iter().filter(|&&x| x).count(), 4);
+}
+
+fn random_fixture_file(rng: &mut ChaCha8Rng) -> FixtureFile {
+    let pts = |rng: &mut ChaCha8Rng| -> Vec<Vector3<f64>> {
+        (0..rng.random_range(0..5))
+            .map(|_| Vector3::new(nasty_f64(rng), nasty_f64(rng), nasty_f64(rng)))
+            .collect()
+    };
+    let chucks_mm = pts(rng);
+    let spheres_mm = pts(rng);
+    let bars = (0..rng.random_range(0..4))
+        .map(|k| BallBar {
+            name: format!("bar{k}"),
+            reference_length_mm: rng.random_range(1.0..1000.0),
+            travel_mm: rng.random_range(1e-3..100.0),
+        })
+        .collect();
+    let positive = |rng: &mut ChaCha8Rng| nasty_f64(rng).abs().max(f64::MIN_POSITIVE);
+    FixtureFile {
+        fixture: Fixture {
+            chucks_mm,
+            spheres_mm,
+            bars,
+        },
+        sigmas: NoiseSigmas {
+            ballbar_mm: positive(rng),
+            position_mm: positive(rng),
+            pose_position_mm: positive(rng),
+            pose_orientation_deg: positive(rng),
+        },
+        root_in_world: rng.random_bool(0.5).then(|| PoseMmDeg {
+            x_mm: nasty_f64(rng),
+            y_mm: nasty_f64(rng),
+            z_mm: nasty_f64(rng),
+            alpha_deg: nasty_f64(rng),
+            beta_deg: nasty_f64(rng),
+            gamma_deg: -0.0,
+        }),
+    }
+}
+
+fn fixture_bits(f: &FixtureFile) -> Vec<f64> {
+    let mut v: Vec<f64> = f
+        .fixture
+        .chucks_mm
+        .iter()
+        .chain(&f.fixture.spheres_mm)
+        .flat_map(|p| p.iter().copied().collect::<Vec<_>>())
+        .collect();
+    for b in &f.fixture.bars {
+        v.extend([b.reference_length_mm, b.travel_mm]);
+    }
+    let s = &f.sigmas;
+    v.extend([
+        s.ballbar_mm,
+        s.position_mm,
+        s.pose_position_mm,
+        s.pose_orientation_deg,
+    ]);
+    if let Some(r) = &f.root_in_world {
+        v.extend(r.to_array());
+    }
+    v
+}
+
+#[test]
+fn fixture_toml_round_trips_bit_for_bit() {
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    for case in 0..300 {
+        let f = random_fixture_file(&mut rng);
+        let text = io::fixture_to_toml(&f);
+        let back = io::parse_fixture(&text, Path::new("f.toml"))
+            .unwrap_or_else(|e| panic!("case {case}: {e}\n{text}"));
+        assert_eq!(back, f, "case {case}");
+        assert_same_bits(&fixture_bits(&f), &fixture_bits(&back), "fixture");
+    }
+}
+
+#[test]
+fn paper_fixture_file_is_the_writer_output_and_loads() {
+    let path = data_dir().join("paper_fixture.toml");
+    let file = FixtureFile {
+        fixture: paper_fixture(),
+        sigmas: NoiseSigmas::default(),
+        root_in_world: None,
+    };
+    if blessing() {
+        std::fs::write(&path, io::fixture_to_toml(&file)).unwrap();
+    }
+    assert_eq!(io::load_fixture(&path).unwrap(), file);
+}
+
+#[test]
+fn fixture_toml_defaults_missing_sigmas() {
+    let text = "[[chuck]]\nx_mm = 1\ny_mm = 2\nz_mm = 3\n[sigma]\nballbar_mm = 0.05\n";
+    let f = io::parse_fixture(text, Path::new("f.toml")).unwrap();
+    assert_eq!(f.fixture.chucks_mm, vec![Vector3::new(1.0, 2.0, 3.0)]);
+    assert_eq!(f.sigmas.ballbar_mm, 0.05);
+    assert_eq!(f.sigmas.position_mm, NoiseSigmas::default().position_mm);
+    assert_eq!(f.root_in_world, None);
+}
+
+/// A mixed data set over the PUMA and paper fixture, values within limits and travel.
+fn random_dataset(rng: &mut ChaCha8Rng, model: &Model, fixture: &Fixture, n: usize) -> Dataset {
+    let mut d = Dataset::new(model.n_joints());
+    d.extra_names = vec!["shell".into(), "note, with \"quotes\"".into()];
+    for i in 0..n {
+        let q: Vec<f64> = model
+            .joints()
+            .iter()
+            .map(|j| rng.random_range(j.lower..j.upper))
+            .collect();
+        let observation = match rng.random_range(0..3) {
+            0 => {
+                let bar = rng.random_range(0..fixture.bars.len());
+                let b = &fixture.bars[bar];
+                Observation::BallBar {
+                    chuck: rng.random_range(0..fixture.chucks_mm.len()),
+                    sphere: rng.random_range(0..fixture.spheres_mm.len()),
+                    bar,
+                    length_mm: rng.random_range(b.min_length_mm()..b.max_length_mm()),
+                }
+            }
+            1 => Observation::Position {
+                sphere: rng.random_range(0..fixture.spheres_mm.len()),
+                position_mm: Vector3::new(
+                    rng.random_range(-900.0..900.0),
+                    rng.random_range(-900.0..900.0),
+                    nasty_f64(rng).clamp(-900.0, 900.0),
+                ),
+            },
+            _ => Observation::Pose {
+                position_mm: Vector3::new(300.0, -0.0, rng.random_range(0.0..900.0)),
+                rotation_vector_deg: Vector3::new(
+                    rng.random_range(-180.0..180.0),
+                    1e-300,
+                    rng.random_range(-180.0..180.0),
+                ),
+            },
+        };
+        let extra = [
+            format!("{}", 460 + 150 * (i % 2)),
+            ["", " padded ", "line\nbreak", "#hash", "a,\"b\""][i % 5].to_string(),
+        ];
+        d.push_with_extra(
+            &q,
+            Reading {
+                pose_id: i as u64 / 2,
+                observation,
+            },
+            &extra,
+        );
+    }
+    d
+}
+
+fn dataset_bits(d: &Dataset) -> Vec<f64> {
+    let mut v = Vec::new();
+    for i in 0..d.len() {
+        v.extend_from_slice(d.q(i));
+        match d.reading(i).observation {
+            Observation::BallBar { length_mm, .. } => v.push(length_mm),
+            Observation::Position { position_mm, .. } => v.extend(position_mm.iter()),
+            Observation::Pose {
+                position_mm,
+                rotation_vector_deg,
+            } => {
+                v.extend(position_mm.iter());
+                v.extend(rotation_vector_deg.iter());
+            }
+        }
+    }
+    v
+}
+
+#[test]
+fn csv_round_trips_mixed_data_bit_for_bit() {
+    let model = puma560();
+    let fixture = paper_fixture();
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    for case in 0..40 {
+        let d = random_dataset(&mut rng, &model, &fixture, 1 + case * 5);
+        let text = io::write_dataset(&d, &model, &fixture).unwrap();
+        let back = io::parse_dataset(
+            &text,
+            Path::new("rt.csv"),
+            &model,
+            &fixture,
+            &CsvOptions::default(),
+        )
+        .unwrap_or_else(|e| panic!("case {case}: {e}\n{text}"));
+        // Pose ids repeat in pairs, so the same pairing can repeat: only duplicates may warn.
+        assert!(
+            back.warnings
+                .iter()
+                .all(|w| w.kind == WarningKind::Duplicate),
+            "{:?}",
+            back.warnings
+        );
+        assert_eq!(back.value, d, "case {case}");
+        assert_same_bits(&dataset_bits(&d), &dataset_bits(&back.value), "data");
+    }
+}
+
+#[test]
+fn csv_single_kind_files_have_no_kind_column() {
+    let model = puma560();
+    let fixture = paper_fixture();
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let d = random_dataset(&mut rng, &model, &fixture, 60);
+    let ballbar = d.filter(|_, r| matches!(r.observation, Observation::BallBar { .. }));
+    let text = io::write_dataset(&ballbar, &model, &fixture).unwrap();
+    let header = text.lines().next().unwrap();
+    assert!(
+        header.starts_with(
+            "pose,chuck,sphere,bar,q1_deg,q2_deg,q3_deg,q4_deg,q5_deg,q6_deg,length_mm,shell,"
+        ),
+        "{header}"
+    );
+    let back = io::parse_dataset(
+        &text,
+        Path::new("b.csv"),
+        &model,
+        &fixture,
+        &Default::default(),
+    )
+    .unwrap();
+    assert_eq!(back.value, ballbar);
+}
+
+#[test]
+fn csv_good_file_and_its_crlf_and_bom_twins_load_the_same() {
+    let model = puma560();
+    let fixture = paper_fixture();
+    let load = |name: &str| {
+        io::load_dataset(&bad(name), &model, &fixture, &CsvOptions::default())
+            .unwrap_or_else(|e| panic!("{name}: {e}"))
+    };
+    let good = io::load_dataset(
+        &data_dir().join("good.csv"),
+        &model,
+        &fixture,
+        &CsvOptions::default(),
+    )
+    .unwrap();
+    assert!(good.warnings.is_empty(), "{:?}", good.warnings);
+    assert_eq!(good.value.len(), 5);
+    assert_eq!(good.value.extra_names, vec!["latitude_deg".to_string()]);
+    for twin in ["crlf.csv", "bom.csv", "bom_crlf.csv"] {
+        let t = load(twin);
+        assert_eq!(t.value, good.value, "{twin}");
+        assert!(t.warnings.is_empty(), "{twin}: {:?}", t.warnings);
+    }
+    // The written form of the good file reads back identically.
+    let text = io::write_dataset(&good.value, &model, &fixture).unwrap();
+    let again = io::parse_dataset(
+        &text,
+        Path::new("w.csv"),
+        &model,
+        &fixture,
+        &Default::default(),
+    )
+    .unwrap();
+    assert_eq!(again.value, good.value);
+}
+
+/// What a corpus case must report: the error kind, line and column/key.
+struct Expect {
+    file: &'static str,
+    kind: IoErrorKind,
+    line: Option<usize>,
+    field: Option<&'static str>,
+    /// A phrase the message must contain.
+    says: &'static str,
+}
+
+const fn e(
+    file: &'static str,
+    kind: IoErrorKind,
+    line: usize,
+    field: Option<&'static str>,
+    says: &'static str,
+) -> Expect {
+    Expect {
+        file,
+        kind,
+        line: Some(line),
+        field,
+        says,
+    }
+}
+
+fn check_error(err: &IoError, ex: &Expect) {
+    let shown = err.to_string();
+    assert_eq!(err.kind, ex.kind, "{}: {shown}", ex.file);
+    assert_eq!(err.line, ex.line, "{}: {shown}", ex.file);
+    assert_eq!(
+        err.field.as_ref().map(Field::name),
+        ex.field,
+        "{}: {shown}",
+        ex.file
+    );
+    assert!(
+        shown.contains(ex.says),
+        "{}: {shown:?} should say {:?}",
+        ex.file,
+        ex.says
+    );
+    // The display names the file, the line and the field.
+    assert!(shown.contains(ex.file), "{shown}");
+    if let Some(line) = ex.line {
+        assert!(shown.contains(&format!("{}:{line}: ", ex.file)), "{shown}");
+    }
+    if let Some(field) = ex.field {
+        assert!(shown.contains(&format!(" {field}: ")), "{shown}");
+    }
+}
+
+#[test]
+fn csv_corpus_errors_name_file_line_and_column() {
+    use IoErrorKind::*;
+    let cases = [
+        e(
+            "columns_short.csv",
+            ColumnCount,
+            4,
+            None,
+            "10 columns, but the header (line 1) has 11",
+        ),
+        e("columns_long.csv", ColumnCount, 3, None, "12 columns"),
+        e("missing_header.csv", MissingHeader, 1, None, "not a header"),
+        e(
+            "nan.csv",
+            NotFinite,
+            3,
+            Some("length_mm"),
+            "\"NaN\" is not a finite number",
+        ),
+        e(
+            "inf.csv",
+            NotFinite,
+            2,
+            Some("q2_deg"),
+            "\"inf\" is not a finite number",
+        ),
+        e(
+            "not_a_number.csv",
+            Type,
+            5,
+            Some("length_mm"),
+            "\"abc\" is not a number",
+        ),
+        e("blank_cell.csv", Missing, 4, Some("q3_deg"), "blank"),
+        e("header_only.csv", Empty, 1, None, "no readings"),
+        e(
+            "unknown_chuck.csv",
+            UnknownId,
+            3,
+            Some("chuck"),
+            "4 is not in the fixture, which has 3 chucks",
+        ),
+        e(
+            "unknown_sphere.csv",
+            UnknownId,
+            2,
+            Some("sphere"),
+            "0 is not in the fixture",
+        ),
+        e(
+            "unknown_bar.csv",
+            UnknownId,
+            3,
+            Some("bar"),
+            "\"bar999\" is not a bar",
+        ),
+        e(
+            "joints_fewer.csv",
+            JointCount,
+            1,
+            None,
+            "no column for joint 6",
+        ),
+        e(
+            "joints_more.csv",
+            JointCount,
+            1,
+            Some("q7_deg"),
+            "has 6 joints",
+        ),
+        e(
+            "metres.csv",
+            Units,
+            2,
+            Some("length_mm"),
+            "look like metres; kincal expects mm",
+        ),
+        e(
+            "radians.csv",
+            Units,
+            2,
+            Some("q6_deg"),
+            "look like radians; kincal expects degrees",
+        ),
+        e(
+            "radians_header.csv",
+            Units,
+            1,
+            Some("q1_rad"),
+            "expects revolute joint readings in degrees",
+        ),
+        e(
+            "metres_header.csv",
+            Units,
+            1,
+            Some("length_m"),
+            "kincal expects mm",
+        ),
+        e(
+            "positions_metres.csv",
+            Units,
+            2,
+            Some("x_mm"),
+            "look like metres",
+        ),
+        e(
+            "wrong_joint_unit.csv",
+            Units,
+            1,
+            Some("q2_mm"),
+            "is revolute",
+        ),
+        e(
+            "bad_kind.csv",
+            Invalid,
+            3,
+            Some("kind"),
+            "\"laser\" is not a kind",
+        ),
+        e(
+            "kind_missing_column.csv",
+            Missing,
+            3,
+            Some("kind"),
+            "a pose row needs a rx_deg column",
+        ),
+        e("ambiguous_kind.csv", Missing, 1, None, "add a kind column"),
+        e(
+            "duplicate_column.csv",
+            Invalid,
+            1,
+            Some("length_mm"),
+            "appears twice",
+        ),
+        e(
+            "negative_pose.csv",
+            Type,
+            2,
+            Some("pose"),
+            "\"-1\" is not a whole number",
+        ),
+        e(
+            "negative_length.csv",
+            Invalid,
+            2,
+            Some("length_mm"),
+            "is positive",
+        ),
+        e("not_utf8.csv", Encoding, 3, None, "not UTF-8"),
+    ];
+    let model = puma560();
+    let fixture = paper_fixture();
+    for ex in &cases {
+        let err = io::load_dataset(&bad(ex.file), &model, &fixture, &CsvOptions::default())
+            .err()
+            .unwrap_or_else(|| panic!("{} loaded", ex.file));
+        check_error(&err, ex);
+    }
+    // An empty file and a file of blank lines say so (no line to point at).
+    for file in ["empty.csv", "blank_lines.csv"] {
+        let err =
+            io::load_dataset(&bad(file), &model, &fixture, &CsvOptions::default()).unwrap_err();
+        assert_eq!(err.kind, Empty, "{err}");
+        assert!(err.to_string().contains(file) && err.to_string().contains("empty"));
+    }
+}
+
+#[test]
+fn csv_error_display_matches_the_documented_form() {
+    let err = io::parse_dataset(
+        "pose,chuck,sphere,q1,q2,q3,q4,q5,q6,length_mm\n1,1,1,0,0,0,0,0,0,abc\n",
+        Path::new("data.csv"),
+        &puma560(),
+        &paper_fixture(),
+        &CsvOptions::default(),
+    )
+    .unwrap_err();
+    assert_eq!(
+        err.to_string(),
+        "data.csv:2: column length_mm: \"abc\" is not a number"
+    );
+}
+
+#[test]
+fn csv_unit_checks_can_be_turned_off() {
+    let model = puma560();
+    let fixture = paper_fixture();
+    let off = CsvOptions { check_units: false };
+    for file in ["metres.csv", "radians.csv"] {
+        let got = io::load_dataset(&bad(file), &model, &fixture, &off)
+            .unwrap_or_else(|e| panic!("{file}: {e}"));
+        assert_eq!(got.value.len(), 4, "{file}");
+    }
+}
+
+#[test]
+fn csv_corpus_warnings_name_line_and_column() {
+    let model = puma560();
+    let fixture = paper_fixture();
+    let cases = [
+        (
+            "duplicate_pairing.csv",
+            WarningKind::Duplicate,
+            4,
+            "pose",
+            "repeats line 2",
+        ),
+        (
+            "outside_travel.csv",
+            WarningKind::OutsideTravel,
+            3,
+            "length_mm",
+            "outside the travel of bar bar460 (422.5..497.5 mm)",
+        ),
+        (
+            "outside_limits.csv",
+            WarningKind::OutsideLimits,
+            5,
+            "q5_deg",
+            "outside joint J5's limits [-100, 100]",
+        ),
+    ];
+    for (file, kind, line, column, says) in cases {
+        let got = io::load_dataset(&bad(file), &model, &fixture, &CsvOptions::default())
+            .unwrap_or_else(|e| panic!("{file}: {e}"));
+        assert_eq!(got.warnings.len(), 1, "{file}: {:?}", got.warnings);
+        let w = &got.warnings[0];
+        let shown = w.to_string();
+        assert_eq!((w.kind, w.line), (kind, Some(line)), "{shown}");
+        assert_eq!(w.field.as_ref().map(Field::name), Some(column), "{shown}");
+        assert!(shown.contains(says), "{shown}");
+        assert!(
+            shown.contains(&format!("{file}:{line}: column {column}: ")),
+            "{shown}"
+        );
+    }
+}
+
+#[test]
+fn csv_mixed_kinds_file_loads_each_kind() {
+    let got = io::load_dataset(
+        &data_dir().join("mixed.csv"),
+        &puma560(),
+        &paper_fixture(),
+        &CsvOptions::default(),
+    )
+    .unwrap();
+    let kinds: Vec<_> = got.value.readings().iter().map(|r| r.observation).collect();
+    assert!(matches!(
+        kinds[0],
+        Observation::BallBar {
+            chuck: 0,
+            sphere: 2,
+            bar: 1,
+            ..
+        }
+    ));
+    assert!(matches!(kinds[1], Observation::Position { sphere: 1, .. }));
+    assert!(matches!(kinds[2], Observation::Pose { .. }));
+    assert_eq!(got.value.reading(2).pose_id, 7);
+    if let Observation::Pose {
+        rotation_vector_deg,
+        ..
+    } = kinds[2]
+    {
+        assert_eq!(rotation_vector_deg, Vector3::new(10.0, -20.0, 30.5));
+    }
+}
+
+#[test]
+fn toml_corpus_errors_name_file_line_and_field() {
+    use IoErrorKind::*;
+    let models = [
+        e(
+            "model_not_a_number.toml",
+            Type,
+            13,
+            Some("alpha_deg"),
+            "link 3: field alpha_deg: expected a number, found string",
+        ),
+        e("model_syntax.toml", Syntax, 4, None, "TOML syntax"),
+        e(
+            "model_nan.toml",
+            NotFinite,
+            8,
+            Some("offset_deg"),
+            "joint 1: field offset_deg: expected a finite number",
+        ),
+        e(
+            "model_unknown_key.toml",
+            Unknown,
+            4,
+            Some("alpha_dg"),
+            "unknown key",
+        ),
+        e(
+            "model_link_count.toml",
+            Invalid,
+            11,
+            Some("link"),
+            "has 2 links, but the file has 3 [[link]] tables",
+        ),
+        e(
+            "model_limits.toml",
+            Invalid,
+            7,
+            Some("upper_deg"),
+            "is below lower_deg",
+        ),
+        e(
+            "model_zero_scale.toml",
+            Invalid,
+            8,
+            Some("scale"),
+            "must not be zero",
+        ),
+        e(
+            "model_wrong_suffix.toml",
+            Unknown,
+            6,
+            Some("lower_deg"),
+            "is prismatic: its keys end in _mm",
+        ),
+        e(
+            "model_missing_kind.toml",
+            Missing,
+            4,
+            Some("kind"),
+            "missing",
+        ),
+        e(
+            "model_bad_kind.toml",
+            Invalid,
+            5,
+            Some("kind"),
+            "\"rotary\" is not a joint kind",
+        ),
+        e(
+            "model_duplicate_joint.toml",
+            Invalid,
+            16,
+            Some("name"),
+            "joint 3: field name: joint 2 is already named \"J2\"",
+        ),
+        e(
+            "model_bad_fixed.toml",
+            Unknown,
+            4,
+            Some("fixed"),
+            "\"w_mm\" is not a link parameter",
+        ),
+        e(
+            "model_bad_param_name.toml",
+            Unknown,
+            2,
+            Some("fixed"),
+            "unknown parameter \"L9.x\"",
+        ),
+        e(
+            "model_no_joints.toml",
+            Missing,
+            1,
+            Some("joint"),
+            "no [[joint]] tables",
+        ),
+    ];
+    for ex in &models {
+        let err = io::load_model(&bad(ex.file))
+            .err()
+            .unwrap_or_else(|| panic!("{} loaded", ex.file));
+        check_error(&err, ex);
+    }
+    let fixtures = [
+        e(
+            "fixture_not_a_number.toml",
+            Type,
+            3,
+            Some("y_mm"),
+            "chuck 1: field y_mm: expected a number",
+        ),
+        e(
+            "fixture_missing_z.toml",
+            Missing,
+            5,
+            Some("z_mm"),
+            "sphere 1: field z_mm: missing",
+        ),
+        e(
+            "fixture_negative_sigma.toml",
+            Invalid,
+            14,
+            Some("ballbar_mm"),
+            "must be positive",
+        ),
+        e(
+            "fixture_duplicate_bar.toml",
+            Invalid,
+            14,
+            Some("name"),
+            "bar 2: field name: bar 1 is already named",
+        ),
+        e(
+            "fixture_id_order.toml",
+            Invalid,
+            2,
+            Some("id"),
+            "ids are 1-based and in file order",
+        ),
+        e(
+            "fixture_unknown_key.toml",
+            Unknown,
+            2,
+            Some("radius_mm"),
+            "unknown key",
+        ),
+        e(
+            "fixture_zero_travel.toml",
+            Invalid,
+            12,
+            Some("travel_mm"),
+            "must be positive",
+        ),
+        e("fixture_inf.toml", NotFinite, 4, Some("z_mm"), "finite"),
+    ];
+    for ex in &fixtures {
+        let err = io::load_fixture(&bad(ex.file))
+            .err()
+            .unwrap_or_else(|| panic!("{} loaded", ex.file));
+        check_error(&err, ex);
+    }
+    for file in ["model_empty.toml", "fixture_empty.toml"] {
+        let err = if file.starts_with("model") {
+            io::load_model(&bad(file)).unwrap_err()
+        } else {
+            io::load_fixture(&bad(file)).unwrap_err()
+        };
+        assert_eq!(err.kind, Empty, "{err}");
+    }
+}
+
+#[test]
+fn toml_crlf_and_bom_files_load() {
+    let lf = std::fs::read_to_string(data_dir().join("puma560.toml")).unwrap();
+    let twin = io::load_model(&bad("model_crlf_bom.toml")).unwrap();
+    let plain = io::parse_model(&lf, Path::new("puma560.toml")).unwrap();
+    assert_models_identical(&twin, &plain);
+    let f = io::load_fixture(&bad("fixture_crlf_bom.toml")).unwrap();
+    assert_eq!(f.fixture, paper_fixture());
+}
+
+#[test]
+fn write_atomic_replaces_whole_files_and_leaves_no_temporaries() {
+    let dir = std::env::temp_dir().join(format!("kincal-io-atomic-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("out.toml");
+    io::write_atomic(&path, b"first").unwrap();
+    io::write_atomic(&path, b"second, longer").unwrap();
+    assert_eq!(std::fs::read(&path).unwrap(), b"second, longer");
+    let names: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .collect();
+    assert_eq!(names, vec![std::ffi::OsString::from("out.toml")]);
+    // A missing directory is an error that names the file, and creates nothing.
+    let err = io::write_atomic(&dir.join("nope/out.toml"), b"x").unwrap_err();
+    assert_eq!(err.kind, IoErrorKind::Io);
+    assert!(err.to_string().contains("nope/out.toml"), "{err}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn ensure_not_input_sees_through_other_spellings_of_a_path() {
+    let dir = std::env::temp_dir().join(format!("kincal-io-inputs-{}", std::process::id()));
+    std::fs::create_dir_all(dir.join("sub")).unwrap();
+    let input = dir.join("data.csv");
+    std::fs::write(&input, "x").unwrap();
+    let other_spelling = dir.join("sub/../data.csv");
+    let err = io::ensure_not_input(&other_spelling, &[&input]).unwrap_err();
+    assert_eq!(err.kind, IoErrorKind::WouldOverwriteInput);
+    assert!(err.to_string().contains("refusing to overwrite"), "{err}");
+    #[cfg(unix)]
+    {
+        let link = dir.join("link.csv");
+        std::os::unix::fs::symlink(&input, &link).unwrap();
+        assert!(io::ensure_not_input(&link, &[&input]).is_err());
+    }
+    // A new file, or another existing file, is fine.
+    assert!(io::ensure_not_input(&dir.join("new.csv"), &[&input]).is_ok());
+    assert!(io::ensure_not_input(&dir.join("sub/../new.csv"), &[&input]).is_ok());
+    std::fs::write(dir.join("other.csv"), "y").unwrap();
+    assert!(io::ensure_not_input(&dir.join("other.csv"), &[&input]).is_ok());
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// Fuzzing: no parser may panic on any input, only return errors.
+mod fuzz {
+    use super::*;
+    use proptest::prelude::*;
+    use proptest::test_runner::{Config, TestRunner};
+
+    fn good_inputs() -> Vec<(&'static str, Vec<u8>)> {
+        let read = |p: PathBuf| std::fs::read(p).unwrap();
+        vec![
+            ("csv", read(data_dir().join("good.csv"))),
+            ("csv", read(data_dir().join("mixed.csv"))),
+            ("model", read(data_dir().join("puma560.toml"))),
+            ("fixture", read(data_dir().join("paper_fixture.toml"))),
+        ]
+    }
+
+    /// Runs every parser that accepts `bytes`' kind (`any`: all of them).
+    fn feed(kind: &str, bytes: &[u8]) {
+        let path = Path::new("fuzz");
+        let Ok(text) = io::decode_text(bytes, path) else {
+            return;
+        };
+        if kind == "csv" || kind == "any" {
+            let _ = io::parse_dataset(
+                &text,
+                path,
+                &puma560(),
+                &paper_fixture(),
+                &CsvOptions::default(),
+            );
+        }
+        // Whatever loads must save and load back to the same value.
+        if (kind == "model" || kind == "any")
+            && let Ok(m) = io::parse_model(&text, path)
+        {
+            let again = io::parse_model(&io::model_to_toml(&m), path).unwrap();
+            assert_models_identical(&m, &again);
+        }
+        if (kind == "fixture" || kind == "any")
+            && let Ok(f) = io::parse_fixture(&text, path)
+        {
+            let again = io::parse_fixture(&io::fixture_to_toml(&f), path).unwrap();
+            assert_eq!(again, f);
+        }
+    }
+
+    /// One edit: (position fraction, operation, byte).
+    fn edits() -> impl Strategy<Value = Vec<(f64, u8, u8)>> {
+        proptest::collection::vec((0.0..1.0f64, 0u8..4, any::<u8>()), 1..12)
+    }
+
+    /// Bytes that the formats give meaning to, so that mutations hit the parsers' paths.
+    const SPECIAL: &[u8] = b",\n\r\"#=[].-+e0123456789 _\t'";
+
+    fn mutate(base: &[u8], edits: &[(f64, u8, u8)]) -> Vec<u8> {
+        let mut b = base.to_vec();
+        for &(at, op, byte) in edits {
+            let i = ((at * b.len() as f64) as usize).min(b.len());
+            let special = SPECIAL[byte as usize % SPECIAL.len()];
+            match op {
+                0 if i < b.len() => {
+                    b.remove(i);
+                }
+                1 => b.insert(i, special),
+                2 if i < b.len() => b[i] = byte,
+                _ if i < b.len() => b[i] = special,
+                _ => b.push(byte),
+            }
+        }
+        b
+    }
+
+    fn run(cases: u32) -> u32 {
+        let config = Config {
+            cases,
+            failure_persistence: None,
+            ..Config::default()
+        };
+        let inputs = good_inputs();
+        let mut tried = 0;
+        TestRunner::new(config.clone())
+            .run(&proptest::collection::vec(any::<u8>(), 0..600), |bytes| {
+                feed("any", &bytes);
+                Ok(())
+            })
+            .unwrap();
+        tried += cases;
+        for (kind, base) in &inputs {
+            TestRunner::new(config.clone())
+                .run(&edits(), |e| {
+                    feed(kind, &mutate(base, &e));
+                    Ok(())
+                })
+                .unwrap();
+            tried += cases;
+        }
+        tried
+    }
+
+    #[test]
+    fn parsers_never_panic() {
+        assert_eq!(run(300), 300 * 5);
+    }
+
+    /// The long run: `cargo test -p kincal --test io -- --ignored fuzz`.
+    #[test]
+    #[ignore]
+    fn parsers_never_panic_long() {
+        let cases = std::env::var("KINCAL_FUZZ_CASES")
+            .ok()
+            .and_then(|s| s.parse().ok())
+            .unwrap_or(40_000);
+        let tried = run(cases);
+        eprintln!("fuzz: {tried} inputs tried");
+    }
+}
