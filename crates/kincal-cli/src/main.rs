@@ -20,7 +20,7 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// Inspect robot models: `kincal model show puma560`.
+    /// Inspect robot models: `kincal model show puma560`, `kincal model show robot.toml`.
     #[command(subcommand)]
     Model(commands::model::ModelCommand),
 }

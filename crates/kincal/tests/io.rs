@@ -1095,7 +1095,7 @@ mod fuzz {
 
     #[test]
     fn parsers_never_panic() {
-        assert_eq!(run(300), 300 * 5);
+        assert_eq!(run(2000), 2000 * 5);
     }
 
     /// The long run: `cargo test -p kincal --test io -- --ignored fuzz`.
@@ -1105,7 +1105,7 @@ mod fuzz {
         let cases = std::env::var("KINCAL_FUZZ_CASES")
             .ok()
             .and_then(|s| s.parse().ok())
-            .unwrap_or(40_000);
+            .unwrap_or(200_000);
         let tried = run(cases);
         eprintln!("fuzz: {tried} inputs tried");
     }

@@ -1,30 +1,55 @@
-//! `kincal model ...`: look at robot models.
+//! `kincal model ...`: look at robot models, and write them as TOML.
 
-use anyhow::{Result, bail};
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
 use clap::Subcommand;
-use kincal::samples;
+use kincal::{Model, io, samples};
 
 #[derive(Subcommand)]
 pub enum ModelCommand {
     /// Print every parameter of a model with its name, unit and value.
     Show {
-        /// A built-in model name (puma560).
+        /// A built-in model name (puma560) or a model TOML file.
         model: String,
         /// Print JSON instead of a table.
         #[arg(long)]
         json: bool,
     },
+    /// Write a model (built-in name or TOML file) as model TOML, losslessly.
+    Convert {
+        /// A built-in model name (puma560) or a model TOML file.
+        model: String,
+        /// Output TOML file (written atomically; never over the input).
+        #[arg(short, long)]
+        output: PathBuf,
+    },
+}
+
+/// A built-in model by name, else a model TOML file. A name that is also an existing file is
+/// read as the file.
+pub fn resolve_model(spec: &str) -> Result<Model> {
+    let path = Path::new(spec);
+    if path.is_file() {
+        return Ok(io::load_model(path)?);
+    }
+    if let Some(m) = samples::model(spec) {
+        return Ok(m);
+    }
+    if spec.ends_with(".toml") || spec.contains(std::path::MAIN_SEPARATOR) {
+        // Let the loader say what is wrong with the path.
+        return Ok(io::load_model(path)?);
+    }
+    bail!(
+        "unknown model {spec:?}: not a file, and not a built-in model ({})",
+        samples::MODEL_NAMES.join(", ")
+    )
 }
 
 pub fn run(cmd: ModelCommand) -> Result<()> {
     match cmd {
         ModelCommand::Show { model, json } => {
-            let Some(m) = samples::model(&model) else {
-                bail!(
-                    "unknown model {model:?}; built-in models: {}",
-                    samples::MODEL_NAMES.join(", ")
-                );
-            };
+            let m = resolve_model(&model)?;
             if json {
                 let rows: Vec<_> = (0..m.n_params())
                     .map(|i| {
@@ -51,16 +76,24 @@ pub fn run(cmd: ModelCommand) -> Result<()> {
             println!("{:<12} {:>5} {:>14}", "parameter", "unit", "value");
             for i in 0..m.n_params() {
                 println!(
-                    "{:<12} {:>5} {:>14}",
+                    "{:<12} {:>5} {:>14}{}",
                     m.param_name(i),
                     m.param_unit(i).to_string(),
-                    format!("{}", m.params()[i])
+                    format!("{}", m.params()[i]),
+                    if m.fixed()[i] { "  fixed" } else { "" }
                 );
             }
             println!("\njoint limits (reading q; deg for revolute, mm for prismatic):");
             for j in m.joints() {
                 println!("  {:<4} {:?} [{}, {}]", j.name, j.kind, j.lower, j.upper);
             }
+            Ok(())
+        }
+        ModelCommand::Convert { model, output } => {
+            let m = resolve_model(&model)?;
+            io::ensure_not_input(&output, &[Path::new(&model)])?;
+            io::save_model(&output, &m).with_context(|| format!("writing model {}", m.name()))?;
+            eprintln!("wrote {} ({} parameters)", output.display(), m.n_params());
             Ok(())
         }
     }
