@@ -1010,6 +1010,11 @@ mod fuzz {
         ]
     }
 
+    use std::sync::atomic::{AtomicUsize, Ordering::Relaxed};
+
+    /// Inputs that each parser accepted (csv, model, fixture), to see how deep the fuzzing gets.
+    static ACCEPTED: [AtomicUsize; 3] = [const { AtomicUsize::new(0) }; 3];
+
     /// Runs every parser that accepts `bytes`' kind (`any`: all of them).
     fn feed(kind: &str, bytes: &[u8]) {
         let path = Path::new("fuzz");
@@ -1017,13 +1022,16 @@ mod fuzz {
             return;
         };
         if kind == "csv" || kind == "any" {
-            let _ = io::parse_dataset(
+            let got = io::parse_dataset(
                 &text,
                 path,
                 &puma560(),
                 &paper_fixture(),
                 &CsvOptions::default(),
             );
+            if got.is_ok() {
+                ACCEPTED[0].fetch_add(1, Relaxed);
+            }
         }
         // Whatever loads must save and load back to the same value.
         if (kind == "model" || kind == "any")
@@ -1031,18 +1039,20 @@ mod fuzz {
         {
             let again = io::parse_model(&io::model_to_toml(&m), path).unwrap();
             assert_models_identical(&m, &again);
+            ACCEPTED[1].fetch_add(1, Relaxed);
         }
         if (kind == "fixture" || kind == "any")
             && let Ok(f) = io::parse_fixture(&text, path)
         {
             let again = io::parse_fixture(&io::fixture_to_toml(&f), path).unwrap();
             assert_eq!(again, f);
+            ACCEPTED[2].fetch_add(1, Relaxed);
         }
     }
 
     /// One edit: (position fraction, operation, byte).
     fn edits() -> impl Strategy<Value = Vec<(f64, u8, u8)>> {
-        proptest::collection::vec((0.0..1.0f64, 0u8..4, any::<u8>()), 1..12)
+        proptest::collection::vec((0.0..1.0f64, 0u8..4, any::<u8>()), 1..5)
     }
 
     /// Bytes that the formats give meaning to, so that mutations hit the parsers' paths.
@@ -1107,6 +1117,10 @@ mod fuzz {
             .and_then(|s| s.parse().ok())
             .unwrap_or(200_000);
         let tried = run(cases);
-        eprintln!("fuzz: {tried} inputs tried");
+        let accepted: Vec<usize> = ACCEPTED.iter().map(|a| a.load(Relaxed)).collect();
+        eprintln!(
+            "fuzz: {tried} inputs tried; accepted as csv {}, model {}, fixture {}",
+            accepted[0], accepted[1], accepted[2]
+        );
     }
 }

@@ -57,7 +57,7 @@ impl Default for CsvOptions {
     }
 }
 
-/// What a header column means.
+/// A known non-joint column (joint columns are kept apart, in `Layout::joints`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 enum Col {
     Kind,
@@ -65,8 +65,6 @@ enum Col {
     Chuck,
     Sphere,
     Bar,
-    /// A joint's reading (0-based joint).
-    Joint(usize),
     Length,
     X,
     Y,
@@ -148,8 +146,6 @@ fn classify(raw: &str) -> Class {
 /// The layout the header declares.
 struct Layout {
     n_cols: usize,
-    /// For each file column, its meaning (`None`: extra column).
-    cols: Vec<Option<Col>>,
     /// File column of each known column.
     at: HashMap<Col, usize>,
     /// File column of each joint, in joint order.
@@ -193,7 +189,6 @@ fn col_label(c: Col) -> &'static str {
         Col::Chuck => "chuck",
         Col::Sphere => "sphere",
         Col::Bar => "bar",
-        Col::Joint(..) => "q",
         Col::Length => "length_mm",
         Col::X => "x_mm",
         Col::Y => "y_mm",
@@ -525,7 +520,6 @@ fn parse_header(
 ) -> Result<Layout, IoError> {
     let mut layout = Layout {
         n_cols: header.len(),
-        cols: Vec::with_capacity(header.len()),
         at: HashMap::new(),
         joints: vec![usize::MAX; model.n_joints()],
         extras: Vec::new(),
@@ -567,7 +561,6 @@ fn parse_header(
                     return Err(dup(*first));
                 }
                 layout.extras.push(c);
-                layout.cols.push(None);
             }
             Class::Joint(j, unit) => {
                 let Some(joint) = model.joints().get(j) else {
@@ -606,14 +599,12 @@ fn parse_header(
                     return Err(dup(layout.joints[j]));
                 }
                 layout.joints[j] = c;
-                layout.cols.push(Some(Col::Joint(j)));
             }
             Class::Known(col) => {
                 if let Some(&first) = layout.at.get(&col) {
                     return Err(dup(first));
                 }
                 layout.at.insert(col, c);
-                layout.cols.push(Some(col));
             }
         }
     }
