@@ -22,7 +22,7 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// Inspect robot models: `kincal model show puma560`.
+    /// Inspect robot models: `kincal model show puma560`, `kincal model show robot.toml`.
     #[command(subcommand)]
     Model(commands::model::ModelCommand),
     /// Plan ball-bar shells off-line: `kincal plan --out plan.csv`.

@@ -3,6 +3,7 @@
 pub mod fixture;
 pub mod identifiability;
 pub mod ik;
+pub mod io;
 pub mod kinematics;
 pub mod measurement;
 pub mod model;
