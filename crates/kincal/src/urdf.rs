@@ -138,11 +138,8 @@ pub enum UrdfError {
         file: String,
         source: std::io::Error,
     },
-    #[error("{file}: cannot write: {source}")]
-    Write {
-        file: String,
-        source: std::io::Error,
-    },
+    #[error(transparent)]
+    Write(#[from] crate::io::IoError),
     #[error("{file}:{line}:{column}: not well-formed XML: {message}")]
     Xml {
         file: String,
@@ -1032,8 +1029,8 @@ pub fn write_urdf(
 ) -> Result<ExportedFiles, UrdfError> {
     let text = urdf_string(model, options)?;
     let scales = scales_path(urdf_path);
-    write_atomic(urdf_path, text.as_bytes())?;
-    write_atomic(&scales, scales_toml_string(model).as_bytes())?;
+    crate::io::write_atomic(urdf_path, text.as_bytes())?;
+    crate::io::write_atomic(&scales, scales_toml_string(model).as_bytes())?;
     Ok(ExportedFiles {
         urdf: urdf_path.to_path_buf(),
         scales,
@@ -1129,31 +1126,6 @@ fn xml_escape(s: &str) -> String {
 /// XML comments may not contain `--`.
 fn comment_safe(s: &str) -> String {
     s.replace("--", "- -")
-}
-
-/// Writes `bytes` to `path` through a temporary file in the same directory and a rename, so a
-/// reader never sees half a file.
-fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), UrdfError> {
-    use std::io::Write;
-    let err = |source| UrdfError::Write {
-        file: path.display().to_string(),
-        source,
-    };
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let tmp = path.with_file_name(format!(".{name}.tmp{}", std::process::id()));
-    let result = (|| {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
-        std::fs::rename(&tmp, path)
-    })();
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    result.map_err(err)
 }
 
 #[cfg(test)]
