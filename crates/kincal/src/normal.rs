@@ -1,0 +1,340 @@
+//! The normal equations `J^T J`, `J^T r` and the cost, accumulated in chunks of readings.
+//!
+//! The full n x P Jacobian is never held: readings are taken [`CHUNK_READINGS`] at a time, their
+//! rows are corrected by the robust loss ([`crate::loss`]) and folded into `J^T J` with one
+//! matrix product (nalgebra's `gemm`, which runs `matrixmultiply`'s SIMD kernels) and into
+//! `J^T r` with one `gemv`.
+//!
+//! Determinism: the readings are cut into tasks of [`TASK_READINGS`] (a constant, never the thread
+//! count). Each task folds its chunks in order into its own sums; the task sums are then added in
+//! task order. The result is therefore bit-identical for any number of threads.
+
+use std::ops::Range;
+
+use nalgebra::{DMatrix, DMatrixView, DVector, DVectorView};
+use rayon::prelude::*;
+
+use crate::kinematics::{Chain, Workspace};
+use crate::loss::Loss;
+use crate::problem::Problem;
+
+/// Readings per chunk: the row block folded into `J^T J` by one matrix product.
+pub const CHUNK_READINGS: usize = 256;
+/// Readings per parallel task (a whole number of chunks); fixed so that sums do not depend on
+/// the thread count.
+pub const TASK_READINGS: usize = 8 * CHUNK_READINGS;
+
+/// The accumulated normal equations at one parameter vector.
+#[derive(Clone, Debug, PartialEq)]
+pub struct NormalEquations {
+    /// `J^T J` (P x P, symmetric, both triangles filled) of the loss-corrected rows.
+    pub jtj: DMatrix<f64>,
+    /// `J^T r` (P) of the loss-corrected rows and residuals; the Gauss-Newton step solves
+    /// `J^T J dp = J^T r`.
+    pub jtr: DVector<f64>,
+    /// `1/2 sum rho(s_i)` over readings (`1/2 sum r^2` for plain least squares).
+    pub cost: f64,
+    /// Number of scalar residuals.
+    pub n_residuals: usize,
+}
+
+/// The cost alone (no Jacobian), for checking a trial step.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CostEvaluation {
+    /// `1/2 sum rho(s_i)`.
+    pub cost: f64,
+    /// `1/2 sum r^2` of the raw weighted residuals (equal to `cost` for plain least squares).
+    pub squared_cost: f64,
+    pub n_residuals: usize,
+}
+
+/// Per-task buffers, reused across the chunks of a task.
+struct Buffers {
+    ws: Workspace,
+    residuals: Vec<f64>,
+    jacobian: Vec<f64>,
+}
+
+impl Buffers {
+    fn new(chain: &Chain, np: usize) -> Buffers {
+        Buffers {
+            ws: Workspace::new(chain),
+            residuals: Vec::with_capacity(6 * CHUNK_READINGS),
+            jacobian: Vec::with_capacity(6 * CHUNK_READINGS * np),
+        }
+    }
+}
+
+fn task_ranges(n: usize) -> Vec<Range<usize>> {
+    (0..n.div_ceil(TASK_READINGS))
+        .map(|t| t * TASK_READINGS..((t + 1) * TASK_READINGS).min(n))
+        .collect()
+}
+
+/// Applies the loss to every reading's residual block of a chunk; returns `sum rho` and
+/// `sum r^2` (raw), both in reading order.
+fn correct_chunk(
+    problem: &Problem,
+    loss: &Loss,
+    range: Range<usize>,
+    residuals: &mut [f64],
+    jacobian: &mut [f64],
+    np: usize,
+) -> (f64, f64) {
+    let mut rho_sum = 0.0;
+    let mut sq_sum = 0.0;
+    let with_jac = !jacobian.is_empty();
+    let mut row = 0;
+    for i in range {
+        let d = problem.data.reading(i).observation.dim();
+        let r = &mut residuals[row..row + d];
+        sq_sum += r.iter().map(|v| v * v).sum::<f64>();
+        let j: &mut [f64] = if with_jac {
+            &mut jacobian[row * np..(row + d) * np]
+        } else {
+            &mut []
+        };
+        rho_sum += loss.correct_block(r, j, np);
+        row += d;
+    }
+    (rho_sum, sq_sum)
+}
+
+/// Accumulates the loss-corrected normal equations at unknowns `params` (`problem.n_params()`
+/// entries). Runs on the current rayon pool; the result does not depend on its size.
+pub fn accumulate(problem: &Problem, params: &[f64], loss: &Loss) -> NormalEquations {
+    let np = problem.n_params();
+    let chain = problem.chain(params);
+    let tasks = task_ranges(problem.data.len());
+    let partials: Vec<(DMatrix<f64>, DVector<f64>, f64, usize)> = tasks
+        .into_par_iter()
+        .map_init(
+            || Buffers::new(&chain, np),
+            |buf, task| {
+                let mut jtj = DMatrix::<f64>::zeros(np, np);
+                let mut jtr = DVector::<f64>::zeros(np);
+                let mut cost = 0.0;
+                let mut m = 0;
+                let mut start = task.start;
+                while start < task.end {
+                    let end = (start + CHUNK_READINGS).min(task.end);
+                    buf.residuals.clear();
+                    buf.jacobian.clear();
+                    problem.evaluate_rows(
+                        &chain,
+                        &mut buf.ws,
+                        params,
+                        start..end,
+                        &mut buf.residuals,
+                        Some(&mut buf.jacobian),
+                    );
+                    let (rho, _) = correct_chunk(
+                        problem,
+                        loss,
+                        start..end,
+                        &mut buf.residuals,
+                        &mut buf.jacobian,
+                        np,
+                    );
+                    cost += 0.5 * rho;
+                    let rows = buf.residuals.len();
+                    m += rows;
+                    // The row-major chunk read column-major is J_c^T (P x rows).
+                    let jt = DMatrixView::from_slice(&buf.jacobian, np, rows);
+                    let j = DMatrixView::from_slice_with_strides(&buf.jacobian, rows, np, np, 1);
+                    jtj.gemm(1.0, &jt, &j, 1.0);
+                    let r = DVectorView::from_slice(&buf.residuals, rows);
+                    jtr.gemv(1.0, &jt, &r, 1.0);
+                    start = end;
+                }
+                (jtj, jtr, cost, m)
+            },
+        )
+        .collect();
+    let mut jtj = DMatrix::<f64>::zeros(np, np);
+    let mut jtr = DVector::<f64>::zeros(np);
+    let mut cost = 0.0;
+    let mut n_residuals = 0;
+    for (a, g, c, m) in &partials {
+        jtj += a;
+        jtr += g;
+        cost += c;
+        n_residuals += m;
+    }
+    // The product kernels may round the two triangles differently; keep the upper one.
+    for c in 0..np {
+        for r in c + 1..np {
+            jtj[(r, c)] = jtj[(c, r)];
+        }
+    }
+    NormalEquations {
+        jtj,
+        jtr,
+        cost,
+        n_residuals,
+    }
+}
+
+/// The cost at unknowns `params` without any Jacobian (a forward-kinematics pass only).
+pub fn evaluate_cost(problem: &Problem, params: &[f64], loss: &Loss) -> CostEvaluation {
+    let np = problem.n_params();
+    let chain = problem.chain(params);
+    let tasks = task_ranges(problem.data.len());
+    let partials: Vec<(f64, f64, usize)> = tasks
+        .into_par_iter()
+        .map_init(
+            || Buffers::new(&chain, np),
+            |buf, task| {
+                let (mut rho, mut sq, mut m) = (0.0, 0.0, 0);
+                let mut start = task.start;
+                while start < task.end {
+                    let end = (start + CHUNK_READINGS).min(task.end);
+                    buf.residuals.clear();
+                    problem.evaluate_rows(
+                        &chain,
+                        &mut buf.ws,
+                        params,
+                        start..end,
+                        &mut buf.residuals,
+                        None,
+                    );
+                    let (a, b) =
+                        correct_chunk(problem, loss, start..end, &mut buf.residuals, &mut [], np);
+                    rho += a;
+                    sq += b;
+                    m += buf.residuals.len();
+                    start = end;
+                }
+                (rho, sq, m)
+            },
+        )
+        .collect();
+    let (mut rho, mut sq, mut m) = (0.0, 0.0, 0);
+    for (a, b, c) in &partials {
+        rho += a;
+        sq += b;
+        m += c;
+    }
+    CostEvaluation {
+        cost: 0.5 * rho,
+        squared_cost: 0.5 * sq,
+        n_residuals: m,
+    }
+}
+
+/// Weighted residuals of every reading in order (no loss applied), for outlier reports and
+/// statistics.
+pub fn all_residuals(problem: &Problem, params: &[f64]) -> Vec<f64> {
+    let chain = problem.chain(params);
+    let np = problem.n_params();
+    let tasks = task_ranges(problem.data.len());
+    let parts: Vec<Vec<f64>> = tasks
+        .into_par_iter()
+        .map_init(
+            || Buffers::new(&chain, np),
+            |buf, task| {
+                let mut out = Vec::new();
+                problem.evaluate_rows(&chain, &mut buf.ws, params, task, &mut out, None);
+                out
+            },
+        )
+        .collect();
+    parts.concat()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::fixture::Fixture;
+    use crate::measurement::{Dataset, Observation, Reading};
+    use crate::residual::NoiseSigmas;
+    use crate::samples::{paper_fixture, puma560};
+    use rand::{RngExt, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    fn data(n: usize, fixture: &Fixture) -> Dataset {
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        let model = puma560();
+        let mut d = Dataset::new(6);
+        for i in 0..n {
+            let q: Vec<f64> = model
+                .joints()
+                .iter()
+                .map(|j| rng.random_range(j.lower..j.upper))
+                .collect();
+            let observation = match i % 5 {
+                4 => Observation::Position {
+                    sphere: i % 3,
+                    position_mm: nalgebra::Vector3::new(100.0, 50.0, 300.0),
+                },
+                _ => Observation::BallBar {
+                    chuck: i % 3,
+                    sphere: (i / 3) % 3,
+                    bar: i % fixture.bars.len(),
+                    length_mm: 500.0 + rng.random_range(-50.0..50.0),
+                },
+            };
+            d.push(
+                &q,
+                Reading {
+                    pose_id: i as u64,
+                    observation,
+                },
+            );
+        }
+        d
+    }
+
+    #[test]
+    fn chunked_parallel_sums_equal_the_dense_product() {
+        let fixture = paper_fixture();
+        let model = puma560();
+        // Not a whole number of chunks or tasks.
+        let data = data(2 * TASK_READINGS + 300, &fixture);
+        let mut problem = Problem::new(&model, &fixture, &data, NoiseSigmas::default());
+        problem.identify_bar_offsets = true;
+        let mut params = problem.initial_params();
+        params[3] += 0.01;
+        let np = problem.n_params();
+        for loss in [Loss::Squared, Loss::Cauchy { scale: 200.0 }] {
+            // Dense reference: the whole J, loss-corrected, then J^T J by plain loops.
+            let chain = problem.chain(&params);
+            let mut ws = Workspace::new(&chain);
+            let (mut r, mut j) = (Vec::new(), Vec::new());
+            problem.evaluate_rows(&chain, &mut ws, &params, 0..data.len(), &mut r, Some(&mut j));
+            let (rho, _) = correct_chunk(&problem, &loss, 0..data.len(), &mut r, &mut j, np);
+            let m = r.len();
+            let mut dense = DMatrix::<f64>::zeros(np, np);
+            let mut g = DVector::<f64>::zeros(np);
+            for k in 0..m {
+                let row = &j[k * np..(k + 1) * np];
+                for a in 0..np {
+                    g[a] += row[a] * r[k];
+                    for b in 0..np {
+                        dense[(a, b)] += row[a] * row[b];
+                    }
+                }
+            }
+            let one = rayon::ThreadPoolBuilder::new()
+                .num_threads(1)
+                .build()
+                .unwrap()
+                .install(|| accumulate(&problem, &params, &loss));
+            let two = rayon::ThreadPoolBuilder::new()
+                .num_threads(2)
+                .build()
+                .unwrap()
+                .install(|| accumulate(&problem, &params, &loss));
+            assert_eq!(one, two, "thread count changed the sums");
+            assert_eq!(one.n_residuals, m);
+            let rel = (&one.jtj - &dense).amax() / dense.amax();
+            assert!(rel < 1e-9, "J^T J differs by {rel}");
+            let rel = (&one.jtr - &g).amax() / g.amax();
+            assert!(rel < 1e-9, "J^T r differs by {rel}");
+            assert!((one.cost - 0.5 * rho).abs() < 1e-9 * one.cost);
+            let c = evaluate_cost(&problem, &params, &loss);
+            assert!((c.cost - one.cost).abs() < 1e-9 * one.cost);
+            assert_eq!(c.n_residuals, m);
+        }
+    }
+}

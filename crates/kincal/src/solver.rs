@@ -1,0 +1,675 @@
+//! Levenberg-Marquardt identification (paper eq. 7-10), Ceres style: a [`Problem`], plain
+//! [`CalibrationOptions`], and a [`CalibrationSummary`] that says what happened.
+//!
+//! Each iteration solves, on the free parameters only,
+//! `(J^T J + lambda D) dp = J^T r`, with `D` the running maximum of `diag(J^T J)` over the
+//! iterations (Marquardt's scaling as MINPACK keeps it), so that mm, degrees and unitless scales
+//! are damped alike. The system is solved in the scaled variables `y = D^(1/2) dp`, where the
+//! matrix has a unit diagonal, by Cholesky; if the factorisation fails (a singular `J^T J` with a
+//! too small lambda) lambda is raised and the step retried. This is what lets the solve run with
+//! all 54 PUMA parameters free although `J^T J` has rank 36: lambda keeps the system regular and
+//! the undetermined directions simply see no gradient.
+//!
+//! A trial step is accepted when the cost falls by at least `min_relative_decrease` of the fall
+//! the linear model predicts; then lambda is multiplied by `lambda_decrease`, otherwise by
+//! `lambda_increase`. After an accepted step the next trial is evaluated with its Jacobian
+//! straight away (it is usually accepted too, and the pass then serves as the next iteration's
+//! normal equations); after a rejected one, with a residual-only pass.
+
+use std::fmt::Write as _;
+
+use nalgebra::{DMatrix, DVector};
+use serde::Serialize;
+
+use crate::loss::{Loss, LossError};
+use crate::normal::{NormalEquations, accumulate, all_residuals, evaluate_cost};
+use crate::problem::Problem;
+use crate::validate::{ResidualStats, residual_statistics};
+
+/// Which parameters are held at their starting value.
+#[derive(Clone, Debug, PartialEq, Default, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FixedParams {
+    /// The model's declared fixed mask ([`crate::Model::fixed`]); bar offsets are free.
+    #[default]
+    ModelMask,
+    /// Every unknown is free.
+    None,
+    /// These flat indices (into `problem.n_params()`) are fixed.
+    Indices(Vec<usize>),
+    /// These names (`L3.x`, `J2.offset`, `bar460.offset`) are fixed.
+    Names(Vec<String>),
+}
+
+/// How to run the identification. Every field has a documented default.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct CalibrationOptions {
+    /// Most LM iterations, accepted or rejected; the solve stops with
+    /// [`Termination::MaxIterations`] after it. Default 50.
+    pub max_iterations: usize,
+    /// Starting lambda, relative to the scaled curvature (1 = damping equal to `diag(J^T J)`).
+    /// Default 1e-2: large next to the weak directions, as the paper starts "with a large lambda".
+    pub initial_lambda: f64,
+    /// Lambda is multiplied by this after an accepted step. Default 0.1.
+    pub lambda_decrease: f64,
+    /// Lambda is multiplied by this after a rejected step. Default 10.
+    pub lambda_increase: f64,
+    /// Lambda never drops below this (keeps Cholesky of a singular `J^T J` regular). Default 1e-14.
+    pub min_lambda: f64,
+    /// The solve fails when lambda must rise above this. Default 1e16.
+    pub max_lambda: f64,
+    /// Converged when an accepted step lowers the cost by less than
+    /// `function_tolerance * cost`. Default 1e-12.
+    pub function_tolerance: f64,
+    /// Converged when a step satisfies `|dp| <= parameter_tolerance * (|p| + parameter_tolerance)`
+    /// (free parameters, interface units). Default 1e-12.
+    pub parameter_tolerance: f64,
+    /// Converged when `max_j |J_j^T r| / (|J_j| |r|) <= gradient_tolerance` (MINPACK's cosine
+    /// between the residual and each free column). Default 1e-10.
+    pub gradient_tolerance: f64,
+    /// A trial step is accepted when the actual cost decrease is at least this fraction of the
+    /// predicted one. Default 1e-3.
+    pub min_relative_decrease: f64,
+    /// Robust loss on each reading's weighted residual block. Default [`Loss::Squared`].
+    pub loss: Loss,
+    /// Parameters held fixed. Default: the model's declared mask.
+    pub fixed: FixedParams,
+    /// Worker threads (`None`: rayon's global pool). Results do not depend on it.
+    pub threads: Option<usize>,
+    /// The result is usable only if `2 cost / (m - rank)` (the reduced chi-square of the
+    /// weighted residuals) is at most this. Default 4 (RMS residual twice the stated sigmas).
+    pub max_reduced_chi_square: f64,
+    /// Singular values of the scaled free Jacobian below `rank_tolerance * max` count as zero
+    /// when the rank and degrees of freedom are reported. Default 1e-6 (`J^T J` squares the
+    /// condition number, so 1e-8 is about the resolvable floor).
+    pub rank_tolerance: f64,
+}
+
+impl Default for CalibrationOptions {
+    fn default() -> Self {
+        CalibrationOptions {
+            max_iterations: 50,
+            initial_lambda: 1e-2,
+            lambda_decrease: 0.1,
+            lambda_increase: 10.0,
+            min_lambda: 1e-14,
+            max_lambda: 1e16,
+            function_tolerance: 1e-12,
+            parameter_tolerance: 1e-12,
+            gradient_tolerance: 1e-10,
+            min_relative_decrease: 1e-3,
+            loss: Loss::Squared,
+            fixed: FixedParams::ModelMask,
+            threads: None,
+            max_reduced_chi_square: 4.0,
+            rank_tolerance: 1e-6,
+        }
+    }
+}
+
+/// Why a solve cannot start.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SolveError {
+    #[error("the data set has no readings")]
+    NoData,
+    #[error("{residuals} residuals cannot determine {free} free parameters")]
+    TooFewResiduals { residuals: usize, free: usize },
+    #[error("every parameter is fixed")]
+    NothingFree,
+    #[error("starting parameter {name} is not finite ({value})")]
+    NonFiniteStart { name: String, value: f64 },
+    #[error("reading {reading} (pose {pose_id}) gives a non-finite residual at the start")]
+    NonFiniteResidual { reading: usize, pose_id: u64 },
+    #[error("fixed parameter index {index} is outside the {n} unknowns")]
+    FixedIndex { index: usize, n: usize },
+    #[error("unknown parameter name {0:?} in the fixed list")]
+    UnknownName(String),
+    #[error("option {field}: {reason}")]
+    InvalidOption { field: &'static str, reason: String },
+    #[error("loss: {0}")]
+    Loss(#[from] LossError),
+    #[error("cannot build a thread pool: {0}")]
+    ThreadPool(String),
+}
+
+impl CalibrationOptions {
+    /// Checks every field; names the first bad one.
+    pub fn validate(&self) -> Result<(), SolveError> {
+        let bad = |field: &'static str, reason: &str| {
+            Err(SolveError::InvalidOption {
+                field,
+                reason: reason.to_string(),
+            })
+        };
+        let positive = |v: f64| v.is_finite() && v > 0.0;
+        if self.max_iterations == 0 {
+            return bad("max_iterations", "must be at least 1");
+        }
+        if !positive(self.initial_lambda) {
+            return bad("initial_lambda", "must be finite and positive");
+        }
+        if !(positive(self.lambda_decrease) && self.lambda_decrease < 1.0) {
+            return bad("lambda_decrease", "must be in (0, 1)");
+        }
+        if !(self.lambda_increase.is_finite() && self.lambda_increase > 1.0) {
+            return bad("lambda_increase", "must be finite and above 1");
+        }
+        if !(positive(self.min_lambda) && self.min_lambda <= self.initial_lambda) {
+            return bad("min_lambda", "must be positive and at most initial_lambda");
+        }
+        if !(self.max_lambda.is_finite() && self.max_lambda > self.initial_lambda) {
+            return bad("max_lambda", "must be finite and above initial_lambda");
+        }
+        for (field, v) in [
+            ("function_tolerance", self.function_tolerance),
+            ("parameter_tolerance", self.parameter_tolerance),
+            ("gradient_tolerance", self.gradient_tolerance),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return bad(field, "must be finite and not negative");
+            }
+        }
+        if !(self.min_relative_decrease.is_finite()
+            && (0.0..1.0).contains(&self.min_relative_decrease))
+        {
+            return bad("min_relative_decrease", "must be in [0, 1)");
+        }
+        if self.threads == Some(0) {
+            return bad("threads", "must be at least 1");
+        }
+        if !positive(self.max_reduced_chi_square) {
+            return bad("max_reduced_chi_square", "must be finite and positive");
+        }
+        if !(positive(self.rank_tolerance) && self.rank_tolerance < 1.0) {
+            return bad("rank_tolerance", "must be in (0, 1)");
+        }
+        self.loss.validate()?;
+        Ok(())
+    }
+
+    /// The free mask over `problem.n_params()` unknowns.
+    pub fn free_mask(&self, problem: &Problem) -> Result<Vec<bool>, SolveError> {
+        let n = problem.n_params();
+        let nm = problem.model.n_params();
+        let mut free = vec![true; n];
+        match &self.fixed {
+            FixedParams::None => {}
+            FixedParams::ModelMask => {
+                for (f, &fixed) in free.iter_mut().zip(problem.model.fixed()) {
+                    *f = !fixed;
+                }
+            }
+            FixedParams::Indices(list) => {
+                for &index in list {
+                    if index >= n {
+                        return Err(SolveError::FixedIndex { index, n });
+                    }
+                    free[index] = false;
+                }
+            }
+            FixedParams::Names(list) => {
+                for name in list {
+                    let index = (0..n)
+                        .find(|&i| {
+                            if i < nm {
+                                problem.model.param_name(i) == *name
+                            } else {
+                                problem.param_name(i) == *name
+                            }
+                        })
+                        .ok_or_else(|| SolveError::UnknownName(name.clone()))?;
+                    free[index] = false;
+                }
+            }
+        }
+        Ok(free)
+    }
+}
+
+/// How the solve ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Termination {
+    /// The relative cost decrease of an accepted step fell below `function_tolerance` (or the
+    /// cost reached zero).
+    FunctionTolerance,
+    /// The step fell below `parameter_tolerance`.
+    ParameterTolerance,
+    /// The scaled gradient fell below `gradient_tolerance`.
+    GradientTolerance,
+    /// `max_iterations` ran out first.
+    MaxIterations,
+    /// Lambda rose above `max_lambda`: no step lowers the cost.
+    LambdaOverflow,
+    /// The cost or the parameters became non-finite.
+    NonFinite,
+}
+
+impl Termination {
+    /// Whether this is one of the three convergence tests.
+    pub fn is_converged(self) -> bool {
+        matches!(
+            self,
+            Termination::FunctionTolerance
+                | Termination::ParameterTolerance
+                | Termination::GradientTolerance
+        )
+    }
+}
+
+/// One LM iteration (a trial step, accepted or not). Iteration 0 is the start.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct IterationRecord {
+    pub iteration: usize,
+    /// The cost at the trial point (`1/2 sum rho`).
+    pub cost: f64,
+    /// The lambda the step was solved with.
+    pub lambda: f64,
+    /// `|D^(1/2) dp|`, the step in scaled variables.
+    pub step_norm_scaled: f64,
+    pub accepted: bool,
+    /// MINPACK's scaled gradient `max_j |J_j^T r| / (|J_j| |r|)` at the point the step left.
+    pub gradient_max_norm: f64,
+}
+
+/// What a calibration did and found.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct CalibrationSummary {
+    pub termination: Termination,
+    /// Whether the parameters can be used: converged, finite, residuals near the noise.
+    pub usable: bool,
+    /// Why (or why not) usable.
+    pub usable_reason: String,
+    /// `1/2 sum rho` at the start and at the end.
+    pub initial_cost: f64,
+    pub final_cost: f64,
+    /// Accepted steps (the paper's iteration count).
+    pub iterations: usize,
+    /// All trial steps, accepted or rejected.
+    pub total_iterations: usize,
+    pub trace: Vec<IterationRecord>,
+    /// Final unknowns (model parameters then bar offsets), interface units.
+    pub params: Vec<f64>,
+    pub param_names: Vec<String>,
+    /// Free mask the solve used.
+    pub free: Vec<bool>,
+    pub n_residuals: usize,
+    pub n_free: usize,
+    /// Numerical rank of the scaled free Jacobian at the end (`rank_tolerance`).
+    pub rank: usize,
+    /// `n_residuals - rank`.
+    pub degrees_of_freedom: usize,
+    /// `2 final_cost / degrees_of_freedom`; about 1 when the sigmas are right.
+    pub reduced_chi_square: f64,
+    /// Final residual statistics per kind in physical units (mm / deg).
+    pub residuals: Vec<ResidualStats>,
+    pub loss: Loss,
+}
+
+impl CalibrationSummary {
+    /// One line: termination, iterations, costs, RMS.
+    pub fn brief_report(&self) -> String {
+        let rms = self
+            .residuals
+            .iter()
+            .map(|s| format!("{:?} RMS {:.4} {}", s.kind, s.rms, s.unit))
+            .collect::<Vec<_>>()
+            .join(", ");
+        format!(
+            "LM: {:?} after {} iterations ({} trials), cost {:.6e} -> {:.6e}, {}, rank {}/{} free, {}",
+            self.termination,
+            self.iterations,
+            self.total_iterations,
+            self.initial_cost,
+            self.final_cost,
+            rms,
+            self.rank,
+            self.n_free,
+            if self.usable { "usable" } else { "NOT usable" }
+        )
+    }
+
+    /// A multi-line report like Ceres' `FullReport`.
+    pub fn full_report(&self) -> String {
+        let mut s = String::new();
+        let _ = writeln!(s, "Calibration report");
+        let _ = writeln!(s, "  residuals            {}", self.n_residuals);
+        let _ = writeln!(
+            s,
+            "  unknowns             {} ({} free, rank {})",
+            self.params.len(),
+            self.n_free,
+            self.rank
+        );
+        let _ = writeln!(s, "  loss                 {:?}", self.loss);
+        let _ = writeln!(s, "  initial cost         {:.6e}", self.initial_cost);
+        let _ = writeln!(s, "  final cost           {:.6e}", self.final_cost);
+        let _ = writeln!(s, "  reduced chi-square   {:.4}", self.reduced_chi_square);
+        let _ = writeln!(
+            s,
+            "  iterations           {} accepted, {} total",
+            self.iterations, self.total_iterations
+        );
+        let _ = writeln!(s, "  termination          {:?}", self.termination);
+        let _ = writeln!(
+            s,
+            "  usable               {} ({})",
+            self.usable, self.usable_reason
+        );
+        let _ = writeln!(s, "\n iter      cost          lambda     |step|     gradient  accepted");
+        for r in &self.trace {
+            let _ = writeln!(
+                s,
+                "{:5}  {:.6e}  {:.2e}  {:.3e}  {:.3e}  {}",
+                r.iteration, r.cost, r.lambda, r.step_norm_scaled, r.gradient_max_norm, r.accepted
+            );
+        }
+        let _ = writeln!(s, "\n kind              count        mean         RMS      max|r|    p99|r|");
+        for st in &self.residuals {
+            let _ = writeln!(
+                s,
+                "{:16} {:6}  {:+.4e}  {:.4e}  {:.4e}  {:.4e} {}",
+                format!("{:?}", st.kind),
+                st.count,
+                st.mean,
+                st.rms,
+                st.max_abs,
+                st.p99_abs,
+                st.unit
+            );
+        }
+        s
+    }
+}
+
+/// Runs the identification. See the module docs for the method.
+pub fn calibrate(
+    problem: &Problem,
+    options: &CalibrationOptions,
+) -> Result<CalibrationSummary, SolveError> {
+    options.validate()?;
+    match options.threads {
+        None => calibrate_on_pool(problem, options),
+        Some(k) => rayon::ThreadPoolBuilder::new()
+            .num_threads(k)
+            .build()
+            .map_err(|e| SolveError::ThreadPool(e.to_string()))?
+            .install(|| calibrate_on_pool(problem, options)),
+    }
+}
+
+/// The free block of `J^T J` in scaled variables (unit-ish diagonal) and `S = D^(-1/2)`.
+fn scaled_free_system(
+    ne: &NormalEquations,
+    free_idx: &[usize],
+    dmax: &[f64],
+) -> (DMatrix<f64>, DVector<f64>, Vec<f64>) {
+    let nf = free_idx.len();
+    let s: Vec<f64> = dmax
+        .iter()
+        .map(|&d| if d > 0.0 { 1.0 / d.sqrt() } else { 1.0 })
+        .collect();
+    let a = DMatrix::from_fn(nf, nf, |i, j| {
+        ne.jtj[(free_idx[i], free_idx[j])] * s[i] * s[j]
+    });
+    let g = DVector::from_fn(nf, |i, _| ne.jtr[free_idx[i]] * s[i]);
+    (a, g, s)
+}
+
+/// MINPACK's gradient measure: `max_j |g_j| / (sqrt(JtJ_jj) |r|)`.
+fn gradient_measure(ne: &NormalEquations, free_idx: &[usize]) -> f64 {
+    let rnorm = (2.0 * ne.cost).sqrt();
+    if rnorm == 0.0 {
+        return 0.0;
+    }
+    free_idx
+        .iter()
+        .map(|&j| {
+            let d = ne.jtj[(j, j)].sqrt();
+            if d > 0.0 {
+                ne.jtr[j].abs() / (d * rnorm)
+            } else {
+                0.0
+            }
+        })
+        .fold(0.0, f64::max)
+}
+
+/// Numerical rank of the free Jacobian from the scaled `J^T J`: eigenvalues above
+/// `tol^2 * max` (singular values above `tol * max`).
+pub(crate) fn scaled_rank(ne: &NormalEquations, free_idx: &[usize], tol: f64) -> usize {
+    let d: Vec<f64> = free_idx.iter().map(|&j| ne.jtj[(j, j)]).collect();
+    let (a, _, _) = scaled_free_system(ne, free_idx, &d);
+    let eig = a.symmetric_eigenvalues();
+    let max = eig.iter().fold(0.0f64, |m, &v| m.max(v));
+    if max <= 0.0 {
+        return 0;
+    }
+    eig.iter().filter(|&&v| v > tol * tol * max).count()
+}
+
+fn first_non_finite(problem: &Problem, params: &[f64]) -> SolveError {
+    let r = all_residuals(problem, params);
+    let mut row = 0;
+    for (i, reading) in problem.data.readings().iter().enumerate() {
+        let d = reading.observation.dim();
+        if r[row..row + d].iter().any(|v| !v.is_finite()) {
+            return SolveError::NonFiniteResidual {
+                reading: i,
+                pose_id: reading.pose_id,
+            };
+        }
+        row += d;
+    }
+    // The residuals are finite but their sum overflowed.
+    SolveError::NonFiniteResidual {
+        reading: 0,
+        pose_id: problem.data.reading(0).pose_id,
+    }
+}
+
+fn calibrate_on_pool(
+    problem: &Problem,
+    options: &CalibrationOptions,
+) -> Result<CalibrationSummary, SolveError> {
+    if problem.data.is_empty() {
+        return Err(SolveError::NoData);
+    }
+    let free = options.free_mask(problem)?;
+    let free_idx: Vec<usize> = (0..free.len()).filter(|&i| free[i]).collect();
+    if free_idx.is_empty() {
+        return Err(SolveError::NothingFree);
+    }
+    let m = problem.n_residuals();
+    if m < free_idx.len() {
+        return Err(SolveError::TooFewResiduals {
+            residuals: m,
+            free: free_idx.len(),
+        });
+    }
+    let mut p = problem.initial_params();
+    if let Some(i) = p.iter().position(|v| !v.is_finite()) {
+        return Err(SolveError::NonFiniteStart {
+            name: problem.param_name(i),
+            value: p[i],
+        });
+    }
+    let loss = options.loss;
+    let mut ne = accumulate(problem, &p, &loss);
+    if !ne.cost.is_finite() || ne.jtj.iter().any(|v| !v.is_finite()) {
+        return Err(first_non_finite(problem, &p));
+    }
+    let initial_cost = ne.cost;
+    let mut dmax: Vec<f64> = free_idx.iter().map(|&j| ne.jtj[(j, j)]).collect();
+    let mut lambda = options.initial_lambda;
+    let mut trace = vec![IterationRecord {
+        iteration: 0,
+        cost: ne.cost,
+        lambda,
+        step_norm_scaled: 0.0,
+        accepted: true,
+        gradient_max_norm: gradient_measure(&ne, &free_idx),
+    }];
+    let mut accepted_steps = 0;
+    let mut last_accepted = true;
+    let mut termination = Termination::MaxIterations;
+    let mut iteration = 0;
+    while iteration < options.max_iterations {
+        let gradient = gradient_measure(&ne, &free_idx);
+        if ne.cost == 0.0 {
+            termination = Termination::FunctionTolerance;
+            break;
+        }
+        if gradient <= options.gradient_tolerance {
+            termination = Termination::GradientTolerance;
+            break;
+        }
+        iteration += 1;
+        let (mut a, g, s) = scaled_free_system(&ne, &free_idx, &dmax);
+        for i in 0..a.nrows() {
+            a[(i, i)] += lambda;
+        }
+        let Some(chol) = a.clone().cholesky() else {
+            trace.push(IterationRecord {
+                iteration,
+                cost: f64::NAN,
+                lambda,
+                step_norm_scaled: f64::NAN,
+                accepted: false,
+                gradient_max_norm: gradient,
+            });
+            lambda *= options.lambda_increase;
+            if lambda > options.max_lambda {
+                termination = Termination::LambdaOverflow;
+                break;
+            }
+            last_accepted = false;
+            continue;
+        };
+        let y = chol.solve(&g);
+        let step_norm_scaled = y.norm();
+        let mut trial = p.clone();
+        let mut dp_norm2 = 0.0;
+        let mut p_norm2 = 0.0;
+        for (k, &j) in free_idx.iter().enumerate() {
+            let dp = y[k] * s[k];
+            trial[j] += dp;
+            dp_norm2 += dp * dp;
+            p_norm2 += p[j] * p[j];
+        }
+        let ptol = options.parameter_tolerance;
+        if dp_norm2.sqrt() <= ptol * (p_norm2.sqrt() + ptol) {
+            termination = Termination::ParameterTolerance;
+            break;
+        }
+        if trial.iter().any(|v| !v.is_finite()) {
+            termination = Termination::NonFinite;
+            break;
+        }
+        // Predicted decrease of the linear model: 1/2 (y^T g + lambda |y|^2).
+        let predicted = 0.5 * (y.dot(&g) + lambda * y.norm_squared());
+        let (trial_cost, trial_ne) = if last_accepted {
+            let t = accumulate(problem, &trial, &loss);
+            (t.cost, Some(t))
+        } else {
+            (evaluate_cost(problem, &trial, &loss).cost, None)
+        };
+        let decrease = ne.cost - trial_cost;
+        let accept = trial_cost.is_finite()
+            && decrease > 0.0
+            && decrease >= options.min_relative_decrease * predicted;
+        trace.push(IterationRecord {
+            iteration,
+            cost: trial_cost,
+            lambda,
+            step_norm_scaled,
+            accepted: accept,
+            gradient_max_norm: gradient,
+        });
+        if accept {
+            let old_cost = ne.cost;
+            p = trial;
+            ne = match trial_ne {
+                Some(t) => t,
+                None => accumulate(problem, &p, &loss),
+            };
+            accepted_steps += 1;
+            last_accepted = true;
+            for (d, &j) in dmax.iter_mut().zip(&free_idx) {
+                *d = d.max(ne.jtj[(j, j)]);
+            }
+            lambda = (lambda * options.lambda_decrease).max(options.min_lambda);
+            if decrease <= options.function_tolerance * old_cost {
+                termination = Termination::FunctionTolerance;
+                break;
+            }
+        } else {
+            last_accepted = false;
+            lambda *= options.lambda_increase;
+            if lambda > options.max_lambda {
+                termination = Termination::LambdaOverflow;
+                break;
+            }
+        }
+    }
+    let finite = ne.cost.is_finite() && p.iter().all(|v| v.is_finite());
+    if !finite {
+        termination = Termination::NonFinite;
+    }
+    let rank = if finite {
+        scaled_rank(&ne, &free_idx, options.rank_tolerance)
+    } else {
+        0
+    };
+    let dof = m.saturating_sub(rank);
+    let reduced_chi_square = if dof > 0 {
+        2.0 * ne.cost / dof as f64
+    } else {
+        f64::NAN
+    };
+    let residuals = if finite {
+        residual_statistics(problem, &p)
+    } else {
+        Vec::new()
+    };
+    let (usable, usable_reason) = if !finite {
+        (false, "non-finite parameters or cost".to_string())
+    } else if !termination.is_converged() {
+        (false, format!("did not converge ({termination:?})"))
+    } else if dof == 0 {
+        (false, "no degrees of freedom left to check the fit".to_string())
+    } else if !(reduced_chi_square <= options.max_reduced_chi_square) {
+        (
+            false,
+            format!(
+                "residuals far above the noise: reduced chi-square {reduced_chi_square:.3} > {}",
+                options.max_reduced_chi_square
+            ),
+        )
+    } else {
+        (
+            true,
+            format!("converged, reduced chi-square {reduced_chi_square:.3}"),
+        )
+    };
+    Ok(CalibrationSummary {
+        termination,
+        usable,
+        usable_reason,
+        initial_cost,
+        final_cost: ne.cost,
+        iterations: accepted_steps,
+        total_iterations: iteration,
+        trace,
+        param_names: (0..p.len()).map(|i| problem.param_name(i)).collect(),
+        params: p,
+        free,
+        n_residuals: m,
+        n_free: free_idx.len(),
+        rank,
+        degrees_of_freedom: dof,
+        reduced_chi_square,
+        residuals,
+        loss,
+    })
+}

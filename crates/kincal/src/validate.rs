@@ -1,0 +1,239 @@
+//! Validation: residual statistics of a model on a data set in physical units, before/after
+//! comparisons, and the held-out end-point position error between two models.
+
+use nalgebra::Vector3;
+use serde::Serialize;
+
+use crate::kinematics::{Chain, Workspace, point_world_mm};
+use crate::measurement::ObservationKind;
+use crate::model::Model;
+use crate::normal::all_residuals;
+use crate::problem::Problem;
+
+/// A kind of scalar residual, with its physical unit.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ResidualKind {
+    /// Ball-bar length (mm).
+    BallBar,
+    /// Laser-tracker position, per axis (mm).
+    Position,
+    /// Pose measurement, position part per axis (mm).
+    PosePosition,
+    /// Pose measurement, orientation part per axis (deg).
+    PoseOrientation,
+}
+
+impl ResidualKind {
+    /// `"mm"` or `"deg"`.
+    pub fn unit(self) -> &'static str {
+        match self {
+            ResidualKind::PoseOrientation => "deg",
+            _ => "mm",
+        }
+    }
+    fn of(kind: ObservationKind, component: usize) -> ResidualKind {
+        match kind {
+            ObservationKind::BallBar => ResidualKind::BallBar,
+            ObservationKind::Position => ResidualKind::Position,
+            ObservationKind::Pose if component < 3 => ResidualKind::PosePosition,
+            ObservationKind::Pose => ResidualKind::PoseOrientation,
+        }
+    }
+}
+
+/// Statistics of the physical residuals (measured - computed) of one kind.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ResidualStats {
+    pub kind: ResidualKind,
+    /// `"mm"` or `"deg"`: the unit of every figure below.
+    pub unit: &'static str,
+    /// Number of scalar residuals.
+    pub count: usize,
+    pub mean: f64,
+    pub rms: f64,
+    pub max_abs: f64,
+    /// Percentiles of |r| (nearest rank).
+    pub p50_abs: f64,
+    pub p90_abs: f64,
+    pub p99_abs: f64,
+}
+
+impl ResidualStats {
+    fn from_values(kind: ResidualKind, mut v: Vec<f64>) -> ResidualStats {
+        let n = v.len();
+        let mean = v.iter().sum::<f64>() / n as f64;
+        let rms = (v.iter().map(|x| x * x).sum::<f64>() / n as f64).sqrt();
+        v.iter_mut().for_each(|x| *x = x.abs());
+        v.sort_by(f64::total_cmp);
+        let pct = |p: f64| v[((p * n as f64).ceil() as usize).clamp(1, n) - 1];
+        ResidualStats {
+            kind,
+            unit: kind.unit(),
+            count: n,
+            mean,
+            rms,
+            max_abs: v[n - 1],
+            p50_abs: pct(0.5),
+            p90_abs: pct(0.9),
+            p99_abs: pct(0.99),
+        }
+    }
+}
+
+/// Physical residuals of every reading at unknowns `params`, grouped by kind (in
+/// [`ResidualKind`] order; kinds without data are left out).
+pub fn residual_statistics(problem: &Problem, params: &[f64]) -> Vec<ResidualStats> {
+    let weighted = all_residuals(problem, params);
+    let mut groups: [Vec<f64>; 4] = Default::default();
+    let mut row = 0;
+    for reading in problem.data.readings() {
+        let kind = reading.observation.kind();
+        for k in 0..reading.observation.dim() {
+            let rk = ResidualKind::of(kind, k);
+            groups[rk as usize].push(weighted[row] * problem.sigmas.sigma(kind, k));
+            row += 1;
+        }
+    }
+    let kinds = [
+        ResidualKind::BallBar,
+        ResidualKind::Position,
+        ResidualKind::PosePosition,
+        ResidualKind::PoseOrientation,
+    ];
+    kinds
+        .into_iter()
+        .zip(groups)
+        .filter(|(_, v)| !v.is_empty())
+        .map(|(k, v)| ResidualStats::from_values(k, v))
+        .collect()
+}
+
+/// The sigma of every scalar residual row of `problem`'s data, in order.
+pub fn row_sigmas(problem: &Problem) -> Vec<f64> {
+    let mut out = Vec::with_capacity(problem.n_residuals());
+    for reading in problem.data.readings() {
+        let kind = reading.observation.kind();
+        for k in 0..reading.observation.dim() {
+            out.push(problem.sigmas.sigma(kind, k));
+        }
+    }
+    out
+}
+
+/// Residual statistics of the same data before and after calibration.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Comparison {
+    pub before: Vec<ResidualStats>,
+    pub after: Vec<ResidualStats>,
+}
+
+/// Compares unknowns `before` and `after` on `problem`'s data.
+pub fn compare(problem: &Problem, before: &[f64], after: &[f64]) -> Comparison {
+    Comparison {
+        before: residual_statistics(problem, before),
+        after: residual_statistics(problem, after),
+    }
+}
+
+/// The end-point position error between two models over a list of configurations.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct EndpointErrors {
+    /// Distance (mm) between the two models' world positions of the point, per configuration.
+    pub distances_mm: Vec<f64>,
+    pub rms_mm: f64,
+    pub max_mm: f64,
+}
+
+/// Why two models cannot be compared.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ValidateError {
+    #[error("the models have {a} and {b} joints")]
+    JointCount { a: usize, b: usize },
+    #[error("configuration {index} has {got} joint readings, the models have {expected}")]
+    ConfigLength {
+        index: usize,
+        got: usize,
+        expected: usize,
+    },
+    #[error("no configurations given")]
+    NoConfigurations,
+}
+
+/// Held-out end-point error: for each configuration `q` of `q_list` (joint readings), the
+/// distance (mm) between `model_a`'s and `model_b`'s world positions of `point_in_endpoint_mm`.
+pub fn endpoint_position_errors(
+    model_a: &Model,
+    model_b: &Model,
+    point_in_endpoint_mm: &Vector3<f64>,
+    q_list: &[Vec<f64>],
+) -> Result<EndpointErrors, ValidateError> {
+    let n = model_a.n_joints();
+    if model_b.n_joints() != n {
+        return Err(ValidateError::JointCount {
+            a: n,
+            b: model_b.n_joints(),
+        });
+    }
+    if q_list.is_empty() {
+        return Err(ValidateError::NoConfigurations);
+    }
+    let (ca, cb) = (Chain::new(model_a), Chain::new(model_b));
+    let (mut wa, mut wb) = (Workspace::new(&ca), Workspace::new(&cb));
+    let mut distances_mm = Vec::with_capacity(q_list.len());
+    for (index, q) in q_list.iter().enumerate() {
+        if q.len() != n {
+            return Err(ValidateError::ConfigLength {
+                index,
+                got: q.len(),
+                expected: n,
+            });
+        }
+        let pa = point_world_mm(&ca, &mut wa, q, point_in_endpoint_mm);
+        let pb = point_world_mm(&cb, &mut wb, q, point_in_endpoint_mm);
+        distances_mm.push((pa - pb).norm());
+    }
+    let rms_mm =
+        (distances_mm.iter().map(|d| d * d).sum::<f64>() / distances_mm.len() as f64).sqrt();
+    let max_mm = distances_mm.iter().fold(0.0f64, |m, &d| m.max(d));
+    Ok(EndpointErrors {
+        distances_mm,
+        rms_mm,
+        max_mm,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::samples::puma560;
+
+    #[test]
+    fn percentiles_and_rms_of_known_values() {
+        let v: Vec<f64> = (1..=100).map(|k| if k % 2 == 0 { k as f64 } else { -(k as f64) }).collect();
+        let s = ResidualStats::from_values(ResidualKind::BallBar, v);
+        assert_eq!(s.count, 100);
+        assert_eq!(s.p50_abs, 50.0);
+        assert_eq!(s.p90_abs, 90.0);
+        assert_eq!(s.p99_abs, 99.0);
+        assert_eq!(s.max_abs, 100.0);
+        assert!((s.mean - 0.5).abs() < 1e-12);
+        let rms = ((1..=100).map(|k| (k * k) as f64).sum::<f64>() / 100.0).sqrt();
+        assert!((s.rms - rms).abs() < 1e-12);
+    }
+
+    #[test]
+    fn endpoint_errors_see_a_base_shift() {
+        let a = puma560();
+        let mut p = a.params().to_vec();
+        p[0] += 0.3; // L1.x
+        p[1] -= 0.4; // L1.y
+        let b = a.with_params(&p).unwrap();
+        let q = vec![vec![0.0; 6], vec![10.0, 20.0, -30.0, 40.0, 50.0, 60.0]];
+        let e = endpoint_position_errors(&a, &b, &Vector3::new(0.0, 0.0, 10.0), &q).unwrap();
+        assert!(e.distances_mm.iter().all(|d| (d - 0.5).abs() < 1e-9));
+        assert!((e.rms_mm - 0.5).abs() < 1e-9 && (e.max_mm - 0.5).abs() < 1e-9);
+        assert!(endpoint_position_errors(&a, &b, &Vector3::zeros(), &[vec![0.0; 5]]).is_err());
+        assert!(endpoint_position_errors(&a, &b, &Vector3::zeros(), &[]).is_err());
+    }
+}
