@@ -1,1 +1,338 @@
-//! placeholder
+//! Uncertainty of the identified parameters, queried after a solve (Ceres' `Covariance` in
+//! spirit): the residual sigma with the right degrees of freedom, the covariance of the free
+//! parameters, their standard deviations, the strongest correlations, the directions the data do
+//! not determine, and the propagation to the predicted world position of an end-point point.
+//!
+//! Method: with `S = diag(J^T J)^(-1/2)` over the free set, the scaled matrix `A = S J^T J S`
+//! (unit diagonal) is split by a symmetric eigen-decomposition. Eigenvalues below
+//! `rank_tolerance^2 * max` (singular values of `J S` below `rank_tolerance * max`) are treated as
+//! zero: their directions are reported as undetermined, and the covariance is the pseudo-inverse
+//! `s^2 S A^+ S`, `s^2 = 2 cost / (m - rank)`. A parameter with a component of more than
+//! `undetermined_component` in the zero directions gets no standard deviation (its value is set by
+//! the solver's choice along them, not by the data).
+
+use nalgebra::{DMatrix, Matrix3, Vector3};
+use serde::Serialize;
+
+use crate::kinematics::{Chain, Workspace, forward_kinematics, point_param_jacobian};
+use crate::loss::Loss;
+use crate::normal::accumulate;
+use crate::problem::Problem;
+use crate::solver::CalibrationSummary;
+
+/// How to compute the uncertainty figures.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct UncertaintyOptions {
+    /// Relative singular value (of the scaled free Jacobian) below which a direction is not
+    /// determined. Default 1e-6 (forming `J^T J` loses about 1e-8).
+    pub rank_tolerance: f64,
+    /// Correlations with `|rho|` above this are listed. Default 0.9.
+    pub correlation_threshold: f64,
+    /// A parameter whose squared component in the undetermined directions (scaled, unit
+    /// vectors) exceeds this has no standard deviation. Default 1e-6.
+    pub undetermined_component: f64,
+}
+
+impl Default for UncertaintyOptions {
+    fn default() -> Self {
+        UncertaintyOptions {
+            rank_tolerance: 1e-6,
+            correlation_threshold: 0.9,
+            undetermined_component: 1e-6,
+        }
+    }
+}
+
+impl UncertaintyOptions {
+    pub fn validate(&self) -> Result<(), UncertaintyError> {
+        let ok = |v: f64| v.is_finite() && v > 0.0 && v < 1.0;
+        if !ok(self.rank_tolerance) {
+            return Err(UncertaintyError::InvalidOption("rank_tolerance"));
+        }
+        if !ok(self.correlation_threshold) {
+            return Err(UncertaintyError::InvalidOption("correlation_threshold"));
+        }
+        if !ok(self.undetermined_component) {
+            return Err(UncertaintyError::InvalidOption("undetermined_component"));
+        }
+        Ok(())
+    }
+}
+
+/// Why the uncertainty cannot be computed.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum UncertaintyError {
+    #[error("the data set has no readings")]
+    NoData,
+    #[error("expected {expected} unknowns and a mask of as many, got {got}")]
+    Length { expected: usize, got: usize },
+    #[error("no parameter is free")]
+    NothingFree,
+    #[error("{residuals} residuals leave no degrees of freedom over rank {rank}")]
+    NoDegreesOfFreedom { residuals: usize, rank: usize },
+    #[error("the normal equations are not finite at these parameters")]
+    NonFinite,
+    #[error("option {0} must be in (0, 1)")]
+    InvalidOption(&'static str),
+    #[error("configuration has {got} joint readings, the model has {expected}")]
+    ConfigLength { got: usize, expected: usize },
+}
+
+/// One free parameter's value and standard deviation.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ParamUncertainty {
+    /// Flat index among the problem's unknowns.
+    pub index: usize,
+    pub name: String,
+    /// `"mm"`, `"deg"` or `"-"`.
+    pub unit: String,
+    pub value: f64,
+    /// Standard deviation in the parameter's unit; `None` when the data do not determine it.
+    pub std_dev: Option<f64>,
+}
+
+/// A strong correlation between two determined free parameters.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Correlation {
+    pub a: String,
+    pub b: String,
+    pub rho: f64,
+}
+
+/// A direction of the free parameters the data do not determine.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct UndeterminedDirection {
+    /// Its singular value relative to the largest (scaled Jacobian).
+    pub relative_singular_value: f64,
+    /// The parameters it moves (scaled unit vector components with |w| > 0.1), largest first.
+    pub components: Vec<(String, f64)>,
+}
+
+/// The uncertainty figures of one solution.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Uncertainty {
+    /// Flat indices of the free unknowns, the order of `covariance`.
+    pub free: Vec<usize>,
+    pub n_residuals: usize,
+    /// Numerical rank of the free Jacobian.
+    pub rank: usize,
+    /// `n_residuals - rank`.
+    pub degrees_of_freedom: usize,
+    /// `s = sqrt(2 cost / dof)`: the observed residual size in units of the stated sigmas
+    /// (1 when the sigmas are right). The covariance is scaled by `s^2`.
+    pub residual_sigma: f64,
+    /// Covariance of the free unknowns (interface units squared), `free.len()` square.
+    #[serde(skip)]
+    pub covariance: DMatrix<f64>,
+    pub params: Vec<ParamUncertainty>,
+    /// `|rho| > correlation_threshold`, strongest first.
+    pub correlations: Vec<Correlation>,
+    pub undetermined: Vec<UndeterminedDirection>,
+}
+
+/// Uncertainty of a solve's result (its parameters, free mask and loss).
+pub fn summary_uncertainty(
+    problem: &Problem,
+    summary: &CalibrationSummary,
+    options: &UncertaintyOptions,
+) -> Result<Uncertainty, UncertaintyError> {
+    estimate_uncertainty(problem, &summary.params, &summary.free, &summary.loss, options)
+}
+
+/// Uncertainty at unknowns `params` with free mask `free` (both `problem.n_params()` long).
+pub fn estimate_uncertainty(
+    problem: &Problem,
+    params: &[f64],
+    free: &[bool],
+    loss: &Loss,
+    options: &UncertaintyOptions,
+) -> Result<Uncertainty, UncertaintyError> {
+    options.validate()?;
+    let n = problem.n_params();
+    for len in [params.len(), free.len()] {
+        if len != n {
+            return Err(UncertaintyError::Length {
+                expected: n,
+                got: len,
+            });
+        }
+    }
+    if problem.data.is_empty() {
+        return Err(UncertaintyError::NoData);
+    }
+    let free_idx: Vec<usize> = (0..n).filter(|&i| free[i]).collect();
+    let nf = free_idx.len();
+    if nf == 0 {
+        return Err(UncertaintyError::NothingFree);
+    }
+    let ne = accumulate(problem, params, loss);
+    if !ne.cost.is_finite() || ne.jtj.iter().any(|v| !v.is_finite()) {
+        return Err(UncertaintyError::NonFinite);
+    }
+    let s: Vec<f64> = free_idx
+        .iter()
+        .map(|&j| {
+            let d = ne.jtj[(j, j)];
+            if d > 0.0 { 1.0 / d.sqrt() } else { 1.0 }
+        })
+        .collect();
+    let a = DMatrix::from_fn(nf, nf, |i, k| {
+        ne.jtj[(free_idx[i], free_idx[k])] * s[i] * s[k]
+    });
+    let eig = a.symmetric_eigen();
+    let max = eig.eigenvalues.iter().fold(0.0f64, |m, &v| m.max(v));
+    let cut = options.rank_tolerance * options.rank_tolerance * max;
+    let kept: Vec<usize> = (0..nf).filter(|&k| eig.eigenvalues[k] > cut).collect();
+    let rank = kept.len();
+    let m = ne.n_residuals;
+    if m <= rank {
+        return Err(UncertaintyError::NoDegreesOfFreedom { residuals: m, rank });
+    }
+    let dof = m - rank;
+    let s2 = 2.0 * ne.cost / dof as f64;
+    // Pseudo-inverse in scaled variables, then back to interface units.
+    let mut cov = DMatrix::<f64>::zeros(nf, nf);
+    for &k in &kept {
+        let v = eig.eigenvectors.column(k);
+        let w = 1.0 / eig.eigenvalues[k];
+        for i in 0..nf {
+            for j in 0..nf {
+                cov[(i, j)] += w * v[i] * v[j];
+            }
+        }
+    }
+    for i in 0..nf {
+        for j in 0..nf {
+            cov[(i, j)] *= s2 * s[i] * s[j];
+        }
+    }
+    let null: Vec<usize> = (0..nf).filter(|k| !kept.contains(k)).collect();
+    let null_weight: Vec<f64> = (0..nf)
+        .map(|i| null.iter().map(|&k| eig.eigenvectors[(i, k)].powi(2)).sum())
+        .collect();
+    let determined: Vec<bool> = null_weight
+        .iter()
+        .map(|&w| w <= options.undetermined_component)
+        .collect();
+    let unit_of = |j: usize| {
+        if j < problem.model.n_params() {
+            problem.model.param_unit(j).to_string()
+        } else {
+            "mm".to_string()
+        }
+    };
+    let params_out = free_idx
+        .iter()
+        .enumerate()
+        .map(|(i, &j)| ParamUncertainty {
+            index: j,
+            name: problem.param_name(j),
+            unit: unit_of(j),
+            value: params[j],
+            std_dev: determined[i].then(|| cov[(i, i)].sqrt()),
+        })
+        .collect();
+    let mut correlations = Vec::new();
+    for i in 0..nf {
+        for k in i + 1..nf {
+            if !(determined[i] && determined[k]) {
+                continue;
+            }
+            let rho = cov[(i, k)] / (cov[(i, i)] * cov[(k, k)]).sqrt();
+            if rho.abs() > options.correlation_threshold {
+                correlations.push(Correlation {
+                    a: problem.param_name(free_idx[i]),
+                    b: problem.param_name(free_idx[k]),
+                    rho,
+                });
+            }
+        }
+    }
+    correlations.sort_by(|x, y| y.rho.abs().total_cmp(&x.rho.abs()));
+    let undetermined = null
+        .iter()
+        .map(|&k| {
+            let v = eig.eigenvectors.column(k);
+            let mut components: Vec<(String, f64)> = (0..nf)
+                .filter(|&i| v[i].abs() > 0.1)
+                .map(|i| (problem.param_name(free_idx[i]), v[i]))
+                .collect();
+            components.sort_by(|x, y| y.1.abs().total_cmp(&x.1.abs()));
+            UndeterminedDirection {
+                relative_singular_value: (eig.eigenvalues[k].max(0.0) / max).sqrt(),
+                components,
+            }
+        })
+        .collect();
+    Ok(Uncertainty {
+        free: free_idx,
+        n_residuals: m,
+        rank,
+        degrees_of_freedom: dof,
+        residual_sigma: s2.sqrt(),
+        covariance: cov,
+        params: params_out,
+        correlations,
+        undetermined,
+    })
+}
+
+impl Uncertainty {
+    /// Covariance (mm^2, world frame) of the predicted world position of `point_in_endpoint_mm`
+    /// at joint readings `q`, propagated from the parameter covariance at unknowns `params`.
+    pub fn position_covariance_mm2(
+        &self,
+        problem: &Problem,
+        params: &[f64],
+        q: &[f64],
+        point_in_endpoint_mm: &Vector3<f64>,
+    ) -> Result<Matrix3<f64>, UncertaintyError> {
+        let nj = problem.model.n_joints();
+        if q.len() != nj {
+            return Err(UncertaintyError::ConfigLength {
+                got: q.len(),
+                expected: nj,
+            });
+        }
+        if params.len() != problem.n_params() {
+            return Err(UncertaintyError::Length {
+                expected: problem.n_params(),
+                got: params.len(),
+            });
+        }
+        let chain: Chain = problem.chain(params);
+        let mut ws = Workspace::new(&chain);
+        let pose = forward_kinematics(&chain, &mut ws, q);
+        let p = pose.transform_point(point_in_endpoint_mm);
+        let np = problem.model.n_params();
+        let mut rows = vec![0.0; 3 * np];
+        {
+            let (a, rest) = rows.split_at_mut(np);
+            let (b, c) = rest.split_at_mut(np);
+            point_param_jacobian(&chain, &ws, &p, [a, b, c]);
+        }
+        // Free columns only; bar offsets do not move the point.
+        let nf = self.free.len();
+        let jf = DMatrix::from_fn(3, nf, |k, i| {
+            let j = self.free[i];
+            if j < np { rows[k * np + j] } else { 0.0 }
+        });
+        let c = &jf * &self.covariance * jf.transpose();
+        Ok(Matrix3::from_fn(|r, k| c[(r, k)]))
+    }
+
+    /// Expected position error (mm): `sqrt(trace)` of [`Uncertainty::position_covariance_mm2`].
+    pub fn expected_position_error_mm(
+        &self,
+        problem: &Problem,
+        params: &[f64],
+        q: &[f64],
+        point_in_endpoint_mm: &Vector3<f64>,
+    ) -> Result<f64, UncertaintyError> {
+        Ok(self
+            .position_covariance_mm2(problem, params, q, point_in_endpoint_mm)?
+            .trace()
+            .max(0.0)
+            .sqrt())
+    }
+}

@@ -198,3 +198,339 @@ fn noise_free_calibration_recovers_the_truth_singular_and_regular() {
     let err = held_out_error(&s.truth, &estimate(&s.design, &regular.params), &s.fixture, 77);
     assert!(err < 1e-6, "18 fixed: held-out error {err} mm");
 }
+
+fn regular_fixed(problem: &Problem) -> Vec<usize> {
+    greedy_fixed_set(problem, &paper_like_preference(problem.model))
+}
+
+fn ballbar_rms(summary: &kincal::CalibrationSummary) -> f64 {
+    summary
+        .residuals
+        .iter()
+        .find(|s| s.kind == ResidualKind::BallBar)
+        .unwrap()
+        .rms
+}
+
+#[test]
+fn noisy_calibration_fits_to_the_noise_and_is_usable() {
+    let s = setup(3);
+    let mut rng = ChaCha8Rng::seed_from_u64(4);
+    let noise = 0.01;
+    let data = simulate(&s.truth, &s.fixture, &mut rng, 800, noise);
+    let sigmas = NoiseSigmas {
+        ballbar_mm: noise,
+        ..NoiseSigmas::default()
+    };
+    let problem = Problem::new(&s.design, &s.fixture, &data, sigmas);
+    for fixed in [FixedParams::None, FixedParams::Indices(regular_fixed(&problem))] {
+        let options = CalibrationOptions {
+            fixed,
+            ..CalibrationOptions::default()
+        };
+        let summary = calibrate(&problem, &options).unwrap();
+        assert!(summary.usable, "{}", summary.full_report());
+        assert!(summary.iterations <= 10, "{}", summary.brief_report());
+        let rms = ballbar_rms(&summary);
+        // The fit absorbs 36 of 800 degrees of freedom.
+        let expected = noise * ((800.0 - 36.0) / 800.0f64).sqrt();
+        assert!((rms / expected - 1.0).abs() < 0.1, "RMS {rms} mm vs noise {expected} mm");
+        assert!((summary.reduced_chi_square - 1.0).abs() < 0.2);
+        let err = held_out_error(&s.truth, &estimate(&s.design, &summary.params), &s.fixture, 5);
+        assert!(err < 0.1, "held-out error {err} mm");
+    }
+}
+
+#[test]
+fn bad_start_converges_to_the_truth_or_says_not_usable() {
+    let noise = 0.01;
+    let sigmas = NoiseSigmas {
+        ballbar_mm: noise,
+        ..NoiseSigmas::default()
+    };
+    let mut outcomes = Vec::new();
+    for seed in 0..4 {
+        let s = setup(10 + seed);
+        let mut rng = ChaCha8Rng::seed_from_u64(20 + seed);
+        let data = simulate(&s.truth, &s.fixture, &mut rng, 500, noise);
+        let start = perturbed(&s.truth, &mut rng, 10.0, 2.0, 1e-3);
+        let problem = Problem::new(&start, &s.fixture, &data, sigmas);
+        let summary = calibrate(&problem, &CalibrationOptions::default()).unwrap();
+        let err = held_out_error(&s.truth, &estimate(&s.design, &summary.params), &s.fixture, 6);
+        let rms = ballbar_rms(&summary);
+        if summary.usable {
+            assert!(rms < 2.0 * noise, "usable with RMS {rms}: {}", summary.full_report());
+            assert!(err < 0.1, "usable but {err} mm off the truth: {}", summary.brief_report());
+        } else {
+            assert!(
+                !summary.termination.is_converged() || summary.reduced_chi_square > 4.0,
+                "{}",
+                summary.brief_report()
+            );
+        }
+        outcomes.push((summary.usable, rms, err));
+    }
+    eprintln!("bad starts (usable, RMS mm, held-out mm): {outcomes:?}");
+}
+
+/// 2% of the readings get a gross error of 1 to 5 mm (either sign).
+fn with_outliers(data: &Dataset, rng: &mut ChaCha8Rng) -> Dataset {
+    let mut out = Dataset::new(data.n_joints());
+    for i in 0..data.len() {
+        let mut reading = *data.reading(i);
+        if rng.random_range(0.0..1.0) < 0.02
+            && let Observation::BallBar { length_mm, .. } = &mut reading.observation
+        {
+            let size = rng.random_range(1.0..5.0);
+            *length_mm += if rng.random_range(0.0..1.0) < 0.5 { size } else { -size };
+        }
+        out.push(data.q(i), reading);
+    }
+    out
+}
+
+#[test]
+fn robust_losses_resist_gross_outliers() {
+    let s = setup(5);
+    let mut rng = ChaCha8Rng::seed_from_u64(6);
+    let noise = 0.01;
+    let clean = simulate(&s.truth, &s.fixture, &mut rng, 1000, noise);
+    let dirty = with_outliers(&clean, &mut rng);
+    let sigmas = NoiseSigmas {
+        ballbar_mm: noise,
+        ..NoiseSigmas::default()
+    };
+    let clean_problem = Problem::new(&s.design, &s.fixture, &clean, sigmas);
+    let fixed = FixedParams::Indices(regular_fixed(&clean_problem));
+    let run = |data: &Dataset, loss: Loss| {
+        let problem = Problem::new(&s.design, &s.fixture, data, sigmas);
+        let options = CalibrationOptions {
+            loss,
+            fixed: fixed.clone(),
+            ..CalibrationOptions::default()
+        };
+        let summary = calibrate(&problem, &options).unwrap();
+        assert!(summary.termination.is_converged(), "{}", summary.brief_report());
+        held_out_error(&s.truth, &estimate(&s.design, &summary.params), &s.fixture, 8)
+    };
+    let reference = run(&clean, Loss::Squared);
+    let plain = run(&dirty, Loss::Squared);
+    let huber = run(&dirty, Loss::Huber { scale: 3.0 });
+    let cauchy = run(&dirty, Loss::Cauchy { scale: 3.0 });
+    eprintln!("held-out mm: clean {reference}, LS {plain}, Huber {huber}, Cauchy {cauchy}");
+    assert!(huber < 1.5 * reference, "Huber {huber} vs clean {reference}");
+    assert!(cauchy < 1.5 * reference, "Cauchy {cauchy} vs clean {reference}");
+    assert!(plain > 3.0 * reference, "least squares should degrade: {plain} vs {reference}");
+
+    // The outlier report finds the corrupted readings.
+    let problem = Problem::new(&s.design, &s.fixture, &dirty, sigmas);
+    let truth_params = s.truth.params().to_vec();
+    let r = kincal::normal::all_residuals(&problem, &truth_params);
+    let outliers = kincal::loss::find_outliers(
+        &dirty,
+        &r,
+        &kincal::validate::row_sigmas(&problem),
+        10.0,
+    );
+    let corrupted = (0..dirty.len())
+        .filter(|&i| dirty.reading(i) != clean.reading(i))
+        .count();
+    assert!(corrupted >= 10, "{corrupted}");
+    assert_eq!(outliers.len(), corrupted);
+    assert!(outliers.iter().all(|o| o.size_mm >= 0.95 && o.size_mm <= 5.05));
+    assert!(outliers.iter().all(|o| dirty.reading(o.reading) != clean.reading(o.reading)));
+    assert_eq!(outliers[0].pose_id, dirty.reading(outliers[0].reading).pose_id);
+}
+
+#[test]
+fn summary_does_not_depend_on_the_thread_count() {
+    let s = setup(7);
+    let mut rng = ChaCha8Rng::seed_from_u64(8);
+    // Several parallel tasks' worth of readings.
+    let data = simulate(&s.truth, &s.fixture, &mut rng, 5000, 0.01);
+    let sigmas = NoiseSigmas::default();
+    let problem = Problem::new(&s.design, &s.fixture, &data, sigmas);
+    let run = |threads| {
+        let options = CalibrationOptions {
+            threads: Some(threads),
+            fixed: FixedParams::None,
+            ..CalibrationOptions::default()
+        };
+        calibrate(&problem, &options).unwrap()
+    };
+    let (one, two) = (run(1), run(2));
+    assert!(one.termination.is_converged());
+    assert_eq!(one, two);
+}
+
+#[test]
+fn bad_input_gives_errors_not_panics() {
+    let s = setup(9);
+    let sigmas = NoiseSigmas::default();
+    let empty = Dataset::new(6);
+    let problem = Problem::new(&s.design, &s.fixture, &empty, sigmas);
+    let options = CalibrationOptions::default();
+    assert_eq!(calibrate(&problem, &options), Err(SolveError::NoData));
+
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let few = simulate(&s.truth, &s.fixture, &mut rng, 20, 0.0);
+    let problem = Problem::new(&s.design, &s.fixture, &few, sigmas);
+    assert_eq!(
+        calibrate(&problem, &options),
+        Err(SolveError::TooFewResiduals {
+            residuals: 20,
+            free: 54
+        })
+    );
+
+    let mut data = simulate(&s.truth, &s.fixture, &mut rng, 100, 0.0);
+    let mut bad = Dataset::new(6);
+    for i in 0..data.len() {
+        let mut reading = *data.reading(i);
+        if i == 42
+            && let Observation::BallBar { length_mm, .. } = &mut reading.observation
+        {
+            *length_mm = f64::NAN;
+        }
+        bad.push(data.q(i), reading);
+    }
+    std::mem::swap(&mut data, &mut bad);
+    let problem = Problem::new(&s.design, &s.fixture, &data, sigmas);
+    assert_eq!(
+        calibrate(&problem, &options),
+        Err(SolveError::NonFiniteResidual {
+            reading: 42,
+            pose_id: 42
+        })
+    );
+
+    let problem = Problem::new(&s.design, &s.fixture, &bad, sigmas);
+    let wrong = CalibrationOptions {
+        fixed: FixedParams::Names(vec!["L9.x".into()]),
+        ..CalibrationOptions::default()
+    };
+    assert_eq!(
+        calibrate(&problem, &wrong),
+        Err(SolveError::UnknownName("L9.x".into()))
+    );
+    let wrong = CalibrationOptions {
+        fixed: FixedParams::Indices(vec![54]),
+        ..CalibrationOptions::default()
+    };
+    assert!(matches!(calibrate(&problem, &wrong), Err(SolveError::FixedIndex { .. })));
+    let wrong = CalibrationOptions {
+        lambda_decrease: 2.0,
+        ..CalibrationOptions::default()
+    };
+    assert!(matches!(
+        calibrate(&problem, &wrong),
+        Err(SolveError::InvalidOption {
+            field: "lambda_decrease",
+            ..
+        })
+    ));
+    let wrong = CalibrationOptions {
+        loss: Loss::Huber { scale: 0.0 },
+        ..CalibrationOptions::default()
+    };
+    assert!(matches!(calibrate(&problem, &wrong), Err(SolveError::Loss(_))));
+}
+
+#[test]
+fn reported_standard_deviations_match_the_monte_carlo_spread() {
+    use kincal::uncertainty::{UncertaintyOptions, summary_uncertainty};
+    let s = setup(11);
+    let noise = 0.01;
+    let sigmas = NoiseSigmas {
+        ballbar_mm: noise,
+        ..NoiseSigmas::default()
+    };
+    let mut rng = ChaCha8Rng::seed_from_u64(12);
+    let base = simulate(&s.truth, &s.fixture, &mut rng, 400, 0.0);
+    let fixed = regular_fixed(&Problem::new(&s.design, &s.fixture, &base, sigmas));
+    let q_check = vec![30.0, 60.0, -40.0, 20.0, 45.0, 10.0];
+    let point = s.fixture.spheres_mm[0];
+    let runs = 200;
+    let mut estimates: Vec<Vec<f64>> = Vec::new();
+    let mut positions: Vec<Vector3<f64>> = Vec::new();
+    let mut reported: Vec<Vec<f64>> = Vec::new();
+    let mut reported_pos_var = 0.0;
+    let mut free_idx = Vec::new();
+    for _ in 0..runs {
+        // The same configurations, fresh length noise.
+        let mut data = Dataset::new(6);
+        for i in 0..base.len() {
+            let mut reading = *base.reading(i);
+            if let Observation::BallBar { length_mm, .. } = &mut reading.observation {
+                *length_mm += noise * gaussian(&mut rng);
+            }
+            data.push(base.q(i), reading);
+        }
+        let problem = Problem::new(&s.design, &s.fixture, &data, sigmas);
+        let options = CalibrationOptions {
+            fixed: FixedParams::Indices(fixed.clone()),
+            ..CalibrationOptions::default()
+        };
+        let summary = calibrate(&problem, &options).unwrap();
+        assert!(summary.usable, "{}", summary.brief_report());
+        let u = summary_uncertainty(&problem, &summary, &UncertaintyOptions::default()).unwrap();
+        assert_eq!(u.rank, 36);
+        assert!(u.undetermined.is_empty());
+        free_idx = u.free.clone();
+        reported.push(u.params.iter().map(|p| p.std_dev.unwrap()).collect());
+        reported_pos_var += u
+            .position_covariance_mm2(&problem, &summary.params, &q_check, &point)
+            .unwrap()
+            .trace();
+        let est = estimate(&s.design, &summary.params);
+        let chain = Chain::new(&est);
+        let mut ws = Workspace::new(&chain);
+        positions.push(point_world_mm(&chain, &mut ws, &q_check, &point));
+        estimates.push(free_idx.iter().map(|&j| summary.params[j]).collect());
+    }
+    let n = runs as f64;
+    for (k, &j) in free_idx.iter().enumerate() {
+        let mean = estimates.iter().map(|e| e[k]).sum::<f64>() / n;
+        let spread = (estimates.iter().map(|e| (e[k] - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
+        let claimed = reported.iter().map(|r| r[k]).sum::<f64>() / n;
+        let ratio = claimed / spread;
+        assert!(
+            (0.8..1.2).contains(&ratio),
+            "{}: reported {claimed:.3e}, spread {spread:.3e}",
+            s.design.param_name(j)
+        );
+    }
+    let mean = positions.iter().sum::<Vector3<f64>>() / n;
+    let spread_var = positions.iter().map(|p| (p - mean).norm_squared()).sum::<f64>() / (n - 1.0);
+    let ratio = (reported_pos_var / n / spread_var).sqrt();
+    assert!((0.8..1.2).contains(&ratio), "position error: reported/spread {ratio}");
+}
+
+#[test]
+fn singular_uncertainty_reports_the_undetermined_directions() {
+    use kincal::uncertainty::{UncertaintyOptions, summary_uncertainty};
+    let s = setup(13);
+    let mut rng = ChaCha8Rng::seed_from_u64(14);
+    let data = simulate(&s.truth, &s.fixture, &mut rng, 400, 0.01);
+    let problem = Problem::new(&s.design, &s.fixture, &data, NoiseSigmas::default());
+    let options = CalibrationOptions {
+        fixed: FixedParams::None,
+        ..CalibrationOptions::default()
+    };
+    let summary = calibrate(&problem, &options).unwrap();
+    let u = summary_uncertainty(&problem, &summary, &UncertaintyOptions::default()).unwrap();
+    assert_eq!(u.rank, 36);
+    assert_eq!(u.undetermined.len(), 18);
+    assert_eq!(u.degrees_of_freedom, 400 - 36);
+    assert!((u.residual_sigma - 1.0).abs() < 0.15, "{}", u.residual_sigma);
+    // Undetermined parameters get no number, and every std dev given is finite and small.
+    assert!(u.params.iter().any(|p| p.std_dev.is_none()));
+    for p in u.params.iter().filter_map(|p| p.std_dev) {
+        assert!(p.is_finite() && p < 10.0, "{p}");
+    }
+    // The sphere positions are determined all the same.
+    let e = u
+        .expected_position_error_mm(&problem, &summary.params, &[10.0, 50.0, -30.0, 0.0, 30.0, 0.0], &s.fixture.spheres_mm[1])
+        .unwrap();
+    assert!(e > 0.0 && e < 0.05, "{e}");
+}
