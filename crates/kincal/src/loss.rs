@@ -16,21 +16,16 @@ use serde::Serialize;
 use crate::measurement::Dataset;
 
 /// A robust loss on the squared weighted residual norm of one reading.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Default, Serialize)]
 #[serde(tag = "kind", rename_all = "lowercase")]
 pub enum Loss {
-    /// `rho(s) = s`: plain least squares.
+    /// `rho(s) = s`: plain least squares (the default).
+    #[default]
     Squared,
     /// `rho(s) = s` for `s <= b`, `2 sqrt(b s) - b` beyond, with `b = scale^2` (scale in sigma).
     Huber { scale: f64 },
     /// `rho(s) = b ln(1 + s / b)`, `b = scale^2` (scale in sigma).
     Cauchy { scale: f64 },
-}
-
-impl Default for Loss {
-    fn default() -> Self {
-        Loss::Squared
-    }
 }
 
 /// Why a loss cannot be used.
@@ -209,7 +204,11 @@ mod tests {
         for c in 0..2 {
             let raw: f64 = (0..3).map(|k| j0[k * 2 + c] * r0[k]).sum();
             let corr: f64 = (0..3).map(|k| j[k * 2 + c] * r[k]).sum();
-            assert!((corr - rho1 * raw).abs() < 1e-12, "{corr} vs {}", rho1 * raw);
+            assert!(
+                (corr - rho1 * raw).abs() < 1e-12,
+                "{corr} vs {}",
+                rho1 * raw
+            );
         }
         assert!(Loss::Huber { scale: -1.0 }.validate().is_err());
         assert!(Loss::Cauchy { scale: f64::NAN }.validate().is_err());

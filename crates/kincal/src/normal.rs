@@ -1,9 +1,10 @@
 //! The normal equations `J^T J`, `J^T r` and the cost, accumulated in chunks of readings.
 //!
 //! The full n x P Jacobian is never held: readings are taken [`CHUNK_READINGS`] at a time, their
-//! rows are corrected by the robust loss ([`crate::loss`]) and folded into `J^T J` with one
-//! matrix product (nalgebra's `gemm`, which runs `matrixmultiply`'s SIMD kernels) and into
-//! `J^T r` with one `gemv`.
+//! rows are corrected by the robust loss ([`crate::loss`]) and folded into the upper triangle of
+//! `J^T J` and into `J^T r` by a rank-k update that takes four rows per pass over the
+//! accumulator (AVX2/FMA when the CPU has them). Only the upper triangle is computed; it is
+//! mirrored at the end.
 //!
 //! Determinism: the readings are cut into tasks of [`TASK_READINGS`] (a constant, never the thread
 //! count). Each task folds its chunks in order into its own sums; the task sums are then added in
@@ -11,7 +12,7 @@
 
 use std::ops::Range;
 
-use nalgebra::{DMatrix, DMatrixView, DVector, DVectorView};
+use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
 
 use crate::kinematics::{Chain, Workspace};
@@ -106,13 +107,16 @@ pub fn accumulate(problem: &Problem, params: &[f64], loss: &Loss) -> NormalEquat
     let np = problem.n_params();
     let chain = problem.chain(params);
     let tasks = task_ranges(problem.data.len());
-    let partials: Vec<(DMatrix<f64>, DVector<f64>, f64, usize)> = tasks
+    let partials: Vec<(Vec<f64>, Vec<f64>, f64, usize)> = tasks
         .into_par_iter()
         .map_init(
             || Buffers::new(&chain, np),
             |buf, task| {
-                let mut jtj = DMatrix::<f64>::zeros(np, np);
-                let mut jtr = DVector::<f64>::zeros(np);
+                // Row-major upper triangle of this task's J^T J, and its J^T r.
+                let w = padded(np);
+                let mut upper = vec![0.0; w * w];
+                let mut jtr = vec![0.0; np];
+                let mut xp = Vec::new();
                 let mut cost = 0.0;
                 let mut m = 0;
                 let mut start = task.start;
@@ -137,36 +141,38 @@ pub fn accumulate(problem: &Problem, params: &[f64], loss: &Loss) -> NormalEquat
                         np,
                     );
                     cost += 0.5 * rho;
-                    let rows = buf.residuals.len();
-                    m += rows;
-                    // The row-major chunk read column-major is J_c^T (P x rows).
-                    let jt = DMatrixView::from_slice(&buf.jacobian, np, rows);
-                    let j = DMatrixView::from_slice_with_strides(&buf.jacobian, rows, np, np, 1);
-                    jtj.gemm(1.0, &jt, &j, 1.0);
-                    let r = DVectorView::from_slice(&buf.residuals, rows);
-                    jtr.gemv(1.0, &jt, &r, 1.0);
+                    m += buf.residuals.len();
+                    add_chunk(
+                        &buf.jacobian,
+                        &buf.residuals,
+                        np,
+                        &mut xp,
+                        &mut upper,
+                        &mut jtr,
+                    );
                     start = end;
                 }
-                (jtj, jtr, cost, m)
+                (upper, jtr, cost, m)
             },
         )
         .collect();
-    let mut jtj = DMatrix::<f64>::zeros(np, np);
-    let mut jtr = DVector::<f64>::zeros(np);
+    // Task sums added in task order: the same for any thread count.
+    let w = padded(np);
+    let mut upper = vec![0.0; w * w];
+    let mut g = vec![0.0; np];
     let mut cost = 0.0;
     let mut n_residuals = 0;
-    for (a, g, c, m) in &partials {
-        jtj += a;
-        jtr += g;
+    for (a, b, c, m) in &partials {
+        upper.iter_mut().zip(a).for_each(|(u, v)| *u += v);
+        g.iter_mut().zip(b).for_each(|(u, v)| *u += v);
         cost += c;
         n_residuals += m;
     }
-    // The product kernels may round the two triangles differently; keep the upper one.
-    for c in 0..np {
-        for r in c + 1..np {
-            jtj[(r, c)] = jtj[(c, r)];
-        }
-    }
+    let jtj = DMatrix::from_fn(np, np, |r, c| {
+        let (i, j) = if r <= c { (r, c) } else { (c, r) };
+        upper[i * w + j]
+    });
+    let jtr = DVector::from_vec(g);
     NormalEquations {
         jtj,
         jtr,
@@ -219,6 +225,100 @@ pub fn evaluate_cost(problem: &Problem, params: &[f64], loss: &Loss) -> CostEval
         cost: 0.5 * rho,
         squared_cost: 0.5 * sq,
         n_residuals: m,
+    }
+}
+
+/// Width of a padded row: the parameter count rounded up to whole SIMD blocks.
+const LANES: usize = 8;
+
+fn padded(np: usize) -> usize {
+    np.div_ceil(LANES) * LANES
+}
+
+/// Adds a chunk's rows `x` (row-major, `np` per row) and residuals `r` into the row-major upper
+/// triangle of `J^T J` (`upper`, padded width `padded(np)`) and into `J^T r`. `xp` is scratch.
+/// Uses AVX2/FMA when the CPU has them (checked at run time; the library is built for the
+/// baseline target).
+fn add_chunk(
+    x: &[f64],
+    r: &[f64],
+    np: usize,
+    xp: &mut Vec<f64>,
+    upper: &mut [f64],
+    jtr: &mut [f64],
+) {
+    let w = padded(np);
+    let rows = r.len();
+    // Copy into zero-padded rows of whole column blocks.
+    xp.clear();
+    xp.resize(rows * w, 0.0);
+    for k in 0..rows {
+        xp[k * w..k * w + np].copy_from_slice(&x[k * np..(k + 1) * np]);
+    }
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+            // SAFETY: the CPU supports the features the function is compiled for.
+            unsafe { add_chunk_fma(xp, rows, w, upper) };
+        } else {
+            add_chunk_generic::<false>(xp, rows, w, upper);
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    add_chunk_generic::<false>(xp, rows, w, upper);
+    for k in 0..rows {
+        let row = &x[k * np..(k + 1) * np];
+        for (g, &v) in jtr.iter_mut().zip(row) {
+            *g += r[k] * v;
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn add_chunk_fma(xp: &[f64], rows: usize, w: usize, upper: &mut [f64]) {
+    add_chunk_generic::<true>(xp, rows, w, upper);
+}
+
+#[inline(always)]
+fn madd<const FMA: bool>(a: f64, b: f64, c: f64) -> f64 {
+    if FMA { a.mul_add(b, c) } else { a * b + c }
+}
+
+/// Rows per cache block of the rank-k update (64 padded rows of 54 parameters fit in L1).
+const ROW_BLOCK: usize = 64;
+/// Accumulator tile: `TILE_I` rows of `J^T J` by [`LANES`] columns, held in registers.
+const TILE_I: usize = 4;
+
+/// The rank-k update on padded rows, gemm-microkernel style: each 4 x 8 tile of the upper
+/// triangle is accumulated in registers over a block of rows, then added once.
+#[inline(always)]
+fn add_chunk_generic<const FMA: bool>(xp: &[f64], rows: usize, w: usize, upper: &mut [f64]) {
+    let mut k0 = 0;
+    while k0 < rows {
+        let k1 = (k0 + ROW_BLOCK).min(rows);
+        let block = &xp[k0 * w..k1 * w];
+        for ib in (0..w).step_by(TILE_I) {
+            for jb in (ib / LANES * LANES..w).step_by(LANES) {
+                let mut acc = [[0.0f64; LANES]; TILE_I];
+                for row in block.chunks_exact(w) {
+                    let b: &[f64; LANES] = row[jb..jb + LANES].try_into().expect("whole block");
+                    let a: &[f64; TILE_I] = row[ib..ib + TILE_I].try_into().expect("whole tile");
+                    for ii in 0..TILE_I {
+                        for l in 0..LANES {
+                            acc[ii][l] = madd::<FMA>(a[ii], b[l], acc[ii][l]);
+                        }
+                    }
+                }
+                for ii in 0..TILE_I {
+                    let dst = &mut upper[(ib + ii) * w + jb..(ib + ii) * w + jb + LANES];
+                    for l in 0..LANES {
+                        dst[l] += acc[ii][l];
+                    }
+                }
+            }
+        }
+        k0 = k1;
     }
 }
 
@@ -301,7 +401,14 @@ mod tests {
             let chain = problem.chain(&params);
             let mut ws = Workspace::new(&chain);
             let (mut r, mut j) = (Vec::new(), Vec::new());
-            problem.evaluate_rows(&chain, &mut ws, &params, 0..data.len(), &mut r, Some(&mut j));
+            problem.evaluate_rows(
+                &chain,
+                &mut ws,
+                &params,
+                0..data.len(),
+                &mut r,
+                Some(&mut j),
+            );
             let (rho, _) = correct_chunk(&problem, &loss, 0..data.len(), &mut r, &mut j, np);
             let m = r.len();
             let mut dense = DMatrix::<f64>::zeros(np, np);

@@ -58,8 +58,9 @@ pub struct CalibrationOptions {
     pub min_lambda: f64,
     /// The solve fails when lambda must rise above this. Default 1e16.
     pub max_lambda: f64,
-    /// Converged when an accepted step lowers the cost by less than
-    /// `function_tolerance * cost`. Default 1e-12.
+    /// Converged when a step changes the cost by less than `function_tolerance * cost`, or when
+    /// the linear model predicts less than that. Default 1e-8 (the parameters are then within
+    /// about `sqrt(2e-8 cost)` standard deviations of the minimum).
     pub function_tolerance: f64,
     /// Converged when a step satisfies `|dp| <= parameter_tolerance * (|p| + parameter_tolerance)`
     /// (free parameters, interface units). Default 1e-12.
@@ -94,7 +95,7 @@ impl Default for CalibrationOptions {
             lambda_increase: 10.0,
             min_lambda: 1e-14,
             max_lambda: 1e16,
-            function_tolerance: 1e-12,
+            function_tolerance: 1e-8,
             parameter_tolerance: 1e-12,
             gradient_tolerance: 1e-10,
             min_relative_decrease: 1e-3,
@@ -356,7 +357,10 @@ impl CalibrationSummary {
             "  usable               {} ({})",
             self.usable, self.usable_reason
         );
-        let _ = writeln!(s, "\n iter      cost          lambda     |step|     gradient  accepted");
+        let _ = writeln!(
+            s,
+            "\n iter      cost          lambda     |step|     gradient  accepted"
+        );
         for r in &self.trace {
             let _ = writeln!(
                 s,
@@ -364,7 +368,10 @@ impl CalibrationSummary {
                 r.iteration, r.cost, r.lambda, r.step_norm_scaled, r.gradient_max_norm, r.accepted
             );
         }
-        let _ = writeln!(s, "\n kind              count        mean         RMS      max|r|    p99|r|");
+        let _ = writeln!(
+            s,
+            "\n kind              count        mean         RMS      max|r|    p99|r|"
+        );
         for st in &self.residuals {
             let _ = writeln!(
                 s,
@@ -566,8 +573,14 @@ fn calibrate_on_pool(
             termination = Termination::NonFinite;
             break;
         }
-        // Predicted decrease of the linear model: 1/2 (y^T g + lambda |y|^2).
+        // Predicted decrease of the linear model: 1/2 (y^T g + lambda |y|^2). When even the
+        // model promises less than the function tolerance, the solve has converged (and the
+        // trial need not be evaluated).
         let predicted = 0.5 * (y.dot(&g) + lambda * y.norm_squared());
+        if predicted <= options.function_tolerance * ne.cost {
+            termination = Termination::FunctionTolerance;
+            break;
+        }
         let (trial_cost, trial_ne) = if last_accepted {
             let t = accumulate(problem, &trial, &loss);
             (t.cost, Some(t))
@@ -605,6 +618,12 @@ fn calibrate_on_pool(
             }
         } else {
             last_accepted = false;
+            // A rejected step that changes the cost by less than the tolerance either way: the
+            // cost is at its floor of rounding.
+            if trial_cost.is_finite() && decrease.abs() <= options.function_tolerance * ne.cost {
+                termination = Termination::FunctionTolerance;
+                break;
+            }
             lambda *= options.lambda_increase;
             if lambda > options.max_lambda {
                 termination = Termination::LambdaOverflow;
@@ -637,8 +656,11 @@ fn calibrate_on_pool(
     } else if !termination.is_converged() {
         (false, format!("did not converge ({termination:?})"))
     } else if dof == 0 {
-        (false, "no degrees of freedom left to check the fit".to_string())
-    } else if !(reduced_chi_square <= options.max_reduced_chi_square) {
+        (
+            false,
+            "no degrees of freedom left to check the fit".to_string(),
+        )
+    } else if reduced_chi_square.is_nan() || reduced_chi_square > options.max_reduced_chi_square {
         (
             false,
             format!(

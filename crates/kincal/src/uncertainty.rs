@@ -136,7 +136,13 @@ pub fn summary_uncertainty(
     summary: &CalibrationSummary,
     options: &UncertaintyOptions,
 ) -> Result<Uncertainty, UncertaintyError> {
-    estimate_uncertainty(problem, &summary.params, &summary.free, &summary.loss, options)
+    estimate_uncertainty(
+        problem,
+        &summary.params,
+        &summary.free,
+        &summary.loss,
+        options,
+    )
 }
 
 /// Uncertainty at unknowns `params` with free mask `free` (both `problem.n_params()` long).

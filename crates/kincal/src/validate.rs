@@ -210,7 +210,9 @@ mod tests {
 
     #[test]
     fn percentiles_and_rms_of_known_values() {
-        let v: Vec<f64> = (1..=100).map(|k| if k % 2 == 0 { k as f64 } else { -(k as f64) }).collect();
+        let v: Vec<f64> = (1..=100)
+            .map(|k| if k % 2 == 0 { k as f64 } else { -(k as f64) })
+            .collect();
         let s = ResidualStats::from_values(ResidualKind::BallBar, v);
         assert_eq!(s.count, 100);
         assert_eq!(s.p50_abs, 50.0);

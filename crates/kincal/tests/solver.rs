@@ -88,7 +88,11 @@ fn held_out_error(truth: &Model, estimate: &Model, fixture: &Fixture, seed: u64)
     fixture
         .spheres_mm
         .iter()
-        .map(|s| endpoint_position_errors(truth, estimate, s, &q).unwrap().max_mm)
+        .map(|s| {
+            endpoint_position_errors(truth, estimate, s, &q)
+                .unwrap()
+                .max_mm
+        })
         .fold(0.0, f64::max)
 }
 
@@ -110,7 +114,12 @@ fn greedy_fixed_set(problem: &Problem, preference: &[usize]) -> Vec<usize> {
         let along = if k == 0 {
             0.0
         } else {
-            g_kj.dot(&g_kk.cholesky().expect("kept columns are independent").solve(&g_kj))
+            g_kj.dot(
+                &g_kk
+                    .cholesky()
+                    .expect("kept columns are independent")
+                    .solve(&g_kj),
+            )
         };
         if gram(j, j) - along > 1e-10 {
             kept.push(j);
@@ -147,8 +156,21 @@ fn estimate(design: &Model, params: &[f64]) -> Model {
 /// choice fixes Table II's rows where they are redundant.
 fn paper_like_preference(model: &Model) -> Vec<usize> {
     let table_fixed = [
-        "L2.alpha", "J2.offset", "L3.z", "L3.alpha", "J3.offset", "L4.z", "L4.alpha",
-        "J4.offset", "L5.z", "L5.alpha", "J5.offset", "L6.z", "L6.alpha", "L7.z", "L7.alpha",
+        "L2.alpha",
+        "J2.offset",
+        "L3.z",
+        "L3.alpha",
+        "J3.offset",
+        "L4.z",
+        "L4.alpha",
+        "J4.offset",
+        "L5.z",
+        "L5.alpha",
+        "J5.offset",
+        "L6.z",
+        "L6.alpha",
+        "L7.z",
+        "L7.alpha",
     ]
     .map(|n| model.find_param(n).unwrap());
     let link1: Vec<usize> = (0..8).collect();
@@ -177,25 +199,51 @@ fn noise_free_calibration_recovers_the_truth_singular_and_regular() {
     };
     let all_free = calibrate(&problem, &options).unwrap();
     eprintln!("{}", all_free.full_report());
-    assert!(all_free.termination.is_converged(), "{}", all_free.brief_report());
+    assert!(
+        all_free.termination.is_converged(),
+        "{}",
+        all_free.brief_report()
+    );
     assert_eq!(all_free.rank, 36, "{}", all_free.brief_report());
     assert!(all_free.iterations <= 10, "{}", all_free.brief_report());
-    let err = held_out_error(&s.truth, &estimate(&s.design, &all_free.params), &s.fixture, 77);
+    let err = held_out_error(
+        &s.truth,
+        &estimate(&s.design, &all_free.params),
+        &s.fixture,
+        77,
+    );
     assert!(err < 1e-6, "all free: held-out error {err} mm");
 
     // 18 fixed by the greedy independent-column choice.
     let fixed = greedy_fixed_set(&problem, &paper_like_preference(&s.design));
-    assert_eq!(fixed.len(), 18, "{:?}", fixed.iter().map(|&i| s.design.param_name(i)).collect::<Vec<_>>());
+    assert_eq!(
+        fixed.len(),
+        18,
+        "{:?}",
+        fixed
+            .iter()
+            .map(|&i| s.design.param_name(i))
+            .collect::<Vec<_>>()
+    );
     let options = CalibrationOptions {
         fixed: FixedParams::Indices(fixed),
         ..CalibrationOptions::default()
     };
     let regular = calibrate(&problem, &options).unwrap();
     eprintln!("{}", regular.full_report());
-    assert!(regular.termination.is_converged(), "{}", regular.brief_report());
+    assert!(
+        regular.termination.is_converged(),
+        "{}",
+        regular.brief_report()
+    );
     assert_eq!(regular.rank, 36);
     assert!(regular.iterations <= 10, "{}", regular.brief_report());
-    let err = held_out_error(&s.truth, &estimate(&s.design, &regular.params), &s.fixture, 77);
+    let err = held_out_error(
+        &s.truth,
+        &estimate(&s.design, &regular.params),
+        &s.fixture,
+        77,
+    );
     assert!(err < 1e-6, "18 fixed: held-out error {err} mm");
 }
 
@@ -223,7 +271,10 @@ fn noisy_calibration_fits_to_the_noise_and_is_usable() {
         ..NoiseSigmas::default()
     };
     let problem = Problem::new(&s.design, &s.fixture, &data, sigmas);
-    for fixed in [FixedParams::None, FixedParams::Indices(regular_fixed(&problem))] {
+    for fixed in [
+        FixedParams::None,
+        FixedParams::Indices(regular_fixed(&problem)),
+    ] {
         let options = CalibrationOptions {
             fixed,
             ..CalibrationOptions::default()
@@ -234,9 +285,17 @@ fn noisy_calibration_fits_to_the_noise_and_is_usable() {
         let rms = ballbar_rms(&summary);
         // The fit absorbs 36 of 800 degrees of freedom.
         let expected = noise * ((800.0 - 36.0) / 800.0f64).sqrt();
-        assert!((rms / expected - 1.0).abs() < 0.1, "RMS {rms} mm vs noise {expected} mm");
+        assert!(
+            (rms / expected - 1.0).abs() < 0.1,
+            "RMS {rms} mm vs noise {expected} mm"
+        );
         assert!((summary.reduced_chi_square - 1.0).abs() < 0.2);
-        let err = held_out_error(&s.truth, &estimate(&s.design, &summary.params), &s.fixture, 5);
+        let err = held_out_error(
+            &s.truth,
+            &estimate(&s.design, &summary.params),
+            &s.fixture,
+            5,
+        );
         assert!(err < 0.1, "held-out error {err} mm");
     }
 }
@@ -256,11 +315,37 @@ fn bad_start_converges_to_the_truth_or_says_not_usable() {
         let start = perturbed(&s.truth, &mut rng, 10.0, 2.0, 1e-3);
         let problem = Problem::new(&start, &s.fixture, &data, sigmas);
         let summary = calibrate(&problem, &CalibrationOptions::default()).unwrap();
-        let err = held_out_error(&s.truth, &estimate(&s.design, &summary.params), &s.fixture, 6);
+        let err = held_out_error(
+            &s.truth,
+            &estimate(&s.design, &summary.params),
+            &s.fixture,
+            6,
+        );
         let rms = ballbar_rms(&summary);
         if summary.usable {
-            assert!(rms < 2.0 * noise, "usable with RMS {rms}: {}", summary.full_report());
-            assert!(err < 0.1, "usable but {err} mm off the truth: {}", summary.brief_report());
+            // The same minimum as a start from design values: the end-points agree.
+            let good = Problem::new(&s.design, &s.fixture, &data, sigmas);
+            let good = calibrate(&good, &CalibrationOptions::default()).unwrap();
+            let apart = held_out_error(
+                &estimate(&s.design, &good.params),
+                &estimate(&s.design, &summary.params),
+                &s.fixture,
+                6,
+            );
+            assert!(
+                apart < 1e-3,
+                "usable but {apart} mm from the design-start solution"
+            );
+            assert!(
+                rms < 2.0 * noise,
+                "usable with RMS {rms}: {}",
+                summary.full_report()
+            );
+            assert!(
+                err < 0.1,
+                "usable but {err} mm off the truth: {}",
+                summary.brief_report()
+            );
         } else {
             assert!(
                 !summary.termination.is_converged() || summary.reduced_chi_square > 4.0,
@@ -271,6 +356,34 @@ fn bad_start_converges_to_the_truth_or_says_not_usable() {
         outcomes.push((summary.usable, rms, err));
     }
     eprintln!("bad starts (usable, RMS mm, held-out mm): {outcomes:?}");
+
+    // A stopped solve far from the minimum is never usable.
+    let s = setup(30);
+    let mut rng = ChaCha8Rng::seed_from_u64(31);
+    let data = simulate(&s.truth, &s.fixture, &mut rng, 500, noise);
+    let start = perturbed(&s.truth, &mut rng, 10.0, 2.0, 1e-3);
+    let problem = Problem::new(&start, &s.fixture, &data, sigmas);
+    let options = CalibrationOptions {
+        max_iterations: 1,
+        ..CalibrationOptions::default()
+    };
+    let summary = calibrate(&problem, &options).unwrap();
+    assert_eq!(
+        summary.termination,
+        kincal::solver::Termination::MaxIterations
+    );
+    assert!(!summary.usable, "{}", summary.brief_report());
+    assert!(ballbar_rms(&summary) > 10.0 * noise);
+    // Data far noisier than the stated sigma: converged, but the verdict says no.
+    let noisy = simulate(&s.truth, &s.fixture, &mut rng, 500, 10.0 * noise);
+    let problem = Problem::new(&s.design, &s.fixture, &noisy, sigmas);
+    let summary = calibrate(&problem, &CalibrationOptions::default()).unwrap();
+    assert!(summary.termination.is_converged());
+    assert!(
+        !summary.usable && summary.reduced_chi_square > 50.0,
+        "{}",
+        summary.brief_report()
+    );
 }
 
 /// 2% of the readings get a gross error of 1 to 5 mm (either sign).
@@ -282,7 +395,11 @@ fn with_outliers(data: &Dataset, rng: &mut ChaCha8Rng) -> Dataset {
             && let Observation::BallBar { length_mm, .. } = &mut reading.observation
         {
             let size = rng.random_range(1.0..5.0);
-            *length_mm += if rng.random_range(0.0..1.0) < 0.5 { size } else { -size };
+            *length_mm += if rng.random_range(0.0..1.0) < 0.5 {
+                size
+            } else {
+                -size
+            };
         }
         out.push(data.q(i), reading);
     }
@@ -310,36 +427,61 @@ fn robust_losses_resist_gross_outliers() {
             ..CalibrationOptions::default()
         };
         let summary = calibrate(&problem, &options).unwrap();
-        assert!(summary.termination.is_converged(), "{}", summary.brief_report());
-        held_out_error(&s.truth, &estimate(&s.design, &summary.params), &s.fixture, 8)
+        assert!(
+            summary.termination.is_converged(),
+            "{}",
+            summary.brief_report()
+        );
+        held_out_error(
+            &s.truth,
+            &estimate(&s.design, &summary.params),
+            &s.fixture,
+            8,
+        )
     };
     let reference = run(&clean, Loss::Squared);
     let plain = run(&dirty, Loss::Squared);
     let huber = run(&dirty, Loss::Huber { scale: 3.0 });
     let cauchy = run(&dirty, Loss::Cauchy { scale: 3.0 });
     eprintln!("held-out mm: clean {reference}, LS {plain}, Huber {huber}, Cauchy {cauchy}");
-    assert!(huber < 1.5 * reference, "Huber {huber} vs clean {reference}");
-    assert!(cauchy < 1.5 * reference, "Cauchy {cauchy} vs clean {reference}");
-    assert!(plain > 3.0 * reference, "least squares should degrade: {plain} vs {reference}");
+    assert!(
+        huber < 1.5 * reference,
+        "Huber {huber} vs clean {reference}"
+    );
+    assert!(
+        cauchy < 1.5 * reference,
+        "Cauchy {cauchy} vs clean {reference}"
+    );
+    assert!(
+        plain > 3.0 * reference,
+        "least squares should degrade: {plain} vs {reference}"
+    );
 
     // The outlier report finds the corrupted readings.
     let problem = Problem::new(&s.design, &s.fixture, &dirty, sigmas);
     let truth_params = s.truth.params().to_vec();
     let r = kincal::normal::all_residuals(&problem, &truth_params);
-    let outliers = kincal::loss::find_outliers(
-        &dirty,
-        &r,
-        &kincal::validate::row_sigmas(&problem),
-        10.0,
-    );
+    let outliers =
+        kincal::loss::find_outliers(&dirty, &r, &kincal::validate::row_sigmas(&problem), 10.0);
     let corrupted = (0..dirty.len())
         .filter(|&i| dirty.reading(i) != clean.reading(i))
         .count();
     assert!(corrupted >= 10, "{corrupted}");
     assert_eq!(outliers.len(), corrupted);
-    assert!(outliers.iter().all(|o| o.size_mm >= 0.95 && o.size_mm <= 5.05));
-    assert!(outliers.iter().all(|o| dirty.reading(o.reading) != clean.reading(o.reading)));
-    assert_eq!(outliers[0].pose_id, dirty.reading(outliers[0].reading).pose_id);
+    assert!(
+        outliers
+            .iter()
+            .all(|o| o.size_mm >= 0.95 && o.size_mm <= 5.05)
+    );
+    assert!(
+        outliers
+            .iter()
+            .all(|o| dirty.reading(o.reading) != clean.reading(o.reading))
+    );
+    assert_eq!(
+        outliers[0].pose_id,
+        dirty.reading(outliers[0].reading).pose_id
+    );
 }
 
 #[test]
@@ -417,7 +559,10 @@ fn bad_input_gives_errors_not_panics() {
         fixed: FixedParams::Indices(vec![54]),
         ..CalibrationOptions::default()
     };
-    assert!(matches!(calibrate(&problem, &wrong), Err(SolveError::FixedIndex { .. })));
+    assert!(matches!(
+        calibrate(&problem, &wrong),
+        Err(SolveError::FixedIndex { .. })
+    ));
     let wrong = CalibrationOptions {
         lambda_decrease: 2.0,
         ..CalibrationOptions::default()
@@ -433,7 +578,10 @@ fn bad_input_gives_errors_not_panics() {
         loss: Loss::Huber { scale: 0.0 },
         ..CalibrationOptions::default()
     };
-    assert!(matches!(calibrate(&problem, &wrong), Err(SolveError::Loss(_))));
+    assert!(matches!(
+        calibrate(&problem, &wrong),
+        Err(SolveError::Loss(_))
+    ));
 }
 
 #[test]
@@ -491,7 +639,8 @@ fn reported_standard_deviations_match_the_monte_carlo_spread() {
     let n = runs as f64;
     for (k, &j) in free_idx.iter().enumerate() {
         let mean = estimates.iter().map(|e| e[k]).sum::<f64>() / n;
-        let spread = (estimates.iter().map(|e| (e[k] - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
+        let spread =
+            (estimates.iter().map(|e| (e[k] - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
         let claimed = reported.iter().map(|r| r[k]).sum::<f64>() / n;
         let ratio = claimed / spread;
         assert!(
@@ -501,9 +650,16 @@ fn reported_standard_deviations_match_the_monte_carlo_spread() {
         );
     }
     let mean = positions.iter().sum::<Vector3<f64>>() / n;
-    let spread_var = positions.iter().map(|p| (p - mean).norm_squared()).sum::<f64>() / (n - 1.0);
+    let spread_var = positions
+        .iter()
+        .map(|p| (p - mean).norm_squared())
+        .sum::<f64>()
+        / (n - 1.0);
     let ratio = (reported_pos_var / n / spread_var).sqrt();
-    assert!((0.8..1.2).contains(&ratio), "position error: reported/spread {ratio}");
+    assert!(
+        (0.8..1.2).contains(&ratio),
+        "position error: reported/spread {ratio}"
+    );
 }
 
 #[test]
@@ -522,7 +678,11 @@ fn singular_uncertainty_reports_the_undetermined_directions() {
     assert_eq!(u.rank, 36);
     assert_eq!(u.undetermined.len(), 18);
     assert_eq!(u.degrees_of_freedom, 400 - 36);
-    assert!((u.residual_sigma - 1.0).abs() < 0.15, "{}", u.residual_sigma);
+    assert!(
+        (u.residual_sigma - 1.0).abs() < 0.15,
+        "{}",
+        u.residual_sigma
+    );
     // Undetermined parameters get no number, and every std dev given is finite and small.
     assert!(u.params.iter().any(|p| p.std_dev.is_none()));
     for p in u.params.iter().filter_map(|p| p.std_dev) {
@@ -530,7 +690,12 @@ fn singular_uncertainty_reports_the_undetermined_directions() {
     }
     // The sphere positions are determined all the same.
     let e = u
-        .expected_position_error_mm(&problem, &summary.params, &[10.0, 50.0, -30.0, 0.0, 30.0, 0.0], &s.fixture.spheres_mm[1])
+        .expected_position_error_mm(
+            &problem,
+            &summary.params,
+            &[10.0, 50.0, -30.0, 0.0, 30.0, 0.0],
+            &s.fixture.spheres_mm[1],
+        )
         .unwrap();
     assert!(e > 0.0 && e < 0.05, "{e}");
 }
