@@ -127,6 +127,18 @@ pub struct Outlier {
     pub size_mm: f64,
 }
 
+/// Readings of `problem` whose weighted residual norm at unknowns `params` exceeds
+/// `threshold_sigma`, largest first.
+pub fn outlier_report(
+    problem: &crate::problem::Problem,
+    params: &[f64],
+    threshold_sigma: f64,
+) -> Vec<Outlier> {
+    let weighted = crate::normal::all_residuals(problem, params);
+    let sigmas = crate::validate::row_sigmas(problem);
+    find_outliers(problem.data, &weighted, &sigmas, threshold_sigma)
+}
+
 /// Readings whose weighted residual norm exceeds `threshold_sigma`, largest first.
 ///
 /// `weighted` are the weighted residuals of every reading of `data` in order (as

@@ -386,6 +386,29 @@ mod tests {
     }
 
     #[test]
+    fn rank_k_kernels_agree_with_plain_loops() {
+        let np = 13; // padded to 16: two column blocks and padding
+        let rows = 70; // more than one row block
+        let x: Vec<f64> = (0..rows * np).map(|i| (i as f64 * 0.37).sin()).collect();
+        let r: Vec<f64> = (0..rows).map(|i| (i as f64).cos()).collect();
+        let w = padded(np);
+        let mut xp = Vec::new();
+        let (mut upper, mut g) = (vec![0.0; w * w], vec![0.0; np]);
+        add_chunk(&x, &r, np, &mut xp, &mut upper, &mut g);
+        let mut plain = vec![0.0; w * w];
+        add_chunk_generic::<false>(&xp, rows, w, &mut plain);
+        for i in 0..np {
+            for j in i..np {
+                let want: f64 = (0..rows).map(|k| x[k * np + i] * x[k * np + j]).sum();
+                assert!((upper[i * w + j] - want).abs() < 1e-12 * rows as f64);
+                assert!((plain[i * w + j] - want).abs() < 1e-12 * rows as f64);
+            }
+            let want: f64 = (0..rows).map(|k| x[k * np + i] * r[k]).sum();
+            assert!((g[i] - want).abs() < 1e-12 * rows as f64);
+        }
+    }
+
+    #[test]
     fn chunked_parallel_sums_equal_the_dense_product() {
         let fixture = paper_fixture();
         let model = puma560();

@@ -460,9 +460,7 @@ fn robust_losses_resist_gross_outliers() {
     // The outlier report finds the corrupted readings.
     let problem = Problem::new(&s.design, &s.fixture, &dirty, sigmas);
     let truth_params = s.truth.params().to_vec();
-    let r = kincal::normal::all_residuals(&problem, &truth_params);
-    let outliers =
-        kincal::loss::find_outliers(&dirty, &r, &kincal::validate::row_sigmas(&problem), 10.0);
+    let outliers = kincal::loss::outlier_report(&problem, &truth_params, 10.0);
     let corrupted = (0..dirty.len())
         .filter(|&i| dirty.reading(i) != clean.reading(i))
         .count();
