@@ -6,6 +6,8 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 mod commands;
+#[allow(dead_code)] // Used by `kincal demo` (next).
+mod plots;
 
 #[derive(Parser)]
 #[command(
@@ -20,15 +22,18 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// Inspect robot models: `kincal model show puma560`.
+    /// Inspect robot models: `kincal model show puma560`, `kincal model show robot.toml`.
     #[command(subcommand)]
     Model(commands::model::ModelCommand),
+    /// Plan ball-bar shells off-line: `kincal plan --out plan.csv`.
+    Plan(commands::plan::PlanArgs),
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Model(cmd) => commands::model::run(cmd),
+        Command::Plan(args) => commands::plan::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
