@@ -6,7 +6,6 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 mod commands;
-#[allow(dead_code)] // Used by `kincal demo` (next).
 mod plots;
 
 #[derive(Parser)]
@@ -22,6 +21,8 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Reproduce the paper end to end on a simulated PUMA 560 and write a report.
+    Demo(commands::demo::DemoArgs),
     /// Inspect robot models: `kincal model show puma560`, `kincal model show robot.toml`.
     #[command(subcommand)]
     Model(commands::model::ModelCommand),
@@ -32,6 +33,7 @@ enum Command {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
+        Command::Demo(args) => commands::demo::run(args),
         Command::Model(cmd) => commands::model::run(cmd),
         Command::Plan(args) => commands::plan::run(args),
     };

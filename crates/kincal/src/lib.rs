@@ -9,6 +9,7 @@ pub mod loss;
 pub mod measurement;
 pub mod model;
 pub mod normal;
+pub mod paper;
 pub mod plan;
 pub mod problem;
 pub mod qr;

@@ -73,3 +73,340 @@ pub struct Reproduction {
     /// Noise settings of the simulation, in words.
     pub noise: String,
 }
+
+use nalgebra::Vector3;
+
+use crate::fixture::Fixture;
+use crate::identifiability::{self, IdentifiabilityOptions};
+use crate::measurement::{Dataset, Observation, Reading};
+use crate::model::Model;
+use crate::plan::{self, PlanOptions, PlanReport};
+use crate::problem::Problem;
+use crate::residual::NoiseSigmas;
+use crate::samples;
+use crate::simulate::{self, NoiseModel, ToleranceModel};
+use crate::solver::{self, CalibrationOptions, FixedParams};
+use crate::stewart;
+use crate::uncertainty::{self, UncertaintyOptions};
+use crate::validate;
+
+/// How to run the reproduction. [`ReproductionOptions::paper`] is the paper's scale.
+#[derive(Clone, Debug)]
+pub struct ReproductionOptions {
+    /// Seed of the true robot and of the noise.
+    pub seed: u64,
+    /// The 460 mm shells (bar 0) and the 610 mm shells (bar 1, with the extension rod).
+    pub plan_fit: PlanOptions,
+    pub plan_crossval: PlanOptions,
+    /// Manufacturing tolerances of the simulated robot.
+    pub tolerances: ToleranceModel,
+    /// Noise of the simulated cell.
+    pub noise: NoiseModel,
+    /// The ball-bar sigma (mm) the calibration weighs readings by; it scales the uncertainty
+    /// figures and the usable verdict, not the estimate.
+    pub ballbar_sigma_mm: f64,
+    pub solver: CalibrationOptions,
+}
+
+impl ReproductionOptions {
+    /// The paper's experiment: 9 pairings, about 800 data poses per shell set.
+    pub fn paper(seed: u64) -> ReproductionOptions {
+        let plan_fit = PlanOptions {
+            bar: 0,
+            ..PlanOptions::default()
+        };
+        let plan_crossval = PlanOptions {
+            bar: 1,
+            latitudes_deg: plan::linspace(12.0, 72.0, 8),
+            longitudes_deg: plan::linspace(120.0, 240.0, 16),
+            ..PlanOptions::default()
+        };
+        ReproductionOptions {
+            seed,
+            plan_fit,
+            plan_crossval,
+            tolerances: ToleranceModel::default(),
+            noise: paper_noise(),
+            ballbar_sigma_mm: 0.084,
+            solver: CalibrationOptions::default(),
+        }
+    }
+
+    /// A smaller grid (about a quarter of the points) for tests and quick looks.
+    pub fn quick(seed: u64) -> ReproductionOptions {
+        let mut o = ReproductionOptions::paper(seed);
+        o.plan_fit.latitudes_deg = plan::linspace(15.0, 70.0, 4);
+        o.plan_fit.longitudes_deg = plan::linspace(125.0, 235.0, 7);
+        o.plan_crossval.latitudes_deg = plan::linspace(15.0, 70.0, 4);
+        o.plan_crossval.longitudes_deg = plan::linspace(125.0, 235.0, 7);
+        o
+    }
+}
+
+/// Noise chosen so that the fit residual comes out near the paper's 0.084 mm: mostly joint
+/// repeatability and direction-dependent backlash (the paper attributes its residuals to "random
+/// errors such as repeatability and gear backlash"), plus LVDT noise and encoder quantisation.
+pub fn paper_noise() -> NoiseModel {
+    NoiseModel {
+        lvdt_mm: 0.02,
+        repeatability_deg: 0.006,
+        backlash_deg: 0.008,
+        ..NoiseModel::default()
+    }
+}
+
+/// Where the reproduction is, for progress displays.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Stage {
+    Planning,
+    Simulating,
+    Identifiability,
+    Calibrating,
+    Uncertainty,
+    Validating,
+}
+
+/// The bulky results the report's figures and files are made from.
+#[derive(Clone, Debug)]
+pub struct ReproductionData {
+    pub nominal: Model,
+    pub truth: Model,
+    pub calibrated: Model,
+    pub fixture: Fixture,
+    pub fit_data: Dataset,
+    pub crossval_data: Dataset,
+    pub plan_fit_report: PlanReport,
+    pub plan_crossval_report: PlanReport,
+    /// Residual (mm, measured - computed) of every fitted reading after calibration.
+    pub fit_residuals_mm: Vec<f64>,
+    /// Longitude (deg) of every fitted reading on its shell.
+    pub fit_longitude_deg: Vec<f64>,
+    /// Residual (mm) of every cross-validation reading with the calibrated model.
+    pub crossval_residuals_mm: Vec<f64>,
+    /// Held-out end-point position errors (mm) before and after calibration.
+    pub held_out_before_mm: Vec<f64>,
+    pub held_out_after_mm: Vec<f64>,
+    pub solver_summary: solver::CalibrationSummary,
+    pub identifiability: identifiability::Identifiability,
+    pub stewart: stewart::StewartAnalysis,
+}
+
+/// Why the reproduction stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum PaperError {
+    #[error("planning: {0}")]
+    Plan(#[from] plan::PlanError),
+    #[error("simulation: {0}")]
+    Simulate(#[from] simulate::SimulateError),
+    #[error("identifiability: {0}")]
+    Identifiability(#[from] identifiability::IdentifiabilityError),
+    #[error("calibration: {0}")]
+    Solve(#[from] solver::SolveError),
+    #[error("uncertainty: {0}")]
+    Uncertainty(#[from] uncertainty::UncertaintyError),
+    #[error("validation: {0}")]
+    Validate(#[from] validate::ValidateError),
+    #[error("Stewart-platform analysis: {0}")]
+    Stewart(#[from] stewart::StewartError),
+    #[error("{0}")]
+    Model(#[from] crate::model::ModelError),
+}
+
+/// Position readings of `point` at every configuration of `data` (values from `model`; only
+/// the rank is used, and it does not depend on them).
+fn position_only(model: &Model, fixture: &Fixture, data: &Dataset) -> Dataset {
+    let chain = crate::kinematics::Chain::new(model);
+    let mut ws = crate::kinematics::Workspace::new(&chain);
+    let mut out = Dataset::new(model.n_joints());
+    for i in 0..data.len() {
+        let q = data.q(i);
+        let p = crate::kinematics::point_world_mm(&chain, &mut ws, q, &fixture.spheres_mm[0]);
+        out.push(
+            q,
+            Reading {
+                pose_id: data.reading(i).pose_id,
+                observation: Observation::Position {
+                    sphere: 0,
+                    position_mm: p,
+                },
+            },
+        );
+    }
+    out
+}
+
+/// Runs the whole paper. `progress` is told each stage as it starts.
+pub fn reproduce(
+    opts: &ReproductionOptions,
+    progress: &mut dyn FnMut(Stage),
+) -> Result<(Reproduction, ReproductionData), PaperError> {
+    let nominal = samples::puma560();
+    let fixture = samples::paper_fixture();
+    let id_opts = IdentifiabilityOptions::default();
+
+    progress(Stage::Planning);
+    let (plan_fit, plan_fit_report) = plan::plan_shells(&nominal, &fixture, &opts.plan_fit)?;
+    let (plan_cv, plan_crossval_report) =
+        plan::plan_shells(&nominal, &fixture, &opts.plan_crossval)?;
+
+    progress(Stage::Simulating);
+    let truth = simulate::perturb(&nominal, &opts.tolerances, opts.seed);
+    let fit_data = simulate::simulate(&truth, &fixture, &plan_fit, &opts.noise, opts.seed ^ 0x460)?.data;
+    let crossval_data =
+        simulate::simulate(&truth, &fixture, &plan_cv, &opts.noise, opts.seed ^ 0x610)?.data;
+
+    progress(Stage::Identifiability);
+    let table = identifiability::pairing_table(&nominal, &fixture, &fit_data, &id_opts)?;
+    let mut table1 = [[0usize; 3]; 3];
+    for (k, row) in table1.iter_mut().enumerate() {
+        for (m, cell) in row.iter_mut().enumerate() {
+            *cell = table.counts[k][m];
+        }
+    }
+    let sigmas = NoiseSigmas {
+        ballbar_mm: opts.ballbar_sigma_mm,
+        ..NoiseSigmas::default()
+    };
+    let count_positions = |fixture: &Fixture| -> Result<usize, PaperError> {
+        let data = position_only(&nominal, fixture, &fit_data);
+        let problem = Problem::new(&nominal, fixture, &data, sigmas);
+        Ok(identifiability::count_identified(
+            &problem,
+            &problem.initial_params(),
+            &id_opts,
+        )?)
+    };
+    let position_only_identified = count_positions(&fixture)?;
+    let mut on_axis = fixture.clone();
+    on_axis.spheres_mm = vec![Vector3::new(0.0, 0.0, fixture.spheres_mm[0].z)];
+    let position_only_on_axis_identified = count_positions(&on_axis)?;
+
+    let fit_problem = Problem::new(&nominal, &fixture, &fit_data, sigmas);
+    let ident = identifiability::analyze(&fit_problem, &fit_problem.initial_params(), &id_opts)?;
+
+    progress(Stage::Calibrating);
+    let solver_opts = CalibrationOptions {
+        fixed: FixedParams::Indices(ident.fixed.iter().map(|p| p.index).collect()),
+        ..opts.solver.clone()
+    };
+    let summary = solver::calibrate(&fit_problem, &solver_opts)?;
+    let calibrated = nominal.with_params(&summary.params[..nominal.n_params()])?;
+
+    progress(Stage::Uncertainty);
+    let unc = uncertainty::summary_uncertainty(&fit_problem, &summary, &UncertaintyOptions::default())?;
+
+    progress(Stage::Validating);
+    let to_mm = |problem: &Problem, params: &[f64]| -> Vec<f64> {
+        crate::normal::all_residuals(problem, params)
+            .iter()
+            .map(|r| r * opts.ballbar_sigma_mm)
+            .collect()
+    };
+    let fit_residuals_mm = to_mm(&fit_problem, &summary.params);
+    let fit_longitude_deg: Vec<f64> = fit_data
+        .extra_f64("longitude_deg")
+        .map(|v| v.into_iter().map(|x| x.unwrap_or(f64::NAN)).collect())
+        .unwrap_or_default();
+    let cv_problem = Problem::new(&calibrated, &fixture, &crossval_data, sigmas);
+    let crossval_residuals_mm = to_mm(&cv_problem, calibrated.params());
+    let rms = |v: &[f64]| (v.iter().map(|x| x * x).sum::<f64>() / v.len().max(1) as f64).sqrt();
+    let fit_rms_mm = rms(&fit_residuals_mm);
+    let fit_mean_mm = fit_residuals_mm.iter().sum::<f64>() / fit_residuals_mm.len().max(1) as f64;
+    let crossval_rms_mm = rms(&crossval_residuals_mm);
+
+    // Held-out poses: the 610 mm shells' data poses, which the fit never saw. The point is the
+    // centre of the sphere plate (what a tool on it would be).
+    let plate_centre =
+        fixture.spheres_mm.iter().fold(Vector3::zeros(), |a, s| a + s) / fixture.spheres_mm.len() as f64;
+    let held_q: Vec<Vec<f64>> = plan_cv
+        .points
+        .iter()
+        .filter(|p| p.kind == plan::PointKind::Data)
+        .map(|p| p.q.clone())
+        .collect();
+    let before = validate::endpoint_position_errors(&truth, &nominal, &plate_centre, &held_q)?;
+    let after = validate::endpoint_position_errors(&truth, &calibrated, &plate_centre, &held_q)?;
+    let mut predicted_sq = 0.0;
+    for q in &held_q {
+        let e = unc.expected_position_error_mm(&fit_problem, &summary.params, q, &plate_centre)?;
+        predicted_sq += e * e;
+    }
+    let position_error_predicted_mm = (predicted_sq / held_q.len() as f64).sqrt();
+
+    let st = stewart::analyze(
+        &fixture.chucks_mm,
+        &fixture.spheres_mm,
+        fixture.bars[0].reference_length_mm,
+    )?;
+
+    let std_by_index: std::collections::HashMap<usize, Option<f64>> =
+        unc.params.iter().map(|p| (p.index, p.std_dev)).collect();
+    let parameters = (0..nominal.n_params())
+        .map(|i| ParameterRow {
+            name: nominal.param_name(i),
+            unit: nominal.param_unit(i).to_string(),
+            design: nominal.params()[i],
+            truth: truth.params()[i],
+            optimized: calibrated.params()[i],
+            std_dev: std_by_index.get(&i).copied().flatten(),
+            held_fixed: !summary.free[i],
+        })
+        .collect();
+    let trace = summary
+        .trace
+        .iter()
+        .map(|t| TraceRow {
+            iteration: t.iteration,
+            cost: t.cost,
+            lambda: t.lambda,
+            step_norm: t.step_norm_scaled,
+            accepted: t.accepted,
+        })
+        .collect();
+
+    let n = &opts.noise;
+    let reproduction = Reproduction {
+        seed: opts.seed,
+        table1,
+        position_only_identified,
+        position_only_on_axis_identified,
+        n_parameters: nominal.n_params(),
+        identified: ident.rank,
+        parameters,
+        iterations: summary.iterations,
+        trace,
+        fit_readings: fit_data.len(),
+        crossval_readings: crossval_data.len(),
+        fit_rms_mm,
+        fit_mean_mm,
+        crossval_rms_mm,
+        cartesian_factor: st.position_factor,
+        cartesian_error_from_factor_mm: st.position_factor * fit_rms_mm,
+        position_error_before_mm: before.rms_mm,
+        position_error_after_mm: after.rms_mm,
+        position_error_predicted_mm,
+        noise: format!(
+            "LVDT {} mm, joint repeatability {} deg, backlash {} deg, {} encoder counts/deg",
+            n.lvdt_mm, n.repeatability_deg, n.backlash_deg, n.counts_per_deg
+        ),
+    };
+    let data = ReproductionData {
+        nominal,
+        truth,
+        calibrated,
+        fixture,
+        fit_data,
+        crossval_data,
+        plan_fit_report,
+        plan_crossval_report,
+        fit_residuals_mm,
+        fit_longitude_deg,
+        crossval_residuals_mm,
+        held_out_before_mm: before.distances_mm,
+        held_out_after_mm: after.distances_mm,
+        solver_summary: summary,
+        identifiability: ident,
+        stewart: st,
+    };
+    Ok((reproduction, data))
+}
