@@ -125,33 +125,49 @@ impl ReproductionOptions {
             seed,
             plan_fit,
             plan_crossval,
-            tolerances: ToleranceModel::default(),
+            tolerances: paper_tolerances(),
             noise: paper_noise(),
             ballbar_sigma_mm: 0.084,
             solver: CalibrationOptions::default(),
         }
     }
 
-    /// A smaller grid (about a quarter of the points) for tests and quick looks.
+    /// A smaller grid (about half the points) for tests and quick looks.
     pub fn quick(seed: u64) -> ReproductionOptions {
         let mut o = ReproductionOptions::paper(seed);
-        o.plan_fit.latitudes_deg = plan::linspace(15.0, 70.0, 4);
-        o.plan_fit.longitudes_deg = plan::linspace(125.0, 235.0, 7);
-        o.plan_crossval.latitudes_deg = plan::linspace(15.0, 70.0, 4);
-        o.plan_crossval.longitudes_deg = plan::linspace(125.0, 235.0, 7);
+        o.plan_fit.latitudes_deg = plan::linspace(15.0, 70.0, 5);
+        o.plan_fit.longitudes_deg = plan::linspace(125.0, 235.0, 9);
+        o.plan_crossval.latitudes_deg = plan::linspace(15.0, 70.0, 5);
+        o.plan_crossval.longitudes_deg = plan::linspace(125.0, 235.0, 9);
         o
     }
 }
 
-/// Noise chosen so that the fit residual comes out near the paper's 0.084 mm: mostly joint
-/// repeatability and direction-dependent backlash (the paper attributes its residuals to "random
-/// errors such as repeatability and gear backlash"), plus LVDT noise and encoder quantisation.
+/// Noise chosen so that the fit residual comes out near the paper's 0.084 mm (paper-notes.md:
+/// "choose noise that gives about 0.084 mm at 460 mm and show that the rest follows"). The paper
+/// puts its residuals down to "random errors such as repeatability and gear backlash"; here they
+/// are direction-dependent backlash of 0.004 deg per joint, a coarse encoder (50 counts/deg, so
+/// the logged reading is off by up to 0.01 deg), 0.05 mm of bar noise, and 0.02 deg of servo
+/// repeatability (which the encoders see, so it only moves the data).
 pub fn paper_noise() -> NoiseModel {
     NoiseModel {
-        lvdt_mm: 0.02,
-        repeatability_deg: 0.006,
-        backlash_deg: 0.008,
-        ..NoiseModel::default()
+        lvdt_mm: 0.05,
+        repeatability_deg: 0.02,
+        backlash_deg: 0.004,
+        counts_per_deg: 50.0,
+        compliance_deg_per_nmm: None,
+    }
+}
+
+/// Manufacturing errors of the simulated robot (standard deviations): 1 mm on link lengths,
+/// 0.15 deg on link angles and encoder offsets, 5e-4 on encoder scales. Paper.md's Table II shows
+/// optimized values several mm and degrees from design, so these are if anything mild.
+pub fn paper_tolerances() -> ToleranceModel {
+    ToleranceModel {
+        length_mm: 1.0,
+        angle_deg: 0.15,
+        encoder_offset: 0.15,
+        scale: 5e-4,
     }
 }
 
@@ -251,7 +267,8 @@ pub fn reproduce(
 
     progress(Stage::Simulating);
     let truth = simulate::perturb(&nominal, &opts.tolerances, opts.seed);
-    let fit_data = simulate::simulate(&truth, &fixture, &plan_fit, &opts.noise, opts.seed ^ 0x460)?.data;
+    let fit_data =
+        simulate::simulate(&truth, &fixture, &plan_fit, &opts.noise, opts.seed ^ 0x460)?.data;
     let crossval_data =
         simulate::simulate(&truth, &fixture, &plan_cv, &opts.noise, opts.seed ^ 0x610)?.data;
 
@@ -293,7 +310,8 @@ pub fn reproduce(
     let calibrated = nominal.with_params(&summary.params[..nominal.n_params()])?;
 
     progress(Stage::Uncertainty);
-    let unc = uncertainty::summary_uncertainty(&fit_problem, &summary, &UncertaintyOptions::default())?;
+    let unc =
+        uncertainty::summary_uncertainty(&fit_problem, &summary, &UncertaintyOptions::default())?;
 
     progress(Stage::Validating);
     let to_mm = |problem: &Problem, params: &[f64]| -> Vec<f64> {
@@ -316,8 +334,11 @@ pub fn reproduce(
 
     // Held-out poses: the 610 mm shells' data poses, which the fit never saw. The point is the
     // centre of the sphere plate (what a tool on it would be).
-    let plate_centre =
-        fixture.spheres_mm.iter().fold(Vector3::zeros(), |a, s| a + s) / fixture.spheres_mm.len() as f64;
+    let plate_centre = fixture
+        .spheres_mm
+        .iter()
+        .fold(Vector3::zeros(), |a, s| a + s)
+        / fixture.spheres_mm.len() as f64;
     let held_q: Vec<Vec<f64>> = plan_cv
         .points
         .iter()
