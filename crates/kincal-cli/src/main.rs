@@ -21,6 +21,8 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Time the peer-sized calibration problem: `kincal benchmark --readings 8000 --json`.
+    Benchmark(commands::benchmark::BenchmarkArgs),
     /// Reproduce the paper end to end on a simulated PUMA 560 and write a report.
     Demo(commands::demo::DemoArgs),
     /// Inspect robot models: `kincal model show puma560`, `kincal model show robot.toml`.
@@ -33,6 +35,7 @@ enum Command {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
+        Command::Benchmark(args) => commands::benchmark::run(args),
         Command::Demo(args) => commands::demo::run(args),
         Command::Model(cmd) => commands::model::run(cmd),
         Command::Plan(args) => commands::plan::run(args),

@@ -1,0 +1,266 @@
+//! `kincal benchmark`: the peer-sized calibration problem, timed.
+//!
+//! The problem is the one `../shared/peers/peer_bench.py --mode dist` solves, in kincal's terms: a
+//! PUMA 560 whose every parameter is perturbed (the paper's tolerances: 1 mm, 0.15 deg, 5e-4),
+//! `--readings` ball-bar lengths at random configurations inside the joint limits, round-robin
+//! over the paper fixture's 9 chuck-sphere pairings, with 0.02 mm of LVDT noise and no other
+//! error; all 54 parameters free, from the design values. Only the calibration (`calibrate`) is
+//! timed; building the data is timed separately.
+
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use kincal::measurement::Observation;
+use kincal::paper::paper_tolerances;
+use kincal::samples::{paper_fixture, puma560};
+use kincal::simulate::{NoiseModel, perturb, random_ballbar_dataset};
+use kincal::solver::{CalibrationOptions, FixedParams, calibrate};
+use kincal::validate::endpoint_position_errors;
+use kincal::{Chain, Dataset, Model, NoiseSigmas, Problem, Workspace, forward_kinematics};
+use nalgebra::Vector3;
+use serde::Serialize;
+
+#[derive(Args)]
+pub struct BenchmarkArgs {
+    /// Ball-bar readings in the calibration data set.
+    #[arg(long, default_value_t = 8000)]
+    pub readings: usize,
+    /// Calibrations to time (the median, min and max are reported).
+    #[arg(long, default_value_t = 5)]
+    pub repeat: usize,
+    /// Worker threads (default: all cores, rayon's global pool).
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Seed of the true robot and of the data.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Held-out configurations for the accuracy figures.
+    #[arg(long, default_value_t = 1000)]
+    pub held_out: usize,
+    /// Print the result as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// LVDT noise of the benchmark data (mm, standard deviation), as in peer_bench.py.
+const NOISE_MM: f64 = 0.02;
+
+/// What `kincal benchmark` measured.
+#[derive(Serialize)]
+struct BenchmarkReport {
+    readings: usize,
+    free_params: usize,
+    repeat: usize,
+    /// `None`: rayon's global pool.
+    threads: Option<usize>,
+    threads_used: usize,
+    seed: u64,
+    noise_mm: f64,
+    /// Wall time of building the calibration data (simulation), seconds.
+    data_build_s: f64,
+    /// Heap bytes of the calibration data set (joint readings and readings).
+    data_bytes: usize,
+    /// Wall time of each calibration, seconds, in run order.
+    times_s: Vec<f64>,
+    median_s: f64,
+    min_s: f64,
+    max_s: f64,
+    /// Accepted LM steps and all trials of the (deterministic) solve.
+    iterations: usize,
+    total_iterations: usize,
+    termination: String,
+    usable: bool,
+    rank: usize,
+    fit_rms_mm: f64,
+    held_out_configurations: usize,
+    /// RMS world distance (mm) between the calibrated and the true robot's sphere-plate centre
+    /// over the held-out configurations (no alignment: the chucks fix the world frame).
+    held_out_position_rms_mm: f64,
+    /// The same with the design model, before calibration.
+    held_out_position_rms_before_mm: f64,
+    /// RMS error (mm) of the calibrated model's predicted bar lengths against noise-free true
+    /// lengths at the held-out configurations (all 9 pairings).
+    held_out_distance_rms_mm: f64,
+}
+
+fn seconds(d: Duration) -> f64 {
+    d.as_secs_f64()
+}
+
+fn median(sorted: &[f64]) -> f64 {
+    let n = sorted.len();
+    if n % 2 == 1 {
+        sorted[n / 2]
+    } else {
+        0.5 * (sorted[n / 2 - 1] + sorted[n / 2])
+    }
+}
+
+/// RMS (mm) of `model`'s bar lengths against the (noise-free) lengths of `data`.
+fn distance_rms_mm(model: &Model, data: &Dataset) -> f64 {
+    let fixture = paper_fixture();
+    let chain = Chain::new(model);
+    let mut ws = Workspace::new(&chain);
+    let mut sum = 0.0;
+    for i in 0..data.len() {
+        let Observation::BallBar {
+            chuck,
+            sphere,
+            length_mm,
+            ..
+        } = data.reading(i).observation
+        else {
+            continue;
+        };
+        let p = forward_kinematics(&chain, &mut ws, data.q(i))
+            .transform_point(&fixture.spheres_mm[sphere]);
+        let e = (p - fixture.chucks_mm[chuck]).norm() - length_mm;
+        sum += e * e;
+    }
+    (sum / data.len().max(1) as f64).sqrt()
+}
+
+fn run_pool<T: Send>(threads: Option<usize>, f: impl FnOnce() -> T + Send) -> Result<T> {
+    match threads {
+        None => Ok(f()),
+        Some(k) => Ok(rayon::ThreadPoolBuilder::new()
+            .num_threads(k)
+            .build()
+            .context("building the thread pool")?
+            .install(f)),
+    }
+}
+
+pub fn run(args: BenchmarkArgs) -> Result<()> {
+    if args.readings < 100 {
+        bail!(
+            "--readings must be at least 100 (54 parameters), got {}",
+            args.readings
+        );
+    }
+    if args.repeat == 0 {
+        bail!("--repeat must be at least 1");
+    }
+    if args.threads == Some(0) {
+        bail!("--threads must be at least 1");
+    }
+    if args.held_out == 0 {
+        bail!("--held-out must be at least 1");
+    }
+    let nominal = puma560();
+    let fixture = paper_fixture();
+    let truth = perturb(&nominal, &paper_tolerances(), args.seed);
+    let noise = NoiseModel {
+        lvdt_mm: NOISE_MM,
+        ..NoiseModel::none()
+    };
+
+    let t0 = Instant::now();
+    let data = random_ballbar_dataset(&truth, &fixture, 0, args.readings, &noise, args.seed)?;
+    let data_build_s = seconds(t0.elapsed());
+    let data_bytes =
+        data.len() * (data.n_joints() * size_of::<f64>() + size_of::<kincal::Reading>());
+
+    let sigmas = NoiseSigmas {
+        ballbar_mm: NOISE_MM,
+        ..NoiseSigmas::default()
+    };
+    let problem = Problem::new(&nominal, &fixture, &data, sigmas);
+    let options = CalibrationOptions {
+        fixed: FixedParams::None,
+        threads: None,
+        ..CalibrationOptions::default()
+    };
+    // The pool is built once, outside the timed region (calibrate would build one per call).
+    let (summaries, times) = run_pool(args.threads, || {
+        let mut times = Vec::with_capacity(args.repeat);
+        let mut last = None;
+        for _ in 0..args.repeat {
+            let t = Instant::now();
+            let s = calibrate(&problem, &options);
+            times.push(seconds(t.elapsed()));
+            last = Some(s);
+        }
+        (last.expect("repeat >= 1"), times)
+    })?;
+    let threads_used = run_pool(args.threads, rayon::current_num_threads)?;
+    let summary = summaries.context("calibration failed")?;
+    let calibrated = nominal.with_params(&summary.params[..nominal.n_params()])?;
+
+    // Held-out: other configurations (another seed), noise-free lengths of the true robot.
+    let held = random_ballbar_dataset(
+        &truth,
+        &fixture,
+        0,
+        args.held_out,
+        &NoiseModel::none(),
+        args.seed ^ 0x4e1d_0u64,
+    )?;
+    let held_q: Vec<Vec<f64>> = (0..held.len()).map(|i| held.q(i).to_vec()).collect();
+    let plate_centre = fixture
+        .spheres_mm
+        .iter()
+        .fold(Vector3::zeros(), |a, s| a + s)
+        / fixture.spheres_mm.len() as f64;
+    let after = endpoint_position_errors(&truth, &calibrated, &plate_centre, &held_q)?;
+    let before = endpoint_position_errors(&truth, &nominal, &plate_centre, &held_q)?;
+
+    let mut sorted = times.clone();
+    sorted.sort_by(f64::total_cmp);
+    let report = BenchmarkReport {
+        readings: args.readings,
+        free_params: summary.n_free,
+        repeat: args.repeat,
+        threads: args.threads,
+        threads_used,
+        seed: args.seed,
+        noise_mm: NOISE_MM,
+        data_build_s,
+        data_bytes,
+        median_s: median(&sorted),
+        min_s: sorted[0],
+        max_s: sorted[sorted.len() - 1],
+        times_s: times,
+        iterations: summary.iterations,
+        total_iterations: summary.total_iterations,
+        termination: format!("{:?}", summary.termination),
+        usable: summary.usable,
+        rank: summary.rank,
+        fit_rms_mm: summary.residuals.first().map_or(f64::NAN, |s| s.rms),
+        held_out_configurations: held_q.len(),
+        held_out_position_rms_mm: after.rms_mm,
+        held_out_position_rms_before_mm: before.rms_mm,
+        held_out_distance_rms_mm: distance_rms_mm(&calibrated, &held),
+    };
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+        return Ok(());
+    }
+    println!(
+        "kincal benchmark: {} ball-bar readings (0.02 mm noise, 9 pairings), {} free parameters, {} thread(s)",
+        report.readings, report.free_params, report.threads_used
+    );
+    println!(
+        "  data build          {:.3} s ({:.1} MB)",
+        report.data_build_s,
+        report.data_bytes as f64 / 1e6
+    );
+    println!(
+        "  calibration         median {:.4} s, min {:.4} s, max {:.4} s over {} run(s)",
+        report.median_s, report.min_s, report.max_s, report.repeat
+    );
+    println!(
+        "  solve               {} iterations ({} trials), {}, rank {}, usable {}",
+        report.iterations, report.total_iterations, report.termination, report.rank, report.usable
+    );
+    println!("  fit RMS             {:.5} mm", report.fit_rms_mm);
+    println!(
+        "  held-out ({} configurations): position RMS {:.5} mm (design {:.3} mm), distance RMS {:.5} mm",
+        report.held_out_configurations,
+        report.held_out_position_rms_mm,
+        report.held_out_position_rms_before_mm,
+        report.held_out_distance_rms_mm
+    );
+    Ok(())
+}
