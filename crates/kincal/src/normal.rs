@@ -237,8 +237,7 @@ fn padded(np: usize) -> usize {
 
 /// Adds a chunk's rows `x` (row-major, `np` per row) and residuals `r` into the row-major upper
 /// triangle of `J^T J` (`upper`, padded width `padded(np)`) and into `J^T r`. `xp` is scratch.
-/// Uses AVX2/FMA when the CPU has them (checked at run time; the library is built for the
-/// baseline target).
+/// Uses AVX-512, else AVX2/FMA, when the CPU has them (checked at run time).
 fn add_chunk(
     x: &[f64],
     r: &[f64],
@@ -257,7 +256,10 @@ fn add_chunk(
     }
     #[cfg(target_arch = "x86_64")]
     {
-        if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+        if std::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU supports the features the function is compiled for.
+            unsafe { add_chunk_avx512(xp, rows, w, upper) };
+        } else if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
             // SAFETY: the CPU supports the features the function is compiled for.
             unsafe { add_chunk_fma(xp, rows, w, upper) };
         } else {
@@ -277,6 +279,13 @@ fn add_chunk(
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 fn add_chunk_fma(xp: &[f64], rows: usize, w: usize, upper: &mut [f64]) {
+    add_chunk_generic::<true>(xp, rows, w, upper);
+}
+
+/// One 8-lane register per tile row: half the instructions of the AVX2 path.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx2,fma")]
+fn add_chunk_avx512(xp: &[f64], rows: usize, w: usize, upper: &mut [f64]) {
     add_chunk_generic::<true>(xp, rows, w, upper);
 }
 
