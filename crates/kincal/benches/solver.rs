@@ -1,71 +1,46 @@
 //! Solver speed: FK + one parameter-Jacobian row, one accumulation pass, full calibrations.
 //!
-//! `cargo bench -p kincal --bench solver`; set `KINCAL_BENCH_1E6=1` to add N = 10^6.
+//! `cargo bench -p kincal --bench solver`; set `KINCAL_BENCH_1E6=1` to add N = 10^6. The data
+//! are those of `kincal benchmark` (docs/performance.md).
 
 use std::hint::black_box;
 
 use kincal::kinematics::{Chain, Workspace, forward_kinematics, point_param_row};
 use kincal::loss::Loss;
-use kincal::measurement::{Dataset, Observation, Reading};
-use kincal::model::{Model, Unit};
+use kincal::measurement::Dataset;
+use kincal::model::Model;
+use kincal::paper::paper_tolerances;
 use kincal::normal::{accumulate, evaluate_cost};
 use kincal::samples::{paper_fixture, puma560};
+use kincal::simulate::{NoiseModel, perturb, random_ballbar_dataset};
 use kincal::solver::{CalibrationOptions, FixedParams, calibrate};
 use kincal::{Fixture, NoiseSigmas, Problem};
-use rand::{RngExt, SeedableRng};
-use rand_chacha::ChaCha8Rng;
 
 fn main() {
     divan::main();
 }
 
-fn truth(rng: &mut ChaCha8Rng) -> Model {
-    let m = puma560();
-    let p: Vec<f64> = (0..m.n_params())
-        .map(|i| {
-            let d = match m.param_unit(i) {
-                Unit::Mm => 1.0,
-                Unit::Deg => 0.1,
-                Unit::Unitless => 1e-3,
-            };
-            m.params()[i] + rng.random_range(-d..d)
-        })
-        .collect();
-    m.with_params(&p).unwrap()
+/// The problem `kincal benchmark` times (and peer_bench.py --mode dist solves): a PUMA 560 with
+/// every parameter perturbed (the paper's tolerances), `n` ball-bar readings at random
+/// configurations over the nine pairings, 0.02 mm LVDT noise and no other error.
+fn simulated(n: usize) -> (Model, Fixture, Dataset) {
+    let fixture = paper_fixture();
+    let truth = perturb(&puma560(), &paper_tolerances(), 1);
+    let noise = NoiseModel {
+        lvdt_mm: NOISE_MM,
+        ..NoiseModel::none()
+    };
+    let data = random_ballbar_dataset(&truth, &fixture, 0, n, &noise, 1).unwrap();
+    (puma560(), fixture, data)
 }
 
-/// N noisy (0.01 mm) ball-bar readings from a perturbed PUMA over all nine pairings.
-fn simulated(n: usize) -> (Model, Fixture, Dataset) {
-    let mut rng = ChaCha8Rng::seed_from_u64(42);
-    let truth = truth(&mut rng);
-    let fixture = paper_fixture();
-    let chain = Chain::new(&truth);
-    let mut ws = Workspace::new(&chain);
-    let mut data = Dataset::new(6);
-    for i in 0..n {
-        let q: Vec<f64> = truth
-            .joints()
-            .iter()
-            .map(|j| rng.random_range(j.lower..j.upper))
-            .collect();
-        let (chuck, sphere) = (i % 3, (i / 3) % 3);
-        let p =
-            forward_kinematics(&chain, &mut ws, &q).transform_point(&fixture.spheres_mm[sphere]);
-        let noise = 0.01 * (rng.random_range(-1.0..1.0f64) + rng.random_range(-1.0..1.0f64));
-        data.push(
-            &q,
-            Reading {
-                pose_id: i as u64,
-                observation: Observation::BallBar {
-                    chuck,
-                    sphere,
-                    bar: 0,
-                    length_mm: (p - fixture.chucks_mm[chuck]).norm() + noise,
-                },
-            },
-        );
+const NOISE_MM: f64 = 0.02;
+
+fn sigmas() -> NoiseSigmas {
+    NoiseSigmas {
+        ballbar_mm: NOISE_MM,
+        ..NoiseSigmas::default()
     }
-    (puma560(), fixture, data)
 }
 
 #[divan::bench]
@@ -88,7 +63,7 @@ fn fk_and_parameter_row(bencher: divan::Bencher) {
 #[divan::bench(args = [8000])]
 fn accumulation_pass(bencher: divan::Bencher, n: usize) {
     let (model, fixture, data) = simulated(n);
-    let problem = Problem::new(&model, &fixture, &data, NoiseSigmas::default());
+    let problem = Problem::new(&model, &fixture, &data, sigmas());
     let p = problem.initial_params();
     bencher.bench(|| black_box(accumulate(&problem, &p, &Loss::Squared)));
 }
@@ -96,7 +71,7 @@ fn accumulation_pass(bencher: divan::Bencher, n: usize) {
 #[divan::bench(args = [8000])]
 fn cost_pass(bencher: divan::Bencher, n: usize) {
     let (model, fixture, data) = simulated(n);
-    let problem = Problem::new(&model, &fixture, &data, NoiseSigmas::default());
+    let problem = Problem::new(&model, &fixture, &data, sigmas());
     let p = problem.initial_params();
     bencher.bench(|| black_box(evaluate_cost(&problem, &p, &Loss::Squared)));
 }
@@ -111,7 +86,7 @@ fn sizes() -> Vec<usize> {
 
 fn bench_calibration(bencher: divan::Bencher, n: usize, threads: Option<usize>) {
     let (model, fixture, data) = simulated(n);
-    let problem = Problem::new(&model, &fixture, &data, NoiseSigmas::default());
+    let problem = Problem::new(&model, &fixture, &data, sigmas());
     let options = CalibrationOptions {
         fixed: FixedParams::None,
         threads,
@@ -130,8 +105,14 @@ fn calibration(bencher: divan::Bencher, n: usize) {
     bench_calibration(bencher, n, None);
 }
 
-/// The same on one thread, for the parallel speed-up.
+/// The same on one thread, for the parallel speed-up (compare with `calibration_two_threads`).
 #[divan::bench(args = [8000, 100_000], sample_count = 10, sample_size = 1)]
 fn calibration_one_thread(bencher: divan::Bencher, n: usize) {
     bench_calibration(bencher, n, Some(1));
+}
+
+/// Two threads explicitly (the global pool may have another size on another machine).
+#[divan::bench(args = [8000, 100_000], sample_count = 10, sample_size = 1)]
+fn calibration_two_threads(bencher: divan::Bencher, n: usize) {
+    bench_calibration(bencher, n, Some(2));
 }
