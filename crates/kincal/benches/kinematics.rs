@@ -3,7 +3,7 @@
 
 use divan::{Bencher, black_box};
 use kincal::kinematics::{
-    Chain, Workspace, forward_kinematics, point_param_jacobian, point_param_row,
+    Chain, DEG, Workspace, forward_kinematics, point_param_jacobian, point_param_row, sin_cos_deg,
 };
 use kincal::samples::{paper_fixture, puma560};
 use nalgebra::Vector3;
@@ -89,4 +89,23 @@ fn fk_point_and_ballbar_row(b: Bencher) {
 fn chain_from_params(b: Bencher) {
     let model = puma560();
     b.bench_local(|| Chain::with_params(&model, black_box(model.params())));
+}
+
+/// The joint sine and cosine: kincal's degree-reduced kernel against libm in radians.
+#[divan::bench(args = ["kincal", "libm"])]
+fn sin_cos(b: Bencher, which: &str) {
+    let angles: Vec<f64> = configurations(N / 6).into_iter().flatten().collect();
+    b.counter(divan::counter::ItemsCount::new(angles.len()))
+        .bench_local(|| {
+            let mut acc = 0.0;
+            for &a in black_box(&angles) {
+                let (s, c) = if which == "kincal" {
+                    sin_cos_deg(a)
+                } else {
+                    (a * DEG).sin_cos()
+                };
+                acc += s * c;
+            }
+            acc
+        });
 }

@@ -285,6 +285,10 @@ pub struct Workspace {
     joint_origin_mm: Vec<Vector3<f64>>,
     /// Joint readings of the last evaluation.
     q: Vec<f64>,
+    /// Joint variables (deg or mm) and, for revolute joints, their sines and cosines, computed
+    /// in one pass ahead of the chain of products (a loop the compiler can vectorise).
+    joint_value: Vec<f64>,
+    joint_sin_cos: Vec<(f64, f64)>,
     world_from_endpoint: Pose,
 }
 
@@ -298,6 +302,8 @@ impl Workspace {
             joint_axis: vec![Vector3::zeros(); n],
             joint_origin_mm: vec![Vector3::zeros(); n],
             q: vec![0.0; n],
+            joint_value: vec![0.0; n],
+            joint_sin_cos: vec![(0.0, 1.0); n],
             world_from_endpoint: Pose::identity(),
         }
     }
@@ -322,6 +328,15 @@ impl Workspace {
 pub fn forward_kinematics(chain: &Chain, ws: &mut Workspace, q: &[f64]) -> Pose {
     let n = chain.n_joints();
     assert_eq!(q.len(), n, "joint reading count");
+    for ((value, sc), (joint, &q)) in ws
+        .joint_value
+        .iter_mut()
+        .zip(ws.joint_sin_cos.iter_mut())
+        .zip(chain.joints.iter().zip(q))
+    {
+        *value = joint.offset + joint.scale * q;
+        *sc = sin_cos_deg(*value);
+    }
     let mut rot = Matrix3::identity();
     let mut pos = Vector3::zeros();
     for l in 0..=n {
@@ -334,12 +349,12 @@ pub fn forward_kinematics(chain: &Chain, ws: &mut Workspace, q: &[f64]) -> Pose 
             break;
         }
         let joint = &chain.joints[l];
-        let value = joint.offset + joint.scale * q[l];
+        let value = ws.joint_value[l];
         // The link's rotation times the joint's Rz(value), which turns only its first two
         // columns: it depends on the reading alone, so it stays off the chain of products.
         let mut local = link.rotation;
         if joint.kind == JointKind::Revolute {
-            let (sin, cos) = sin_cos_deg(value);
+            let (sin, cos) = ws.joint_sin_cos[l];
             let (c0, c1) = (local.column(0).into_owned(), local.column(1).into_owned());
             local.set_column(0, &(c0 * cos + c1 * sin));
             local.set_column(1, &(c1 * cos - c0 * sin));
@@ -531,7 +546,10 @@ mod tests {
             // Reference on an argument reduced to [-180, 180] deg, where libm's own error and
             // that of the conversion to radians stay below 4e-16.
             let (rs, rc) = ((x - 360.0 * (x / 360.0).round()) * DEG).sin_cos();
-            assert!((s - rs).abs() < 1e-15 && (c - rc).abs() < 1e-15, "{x}: {s} {c}");
+            assert!(
+                (s - rs).abs() < 1e-15 && (c - rc).abs() < 1e-15,
+                "{x}: {s} {c}"
+            );
         }
         for k in -8i32..=8 {
             // Exact at whole quarter turns (libm in radians is not).

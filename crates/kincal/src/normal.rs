@@ -61,7 +61,7 @@ impl Buffers {
         Buffers {
             ws: Workspace::new(chain),
             residuals: Vec::with_capacity(6 * CHUNK_READINGS),
-            jacobian: Vec::with_capacity(6 * CHUNK_READINGS * np),
+            jacobian: Vec::with_capacity(6 * CHUNK_READINGS * padded(np)),
         }
     }
 }
@@ -112,11 +112,11 @@ pub fn accumulate(problem: &Problem, params: &[f64], loss: &Loss) -> NormalEquat
         .map_init(
             || Buffers::new(&chain, np),
             |buf, task| {
-                // Row-major upper triangle of this task's J^T J, and its J^T r.
+                // Row-major upper triangle of this task's J^T J, and its J^T r. The rows are
+                // written straight into the kernel's padded layout (width w).
                 let w = padded(np);
                 let mut upper = vec![0.0; w * w];
                 let mut jtr = vec![0.0; np];
-                let mut xp = Vec::new();
                 let mut cost = 0.0;
                 let mut m = 0;
                 let mut start = task.start;
@@ -124,32 +124,27 @@ pub fn accumulate(problem: &Problem, params: &[f64], loss: &Loss) -> NormalEquat
                     let end = (start + CHUNK_READINGS).min(task.end);
                     buf.residuals.clear();
                     buf.jacobian.clear();
-                    problem.evaluate_rows(
+                    problem.evaluate_rows_strided(
                         &chain,
                         &mut buf.ws,
                         params,
                         start..end,
                         &mut buf.residuals,
                         Some(&mut buf.jacobian),
+                        w,
                     );
+                    // The zero padding stays zero under the loss correction.
                     let (rho, _) = correct_chunk(
                         problem,
                         loss,
                         start..end,
                         &mut buf.residuals,
                         &mut buf.jacobian,
-                        np,
+                        w,
                     );
                     cost += 0.5 * rho;
                     m += buf.residuals.len();
-                    add_chunk(
-                        &buf.jacobian,
-                        &buf.residuals,
-                        np,
-                        &mut xp,
-                        &mut upper,
-                        &mut jtr,
-                    );
+                    add_padded_chunk(&buf.jacobian, &buf.residuals, np, &mut upper, &mut jtr);
                     start = end;
                 }
                 (upper, jtr, cost, m)
@@ -254,6 +249,14 @@ fn add_chunk(
     for k in 0..rows {
         xp[k * w..k * w + np].copy_from_slice(&x[k * np..(k + 1) * np]);
     }
+    add_padded_chunk(xp, r, np, upper, jtr);
+}
+
+/// [`add_chunk`] on rows already in the padded layout (`padded(np)` apart, zero tails).
+fn add_padded_chunk(xp: &[f64], r: &[f64], np: usize, upper: &mut [f64], jtr: &mut [f64]) {
+    let w = padded(np);
+    let rows = r.len();
+    debug_assert_eq!(xp.len(), rows * w);
     #[cfg(target_arch = "x86_64")]
     {
         if std::is_x86_feature_detected!("avx512f") {
@@ -269,7 +272,7 @@ fn add_chunk(
     #[cfg(not(target_arch = "x86_64"))]
     add_chunk_generic::<false>(xp, rows, w, upper);
     for k in 0..rows {
-        let row = &x[k * np..(k + 1) * np];
+        let row = &xp[k * w..k * w + np];
         for (g, &v) in jtr.iter_mut().zip(row) {
             *g += r[k] * v;
         }
@@ -423,12 +426,18 @@ mod tests {
         let model = puma560();
         // Not a whole number of chunks or tasks.
         let data = data(2 * TASK_READINGS + 300, &fixture);
-        let mut problem = Problem::new(&model, &fixture, &data, NoiseSigmas::default());
-        problem.identify_bar_offsets = true;
-        let mut params = problem.initial_params();
-        params[3] += 0.01;
-        let np = problem.n_params();
-        for loss in [Loss::Squared, Loss::Cauchy { scale: 200.0 }] {
+        // 56 unknowns with the bar offsets (no padding in the kernel), 54 without (padded).
+        for (offsets, loss) in [
+            (true, Loss::Squared),
+            (true, Loss::Cauchy { scale: 200.0 }),
+            (false, Loss::Squared),
+            (false, Loss::Cauchy { scale: 200.0 }),
+        ] {
+            let mut problem = Problem::new(&model, &fixture, &data, NoiseSigmas::default());
+            problem.identify_bar_offsets = offsets;
+            let mut params = problem.initial_params();
+            params[3] += 0.01;
+            let np = problem.n_params();
             // Dense reference: the whole J, loss-corrected, then J^T J by plain loops.
             let chain = problem.chain(&params);
             let mut ws = Workspace::new(&chain);

@@ -94,10 +94,33 @@ impl<'a> Problem<'a> {
         params: &[f64],
         range: Range<usize>,
         residuals: &mut Vec<f64>,
+        jacobian: Option<&mut Vec<f64>>,
+    ) {
+        self.evaluate_rows_strided(
+            chain,
+            ws,
+            params,
+            range,
+            residuals,
+            jacobian,
+            self.n_params(),
+        );
+    }
+
+    /// [`Problem::evaluate_rows`] with Jacobian rows `row_stride >= n_params()` apart, the tail
+    /// of each row zero: the accumulation kernel's padded layout, written in place.
+    pub(crate) fn evaluate_rows_strided(
+        &self,
+        chain: &Chain,
+        ws: &mut Workspace,
+        params: &[f64],
+        range: Range<usize>,
+        residuals: &mut Vec<f64>,
         mut jacobian: Option<&mut Vec<f64>>,
+        row_stride: usize,
     ) {
         let np_model = self.model.n_params();
-        let np = self.n_params();
+        debug_assert!(row_stride >= self.n_params());
         let mut r = [0.0; 6];
         let mut rows = vec![0.0; 6 * np_model];
         for i in range {
@@ -126,7 +149,7 @@ impl<'a> Problem<'a> {
                 for k in 0..n {
                     jac.extend_from_slice(&rows[k * np_model..(k + 1) * np_model]);
                     let start = jac.len();
-                    jac.resize(start + (np - np_model), 0.0);
+                    jac.resize(start + (row_stride - np_model), 0.0);
                     if let Some(b) = bar {
                         // The offset adds to the measured length: d(computed)/d(offset) = -1.
                         jac[start + b] = -1.0 / self.sigmas.ballbar_mm;
