@@ -402,29 +402,33 @@ pub fn point_param_row(
     let stride = LINK_PARAMS + 2;
     for l in 0..=n {
         let base = &ws.link_base_rotation[l];
-        let c = &mut row[stride * l..];
         // d/d(x,y,z): the proximal frame's axes.
         let d_world = mat_t_vec(base, direction);
-        c[0] = d_world.x;
-        c[1] = d_world.y;
-        c[2] = d_world.z;
-        // d/d(angle) = (axis x lever) . dir = axis . (lever x dir).
+        // d/d(angle) = (axis x lever) . dir = axis . (lever x dir). The joint turns about the
+        // same origin as the link's angles (the link's distal origin), so the lever serves both.
         let lever_cross_dir = (point_world_mm - ws.link_origin_mm[l]).cross(direction);
         let lcd_local = mat_t_vec(base, &lever_cross_dir);
         let axes = &chain.links[l].angle_axes;
-        c[3] = axes[0].dot(&lcd_local) * DEG;
-        c[4] = axes[1].dot(&lcd_local) * DEG;
-        c[5] = axes[2].dot(&lcd_local) * DEG;
+        let link_part = [
+            d_world.x,
+            d_world.y,
+            d_world.z,
+            axes[0].dot(&lcd_local) * DEG,
+            axes[1].dot(&lcd_local) * DEG,
+            axes[2].dot(&lcd_local) * DEG,
+        ];
         if l == n {
+            row[stride * l..stride * l + 6].copy_from_slice(&link_part);
             break;
         }
         let d_value = match chain.joints[l].kind {
-            JointKind::Revolute => {
-                let lever = point_world_mm - ws.joint_origin_mm[l];
-                ws.joint_axis[l].dot(&lever.cross(direction)) * DEG
-            }
+            JointKind::Revolute => ws.joint_axis[l].dot(&lever_cross_dir) * DEG,
             JointKind::Prismatic => ws.joint_axis[l].dot(direction),
         };
+        let c: &mut [f64; 8] = (&mut row[stride * l..stride * (l + 1)])
+            .try_into()
+            .expect("a whole link and joint block");
+        c[..6].copy_from_slice(&link_part);
         c[6] = d_value;
         c[7] = d_value * ws.q[l];
     }
