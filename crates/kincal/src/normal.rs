@@ -231,8 +231,9 @@ fn padded(np: usize) -> usize {
 }
 
 /// Adds a chunk's rows `x` (row-major, `np` per row) and residuals `r` into the row-major upper
-/// triangle of `J^T J` (`upper`, padded width `padded(np)`) and into `J^T r`. `xp` is scratch.
-/// Uses AVX-512, else AVX2/FMA, when the CPU has them (checked at run time).
+/// triangle of `J^T J` (`upper`, padded width `padded(np)`) and into `J^T r`, through a padded
+/// copy in `xp` (the kernel test's entry; the solver writes padded rows in place).
+#[cfg(test)]
 fn add_chunk(
     x: &[f64],
     r: &[f64],
@@ -252,7 +253,9 @@ fn add_chunk(
     add_padded_chunk(xp, r, np, upper, jtr);
 }
 
-/// [`add_chunk`] on rows already in the padded layout (`padded(np)` apart, zero tails).
+/// Adds a chunk's padded rows `xp` (`padded(np)` apart, zero tails) and residuals `r` into the
+/// row-major upper triangle of `J^T J` (`upper`, width `padded(np)`) and into `J^T r`. Uses
+/// AVX-512, else AVX2/FMA, when the CPU has them (checked at run time).
 fn add_padded_chunk(xp: &[f64], r: &[f64], np: usize, upper: &mut [f64], jtr: &mut [f64]) {
     let w = padded(np);
     let rows = r.len();

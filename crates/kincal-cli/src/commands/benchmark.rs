@@ -45,6 +45,8 @@ pub struct BenchmarkArgs {
 
 /// LVDT noise of the benchmark data (mm, standard deviation), as in peer_bench.py.
 const NOISE_MM: f64 = 0.02;
+/// The held-out configurations' seed is the benchmark seed with these bits flipped.
+const HELD_OUT_SEED_XOR: u64 = 0x5eed_4e1d;
 
 /// What `kincal benchmark` measured.
 #[derive(Serialize)]
@@ -195,7 +197,7 @@ pub fn run(args: BenchmarkArgs) -> Result<()> {
         0,
         args.held_out,
         &NoiseModel::none(),
-        args.seed ^ 0x4e1d_0u64,
+        args.seed ^ HELD_OUT_SEED_XOR,
     )?;
     let held_q: Vec<Vec<f64>> = (0..held.len()).map(|i| held.q(i).to_vec()).collect();
     let plate_centre = fixture
