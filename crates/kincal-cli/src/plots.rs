@@ -117,6 +117,8 @@ impl Figure for Histogram<'_> {
             .configure_mesh()
             .x_desc("residual: measured - computed length (mm)")
             .y_desc("readings")
+            .x_label_formatter(&|v| format!("{:.2}", v + 0.0))
+            .y_label_formatter(&|v| format!("{v:.0}"))
             .label_style((FONT, 15))
             .draw()
             .map_err(err)?;
@@ -138,10 +140,14 @@ impl Figure for Histogram<'_> {
         chart
             .draw_series(LineSeries::new(curve, RED.stroke_width(2)))
             .map_err(err)?
-            .label(format!("Gaussian: mean {mean:.4} mm, sd {sd:.4} mm"))
+            .label(format!(
+                "Gaussian: mean {:.4} mm, sd {sd:.4} mm",
+                mean + 0.0
+            ))
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], RED.stroke_width(2)));
         chart
             .configure_series_labels()
+            .position(SeriesLabelPosition::UpperLeft)
             .label_font((FONT, 15))
             .background_style(WHITE.mix(0.85))
             .border_style(BLACK)
@@ -206,6 +212,8 @@ impl Figure for Scatter<'_> {
             .configure_mesh()
             .x_desc("longitude on the shell (deg)")
             .y_desc("residual (mm)")
+            .x_label_formatter(&|v| format!("{v:.0}"))
+            .y_label_formatter(&|v| format!("{:.2}", v + 0.0))
             .label_style((FONT, 15))
             .draw()
             .map_err(err)?;
@@ -268,6 +276,7 @@ impl Figure for BeforeAfter<'_> {
             .configure_mesh()
             .x_desc("held-out pose")
             .y_desc("end-point position error (mm)")
+            .x_label_formatter(&|v| format!("{v:.0}"))
             .label_style((FONT, 15))
             .draw()
             .map_err(err)?;
