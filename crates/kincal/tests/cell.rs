@@ -2,12 +2,10 @@
 
 use std::sync::OnceLock;
 
-use kincal::kinematics::{Chain, Workspace, forward_kinematics, point_param_jacobian};
 use kincal::plan::*;
 use kincal::samples::{paper_fixture, puma560};
 use kincal::simulate::*;
 use kincal::*;
-use nalgebra::{DMatrix, DVector};
 
 /// The default plans on both bars, computed once for all tests.
 fn plans() -> &'static [(Plan, PlanReport); 2] {
@@ -296,58 +294,8 @@ fn same_seed_same_data_different_seed_different_truth() {
     ));
 }
 
-/// The 18 parameters held fixed: the 15 marked in paper.md's Table II (alpha2, J2.offset, z3,
-/// alpha3, J3.offset, z4, alpha4, J4.offset, z5, alpha5, J5.offset, z6, alpha6, z7, alpha7), J6's
-/// offset (Table II shows it optimised to exactly 0, so "#17" is taken to be it), and for the
-/// rows the paper does not print, J1's offset (redundant with L1.alpha) and z2 (with L1.z).
-fn table_two_fixed(model: &Model) -> Vec<bool> {
-    let names = [
-        "L2.alpha",
-        "J2.offset",
-        "L3.z",
-        "L3.alpha",
-        "J3.offset",
-        "L4.z",
-        "L4.alpha",
-        "J4.offset",
-        "L5.z",
-        "L5.alpha",
-        "J5.offset",
-        "L6.z",
-        "L6.alpha",
-        "L7.z",
-        "L7.alpha",
-        "J6.offset",
-        "J1.offset",
-        "L2.z",
-    ];
-    let mut mask = vec![false; model.n_params()];
-    for n in names {
-        mask[model.find_param(n).unwrap()] = true;
-    }
-    mask
-}
-
-/// Residuals and Jacobian (free columns only) of `data` at `params`.
-fn rows(problem: &Problem, params: &[f64], free: &[usize]) -> (DVector<f64>, DMatrix<f64>) {
-    let chain = problem.chain(params);
-    let mut ws = Workspace::new(&chain);
-    let (mut r, mut j) = (Vec::new(), Vec::new());
-    problem.evaluate_rows(
-        &chain,
-        &mut ws,
-        params,
-        0..problem.data.len(),
-        &mut r,
-        Some(&mut j),
-    );
-    let n = r.len();
-    let jm = DMatrix::from_row_slice(n, problem.n_params(), &j);
-    (DVector::from_vec(r), jm.select_columns(free.iter()))
-}
-
 #[test]
-fn gauss_newton_recovers_the_truth_within_the_noise() {
+fn calibration_recovers_the_truth_within_the_noise() {
     let (nominal, fixture) = (puma560(), paper_fixture());
     let truth = perturb(&nominal, &ToleranceModel::default(), 11);
     let sigma_mm = 0.01;
@@ -361,72 +309,60 @@ fn gauss_newton_recovers_the_truth_within_the_noise() {
         ..NoiseSigmas::default()
     };
     let problem = Problem::new(&nominal, &fixture, &run.data, sigmas);
-    let fixed = table_two_fixed(&nominal);
-    let free: Vec<usize> = (0..nominal.n_params()).filter(|&i| !fixed[i]).collect();
-    assert_eq!(free.len(), 36);
-
-    let mut p = problem.initial_params();
-    let (r0, _) = rows(&problem, &p, &free);
-    for _ in 0..8 {
-        let (r, j) = rows(&problem, &p, &free);
-        let dp = (j.transpose() * &j)
-            .cholesky()
-            .expect("36 free parameters are identifiable")
-            .solve(&(j.transpose() * r));
-        for (k, &i) in free.iter().enumerate() {
-            p[i] += dp[k];
-        }
-        if dp.amax() < 1e-10 {
-            break;
-        }
-    }
-    let (r, j) = rows(&problem, &p, &free);
-    let n = r.len() as f64;
-    let rms_mm = (r.norm_squared() / n).sqrt() * sigma_mm;
+    let ident = identifiability::analyze(
+        &problem,
+        &problem.initial_params(),
+        &IdentifiabilityOptions::default(),
+    )
+    .unwrap();
+    assert_eq!(ident.fixed.len(), 18);
+    let options = CalibrationOptions {
+        fixed: solver::FixedParams::Indices(ident.fixed.iter().map(|p| p.index).collect()),
+        ..CalibrationOptions::default()
+    };
+    let summary = calibrate(&problem, &options).unwrap();
+    assert!(summary.usable, "{}", summary.usable_reason);
+    let rms_mm = summary.residuals[0].rms;
     assert!(
         (0.9 * sigma_mm..1.1 * sigma_mm).contains(&rms_mm),
-        "fit RMS {rms_mm} mm for noise {sigma_mm} mm (start {} mm)",
-        (r0.norm_squared() / n).sqrt() * sigma_mm
+        "fit RMS {rms_mm} mm for noise {sigma_mm} mm"
     );
-    // Parameter covariance of the whitened problem.
-    let cov = (j.transpose() * &j).try_inverse().unwrap();
+    let unc = uncertainty::summary_uncertainty(
+        &problem,
+        &summary,
+        &uncertainty::UncertaintyOptions::default(),
+    )
+    .unwrap();
 
     // Held out: the sphere positions at the 610 mm shell's configurations.
-    let calibrated = nominal.with_params(&p).unwrap();
-    let chains = [
-        Chain::new(&nominal),
-        Chain::new(&calibrated),
-        Chain::new(&truth),
-    ];
-    let mut ws = Workspace::new(&chains[0]);
-    let (mut before, mut after, mut predicted, mut count) = (0.0, 0.0, 0.0, 0.0);
-    let np = nominal.n_params();
-    let (mut jx, mut jy, mut jz) = (vec![0.0; np], vec![0.0; np], vec![0.0; np]);
-    for point in plans()[1]
+    let calibrated = nominal.with_params(&summary.params).unwrap();
+    let held_out: Vec<&PlanPoint> = plans()[1]
         .0
         .points
         .iter()
         .filter(|p| p.kind == PointKind::Data)
-    {
+        .collect();
+    let (mut before, mut after, mut predicted) = (0.0, 0.0, 0.0);
+    for point in &held_out {
         let s = fixture.spheres_mm[point.sphere];
-        let pos =
-            |c: &Chain, ws: &mut Workspace| forward_kinematics(c, ws, &point.q).transform_point(&s);
-        let p_true = pos(&chains[2], &mut ws);
-        before += (pos(&chains[0], &mut ws) - p_true).norm_squared();
-        let p_cal = pos(&chains[1], &mut ws);
-        after += (p_cal - p_true).norm_squared();
-        point_param_jacobian(&chains[1], &ws, &p_cal, [&mut jx, &mut jy, &mut jz]);
-        let jp = DMatrix::from_fn(3, free.len(), |row, k| [&jx, &jy, &jz][row][free[k]]);
-        predicted += (&jp * &cov * jp.transpose()).trace();
-        count += 1.0;
+        let q = std::slice::from_ref(&point.q);
+        let e = |m: &Model| {
+            validate::endpoint_position_errors(&truth, m, &s, q)
+                .unwrap()
+                .rms_mm
+        };
+        before += e(&nominal).powi(2);
+        after += e(&calibrated).powi(2);
+        predicted += unc
+            .expected_position_error_mm(&problem, &summary.params, &point.q, &s)
+            .unwrap()
+            .powi(2);
     }
+    let n = held_out.len() as f64;
     let (before, after, predicted) = (
-        (before / count).sqrt(),
-        (after / count).sqrt(),
-        (predicted / count).sqrt(),
-    );
-    println!(
-        "fit RMS {rms_mm} mm; held-out RMS before {before} mm, after {after} mm, predicted {predicted} mm"
+        (before / n).sqrt(),
+        (after / n).sqrt(),
+        (predicted / n).sqrt(),
     );
     assert!(
         after < 3.0 * predicted && after > predicted / 3.0,
