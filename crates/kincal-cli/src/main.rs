@@ -28,6 +28,14 @@ enum Command {
     Model(commands::model::ModelCommand),
     /// Plan ball-bar shells off-line: `kincal plan --out plan.csv`.
     Plan(commands::plan::PlanArgs),
+    /// Simulate ball-bar readings of a perturbed robot: `kincal simulate --plan plan.csv --out data.csv`.
+    Simulate(commands::simulate::SimulateArgs),
+    /// Calibrate a model from measured data: `kincal calibrate --data data.csv --out calibrated.toml`.
+    Calibrate(commands::calibrate::CalibrateArgs),
+    /// Residual statistics of a model on data: `kincal validate --model calibrated.toml --data data.csv`.
+    Validate(commands::validate::ValidateArgs),
+    /// What the data identify: `kincal identifiability --data data.csv`.
+    Identifiability(commands::identifiability::IdentifiabilityArgs),
 }
 
 fn main() -> ExitCode {
@@ -36,9 +44,22 @@ fn main() -> ExitCode {
         Command::Demo(args) => commands::demo::run(args),
         Command::Model(cmd) => commands::model::run(cmd),
         Command::Plan(args) => commands::plan::run(args),
+        Command::Simulate(args) => commands::simulate::run(args),
+        Command::Calibrate(args) => commands::calibrate::run(args),
+        Command::Validate(args) => commands::validate::run(args),
+        Command::Identifiability(args) => commands::identifiability::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
+        // A closed pipe (`kincal ... | head`) is the reader's choice, not a failure.
+        Err(err) if commands::inputs::is_broken_pipe(&err) => ExitCode::SUCCESS,
+        Err(err) if err.downcast_ref::<commands::inputs::ExitWith>().is_some() => {
+            let exit = err
+                .downcast_ref::<commands::inputs::ExitWith>()
+                .expect("checked");
+            eprintln!("error: {exit}");
+            ExitCode::from(exit.code)
+        }
         Err(err) => {
             eprintln!("error: {err}");
             for cause in err.chain().skip(1) {

@@ -1,6 +1,11 @@
 //! One module per subcommand.
 
+pub mod calibrate;
 pub mod demo;
+pub mod identifiability;
+pub mod inputs;
 pub mod model;
 pub mod plan;
+pub mod simulate;
 pub mod urdf;
+pub mod validate;

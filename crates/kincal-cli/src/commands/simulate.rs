@@ -1,0 +1,291 @@
+//! `kincal simulate`: a seeded "true" robot (the model perturbed within tolerances) driven
+//! through a plan, or through random configurations, writing the ball-bar readings as a
+//! measurement CSV and the truth as a model TOML.
+
+use std::fmt::Write as _;
+use std::path::PathBuf;
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use kincal::io;
+use kincal::plan::read_plan_csv;
+use kincal::simulate::{self, NoiseModel, ToleranceModel};
+use serde::Serialize;
+
+use super::inputs::{
+    FixtureArgs, ModelArgs, check_outputs, emit, emit_json, load_fixture, load_model,
+    parse_key_values,
+};
+
+/// Mixed into the seed for the readings, so that the perturbation and the noise draw from
+/// different streams.
+const READINGS_SEED_SALT: u64 = 0x5eed_0f_da7a;
+
+#[derive(Args)]
+pub struct SimulateArgs {
+    #[command(flatten)]
+    model: ModelArgs,
+    #[command(flatten)]
+    fixture: FixtureArgs,
+    /// A plan CSV written by `kincal plan`: the robot visits every point, reading at data points.
+    #[arg(long, conflicts_with = "random", required_unless_present = "random")]
+    plan: Option<PathBuf>,
+    /// Instead of a plan: this many readings at random configurations within the joint limits,
+    /// pairings round-robin, with no travel check (lengths are whatever the poses give).
+    #[arg(long)]
+    random: Option<usize>,
+    /// With --random: the bar, by name or 1-based index.
+    #[arg(long, default_value = "1")]
+    bar: String,
+    /// Seed of the perturbation and of every noise draw; the same seed gives the same files.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Where to write the measurement CSV (atomically; never over an input).
+    #[arg(long)]
+    out: PathBuf,
+    /// Where to write the true (perturbed) model as TOML.
+    #[arg(long)]
+    truth_out: Option<PathBuf>,
+    /// Noise, "none" or KEY=VALUE,... over lvdt_mm (0.02), repeatability_deg (0.02),
+    /// backlash_deg (0.004), counts_per_deg (200; 0 = no quantisation),
+    /// compliance_deg_per_nmm (off). Unnamed keys keep their defaults.
+    #[arg(long)]
+    noise: Option<String>,
+    /// Manufacturing tolerances (standard deviations), "none" or KEY=VALUE,... over
+    /// length_mm (0.5), angle_deg (0.05), encoder_offset (0.05 deg or mm), scale (5e-4).
+    #[arg(long)]
+    tolerance: Option<String>,
+    /// Print the report as JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+/// What `simulate` did, for `--json`.
+#[derive(Serialize)]
+struct SimulateReport {
+    model: String,
+    seed: u64,
+    readings_kept: usize,
+    /// Plan indices of data points refused because the true length was out of the bar's travel.
+    refused_out_of_travel: Vec<usize>,
+    /// With --random: readings whose length lies outside the bar's travel (kept).
+    outside_travel_kept: usize,
+    noise: NoiseModel,
+    tolerance: ToleranceModel,
+    /// The true robot's largest length errors: (name, unit, truth - model).
+    largest_deviations: Vec<(String, String, f64)>,
+    data_file: PathBuf,
+    truth_file: Option<PathBuf>,
+}
+
+fn parse_noise(text: Option<&str>) -> Result<NoiseModel> {
+    let Some(text) = text else {
+        return Ok(NoiseModel::default());
+    };
+    if text.trim() == "none" {
+        return Ok(NoiseModel::none());
+    }
+    let mut n = NoiseModel::default();
+    for (key, v) in parse_key_values("--noise", text)? {
+        match key.as_str() {
+            "lvdt_mm" => n.lvdt_mm = v,
+            "repeatability_deg" => n.repeatability_deg = v,
+            "backlash_deg" => n.backlash_deg = v,
+            "counts_per_deg" => n.counts_per_deg = v,
+            "compliance_deg_per_nmm" => n.compliance_deg_per_nmm = Some(v),
+            _ => bail!(
+                "--noise: unknown key {key:?}; keys: lvdt_mm, repeatability_deg, backlash_deg, \
+                 counts_per_deg, compliance_deg_per_nmm"
+            ),
+        }
+    }
+    n.validate().map_err(|e| anyhow::anyhow!("--noise: {e}"))?;
+    Ok(n)
+}
+
+fn parse_tolerance(text: Option<&str>) -> Result<ToleranceModel> {
+    let Some(text) = text else {
+        return Ok(ToleranceModel::default());
+    };
+    if text.trim() == "none" {
+        return Ok(ToleranceModel {
+            length_mm: 0.0,
+            angle_deg: 0.0,
+            encoder_offset: 0.0,
+            scale: 0.0,
+        });
+    }
+    let mut t = ToleranceModel::default();
+    for (key, v) in parse_key_values("--tolerance", text)? {
+        if v < 0.0 {
+            bail!("--tolerance: {key} must not be negative, got {v}");
+        }
+        match key.as_str() {
+            "length_mm" => t.length_mm = v,
+            "angle_deg" => t.angle_deg = v,
+            "encoder_offset" => t.encoder_offset = v,
+            "scale" => t.scale = v,
+            _ => bail!(
+                "--tolerance: unknown key {key:?}; keys: length_mm, angle_deg, encoder_offset, scale"
+            ),
+        }
+    }
+    Ok(t)
+}
+
+pub fn run(args: SimulateArgs) -> Result<()> {
+    let noise = parse_noise(args.noise.as_deref())?;
+    let tolerance = parse_tolerance(args.tolerance.as_deref())?;
+    let fixture = load_fixture(&args.fixture)?;
+    let (nominal, model_path) = load_model(&args.model, &fixture)?;
+    let mut inputs: Vec<PathBuf> = Vec::new();
+    inputs.extend(model_path);
+    inputs.extend(fixture.path.clone());
+    inputs.extend(args.plan.clone());
+    let mut outputs = vec![args.out.as_path()];
+    outputs.extend(args.truth_out.as_deref());
+    check_outputs(&outputs, &inputs)?;
+
+    let fx = &fixture.fixture;
+    let truth = simulate::perturb(&nominal, &tolerance, args.seed);
+    let readings_seed = args.seed ^ READINGS_SEED_SALT;
+    let (data, refused, outside_kept) = match (&args.plan, args.random) {
+        (Some(plan_path), _) => {
+            let file = std::fs::File::open(plan_path)
+                .with_context(|| format!("cannot open the plan {}", plan_path.display()))?;
+            let plan = read_plan_csv(
+                std::io::BufReader::new(file),
+                &plan_path.display().to_string(),
+                &nominal,
+                fx,
+            )?;
+            if plan.n_data() == 0 {
+                bail!("{}: the plan has no data points", plan_path.display());
+            }
+            let run = simulate::simulate(&truth, fx, &plan, &noise, readings_seed)?;
+            (run.data, run.out_of_travel, 0)
+        }
+        (None, Some(n)) => {
+            if n == 0 {
+                bail!("--random: need at least 1 reading");
+            }
+            let bar = match fx.bar_index(&args.bar) {
+                Some(b) => b,
+                None => match args.bar.parse::<usize>() {
+                    Ok(k) if k >= 1 && k <= fx.bars.len() => k - 1,
+                    _ => bail!(
+                        "--bar {:?}: the fixture's bars are {}",
+                        args.bar,
+                        fx.bars
+                            .iter()
+                            .map(|b| b.name.as_str())
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    ),
+                },
+            };
+            let data = simulate::random_ballbar_dataset(&truth, fx, bar, n, &noise, readings_seed)?;
+            let outside = data
+                .readings()
+                .iter()
+                .filter(|r| match r.observation {
+                    kincal::Observation::BallBar { bar, length_mm, .. } => {
+                        !fx.bars[bar].in_travel(length_mm)
+                    }
+                    _ => false,
+                })
+                .count();
+            (data, Vec::new(), outside)
+        }
+        (None, None) => bail!("give --plan PLAN.csv or --random N"),
+    };
+    if data.is_empty() {
+        bail!(
+            "every one of the {} data points fell outside the bar's travel: no readings to write",
+            refused.len()
+        );
+    }
+    io::save_dataset(&args.out, &data, &nominal, fx)?;
+    if let Some(t) = &args.truth_out {
+        io::save_model(t, &truth)?;
+    }
+
+    // The truth's largest length errors (mm): the figures a reader can judge at a glance.
+    let mut dev: Vec<(String, String, f64)> = (0..nominal.n_params())
+        .map(|i| {
+            (
+                nominal.param_name(i),
+                nominal.param_unit(i).to_string(),
+                truth.params()[i] - nominal.params()[i],
+            )
+        })
+        .collect();
+    dev.sort_by(|a, b| b.2.abs().total_cmp(&a.2.abs()));
+    dev.retain(|d| d.1 == "mm");
+    dev.truncate(5);
+
+    let report = SimulateReport {
+        model: nominal.name().to_string(),
+        seed: args.seed,
+        readings_kept: data.len(),
+        refused_out_of_travel: refused,
+        outside_travel_kept: outside_kept,
+        noise,
+        tolerance,
+        largest_deviations: dev,
+        data_file: args.out.clone(),
+        truth_file: args.truth_out.clone(),
+    };
+    if args.json {
+        return emit_json(&report);
+    }
+    let mut s = String::new();
+    writeln!(
+        s,
+        "simulated {} (perturbed, seed {}): {} readings kept, {} refused (true length outside the bar's travel)",
+        report.model,
+        report.seed,
+        report.readings_kept,
+        report.refused_out_of_travel.len()
+    )?;
+    if outside_kept > 0 {
+        writeln!(
+            s,
+            "note: --random draws configurations without a travel check; {outside_kept} readings lie outside the bar's travel (kept; the reader will warn)"
+        )?;
+    }
+    writeln!(
+        s,
+        "noise: LVDT {} mm, repeatability {} deg, backlash {} deg, {} counts/deg{}",
+        noise.lvdt_mm,
+        noise.repeatability_deg,
+        noise.backlash_deg,
+        noise.counts_per_deg,
+        match noise.compliance_deg_per_nmm {
+            Some(k) => format!(", compliance {k} deg/(N mm)"),
+            None => String::new(),
+        }
+    )?;
+    writeln!(
+        s,
+        "tolerances (1 sigma): lengths {} mm, angles {} deg, encoder offsets {}, scales {}",
+        tolerance.length_mm, tolerance.angle_deg, tolerance.encoder_offset, tolerance.scale
+    )?;
+    let largest: Vec<String> = report
+        .largest_deviations
+        .iter()
+        .map(|(n, u, d)| format!("{n} {d:+.3} {u}"))
+        .collect();
+    if !largest.is_empty() {
+        writeln!(
+            s,
+            "largest length errors of the truth: {}",
+            largest.join(", ")
+        )?;
+    }
+    writeln!(s, "wrote {}", args.out.display())?;
+    if let Some(t) = &args.truth_out {
+        writeln!(s, "wrote {} (the true model)", t.display())?;
+    }
+    emit(&s)
+}
