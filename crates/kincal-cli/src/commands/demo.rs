@@ -10,6 +10,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use kincal::io;
 use kincal::paper::{self, Reproduction, ReproductionData, ReproductionOptions, Stage};
 
+use super::inputs::{emit, emit_json};
 use crate::plots;
 
 #[derive(Args)]
@@ -124,25 +125,26 @@ pub fn run(args: DemoArgs) -> Result<()> {
     let elapsed = start.elapsed();
 
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&rep)?);
-        return Ok(());
+        return emit_json(&rep);
     }
-    print!("{}", terminal_summary(&rep, &data));
-    println!();
+    let mut s = String::new();
+    write!(s, "{}", terminal_summary(&rep, &data))?;
+    writeln!(s)?;
     let stages: Vec<String> = timings
         .iter()
         .map(|(s, d)| format!("{:?} {:.2} s", s, d.as_secs_f64()))
         .collect();
-    println!(
+    writeln!(
+        s,
         "time: {:.2} s in all ({})",
         elapsed.as_secs_f64(),
         stages.join(", ")
-    );
-    println!("wrote {} files to {}:", files.len(), dir.display());
+    )?;
+    writeln!(s, "wrote {} files to {}:", files.len(), dir.display())?;
     for f in &files {
-        println!("  {}", f.display());
+        writeln!(s, "  {}", f.display())?;
     }
-    Ok(())
+    emit(&s)
 }
 
 /// Writes every output into `dir` and returns their paths.

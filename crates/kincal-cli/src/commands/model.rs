@@ -1,10 +1,13 @@
 //! `kincal model ...`: look at robot models, and write them as TOML.
 
+use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use clap::Subcommand;
 use kincal::{Model, io, samples};
+
+use super::inputs::{emit, emit_json};
 
 #[derive(Subcommand)]
 pub enum ModelCommand {
@@ -67,10 +70,11 @@ pub fn run(cmd: ModelCommand) -> Result<()> {
                         })
                     })
                     .collect();
-                println!("{}", serde_json::to_string_pretty(&rows)?);
-                return Ok(());
+                return emit_json(&rows);
             }
-            println!(
+            let mut s = String::new();
+            writeln!(
+                s,
                 "model {}: {} joints ({} revolute, {} prismatic), {} parameters, at most {} identifiable (5 n_r + 3 n_p + 6)",
                 m.name(),
                 m.n_joints(),
@@ -78,22 +82,26 @@ pub fn run(cmd: ModelCommand) -> Result<()> {
                 m.n_prismatic(),
                 m.n_params(),
                 m.max_identifiable()
-            );
-            println!("{:<12} {:>5} {:>14}", "parameter", "unit", "value");
+            )?;
+            writeln!(s, "{:<12} {:>5} {:>14}", "parameter", "unit", "value")?;
             for i in 0..m.n_params() {
-                println!(
+                writeln!(
+                    s,
                     "{:<12} {:>5} {:>14}{}",
                     m.param_name(i),
                     m.param_unit(i).to_string(),
                     format!("{}", m.params()[i]),
                     if m.fixed()[i] { "  fixed" } else { "" }
-                );
+                )?;
             }
-            println!("\njoint limits (reading q; deg for revolute, mm for prismatic):");
+            writeln!(
+                s,
+                "\njoint limits (reading q; deg for revolute, mm for prismatic):"
+            )?;
             for j in m.joints() {
-                println!("  {:<4} {:?} [{}, {}]", j.name, j.kind, j.lower, j.upper);
+                writeln!(s, "  {:<4} {:?} [{}, {}]", j.name, j.kind, j.lower, j.upper)?;
             }
-            Ok(())
+            emit(&s)
         }
         ModelCommand::Convert { model, output } => {
             let m = resolve_model(&model)?;

@@ -1,13 +1,16 @@
 //! `kincal plan`: plan the ball-bar shells off-line and write the plan as CSV.
 
+use std::fmt::Write as _;
 use std::fs;
-use std::io::Write;
+use std::io::Write as _;
 use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use kincal::plan::{Pairing, PlanOptions, linspace, plan_shells, write_plan_csv};
 use kincal::samples;
+
+use super::inputs::{emit, emit_json};
 
 #[derive(Args)]
 pub struct PlanArgs {
@@ -143,10 +146,11 @@ pub fn run(args: PlanArgs) -> Result<()> {
     }
 
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
-        return Ok(());
+        return emit_json(&report);
     }
-    println!(
+    let mut s = String::new();
+    writeln!(
+        s,
         "plan for {} on {} ({} mm shells): {} data points, {} via points, {} of {} grid points rejected",
         model.name(),
         report.bar,
@@ -155,8 +159,9 @@ pub fn run(args: PlanArgs) -> Result<()> {
         report.via_points,
         report.rejected.total(),
         report.grid_points
-    );
-    println!(
+    )?;
+    writeln!(
+        s,
         "{:>5} {:>6} {:>5} {:>7} {:>5} {:>11} {:>6} {:>8} {:>11} {:>7} {:>7} {:>8}",
         "chuck",
         "sphere",
@@ -170,9 +175,10 @@ pub fn run(args: PlanArgs) -> Result<()> {
         "no path",
         "min |J|",
         "max dev"
-    );
+    )?;
     for p in &report.pairings {
-        println!(
+        writeln!(
+            s,
             "{:>5} {:>6} {:>5} {:>7} {:>5} {:>11} {:>6} {:>8} {:>11} {:>7} {:>7.3} {:>6.1}mm",
             p.chuck,
             p.sphere,
@@ -186,8 +192,8 @@ pub fn run(args: PlanArgs) -> Result<()> {
             p.rejected.no_path,
             p.min_manipulability,
             p.max_bar_deviation_mm
-        );
+        )?;
     }
-    println!("wrote {}", args.out.display());
-    Ok(())
+    writeln!(s, "wrote {}", args.out.display())?;
+    emit(&s)
 }

@@ -1,5 +1,6 @@
 //! `kincal model import-urdf` and `kincal model export-urdf`.
 
+use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
@@ -7,6 +8,8 @@ use clap::Args;
 use kincal::Model;
 use kincal::samples;
 use kincal::urdf::{self, ExportOptions, ImportOptions};
+
+use super::inputs::{emit, emit_json};
 
 /// Where the chain starts and ends in a URDF, and where it sits in the world.
 #[derive(Args)]
@@ -127,18 +130,18 @@ pub fn run_import(args: ImportUrdfArgs) -> Result<()> {
             "folded_fixed_joints": import.folded_fixed_joints,
             "scales_file": scales,
         });
-        println!("{}", serde_json::to_string_pretty(&out)?);
-        return Ok(());
+        return emit_json(&out);
     }
-    print_model(m);
-    println!("\nURDF links: {}", import.link_names.join(" -> "));
+    let mut s = print_model(m)?;
+    writeln!(s, "\nURDF links: {}", import.link_names.join(" -> "))?;
     if !import.folded_fixed_joints.is_empty() {
-        println!(
+        writeln!(
+            s,
             "fixed joints folded into links: {}",
             import.folded_fixed_joints.join(", ")
-        );
+        )?;
     }
-    Ok(())
+    emit(&s)
 }
 
 pub fn run_export(args: ExportUrdfArgs) -> Result<()> {
@@ -163,13 +166,15 @@ pub fn run_export(args: ExportUrdfArgs) -> Result<()> {
         options.robot_name = args.robot_name;
     }
     let files = urdf::write_urdf(&model, &args.out, &options)?;
-    println!(
+    let mut s = String::new();
+    writeln!(
+        s,
         "wrote {} ({} joints) and {}",
         files.urdf.display(),
         model.n_joints(),
         files.scales.display()
-    );
-    Ok(())
+    )?;
+    emit(&s)
 }
 
 fn refuse_to_overwrite(out: &Path, input: &Path) -> Result<()> {
@@ -183,8 +188,10 @@ fn refuse_to_overwrite(out: &Path, input: &Path) -> Result<()> {
     Ok(())
 }
 
-fn print_model(m: &Model) {
-    println!(
+fn print_model(m: &Model) -> Result<String> {
+    let mut s = String::new();
+    writeln!(
+        s,
         "model {}: {} joints ({} revolute, {} prismatic), {} parameters, at most {} identifiable",
         m.name(),
         m.n_joints(),
@@ -192,25 +199,31 @@ fn print_model(m: &Model) {
         m.n_prismatic(),
         m.n_params(),
         m.max_identifiable()
-    );
-    println!("{:<12} {:>5} {:>22}", "parameter", "unit", "value");
+    )?;
+    writeln!(s, "{:<12} {:>5} {:>22}", "parameter", "unit", "value")?;
     for i in 0..m.n_params() {
-        println!(
+        writeln!(
+            s,
             "{:<12} {:>5} {:>22}",
             m.param_name(i),
             m.param_unit(i).to_string(),
             format!("{}", m.params()[i])
-        );
+        )?;
     }
-    println!("\njoints (limits on the reading q; deg for revolute, mm for prismatic):");
+    writeln!(
+        s,
+        "\njoints (limits on the reading q; deg for revolute, mm for prismatic):"
+    )?;
     for (i, j) in m.joints().iter().enumerate() {
-        println!(
+        writeln!(
+            s,
             "  J{:<3} {:<24} {:?} [{}, {}]",
             i + 1,
             j.name,
             j.kind,
             j.lower,
             j.upper
-        );
+        )?;
     }
+    Ok(s)
 }
