@@ -331,7 +331,6 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
     Ok(())
 }
 
-#[allow(clippy::too_many_arguments)]
 fn text_sections(
     problem: &Problem,
     summary: &CalibrationSummary,
@@ -490,12 +489,15 @@ fn text_sections(
                     u.undetermined.len()
                 );
                 for d in u.undetermined.iter().take(MAX_LISTED) {
+                    // The largest few components say what moves; --json has them all.
                     let parts: Vec<String> = d
                         .components
                         .iter()
+                        .take(6)
                         .map(|(n, w)| format!("{w:+.3} {n}"))
                         .collect();
-                    let _ = writeln!(s, "  {}", parts.join(" "));
+                    let more = if d.components.len() > 6 { " ..." } else { "" };
+                    let _ = writeln!(s, "  {}{more}", parts.join(" "));
                 }
             }
         }

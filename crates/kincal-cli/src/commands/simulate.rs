@@ -19,7 +19,7 @@ use super::inputs::{
 
 /// Mixed into the seed for the readings, so that the perturbation and the noise draw from
 /// different streams.
-const READINGS_SEED_SALT: u64 = 0x5eed_0f_da7a;
+const READINGS_SEED_SALT: u64 = 0x5eed_da7a;
 
 #[derive(Args)]
 pub struct SimulateArgs {
