@@ -26,10 +26,12 @@ pub struct NoiseSigmas {
 }
 
 impl Default for NoiseSigmas {
-    /// Typical instruments: a ball-bar LVDT and a laser tracker to 0.01 mm, orientation 0.01 deg.
+    /// A reading's whole error budget, not the instrument's alone: a ball-bar reading carries the
+    /// LVDT's noise and the robot's own (backlash, encoder resolution), about 0.03 mm on a PUMA-class
+    /// arm; a laser tracker's position 0.01 mm; a pose's orientation 0.01 deg.
     fn default() -> Self {
         NoiseSigmas {
-            ballbar_mm: 0.01,
+            ballbar_mm: 0.03,
             position_mm: 0.01,
             pose_position_mm: 0.01,
             pose_orientation_deg: 0.01,

@@ -666,7 +666,11 @@ fn singular_uncertainty_reports_the_undetermined_directions() {
     let s = setup(13);
     let mut rng = ChaCha8Rng::seed_from_u64(14);
     let data = simulate(&s.truth, &s.fixture, &mut rng, 400, 0.01);
-    let problem = Problem::new(&s.design, &s.fixture, &data, NoiseSigmas::default());
+    let sigmas = NoiseSigmas {
+        ballbar_mm: 0.01,
+        ..NoiseSigmas::default()
+    };
+    let problem = Problem::new(&s.design, &s.fixture, &data, sigmas);
     let options = CalibrationOptions {
         fixed: FixedParams::None,
         ..CalibrationOptions::default()
