@@ -273,8 +273,13 @@ pub struct Identifiability {
     pub free_min_singular_value: f64,
     /// For each held parameter, what it cannot be told apart from.
     pub combinations: Vec<Combination>,
-    /// Plain-language diagnoses (rank below the maximum, nothing identified, a forced choice
-    /// that costs a direction, an unclear rank gap).
+    /// What the experiment's data and set-up alone limit (collinear chucks, a joint that never
+    /// moved, ...), each also in `notes`.
+    pub experiment: Vec<ExperimentIssue>,
+    /// The most this experiment can identify given those issues ([`ExperimentLimits`]).
+    pub experiment_max_identifiable: usize,
+    /// Plain-language diagnoses: the experiment's issues first, then the rank below the maximum,
+    /// nothing identified, a forced choice that costs a direction, an unclear rank gap.
     pub notes: Vec<String>,
 }
 
@@ -793,7 +798,8 @@ pub fn analyze(
         max_identifiable += bars_used(problem);
     }
 
-    let mut notes = Vec::new();
+    let limits = experiment_limits(problem);
+    let mut notes: Vec<String> = limits.issues.iter().map(|i| i.to_string()).collect();
     if rank == 0 {
         notes.push(
             "the data identify nothing: every column of the Jacobian is zero (are the readings \
@@ -801,10 +807,20 @@ pub fn analyze(
                 .to_string(),
         );
     } else if rank < max_identifiable {
-        notes.push(format!(
-            "rank {rank} is below the {max_identifiable} end-point data can identify: the data \
-             do not excite every independent parameter"
-        ));
+        let explained = max_identifiable - limits.max_identifiable.min(max_identifiable);
+        if rank >= limits.max_identifiable {
+            notes.push(format!(
+                "rank {rank} is below the {max_identifiable} end-point data can identify: the \
+                 experiment's issues above account for the {explained} missing"
+            ));
+        } else {
+            notes.push(format!(
+                "rank {rank} is below the {max_identifiable} end-point data can identify \
+                 ({} once the experiment's issues are counted): the configurations do not \
+                 excite every independent parameter (too few, or too much alike)",
+                limits.max_identifiable
+            ));
+        }
     } else if rank > max_identifiable {
         notes.push(format!(
             "rank {rank} exceeds the theoretical maximum {max_identifiable}: the rank tolerance \
@@ -869,6 +885,8 @@ pub fn analyze(
         condition_number,
         free_min_singular_value,
         combinations,
+        experiment: limits.issues,
+        experiment_max_identifiable: limits.max_identifiable,
         notes,
     })
 }
@@ -913,4 +931,333 @@ pub fn pairing_table(
         }
     }
     Ok(PairingTable { counts, readings })
+}
+
+/// Something about an experiment (its data and set-up, read without any evaluation) that limits
+/// what it can identify. [`analyze`] lists them in [`Identifiability::experiment`] and puts their
+/// text in [`Identifiability::notes`]. Chucks, spheres and joints are numbered from 1 in the text
+/// and in these fields, as a user counts them.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+#[serde(tag = "issue", rename_all = "snake_case")]
+pub enum ExperimentIssue {
+    /// Fewer scalar residuals than unknowns: at most `residuals` of them can be identified.
+    FewerResidualsThanParams {
+        residuals: usize,
+        params: usize,
+        identifiable: usize,
+    },
+    /// Every reading was taken at one joint configuration.
+    OneConfiguration { readings: usize },
+    /// A joint's reading never changes (deg or mm): its scale acts as its offset.
+    JointNeverMoved {
+        joint: usize,
+        value: f64,
+        unit: String,
+    },
+    /// All ball-bar readings use one chuck and one sphere.
+    OnePairing { chuck: usize, sphere: usize },
+    /// The chucks the ball-bar readings use are one point or lie on one line (`lost`: the world
+    /// directions no bar length sees, 3 for one chuck, 1 for a line).
+    CollinearChucks { chucks: Vec<usize>, lost: usize },
+    /// The spheres the point readings use are one point or lie on one line (`lost`: tool
+    /// directions no reading sees, 3 for one sphere, 1 for a line).
+    CollinearSpheres { spheres: Vec<usize>, lost: usize },
+    /// Ball-bar lengths outside their bar's travel (a wrong column or unit, a dead LVDT);
+    /// `example_*` is the first of them.
+    LengthsOutsideTravel {
+        count: usize,
+        total: usize,
+        example_reading: usize,
+        example_length_mm: f64,
+        bar: String,
+        min_mm: f64,
+        max_mm: f64,
+    },
+}
+
+fn list_1based(ix: &[usize]) -> String {
+    ix.iter()
+        .map(|i| (i + 1).to_string())
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+impl fmt::Display for ExperimentIssue {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            ExperimentIssue::FewerResidualsThanParams {
+                residuals,
+                params,
+                identifiable,
+            } => write!(
+                f,
+                "fewer residuals ({residuals}) than parameters ({params}): at most {residuals} of \
+                 the {identifiable} identifiable parameters can be determined; take more readings"
+            ),
+            ExperimentIssue::OneConfiguration { readings } => write!(
+                f,
+                "all readings ({readings}) at one configuration: the data see the robot in one \
+                 posture only, so almost nothing about its joints can be identified; move the \
+                 robot between readings"
+            ),
+            ExperimentIssue::JointNeverMoved { joint, value, unit } => write!(
+                f,
+                "joint {joint} never moved (q{joint} constant at {value} {unit}): its scale is \
+                 not identifiable (it acts as J{joint}.offset), nor is its axis told apart from \
+                 the neighbouring links; move joint {joint} over its range"
+            ),
+            ExperimentIssue::OnePairing { chuck, sphere } => write!(
+                f,
+                "only one pairing (chuck {chuck}, sphere {sphere}): one distance cannot fix the \
+                 world frame's rotation about the chuck nor the tool's about the sphere \
+                 (at most 6 fewer parameters); use every chuck and every sphere"
+            ),
+            ExperimentIssue::CollinearChucks { chucks, lost } => {
+                if chucks.len() == 1 || *lost == 3 {
+                    write!(
+                        f,
+                        "only one chuck position (chuck {}): a rotation of the world frame about \
+                         it changes no bar length ({lost} directions lost); use three chucks \
+                         not on one line",
+                        list_1based(chucks)
+                    )
+                } else {
+                    write!(
+                        f,
+                        "chucks are collinear (chucks {}): a rotation of the world frame about \
+                         their line changes no bar length (1 direction lost); use three chucks \
+                         not on one line",
+                        list_1based(chucks)
+                    )
+                }
+            }
+            ExperimentIssue::CollinearSpheres { spheres, lost } => {
+                if spheres.len() == 1 || *lost == 3 {
+                    write!(
+                        f,
+                        "only one sphere position (sphere {}): a rotation of the tool about it \
+                         changes no reading ({lost} directions lost); use three spheres not on \
+                         one line",
+                        list_1based(spheres)
+                    )
+                } else {
+                    write!(
+                        f,
+                        "spheres are collinear (spheres {}): a rotation of the tool about their \
+                         line changes no reading (1 direction lost); use three spheres not on one \
+                         line",
+                        list_1based(spheres)
+                    )
+                }
+            }
+            ExperimentIssue::LengthsOutsideTravel {
+                count,
+                total,
+                example_reading,
+                example_length_mm,
+                bar,
+                min_mm,
+                max_mm,
+            } => write!(
+                f,
+                "{count} of {total} ball-bar lengths are outside their bar's travel (reading \
+                 {example_reading}: {example_length_mm} mm, {bar} reads {min_mm} to {max_mm} \
+                 mm): check the length column and its unit"
+            ),
+        }
+    }
+}
+
+/// Affine dimension of a set of points (0: one point, 1: a line, 2 or more: a plane or space),
+/// with a tolerance of `1e-9` of the set's extent (and at least 1e-9 mm).
+fn affine_dimension(points: &[nalgebra::Vector3<f64>]) -> usize {
+    let Some(first) = points.first() else {
+        return 0;
+    };
+    let d: Vec<nalgebra::Vector3<f64>> = points.iter().map(|p| p - first).collect();
+    let extent = d.iter().map(|v| v.norm()).fold(0.0, f64::max);
+    let tol = 1e-9 * extent.max(1.0);
+    if extent <= tol {
+        return 0;
+    }
+    let m = DMatrix::from_fn(3, d.len(), |i, k| d[k][i]);
+    m.singular_values().iter().filter(|&&s| s > tol).count()
+}
+
+/// Directions a set of points with this affine dimension cannot see as a rigid body: 3
+/// rotations about one point, 1 rotation about a line, none otherwise.
+fn rotations_lost(dimension: usize) -> usize {
+    match dimension {
+        0 => 3,
+        1 => 1,
+        _ => 0,
+    }
+}
+
+/// What an experiment's data and set-up alone say about what it can identify.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ExperimentLimits {
+    /// The issues found, in a fixed order.
+    pub issues: Vec<ExperimentIssue>,
+    /// The most this experiment can identify: [`Identifiability::max_identifiable`] less the
+    /// world rotations the chucks do not fix (ball-bar data only), the tool rotations the spheres
+    /// do not fix (no pose data), 5 per revolute joint that never moved (3 per prismatic), and at
+    /// most the number of residuals. An upper bound: the rank can fall short of it for other
+    /// reasons (too few or too similar configurations).
+    pub max_identifiable: usize,
+    /// The most data of this kind could identify with a complete set-up (three chucks and
+    /// three spheres, not collinear) and every joint moving: [`Identifiability::max_identifiable`]
+    /// less, for position-only data, the tool rotations its spheres cannot fix.
+    pub kind_max_identifiable: usize,
+}
+
+/// Reads `problem`'s data and fixture for the experiment issues of [`ExperimentIssue`], without
+/// evaluating the model. Indices outside the fixture are skipped (the analysis reports them).
+pub fn experiment_limits(problem: &Problem) -> ExperimentLimits {
+    let (model, fixture, data) = (problem.model, problem.fixture, problem.data);
+    let mut issues = Vec::new();
+    let mut max = model.max_identifiable();
+    if problem.identify_bar_offsets {
+        max += bars_used(problem);
+    }
+    let full = max;
+    let n = data.len();
+    let nj = model.n_joints().min(data.n_joints());
+
+    let (mut chucks, mut spheres, mut point_spheres) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut has_bar, mut has_position, mut has_pose) = (false, false, false);
+    let mut pairings: Vec<(usize, usize)> = Vec::new();
+    let (mut outside, mut example) = (0, None);
+    for (i, r) in data.readings().iter().enumerate() {
+        match r.observation {
+            Observation::BallBar {
+                chuck,
+                sphere,
+                bar,
+                length_mm,
+            } => {
+                has_bar = true;
+                if chuck < fixture.chucks_mm.len() && !chucks.contains(&chuck) {
+                    chucks.push(chuck);
+                }
+                if sphere < fixture.spheres_mm.len() && !spheres.contains(&sphere) {
+                    spheres.push(sphere);
+                }
+                if !pairings.contains(&(chuck, sphere)) {
+                    pairings.push((chuck, sphere));
+                }
+                if let Some(b) = fixture.bars.get(bar)
+                    && !b.in_travel(length_mm)
+                {
+                    outside += 1;
+                    example.get_or_insert((i, length_mm, bar));
+                }
+            }
+            Observation::Position { sphere, .. } => {
+                has_position = true;
+                if sphere < fixture.spheres_mm.len() && !spheres.contains(&sphere) {
+                    spheres.push(sphere);
+                }
+                if sphere < fixture.spheres_mm.len() && !point_spheres.contains(&sphere) {
+                    point_spheres.push(sphere);
+                }
+            }
+            Observation::Pose { .. } => has_pose = true,
+        }
+    }
+    chucks.sort_unstable();
+    spheres.sort_unstable();
+    point_spheres.sort_unstable();
+
+    // What the kind of data could identify at best.
+    let mut kind_max = full;
+    if !has_bar && !has_pose && has_position {
+        let pts: Vec<_> = point_spheres
+            .iter()
+            .map(|&s| fixture.spheres_mm[s])
+            .collect();
+        kind_max -= rotations_lost(affine_dimension(&pts));
+    }
+
+    let m = problem.n_residuals();
+    if n > 0 && m < problem.n_params() {
+        issues.push(ExperimentIssue::FewerResidualsThanParams {
+            residuals: m,
+            params: problem.n_params(),
+            identifiable: full,
+        });
+    }
+    let one_config = n > 1 && (1..n).all(|i| data.q(i)[..nj] == data.q(0)[..nj]);
+    if one_config {
+        issues.push(ExperimentIssue::OneConfiguration { readings: n });
+    } else if n > 1 {
+        for j in 0..nj {
+            let q0 = data.q(0)[j];
+            let (lo, hi) = (1..n)
+                .map(|i| data.q(i)[j])
+                .fold((q0, q0), |(lo, hi), v| (lo.min(v), hi.max(v)));
+            if hi - lo <= 1e-9 * hi.abs().max(1.0) {
+                let kind = model.joints()[j].kind;
+                issues.push(ExperimentIssue::JointNeverMoved {
+                    joint: j + 1,
+                    value: q0,
+                    unit: kind.unit().to_string(),
+                });
+                max = max.saturating_sub(match kind {
+                    JointKind::Revolute => 5,
+                    JointKind::Prismatic => 3,
+                });
+            }
+        }
+    }
+    if pairings.len() == 1 && !has_position && !has_pose {
+        let (chuck, sphere) = pairings[0];
+        issues.push(ExperimentIssue::OnePairing {
+            chuck: chuck + 1,
+            sphere: sphere + 1,
+        });
+    }
+    if has_bar && !has_position && !has_pose {
+        let pts: Vec<_> = chucks.iter().map(|&c| fixture.chucks_mm[c]).collect();
+        let lost = rotations_lost(affine_dimension(&pts));
+        if lost > 0 {
+            issues.push(ExperimentIssue::CollinearChucks {
+                chucks: chucks.clone(),
+                lost,
+            });
+            max = max.saturating_sub(lost);
+        }
+    }
+    if (has_bar || has_position) && !has_pose {
+        let pts: Vec<_> = spheres.iter().map(|&s| fixture.spheres_mm[s]).collect();
+        let lost = rotations_lost(affine_dimension(&pts));
+        if lost > 0 {
+            issues.push(ExperimentIssue::CollinearSpheres {
+                spheres: spheres.clone(),
+                lost,
+            });
+            max = max.saturating_sub(lost);
+        }
+    }
+    if let Some((reading, length_mm, bar)) = example {
+        let b = &fixture.bars[bar];
+        issues.push(ExperimentIssue::LengthsOutsideTravel {
+            count: outside,
+            total: data
+                .readings()
+                .iter()
+                .filter(|r| matches!(r.observation, Observation::BallBar { .. }))
+                .count(),
+            example_reading: reading,
+            example_length_mm: length_mm,
+            bar: b.name.clone(),
+            min_mm: b.min_length_mm(),
+            max_mm: b.max_length_mm(),
+        });
+    }
+    ExperimentLimits {
+        issues,
+        max_identifiable: max.min(m),
+        kind_max_identifiable: kind_max,
+    }
 }

@@ -21,6 +21,7 @@ use std::fmt::Write as _;
 use nalgebra::{DMatrix, DVector};
 use serde::Serialize;
 
+use crate::identifiability::{ExperimentLimits, experiment_limits};
 use crate::loss::{Loss, LossError};
 use crate::normal::{NormalEquations, accumulate, all_residuals, evaluate_cost};
 use crate::problem::Problem;
@@ -84,6 +85,14 @@ pub struct CalibrationOptions {
     /// when the rank and degrees of freedom are reported. Default 1e-6 (`J^T J` squares the
     /// condition number, so 1e-8 is about the resolvable floor).
     pub rank_tolerance: f64,
+    /// The result is usable only if the data determine everything data of their kind can: the
+    /// rank over all unknowns, free or fixed ([`CalibrationSummary::rank_all_unknowns`]), must
+    /// reach [`ExperimentLimits::kind_max_identifiable`] (36 for the PUMA with ball-bar or pose
+    /// data), or the residual count if smaller. A set-up with collinear chucks, one pairing or a
+    /// joint that never moved then gives a not-usable verdict that says how many directions are
+    /// missing, whichever parameters are held fixed. Default true; set false to use a
+    /// deliberately partial experiment.
+    pub require_identified: bool,
 }
 
 impl Default for CalibrationOptions {
@@ -104,6 +113,7 @@ impl Default for CalibrationOptions {
             threads: None,
             max_reduced_chi_square: 4.0,
             rank_tolerance: 1e-6,
+            require_identified: true,
         }
     }
 }
@@ -298,9 +308,19 @@ pub struct CalibrationSummary {
     pub n_free: usize,
     /// Numerical rank of the scaled free Jacobian at the end (`rank_tolerance`).
     pub rank: usize,
+    /// `n_free - rank`: free directions the data do not determine. LM leaves them at their
+    /// start values (they see no gradient).
+    pub undetermined: usize,
+    /// The rank the kind of data could reach with a complete set-up
+    /// ([`ExperimentLimits::kind_max_identifiable`]).
+    pub kind_max_identifiable: usize,
+    /// Numerical rank of the scaled Jacobian over every unknown, free or fixed: what these data
+    /// determine whatever is held.
+    pub rank_all_unknowns: usize,
     /// `n_residuals - rank`.
     pub degrees_of_freedom: usize,
-    /// `2 final_cost / degrees_of_freedom`; about 1 when the sigmas are right.
+    /// `2 final_cost / degrees_of_freedom`; about 1 when the sigmas are right. 0 when no degree of
+    /// freedom is left (the verdict then says not usable), so the summary never holds a NaN.
     pub reduced_chi_square: f64,
     /// Final residual statistics per kind in physical units (mm / deg).
     pub residuals: Vec<ResidualStats>,
@@ -537,11 +557,12 @@ fn calibrate_on_pool(
             a[(i, i)] += lambda;
         }
         let Some(chol) = a.clone().cholesky() else {
+            // No trial point: the record keeps the current cost and a zero step.
             trace.push(IterationRecord {
                 iteration,
-                cost: f64::NAN,
+                cost: ne.cost,
                 lambda,
-                step_norm_scaled: f64::NAN,
+                step_norm_scaled: 0.0,
                 accepted: false,
                 gradient_max_norm: gradient,
             });
@@ -583,7 +604,13 @@ fn calibrate_on_pool(
         }
         let (trial_cost, trial_ne) = if last_accepted {
             let t = accumulate(problem, &trial, &loss);
-            (t.cost, Some(t))
+            // A trial whose normal equations are not finite cannot be accepted.
+            let cost = if t.jtj.iter().chain(t.jtr.iter()).all(|v| v.is_finite()) {
+                t.cost
+            } else {
+                f64::INFINITY
+            };
+            (cost, Some(t))
         } else {
             (evaluate_cost(problem, &trial, &loss).cost, None)
         };
@@ -601,11 +628,16 @@ fn calibrate_on_pool(
         });
         if accept {
             let old_cost = ne.cost;
-            p = trial;
-            ne = match trial_ne {
+            let t = match trial_ne {
                 Some(t) => t,
-                None => accumulate(problem, &p, &loss),
+                None => accumulate(problem, &trial, &loss),
             };
+            if !t.jtj.iter().chain(t.jtr.iter()).all(|v| v.is_finite()) {
+                termination = Termination::NonFinite;
+                break;
+            }
+            p = trial;
+            ne = t;
             accepted_steps += 1;
             last_accepted = true;
             for (d, &j) in dmax.iter_mut().zip(&free_idx) {
@@ -644,7 +676,19 @@ fn calibrate_on_pool(
     let reduced_chi_square = if dof > 0 {
         2.0 * ne.cost / dof as f64
     } else {
-        f64::NAN
+        0.0
+    };
+    let ExperimentLimits {
+        kind_max_identifiable,
+        ..
+    } = experiment_limits(problem);
+    let undetermined = free_idx.len().saturating_sub(rank);
+    let wanted_rank = kind_max_identifiable.min(m);
+    let all_idx: Vec<usize> = (0..free.len()).collect();
+    let rank_all_unknowns = if finite {
+        scaled_rank(&ne, &all_idx, options.rank_tolerance)
+    } else {
+        0
     };
     let residuals = if finite {
         residual_statistics(problem, &p)
@@ -660,6 +704,15 @@ fn calibrate_on_pool(
             false,
             "no degrees of freedom left to check the fit".to_string(),
         )
+    } else if options.require_identified && rank_all_unknowns < wanted_rank {
+        (
+            false,
+            format!(
+                "the data determine only {rank_all_unknowns} of the {wanted_rank} parameters \
+                 data of this kind can identify: see the identifiability analysis for what the \
+                 experiment lacks ({undetermined} free directions held at their start values)"
+            ),
+        )
     } else if reduced_chi_square.is_nan() || reduced_chi_square > options.max_reduced_chi_square {
         (
             false,
@@ -669,9 +722,17 @@ fn calibrate_on_pool(
             ),
         )
     } else {
+        let held = if undetermined > 0 {
+            format!(
+                "; {undetermined} free directions not determined by the data, held at their \
+                 start values"
+            )
+        } else {
+            String::new()
+        };
         (
             true,
-            format!("converged, reduced chi-square {reduced_chi_square:.3}"),
+            format!("converged, reduced chi-square {reduced_chi_square:.3}{held}"),
         )
     };
     Ok(CalibrationSummary {
@@ -689,6 +750,9 @@ fn calibrate_on_pool(
         n_residuals: m,
         n_free: free_idx.len(),
         rank,
+        undetermined,
+        kind_max_identifiable,
+        rank_all_unknowns,
         degrees_of_freedom: dof,
         reduced_chi_square,
         residuals,
