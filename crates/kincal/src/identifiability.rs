@@ -962,16 +962,14 @@ pub enum ExperimentIssue {
     /// The spheres the point readings use are one point or lie on one line (`lost`: tool
     /// directions no reading sees, 3 for one sphere, 1 for a line).
     CollinearSpheres { spheres: Vec<usize>, lost: usize },
-    /// Ball-bar lengths outside their bar's travel (a wrong column or unit, a dead LVDT);
-    /// `example_*` is the first of them.
-    LengthsOutsideTravel {
+    /// Ball-bar lengths of zero or below, which no bar can read (a wrong or empty column, a dead
+    /// LVDT); `example_*` is the first of them. (Lengths merely outside the bar's travel are
+    /// not flagged: simulated data at random configurations have them by design.)
+    LengthsNotPositive {
         count: usize,
         total: usize,
         example_reading: usize,
         example_length_mm: f64,
-        bar: String,
-        min_mm: f64,
-        max_mm: f64,
     },
 }
 
@@ -1050,19 +1048,16 @@ impl fmt::Display for ExperimentIssue {
                     )
                 }
             }
-            ExperimentIssue::LengthsOutsideTravel {
+            ExperimentIssue::LengthsNotPositive {
                 count,
                 total,
                 example_reading,
                 example_length_mm,
-                bar,
-                min_mm,
-                max_mm,
             } => write!(
                 f,
-                "{count} of {total} ball-bar lengths are outside their bar's travel (reading \
-                 {example_reading}: {example_length_mm} mm, {bar} reads {min_mm} to {max_mm} \
-                 mm): check the length column and its unit"
+                "{count} of {total} ball-bar lengths are zero or negative (reading \
+                 {example_reading}: {example_length_mm} mm), which no bar can read: the fit \
+                 cannot match them; check the length column and its unit"
             ),
         }
     }
@@ -1133,8 +1128,8 @@ pub fn experiment_limits(problem: &Problem) -> ExperimentLimits {
             Observation::BallBar {
                 chuck,
                 sphere,
-                bar,
                 length_mm,
+                ..
             } => {
                 has_bar = true;
                 if chuck < fixture.chucks_mm.len() && !chucks.contains(&chuck) {
@@ -1146,11 +1141,9 @@ pub fn experiment_limits(problem: &Problem) -> ExperimentLimits {
                 if !pairings.contains(&(chuck, sphere)) {
                     pairings.push((chuck, sphere));
                 }
-                if let Some(b) = fixture.bars.get(bar)
-                    && !b.in_travel(length_mm)
-                {
+                if length_mm <= 0.0 {
                     outside += 1;
-                    example.get_or_insert((i, length_mm, bar));
+                    example.get_or_insert((i, length_mm));
                 }
             }
             Observation::Position { sphere, .. } => {
@@ -1239,9 +1232,8 @@ pub fn experiment_limits(problem: &Problem) -> ExperimentLimits {
             max = max.saturating_sub(lost);
         }
     }
-    if let Some((reading, length_mm, bar)) = example {
-        let b = &fixture.bars[bar];
-        issues.push(ExperimentIssue::LengthsOutsideTravel {
+    if let Some((reading, length_mm)) = example {
+        issues.push(ExperimentIssue::LengthsNotPositive {
             count: outside,
             total: data
                 .readings()
@@ -1250,9 +1242,6 @@ pub fn experiment_limits(problem: &Problem) -> ExperimentLimits {
                 .count(),
             example_reading: reading,
             example_length_mm: length_mm,
-            bar: b.name.clone(),
-            min_mm: b.min_length_mm(),
-            max_mm: b.max_length_mm(),
         });
     }
     ExperimentLimits {

@@ -513,11 +513,10 @@ fn all_zero_length_bars_are_named_and_never_usable() {
     check_report_finite(&report, "zero lengths");
     eprintln!("zero lengths: {:#?}", report.notes);
     assert!(
-        report
-            .notes
-            .iter()
-            .any(|n| n.contains("200 of 200 ball-bar lengths are outside")
-                && n.contains("reading 0: 0 mm")),
+        report.notes.iter().any(
+            |n| n.contains("200 of 200 ball-bar lengths are zero or negative")
+                && n.contains("reading 0: 0 mm")
+        ),
         "{:#?}",
         report.notes
     );
@@ -544,6 +543,29 @@ fn all_zero_length_bars_are_named_and_never_usable() {
 fn held_out_mm(truth: &Model, estimate: &Model, fixture: &Fixture, seed: u64) -> f64 {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let q: Vec<Vec<f64>> = (0..200).map(|_| random_q(truth, &mut rng)).collect();
+    fixture
+        .spheres_mm
+        .iter()
+        .map(|s| {
+            endpoint_position_errors(truth, estimate, s, &q)
+                .unwrap()
+                .max_mm
+        })
+        .fold(0.0, f64::max)
+}
+
+/// Worst end-point error (mm) at the three spheres on the data's configurations, each joint
+/// moved by up to 5 deg: held out, but inside the region the plan covers.
+fn near_data_mm(truth: &Model, estimate: &Model, fixture: &Fixture, data: &Dataset) -> f64 {
+    let mut rng = ChaCha8Rng::seed_from_u64(99);
+    let q: Vec<Vec<f64>> = (0..data.len())
+        .map(|i| {
+            data.q(i)
+                .iter()
+                .map(|v| v + rng.random_range(-5.0..5.0))
+                .collect()
+        })
+        .collect();
     fixture
         .spheres_mm
         .iter()
@@ -630,7 +652,7 @@ fn planned_shells_with_bumped_bars_robust_losses_hold_and_name_them() {
         check_summary_finite(&s, "outliers");
         assert!(s.termination.is_converged(), "{}", s.brief_report());
         (
-            held_out_mm(&truth, &estimate(&design, &s.params), &fixture, 11),
+            near_data_mm(&truth, &estimate(&design, &s.params), &fixture, &clean),
             s,
         )
     };
@@ -645,7 +667,7 @@ fn planned_shells_with_bumped_bars_robust_losses_hold_and_name_them() {
     let (huber, _) = run(&dirty, Loss::Huber { scale: 3.0 });
     let (cauchy, cauchy_summary) = run(&dirty, Loss::Cauchy { scale: 3.0 });
     eprintln!(
-        "planned shells, {} readings, {n_bumped} bumped; held-out mm: clean {reference:.4}, \
+        "planned shells, {} readings, {n_bumped} bumped; held-out mm near the plan: clean {reference:.4}, \
          LS {plain:.4}, Huber {huber:.4}, Cauchy {cauchy:.4}",
         clean.len()
     );
