@@ -70,6 +70,10 @@ pub struct CalibrateArgs {
     /// Write the model and exit 0 even when the result is not usable.
     #[arg(long)]
     allow_unusable: bool,
+    /// Accept an experiment that determines fewer parameters than a full set-up of its kind
+    /// would (e.g. two chucks only): the undetermined ones are held, the result can be usable.
+    #[arg(long)]
+    allow_partial: bool,
 }
 
 fn parse_loss(text: &str) -> Result<Loss> {
@@ -231,6 +235,7 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
         max_iterations: args.max_iterations,
         loss,
         fixed: FixedParams::Indices(fixed_indices.clone()),
+        require_identified: !args.allow_partial,
         ..CalibrationOptions::default()
     };
     let summary = kincal::calibrate(&problem, &options)?;
