@@ -5,7 +5,6 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use kincal::Model;
 use kincal::samples;
 use kincal::urdf::{self, ExportOptions, ImportOptions};
 
@@ -113,15 +112,7 @@ pub fn run_import(args: ImportUrdfArgs) -> Result<()> {
     let (import, scales) = import(&args.urdf, &args.chain)?;
     let m = &import.model;
     if args.json {
-        let params: Vec<_> = (0..m.n_params())
-            .map(|i| {
-                serde_json::json!({
-                    "name": m.param_name(i),
-                    "unit": m.param_unit(i).to_string(),
-                    "value": m.params()[i],
-                })
-            })
-            .collect();
+        let params = super::model::model_params_json(m);
         let out = serde_json::json!({
             "name": m.name(),
             "joints": m.joints(),
@@ -132,7 +123,7 @@ pub fn run_import(args: ImportUrdfArgs) -> Result<()> {
         });
         return emit_json(&out);
     }
-    let mut s = print_model(m)?;
+    let mut s = super::model::model_table(m)?;
     writeln!(s, "\nURDF links: {}", import.link_names.join(" -> "))?;
     if !import.folded_fixed_joints.is_empty() {
         writeln!(
@@ -186,44 +177,4 @@ fn refuse_to_overwrite(out: &Path, input: &Path) -> Result<()> {
         bail!("refusing to overwrite the input {}", input.display());
     }
     Ok(())
-}
-
-fn print_model(m: &Model) -> Result<String> {
-    let mut s = String::new();
-    writeln!(
-        s,
-        "model {}: {} joints ({} revolute, {} prismatic), {} parameters, at most {} identifiable",
-        m.name(),
-        m.n_joints(),
-        m.n_revolute(),
-        m.n_prismatic(),
-        m.n_params(),
-        m.max_identifiable()
-    )?;
-    writeln!(s, "{:<12} {:>5} {:>22}", "parameter", "unit", "value")?;
-    for i in 0..m.n_params() {
-        writeln!(
-            s,
-            "{:<12} {:>5} {:>22}",
-            m.param_name(i),
-            m.param_unit(i).to_string(),
-            format!("{}", m.params()[i])
-        )?;
-    }
-    writeln!(
-        s,
-        "\njoints (limits on the reading q; deg for revolute, mm for prismatic):"
-    )?;
-    for (i, j) in m.joints().iter().enumerate() {
-        writeln!(
-            s,
-            "  J{:<3} {:<24} {:?} [{}, {}]",
-            i + 1,
-            j.name,
-            j.kind,
-            j.lower,
-            j.upper
-        )?;
-    }
-    Ok(s)
 }
