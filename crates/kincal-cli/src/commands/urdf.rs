@@ -1,12 +1,14 @@
 //! `kincal model import-urdf` and `kincal model export-urdf`.
 
+use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use kincal::Model;
 use kincal::samples;
 use kincal::urdf::{self, ExportOptions, ImportOptions};
+
+use super::inputs::{emit, emit_json};
 
 /// Where the chain starts and ends in a URDF, and where it sits in the world.
 #[derive(Args)]
@@ -110,15 +112,7 @@ pub fn run_import(args: ImportUrdfArgs) -> Result<()> {
     let (import, scales) = import(&args.urdf, &args.chain)?;
     let m = &import.model;
     if args.json {
-        let params: Vec<_> = (0..m.n_params())
-            .map(|i| {
-                serde_json::json!({
-                    "name": m.param_name(i),
-                    "unit": m.param_unit(i).to_string(),
-                    "value": m.params()[i],
-                })
-            })
-            .collect();
+        let params = super::model::model_params_json(m);
         let out = serde_json::json!({
             "name": m.name(),
             "joints": m.joints(),
@@ -127,18 +121,18 @@ pub fn run_import(args: ImportUrdfArgs) -> Result<()> {
             "folded_fixed_joints": import.folded_fixed_joints,
             "scales_file": scales,
         });
-        println!("{}", serde_json::to_string_pretty(&out)?);
-        return Ok(());
+        return emit_json(&out);
     }
-    print_model(m);
-    println!("\nURDF links: {}", import.link_names.join(" -> "));
+    let mut s = super::model::model_table(m)?;
+    writeln!(s, "\nURDF links: {}", import.link_names.join(" -> "))?;
     if !import.folded_fixed_joints.is_empty() {
-        println!(
+        writeln!(
+            s,
             "fixed joints folded into links: {}",
             import.folded_fixed_joints.join(", ")
-        );
+        )?;
     }
-    Ok(())
+    emit(&s)
 }
 
 pub fn run_export(args: ExportUrdfArgs) -> Result<()> {
@@ -163,13 +157,15 @@ pub fn run_export(args: ExportUrdfArgs) -> Result<()> {
         options.robot_name = args.robot_name;
     }
     let files = urdf::write_urdf(&model, &args.out, &options)?;
-    println!(
+    let mut s = String::new();
+    writeln!(
+        s,
         "wrote {} ({} joints) and {}",
         files.urdf.display(),
         model.n_joints(),
         files.scales.display()
-    );
-    Ok(())
+    )?;
+    emit(&s)
 }
 
 fn refuse_to_overwrite(out: &Path, input: &Path) -> Result<()> {
@@ -181,36 +177,4 @@ fn refuse_to_overwrite(out: &Path, input: &Path) -> Result<()> {
         bail!("refusing to overwrite the input {}", input.display());
     }
     Ok(())
-}
-
-fn print_model(m: &Model) {
-    println!(
-        "model {}: {} joints ({} revolute, {} prismatic), {} parameters, at most {} identifiable",
-        m.name(),
-        m.n_joints(),
-        m.n_revolute(),
-        m.n_prismatic(),
-        m.n_params(),
-        m.max_identifiable()
-    );
-    println!("{:<12} {:>5} {:>22}", "parameter", "unit", "value");
-    for i in 0..m.n_params() {
-        println!(
-            "{:<12} {:>5} {:>22}",
-            m.param_name(i),
-            m.param_unit(i).to_string(),
-            format!("{}", m.params()[i])
-        );
-    }
-    println!("\njoints (limits on the reading q; deg for revolute, mm for prismatic):");
-    for (i, j) in m.joints().iter().enumerate() {
-        println!(
-            "  J{:<3} {:<24} {:?} [{}, {}]",
-            i + 1,
-            j.name,
-            j.kind,
-            j.lower,
-            j.upper
-        );
-    }
 }
