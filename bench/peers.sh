@@ -77,15 +77,16 @@ med = lambda key: statistics.median(r[key] for r in runs)
 scipy_t = med("time_s")
 print(f"N = {k['readings']} ball-bar readings, 0.02 mm noise; load before: {load_before.strip()}")
 print(f"{'method':34} {'median s':>10} {'min s':>9} {'max s':>9} {'iters':>6} "
-      f"{'held-out pos RMS mm':>20} {'held-out dist RMS mm':>21}")
+      f"{'held-out pos RMS mm (aligned)':>30} {'held-out dist RMS mm':>21}")
 print(f"{'scipy LM, identifiable subset':34} {scipy_t:10.4f} "
       f"{min(r['time_s'] for r in runs):9.4f} {max(r['time_s'] for r in runs):9.4f} "
-      f"{runs[0]['iters']:>6} {med('val_rms'):20.4f} {med('val_drms'):21.4f}")
+      f"{runs[0]['iters']:>6} {med('val_rms'):30.4f} {med('val_drms'):21.4f}")
 print(f"{'kincal, all 54 free (' + str(k['threads_used']) + ' threads)':34} {k['median_s']:10.4f} "
       f"{k['min_s']:9.4f} {k['max_s']:9.4f} {k['iterations']:>6} "
-      f"{k['held_out_position_rms_mm']:20.4f} {k['held_out_distance_rms_mm']:21.4f}")
+      f"{k['held_out_position_rms_aligned_mm']:30.4f} {k['held_out_distance_rms_mm']:21.4f}")
 print(f"scipy runs: {repeats} (seeds 1..{repeats}); kincal runs: {k['repeat']} (seed {k['seed']})")
 print(f"ratio (scipy median / kincal median): {scipy_t / k['median_s']:.0f}x")
 print(f"load after: {load_after.strip()}")
-print("scipy's position RMS is after a best rigid alignment; kincal's needs none (known chucks).")
+print("position RMS after a best rigid alignment for both, as peer_bench.py reports it; kincal's")
+print(f"unaligned figure (its chucks fix the world frame) is {k['held_out_position_rms_mm']:.4f} mm.")
 EOF

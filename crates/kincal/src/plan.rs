@@ -148,6 +148,10 @@ pub struct PlanOptions {
     /// the IK branch nearest to it. Default `None`: the middle of the joint limits, then seeded
     /// random starts.
     pub start_q: Option<Vec<f64>>,
+    /// Every planned joint reading stays this far inside its joint's limits (deg, or mm for
+    /// prismatic joints), so that servo repeatability and backlash never carry the real joint past
+    /// a limit. Default 1.
+    pub joint_limit_margin: f64,
     /// Settings of the IK solves. Default [`IkOptions::default`].
     pub ik: IkOptions,
 }
@@ -171,6 +175,7 @@ impl Default for PlanOptions {
             path_sample_step: 1.0,
             max_via_depth: 5,
             start_q: None,
+            joint_limit_margin: 1.0,
             ik: IkOptions::default(),
         }
     }
@@ -221,6 +226,14 @@ impl PlanOptions {
         }
         if self.longitudes_deg.iter().any(|l| !l.is_finite()) {
             return bad("longitudes must be finite".into());
+        }
+        if let Some(j) = model.joints().iter().find(|j| {
+            !(self.joint_limit_margin >= 0.0 && 2.0 * self.joint_limit_margin < j.upper - j.lower)
+        }) {
+            return bad(format!(
+                "joint limit margin {} leaves no range of joint {} [{}, {}]",
+                self.joint_limit_margin, j.name, j.lower, j.upper
+            ));
         }
         if self.bar >= fixture.bars.len() {
             return bad(format!(
@@ -687,6 +700,19 @@ pub fn plan_shells(
     opts: &PlanOptions,
 ) -> Result<(Plan, PlanReport), PlanError> {
     opts.validate(model, fixture)?;
+    // Plan on limits narrowed by the margin; everything below sees only those.
+    let narrowed: Vec<Joint> = model
+        .joints()
+        .iter()
+        .map(|j| Joint {
+            lower: j.lower + opts.joint_limit_margin,
+            upper: j.upper - opts.joint_limit_margin,
+            ..j.clone()
+        })
+        .collect();
+    let narrowed = Model::try_new(model.name(), narrowed, model.params().to_vec())
+        .map_err(|e| PlanError::InvalidOptions(e.to_string()))?;
+    let model = &narrowed;
     let pairings = if opts.pairings.is_empty() {
         all_pairings(fixture)
     } else {

@@ -373,3 +373,25 @@ fn calibration_recovers_the_truth_within_the_noise() {
         "after {after} mm, before {before} mm"
     );
 }
+
+#[test]
+fn planned_readings_keep_clear_of_the_joint_limits() {
+    // Repeatability and backlash must not carry a real joint past its limit: every planned
+    // reading keeps the default 1 deg margin.
+    let model = puma560();
+    let margin = PlanOptions::default().joint_limit_margin;
+    assert_eq!(margin, 1.0);
+    for (plan, _) in plans() {
+        for p in &plan.points {
+            for (j, &q) in model.joints().iter().zip(&p.q) {
+                assert!(
+                    q >= j.lower + margin - 1e-9 && q <= j.upper - margin + 1e-9,
+                    "{} at {q} deg, limits [{}, {}]",
+                    j.name,
+                    j.lower,
+                    j.upper
+                );
+            }
+        }
+    }
+}

@@ -84,6 +84,34 @@ struct BenchmarkReport {
     /// RMS error (mm) of the calibrated model's predicted bar lengths against noise-free true
     /// lengths at the held-out configurations (all 9 pairings).
     held_out_distance_rms_mm: f64,
+    /// Held-out position RMS (mm) after the best rigid alignment of the calibrated points onto
+    /// the true ones: the figure peer_bench.py reports for its ball-bar mode.
+    held_out_position_rms_aligned_mm: f64,
+}
+
+/// RMS distance (mm) between `p` and `t` after the best rigid motion of `p` onto `t` (Kabsch).
+fn aligned_rms_mm(p: &[Vector3<f64>], t: &[Vector3<f64>]) -> f64 {
+    let n = p.len().max(1) as f64;
+    let pc = p.iter().fold(Vector3::zeros(), |a, v| a + v) / n;
+    let tc = t.iter().fold(Vector3::zeros(), |a, v| a + v) / n;
+    let h = p
+        .iter()
+        .zip(t)
+        .fold(nalgebra::Matrix3::zeros(), |h, (a, b)| {
+            h + (a - pc) * (b - tc).transpose()
+        });
+    let svd = h.svd(true, true);
+    let (u, v_t) = (svd.u.expect("u"), svd.v_t.expect("v_t"));
+    let d = (v_t.transpose() * u.transpose()).determinant().signum();
+    let r = v_t.transpose()
+        * nalgebra::Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, d))
+        * u.transpose();
+    let sum: f64 = p
+        .iter()
+        .zip(t)
+        .map(|(a, b)| (r * (a - pc) - (b - tc)).norm_squared())
+        .sum();
+    (sum / n).sqrt()
 }
 
 fn seconds(d: Duration) -> f64 {
@@ -206,6 +234,15 @@ pub fn run(args: BenchmarkArgs) -> Result<()> {
         .fold(Vector3::zeros(), |a, s| a + s)
         / fixture.spheres_mm.len() as f64;
     let after = endpoint_position_errors(&truth, &calibrated, &plate_centre, &held_q)?;
+    let points = |m: &Model| -> Vec<Vector3<f64>> {
+        let chain = kincal::Chain::new(m);
+        let mut ws = kincal::Workspace::new(&chain);
+        held_q
+            .iter()
+            .map(|q| kincal::kinematics::point_world_mm(&chain, &mut ws, q, &plate_centre))
+            .collect()
+    };
+    let aligned = aligned_rms_mm(&points(&calibrated), &points(&truth));
     let before = endpoint_position_errors(&truth, &nominal, &plate_centre, &held_q)?;
 
     let mut sorted = times.clone();
@@ -234,6 +271,7 @@ pub fn run(args: BenchmarkArgs) -> Result<()> {
         held_out_position_rms_mm: after.rms_mm,
         held_out_position_rms_before_mm: before.rms_mm,
         held_out_distance_rms_mm: distance_rms_mm(&calibrated, &held),
+        held_out_position_rms_aligned_mm: aligned,
     };
     if args.json {
         println!("{}", serde_json::to_string_pretty(&report)?);
@@ -258,10 +296,11 @@ pub fn run(args: BenchmarkArgs) -> Result<()> {
     );
     println!("  fit RMS             {:.5} mm", report.fit_rms_mm);
     println!(
-        "  held-out ({} configurations): position RMS {:.5} mm (design {:.3} mm), distance RMS {:.5} mm",
+        "  held-out ({} configurations): position RMS {:.5} mm (design {:.3} mm; {:.5} mm after a best rigid alignment), distance RMS {:.5} mm",
         report.held_out_configurations,
         report.held_out_position_rms_mm,
         report.held_out_position_rms_before_mm,
+        report.held_out_position_rms_aligned_mm,
         report.held_out_distance_rms_mm
     );
     Ok(())
