@@ -28,6 +28,9 @@ enum Command {
     /// Inspect robot models: `kincal model show puma560`, `kincal model show robot.toml`.
     #[command(subcommand)]
     Model(commands::model::ModelCommand),
+    /// Inspect measurement set-ups: `kincal fixture show paper`.
+    #[command(subcommand)]
+    Fixture(commands::fixture::FixtureCommand),
     /// Plan ball-bar shells off-line: `kincal plan --out plan.csv`.
     Plan(commands::plan::PlanArgs),
     /// Simulate ball-bar readings of a perturbed robot: `kincal simulate --plan plan.csv --out data.csv`.
@@ -46,6 +49,7 @@ fn main() -> ExitCode {
         Command::Benchmark(args) => commands::benchmark::run(args),
         Command::Demo(args) => commands::demo::run(args),
         Command::Model(cmd) => commands::model::run(cmd),
+        Command::Fixture(cmd) => commands::fixture::run(cmd),
         Command::Plan(args) => commands::plan::run(args),
         Command::Simulate(args) => commands::simulate::run(args),
         Command::Calibrate(args) => commands::calibrate::run(args),

@@ -503,3 +503,23 @@ fn a_closed_stdout_is_a_quiet_exit() {
         assert_eq!(out.status.code(), Some(0), "{args:?}: {e}");
     }
 }
+
+#[test]
+fn the_built_in_fixture_converts_to_a_file_that_loads_the_same() {
+    let file = path("cell.toml");
+    let _ = std::fs::remove_file(&file);
+    ok(&["fixture", "convert", "-o", s(&file)]);
+    let shown_builtin = ok(&["fixture", "show"]).stdout;
+    let shown_file = ok(&["fixture", "show", "--fixture", s(&file)]).stdout;
+    assert_eq!(shown_builtin, shown_file);
+    assert_eq!(std::fs::read(&file).unwrap(), shown_builtin);
+    // The file is an input now: converting it onto itself is refused and leaves it alone.
+    let out = run(&["fixture", "convert", "--fixture", s(&file), "-o", s(&file)]);
+    assert!(!out.status.success());
+    assert!(
+        stderr(&out).contains("refusing to overwrite"),
+        "{}",
+        stderr(&out)
+    );
+    assert_eq!(std::fs::read(&file).unwrap(), shown_builtin);
+}

@@ -49,7 +49,8 @@ pub struct DataArgs {
     #[arg(long)]
     pub data: PathBuf,
     /// Noise sigmas (the weights), overriding the fixture's: KEY=VALUE,... over ballbar_mm,
-    /// position_mm, pose_position_mm, pose_orientation_deg (the built-in fixture: all 0.01).
+    /// position_mm, pose_position_mm, pose_orientation_deg (the built-in fixture: ball-bar
+    /// 0.03 mm, the others 0.01).
     #[arg(long)]
     pub sigma: Option<String>,
 }

@@ -3,6 +3,7 @@
 pub mod benchmark;
 pub mod calibrate;
 pub mod demo;
+pub mod fixture;
 pub mod identifiability;
 pub mod inputs;
 pub mod model;

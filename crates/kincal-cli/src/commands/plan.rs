@@ -1,26 +1,27 @@
 //! `kincal plan`: plan the ball-bar shells off-line and write the plan as CSV.
 
 use std::fmt::Write as _;
-use std::fs;
-use std::io::Write as _;
 use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
+use kincal::io;
 use kincal::plan::{Pairing, PlanOptions, linspace, plan_shells, write_plan_csv};
-use kincal::samples;
 
-use super::inputs::{emit, emit_json};
+use super::inputs::{
+    FixtureArgs, ModelArgs, check_outputs, emit, emit_json, load_fixture, load_model,
+};
 
 #[derive(Args)]
 pub struct PlanArgs {
     /// Where to write the plan CSV (written atomically: a temporary file, then a rename).
     #[arg(long)]
     out: PathBuf,
-    /// A built-in model name (puma560).
-    #[arg(long, default_value = "puma560")]
-    model: String,
-    /// Bar: its name (bar460, bar610) or 1-based index in the paper fixture.
+    #[command(flatten)]
+    model: ModelArgs,
+    #[command(flatten)]
+    fixture: FixtureArgs,
+    /// Bar: its name (bar460, bar610 in the paper fixture) or 1-based index in the fixture.
     #[arg(long, default_value = "bar460")]
     bar: String,
     /// Latitudes as MIN,MAX,COUNT (deg above the table).
@@ -79,14 +80,11 @@ fn parse_pairings(s: &str) -> Result<Vec<Pairing>> {
 }
 
 pub fn run(args: PlanArgs) -> Result<()> {
-    let Some(model) = samples::model(&args.model) else {
-        bail!(
-            "unknown model {:?}; built-in models: {}",
-            args.model,
-            samples::MODEL_NAMES.join(", ")
-        );
-    };
-    let fixture = samples::paper_fixture();
+    let loaded = load_fixture(&args.fixture)?;
+    let (model, model_file) = load_model(&args.model, &loaded)?;
+    let inputs: Vec<PathBuf> = model_file.into_iter().chain(loaded.path.clone()).collect();
+    check_outputs(&[args.out.as_path()], &inputs)?;
+    let fixture = loaded.fixture;
     let bar = match fixture.bar_index(&args.bar) {
         Some(b) => b,
         None => match args.bar.parse::<usize>() {
@@ -115,35 +113,9 @@ pub fn run(args: PlanArgs) -> Result<()> {
     };
     let (plan, report) = plan_shells(&model, &fixture, &opts)?;
 
-    // Atomic write: a temporary file next to the target, then a rename.
-    let dir = match args.out.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
-        _ => PathBuf::from("."),
-    };
-    let name = args
-        .out
-        .file_name()
-        .with_context(|| format!("--out {} has no file name", args.out.display()))?;
-    let tmp = dir.join(format!(
-        ".{}.tmp{}",
-        name.to_string_lossy(),
-        std::process::id()
-    ));
-    let write = || -> Result<()> {
-        let mut f =
-            fs::File::create(&tmp).with_context(|| format!("cannot create {}", tmp.display()))?;
-        let mut buf = Vec::new();
-        write_plan_csv(&plan, &model, &mut buf)?;
-        f.write_all(&buf)
-            .and_then(|_| f.sync_all())
-            .with_context(|| format!("cannot write {}", tmp.display()))?;
-        fs::rename(&tmp, &args.out)
-            .with_context(|| format!("cannot rename {} to {}", tmp.display(), args.out.display()))
-    };
-    if let Err(e) = write() {
-        let _ = fs::remove_file(&tmp);
-        return Err(e);
-    }
+    let mut csv = Vec::new();
+    write_plan_csv(&plan, &model, &mut csv)?;
+    io::write_atomic(&args.out, &csv)?;
 
     if args.json {
         return emit_json(&report);
