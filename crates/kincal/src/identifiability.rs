@@ -1180,15 +1180,20 @@ pub fn experiment_limits(problem: &Problem) -> ExperimentLimits {
             identifiable: full,
         });
     }
-    let one_config = n > 1 && (1..n).all(|i| data.q(i)[..nj] == data.q(0)[..nj]);
+    // Range of every joint's readings, in one pass over the rows (the data may be 10^6 long).
+    let (mut lo, mut hi) = (vec![f64::INFINITY; nj], vec![f64::NEG_INFINITY; nj]);
+    for i in 0..n {
+        for (j, &v) in data.q(i)[..nj].iter().enumerate() {
+            lo[j] = lo[j].min(v);
+            hi[j] = hi[j].max(v);
+        }
+    }
+    let one_config = n > 1 && (0..nj).all(|j| lo[j] == hi[j]);
     if one_config {
         issues.push(ExperimentIssue::OneConfiguration { readings: n });
     } else if n > 1 {
         for j in 0..nj {
-            let q0 = data.q(0)[j];
-            let (lo, hi) = (1..n)
-                .map(|i| data.q(i)[j])
-                .fold((q0, q0), |(lo, hi), v| (lo.min(v), hi.max(v)));
+            let (q0, lo, hi) = (data.q(0)[j], lo[j], hi[j]);
             if hi - lo <= 1e-9 * hi.abs().max(1.0) {
                 let kind = model.joints()[j].kind;
                 issues.push(ExperimentIssue::JointNeverMoved {
