@@ -178,10 +178,23 @@ fn round_trip_plan_simulate_identify_calibrate_validate() {
         s(data),
         "--reference",
         "puma560",
+        "--truth",
+        s(truth),
         "--json",
     ]));
     let (before, after) = (ballbar_rms(&v["before"]), ballbar_rms(&v["after"]));
     assert!(after < before / 10.0, "RMS {before} mm -> {after} mm");
+    // Against the truth, at the data's poses: the design's millimetres become tenths or less.
+    let e = v["truth_errors"].as_array().unwrap();
+    assert_eq!(e.len(), 2, "reference and model");
+    let (e_design, e_cal) = (
+        e[0]["rms_mm"].as_f64().unwrap(),
+        e[1]["rms_mm"].as_f64().unwrap(),
+    );
+    assert!(
+        e_cal < e_design / 10.0,
+        "end-point error {e_design} mm -> {e_cal} mm"
+    );
     let t = json(&ok(&[
         "validate",
         "--model",

@@ -5,11 +5,11 @@ use std::fmt::Write as _;
 
 use anyhow::{Result, bail};
 use clap::Args;
-use kincal::Problem;
-use kincal::validate::{ResidualStats, residual_statistics};
+use kincal::validate::{ResidualStats, endpoint_position_errors, residual_statistics};
+use kincal::{Model, Problem};
 use serde::Serialize;
 
-use super::inputs::{DataArgs, ModelArgs, emit, emit_json, load_inputs, load_model, num};
+use super::inputs::{DataArgs, Inputs, ModelArgs, emit, emit_json, load_inputs, load_model, num};
 
 #[derive(Args)]
 pub struct ValidateArgs {
@@ -19,9 +19,24 @@ pub struct ValidateArgs {
     /// the calibration started from: its statistics are shown as "before".
     #[arg(long)]
     reference: Option<String>,
+    /// The true model of a simulation (`kincal simulate --truth-out`): also report the
+    /// end-point position error (mm) of every sphere against it at the data's joint readings.
+    #[arg(long)]
+    truth: Option<String>,
     /// Print JSON instead of tables.
     #[arg(long)]
     json: bool,
+}
+
+/// End-point position error against the true model, at the data's configurations.
+#[derive(Serialize)]
+struct TruthErrors {
+    /// Model compared with the truth.
+    model: String,
+    /// Configurations (distinct readings' joint vectors) times spheres.
+    points: usize,
+    rms_mm: f64,
+    max_mm: f64,
 }
 
 #[derive(Serialize)]
@@ -32,6 +47,31 @@ struct ValidateJson {
     before: Option<Vec<ResidualStats>>,
     /// Statistics of `--model`.
     after: Vec<ResidualStats>,
+    /// End-point errors against `--truth` (the reference's first, if given).
+    truth_errors: Vec<TruthErrors>,
+}
+
+/// Another model of the same chain (`--reference`, `--truth`), checked against `model`.
+fn load_other(option: &str, spec: &str, args: &ValidateArgs, inputs: &Inputs) -> Result<Model> {
+    let margs = ModelArgs {
+        model: spec.to_string(),
+        ..args.data.model.clone()
+    };
+    let (other, _) = load_model(&margs, &inputs.fixture)?;
+    let same_joints = other.n_joints() == inputs.model.n_joints()
+        && other
+            .joints()
+            .iter()
+            .zip(inputs.model.joints())
+            .all(|(a, b)| a.kind == b.kind);
+    if !same_joints {
+        bail!(
+            "{option} {spec}: its {} joints do not match the model's {} (count and kinds)",
+            other.n_joints(),
+            inputs.model.n_joints()
+        );
+    }
+    Ok(other)
 }
 
 pub fn run(args: ValidateArgs) -> Result<()> {
@@ -39,37 +79,47 @@ pub fn run(args: ValidateArgs) -> Result<()> {
     let fx = &inputs.fixture;
     let problem = Problem::new(&inputs.model, &fx.fixture, &inputs.data, fx.sigmas);
     let after = residual_statistics(&problem, inputs.model.params());
-    let before = match &args.reference {
+    let reference = match &args.reference {
         None => None,
-        Some(spec) => {
-            let margs = ModelArgs {
-                model: spec.clone(),
-                ..args.data.model.clone()
-            };
-            let (reference, _) = load_model(&margs, fx)?;
-            let same_joints = reference.n_joints() == inputs.model.n_joints()
-                && reference
-                    .joints()
-                    .iter()
-                    .zip(inputs.model.joints())
-                    .all(|(a, b)| a.kind == b.kind);
-            if !same_joints {
-                bail!(
-                    "--reference {spec}: its {} joints do not match the model's {} (count and kinds)",
-                    reference.n_joints(),
-                    inputs.model.n_joints()
-                );
-            }
-            let p = Problem::new(&reference, &fx.fixture, &inputs.data, fx.sigmas);
-            Some(residual_statistics(&p, reference.params()))
-        }
+        Some(spec) => Some(load_other("--reference", spec, &args, &inputs)?),
     };
+    let before = reference.as_ref().map(|r| {
+        let p = Problem::new(r, &fx.fixture, &inputs.data, fx.sigmas);
+        residual_statistics(&p, r.params())
+    });
+    let mut truth_errors = Vec::new();
+    if let Some(spec) = &args.truth {
+        let truth = load_other("--truth", spec, &args, &inputs)?;
+        let q_list: Vec<Vec<f64>> = (0..inputs.data.len())
+            .map(|i| inputs.data.q(i).to_vec())
+            .collect();
+        for m in reference.iter().chain([&inputs.model]) {
+            let mut sq = 0.0;
+            let mut max_mm = 0.0f64;
+            let mut points = 0;
+            for sphere in &fx.fixture.spheres_mm {
+                let e = endpoint_position_errors(&truth, m, sphere, &q_list)?;
+                for d in &e.distances_mm {
+                    sq += d * d;
+                }
+                points += e.distances_mm.len();
+                max_mm = max_mm.max(e.max_mm);
+            }
+            truth_errors.push(TruthErrors {
+                model: m.name().to_string(),
+                points,
+                rms_mm: (sq / points.max(1) as f64).sqrt(),
+                max_mm,
+            });
+        }
+    }
     if args.json {
         return emit_json(&ValidateJson {
             model: inputs.model.name().to_string(),
             readings: inputs.data.len(),
             before,
             after,
+            truth_errors,
         });
     }
 
@@ -117,6 +167,26 @@ pub fn run(args: ValidateArgs) -> Result<()> {
             }
         } else {
             line(&mut s, "model", a);
+        }
+    }
+    if !truth_errors.is_empty() {
+        writeln!(
+            s,
+            "\nend-point position error against the true model (every sphere, every reading):"
+        )?;
+        let labels = if truth_errors.len() == 2 {
+            vec!["reference", "model"]
+        } else {
+            vec!["model"]
+        };
+        for (label, e) in labels.iter().zip(&truth_errors) {
+            writeln!(
+                s,
+                "  {label:<10} RMS {} mm, max {} mm over {} points",
+                num(e.rms_mm, 5),
+                num(e.max_mm, 5),
+                e.points
+            )?;
         }
     }
     emit(&s)
