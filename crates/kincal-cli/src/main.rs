@@ -28,7 +28,7 @@ enum Command {
     /// Inspect robot models: `kincal model show puma560`, `kincal model show robot.toml`.
     #[command(subcommand)]
     Model(commands::model::ModelCommand),
-    /// Inspect measurement set-ups: `kincal fixture show paper`.
+    /// Inspect measurement set-ups: `kincal fixture show --fixture paper`.
     #[command(subcommand)]
     Fixture(commands::fixture::FixtureCommand),
     /// Plan ball-bar shells off-line: `kincal plan --out plan.csv`.

@@ -309,7 +309,7 @@ pub struct ScaledFactor {
 
 /// Checks the problem's data and unknowns before any evaluation, so that bad input gives an
 /// error rather than a panic.
-fn check_problem(problem: &Problem, params: &[f64]) -> Result<(), IdentifiabilityError> {
+pub(crate) fn check_problem(problem: &Problem, params: &[f64]) -> Result<(), IdentifiabilityError> {
     let (model, fixture, data) = (problem.model, problem.fixture, problem.data);
     if params.len() != problem.n_params() {
         return Err(IdentifiabilityError::ParamCount {

@@ -364,7 +364,8 @@ pub fn solve_ik(
             clamp_to_limits(model, &mut q);
         } else {
             for (j, joint) in model.joints().iter().enumerate() {
-                q[j] = rng.random_range(joint.lower..=joint.upper);
+                let (lo, hi) = joint.finite_limits();
+                q[j] = rng.random_range(lo..=hi);
             }
         }
         let (pos_err, rot_err, iterations) = solve_from(model, chain, ws, target, opts, &mut q);
@@ -404,7 +405,10 @@ mod tests {
         model
             .joints()
             .iter()
-            .map(|j| rng.random_range(j.lower..=j.upper))
+            .map(|j| {
+                let (lo, hi) = j.finite_limits();
+                rng.random_range(lo..=hi)
+            })
             .collect()
     }
 

@@ -129,6 +129,21 @@ impl Joint {
     pub fn within_limits(&self, q: f64) -> bool {
         q >= self.lower && q <= self.upper
     }
+
+    /// The limits with an infinite side replaced so that the range spans a turn (360 deg) or two
+    /// metres (2000 mm): the range random configurations are drawn from.
+    pub fn finite_limits(&self) -> (f64, f64) {
+        let span: f64 = match self.kind {
+            JointKind::Revolute => 180.0,
+            JointKind::Prismatic => 1000.0,
+        };
+        match (self.lower.is_finite(), self.upper.is_finite()) {
+            (true, true) => (self.lower, self.upper),
+            (true, false) => (self.lower, self.lower + 2.0 * span),
+            (false, true) => (self.upper - 2.0 * span, self.upper),
+            (false, false) => (-span, span),
+        }
+    }
 }
 
 /// Why a model cannot be built.
@@ -450,6 +465,33 @@ mod tests {
         assert!(m.find_param("L0.x").is_err());
         assert!(m.find_param("L1.w").is_err());
         assert!(m.find_param("").is_err());
+    }
+
+    #[test]
+    fn finite_limits_bound_every_kind_of_range() {
+        let j = |kind, lower, upper| Joint {
+            name: "j".into(),
+            kind,
+            lower,
+            upper,
+        };
+        let inf = f64::INFINITY;
+        assert_eq!(
+            j(JointKind::Revolute, -10.0, 20.0).finite_limits(),
+            (-10.0, 20.0)
+        );
+        assert_eq!(
+            j(JointKind::Revolute, -inf, inf).finite_limits(),
+            (-180.0, 180.0)
+        );
+        assert_eq!(
+            j(JointKind::Revolute, 5.0, inf).finite_limits(),
+            (5.0, 365.0)
+        );
+        assert_eq!(
+            j(JointKind::Prismatic, -inf, 0.0).finite_limits(),
+            (-2000.0, 0.0)
+        );
     }
 
     #[test]

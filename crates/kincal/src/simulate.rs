@@ -50,6 +50,24 @@ impl Default for ToleranceModel {
     }
 }
 
+impl ToleranceModel {
+    /// Every tolerance finite, not negative and physically plausible (lengths up to 1 m, angles
+    /// and offsets up to 90 deg, scales up to 0.5), so that [`perturb`] gives a valid model.
+    pub fn validate(&self) -> Result<(), String> {
+        for (name, v, max) in [
+            ("length_mm", self.length_mm, 1000.0),
+            ("angle_deg", self.angle_deg, 90.0),
+            ("encoder_offset", self.encoder_offset, 90.0),
+            ("scale", self.scale, 0.5),
+        ] {
+            if !(v.is_finite() && (0.0..=max).contains(&v)) {
+                return Err(format!("{name} = {v} is outside [0, {max}]"));
+            }
+        }
+        Ok(())
+    }
+}
+
 /// The "true" robot: every parameter of `nominal` plus a Gaussian error with the tolerance of
 /// its kind (all of them, fixed or not: the real robot does not know the mask).
 pub fn perturb(nominal: &Model, tol: &ToleranceModel, seed: u64) -> Model {
@@ -71,7 +89,7 @@ pub fn perturb(nominal: &Model, tol: &ToleranceModel, seed: u64) -> Model {
         .collect();
     let mut truth = nominal
         .with_params(&params)
-        .expect("small perturbations keep a valid model");
+        .expect("perturbations within ToleranceModel::validate keep a valid model");
     truth.set_name(format!("{} (perturbed, seed {seed})", nominal.name()));
     truth
 }
@@ -211,15 +229,26 @@ impl<'a> Robot<'a> {
         let mut logged = vec![0.0; n];
         let mut link = vec![0.0; n];
         for j in 0..n {
-            let actual = q_cmd[j] + self.noise.repeatability_deg * standard_normal(rng);
             let revolute = self.truth.joints()[j].kind == JointKind::Revolute;
+            // Repeatability and backlash are angles: prismatic joints (mm) take neither.
+            let repeat = if revolute {
+                self.noise.repeatability_deg
+            } else {
+                0.0
+            };
+            let actual = q_cmd[j] + repeat * standard_normal(rng);
             logged[j] = if self.noise.counts_per_deg > 0.0 && revolute {
                 (actual * self.noise.counts_per_deg).round() / self.noise.counts_per_deg
             } else {
                 actual
             };
             // The link lags behind the motor against the last motion.
-            link[j] = actual - self.noise.backlash_deg * self.last_motion[j];
+            let backlash = if revolute {
+                self.noise.backlash_deg
+            } else {
+                0.0
+            };
+            link[j] = actual - backlash * self.last_motion[j];
         }
         if let Some(k) = self.noise.compliance_deg_per_nmm {
             forward_kinematics(&self.chain, &mut self.ws, &link);
@@ -349,7 +378,8 @@ pub fn random_ballbar_dataset(
     let mut q = vec![0.0; nj];
     for i in 0..n {
         for (j, joint) in truth.joints().iter().enumerate() {
-            q[j] = rng.random_range(joint.lower..=joint.upper);
+            let (lo, hi) = joint.finite_limits();
+            q[j] = rng.random_range(lo..=hi);
             robot.last_motion[j] = if rng.random_range(0.0..1.0) < 0.5 {
                 -1.0
             } else {

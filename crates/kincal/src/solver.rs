@@ -123,6 +123,9 @@ impl Default for CalibrationOptions {
 pub enum SolveError {
     #[error("the data set has no readings")]
     NoData,
+    /// The data do not fit the model or set-up (joint count, chuck/sphere/bar ids, sigmas).
+    #[error("{0}")]
+    Problem(crate::identifiability::IdentifiabilityError),
     #[error("{residuals} residuals cannot determine {free} free parameters")]
     TooFewResiduals { residuals: usize, free: usize },
     #[error("every parameter is fixed")]
@@ -521,6 +524,7 @@ fn calibrate_on_pool(
             value: p[i],
         });
     }
+    crate::identifiability::check_problem(problem, &p).map_err(SolveError::Problem)?;
     let loss = options.loss;
     let mut ne = accumulate(problem, &p, &loss);
     if !ne.cost.is_finite() || ne.jtj.iter().any(|v| !v.is_finite()) {
@@ -556,7 +560,7 @@ fn calibrate_on_pool(
         for i in 0..a.nrows() {
             a[(i, i)] += lambda;
         }
-        let Some(chol) = a.clone().cholesky() else {
+        let Some(chol) = a.cholesky() else {
             // No trial point: the record keeps the current cost and a zero step.
             trace.push(IterationRecord {
                 iteration,

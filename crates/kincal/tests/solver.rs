@@ -701,3 +701,36 @@ fn singular_uncertainty_reports_the_undetermined_directions() {
         .unwrap();
     assert!(e > 0.0 && e < 0.05, "{e}");
 }
+
+#[test]
+fn readings_that_do_not_fit_the_set_up_are_errors_not_panics() {
+    // A library user can build a data set by hand; an id outside the fixture must not index
+    // out of bounds inside the solver.
+    let design = puma560();
+    let fixture = paper_fixture();
+    let mut data = Dataset::new(6);
+    for i in 0..60 {
+        let q = [i as f64, -30.0, 40.0, 10.0, 20.0, 30.0];
+        data.push(
+            &q,
+            Reading {
+                pose_id: i,
+                observation: Observation::BallBar {
+                    chuck: if i == 17 { 5 } else { 0 },
+                    sphere: 0,
+                    bar: 0,
+                    length_mm: 460.0,
+                },
+            },
+        );
+    }
+    let problem = Problem::new(&design, &fixture, &data, NoiseSigmas::default());
+    let options = CalibrationOptions {
+        fixed: FixedParams::None,
+        ..CalibrationOptions::default()
+    };
+    let err = calibrate(&problem, &options).unwrap_err();
+    assert!(matches!(err, SolveError::Problem(_)), "{err:?}");
+    let text = err.to_string();
+    assert!(text.contains("17") && text.contains("chuck"), "{text}");
+}

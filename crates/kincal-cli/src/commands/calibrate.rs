@@ -269,9 +269,6 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
 
     let calibrated = model.with_params(&summary.params[..model.n_params()])?;
     let write_model = summary.usable || args.allow_unusable;
-    if write_model {
-        io::save_model(&args.out, &calibrated)?;
-    }
     let written = write_model.then_some(&args.out);
     let held_fixed: Vec<String> = fixed_indices.iter().map(|&i| names[i].clone()).collect();
 
@@ -294,6 +291,10 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
             args.data.data.display()
         ));
         io::write_atomic(report, md.as_bytes())?;
+    }
+    // The model last: a failure above (say, an unwritable report) leaves no model behind.
+    if write_model {
+        io::save_model(&args.out, &calibrated)?;
     }
 
     if args.json {

@@ -22,7 +22,7 @@ pub struct DemoArgs {
     /// Seed of the simulated robot and of every noise draw.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
-    /// A smaller grid (about a quarter of the poses), for a quick look.
+    /// A smaller grid (about half the poses), for a quick look.
     #[arg(long)]
     pub quick: bool,
     /// Print summary.json to standard output instead of the summary table.

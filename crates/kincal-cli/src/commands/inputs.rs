@@ -100,8 +100,8 @@ pub fn load_fixture(args: &FixtureArgs) -> Result<LoadedFixture> {
 }
 
 /// The model: a built-in name, a `.urdf` file (placed by the fixture's `root_in_world`), or a
-/// model TOML file. Returns the file it came from, if any.
-pub fn load_model(args: &ModelArgs, fixture: &LoadedFixture) -> Result<(Model, Option<PathBuf>)> {
+/// model TOML file. Returns the files it read (a URDF's scales side file among them).
+pub fn load_model(args: &ModelArgs, fixture: &LoadedFixture) -> Result<(Model, Vec<PathBuf>)> {
     let path = Path::new(&args.model);
     let is_urdf = path
         .extension()
@@ -122,22 +122,24 @@ pub fn load_model(args: &ModelArgs, fixture: &LoadedFixture) -> Result<(Model, O
         options.validate()?;
         let mut import = urdf::read_urdf(path, &options)?;
         let side = urdf::scales_path(path);
+        let mut files = vec![path.to_path_buf()];
         if side.is_file() {
             let list = urdf::read_scales(&side)?;
             urdf::apply_scales(&mut import.model, &list, &side.display().to_string())?;
             eprintln!("note: applied encoder scales from {}", side.display());
+            files.push(side);
         }
-        return Ok((import.model, Some(path.to_path_buf())));
+        return Ok((import.model, files));
     }
     if path.is_file() {
-        return Ok((io::load_model(path)?, Some(path.to_path_buf())));
+        return Ok((io::load_model(path)?, vec![path.to_path_buf()]));
     }
     if let Some(m) = samples::model(&args.model) {
-        return Ok((m, None));
+        return Ok((m, Vec::new()));
     }
     if args.model.ends_with(".toml") || args.model.contains(std::path::MAIN_SEPARATOR) {
         // Let the loader say what is wrong with the path.
-        return Ok((io::load_model(path)?, Some(path.to_path_buf())));
+        return Ok((io::load_model(path)?, vec![path.to_path_buf()]));
     }
     bail!(
         "--model {:?}: not a file, and not a built-in model ({})",
@@ -226,7 +228,7 @@ pub fn check_names(option: &str, names: &[String], known: &[String]) -> Result<(
 pub fn check_outputs(outputs: &[&Path], inputs: &[PathBuf]) -> Result<()> {
     for (k, out) in outputs.iter().enumerate() {
         io::ensure_not_input(out, inputs)?;
-        if outputs[..k].iter().any(|o| o == out) {
+        if outputs[..k].iter().any(|o| io::same_file(o, out)) {
             bail!("{} is given as two different outputs", out.display());
         }
     }

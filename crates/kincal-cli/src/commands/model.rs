@@ -3,17 +3,17 @@
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result};
 use clap::Subcommand;
-use kincal::{Model, io, samples};
+use kincal::{Model, io};
 
-use super::inputs::{emit, emit_json};
+use super::inputs::{FixtureArgs, ModelArgs, emit, emit_json, load_fixture, load_model};
 
 #[derive(Subcommand)]
 pub enum ModelCommand {
     /// Print every parameter of a model with its name, unit and value.
     Show {
-        /// A built-in model name (puma560) or a model TOML file.
+        /// A built-in model name (puma560), a model TOML file or a URDF file.
         model: String,
         /// Print JSON instead of a table.
         #[arg(long)]
@@ -25,7 +25,7 @@ pub enum ModelCommand {
     ExportUrdf(super::urdf::ExportUrdfArgs),
     /// Write a model (built-in name or TOML file) as model TOML, losslessly.
     Convert {
-        /// A built-in model name (puma560) or a model TOML file.
+        /// A built-in model name (puma560), a model TOML file or a URDF file.
         model: String,
         /// Output TOML file (written atomically; never over the input).
         #[arg(short, long)]
@@ -33,24 +33,18 @@ pub enum ModelCommand {
     },
 }
 
-/// A built-in model by name, else a model TOML file. A name that is also an existing file is
-/// read as the file.
+/// A built-in model by name, a model TOML file or a URDF (its whole chain, from the root link to
+/// the one leaf, at the world origin): what `--model` accepts everywhere.
 pub fn resolve_model(spec: &str) -> Result<Model> {
-    let path = Path::new(spec);
-    if path.is_file() {
-        return Ok(io::load_model(path)?);
-    }
-    if let Some(m) = samples::model(spec) {
-        return Ok(m);
-    }
-    if spec.ends_with(".toml") || spec.contains(std::path::MAIN_SEPARATOR) {
-        // Let the loader say what is wrong with the path.
-        return Ok(io::load_model(path)?);
-    }
-    bail!(
-        "unknown model {spec:?}: not a file, and not a built-in model ({})",
-        samples::MODEL_NAMES.join(", ")
-    )
+    let args = ModelArgs {
+        model: spec.to_string(),
+        base_link: None,
+        tip_link: None,
+    };
+    let fixture = load_fixture(&FixtureArgs {
+        fixture: "paper".into(),
+    })?;
+    Ok(load_model(&args, &fixture)?.0)
 }
 
 pub fn run(cmd: ModelCommand) -> Result<()> {

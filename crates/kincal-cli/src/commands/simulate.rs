@@ -130,6 +130,8 @@ fn parse_tolerance(text: Option<&str>) -> Result<ToleranceModel> {
             ),
         }
     }
+    t.validate()
+        .map_err(|e| anyhow::anyhow!("--tolerance: {e}"))?;
     Ok(t)
 }
 

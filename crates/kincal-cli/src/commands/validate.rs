@@ -33,7 +33,7 @@ pub struct ValidateArgs {
 struct TruthErrors {
     /// Model compared with the truth.
     model: String,
-    /// Configurations (distinct readings' joint vectors) times spheres.
+    /// Readings (each one's joint vector) times spheres.
     points: usize,
     rms_mm: f64,
     max_mm: f64,

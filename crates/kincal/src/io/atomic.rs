@@ -74,6 +74,15 @@ pub fn ensure_not_input<P: AsRef<Path>>(out: &Path, inputs: &[P]) -> Result<(), 
 
 /// The canonical form of a path that may not exist yet: its directory's canonical form joined
 /// with its file name. `None` if even the directory cannot be resolved (then it is no input).
+/// Whether two paths name the same file (canonical paths; for files that do not exist yet, their
+/// canonical directory and name). Paths that cannot be resolved compare as written.
+pub fn same_file(a: &Path, b: &Path) -> bool {
+    match (canonical_maybe_new(a), canonical_maybe_new(b)) {
+        (Some(x), Some(y)) => x == y,
+        _ => a == b,
+    }
+}
+
 fn canonical_maybe_new(path: &Path) -> Option<PathBuf> {
     if let Ok(p) = path.canonicalize() {
         return Some(p);

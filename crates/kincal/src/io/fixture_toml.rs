@@ -17,8 +17,8 @@
 //! reference_length_mm = 460.0
 //! travel_mm = 75.0
 //!
-//! [sigma]                # optional; each key defaults to 0.01
-//! ballbar_mm = 0.01
+//! [sigma]                # optional; defaults ballbar_mm 0.03, the others 0.01
+//! ballbar_mm = 0.03
 //!
 //! [root_in_world]        # optional; like a link: Trans(x, y, z) Rz(alpha) Ry(beta) Rx(gamma)
 //! x_mm = -500.0

@@ -17,7 +17,7 @@ mod toml_doc;
 use std::fmt;
 use std::path::{Path, PathBuf};
 
-pub use atomic::{ensure_not_input, write_atomic};
+pub use atomic::{ensure_not_input, same_file, write_atomic};
 pub use csv_data::{CsvOptions, load_dataset, parse_dataset, save_dataset, write_dataset};
 pub use fixture_toml::{
     FixtureFile, PoseMmDeg, fixture_to_toml, load_fixture, parse_fixture, save_fixture,
