@@ -1119,9 +1119,12 @@ pub fn experiment_limits(problem: &Problem) -> ExperimentLimits {
     let n = data.len();
     let nj = model.n_joints().min(data.n_joints());
 
-    let (mut chucks, mut spheres, mut point_spheres) = (Vec::new(), Vec::new(), Vec::new());
+    // Which chucks, spheres and pairings the readings use: flags indexed by id, one pass.
+    let (nc, ns) = (fixture.chucks_mm.len(), fixture.spheres_mm.len());
+    let (mut chuck_used, mut sphere_used, mut point_used) =
+        (vec![false; nc], vec![false; ns], vec![false; ns]);
+    let mut pairing_used = vec![false; nc * ns];
     let (mut has_bar, mut has_position, mut has_pose) = (false, false, false);
-    let mut pairings: Vec<(usize, usize)> = Vec::new();
     let (mut outside, mut example) = (0, None);
     for (i, r) in data.readings().iter().enumerate() {
         match r.observation {
@@ -1132,14 +1135,10 @@ pub fn experiment_limits(problem: &Problem) -> ExperimentLimits {
                 ..
             } => {
                 has_bar = true;
-                if chuck < fixture.chucks_mm.len() && !chucks.contains(&chuck) {
-                    chucks.push(chuck);
-                }
-                if sphere < fixture.spheres_mm.len() && !spheres.contains(&sphere) {
-                    spheres.push(sphere);
-                }
-                if !pairings.contains(&(chuck, sphere)) {
-                    pairings.push((chuck, sphere));
+                if chuck < nc && sphere < ns {
+                    chuck_used[chuck] = true;
+                    sphere_used[sphere] = true;
+                    pairing_used[chuck * ns + sphere] = true;
                 }
                 if length_mm <= 0.0 {
                     outside += 1;
@@ -1148,19 +1147,20 @@ pub fn experiment_limits(problem: &Problem) -> ExperimentLimits {
             }
             Observation::Position { sphere, .. } => {
                 has_position = true;
-                if sphere < fixture.spheres_mm.len() && !spheres.contains(&sphere) {
-                    spheres.push(sphere);
-                }
-                if sphere < fixture.spheres_mm.len() && !point_spheres.contains(&sphere) {
-                    point_spheres.push(sphere);
+                if sphere < ns {
+                    sphere_used[sphere] = true;
+                    point_used[sphere] = true;
                 }
             }
             Observation::Pose { .. } => has_pose = true,
         }
     }
-    chucks.sort_unstable();
-    spheres.sort_unstable();
-    point_spheres.sort_unstable();
+    let ids = |used: &[bool]| -> Vec<usize> { (0..used.len()).filter(|&k| used[k]).collect() };
+    let (chucks, spheres, point_spheres) = (ids(&chuck_used), ids(&sphere_used), ids(&point_used));
+    let pairings: Vec<(usize, usize)> = ids(&pairing_used)
+        .into_iter()
+        .map(|k| (k / ns, k % ns))
+        .collect();
 
     // What the kind of data could identify at best.
     let mut kind_max = full;

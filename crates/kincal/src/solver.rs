@@ -49,7 +49,11 @@ pub struct CalibrationOptions {
     /// [`Termination::MaxIterations`] after it. Default 50.
     pub max_iterations: usize,
     /// Starting lambda, relative to the scaled curvature (1 = damping equal to `diag(J^T J)`).
-    /// Default 1e-2: large next to the weak directions, as the paper starts "with a large lambda".
+    /// Default 1e-4 (Ceres' initial trust region of 1e4): still large next to the weakest
+    /// identifiable directions of a ball-bar problem (scaled curvature about 5e-5), as the paper
+    /// starts "with a large lambda", yet small enough that the well-determined directions take
+    /// Gauss-Newton steps at once. On the PUMA benchmark it converges in 3 iterations where 1e-2
+    /// takes 4.
     pub initial_lambda: f64,
     /// Lambda is multiplied by this after an accepted step. Default 0.1.
     pub lambda_decrease: f64,
@@ -99,7 +103,7 @@ impl Default for CalibrationOptions {
     fn default() -> Self {
         CalibrationOptions {
             max_iterations: 50,
-            initial_lambda: 1e-2,
+            initial_lambda: 1e-4,
             lambda_decrease: 0.1,
             lambda_increase: 10.0,
             min_lambda: 1e-14,

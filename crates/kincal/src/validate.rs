@@ -65,18 +65,22 @@ impl ResidualStats {
         let mean = v.iter().sum::<f64>() / n as f64;
         let rms = (v.iter().map(|x| x * x).sum::<f64>() / n as f64).sqrt();
         v.iter_mut().for_each(|x| *x = x.abs());
-        v.sort_by(f64::total_cmp);
-        let pct = |p: f64| v[((p * n as f64).ceil() as usize).clamp(1, n) - 1];
+        // Nearest-rank percentiles by selection: O(n), no full sort of a 10^6-long vector.
+        let mut pct = |p: f64| {
+            let k = ((p * n as f64).ceil() as usize).clamp(1, n) - 1;
+            *v.select_nth_unstable_by(k, f64::total_cmp).1
+        };
+        let (p50_abs, p90_abs, p99_abs, max_abs) = (pct(0.5), pct(0.9), pct(0.99), pct(1.0));
         ResidualStats {
             kind,
             unit: kind.unit(),
             count: n,
             mean,
             rms,
-            max_abs: v[n - 1],
-            p50_abs: pct(0.5),
-            p90_abs: pct(0.9),
-            p99_abs: pct(0.99),
+            max_abs,
+            p50_abs,
+            p90_abs,
+            p99_abs,
         }
     }
 }

@@ -803,7 +803,8 @@ fn far_starts_converge_or_say_not_usable() {
                 "{}",
                 s.usable_reason
             );
-            assert!(err > 1.0, "{err}");
+            // "Not usable" is right: the estimate is well off the truth.
+            assert!(err > 5.0 * reference, "{err} mm vs {reference} mm");
             not_usable.push((mm, deg, s.usable_reason.clone()));
         }
     }
