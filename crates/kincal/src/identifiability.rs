@@ -550,11 +550,8 @@ fn find_unknown(
     field: &'static str,
     name: &str,
 ) -> Result<usize, IdentifiabilityError> {
-    if let Ok(i) = problem.model.find_param(name) {
-        return Ok(i);
-    }
-    (problem.model.n_params()..problem.n_params())
-        .find(|&i| problem.param_name(i) == name)
+    problem
+        .find_param(name)
         .ok_or_else(|| IdentifiabilityError::UnknownParam {
             field,
             name: name.to_string(),

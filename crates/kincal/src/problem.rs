@@ -66,6 +66,13 @@ impl<'a> Problem<'a> {
         }
     }
 
+    /// Index of the unknown named `name` (a model parameter name or `bar460.offset`).
+    pub fn find_param(&self, name: &str) -> Option<usize> {
+        self.model.find_param(name).ok().or_else(|| {
+            (self.model.n_params()..self.n_params()).find(|&i| self.param_name(i) == name)
+        })
+    }
+
     /// The starting unknowns: the model's values and zero bar offsets.
     pub fn initial_params(&self) -> Vec<f64> {
         let mut p = self.model.params().to_vec();

@@ -208,7 +208,6 @@ impl CalibrationOptions {
     /// The free mask over `problem.n_params()` unknowns.
     pub fn free_mask(&self, problem: &Problem) -> Result<Vec<bool>, SolveError> {
         let n = problem.n_params();
-        let nm = problem.model.n_params();
         let mut free = vec![true; n];
         match &self.fixed {
             FixedParams::None => {}
@@ -227,14 +226,8 @@ impl CalibrationOptions {
             }
             FixedParams::Names(list) => {
                 for name in list {
-                    let index = (0..n)
-                        .find(|&i| {
-                            if i < nm {
-                                problem.model.param_name(i) == *name
-                            } else {
-                                problem.param_name(i) == *name
-                            }
-                        })
+                    let index = problem
+                        .find_param(name)
                         .ok_or_else(|| SolveError::UnknownName(name.clone()))?;
                     free[index] = false;
                 }

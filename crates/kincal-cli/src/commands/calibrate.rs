@@ -476,12 +476,14 @@ fn text_sections(
                 "residual sigma {:.4} (observed residual size in units of the stated sigmas; std devs are scaled by it)",
                 u.residual_sigma
             );
+            // The threshold the uncertainty above was computed with.
+            let threshold = UncertaintyOptions::default().correlation_threshold;
             if u.correlations.is_empty() {
-                let _ = writeln!(s, "no correlation above 0.9 in magnitude");
+                let _ = writeln!(s, "no correlation above {threshold} in magnitude");
             } else {
                 let _ = writeln!(
                     s,
-                    "{} correlations above 0.9 in magnitude, strongest first:",
+                    "{} correlations above {threshold} in magnitude, strongest first:",
                     u.correlations.len()
                 );
                 for c in u.correlations.iter().take(MAX_LISTED) {
