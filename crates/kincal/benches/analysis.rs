@@ -4,11 +4,11 @@
 
 use std::hint::black_box;
 
-use kincal::identifiability::{IdentifiabilityOptions, analyze};
+use kincal::cell::plan::{PlanOptions, plan_shells};
+use kincal::cell::simulate::{NoiseModel, perturb, random_ballbar_dataset};
+use kincal::model::samples::{paper_fixture, puma560};
 use kincal::paper::paper_tolerances;
-use kincal::plan::{PlanOptions, plan_shells};
-use kincal::samples::{paper_fixture, puma560};
-use kincal::simulate::{NoiseModel, perturb, random_ballbar_dataset};
+use kincal::solve::identifiability::{IdentifiabilityOptions, analyze};
 use kincal::{NoiseSigmas, Problem};
 
 fn main() {

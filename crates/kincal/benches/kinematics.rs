@@ -2,10 +2,10 @@
 //! 0.5 us, FK plus its full parameter Jacobian under 1.5 us).
 
 use divan::{Bencher, black_box};
-use kincal::kinematics::{
+use kincal::model::kinematics::{
     Chain, DEG, Workspace, forward_kinematics, point_param_jacobian, point_param_row, sin_cos_deg,
 };
-use kincal::samples::{paper_fixture, puma560};
+use kincal::model::samples::{paper_fixture, puma560};
 use nalgebra::Vector3;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;

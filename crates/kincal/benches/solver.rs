@@ -5,15 +5,15 @@
 
 use std::hint::black_box;
 
-use kincal::kinematics::{Chain, Workspace, forward_kinematics, point_param_row};
-use kincal::loss::Loss;
-use kincal::measurement::Dataset;
+use kincal::cell::simulate::{NoiseModel, perturb, random_ballbar_dataset};
+use kincal::measure::measurement::Dataset;
 use kincal::model::Model;
-use kincal::normal::{accumulate, evaluate_cost};
+use kincal::model::kinematics::{Chain, Workspace, forward_kinematics, point_param_row};
+use kincal::model::samples::{paper_fixture, puma560};
 use kincal::paper::paper_tolerances;
-use kincal::samples::{paper_fixture, puma560};
-use kincal::simulate::{NoiseModel, perturb, random_ballbar_dataset};
-use kincal::solver::{CalibrationOptions, FixedParams, calibrate};
+use kincal::solve::lm::{CalibrationOptions, FixedParams, calibrate};
+use kincal::solve::loss::Loss;
+use kincal::solve::normal::{accumulate, evaluate_cost};
 use kincal::{Fixture, NoiseSigmas, Problem};
 
 fn main() {

@@ -1,33 +1,18 @@
 #![doc = include_str!("../README.md")]
 
-pub mod fixture;
-pub mod identifiability;
-pub mod ik;
+pub mod cell;
 pub mod io;
-pub mod kinematics;
-pub mod loss;
-pub mod measurement;
+pub mod measure;
 pub mod model;
-pub mod normal;
 pub mod paper;
-pub mod plan;
-pub mod problem;
-pub mod qr;
-pub mod random;
-pub mod residual;
-pub mod samples;
-pub mod simulate;
-pub mod solver;
-pub mod stewart;
-pub mod uncertainty;
-pub mod urdf;
-pub mod validate;
+pub mod solve;
 
-pub use fixture::{BallBar, Fixture};
-pub use identifiability::{Identifiability, IdentifiabilityError, IdentifiabilityOptions};
-pub use kinematics::{Chain, Pose, Workspace, forward_kinematics};
-pub use measurement::{Dataset, Observation, ObservationKind, Reading};
+pub use measure::fixture::{BallBar, Fixture};
+pub use measure::measurement::{Dataset, Observation, ObservationKind, Reading};
+pub use measure::problem::Problem;
+pub use measure::residual::NoiseSigmas;
+pub use model::kinematics::{Chain, Pose, Workspace, forward_kinematics};
+pub use model::samples;
 pub use model::{Joint, JointKind, Model, ModelError, ParamKind, Unit};
-pub use problem::Problem;
-pub use residual::NoiseSigmas;
-pub use solver::{CalibrationOptions, CalibrationSummary, calibrate};
+pub use solve::identifiability::{Identifiability, IdentifiabilityError, IdentifiabilityOptions};
+pub use solve::lm::{CalibrationOptions, CalibrationSummary, calibrate};

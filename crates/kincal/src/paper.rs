@@ -76,19 +76,19 @@ pub struct Reproduction {
 
 use nalgebra::Vector3;
 
-use crate::fixture::Fixture;
-use crate::identifiability::{self, IdentifiabilityOptions};
-use crate::measurement::{Dataset, Observation, Reading};
+use crate::cell::plan::{self, PlanOptions, PlanReport};
+use crate::cell::simulate::{self, NoiseModel, ToleranceModel};
+use crate::cell::stewart;
+use crate::measure::fixture::Fixture;
+use crate::measure::measurement::{Dataset, Observation, Reading};
+use crate::measure::problem::Problem;
+use crate::measure::residual::NoiseSigmas;
 use crate::model::Model;
-use crate::plan::{self, PlanOptions, PlanReport};
-use crate::problem::Problem;
-use crate::residual::NoiseSigmas;
-use crate::samples;
-use crate::simulate::{self, NoiseModel, ToleranceModel};
-use crate::solver::{self, CalibrationOptions, FixedParams};
-use crate::stewart;
-use crate::uncertainty::{self, UncertaintyOptions};
-use crate::validate;
+use crate::model::samples;
+use crate::solve::identifiability::{self, IdentifiabilityOptions};
+use crate::solve::lm::{self, CalibrationOptions, FixedParams};
+use crate::solve::uncertainty::{self, UncertaintyOptions};
+use crate::solve::validate;
 
 /// How to run the reproduction. [`ReproductionOptions::paper`] is the paper's scale.
 #[derive(Clone, Debug)]
@@ -202,7 +202,7 @@ pub struct ReproductionData {
     /// Held-out end-point position errors (mm) before and after calibration.
     pub held_out_before_mm: Vec<f64>,
     pub held_out_after_mm: Vec<f64>,
-    pub solver_summary: solver::CalibrationSummary,
+    pub solver_summary: lm::CalibrationSummary,
     pub identifiability: identifiability::Identifiability,
     pub stewart: stewart::StewartAnalysis,
 }
@@ -217,7 +217,7 @@ pub enum PaperError {
     #[error("identifiability: {0}")]
     Identifiability(#[from] identifiability::IdentifiabilityError),
     #[error("calibration: {0}")]
-    Solve(#[from] solver::SolveError),
+    Solve(#[from] lm::SolveError),
     #[error("uncertainty: {0}")]
     Uncertainty(#[from] uncertainty::UncertaintyError),
     #[error("validation: {0}")]
@@ -231,12 +231,13 @@ pub enum PaperError {
 /// Position readings of `point` at every configuration of `data` (values from `model`; only
 /// the rank is used, and it does not depend on them).
 fn position_only(model: &Model, fixture: &Fixture, data: &Dataset) -> Dataset {
-    let chain = crate::kinematics::Chain::new(model);
-    let mut ws = crate::kinematics::Workspace::new(&chain);
+    let chain = crate::model::kinematics::Chain::new(model);
+    let mut ws = crate::model::kinematics::Workspace::new(&chain);
     let mut out = Dataset::new(model.n_joints());
     for i in 0..data.len() {
         let q = data.q(i);
-        let p = crate::kinematics::point_world_mm(&chain, &mut ws, q, &fixture.spheres_mm[0]);
+        let p =
+            crate::model::kinematics::point_world_mm(&chain, &mut ws, q, &fixture.spheres_mm[0]);
         out.push(
             q,
             Reading {
@@ -306,7 +307,7 @@ pub fn reproduce(
         fixed: FixedParams::Indices(ident.fixed.iter().map(|p| p.index).collect()),
         ..opts.solver.clone()
     };
-    let summary = solver::calibrate(&fit_problem, &solver_opts)?;
+    let summary = lm::calibrate(&fit_problem, &solver_opts)?;
     let calibrated = nominal.with_params(&summary.params[..nominal.n_params()])?;
 
     progress(Stage::Uncertainty);
@@ -315,7 +316,7 @@ pub fn reproduce(
 
     progress(Stage::Validating);
     let to_mm = |problem: &Problem, params: &[f64]| -> Vec<f64> {
-        crate::normal::all_residuals(problem, params)
+        crate::solve::normal::all_residuals(problem, params)
             .iter()
             .map(|r| r * opts.ballbar_sigma_mm)
             .collect()

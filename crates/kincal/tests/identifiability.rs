@@ -1,14 +1,14 @@
 //! Identifiability: the paper's counts (Table I, position-only data), the held-fixed choice, the
 //! streamed R factor against a full SVD, and bad input.
 
-use kincal::identifiability::{
+use kincal::measure::residual::predict;
+use kincal::model::kinematics::{Chain, Workspace};
+use kincal::model::samples::{paper_fixture, puma560};
+use kincal::model::{Joint, JointKind, Model, param_count};
+use kincal::solve::identifiability::{
     IdentifiabilityError, IdentifiabilityOptions, analyze, count_identified, pairing_table,
     scaled_factor,
 };
-use kincal::kinematics::{Chain, Workspace};
-use kincal::model::{Joint, JointKind, Model, param_count};
-use kincal::residual::predict;
-use kincal::samples::{paper_fixture, puma560};
 use kincal::{Dataset, Fixture, NoiseSigmas, Observation, Problem, Reading};
 use nalgebra::{DMatrix, Vector3};
 use rand::{RngExt, SeedableRng};

@@ -3,14 +3,14 @@
 
 use std::path::{Path, PathBuf};
 
-use kincal::fixture::{BallBar, Fixture};
 use kincal::io::{
     self, CsvOptions, Field, FixtureFile, IoError, IoErrorKind, PoseMmDeg, WarningKind,
 };
-use kincal::measurement::{Dataset, Observation, Reading};
+use kincal::measure::fixture::{BallBar, Fixture};
+use kincal::measure::measurement::{Dataset, Observation, Reading};
+use kincal::measure::residual::NoiseSigmas;
+use kincal::model::samples::{paper_fixture, puma560};
 use kincal::model::{Joint, JointKind, Model, param_count};
-use kincal::residual::NoiseSigmas;
-use kincal::samples::{paper_fixture, puma560};
 use nalgebra::Vector3;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;

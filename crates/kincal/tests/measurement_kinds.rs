@@ -1,11 +1,11 @@
 //! Beyond the ball-bar: calibration from laser-tracker positions, from full poses, and from a
 //! mix of all three kinds, each recovering a simulated truth.
 
-use kincal::identifiability::{self, IdentifiabilityOptions};
-use kincal::kinematics::{Chain, DEG, Workspace, forward_kinematics, rotation_vector};
-use kincal::samples::{paper_fixture, puma560};
-use kincal::simulate::{ToleranceModel, perturb};
-use kincal::solver::{CalibrationOptions, FixedParams, calibrate};
+use kincal::cell::simulate::{ToleranceModel, perturb};
+use kincal::model::kinematics::{Chain, DEG, Workspace, forward_kinematics, rotation_vector};
+use kincal::model::samples::{paper_fixture, puma560};
+use kincal::solve::identifiability::{self, IdentifiabilityOptions};
+use kincal::solve::lm::{CalibrationOptions, FixedParams, calibrate};
 use kincal::{Dataset, Fixture, Model, NoiseSigmas, Observation, Problem, Reading};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;

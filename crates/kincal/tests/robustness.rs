@@ -1,19 +1,21 @@
 //! Issue 7: bad experiments, bad readings, far starts, and a deterministic pipeline. Simulated
 //! PUMA 560 ball-bar data with a known truth.
 
-use kincal::identifiability::{
+use kincal::cell::plan::{PlanOptions, linspace, plan_shells};
+use kincal::cell::simulate::{NoiseModel, ToleranceModel, perturb, simulate};
+use kincal::measure::measurement::{Dataset, Observation, Reading};
+use kincal::model::kinematics::{Chain, Workspace, point_world_mm};
+use kincal::model::samples::{paper_fixture, puma560};
+use kincal::model::{Model, Unit};
+use kincal::solve::identifiability::{
     ExperimentIssue, Identifiability, IdentifiabilityError, IdentifiabilityOptions, analyze,
     scaled_factor,
 };
-use kincal::kinematics::{Chain, Workspace, point_world_mm};
-use kincal::loss::{Loss, outlier_report};
-use kincal::measurement::{Dataset, Observation, Reading};
-use kincal::model::{Model, Unit};
-use kincal::plan::{PlanOptions, linspace, plan_shells};
-use kincal::samples::{paper_fixture, puma560};
-use kincal::simulate::{NoiseModel, ToleranceModel, perturb, simulate};
-use kincal::solver::{CalibrationOptions, CalibrationSummary, FixedParams, SolveError, calibrate};
-use kincal::validate::endpoint_position_errors;
+use kincal::solve::lm::{
+    CalibrationOptions, CalibrationSummary, FixedParams, SolveError, calibrate,
+};
+use kincal::solve::loss::{Loss, outlier_report};
+use kincal::solve::validate::endpoint_position_errors;
 use kincal::{Fixture, NoiseSigmas, Problem};
 use nalgebra::Vector3;
 use rand::{RngExt, SeedableRng};

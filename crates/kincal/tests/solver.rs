@@ -1,14 +1,14 @@
 //! Identification, uncertainty and validation on simulated PUMA 560 ball-bar data with a known
 //! truth.
 
-use kincal::kinematics::{Chain, Workspace, point_world_mm};
-use kincal::loss::Loss;
-use kincal::measurement::{Dataset, Observation, Reading};
+use kincal::measure::measurement::{Dataset, Observation, Reading};
+use kincal::model::kinematics::{Chain, Workspace, point_world_mm};
+use kincal::model::samples::{paper_fixture, puma560};
 use kincal::model::{Model, Unit};
-use kincal::normal::accumulate;
-use kincal::samples::{paper_fixture, puma560};
-use kincal::solver::{CalibrationOptions, FixedParams, SolveError, calibrate};
-use kincal::validate::{ResidualKind, endpoint_position_errors};
+use kincal::solve::lm::{CalibrationOptions, FixedParams, SolveError, calibrate};
+use kincal::solve::loss::Loss;
+use kincal::solve::normal::accumulate;
+use kincal::solve::validate::{ResidualKind, endpoint_position_errors};
 use kincal::{Fixture, NoiseSigmas, Problem};
 use nalgebra::Vector3;
 use rand::{RngExt, SeedableRng};
@@ -370,7 +370,7 @@ fn bad_start_converges_to_the_truth_or_says_not_usable() {
     let summary = calibrate(&problem, &options).unwrap();
     assert_eq!(
         summary.termination,
-        kincal::solver::Termination::MaxIterations
+        kincal::solve::lm::Termination::MaxIterations
     );
     assert!(!summary.usable, "{}", summary.brief_report());
     assert!(ballbar_rms(&summary) > 10.0 * noise);
@@ -460,7 +460,7 @@ fn robust_losses_resist_gross_outliers() {
     // The outlier report finds the corrupted readings.
     let problem = Problem::new(&s.design, &s.fixture, &dirty, sigmas);
     let truth_params = s.truth.params().to_vec();
-    let outliers = kincal::loss::outlier_report(&problem, &truth_params, 10.0);
+    let outliers = kincal::solve::loss::outlier_report(&problem, &truth_params, 10.0);
     let corrupted = (0..dirty.len())
         .filter(|&i| dirty.reading(i) != clean.reading(i))
         .count();
@@ -584,7 +584,7 @@ fn bad_input_gives_errors_not_panics() {
 
 #[test]
 fn reported_standard_deviations_match_the_monte_carlo_spread() {
-    use kincal::uncertainty::{UncertaintyOptions, summary_uncertainty};
+    use kincal::solve::uncertainty::{UncertaintyOptions, summary_uncertainty};
     let s = setup(11);
     let noise = 0.01;
     let sigmas = NoiseSigmas {
@@ -662,7 +662,7 @@ fn reported_standard_deviations_match_the_monte_carlo_spread() {
 
 #[test]
 fn singular_uncertainty_reports_the_undetermined_directions() {
-    use kincal::uncertainty::{UncertaintyOptions, summary_uncertainty};
+    use kincal::solve::uncertainty::{UncertaintyOptions, summary_uncertainty};
     let s = setup(13);
     let mut rng = ChaCha8Rng::seed_from_u64(14);
     let data = simulate(&s.truth, &s.fixture, &mut rng, 400, 0.01);

@@ -3,13 +3,13 @@
 
 use std::path::PathBuf;
 
-use kincal::kinematics::{Chain, Pose, Workspace, forward_kinematics, rotation_vector};
-use kincal::model::{Joint, JointKind, JointParam, Model, ParamKind};
-use kincal::samples::puma560;
-use kincal::urdf::{
+use kincal::io::urdf::{
     ExportOptions, ImportOptions, UrdfError, apply_scales, parse_scales, parse_urdf, read_scales,
     read_urdf, scales_path, urdf_string, write_urdf,
 };
+use kincal::model::kinematics::{Chain, Pose, Workspace, forward_kinematics, rotation_vector};
+use kincal::model::samples::puma560;
+use kincal::model::{Joint, JointKind, JointParam, Model, ParamKind};
 use nalgebra::{Isometry3, Translation3, Unit, UnitQuaternion, Vector3};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -350,7 +350,7 @@ fn random_chains_round_trip_with_scales() {
             model.joints().iter().map(|j| j.kind).collect::<Vec<_>>()
         );
         let side = parse_scales(
-            &kincal::urdf::scales_toml_string(&model),
+            &kincal::io::urdf::scales_toml_string(&model),
             "random.scales.toml",
         )
         .unwrap();

@@ -11,12 +11,12 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use kincal::measurement::Observation;
+use kincal::cell::simulate::{NoiseModel, perturb, random_ballbar_dataset};
+use kincal::measure::measurement::Observation;
+use kincal::model::samples::{paper_fixture, puma560};
 use kincal::paper::paper_tolerances;
-use kincal::samples::{paper_fixture, puma560};
-use kincal::simulate::{NoiseModel, perturb, random_ballbar_dataset};
-use kincal::solver::{CalibrationOptions, FixedParams, calibrate};
-use kincal::validate::endpoint_position_errors;
+use kincal::solve::lm::{CalibrationOptions, FixedParams, calibrate};
+use kincal::solve::validate::endpoint_position_errors;
 use kincal::{Chain, Dataset, Model, NoiseSigmas, Problem, Workspace, forward_kinematics};
 use nalgebra::Vector3;
 use serde::Serialize;
@@ -239,7 +239,7 @@ pub fn run(args: BenchmarkArgs) -> Result<()> {
         let mut ws = kincal::Workspace::new(&chain);
         held_q
             .iter()
-            .map(|q| kincal::kinematics::point_world_mm(&chain, &mut ws, q, &plate_centre))
+            .map(|q| kincal::model::kinematics::point_world_mm(&chain, &mut ws, q, &plate_centre))
             .collect()
     };
     let aligned = aligned_rms_mm(&points(&calibrated), &points(&truth));

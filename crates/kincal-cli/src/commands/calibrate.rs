@@ -15,11 +15,11 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use kincal::identifiability::{self, IdentifiabilityOptions};
-use kincal::loss::{self, Loss, Outlier};
-use kincal::solver::{CalibrationOptions, CalibrationSummary, FixedParams};
-use kincal::uncertainty::{self, Uncertainty, UncertaintyOptions};
-use kincal::validate::{ResidualStats, residual_statistics};
+use kincal::solve::identifiability::{self, IdentifiabilityOptions};
+use kincal::solve::lm::{CalibrationOptions, CalibrationSummary, FixedParams};
+use kincal::solve::loss::{self, Loss, Outlier};
+use kincal::solve::uncertainty::{self, Uncertainty, UncertaintyOptions};
+use kincal::solve::validate::{ResidualStats, residual_statistics};
 use kincal::{Problem, io};
 use serde::Serialize;
 

@@ -341,9 +341,9 @@ pub fn report_markdown(rep: &Reproduction, data: &ReproductionData) -> String {
         w,
         "- Chucks: equilateral triangle of side {} mm on the table (world frame = chuck 1). \
          Spheres: equilateral triangle of side {} mm, {} mm above the end-point frame.",
-        kincal::samples::PAPER_CHUCK_SIDE_MM,
-        kincal::samples::PAPER_SPHERE_SIDE_MM,
-        kincal::samples::PAPER_SPHERE_STANDOFF_MM
+        kincal::model::samples::PAPER_CHUCK_SIDE_MM,
+        kincal::model::samples::PAPER_SPHERE_SIDE_MM,
+        kincal::model::samples::PAPER_SPHERE_STANDOFF_MM
     );
     for (label, r) in [
         ("460 mm shells", &data.plan_fit_report),

@@ -6,7 +6,7 @@ use std::fmt::Write as _;
 use anyhow::Result;
 use clap::Args;
 use kincal::Problem;
-use kincal::identifiability::{
+use kincal::solve::identifiability::{
     self, DEFAULT_RANK_TOLERANCE, Identifiability, IdentifiabilityOptions, PairingTable,
 };
 use serde::Serialize;

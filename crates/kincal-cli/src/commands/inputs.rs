@@ -8,8 +8,8 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
+use kincal::io::urdf::{self, ImportOptions};
 use kincal::io::{self, CsvOptions, PoseMmDeg, Warning};
-use kincal::urdf::{self, ImportOptions};
 use kincal::{Dataset, Fixture, Model, NoiseSigmas, samples};
 
 /// Warnings printed one by one before the rest are only counted.

@@ -5,8 +5,8 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use kincal::samples;
-use kincal::urdf::{self, ExportOptions, ImportOptions};
+use kincal::io::urdf::{self, ExportOptions, ImportOptions};
+use kincal::model::samples;
 
 use super::inputs::{emit, emit_json};
 

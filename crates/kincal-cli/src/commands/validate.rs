@@ -5,7 +5,7 @@ use std::fmt::Write as _;
 
 use anyhow::{Result, bail};
 use clap::Args;
-use kincal::validate::{ResidualStats, endpoint_position_errors, residual_statistics};
+use kincal::solve::validate::{ResidualStats, endpoint_position_errors, residual_statistics};
 use kincal::{Model, Problem};
 use serde::Serialize;
 

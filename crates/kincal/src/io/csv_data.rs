@@ -35,8 +35,8 @@ use nalgebra::Vector3;
 use super::{
     Field, IoError, IoErrorKind, Loaded, Warning, WarningKind, atomic, fmt_f64, read_text,
 };
-use crate::fixture::Fixture;
-use crate::measurement::{Dataset, Observation, ObservationKind, Reading};
+use crate::measure::fixture::Fixture;
+use crate::measure::measurement::{Dataset, Observation, ObservationKind, Reading};
 use crate::model::{JointKind, Model};
 
 /// How to read a measurement CSV.

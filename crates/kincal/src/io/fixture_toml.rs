@@ -31,9 +31,9 @@ use nalgebra::Vector3;
 use super::model_toml::quote;
 use super::toml_doc::{Doc, Section};
 use super::{IoError, IoErrorKind, atomic, fmt_f64, read_text};
-use crate::fixture::{BallBar, Fixture};
-use crate::kinematics::Pose;
-use crate::residual::NoiseSigmas;
+use crate::measure::fixture::{BallBar, Fixture};
+use crate::measure::residual::NoiseSigmas;
+use crate::model::kinematics::Pose;
 
 /// A pose in interface units, laid out like a link: `Trans(x, y, z) * Rz(alpha) * Ry(beta) *
 /// Rx(gamma)` (mm, deg).

@@ -13,6 +13,7 @@ pub mod csv_data;
 pub mod fixture_toml;
 pub mod model_toml;
 mod toml_doc;
+pub mod urdf;
 
 use std::fmt;
 use std::path::{Path, PathBuf};

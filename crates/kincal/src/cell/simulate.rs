@@ -17,14 +17,14 @@ use nalgebra::Vector3;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use crate::random::standard_normal;
+use crate::cell::random::standard_normal;
 use serde::Serialize;
 
-use crate::fixture::Fixture;
-use crate::kinematics::{Chain, Workspace, forward_kinematics};
-use crate::measurement::{Dataset, Observation, Reading};
+use crate::cell::plan::{Plan, PointKind};
+use crate::measure::fixture::Fixture;
+use crate::measure::measurement::{Dataset, Observation, Reading};
+use crate::model::kinematics::{Chain, Workspace, forward_kinematics};
 use crate::model::{JointKind, JointParam, LinkParam, Model, ParamKind};
-use crate::plan::{Plan, PointKind};
 
 /// Manufacturing tolerances: the standard deviation of each kind of parameter's error.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]

@@ -1,7 +1,7 @@
 //! The normal equations `J^T J`, `J^T r` and the cost, accumulated in chunks of readings.
 //!
 //! The full n x P Jacobian is never held: readings are taken [`CHUNK_READINGS`] at a time, their
-//! rows are corrected by the robust loss ([`crate::loss`]) and folded into the upper triangle of
+//! rows are corrected by the robust loss ([`crate::solve::loss`]) and folded into the upper triangle of
 //! `J^T J` and into `J^T r` by a rank-k update that takes four rows per pass over the
 //! accumulator (AVX2/FMA when the CPU has them). Only the upper triangle is computed; it is
 //! mirrored at the end.
@@ -15,9 +15,9 @@ use std::ops::Range;
 use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
 
-use crate::kinematics::{Chain, Workspace};
-use crate::loss::Loss;
-use crate::problem::Problem;
+use crate::measure::problem::Problem;
+use crate::model::kinematics::{Chain, Workspace};
+use crate::solve::loss::Loss;
 
 /// Readings per chunk: the row block folded into `J^T J` by one matrix product.
 pub const CHUNK_READINGS: usize = 256;
@@ -360,10 +360,10 @@ pub fn all_residuals(problem: &Problem, params: &[f64]) -> Vec<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::fixture::Fixture;
-    use crate::measurement::{Dataset, Observation, Reading};
-    use crate::residual::NoiseSigmas;
-    use crate::samples::{paper_fixture, puma560};
+    use crate::measure::fixture::Fixture;
+    use crate::measure::measurement::{Dataset, Observation, Reading};
+    use crate::measure::residual::NoiseSigmas;
+    use crate::model::samples::{paper_fixture, puma560};
     use rand::{RngExt, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 

@@ -12,9 +12,9 @@
 //!    not see at all: it stays zero (it is never blown up to unit size) and counts as
 //!    unidentifiable.
 //! 2. **A streamed R factor.** `J` is folded into the `P x P` triangular factor `R` of its QR
-//!    decomposition block by block ([`crate::qr::StreamedQr`]), so a million readings never need
+//!    decomposition block by block ([`crate::solve::qr::StreamedQr`]), so a million readings never need
 //!    the full `J` in memory. `R` has the singular values of `J` to working precision, where the
-//!    eigenvalues of `J^T J` would square the condition number (see [`crate::qr`]). Householder QR
+//!    eigenvalues of `J^T J` would square the condition number (see [`crate::solve::qr`]). Householder QR
 //!    is backward stable column by column, so scaling the columns of `R` after the factorisation
 //!    (`R D^-1` is the factor of `J D^-1`) is as accurate as scaling `J` first, and one pass over
 //!    the data suffices.
@@ -29,7 +29,7 @@
 //! after the joint, and the joint offsets that duplicate a link rotation.
 //!
 //! ```
-//! use kincal::identifiability::{IdentifiabilityOptions, analyze};
+//! use kincal::solve::identifiability::{IdentifiabilityOptions, analyze};
 //! use kincal::{Dataset, NoiseSigmas, Observation, Problem, Reading, samples};
 //!
 //! let (model, fixture) = (samples::puma560(), samples::paper_fixture());
@@ -58,13 +58,13 @@ use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
 use serde::Serialize;
 
-use crate::fixture::Fixture;
-use crate::kinematics::Workspace;
-use crate::measurement::{Dataset, Observation};
+use crate::measure::fixture::Fixture;
+use crate::measure::measurement::{Dataset, Observation};
+use crate::measure::problem::Problem;
+use crate::measure::residual::NoiseSigmas;
+use crate::model::kinematics::Workspace;
 use crate::model::{JointKind, JointParam, LinkParam, Model, ModelError, ParamKind};
-use crate::problem::Problem;
-use crate::qr::StreamedQr;
-use crate::residual::NoiseSigmas;
+use crate::solve::qr::StreamedQr;
 
 /// Default rank tolerance, relative to the largest singular value of the column-scaled Jacobian.
 ///

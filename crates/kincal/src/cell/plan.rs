@@ -30,9 +30,11 @@ use std::io::{BufRead, Write};
 use nalgebra::{Matrix3, Matrix6, Vector3};
 use serde::Serialize;
 
-use crate::fixture::Fixture;
-use crate::ik::{IkOptions, IkTarget, OrientationGoal, solve_ik};
-use crate::kinematics::{Chain, DEG, Workspace, forward_kinematics, joint_jacobian, rot_x, rot_z};
+use crate::cell::ik::{IkOptions, IkTarget, OrientationGoal, solve_ik};
+use crate::measure::fixture::Fixture;
+use crate::model::kinematics::{
+    Chain, DEG, Workspace, forward_kinematics, joint_jacobian, rot_x, rot_z,
+};
 use crate::model::{Joint, JointKind, Model};
 
 /// A chuck/sphere pairing (0-based indices into the fixture).

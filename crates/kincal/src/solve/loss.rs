@@ -13,7 +13,7 @@
 
 use serde::Serialize;
 
-use crate::measurement::Dataset;
+use crate::measure::measurement::Dataset;
 
 /// A robust loss on the squared weighted residual norm of one reading.
 #[derive(Clone, Copy, Debug, PartialEq, Default, Serialize)]
@@ -130,19 +130,19 @@ pub struct Outlier {
 /// Readings of `problem` whose weighted residual norm at unknowns `params` exceeds
 /// `threshold_sigma`, largest first.
 pub fn outlier_report(
-    problem: &crate::problem::Problem,
+    problem: &crate::measure::problem::Problem,
     params: &[f64],
     threshold_sigma: f64,
 ) -> Vec<Outlier> {
-    let weighted = crate::normal::all_residuals(problem, params);
-    let sigmas = crate::validate::row_sigmas(problem);
+    let weighted = crate::solve::normal::all_residuals(problem, params);
+    let sigmas = crate::solve::validate::row_sigmas(problem);
     find_outliers(problem.data, &weighted, &sigmas, threshold_sigma)
 }
 
 /// Readings whose weighted residual norm exceeds `threshold_sigma`, largest first.
 ///
 /// `weighted` are the weighted residuals of every reading of `data` in order (as
-/// [`crate::problem::Problem::evaluate_rows`] gives them); `sigmas_of_rows` gives each row's
+/// [`crate::measure::problem::Problem::evaluate_rows`] gives them); `sigmas_of_rows` gives each row's
 /// sigma to turn it back into physical units.
 pub fn find_outliers(
     data: &Dataset,

@@ -7,8 +7,11 @@
 //!
 //! All parameters live in one flat vector in interface units (mm, degrees, unitless scale), laid
 //! out link by link: `L1.x .. L1.gamma, J1.offset, J1.scale, L2.x, ...,  L(n+1).gamma`. A model
-//! is a plain value: it never changes during a computation (see [`crate::kinematics::Chain`] for
+//! is a plain value: it never changes during a computation (see [`crate::model::kinematics::Chain`] for
 //! the per-update cache).
+
+pub mod kinematics;
+pub mod samples;
 
 use std::fmt;
 
@@ -446,7 +449,7 @@ impl Model {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::samples::puma560;
+    use crate::model::samples::puma560;
 
     #[test]
     fn names_round_trip_through_indices() {

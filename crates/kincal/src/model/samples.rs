@@ -2,7 +2,7 @@
 
 use nalgebra::Vector3;
 
-use crate::fixture::{BallBar, Fixture};
+use crate::measure::fixture::{BallBar, Fixture};
 use crate::model::{Joint, JointKind, Model};
 
 /// Names of the built-in models, for `kincal model show NAME`.
@@ -23,7 +23,7 @@ pub fn model(name: &str) -> Option<Model> {
 /// reachable: joint 1's axis stands 800 mm behind chuck 1 (world x = -800 mm) and the robot's
 /// mounting plane is 200 mm below the chuck table (world z = -200 mm), so the shoulder is 460 mm
 /// above the table. With the base at 500 mm, the shell's near side comes within the pedestal and
-/// its far side beyond the arm's reach (see `kincal::plan`).
+/// its far side beyond the arm's reach (see `kincal::cell::plan`).
 ///
 /// World frame: the chuck fixture's (chuck 1 at the origin, z up). End-point frame: 56.25 mm
 /// along joint 6's axis from the wrist centre (L7).

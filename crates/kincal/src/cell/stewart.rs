@@ -10,7 +10,7 @@
 use nalgebra::{Matrix3, SMatrix, Vector3};
 use serde::Serialize;
 
-use crate::kinematics::rot_z;
+use crate::model::kinematics::rot_z;
 
 /// The nominal platform configuration and the error factors it gives.
 #[derive(Clone, Debug, Serialize)]
@@ -151,7 +151,7 @@ pub fn analyze(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::samples::paper_fixture;
+    use crate::model::samples::paper_fixture;
 
     #[test]
     fn paper_fixture_gives_about_four() {
@@ -172,7 +172,7 @@ mod tests {
     #[test]
     fn factor_matches_a_monte_carlo_of_leg_errors() {
         // Independent check: perturb leg lengths, solve the linearised platform, measure RMS.
-        use crate::random::standard_normal as normal;
+        use crate::cell::random::standard_normal as normal;
         use rand::SeedableRng;
         use rand_chacha::ChaCha8Rng;
         let f = paper_fixture();

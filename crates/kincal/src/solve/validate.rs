@@ -4,11 +4,11 @@
 use nalgebra::Vector3;
 use serde::Serialize;
 
-use crate::kinematics::{Chain, Workspace, point_world_mm};
-use crate::measurement::ObservationKind;
+use crate::measure::measurement::ObservationKind;
+use crate::measure::problem::Problem;
 use crate::model::Model;
-use crate::normal::all_residuals;
-use crate::problem::Problem;
+use crate::model::kinematics::{Chain, Workspace, point_world_mm};
+use crate::solve::normal::all_residuals;
 
 /// A kind of scalar residual, with its physical unit.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize)]
@@ -210,7 +210,7 @@ pub fn endpoint_position_errors(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::samples::puma560;
+    use crate::model::samples::puma560;
 
     #[test]
     fn percentiles_and_rms_of_known_values() {

@@ -5,12 +5,12 @@
 
 use nalgebra::Vector3;
 
-use crate::fixture::Fixture;
-use crate::kinematics::{
+use crate::measure::fixture::Fixture;
+use crate::measure::measurement::{Observation, ObservationKind};
+use crate::model::kinematics::{
     Chain, DEG, Workspace, forward_kinematics, orientation_param_jacobian, point_param_jacobian,
     point_param_row, rotation_vector,
 };
-use crate::measurement::{Observation, ObservationKind};
 
 /// Standard deviation of each kind of observation: the weights of the least-squares problem.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -175,9 +175,9 @@ pub fn weighted_residuals(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::kinematics::Chain;
     use crate::model::Model;
-    use crate::samples::{paper_fixture, puma560};
+    use crate::model::kinematics::Chain;
+    use crate::model::samples::{paper_fixture, puma560};
     use rand::{RngExt, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 

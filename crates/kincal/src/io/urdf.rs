@@ -47,7 +47,7 @@ use std::path::{Path, PathBuf};
 use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 
-use crate::kinematics::{DEG, Pose, rot_z};
+use crate::model::kinematics::{DEG, Pose, rot_z};
 use crate::model::{JointKind, JointParam, Model, ModelError, ParamKind};
 
 /// Millimetres per metre (URDF lengths are metres).
@@ -731,8 +731,8 @@ impl<'a, 'input> Parser<'a, 'input> {
         };
         let parent_from_joint = Pose {
             rotation: rot_z(rpy[2])
-                * crate::kinematics::rot_y(rpy[1])
-                * crate::kinematics::rot_x(rpy[0]),
+                * crate::model::kinematics::rot_y(rpy[1])
+                * crate::model::kinematics::rot_x(rpy[0]),
             translation_mm: Vector3::from(xyz_m) * MM_PER_M,
         };
         let axis = match self.child(node, "axis") {
@@ -983,7 +983,7 @@ pub fn urdf_string(model: &Model, options: &ExportOptions) -> Result<String, Urd
 
 /// `<origin xyz rpy>` of a pose: metres, radians, shortest round-trip decimals.
 fn origin_element(pose: &Pose) -> String {
-    let (a, b, g) = crate::kinematics::zyx_deg_from_rotation(&pose.rotation);
+    let (a, b, g) = crate::model::kinematics::zyx_deg_from_rotation(&pose.rotation);
     let (alpha, beta, gamma) = (a * DEG, b * DEG, g * DEG);
     let t = pose.translation_mm / MM_PER_M;
     format!(
@@ -1131,7 +1131,7 @@ fn comment_safe(s: &str) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::kinematics::{rotation_vector, rotation_zyx_deg};
+    use crate::model::kinematics::{rotation_vector, rotation_zyx_deg};
     use rand::{RngExt, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 
@@ -1181,7 +1181,7 @@ mod tests {
             // The same rotation through a detour, so it carries the round-off of a product.
             let m = rotation_z_onto(&random_unit(&mut rng));
             let r = (r * m) * m.transpose();
-            let (a, b, g) = crate::kinematics::zyx_deg_from_rotation(&r);
+            let (a, b, g) = crate::model::kinematics::zyx_deg_from_rotation(&r);
             let back = rotation_zyx_deg(a, b, g);
             let err = rotation_vector(&(back.transpose() * r)).norm();
             assert!(err < 1e-14, "beta {beta}: error {err} rad");

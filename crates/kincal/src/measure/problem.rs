@@ -9,11 +9,11 @@
 
 use std::ops::Range;
 
-use crate::fixture::Fixture;
-use crate::kinematics::{Chain, Workspace};
-use crate::measurement::{Dataset, Observation};
+use crate::measure::fixture::Fixture;
+use crate::measure::measurement::{Dataset, Observation};
+use crate::measure::residual::{NoiseSigmas, weighted_residuals};
 use crate::model::Model;
-use crate::residual::{NoiseSigmas, weighted_residuals};
+use crate::model::kinematics::{Chain, Workspace};
 
 /// Everything a solve needs, borrowed.
 #[derive(Clone, Copy, Debug)]

@@ -14,11 +14,11 @@
 use nalgebra::{DMatrix, Matrix3, Vector3};
 use serde::Serialize;
 
-use crate::kinematics::{Chain, Workspace, forward_kinematics, point_param_jacobian};
-use crate::loss::Loss;
-use crate::normal::accumulate;
-use crate::problem::Problem;
-use crate::solver::CalibrationSummary;
+use crate::measure::problem::Problem;
+use crate::model::kinematics::{Chain, Workspace, forward_kinematics, point_param_jacobian};
+use crate::solve::lm::CalibrationSummary;
+use crate::solve::loss::Loss;
+use crate::solve::normal::accumulate;
 
 /// How to compute the uncertainty figures.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]

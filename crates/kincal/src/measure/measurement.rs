@@ -7,7 +7,7 @@ use nalgebra::Vector3;
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Observation {
     /// A ball-bar length (mm, centre to centre) between chuck `chuck` and sphere `sphere`
-    /// (indices into the [`crate::fixture::Fixture`]), read with bar `bar`.
+    /// (indices into the [`crate::measure::fixture::Fixture`]), read with bar `bar`.
     BallBar {
         chuck: usize,
         sphere: usize,

@@ -12,7 +12,7 @@ use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use crate::kinematics::{
+use crate::model::kinematics::{
     Chain, DEG, Workspace, forward_kinematics, joint_jacobian, rotation_vector,
 };
 use crate::model::{JointKind, Model};
@@ -399,7 +399,7 @@ pub fn solve_ik(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::samples::puma560;
+    use crate::model::samples::puma560;
 
     fn random_q(model: &Model, rng: &mut ChaCha8Rng) -> Vec<f64> {
         model

@@ -21,11 +21,11 @@ use std::fmt::Write as _;
 use nalgebra::{DMatrix, DVector};
 use serde::Serialize;
 
-use crate::identifiability::{ExperimentLimits, experiment_limits};
-use crate::loss::{Loss, LossError};
-use crate::normal::{NormalEquations, accumulate, all_residuals, evaluate_cost};
-use crate::problem::Problem;
-use crate::validate::{ResidualStats, residual_statistics};
+use crate::measure::problem::Problem;
+use crate::solve::identifiability::{ExperimentLimits, experiment_limits};
+use crate::solve::loss::{Loss, LossError};
+use crate::solve::normal::{NormalEquations, accumulate, all_residuals, evaluate_cost};
+use crate::solve::validate::{ResidualStats, residual_statistics};
 
 /// Which parameters are held at their starting value.
 #[derive(Clone, Debug, PartialEq, Default, Serialize)]
@@ -129,7 +129,7 @@ pub enum SolveError {
     NoData,
     /// The data do not fit the model or set-up (joint count, chuck/sphere/bar ids, sigmas).
     #[error("{0}")]
-    Problem(crate::identifiability::IdentifiabilityError),
+    Problem(crate::solve::identifiability::IdentifiabilityError),
     #[error("{residuals} residuals cannot determine {free} free parameters")]
     TooFewResiduals { residuals: usize, free: usize },
     #[error("every parameter is fixed")]
@@ -521,7 +521,7 @@ fn calibrate_on_pool(
             value: p[i],
         });
     }
-    crate::identifiability::check_problem(problem, &p).map_err(SolveError::Problem)?;
+    crate::solve::identifiability::check_problem(problem, &p).map_err(SolveError::Problem)?;
     let loss = options.loss;
     let mut ne = accumulate(problem, &p, &loss);
     if !ne.cost.is_finite() || ne.jtj.iter().any(|v| !v.is_finite()) {

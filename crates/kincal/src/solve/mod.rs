@@ -1,0 +1,12 @@
+//! Identification: Levenberg-Marquardt ([`lm`]) on streamed normal equations ([`normal`]) with
+//! robust losses ([`loss`]), the identifiability analysis ([`identifiability`], on the streamed
+//! QR factor of [`qr`]), the covariance of the result ([`uncertainty`]) and residual statistics
+//! ([`validate`]).
+
+pub mod identifiability;
+pub mod lm;
+pub mod loss;
+pub mod normal;
+pub mod qr;
+pub mod uncertainty;
+pub mod validate;
