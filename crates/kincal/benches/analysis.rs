@@ -6,8 +6,8 @@ use std::hint::black_box;
 
 use kincal::cell::plan::{PlanOptions, plan_shells};
 use kincal::cell::simulate::{NoiseModel, perturb, random_ballbar_dataset};
-use kincal::model::samples::{paper_fixture, puma560};
 use kincal::paper::paper_tolerances;
+use kincal::samples::{paper_fixture, puma560};
 use kincal::solve::identifiability::{IdentifiabilityOptions, analyze};
 use kincal::{NoiseSigmas, Problem};
 

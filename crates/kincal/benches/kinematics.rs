@@ -5,7 +5,7 @@ use divan::{Bencher, black_box};
 use kincal::model::kinematics::{
     Chain, DEG, Workspace, forward_kinematics, point_param_jacobian, point_param_row, sin_cos_deg,
 };
-use kincal::model::samples::{paper_fixture, puma560};
+use kincal::samples::{paper_fixture, puma560};
 use nalgebra::Vector3;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;

@@ -7,11 +7,12 @@ use std::hint::black_box;
 
 use kincal::cell::simulate::{NoiseModel, perturb, random_ballbar_dataset};
 use kincal::measure::measurement::Dataset;
+use kincal::model::FreeSet;
 use kincal::model::Model;
 use kincal::model::kinematics::{Chain, Workspace, forward_kinematics, point_param_row};
-use kincal::model::samples::{paper_fixture, puma560};
 use kincal::paper::paper_tolerances;
-use kincal::solve::lm::{CalibrationOptions, FixedParams, calibrate};
+use kincal::samples::{paper_fixture, puma560};
+use kincal::solve::lm::{CalibrationOptions, calibrate};
 use kincal::solve::loss::Loss;
 use kincal::solve::normal::{accumulate, evaluate_cost};
 use kincal::{Fixture, NoiseSigmas, Problem};
@@ -88,7 +89,7 @@ fn bench_calibration(bencher: divan::Bencher, n: usize, threads: Option<usize>) 
     let (model, fixture, data) = simulated(n);
     let problem = Problem::new(&model, &fixture, &data, sigmas());
     let options = CalibrationOptions {
-        fixed: FixedParams::None,
+        free: Some(FreeSet::all_free(problem.n_params())),
         threads,
         ..CalibrationOptions::default()
     };

@@ -5,6 +5,7 @@ pub mod io;
 pub mod measure;
 pub mod model;
 pub mod paper;
+pub mod samples;
 pub mod solve;
 
 pub use measure::fixture::{BallBar, Fixture};
@@ -12,7 +13,6 @@ pub use measure::measurement::{Dataset, Observation, ObservationKind, Reading};
 pub use measure::problem::Problem;
 pub use measure::residual::NoiseSigmas;
 pub use model::kinematics::{Chain, Pose, Workspace, forward_kinematics};
-pub use model::samples;
 pub use model::{Joint, JointKind, Model, ModelError, ParamKind, Unit};
 pub use solve::identifiability::{Identifiability, IdentifiabilityError, IdentifiabilityOptions};
 pub use solve::lm::{CalibrationOptions, CalibrationSummary, calibrate};

@@ -19,16 +19,6 @@ pub struct ParameterRow {
     pub held_fixed: bool,
 }
 
-/// One LM iteration, for the trace the demo prints.
-#[derive(Clone, Debug, Serialize)]
-pub struct TraceRow {
-    pub iteration: usize,
-    pub cost: f64,
-    pub lambda: f64,
-    pub step_norm: f64,
-    pub accepted: bool,
-}
-
 /// Everything the demo computes. Serialised as `summary.json`; the keys the paper's figures map to
 /// are documented field by field. Nothing here depends on the clock, so the same seed gives the
 /// same bytes.
@@ -50,7 +40,7 @@ pub struct Reproduction {
     pub parameters: Vec<ParameterRow>,
     /// Accepted LM iterations from design values to convergence (paper: within 10).
     pub iterations: usize,
-    pub trace: Vec<TraceRow>,
+    pub trace: Vec<IterationRecord>,
     /// Data points per shell set (paper: about 800 each).
     pub fit_readings: usize,
     pub crossval_readings: usize,
@@ -84,10 +74,11 @@ use crate::measure::measurement::{Dataset, Observation, Reading};
 use crate::measure::problem::Problem;
 use crate::measure::residual::NoiseSigmas;
 use crate::model::Model;
-use crate::model::samples;
+use crate::samples;
+use crate::solve::calibration::{WorkflowError, WorkflowOptions, calibrate_with_report};
 use crate::solve::identifiability::{self, IdentifiabilityOptions};
-use crate::solve::lm::{self, CalibrationOptions, FixedParams};
-use crate::solve::uncertainty::{self, UncertaintyOptions};
+use crate::solve::lm::{CalibrationOptions, CalibrationSummary, IterationRecord};
+use crate::solve::uncertainty;
 use crate::solve::validate;
 
 /// How to run the reproduction. [`ReproductionOptions::paper`] is the paper's scale.
@@ -202,7 +193,7 @@ pub struct ReproductionData {
     /// Held-out end-point position errors (mm) before and after calibration.
     pub held_out_before_mm: Vec<f64>,
     pub held_out_after_mm: Vec<f64>,
-    pub solver_summary: lm::CalibrationSummary,
+    pub solver_summary: CalibrationSummary,
     pub identifiability: identifiability::Identifiability,
     pub stewart: stewart::StewartAnalysis,
 }
@@ -217,9 +208,11 @@ pub enum PaperError {
     #[error("identifiability: {0}")]
     Identifiability(#[from] identifiability::IdentifiabilityError),
     #[error("calibration: {0}")]
-    Solve(#[from] lm::SolveError),
+    Calibration(#[from] WorkflowError),
     #[error("uncertainty: {0}")]
-    Uncertainty(#[from] uncertainty::UncertaintyError),
+    Uncertainty(String),
+    #[error("uncertainty: {0}")]
+    Propagation(#[from] uncertainty::UncertaintyError),
     #[error("validation: {0}")]
     Validate(#[from] validate::ValidateError),
     #[error("Stewart-platform analysis: {0}")]
@@ -300,19 +293,29 @@ pub fn reproduce(
     let position_only_on_axis_identified = count_positions(&on_axis)?;
 
     let fit_problem = Problem::new(&nominal, &fixture, &fit_data, sigmas);
-    let ident = identifiability::analyze(&fit_problem, &fit_problem.initial_params(), &id_opts)?;
-
     progress(Stage::Calibrating);
-    let solver_opts = CalibrationOptions {
-        fixed: FixedParams::Indices(ident.fixed.iter().map(|p| p.index).collect()),
-        ..opts.solver.clone()
+    let workflow = WorkflowOptions {
+        solver: opts.solver.clone(),
+        identifiability: id_opts.clone(),
+        ..WorkflowOptions::default()
     };
-    let summary = lm::calibrate(&fit_problem, &solver_opts)?;
-    let calibrated = nominal.with_params(&summary.params[..nominal.n_params()])?;
+    let report = calibrate_with_report(&fit_problem, &workflow)?;
+    let calibrated = report.calibrated_model(&nominal)?;
+    let ident = report
+        .identifiability
+        .clone()
+        .expect("the workflow ran the identifiability choice");
 
     progress(Stage::Uncertainty);
-    let unc =
-        uncertainty::summary_uncertainty(&fit_problem, &summary, &UncertaintyOptions::default())?;
+    let unc = match &report.uncertainty {
+        Some(u) => u.clone(),
+        None => {
+            return Err(PaperError::Uncertainty(
+                report.uncertainty_error.clone().unwrap_or_default(),
+            ));
+        }
+    };
+    let summary = report.summary.clone();
 
     progress(Stage::Validating);
     let to_mm = |problem: &Problem, params: &[f64]| -> Vec<f64> {
@@ -361,30 +364,20 @@ pub fn reproduce(
         fixture.bars[0].reference_length_mm,
     )?;
 
-    let std_by_index: std::collections::HashMap<usize, Option<f64>> =
-        unc.params.iter().map(|p| (p.index, p.std_dev)).collect();
-    let parameters = (0..nominal.n_params())
-        .map(|i| ParameterRow {
-            name: nominal.param_name(i),
-            unit: nominal.param_unit(i).to_string(),
-            design: nominal.params()[i],
-            truth: truth.params()[i],
-            optimized: calibrated.params()[i],
-            std_dev: std_by_index.get(&i).copied().flatten(),
-            held_fixed: !summary.free[i],
-        })
-        .collect();
-    let trace = summary
-        .trace
+    let parameters = report.parameters[..nominal.n_params()]
         .iter()
-        .map(|t| TraceRow {
-            iteration: t.iteration,
-            cost: t.cost,
-            lambda: t.lambda,
-            step_norm: t.step_norm_scaled,
-            accepted: t.accepted,
+        .enumerate()
+        .map(|(i, row)| ParameterRow {
+            name: row.name.clone(),
+            unit: row.unit.clone(),
+            design: row.before,
+            truth: truth.params()[i],
+            optimized: row.after,
+            std_dev: row.std_dev,
+            held_fixed: row.fixed,
         })
         .collect();
+    let trace = summary.trace.clone();
 
     let n = &opts.noise;
     let reproduction = Reproduction {

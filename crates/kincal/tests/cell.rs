@@ -4,8 +4,8 @@ use std::sync::OnceLock;
 
 use kincal::cell::plan::*;
 use kincal::cell::simulate::*;
-use kincal::model::samples::{paper_fixture, puma560};
-use kincal::solve::{identifiability, lm, uncertainty, validate};
+use kincal::samples::{paper_fixture, puma560};
+use kincal::solve::{identifiability, uncertainty, validate};
 use kincal::*;
 
 /// The default plans on both bars, computed once for all tests.
@@ -318,7 +318,7 @@ fn calibration_recovers_the_truth_within_the_noise() {
     .unwrap();
     assert_eq!(ident.fixed.len(), 18);
     let options = CalibrationOptions {
-        fixed: lm::FixedParams::Indices(ident.fixed.iter().map(|p| p.index).collect()),
+        free: Some(ident.free_set()),
         ..CalibrationOptions::default()
     };
     let summary = calibrate(&problem, &options).unwrap();

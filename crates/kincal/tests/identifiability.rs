@@ -1,14 +1,16 @@
 //! Identifiability: the paper's counts (Table I, position-only data), the held-fixed choice, the
 //! streamed R factor against a full SVD, and bad input.
 
+use kincal::measure::problem::ProblemError;
 use kincal::measure::residual::predict;
 use kincal::model::kinematics::{Chain, Workspace};
-use kincal::model::samples::{paper_fixture, puma560};
 use kincal::model::{Joint, JointKind, Model, param_count};
+use kincal::samples::{paper_fixture, puma560};
 use kincal::solve::identifiability::{
     IdentifiabilityError, IdentifiabilityOptions, analyze, count_identified, pairing_table,
-    scaled_factor,
 };
+use kincal::solve::loss::Loss;
+use kincal::solve::rank;
 use kincal::{Dataset, Fixture, NoiseSigmas, Observation, Problem, Reading};
 use nalgebra::{DMatrix, Vector3};
 use rand::{RngExt, SeedableRng};
@@ -369,7 +371,8 @@ fn streamed_r_factor_has_the_singular_values_of_the_full_jacobian() {
         block_readings: 37,
         ..IdentifiabilityOptions::default()
     };
-    let factor = scaled_factor(&problem, &params, &opts).unwrap();
+    let factor =
+        rank::scaled_factor(&problem, &params, &Loss::Squared, &opts.rank_options()).unwrap();
     assert_eq!(factor.n_rows, data.len());
     let mut streamed: Vec<f64> = factor.r_scaled.singular_values().iter().copied().collect();
     streamed.sort_by(|a, b| b.total_cmp(a));
@@ -386,7 +389,13 @@ fn streamed_r_factor_has_the_singular_values_of_the_full_jacobian() {
         }
     }
     // The same answer whatever the block size.
-    let other = scaled_factor(&problem, &params, &IdentifiabilityOptions::default()).unwrap();
+    let other = rank::scaled_factor(
+        &problem,
+        &params,
+        &Loss::Squared,
+        &IdentifiabilityOptions::default().rank_options(),
+    )
+    .unwrap();
     let mut s2: Vec<f64> = other.r_scaled.singular_values().iter().copied().collect();
     s2.sort_by(|a, b| b.total_cmp(a));
     for k in 0..36 {
@@ -554,7 +563,7 @@ fn bad_input_gives_errors_that_name_the_problem() {
     let problem = Problem::new(&model, &fixture, &empty, NoiseSigmas::default());
     assert_eq!(
         count_identified(&problem, model.params(), &opts),
-        Err(IdentifiabilityError::NoReadings)
+        Err(IdentifiabilityError::Problem(ProblemError::NoReadings))
     );
 
     let mut data = pairing_data(&model, &fixture, &[(0, 0)], 13);
@@ -563,7 +572,7 @@ fn bad_input_gives_errors_that_name_the_problem() {
     data.push(&q, *data.reading(0));
     let problem = Problem::new(&model, &fixture, &data, NoiseSigmas::default());
     match analyze(&problem, model.params(), &opts) {
-        Err(IdentifiabilityError::NonFiniteJacobian { reading, .. }) => {
+        Err(IdentifiabilityError::Problem(ProblemError::NonFiniteJacobian { reading, .. })) => {
             assert_eq!(reading, PER_PAIRING)
         }
         other => panic!("expected a non-finite Jacobian error, got {other:?}"),
@@ -581,11 +590,11 @@ fn bad_input_gives_errors_that_name_the_problem() {
     let problem = Problem::new(&model, &fixture, &data, NoiseSigmas::default());
     assert!(matches!(
         analyze(&problem, model.params(), &opts),
-        Err(IdentifiabilityError::BadIndex {
+        Err(IdentifiabilityError::Problem(ProblemError::BadIndex {
             field: "sphere",
             index: 7,
             ..
-        })
+        }))
     ));
 
     let data = pairing_data(&model, &fixture, &[(0, 0)], 15);
@@ -594,11 +603,13 @@ fn bad_input_gives_errors_that_name_the_problem() {
     params[0] = f64::INFINITY;
     assert!(matches!(
         analyze(&problem, &params, &opts),
-        Err(IdentifiabilityError::Model(_))
+        Err(IdentifiabilityError::Problem(ProblemError::Model(_)))
     ));
     assert!(matches!(
         analyze(&problem, &params[..10], &opts),
-        Err(IdentifiabilityError::ParamCount { .. })
+        Err(IdentifiabilityError::Problem(
+            ProblemError::ParamCount { .. }
+        ))
     ));
     let sigmas = NoiseSigmas {
         ballbar_mm: 0.0,
@@ -607,7 +618,7 @@ fn bad_input_gives_errors_that_name_the_problem() {
     let problem = Problem::new(&model, &fixture, &data, sigmas);
     assert!(matches!(
         analyze(&problem, model.params(), &opts),
-        Err(IdentifiabilityError::BadSigma { .. })
+        Err(IdentifiabilityError::Problem(ProblemError::BadSigma { .. }))
     ));
     let bad = IdentifiabilityOptions {
         rank_tolerance: 0.0,
@@ -654,7 +665,15 @@ fn the_factor_does_not_depend_on_the_thread_count() {
             .num_threads(threads)
             .build()
             .unwrap()
-            .install(|| scaled_factor(&problem, model.params(), &opts).unwrap())
+            .install(|| {
+                rank::scaled_factor(
+                    &problem,
+                    model.params(),
+                    &Loss::Squared,
+                    &opts.rank_options(),
+                )
+                .unwrap()
+            })
     };
     // Bit for bit: blocks are fixed by `block_readings` and merged in order.
     assert_eq!(run(1), run(3));

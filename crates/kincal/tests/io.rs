@@ -9,8 +9,8 @@ use kincal::io::{
 use kincal::measure::fixture::{BallBar, Fixture};
 use kincal::measure::measurement::{Dataset, Observation, Reading};
 use kincal::measure::residual::NoiseSigmas;
-use kincal::model::samples::{paper_fixture, puma560};
-use kincal::model::{Joint, JointKind, Model, param_count};
+use kincal::model::{FreeSet, Joint, JointKind, Model, param_count};
+use kincal::samples::{paper_fixture, puma560};
 use nalgebra::Vector3;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -93,7 +93,10 @@ fn random_model(rng: &mut ChaCha8Rng) -> Model {
     let name = NASTY_NAMES[rng.random_range(0..NASTY_NAMES.len())];
     let mut m = Model::try_new(name, joints, params).expect("random model is valid");
     let mask: Vec<bool> = (0..m.n_params()).map(|_| rng.random_bool(0.3)).collect();
-    m.set_fixed_mask(&mask);
+    m.set_free_set(FreeSet::from_free_mask(
+        &mask.iter().map(|&f| !f).collect::<Vec<_>>(),
+    ))
+    .unwrap();
     m
 }
 
@@ -174,13 +177,13 @@ z_mm = -5e1
     assert_eq!(m.joints()[1].kind, JointKind::Prismatic);
     assert_eq!(m.joints()[1].upper, 1000.5);
     let p = |name: &str| m.params()[m.find_param(name).unwrap()];
-    let f = |name: &str| m.fixed()[m.find_param(name).unwrap()];
+    let f = |name: &str| m.free_set().is_fixed(m.find_param(name).unwrap());
     assert_eq!(p("L2.x"), 300.0);
     assert_eq!(p("L3.z"), -50.0);
     assert_eq!(p("J1.scale"), 1.0);
     assert_eq!(p("J2.offset"), 12.5);
     assert!(f("L1.x") && f("L2.y") && f("J2.offset") && f("J2.scale"));
-    assert_eq!(m.fixed().iter().filter(|&&x| x).count(), 4);
+    assert_eq!(m.free_set().n_fixed(), 4);
 }
 
 fn random_fixture_file(rng: &mut ChaCha8Rng) -> FixtureFile {

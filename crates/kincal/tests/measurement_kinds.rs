@@ -3,9 +3,9 @@
 
 use kincal::cell::simulate::{ToleranceModel, perturb};
 use kincal::model::kinematics::{Chain, DEG, Workspace, forward_kinematics, rotation_vector};
-use kincal::model::samples::{paper_fixture, puma560};
+use kincal::samples::{paper_fixture, puma560};
 use kincal::solve::identifiability::{self, IdentifiabilityOptions};
-use kincal::solve::lm::{CalibrationOptions, FixedParams, calibrate};
+use kincal::solve::lm::{CalibrationOptions, calibrate};
 use kincal::{Dataset, Fixture, Model, NoiseSigmas, Observation, Problem, Reading};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -68,7 +68,7 @@ fn fit(design: &Model, fixture: &Fixture, data: &Dataset) -> (Model, usize) {
     )
     .unwrap();
     let options = CalibrationOptions {
-        fixed: FixedParams::Indices(ident.fixed.iter().map(|p| p.index).collect()),
+        free: Some(ident.free_set()),
         ..CalibrationOptions::default()
     };
     let summary = calibrate(&problem, &options).unwrap();

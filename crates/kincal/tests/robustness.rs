@@ -4,17 +4,19 @@
 use kincal::cell::plan::{PlanOptions, linspace, plan_shells};
 use kincal::cell::simulate::{NoiseModel, ToleranceModel, perturb, simulate};
 use kincal::measure::measurement::{Dataset, Observation, Reading};
+use kincal::measure::problem::ProblemError;
+use kincal::model::FreeSet;
 use kincal::model::kinematics::{Chain, Workspace, point_world_mm};
-use kincal::model::samples::{paper_fixture, puma560};
 use kincal::model::{Model, Unit};
+use kincal::samples::{paper_fixture, puma560};
+use kincal::solve::diagnostics::outlier_report;
+use kincal::solve::experiment::ExperimentIssue;
 use kincal::solve::identifiability::{
-    ExperimentIssue, Identifiability, IdentifiabilityError, IdentifiabilityOptions, analyze,
-    scaled_factor,
+    Identifiability, IdentifiabilityError, IdentifiabilityOptions, analyze,
 };
-use kincal::solve::lm::{
-    CalibrationOptions, CalibrationSummary, FixedParams, SolveError, calibrate,
-};
-use kincal::solve::loss::{Loss, outlier_report};
+use kincal::solve::lm::{CalibrationOptions, CalibrationSummary, SolveError, calibrate};
+use kincal::solve::loss::Loss;
+use kincal::solve::rank::scaled_factor;
 use kincal::solve::validate::endpoint_position_errors;
 use kincal::{Fixture, NoiseSigmas, Problem};
 use nalgebra::Vector3;
@@ -136,7 +138,7 @@ fn check_report_finite(r: &Identifiability, what: &str) {
 /// start values.
 fn null_space_drift(problem: &Problem, start: &[f64], params: &[f64]) -> (f64, f64, usize) {
     let opts = IdentifiabilityOptions::default();
-    let factor = scaled_factor(problem, start, &opts).unwrap();
+    let factor = scaled_factor(problem, start, &Loss::Squared, &opts.rank_options()).unwrap();
     let svd = factor.r_scaled.clone().svd(false, true);
     let vt = svd.v_t.unwrap();
     let smax = svd.singular_values.max();
@@ -196,7 +198,7 @@ fn bad_experiment(
     // The analysis's held set: those parameters stay at their start exactly.
     let held: Vec<usize> = report.fixed.iter().map(|p| p.index).collect();
     let options = CalibrationOptions {
-        fixed: FixedParams::Indices(held.clone()),
+        free: Some(FreeSet::all_free_except(problem.n_params(), &held.clone())),
         ..CalibrationOptions::default()
     };
     let summary = calibrate(&problem, &options).unwrap();
@@ -214,7 +216,7 @@ fn bad_experiment(
 
     // All free: the solve does not drift along what the data cannot see.
     let options = CalibrationOptions {
-        fixed: FixedParams::None,
+        free: Some(FreeSet::all_free(problem.n_params())),
         ..CalibrationOptions::default()
     };
     match calibrate(&problem, &options) {
@@ -407,7 +409,7 @@ fn a_joint_that_never_moves_leaves_its_scale_unidentified() {
     let design = puma560();
     let problem = Problem::new(&design, &fixture, &data, sigmas());
     let options = CalibrationOptions {
-        fixed: FixedParams::None,
+        free: Some(FreeSet::all_free(problem.n_params())),
         ..CalibrationOptions::default()
     };
     let s = calibrate(&problem, &options).unwrap();
@@ -447,7 +449,7 @@ fn fewer_readings_than_parameters_is_an_error_or_not_usable() {
     let design = puma560();
     let problem = Problem::new(&design, &fixture, &data, sigmas());
     let options = CalibrationOptions {
-        fixed: FixedParams::Indices(r.fixed.iter().map(|p| p.index).collect()),
+        free: Some(r.free_set()),
         ..CalibrationOptions::default()
     };
     let s = calibrate(&problem, &options).unwrap();
@@ -471,11 +473,11 @@ fn an_empty_data_set_gives_clean_errors() {
         &IdentifiabilityOptions::default(),
     )
     .unwrap_err();
-    assert_eq!(e, IdentifiabilityError::NoReadings);
+    assert_eq!(e, IdentifiabilityError::Problem(ProblemError::NoReadings));
     assert!(e.to_string().contains("empty data set"), "{e}");
-    for fixed in [FixedParams::None, FixedParams::ModelMask] {
+    for free in [Some(FreeSet::all_free(problem.n_params())), None] {
         let options = CalibrationOptions {
-            fixed,
+            free,
             ..CalibrationOptions::default()
         };
         let e = calibrate(&problem, &options).unwrap_err();
@@ -523,12 +525,12 @@ fn all_zero_length_bars_are_named_and_never_usable() {
         report.notes
     );
     for fixed in [
-        FixedParams::None,
-        FixedParams::Indices(report.fixed.iter().map(|p| p.index).collect()),
+        Some(FreeSet::all_free(problem.n_params())),
+        Some(report.free_set()),
     ] {
         for loss in [Loss::Squared, Loss::Cauchy { scale: 3.0 }] {
             let options = CalibrationOptions {
-                fixed: fixed.clone(),
+                free: fixed.clone(),
                 loss,
                 ..CalibrationOptions::default()
             };
@@ -642,12 +644,12 @@ fn planned_shells_with_bumped_bars_robust_losses_hold_and_name_them() {
     )
     .unwrap();
     assert_eq!(report.rank, 36, "{:?}", report.notes);
-    let fixed = FixedParams::Indices(report.fixed.iter().map(|p| p.index).collect());
+    let fixed = Some(report.free_set());
     let run = |data: &Dataset, loss: Loss| {
         let problem = Problem::new(&design, &fixture, data, sigmas());
         let options = CalibrationOptions {
             loss,
-            fixed: fixed.clone(),
+            free: fixed.clone(),
             ..CalibrationOptions::default()
         };
         let s = calibrate(&problem, &options).unwrap();
@@ -823,7 +825,7 @@ fn plan_simulate_calibrate_is_bit_identical_for_a_seed_and_any_thread_count() {
         let problem = Problem::new(&design, &fixture, &data, sigmas());
         let options = CalibrationOptions {
             threads: Some(threads),
-            fixed: FixedParams::None,
+            free: Some(FreeSet::all_free(problem.n_params())),
             ..CalibrationOptions::default()
         };
         calibrate(&problem, &options).unwrap()

@@ -2,13 +2,15 @@
 //! truth.
 
 use kincal::measure::measurement::{Dataset, Observation, Reading};
+use kincal::model::FreeSet;
 use kincal::model::kinematics::{Chain, Workspace, point_world_mm};
-use kincal::model::samples::{paper_fixture, puma560};
 use kincal::model::{Model, Unit};
-use kincal::solve::lm::{CalibrationOptions, FixedParams, SolveError, calibrate};
+use kincal::samples::{paper_fixture, puma560};
+use kincal::solve::diagnostics::ResidualKind;
+use kincal::solve::lm::{CalibrationOptions, SolveError, calibrate};
 use kincal::solve::loss::Loss;
 use kincal::solve::normal::accumulate;
-use kincal::solve::validate::{ResidualKind, endpoint_position_errors};
+use kincal::solve::validate::endpoint_position_errors;
 use kincal::{Fixture, NoiseSigmas, Problem};
 use nalgebra::Vector3;
 use rand::{RngExt, SeedableRng};
@@ -194,7 +196,7 @@ fn noise_free_calibration_recovers_the_truth_singular_and_regular() {
 
     // All 54 free: J^T J has rank 36.
     let options = CalibrationOptions {
-        fixed: FixedParams::None,
+        free: Some(FreeSet::all_free(problem.n_params())),
         ..CalibrationOptions::default()
     };
     let all_free = calibrate(&problem, &options).unwrap();
@@ -226,7 +228,7 @@ fn noise_free_calibration_recovers_the_truth_singular_and_regular() {
             .collect::<Vec<_>>()
     );
     let options = CalibrationOptions {
-        fixed: FixedParams::Indices(fixed),
+        free: Some(FreeSet::all_free_except(problem.n_params(), &fixed)),
         ..CalibrationOptions::default()
     };
     let regular = calibrate(&problem, &options).unwrap();
@@ -271,12 +273,12 @@ fn noisy_calibration_fits_to_the_noise_and_is_usable() {
         ..NoiseSigmas::default()
     };
     let problem = Problem::new(&s.design, &s.fixture, &data, sigmas);
-    for fixed in [
-        FixedParams::None,
-        FixedParams::Indices(regular_fixed(&problem)),
+    for free in [
+        FreeSet::all_free(problem.n_params()),
+        FreeSet::all_free_except(problem.n_params(), &regular_fixed(&problem)),
     ] {
         let options = CalibrationOptions {
-            fixed,
+            free: Some(free),
             ..CalibrationOptions::default()
         };
         let summary = calibrate(&problem, &options).unwrap();
@@ -418,12 +420,15 @@ fn robust_losses_resist_gross_outliers() {
         ..NoiseSigmas::default()
     };
     let clean_problem = Problem::new(&s.design, &s.fixture, &clean, sigmas);
-    let fixed = FixedParams::Indices(regular_fixed(&clean_problem));
+    let fixed = Some(FreeSet::all_free_except(
+        clean_problem.n_params(),
+        &regular_fixed(&clean_problem),
+    ));
     let run = |data: &Dataset, loss: Loss| {
         let problem = Problem::new(&s.design, &s.fixture, data, sigmas);
         let options = CalibrationOptions {
             loss,
-            fixed: fixed.clone(),
+            free: fixed.clone(),
             ..CalibrationOptions::default()
         };
         let summary = calibrate(&problem, &options).unwrap();
@@ -460,7 +465,7 @@ fn robust_losses_resist_gross_outliers() {
     // The outlier report finds the corrupted readings.
     let problem = Problem::new(&s.design, &s.fixture, &dirty, sigmas);
     let truth_params = s.truth.params().to_vec();
-    let outliers = kincal::solve::loss::outlier_report(&problem, &truth_params, 10.0);
+    let outliers = kincal::solve::diagnostics::outlier_report(&problem, &truth_params, 10.0);
     let corrupted = (0..dirty.len())
         .filter(|&i| dirty.reading(i) != clean.reading(i))
         .count();
@@ -493,7 +498,7 @@ fn summary_does_not_depend_on_the_thread_count() {
     let run = |threads| {
         let options = CalibrationOptions {
             threads: Some(threads),
-            fixed: FixedParams::None,
+            free: Some(FreeSet::all_free(problem.n_params())),
             ..CalibrationOptions::default()
         };
         calibrate(&problem, &options).unwrap()
@@ -545,21 +550,18 @@ fn bad_input_gives_errors_not_panics() {
     );
 
     let problem = Problem::new(&s.design, &s.fixture, &bad, sigmas);
+    let unknown = problem
+        .unknowns()
+        .fixing(&problem.declared_free(), "fix", &["L9.x".to_string()])
+        .unwrap_err();
+    assert_eq!(unknown.name, "L9.x");
     let wrong = CalibrationOptions {
-        fixed: FixedParams::Names(vec!["L9.x".into()]),
-        ..CalibrationOptions::default()
-    };
-    assert_eq!(
-        calibrate(&problem, &wrong),
-        Err(SolveError::UnknownName("L9.x".into()))
-    );
-    let wrong = CalibrationOptions {
-        fixed: FixedParams::Indices(vec![54]),
+        free: Some(FreeSet::all_free(problem.n_params() + 1)),
         ..CalibrationOptions::default()
     };
     assert!(matches!(
         calibrate(&problem, &wrong),
-        Err(SolveError::FixedIndex { .. })
+        Err(SolveError::FreeSetLength { .. })
     ));
     let wrong = CalibrationOptions {
         lambda_decrease: 2.0,
@@ -614,7 +616,7 @@ fn reported_standard_deviations_match_the_monte_carlo_spread() {
         }
         let problem = Problem::new(&s.design, &s.fixture, &data, sigmas);
         let options = CalibrationOptions {
-            fixed: FixedParams::Indices(fixed.clone()),
+            free: Some(FreeSet::all_free_except(problem.n_params(), &fixed.clone())),
             ..CalibrationOptions::default()
         };
         let summary = calibrate(&problem, &options).unwrap();
@@ -622,7 +624,7 @@ fn reported_standard_deviations_match_the_monte_carlo_spread() {
         let u = summary_uncertainty(&problem, &summary, &UncertaintyOptions::default()).unwrap();
         assert_eq!(u.rank, 36);
         assert!(u.undetermined.is_empty());
-        free_idx = u.free.clone();
+        free_idx = u.free.free_indices();
         reported.push(u.params.iter().map(|p| p.std_dev.unwrap()).collect());
         reported_pos_var += u
             .position_covariance_mm2(&problem, &summary.params, &q_check, &point)
@@ -672,7 +674,7 @@ fn singular_uncertainty_reports_the_undetermined_directions() {
     };
     let problem = Problem::new(&s.design, &s.fixture, &data, sigmas);
     let options = CalibrationOptions {
-        fixed: FixedParams::None,
+        free: Some(FreeSet::all_free(problem.n_params())),
         ..CalibrationOptions::default()
     };
     let summary = calibrate(&problem, &options).unwrap();
@@ -726,7 +728,7 @@ fn readings_that_do_not_fit_the_set_up_are_errors_not_panics() {
     }
     let problem = Problem::new(&design, &fixture, &data, NoiseSigmas::default());
     let options = CalibrationOptions {
-        fixed: FixedParams::None,
+        free: Some(FreeSet::all_free(problem.n_params())),
         ..CalibrationOptions::default()
     };
     let err = calibrate(&problem, &options).unwrap_err();

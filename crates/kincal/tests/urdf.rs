@@ -8,8 +8,8 @@ use kincal::io::urdf::{
     read_urdf, scales_path, urdf_string, write_urdf,
 };
 use kincal::model::kinematics::{Chain, Pose, Workspace, forward_kinematics, rotation_vector};
-use kincal::model::samples::puma560;
 use kincal::model::{Joint, JointKind, JointParam, Model, ParamKind};
+use kincal::samples::puma560;
 use nalgebra::{Isometry3, Translation3, Unit, UnitQuaternion, Vector3};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;

@@ -13,9 +13,10 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 use kincal::cell::simulate::{NoiseModel, perturb, random_ballbar_dataset};
 use kincal::measure::measurement::Observation;
-use kincal::model::samples::{paper_fixture, puma560};
+use kincal::model::FreeSet;
 use kincal::paper::paper_tolerances;
-use kincal::solve::lm::{CalibrationOptions, FixedParams, calibrate};
+use kincal::samples::{paper_fixture, puma560};
+use kincal::solve::lm::{CalibrationOptions, calibrate};
 use kincal::solve::validate::endpoint_position_errors;
 use kincal::{Chain, Dataset, Model, NoiseSigmas, Problem, Workspace, forward_kinematics};
 use nalgebra::Vector3;
@@ -198,7 +199,7 @@ pub fn run(args: BenchmarkArgs) -> Result<()> {
     };
     let problem = Problem::new(&nominal, &fixture, &data, sigmas);
     let options = CalibrationOptions {
-        fixed: FixedParams::None,
+        free: Some(FreeSet::all_free(problem.n_params())),
         threads: None,
         ..CalibrationOptions::default()
     };

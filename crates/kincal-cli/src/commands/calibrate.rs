@@ -9,17 +9,17 @@
 //! with code 2 and writes no model; `--allow-unusable` writes it anyway and exits 0. The
 //! `--report` file is written in both cases, for it is what explains the failure.
 
-use std::collections::HashMap;
 use std::fmt::Write as _;
 use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use kincal::solve::identifiability::{self, IdentifiabilityOptions};
-use kincal::solve::lm::{CalibrationOptions, CalibrationSummary, FixedParams};
-use kincal::solve::loss::{self, Loss, Outlier};
-use kincal::solve::uncertainty::{self, Uncertainty, UncertaintyOptions};
-use kincal::solve::validate::{ResidualStats, residual_statistics};
+use kincal::solve::calibration::{
+    CalibrationReport, HeldChoice, WorkflowOptions, calibrate_with_report,
+};
+use kincal::solve::diagnostics::ResidualStats;
+use kincal::solve::lm::CalibrationOptions;
+use kincal::solve::loss::Loss;
 use kincal::{Problem, io};
 use serde::Serialize;
 
@@ -99,31 +99,11 @@ fn parse_loss(text: &str) -> Result<Loss> {
     Ok(loss)
 }
 
-/// One row of the parameter table.
-#[derive(Serialize)]
-struct ParamRow {
-    name: String,
-    unit: String,
-    before: f64,
-    after: f64,
-    change: f64,
-    std_dev: Option<f64>,
-    fixed: bool,
-}
-
-/// Everything `--json` prints.
+/// Everything `--json` prints: the library's report and where the model went.
 #[derive(Serialize)]
 struct CalibrateJson<'a> {
-    /// How the held-fixed set was chosen: "identifiability" or "all-free".
-    held_fixed_by: &'static str,
-    held_fixed: Vec<String>,
-    residuals_before: &'a [ResidualStats],
-    summary: &'a CalibrationSummary,
-    parameters: &'a [ParamRow],
-    uncertainty: Option<&'a Uncertainty>,
-    uncertainty_error: Option<String>,
-    outlier_threshold_sigma: f64,
-    outliers: &'a [Outlier],
+    #[serde(flatten)]
+    report: &'a CalibrationReport,
     model_written: Option<&'a PathBuf>,
 }
 
@@ -188,8 +168,7 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
             inputs.fixture.sigmas,
         )
     };
-    let np = problem.n_params();
-    let names: Vec<String> = (0..np).map(|i| problem.param_name(i)).collect();
+    let names = problem.unknowns().names();
     let fix = split_names(&args.fix);
     let free = split_names(&args.free);
     check_names("--fix", &fix, &names)?;
@@ -197,93 +176,30 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
     if let Some(n) = fix.iter().find(|n| free.contains(n)) {
         bail!("{n} is given to both --fix and --free");
     }
-    // The model file's own fixed list is honoured unless --free overrides it.
-    let mut force_fixed = fix.clone();
-    for (i, &f) in model.fixed().iter().enumerate() {
-        if f && !free.contains(&names[i]) && !force_fixed.contains(&names[i]) {
-            force_fixed.push(names[i].clone());
-        }
-    }
-
-    let initial = problem.initial_params();
-    let (held_fixed_by, fixed_indices, rank_line) = if args.all_free {
-        let ix: Vec<usize> = force_fixed
-            .iter()
-            .filter_map(|n| names.iter().position(|m| m == n))
-            .collect();
-        ("all-free", ix, None)
-    } else {
-        let opts = IdentifiabilityOptions {
-            force_fixed: force_fixed.clone(),
-            force_free: free.clone(),
-            ..IdentifiabilityOptions::default()
-        };
-        let ident = identifiability::analyze(&problem, &initial, &opts)
-            .context("choosing the parameters to hold fixed (identifiability analysis)")?;
-        let line = format!(
-            "identifiability: rank {} of {} unknowns (at most {} for end-point data); holding {} fixed",
-            ident.rank,
-            np,
-            ident.max_identifiable,
-            ident.fixed.len()
-        );
-        let ix = ident.fixed.iter().map(|p| p.index).collect();
-        ("identifiability", ix, Some(line))
+    let options = WorkflowOptions {
+        solver: CalibrationOptions {
+            max_iterations: args.max_iterations,
+            loss,
+            require_identified: !args.allow_partial,
+            ..CalibrationOptions::default()
+        },
+        choice: if args.all_free {
+            HeldChoice::AllFree
+        } else {
+            HeldChoice::Identifiability
+        },
+        fix,
+        free,
+        outlier_threshold_sigma: OUTLIER_THRESHOLD_SIGMA,
+        ..WorkflowOptions::default()
     };
-
-    let options = CalibrationOptions {
-        max_iterations: args.max_iterations,
-        loss,
-        fixed: FixedParams::Indices(fixed_indices.clone()),
-        require_identified: !args.allow_partial,
-        ..CalibrationOptions::default()
-    };
-    let summary = kincal::calibrate(&problem, &options)?;
-    let before = residual_statistics(&problem, &initial);
-    let unc = uncertainty::summary_uncertainty(&problem, &summary, &UncertaintyOptions::default());
-    let (unc, unc_error) = match unc {
-        Ok(u) => (Some(u), None),
-        Err(e) => (None, Some(e.to_string())),
-    };
-    let outliers = loss::outlier_report(&problem, &summary.params, OUTLIER_THRESHOLD_SIGMA);
-
-    let std_by_index: HashMap<usize, Option<f64>> = unc
-        .iter()
-        .flat_map(|u| u.params.iter().map(|p| (p.index, p.std_dev)))
-        .collect();
-    let rows: Vec<ParamRow> = (0..np)
-        .map(|i| ParamRow {
-            name: names[i].clone(),
-            unit: if i < model.n_params() {
-                model.param_unit(i).to_string()
-            } else {
-                "mm".into()
-            },
-            before: initial[i],
-            after: summary.params[i],
-            change: summary.params[i] - initial[i],
-            std_dev: std_by_index.get(&i).copied().flatten(),
-            fixed: !summary.free[i],
-        })
-        .collect();
-
-    let calibrated = model.with_params(&summary.params[..model.n_params()])?;
+    let report = calibrate_with_report(&problem, &options)?;
+    let summary = &report.summary;
+    let calibrated = report.calibrated_model(model)?;
     let write_model = summary.usable || args.allow_unusable;
     let written = write_model.then_some(&args.out);
-    let held_fixed: Vec<String> = fixed_indices.iter().map(|&i| names[i].clone()).collect();
 
-    let sections = text_sections(
-        &problem,
-        &summary,
-        &before,
-        &rows,
-        unc.as_ref(),
-        unc_error.as_deref(),
-        &outliers,
-        rank_line,
-        held_fixed_by,
-        &held_fixed,
-    );
+    let sections = text_sections(&report);
     if let Some(report) = &args.report {
         let md = sections.markdown(&format!(
             "Calibration of {} on {}",
@@ -299,15 +215,7 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
 
     if args.json {
         emit_json(&CalibrateJson {
-            held_fixed_by,
-            held_fixed,
-            residuals_before: &before,
-            summary: &summary,
-            parameters: &rows,
-            uncertainty: unc.as_ref(),
-            uncertainty_error: unc_error,
-            outlier_threshold_sigma: OUTLIER_THRESHOLD_SIGMA,
-            outliers: &outliers,
+            report: &report,
             model_written: written,
         })?;
     } else {
@@ -337,26 +245,35 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
     Ok(())
 }
 
-fn text_sections(
-    problem: &Problem,
-    summary: &CalibrationSummary,
-    before: &[ResidualStats],
-    rows: &[ParamRow],
-    unc: Option<&Uncertainty>,
-    unc_error: Option<&str>,
-    outliers: &[Outlier],
-    rank_line: Option<String>,
-    held_fixed_by: &str,
-    held_fixed: &[String],
-) -> Sections {
+fn text_sections(report: &CalibrationReport) -> Sections {
+    let summary = &report.summary;
+    let before = &report.residuals_before;
+    let rows = &report.parameters;
+    let unc = report.uncertainty.as_ref();
+    let unc_error = report.uncertainty_error.as_deref();
+    let outliers = &report.outliers;
+    let held_fixed = &report.held_fixed;
+    let held_fixed_by = match report.held_fixed_by {
+        HeldChoice::Identifiability => "identifiability",
+        HeldChoice::AllFree => "all-free",
+    };
+    let rank_line = report.identifiability.as_ref().map(|ident| {
+        format!(
+            "identifiability: rank {} of {} unknowns (at most {} for end-point data); holding {} fixed",
+            ident.rank,
+            ident.n_params,
+            ident.max_identifiable,
+            ident.fixed.len()
+        )
+    });
     let mut sec = Vec::new();
 
     let mut s = String::new();
     let _ = writeln!(
         s,
         "model {}: {} readings ({} residuals), {} unknowns, {} free",
-        problem.model.name(),
-        problem.data.len(),
+        report.model_name,
+        report.n_readings,
         summary.n_residuals,
         summary.params.len(),
         summary.n_free
@@ -460,7 +377,7 @@ fn text_sections(
             if r.fixed { "fixed" } else { "" }
         );
     }
-    if problem.identify_bar_offsets {
+    if report.bar_offsets_identified {
         let _ = writeln!(
             s,
             "bar offsets are not part of the model file: add them to the bars' reference_length_mm"
@@ -476,8 +393,7 @@ fn text_sections(
                 "residual sigma {:.4} (observed residual size in units of the stated sigmas; std devs are scaled by it)",
                 u.residual_sigma
             );
-            // The threshold the uncertainty above was computed with.
-            let threshold = UncertaintyOptions::default().correlation_threshold;
+            let threshold = report.correlation_threshold;
             if u.correlations.is_empty() {
                 let _ = writeln!(s, "no correlation above {threshold} in magnitude");
             } else {
@@ -521,12 +437,17 @@ fn text_sections(
 
     let mut s = String::new();
     if outliers.is_empty() {
-        let _ = writeln!(s, "no reading beyond {OUTLIER_THRESHOLD_SIGMA} sigma");
+        let _ = writeln!(
+            s,
+            "no reading beyond {} sigma",
+            report.outlier_threshold_sigma
+        );
     } else {
         let _ = writeln!(
             s,
-            "{} readings beyond {OUTLIER_THRESHOLD_SIGMA} sigma, largest first:",
-            outliers.len()
+            "{} readings beyond {} sigma, largest first:",
+            outliers.len(),
+            report.outlier_threshold_sigma
         );
         let _ = writeln!(
             s,

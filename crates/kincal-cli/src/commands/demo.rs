@@ -341,9 +341,9 @@ pub fn report_markdown(rep: &Reproduction, data: &ReproductionData) -> String {
         w,
         "- Chucks: equilateral triangle of side {} mm on the table (world frame = chuck 1). \
          Spheres: equilateral triangle of side {} mm, {} mm above the end-point frame.",
-        kincal::model::samples::PAPER_CHUCK_SIDE_MM,
-        kincal::model::samples::PAPER_SPHERE_SIDE_MM,
-        kincal::model::samples::PAPER_SPHERE_STANDOFF_MM
+        kincal::samples::PAPER_CHUCK_SIDE_MM,
+        kincal::samples::PAPER_SPHERE_SIDE_MM,
+        kincal::samples::PAPER_SPHERE_STANDOFF_MM
     );
     for (label, r) in [
         ("460 mm shells", &data.plan_fit_report),
@@ -415,7 +415,7 @@ pub fn report_markdown(rep: &Reproduction, data: &ReproductionData) -> String {
         let _ = writeln!(
             w,
             "| {} | {:.6e} | {:.1e} | {:.3e} | {} |",
-            t.iteration, t.cost, t.lambda, t.step_norm, t.accepted
+            t.iteration, t.cost, t.lambda, t.step_norm_scaled, t.accepted
         );
     }
     let sum = &data.solver_summary;

@@ -6,9 +6,8 @@ use std::fmt::Write as _;
 use anyhow::Result;
 use clap::Args;
 use kincal::Problem;
-use kincal::solve::identifiability::{
-    self, DEFAULT_RANK_TOLERANCE, Identifiability, IdentifiabilityOptions, PairingTable,
-};
+use kincal::solve::identifiability::{self, Identifiability, IdentifiabilityOptions, PairingTable};
+use kincal::solve::rank::DEFAULT_RANK_TOLERANCE;
 use serde::Serialize;
 
 use super::inputs::{DataArgs, check_names, emit, emit_json, load_inputs, split_names};

@@ -76,7 +76,7 @@ pub fn model_params_json(m: &Model) -> Vec<serde_json::Value> {
                 "name": m.param_name(i),
                 "unit": m.param_unit(i).to_string(),
                 "value": m.params()[i],
-                "fixed": m.fixed()[i],
+                "fixed": m.free_set().is_fixed(i),
             })
         })
         .collect()
@@ -103,7 +103,11 @@ pub fn model_table(m: &Model) -> Result<String> {
             m.param_name(i),
             m.param_unit(i).to_string(),
             format!("{}", m.params()[i]),
-            if m.fixed()[i] { "  fixed" } else { "" }
+            if m.free_set().is_fixed(i) {
+                "  fixed"
+            } else {
+                ""
+            }
         )?;
     }
     writeln!(

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use kincal::io::urdf::{self, ExportOptions, ImportOptions};
-use kincal::model::samples;
+use kincal::samples;
 
 use super::inputs::{emit, emit_json};
 

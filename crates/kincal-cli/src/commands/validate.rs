@@ -5,7 +5,8 @@ use std::fmt::Write as _;
 
 use anyhow::{Result, bail};
 use clap::Args;
-use kincal::solve::validate::{ResidualStats, endpoint_position_errors, residual_statistics};
+use kincal::solve::diagnostics::{ResidualStats, residual_statistics};
+use kincal::solve::validate::endpoint_position_errors;
 use kincal::{Model, Problem};
 use serde::Serialize;
 

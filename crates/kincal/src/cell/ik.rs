@@ -399,7 +399,7 @@ pub fn solve_ik(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::model::samples::puma560;
+    use crate::samples::puma560;
 
     fn random_q(model: &Model, rng: &mut ChaCha8Rng) -> Vec<f64> {
         model

@@ -151,7 +151,7 @@ pub fn analyze(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::model::samples::paper_fixture;
+    use crate::samples::paper_fixture;
 
     #[test]
     fn paper_fixture_gives_about_four() {

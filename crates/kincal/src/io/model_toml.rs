@@ -25,7 +25,7 @@ use std::path::Path;
 use super::toml_doc::{Doc, Section};
 use super::{IoError, IoErrorKind, atomic, fmt_f64, read_text};
 use crate::model::{
-    JOINT_PARAMS, Joint, JointKind, JointParam, LINK_PARAMS, LinkParam, Model, ParamKind,
+    FreeSet, JOINT_PARAMS, Joint, JointKind, JointParam, LINK_PARAMS, LinkParam, Model, ParamKind,
     param_index,
 };
 
@@ -247,7 +247,10 @@ pub fn parse_model(text: &str, path: &Path) -> Result<Model, IoError> {
             .map_err(|e| top.err(IoErrorKind::Unknown, span.start, "fixed", e.to_string()))?;
         fixed[i] = true;
     }
-    model.set_fixed_mask(&fixed);
+    let free: Vec<bool> = fixed.iter().map(|&f| !f).collect();
+    model
+        .set_free_set(FreeSet::from_free_mask(&free))
+        .map_err(|e| IoError::new(IoErrorKind::Invalid, path, e.to_string()))?;
     Ok(model)
 }
 
@@ -261,7 +264,9 @@ pub fn model_to_toml(model: &Model) -> String {
     );
     out.push_str(&format!("name = {}\n", quote(model.name())));
     let p = model.params();
-    let fixed = model.fixed();
+    let fixed: Vec<bool> = (0..model.n_params())
+        .map(|i| model.free_set().is_fixed(i))
+        .collect();
     let n = model.n_joints();
     for l in 0..model.n_links() {
         let what = if l == 0 {

@@ -5,3 +5,4 @@ pub mod fixture;
 pub mod measurement;
 pub mod problem;
 pub mod residual;
+pub mod unknowns;

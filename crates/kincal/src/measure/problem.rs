@@ -12,8 +12,48 @@ use std::ops::Range;
 use crate::measure::fixture::Fixture;
 use crate::measure::measurement::{Dataset, Observation};
 use crate::measure::residual::{NoiseSigmas, weighted_residuals};
-use crate::model::Model;
+use crate::measure::unknowns::{Unknown, Unknowns};
 use crate::model::kinematics::{Chain, Workspace};
+use crate::model::{FreeSet, Model, ModelError, Unit};
+
+/// Why a problem's data, set-up or unknowns cannot be evaluated.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ProblemError {
+    #[error("no readings: an empty data set identifies nothing")]
+    NoReadings,
+    #[error("the data have {data} joint readings per row but the model has {model} joints")]
+    JointCount { data: usize, model: usize },
+    #[error("expected {expected} unknowns, got {got}")]
+    ParamCount { expected: usize, got: usize },
+    #[error("parameters: {0}")]
+    Model(#[from] ModelError),
+    #[error("unknown {field} = {value} is not finite")]
+    NotFinite { field: String, value: f64 },
+    #[error("noise sigma {field} = {value} must be positive and finite")]
+    BadSigma { field: &'static str, value: f64 },
+    #[error("reading {reading}: {field} {index} does not exist (the fixture has {available})")]
+    BadIndex {
+        reading: usize,
+        field: &'static str,
+        index: usize,
+        available: usize,
+    },
+    #[error(
+        "reading {reading}: the Jacobian has a non-finite entry for {param} (check its joint readings)"
+    )]
+    NonFiniteJacobian { reading: usize, param: String },
+}
+
+/// The residual rows of one reading.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct RowBlock {
+    /// Index of the reading in the data set.
+    pub reading: usize,
+    /// Its first scalar residual row.
+    pub first_row: usize,
+    /// Its number of rows (1 ball-bar, 3 position, 6 pose).
+    pub rows: usize,
+}
 
 /// Everything a solve needs, borrowed.
 #[derive(Clone, Copy, Debug)]
@@ -56,14 +96,24 @@ impl<'a> Problem<'a> {
         }
     }
 
+    /// The unknowns, with names, units and kinds ([`Unknowns`]).
+    pub fn unknowns(&self) -> Unknowns {
+        Unknowns::new(self.model, self.fixture, self.identify_bar_offsets)
+    }
+
+    /// Unknown `i` (see [`Unknown::of`]).
+    pub fn unknown(&self, i: usize) -> Unknown {
+        Unknown::of(self.model, self.fixture, i)
+    }
+
     /// Name of unknown `i`: a model parameter name, or `bar460.offset` for a bar offset.
     pub fn param_name(&self, i: usize) -> String {
-        let m = self.model.n_params();
-        if i < m {
-            self.model.param_name(i)
-        } else {
-            format!("{}.offset", self.fixture.bars[i - m].name)
-        }
+        self.unknown(i).name
+    }
+
+    /// Unit of unknown `i`.
+    pub fn param_unit(&self, i: usize) -> Unit {
+        self.unknown(i).unit
     }
 
     /// Index of the unknown named `name` (a model parameter name or `bar460.offset`).
@@ -71,6 +121,114 @@ impl<'a> Problem<'a> {
         self.model.find_param(name).ok().or_else(|| {
             (self.model.n_params()..self.n_params()).find(|&i| self.param_name(i) == name)
         })
+    }
+
+    /// The free set the model file declares ([`Unknowns::declared_free`]).
+    pub fn declared_free(&self) -> FreeSet {
+        self.model.free_set().resized(self.n_params())
+    }
+
+    /// Checks the data, the set-up and unknowns `params` before any evaluation, so that bad
+    /// input gives an error rather than a panic or a NaN.
+    pub fn check(&self, params: &[f64]) -> Result<(), ProblemError> {
+        let (model, fixture, data) = (self.model, self.fixture, self.data);
+        if params.len() != self.n_params() {
+            return Err(ProblemError::ParamCount {
+                expected: self.n_params(),
+                got: params.len(),
+            });
+        }
+        let np_model = model.n_params();
+        model.check_params(&params[..np_model])?;
+        for (i, &v) in params.iter().enumerate().skip(np_model) {
+            if !v.is_finite() {
+                return Err(ProblemError::NotFinite {
+                    field: self.param_name(i),
+                    value: v,
+                });
+            }
+        }
+        if data.is_empty() {
+            return Err(ProblemError::NoReadings);
+        }
+        if data.n_joints() != model.n_joints() {
+            return Err(ProblemError::JointCount {
+                data: data.n_joints(),
+                model: model.n_joints(),
+            });
+        }
+        let mut used = [false; 3];
+        for (i, reading) in data.readings().iter().enumerate() {
+            let check = |field, index: usize, available: usize| {
+                if index < available {
+                    Ok(())
+                } else {
+                    Err(ProblemError::BadIndex {
+                        reading: i,
+                        field,
+                        index,
+                        available,
+                    })
+                }
+            };
+            match reading.observation {
+                Observation::BallBar {
+                    chuck, sphere, bar, ..
+                } => {
+                    check("chuck", chuck, fixture.chucks_mm.len())?;
+                    check("sphere", sphere, fixture.spheres_mm.len())?;
+                    if self.identify_bar_offsets {
+                        check("bar", bar, fixture.bars.len())?;
+                    }
+                    used[0] = true;
+                }
+                Observation::Position { sphere, .. } => {
+                    check("sphere", sphere, fixture.spheres_mm.len())?;
+                    used[1] = true;
+                }
+                Observation::Pose { .. } => used[2] = true,
+            }
+        }
+        let s = &self.sigmas;
+        let sigmas: [(&'static str, f64, bool); 4] = [
+            ("ballbar_mm", s.ballbar_mm, used[0]),
+            ("position_mm", s.position_mm, used[1]),
+            ("pose_position_mm", s.pose_position_mm, used[2]),
+            ("pose_orientation_deg", s.pose_orientation_deg, used[2]),
+        ];
+        for (field, value, in_use) in sigmas {
+            if in_use && !(value > 0.0 && value.is_finite()) {
+                return Err(ProblemError::BadSigma { field, value });
+            }
+        }
+        Ok(())
+    }
+
+    /// The readings behind residual rows: reading index, its first row and its row count, in
+    /// order (the one map from rows back to readings).
+    pub fn row_blocks(&self) -> impl Iterator<Item = RowBlock> + '_ {
+        let mut row = 0;
+        self.data
+            .readings()
+            .iter()
+            .enumerate()
+            .map(move |(reading, r)| {
+                let rows = r.observation.dim();
+                let block = RowBlock {
+                    reading,
+                    first_row: row,
+                    rows,
+                };
+                row += rows;
+                block
+            })
+    }
+
+    /// The reading whose residual rows include row `row`.
+    pub fn reading_of_row(&self, row: usize) -> Option<usize> {
+        self.row_blocks()
+            .find(|b| row < b.first_row + b.rows)
+            .map(|b| b.reading)
     }
 
     /// The starting unknowns: the model's values and zero bar offsets.

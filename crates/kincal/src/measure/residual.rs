@@ -177,7 +177,7 @@ mod tests {
     use super::*;
     use crate::model::Model;
     use crate::model::kinematics::Chain;
-    use crate::model::samples::{paper_fixture, puma560};
+    use crate::samples::{paper_fixture, puma560};
     use rand::{RngExt, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 

@@ -536,8 +536,8 @@ pub fn joint_jacobian(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::model::samples::puma560;
     use crate::model::{Joint, Model};
+    use crate::samples::puma560;
     use rand::{RngExt, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 

@@ -10,8 +10,10 @@
 //! is a plain value: it never changes during a computation (see [`crate::model::kinematics::Chain`] for
 //! the per-update cache).
 
+pub mod free_set;
 pub mod kinematics;
-pub mod samples;
+
+pub use free_set::FreeSet;
 
 use std::fmt;
 
@@ -182,7 +184,7 @@ pub struct Model {
     name: String,
     joints: Vec<Joint>,
     params: Vec<f64>,
-    fixed: Vec<bool>,
+    free: FreeSet,
 }
 
 /// Number of parameters of a chain with `n_joints` joints: `6 (n+1) + 2 n`.
@@ -235,7 +237,7 @@ impl Model {
             name: name.into(),
             joints,
             params,
-            fixed: vec![false; n],
+            free: FreeSet::all_free(n),
         };
         model.check_params(&model.params)?;
         Ok(model)
@@ -413,15 +415,26 @@ impl Model {
         }
     }
 
-    /// The declared fixed mask: `true` for parameters the user holds at their value.
-    pub fn fixed(&self) -> &[bool] {
-        &self.fixed
+    /// The declared free set: the parameters the model file holds fixed (`fixed = [...]`) are
+    /// held by default in every solve.
+    pub fn free_set(&self) -> &FreeSet {
+        &self.free
     }
+    /// Declares parameter `i` fixed (`true`) or free.
     pub fn set_fixed(&mut self, i: usize, fixed: bool) {
-        self.fixed[i] = fixed;
+        self.free.set_free(i, !fixed);
     }
-    pub fn set_fixed_mask(&mut self, mask: &[bool]) {
-        self.fixed.copy_from_slice(mask);
+    /// Replaces the declared free set (one flag per parameter).
+    pub fn set_free_set(&mut self, free: FreeSet) -> Result<(), ModelError> {
+        if free.len() != self.params.len() {
+            return Err(ModelError::ParamCount {
+                joints: self.joints.len(),
+                expected: self.params.len(),
+                got: free.len(),
+            });
+        }
+        self.free = free;
+        Ok(())
     }
 
     /// The six parameters of link `link` (0-based): x, y, z (mm), alpha, beta, gamma (deg).
@@ -449,7 +462,7 @@ impl Model {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::model::samples::puma560;
+    use crate::samples::puma560;
 
     #[test]
     fn names_round_trip_through_indices() {

@@ -2,24 +2,8 @@
 //! and what the held ones cannot be told apart from.
 //!
 //! The number of identified parameters is the numerical rank of the weighted Jacobian `J`
-//! (paper.md: "the number of non-zero singular values"). Three steps make that number robust:
-//!
-//! 1. **Column scaling.** The columns of `J` are in different units (per mm, per degree, per unit
-//!    of encoder scale) and differ in size by orders of magnitude, which would make any singular
-//!    value threshold depend on the choice of units. Each column is divided by its Euclidean norm,
-//!    so that every parameter counts alike (`J_s = J D^-1`, `D = diag(|J e_j|)`). A column whose
-//!    norm is at most `rank_tolerance` times the largest column norm is a parameter the data do
-//!    not see at all: it stays zero (it is never blown up to unit size) and counts as
-//!    unidentifiable.
-//! 2. **A streamed R factor.** `J` is folded into the `P x P` triangular factor `R` of its QR
-//!    decomposition block by block ([`crate::solve::qr::StreamedQr`]), so a million readings never need
-//!    the full `J` in memory. `R` has the singular values of `J` to working precision, where the
-//!    eigenvalues of `J^T J` would square the condition number (see [`crate::solve::qr`]). Householder QR
-//!    is backward stable column by column, so scaling the columns of `R` after the factorisation
-//!    (`R D^-1` is the factor of `J D^-1`) is as accurate as scaling `J` first, and one pass over
-//!    the data suffices.
-//! 3. **A relative rank tolerance** ([`DEFAULT_RANK_TOLERANCE`]): singular values of `J_s` at or
-//!    below `rank_tolerance * sigma_max` count as zero.
+//! (paper.md: "the number of non-zero singular values"), counted by the rank service
+//! ([`crate::solve::rank`]) on the column-scaled streamed `R` factor.
 //!
 //! The held-fixed set is chosen by greedy Gram-Schmidt over the columns of `J_s` in a preference
 //! order (see [`default_free_order`]): a parameter is kept free when its column is not, to the
@@ -55,31 +39,19 @@
 use std::fmt;
 
 use nalgebra::{DMatrix, DVector};
-use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::measure::fixture::Fixture;
 use crate::measure::measurement::{Dataset, Observation};
-use crate::measure::problem::Problem;
+use crate::measure::problem::{Problem, ProblemError};
 use crate::measure::residual::NoiseSigmas;
-use crate::model::kinematics::Workspace;
-use crate::model::{JointKind, JointParam, LinkParam, Model, ModelError, ParamKind};
-use crate::solve::qr::StreamedQr;
-
-/// Default rank tolerance, relative to the largest singular value of the column-scaled Jacobian.
-///
-/// Measured on noise-free PUMA 560 data (150 to 450 readings per data set at random
-/// configurations within the joint limits, see `tests/identifiability.rs`): the exact
-/// redundancies of the 54-parameter model sit at or below 1e-15 of `sigma_max` for every kind of
-/// data (one to nine ball-bar pairings, positions, poses), while the weakest identified direction
-/// sits at 4e-2 to 1.3e-1 (the 36th singular value with all nine pairings is 3.7e-2). `1e-9`
-/// lies six decades above the first group, so rounding (which grows slowly with the number of
-/// readings) never adds to the count; and seven below the second, so that data confined to a few
-/// shells, whose weakest directions are much weaker than random configurations give, are still
-/// counted in full. It is also well below `sqrt(eps) = 1.5e-8`, the floor of any analysis through
-/// `J^T J`, which is why that route is not taken. [`Identifiability::rank_gap`] reports how
-/// clearly a given data set separates the two groups.
-pub const DEFAULT_RANK_TOLERANCE: f64 = 1e-9;
+use crate::model::{FreeSet, JointKind, JointParam, LinkParam, Model, ParamKind};
+use crate::solve::experiment::{ExperimentIssue, bars_used, experiment_limits};
+use crate::solve::loss::Loss;
+use crate::solve::rank::{
+    self, DEFAULT_BLOCK_READINGS, DEFAULT_RANK_TOLERANCE, RankOptions, ScaledFactor,
+    numerical_rank, sorted_singular_values,
+};
 
 /// How [`analyze`] counts the rank and chooses the held-fixed set.
 #[derive(Clone, Debug, PartialEq)]
@@ -113,12 +85,20 @@ impl Default for IdentifiabilityOptions {
             force_fixed: Vec::new(),
             force_free: Vec::new(),
             combination_drop: 1e-6,
-            block_readings: 1024,
+            block_readings: DEFAULT_BLOCK_READINGS,
         }
     }
 }
 
 impl IdentifiabilityOptions {
+    /// The factor settings of these options.
+    pub fn rank_options(&self) -> RankOptions {
+        RankOptions {
+            rank_tolerance: self.rank_tolerance,
+            block_readings: self.block_readings,
+        }
+    }
+
     /// Checks the numbers (names are checked against a problem by [`analyze`]).
     pub fn validate(&self) -> Result<(), IdentifiabilityError> {
         let bad = |field: &'static str, value: f64, want: &'static str| {
@@ -159,29 +139,9 @@ pub enum IdentifiabilityError {
         value: String,
         want: &'static str,
     },
-    #[error("no readings: an empty data set identifies nothing")]
-    NoReadings,
-    #[error("the data have {data} joint readings per row but the model has {model} joints")]
-    JointCount { data: usize, model: usize },
-    #[error("expected {expected} unknowns, got {got}")]
-    ParamCount { expected: usize, got: usize },
-    #[error("parameters: {0}")]
-    Model(#[from] ModelError),
-    #[error("unknown {field} = {value} is not finite")]
-    NotFinite { field: String, value: f64 },
-    #[error("noise sigma {field} = {value} must be positive and finite")]
-    BadSigma { field: &'static str, value: f64 },
-    #[error("reading {reading}: {field} {index} does not exist (the fixture has {available})")]
-    BadIndex {
-        reading: usize,
-        field: &'static str,
-        index: usize,
-        available: usize,
-    },
-    #[error(
-        "reading {reading}: the Jacobian has a non-finite entry for {param} (check its joint readings)"
-    )]
-    NonFiniteJacobian { reading: usize, param: String },
+    /// The data, set-up or unknowns cannot be evaluated.
+    #[error(transparent)]
+    Problem(#[from] ProblemError),
     #[error(
         "{field}: unknown parameter {name:?} (names look like L3.x, L2.beta, J2.offset, J6.scale, bar460.offset)"
     )]
@@ -284,197 +244,11 @@ pub struct Identifiability {
 }
 
 impl Identifiability {
-    /// A mask over the unknowns: `true` for a held-fixed one.
-    pub fn fixed_mask(&self) -> Vec<bool> {
-        let mut mask = vec![false; self.n_params];
-        for p in &self.fixed {
-            mask[p.index] = true;
-        }
-        mask
+    /// The chosen free set: [`Identifiability::free`] free, [`Identifiability::fixed`] held.
+    pub fn free_set(&self) -> FreeSet {
+        let fixed: Vec<usize> = self.fixed.iter().map(|p| p.index).collect();
+        FreeSet::all_free_except(self.n_params, &fixed)
     }
-}
-
-/// The column-scaled `R` factor of a problem's weighted Jacobian.
-#[derive(Clone, Debug, PartialEq)]
-pub struct ScaledFactor {
-    /// `P x P` upper-triangular `R D^-1`, whose singular values are those of `J D^-1`.
-    pub r_scaled: DMatrix<f64>,
-    /// `|J e_j|` of the weighted, unscaled Jacobian.
-    pub column_norms: Vec<f64>,
-    /// Columns the data do not see (norm at or below `rank_tolerance` times the largest): left
-    /// at zero in `r_scaled`.
-    pub unseen: Vec<bool>,
-    pub n_rows: usize,
-}
-
-/// Checks the problem's data and unknowns before any evaluation, so that bad input gives an
-/// error rather than a panic.
-pub(crate) fn check_problem(problem: &Problem, params: &[f64]) -> Result<(), IdentifiabilityError> {
-    let (model, fixture, data) = (problem.model, problem.fixture, problem.data);
-    if params.len() != problem.n_params() {
-        return Err(IdentifiabilityError::ParamCount {
-            expected: problem.n_params(),
-            got: params.len(),
-        });
-    }
-    let np_model = model.n_params();
-    model.check_params(&params[..np_model])?;
-    for (i, &v) in params.iter().enumerate().skip(np_model) {
-        if !v.is_finite() {
-            return Err(IdentifiabilityError::NotFinite {
-                field: problem.param_name(i),
-                value: v,
-            });
-        }
-    }
-    if data.is_empty() {
-        return Err(IdentifiabilityError::NoReadings);
-    }
-    if data.n_joints() != model.n_joints() {
-        return Err(IdentifiabilityError::JointCount {
-            data: data.n_joints(),
-            model: model.n_joints(),
-        });
-    }
-    let s = &problem.sigmas;
-    let mut used = [false; 3];
-    for (i, reading) in data.readings().iter().enumerate() {
-        let check = |field, index: usize, available: usize| {
-            if index < available {
-                Ok(())
-            } else {
-                Err(IdentifiabilityError::BadIndex {
-                    reading: i,
-                    field,
-                    index,
-                    available,
-                })
-            }
-        };
-        match reading.observation {
-            Observation::BallBar {
-                chuck, sphere, bar, ..
-            } => {
-                check("chuck", chuck, fixture.chucks_mm.len())?;
-                check("sphere", sphere, fixture.spheres_mm.len())?;
-                if problem.identify_bar_offsets {
-                    check("bar", bar, fixture.bars.len())?;
-                }
-                used[0] = true;
-            }
-            Observation::Position { sphere, .. } => {
-                check("sphere", sphere, fixture.spheres_mm.len())?;
-                used[1] = true;
-            }
-            Observation::Pose { .. } => used[2] = true,
-        }
-    }
-    let sigmas: [(&'static str, f64, bool); 4] = [
-        ("ballbar_mm", s.ballbar_mm, used[0]),
-        ("position_mm", s.position_mm, used[1]),
-        ("pose_position_mm", s.pose_position_mm, used[2]),
-        ("pose_orientation_deg", s.pose_orientation_deg, used[2]),
-    ];
-    for (field, value, in_use) in sigmas {
-        if in_use && !(value > 0.0 && value.is_finite()) {
-            return Err(IdentifiabilityError::BadSigma { field, value });
-        }
-    }
-    Ok(())
-}
-
-/// Folds the weighted Jacobian of `problem` at unknowns `params` into its column-scaled `R`
-/// factor, in blocks of `opts.block_readings` readings (evaluated in parallel, merged in block
-/// order, so the result does not depend on the thread count).
-pub fn scaled_factor(
-    problem: &Problem,
-    params: &[f64],
-    opts: &IdentifiabilityOptions,
-) -> Result<ScaledFactor, IdentifiabilityError> {
-    opts.validate()?;
-    check_problem(problem, params)?;
-    let np = problem.n_params();
-    let chain = problem.chain(params);
-    let n = problem.data.len();
-    let block = opts.block_readings;
-    let n_blocks = n.div_ceil(block);
-    // Waves of blocks bound the memory held at once (one R per block in flight).
-    const WAVE: usize = 64;
-    let mut qr = StreamedQr::new(np);
-    for wave_start in (0..n_blocks).step_by(WAVE) {
-        let wave: Vec<Result<StreamedQr, IdentifiabilityError>> = (wave_start
-            ..(wave_start + WAVE).min(n_blocks))
-            .into_par_iter()
-            .map(|b| {
-                let range = b * block..((b + 1) * block).min(n);
-                let mut ws = Workspace::new(&chain);
-                let mut residuals = Vec::new();
-                let mut rows = Vec::new();
-                problem.evaluate_rows(
-                    &chain,
-                    &mut ws,
-                    params,
-                    range.clone(),
-                    &mut residuals,
-                    Some(&mut rows),
-                );
-                if let Some(bad) = rows.iter().position(|v| !v.is_finite()) {
-                    // Map the row back to its reading.
-                    let (row, col) = (bad / np, bad % np);
-                    let mut seen = 0;
-                    let mut reading = range.start;
-                    for i in range {
-                        seen += problem.data.reading(i).observation.dim();
-                        reading = i;
-                        if seen > row {
-                            break;
-                        }
-                    }
-                    return Err(IdentifiabilityError::NonFiniteJacobian {
-                        reading,
-                        param: problem.param_name(col),
-                    });
-                }
-                let mut part = StreamedQr::new(np);
-                part.add_rows(&rows);
-                Ok(part)
-            })
-            .collect();
-        for part in wave {
-            qr.merge(&part?);
-        }
-    }
-    let column_norms = qr.column_norms();
-    let largest = column_norms.iter().fold(0.0f64, |m, &v| m.max(v));
-    let unseen: Vec<bool> = column_norms
-        .iter()
-        .map(|&v| v <= opts.rank_tolerance * largest)
-        .collect();
-    let mut r_scaled = qr.r();
-    for j in 0..np {
-        let s = if unseen[j] {
-            0.0
-        } else {
-            1.0 / column_norms[j]
-        };
-        r_scaled.column_mut(j).scale_mut(s);
-    }
-    Ok(ScaledFactor {
-        r_scaled,
-        column_norms,
-        unseen,
-        n_rows: qr.n_rows(),
-    })
-}
-
-/// Singular values of a matrix, descending.
-fn sorted_singular_values(m: &DMatrix<f64>) -> Vec<f64> {
-    if m.ncols() == 0 || m.nrows() == 0 {
-        return Vec::new();
-    }
-    let mut s: Vec<f64> = m.singular_values().iter().copied().collect();
-    s.sort_by(|a, b| b.total_cmp(a));
-    s
 }
 
 /// The number of parameters `problem`'s data identify at `params`: the numerical rank of the
@@ -484,14 +258,10 @@ pub fn count_identified(
     params: &[f64],
     opts: &IdentifiabilityOptions,
 ) -> Result<usize, IdentifiabilityError> {
-    let factor = scaled_factor(problem, params, opts)?;
+    opts.validate()?;
+    let factor = rank::scaled_factor(problem, params, &Loss::Squared, &opts.rank_options())?;
     let s = sorted_singular_values(&factor.r_scaled);
     Ok(numerical_rank(&s, opts.rank_tolerance))
-}
-
-fn numerical_rank(s: &[f64], rank_tolerance: f64) -> usize {
-    let smax = s.first().copied().unwrap_or(0.0);
-    s.iter().filter(|&&v| v > rank_tolerance * smax).count()
 }
 
 /// Whether parameter `i` of `model` is one that, in most chains, only duplicates others: the
@@ -673,20 +443,6 @@ fn select_columns(m: &DMatrix<f64>, cols: &[usize]) -> DMatrix<f64> {
     DMatrix::from_fn(m.nrows(), cols.len(), |i, k| m[(i, cols[k])])
 }
 
-/// Number of ball-bars referenced by the data's ball-bar readings (each adds an identifiable
-/// offset when offsets are estimated).
-fn bars_used(problem: &Problem) -> usize {
-    let mut used = vec![false; problem.fixture.bars.len()];
-    for r in problem.data.readings() {
-        if let Observation::BallBar { bar, .. } = r.observation
-            && bar < used.len()
-        {
-            used[bar] = true;
-        }
-    }
-    used.iter().filter(|&&u| u).count()
-}
-
 /// The full identifiability analysis of `problem`'s data at unknowns `params` (model parameters,
 /// then bar offsets if identified; usually [`Problem::initial_params`]).
 pub fn analyze(
@@ -709,7 +465,7 @@ pub fn analyze(
         return Err(IdentifiabilityError::ForcedBoth(problem.param_name(i)));
     }
 
-    let factor = scaled_factor(problem, params, opts)?;
+    let factor = rank::scaled_factor(problem, params, &Loss::Squared, &opts.rank_options())?;
     let np = problem.n_params();
     let s = sorted_singular_values(&factor.r_scaled);
     let smax = s.first().copied().unwrap_or(0.0);
@@ -928,327 +684,4 @@ pub fn pairing_table(
         }
     }
     Ok(PairingTable { counts, readings })
-}
-
-/// Something about an experiment (its data and set-up, read without any evaluation) that limits
-/// what it can identify. [`analyze`] lists them in [`Identifiability::experiment`] and puts their
-/// text in [`Identifiability::notes`]. Chucks, spheres and joints are numbered from 1 in the text
-/// and in these fields, as a user counts them.
-#[derive(Clone, Debug, PartialEq, Serialize)]
-#[serde(tag = "issue", rename_all = "snake_case")]
-pub enum ExperimentIssue {
-    /// Fewer scalar residuals than unknowns: at most `residuals` of them can be identified.
-    FewerResidualsThanParams {
-        residuals: usize,
-        params: usize,
-        identifiable: usize,
-    },
-    /// Every reading was taken at one joint configuration.
-    OneConfiguration { readings: usize },
-    /// A joint's reading never changes (deg or mm): its scale acts as its offset.
-    JointNeverMoved {
-        joint: usize,
-        value: f64,
-        unit: String,
-    },
-    /// All ball-bar readings use one chuck and one sphere.
-    OnePairing { chuck: usize, sphere: usize },
-    /// The chucks the ball-bar readings use are one point or lie on one line (`lost`: the world
-    /// directions no bar length sees, 3 for one chuck, 1 for a line).
-    CollinearChucks { chucks: Vec<usize>, lost: usize },
-    /// The spheres the point readings use are one point or lie on one line (`lost`: tool
-    /// directions no reading sees, 3 for one sphere, 1 for a line).
-    CollinearSpheres { spheres: Vec<usize>, lost: usize },
-    /// Ball-bar lengths of zero or below, which no bar can read (a wrong or empty column, a dead
-    /// LVDT); `example_*` is the first of them. (Lengths merely outside the bar's travel are
-    /// not flagged: simulated data at random configurations have them by design.)
-    LengthsNotPositive {
-        count: usize,
-        total: usize,
-        example_reading: usize,
-        example_length_mm: f64,
-    },
-}
-
-fn list_1based(ix: &[usize]) -> String {
-    ix.iter()
-        .map(|i| (i + 1).to_string())
-        .collect::<Vec<_>>()
-        .join(", ")
-}
-
-impl fmt::Display for ExperimentIssue {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match self {
-            ExperimentIssue::FewerResidualsThanParams {
-                residuals,
-                params,
-                identifiable,
-            } => write!(
-                f,
-                "fewer residuals ({residuals}) than parameters ({params}): at most {residuals} of \
-                 the {identifiable} identifiable parameters can be determined; take more readings"
-            ),
-            ExperimentIssue::OneConfiguration { readings } => write!(
-                f,
-                "all readings ({readings}) at one configuration: the data see the robot in one \
-                 posture only, so almost nothing about its joints can be identified; move the \
-                 robot between readings"
-            ),
-            ExperimentIssue::JointNeverMoved { joint, value, unit } => write!(
-                f,
-                "joint {joint} never moved (q{joint} constant at {value} {unit}): its scale is \
-                 not identifiable (it acts as J{joint}.offset), nor is its axis told apart from \
-                 the neighbouring links; move joint {joint} over its range"
-            ),
-            ExperimentIssue::OnePairing { chuck, sphere } => write!(
-                f,
-                "only one pairing (chuck {chuck}, sphere {sphere}): one distance cannot fix the \
-                 world frame's rotation about the chuck nor the tool's about the sphere \
-                 (at most 6 fewer parameters); use every chuck and every sphere"
-            ),
-            ExperimentIssue::CollinearChucks { chucks, lost } => {
-                if chucks.len() == 1 || *lost == 3 {
-                    write!(
-                        f,
-                        "only one chuck position (chuck {}): a rotation of the world frame about \
-                         it changes no bar length ({lost} directions lost); use three chucks \
-                         not on one line",
-                        list_1based(chucks)
-                    )
-                } else {
-                    write!(
-                        f,
-                        "chucks are collinear (chucks {}): a rotation of the world frame about \
-                         their line changes no bar length (1 direction lost); use three chucks \
-                         not on one line",
-                        list_1based(chucks)
-                    )
-                }
-            }
-            ExperimentIssue::CollinearSpheres { spheres, lost } => {
-                if spheres.len() == 1 || *lost == 3 {
-                    write!(
-                        f,
-                        "only one sphere position (sphere {}): a rotation of the tool about it \
-                         changes no reading ({lost} directions lost); use three spheres not on \
-                         one line",
-                        list_1based(spheres)
-                    )
-                } else {
-                    write!(
-                        f,
-                        "spheres are collinear (spheres {}): a rotation of the tool about their \
-                         line changes no reading (1 direction lost); use three spheres not on one \
-                         line",
-                        list_1based(spheres)
-                    )
-                }
-            }
-            ExperimentIssue::LengthsNotPositive {
-                count,
-                total,
-                example_reading,
-                example_length_mm,
-            } => write!(
-                f,
-                "{count} of {total} ball-bar lengths are zero or negative (reading \
-                 {example_reading}: {example_length_mm} mm), which no bar can read: the fit \
-                 cannot match them; check the length column and its unit"
-            ),
-        }
-    }
-}
-
-/// Affine dimension of a set of points (0: one point, 1: a line, 2 or more: a plane or space),
-/// with a tolerance of `1e-9` of the set's extent (and at least 1e-9 mm).
-fn affine_dimension(points: &[nalgebra::Vector3<f64>]) -> usize {
-    let Some(first) = points.first() else {
-        return 0;
-    };
-    let d: Vec<nalgebra::Vector3<f64>> = points.iter().map(|p| p - first).collect();
-    let extent = d.iter().map(|v| v.norm()).fold(0.0, f64::max);
-    let tol = 1e-9 * extent.max(1.0);
-    if extent <= tol {
-        return 0;
-    }
-    let m = DMatrix::from_fn(3, d.len(), |i, k| d[k][i]);
-    m.singular_values().iter().filter(|&&s| s > tol).count()
-}
-
-/// Directions a set of points with this affine dimension cannot see as a rigid body: 3
-/// rotations about one point, 1 rotation about a line, none otherwise.
-fn rotations_lost(dimension: usize) -> usize {
-    match dimension {
-        0 => 3,
-        1 => 1,
-        _ => 0,
-    }
-}
-
-/// What an experiment's data and set-up alone say about what it can identify.
-#[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct ExperimentLimits {
-    /// The issues found, in a fixed order.
-    pub issues: Vec<ExperimentIssue>,
-    /// The most this experiment can identify: [`Identifiability::max_identifiable`] less the
-    /// world rotations the chucks do not fix (ball-bar data only), the tool rotations the spheres
-    /// do not fix (no pose data), 5 per revolute joint that never moved (3 per prismatic), and at
-    /// most the number of residuals. An upper bound: the rank can fall short of it for other
-    /// reasons (too few or too similar configurations).
-    pub max_identifiable: usize,
-    /// The most data of this kind could identify with a complete set-up (three chucks and
-    /// three spheres, not collinear) and every joint moving: [`Identifiability::max_identifiable`]
-    /// less, for position-only data, the tool rotations its spheres cannot fix.
-    pub kind_max_identifiable: usize,
-}
-
-/// Reads `problem`'s data and fixture for the experiment issues of [`ExperimentIssue`], without
-/// evaluating the model. Indices outside the fixture are skipped (the analysis reports them).
-pub fn experiment_limits(problem: &Problem) -> ExperimentLimits {
-    let (model, fixture, data) = (problem.model, problem.fixture, problem.data);
-    let mut issues = Vec::new();
-    let mut max = model.max_identifiable();
-    if problem.identify_bar_offsets {
-        max += bars_used(problem);
-    }
-    let full = max;
-    let n = data.len();
-    let nj = model.n_joints().min(data.n_joints());
-
-    // Which chucks, spheres and pairings the readings use: flags indexed by id, one pass.
-    let (nc, ns) = (fixture.chucks_mm.len(), fixture.spheres_mm.len());
-    let (mut chuck_used, mut sphere_used, mut point_used) =
-        (vec![false; nc], vec![false; ns], vec![false; ns]);
-    let mut pairing_used = vec![false; nc * ns];
-    let (mut has_bar, mut has_position, mut has_pose) = (false, false, false);
-    let (mut outside, mut example) = (0, None);
-    for (i, r) in data.readings().iter().enumerate() {
-        match r.observation {
-            Observation::BallBar {
-                chuck,
-                sphere,
-                length_mm,
-                ..
-            } => {
-                has_bar = true;
-                if chuck < nc && sphere < ns {
-                    chuck_used[chuck] = true;
-                    sphere_used[sphere] = true;
-                    pairing_used[chuck * ns + sphere] = true;
-                }
-                if length_mm <= 0.0 {
-                    outside += 1;
-                    example.get_or_insert((i, length_mm));
-                }
-            }
-            Observation::Position { sphere, .. } => {
-                has_position = true;
-                if sphere < ns {
-                    sphere_used[sphere] = true;
-                    point_used[sphere] = true;
-                }
-            }
-            Observation::Pose { .. } => has_pose = true,
-        }
-    }
-    let ids = |used: &[bool]| -> Vec<usize> { (0..used.len()).filter(|&k| used[k]).collect() };
-    let (chucks, spheres, point_spheres) = (ids(&chuck_used), ids(&sphere_used), ids(&point_used));
-    let pairings: Vec<(usize, usize)> = ids(&pairing_used)
-        .into_iter()
-        .map(|k| (k / ns, k % ns))
-        .collect();
-
-    // What the kind of data could identify at best.
-    let mut kind_max = full;
-    if !has_bar && !has_pose && has_position {
-        let pts: Vec<_> = point_spheres
-            .iter()
-            .map(|&s| fixture.spheres_mm[s])
-            .collect();
-        kind_max -= rotations_lost(affine_dimension(&pts));
-    }
-
-    let m = problem.n_residuals();
-    if n > 0 && m < problem.n_params() {
-        issues.push(ExperimentIssue::FewerResidualsThanParams {
-            residuals: m,
-            params: problem.n_params(),
-            identifiable: full,
-        });
-    }
-    // Range of every joint's readings, in one pass over the rows (the data may be 10^6 long).
-    let (mut lo, mut hi) = (vec![f64::INFINITY; nj], vec![f64::NEG_INFINITY; nj]);
-    for i in 0..n {
-        for (j, &v) in data.q(i)[..nj].iter().enumerate() {
-            lo[j] = lo[j].min(v);
-            hi[j] = hi[j].max(v);
-        }
-    }
-    let one_config = n > 1 && (0..nj).all(|j| lo[j] == hi[j]);
-    if one_config {
-        issues.push(ExperimentIssue::OneConfiguration { readings: n });
-    } else if n > 1 {
-        for j in 0..nj {
-            let (q0, lo, hi) = (data.q(0)[j], lo[j], hi[j]);
-            if hi - lo <= 1e-9 * hi.abs().max(1.0) {
-                let kind = model.joints()[j].kind;
-                issues.push(ExperimentIssue::JointNeverMoved {
-                    joint: j + 1,
-                    value: q0,
-                    unit: kind.unit().to_string(),
-                });
-                max = max.saturating_sub(match kind {
-                    JointKind::Revolute => 5,
-                    JointKind::Prismatic => 3,
-                });
-            }
-        }
-    }
-    if pairings.len() == 1 && !has_position && !has_pose {
-        let (chuck, sphere) = pairings[0];
-        issues.push(ExperimentIssue::OnePairing {
-            chuck: chuck + 1,
-            sphere: sphere + 1,
-        });
-    }
-    if has_bar && !has_position && !has_pose {
-        let pts: Vec<_> = chucks.iter().map(|&c| fixture.chucks_mm[c]).collect();
-        let lost = rotations_lost(affine_dimension(&pts));
-        if lost > 0 {
-            issues.push(ExperimentIssue::CollinearChucks {
-                chucks: chucks.clone(),
-                lost,
-            });
-            max = max.saturating_sub(lost);
-        }
-    }
-    if (has_bar || has_position) && !has_pose {
-        let pts: Vec<_> = spheres.iter().map(|&s| fixture.spheres_mm[s]).collect();
-        let lost = rotations_lost(affine_dimension(&pts));
-        if lost > 0 {
-            issues.push(ExperimentIssue::CollinearSpheres {
-                spheres: spheres.clone(),
-                lost,
-            });
-            max = max.saturating_sub(lost);
-        }
-    }
-    if let Some((reading, length_mm)) = example {
-        issues.push(ExperimentIssue::LengthsNotPositive {
-            count: outside,
-            total: data
-                .readings()
-                .iter()
-                .filter(|r| matches!(r.observation, Observation::BallBar { .. }))
-                .count(),
-            example_reading: reading,
-            example_length_mm: length_mm,
-        });
-    }
-    ExperimentLimits {
-        issues,
-        max_identifiable: max.min(m),
-        kind_max_identifiable: kind_max,
-    }
 }

@@ -22,25 +22,13 @@ use nalgebra::{DMatrix, DVector};
 use serde::Serialize;
 
 use crate::measure::problem::Problem;
-use crate::solve::identifiability::{ExperimentLimits, experiment_limits};
+use crate::measure::problem::ProblemError;
+use crate::model::FreeSet;
+use crate::solve::diagnostics::{ResidualStats, residual_statistics};
+use crate::solve::experiment::{ExperimentLimits, experiment_limits};
 use crate::solve::loss::{Loss, LossError};
 use crate::solve::normal::{NormalEquations, accumulate, all_residuals, evaluate_cost};
-use crate::solve::validate::{ResidualStats, residual_statistics};
-
-/// Which parameters are held at their starting value.
-#[derive(Clone, Debug, PartialEq, Default, Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum FixedParams {
-    /// The model's declared fixed mask ([`crate::Model::fixed`]); bar offsets are free.
-    #[default]
-    ModelMask,
-    /// Every unknown is free.
-    None,
-    /// These flat indices (into `problem.n_params()`) are fixed.
-    Indices(Vec<usize>),
-    /// These names (`L3.x`, `J2.offset`, `bar460.offset`) are fixed.
-    Names(Vec<String>),
-}
+use crate::solve::rank::{DEFAULT_RANK_TOLERANCE, RankOptions, ScaledFactor, scaled_factor};
 
 /// How to run the identification. Every field has a documented default.
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -78,16 +66,19 @@ pub struct CalibrationOptions {
     pub min_relative_decrease: f64,
     /// Robust loss on each reading's weighted residual block. Default [`Loss::Squared`].
     pub loss: Loss,
-    /// Parameters held fixed. Default: the model's declared mask.
-    pub fixed: FixedParams,
+    /// Which unknowns move (one flag per unknown of the problem). Default `None`: the problem's
+    /// declared free set ([`Problem::declared_free`]: the model file's fixed parameters held,
+    /// bar offsets free).
+    pub free: Option<FreeSet>,
     /// Worker threads (`None`: rayon's global pool). Results do not depend on it.
     pub threads: Option<usize>,
     /// The result is usable only if `2 cost / (m - rank)` (the reduced chi-square of the
     /// weighted residuals) is at most this. Default 4 (RMS residual twice the stated sigmas).
     pub max_reduced_chi_square: f64,
-    /// Singular values of the scaled free Jacobian below `rank_tolerance * max` count as zero
-    /// when the rank and degrees of freedom are reported. Default 1e-6 (`J^T J` squares the
-    /// condition number, so 1e-8 is about the resolvable floor).
+    /// Singular values of the column-scaled Jacobian at or below `rank_tolerance * max` count as
+    /// zero when the rank and degrees of freedom are reported (the rank service,
+    /// [`crate::solve::rank`], on the factor at the solution). Default
+    /// [`DEFAULT_RANK_TOLERANCE`].
     pub rank_tolerance: f64,
     /// The result is usable only if the data determine everything data of their kind can: the
     /// rank over all unknowns, free or fixed ([`CalibrationSummary::rank_all_unknowns`]), must
@@ -113,10 +104,10 @@ impl Default for CalibrationOptions {
             gradient_tolerance: 1e-10,
             min_relative_decrease: 1e-3,
             loss: Loss::Squared,
-            fixed: FixedParams::ModelMask,
+            free: None,
             threads: None,
             max_reduced_chi_square: 4.0,
-            rank_tolerance: 1e-6,
+            rank_tolerance: DEFAULT_RANK_TOLERANCE,
             require_identified: true,
         }
     }
@@ -128,8 +119,8 @@ pub enum SolveError {
     #[error("the data set has no readings")]
     NoData,
     /// The data do not fit the model or set-up (joint count, chuck/sphere/bar ids, sigmas).
-    #[error("{0}")]
-    Problem(crate::solve::identifiability::IdentifiabilityError),
+    #[error(transparent)]
+    Problem(#[from] ProblemError),
     #[error("{residuals} residuals cannot determine {free} free parameters")]
     TooFewResiduals { residuals: usize, free: usize },
     #[error("every parameter is fixed")]
@@ -138,10 +129,8 @@ pub enum SolveError {
     NonFiniteStart { name: String, value: f64 },
     #[error("reading {reading} (pose {pose_id}) gives a non-finite residual at the start")]
     NonFiniteResidual { reading: usize, pose_id: u64 },
-    #[error("fixed parameter index {index} is outside the {n} unknowns")]
-    FixedIndex { index: usize, n: usize },
-    #[error("unknown parameter name {0:?} in the fixed list")]
-    UnknownName(String),
+    #[error("the free set covers {got} unknowns, the problem has {expected}")]
+    FreeSetLength { expected: usize, got: usize },
     #[error("option {field}: {reason}")]
     InvalidOption { field: &'static str, reason: String },
     #[error("loss: {0}")]
@@ -205,35 +194,16 @@ impl CalibrationOptions {
         Ok(())
     }
 
-    /// The free mask over `problem.n_params()` unknowns.
-    pub fn free_mask(&self, problem: &Problem) -> Result<Vec<bool>, SolveError> {
-        let n = problem.n_params();
-        let mut free = vec![true; n];
-        match &self.fixed {
-            FixedParams::None => {}
-            FixedParams::ModelMask => {
-                for (f, &fixed) in free.iter_mut().zip(problem.model.fixed()) {
-                    *f = !fixed;
-                }
-            }
-            FixedParams::Indices(list) => {
-                for &index in list {
-                    if index >= n {
-                        return Err(SolveError::FixedIndex { index, n });
-                    }
-                    free[index] = false;
-                }
-            }
-            FixedParams::Names(list) => {
-                for name in list {
-                    let index = problem
-                        .find_param(name)
-                        .ok_or_else(|| SolveError::UnknownName(name.clone()))?;
-                    free[index] = false;
-                }
-            }
+    /// The free set over `problem.n_params()` unknowns.
+    pub fn free_set(&self, problem: &Problem) -> Result<FreeSet, SolveError> {
+        match &self.free {
+            None => Ok(problem.declared_free()),
+            Some(f) if f.len() == problem.n_params() => Ok(f.clone()),
+            Some(f) => Err(SolveError::FreeSetLength {
+                expected: problem.n_params(),
+                got: f.len(),
+            }),
         }
-        Ok(free)
     }
 }
 
@@ -302,8 +272,8 @@ pub struct CalibrationSummary {
     /// Final unknowns (model parameters then bar offsets), interface units.
     pub params: Vec<f64>,
     pub param_names: Vec<String>,
-    /// Free mask the solve used.
-    pub free: Vec<bool>,
+    /// The free set the solve used.
+    pub free: FreeSet,
     pub n_residuals: usize,
     pub n_free: usize,
     /// Numerical rank of the scaled free Jacobian at the end (`rank_tolerance`).
@@ -325,6 +295,10 @@ pub struct CalibrationSummary {
     /// Final residual statistics per kind in physical units (mm / deg).
     pub residuals: Vec<ResidualStats>,
     pub loss: Loss,
+    /// The scaled factor at the solution the ranks were counted on (`None` when the solution is
+    /// not finite); the uncertainty figures reuse it.
+    #[serde(skip)]
+    pub factor: Option<ScaledFactor>,
 }
 
 impl CalibrationSummary {
@@ -462,36 +436,20 @@ fn gradient_measure(ne: &NormalEquations, free_idx: &[usize]) -> f64 {
         .fold(0.0, f64::max)
 }
 
-/// Numerical rank of the free Jacobian from the scaled `J^T J`: eigenvalues above
-/// `tol^2 * max` (singular values above `tol * max`).
-pub(crate) fn scaled_rank(ne: &NormalEquations, free_idx: &[usize], tol: f64) -> usize {
-    let d: Vec<f64> = free_idx.iter().map(|&j| ne.jtj[(j, j)]).collect();
-    let (a, _, _) = scaled_free_system(ne, free_idx, &d);
-    let eig = a.symmetric_eigenvalues();
-    let max = eig.iter().fold(0.0f64, |m, &v| m.max(v));
-    if max <= 0.0 {
-        return 0;
-    }
-    eig.iter().filter(|&&v| v > tol * tol * max).count()
-}
-
 fn first_non_finite(problem: &Problem, params: &[f64]) -> SolveError {
     let r = all_residuals(problem, params);
-    let mut row = 0;
-    for (i, reading) in problem.data.readings().iter().enumerate() {
-        let d = reading.observation.dim();
-        if r[row..row + d].iter().any(|v| !v.is_finite()) {
-            return SolveError::NonFiniteResidual {
-                reading: i,
-                pose_id: reading.pose_id,
-            };
-        }
-        row += d;
-    }
-    // The residuals are finite but their sum overflowed.
+    // The first reading with a non-finite residual; if all are finite their sum overflowed.
+    let reading = problem
+        .row_blocks()
+        .find(|b| {
+            r[b.first_row..b.first_row + b.rows]
+                .iter()
+                .any(|v| !v.is_finite())
+        })
+        .map_or(0, |b| b.reading);
     SolveError::NonFiniteResidual {
-        reading: 0,
-        pose_id: problem.data.reading(0).pose_id,
+        reading,
+        pose_id: problem.data.reading(reading).pose_id,
     }
 }
 
@@ -502,8 +460,8 @@ fn calibrate_on_pool(
     if problem.data.is_empty() {
         return Err(SolveError::NoData);
     }
-    let free = options.free_mask(problem)?;
-    let free_idx: Vec<usize> = (0..free.len()).filter(|&i| free[i]).collect();
+    let free = options.free_set(problem)?;
+    let free_idx = free.free_indices();
     if free_idx.is_empty() {
         return Err(SolveError::NothingFree);
     }
@@ -521,7 +479,7 @@ fn calibrate_on_pool(
             value: p[i],
         });
     }
-    crate::solve::identifiability::check_problem(problem, &p).map_err(SolveError::Problem)?;
+    problem.check(&p)?;
     let loss = options.loss;
     let mut ne = accumulate(problem, &p, &loss);
     if !ne.cost.is_finite() || ne.jtj.iter().any(|v| !v.is_finite()) {
@@ -668,11 +626,18 @@ fn calibrate_on_pool(
     if !finite {
         termination = Termination::NonFinite;
     }
-    let rank = if finite {
-        scaled_rank(&ne, &free_idx, options.rank_tolerance)
+    let factor = if finite {
+        let opts = RankOptions {
+            rank_tolerance: options.rank_tolerance,
+            ..RankOptions::default()
+        };
+        Some(scaled_factor(problem, &p, &loss, &opts)?)
     } else {
-        0
+        None
     };
+    let rank = factor
+        .as_ref()
+        .map_or(0, |f| f.rank(&free_idx, options.rank_tolerance));
     let dof = m.saturating_sub(rank);
     let reduced_chi_square = if dof > 0 {
         2.0 * ne.cost / dof as f64
@@ -686,11 +651,9 @@ fn calibrate_on_pool(
     let undetermined = free_idx.len().saturating_sub(rank);
     let wanted_rank = kind_max_identifiable.min(m);
     let all_idx: Vec<usize> = (0..free.len()).collect();
-    let rank_all_unknowns = if finite {
-        scaled_rank(&ne, &all_idx, options.rank_tolerance)
-    } else {
-        0
-    };
+    let rank_all_unknowns = factor
+        .as_ref()
+        .map_or(0, |f| f.rank(&all_idx, options.rank_tolerance));
     let residuals = if finite {
         residual_statistics(problem, &p)
     } else {
@@ -758,5 +721,6 @@ fn calibrate_on_pool(
         reduced_chi_square,
         residuals,
         loss,
+        factor,
     })
 }

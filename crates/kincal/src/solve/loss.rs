@@ -13,8 +13,6 @@
 
 use serde::Serialize;
 
-use crate::measure::measurement::Dataset;
-
 /// A robust loss on the squared weighted residual norm of one reading.
 #[derive(Clone, Copy, Debug, PartialEq, Default, Serialize)]
 #[serde(tag = "kind", rename_all = "lowercase")]
@@ -111,70 +109,6 @@ impl Loss {
         r.iter_mut().for_each(|v| *v *= residual_scaling);
         rho
     }
-}
-
-/// One reading whose weighted residual is beyond the outlier threshold.
-#[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct Outlier {
-    /// Index of the reading in the data set.
-    pub reading: usize,
-    /// The planned pose the reading belongs to.
-    pub pose_id: u64,
-    /// Norm of the weighted residual block (in sigma).
-    pub size_sigma: f64,
-    /// Norm of the physical residual block (mm; for a pose, the position part's mm and the
-    /// orientation part's deg are mixed as they stand).
-    pub size_mm: f64,
-}
-
-/// Readings of `problem` whose weighted residual norm at unknowns `params` exceeds
-/// `threshold_sigma`, largest first.
-pub fn outlier_report(
-    problem: &crate::measure::problem::Problem,
-    params: &[f64],
-    threshold_sigma: f64,
-) -> Vec<Outlier> {
-    let weighted = crate::solve::normal::all_residuals(problem, params);
-    let sigmas = crate::solve::validate::row_sigmas(problem);
-    find_outliers(problem.data, &weighted, &sigmas, threshold_sigma)
-}
-
-/// Readings whose weighted residual norm exceeds `threshold_sigma`, largest first.
-///
-/// `weighted` are the weighted residuals of every reading of `data` in order (as
-/// [`crate::measure::problem::Problem::evaluate_rows`] gives them); `sigmas_of_rows` gives each row's
-/// sigma to turn it back into physical units.
-pub fn find_outliers(
-    data: &Dataset,
-    weighted: &[f64],
-    sigmas_of_rows: &[f64],
-    threshold_sigma: f64,
-) -> Vec<Outlier> {
-    let mut out = Vec::new();
-    let mut row = 0;
-    for (i, reading) in data.readings().iter().enumerate() {
-        let d = reading.observation.dim();
-        if row + d > weighted.len() {
-            break;
-        }
-        let block = &weighted[row..row + d];
-        let size_sigma = block.iter().map(|v| v * v).sum::<f64>().sqrt();
-        if size_sigma > threshold_sigma {
-            let size_mm = (0..d)
-                .map(|k| (block[k] * sigmas_of_rows[row + k]).powi(2))
-                .sum::<f64>()
-                .sqrt();
-            out.push(Outlier {
-                reading: i,
-                pose_id: reading.pose_id,
-                size_sigma,
-                size_mm,
-            });
-        }
-        row += d;
-    }
-    out.sort_by(|a, b| b.size_sigma.total_cmp(&a.size_sigma));
-    out
 }
 
 #[cfg(test)]

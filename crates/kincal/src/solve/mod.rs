@@ -3,10 +3,14 @@
 //! QR factor of [`qr`]), the covariance of the result ([`uncertainty`]) and residual statistics
 //! ([`validate`]).
 
+pub mod calibration;
+pub mod diagnostics;
+pub mod experiment;
 pub mod identifiability;
 pub mod lm;
 pub mod loss;
 pub mod normal;
 pub mod qr;
+pub mod rank;
 pub mod uncertainty;
 pub mod validate;

@@ -363,7 +363,7 @@ mod tests {
     use crate::measure::fixture::Fixture;
     use crate::measure::measurement::{Dataset, Observation, Reading};
     use crate::measure::residual::NoiseSigmas;
-    use crate::model::samples::{paper_fixture, puma560};
+    use crate::samples::{paper_fixture, puma560};
     use rand::{RngExt, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 

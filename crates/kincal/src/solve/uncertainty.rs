@@ -3,28 +3,29 @@
 //! parameters, their standard deviations, the strongest correlations, the directions the data do
 //! not determine, and the propagation to the predicted world position of an end-point point.
 //!
-//! Method: with `S = diag(J^T J)^(-1/2)` over the free set, the scaled matrix `A = S J^T J S`
-//! (unit diagonal) is split by a symmetric eigen-decomposition. Eigenvalues below
-//! `rank_tolerance^2 * max` (singular values of `J S` below `rank_tolerance * max`) are treated as
-//! zero: their directions are reported as undetermined, and the covariance is the pseudo-inverse
-//! `s^2 S A^+ S`, `s^2 = 2 cost / (m - rank)`. A parameter with a component of more than
-//! `undetermined_component` in the zero directions gets no standard deviation (its value is set by
-//! the solver's choice along them, not by the data).
+//! Method: on the column-scaled `R` factor of the rank service ([`crate::solve::rank`]), with
+//! `D = diag(|J e_j|)` over the free set, the scaled free columns `A = R_s[:, free]` are split by
+//! an SVD `A = U S V^T`. Singular values at or below `rank_tolerance * max` are treated as zero:
+//! their directions are reported as undetermined, and the covariance is the pseudo-inverse
+//! `s^2 D^-1 V S^-2 V^T D^-1` over the others, `s^2 = 2 cost / (m - rank)`. A parameter with a
+//! squared component of more than `undetermined_component` in the zero directions gets no
+//! standard deviation (its value is set by the solver's choice along them, not by the data).
 
 use nalgebra::{DMatrix, Matrix3, Vector3};
 use serde::Serialize;
 
 use crate::measure::problem::Problem;
+use crate::model::FreeSet;
 use crate::model::kinematics::{Chain, Workspace, forward_kinematics, point_param_jacobian};
 use crate::solve::lm::CalibrationSummary;
 use crate::solve::loss::Loss;
-use crate::solve::normal::accumulate;
+use crate::solve::rank::{DEFAULT_RANK_TOLERANCE, RankOptions, ScaledFactor, scaled_factor};
 
 /// How to compute the uncertainty figures.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct UncertaintyOptions {
-    /// Relative singular value (of the scaled free Jacobian) below which a direction is not
-    /// determined. Default 1e-6 (forming `J^T J` loses about 1e-8).
+    /// Relative singular value (of the scaled free Jacobian) at or below which a direction is not
+    /// determined. Default [`DEFAULT_RANK_TOLERANCE`], as every rank in kincal.
     pub rank_tolerance: f64,
     /// Correlations with `|rho|` above this are listed. Default 0.9.
     pub correlation_threshold: f64,
@@ -36,7 +37,7 @@ pub struct UncertaintyOptions {
 impl Default for UncertaintyOptions {
     fn default() -> Self {
         UncertaintyOptions {
-            rank_tolerance: 1e-6,
+            rank_tolerance: DEFAULT_RANK_TOLERANCE,
             correlation_threshold: 0.9,
             undetermined_component: 1e-6,
         }
@@ -111,8 +112,8 @@ pub struct UndeterminedDirection {
 /// The uncertainty figures of one solution.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Uncertainty {
-    /// Flat indices of the free unknowns, the order of `covariance`.
-    pub free: Vec<usize>,
+    /// The free set; its free indices, ascending, are the order of `covariance`.
+    pub free: FreeSet,
     pub n_residuals: usize,
     /// Numerical rank of the free Jacobian.
     pub rank: usize,
@@ -130,30 +131,43 @@ pub struct Uncertainty {
     pub undetermined: Vec<UndeterminedDirection>,
 }
 
-/// Uncertainty of a solve's result (its parameters, free mask and loss).
+/// Uncertainty of a solve's result (its parameters, free set and loss), on the factor the solve
+/// counted its rank on (no further pass over the data when it has one).
 pub fn summary_uncertainty(
     problem: &Problem,
     summary: &CalibrationSummary,
     options: &UncertaintyOptions,
 ) -> Result<Uncertainty, UncertaintyError> {
-    estimate_uncertainty(
-        problem,
-        &summary.params,
-        &summary.free,
-        &summary.loss,
-        options,
-    )
+    match &summary.factor {
+        Some(f) => uncertainty_from_factor(problem, &summary.params, &summary.free, f, options),
+        None => Err(UncertaintyError::NonFinite),
+    }
 }
 
-/// Uncertainty at unknowns `params` with free mask `free` (both `problem.n_params()` long).
+/// Uncertainty at unknowns `params` with free set `free` (both over `problem.n_params()`).
 pub fn estimate_uncertainty(
     problem: &Problem,
     params: &[f64],
-    free: &[bool],
+    free: &FreeSet,
     loss: &Loss,
     options: &UncertaintyOptions,
 ) -> Result<Uncertainty, UncertaintyError> {
     options.validate()?;
+    check_lengths(problem, params, free)?;
+    let rank_options = RankOptions {
+        rank_tolerance: options.rank_tolerance,
+        ..RankOptions::default()
+    };
+    let factor = scaled_factor(problem, params, loss, &rank_options)
+        .map_err(|_| UncertaintyError::NonFinite)?;
+    uncertainty_from_factor(problem, params, free, &factor, options)
+}
+
+fn check_lengths(
+    problem: &Problem,
+    params: &[f64],
+    free: &FreeSet,
+) -> Result<(), UncertaintyError> {
     let n = problem.n_params();
     for len in [params.len(), free.len()] {
         if len != n {
@@ -166,74 +180,87 @@ pub fn estimate_uncertainty(
     if problem.data.is_empty() {
         return Err(UncertaintyError::NoData);
     }
-    let free_idx: Vec<usize> = (0..n).filter(|&i| free[i]).collect();
-    let nf = free_idx.len();
-    if nf == 0 {
+    if free.n_free() == 0 {
         return Err(UncertaintyError::NothingFree);
     }
-    let ne = accumulate(problem, params, loss);
-    if !ne.cost.is_finite() || ne.jtj.iter().any(|v| !v.is_finite()) {
+    Ok(())
+}
+
+/// Uncertainty from a scaled factor of the problem at `params` ([`scaled_factor`]).
+pub fn uncertainty_from_factor(
+    problem: &Problem,
+    params: &[f64],
+    free: &FreeSet,
+    factor: &ScaledFactor,
+    options: &UncertaintyOptions,
+) -> Result<Uncertainty, UncertaintyError> {
+    options.validate()?;
+    check_lengths(problem, params, free)?;
+    if !factor.cost.is_finite() || factor.r_scaled.iter().any(|v| !v.is_finite()) {
         return Err(UncertaintyError::NonFinite);
     }
-    let s: Vec<f64> = free_idx
-        .iter()
-        .map(|&j| {
-            let d = ne.jtj[(j, j)];
-            if d > 0.0 { 1.0 / d.sqrt() } else { 1.0 }
-        })
-        .collect();
-    let a = DMatrix::from_fn(nf, nf, |i, k| {
-        ne.jtj[(free_idx[i], free_idx[k])] * s[i] * s[k]
-    });
-    let eig = a.symmetric_eigen();
-    let max = eig.eigenvalues.iter().fold(0.0f64, |m, &v| m.max(v));
-    let cut = options.rank_tolerance * options.rank_tolerance * max;
-    let kept: Vec<usize> = (0..nf).filter(|&k| eig.eigenvalues[k] > cut).collect();
+    let free_idx = free.free_indices();
+    let nf = free_idx.len();
+    let unknowns = problem.unknowns();
+    let svd = factor.columns(&free_idx).svd(false, true);
+    let v_t = svd.v_t.as_ref().expect("SVD with V");
+    let sv: Vec<f64> = svd.singular_values.iter().copied().collect();
+    let max = sv.iter().fold(0.0f64, |m, &v| m.max(v));
+    let cut = options.rank_tolerance * max;
+    let kept: Vec<usize> = (0..sv.len()).filter(|&k| sv[k] > cut).collect();
+    let null: Vec<usize> = (0..sv.len()).filter(|&k| sv[k] <= cut).collect();
     let rank = kept.len();
-    let m = ne.n_residuals;
+    let m = factor.n_rows;
     if m <= rank {
         return Err(UncertaintyError::NoDegreesOfFreedom { residuals: m, rank });
     }
     let dof = m - rank;
-    let s2 = 2.0 * ne.cost / dof as f64;
-    // Pseudo-inverse in scaled variables, then back to interface units.
+    let s2 = 2.0 * factor.cost / dof as f64;
+    // Per-column scale back to interface units: J = J_s D.
+    let d_inv: Vec<f64> = free_idx
+        .iter()
+        .map(|&j| {
+            let n = factor.column_norms[j];
+            if n > 0.0 && !factor.unseen[j] {
+                1.0 / n
+            } else {
+                1.0
+            }
+        })
+        .collect();
     let mut cov = DMatrix::<f64>::zeros(nf, nf);
     for &k in &kept {
-        let v = eig.eigenvectors.column(k);
-        let w = 1.0 / eig.eigenvalues[k];
+        let w = 1.0 / (sv[k] * sv[k]);
         for i in 0..nf {
+            let vi = v_t[(k, i)] * w;
             for j in 0..nf {
-                cov[(i, j)] += w * v[i] * v[j];
+                cov[(i, j)] += vi * v_t[(k, j)];
             }
         }
     }
     for i in 0..nf {
         for j in 0..nf {
-            cov[(i, j)] *= s2 * s[i] * s[j];
+            cov[(i, j)] *= s2 * d_inv[i] * d_inv[j];
         }
     }
-    let null: Vec<usize> = (0..nf).filter(|k| !kept.contains(k)).collect();
+    // A free direction SVD does not return (more free columns than rows) is not determined.
     let null_weight: Vec<f64> = (0..nf)
-        .map(|i| null.iter().map(|&k| eig.eigenvectors[(i, k)].powi(2)).sum())
+        .map(|i| {
+            let in_kept: f64 = kept.iter().map(|&k| v_t[(k, i)].powi(2)).sum();
+            (1.0 - in_kept).max(0.0)
+        })
         .collect();
     let determined: Vec<bool> = null_weight
         .iter()
         .map(|&w| w <= options.undetermined_component)
         .collect();
-    let unit_of = |j: usize| {
-        if j < problem.model.n_params() {
-            problem.model.param_unit(j).to_string()
-        } else {
-            "mm".to_string()
-        }
-    };
     let params_out = free_idx
         .iter()
         .enumerate()
         .map(|(i, &j)| ParamUncertainty {
             index: j,
-            name: problem.param_name(j),
-            unit: unit_of(j),
+            name: unknowns.name(j).to_string(),
+            unit: unknowns.unit(j).to_string(),
             value: params[j],
             std_dev: determined[i].then(|| cov[(i, i)].sqrt()),
         })
@@ -247,31 +274,32 @@ pub fn estimate_uncertainty(
             let rho = cov[(i, k)] / (cov[(i, i)] * cov[(k, k)]).sqrt();
             if rho.abs() > options.correlation_threshold {
                 correlations.push(Correlation {
-                    a: problem.param_name(free_idx[i]),
-                    b: problem.param_name(free_idx[k]),
+                    a: unknowns.name(free_idx[i]).to_string(),
+                    b: unknowns.name(free_idx[k]).to_string(),
                     rho,
                 });
             }
         }
     }
     correlations.sort_by(|x, y| y.rho.abs().total_cmp(&x.rho.abs()));
-    let undetermined = null
+    let mut null_sorted = null.clone();
+    null_sorted.sort_by(|&a, &b| sv[a].total_cmp(&sv[b]));
+    let undetermined = null_sorted
         .iter()
         .map(|&k| {
-            let v = eig.eigenvectors.column(k);
             let mut components: Vec<(String, f64)> = (0..nf)
-                .filter(|&i| v[i].abs() > 0.1)
-                .map(|i| (problem.param_name(free_idx[i]), v[i]))
+                .filter(|&i| v_t[(k, i)].abs() > 0.1)
+                .map(|i| (unknowns.name(free_idx[i]).to_string(), v_t[(k, i)]))
                 .collect();
             components.sort_by(|x, y| y.1.abs().total_cmp(&x.1.abs()));
             UndeterminedDirection {
-                relative_singular_value: (eig.eigenvalues[k].max(0.0) / max).sqrt(),
+                relative_singular_value: if max > 0.0 { sv[k] / max } else { 0.0 },
                 components,
             }
         })
         .collect();
     Ok(Uncertainty {
-        free: free_idx,
+        free: free.clone(),
         n_residuals: m,
         rank,
         degrees_of_freedom: dof,
@@ -318,9 +346,9 @@ impl Uncertainty {
             point_param_jacobian(&chain, &ws, &p, [a, b, c]);
         }
         // Free columns only; bar offsets do not move the point.
-        let nf = self.free.len();
-        let jf = DMatrix::from_fn(3, nf, |k, i| {
-            let j = self.free[i];
+        let free_idx = self.free.free_indices();
+        let jf = DMatrix::from_fn(3, free_idx.len(), |k, i| {
+            let j = free_idx[i];
             if j < np { rows[k * np + j] } else { 0.0 }
         });
         let c = &jf * &self.covariance * jf.transpose();

@@ -1,0 +1,242 @@
+//! The calibration workflow in one call, as Ceres' `Solve(options, problem, &summary)`: choose
+//! what to hold fixed (the identifiability analysis, or everything free), solve, and compute
+//! every figure a report shows: residuals before and after, the parameter table with standard
+//! deviations, correlations, undetermined directions and outliers. The CLI only renders the
+//! [`CalibrationReport`]; `paper::reproduce` runs the same call.
+
+use serde::Serialize;
+
+use crate::measure::problem::Problem;
+use crate::model::{FreeSet, Model, ModelError};
+use crate::solve::diagnostics::{Outlier, ResidualStats, outlier_report, residual_statistics};
+use crate::solve::identifiability::{
+    self, Identifiability, IdentifiabilityError, IdentifiabilityOptions,
+};
+use crate::solve::lm::{self, CalibrationOptions, CalibrationSummary, SolveError};
+use crate::solve::uncertainty::{self, Uncertainty, UncertaintyOptions};
+
+/// Version of the [`CalibrationReport`] JSON layout.
+pub const REPORT_SCHEMA: &str = "kincal.calibration/1";
+
+/// How the held-fixed set is chosen.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum HeldChoice {
+    /// The identifiability analysis at the start values holds what the data cannot tell apart
+    /// (paper.md's Table II for the PUMA), plus the model file's fixed list and `fix`.
+    Identifiability,
+    /// Only the model file's fixed list and `fix` are held; the solver's damping leaves the
+    /// undetermined directions where they start.
+    AllFree,
+}
+
+/// Everything the workflow needs besides the problem. Every field has a documented default.
+#[derive(Clone, Debug, PartialEq)]
+pub struct WorkflowOptions {
+    /// The solver's options; its `free` is replaced by the workflow's choice.
+    pub solver: CalibrationOptions,
+    /// Default [`HeldChoice::Identifiability`].
+    pub choice: HeldChoice,
+    /// Unknowns to hold fixed besides the model file's (`L3.x`, `bar460.offset`). Default empty.
+    pub fix: Vec<String>,
+    /// Unknowns to keep free: they override the model file's fixed list and are forced free in
+    /// the identifiability choice (an error if the data cannot tell them apart). Default empty.
+    pub free: Vec<String>,
+    /// The analysis' settings (rank tolerance, preferences); its forced lists are filled from
+    /// `fix`, `free` and the model file. Default [`IdentifiabilityOptions::default`].
+    pub identifiability: IdentifiabilityOptions,
+    /// Default [`UncertaintyOptions::default`].
+    pub uncertainty: UncertaintyOptions,
+    /// Readings whose weighted residual exceeds this many sigma are listed. Default 4.
+    pub outlier_threshold_sigma: f64,
+}
+
+impl Default for WorkflowOptions {
+    fn default() -> Self {
+        WorkflowOptions {
+            solver: CalibrationOptions::default(),
+            choice: HeldChoice::Identifiability,
+            fix: Vec::new(),
+            free: Vec::new(),
+            identifiability: IdentifiabilityOptions::default(),
+            uncertainty: UncertaintyOptions::default(),
+            outlier_threshold_sigma: 4.0,
+        }
+    }
+}
+
+/// Why the workflow could not run to a result (a result that is not usable is not an error: it
+/// comes back with `summary.usable == false`).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum WorkflowError {
+    #[error(
+        "{field}: unknown parameter {name:?} (names look like L3.x, L2.beta, J2.offset, J6.scale, bar460.offset)"
+    )]
+    UnknownName { field: &'static str, name: String },
+    #[error("{0} is given both to fix and to keep free")]
+    FixedAndFree(String),
+    #[error("option outlier_threshold_sigma = {0}: want a finite positive number")]
+    OutlierThreshold(f64),
+    #[error("choosing the parameters to hold fixed (identifiability analysis): {0}")]
+    Identifiability(#[from] IdentifiabilityError),
+    #[error(transparent)]
+    Solve(#[from] SolveError),
+    #[error(transparent)]
+    Model(#[from] ModelError),
+}
+
+/// One row of the parameter table: an unknown before and after, in its unit.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ParameterRow {
+    pub name: String,
+    /// `"mm"`, `"deg"` or `"-"`.
+    pub unit: String,
+    /// The start value (the model's design value, or 0 for a bar offset).
+    pub before: f64,
+    pub after: f64,
+    /// `after - before`.
+    pub change: f64,
+    /// Standard deviation of `after`; `None` when held fixed or not determined by the data.
+    pub std_dev: Option<f64>,
+    pub fixed: bool,
+}
+
+/// Everything a calibration did and found. `--json` of `kincal calibrate` is this struct.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct CalibrationReport {
+    /// [`REPORT_SCHEMA`].
+    pub schema: &'static str,
+    pub model_name: String,
+    pub n_readings: usize,
+    pub held_fixed_by: HeldChoice,
+    /// Names of the unknowns held at their start value.
+    pub held_fixed: Vec<String>,
+    /// Present when [`HeldChoice::Identifiability`] chose the held set.
+    pub identifiability: Option<Identifiability>,
+    /// Residual statistics at the start values (mm / deg).
+    pub residuals_before: Vec<ResidualStats>,
+    pub summary: CalibrationSummary,
+    pub parameters: Vec<ParameterRow>,
+    pub uncertainty: Option<Uncertainty>,
+    /// Why there are no uncertainty figures, when there are none.
+    pub uncertainty_error: Option<String>,
+    /// The correlation threshold of `uncertainty.correlations`.
+    pub correlation_threshold: f64,
+    pub outlier_threshold_sigma: f64,
+    /// Readings beyond `outlier_threshold_sigma`, largest first.
+    pub outliers: Vec<Outlier>,
+    /// Whether the bar offsets are among the unknowns (they are not part of a model file).
+    pub bar_offsets_identified: bool,
+}
+
+impl CalibrationReport {
+    /// `model` with the calibrated parameter values.
+    pub fn calibrated_model(&self, model: &Model) -> Result<Model, ModelError> {
+        model.with_params(&self.summary.params[..model.n_params()])
+    }
+}
+
+/// The free set the workflow starts from: the model file's fixed list, less `free`, plus `fix`.
+fn requested_free_set(
+    problem: &Problem,
+    options: &WorkflowOptions,
+) -> Result<(FreeSet, Vec<usize>, Vec<usize>), WorkflowError> {
+    let unknowns = problem.unknowns();
+    let resolve = |field, names: &[String]| {
+        unknowns
+            .resolve(field, names)
+            .map_err(|e| WorkflowError::UnknownName {
+                field: e.field,
+                name: e.name,
+            })
+    };
+    let fix = resolve("fix", &options.fix)?;
+    let free = resolve("free", &options.free)?;
+    if let Some(&i) = fix.iter().find(|i| free.contains(i)) {
+        return Err(WorkflowError::FixedAndFree(unknowns.name(i).to_string()));
+    }
+    let mut set = problem.declared_free();
+    for &i in &free {
+        set.release(i);
+    }
+    for &i in &fix {
+        set.fix(i);
+    }
+    Ok((set, fix, free))
+}
+
+/// Runs the whole calibration of `problem` (its model's values are the start).
+pub fn calibrate_with_report(
+    problem: &Problem,
+    options: &WorkflowOptions,
+) -> Result<CalibrationReport, WorkflowError> {
+    let threshold = options.outlier_threshold_sigma;
+    if !(threshold.is_finite() && threshold > 0.0) {
+        return Err(WorkflowError::OutlierThreshold(threshold));
+    }
+    let (requested, _, free_names) = requested_free_set(problem, options)?;
+    let unknowns = problem.unknowns();
+    let initial = problem.initial_params();
+    let (free, identifiability) = match options.choice {
+        HeldChoice::AllFree => (requested, None),
+        HeldChoice::Identifiability => {
+            let opts = IdentifiabilityOptions {
+                force_fixed: unknowns.fixed_names(&requested),
+                force_free: free_names
+                    .iter()
+                    .map(|&i| unknowns.name(i).to_string())
+                    .collect(),
+                ..options.identifiability.clone()
+            };
+            let ident = identifiability::analyze(problem, &initial, &opts)?;
+            (ident.free_set(), Some(ident))
+        }
+    };
+    let solver = CalibrationOptions {
+        free: Some(free.clone()),
+        ..options.solver.clone()
+    };
+    let summary = lm::calibrate(problem, &solver)?;
+    let residuals_before = residual_statistics(problem, &initial);
+    let (unc, uncertainty_error) =
+        match uncertainty::summary_uncertainty(problem, &summary, &options.uncertainty) {
+            Ok(u) => (Some(u), None),
+            Err(e) => (None, Some(e.to_string())),
+        };
+    let outliers = outlier_report(problem, &summary.params, threshold);
+    let std_of = |i: usize| {
+        unc.as_ref()
+            .and_then(|u| u.params.iter().find(|p| p.index == i))
+            .and_then(|p| p.std_dev)
+    };
+    let parameters = unknowns
+        .iter()
+        .enumerate()
+        .map(|(i, u)| ParameterRow {
+            name: u.name.clone(),
+            unit: u.unit.to_string(),
+            before: initial[i],
+            after: summary.params[i],
+            change: summary.params[i] - initial[i],
+            std_dev: std_of(i),
+            fixed: summary.free.is_fixed(i),
+        })
+        .collect();
+    Ok(CalibrationReport {
+        schema: REPORT_SCHEMA,
+        model_name: problem.model.name().to_string(),
+        n_readings: problem.data.len(),
+        held_fixed_by: options.choice,
+        held_fixed: unknowns.fixed_names(&free),
+        identifiability,
+        residuals_before,
+        summary,
+        parameters,
+        uncertainty: unc,
+        uncertainty_error,
+        correlation_threshold: options.uncertainty.correlation_threshold,
+        outlier_threshold_sigma: threshold,
+        outliers,
+        bar_offsets_identified: problem.identify_bar_offsets,
+    })
+}

@@ -1,0 +1,210 @@
+//! The rank service: the column-scaled `R` factor of a problem's weighted Jacobian, its singular
+//! values and the numerical rank, with one default tolerance. The identifiability analysis, the
+//! solver's verdict and the uncertainty figures all count ranks here.
+//!
+//! 1. **Column scaling.** The columns of `J` are in different units (per mm, per degree, per unit
+//!    of encoder scale) and differ in size by orders of magnitude, which would make any singular
+//!    value threshold depend on the choice of units. Each column is divided by its Euclidean norm
+//!    (`J_s = J D^-1`, `D = diag(|J e_j|)`). A column whose norm is at most `rank_tolerance` times
+//!    the largest is one the data do not see at all: it stays zero (never blown up to unit size).
+//! 2. **A streamed R factor.** `J` is folded into the `P x P` triangular factor `R` of its QR
+//!    decomposition block by block ([`crate::solve::qr::StreamedQr`]), so a million readings never
+//!    need the full `J` in memory. `R` has the singular values of `J` to working precision, where
+//!    the eigenvalues of `J^T J` would square the condition number. Householder QR is backward
+//!    stable column by column, so scaling the columns of `R` after the factorisation (`R D^-1` is
+//!    the factor of `J D^-1`) is as accurate as scaling `J` first.
+//! 3. **A relative tolerance** ([`DEFAULT_RANK_TOLERANCE`]): singular values of `J_s` (over the
+//!    columns asked for) at or below `rank_tolerance * sigma_max` count as zero.
+
+use nalgebra::DMatrix;
+use rayon::prelude::*;
+
+use crate::measure::problem::{Problem, ProblemError};
+use crate::model::kinematics::Workspace;
+use crate::solve::loss::Loss;
+use crate::solve::qr::StreamedQr;
+
+/// Default rank tolerance, relative to the largest singular value of the column-scaled Jacobian.
+///
+/// Measured on noise-free PUMA 560 data (150 to 450 readings per data set at random
+/// configurations within the joint limits, see `tests/identifiability.rs`): the exact
+/// redundancies of the 54-parameter model sit at or below 1e-15 of `sigma_max` for every kind of
+/// data (one to nine ball-bar pairings, positions, poses), while the weakest identified direction
+/// sits at 4e-2 to 1.3e-1 (the 36th singular value with all nine pairings is 3.7e-2). `1e-9`
+/// lies six decades above the first group, so rounding (which grows slowly with the number of
+/// readings) never adds to the count; and seven below the second, so that data confined to a few
+/// shells, whose weakest directions are much weaker than random configurations give, are still
+/// counted in full. It is also well below `sqrt(eps) = 1.5e-8`, the floor of any analysis through
+/// `J^T J`, which is why that route is not taken. [`Identifiability::rank_gap`] reports how
+/// clearly a given data set separates the two groups.
+pub const DEFAULT_RANK_TOLERANCE: f64 = 1e-9;
+
+/// Readings per block of the streamed factorisation by default. The blocks are fixed by this
+/// number alone, never by the thread count, so results do not depend on the machine.
+pub const DEFAULT_BLOCK_READINGS: usize = 1024;
+
+/// How a factor is built and a rank counted.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RankOptions {
+    /// Relative tolerance on the singular values of the column-scaled Jacobian, and on the column
+    /// norms for unseen columns. Default [`DEFAULT_RANK_TOLERANCE`]. Must be in (0, 1).
+    pub rank_tolerance: f64,
+    /// Readings per block. Default [`DEFAULT_BLOCK_READINGS`].
+    pub block_readings: usize,
+}
+
+impl Default for RankOptions {
+    fn default() -> Self {
+        RankOptions {
+            rank_tolerance: DEFAULT_RANK_TOLERANCE,
+            block_readings: DEFAULT_BLOCK_READINGS,
+        }
+    }
+}
+
+/// The column-scaled `R` factor of a problem's weighted (and loss-corrected) Jacobian.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ScaledFactor {
+    /// `P x P` upper-triangular `R D^-1`, whose singular values are those of `J D^-1`.
+    pub r_scaled: DMatrix<f64>,
+    /// `|J e_j|` of the weighted, unscaled Jacobian.
+    pub column_norms: Vec<f64>,
+    /// Columns the data do not see (norm at or below `rank_tolerance` times the largest): left
+    /// at zero in `r_scaled`.
+    pub unseen: Vec<bool>,
+    pub n_rows: usize,
+    /// `1/2 sum rho` of the (loss-corrected) residuals at the factor's unknowns.
+    pub cost: f64,
+    /// The tolerance the unseen columns were judged with.
+    pub rank_tolerance: f64,
+}
+
+/// Folds the weighted Jacobian of `problem` at unknowns `params`, corrected by `loss` as the
+/// solver's normal equations are, into its column-scaled `R` factor, in blocks of
+/// `opts.block_readings` readings (evaluated in parallel, merged in block order, so the result
+/// does not depend on the thread count).
+pub fn scaled_factor(
+    problem: &Problem,
+    params: &[f64],
+    loss: &Loss,
+    opts: &RankOptions,
+) -> Result<ScaledFactor, ProblemError> {
+    problem.check(params)?;
+    let np = problem.n_params();
+    let chain = problem.chain(params);
+    let n = problem.data.len();
+    let block = opts.block_readings.max(1);
+    let n_blocks = n.div_ceil(block);
+    // Waves of blocks bound the memory held at once (one R per block in flight).
+    const WAVE: usize = 64;
+    let mut qr = StreamedQr::new(np);
+    let mut cost = 0.0;
+    for wave_start in (0..n_blocks).step_by(WAVE) {
+        let wave: Vec<Result<(StreamedQr, f64), ProblemError>> = (wave_start
+            ..(wave_start + WAVE).min(n_blocks))
+            .into_par_iter()
+            .map(|b| {
+                let range = b * block..((b + 1) * block).min(n);
+                let mut ws = Workspace::new(&chain);
+                let mut residuals = Vec::new();
+                let mut rows = Vec::new();
+                problem.evaluate_rows(
+                    &chain,
+                    &mut ws,
+                    params,
+                    range.clone(),
+                    &mut residuals,
+                    Some(&mut rows),
+                );
+                if let Some(bad) = rows.iter().position(|v| !v.is_finite()) {
+                    let (row, col) = (bad / np, bad % np);
+                    let first_row: usize = problem.data.readings()[..range.start]
+                        .iter()
+                        .map(|r| r.observation.dim())
+                        .sum();
+                    return Err(ProblemError::NonFiniteJacobian {
+                        reading: problem
+                            .reading_of_row(first_row + row)
+                            .unwrap_or(range.start),
+                        param: problem.param_name(col),
+                    });
+                }
+                let mut rho = 0.0;
+                let mut row = 0;
+                for i in range {
+                    let d = problem.data.reading(i).observation.dim();
+                    rho += loss.correct_block(
+                        &mut residuals[row..row + d],
+                        &mut rows[row * np..(row + d) * np],
+                        np,
+                    );
+                    row += d;
+                }
+                let mut part = StreamedQr::new(np);
+                part.add_rows(&rows);
+                Ok((part, 0.5 * rho))
+            })
+            .collect();
+        for part in wave {
+            let (part, c) = part?;
+            qr.merge(&part);
+            cost += c;
+        }
+    }
+    let column_norms = qr.column_norms();
+    let largest = column_norms.iter().fold(0.0f64, |m, &v| m.max(v));
+    let unseen: Vec<bool> = column_norms
+        .iter()
+        .map(|&v| v <= opts.rank_tolerance * largest)
+        .collect();
+    let mut r_scaled = qr.r();
+    for j in 0..np {
+        let s = if unseen[j] {
+            0.0
+        } else {
+            1.0 / column_norms[j]
+        };
+        r_scaled.column_mut(j).scale_mut(s);
+    }
+    Ok(ScaledFactor {
+        r_scaled,
+        column_norms,
+        unseen,
+        n_rows: qr.n_rows(),
+        cost,
+        rank_tolerance: opts.rank_tolerance,
+    })
+}
+
+impl ScaledFactor {
+    /// Columns `cols` of the scaled factor.
+    pub fn columns(&self, cols: &[usize]) -> DMatrix<f64> {
+        self.r_scaled.select_columns(cols)
+    }
+
+    /// Singular values of the scaled columns `cols`, descending.
+    pub fn singular_values(&self, cols: &[usize]) -> Vec<f64> {
+        sorted_singular_values(&self.columns(cols))
+    }
+
+    /// Numerical rank of the scaled columns `cols` at relative tolerance `rank_tolerance`.
+    pub fn rank(&self, cols: &[usize], rank_tolerance: f64) -> usize {
+        numerical_rank(&self.singular_values(cols), rank_tolerance)
+    }
+}
+
+/// Singular values of a matrix, descending.
+pub fn sorted_singular_values(m: &DMatrix<f64>) -> Vec<f64> {
+    if m.ncols() == 0 || m.nrows() == 0 {
+        return Vec::new();
+    }
+    let mut s: Vec<f64> = m.singular_values().iter().copied().collect();
+    s.sort_by(|a, b| b.total_cmp(a));
+    s
+}
+
+/// The number of singular values `s` (descending) above `rank_tolerance * s[0]`.
+pub fn numerical_rank(s: &[f64], rank_tolerance: f64) -> usize {
+    let smax = s.first().copied().unwrap_or(0.0);
+    s.iter().filter(|&&v| v > rank_tolerance * smax).count()
+}
