@@ -28,7 +28,9 @@ use crate::solve::diagnostics::{ResidualStats, residual_statistics};
 use crate::solve::experiment::{ExperimentLimits, experiment_limits};
 use crate::solve::loss::{Loss, LossError};
 use crate::solve::normal::{NormalEquations, accumulate, all_residuals, evaluate_cost};
-use crate::solve::rank::{DEFAULT_RANK_TOLERANCE, RankOptions, ScaledFactor, scaled_factor};
+use crate::solve::rank::{
+    DEFAULT_RANK_TOLERANCE, RankOptions, ScaledFactor, rank_from_normal, scaled_factor,
+};
 
 /// How to run the identification. Every field has a documented default.
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -295,8 +297,8 @@ pub struct CalibrationSummary {
     /// Final residual statistics per kind in physical units (mm / deg).
     pub residuals: Vec<ResidualStats>,
     pub loss: Loss,
-    /// The scaled factor at the solution the ranks were counted on (`None` when the solution is
-    /// not finite); the uncertainty figures reuse it.
+    /// The scaled factor at the solution, when the ranks needed one (`None` when the normal
+    /// equations decided them, or the solution is not finite); the uncertainty figures reuse it.
     #[serde(skip)]
     pub factor: Option<ScaledFactor>,
 }
@@ -626,34 +628,42 @@ fn calibrate_on_pool(
     if !finite {
         termination = Termination::NonFinite;
     }
-    let factor = if finite {
+    // Ranks at the solution: from the normal equations where they decide it, else on the
+    // scaled factor (one more pass over the data).
+    let all_idx: Vec<usize> = (0..free.len()).collect();
+    let tol = options.rank_tolerance;
+    let ExperimentLimits {
+        kind_max_identifiable,
+        ..
+    } = experiment_limits(problem);
+    let quick = |cols: &[usize]| {
+        finite
+            .then(|| rank_from_normal(&ne.jtj, cols, tol, kind_max_identifiable))
+            .flatten()
+    };
+    let (quick_free, quick_all) = (quick(&free_idx), quick(&all_idx));
+    let factor = if finite && (quick_free.is_none() || quick_all.is_none()) {
         let opts = RankOptions {
-            rank_tolerance: options.rank_tolerance,
+            rank_tolerance: tol,
             ..RankOptions::default()
         };
         Some(scaled_factor(problem, &p, &loss, &opts)?)
     } else {
         None
     };
-    let rank = factor
-        .as_ref()
-        .map_or(0, |f| f.rank(&free_idx, options.rank_tolerance));
+    let count = |quick: Option<usize>, cols: &[usize]| {
+        quick.unwrap_or_else(|| factor.as_ref().map_or(0, |f| f.rank(cols, tol)))
+    };
+    let rank = count(quick_free, &free_idx);
+    let rank_all_unknowns = count(quick_all, &all_idx);
     let dof = m.saturating_sub(rank);
     let reduced_chi_square = if dof > 0 {
         2.0 * ne.cost / dof as f64
     } else {
         0.0
     };
-    let ExperimentLimits {
-        kind_max_identifiable,
-        ..
-    } = experiment_limits(problem);
     let undetermined = free_idx.len().saturating_sub(rank);
     let wanted_rank = kind_max_identifiable.min(m);
-    let all_idx: Vec<usize> = (0..free.len()).collect();
-    let rank_all_unknowns = factor
-        .as_ref()
-        .map_or(0, |f| f.rank(&all_idx, options.rank_tolerance));
     let residuals = if finite {
         residual_statistics(problem, &p)
     } else {

@@ -208,3 +208,42 @@ pub fn numerical_rank(s: &[f64], rank_tolerance: f64) -> usize {
     let smax = s.first().copied().unwrap_or(0.0);
     s.iter().filter(|&&v| v > rank_tolerance * smax).count()
 }
+
+/// Below this relative singular value the scaled normal matrix `J^T J` cannot tell a weak
+/// direction from an exact redundancy: forming it squares the condition number, and its rounding
+/// (about `1e-14` relative) puts exact zeros near `1e-7`.
+pub const NORMAL_EQUATIONS_FLOOR: f64 = 1e-6;
+
+/// The numerical rank of the columns `cols` of `J` from its normal matrix `jtj`, when that is
+/// decidable without a factor: every scaled singular value is above [`NORMAL_EQUATIONS_FLOOR`]
+/// (then all count), or at least `max_rank` of them are (the most the data can identify, so the
+/// others are exact redundancies), or the tolerance is at or above the floor. `None` means:
+/// count it on a [`ScaledFactor`] instead.
+pub fn rank_from_normal(
+    jtj: &DMatrix<f64>,
+    cols: &[usize],
+    rank_tolerance: f64,
+    max_rank: usize,
+) -> Option<usize> {
+    if cols.is_empty() {
+        return Some(0);
+    }
+    let d: Vec<f64> = cols.iter().map(|&j| jtj[(j, j)]).collect();
+    if d.iter().any(|&v| !(v.is_finite() && v > 0.0)) {
+        return None;
+    }
+    let a = DMatrix::from_fn(cols.len(), cols.len(), |i, k| {
+        jtj[(cols[i], cols[k])] / (d[i] * d[k]).sqrt()
+    });
+    let mut s: Vec<f64> = a
+        .symmetric_eigenvalues()
+        .iter()
+        .map(|&l| l.max(0.0).sqrt())
+        .collect();
+    s.sort_by(|a, b| b.total_cmp(a));
+    if rank_tolerance >= NORMAL_EQUATIONS_FLOOR {
+        return Some(numerical_rank(&s, rank_tolerance));
+    }
+    let clear = numerical_rank(&s, NORMAL_EQUATIONS_FLOOR);
+    (clear == s.len() || clear >= max_rank).then_some(clear)
+}

@@ -132,15 +132,23 @@ pub struct Uncertainty {
 }
 
 /// Uncertainty of a solve's result (its parameters, free set and loss), on the factor the solve
-/// counted its rank on (no further pass over the data when it has one).
+/// counted its rank on when it built one, else on a new one.
 pub fn summary_uncertainty(
     problem: &Problem,
     summary: &CalibrationSummary,
     options: &UncertaintyOptions,
 ) -> Result<Uncertainty, UncertaintyError> {
     match &summary.factor {
-        Some(f) => uncertainty_from_factor(problem, &summary.params, &summary.free, f, options),
-        None => Err(UncertaintyError::NonFinite),
+        Some(f) if f.rank_tolerance == options.rank_tolerance => {
+            uncertainty_from_factor(problem, &summary.params, &summary.free, f, options)
+        }
+        _ => estimate_uncertainty(
+            problem,
+            &summary.params,
+            &summary.free,
+            &summary.loss,
+            options,
+        ),
     }
 }
 
