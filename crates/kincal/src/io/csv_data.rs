@@ -15,6 +15,13 @@
 //!   mm for prismatic ones; exactly the model's joints.
 //! - `length_mm`; `x_mm, y_mm, z_mm` (world frame); `rx_deg, ry_deg, rz_deg` (rotation vector of
 //!   `world_from_endpoint`).
+//! - `station` (optional): the name of the station (instrument set-up or fixture placement) the
+//!   reading was taken at; positions are then in that station's frame. Blank or absent: the
+//!   first station (the world).
+//! - `kind = socket`: the ball (`sphere`, default 1) sits in socket `socket` (the tool's id,
+//!   an integer >= 0) of the row's station; no measurement columns.
+//! - `kind = distance`: a known distance `length_mm` with sigma `sigma_mm` between sockets
+//!   `socket` and `socket_b` of the row's station; its joint cells are ignored (may be blank).
 //! - Anything else is kept, verbatim and in order, in `Dataset::extra_names/extra_values`.
 //!
 //! Lines starting with `#` are comments; blank lines are skipped; a UTF-8 byte order mark and
@@ -72,6 +79,10 @@ enum Col {
     Rx,
     Ry,
     Rz,
+    Station,
+    Socket,
+    SocketB,
+    SigmaMm,
 }
 
 /// A header name's meaning: a known column, a unit mistake (the message), or an extra column.
@@ -98,6 +109,10 @@ fn classify(raw: &str) -> Class {
         "rx_deg" => Some(Col::Rx),
         "ry_deg" => Some(Col::Ry),
         "rz_deg" => Some(Col::Rz),
+        "station" => Some(Col::Station),
+        "socket" => Some(Col::Socket),
+        "socket_b" => Some(Col::SocketB),
+        "sigma_mm" => Some(Col::SigmaMm),
         _ => None,
     };
     if let Some(c) = known {
@@ -170,6 +185,9 @@ fn kind_word(kind: ObservationKind) -> &'static str {
         ObservationKind::BallBar => "ballbar",
         ObservationKind::Position => "position",
         ObservationKind::Pose => "pose",
+        ObservationKind::Socket => "socket",
+        ObservationKind::Distance => "distance",
+        ObservationKind::Prior => "prior",
     }
 }
 
@@ -179,6 +197,10 @@ fn required(kind: ObservationKind) -> &'static [Col] {
         ObservationKind::BallBar => &[Col::Chuck, Col::Sphere, Col::Length],
         ObservationKind::Position => &[Col::X, Col::Y, Col::Z],
         ObservationKind::Pose => &[Col::X, Col::Y, Col::Z, Col::Rx, Col::Ry, Col::Rz],
+        ObservationKind::Socket => &[Col::Socket],
+        ObservationKind::Distance => &[Col::Socket, Col::SocketB, Col::Length, Col::SigmaMm],
+        // Priors come from the set-up, not from data files.
+        ObservationKind::Prior => &[],
     }
 }
 
@@ -196,6 +218,10 @@ fn col_label(c: Col) -> &'static str {
         Col::Rx => "rx_deg",
         Col::Ry => "ry_deg",
         Col::Rz => "rz_deg",
+        Col::Station => "station",
+        Col::Socket => "socket",
+        Col::SocketB => "socket_b",
+        Col::SigmaMm => "sigma_mm",
     }
 }
 
@@ -342,7 +368,11 @@ pub fn parse_dataset(
             None => row as u64,
         };
         for (j, &c) in layout.joints.iter().enumerate() {
-            q[j] = parse_num(&ctx, line, &layout.names[c], cell(c))?;
+            q[j] = if kind == ObservationKind::Distance {
+                0.0
+            } else {
+                parse_num(&ctx, line, &layout.names[c], cell(c))?
+            };
         }
         let num = |col: Col| -> Result<f64, IoError> {
             let c = layout.col(col).expect("required column present");
@@ -449,6 +479,9 @@ pub fn parse_dataset(
                     (2, pose_id, 0, 0),
                 )
             }
+            ObservationKind::Socket | ObservationKind::Distance | ObservationKind::Prior => {
+                socket_row(&ctx, line, &layout, cell, kind, pose_id, fixture)?
+            }
         };
         if let Some(&first) = first_line.get(&key) {
             let what = match observation {
@@ -459,6 +492,7 @@ pub fn parse_dataset(
                     format!("position of sphere {} at pose {pose_id}", sphere + 1)
                 }
                 Observation::Pose { .. } => format!("pose {pose_id}"),
+                _ => format!("{} row at pose {pose_id}", kind_word(kind)),
             };
             let column = if layout.has(Col::Pose) {
                 "pose"
@@ -475,7 +509,7 @@ pub fn parse_dataset(
             first_line.insert(key, line);
         }
         for (j, joint) in model.joints().iter().enumerate() {
-            if !joint.within_limits(q[j]) {
+            if kind != ObservationKind::Distance && !joint.within_limits(q[j]) {
                 let unit = joint.kind.unit();
                 ctx.warn(
                     WarningKind::OutsideLimits,
@@ -498,6 +532,12 @@ pub fn parse_dataset(
             },
             &extra,
         );
+        if let Some(c) = layout.col(Col::Station) {
+            let name = cell(c).trim();
+            if !name.is_empty() {
+                data.set_station(data.len() - 1, name);
+            }
+        }
         lines.push(line);
     }
 
@@ -639,6 +679,7 @@ fn implied_kind(ctx: &Ctx, line: usize, layout: &Layout) -> Result<ObservationKi
                 "the header has both ball-bar (length_mm) and position columns; add a kind column (ballbar|position|pose) to say which each row is".into(),
             ));
         }
+        (false, false) if layout.has(Col::Socket) => ObservationKind::Socket,
         (true, false) => ObservationKind::BallBar,
         (false, true) if has_rot => ObservationKind::Pose,
         (false, true) => ObservationKind::Position,
@@ -671,6 +712,8 @@ fn parse_kind(ctx: &Ctx, line: usize, cell: &str) -> Result<ObservationKind, IoE
         "ballbar" | "ball-bar" | "ball_bar" => Ok(ObservationKind::BallBar),
         "position" => Ok(ObservationKind::Position),
         "pose" => Ok(ObservationKind::Pose),
+        "socket" => Ok(ObservationKind::Socket),
+        "distance" => Ok(ObservationKind::Distance),
         "" => Err(ctx.err(
             IoErrorKind::Missing,
             line,
@@ -684,6 +727,58 @@ fn parse_kind(ctx: &Ctx, line: usize, cell: &str) -> Result<ObservationKind, IoE
             format!("{other:?} is not a kind; expected ballbar, position or pose"),
         )),
     }
+}
+
+/// A socket or distance row's observation and duplicate key.
+fn socket_row<'r>(
+    ctx: &Ctx,
+    line: usize,
+    layout: &Layout,
+    cell: impl Fn(usize) -> &'r str,
+    kind: ObservationKind,
+    pose_id: u64,
+    fixture: &Fixture,
+) -> Result<(Observation, (u8, u64, usize, usize)), IoError> {
+    let socket_id = |col: Col| -> Result<usize, IoError> {
+        let c = layout.col(col).expect("required column present");
+        Ok(parse_u64(ctx, line, &layout.names[c], cell(c))? as usize)
+    };
+    let num = |col: Col| -> Result<f64, IoError> {
+        let c = layout.col(col).expect("required column present");
+        parse_num(ctx, line, &layout.names[c], cell(c))
+    };
+    let a = socket_id(Col::Socket)?;
+    if kind == ObservationKind::Socket {
+        let sphere = match layout.col(Col::Sphere) {
+            Some(c) => parse_id(
+                ctx,
+                line,
+                &layout.names[c],
+                cell(c),
+                fixture.spheres_mm.len(),
+                "spheres",
+            )?,
+            None => 0,
+        };
+        return Ok((Observation::Socket { sphere, socket: a }, (3, pose_id, a, sphere)));
+    }
+    let b = socket_id(Col::SocketB)?;
+    let (length_mm, sigma_mm) = (num(Col::Length)?, num(Col::SigmaMm)?);
+    if !(length_mm > 0.0 && sigma_mm > 0.0) {
+        return Err(ctx.err(
+            IoErrorKind::Invalid,
+            line,
+            Some("sigma_mm"),
+            format!("distance {length_mm} mm, sigma {sigma_mm} mm: both must be positive"),
+        ));
+    }
+    let obs = Observation::Distance {
+        a,
+        b,
+        length_mm,
+        sigma_mm,
+    };
+    Ok((obs, (4, pose_id, a, b)))
 }
 
 fn parse_num(ctx: &Ctx, line: usize, column: &str, cell: &str) -> Result<f64, IoError> {
@@ -928,25 +1023,47 @@ pub fn write_dataset(data: &Dataset, model: &Model, fixture: &Fixture) -> Result
     let ballbar = has(ObservationKind::BallBar);
     let position = has(ObservationKind::Position);
     let pose = has(ObservationKind::Pose);
+    let socket = has(ObservationKind::Socket);
+    let distance = has(ObservationKind::Distance);
+    if has(ObservationKind::Prior) {
+        return Err(IoError::new(
+            IoErrorKind::Invalid,
+            here,
+            "prior rows come from the set-up (fixture file), not from a data file".to_string(),
+        ));
+    }
+    let stations = data.has_stations();
     let mut header: Vec<String> = Vec::new();
-    if kinds.len() > 1 {
+    if kinds.len() > 1 || distance {
         header.push("kind".into());
     }
     header.push("pose".into());
+    if stations {
+        header.push("station".into());
+    }
     if ballbar {
         header.push("chuck".into());
     }
-    if ballbar || position {
+    if ballbar || position || socket {
         header.push("sphere".into());
     }
     if ballbar {
         header.push("bar".into());
     }
+    if socket || distance {
+        header.push("socket".into());
+    }
+    if distance {
+        header.push("socket_b".into());
+    }
     for (j, joint) in model.joints().iter().enumerate() {
         header.push(format!("q{}_{}", j + 1, joint.kind.unit()));
     }
-    if ballbar {
+    if ballbar || distance {
         header.push("length_mm".into());
+    }
+    if distance {
+        header.push("sigma_mm".into());
     }
     if position || pose {
         header.extend(["x_mm", "y_mm", "z_mm"].map(String::from));
@@ -997,8 +1114,13 @@ pub fn write_dataset(data: &Dataset, model: &Model, fixture: &Fixture) -> Result
             }
         };
         let obs = r.observation;
-        put(&mut row, kinds.len() > 1, kind_word(obs.kind()).into());
+        put(&mut row, kinds.len() > 1 || distance, kind_word(obs.kind()).into());
         put(&mut row, true, r.pose_id.to_string());
+        put(
+            &mut row,
+            stations,
+            data.station_names[data.station(i)].clone(),
+        );
         let (chuck, sphere, bar) = match obs {
             Observation::BallBar {
                 chuck, sphere, bar, ..
@@ -1010,26 +1132,44 @@ pub fn write_dataset(data: &Dataset, model: &Model, fixture: &Fixture) -> Result
                     None => (bar + 1).to_string(),
                 },
             ),
-            Observation::Position { sphere, .. } => {
+            Observation::Position { sphere, .. } | Observation::Socket { sphere, .. } => {
                 (String::new(), (sphere + 1).to_string(), String::new())
             }
-            Observation::Pose { .. } => Default::default(),
+            _ => Default::default(),
         };
         put(&mut row, ballbar, chuck);
-        put(&mut row, ballbar || position, sphere);
+        put(&mut row, ballbar || position || socket, sphere);
         put(&mut row, ballbar, bar);
+        let (socket_a, socket_b) = match obs {
+            Observation::Socket { socket, .. } => (socket.to_string(), String::new()),
+            Observation::Distance { a, b, .. } => (a.to_string(), b.to_string()),
+            _ => Default::default(),
+        };
+        put(&mut row, socket || distance, socket_a);
+        put(&mut row, distance, socket_b);
         for &v in data.q(i) {
             put(&mut row, true, fmt_f64(v));
         }
         let (length, p, rv) = match obs {
             Observation::BallBar { length_mm, .. } => (Some(length_mm), None, None),
+            Observation::Distance { length_mm, .. } => (Some(length_mm), None, None),
             Observation::Position { position_mm, .. } => (None, Some(position_mm), None),
             Observation::Pose {
                 position_mm,
                 rotation_vector_deg,
             } => (None, Some(position_mm), Some(rotation_vector_deg)),
+            _ => (None, None, None),
         };
-        put(&mut row, ballbar, length.map(fmt_f64).unwrap_or_default());
+        put(
+            &mut row,
+            ballbar || distance,
+            length.map(fmt_f64).unwrap_or_default(),
+        );
+        let sigma = match obs {
+            Observation::Distance { sigma_mm, .. } => fmt_f64(sigma_mm),
+            _ => String::new(),
+        };
+        put(&mut row, distance, sigma);
         for k in 0..3 {
             put(
                 &mut row,

@@ -26,6 +26,25 @@ pub enum Observation {
         position_mm: Vector3<f64>,
         rotation_vector_deg: Vector3<f64>,
     },
+    /// The centre of sphere `sphere` (the tool's ball) is seated in socket `socket` of the
+    /// reading's station ([`crate::measure::stations`]): a position reading whose target is a
+    /// fixture point, with no length measured.
+    Socket { sphere: usize, socket: usize },
+    /// A known distance (mm, with its sigma) between sockets `a` and `b` of the reading's
+    /// station (a printed tool's 50 mm). The joint readings of this row are not used.
+    Distance {
+        a: usize,
+        b: usize,
+        length_mm: f64,
+        sigma_mm: f64,
+    },
+    /// A prior on unknown `unknown` (flat index): a measured value and its sigma, in the
+    /// unknown's unit. The joint readings of this row are not used.
+    Prior {
+        unknown: usize,
+        value: f64,
+        sigma: f64,
+    },
 }
 
 /// The kinds of observation, for per-kind weights and reports.
@@ -34,6 +53,9 @@ pub enum ObservationKind {
     BallBar,
     Position,
     Pose,
+    Socket,
+    Distance,
+    Prior,
 }
 
 impl Observation {
@@ -42,13 +64,17 @@ impl Observation {
             Observation::BallBar { .. } => ObservationKind::BallBar,
             Observation::Position { .. } => ObservationKind::Position,
             Observation::Pose { .. } => ObservationKind::Pose,
+            Observation::Socket { .. } => ObservationKind::Socket,
+            Observation::Distance { .. } => ObservationKind::Distance,
+            Observation::Prior { .. } => ObservationKind::Prior,
         }
     }
     /// Number of scalar residuals this observation gives.
     pub fn dim(&self) -> usize {
         match self {
-            Observation::BallBar { .. } => 1,
-            Observation::Position { .. } => 3,
+            Observation::BallBar { .. } | Observation::Distance { .. } => 1,
+            Observation::Prior { .. } => 1,
+            Observation::Position { .. } | Observation::Socket { .. } => 3,
             Observation::Pose { .. } => 6,
         }
     }
@@ -74,6 +100,11 @@ pub struct Dataset {
     pub extra_names: Vec<String>,
     /// Extra values, `extra_names.len()` per reading, row-major.
     pub extra_values: Vec<String>,
+    /// Station of each reading (index into `station_names`); empty when every reading is at
+    /// station 0.
+    stations: Vec<usize>,
+    /// Names of the stations the readings name, in order of first appearance.
+    pub station_names: Vec<String>,
 }
 
 impl Dataset {
@@ -97,6 +128,39 @@ impl Dataset {
         assert_eq!(q.len(), self.n_joints, "joint reading count");
         self.q.extend_from_slice(q);
         self.readings.push(reading);
+        if !self.stations.is_empty() {
+            self.stations.push(0);
+        }
+    }
+    /// Appends a reading taken at the station named `station` (added to `station_names` if new).
+    pub fn push_at_station(&mut self, q: &[f64], reading: Reading, station: &str) {
+        self.push(q, reading);
+        self.set_station(self.len() - 1, station);
+    }
+    /// Puts reading `i` at the station named `station` (added to `station_names` if new).
+    pub fn set_station(&mut self, i: usize, station: &str) {
+        let s = match self.station_names.iter().position(|n| n == station) {
+            Some(s) => s,
+            None => {
+                self.station_names.push(station.to_string());
+                self.station_names.len() - 1
+            }
+        };
+        // Tracked per reading once any reading is off station 0.
+        if self.stations.is_empty() && s != 0 {
+            self.stations = vec![0; self.readings.len()];
+        }
+        if let Some(slot) = self.stations.get_mut(i) {
+            *slot = s;
+        }
+    }
+    /// The station of reading `i` (0 when the data name none).
+    pub fn station(&self, i: usize) -> usize {
+        self.stations.get(i).copied().unwrap_or(0)
+    }
+    /// Whether any reading names a station.
+    pub fn has_stations(&self) -> bool {
+        !self.station_names.is_empty()
     }
     /// Appends a reading with its extra column values.
     pub fn push_with_extra(&mut self, q: &[f64], reading: Reading, extra: &[String]) {
@@ -132,6 +196,7 @@ impl Dataset {
     pub fn filter(&self, mut keep: impl FnMut(usize, &Reading) -> bool) -> Dataset {
         let mut out = Dataset::new(self.n_joints);
         out.extra_names = self.extra_names.clone();
+        out.station_names = self.station_names.clone();
         let w = self.extra_names.len();
         for i in 0..self.len() {
             if keep(i, &self.readings[i]) {
@@ -139,6 +204,9 @@ impl Dataset {
                 out.readings.push(self.readings[i]);
                 out.extra_values
                     .extend_from_slice(&self.extra_values[i * w..(i + 1) * w]);
+                if !self.stations.is_empty() {
+                    out.stations.push(self.stations[i]);
+                }
             }
         }
         out

@@ -5,4 +5,6 @@ pub mod fixture;
 pub mod measurement;
 pub mod problem;
 pub mod residual;
+pub mod station_residual;
+pub mod stations;
 pub mod unknowns;

@@ -12,7 +12,9 @@ use std::ops::Range;
 use crate::measure::fixture::Fixture;
 use crate::measure::measurement::{Dataset, Observation};
 use crate::measure::residual::{NoiseSigmas, weighted_residuals};
-use crate::measure::unknowns::{Unknown, Unknowns};
+use crate::measure::station_residual::{Columns, station_rows};
+use crate::measure::stations::{CellState, Stations};
+use crate::measure::unknowns::{Unknown, UnknownKind, Unknowns};
 use crate::model::kinematics::{Chain, Workspace};
 use crate::model::{FreeSet, Model, ModelError, Unit};
 
@@ -42,6 +44,14 @@ pub enum ProblemError {
         "reading {reading}: the Jacobian has a non-finite entry for {param} (check its joint readings)"
     )]
     NonFiniteJacobian { reading: usize, param: String },
+    #[error("reading {reading}: {what}")]
+    Stations { reading: usize, what: String },
+    #[error("the data name station {name:?} as station {index}, the set-up has {found:?} there")]
+    StationMismatch {
+        index: usize,
+        name: String,
+        found: Option<String>,
+    },
 }
 
 /// The residual rows of one reading.
@@ -65,6 +75,9 @@ pub struct Problem<'a> {
     pub sigmas: NoiseSigmas,
     /// Also estimate one length offset (mm) per bar.
     pub identify_bar_offsets: bool,
+    /// Stations and fixture points ([`crate::measure::stations`]); `None`: one world frame,
+    /// every fixture point known. Needed for socket, distance and prior readings.
+    pub stations: Option<&'a Stations>,
 }
 
 impl<'a> Problem<'a> {
@@ -80,12 +93,44 @@ impl<'a> Problem<'a> {
             data,
             sigmas,
             identify_bar_offsets: false,
+            stations: None,
+        }
+    }
+
+    /// Column of the first station unknown (after the model's parameters and bar offsets).
+    pub fn first_station_column(&self) -> usize {
+        self.model.n_params() + self.n_bar_offsets()
+    }
+
+    /// Number of station and fixture-point unknowns.
+    pub fn n_station_unknowns(&self) -> usize {
+        self.stations.map_or(0, |s| s.n_unknowns())
+    }
+
+    /// Frames and points at unknowns `params`.
+    pub fn cell_state(&self, params: &[f64]) -> Option<CellState> {
+        let st = self.stations?;
+        let c0 = self.first_station_column();
+        Some(st.state(
+            &self.fixture.chucks_mm,
+            &self.fixture.spheres_mm,
+            &params[c0..c0 + st.n_unknowns()],
+        ))
+    }
+
+    /// `trial` (= `current` plus a step) with every station rotation re-centred: the step's
+    /// rotation part composed onto the current frame ([`Stations::retract`]).
+    pub fn retract(&self, current: &[f64], trial: &mut [f64]) {
+        if let Some(st) = self.stations {
+            let c0 = self.first_station_column();
+            let n = st.n_unknowns();
+            st.retract(&current[c0..c0 + n], &mut trial[c0..c0 + n]);
         }
     }
 
     /// Number of unknowns: model parameters, plus one offset per bar if identified.
     pub fn n_params(&self) -> usize {
-        self.model.n_params() + self.n_bar_offsets()
+        self.model.n_params() + self.n_bar_offsets() + self.n_station_unknowns()
     }
 
     pub fn n_bar_offsets(&self) -> usize {
@@ -98,12 +143,21 @@ impl<'a> Problem<'a> {
 
     /// The unknowns, with names, units and kinds ([`Unknowns`]).
     pub fn unknowns(&self) -> Unknowns {
-        Unknowns::new(self.model, self.fixture, self.identify_bar_offsets)
+        Unknowns::with_stations(
+            self.model,
+            self.fixture,
+            self.identify_bar_offsets,
+            self.stations,
+        )
     }
 
     /// Unknown `i` (see [`Unknown::of`]).
     pub fn unknown(&self, i: usize) -> Unknown {
-        Unknown::of(self.model, self.fixture, i)
+        if i < self.first_station_column() {
+            Unknown::of(self.model, self.fixture, i)
+        } else {
+            self.unknowns().get(i).clone()
+        }
     }
 
     /// Name of unknown `i`: a model parameter name, or `bar460.offset` for a bar offset.
@@ -157,7 +211,9 @@ impl<'a> Problem<'a> {
                 model: model.n_joints(),
             });
         }
-        let mut used = [false; 3];
+        self.check_station_names()?;
+        let unknowns = self.stations.map(|_| self.unknowns());
+        let mut used = [false; 4];
         for (i, reading) in data.readings().iter().enumerate() {
             let check = |field, index: usize, available: usize| {
                 if index < available {
@@ -170,6 +226,23 @@ impl<'a> Problem<'a> {
                         available,
                     })
                 }
+            };
+            let bad = |what: String| ProblemError::Stations { reading: i, what };
+            let station = data.station(i);
+            check(
+                "station",
+                station,
+                self.stations.map_or(1, |s| s.stations().len()),
+            )?;
+            let socket = |id: usize| {
+                self.stations
+                    .and_then(|st| st.socket_index(station, id))
+                    .ok_or_else(|| {
+                        bad(format!(
+                            "socket {id} of station {} is not in the set-up",
+                            station + 1
+                        ))
+                    })
             };
             match reading.observation {
                 Observation::BallBar {
@@ -186,19 +259,95 @@ impl<'a> Problem<'a> {
                     check("sphere", sphere, fixture.spheres_mm.len())?;
                     used[1] = true;
                 }
-                Observation::Pose { .. } => used[2] = true,
+                Observation::Pose { .. } => {
+                    if let Some(st) = self.stations {
+                        let s = &st.stations()[station];
+                        let f = &s.world_from_station;
+                        if s.unknown || f.translation_mm.norm() > 0.0 || f.rotation != nalgebra::Matrix3::identity() {
+                            return Err(bad(
+                                "pose readings are in the world frame: their station must be known and at the identity".into(),
+                            ));
+                        }
+                    }
+                    used[2] = true
+                }
+                Observation::Socket { sphere, socket: id } => {
+                    check("sphere", sphere, fixture.spheres_mm.len())?;
+                    socket(id)?;
+                    used[3] = true;
+                }
+                Observation::Distance {
+                    a,
+                    b,
+                    length_mm,
+                    sigma_mm,
+                } => {
+                    if socket(a)? == socket(b)? {
+                        return Err(bad("a distance joins two different sockets".into()));
+                    }
+                    if !(length_mm.is_finite() && sigma_mm > 0.0 && sigma_mm.is_finite()) {
+                        return Err(bad(format!(
+                            "distance {length_mm} mm, sigma {sigma_mm} mm: want finite values and a positive sigma"
+                        )));
+                    }
+                }
+                Observation::Prior {
+                    unknown,
+                    value,
+                    sigma,
+                } => {
+                    let list = unknowns
+                        .as_ref()
+                        .ok_or_else(|| bad("a prior needs the stations' set-up".into()))?;
+                    check("unknown", unknown, list.len())?;
+                    if let UnknownKind::StationFrame { axis, .. } = list.get(unknown).kind
+                        && axis >= 3
+                    {
+                        return Err(bad(format!(
+                            "{}: priors on a station's rotation are not supported",
+                            list.name(unknown)
+                        )));
+                    }
+                    if !(value.is_finite() && sigma > 0.0 && sigma.is_finite()) {
+                        return Err(bad(format!(
+                            "prior on {}: value {value}, sigma {sigma}: want finite values and a positive sigma",
+                            list.name(unknown)
+                        )));
+                    }
+                }
             }
         }
         let s = &self.sigmas;
-        let sigmas: [(&'static str, f64, bool); 4] = [
+        let sigmas: [(&'static str, f64, bool); 5] = [
             ("ballbar_mm", s.ballbar_mm, used[0]),
             ("position_mm", s.position_mm, used[1]),
             ("pose_position_mm", s.pose_position_mm, used[2]),
             ("pose_orientation_deg", s.pose_orientation_deg, used[2]),
+            ("socket_mm", s.socket_mm, used[3]),
         ];
         for (field, value, in_use) in sigmas {
             if in_use && !(value > 0.0 && value.is_finite()) {
                 return Err(ProblemError::BadSigma { field, value });
+            }
+        }
+        Ok(())
+    }
+
+    /// The data's station names must be the set-up's first stations, in order.
+    fn check_station_names(&self) -> Result<(), ProblemError> {
+        let names = &self.data.station_names;
+        let found = |k: usize| {
+            self.stations
+                .and_then(|s| s.stations().get(k))
+                .map(|s| s.name.clone())
+        };
+        for (index, name) in names.iter().enumerate() {
+            if found(index).as_deref() != Some(name.as_str()) {
+                return Err(ProblemError::StationMismatch {
+                    index,
+                    name: name.clone(),
+                    found: found(index),
+                });
             }
         }
         Ok(())
@@ -234,7 +383,10 @@ impl<'a> Problem<'a> {
     /// The starting unknowns: the model's values and zero bar offsets.
     pub fn initial_params(&self) -> Vec<f64> {
         let mut p = self.model.params().to_vec();
-        p.resize(self.n_params(), 0.0);
+        p.resize(self.first_station_column(), 0.0);
+        if let Some(st) = self.stations {
+            p.extend(st.initial_values(&self.fixture.chucks_mm, &self.fixture.spheres_mm));
+        }
         p
     }
 
@@ -284,6 +436,12 @@ impl<'a> Problem<'a> {
         mut jacobian: Option<&mut Vec<f64>>,
         row_stride: usize,
     ) {
+        if let Some(st) = self.stations {
+            self.evaluate_station_rows(
+                st, chain, ws, params, range, residuals, jacobian, row_stride,
+            );
+            return;
+        }
         let np_model = self.model.n_params();
         debug_assert!(row_stride >= self.n_params());
         let mut r = [0.0; 6];
@@ -321,6 +479,97 @@ impl<'a> Problem<'a> {
                     }
                 }
             }
+        }
+    }
+
+    /// [`Problem::evaluate_rows_strided`] with stations: every reading through
+    /// [`station_rows`], pose readings through the plain path.
+    #[allow(clippy::too_many_arguments)]
+    fn evaluate_station_rows(
+        &self,
+        st: &Stations,
+        chain: &Chain,
+        ws: &mut Workspace,
+        params: &[f64],
+        range: Range<usize>,
+        residuals: &mut Vec<f64>,
+        mut jacobian: Option<&mut Vec<f64>>,
+        row_stride: usize,
+    ) {
+        let np_model = self.model.n_params();
+        let state = self.cell_state(params).expect("stations");
+        let mut r = [0.0; 6];
+        let mut rows = vec![0.0; 6 * np_model];
+        for i in range {
+            let obs = &self.data.reading(i).observation;
+            let q = self.data.q(i);
+            let cols = Columns {
+                stations: st,
+                first: self.first_station_column(),
+                bar_offset: match *obs {
+                    Observation::BallBar { bar, .. } if self.identify_bar_offsets => {
+                        Some(np_model + bar)
+                    }
+                    _ => None,
+                },
+                stride: row_stride,
+            };
+            let dim = obs.dim();
+            let jac_block = jacobian.as_deref_mut().map(|jac| {
+                let start = jac.len();
+                jac.resize(start + dim * row_stride, 0.0);
+                start
+            });
+            let n = match (jac_block, jacobian.as_deref_mut()) {
+                (Some(start), Some(jac)) => station_rows(
+                    chain,
+                    ws,
+                    &state,
+                    &cols,
+                    &self.sigmas,
+                    q,
+                    self.data.station(i),
+                    obs,
+                    params,
+                    &mut r,
+                    Some(&mut jac[start..]),
+                ),
+                _ => station_rows(
+                    chain,
+                    ws,
+                    &state,
+                    &cols,
+                    &self.sigmas,
+                    q,
+                    self.data.station(i),
+                    obs,
+                    params,
+                    &mut r,
+                    None,
+                ),
+            };
+            if n.is_none() {
+                // A pose reading: the model's rows alone.
+                let want = jac_block.is_some();
+                weighted_residuals(
+                    chain,
+                    ws,
+                    self.fixture,
+                    &self.sigmas,
+                    q,
+                    obs,
+                    &mut r,
+                    want.then_some(&mut rows[..]),
+                );
+                if let (Some(start), Some(jac)) = (jac_block, jacobian.as_deref_mut()) {
+                    for k in 0..dim {
+                        let at = start + k * row_stride;
+                        jac[at..at + np_model]
+                            .copy_from_slice(&rows[k * np_model..(k + 1) * np_model]);
+                    }
+                }
+            }
+            residuals.extend_from_slice(&r[..dim]);
         }
     }
 }

@@ -23,6 +23,9 @@ pub struct NoiseSigmas {
     pub pose_position_mm: f64,
     /// Pose measurements: orientation noise per axis (deg).
     pub pose_orientation_deg: f64,
+    /// Ball-in-socket readings: how far the ball's centre may sit from the socket's, per axis
+    /// (mm): the seating's play plus the robot's repeatability.
+    pub socket_mm: f64,
 }
 
 impl Default for NoiseSigmas {
@@ -35,11 +38,22 @@ impl Default for NoiseSigmas {
             position_mm: 0.01,
             pose_position_mm: 0.01,
             pose_orientation_deg: 0.01,
+            socket_mm: 0.1,
         }
     }
 }
 
 impl NoiseSigmas {
+    /// The sigma of residual component `component` of `obs`: its kind's, or the row's own for a
+    /// distance or a prior.
+    pub fn row_sigma(&self, obs: &Observation, component: usize) -> f64 {
+        match *obs {
+            Observation::Distance { sigma_mm, .. } => sigma_mm,
+            Observation::Prior { sigma, .. } => sigma,
+            _ => self.sigma(obs.kind(), component),
+        }
+    }
+
     /// The sigma of one residual component of `kind` (component index within the observation).
     pub fn sigma(&self, kind: ObservationKind, component: usize) -> f64 {
         match kind {
@@ -47,6 +61,9 @@ impl NoiseSigmas {
             ObservationKind::Position => self.position_mm,
             ObservationKind::Pose if component < 3 => self.pose_position_mm,
             ObservationKind::Pose => self.pose_orientation_deg,
+            ObservationKind::Socket => self.socket_mm,
+            // These rows carry their own sigma.
+            ObservationKind::Distance | ObservationKind::Prior => 1.0,
         }
     }
 }
@@ -80,6 +97,11 @@ pub fn predict(
             out[..3].copy_from_slice(p.as_slice());
             out[3..6].copy_from_slice(r.as_slice());
             6
+        }
+        // These need the stations' unknowns ([`crate::measure::station_residual`]).
+        Observation::Socket { .. } | Observation::Distance { .. } | Observation::Prior { .. } => {
+            out[..obs.dim()].fill(0.0);
+            obs.dim()
         }
     }
 }
@@ -168,6 +190,16 @@ pub fn weighted_residuals(
                 ori.iter_mut().for_each(|v| *v *= wr / DEG);
             }
             6
+        }
+        // Evaluated with the stations' unknowns ([`crate::measure::station_residual`]);
+        // `Problem::check` keeps them from this path.
+        Observation::Socket { .. } | Observation::Distance { .. } | Observation::Prior { .. } => {
+            let n = obs.dim();
+            residuals[..n].fill(0.0);
+            if let Some(jac) = jacobian {
+                jac[..n * np].fill(0.0);
+            }
+            n
         }
     }
 }

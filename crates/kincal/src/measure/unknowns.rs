@@ -9,6 +9,7 @@
 use serde::Serialize;
 
 use crate::measure::fixture::Fixture;
+use crate::measure::stations::Stations;
 use crate::model::{FreeSet, Model, ParamKind, Unit};
 
 /// What an unknown stands for.
@@ -18,6 +19,16 @@ pub enum UnknownKind {
     Model(ParamKind),
     /// The length offset (mm) of ball-bar `bar`: true length = reading + offset.
     BarOffset { bar: usize },
+    /// Component `axis` (x, y, z mm, then rotation vector x, y, z deg) of station `station`'s
+    /// frame ([`crate::measure::stations`]).
+    StationFrame { station: usize, axis: usize },
+    /// Coordinate `axis` (mm) of chuck `chuck`, in its station's frame.
+    Chuck { chuck: usize, axis: usize },
+    /// Coordinate `axis` (mm) of sphere (tool ball) `sphere`, in the end-point frame.
+    Sphere { sphere: usize, axis: usize },
+    /// Coordinate `axis` (mm) of socket `socket` ([`Stations::sockets`] index), in its
+    /// station's frame.
+    Socket { socket: usize, axis: usize },
 }
 
 /// One unknown: its kind, stable name (`L3.x`, `J2.offset`, `bar460.offset`) and unit.
@@ -71,9 +82,23 @@ impl Unknowns {
     /// The unknowns of `model` on `fixture`: the model's parameters, then one offset per bar when
     /// `bar_offsets` is set.
     pub fn new(model: &Model, fixture: &Fixture, bar_offsets: bool) -> Unknowns {
+        Unknowns::with_stations(model, fixture, bar_offsets, None)
+    }
+
+    /// [`Unknowns::new`] followed by the unknowns of `stations`, in their column order.
+    pub fn with_stations(
+        model: &Model,
+        fixture: &Fixture,
+        bar_offsets: bool,
+        stations: Option<&Stations>,
+    ) -> Unknowns {
         let n = model.n_params() + if bar_offsets { fixture.bars.len() } else { 0 };
+        let mut list: Vec<Unknown> = (0..n).map(|i| Unknown::of(model, fixture, i)).collect();
+        if let Some(st) = stations {
+            list.extend(st.unknowns());
+        }
         Unknowns {
-            list: (0..n).map(|i| Unknown::of(model, fixture, i)).collect(),
+            list,
             n_model: model.n_params(),
         }
     }

@@ -19,6 +19,12 @@ pub enum ResidualKind {
     PosePosition,
     /// Pose measurement, orientation part per axis (deg).
     PoseOrientation,
+    /// Ball-in-socket, per axis (mm).
+    Socket,
+    /// Known distance between sockets (mm).
+    Distance,
+    /// Prior on an unknown (in the unknown's unit).
+    Prior,
 }
 
 impl ResidualKind {
@@ -35,6 +41,9 @@ impl ResidualKind {
             ObservationKind::Position => ResidualKind::Position,
             ObservationKind::Pose if component < 3 => ResidualKind::PosePosition,
             ObservationKind::Pose => ResidualKind::PoseOrientation,
+            ObservationKind::Socket => ResidualKind::Socket,
+            ObservationKind::Distance => ResidualKind::Distance,
+            ObservationKind::Prior => ResidualKind::Prior,
         }
     }
 }
@@ -86,12 +95,12 @@ impl ResidualStats {
 /// [`ResidualKind`] order; kinds without data are left out).
 pub fn residual_statistics(problem: &Problem, params: &[f64]) -> Vec<ResidualStats> {
     let weighted = all_residuals(problem, params);
-    let mut groups: [Vec<f64>; 4] = Default::default();
+    let mut groups: [Vec<f64>; 7] = Default::default();
     for b in problem.row_blocks() {
-        let kind = problem.data.reading(b.reading).observation.kind();
+        let obs = &problem.data.reading(b.reading).observation;
         for k in 0..b.rows {
-            let rk = ResidualKind::of(kind, k);
-            groups[rk as usize].push(weighted[b.first_row + k] * problem.sigmas.sigma(kind, k));
+            let rk = ResidualKind::of(obs.kind(), k);
+            groups[rk as usize].push(weighted[b.first_row + k] * problem.sigmas.row_sigma(obs, k));
         }
     }
     let kinds = [
@@ -99,6 +108,9 @@ pub fn residual_statistics(problem: &Problem, params: &[f64]) -> Vec<ResidualSta
         ResidualKind::Position,
         ResidualKind::PosePosition,
         ResidualKind::PoseOrientation,
+        ResidualKind::Socket,
+        ResidualKind::Distance,
+        ResidualKind::Prior,
     ];
     kinds
         .into_iter()
@@ -112,9 +124,8 @@ pub fn residual_statistics(problem: &Problem, params: &[f64]) -> Vec<ResidualSta
 pub fn row_sigmas(problem: &Problem) -> Vec<f64> {
     let mut out = Vec::with_capacity(problem.n_residuals());
     for reading in problem.data.readings() {
-        let kind = reading.observation.kind();
         for k in 0..reading.observation.dim() {
-            out.push(problem.sigmas.sigma(kind, k));
+            out.push(problem.sigmas.row_sigma(&reading.observation, k));
         }
     }
     out
@@ -154,9 +165,8 @@ pub fn find_outliers(problem: &Problem, weighted: &[f64], threshold_sigma: f64) 
         let size_sigma = block.iter().map(|v| v * v).sum::<f64>().sqrt();
         if size_sigma > threshold_sigma {
             let reading = problem.data.reading(b.reading);
-            let kind = reading.observation.kind();
             let size_mm = (0..b.rows)
-                .map(|k| (block[k] * problem.sigmas.sigma(kind, k)).powi(2))
+                .map(|k| (block[k] * problem.sigmas.row_sigma(&reading.observation, k)).powi(2))
                 .sum::<f64>()
                 .sqrt();
             out.push(Outlier {

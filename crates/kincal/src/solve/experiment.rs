@@ -231,6 +231,15 @@ pub fn experiment_limits(problem: &Problem) -> ExperimentLimits {
                 }
             }
             Observation::Pose { .. } => has_pose = true,
+            // A socket reading sees the ball as a position reading does (its target unknown).
+            Observation::Socket { sphere, .. } => {
+                has_position = true;
+                if sphere < ns {
+                    sphere_used[sphere] = true;
+                    point_used[sphere] = true;
+                }
+            }
+            Observation::Distance { .. } | Observation::Prior { .. } => {}
         }
     }
     let ids = |used: &[bool]| -> Vec<usize> { (0..used.len()).filter(|&k| used[k]).collect() };

@@ -546,6 +546,7 @@ fn calibrate_on_pool(
             dp_norm2 += dp * dp;
             p_norm2 += p[j] * p[j];
         }
+        problem.retract(&p, &mut trial);
         let ptol = options.parameter_tolerance;
         if dp_norm2.sqrt() <= ptol * (p_norm2.sqrt() + ptol) {
             termination = Termination::ParameterTolerance;
