@@ -201,6 +201,27 @@ impl Stations {
     pub fn socket_index(&self, station: usize, id: usize) -> Option<usize> {
         self.socket_of.get(station)?.get(id).copied().flatten()
     }
+    /// Sets the frame of station `s` (the start value when unknown).
+    pub fn set_frame(&mut self, s: usize, world_from_station: Pose) {
+        self.stations[s].world_from_station = world_from_station;
+    }
+    /// Sets the position of socket `k` (index into [`Stations::sockets`]) in its station's frame.
+    pub fn set_socket_position(&mut self, k: usize, position_mm: Vector3<f64>) {
+        self.sockets[k].position_mm = position_mm;
+    }
+    /// The stations with `values` (this block of a solution) as their frames and points: the
+    /// calibrated set-up, as a start for another solve.
+    pub fn with_values(&self, values: &[f64]) -> Stations {
+        let state = self.state(&[], &[], values);
+        let mut out = self.clone();
+        for s in 0..out.stations.len() {
+            out.stations[s].world_from_station = state.world_from_station[s];
+        }
+        for (k, p) in state.sockets_mm.iter().enumerate() {
+            out.sockets[k].position_mm = *p;
+        }
+        out
+    }
     /// Index of the station named `name`.
     pub fn find(&self, name: &str) -> Option<usize> {
         self.stations.iter().position(|s| s.name == name)

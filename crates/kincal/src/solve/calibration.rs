@@ -162,6 +162,15 @@ fn requested_free_set(
     for &i in &fix {
         set.fix(i);
     }
+    // The convention that fixes what the data never see holds in every choice.
+    for n in crate::solve::gauge::world_gauge(problem)
+        .iter()
+        .flat_map(|g| &g.fixed)
+    {
+        if let Some(i) = unknowns.find(n) {
+            set.fix(i);
+        }
+    }
     Ok((set, fix, free))
 }
 

@@ -43,6 +43,7 @@ use serde::Serialize;
 
 use crate::measure::fixture::Fixture;
 use crate::measure::measurement::{Dataset, Observation};
+use crate::solve::gauge::{Gauge, world_gauge};
 use crate::measure::problem::{Problem, ProblemError};
 use crate::measure::residual::NoiseSigmas;
 use crate::model::{FreeSet, JointKind, JointParam, LinkParam, Model, ParamKind};
@@ -238,6 +239,9 @@ pub struct Identifiability {
     pub experiment: Vec<ExperimentIssue>,
     /// The most this experiment can identify given those issues ([`ExperimentLimits`]).
     pub experiment_max_identifiable: usize,
+    /// What the data can never see (the world frame when every chuck, station or socket is
+    /// unknown), with the convention that holds it; its `fixed` are among `fixed`.
+    pub gauge: Option<Gauge>,
     /// Plain-language diagnoses: the experiment's issues first, then the rank below the maximum,
     /// nothing identified, a forced choice that costs a direction, an unclear rank gap.
     pub notes: Vec<String>,
@@ -459,7 +463,15 @@ pub fn analyze(
             .collect()
     };
     let force_free = resolve("force_free", &opts.force_free)?;
-    let force_fixed = resolve("force_fixed", &opts.force_fixed)?;
+    let mut force_fixed = resolve("force_fixed", &opts.force_fixed)?;
+    // What the data can never see is held by its convention before anything is chosen.
+    let gauge = world_gauge(problem);
+    for n in gauge.iter().flat_map(|g| &g.fixed) {
+        let i = find_unknown(problem, "gauge", n)?;
+        if !force_fixed.contains(&i) {
+            force_fixed.push(i);
+        }
+    }
     let prefer_free = resolve("prefer_free", &opts.prefer_free)?;
     if let Some(&i) = force_free.iter().find(|i| force_fixed.contains(i)) {
         return Err(IdentifiabilityError::ForcedBoth(problem.param_name(i)));
@@ -553,6 +565,16 @@ pub fn analyze(
 
     let limits = experiment_limits(problem);
     let mut notes: Vec<String> = limits.issues.iter().map(|i| i.to_string()).collect();
+    if let Some(g) = &gauge {
+        notes.push(format!(
+            "{} ({} directions) is never seen: {}; fixed by convention: {} ({})",
+            g.what,
+            g.dimension,
+            g.reason,
+            g.convention,
+            g.fixed.join(", ")
+        ));
+    }
     if rank == 0 {
         notes.push(
             "the data identify nothing: every column of the Jacobian is zero (are the readings \
@@ -641,6 +663,7 @@ pub fn analyze(
         experiment: limits.issues,
         experiment_max_identifiable: limits.max_identifiable,
         notes,
+        gauge,
     })
 }
 

@@ -6,11 +6,13 @@
 pub mod calibration;
 pub mod diagnostics;
 pub mod experiment;
+pub mod gauge;
 pub mod identifiability;
 pub mod lm;
 pub mod loss;
 pub mod normal;
 pub mod qr;
 pub mod rank;
+pub mod start;
 pub mod uncertainty;
 pub mod validate;
