@@ -4,6 +4,7 @@ use std::sync::OnceLock;
 
 use kincal::cell::plan::*;
 use kincal::cell::simulate::*;
+use kincal::io::plan_csv::{read_plan_csv, write_plan_csv};
 use kincal::samples::{paper_fixture, puma560};
 use kincal::solve::{identifiability, uncertainty, validate};
 use kincal::*;

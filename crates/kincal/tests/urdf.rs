@@ -1,11 +1,11 @@
 //! URDF import and export: exact round trips, real third-party URDFs against an independent
 //! forward kinematics written here from the URDF joint origins and axes, and error reports.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
+use kincal::io::scales_toml::{apply_scales, parse_scales, read_scales, scales_path};
 use kincal::io::urdf::{
-    ExportOptions, ImportOptions, UrdfError, apply_scales, parse_scales, parse_urdf, read_scales,
-    read_urdf, scales_path, urdf_string, write_urdf,
+    ExportOptions, ImportOptions, UrdfError, parse_urdf, read_urdf, urdf_string, write_urdf,
 };
 use kincal::model::kinematics::{Chain, Pose, Workspace, forward_kinematics, rotation_vector};
 use kincal::model::{Joint, JointKind, JointParam, Model, ParamKind};
@@ -279,7 +279,7 @@ fn scales_survive_through_the_side_file_and_are_one_without_it() {
 
     let side = read_scales(&files.scales).unwrap();
     assert_eq!(side.len(), 6);
-    apply_scales(&mut back, &side, "puma.scales.toml").unwrap();
+    apply_scales(&mut back, &side, Path::new("puma.scales.toml")).unwrap();
     assert_same_fk(&model, &back, 4, "PUMA with scales via the side file");
     // No temporary files left behind.
     let mut names: Vec<_> = std::fs::read_dir(&dir)
@@ -350,11 +350,11 @@ fn random_chains_round_trip_with_scales() {
             model.joints().iter().map(|j| j.kind).collect::<Vec<_>>()
         );
         let side = parse_scales(
-            &kincal::io::urdf::scales_toml_string(&model),
-            "random.scales.toml",
+            &kincal::io::scales_toml::scales_toml_string(&model),
+            Path::new("random.scales.toml"),
         )
         .unwrap();
-        apply_scales(&mut back, &side, "random.scales.toml").unwrap();
+        apply_scales(&mut back, &side, Path::new("random.scales.toml")).unwrap();
         assert_same_fk(&model, &back, case as u64, &format!("random chain {case}"));
     }
 }
@@ -744,15 +744,20 @@ fn structural_errors_are_reported() {
 #[test]
 fn bad_scales_files_report_line() {
     let text = "[[joint]]\nname = \"J1\"\nscale = 1.0\n[[joint]]\nname = \"J2\"\nscale = \"x\"\n";
-    let e = parse_scales(text, "s.toml").unwrap_err();
-    assert!(matches!(e, UrdfError::Scales { line: 6, .. }), "{e:?}");
+    let s_toml = Path::new("s.toml");
+    let e = parse_scales(text, s_toml).unwrap_err();
+    assert_eq!(e.line, Some(6), "{e}");
+    assert!(e.to_string().contains("s.toml:6"), "{e}");
     let text = "[[joint]]\nname = \"J1\"\nscale = 0.0\n";
-    let e = parse_scales(text, "s.toml").unwrap_err();
-    assert!(matches!(e, UrdfError::Scales { line: 2, .. }), "{e:?}");
+    let e = parse_scales(text, s_toml).unwrap_err();
+    assert_eq!(e.line, Some(3), "{e}");
     let mut model = puma560();
-    let unknown = parse_scales("[[joint]]\nname = \"J9\"\nscale = 1.0\n", "s.toml").unwrap();
-    let e = apply_scales(&mut model, &unknown, "s.toml").unwrap_err();
-    assert!(matches!(e, UrdfError::UnknownJoint { .. }), "{e:?}");
+    let unknown = parse_scales("[[joint]]\nname = \"J9\"\nscale = 1.0\n", s_toml).unwrap();
+    let e = apply_scales(&mut model, &unknown, s_toml).unwrap_err();
+    assert!(
+        e.to_string().contains("joint \"J9\" is not in model"),
+        "{e}"
+    );
     // A control character cannot go into XML.
     let mut joints = model.joints().to_vec();
     joints[0].name = "J\u{1}".into();

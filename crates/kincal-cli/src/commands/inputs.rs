@@ -8,6 +8,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
+use kincal::io::scales_toml;
 use kincal::io::urdf::{self, ImportOptions};
 use kincal::io::{self, CsvOptions, PoseMmDeg, Warning};
 use kincal::{Dataset, Fixture, Model, NoiseSigmas, samples};
@@ -121,11 +122,11 @@ pub fn load_model(args: &ModelArgs, fixture: &LoadedFixture) -> Result<(Model, V
         };
         options.validate()?;
         let mut import = urdf::read_urdf(path, &options)?;
-        let side = urdf::scales_path(path);
+        let side = scales_toml::scales_path(path);
         let mut files = vec![path.to_path_buf()];
         if side.is_file() {
-            let list = urdf::read_scales(&side)?;
-            urdf::apply_scales(&mut import.model, &list, &side.display().to_string())?;
+            let list = scales_toml::read_scales(&side)?;
+            scales_toml::apply_scales(&mut import.model, &list, &side)?;
             eprintln!("note: applied encoder scales from {}", side.display());
             files.push(side);
         }

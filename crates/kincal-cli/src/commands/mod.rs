@@ -7,6 +7,7 @@ pub mod fixture;
 pub mod identifiability;
 pub mod inputs;
 pub mod model;
+pub mod model_view;
 pub mod plan;
 pub mod simulate;
 pub mod urdf;

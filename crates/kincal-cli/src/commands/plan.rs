@@ -5,8 +5,9 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use kincal::cell::plan::{Pairing, PlanOptions, linspace, plan_shells, write_plan_csv};
+use kincal::cell::plan::{Pairing, PlanOptions, linspace, plan_shells};
 use kincal::io;
+use kincal::io::plan_csv::write_plan_csv;
 
 use super::inputs::{
     FixtureArgs, ModelArgs, check_outputs, emit, emit_json, load_fixture, load_model,

@@ -7,9 +7,9 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use kincal::cell::plan::read_plan_csv;
 use kincal::cell::simulate::{self, NoiseModel, ToleranceModel};
 use kincal::io;
+use kincal::io::plan_csv::read_plan_csv;
 use serde::Serialize;
 
 use super::inputs::{

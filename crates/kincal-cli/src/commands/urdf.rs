@@ -5,6 +5,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
+use kincal::io::scales_toml;
 use kincal::io::urdf::{self, ExportOptions, ImportOptions};
 use kincal::samples;
 
@@ -91,11 +92,11 @@ fn import(path: &Path, chain: &ChainArgs) -> Result<(urdf::UrdfImport, Option<Pa
     let mut import = urdf::read_urdf(path, &import_options(chain)?)?;
     match &chain.scales {
         Some(scales) => {
-            let list = urdf::read_scales(scales)?;
-            urdf::apply_scales(&mut import.model, &list, &scales.display().to_string())?;
+            let list = scales_toml::read_scales(scales)?;
+            scales_toml::apply_scales(&mut import.model, &list, scales)?;
         }
         None => {
-            let side = urdf::scales_path(path);
+            let side = scales_toml::scales_path(path);
             if side.exists() {
                 eprintln!(
                     "note: {} exists; pass --scales {} to apply its encoder scales (now all 1)",
@@ -112,7 +113,7 @@ pub fn run_import(args: ImportUrdfArgs) -> Result<()> {
     let (import, scales) = import(&args.urdf, &args.chain)?;
     let m = &import.model;
     if args.json {
-        let params = super::model::model_params_json(m);
+        let params = super::model_view::model_params_json(m);
         let out = serde_json::json!({
             "name": m.name(),
             "joints": m.joints(),
@@ -123,7 +124,7 @@ pub fn run_import(args: ImportUrdfArgs) -> Result<()> {
         });
         return emit_json(&out);
     }
-    let mut s = super::model::model_table(m)?;
+    let mut s = super::model_view::model_table(m)?;
     writeln!(s, "\nURDF links: {}", import.link_names.join(" -> "))?;
     if !import.folded_fixed_joints.is_empty() {
         writeln!(
@@ -173,7 +174,7 @@ fn refuse_to_overwrite(out: &Path, input: &Path) -> Result<()> {
         (Ok(a), Ok(b)) => a == b,
         _ => false,
     };
-    if same(out, input) || same(&urdf::scales_path(out), input) {
+    if same(out, input) || same(&scales_toml::scales_path(out), input) {
         bail!("refusing to overwrite the input {}", input.display());
     }
     Ok(())

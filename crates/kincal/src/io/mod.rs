@@ -1,5 +1,5 @@
-//! File formats: the model TOML, the fixture TOML and the measurement CSV (documented for users
-//! in `docs/formats.md`), plus atomic writes.
+//! File formats: the model TOML, the fixture TOML, the measurement CSV, the plan CSV, URDF and
+//! its scales file (documented for users in `docs/formats.md`), plus atomic writes.
 //!
 //! Every reader returns a [`IoError`] that names the file, the line and the field or column
 //! (`data.csv:17: column length_mm: "abc" is not a number`). Readers that can find suspicious
@@ -12,6 +12,8 @@ pub mod atomic;
 pub mod csv_data;
 pub mod fixture_toml;
 pub mod model_toml;
+pub mod plan_csv;
+pub mod scales_toml;
 mod toml_doc;
 pub mod urdf;
 

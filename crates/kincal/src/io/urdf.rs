@@ -28,10 +28,11 @@
 //! that the URDF joint at position `q` sits where our joint is at reading `q`.
 //!
 //! **Encoder scales have no URDF field.** They are written twice: in an XML comment at the top of
-//! the URDF (for people) and in a side file `<stem>.scales.toml` next to it ([`scales_path`],
-//! [`scales_toml_string`]; for machines). The true joint value is `scale * q`; a consumer that
+//! the URDF (for people) and in a side file `<stem>.scales.toml` next to it
+//! ([`crate::io::scales_toml`]; for machines). The true joint value is `scale * q`; a consumer that
 //! ignores the scales gets the robot with every scale equal to 1. kincal's own importer does not
-//! read the comment: load the side file with [`read_scales`] and apply it with [`apply_scales`].
+//! read the comment: load the side file with [`crate::io::scales_toml::read_scales`] and apply it
+//! with [`crate::io::scales_toml::apply_scales`].
 //!
 //! Joint limits are written on the URDF joint position, i.e. on the reading `q` (in rad or m);
 //! `effort` and `velocity` are written as 0, for kincal knows no dynamics.
@@ -45,8 +46,9 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use nalgebra::{Matrix3, Vector3};
-use serde::{Deserialize, Serialize};
+use serde::Serialize;
 
+use super::scales_toml::{joint_scales, scales_path, scales_toml_string};
 use crate::model::kinematics::{DEG, Pose, rot_z};
 use crate::model::{JointKind, JointParam, Model, ModelError, ParamKind};
 
@@ -209,19 +211,6 @@ pub enum UrdfError {
     Options(String),
     #[error("{file}: {source}")]
     Model { file: String, source: ModelError },
-    /// A scales list names a joint the model does not have.
-    #[error("{file}: joint {joint:?} is not in model {model:?}")]
-    UnknownJoint {
-        file: String,
-        joint: String,
-        model: String,
-    },
-    #[error("{file}:{line}: {message}")]
-    Scales {
-        file: String,
-        line: u32,
-        message: String,
-    },
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -861,35 +850,6 @@ impl ExportOptions {
     }
 }
 
-/// One joint's encoder scale, as the side file stores it.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct JointScale {
-    pub name: String,
-    pub scale: f64,
-}
-
-#[derive(Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct ScalesFile {
-    joint: Vec<JointScale>,
-}
-
-/// Every joint's encoder scale, in chain order.
-pub fn joint_scales(model: &Model) -> Vec<JointScale> {
-    model
-        .joints()
-        .iter()
-        .enumerate()
-        .map(|(j, joint)| JointScale {
-            name: joint.name.clone(),
-            scale: model.param(ParamKind::Joint {
-                joint: j,
-                which: JointParam::Scale,
-            }),
-        })
-        .collect()
-}
-
 /// The URDF text of `model` (see the module docs for what is folded where).
 pub fn urdf_string(model: &Model, options: &ExportOptions) -> Result<String, UrdfError> {
     options.validate(model)?;
@@ -992,27 +952,6 @@ fn origin_element(pose: &Pose) -> String {
     )
 }
 
-/// The scales side file: a `[[joint]]` table per joint with `name` and `scale`.
-pub fn scales_toml_string(model: &Model) -> String {
-    let body = toml::to_string(&ScalesFile {
-        joint: joint_scales(model),
-    })
-    .expect("names and finite numbers always serialise");
-    format!(
-        "# kincal encoder scales for the URDF next to this file (URDF has no field for them).\n\
-         # The true joint value is scale * (URDF joint position).\n{body}"
-    )
-}
-
-/// The side file that goes with URDF file `urdf_path`: `robot.urdf` -> `robot.scales.toml`.
-pub fn scales_path(urdf_path: &Path) -> PathBuf {
-    let stem = urdf_path
-        .file_stem()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "robot".into());
-    urdf_path.with_file_name(format!("{stem}.scales.toml"))
-}
-
 /// The files [`write_urdf`] wrote.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct ExportedFiles {
@@ -1035,77 +974,6 @@ pub fn write_urdf(
         urdf: urdf_path.to_path_buf(),
         scales,
     })
-}
-
-/// Parses a scales side file (`file` names it in errors).
-pub fn parse_scales(text: &str, file: &str) -> Result<Vec<JointScale>, UrdfError> {
-    let parsed: ScalesFile = toml::from_str(text).map_err(|e| UrdfError::Scales {
-        file: file.into(),
-        line: e
-            .span()
-            .map(|s| {
-                let before = &text.as_bytes()[..s.start.min(text.len())];
-                before.iter().filter(|&&b| b == b'\n').count() as u32 + 1
-            })
-            .unwrap_or(0),
-        message: e.message().to_string(),
-    })?;
-    for s in &parsed.joint {
-        if !(s.scale.is_finite() && s.scale != 0.0) {
-            return Err(UrdfError::Scales {
-                file: file.into(),
-                line: line_of(text, &s.name),
-                message: format!(
-                    "joint {:?}: scale {} must be finite and non-zero",
-                    s.name, s.scale
-                ),
-            });
-        }
-    }
-    Ok(parsed.joint)
-}
-
-/// Reads a scales side file; see [`parse_scales`].
-pub fn read_scales(path: &Path) -> Result<Vec<JointScale>, UrdfError> {
-    let file = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|source| UrdfError::Read {
-        file: file.clone(),
-        source,
-    })?;
-    parse_scales(&text, &file)
-}
-
-/// Sets the encoder scale of each named joint (`file` names the source in errors). Joints the
-/// list does not name keep their scale; a name the model lacks is an error.
-pub fn apply_scales(model: &mut Model, scales: &[JointScale], file: &str) -> Result<(), UrdfError> {
-    let mut params = model.params().to_vec();
-    for s in scales {
-        let Some(j) = model.joints().iter().position(|jt| jt.name == s.name) else {
-            return Err(UrdfError::UnknownJoint {
-                file: file.into(),
-                joint: s.name.clone(),
-                model: model.name().to_string(),
-            });
-        };
-        params[model.index(ParamKind::Joint {
-            joint: j,
-            which: JointParam::Scale,
-        })] = s.scale;
-    }
-    model
-        .set_params(&params)
-        .map_err(|source| UrdfError::Model {
-            file: file.into(),
-            source,
-        })
-}
-
-/// 1-based line of the first line mentioning `needle` (0 if none): good enough to point at a
-/// `[[joint]]` entry after serde has dropped the spans.
-fn line_of(text: &str, needle: &str) -> u32 {
-    text.lines()
-        .position(|l| l.contains(needle))
-        .map_or(0, |i| i as u32 + 1)
 }
 
 fn xml_escape(s: &str) -> String {
