@@ -61,6 +61,7 @@ fn simulate(
                 position_mm: Vector3::new(out[0], out[1], out[2]),
                 rotation_vector_deg: Vector3::new(out[3], out[4], out[5]),
             },
+            other => other,
         };
         let pose_id = data.len() as u64;
         data.push(

@@ -213,6 +213,7 @@ fn random_fixture_file(rng: &mut ChaCha8Rng) -> FixtureFile {
             position_mm: positive(rng),
             pose_position_mm: positive(rng),
             pose_orientation_deg: positive(rng),
+            socket_mm: 0.1,
         },
         root_in_world: rng.random_bool(0.5).then(|| PoseMmDeg {
             x_mm: nasty_f64(rng),
@@ -222,6 +223,7 @@ fn random_fixture_file(rng: &mut ChaCha8Rng) -> FixtureFile {
             beta_deg: nasty_f64(rng),
             gamma_deg: -0.0,
         }),
+        stations: Default::default(),
     }
 }
 
@@ -269,6 +271,7 @@ fn paper_fixture_file_is_the_writer_output_and_loads() {
         fixture: paper_fixture(),
         sigmas: NoiseSigmas::default(),
         root_in_world: None,
+        stations: Default::default(),
     };
     if blessing() {
         std::fs::write(&path, io::fixture_to_toml(&file)).unwrap();
@@ -354,6 +357,13 @@ fn dataset_bits(d: &Dataset) -> Vec<f64> {
                 v.extend(position_mm.iter());
                 v.extend(rotation_vector_deg.iter());
             }
+            Observation::Distance {
+                length_mm,
+                sigma_mm,
+                ..
+            } => v.extend([length_mm, sigma_mm]),
+            Observation::Socket { .. } => {}
+            Observation::Prior { value, sigma, .. } => v.extend([value, sigma]),
         }
     }
     v

@@ -32,6 +32,7 @@ fn as_file(args: &FixtureArgs) -> Result<(FixtureFile, Option<PathBuf>)> {
             fixture: loaded.fixture,
             sigmas: loaded.sigmas,
             root_in_world: loaded.root_in_world,
+            stations: loaded.stations,
         },
         loaded.path,
     ))

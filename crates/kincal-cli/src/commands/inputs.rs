@@ -2,6 +2,7 @@
 //! loading `--model`, `--fixture` and `--data` with their warnings on stderr, parameter-name
 //! lists, and printing to stdout without panicking on a closed pipe.
 
+use kincal::measure::stations::StationsSpec;
 use std::fmt;
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -61,6 +62,8 @@ pub struct LoadedFixture {
     pub fixture: Fixture,
     pub sigmas: NoiseSigmas,
     pub root_in_world: Option<PoseMmDeg>,
+    /// Stations, sockets and unknown fixture points the file declares.
+    pub stations: StationsSpec,
     /// The file it came from (`None` for the built-in one).
     pub path: Option<PathBuf>,
 }
@@ -82,6 +85,7 @@ pub fn load_fixture(args: &FixtureArgs) -> Result<LoadedFixture> {
             fixture: samples::paper_fixture(),
             sigmas: NoiseSigmas::default(),
             root_in_world: None,
+            stations: StationsSpec::default(),
             path: None,
         });
     }
@@ -96,6 +100,7 @@ pub fn load_fixture(args: &FixtureArgs) -> Result<LoadedFixture> {
         fixture: file.fixture,
         sigmas: file.sigmas,
         root_in_world: file.root_in_world,
+        stations: file.stations,
         path: Some(path.to_path_buf()),
     })
 }

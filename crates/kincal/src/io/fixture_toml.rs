@@ -22,6 +22,18 @@
 //!
 //! [root_in_world]        # optional; like a link: Trans(x, y, z) Rz(alpha) Ry(beta) Rx(gamma)
 //! x_mm = -500.0
+//!
+//! [unknowns]             # optional: "all" or "none" (default) of the chucks and spheres
+//! chucks = "all"
+//!
+//! [[station]]            # optional; stations the data name and the file leaves out are known,
+//! name = "tracker2"      # at the identity
+//! frame = "unknown"      # or "known"; x_mm.. rz_deg: the frame (rotation vector, deg)
+//!
+//! [[socket]]             # optional; sockets the data use and the file leaves out are unknown
+//! station = "front"
+//! id = 0
+//! position = "unknown"   # or "known" with x_mm, y_mm, z_mm in the station's frame
 //! ```
 
 use std::path::Path;
@@ -33,6 +45,7 @@ use super::toml_doc::{Doc, Section};
 use super::{IoError, IoErrorKind, atomic, fmt_f64, read_text};
 use crate::measure::fixture::{BallBar, Fixture};
 use crate::measure::residual::NoiseSigmas;
+use crate::measure::stations::{SocketSpec, StationSpec, StationsSpec, rotation_from_vector_deg};
 use crate::model::kinematics::Pose;
 
 /// A pose in interface units, laid out like a link: `Trans(x, y, z) * Rz(alpha) * Ry(beta) *
@@ -74,16 +87,23 @@ pub struct FixtureFile {
     /// `world_from_root` of a URDF robot, if the file gives one. kincal's own models start at
     /// the world frame (their first link places the base), so they leave it out.
     pub root_in_world: Option<PoseMmDeg>,
+    /// Stations, sockets and unknown fixture points ([`StationsSpec::default`]: none).
+    pub stations: StationsSpec,
 }
 
 const POINT_KEYS: [&str; 4] = ["id", "x_mm", "y_mm", "z_mm"];
 const POSE_KEYS: [&str; 6] = ["x_mm", "y_mm", "z_mm", "alpha_deg", "beta_deg", "gamma_deg"];
-const SIGMA_KEYS: [&str; 4] = [
+const SIGMA_KEYS: [&str; 5] = [
     "ballbar_mm",
     "position_mm",
     "pose_position_mm",
     "pose_orientation_deg",
+    "socket_mm",
 ];
+const STATION_KEYS: [&str; 8] = [
+    "name", "frame", "x_mm", "y_mm", "z_mm", "rx_deg", "ry_deg", "rz_deg",
+];
+const SOCKET_KEYS: [&str; 6] = ["station", "id", "position", "x_mm", "y_mm", "z_mm"];
 
 /// Reads a fixture TOML file.
 pub fn load_fixture(path: &Path) -> Result<FixtureFile, IoError> {
@@ -95,7 +115,16 @@ pub fn parse_fixture(text: &str, path: &Path) -> Result<FixtureFile, IoError> {
     let (doc, root) = Doc::parse(text, path)?;
     let top = Section::new(&doc, (root.get_ref(), 0), None);
     top.check_keys(
-        &["chuck", "sphere", "bar", "sigma", "root_in_world"],
+        &[
+            "chuck",
+            "sphere",
+            "bar",
+            "sigma",
+            "root_in_world",
+            "unknowns",
+            "station",
+            "socket",
+        ],
         |_| None,
     )?;
     let chucks_mm = points(&top, "chuck")?;
@@ -157,6 +186,7 @@ pub fn parse_fixture(text: &str, path: &Path) -> Result<FixtureFile, IoError> {
             &mut sigmas.position_mm,
             &mut sigmas.pose_position_mm,
             &mut sigmas.pose_orientation_deg,
+            &mut sigmas.socket_mm,
         ];
         for (key, slot) in SIGMA_KEYS.iter().zip(slots) {
             if let Some((v, span)) = sec.f64_opt(key)? {
@@ -193,6 +223,7 @@ pub fn parse_fixture(text: &str, path: &Path) -> Result<FixtureFile, IoError> {
         }
     };
 
+    let stations = stations_spec(&top)?;
     Ok(FixtureFile {
         fixture: Fixture {
             chucks_mm,
@@ -201,7 +232,112 @@ pub fn parse_fixture(text: &str, path: &Path) -> Result<FixtureFile, IoError> {
         },
         sigmas,
         root_in_world,
+        stations,
     })
+}
+
+/// `"known"` / `"unknown"` under `key` (default known).
+fn known_word(sec: &Section, key: &str) -> Result<bool, IoError> {
+    match sec.str_opt(key)? {
+        None | Some(("known", _)) => Ok(false),
+        Some(("unknown", _)) => Ok(true),
+        Some((other, span)) => Err(sec.err(
+            IoErrorKind::Invalid,
+            span.start,
+            key,
+            format!("{other:?}: expected \"known\" or \"unknown\""),
+        )),
+    }
+}
+
+/// The `[unknowns]`, `[[station]]` and `[[socket]]` sections.
+fn stations_spec(top: &Section) -> Result<StationsSpec, IoError> {
+    let mut spec = StationsSpec::default();
+    if let Some(table) = top.table_opt("unknowns")? {
+        let sec = Section::new(top.doc, table, Some("unknowns".into()));
+        sec.check_keys(&["chucks", "spheres"], |_| None)?;
+        for (key, slot) in [
+            ("chucks", &mut spec.chucks_unknown),
+            ("spheres", &mut spec.spheres_unknown),
+        ] {
+            *slot = match sec.str_opt(key)? {
+                None | Some(("none", _)) => false,
+                Some(("all", _)) => true,
+                Some((other, span)) => {
+                    return Err(sec.err(
+                        IoErrorKind::Invalid,
+                        span.start,
+                        key,
+                        format!("{other:?}: expected \"all\" or \"none\""),
+                    ));
+                }
+            };
+        }
+    }
+    for (k, &table) in top.tables("station")?.iter().enumerate() {
+        let sec = Section::new(top.doc, table, Some(format!("station {}", k + 1)));
+        sec.check_keys(&STATION_KEYS, |_| None)?;
+        let name = match sec.str_opt("name")? {
+            Some((n, _)) if !n.trim().is_empty() => n.to_string(),
+            _ => return Err(sec.missing("name")),
+        };
+        let unknown = known_word(&sec, "frame")?;
+        let given = STATION_KEYS[2..].iter().any(|key| sec.get(key).is_some());
+        let world_from_station = if given {
+            let v: Vec<f64> = STATION_KEYS[2..]
+                .iter()
+                .map(|key| sec.f64_or(key, 0.0))
+                .collect::<Result<_, _>>()?;
+            Some(Pose {
+                rotation: rotation_from_vector_deg(&Vector3::new(v[3], v[4], v[5])),
+                translation_mm: Vector3::new(v[0], v[1], v[2]),
+            })
+        } else {
+            None
+        };
+        spec.stations.push(StationSpec {
+            name,
+            unknown,
+            world_from_station,
+        });
+    }
+    for (k, &table) in top.tables("socket")?.iter().enumerate() {
+        let sec = Section::new(top.doc, table, Some(format!("socket {}", k + 1)));
+        sec.check_keys(&SOCKET_KEYS, |_| None)?;
+        let station = match sec.str_opt("station")? {
+            Some((n, _)) => n.to_string(),
+            None => return Err(sec.missing("station")),
+        };
+        let (id, span) = sec.f64_req("id")?;
+        if !(id >= 0.0 && id.fract() == 0.0 && id < 1e9) {
+            return Err(sec.err(
+                IoErrorKind::Invalid,
+                span.start,
+                "id",
+                format!("{id}: a socket id is an integer >= 0"),
+            ));
+        }
+        let unknown = known_word(&sec, "position")?;
+        let given = SOCKET_KEYS[3..].iter().any(|key| sec.get(key).is_some());
+        let position_mm = if given {
+            Some(Vector3::new(
+                sec.f64_req("x_mm")?.0,
+                sec.f64_req("y_mm")?.0,
+                sec.f64_req("z_mm")?.0,
+            ))
+        } else if !unknown {
+            return Err(sec.missing("x_mm"));
+        } else {
+            None
+        };
+        spec.sockets.push(SocketSpec {
+            station,
+            id: id as usize,
+            unknown,
+            position_mm,
+        });
+    }
+    Ok(spec)
 }
 
 /// The `[[chuck]]` or `[[sphere]]` points: x, y, z required; an `id`, if given, must be the
@@ -264,6 +400,7 @@ pub fn fixture_to_toml(file: &FixtureFile) -> String {
         s.position_mm,
         s.pose_position_mm,
         s.pose_orientation_deg,
+        s.socket_mm,
     ]) {
         out.push_str(&format!("{key} = {}\n", fmt_f64(v)));
     }
@@ -273,7 +410,48 @@ pub fn fixture_to_toml(file: &FixtureFile) -> String {
             out.push_str(&format!("{key} = {}\n", fmt_f64(v)));
         }
     }
+    stations_to_toml(&file.stations, &mut out);
     out
+}
+
+fn stations_to_toml(spec: &StationsSpec, out: &mut String) {
+    let word = |all: bool| if all { "all" } else { "none" };
+    if spec.chucks_unknown || spec.spheres_unknown {
+        out.push_str(&format!(
+            "\n[unknowns]\nchucks = \"{}\"\nspheres = \"{}\"\n",
+            word(spec.chucks_unknown),
+            word(spec.spheres_unknown)
+        ));
+    }
+    let known = |u: bool| if u { "unknown" } else { "known" };
+    for s in &spec.stations {
+        out.push_str(&format!(
+            "\n[[station]]\nname = {}\nframe = \"{}\"\n",
+            quote(&s.name),
+            known(s.unknown)
+        ));
+        if let Some(f) = &s.world_from_station {
+            let w = crate::model::kinematics::rotation_vector(&f.rotation)
+                / crate::model::kinematics::DEG;
+            let v = [f.translation_mm, w];
+            for (key, x) in STATION_KEYS[2..].iter().zip(v.iter().flat_map(|v| v.iter())) {
+                out.push_str(&format!("{key} = {}\n", fmt_f64(*x)));
+            }
+        }
+    }
+    for s in &spec.sockets {
+        out.push_str(&format!(
+            "\n[[socket]]\nstation = {}\nid = {}\nposition = \"{}\"\n",
+            quote(&s.station),
+            s.id,
+            known(s.unknown)
+        ));
+        if let Some(p) = &s.position_mm {
+            for (key, x) in ["x_mm", "y_mm", "z_mm"].iter().zip(p.iter()) {
+                out.push_str(&format!("{key} = {}\n", fmt_f64(*x)));
+            }
+        }
+    }
 }
 
 /// Writes the fixture TOML atomically.

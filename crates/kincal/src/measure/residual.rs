@@ -231,6 +231,7 @@ mod tests {
             position_mm: 0.05,
             pose_position_mm: 0.1,
             pose_orientation_deg: 0.03,
+            socket_mm: 0.1,
         };
         let model = perturbed(&puma560(), &mut rng);
         let q = [20.0, -40.0, 30.0, 15.0, 40.0, -60.0];

@@ -74,8 +74,124 @@ pub enum StationsError {
     DuplicateStation(String),
     #[error("socket {id} of station {station} is given twice")]
     DuplicateSocket { station: usize, id: usize },
+    #[error("a socket names station {0:?}, which is not in the set-up")]
+    UnknownStationName(String),
     #[error("socket {id}: station {station} does not exist")]
     BadStation { station: usize, id: usize },
+}
+
+/// What a set-up file says of the stations, before the data are seen: the stations by name
+/// (frame known or unknown, with a start or known value), the sockets by station and id, and
+/// whether the fixture's chucks and spheres are unknown.
+#[derive(Clone, Debug, PartialEq, Default)]
+pub struct StationsSpec {
+    pub stations: Vec<StationSpec>,
+    pub sockets: Vec<SocketSpec>,
+    pub chucks_unknown: bool,
+    pub spheres_unknown: bool,
+}
+
+/// One `[[station]]` of a set-up file.
+#[derive(Clone, Debug, PartialEq)]
+pub struct StationSpec {
+    pub name: String,
+    pub unknown: bool,
+    /// The known frame, or a start for an unknown one (`None`: the identity when known, the
+    /// closed-form start when unknown).
+    pub world_from_station: Option<Pose>,
+}
+
+/// One `[[socket]]` of a set-up file.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SocketSpec {
+    pub station: String,
+    pub id: usize,
+    pub unknown: bool,
+    /// Position in the station's frame (mm): known value, or start (`None`: closed form).
+    pub position_mm: Option<Vector3<f64>>,
+}
+
+impl StationsSpec {
+    /// Whether the file says anything beyond one known world frame.
+    pub fn is_empty(&self) -> bool {
+        self.stations.is_empty()
+            && self.sockets.is_empty()
+            && !self.chucks_unknown
+            && !self.spheres_unknown
+    }
+
+    /// The stations of `data`: first those the readings name, in their order, then the rest of
+    /// the file's; a station the file does not list is known, at the identity. Every socket the
+    /// readings use that the file does not list is unknown. `n_chucks`/`n_spheres`: the
+    /// fixture's counts.
+    pub fn for_data(
+        &self,
+        data: &crate::measure::measurement::Dataset,
+        n_chucks: usize,
+        n_spheres: usize,
+    ) -> Result<Stations, StationsError> {
+        use crate::measure::measurement::Observation;
+        let mut names: Vec<String> = if data.has_stations() {
+            data.station_names.clone()
+        } else {
+            vec![self.stations.first().map_or("world".into(), |s| s.name.clone())]
+        };
+        for s in &self.stations {
+            if !names.contains(&s.name) {
+                names.push(s.name.clone());
+            }
+        }
+        let stations: Vec<Station> = names
+            .iter()
+            .map(|n| {
+                let spec = self.stations.iter().find(|s| &s.name == n);
+                Station {
+                    name: n.clone(),
+                    world_from_station: spec
+                        .and_then(|s| s.world_from_station)
+                        .unwrap_or_else(Pose::identity),
+                    unknown: spec.is_some_and(|s| s.unknown),
+                }
+            })
+            .collect();
+        let mut sockets: Vec<Socket> = Vec::new();
+        for s in &self.sockets {
+            let station = names
+                .iter()
+                .position(|n| n == &s.station)
+                .ok_or_else(|| StationsError::UnknownStationName(s.station.clone()))?;
+            sockets.push(Socket {
+                station,
+                id: s.id,
+                position_mm: s.position_mm.unwrap_or_else(Vector3::zeros),
+                unknown: s.unknown,
+            });
+        }
+        for (i, r) in data.readings().iter().enumerate() {
+            let station = data.station(i);
+            let ids: &[usize] = match r.observation {
+                Observation::Socket { socket, .. } => &[socket],
+                Observation::Distance { a, b, .. } => &[a, b],
+                _ => &[],
+            };
+            for &id in ids {
+                if !sockets.iter().any(|k| k.station == station && k.id == id) {
+                    sockets.push(Socket {
+                        station,
+                        id,
+                        position_mm: Vector3::zeros(),
+                        unknown: true,
+                    });
+                }
+            }
+        }
+        Stations::new(
+            stations,
+            sockets,
+            vec![self.chucks_unknown; n_chucks],
+            vec![self.spheres_unknown; n_spheres],
+        )
+    }
 }
 
 /// The current value of every station frame and fixture point at one unknown vector.
