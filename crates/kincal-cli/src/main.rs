@@ -41,6 +41,9 @@ enum Command {
     Validate(commands::validate::ValidateArgs),
     /// What the data identify: `kincal identifiability --data data.csv`.
     Identifiability(commands::identifiability::IdentifiabilityArgs),
+    /// Convert other tools' recordings: `kincal import mukca FOLDER... --out data.csv`.
+    #[command(subcommand)]
+    Import(commands::import::ImportCommand),
 }
 
 fn main() -> ExitCode {
@@ -50,6 +53,7 @@ fn main() -> ExitCode {
         Command::Demo(args) => commands::demo::run(args),
         Command::Model(cmd) => commands::model::run(cmd),
         Command::Fixture(cmd) => commands::fixture::run(cmd),
+        Command::Import(cmd) => commands::import::run(cmd),
         Command::Plan(args) => commands::plan::run(args),
         Command::Simulate(args) => commands::simulate::run(args),
         Command::Calibrate(args) => commands::calibrate::run(args),

@@ -24,7 +24,7 @@ use kincal::{Problem, io};
 use serde::Serialize;
 
 use super::inputs::{
-    DataArgs, ExitWith, check_names, check_outputs, emit, emit_json, load_inputs, num, split_names,
+    DataArgs, build_stations, ExitWith, check_names, check_outputs, emit, emit_json, load_inputs, num, split_names,
 };
 
 /// Readings whose weighted residual exceeds this many sigma are listed as outliers.
@@ -64,9 +64,10 @@ pub struct CalibrateArgs {
     /// Also estimate one length offset (mm) per ball-bar.
     #[arg(long)]
     identify_bar_offsets: bool,
-    /// Most LM iterations (accepted or rejected).
-    #[arg(long, default_value_t = CalibrationOptions::default().max_iterations)]
-    max_iterations: usize,
+    /// Most LM iterations (accepted or rejected). Default 50, or 1000 with stations or sockets
+    /// (socket data of one placement leave long, flat valleys the solver crawls along).
+    #[arg(long)]
+    max_iterations: Option<usize>,
     /// Write the model and exit 0 even when the result is not usable.
     #[arg(long)]
     allow_unusable: bool,
@@ -151,6 +152,9 @@ fn residual_table(before: &[ResidualStats], after: &[ResidualStats]) -> String {
     s
 }
 
+/// The default iteration limit of a solve with stations or sockets.
+const STATION_MAX_ITERATIONS: usize = 1000;
+
 pub fn run(args: CalibrateArgs) -> Result<()> {
     let loss = parse_loss(&args.loss)?;
     let inputs = load_inputs(&args.data)?;
@@ -159,8 +163,10 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
     check_outputs(&outputs, &inputs.files)?;
 
     let model = &inputs.model;
+    let stations = build_stations(&inputs, model)?;
     let problem = Problem {
         identify_bar_offsets: args.identify_bar_offsets,
+        stations: stations.as_ref(),
         ..Problem::new(
             model,
             &inputs.fixture.fixture,
@@ -178,7 +184,11 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
     }
     let options = WorkflowOptions {
         solver: CalibrationOptions {
-            max_iterations: args.max_iterations,
+            max_iterations: args.max_iterations.unwrap_or(if stations.is_some() {
+                STATION_MAX_ITERATIONS
+            } else {
+                CalibrationOptions::default().max_iterations
+            }),
             loss,
             require_identified: !args.allow_partial,
             ..CalibrationOptions::default()
@@ -245,6 +255,56 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
     Ok(())
 }
 
+/// Readings per station, and per socket with the socket figures before and after.
+pub fn station_table(report: &CalibrationReport) -> String {
+    let mut s = String::new();
+    for (name, n) in &report.station_readings {
+        let _ = writeln!(s, "station {name}: {n} readings");
+    }
+    if !report.sockets_after.is_empty() {
+        let _ = write!(s, "{}", socket_table(&report.sockets_before, &report.sockets_after));
+    }
+    s
+}
+
+/// Consistency and distance error per station (mm), before and after.
+pub fn socket_table(
+    before: &[kincal::solve::sockets::StationSocketFigures],
+    after: &[kincal::solve::sockets::StationSocketFigures],
+) -> String {
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "{:<20} {:<18} {:>14} {:>14} {:>14} {:>14}",
+        "station", "readings/socket", "consist. before", "consist. after", "dist.err before", "dist.err after"
+    );
+    let opt = |v: Option<f64>| v.map_or("-".to_string(), |v| num(v, 4));
+    for a in after {
+        let b = before.iter().find(|b| b.station == a.station);
+        let counts = a
+            .sockets
+            .iter()
+            .map(|c| format!("{}:{}", c.socket, c.readings))
+            .collect::<Vec<_>>()
+            .join(" ");
+        let _ = writeln!(
+            s,
+            "{:<20} {:<18} {:>14} {:>14} {:>14} {:>14}",
+            a.station,
+            counts,
+            opt(b.map(|b| b.consistency_mm)),
+            num(a.consistency_mm, 4),
+            opt(b.and_then(|b| b.distance_error_mm)),
+            opt(a.distance_error_mm)
+        );
+    }
+    let _ = writeln!(
+        s,
+        "(mm; consistency: RMS 3-D distance of the ball from its socket's mean; distance error: | |m0 - m1| - known |)"
+    );
+    s
+}
+
 fn text_sections(report: &CalibrationReport) -> Sections {
     let summary = &report.summary;
     let before = &report.residuals_before;
@@ -292,7 +352,17 @@ fn text_sections(report: &CalibrationReport) -> Sections {
         }
     );
     let _ = writeln!(s, "loss: {:?}", summary.loss);
+    if let Some(g) = report.identifiability.as_ref().and_then(|i| i.gauge.as_ref()) {
+        let _ = writeln!(
+            s,
+            "never seen: {} ({} directions): {}; held by convention: {}",
+            g.what, g.dimension, g.reason, g.convention
+        );
+    }
     sec.push(("Problem".to_string(), s));
+    if !report.station_readings.is_empty() {
+        sec.push(("Stations".to_string(), station_table(report)));
+    }
 
     let mut s = String::new();
     let _ = writeln!(

@@ -48,8 +48,10 @@ struct IdentJson<'a> {
 pub fn run(args: IdentifiabilityArgs) -> Result<()> {
     let inputs = load_inputs(&args.data)?;
     let fx = &inputs.fixture;
+    let stations = super::inputs::build_stations(&inputs, &inputs.model)?;
     let problem = Problem {
         identify_bar_offsets: args.identify_bar_offsets,
+        stations: stations.as_ref(),
         ..Problem::new(&inputs.model, &fx.fixture, &inputs.data, fx.sigmas)
     };
     let names: Vec<String> = (0..problem.n_params())

@@ -2,7 +2,7 @@
 //! loading `--model`, `--fixture` and `--data` with their warnings on stderr, parameter-name
 //! lists, and printing to stdout without panicking on a closed pipe.
 
-use kincal::measure::stations::StationsSpec;
+use kincal::measure::stations::{Stations, StationsSpec};
 use std::fmt;
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -112,9 +112,8 @@ pub fn load_model(args: &ModelArgs, fixture: &LoadedFixture) -> Result<(Model, V
     let is_urdf = path
         .extension()
         .is_some_and(|e| e.eq_ignore_ascii_case("urdf"));
-    if (args.base_link.is_some() || args.tip_link.is_some()) && !is_urdf {
-        bail!("--base-link and --tip-link apply to a .urdf --model only");
-    }
+    // --base-link / --tip-link pick the chain of a URDF; a model TOML (a calibrated model
+    // validated against a URDF --reference) has its chain already and ignores them.
     if is_urdf {
         let options = ImportOptions {
             base_link: args.base_link.clone(),
@@ -307,4 +306,26 @@ pub fn num(v: f64, decimals: usize) -> String {
     } else {
         format!("{v:.3e}")
     }
+}
+
+/// The stations of the inputs, when the fixture declares any or the data name stations or
+/// sockets: unknown frames and sockets started in closed form from `model` (the nominal one).
+pub fn build_stations(inputs: &Inputs, model: &Model) -> Result<Option<Stations>> {
+    let uses = inputs.data.has_stations()
+        || inputs.data.readings().iter().any(|r| {
+            matches!(
+                r.observation,
+                kincal::Observation::Socket { .. } | kincal::Observation::Distance { .. }
+            )
+        });
+    let spec = &inputs.fixture.stations;
+    if spec.is_empty() && !uses {
+        return Ok(None);
+    }
+    let fx = &inputs.fixture.fixture;
+    let mut stations = spec
+        .for_data(&inputs.data, fx.chucks_mm.len(), fx.spheres_mm.len())
+        .map_err(|e| anyhow::anyhow!("stations: {e}"))?;
+    kincal::solve::start::closed_form_starts(model, fx, &inputs.data, &mut stations);
+    Ok(Some(stations))
 }

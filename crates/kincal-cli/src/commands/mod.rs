@@ -5,6 +5,7 @@ pub mod calibrate;
 pub mod demo;
 pub mod fixture;
 pub mod identifiability;
+pub mod import;
 pub mod inputs;
 pub mod model;
 pub mod model_view;

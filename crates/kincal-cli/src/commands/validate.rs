@@ -6,11 +6,13 @@ use std::fmt::Write as _;
 use anyhow::{Result, bail};
 use clap::Args;
 use kincal::solve::diagnostics::{ResidualStats, residual_statistics};
+use kincal::solve::sockets::{StationSocketFigures, fit_stations, socket_figures};
 use kincal::solve::validate::endpoint_position_errors;
 use kincal::{Model, Problem};
 use serde::Serialize;
 
-use super::inputs::{DataArgs, Inputs, ModelArgs, emit, emit_json, load_inputs, load_model, num};
+use super::calibrate::socket_table;
+use super::inputs::{DataArgs, build_stations, Inputs, ModelArgs, emit, emit_json, load_inputs, load_model, num};
 
 #[derive(Args)]
 pub struct ValidateArgs {
@@ -24,6 +26,11 @@ pub struct ValidateArgs {
     /// end-point position error (mm) of every sphere against it at the data's joint readings.
     #[arg(long)]
     truth: Option<String>,
+    /// Re-fit only the stations' unknowns (frames, sockets) of the data, the robot held: the
+    /// honest prediction for placements not used in the calibration. Residuals are then those
+    /// of the re-fit.
+    #[arg(long)]
+    fit_stations: bool,
     /// Print JSON instead of tables.
     #[arg(long)]
     json: bool,
@@ -50,6 +57,9 @@ struct ValidateJson {
     after: Vec<ResidualStats>,
     /// End-point errors against `--truth` (the reference's first, if given).
     truth_errors: Vec<TruthErrors>,
+    /// Socket figures per station of the reference (if given) and of `--model`.
+    sockets_before: Vec<StationSocketFigures>,
+    sockets_after: Vec<StationSocketFigures>,
 }
 
 /// Another model of the same chain (`--reference`, `--truth`), checked against `model`.
@@ -78,16 +88,30 @@ fn load_other(option: &str, spec: &str, args: &ValidateArgs, inputs: &Inputs) ->
 pub fn run(args: ValidateArgs) -> Result<()> {
     let inputs = load_inputs(&args.data)?;
     let fx = &inputs.fixture;
-    let problem = Problem::new(&inputs.model, &fx.fixture, &inputs.data, fx.sigmas);
-    let after = residual_statistics(&problem, inputs.model.params());
     let reference = match &args.reference {
         None => None,
         Some(spec) => Some(load_other("--reference", spec, &args, &inputs)?),
     };
-    let before = reference.as_ref().map(|r| {
-        let p = Problem::new(r, &fx.fixture, &inputs.data, fx.sigmas);
-        residual_statistics(&p, r.params())
-    });
+    // Statistics of `model`: at the stations' closed-form start, or re-fitted (robot held).
+    let stats = |model: &Model| -> Result<Vec<ResidualStats>> {
+        let stations = build_stations(&inputs, model)?;
+        let problem = Problem {
+            stations: stations.as_ref(),
+            ..Problem::new(model, &fx.fixture, &inputs.data, fx.sigmas)
+        };
+        if args.fit_stations && stations.is_some() {
+            let fit = fit_stations(&problem)?;
+            return Ok(residual_statistics(&problem, &fit.params));
+        }
+        Ok(residual_statistics(&problem, &problem.initial_params()))
+    };
+    let after = stats(&inputs.model)?;
+    let before = reference.as_ref().map(stats).transpose()?;
+    let sockets_after = socket_figures(&inputs.model, &fx.fixture, &inputs.data);
+    let sockets_before = reference
+        .as_ref()
+        .map(|r| socket_figures(r, &fx.fixture, &inputs.data))
+        .unwrap_or_default();
     let mut truth_errors = Vec::new();
     if let Some(spec) = &args.truth {
         let truth = load_other("--truth", spec, &args, &inputs)?;
@@ -121,6 +145,8 @@ pub fn run(args: ValidateArgs) -> Result<()> {
             before,
             after,
             truth_errors,
+            sockets_before,
+            sockets_after,
         });
     }
 
@@ -189,6 +215,13 @@ pub fn run(args: ValidateArgs) -> Result<()> {
                 e.points
             )?;
         }
+    }
+    if !sockets_after.is_empty() {
+        writeln!(
+            s,
+            "\nsocket figures per station (before: --reference, after: --model):"
+        )?;
+        s.push_str(&socket_table(&sockets_before, &sockets_after));
     }
     emit(&s)
 }

@@ -12,6 +12,7 @@ pub mod atomic;
 pub mod csv_data;
 pub mod fixture_toml;
 pub mod model_toml;
+pub mod mukca;
 pub mod plan_csv;
 pub mod scales_toml;
 mod toml_doc;

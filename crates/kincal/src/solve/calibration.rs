@@ -13,6 +13,7 @@ use crate::solve::identifiability::{
     self, Identifiability, IdentifiabilityError, IdentifiabilityOptions,
 };
 use crate::solve::lm::{self, CalibrationOptions, CalibrationSummary, SolveError};
+use crate::solve::sockets::{StationSocketFigures, socket_figures};
 use crate::solve::uncertainty::{self, Uncertainty, UncertaintyOptions};
 
 /// Version of the [`CalibrationReport`] JSON layout.
@@ -127,6 +128,12 @@ pub struct CalibrationReport {
     pub outliers: Vec<Outlier>,
     /// Whether the bar offsets are among the unknowns (they are not part of a model file).
     pub bar_offsets_identified: bool,
+    /// Readings per station (name, count), when the problem has stations.
+    pub station_readings: Vec<(String, usize)>,
+    /// Socket figures per station (readings per socket, consistency, distance error) of the
+    /// start model and of the calibrated one, when the data hold socket readings.
+    pub sockets_before: Vec<StationSocketFigures>,
+    pub sockets_after: Vec<StationSocketFigures>,
 }
 
 impl CalibrationReport {
@@ -231,7 +238,31 @@ pub fn calibrate_with_report(
             fixed: summary.free.is_fixed(i),
         })
         .collect();
+    let (station_readings, sockets_before, sockets_after) = match problem.stations {
+        None => Default::default(),
+        Some(st) => {
+            let mut counts = vec![0; st.stations().len()];
+            for i in 0..problem.data.len() {
+                counts[problem.data.station(i)] += 1;
+            }
+            let calibrated = problem
+                .model
+                .with_params(&summary.params[..problem.model.n_params()])?;
+            (
+                st.stations()
+                    .iter()
+                    .zip(counts)
+                    .map(|(s, n)| (s.name.clone(), n))
+                    .collect(),
+                socket_figures(problem.model, problem.fixture, problem.data),
+                socket_figures(&calibrated, problem.fixture, problem.data),
+            )
+        }
+    };
     Ok(CalibrationReport {
+        station_readings,
+        sockets_before,
+        sockets_after,
         schema: REPORT_SCHEMA,
         model_name: problem.model.name().to_string(),
         n_readings: problem.data.len(),

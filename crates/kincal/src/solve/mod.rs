@@ -13,6 +13,7 @@ pub mod loss;
 pub mod normal;
 pub mod qr;
 pub mod rank;
+pub mod sockets;
 pub mod start;
 pub mod uncertainty;
 pub mod validate;

@@ -1,0 +1,92 @@
+//! `kincal import mukca FOLDER... --out data.csv [--fixture-out sockets.toml]`: recordings of
+//! the MUKCa socket tool as a measurement CSV and a set-up file.
+
+use std::path::PathBuf;
+
+use anyhow::Result;
+use clap::{Args, Subcommand};
+use kincal::io::mukca::{MukcaOptions, import_mukca};
+use kincal::io::{self};
+use kincal::model::{Joint, JointKind, JointParam, Model, ParamKind, param_count, param_index};
+
+use super::inputs::check_outputs;
+
+#[derive(Subcommand)]
+pub enum ImportCommand {
+    /// MUKCa socket-tool folders (hole_0.csv, hole_1.csv: joint angles in rad): every folder a
+    /// station with unknown sockets 0 and 1, their distance a reading.
+    Mukca(MukcaArgs),
+}
+
+#[derive(Args)]
+pub struct MukcaArgs {
+    /// One folder per placement of the tool.
+    #[arg(required = true)]
+    folders: Vec<PathBuf>,
+    /// The measurement CSV to write (joint readings in deg).
+    #[arg(long)]
+    out: PathBuf,
+    /// The set-up to write: the ball (sphere 1 at the tip link's origin), the stations (frame
+    /// known: the robot's base) and their unknown sockets, the sigmas.
+    #[arg(long)]
+    fixture_out: Option<PathBuf>,
+    /// Centre-to-centre distance of sockets 0 and 1 (mm).
+    #[arg(long, default_value_t = MukcaOptions::default().socket_distance_mm)]
+    socket_distance_mm: f64,
+    /// Its sigma (mm).
+    #[arg(long, default_value_t = MukcaOptions::default().socket_distance_sigma_mm)]
+    socket_distance_sigma_mm: f64,
+    /// Sigma of a seated ball's centre per axis (mm).
+    #[arg(long, default_value_t = MukcaOptions::default().socket_sigma_mm)]
+    socket_sigma_mm: f64,
+    /// Joints of the robot (the Panda's 7).
+    #[arg(long, default_value_t = 7)]
+    joints: usize,
+}
+
+pub fn run(cmd: ImportCommand) -> Result<()> {
+    let ImportCommand::Mukca(args) = cmd;
+    let mut outputs = vec![args.out.as_path()];
+    outputs.extend(args.fixture_out.as_deref());
+    let inputs: Vec<PathBuf> = args.folders.clone();
+    check_outputs(&outputs, &inputs)?;
+    let options = MukcaOptions {
+        socket_distance_mm: args.socket_distance_mm,
+        socket_distance_sigma_mm: args.socket_distance_sigma_mm,
+        socket_sigma_mm: args.socket_sigma_mm,
+    };
+    let imp = import_mukca(&args.folders, args.joints, &options)?;
+    // The writer needs joint kinds only: a chain of revolute joints stands in for the robot.
+    let model = revolute_chain(args.joints)?;
+    io::save_dataset(&args.out, &imp.data, &model, &imp.fixture.fixture)?;
+    if let Some(path) = &args.fixture_out {
+        io::save_fixture(path, &imp.fixture)?;
+    }
+    eprintln!(
+        "{} readings from {} placements into {}",
+        imp.data.len(),
+        args.folders.len(),
+        args.out.display()
+    );
+    Ok(())
+}
+
+/// `n` revolute joints (limits ±360 deg), zero geometry, unit scales.
+fn revolute_chain(n: usize) -> Result<Model> {
+    let joints = (0..n)
+        .map(|j| Joint {
+            name: format!("joint{}", j + 1),
+            kind: JointKind::Revolute,
+            lower: -360.0,
+            upper: 360.0,
+        })
+        .collect();
+    let mut params = vec![0.0; param_count(n)];
+    for joint in 0..n {
+        params[param_index(ParamKind::Joint {
+            joint,
+            which: JointParam::Scale,
+        })] = 1.0;
+    }
+    Ok(Model::try_new("mukca", joints, params)?)
+}
