@@ -11,14 +11,14 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
+use kincal::cell::align::aligned_rms_mm;
 use kincal::cell::simulate::{NoiseModel, perturb, random_ballbar_dataset};
-use kincal::measure::measurement::Observation;
 use kincal::model::FreeSet;
 use kincal::paper::paper_tolerances;
 use kincal::samples::{paper_fixture, puma560};
 use kincal::solve::lm::{CalibrationOptions, calibrate};
-use kincal::solve::validate::endpoint_position_errors;
-use kincal::{Chain, Dataset, Model, NoiseSigmas, Problem, Workspace, forward_kinematics};
+use kincal::solve::validate::{ballbar_length_rms_mm, endpoint_position_errors};
+use kincal::{Model, NoiseSigmas, Problem};
 use nalgebra::Vector3;
 use serde::Serialize;
 
@@ -90,31 +90,6 @@ struct BenchmarkReport {
     held_out_position_rms_aligned_mm: f64,
 }
 
-/// RMS distance (mm) between `p` and `t` after the best rigid motion of `p` onto `t` (Kabsch).
-fn aligned_rms_mm(p: &[Vector3<f64>], t: &[Vector3<f64>]) -> f64 {
-    let n = p.len().max(1) as f64;
-    let pc = p.iter().fold(Vector3::zeros(), |a, v| a + v) / n;
-    let tc = t.iter().fold(Vector3::zeros(), |a, v| a + v) / n;
-    let h = p
-        .iter()
-        .zip(t)
-        .fold(nalgebra::Matrix3::zeros(), |h, (a, b)| {
-            h + (a - pc) * (b - tc).transpose()
-        });
-    let svd = h.svd(true, true);
-    let (u, v_t) = (svd.u.expect("u"), svd.v_t.expect("v_t"));
-    let d = (v_t.transpose() * u.transpose()).determinant().signum();
-    let r = v_t.transpose()
-        * nalgebra::Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, d))
-        * u.transpose();
-    let sum: f64 = p
-        .iter()
-        .zip(t)
-        .map(|(a, b)| (r * (a - pc) - (b - tc)).norm_squared())
-        .sum();
-    (sum / n).sqrt()
-}
-
 fn seconds(d: Duration) -> f64 {
     d.as_secs_f64()
 }
@@ -126,30 +101,6 @@ fn median(sorted: &[f64]) -> f64 {
     } else {
         0.5 * (sorted[n / 2 - 1] + sorted[n / 2])
     }
-}
-
-/// RMS (mm) of `model`'s bar lengths against the (noise-free) lengths of `data`.
-fn distance_rms_mm(model: &Model, data: &Dataset) -> f64 {
-    let fixture = paper_fixture();
-    let chain = Chain::new(model);
-    let mut ws = Workspace::new(&chain);
-    let mut sum = 0.0;
-    for i in 0..data.len() {
-        let Observation::BallBar {
-            chuck,
-            sphere,
-            length_mm,
-            ..
-        } = data.reading(i).observation
-        else {
-            continue;
-        };
-        let p = forward_kinematics(&chain, &mut ws, data.q(i))
-            .transform_point(&fixture.spheres_mm[sphere]);
-        let e = (p - fixture.chucks_mm[chuck]).norm() - length_mm;
-        sum += e * e;
-    }
-    (sum / data.len().max(1) as f64).sqrt()
 }
 
 fn run_pool<T: Send>(threads: Option<usize>, f: impl FnOnce() -> T + Send) -> Result<T> {
@@ -271,11 +222,11 @@ pub fn run(args: BenchmarkArgs) -> Result<()> {
         held_out_configurations: held_q.len(),
         held_out_position_rms_mm: after.rms_mm,
         held_out_position_rms_before_mm: before.rms_mm,
-        held_out_distance_rms_mm: distance_rms_mm(&calibrated, &held),
+        held_out_distance_rms_mm: ballbar_length_rms_mm(&calibrated, &fixture, &held),
         held_out_position_rms_aligned_mm: aligned,
     };
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        print!("{}", super::inputs::json_document("benchmark", &report)?);
         return Ok(());
     }
     println!(

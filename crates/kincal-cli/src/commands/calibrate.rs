@@ -18,8 +18,11 @@ use kincal::solve::calibration::{
     CalibrationReport, HeldChoice, WorkflowOptions, calibrate_with_report,
 };
 use kincal::solve::diagnostics::ResidualStats;
+use kincal::solve::identifiability::IdentifiabilityOptions;
 use kincal::solve::lm::CalibrationOptions;
 use kincal::solve::loss::Loss;
+use kincal::solve::rank::DEFAULT_RANK_TOLERANCE;
+use kincal::solve::uncertainty::UncertaintyOptions;
 use kincal::{Problem, io};
 use serde::Serialize;
 
@@ -67,6 +70,11 @@ pub struct CalibrateArgs {
     /// Most LM iterations (accepted or rejected).
     #[arg(long, default_value_t = CalibrationOptions::default().max_iterations)]
     max_iterations: usize,
+    /// Relative tolerance on the singular values of the column-scaled Jacobian for every rank
+    /// this command counts (the held-fixed choice, the rank at the solution, the undetermined
+    /// directions of the covariance).
+    #[arg(long, default_value_t = DEFAULT_RANK_TOLERANCE)]
+    rank_tolerance: f64,
     /// Write the model and exit 0 even when the result is not usable.
     #[arg(long)]
     allow_unusable: bool,
@@ -181,7 +189,16 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
             max_iterations: args.max_iterations,
             loss,
             require_identified: !args.allow_partial,
+            rank_tolerance: args.rank_tolerance,
             ..CalibrationOptions::default()
+        },
+        identifiability: IdentifiabilityOptions {
+            rank_tolerance: args.rank_tolerance,
+            ..IdentifiabilityOptions::default()
+        },
+        uncertainty: UncertaintyOptions {
+            rank_tolerance: args.rank_tolerance,
+            ..UncertaintyOptions::default()
         },
         choice: if args.all_free {
             HeldChoice::AllFree
@@ -214,10 +231,13 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
     }
 
     if args.json {
-        emit_json(&CalibrateJson {
-            report: &report,
-            model_written: written,
-        })?;
+        emit_json(
+            "calibration",
+            &CalibrateJson {
+                report: &report,
+                model_written: written,
+            },
+        )?;
     } else {
         let mut s = sections.terminal();
         match written {

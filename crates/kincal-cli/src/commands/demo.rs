@@ -10,7 +10,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use kincal::io;
 use kincal::paper::{self, Reproduction, ReproductionData, ReproductionOptions, Stage};
 
-use super::inputs::{emit, emit_json};
+use super::inputs::{emit, emit_json, json_document};
 use crate::plots;
 
 #[derive(Args)]
@@ -125,7 +125,7 @@ pub fn run(args: DemoArgs) -> Result<()> {
     let elapsed = start.elapsed();
 
     if args.json {
-        return emit_json(&rep);
+        return emit_json("demo", &rep);
     }
     let mut s = String::new();
     write!(s, "{}", terminal_summary(&rep, &data))?;
@@ -156,10 +156,7 @@ fn write_outputs(dir: &Path, rep: &Reproduction, data: &ReproductionData) -> Res
         files.push(path);
         Ok(())
     };
-    put(
-        "summary.json",
-        serde_json::to_string_pretty(rep)?.as_bytes(),
-    )?;
+    put("summary.json", json_document("demo", rep)?.as_bytes())?;
     put(
         "calibrated.toml",
         io::model_to_toml(&data.calibrated).as_bytes(),
@@ -176,11 +173,11 @@ fn write_outputs(dir: &Path, rep: &Reproduction, data: &ReproductionData) -> Res
     )?;
     put(
         "calibration.json",
-        serde_json::to_string_pretty(&data.solver_summary)?.as_bytes(),
+        json_document("solve", &data.solver_summary)?.as_bytes(),
     )?;
     put(
         "identifiability.json",
-        serde_json::to_string_pretty(&data.identifiability)?.as_bytes(),
+        json_document("identifiability", &data.identifiability)?.as_bytes(),
     )?;
     let mut figures = Vec::new();
     figures.extend(plots::residual_histogram(

@@ -77,10 +77,13 @@ pub fn run(args: IdentifiabilityArgs) -> Result<()> {
         None
     };
     if args.json {
-        return emit_json(&IdentJson {
-            analysis: &a,
-            pairings: table.as_ref(),
-        });
+        return emit_json(
+            "identifiability",
+            &IdentJson {
+                analysis: &a,
+                pairings: table.as_ref(),
+            },
+        );
     }
 
     let mut s = String::new();

@@ -8,6 +8,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
+use kincal::io::json::Versioned;
 use kincal::io::scales_toml;
 use kincal::io::urdf::{self, ImportOptions};
 use kincal::io::{self, CsvOptions, PoseMmDeg, Warning};
@@ -280,11 +281,17 @@ pub fn emit(text: &str) -> Result<()> {
     Ok(())
 }
 
-/// Serialises `value` as pretty JSON and writes it with a trailing newline.
-pub fn emit_json<T: serde::Serialize>(value: &T) -> Result<()> {
-    let mut s = serde_json::to_string_pretty(value)?;
+/// `value` as a pretty JSON document of kind `kind` (`{"schema": "kincal.<kind>/1", ...}`),
+/// with a trailing newline.
+pub fn json_document<T: serde::Serialize + ?Sized>(kind: &str, value: &T) -> Result<String> {
+    let mut s = serde_json::to_string_pretty(&Versioned::new(kind, value))?;
     s.push('\n');
-    emit(&s)
+    Ok(s)
+}
+
+/// Writes `value` to stdout as a JSON document of kind `kind` ([`json_document`]).
+pub fn emit_json<T: serde::Serialize + ?Sized>(kind: &str, value: &T) -> Result<()> {
+    emit(&json_document(kind, value)?)
 }
 
 /// Whether an error chain holds a broken-pipe write error.

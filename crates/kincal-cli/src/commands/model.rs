@@ -53,7 +53,13 @@ pub fn run(cmd: ModelCommand) -> Result<()> {
         ModelCommand::Show { model, json } => {
             let m = resolve_model(&model)?;
             if json {
-                return emit_json(&super::model_view::model_params_json(&m));
+                return emit_json(
+                    "model-parameters",
+                    &serde_json::json!({
+                        "model": m.name(),
+                        "parameters": super::model_view::model_params_json(&m),
+                    }),
+                );
             }
             emit(&super::model_view::model_table(&m)?)
         }

@@ -119,7 +119,7 @@ pub fn run(args: PlanArgs) -> Result<()> {
     io::write_atomic(&args.out, &csv)?;
 
     if args.json {
-        return emit_json(&report);
+        return emit_json("plan", &report);
     }
     let mut s = String::new();
     writeln!(

@@ -239,7 +239,7 @@ pub fn run(args: SimulateArgs) -> Result<()> {
         truth_file: args.truth_out.clone(),
     };
     if args.json {
-        return emit_json(&report);
+        return emit_json("simulation", &report);
     }
     let mut s = String::new();
     writeln!(

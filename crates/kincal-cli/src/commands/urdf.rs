@@ -122,7 +122,7 @@ pub fn run_import(args: ImportUrdfArgs) -> Result<()> {
             "folded_fixed_joints": import.folded_fixed_joints,
             "scales_file": scales,
         });
-        return emit_json(&out);
+        return emit_json("model", &out);
     }
     let mut s = super::model_view::model_table(m)?;
     writeln!(s, "\nURDF links: {}", import.link_names.join(" -> "))?;

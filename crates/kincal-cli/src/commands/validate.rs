@@ -6,7 +6,7 @@ use std::fmt::Write as _;
 use anyhow::{Result, bail};
 use clap::Args;
 use kincal::solve::diagnostics::{ResidualStats, residual_statistics};
-use kincal::solve::validate::endpoint_position_errors;
+use kincal::solve::validate::endpoint_errors_over_points;
 use kincal::{Model, Problem};
 use serde::Serialize;
 
@@ -95,33 +95,26 @@ pub fn run(args: ValidateArgs) -> Result<()> {
             .map(|i| inputs.data.q(i).to_vec())
             .collect();
         for m in reference.iter().chain([&inputs.model]) {
-            let mut sq = 0.0;
-            let mut max_mm = 0.0f64;
-            let mut points = 0;
-            for sphere in &fx.fixture.spheres_mm {
-                let e = endpoint_position_errors(&truth, m, sphere, &q_list)?;
-                for d in &e.distances_mm {
-                    sq += d * d;
-                }
-                points += e.distances_mm.len();
-                max_mm = max_mm.max(e.max_mm);
-            }
+            let e = endpoint_errors_over_points(&truth, m, &fx.fixture.spheres_mm, &q_list)?;
             truth_errors.push(TruthErrors {
                 model: m.name().to_string(),
-                points,
-                rms_mm: (sq / points.max(1) as f64).sqrt(),
-                max_mm,
+                points: e.distances_mm.len(),
+                rms_mm: e.rms_mm,
+                max_mm: e.max_mm,
             });
         }
     }
     if args.json {
-        return emit_json(&ValidateJson {
-            model: inputs.model.name().to_string(),
-            readings: inputs.data.len(),
-            before,
-            after,
-            truth_errors,
-        });
+        return emit_json(
+            "validation",
+            &ValidateJson {
+                model: inputs.model.name().to_string(),
+                readings: inputs.data.len(),
+                before,
+                after,
+                truth_errors,
+            },
+        );
     }
 
     let mut s = String::new();

@@ -2,6 +2,7 @@
 //! simulated robot and its noise ([`simulate`], seeded by [`random`]) and the paper's
 //! Stewart-platform comparison ([`stewart`]).
 
+pub mod align;
 pub mod ik;
 pub mod plan;
 pub mod random;

@@ -11,6 +11,7 @@
 pub mod atomic;
 pub mod csv_data;
 pub mod fixture_toml;
+pub mod json;
 pub mod model_toml;
 pub mod plan_csv;
 pub mod scales_toml;

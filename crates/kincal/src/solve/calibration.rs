@@ -15,9 +15,6 @@ use crate::solve::identifiability::{
 use crate::solve::lm::{self, CalibrationOptions, CalibrationSummary, SolveError};
 use crate::solve::uncertainty::{self, Uncertainty, UncertaintyOptions};
 
-/// Version of the [`CalibrationReport`] JSON layout.
-pub const REPORT_SCHEMA: &str = "kincal.calibration/1";
-
 /// How the held-fixed set is chosen.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "kebab-case")]
@@ -101,11 +98,10 @@ pub struct ParameterRow {
     pub fixed: bool,
 }
 
-/// Everything a calibration did and found. `--json` of `kincal calibrate` is this struct.
+/// Everything a calibration did and found. `kincal calibrate --json` prints it as a
+/// `kincal.calibration` document ([`crate::io::json`]).
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct CalibrationReport {
-    /// [`REPORT_SCHEMA`].
-    pub schema: &'static str,
     pub model_name: String,
     pub n_readings: usize,
     pub held_fixed_by: HeldChoice,
@@ -223,7 +219,6 @@ pub fn calibrate_with_report(
         })
         .collect();
     Ok(CalibrationReport {
-        schema: REPORT_SCHEMA,
         model_name: problem.model.name().to_string(),
         n_readings: problem.data.len(),
         held_fixed_by: options.choice,

@@ -4,6 +4,8 @@
 use nalgebra::Vector3;
 use serde::Serialize;
 
+use crate::measure::fixture::Fixture;
+use crate::measure::measurement::{Dataset, Observation};
 use crate::measure::problem::Problem;
 use crate::model::Model;
 use crate::model::kinematics::{Chain, Workspace, point_world_mm};
@@ -89,6 +91,56 @@ pub fn endpoint_position_errors(
         rms_mm,
         max_mm,
     })
+}
+
+/// End-point position error of `model` against `truth` over several points on the end-point
+/// (each sphere of a fixture, say) at every configuration of `q_list`: one distance (mm) per
+/// point and configuration.
+pub fn endpoint_errors_over_points(
+    truth: &Model,
+    model: &Model,
+    points_in_endpoint_mm: &[Vector3<f64>],
+    q_list: &[Vec<f64>],
+) -> Result<EndpointErrors, ValidateError> {
+    let mut distances_mm = Vec::with_capacity(points_in_endpoint_mm.len() * q_list.len());
+    for point in points_in_endpoint_mm {
+        distances_mm.extend(endpoint_position_errors(truth, model, point, q_list)?.distances_mm);
+    }
+    if distances_mm.is_empty() {
+        return Err(ValidateError::NoConfigurations);
+    }
+    let rms_mm =
+        (distances_mm.iter().map(|d| d * d).sum::<f64>() / distances_mm.len() as f64).sqrt();
+    let max_mm = distances_mm.iter().fold(0.0f64, |m, &d| m.max(d));
+    Ok(EndpointErrors {
+        distances_mm,
+        rms_mm,
+        max_mm,
+    })
+}
+
+/// RMS (mm) of the ball-bar lengths `model` predicts on `fixture` against the lengths `data`
+/// holds (other readings are skipped; 0 without ball-bar readings).
+pub fn ballbar_length_rms_mm(model: &Model, fixture: &Fixture, data: &Dataset) -> f64 {
+    let chain = Chain::new(model);
+    let mut ws = Workspace::new(&chain);
+    let (mut sum, mut n) = (0.0, 0usize);
+    for i in 0..data.len() {
+        let Observation::BallBar {
+            chuck,
+            sphere,
+            length_mm,
+            ..
+        } = data.reading(i).observation
+        else {
+            continue;
+        };
+        let p = point_world_mm(&chain, &mut ws, data.q(i), &fixture.spheres_mm[sphere]);
+        let e = (p - fixture.chucks_mm[chuck]).norm() - length_mm;
+        sum += e * e;
+        n += 1;
+    }
+    (sum / n.max(1) as f64).sqrt()
 }
 
 #[cfg(test)]
