@@ -208,7 +208,6 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
         fix,
         free,
         outlier_threshold_sigma: OUTLIER_THRESHOLD_SIGMA,
-        ..WorkflowOptions::default()
     };
     let report = calibrate_with_report(&problem, &options)?;
     let summary = &report.summary;
