@@ -245,6 +245,45 @@ fn position_only(model: &Model, fixture: &Fixture, data: &Dataset) -> Dataset {
     out
 }
 
+/// The paper's counts of identified parameters (Table I and the position-only cases).
+struct IdentifiedCounts {
+    table1: [[usize; 3]; 3],
+    position_only: usize,
+    position_only_on_axis: usize,
+}
+
+fn identified_counts(
+    nominal: &Model,
+    fixture: &Fixture,
+    fit_data: &Dataset,
+    sigmas: NoiseSigmas,
+    id_opts: &IdentifiabilityOptions,
+) -> Result<IdentifiedCounts, PaperError> {
+    let table = identifiability::pairing_table(nominal, fixture, fit_data, id_opts)?;
+    let mut table1 = [[0usize; 3]; 3];
+    for (k, row) in table1.iter_mut().enumerate() {
+        for (m, cell) in row.iter_mut().enumerate() {
+            *cell = table.counts[k][m];
+        }
+    }
+    let count_positions = |fixture: &Fixture| -> Result<usize, PaperError> {
+        let data = position_only(nominal, fixture, fit_data);
+        let problem = Problem::new(nominal, fixture, &data, sigmas);
+        Ok(identifiability::count_identified(
+            &problem,
+            &problem.initial_params(),
+            id_opts,
+        )?)
+    };
+    let mut on_axis = fixture.clone();
+    on_axis.spheres_mm = vec![Vector3::new(0.0, 0.0, fixture.spheres_mm[0].z)];
+    Ok(IdentifiedCounts {
+        table1,
+        position_only: count_positions(fixture)?,
+        position_only_on_axis: count_positions(&on_axis)?,
+    })
+}
+
 /// Runs the whole paper. `progress` is told each stage as it starts.
 pub fn reproduce(
     opts: &ReproductionOptions,
@@ -267,30 +306,11 @@ pub fn reproduce(
         simulate::simulate(&truth, &fixture, &plan_cv, &opts.noise, opts.seed ^ 0x610)?.data;
 
     progress(Stage::Identifiability);
-    let table = identifiability::pairing_table(&nominal, &fixture, &fit_data, &id_opts)?;
-    let mut table1 = [[0usize; 3]; 3];
-    for (k, row) in table1.iter_mut().enumerate() {
-        for (m, cell) in row.iter_mut().enumerate() {
-            *cell = table.counts[k][m];
-        }
-    }
     let sigmas = NoiseSigmas {
         ballbar_mm: opts.ballbar_sigma_mm,
         ..NoiseSigmas::default()
     };
-    let count_positions = |fixture: &Fixture| -> Result<usize, PaperError> {
-        let data = position_only(&nominal, fixture, &fit_data);
-        let problem = Problem::new(&nominal, fixture, &data, sigmas);
-        Ok(identifiability::count_identified(
-            &problem,
-            &problem.initial_params(),
-            &id_opts,
-        )?)
-    };
-    let position_only_identified = count_positions(&fixture)?;
-    let mut on_axis = fixture.clone();
-    on_axis.spheres_mm = vec![Vector3::new(0.0, 0.0, fixture.spheres_mm[0].z)];
-    let position_only_on_axis_identified = count_positions(&on_axis)?;
+    let counts = identified_counts(&nominal, &fixture, &fit_data, sigmas, &id_opts)?;
 
     let fit_problem = Problem::new(&nominal, &fixture, &fit_data, sigmas);
     progress(Stage::Calibrating);
@@ -351,12 +371,9 @@ pub fn reproduce(
         .collect();
     let before = validate::endpoint_position_errors(&truth, &nominal, &plate_centre, &held_q)?;
     let after = validate::endpoint_position_errors(&truth, &calibrated, &plate_centre, &held_q)?;
-    let mut predicted_sq = 0.0;
-    for q in &held_q {
-        let e = unc.expected_position_error_mm(&fit_problem, &summary.params, q, &plate_centre)?;
-        predicted_sq += e * e;
-    }
-    let position_error_predicted_mm = (predicted_sq / held_q.len() as f64).sqrt();
+    let position_error_predicted_mm = unc
+        .predicted_position_errors(&fit_problem, &summary.params, &held_q, &plate_centre)?
+        .rms_mm;
 
     let st = stewart::analyze(
         &fixture.chucks_mm,
@@ -382,9 +399,9 @@ pub fn reproduce(
     let n = &opts.noise;
     let reproduction = Reproduction {
         seed: opts.seed,
-        table1,
-        position_only_identified,
-        position_only_on_axis_identified,
+        table1: counts.table1,
+        position_only_identified: counts.position_only,
+        position_only_on_axis_identified: counts.position_only_on_axis,
         n_parameters: nominal.n_params(),
         identified: ident.rank,
         parameters,

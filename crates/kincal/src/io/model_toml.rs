@@ -90,152 +90,15 @@ pub fn parse_model(text: &str, path: &Path) -> Result<Model, IoError> {
 
     let mut joints: Vec<Joint> = Vec::with_capacity(n);
     let mut params = vec![0.0; crate::model::param_count(n)];
-    let mut fixed = vec![false; params.len()];
-
+    let mut free = FreeSet::all_free(params.len());
     for (l, &table) in link_tables.iter().enumerate() {
         let sec = Section::new(&doc, table, Some(format!("link {}", l + 1)));
-        let mut keys = LINK_KEYS.to_vec();
-        keys.push("fixed");
-        sec.check_keys(&keys, |_| None)?;
-        for (k, which) in LinkParam::ALL.iter().enumerate() {
-            let i = param_index(ParamKind::Link {
-                link: l,
-                which: *which,
-            });
-            params[i] = sec.f64_or(LINK_KEYS[k], 0.0)?;
-        }
-        for (item, span) in sec.str_list("fixed")? {
-            let Some(k) = LINK_KEYS.iter().position(|&key| key == item) else {
-                return Err(sec.err(
-                    IoErrorKind::Unknown,
-                    span.start,
-                    "fixed",
-                    format!(
-                        "{item:?} is not a link parameter; expected one of: {}",
-                        LINK_KEYS.join(", ")
-                    ),
-                ));
-            };
-            fixed[param_index(ParamKind::Link {
-                link: l,
-                which: LinkParam::ALL[k],
-            })] = true;
-        }
+        read_link(&sec, l, &mut params, &mut free)?;
     }
-
     for (j, &table) in joint_tables.iter().enumerate() {
         let sec = Section::new(&doc, table, Some(format!("joint {}", j + 1)));
-        let kind = match sec.str_opt("kind")? {
-            None => return Err(sec.missing("kind")),
-            Some(("revolute", _)) => JointKind::Revolute,
-            Some(("prismatic", _)) => JointKind::Prismatic,
-            Some((other, span)) => {
-                return Err(sec.err(
-                    IoErrorKind::Invalid,
-                    span.start,
-                    "kind",
-                    format!(
-                        "{other:?} is not a joint kind; expected \"revolute\" or \"prismatic\""
-                    ),
-                ));
-            }
-        };
-        let u = suffix(kind);
-        let (lower_key, upper_key, offset_key) = (
-            format!("lower_{u}"),
-            format!("upper_{u}"),
-            format!("offset_{u}"),
-        );
-        let allowed = [
-            "name",
-            "kind",
-            &lower_key,
-            &upper_key,
-            &offset_key,
-            "scale",
-            "fixed",
-        ];
-        sec.check_keys(&allowed, |key| {
-            let other = if u == "deg" { "_mm" } else { "_deg" };
-            key.strip_suffix(other).map(|base| {
-                format!(
-                    "joint {} is {}: its keys end in _{u} ({base}_{u}), not {other}",
-                    j + 1,
-                    kind_name(kind)
-                )
-            })
-        })?;
-        let joint_name = match sec.str_opt("name")? {
-            Some((s, span)) => {
-                if s.is_empty() {
-                    return Err(sec.err(IoErrorKind::Invalid, span.start, "name", "is empty"));
-                }
-                if let Some(k) = joints.iter().position(|o| o.name == s) {
-                    return Err(sec.err(
-                        IoErrorKind::Invalid,
-                        span.start,
-                        "name",
-                        format!("joint {} is already named {s:?}", k + 1),
-                    ));
-                }
-                s.to_string()
-            }
-            None => format!("J{}", j + 1),
-        };
-        // Limits may be infinite (a joint without stops); NaN is not a limit.
-        let lower = sec
-            .f64_opt_ext(&lower_key, true)?
-            .ok_or_else(|| sec.missing(&lower_key))?;
-        let upper = sec
-            .f64_opt_ext(&upper_key, true)?
-            .ok_or_else(|| sec.missing(&upper_key))?;
-        if lower.0 > upper.0 {
-            return Err(sec.err(
-                IoErrorKind::Invalid,
-                upper.1.start,
-                &upper_key,
-                format!("{} is below {lower_key} = {}", upper.0, lower.0),
-            ));
-        }
-        let offset_i = param_index(ParamKind::Joint {
-            joint: j,
-            which: JointParam::Offset,
-        });
-        params[offset_i] = sec.f64_or(&offset_key, 0.0)?;
-        let scale = sec.f64_opt("scale")?;
-        params[offset_i + 1] = match scale {
-            None => 1.0,
-            Some((0.0, span)) => {
-                return Err(sec.err(
-                    IoErrorKind::Invalid,
-                    span.start,
-                    "scale",
-                    "the encoder scale must not be zero",
-                ));
-            }
-            Some((s, _)) => s,
-        };
-        for (item, span) in sec.str_list("fixed")? {
-            let i = if item == offset_key {
-                offset_i
-            } else if item == "scale" {
-                offset_i + 1
-            } else {
-                return Err(sec.err(
-                    IoErrorKind::Unknown,
-                    span.start,
-                    "fixed",
-                    format!("{item:?} is not a joint parameter; expected {offset_key} or scale"),
-                ));
-            };
-            fixed[i] = true;
-        }
-        joints.push(Joint {
-            name: joint_name,
-            kind,
-            lower: lower.0,
-            upper: upper.0,
-        });
+        let joint = read_joint(&sec, j, &joints, &mut params, &mut free)?;
+        joints.push(joint);
     }
 
     let mut model = Model::try_new(name, joints, params)
@@ -245,13 +108,169 @@ pub fn parse_model(text: &str, path: &Path) -> Result<Model, IoError> {
         let i = model
             .find_param(item)
             .map_err(|e| top.err(IoErrorKind::Unknown, span.start, "fixed", e.to_string()))?;
-        fixed[i] = true;
+        free.fix(i);
     }
-    let free: Vec<bool> = fixed.iter().map(|&f| !f).collect();
     model
-        .set_free_set(FreeSet::from_free_mask(&free))
+        .set_free_set(free)
         .map_err(|e| IoError::new(IoErrorKind::Invalid, path, e.to_string()))?;
     Ok(model)
+}
+
+/// One `[[link]]` table: its six values (absent ones 0) and its `fixed` list.
+fn read_link(
+    sec: &Section,
+    l: usize,
+    params: &mut [f64],
+    free: &mut FreeSet,
+) -> Result<(), IoError> {
+    let mut keys = LINK_KEYS.to_vec();
+    keys.push("fixed");
+    sec.check_keys(&keys, |_| None)?;
+    for (k, which) in LinkParam::ALL.iter().enumerate() {
+        let i = param_index(ParamKind::Link {
+            link: l,
+            which: *which,
+        });
+        params[i] = sec.f64_or(LINK_KEYS[k], 0.0)?;
+    }
+    for (item, span) in sec.str_list("fixed")? {
+        let Some(k) = LINK_KEYS.iter().position(|&key| key == item) else {
+            return Err(sec.err(
+                IoErrorKind::Unknown,
+                span.start,
+                "fixed",
+                format!(
+                    "{item:?} is not a link parameter; expected one of: {}",
+                    LINK_KEYS.join(", ")
+                ),
+            ));
+        };
+        free.fix(param_index(ParamKind::Link {
+            link: l,
+            which: LinkParam::ALL[k],
+        }));
+    }
+    Ok(())
+}
+
+/// One `[[joint]]` table: kind, name (unique among `earlier`), limits, offset, scale and its
+/// `fixed` list.
+fn read_joint(
+    sec: &Section,
+    j: usize,
+    earlier: &[Joint],
+    params: &mut [f64],
+    free: &mut FreeSet,
+) -> Result<Joint, IoError> {
+    let kind = match sec.str_opt("kind")? {
+        None => return Err(sec.missing("kind")),
+        Some(("revolute", _)) => JointKind::Revolute,
+        Some(("prismatic", _)) => JointKind::Prismatic,
+        Some((other, span)) => {
+            return Err(sec.err(
+                IoErrorKind::Invalid,
+                span.start,
+                "kind",
+                format!("{other:?} is not a joint kind; expected \"revolute\" or \"prismatic\""),
+            ));
+        }
+    };
+    let u = suffix(kind);
+    let (lower_key, upper_key, offset_key) = (
+        format!("lower_{u}"),
+        format!("upper_{u}"),
+        format!("offset_{u}"),
+    );
+    let allowed = [
+        "name",
+        "kind",
+        &lower_key,
+        &upper_key,
+        &offset_key,
+        "scale",
+        "fixed",
+    ];
+    sec.check_keys(&allowed, |key| {
+        let other = if u == "deg" { "_mm" } else { "_deg" };
+        key.strip_suffix(other).map(|base| {
+            format!(
+                "joint {} is {}: its keys end in _{u} ({base}_{u}), not {other}",
+                j + 1,
+                kind_name(kind)
+            )
+        })
+    })?;
+    let joint_name = match sec.str_opt("name")? {
+        Some((s, span)) => {
+            if s.is_empty() {
+                return Err(sec.err(IoErrorKind::Invalid, span.start, "name", "is empty"));
+            }
+            if let Some(k) = earlier.iter().position(|o| o.name == s) {
+                return Err(sec.err(
+                    IoErrorKind::Invalid,
+                    span.start,
+                    "name",
+                    format!("joint {} is already named {s:?}", k + 1),
+                ));
+            }
+            s.to_string()
+        }
+        None => format!("J{}", j + 1),
+    };
+    // Limits may be infinite (a joint without stops); NaN is not a limit.
+    let lower = sec
+        .f64_opt_ext(&lower_key, true)?
+        .ok_or_else(|| sec.missing(&lower_key))?;
+    let upper = sec
+        .f64_opt_ext(&upper_key, true)?
+        .ok_or_else(|| sec.missing(&upper_key))?;
+    if lower.0 > upper.0 {
+        return Err(sec.err(
+            IoErrorKind::Invalid,
+            upper.1.start,
+            &upper_key,
+            format!("{} is below {lower_key} = {}", upper.0, lower.0),
+        ));
+    }
+    let offset_i = param_index(ParamKind::Joint {
+        joint: j,
+        which: JointParam::Offset,
+    });
+    params[offset_i] = sec.f64_or(&offset_key, 0.0)?;
+    let scale = sec.f64_opt("scale")?;
+    params[offset_i + 1] = match scale {
+        None => 1.0,
+        Some((0.0, span)) => {
+            return Err(sec.err(
+                IoErrorKind::Invalid,
+                span.start,
+                "scale",
+                "the encoder scale must not be zero",
+            ));
+        }
+        Some((s, _)) => s,
+    };
+    for (item, span) in sec.str_list("fixed")? {
+        let i = if item == offset_key {
+            offset_i
+        } else if item == "scale" {
+            offset_i + 1
+        } else {
+            return Err(sec.err(
+                IoErrorKind::Unknown,
+                span.start,
+                "fixed",
+                format!("{item:?} is not a joint parameter; expected {offset_key} or scale"),
+            ));
+        };
+        free.fix(i);
+    }
+    Ok(Joint {
+        name: joint_name,
+        kind,
+        lower: lower.0,
+        upper: upper.0,
+    })
 }
 
 /// The model as TOML, in chain order (`L1, J1, L2, ..., L(n+1)`), every value written so that

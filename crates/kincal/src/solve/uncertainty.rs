@@ -377,4 +377,56 @@ impl Uncertainty {
             .max(0.0)
             .sqrt())
     }
+
+    /// The predicted 1-sigma end-point position error (mm) of `point_in_endpoint_mm` over the
+    /// configurations `q_list`: each one's `sqrt(trace)` of the propagated covariance, and
+    /// their RMS, 95th percentile (nearest rank) and maximum.
+    pub fn predicted_position_errors(
+        &self,
+        problem: &Problem,
+        params: &[f64],
+        q_list: &[Vec<f64>],
+        point_in_endpoint_mm: &Vector3<f64>,
+    ) -> Result<PredictedAccuracy, UncertaintyError> {
+        let per_configuration_mm = q_list
+            .iter()
+            .map(|q| self.expected_position_error_mm(problem, params, q, point_in_endpoint_mm))
+            .collect::<Result<Vec<f64>, _>>()?;
+        Ok(PredictedAccuracy::from_errors(per_configuration_mm))
+    }
+}
+
+/// Predicted 1-sigma end-point position errors over a set of configurations (mm).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct PredictedAccuracy {
+    pub configurations: usize,
+    pub rms_mm: f64,
+    pub p95_mm: f64,
+    pub max_mm: f64,
+    #[serde(skip)]
+    pub per_configuration_mm: Vec<f64>,
+}
+
+impl PredictedAccuracy {
+    /// Statistics of per-configuration errors (0 for an empty list).
+    pub fn from_errors(per_configuration_mm: Vec<f64>) -> PredictedAccuracy {
+        let n = per_configuration_mm.len();
+        let mut sorted = per_configuration_mm.clone();
+        sorted.sort_by(f64::total_cmp);
+        let at = |p: f64| {
+            if n == 0 {
+                0.0
+            } else {
+                sorted[((p * n as f64).ceil() as usize).clamp(1, n) - 1]
+            }
+        };
+        let rms_mm = (sorted.iter().map(|e| e * e).sum::<f64>() / n.max(1) as f64).sqrt();
+        PredictedAccuracy {
+            configurations: n,
+            rms_mm,
+            p95_mm: at(0.95),
+            max_mm: at(1.0),
+            per_configuration_mm,
+        }
+    }
 }
