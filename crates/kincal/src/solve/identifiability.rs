@@ -46,7 +46,7 @@ use crate::measure::measurement::{Dataset, Observation};
 use crate::measure::problem::{Problem, ProblemError};
 use crate::measure::residual::NoiseSigmas;
 use crate::model::{FreeSet, JointKind, JointParam, LinkParam, Model, ParamKind};
-use crate::solve::experiment::{ExperimentIssue, bars_used, experiment_limits};
+use crate::solve::experiment::{ExperimentIssue, ExperimentLimits, bars_used, experiment_limits};
 use crate::solve::loss::Loss;
 use crate::solve::rank::{
     self, DEFAULT_BLOCK_READINGS, DEFAULT_RANK_TOLERANCE, RankOptions, ScaledFactor,
@@ -443,6 +443,88 @@ fn select_columns(m: &DMatrix<f64>, cols: &[usize]) -> DMatrix<f64> {
     DMatrix::from_fn(m.nrows(), cols.len(), |i, k| m[(i, cols[k])])
 }
 
+/// What [`analysis_notes`] reads.
+struct NotesInput<'a> {
+    limits: &'a ExperimentLimits,
+    rank: usize,
+    max_identifiable: usize,
+    rank_gap: Option<f64>,
+    n_free: usize,
+    combinations: &'a [Combination],
+    force_fixed: &'a [usize],
+    rank_tolerance: f64,
+}
+
+/// Plain-language diagnoses: the experiment's issues first, then the rank below the maximum,
+/// nothing identified, a forced choice that costs a direction, an unclear rank gap.
+fn analysis_notes(inp: &NotesInput) -> Vec<String> {
+    let rank = inp.rank;
+    let max_identifiable = inp.max_identifiable;
+    let mut notes: Vec<String> = inp.limits.issues.iter().map(|i| i.to_string()).collect();
+    if rank == 0 {
+        notes.push(
+            "the data identify nothing: every column of the Jacobian is zero (are the readings \
+             all at one configuration, or the weights infinite?)"
+                .to_string(),
+        );
+    } else if rank < max_identifiable {
+        let explained = max_identifiable - inp.limits.max_identifiable.min(max_identifiable);
+        if rank >= inp.limits.max_identifiable {
+            notes.push(format!(
+                "rank {rank} is below the {max_identifiable} end-point data can identify: the \
+                 experiment's issues above account for the {explained} missing"
+            ));
+        } else {
+            notes.push(format!(
+                "rank {rank} is below the {max_identifiable} end-point data can identify \
+                 ({} once the experiment's issues are counted): the configurations do not \
+                 excite every independent parameter (too few, or too much alike)",
+                inp.limits.max_identifiable
+            ));
+        }
+    } else if rank > max_identifiable {
+        notes.push(format!(
+            "rank {rank} exceeds the theoretical maximum {max_identifiable}: the rank tolerance \
+             may be too loose"
+        ));
+    }
+    if let Some(g) = inp.rank_gap
+        && g < 1e3
+    {
+        notes.push(format!(
+            "the rank is not clear-cut: singular value {rank} is only {g:.1} times singular \
+             value {}",
+            rank + 1
+        ));
+    }
+    if inp.n_free > rank {
+        notes.push(format!(
+            "the free set has {} members for rank {rank}: some kept directions are borderline \
+             (see the condition number)",
+            inp.n_free
+        ));
+    }
+    if inp.n_free < rank {
+        notes.push(format!(
+            "the free set has {} members for rank {rank}: forcing parameters fixed loses {} \
+             identifiable direction(s)",
+            inp.n_free,
+            rank - inp.n_free
+        ));
+    }
+    for c in inp.combinations {
+        if inp.force_fixed.contains(&c.fixed.index) && c.residual > inp.rank_tolerance.sqrt() {
+            notes.push(format!(
+                "{} is held fixed by request, but the free parameters reproduce only part of \
+                 its effect (residual {:.3}): the data could identify it",
+                c.fixed.name, c.residual
+            ));
+        }
+    }
+
+    notes
+}
+
 /// The full identifiability analysis of `problem`'s data at unknowns `params` (model parameters,
 /// then bar offsets if identified; usually [`Problem::initial_params`]).
 pub fn analyze(
@@ -552,67 +634,16 @@ pub fn analyze(
     }
 
     let limits = experiment_limits(problem);
-    let mut notes: Vec<String> = limits.issues.iter().map(|i| i.to_string()).collect();
-    if rank == 0 {
-        notes.push(
-            "the data identify nothing: every column of the Jacobian is zero (are the readings \
-             all at one configuration, or the weights infinite?)"
-                .to_string(),
-        );
-    } else if rank < max_identifiable {
-        let explained = max_identifiable - limits.max_identifiable.min(max_identifiable);
-        if rank >= limits.max_identifiable {
-            notes.push(format!(
-                "rank {rank} is below the {max_identifiable} end-point data can identify: the \
-                 experiment's issues above account for the {explained} missing"
-            ));
-        } else {
-            notes.push(format!(
-                "rank {rank} is below the {max_identifiable} end-point data can identify \
-                 ({} once the experiment's issues are counted): the configurations do not \
-                 excite every independent parameter (too few, or too much alike)",
-                limits.max_identifiable
-            ));
-        }
-    } else if rank > max_identifiable {
-        notes.push(format!(
-            "rank {rank} exceeds the theoretical maximum {max_identifiable}: the rank tolerance \
-             may be too loose"
-        ));
-    }
-    if let Some(g) = rank_gap
-        && g < 1e3
-    {
-        notes.push(format!(
-            "the rank is not clear-cut: singular value {rank} is only {g:.1} times singular \
-             value {}",
-            rank + 1
-        ));
-    }
-    if free.len() > rank {
-        notes.push(format!(
-            "the free set has {} members for rank {rank}: some kept directions are borderline \
-             (see the condition number)",
-            free.len()
-        ));
-    }
-    if free.len() < rank {
-        notes.push(format!(
-            "the free set has {} members for rank {rank}: forcing parameters fixed loses {} \
-             identifiable direction(s)",
-            free.len(),
-            rank - free.len()
-        ));
-    }
-    for c in &combinations {
-        if force_fixed.contains(&c.fixed.index) && c.residual > opts.rank_tolerance.sqrt() {
-            notes.push(format!(
-                "{} is held fixed by request, but the free parameters reproduce only part of \
-                 its effect (residual {:.3}): the data could identify it",
-                c.fixed.name, c.residual
-            ));
-        }
-    }
+    let notes = analysis_notes(&NotesInput {
+        limits: &limits,
+        rank,
+        max_identifiable,
+        rank_gap,
+        n_free: free.len(),
+        combinations: &combinations,
+        force_fixed: &force_fixed,
+        rank_tolerance: opts.rank_tolerance,
+    });
 
     let refs = |ix: &[usize]| -> Vec<ParamRef> {
         ix.iter()
