@@ -25,7 +25,9 @@ fn panda() -> Model {
         tip_link: Some("ball_link".into()),
         ..ImportOptions::default()
     };
-    read_urdf(&dir().join("panda.urdf"), &options).unwrap().model
+    read_urdf(&dir().join("panda.urdf"), &options)
+        .unwrap()
+        .model
 }
 
 fn import(placements: &[&str]) -> MukcaImport {
@@ -60,7 +62,10 @@ fn calibrate_on(nominal: &Model, placements: &[&str]) -> Model {
         report.summary.usable_reason
     );
     let ident = report.identifiability.as_ref().unwrap();
-    let gauge = ident.gauge.as_ref().expect("every socket unknown: the world is not seen");
+    let gauge = ident
+        .gauge
+        .as_ref()
+        .expect("every socket unknown: the world is not seen");
     assert_eq!(gauge.fixed.len(), 6);
     assert!(gauge.fixed.iter().all(|n| n.starts_with("L1.")));
     report.calibrated_model(nominal).unwrap()
@@ -101,7 +106,10 @@ fn nominal_figures_match_the_data_sets_reference_values() {
     for (p, (consistency, distance)) in PLACEMENTS.iter().zip(want) {
         let f = figures(&nominal, p);
         assert!((f.consistency_mm - consistency).abs() < 1e-3, "{p}: {f:?}");
-        assert!((f.distance_error_mm.unwrap() - distance).abs() < 1e-3, "{p}: {f:?}");
+        assert!(
+            (f.distance_error_mm.unwrap() - distance).abs() < 1e-3,
+            "{p}: {f:?}"
+        );
         let imp = import(&[p]);
         assert!((reference_consistency(&nominal, &imp.data) - f.consistency_mm).abs() < 1e-9);
         assert_eq!(f.sockets.len(), 2);
@@ -141,11 +149,7 @@ fn held_out_placements_refit_only_their_sockets() {
     let one = calibrate_on(&nominal, &["front"]);
     let imp = import(&["right"]);
     let fixture = &imp.fixture.fixture;
-    let mut stations: Stations = imp
-        .fixture
-        .stations
-        .for_data(&imp.data, 0, 1)
-        .unwrap();
+    let mut stations: Stations = imp.fixture.stations.for_data(&imp.data, 0, 1).unwrap();
     closed_form_starts(&one, fixture, &imp.data, &mut stations);
     let problem = Problem {
         stations: Some(&stations),
@@ -163,5 +167,8 @@ fn held_out_placements_refit_only_their_sockets() {
     let s1 = Vector3::new(fit.params[c0 + 3], fit.params[c0 + 4], fit.params[c0 + 5]);
     let d = (s0 - s1).norm();
     let m = f.distance_mm.unwrap();
-    assert!((d - 50.0).abs() <= (m - 50.0).abs() + 1e-9, "{d} vs means {m}");
+    assert!(
+        (d - 50.0).abs() <= (m - 50.0).abs() + 1e-9,
+        "{d} vs means {m}"
+    );
 }

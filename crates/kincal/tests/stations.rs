@@ -65,7 +65,11 @@ fn station_jacobians_match_central_differences_in_the_local_chart() {
     let stations = Stations::new(
         vec![
             station("world", Pose::identity(), false),
-            station("t2", frame([100.0, 50.0, -30.0], [10.0, -20.0, 170.0]), true),
+            station(
+                "t2",
+                frame([100.0, 50.0, -30.0], [10.0, -20.0, 170.0]),
+                true,
+            ),
         ],
         sockets,
         vec![true, false, true],
@@ -98,7 +102,10 @@ fn station_jacobians_match_central_differences_in_the_local_chart() {
     ];
     for o in obs {
         // The world station has no sockets: only ball-bar and position rows there.
-        if matches!(o, Observation::BallBar { .. } | Observation::Position { .. }) {
+        if matches!(
+            o,
+            Observation::BallBar { .. } | Observation::Position { .. }
+        ) {
             let r = Reading {
                 pose_id: 0,
                 observation: o,
@@ -214,7 +221,8 @@ fn ballbar_data(truth: &Model, chucks: &[Vector3<f64>], n: usize, seed: u64) -> 
     for i in 0..n {
         let q = random_q(truth, &mut rng);
         let (chuck, sphere) = (i % 3, (i / 3) % 3);
-        let p = forward_kinematics(&chain, &mut ws, &q).transform_point(&fixture.spheres_mm[sphere]);
+        let p =
+            forward_kinematics(&chain, &mut ws, &q).transform_point(&fixture.spheres_mm[sphere]);
         let length_mm = (p - chucks[chuck]).norm() + 0.02 * gauss(&mut rng);
         data.push(
             &q,
@@ -275,7 +283,14 @@ fn unknown_chucks_are_recovered_and_beat_known_but_wrong_chucks() {
     assert_eq!(gauge.dimension, 6);
     assert_eq!(
         gauge.fixed,
-        ["chuck1.x_mm", "chuck1.y_mm", "chuck1.z_mm", "chuck2.y_mm", "chuck2.z_mm", "chuck3.z_mm"]
+        [
+            "chuck1.x_mm",
+            "chuck1.y_mm",
+            "chuck1.z_mm",
+            "chuck2.y_mm",
+            "chuck2.z_mm",
+            "chuck3.z_mm"
+        ]
     );
     let report = calibrate_with_report(&problem, &options).unwrap();
     assert!(report.summary.usable, "{}", report.summary.usable_reason);
@@ -314,8 +329,14 @@ fn unknown_chucks_are_recovered_and_beat_known_but_wrong_chucks() {
         "held-out end-point RMS: nominal {before:.3} mm, chucks known-but-wrong {wrong_err:.3} mm, \
          chucks unknown {unknown_err:.3} mm, chucks known and right {floor_err:.3} mm"
     );
-    assert!(unknown_err < 1.5 * floor_err + 0.01, "{unknown_err} vs floor {floor_err}");
-    assert!(wrong_err > 3.0 * unknown_err, "{wrong_err} vs {unknown_err}");
+    assert!(
+        unknown_err < 1.5 * floor_err + 0.01,
+        "{unknown_err} vs floor {floor_err}"
+    );
+    assert!(
+        wrong_err > 3.0 * unknown_err,
+        "{wrong_err} vs {unknown_err}"
+    );
 }
 
 /// Position readings (station frames, 0.01 mm noise) of `truth` at random configurations,
@@ -392,7 +413,8 @@ fn tracker_case(truth: &Model, frames: &[Pose]) -> (f64, f64) {
     let n = 300;
     for _ in 0..n {
         let q = random_q(truth, &mut rng);
-        let pt = to_solution.transform_point(&forward_kinematics(&chain_t, &mut wt, &q).transform_point(&e));
+        let pt = to_solution
+            .transform_point(&forward_kinematics(&chain_t, &mut wt, &q).transform_point(&e));
         let pc = forward_kinematics(&chain_c, &mut wc, &q).transform_point(&e);
         sum += (pt - pc).norm_squared();
     }
@@ -402,8 +424,12 @@ fn tracker_case(truth: &Model, frames: &[Pose]) -> (f64, f64) {
     for (s, f) in frames.iter().enumerate() {
         let want = to_solution.compose(f);
         let got = state.world_from_station[s];
-        for corner in [Vector3::new(500.0, 0.0, 0.0), Vector3::new(0.0, 500.0, 300.0)] {
-            frame_err = frame_err.max((want.transform_point(&corner) - got.transform_point(&corner)).norm());
+        for corner in [
+            Vector3::new(500.0, 0.0, 0.0),
+            Vector3::new(0.0, 500.0, 300.0),
+        ] {
+            frame_err = frame_err
+                .max((want.transform_point(&corner) - got.transform_point(&corner)).norm());
         }
     }
     ((sum / n as f64).sqrt(), frame_err)

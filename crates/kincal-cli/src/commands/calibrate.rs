@@ -18,13 +18,17 @@ use kincal::solve::calibration::{
     CalibrationReport, HeldChoice, WorkflowOptions, calibrate_with_report,
 };
 use kincal::solve::diagnostics::ResidualStats;
+use kincal::solve::identifiability::IdentifiabilityOptions;
 use kincal::solve::lm::CalibrationOptions;
 use kincal::solve::loss::Loss;
+use kincal::solve::rank::DEFAULT_RANK_TOLERANCE;
+use kincal::solve::uncertainty::UncertaintyOptions;
 use kincal::{Problem, io};
 use serde::Serialize;
 
 use super::inputs::{
-    DataArgs, build_stations, ExitWith, check_names, check_outputs, emit, emit_json, load_inputs, num, split_names,
+    DataArgs, ExitWith, build_stations, check_names, check_outputs, emit, emit_json, load_inputs,
+    num, split_names,
 };
 
 /// Readings whose weighted residual exceeds this many sigma are listed as outliers.
@@ -68,6 +72,11 @@ pub struct CalibrateArgs {
     /// (socket data of one placement leave long, flat valleys the solver crawls along).
     #[arg(long)]
     max_iterations: Option<usize>,
+    /// Relative tolerance on the singular values of the column-scaled Jacobian for every rank
+    /// this command counts (the held-fixed choice, the rank at the solution, the undetermined
+    /// directions of the covariance).
+    #[arg(long, default_value_t = DEFAULT_RANK_TOLERANCE)]
+    rank_tolerance: f64,
     /// Write the model and exit 0 even when the result is not usable.
     #[arg(long)]
     allow_unusable: bool,
@@ -191,7 +200,16 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
             }),
             loss,
             require_identified: !args.allow_partial,
+            rank_tolerance: args.rank_tolerance,
             ..CalibrationOptions::default()
+        },
+        identifiability: IdentifiabilityOptions {
+            rank_tolerance: args.rank_tolerance,
+            ..IdentifiabilityOptions::default()
+        },
+        uncertainty: UncertaintyOptions {
+            rank_tolerance: args.rank_tolerance,
+            ..UncertaintyOptions::default()
         },
         choice: if args.all_free {
             HeldChoice::AllFree
@@ -201,7 +219,6 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
         fix,
         free,
         outlier_threshold_sigma: OUTLIER_THRESHOLD_SIGMA,
-        ..WorkflowOptions::default()
     };
     let report = calibrate_with_report(&problem, &options)?;
     let summary = &report.summary;
@@ -224,10 +241,13 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
     }
 
     if args.json {
-        emit_json(&CalibrateJson {
-            report: &report,
-            model_written: written,
-        })?;
+        emit_json(
+            "calibration",
+            &CalibrateJson {
+                report: &report,
+                model_written: written,
+            },
+        )?;
     } else {
         let mut s = sections.terminal();
         match written {
@@ -262,7 +282,11 @@ pub fn station_table(report: &CalibrationReport) -> String {
         let _ = writeln!(s, "station {name}: {n} readings");
     }
     if !report.sockets_after.is_empty() {
-        let _ = write!(s, "{}", socket_table(&report.sockets_before, &report.sockets_after));
+        let _ = write!(
+            s,
+            "{}",
+            socket_table(&report.sockets_before, &report.sockets_after)
+        );
     }
     s
 }
@@ -276,7 +300,12 @@ pub fn socket_table(
     let _ = writeln!(
         s,
         "{:<20} {:<18} {:>14} {:>14} {:>14} {:>14}",
-        "station", "readings/socket", "consist. before", "consist. after", "dist.err before", "dist.err after"
+        "station",
+        "readings/socket",
+        "consist. before",
+        "consist. after",
+        "dist.err before",
+        "dist.err after"
     );
     let opt = |v: Option<f64>| v.map_or("-".to_string(), |v| num(v, 4));
     for a in after {
@@ -352,7 +381,11 @@ fn text_sections(report: &CalibrationReport) -> Sections {
         }
     );
     let _ = writeln!(s, "loss: {:?}", summary.loss);
-    if let Some(g) = report.identifiability.as_ref().and_then(|i| i.gauge.as_ref()) {
+    if let Some(g) = report
+        .identifiability
+        .as_ref()
+        .and_then(|i| i.gauge.as_ref())
+    {
         let _ = writeln!(
             s,
             "never seen: {} ({} directions): {}; held by convention: {}",

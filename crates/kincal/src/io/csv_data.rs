@@ -760,7 +760,10 @@ fn socket_row<'r>(
             )?,
             None => 0,
         };
-        return Ok((Observation::Socket { sphere, socket: a }, (3, pose_id, a, sphere)));
+        return Ok((
+            Observation::Socket { sphere, socket: a },
+            (3, pose_id, a, sphere),
+        ));
     }
     let b = socket_id(Col::SocketB)?;
     let (length_mm, sigma_mm) = (num(Col::Length)?, num(Col::SigmaMm)?);
@@ -1114,7 +1117,11 @@ pub fn write_dataset(data: &Dataset, model: &Model, fixture: &Fixture) -> Result
             }
         };
         let obs = r.observation;
-        put(&mut row, kinds.len() > 1 || distance, kind_word(obs.kind()).into());
+        put(
+            &mut row,
+            kinds.len() > 1 || distance,
+            kind_word(obs.kind()).into(),
+        );
         put(&mut row, true, r.pose_id.to_string());
         put(
             &mut row,

@@ -434,7 +434,10 @@ fn stations_to_toml(spec: &StationsSpec, out: &mut String) {
             let w = crate::model::kinematics::rotation_vector(&f.rotation)
                 / crate::model::kinematics::DEG;
             let v = [f.translation_mm, w];
-            for (key, x) in STATION_KEYS[2..].iter().zip(v.iter().flat_map(|v| v.iter())) {
+            for (key, x) in STATION_KEYS[2..]
+                .iter()
+                .zip(v.iter().flat_map(|v| v.iter()))
+            {
                 out.push_str(&format!("{key} = {}\n", fmt_f64(*x)));
             }
         }

@@ -50,7 +50,10 @@ pub struct MukcaImport {
 
 /// Socket id of a `hole_K.csv` file name.
 fn socket_of(name: &str) -> Option<usize> {
-    name.strip_prefix("hole_")?.strip_suffix(".csv")?.parse().ok()
+    name.strip_prefix("hole_")?
+        .strip_suffix(".csv")?
+        .parse()
+        .ok()
 }
 
 fn station_names(folders: &[PathBuf]) -> Vec<String> {
@@ -125,7 +128,9 @@ pub fn import_mukca(
                         IoError::new(
                             IoErrorKind::Invalid,
                             path,
-                            format!("expected {n_joints} finite joint angles (rad), comma-separated"),
+                            format!(
+                                "expected {n_joints} finite joint angles (rad), comma-separated"
+                            ),
                         )
                         .at_line(k + 1)
                     })?;
@@ -133,7 +138,14 @@ pub fn import_mukca(
                     sphere: 0,
                     socket: *socket,
                 };
-                data.push_at_station(&q, Reading { pose_id, observation }, station);
+                data.push_at_station(
+                    &q,
+                    Reading {
+                        pose_id,
+                        observation,
+                    },
+                    station,
+                );
                 pose_id += 1;
             }
             spec.sockets.push(SocketSpec {
@@ -151,7 +163,14 @@ pub fn import_mukca(
                 length_mm: options.socket_distance_mm,
                 sigma_mm: options.socket_distance_sigma_mm,
             };
-            data.push_at_station(&vec![0.0; n_joints], Reading { pose_id, observation }, station);
+            data.push_at_station(
+                &vec![0.0; n_joints],
+                Reading {
+                    pose_id,
+                    observation,
+                },
+                station,
+            );
             pose_id += 1;
         }
     }

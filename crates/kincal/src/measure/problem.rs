@@ -263,7 +263,10 @@ impl<'a> Problem<'a> {
                     if let Some(st) = self.stations {
                         let s = &st.stations()[station];
                         let f = &s.world_from_station;
-                        if s.unknown || f.translation_mm.norm() > 0.0 || f.rotation != nalgebra::Matrix3::identity() {
+                        if s.unknown
+                            || f.translation_mm.norm() > 0.0
+                            || f.rotation != nalgebra::Matrix3::identity()
+                        {
                             return Err(bad(
                                 "pose readings are in the world frame: their station must be known and at the identity".into(),
                             ));

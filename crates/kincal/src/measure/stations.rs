@@ -134,7 +134,11 @@ impl StationsSpec {
         let mut names: Vec<String> = if data.has_stations() {
             data.station_names.clone()
         } else {
-            vec![self.stations.first().map_or("world".into(), |s| s.name.clone())]
+            vec![
+                self.stations
+                    .first()
+                    .map_or("world".into(), |s| s.name.clone()),
+            ]
         };
         for s in &self.stations {
             if !names.contains(&s.name) {
@@ -355,15 +359,16 @@ impl Stations {
                 });
             }
         }
-        let point = |out: &mut Vec<Unknown>, prefix: String, kind: &dyn Fn(usize) -> UnknownKind| {
-            for (axis, a) in AXIS_NAMES[..3].iter().enumerate() {
-                out.push(Unknown {
-                    kind: kind(axis),
-                    name: format!("{prefix}.{a}"),
-                    unit: Unit::Mm,
-                });
-            }
-        };
+        let point =
+            |out: &mut Vec<Unknown>, prefix: String, kind: &dyn Fn(usize) -> UnknownKind| {
+                for (axis, a) in AXIS_NAMES[..3].iter().enumerate() {
+                    out.push(Unknown {
+                        kind: kind(axis),
+                        name: format!("{prefix}.{a}"),
+                        unit: Unit::Mm,
+                    });
+                }
+            };
         for (chuck, _) in self.chucks_unknown.iter().enumerate().filter(|x| *x.1) {
             point(&mut out, format!("chuck{}", chuck + 1), &|axis| {
                 UnknownKind::Chuck { chuck, axis }
@@ -376,7 +381,10 @@ impl Stations {
         }
         for (socket, s) in self.sockets.iter().enumerate().filter(|s| s.1.unknown) {
             let prefix = format!("{}.socket{}", self.stations[s.station].name, s.id);
-            point(&mut out, prefix, &|axis| UnknownKind::Socket { socket, axis });
+            point(&mut out, prefix, &|axis| UnknownKind::Socket {
+                socket,
+                axis,
+            });
         }
         out
     }
@@ -505,7 +513,9 @@ mod tests {
         assert_eq!(names[0].name, "station.b.x_mm");
         assert_eq!(names[5].unit, Unit::Deg);
         assert_eq!(names[15].name, "b.socket1.x_mm");
-        assert!(Stations::new(vec![st("a", false), st("a", true)], vec![], vec![], vec![]).is_err());
+        assert!(
+            Stations::new(vec![st("a", false), st("a", true)], vec![], vec![], vec![]).is_err()
+        );
     }
 
     #[test]

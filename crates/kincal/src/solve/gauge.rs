@@ -73,36 +73,40 @@ pub fn world_gauge(problem: &Problem) -> Option<Gauge> {
     let names = problem.unknowns();
     let have = |n: &str| names.find(n).is_some();
     let all = |v: Vec<String>| v.iter().all(|n| have(n)).then_some(v);
-    let chuck_names = [(1, "x_mm"), (1, "y_mm"), (1, "z_mm"), (2, "y_mm"), (2, "z_mm"), (3, "z_mm")]
-        .iter()
-        .map(|(c, a)| format!("chuck{c}.{a}"))
-        .collect::<Vec<_>>();
+    let chuck_names = [
+        (1, "x_mm"),
+        (1, "y_mm"),
+        (1, "z_mm"),
+        (2, "y_mm"),
+        (2, "z_mm"),
+        (3, "z_mm"),
+    ]
+    .iter()
+    .map(|(c, a)| format!("chuck{c}.{a}"))
+    .collect::<Vec<_>>();
     let (reason, convention, fixed) = if let Some(f) = ballbar.then(|| all(chuck_names)).flatten() {
         (
             "every chuck is unknown: ball-bar lengths do not change when the robot and the chucks move together",
             "chuck 1 at the origin, chuck 2 on the x axis, chuck 3 in the xy plane (held at their start values)",
             f,
         )
-    } else if let Some(f) = position_station
-        .and_then(|s| {
-            let n = &st.stations()[s].name;
-            all(crate::measure::stations::AXIS_NAMES
-                .iter()
-                .map(|a| format!("station.{n}.{a}"))
-                .collect())
-        })
-    {
+    } else if let Some(f) = position_station.and_then(|s| {
+        let n = &st.stations()[s].name;
+        all(crate::measure::stations::AXIS_NAMES
+            .iter()
+            .map(|a| format!("station.{n}.{a}"))
+            .collect())
+    }) {
         (
             "every station frame is unknown: positions do not change when the robot and the stations move together",
             "the world is the first station's frame (held at its start value)",
             f,
         )
-    } else if let Some(f) = all(
-        ["x", "y", "z", "alpha", "beta", "gamma"]
-            .iter()
-            .map(|a| format!("L1.{a}"))
-            .collect(),
-    ) {
+    } else if let Some(f) = all(["x", "y", "z", "alpha", "beta", "gamma"]
+        .iter()
+        .map(|a| format!("L1.{a}"))
+        .collect())
+    {
         (
             "every socket is unknown: a seated ball does not move when the robot and the sockets move together",
             "the world is the robot's base: L1 held at its start value",

@@ -13,10 +13,10 @@ use serde::Serialize;
 use crate::measure::fixture::Fixture;
 use crate::measure::measurement::{Dataset, Observation};
 use crate::measure::problem::Problem;
+use crate::measure::unknowns::UnknownKind;
+use crate::model::FreeSet;
 use crate::model::Model;
 use crate::model::kinematics::{Chain, Workspace, forward_kinematics};
-use crate::model::FreeSet;
-use crate::measure::unknowns::UnknownKind;
 use crate::solve::lm::{CalibrationOptions, CalibrationSummary, SolveError, calibrate};
 
 /// Readings of one socket of a station.
@@ -42,7 +42,11 @@ pub struct StationSocketFigures {
 }
 
 /// The socket figures of every station of `data` with socket readings, under `model`.
-pub fn socket_figures(model: &Model, fixture: &Fixture, data: &Dataset) -> Vec<StationSocketFigures> {
+pub fn socket_figures(
+    model: &Model,
+    fixture: &Fixture,
+    data: &Dataset,
+) -> Vec<StationSocketFigures> {
     let chain = Chain::new(model);
     let mut ws = Workspace::new(&chain);
     let n_st = data.station_names.len().max(1);
@@ -53,14 +57,20 @@ pub fn socket_figures(model: &Model, fixture: &Fixture, data: &Dataset) -> Vec<S
         let s = data.station(i);
         match r.observation {
             Observation::Socket { sphere, socket } => {
-                let e = fixture.spheres_mm.get(sphere).copied().unwrap_or_else(Vector3::zeros);
+                let e = fixture
+                    .spheres_mm
+                    .get(sphere)
+                    .copied()
+                    .unwrap_or_else(Vector3::zeros);
                 let p = forward_kinematics(&chain, &mut ws, data.q(i)).transform_point(&e);
                 match points[s].iter_mut().find(|(k, _)| *k == socket) {
                     Some((_, list)) => list.push(p),
                     None => points[s].push((socket, vec![p])),
                 }
             }
-            Observation::Distance { a, b, length_mm, .. } => {
+            Observation::Distance {
+                a, b, length_mm, ..
+            } => {
                 known[s].get_or_insert((a, b, length_mm));
             }
             _ => {}

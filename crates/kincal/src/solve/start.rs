@@ -46,7 +46,12 @@ pub fn kabsch(from: &[Vector3<f64>], to: &[Vector3<f64>]) -> Option<Pose> {
 /// `model` and the readings of `data`: Kabsch of position readings first, then the socket means
 /// (in the station's frame as just started). A station without position readings keeps its
 /// frame; a socket without readings keeps its position.
-pub fn closed_form_starts(model: &Model, fixture: &Fixture, data: &Dataset, stations: &mut Stations) {
+pub fn closed_form_starts(
+    model: &Model,
+    fixture: &Fixture,
+    data: &Dataset,
+    stations: &mut Stations,
+) {
     let chain = Chain::new(model);
     let mut ws = Workspace::new(&chain);
     let n_st = stations.stations().len();
@@ -58,7 +63,11 @@ pub fn closed_form_starts(model: &Model, fixture: &Fixture, data: &Dataset, stat
             continue;
         }
         let ball = |sphere: usize, ws: &mut Workspace| {
-            let e = fixture.spheres_mm.get(sphere).copied().unwrap_or_else(Vector3::zeros);
+            let e = fixture
+                .spheres_mm
+                .get(sphere)
+                .copied()
+                .unwrap_or_else(Vector3::zeros);
             forward_kinematics(&chain, ws, data.q(i)).transform_point(&e)
         };
         match r.observation {
