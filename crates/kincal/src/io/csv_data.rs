@@ -1126,7 +1126,10 @@ pub fn write_dataset(data: &Dataset, model: &Model, fixture: &Fixture) -> Result
         put(
             &mut row,
             stations,
-            data.station_names[data.station(i)].clone(),
+            data.station_names
+                .get(data.station(i))
+                .cloned()
+                .unwrap_or_default(),
         );
         let (chuck, sphere, bar) = match obs {
             Observation::BallBar {
