@@ -729,6 +729,9 @@ fn parse_kind(ctx: &Ctx, line: usize, cell: &str) -> Result<ObservationKind, IoE
     }
 }
 
+/// The duplicate-detection key of a row: (kind tag, pose, two ids).
+type RowKey = (u8, u64, usize, usize);
+
 /// A socket or distance row's observation and duplicate key.
 fn socket_row<'r>(
     ctx: &Ctx,
@@ -738,7 +741,7 @@ fn socket_row<'r>(
     kind: ObservationKind,
     pose_id: u64,
     fixture: &Fixture,
-) -> Result<(Observation, (u8, u64, usize, usize)), IoError> {
+) -> Result<(Observation, RowKey), IoError> {
     let socket_id = |col: Col| -> Result<usize, IoError> {
         let c = layout.col(col).expect("required column present");
         Ok(parse_u64(ctx, line, &layout.names[c], cell(c))? as usize)

@@ -55,7 +55,9 @@ pub fn closed_form_starts(
     let chain = Chain::new(model);
     let mut ws = Workspace::new(&chain);
     let n_st = stations.stations().len();
-    let mut pairs: Vec<(Vec<Vector3<f64>>, Vec<Vector3<f64>>)> = vec![Default::default(); n_st];
+    // Per station: readings in its frame, nominal positions in the world.
+    type Pairs = (Vec<Vector3<f64>>, Vec<Vector3<f64>>);
+    let mut pairs: Vec<Pairs> = vec![Default::default(); n_st];
     let mut seated: Vec<Vec<Vector3<f64>>> = vec![Vec::new(); stations.sockets().len()];
     for (i, r) in data.readings().iter().enumerate() {
         let s = data.station(i);
