@@ -21,8 +21,6 @@
 
 use nalgebra::{Rotation3, Vector3};
 
-use crate::measure::unknowns::{Unknown, UnknownKind};
-use crate::model::Unit;
 use crate::model::kinematics::{DEG, Pose, rotation_vector};
 
 /// One station: its frame in the world and whether the frame is unknown.
@@ -347,46 +345,13 @@ impl Stations {
         self.stations.iter().position(|s| s.name == name)
     }
 
-    /// The unknowns in column order, with names and units.
-    pub fn unknowns(&self) -> Vec<Unknown> {
-        let mut out = Vec::with_capacity(self.n_unknowns);
-        for (station, s) in self.stations.iter().enumerate().filter(|s| s.1.unknown) {
-            for (axis, a) in AXIS_NAMES.iter().enumerate() {
-                out.push(Unknown {
-                    kind: UnknownKind::StationFrame { station, axis },
-                    name: format!("station.{}.{a}", s.name),
-                    unit: if axis >= 3 { Unit::Deg } else { Unit::Mm },
-                });
-            }
-        }
-        let point =
-            |out: &mut Vec<Unknown>, prefix: String, kind: &dyn Fn(usize) -> UnknownKind| {
-                for (axis, a) in AXIS_NAMES[..3].iter().enumerate() {
-                    out.push(Unknown {
-                        kind: kind(axis),
-                        name: format!("{prefix}.{a}"),
-                        unit: Unit::Mm,
-                    });
-                }
-            };
-        for (chuck, _) in self.chucks_unknown.iter().enumerate().filter(|x| *x.1) {
-            point(&mut out, format!("chuck{}", chuck + 1), &|axis| {
-                UnknownKind::Chuck { chuck, axis }
-            });
-        }
-        for (sphere, _) in self.spheres_unknown.iter().enumerate().filter(|x| *x.1) {
-            point(&mut out, format!("sphere{}", sphere + 1), &|axis| {
-                UnknownKind::Sphere { sphere, axis }
-            });
-        }
-        for (socket, s) in self.sockets.iter().enumerate().filter(|s| s.1.unknown) {
-            let prefix = format!("{}.socket{}", self.stations[s.station].name, s.id);
-            point(&mut out, prefix, &|axis| UnknownKind::Socket {
-                socket,
-                axis,
-            });
-        }
-        out
+    /// Which of the fixture's chucks are unknown (shorter than the fixture: the rest known).
+    pub fn chucks_unknown(&self) -> &[bool] {
+        &self.chucks_unknown
+    }
+    /// Which of the fixture's spheres are unknown.
+    pub fn spheres_unknown(&self) -> &[bool] {
+        &self.spheres_unknown
     }
 
     /// The start values of the unknowns, from the frames and points held here and the
@@ -509,10 +474,6 @@ mod tests {
         assert_eq!(s.sphere_col(1), Some(12));
         assert_eq!(s.socket_col(0), Some(15));
         assert_eq!(s.socket_index(1, 0), Some(1));
-        let names = s.unknowns();
-        assert_eq!(names[0].name, "station.b.x_mm");
-        assert_eq!(names[5].unit, Unit::Deg);
-        assert_eq!(names[15].name, "b.socket1.x_mm");
         assert!(
             Stations::new(vec![st("a", false), st("a", true)], vec![], vec![], vec![]).is_err()
         );

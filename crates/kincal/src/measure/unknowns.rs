@@ -95,7 +95,7 @@ impl Unknowns {
         let n = model.n_params() + if bar_offsets { fixture.bars.len() } else { 0 };
         let mut list: Vec<Unknown> = (0..n).map(|i| Unknown::of(model, fixture, i)).collect();
         if let Some(st) = stations {
-            list.extend(st.unknowns());
+            list.extend(station_unknowns(st));
         }
         Unknowns {
             list,
@@ -172,4 +172,45 @@ impl Unknowns {
             .map(|i| self.list[i].name.clone())
             .collect()
     }
+}
+
+/// The unknowns of `stations` in their column order, with names and units.
+fn station_unknowns(st: &Stations) -> Vec<Unknown> {
+    let mut out = Vec::with_capacity(st.n_unknowns());
+    for (station, s) in st.stations().iter().enumerate().filter(|s| s.1.unknown) {
+        for (axis, a) in crate::measure::stations::AXIS_NAMES.iter().enumerate() {
+            out.push(Unknown {
+                kind: UnknownKind::StationFrame { station, axis },
+                name: format!("station.{}.{a}", s.name),
+                unit: if axis >= 3 { Unit::Deg } else { Unit::Mm },
+            });
+        }
+    }
+    let point = |out: &mut Vec<Unknown>, prefix: String, kind: &dyn Fn(usize) -> UnknownKind| {
+        for (axis, a) in crate::measure::stations::AXIS_NAMES[..3].iter().enumerate() {
+            out.push(Unknown {
+                kind: kind(axis),
+                name: format!("{prefix}.{a}"),
+                unit: Unit::Mm,
+            });
+        }
+    };
+    for (chuck, _) in st.chucks_unknown().iter().enumerate().filter(|x| *x.1) {
+        point(&mut out, format!("chuck{}", chuck + 1), &|axis| {
+            UnknownKind::Chuck { chuck, axis }
+        });
+    }
+    for (sphere, _) in st.spheres_unknown().iter().enumerate().filter(|x| *x.1) {
+        point(&mut out, format!("sphere{}", sphere + 1), &|axis| {
+            UnknownKind::Sphere { sphere, axis }
+        });
+    }
+    for (socket, s) in st.sockets().iter().enumerate().filter(|s| s.1.unknown) {
+        let prefix = format!("{}.socket{}", st.stations()[s.station].name, s.id);
+        point(&mut out, prefix, &|axis| UnknownKind::Socket {
+            socket,
+            axis,
+        });
+    }
+    out
 }
