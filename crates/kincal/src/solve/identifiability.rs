@@ -240,7 +240,9 @@ pub struct Identifiability {
     /// The most this experiment can identify given those issues ([`ExperimentLimits`]).
     pub experiment_max_identifiable: usize,
     /// What the data can never see (the world frame when every chuck, station or socket is
-    /// unknown), with the convention that holds it; its `fixed` are among `fixed`.
+    /// unknown), with the convention that holds it; its `fixed` are among `fixed`. Left out of
+    /// the JSON when there is none.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub gauge: Option<Gauge>,
     /// Plain-language diagnoses: the experiment's issues first, then the rank below the maximum,
     /// nothing identified, a forced choice that costs a direction, an unclear rank gap.
