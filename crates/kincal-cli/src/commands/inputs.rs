@@ -149,15 +149,14 @@ pub fn load_model(args: &ModelArgs, fixture: &LoadedFixture) -> Result<(Model, V
 }
 
 /// Prints reader warnings to stderr: the first few in full, then a count.
-pub fn print_warnings(warnings: &[Warning]) {
+/// `not_listed` counts warnings the reader found but did not list.
+pub fn print_warnings(warnings: &[Warning], not_listed: usize) {
     for w in warnings.iter().take(MAX_WARNINGS_SHOWN) {
         eprintln!("warning: {w}");
     }
-    if warnings.len() > MAX_WARNINGS_SHOWN {
-        eprintln!(
-            "warning: ... and {} more warnings like these",
-            warnings.len() - MAX_WARNINGS_SHOWN
-        );
+    let more = warnings.len().saturating_sub(MAX_WARNINGS_SHOWN) + not_listed;
+    if more > 0 {
+        eprintln!("warning: ... and {more} more warnings like these");
     }
 }
 
@@ -169,7 +168,7 @@ pub fn load_inputs(args: &DataArgs) -> Result<Inputs> {
     }
     let (model, model_path) = load_model(&args.model, &fixture)?;
     let loaded = io::load_dataset(&args.data, &model, &fixture.fixture, &CsvOptions::default())?;
-    print_warnings(&loaded.warnings);
+    print_warnings(&loaded.warnings, loaded.warnings_not_listed);
     let mut files: Vec<PathBuf> = vec![args.data.clone()];
     files.extend(model_path);
     files.extend(fixture.path.clone());

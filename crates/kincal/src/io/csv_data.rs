@@ -32,9 +32,8 @@ use std::path::Path;
 
 use nalgebra::Vector3;
 
-use super::{
-    Field, IoError, IoErrorKind, Loaded, Warning, WarningKind, atomic, fmt_f64, read_text,
-};
+use super::csv_records::{Record, Records};
+use super::{Field, IoError, IoErrorKind, Loaded, Warning, WarningKind, atomic, fmt_f64};
 use crate::measure::fixture::Fixture;
 use crate::measure::measurement::{Dataset, Observation, ObservationKind, Reading};
 use crate::model::{JointKind, Model};
@@ -58,7 +57,7 @@ impl Default for CsvOptions {
 }
 
 /// A known non-joint column (joint columns are kept apart, in `Layout::joints`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum Col {
     Kind,
     Pose,
@@ -146,22 +145,26 @@ fn classify(raw: &str) -> Class {
 /// The layout the header declares.
 struct Layout {
     n_cols: usize,
-    /// File column of each known column.
-    at: HashMap<Col, usize>,
+    /// File column of each known column, by `Col as usize`.
+    at: [Option<usize>; N_COLS],
     /// File column of each joint, in joint order.
     joints: Vec<usize>,
-    /// File columns of the extra columns, in order.
+    /// File columns of the extra columns, in order, and their names as written.
     extras: Vec<usize>,
+    extra_names: Vec<String>,
     /// Header names, as written (trimmed), for messages.
     names: Vec<String>,
 }
 
+/// Number of [`Col`] variants.
+const N_COLS: usize = 12;
+
 impl Layout {
     fn has(&self, c: Col) -> bool {
-        self.at.contains_key(&c)
+        self.at[c as usize].is_some()
     }
     fn col(&self, c: Col) -> Option<usize> {
-        self.at.get(&c).copied()
+        self.at[c as usize]
     }
 }
 
@@ -199,39 +202,21 @@ fn col_label(c: Col) -> &'static str {
     }
 }
 
-/// Reads a measurement CSV file against a model and fixture.
+/// Warnings of one kind listed in full in [`Loaded::warnings`]; the rest are only counted, in
+/// [`Loaded::warnings_not_listed`] (a random-pose file can warn on every row).
+pub const MAX_LISTED_WARNINGS: usize = 1000;
+
+/// Reads a measurement CSV file against a model and fixture, streaming: the text is never held
+/// whole, only the readings.
 pub fn load_dataset(
     path: &Path,
     model: &Model,
     fixture: &Fixture,
     options: &CsvOptions,
 ) -> Result<Loaded<Dataset>, IoError> {
-    parse_dataset(&read_text(path)?, path, model, fixture, options)
-}
-
-/// Errors and warnings about one file.
-struct Ctx<'a> {
-    path: &'a Path,
-    warnings: Vec<Warning>,
-}
-
-impl Ctx<'_> {
-    fn err(&self, kind: IoErrorKind, line: usize, column: Option<&str>, msg: String) -> IoError {
-        let mut e = IoError::new(kind, self.path, msg).at_line(line);
-        if let Some(c) = column {
-            e = e.with_field(Field::Column(c.to_string()));
-        }
-        e
-    }
-    fn warn(&mut self, kind: WarningKind, line: usize, column: &str, message: String) {
-        self.warnings.push(Warning {
-            kind,
-            path: self.path.to_path_buf(),
-            line: Some(line),
-            field: Some(Field::Column(column.to_string())),
-            message,
-        });
-    }
+    let file = std::fs::File::open(path).map_err(|e| IoError::os(path, "reading", &e))?;
+    let size = file.metadata().map_or(0, |m| m.len() as usize);
+    read_dataset(file, size, path, model, fixture, options)
 }
 
 /// Parses measurement CSV text; `path` names the file in errors and warnings.
@@ -242,136 +227,378 @@ pub fn parse_dataset(
     fixture: &Fixture,
     options: &CsvOptions,
 ) -> Result<Loaded<Dataset>, IoError> {
-    let text = text.strip_prefix('\u{FEFF}').unwrap_or(text);
+    read_dataset(text.as_bytes(), text.len(), path, model, fixture, options)
+}
+
+/// Errors and warnings about one file.
+struct Ctx<'a> {
+    path: &'a Path,
+    warnings: Vec<Warning>,
+    /// Warnings listed so far, by kind (duplicate, outside travel, outside limits).
+    listed: [usize; 3],
+    not_listed: usize,
+}
+
+impl Ctx<'_> {
+    fn err(&self, kind: IoErrorKind, line: usize, column: Option<&str>, msg: String) -> IoError {
+        let mut e = IoError::new(kind, self.path, msg).at_line(line);
+        if let Some(c) = column {
+            e = e.with_field(Field::Column(c.to_string()));
+        }
+        e
+    }
+    /// A warning; its message is only formatted while the kind has room in the list.
+    fn warn(
+        &mut self,
+        kind: WarningKind,
+        line: usize,
+        column: &str,
+        message: impl FnOnce() -> String,
+    ) {
+        let k = match kind {
+            WarningKind::Duplicate => 0,
+            WarningKind::OutsideTravel => 1,
+            WarningKind::OutsideLimits => 2,
+        };
+        if self.listed[k] >= MAX_LISTED_WARNINGS {
+            self.not_listed += 1;
+            return;
+        }
+        self.listed[k] += 1;
+        self.warnings.push(Warning {
+            kind,
+            path: self.path.to_path_buf(),
+            line: Some(line),
+            field: Some(Field::Column(column.to_string())),
+            message: message(),
+        });
+    }
+}
+
+/// The measurement CSV from any source of bytes; `size` (bytes, 0 if unknown) sizes the
+/// readings up front.
+fn read_dataset<R: std::io::Read>(
+    source: R,
+    size: usize,
+    path: &Path,
+    model: &Model,
+    fixture: &Fixture,
+    options: &CsvOptions,
+) -> Result<Loaded<Dataset>, IoError> {
     let mut ctx = Ctx {
         path,
         warnings: Vec::new(),
+        listed: [0; 3],
+        not_listed: 0,
     };
-    let mut reader = csv::ReaderBuilder::new()
-        .has_headers(false)
-        .flexible(true)
-        .comment(Some(b'#'))
-        .from_reader(text.as_bytes());
-    let mut records = Vec::new();
-    for rec in reader.records() {
-        let rec = rec.map_err(|e| {
-            let line = e.position().map_or(1, |p| p.line() as usize);
-            ctx.err(IoErrorKind::Syntax, line, None, format!("CSV syntax: {e}"))
-        })?;
-        let line = rec.position().map_or(1, |p| p.line() as usize);
-        // Blank lines (or lines of only separators and spaces) carry nothing.
-        if rec.iter().all(|f| f.trim().is_empty()) {
-            continue;
-        }
-        records.push((line, rec));
-    }
-    let Some((header_line, header)) = records.first() else {
+    let mut records = Records::new(source, path);
+    let Some(header) = records.next_record()? else {
         return Err(IoError::new(
             IoErrorKind::Empty,
             path,
             "the file is empty; expected a header line and one reading per row",
         ));
     };
-    let layout = parse_header(&ctx, *header_line, header, model)?;
-    if records.len() == 1 {
+    let header_line = header.line;
+    let layout = parse_header(&ctx, header_line, &header, model)?;
+    let Some(first) = records.next_record()? else {
         return Err(ctx.err(
             IoErrorKind::Empty,
-            *header_line,
+            header_line,
             None,
             "the file has a header but no readings".into(),
         ));
-    }
+    };
     // Without a `kind` column, the columns say what every row is.
     let fixed_kind = if layout.has(Col::Kind) {
         None
     } else {
-        Some(implied_kind(&ctx, *header_line, &layout)?)
+        Some(implied_kind(&ctx, header_line, &layout)?)
     };
+    let mut rows = Rows::new(&layout, fixed_kind, model, fixture, header_line);
+    rows.data.reserve(size / (first.bytes() + 1) + 1);
+    rows.read(&mut ctx, &first)?;
+    while let Some(record) = records.next_record()? {
+        rows.read(&mut ctx, &record)?;
+    }
+    let Rows { mut data, units, .. } = rows;
+    data.shrink_to_fit();
+    if options.check_units {
+        check_units(&ctx, &layout, &units, model, fixture)?;
+    }
+    Ok(Loaded {
+        value: data,
+        warnings: ctx.warnings,
+        warnings_not_listed: ctx.not_listed,
+    })
+}
 
-    let mut data = Dataset::new(model.n_joints());
-    data.extra_names = layout
-        .extras
-        .iter()
-        .map(|&c| header[c].to_string())
-        .collect();
-    let mut q = vec![0.0; model.n_joints()];
-    let mut extra = Vec::with_capacity(layout.extras.len());
-    let mut first_line: HashMap<(u8, u64, usize, usize), usize> = HashMap::new();
-    // For the unit checks: (line, length, bar) of ball-bar rows, (line, |p|) of positions.
-    let mut lengths: Vec<(usize, f64, usize)> = Vec::new();
-    let mut positions: Vec<(usize, f64)> = Vec::new();
-    let mut lines = Vec::new();
+/// What identifies a repeated reading: (kind, pose id, chuck, sphere).
+type Key = (u8, u64, usize, usize);
 
-    for (row, (line, rec)) in records.iter().enumerate().skip(1) {
-        let line = *line;
+fn key_of(r: &Reading) -> Key {
+    match r.observation {
+        Observation::BallBar { chuck, sphere, .. } => (0, r.pose_id, chuck, sphere),
+        Observation::Position { sphere, .. } => (1, r.pose_id, 0, sphere),
+        Observation::Pose { .. } => (2, r.pose_id, 0, 0),
+    }
+}
+
+/// Finds repeated readings. While pose ids do not decrease (the usual file), only the current
+/// pose id's readings are kept; after that, every reading's key, in a map.
+#[derive(Default)]
+struct Duplicates {
+    run: Vec<(Key, usize)>,
+    map: Option<HashMap<Key, usize>>,
+    /// Line of every reading so far, to build the map.
+    lines: Vec<usize>,
+}
+
+/// Readings of one pose id searched one by one before the map takes over.
+const MAX_RUN: usize = 64;
+
+impl Duplicates {
+    /// The line of an earlier reading with `key`, if any; records this one (reading number
+    /// `data.len()`, at `line`).
+    fn earlier(&mut self, key: Key, line: usize, data: &Dataset) -> Option<usize> {
+        if self.map.is_none() {
+            let pose = self.run.first().map(|(k, _)| k.1);
+            if pose.is_some_and(|p| key.1 < p) || self.run.len() >= MAX_RUN {
+                let mut map = HashMap::with_capacity(2 * data.len());
+                for (r, reading) in data.readings().iter().enumerate() {
+                    map.entry(key_of(reading)).or_insert(self.lines[r]);
+                }
+                self.map = Some(map);
+            } else if pose.is_some_and(|p| key.1 > p) {
+                self.run.clear();
+            }
+        }
+        self.lines.push(line);
+        if let Some(map) = &mut self.map {
+            return match map.entry(key) {
+                std::collections::hash_map::Entry::Occupied(e) => Some(*e.get()),
+                std::collections::hash_map::Entry::Vacant(v) => {
+                    v.insert(line);
+                    None
+                }
+            };
+        }
+        match self.run.iter().find(|(k, _)| *k == key) {
+            Some(&(_, first)) => Some(first),
+            None => {
+                self.run.push((key, line));
+                None
+            }
+        }
+    }
+}
+
+/// What the unit checks need, gathered row by row (see [`check_units`]).
+struct UnitEvidence {
+    first_row_line: usize,
+    rows: usize,
+    lengths: usize,
+    /// Line and bar of the first ball-bar reading.
+    first_length: (usize, usize),
+    longest: f64,
+    all_lengths_tiny: bool,
+    /// 1/100 of the model's reach (mm).
+    tiny_position_mm: f64,
+    positions: usize,
+    first_position_line: usize,
+    farthest: f64,
+    all_positions_tiny: bool,
+    /// The largest |q| of any revolute joint (deg).
+    largest_revolute: f64,
+}
+
+/// The data rows, read one by one into the dataset.
+struct Rows<'a> {
+    layout: &'a Layout,
+    fixed_kind: Option<ObservationKind>,
+    model: &'a Model,
+    fixture: &'a Fixture,
+    header_line: usize,
+    /// Data rows so far (the default pose id is the row's 1-based number).
+    row: u64,
+    data: Dataset,
+    q: Vec<f64>,
+    extra: Vec<String>,
+    revolute: Vec<usize>,
+    duplicates: Duplicates,
+    units: UnitEvidence,
+}
+
+impl<'a> Rows<'a> {
+    fn new(
+        layout: &'a Layout,
+        fixed_kind: Option<ObservationKind>,
+        model: &'a Model,
+        fixture: &'a Fixture,
+        header_line: usize,
+    ) -> Self {
+        let mut data = Dataset::new(model.n_joints());
+        data.extra_names = layout.extra_names.clone();
+        Rows {
+            layout,
+            fixed_kind,
+            model,
+            fixture,
+            header_line,
+            row: 0,
+            data,
+            q: vec![0.0; model.n_joints()],
+            extra: Vec::with_capacity(layout.extras.len()),
+            revolute: (0..model.n_joints())
+                .filter(|&j| model.joints()[j].kind == JointKind::Revolute)
+                .collect(),
+            duplicates: Duplicates::default(),
+            units: UnitEvidence {
+                first_row_line: 0,
+                rows: 0,
+                lengths: 0,
+                first_length: (0, 0),
+                longest: 0.0,
+                all_lengths_tiny: true,
+                tiny_position_mm: 0.01 * reach_mm(model),
+                positions: 0,
+                first_position_line: 0,
+                farthest: 0.0,
+                all_positions_tiny: true,
+                largest_revolute: 0.0,
+            },
+        }
+    }
+
+    /// The row's kind: the file's, or its `kind` cell (whose columns must be present).
+    fn kind(&self, ctx: &Ctx, rec: &Record) -> Result<ObservationKind, IoError> {
+        if let Some(k) = self.fixed_kind {
+            return Ok(k);
+        }
+        let layout = self.layout;
+        let c = layout.col(Col::Kind).expect("kind column");
+        let k = parse_kind(ctx, rec.line, rec.get(c))?;
+        if let Some(&missing) = required(k).iter().find(|&&r| !layout.has(r)) {
+            return Err(ctx.err(
+                IoErrorKind::Missing,
+                rec.line,
+                Some("kind"),
+                format!(
+                    "a {} row needs a {} column, and the header has none",
+                    kind_word(k),
+                    col_label(missing)
+                ),
+            ));
+        }
+        Ok(k)
+    }
+
+    /// Reads one data row into the dataset.
+    fn read(&mut self, ctx: &mut Ctx, rec: &Record) -> Result<(), IoError> {
+        let (layout, line) = (self.layout, rec.line);
         if rec.len() != layout.n_cols {
             return Err(ctx.err(
                 IoErrorKind::ColumnCount,
                 line,
                 None,
                 format!(
-                    "{} columns, but the header (line {header_line}) has {}",
+                    "{} columns, but the header (line {}) has {}",
                     rec.len(),
+                    self.header_line,
                     layout.n_cols
                 ),
             ));
         }
-        let cell = |c: usize| rec.get(c).unwrap_or("");
-        let kind = match fixed_kind {
-            Some(k) => k,
-            None => {
-                let c = layout.col(Col::Kind).expect("kind column");
-                let k = parse_kind(&ctx, line, cell(c))?;
-                if let Some(&missing) = required(k).iter().find(|&&r| !layout.has(r)) {
-                    return Err(ctx.err(
-                        IoErrorKind::Missing,
-                        line,
-                        Some("kind"),
-                        format!(
-                            "a {} row needs a {} column, and the header has none",
-                            kind_word(k),
-                            col_label(missing)
-                        ),
-                    ));
-                }
-                k
-            }
-        };
+        let kind = self.kind(ctx, rec)?;
+        self.row += 1;
         let pose_id = match layout.col(Col::Pose) {
-            Some(c) => parse_u64(&ctx, line, &layout.names[c], cell(c))?,
-            None => row as u64,
+            Some(c) => parse_u64(ctx, line, &layout.names[c], rec.get(c))?,
+            None => self.row,
         };
         for (j, &c) in layout.joints.iter().enumerate() {
-            q[j] = parse_num(&ctx, line, &layout.names[c], cell(c))?;
+            self.q[j] = parse_num(ctx, line, &layout.names[c], rec.get(c))?;
         }
+        let observation = self.observation(ctx, rec, kind)?;
+        let reading = Reading {
+            pose_id,
+            observation,
+        };
+        if let Some(first) = self.duplicates.earlier(key_of(&reading), line, &self.data) {
+            let column = if layout.has(Col::Pose) {
+                "pose"
+            } else {
+                "kind"
+            };
+            ctx.warn(WarningKind::Duplicate, line, column, || {
+                let what = match observation {
+                    Observation::BallBar { chuck, sphere, .. } => {
+                        format!("pose {pose_id}, chuck {}, sphere {}", chuck + 1, sphere + 1)
+                    }
+                    Observation::Position { sphere, .. } => {
+                        format!("position of sphere {} at pose {pose_id}", sphere + 1)
+                    }
+                    Observation::Pose { .. } => format!("pose {pose_id}"),
+                };
+                format!("{what} repeats line {first}")
+            });
+        }
+        for (j, joint) in self.model.joints().iter().enumerate() {
+            let v = self.q[j];
+            if !joint.within_limits(v) {
+                ctx.warn(
+                    WarningKind::OutsideLimits,
+                    line,
+                    &layout.names[layout.joints[j]],
+                    || {
+                        let unit = joint.kind.unit();
+                        format!(
+                            "{v} {unit} is outside joint {}'s limits [{}, {}] {unit}",
+                            joint.name, joint.lower, joint.upper
+                        )
+                    },
+                );
+            }
+        }
+        let units = &mut self.units;
+        if units.rows == 0 {
+            units.first_row_line = line;
+        }
+        units.rows += 1;
+        for &j in &self.revolute {
+            units.largest_revolute = units.largest_revolute.max(self.q[j].abs());
+        }
+        self.extra.clear();
+        self.extra
+            .extend(layout.extras.iter().map(|&c| rec.get(c).to_string()));
+        self.data.push_with_extra(&self.q, reading, &self.extra);
+        Ok(())
+    }
+
+    /// The row's observation, by its kind.
+    fn observation(
+        &mut self,
+        ctx: &mut Ctx,
+        rec: &Record,
+        kind: ObservationKind,
+    ) -> Result<Observation, IoError> {
+        let (layout, fixture, line) = (self.layout, self.fixture, rec.line);
         let num = |col: Col| -> Result<f64, IoError> {
             let c = layout.col(col).expect("required column present");
-            parse_num(&ctx, line, &layout.names[c], cell(c))
+            parse_num(ctx, line, &layout.names[c], rec.get(c))
         };
         let vec3 = |a: Col, b: Col, c: Col| -> Result<Vector3<f64>, IoError> {
             Ok(Vector3::new(num(a)?, num(b)?, num(c)?))
         };
-        let (observation, key) = match kind {
+        let id = |col: Col, what: &str, available: usize| -> Result<usize, IoError> {
+            let c = layout.col(col).expect("id column present");
+            parse_id(ctx, line, &layout.names[c], rec.get(c), available, what)
+        };
+        let units = &mut self.units;
+        match kind {
             ObservationKind::BallBar => {
-                let c = layout.col(Col::Chuck).expect("chuck column");
-                let chuck = parse_id(
-                    &ctx,
-                    line,
-                    &layout.names[c],
-                    cell(c),
-                    fixture.chucks_mm.len(),
-                    "chucks",
-                )?;
-                let c = layout.col(Col::Sphere).expect("sphere column");
-                let sphere = parse_id(
-                    &ctx,
-                    line,
-                    &layout.names[c],
-                    cell(c),
-                    fixture.spheres_mm.len(),
-                    "spheres",
-                )?;
-                let bar = parse_bar(&ctx, line, &layout, cell, fixture)?;
+                let chuck = id(Col::Chuck, "chucks", fixture.chucks_mm.len())?;
+                let sphere = id(Col::Sphere, "spheres", fixture.spheres_mm.len())?;
+                let bar = parse_bar(ctx, line, layout, |c| rec.get(c), fixture)?;
                 let length_mm = num(Col::Length)?;
                 let length_col = &layout.names[layout.col(Col::Length).expect("length")];
                 if length_mm <= 0.0 {
@@ -384,39 +611,31 @@ pub fn parse_dataset(
                 }
                 let b = &fixture.bars[bar];
                 if !b.in_travel(length_mm) {
-                    ctx.warn(
-                        WarningKind::OutsideTravel,
-                        line,
-                        length_col,
+                    ctx.warn(WarningKind::OutsideTravel, line, length_col, || {
                         format!(
                             "{length_mm} mm is outside the travel of bar {} ({}..{} mm)",
                             b.name,
                             b.min_length_mm(),
                             b.max_length_mm()
-                        ),
-                    );
+                        )
+                    });
                 }
-                lengths.push((line, length_mm, bar));
-                (
-                    Observation::BallBar {
-                        chuck,
-                        sphere,
-                        bar,
-                        length_mm,
-                    },
-                    (0u8, pose_id, chuck, sphere),
-                )
+                if units.lengths == 0 {
+                    units.first_length = (line, bar);
+                }
+                units.lengths += 1;
+                units.longest = units.longest.max(length_mm);
+                units.all_lengths_tiny &= length_mm < 0.01 * b.reference_length_mm;
+                Ok(Observation::BallBar {
+                    chuck,
+                    sphere,
+                    bar,
+                    length_mm,
+                })
             }
             ObservationKind::Position => {
                 let sphere = match layout.col(Col::Sphere) {
-                    Some(c) => parse_id(
-                        &ctx,
-                        line,
-                        &layout.names[c],
-                        cell(c),
-                        fixture.spheres_mm.len(),
-                        "spheres",
-                    )?,
+                    Some(_) => id(Col::Sphere, "spheres", fixture.spheres_mm.len())?,
                     None if fixture.spheres_mm.is_empty() => {
                         return Err(ctx.err(
                             IoErrorKind::UnknownId,
@@ -428,101 +647,48 @@ pub fn parse_dataset(
                     None => 0,
                 };
                 let position_mm = vec3(Col::X, Col::Y, Col::Z)?;
-                positions.push((line, position_mm.norm()));
-                (
-                    Observation::Position {
-                        sphere,
-                        position_mm,
-                    },
-                    (1, pose_id, 0, sphere),
-                )
+                units.position(line, position_mm.norm());
+                Ok(Observation::Position {
+                    sphere,
+                    position_mm,
+                })
             }
             ObservationKind::Pose => {
                 let position_mm = vec3(Col::X, Col::Y, Col::Z)?;
                 let rotation_vector_deg = vec3(Col::Rx, Col::Ry, Col::Rz)?;
-                positions.push((line, position_mm.norm()));
-                (
-                    Observation::Pose {
-                        position_mm,
-                        rotation_vector_deg,
-                    },
-                    (2, pose_id, 0, 0),
-                )
-            }
-        };
-        if let Some(&first) = first_line.get(&key) {
-            let what = match observation {
-                Observation::BallBar { chuck, sphere, .. } => {
-                    format!("pose {pose_id}, chuck {}, sphere {}", chuck + 1, sphere + 1)
-                }
-                Observation::Position { sphere, .. } => {
-                    format!("position of sphere {} at pose {pose_id}", sphere + 1)
-                }
-                Observation::Pose { .. } => format!("pose {pose_id}"),
-            };
-            let column = if layout.has(Col::Pose) {
-                "pose"
-            } else {
-                "kind"
-            };
-            ctx.warn(
-                WarningKind::Duplicate,
-                line,
-                column,
-                format!("{what} repeats line {first}"),
-            );
-        } else {
-            first_line.insert(key, line);
-        }
-        for (j, joint) in model.joints().iter().enumerate() {
-            if !joint.within_limits(q[j]) {
-                let unit = joint.kind.unit();
-                ctx.warn(
-                    WarningKind::OutsideLimits,
-                    line,
-                    &layout.names[layout.joints[j]],
-                    format!(
-                        "{} {unit} is outside joint {}'s limits [{}, {}] {unit}",
-                        q[j], joint.name, joint.lower, joint.upper
-                    ),
-                );
+                units.position(line, position_mm.norm());
+                Ok(Observation::Pose {
+                    position_mm,
+                    rotation_vector_deg,
+                })
             }
         }
-        extra.clear();
-        extra.extend(layout.extras.iter().map(|&c| cell(c).to_string()));
-        data.push_with_extra(
-            &q,
-            Reading {
-                pose_id,
-                observation,
-            },
-            &extra,
-        );
-        lines.push(line);
     }
+}
 
-    if options.check_units {
-        check_units(
-            &ctx, &layout, &data, &lines, &lengths, &positions, model, fixture,
-        )?;
+impl UnitEvidence {
+    fn position(&mut self, line: usize, distance_mm: f64) {
+        if self.positions == 0 {
+            self.first_position_line = line;
+        }
+        self.positions += 1;
+        self.farthest = self.farthest.max(distance_mm);
+        self.all_positions_tiny &= distance_mm < self.tiny_position_mm;
     }
-    Ok(Loaded {
-        value: data,
-        warnings: ctx.warnings,
-    })
 }
 
 fn parse_header(
     ctx: &Ctx,
     line: usize,
-    header: &csv::StringRecord,
+    header: &Record,
     model: &Model,
 ) -> Result<Layout, IoError> {
     let mut layout = Layout {
         n_cols: header.len(),
-        at: HashMap::new(),
+        at: [None; N_COLS],
         joints: vec![usize::MAX; model.n_joints()],
         extras: Vec::new(),
+        extra_names: Vec::new(),
         names: header.iter().map(|s| s.trim().to_string()).collect(),
     };
     let classes: Vec<Class> = header.iter().map(classify).collect();
@@ -557,10 +723,15 @@ fn parse_header(
                 return Err(ctx.err(IoErrorKind::Units, line, Some(name), msg));
             }
             Class::Extra => {
-                if let Some(first) = layout.extras.iter().find(|&&e| header[e] == header[c]) {
+                if let Some(first) = layout
+                    .extras
+                    .iter()
+                    .find(|&&e| header.get(e) == header.get(c))
+                {
                     return Err(dup(*first));
                 }
                 layout.extras.push(c);
+                layout.extra_names.push(header.get(c).to_string());
             }
             Class::Joint(j, unit) => {
                 let Some(joint) = model.joints().get(j) else {
@@ -601,10 +772,10 @@ fn parse_header(
                 layout.joints[j] = c;
             }
             Class::Known(col) => {
-                if let Some(&first) = layout.at.get(&col) {
+                if let Some(first) = layout.col(col) {
                     return Err(dup(first));
                 }
-                layout.at.insert(col, c);
+                layout.at[col as usize] = Some(c);
             }
         }
     }
@@ -775,7 +946,6 @@ fn parse_bar<'r>(
     cell: impl Fn(usize) -> &'r str,
     fixture: &Fixture,
 ) -> Result<usize, IoError> {
-    let names: Vec<&str> = fixture.bars.iter().map(|b| b.name.as_str()).collect();
     let column = layout.col(Col::Bar);
     let text = column.map_or("", &cell);
     if fixture.bars.is_empty() {
@@ -790,6 +960,7 @@ fn parse_bar<'r>(
         return Ok(0);
     }
     resolve_bar(text, fixture).ok_or_else(|| {
+        let names: Vec<&str> = fixture.bars.iter().map(|b| b.name.as_str()).collect();
         ctx.err(
             IoErrorKind::UnknownId,
             line,
@@ -823,69 +994,56 @@ fn reach_mm(model: &Model) -> f64 {
     links + travel
 }
 
-#[allow(clippy::too_many_arguments)]
 fn check_units(
     ctx: &Ctx,
     layout: &Layout,
-    data: &Dataset,
-    lines: &[usize],
-    lengths: &[(usize, f64, usize)],
-    positions: &[(usize, f64)],
+    units: &UnitEvidence,
     model: &Model,
     fixture: &Fixture,
 ) -> Result<(), IoError> {
-    if let Some(&(line, _, bar)) = lengths.first()
-        && lengths
-            .iter()
-            .all(|&(_, l, b)| l < 0.01 * fixture.bars[b].reference_length_mm)
-    {
-        let longest = lengths.iter().map(|t| t.1).fold(0.0, f64::max);
+    if units.lengths > 0 && units.all_lengths_tiny {
+        let (line, bar) = units.first_length;
         let b = &fixture.bars[bar];
         return Err(ctx.err(
             IoErrorKind::Units,
             line,
             Some(&layout.names[layout.col(Col::Length).expect("length")]),
             format!(
-                "all {} ball-bar lengths are at most {longest}, while bar {} reads {}..{} mm: they look like metres; kincal expects mm",
-                lengths.len(),
+                "all {} ball-bar lengths are at most {}, while bar {} reads {}..{} mm: they look like metres; kincal expects mm",
+                units.lengths,
+                units.longest,
                 b.name,
                 b.min_length_mm(),
                 b.max_length_mm()
             ),
         ));
     }
-    let reach = reach_mm(model);
-    if positions.len() >= 2 && reach >= 100.0 && positions.iter().all(|p| p.1 < 0.01 * reach) {
-        let farthest = positions.iter().map(|p| p.1).fold(0.0, f64::max);
+    let reach = 100.0 * units.tiny_position_mm;
+    if units.positions >= 2 && reach >= 100.0 && units.all_positions_tiny {
         return Err(ctx.err(
             IoErrorKind::Units,
-            positions[0].0,
+            units.first_position_line,
             Some(&layout.names[layout.col(Col::X).expect("x column")]),
             format!(
-                "all {} measured positions lie within {farthest} of the origin, while the robot reaches about {reach:.0} mm: they look like metres; kincal expects mm",
-                positions.len()
+                "all {} measured positions lie within {} of the origin, while the robot reaches about {reach:.0} mm: they look like metres; kincal expects mm",
+                units.positions, units.farthest
             ),
         ));
     }
-    let revolute: Vec<usize> = (0..model.n_joints())
+    let widest = (0..model.n_joints())
         .filter(|&j| model.joints()[j].kind == JointKind::Revolute)
-        .collect();
-    let widest = revolute
-        .iter()
-        .map(|&j| (j, model.joints()[j].upper - model.joints()[j].lower))
+        .map(|j| (j, model.joints()[j].upper - model.joints()[j].lower))
         .filter(|(_, span)| span.is_finite())
         .max_by(|a, b| a.1.total_cmp(&b.1));
     if let Some((j_wide, span)) = widest
-        && data.len() >= 2
+        && units.rows >= 2
         && span >= 180.0
     {
-        let largest = (0..data.len())
-            .flat_map(|i| revolute.iter().map(move |&j| data.q(i)[j].abs()))
-            .fold(0.0, f64::max);
+        let largest = units.largest_revolute;
         if largest > 0.0 && largest <= std::f64::consts::TAU {
             return Err(ctx.err(
                 IoErrorKind::Units,
-                lines[0],
+                units.first_row_line,
                 Some(&layout.names[layout.joints[j_wide]]),
                 format!(
                     "every revolute joint reading is within ±2π (the largest |q| is {largest}), while joint {}'s limits span {span} deg: they look like radians; kincal expects degrees",

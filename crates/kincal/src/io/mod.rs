@@ -10,6 +10,7 @@
 
 pub mod atomic;
 pub mod csv_data;
+mod csv_records;
 pub mod fixture_toml;
 pub mod model_toml;
 mod toml_doc;
@@ -199,6 +200,9 @@ impl fmt::Display for Warning {
 pub struct Loaded<T> {
     pub value: T,
     pub warnings: Vec<Warning>,
+    /// Further warnings found but not listed in `warnings` (a reader lists at most
+    /// [`csv_data::MAX_LISTED_WARNINGS`] of each kind).
+    pub warnings_not_listed: usize,
 }
 
 /// `path:line: section: column name: message`, leaving out the parts that are absent.

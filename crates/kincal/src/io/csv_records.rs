@@ -1,0 +1,275 @@
+//! CSV records read block by block from any `Read`, without an allocation per record: the
+//! measurement reader's tokenizer.
+//!
+//! What it accepts is what the `csv` crate accepts with `comment(b'#')`: fields separated by
+//! commas, records by `\n` or `\r\n`; a field in double quotes may hold commas, doubled quotes
+//! and line ends; a record starting with `#` is a comment; empty lines are skipped, and so are
+//! lines of blank fields only. A UTF-8 byte order mark at the start is dropped, and text that is
+//! not UTF-8 is an error naming the line and the byte, as [`super::decode_text`] words it.
+
+use std::io::Read;
+use std::path::Path;
+
+use super::{IoError, IoErrorKind};
+
+/// Bytes read from the source at a time (a line longer than this grows the buffer).
+const BLOCK_BYTES: usize = 256 * 1024;
+
+/// Complete lines of UTF-8 text, a block at a time.
+struct Lines<'p, R> {
+    reader: R,
+    path: &'p Path,
+    /// Bytes read but not yet validated (a partial last line at most, between refills).
+    raw: Vec<u8>,
+    /// Validated whole lines of the current block, and where the next one starts.
+    text: String,
+    pos: usize,
+    eof: bool,
+    at_start: bool,
+    /// 1-based number of the next line handed out.
+    line: usize,
+    /// Bytes of the file (after a byte order mark) before `raw`.
+    offset: usize,
+}
+
+impl<R: Read> Lines<'_, R> {
+    /// The next line without its line end, as its 1-based number and its range in `text`;
+    /// `None` at the end.
+    fn next_line(&mut self) -> Result<Option<(usize, usize, usize)>, IoError> {
+        while self.pos >= self.text.len() {
+            if self.eof && self.raw.is_empty() {
+                return Ok(None);
+            }
+            self.refill()?;
+        }
+        let rest = &self.text.as_bytes()[self.pos..];
+        let len = rest.iter().position(|&b| b == b'\n').unwrap_or(rest.len());
+        let (start, mut end) = (self.pos, self.pos + len);
+        self.pos = end + 1;
+        if end > start && self.text.as_bytes()[end - 1] == b'\r' {
+            end -= 1;
+        }
+        let number = self.line;
+        self.line += 1;
+        Ok(Some((number, start, end)))
+    }
+
+    /// Reads the next block and validates its whole lines into `text`.
+    fn refill(&mut self) -> Result<(), IoError> {
+        let complete = loop {
+            let have = self.raw.len();
+            let want = have.max(BLOCK_BYTES);
+            self.raw.resize(have + want, 0);
+            let mut got = have;
+            while got < self.raw.len() && !self.eof {
+                match self.reader.read(&mut self.raw[got..]) {
+                    Ok(0) => self.eof = true,
+                    Ok(n) => got += n,
+                    Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+                    Err(e) => return Err(IoError::os(self.path, "reading", &e)),
+                }
+            }
+            self.raw.truncate(got);
+            if self.at_start && self.raw.len() >= 3 {
+                self.at_start = false;
+                if self.raw.starts_with(b"\xEF\xBB\xBF") {
+                    self.raw.drain(..3);
+                }
+            }
+            if self.eof {
+                self.at_start = false;
+                break self.raw.len();
+            }
+            if let Some(last) = self.raw.iter().rposition(|&b| b == b'\n') {
+                break last + 1;
+            }
+        };
+        let bytes = &self.raw[..complete];
+        let valid = std::str::from_utf8(bytes).map_err(|e| {
+            let good = &bytes[..e.valid_up_to()];
+            let line = self.line + good.iter().filter(|&&b| b == b'\n').count();
+            IoError::new(
+                IoErrorKind::Encoding,
+                self.path,
+                format!(
+                    "byte {} is not UTF-8 text; save the file as UTF-8",
+                    self.offset + e.valid_up_to() + 1
+                ),
+            )
+            .at_line(line)
+        })?;
+        self.text.clear();
+        self.text.push_str(valid);
+        self.pos = 0;
+        self.offset += complete;
+        self.raw.drain(..complete);
+        Ok(())
+    }
+}
+
+/// One record: its fields as ranges of `text`.
+pub(super) struct Record<'a> {
+    /// 1-based line the record starts on.
+    pub line: usize,
+    text: &'a str,
+    bounds: &'a [(usize, usize)],
+}
+
+impl<'a> Record<'a> {
+    pub fn len(&self) -> usize {
+        self.bounds.len()
+    }
+    /// Bytes of the record's text (its fields and separators).
+    pub fn bytes(&self) -> usize {
+        self.text.len()
+    }
+    /// Field `i` as written (untrimmed); `""` past the end.
+    pub fn get(&self, i: usize) -> &'a str {
+        self.bounds.get(i).map_or("", |&(a, b)| &self.text[a..b])
+    }
+    pub fn iter(&self) -> impl Iterator<Item = &'a str> + '_ {
+        (0..self.len()).map(|i| self.get(i))
+    }
+}
+
+/// The records of a CSV source.
+pub(super) struct Records<'p, R> {
+    lines: Lines<'p, R>,
+    bounds: Vec<(usize, usize)>,
+    /// A quoted record's fields, unquoted.
+    unquoted: Vec<u8>,
+}
+
+impl<'p, R: Read> Records<'p, R> {
+    pub fn new(reader: R, path: &'p Path) -> Self {
+        Records {
+            lines: Lines {
+                reader,
+                path,
+                raw: Vec::new(),
+                text: String::new(),
+                pos: 0,
+                eof: false,
+                at_start: true,
+                line: 1,
+                offset: 0,
+            },
+            bounds: Vec::new(),
+            unquoted: Vec::new(),
+        }
+    }
+
+    /// The next record with a non-blank field; `None` at the end.
+    pub fn next_record(&mut self) -> Result<Option<Record<'_>>, IoError> {
+        loop {
+            let Some((line, start, end)) = self.lines.next_line()? else {
+                return Ok(None);
+            };
+            let text = &self.lines.text[start..end];
+            if text.is_empty() || text.starts_with('#') {
+                continue;
+            }
+            let quoted = text.contains('"');
+            if quoted {
+                let first = text.to_string();
+                self.unquote(&first)?;
+            } else {
+                self.bounds.clear();
+                let mut from = 0;
+                for (i, &b) in text.as_bytes().iter().enumerate() {
+                    if b == b',' {
+                        self.bounds.push((from, i));
+                        from = i + 1;
+                    }
+                }
+                self.bounds.push((from, text.len()));
+            }
+            let text = if quoted {
+                match std::str::from_utf8(&self.unquoted) {
+                    Ok(t) => t,
+                    Err(_) => {
+                        return Err(IoError::new(
+                            IoErrorKind::Encoding,
+                            self.lines.path,
+                            "a quoted field is not UTF-8 text",
+                        )
+                        .at_line(line));
+                    }
+                }
+            } else {
+                &self.lines.text[start..end]
+            };
+            let blank = self.bounds.iter().all(|&(a, b)| text[a..b].trim().is_empty());
+            if blank {
+                continue;
+            }
+            let text = if quoted {
+                std::str::from_utf8(&self.unquoted).unwrap_or_default()
+            } else {
+                &self.lines.text[start..end]
+            };
+            return Ok(Some(Record {
+                line,
+                text,
+                bounds: &self.bounds,
+            }));
+        }
+    }
+
+    /// Splits a record holding quotes into `unquoted` and `bounds`, reading on while a quoted
+    /// field spans line ends.
+    fn unquote(&mut self, first: &str) -> Result<(), IoError> {
+        #[derive(PartialEq)]
+        enum State {
+            Start,
+            Plain,
+            Quoted,
+            QuoteInQuoted,
+        }
+        self.unquoted.clear();
+        self.bounds.clear();
+        let mut state = State::Start;
+        let mut from = 0;
+        let mut owned = String::new();
+        let mut line: &str = first;
+        loop {
+            for &b in line.as_bytes() {
+                let out = &mut self.unquoted;
+                state = match (state, b) {
+                    (State::Start, b'"') => State::Quoted,
+                    (State::Quoted, b'"') => State::QuoteInQuoted,
+                    (State::QuoteInQuoted, b'"') => {
+                        out.push(b'"');
+                        State::Quoted
+                    }
+                    (State::Quoted, _) => {
+                        out.push(b);
+                        State::Quoted
+                    }
+                    (_, b',') => {
+                        self.bounds.push((from, out.len()));
+                        from = out.len();
+                        State::Start
+                    }
+                    _ => {
+                        out.push(b);
+                        State::Plain
+                    }
+                };
+            }
+            if state != State::Quoted {
+                break;
+            }
+            // A line end inside quotes belongs to the field.
+            let Some((_, a, b)) = self.lines.next_line()? else {
+                break;
+            };
+            self.unquoted.push(b'\n');
+            owned.clear();
+            owned.push_str(&self.lines.text[a..b]);
+            line = &owned;
+        }
+        self.bounds.push((from, self.unquoted.len()));
+        Ok(())
+    }
+}
