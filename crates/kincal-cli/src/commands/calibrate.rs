@@ -18,6 +18,7 @@ use clap::Args;
 use kincal::solve::identifiability::{self, IdentifiabilityOptions};
 use kincal::solve::lm::{CalibrationOptions, CalibrationSummary, FixedParams};
 use kincal::solve::loss::{self, Loss, Outlier};
+use kincal::solve::timing::{StageClock, StageTimes};
 use kincal::solve::uncertainty::{self, Uncertainty, UncertaintyOptions};
 use kincal::solve::validate::{ResidualStats, residual_statistics};
 use kincal::{Problem, io};
@@ -47,6 +48,10 @@ pub struct CalibrateArgs {
     /// Print the summary and uncertainty as JSON instead of tables.
     #[arg(long)]
     json: bool,
+    /// Also print the time of each stage (read, check, identifiability, solve, uncertainty,
+    /// report, write) to stderr; `--json` always has them.
+    #[arg(long)]
+    verbose: bool,
     /// Parameters to hold fixed, comma-separated (L3.x,J2.offset,...).
     #[arg(long, value_delimiter = ',')]
     fix: Vec<String>,
@@ -125,6 +130,8 @@ struct CalibrateJson<'a> {
     outlier_threshold_sigma: f64,
     outliers: &'a [Outlier],
     model_written: Option<&'a PathBuf>,
+    /// Wall time of each stage up to the output (the JSON printing itself is not counted).
+    stage_times_s: StageTimes,
 }
 
 /// The report, as titled sections of plain text.
@@ -172,8 +179,11 @@ fn residual_table(before: &[ResidualStats], after: &[ResidualStats]) -> String {
 }
 
 pub fn run(args: CalibrateArgs) -> Result<()> {
+    let mut clock = StageClock::start();
+    let mut times = StageTimes::default();
     let loss = parse_loss(&args.loss)?;
     let inputs = load_inputs(&args.data)?;
+    times.read_s = clock.lap();
     let mut outputs = vec![args.out.as_path()];
     outputs.extend(args.report.as_deref());
     check_outputs(&outputs, &inputs.files)?;
@@ -206,6 +216,7 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
     }
 
     let initial = problem.initial_params();
+    times.check_s = clock.lap();
     let (held_fixed_by, fixed_indices, rank_line) = if args.all_free {
         let ix: Vec<usize> = force_fixed
             .iter()
@@ -231,6 +242,7 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
         ("identifiability", ix, Some(line))
     };
 
+    times.identifiability_s = clock.lap();
     let options = CalibrationOptions {
         max_iterations: args.max_iterations,
         loss,
@@ -239,12 +251,14 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
         ..CalibrationOptions::default()
     };
     let summary = kincal::calibrate(&problem, &options)?;
-    let before = residual_statistics(&problem, &initial);
+    times.solve_s = clock.lap();
     let unc = uncertainty::summary_uncertainty(&problem, &summary, &UncertaintyOptions::default());
     let (unc, unc_error) = match unc {
         Ok(u) => (Some(u), None),
         Err(e) => (None, Some(e.to_string())),
     };
+    times.uncertainty_s = clock.lap();
+    let before = residual_statistics(&problem, &initial);
     let outliers = loss::outlier_report(&problem, &summary.params, OUTLIER_THRESHOLD_SIGMA);
 
     let std_by_index: HashMap<usize, Option<f64>> = unc
@@ -284,17 +298,25 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
         held_fixed_by,
         &held_fixed,
     );
-    if let Some(report) = &args.report {
-        let md = sections.markdown(&format!(
+    let md = args.report.as_ref().map(|_| {
+        sections.markdown(&format!(
             "Calibration of {} on {}",
             model.name(),
             args.data.data.display()
-        ));
+        ))
+    });
+    times.report_s = clock.lap();
+    if let (Some(report), Some(md)) = (&args.report, &md) {
         io::write_atomic(report, md.as_bytes())?;
     }
     // The model last: a failure above (say, an unwritable report) leaves no model behind.
     if write_model {
         io::save_model(&args.out, &calibrated)?;
+    }
+    times.write_s = clock.lap();
+    times.total_s = clock.total();
+    if args.verbose {
+        eprintln!("time: {}", times.summary_line());
     }
 
     if args.json {
@@ -309,6 +331,7 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
             outlier_threshold_sigma: OUTLIER_THRESHOLD_SIGMA,
             outliers: &outliers,
             model_written: written,
+            stage_times_s: times,
         })?;
     } else {
         let mut s = sections.terminal();

@@ -166,7 +166,7 @@ pub fn rotation_vector(r: &Matrix3<f64>) -> Vector3<f64> {
 
 /// `a * b + c`, fused when the target has FMA (a software `mul_add` would be slow).
 #[inline(always)]
-fn fma(a: f64, b: f64, c: f64) -> f64 {
+pub(crate) fn fma(a: f64, b: f64, c: f64) -> f64 {
     if cfg!(target_feature = "fma") {
         a.mul_add(b, c)
     } else {

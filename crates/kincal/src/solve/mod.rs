@@ -1,12 +1,13 @@
 //! Identification: Levenberg-Marquardt ([`lm`]) on streamed normal equations ([`normal`]) with
 //! robust losses ([`loss`]), the identifiability analysis ([`identifiability`], on the streamed
 //! QR factor of [`qr`]), the covariance of the result ([`uncertainty`]) and residual statistics
-//! ([`validate`]).
+//! ([`validate`]), and the time per stage of a run ([`timing`]).
 
 pub mod identifiability;
 pub mod lm;
 pub mod loss;
 pub mod normal;
 pub mod qr;
+pub mod timing;
 pub mod uncertainty;
 pub mod validate;

@@ -92,7 +92,7 @@ impl StreamedQr {
             // the other rows of R are untouched (they are zero in column k already).
             let (head, tail) = a.split_at_mut((k + 1) * m);
             let ak = &mut head[k * m..];
-            let s: f64 = ak.iter().map(|v| v * v).sum();
+            let s = dot(ak, ak);
             if s == 0.0 {
                 continue;
             }
@@ -104,8 +104,7 @@ impl StreamedQr {
             let tau = 2.0 / (v0 * v0 + s);
             for (jj, aj) in tail.chunks_exact_mut(m).enumerate() {
                 let j = k + 1 + jj;
-                let w =
-                    v0 * r[k * n + j] + ak.iter().zip(aj.iter()).map(|(x, y)| x * y).sum::<f64>();
+                let w = v0 * r[k * n + j] + dot(ak, aj);
                 let f = tau * w;
                 r[k * n + j] -= f * v0;
                 for (y, x) in aj.iter_mut().zip(ak.iter()) {
@@ -126,6 +125,23 @@ impl StreamedQr {
         self.add_rows(&rows);
         self.n_rows = seen + other.n_rows;
     }
+}
+
+/// `x . y` in eight independent sums, so that the compiler can use SIMD lanes (a single running
+/// sum is a chain of dependent additions it may not reorder).
+#[inline]
+fn dot(x: &[f64], y: &[f64]) -> f64 {
+    const L: usize = 8;
+    let mut acc = [0.0f64; L];
+    let (xs, xt) = x.split_at(x.len() / L * L);
+    let (ys, yt) = y.split_at(xs.len());
+    for (a, b) in xs.chunks_exact(L).zip(ys.chunks_exact(L)) {
+        for l in 0..L {
+            acc[l] = crate::model::kinematics::fma(a[l], b[l], acc[l]);
+        }
+    }
+    let tail: f64 = xt.iter().zip(yt).map(|(a, b)| a * b).sum();
+    (acc[0] + acc[4]) + (acc[1] + acc[5]) + (acc[2] + acc[6]) + (acc[3] + acc[7]) + tail
 }
 
 #[cfg(test)]
