@@ -734,3 +734,61 @@ fn readings_that_do_not_fit_the_set_up_are_errors_not_panics() {
     let text = err.to_string();
     assert!(text.contains("17") && text.contains("chuck"), "{text}");
 }
+
+/// The solver accumulates only the free columns while it steps; what it reports must be what
+/// a full accumulation at its result gives: the normal equations it keeps (free block, bit for
+/// bit), the rank over every unknown (here recomputed from a full pass by the test's own
+/// eigenvalue count) and the covariance built from the kept equations.
+#[test]
+fn skipping_held_columns_changes_no_reported_figure() {
+    use kincal::solve::uncertainty::{
+        UncertaintyOptions, estimate_uncertainty, summary_uncertainty,
+    };
+    let s = setup(8);
+    let mut rng = ChaCha8Rng::seed_from_u64(9);
+    let data = simulate(&s.truth, &s.fixture, &mut rng, 3000, 0.01);
+    let sigmas = NoiseSigmas {
+        ballbar_mm: 0.01,
+        ..NoiseSigmas::default()
+    };
+    let problem = Problem::new(&s.design, &s.fixture, &data, sigmas);
+    let options = CalibrationOptions {
+        fixed: FixedParams::Indices(regular_fixed(&problem)),
+        ..CalibrationOptions::default()
+    };
+    let summary = calibrate(&problem, &options).unwrap();
+    assert!(summary.usable, "{}", summary.full_report());
+    let kept = summary.normal_equations.as_ref().expect("kept");
+    let full = accumulate(&problem, &summary.params, &Loss::Squared);
+    let np = problem.n_params();
+    for i in (0..np).filter(|&i| summary.free[i]) {
+        assert_eq!(kept.jtr[i].to_bits(), full.jtr[i].to_bits(), "jtr {i}");
+        for j in (0..np).filter(|&j| summary.free[j]) {
+            assert_eq!(kept.jtj[(i, j)].to_bits(), full.jtj[(i, j)].to_bits());
+        }
+    }
+    assert_eq!(kept.cost.to_bits(), full.cost.to_bits());
+    // Rank over every unknown: eigenvalues of the unit-diagonal J^T J above tol^2 * max.
+    let d: Vec<f64> = (0..np).map(|j| full.jtj[(j, j)].sqrt()).collect();
+    let scaled = nalgebra::DMatrix::from_fn(np, np, |a, b| {
+        full.jtj[(a, b)] / (d[a] * d[b]).max(f64::MIN_POSITIVE)
+    });
+    let eig = scaled.symmetric_eigenvalues();
+    let max = eig.max();
+    let rank = eig.iter().filter(|&&v| v > 1e-12 * max).count();
+    assert_eq!(summary.rank_all_unknowns, rank);
+    assert_eq!(summary.rank, summary.n_free);
+    // The covariance from the kept equations is the one a fresh pass gives.
+    let opts = UncertaintyOptions::default();
+    let reused = summary_uncertainty(&problem, &summary, &opts).unwrap();
+    let fresh = estimate_uncertainty(
+        &problem,
+        &summary.params,
+        &summary.free,
+        &summary.loss,
+        &opts,
+    )
+    .unwrap();
+    let scale = fresh.covariance.amax();
+    assert!((&reused.covariance - &fresh.covariance).amax() <= 1e-12 * scale);
+}

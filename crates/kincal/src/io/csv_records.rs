@@ -107,6 +107,37 @@ impl<R: Read> Lines<'_, R> {
     }
 }
 
+/// The fields of an unquoted line, as ranges, into `bounds`. Eight bytes at a time: a comma shows
+/// as a zero byte of `word ^ ",,,,,,,,"`, found exactly (no false positives) by the bit trick of
+/// Hacker's Delight 6-1.
+fn split_commas(text: &[u8], bounds: &mut Vec<(usize, usize)>) {
+    const COMMAS: u64 = u64::from_ne_bytes([b','; 8]);
+    const LOW7: u64 = 0x7f7f_7f7f_7f7f_7f7f;
+    bounds.clear();
+    let mut from = 0;
+    let mut base = 0;
+    let mut words = text.chunks_exact(8);
+    for word in &mut words {
+        let x = u64::from_le_bytes(word.try_into().expect("eight bytes")) ^ COMMAS;
+        // High bit set exactly in the bytes of x that are zero.
+        let mut zero = !(((x & LOW7) + LOW7) | x | LOW7);
+        while zero != 0 {
+            let i = base + zero.trailing_zeros() as usize / 8;
+            bounds.push((from, i));
+            from = i + 1;
+            zero &= zero - 1;
+        }
+        base += 8;
+    }
+    for (k, &b) in words.remainder().iter().enumerate() {
+        if b == b',' {
+            bounds.push((from, base + k));
+            from = base + k + 1;
+        }
+    }
+    bounds.push((from, text.len()));
+}
+
 /// One record: its fields as ranges of `text`.
 pub(super) struct Record<'a> {
     /// 1-based line the record starts on.
@@ -174,15 +205,7 @@ impl<'p, R: Read> Records<'p, R> {
                 let first = text.to_string();
                 self.unquote(&first)?;
             } else {
-                self.bounds.clear();
-                let mut from = 0;
-                for (i, &b) in text.as_bytes().iter().enumerate() {
-                    if b == b',' {
-                        self.bounds.push((from, i));
-                        from = i + 1;
-                    }
-                }
-                self.bounds.push((from, text.len()));
+                split_commas(text.as_bytes(), &mut self.bounds);
             }
             let text = if quoted {
                 match std::str::from_utf8(&self.unquoted) {
@@ -199,7 +222,10 @@ impl<'p, R: Read> Records<'p, R> {
             } else {
                 &self.lines.text[start..end]
             };
-            let blank = self.bounds.iter().all(|&(a, b)| text[a..b].trim().is_empty());
+            // A first byte that is neither blank nor a separator settles it.
+            let first = text.as_bytes().first().copied().unwrap_or(b' ');
+            let blank = (first <= b' ' || first == b',' || first >= 0x80)
+                && self.bounds.iter().all(|&(a, b)| text[a..b].trim().is_empty());
             if blank {
                 continue;
             }
@@ -271,5 +297,125 @@ impl<'p, R: Read> Records<'p, R> {
         }
         self.bounds.push((from, self.unquoted.len()));
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{RngExt, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    /// Every record as the `csv` crate reads it with the measurement reader's former settings.
+    fn by_csv_crate(text: &str) -> Vec<(usize, Vec<String>)> {
+        let text = text.strip_prefix('\u{FEFF}').unwrap_or(text);
+        let mut reader = csv::ReaderBuilder::new()
+            .has_headers(false)
+            .flexible(true)
+            .comment(Some(b'#'))
+            .from_reader(text.as_bytes());
+        reader
+            .records()
+            .map(|r| r.expect("valid UTF-8"))
+            .filter(|r| !r.iter().all(|f| f.trim().is_empty()))
+            .map(|r| {
+                let line = r.position().map_or(1, |p| p.line() as usize);
+                (line, r.iter().map(str::to_string).collect())
+            })
+            .collect()
+    }
+
+    /// The same through [`Records`], reading `chunk` bytes per `read` call.
+    fn by_records(text: &str, chunk: usize) -> Vec<(usize, Vec<String>)> {
+        struct Trickle<'a>(&'a [u8], usize);
+        impl Read for Trickle<'_> {
+            fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+                let n = self.0.len().min(self.1).min(buf.len());
+                buf[..n].copy_from_slice(&self.0[..n]);
+                self.0 = &self.0[n..];
+                Ok(n)
+            }
+        }
+        let mut records = Records::new(Trickle(text.as_bytes(), chunk), Path::new("t.csv"));
+        let mut out = Vec::new();
+        while let Some(r) = records.next_record().unwrap() {
+            out.push((r.line, r.iter().map(str::to_string).collect()));
+        }
+        out
+    }
+
+    #[test]
+    fn records_match_the_csv_crate_on_random_text() {
+        let mut rng = ChaCha8Rng::seed_from_u64(21);
+        // Pieces that exercise separators, quotes, comments, blank lines and line ends.
+        let pieces = [
+            "1.5", ",", ",", "\n", "\r\n", "\"a,b\"", "\"q\"\"x\"", "#c", " ", "-20.25", "bar460",
+            "\"multi\nline\"", "é", "\n\n", ", ,", "12345678", "x",
+        ];
+        for case in 0..3000 {
+            let n = rng.random_range(0..40);
+            let mut text: String = (0..n)
+                .map(|_| pieces[rng.random_range(0..pieces.len())])
+                .collect();
+            if case % 7 == 0 {
+                text.insert(0, '\u{FEFF}');
+            }
+            let want = by_csv_crate(&text);
+            for chunk in [1, 3, 1 << 20] {
+                // The csv crate keeps the CR of a CRLF inside quotes; lines here drop it.
+                if text.contains("\r\n") && text.contains('"') {
+                    continue;
+                }
+                // Fields only: the csv crate does not count the line ends of comments and of
+                // some blank lines (see `line_numbers_are_the_files`).
+                let fields = |v: Vec<(usize, Vec<String>)>| -> Vec<Vec<String>> {
+                    v.into_iter().map(|r| r.1).collect()
+                };
+                assert_eq!(
+                    fields(by_records(&text, chunk)),
+                    fields(want.clone()),
+                    "case {case}, chunk {chunk}: {text:?}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn line_numbers_are_the_files() {
+        let text = "h,i\n# note\n\n1,2\r\n \n\"a\nb\",3\n,\n4,5";
+        let got = by_records(text, 2);
+        let lines: Vec<usize> = got.iter().map(|r| r.0).collect();
+        assert_eq!(lines, [1, 4, 6, 9]);
+        assert_eq!(got[2].1, ["a\nb", "3"]);
+    }
+
+    #[test]
+    fn long_lines_and_bad_bytes_across_blocks() {
+        // A line longer than a block, then many short ones crossing block ends.
+        let long = "7,".repeat(BLOCK_BYTES);
+        let mut text = format!("{long}8\n");
+        for i in 0..40_000 {
+            text.push_str(&format!("{i},{}\n", i * 3));
+        }
+        let got = by_records(&text, 1 << 16);
+        assert_eq!(got.len(), 40_001);
+        assert_eq!(got[0].1.len(), BLOCK_BYTES + 1);
+        assert_eq!(got[40_000], (40_001, vec!["39999".to_string(), "119997".to_string()]));
+        // A byte that is not UTF-8 far into the file: its byte number and line.
+        let mut bytes = text.into_bytes();
+        let at = bytes.len() - 5;
+        bytes[at] = 0xff;
+        let line = 1 + bytes[..at].iter().filter(|&&b| b == b'\n').count();
+        let mut records = Records::new(&bytes[..], Path::new("t.csv"));
+        let err = loop {
+            match records.next_record() {
+                Ok(Some(_)) => {}
+                Ok(None) => panic!("no error"),
+                Err(e) => break e,
+            }
+        };
+        assert_eq!(err.kind, IoErrorKind::Encoding);
+        assert_eq!(err.line, Some(line));
+        assert!(err.message.contains(&format!("byte {} is not UTF-8", at + 1)), "{err}");
     }
 }

@@ -24,7 +24,9 @@ use serde::Serialize;
 use crate::measure::problem::Problem;
 use crate::solve::identifiability::{ExperimentLimits, experiment_limits};
 use crate::solve::loss::{Loss, LossError};
-use crate::solve::normal::{NormalEquations, accumulate, all_residuals, evaluate_cost};
+use crate::solve::normal::{
+    NormalEquations, accumulate, accumulate_free, all_residuals, evaluate_cost,
+};
 use crate::solve::validate::{ResidualStats, residual_statistics};
 
 /// Which parameters are held at their starting value.
@@ -325,6 +327,10 @@ pub struct CalibrationSummary {
     /// Final residual statistics per kind in physical units (mm / deg).
     pub residuals: Vec<ResidualStats>,
     pub loss: Loss,
+    /// The normal equations at `params` (the free rows and columns at least; held ones may be
+    /// zero), so that the covariance needs no other pass over the data. Not serialised.
+    #[serde(skip)]
+    pub normal_equations: Option<NormalEquations>,
 }
 
 impl CalibrationSummary {
@@ -408,6 +414,10 @@ impl CalibrationSummary {
         s
     }
 }
+
+/// A trial whose predicted decrease is within this factor of the function tolerance is taken
+/// for the last step and evaluated over every column (see `calibrate_on_pool`).
+const LAST_STEP_GUESS: f64 = 1e3;
 
 /// Runs the identification. See the module docs for the method.
 pub fn calibrate(
@@ -523,7 +533,22 @@ fn calibrate_on_pool(
     }
     crate::solve::identifiability::check_problem(problem, &p).map_err(SolveError::Problem)?;
     let loss = options.loss;
-    let mut ne = accumulate(problem, &p, &loss);
+    // The steps need the free columns only; the rank over every unknown at the end needs all.
+    // A trial that looks like the last one (its predicted decrease near the tolerance) gets all
+    // columns, so that the last pass usually serves both.
+    let all_free = free_idx.len() == free.len();
+    let normal = |at: &[f64], full: bool| {
+        if full || all_free {
+            accumulate(problem, at, &loss)
+        } else {
+            accumulate_free(problem, at, &loss, &free)
+        }
+    };
+    let looks_last = |predicted: f64, cost: f64| {
+        predicted <= LAST_STEP_GUESS * options.function_tolerance * cost
+    };
+    let mut ne = normal(&p, false);
+    let mut ne_full = all_free;
     if !ne.cost.is_finite() || ne.jtj.iter().any(|v| !v.is_finite()) {
         return Err(first_non_finite(problem, &p));
     }
@@ -603,8 +628,9 @@ fn calibrate_on_pool(
             termination = Termination::FunctionTolerance;
             break;
         }
+        let full = looks_last(predicted, ne.cost);
         let (trial_cost, trial_ne) = if last_accepted {
-            let t = accumulate(problem, &trial, &loss);
+            let t = normal(&trial, full);
             // A trial whose normal equations are not finite cannot be accepted.
             let cost = if t.jtj.iter().chain(t.jtr.iter()).all(|v| v.is_finite()) {
                 t.cost
@@ -631,7 +657,7 @@ fn calibrate_on_pool(
             let old_cost = ne.cost;
             let t = match trial_ne {
                 Some(t) => t,
-                None => accumulate(problem, &trial, &loss),
+                None => normal(&trial, full),
             };
             if !t.jtj.iter().chain(t.jtr.iter()).all(|v| v.is_finite()) {
                 termination = Termination::NonFinite;
@@ -639,6 +665,7 @@ fn calibrate_on_pool(
             }
             p = trial;
             ne = t;
+            ne_full = full || all_free;
             accepted_steps += 1;
             last_accepted = true;
             for (d, &j) in dmax.iter_mut().zip(&free_idx) {
@@ -686,10 +713,13 @@ fn calibrate_on_pool(
     let undetermined = free_idx.len().saturating_sub(rank);
     let wanted_rank = kind_max_identifiable.min(m);
     let all_idx: Vec<usize> = (0..free.len()).collect();
-    let rank_all_unknowns = if finite {
-        scaled_rank(&ne, &all_idx, options.rank_tolerance)
-    } else {
-        0
+    let rank_all_unknowns = match (finite, ne_full) {
+        (false, _) => 0,
+        (true, true) => scaled_rank(&ne, &all_idx, options.rank_tolerance),
+        (true, false) => {
+            ne = accumulate(problem, &p, &loss);
+            scaled_rank(&ne, &all_idx, options.rank_tolerance)
+        }
     };
     let residuals = if finite {
         residual_statistics(problem, &p)
@@ -758,5 +788,6 @@ fn calibrate_on_pool(
         reduced_chi_square,
         residuals,
         loss,
+        normal_equations: finite.then_some(ne),
     })
 }

@@ -104,7 +104,50 @@ fn correct_chunk(
 /// Accumulates the loss-corrected normal equations at unknowns `params` (`problem.n_params()`
 /// entries). Runs on the current rayon pool; the result does not depend on its size.
 pub fn accumulate(problem: &Problem, params: &[f64], loss: &Loss) -> NormalEquations {
+    accumulate_columns(problem, params, loss, None)
+}
+
+/// [`accumulate`] for the unknowns `free` marks only: the rows and columns of the others are
+/// zero in `jtj` and `jtr`, and cost nothing in the rank-k update (whose work goes with the
+/// square of the columns: 36 free of 54 is under half). The free entries, the cost and the
+/// residual count are bit for bit those of [`accumulate`].
+pub fn accumulate_free(
+    problem: &Problem,
+    params: &[f64],
+    loss: &Loss,
+    free: &[bool],
+) -> NormalEquations {
+    assert_eq!(free.len(), problem.n_params(), "free mask length");
+    let cols: Vec<usize> = (0..free.len()).filter(|&i| free[i]).collect();
+    if cols.len() == free.len() {
+        return accumulate(problem, params, loss);
+    }
+    accumulate_columns(problem, params, loss, Some(&cols))
+}
+
+/// Moves columns `cols` (ascending) of every padded row of `xp` (`stride` apart) to the row's
+/// front and zeroes the rest of the first `width` entries.
+fn compact_rows(xp: &mut [f64], stride: usize, cols: &[usize], width: usize) {
+    for row in xp.chunks_exact_mut(stride) {
+        for (t, &c) in cols.iter().enumerate() {
+            // t <= c: the copy never overwrites a column still to move.
+            row[t] = row[c];
+        }
+        row[cols.len()..width].iter_mut().for_each(|v| *v = 0.0);
+    }
+}
+
+/// The accumulation over every column (`cols` = `None`) or over `cols` only.
+fn accumulate_columns(
+    problem: &Problem,
+    params: &[f64],
+    loss: &Loss,
+    cols: Option<&[usize]>,
+) -> NormalEquations {
     let np = problem.n_params();
+    // Columns in the kernel: all, or the chosen ones packed to the front of each row.
+    let nk = cols.map_or(np, <[usize]>::len);
+    let wk = padded(nk);
     let chain = problem.chain(params);
     let tasks = task_ranges(problem.data.len());
     let partials: Vec<(Vec<f64>, Vec<f64>, f64, usize)> = tasks
@@ -113,10 +156,10 @@ pub fn accumulate(problem: &Problem, params: &[f64], loss: &Loss) -> NormalEquat
             || Buffers::new(&chain, np),
             |buf, task| {
                 // Row-major upper triangle of this task's J^T J, and its J^T r. The rows are
-                // written straight into the kernel's padded layout (width w).
+                // written straight into the kernel's padded layout (stride w).
                 let w = padded(np);
-                let mut upper = vec![0.0; w * w];
-                let mut jtr = vec![0.0; np];
+                let mut upper = vec![0.0; wk * wk];
+                let mut jtr = vec![0.0; nk];
                 let mut cost = 0.0;
                 let mut m = 0;
                 let mut start = task.start;
@@ -144,7 +187,10 @@ pub fn accumulate(problem: &Problem, params: &[f64], loss: &Loss) -> NormalEquat
                     );
                     cost += 0.5 * rho;
                     m += buf.residuals.len();
-                    add_padded_chunk(&buf.jacobian, &buf.residuals, np, &mut upper, &mut jtr);
+                    if let Some(cols) = cols {
+                        compact_rows(&mut buf.jacobian, w, cols, wk);
+                    }
+                    add_padded_chunk(&buf.jacobian, &buf.residuals, w, nk, &mut upper, &mut jtr);
                     start = end;
                 }
                 (upper, jtr, cost, m)
@@ -152,9 +198,8 @@ pub fn accumulate(problem: &Problem, params: &[f64], loss: &Loss) -> NormalEquat
         )
         .collect();
     // Task sums added in task order: the same for any thread count.
-    let w = padded(np);
-    let mut upper = vec![0.0; w * w];
-    let mut g = vec![0.0; np];
+    let mut upper = vec![0.0; wk * wk];
+    let mut g = vec![0.0; nk];
     let mut cost = 0.0;
     let mut n_residuals = 0;
     for (a, b, c, m) in &partials {
@@ -163,11 +208,26 @@ pub fn accumulate(problem: &Problem, params: &[f64], loss: &Loss) -> NormalEquat
         cost += c;
         n_residuals += m;
     }
-    let jtj = DMatrix::from_fn(np, np, |r, c| {
-        let (i, j) = if r <= c { (r, c) } else { (c, r) };
-        upper[i * w + j]
-    });
-    let jtr = DVector::from_vec(g);
+    let (jtj, jtr) = match cols {
+        None => (
+            DMatrix::from_fn(np, np, |r, c| {
+                let (i, j) = if r <= c { (r, c) } else { (c, r) };
+                upper[i * wk + j]
+            }),
+            DVector::from_vec(g),
+        ),
+        Some(cols) => {
+            let mut jtj = DMatrix::zeros(np, np);
+            let mut jtr = DVector::zeros(np);
+            for (a, &i) in cols.iter().enumerate() {
+                jtr[i] = g[a];
+                for (b, &j) in cols.iter().enumerate() {
+                    jtj[(i, j)] = upper[a.min(b) * wk + a.max(b)];
+                }
+            }
+            (jtj, jtr)
+        }
+    };
     NormalEquations {
         jtj,
         jtr,
@@ -250,32 +310,40 @@ fn add_chunk(
     for k in 0..rows {
         xp[k * w..k * w + np].copy_from_slice(&x[k * np..(k + 1) * np]);
     }
-    add_padded_chunk(xp, r, np, upper, jtr);
+    add_padded_chunk(xp, r, w, np, upper, jtr);
 }
 
-/// Adds a chunk's padded rows `xp` (`padded(np)` apart, zero tails) and residuals `r` into the
-/// row-major upper triangle of `J^T J` (`upper`, width `padded(np)`) and into `J^T r`. Uses
-/// AVX-512, else AVX2/FMA, when the CPU has them (checked at run time).
-fn add_padded_chunk(xp: &[f64], r: &[f64], np: usize, upper: &mut [f64], jtr: &mut [f64]) {
-    let w = padded(np);
+/// Adds a chunk's rows `xp` (`stride` apart; the first `padded(nk)` entries of each are used,
+/// zero past `nk`) and residuals `r` into the row-major upper triangle of `J^T J` (`upper`, width
+/// `padded(nk)`) and into `J^T r` (`nk`). Uses AVX-512, else AVX2/FMA, when the CPU has them
+/// (checked at run time).
+fn add_padded_chunk(
+    xp: &[f64],
+    r: &[f64],
+    stride: usize,
+    nk: usize,
+    upper: &mut [f64],
+    jtr: &mut [f64],
+) {
+    let w = padded(nk);
     let rows = r.len();
-    debug_assert_eq!(xp.len(), rows * w);
+    debug_assert_eq!(xp.len(), rows * stride);
     #[cfg(target_arch = "x86_64")]
     {
         if std::is_x86_feature_detected!("avx512f") {
             // SAFETY: the CPU supports the features the function is compiled for.
-            unsafe { add_chunk_avx512(xp, rows, w, upper) };
+            unsafe { add_chunk_avx512(xp, rows, stride, w, upper) };
         } else if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
             // SAFETY: the CPU supports the features the function is compiled for.
-            unsafe { add_chunk_fma(xp, rows, w, upper) };
+            unsafe { add_chunk_fma(xp, rows, stride, w, upper) };
         } else {
-            add_chunk_generic::<false>(xp, rows, w, upper);
+            add_chunk_generic::<false>(xp, rows, stride, w, upper);
         }
     }
     #[cfg(not(target_arch = "x86_64"))]
-    add_chunk_generic::<false>(xp, rows, w, upper);
+    add_chunk_generic::<false>(xp, rows, stride, w, upper);
     for k in 0..rows {
-        let row = &xp[k * w..k * w + np];
+        let row = &xp[k * stride..k * stride + nk];
         for (g, &v) in jtr.iter_mut().zip(row) {
             *g += r[k] * v;
         }
@@ -284,15 +352,15 @@ fn add_padded_chunk(xp: &[f64], r: &[f64], np: usize, upper: &mut [f64], jtr: &m
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-fn add_chunk_fma(xp: &[f64], rows: usize, w: usize, upper: &mut [f64]) {
-    add_chunk_generic::<true>(xp, rows, w, upper);
+fn add_chunk_fma(xp: &[f64], rows: usize, stride: usize, w: usize, upper: &mut [f64]) {
+    add_chunk_generic::<true>(xp, rows, stride, w, upper);
 }
 
 /// One 8-lane register per tile row: half the instructions of the AVX2 path.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx2,fma")]
-fn add_chunk_avx512(xp: &[f64], rows: usize, w: usize, upper: &mut [f64]) {
-    add_chunk_generic::<true>(xp, rows, w, upper);
+fn add_chunk_avx512(xp: &[f64], rows: usize, stride: usize, w: usize, upper: &mut [f64]) {
+    add_chunk_generic::<true>(xp, rows, stride, w, upper);
 }
 
 #[inline(always)]
@@ -305,18 +373,26 @@ const ROW_BLOCK: usize = 64;
 /// Accumulator tile: `TILE_I` rows of `J^T J` by [`LANES`] columns, held in registers.
 const TILE_I: usize = 4;
 
-/// The rank-k update on padded rows, gemm-microkernel style: each 4 x 8 tile of the upper
-/// triangle is accumulated in registers over a block of rows, then added once.
+/// The rank-k update on padded rows (`stride` apart, the first `w` entries used),
+/// gemm-microkernel style: each 4 x 8 tile of the upper triangle is accumulated in registers
+/// over a block of rows, then added once. An entry's sum runs over the rows in the same order
+/// whatever its place in the tile grid, so packing columns does not change it.
 #[inline(always)]
-fn add_chunk_generic<const FMA: bool>(xp: &[f64], rows: usize, w: usize, upper: &mut [f64]) {
+fn add_chunk_generic<const FMA: bool>(
+    xp: &[f64],
+    rows: usize,
+    stride: usize,
+    w: usize,
+    upper: &mut [f64],
+) {
     let mut k0 = 0;
     while k0 < rows {
         let k1 = (k0 + ROW_BLOCK).min(rows);
-        let block = &xp[k0 * w..k1 * w];
+        let block = &xp[k0 * stride..k1 * stride];
         for ib in (0..w).step_by(TILE_I) {
             for jb in (ib / LANES * LANES..w).step_by(LANES) {
                 let mut acc = [[0.0f64; LANES]; TILE_I];
-                for row in block.chunks_exact(w) {
+                for row in block.chunks_exact(stride) {
                     let b: &[f64; LANES] = row[jb..jb + LANES].try_into().expect("whole block");
                     let a: &[f64; TILE_I] = row[ib..ib + TILE_I].try_into().expect("whole tile");
                     for ii in 0..TILE_I {
@@ -411,7 +487,7 @@ mod tests {
         let (mut upper, mut g) = (vec![0.0; w * w], vec![0.0; np]);
         add_chunk(&x, &r, np, &mut xp, &mut upper, &mut g);
         let mut plain = vec![0.0; w * w];
-        add_chunk_generic::<false>(&xp, rows, w, &mut plain);
+        add_chunk_generic::<false>(&xp, rows, w, w, &mut plain);
         for i in 0..np {
             for j in i..np {
                 let want: f64 = (0..rows).map(|k| x[k * np + i] * x[k * np + j]).sum();
@@ -486,6 +562,19 @@ mod tests {
             let c = evaluate_cost(&problem, &params, &loss);
             assert!((c.cost - one.cost).abs() < 1e-9 * one.cost);
             assert_eq!(c.n_residuals, m);
+            // Free columns only (every third held, and the first): the same bits there, zeros
+            // elsewhere.
+            let free: Vec<bool> = (0..np).map(|i| i % 3 != 1 && i != 0).collect();
+            let part = accumulate_free(&problem, &params, &loss, &free);
+            assert_eq!((part.cost, part.n_residuals), (one.cost, one.n_residuals));
+            for i in 0..np {
+                let want = if free[i] { one.jtr[i] } else { 0.0 };
+                assert_eq!(part.jtr[i].to_bits(), want.to_bits(), "jtr {i}");
+                for j in 0..np {
+                    let want = if free[i] && free[j] { one.jtj[(i, j)] } else { 0.0 };
+                    assert_eq!(part.jtj[(i, j)].to_bits(), want.to_bits(), "jtj {i} {j}");
+                }
+            }
         }
     }
 }

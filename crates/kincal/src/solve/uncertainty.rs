@@ -18,7 +18,7 @@ use crate::measure::problem::Problem;
 use crate::model::kinematics::{Chain, Workspace, forward_kinematics, point_param_jacobian};
 use crate::solve::lm::CalibrationSummary;
 use crate::solve::loss::Loss;
-use crate::solve::normal::accumulate;
+use crate::solve::normal::{NormalEquations, accumulate_free};
 
 /// How to compute the uncertainty figures.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
@@ -130,12 +130,20 @@ pub struct Uncertainty {
     pub undetermined: Vec<UndeterminedDirection>,
 }
 
-/// Uncertainty of a solve's result (its parameters, free mask and loss).
+/// Uncertainty of a solve's result (its parameters, free mask and loss), from the normal
+/// equations the solve ended with when it kept them (no pass over the data).
 pub fn summary_uncertainty(
     problem: &Problem,
     summary: &CalibrationSummary,
     options: &UncertaintyOptions,
 ) -> Result<Uncertainty, UncertaintyError> {
+    if let Some(ne) = &summary.normal_equations
+        && summary.params.len() == problem.n_params()
+        && summary.free.len() == problem.n_params()
+    {
+        options.validate()?;
+        return from_normal_equations(problem, &summary.params, &summary.free, ne, options);
+    }
     estimate_uncertainty(
         problem,
         &summary.params,
@@ -166,12 +174,29 @@ pub fn estimate_uncertainty(
     if problem.data.is_empty() {
         return Err(UncertaintyError::NoData);
     }
-    let free_idx: Vec<usize> = (0..n).filter(|&i| free[i]).collect();
+    if !free.contains(&true) {
+        return Err(UncertaintyError::NothingFree);
+    }
+    let ne = accumulate_free(problem, params, loss, free);
+    from_normal_equations(problem, params, free, &ne, options)
+}
+
+/// The uncertainty from the normal equations at `params` (their free rows and columns).
+fn from_normal_equations(
+    problem: &Problem,
+    params: &[f64],
+    free: &[bool],
+    ne: &NormalEquations,
+    options: &UncertaintyOptions,
+) -> Result<Uncertainty, UncertaintyError> {
+    if problem.data.is_empty() {
+        return Err(UncertaintyError::NoData);
+    }
+    let free_idx: Vec<usize> = (0..free.len()).filter(|&i| free[i]).collect();
     let nf = free_idx.len();
     if nf == 0 {
         return Err(UncertaintyError::NothingFree);
     }
-    let ne = accumulate(problem, params, loss);
     if !ne.cost.is_finite() || ne.jtj.iter().any(|v| !v.is_finite()) {
         return Err(UncertaintyError::NonFinite);
     }
