@@ -9,18 +9,18 @@
 //! with code 2 and writes no model; `--allow-unusable` writes it anyway and exits 0. The
 //! `--report` file is written in both cases, for it is what explains the failure.
 
-use std::collections::HashMap;
 use std::fmt::Write as _;
 use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use kincal::solve::identifiability::{self, IdentifiabilityOptions};
-use kincal::solve::lm::{CalibrationOptions, CalibrationSummary, FixedParams};
-use kincal::solve::loss::{self, Loss, Outlier};
-use kincal::solve::timing::{StageClock, StageTimes};
-use kincal::solve::uncertainty::{self, Uncertainty, UncertaintyOptions};
-use kincal::solve::validate::{ResidualStats, residual_statistics};
+use kincal::solve::calibration::{
+    CalibrationReport, HeldChoice, WorkflowOptions, calibrate_with_report,
+};
+use kincal::solve::diagnostics::ResidualStats;
+use kincal::solve::lm::CalibrationOptions;
+use kincal::solve::loss::Loss;
+use kincal::solve::timing::StageClock;
 use kincal::{Problem, io};
 use serde::Serialize;
 
@@ -48,8 +48,8 @@ pub struct CalibrateArgs {
     /// Print the summary and uncertainty as JSON instead of tables.
     #[arg(long)]
     json: bool,
-    /// Also print the time of each stage (read, check, identifiability, solve, uncertainty,
-    /// report, write) to stderr; `--json` always has them.
+    /// Also print the wall time of each stage (read, check, identifiability, solve,
+    /// uncertainty, report, write) to stderr; `--json` always has them (`stage_times_s`).
     #[arg(long)]
     verbose: bool,
     /// Parameters to hold fixed, comma-separated (L3.x,J2.offset,...).
@@ -104,34 +104,12 @@ fn parse_loss(text: &str) -> Result<Loss> {
     Ok(loss)
 }
 
-/// One row of the parameter table.
-#[derive(Serialize)]
-struct ParamRow {
-    name: String,
-    unit: String,
-    before: f64,
-    after: f64,
-    change: f64,
-    std_dev: Option<f64>,
-    fixed: bool,
-}
-
-/// Everything `--json` prints.
+/// Everything `--json` prints: the library's report and where the model went.
 #[derive(Serialize)]
 struct CalibrateJson<'a> {
-    /// How the held-fixed set was chosen: "identifiability" or "all-free".
-    held_fixed_by: &'static str,
-    held_fixed: Vec<String>,
-    residuals_before: &'a [ResidualStats],
-    summary: &'a CalibrationSummary,
-    parameters: &'a [ParamRow],
-    uncertainty: Option<&'a Uncertainty>,
-    uncertainty_error: Option<String>,
-    outlier_threshold_sigma: f64,
-    outliers: &'a [Outlier],
+    #[serde(flatten)]
+    report: &'a CalibrationReport,
     model_written: Option<&'a PathBuf>,
-    /// Wall time of each stage up to the output (the JSON printing itself is not counted).
-    stage_times_s: StageTimes,
 }
 
 /// The report, as titled sections of plain text.
@@ -180,10 +158,9 @@ fn residual_table(before: &[ResidualStats], after: &[ResidualStats]) -> String {
 
 pub fn run(args: CalibrateArgs) -> Result<()> {
     let mut clock = StageClock::start();
-    let mut times = StageTimes::default();
     let loss = parse_loss(&args.loss)?;
     let inputs = load_inputs(&args.data)?;
-    times.read_s = clock.lap();
+    let read_s = clock.lap();
     let mut outputs = vec![args.out.as_path()];
     outputs.extend(args.report.as_deref());
     check_outputs(&outputs, &inputs.files)?;
@@ -198,8 +175,7 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
             inputs.fixture.sigmas,
         )
     };
-    let np = problem.n_params();
-    let names: Vec<String> = (0..np).map(|i| problem.param_name(i)).collect();
+    let names = problem.unknowns().names();
     let fix = split_names(&args.fix);
     let free = split_names(&args.free);
     check_names("--fix", &fix, &names)?;
@@ -207,97 +183,28 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
     if let Some(n) = fix.iter().find(|n| free.contains(n)) {
         bail!("{n} is given to both --fix and --free");
     }
-    // The model file's own fixed list is honoured unless --free overrides it.
-    let mut force_fixed = fix.clone();
-    for (i, &f) in model.fixed().iter().enumerate() {
-        if f && !free.contains(&names[i]) && !force_fixed.contains(&names[i]) {
-            force_fixed.push(names[i].clone());
-        }
-    }
-
-    let initial = problem.initial_params();
-    times.check_s = clock.lap();
-    let (held_fixed_by, fixed_indices, rank_line) = if args.all_free {
-        let ix: Vec<usize> = force_fixed
-            .iter()
-            .filter_map(|n| names.iter().position(|m| m == n))
-            .collect();
-        ("all-free", ix, None)
-    } else {
-        let opts = IdentifiabilityOptions {
-            force_fixed: force_fixed.clone(),
-            force_free: free.clone(),
-            ..IdentifiabilityOptions::default()
-        };
-        let ident = identifiability::analyze(&problem, &initial, &opts)
-            .context("choosing the parameters to hold fixed (identifiability analysis)")?;
-        let line = format!(
-            "identifiability: rank {} of {} unknowns (at most {} for end-point data); holding {} fixed",
-            ident.rank,
-            np,
-            ident.max_identifiable,
-            ident.fixed.len()
-        );
-        let ix = ident.fixed.iter().map(|p| p.index).collect();
-        ("identifiability", ix, Some(line))
+    let options = WorkflowOptions {
+        solver: CalibrationOptions {
+            max_iterations: args.max_iterations,
+            loss,
+            require_identified: !args.allow_partial,
+            ..CalibrationOptions::default()
+        },
+        choice: if args.all_free {
+            HeldChoice::AllFree
+        } else {
+            HeldChoice::Identifiability
+        },
+        fix,
+        free,
+        outlier_threshold_sigma: OUTLIER_THRESHOLD_SIGMA,
+        ..WorkflowOptions::default()
     };
-
-    times.identifiability_s = clock.lap();
-    let options = CalibrationOptions {
-        max_iterations: args.max_iterations,
-        loss,
-        fixed: FixedParams::Indices(fixed_indices.clone()),
-        require_identified: !args.allow_partial,
-        ..CalibrationOptions::default()
-    };
-    let summary = kincal::calibrate(&problem, &options)?;
-    times.solve_s = clock.lap();
-    let unc = uncertainty::summary_uncertainty(&problem, &summary, &UncertaintyOptions::default());
-    let (unc, unc_error) = match unc {
-        Ok(u) => (Some(u), None),
-        Err(e) => (None, Some(e.to_string())),
-    };
-    times.uncertainty_s = clock.lap();
-    let before = residual_statistics(&problem, &initial);
-    let outliers = loss::outlier_report(&problem, &summary.params, OUTLIER_THRESHOLD_SIGMA);
-
-    let std_by_index: HashMap<usize, Option<f64>> = unc
-        .iter()
-        .flat_map(|u| u.params.iter().map(|p| (p.index, p.std_dev)))
-        .collect();
-    let rows: Vec<ParamRow> = (0..np)
-        .map(|i| ParamRow {
-            name: names[i].clone(),
-            unit: if i < model.n_params() {
-                model.param_unit(i).to_string()
-            } else {
-                "mm".into()
-            },
-            before: initial[i],
-            after: summary.params[i],
-            change: summary.params[i] - initial[i],
-            std_dev: std_by_index.get(&i).copied().flatten(),
-            fixed: !summary.free[i],
-        })
-        .collect();
-
-    let calibrated = model.with_params(&summary.params[..model.n_params()])?;
-    let write_model = summary.usable || args.allow_unusable;
-    let written = write_model.then_some(&args.out);
-    let held_fixed: Vec<String> = fixed_indices.iter().map(|&i| names[i].clone()).collect();
-
-    let sections = text_sections(
-        &problem,
-        &summary,
-        &before,
-        &rows,
-        unc.as_ref(),
-        unc_error.as_deref(),
-        &outliers,
-        rank_line,
-        held_fixed_by,
-        &held_fixed,
-    );
+    let check_s = clock.lap();
+    let mut report = calibrate_with_report(&problem, &options)?;
+    clock.lap();
+    let calibrated = report.calibrated_model(model)?;
+    let sections = text_sections(&report);
     let md = args.report.as_ref().map(|_| {
         sections.markdown(&format!(
             "Calibration of {} on {}",
@@ -305,33 +212,32 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
             args.data.data.display()
         ))
     });
-    times.report_s = clock.lap();
-    if let (Some(report), Some(md)) = (&args.report, &md) {
-        io::write_atomic(report, md.as_bytes())?;
+    let render_s = clock.lap();
+    if let (Some(path), Some(md)) = (&args.report, &md) {
+        io::write_atomic(path, md.as_bytes())?;
     }
+    let summary = &report.summary;
+    let write_model = summary.usable || args.allow_unusable;
     // The model last: a failure above (say, an unwritable report) leaves no model behind.
     if write_model {
         io::save_model(&args.out, &calibrated)?;
     }
+    let times = &mut report.stage_times_s;
+    times.read_s = read_s;
+    times.check_s = check_s;
+    times.report_s += render_s;
     times.write_s = clock.lap();
     times.total_s = clock.total();
     if args.verbose {
         eprintln!("time: {}", times.summary_line());
     }
+    let summary = &report.summary;
+    let written = write_model.then_some(&args.out);
 
     if args.json {
         emit_json(&CalibrateJson {
-            held_fixed_by,
-            held_fixed,
-            residuals_before: &before,
-            summary: &summary,
-            parameters: &rows,
-            uncertainty: unc.as_ref(),
-            uncertainty_error: unc_error,
-            outlier_threshold_sigma: OUTLIER_THRESHOLD_SIGMA,
-            outliers: &outliers,
+            report: &report,
             model_written: written,
-            stage_times_s: times,
         })?;
     } else {
         let mut s = sections.terminal();
@@ -360,26 +266,35 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
     Ok(())
 }
 
-fn text_sections(
-    problem: &Problem,
-    summary: &CalibrationSummary,
-    before: &[ResidualStats],
-    rows: &[ParamRow],
-    unc: Option<&Uncertainty>,
-    unc_error: Option<&str>,
-    outliers: &[Outlier],
-    rank_line: Option<String>,
-    held_fixed_by: &str,
-    held_fixed: &[String],
-) -> Sections {
+fn text_sections(report: &CalibrationReport) -> Sections {
+    let summary = &report.summary;
+    let before = &report.residuals_before;
+    let rows = &report.parameters;
+    let unc = report.uncertainty.as_ref();
+    let unc_error = report.uncertainty_error.as_deref();
+    let outliers = &report.outliers;
+    let held_fixed = &report.held_fixed;
+    let held_fixed_by = match report.held_fixed_by {
+        HeldChoice::Identifiability => "identifiability",
+        HeldChoice::AllFree => "all-free",
+    };
+    let rank_line = report.identifiability.as_ref().map(|ident| {
+        format!(
+            "identifiability: rank {} of {} unknowns (at most {} for end-point data); holding {} fixed",
+            ident.rank,
+            ident.n_params,
+            ident.max_identifiable,
+            ident.fixed.len()
+        )
+    });
     let mut sec = Vec::new();
 
     let mut s = String::new();
     let _ = writeln!(
         s,
         "model {}: {} readings ({} residuals), {} unknowns, {} free",
-        problem.model.name(),
-        problem.data.len(),
+        report.model_name,
+        report.n_readings,
         summary.n_residuals,
         summary.params.len(),
         summary.n_free
@@ -483,7 +398,7 @@ fn text_sections(
             if r.fixed { "fixed" } else { "" }
         );
     }
-    if problem.identify_bar_offsets {
+    if report.bar_offsets_identified {
         let _ = writeln!(
             s,
             "bar offsets are not part of the model file: add them to the bars' reference_length_mm"
@@ -499,8 +414,7 @@ fn text_sections(
                 "residual sigma {:.4} (observed residual size in units of the stated sigmas; std devs are scaled by it)",
                 u.residual_sigma
             );
-            // The threshold the uncertainty above was computed with.
-            let threshold = UncertaintyOptions::default().correlation_threshold;
+            let threshold = report.correlation_threshold;
             if u.correlations.is_empty() {
                 let _ = writeln!(s, "no correlation above {threshold} in magnitude");
             } else {
@@ -544,12 +458,17 @@ fn text_sections(
 
     let mut s = String::new();
     if outliers.is_empty() {
-        let _ = writeln!(s, "no reading beyond {OUTLIER_THRESHOLD_SIGMA} sigma");
+        let _ = writeln!(
+            s,
+            "no reading beyond {} sigma",
+            report.outlier_threshold_sigma
+        );
     } else {
         let _ = writeln!(
             s,
-            "{} readings beyond {OUTLIER_THRESHOLD_SIGMA} sigma, largest first:",
-            outliers.len()
+            "{} readings beyond {} sigma, largest first:",
+            outliers.len(),
+            report.outlier_threshold_sigma
         );
         let _ = writeln!(
             s,

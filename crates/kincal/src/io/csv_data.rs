@@ -321,7 +321,9 @@ fn read_dataset<R: std::io::Read>(
     while let Some(record) = records.next_record()? {
         rows.read(&mut ctx, &record)?;
     }
-    let Rows { mut data, units, .. } = rows;
+    let Rows {
+        mut data, units, ..
+    } = rows;
     data.shrink_to_fit();
     if options.check_units {
         check_units(&ctx, &layout, &units, model, fixture)?;
@@ -677,12 +679,7 @@ impl UnitEvidence {
     }
 }
 
-fn parse_header(
-    ctx: &Ctx,
-    line: usize,
-    header: &Record,
-    model: &Model,
-) -> Result<Layout, IoError> {
+fn parse_header(ctx: &Ctx, line: usize, header: &Record, model: &Model) -> Result<Layout, IoError> {
     let mut layout = Layout {
         n_cols: header.len(),
         at: [None; N_COLS],
@@ -872,8 +869,8 @@ fn trim(cell: &str) -> &str {
 /// sends everything else (exponents, long mantissas, words) to `str::parse`.
 fn parse_plain_decimal(s: &str) -> Option<f64> {
     const POW10: [f64; 23] = [
-        1e0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6, 1e7, 1e8, 1e9, 1e10, 1e11, 1e12, 1e13, 1e14, 1e15,
-        1e16, 1e17, 1e18, 1e19, 1e20, 1e21, 1e22,
+        1e0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6, 1e7, 1e8, 1e9, 1e10, 1e11, 1e12, 1e13, 1e14, 1e15, 1e16,
+        1e17, 1e18, 1e19, 1e20, 1e21, 1e22,
     ];
     let b = s.as_bytes();
     let (negative, digits) = match b.first()? {
@@ -1310,7 +1307,19 @@ mod tests {
 
     #[test]
     fn trimming_agrees_with_str_trim() {
-        for s in ["", " ", "a", " a", "a ", "\u{a0}1\u{a0}", "1\t", "x y", "\r", "é", "1é"] {
+        for s in [
+            "",
+            " ",
+            "a",
+            " a",
+            "a ",
+            "\u{a0}1\u{a0}",
+            "1\t",
+            "x y",
+            "\r",
+            "é",
+            "1é",
+        ] {
             assert_eq!(trim(s), s.trim(), "{s:?}");
         }
     }

@@ -225,7 +225,10 @@ impl<'p, R: Read> Records<'p, R> {
             // A first byte that is neither blank nor a separator settles it.
             let first = text.as_bytes().first().copied().unwrap_or(b' ');
             let blank = (first <= b' ' || first == b',' || first >= 0x80)
-                && self.bounds.iter().all(|&(a, b)| text[a..b].trim().is_empty());
+                && self
+                    .bounds
+                    .iter()
+                    .all(|&(a, b)| text[a..b].trim().is_empty());
             if blank {
                 continue;
             }
@@ -349,8 +352,23 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(21);
         // Pieces that exercise separators, quotes, comments, blank lines and line ends.
         let pieces = [
-            "1.5", ",", ",", "\n", "\r\n", "\"a,b\"", "\"q\"\"x\"", "#c", " ", "-20.25", "bar460",
-            "\"multi\nline\"", "é", "\n\n", ", ,", "12345678", "x",
+            "1.5",
+            ",",
+            ",",
+            "\n",
+            "\r\n",
+            "\"a,b\"",
+            "\"q\"\"x\"",
+            "#c",
+            " ",
+            "-20.25",
+            "bar460",
+            "\"multi\nline\"",
+            "é",
+            "\n\n",
+            ", ,",
+            "12345678",
+            "x",
         ];
         for case in 0..3000 {
             let n = rng.random_range(0..40);
@@ -400,7 +418,10 @@ mod tests {
         let got = by_records(&text, 1 << 16);
         assert_eq!(got.len(), 40_001);
         assert_eq!(got[0].1.len(), BLOCK_BYTES + 1);
-        assert_eq!(got[40_000], (40_001, vec!["39999".to_string(), "119997".to_string()]));
+        assert_eq!(
+            got[40_000],
+            (40_001, vec!["39999".to_string(), "119997".to_string()])
+        );
         // A byte that is not UTF-8 far into the file: its byte number and line.
         let mut bytes = text.into_bytes();
         let at = bytes.len() - 5;
@@ -416,6 +437,10 @@ mod tests {
         };
         assert_eq!(err.kind, IoErrorKind::Encoding);
         assert_eq!(err.line, Some(line));
-        assert!(err.message.contains(&format!("byte {} is not UTF-8", at + 1)), "{err}");
+        assert!(
+            err.message
+                .contains(&format!("byte {} is not UTF-8", at + 1)),
+            "{err}"
+        );
     }
 }

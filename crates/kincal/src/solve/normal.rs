@@ -439,7 +439,7 @@ mod tests {
     use crate::measure::fixture::Fixture;
     use crate::measure::measurement::{Dataset, Observation, Reading};
     use crate::measure::residual::NoiseSigmas;
-    use crate::model::samples::{paper_fixture, puma560};
+    use crate::samples::{paper_fixture, puma560};
     use rand::{RngExt, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 
@@ -571,7 +571,11 @@ mod tests {
                 let want = if free[i] { one.jtr[i] } else { 0.0 };
                 assert_eq!(part.jtr[i].to_bits(), want.to_bits(), "jtr {i}");
                 for j in 0..np {
-                    let want = if free[i] && free[j] { one.jtj[(i, j)] } else { 0.0 };
+                    let want = if free[i] && free[j] {
+                        one.jtj[(i, j)]
+                    } else {
+                        0.0
+                    };
                     assert_eq!(part.jtj[(i, j)].to_bits(), want.to_bits(), "jtj {i} {j}");
                 }
             }

@@ -89,9 +89,19 @@ mod tests {
         assert!(t.read_s >= 0.002, "{t:?}");
         assert!(t.read_s + t.solve_s <= t.total_s, "{t:?}");
         let line = t.summary_line();
-        for name in ["read", "check", "identifiability", "solve", "uncertainty", "report"] {
+        for name in [
+            "read",
+            "check",
+            "identifiability",
+            "solve",
+            "uncertainty",
+            "report",
+        ] {
             assert!(line.contains(&format!("{name} ")), "{line}");
         }
-        assert!(line.starts_with(&format!("read {:.3} s", t.read_s)), "{line}");
+        assert!(
+            line.starts_with(&format!("read {:.3} s", t.read_s)),
+            "{line}"
+        );
     }
 }
