@@ -10,8 +10,8 @@ use std::path::{Path, PathBuf};
 use divan::counter::BytesCount;
 use kincal::cell::simulate::{NoiseModel, perturb, random_ballbar_dataset};
 use kincal::io::{self, CsvOptions};
-use kincal::model::samples::{paper_fixture, puma560};
 use kincal::paper::paper_tolerances;
+use kincal::samples::{paper_fixture, puma560};
 
 fn main() {
     divan::main();
