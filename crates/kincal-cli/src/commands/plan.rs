@@ -5,8 +5,9 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use kincal::cell::plan::{Pairing, PlanOptions, linspace, plan_shells, write_plan_csv};
+use kincal::cell::plan::{Pairing, PlanOptions, linspace, plan_shells};
 use kincal::io;
+use kincal::io::plan_csv::write_plan_csv;
 
 use super::inputs::{
     FixtureArgs, ModelArgs, check_outputs, emit, emit_json, load_fixture, load_model,
@@ -118,7 +119,7 @@ pub fn run(args: PlanArgs) -> Result<()> {
     io::write_atomic(&args.out, &csv)?;
 
     if args.json {
-        return emit_json(&report);
+        return emit_json("plan", &report);
     }
     let mut s = String::new();
     writeln!(
