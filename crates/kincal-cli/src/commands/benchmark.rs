@@ -162,6 +162,10 @@ fn run_pool<T: Send>(threads: Option<usize>, f: impl FnOnce() -> T + Send) -> Re
     }
 }
 
+/// Most simulated readings a command makes (`benchmark --readings`, `simulate --random`): about
+/// 1 GB of readings.
+pub const MAX_READINGS: usize = 10_000_000;
+
 pub fn run(args: BenchmarkArgs) -> Result<()> {
     if args.readings < 100 {
         bail!(
@@ -177,6 +181,16 @@ pub fn run(args: BenchmarkArgs) -> Result<()> {
     }
     if args.held_out == 0 {
         bail!("--held-out must be at least 1");
+    }
+    for (option, value, most) in [
+        ("--readings", args.readings, MAX_READINGS),
+        ("--repeat", args.repeat, 1000),
+        ("--held-out", args.held_out, 1_000_000),
+        ("--threads", args.threads.unwrap_or(1), 1024),
+    ] {
+        if value > most {
+            bail!("{option} {value} is above the limit of {most}");
+        }
     }
     let nominal = puma560();
     let fixture = paper_fixture();

@@ -11,7 +11,7 @@
 
 use std::collections::HashMap;
 use std::fmt::Write as _;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
@@ -284,18 +284,23 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
         held_fixed_by,
         &held_fixed,
     );
-    if let Some(report) = &args.report {
-        let md = sections.markdown(&format!(
+    // The report and the model together, or neither.
+    let md = args.report.as_ref().map(|_| {
+        sections.markdown(&format!(
             "Calibration of {} on {}",
             model.name(),
             args.data.data.display()
-        ));
-        io::write_atomic(report, md.as_bytes())?;
+        ))
+    });
+    let model_toml = write_model.then(|| io::model_to_toml(&calibrated));
+    let mut files: Vec<(&Path, &[u8])> = Vec::new();
+    if let (Some(report), Some(md)) = (&args.report, &md) {
+        files.push((report.as_path(), md.as_bytes()));
     }
-    // The model last: a failure above (say, an unwritable report) leaves no model behind.
-    if write_model {
-        io::save_model(&args.out, &calibrated)?;
+    if let Some(text) = &model_toml {
+        files.push((args.out.as_path(), text.as_bytes()));
     }
+    io::write_all_atomic(&files)?;
 
     if args.json {
         emit_json(&CalibrateJson {

@@ -54,16 +54,16 @@ fn stage_text(stage: Stage) -> &'static str {
 }
 
 /// A fresh output folder: `--out` if given (refusing a non-empty one), else
-/// `kincal-demo-<seed>`, `kincal-demo-<seed>-2`, ...
+/// `kincal-demo-<seed>`, `kincal-demo-<seed>-2`, ... It is chosen before the run and created
+/// after it, so that a failed run leaves no empty folder behind.
 fn output_dir(out: Option<PathBuf>, seed: u64) -> Result<PathBuf> {
     if let Some(dir) = out {
-        if dir.exists() && std::fs::read_dir(&dir)?.next().is_some() {
+        if dir.exists() && (!dir.is_dir() || std::fs::read_dir(&dir)?.next().is_some()) {
             bail!(
-                "{} exists and is not empty; kincal demo writes into a fresh folder",
+                "{} exists and is not an empty folder; kincal demo writes into a fresh folder",
                 dir.display()
             );
         }
-        std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
         return Ok(dir);
     }
     for k in 1.. {
@@ -74,7 +74,6 @@ fn output_dir(out: Option<PathBuf>, seed: u64) -> Result<PathBuf> {
         };
         let dir = PathBuf::from(name);
         if !dir.exists() {
-            std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
             return Ok(dir);
         }
     }
@@ -120,6 +119,7 @@ pub fn run(args: DemoArgs) -> Result<()> {
         timings.push((prev, last.elapsed()));
     }
     bar.set_message("writing the report and figures");
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
     let files = write_outputs(&dir, &rep, &data)?;
     bar.finish_and_clear();
     let elapsed = start.elapsed();
@@ -144,6 +144,13 @@ pub fn run(args: DemoArgs) -> Result<()> {
     for f in &files {
         writeln!(s, "  {}", f.display())?;
     }
+    if !data.solver_summary.usable {
+        writeln!(
+            s,
+            "calibrated.toml not written: the calibration is not usable ({})",
+            data.solver_summary.usable_reason
+        )?;
+    }
     emit(&s)
 }
 
@@ -160,10 +167,13 @@ fn write_outputs(dir: &Path, rep: &Reproduction, data: &ReproductionData) -> Res
         "summary.json",
         serde_json::to_string_pretty(rep)?.as_bytes(),
     )?;
-    put(
-        "calibrated.toml",
-        io::model_to_toml(&data.calibrated).as_bytes(),
-    )?;
+    // A model file only ever holds a calibration one can use (as `kincal calibrate`).
+    if data.solver_summary.usable {
+        put(
+            "calibrated.toml",
+            io::model_to_toml(&data.calibrated).as_bytes(),
+        )?;
+    }
     put("truth.toml", io::model_to_toml(&data.truth).as_bytes())?;
     put("design.toml", io::model_to_toml(&data.nominal).as_bytes())?;
     put(

@@ -183,9 +183,15 @@ pub fn load_inputs(args: &DataArgs) -> Result<Inputs> {
 
 /// Overrides noise sigmas from `--sigma KEY=VALUE,...`.
 fn apply_sigmas(sigmas: &mut NoiseSigmas, text: &str) -> Result<()> {
-    for (key, v) in parse_key_values("--sigma", text)? {
-        if v <= 0.0 {
-            bail!("--sigma: {key} must be positive, got {v}");
+    let pairs = parse_key_values("--sigma", text)?;
+    for (k, (key, v)) in pairs.iter().enumerate() {
+        let (key, v) = (key.clone(), *v);
+        if pairs[..k].iter().any(|(other, _)| *other == key) {
+            bail!("--sigma: {key} is given twice");
+        }
+        if !NoiseSigmas::in_range(v) {
+            let (lo, hi) = NoiseSigmas::RANGE;
+            bail!("--sigma: {key} = {v} is outside the accepted range [{lo:e}, {hi:e}] (mm or deg)");
         }
         match key.as_str() {
             "ballbar_mm" => sigmas.ballbar_mm = v,
@@ -224,9 +230,11 @@ pub fn check_names(option: &str, names: &[String], known: &[String]) -> Result<(
     Ok(())
 }
 
-/// Refuses outputs that are inputs or that name the same file twice.
+/// Refuses outputs that are inputs, that name the same file twice, or that cannot be written
+/// ([`io::check_output`]: not a regular file, no such directory), before any work is done.
 pub fn check_outputs(outputs: &[&Path], inputs: &[PathBuf]) -> Result<()> {
     for (k, out) in outputs.iter().enumerate() {
+        io::check_output(out)?;
         io::ensure_not_input(out, inputs)?;
         if outputs[..k].iter().any(|o| io::same_file(o, out)) {
             bail!("{} is given as two different outputs", out.display());

@@ -1,7 +1,7 @@
 //! `kincal model ...`: look at robot models, and write them as TOML.
 
 use std::fmt::Write as _;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use clap::Subcommand;
@@ -36,6 +36,11 @@ pub enum ModelCommand {
 /// A built-in model by name, a model TOML file or a URDF (its whole chain, from the root link to
 /// the one leaf, at the world origin): what `--model` accepts everywhere.
 pub fn resolve_model(spec: &str) -> Result<Model> {
+    Ok(resolve_model_files(spec)?.0)
+}
+
+/// [`resolve_model`] and the files it read (a URDF's scales side file among them).
+fn resolve_model_files(spec: &str) -> Result<(Model, Vec<PathBuf>)> {
     let args = ModelArgs {
         model: spec.to_string(),
         base_link: None,
@@ -44,7 +49,7 @@ pub fn resolve_model(spec: &str) -> Result<Model> {
     let fixture = load_fixture(&FixtureArgs {
         fixture: "paper".into(),
     })?;
-    Ok(load_model(&args, &fixture)?.0)
+    load_model(&args, &fixture)
 }
 
 pub fn run(cmd: ModelCommand) -> Result<()> {
@@ -59,8 +64,9 @@ pub fn run(cmd: ModelCommand) -> Result<()> {
             emit(&model_table(&m)?)
         }
         ModelCommand::Convert { model, output } => {
-            let m = resolve_model(&model)?;
-            io::ensure_not_input(&output, &[Path::new(&model)])?;
+            let (m, inputs) = resolve_model_files(&model)?;
+            io::check_output(&output)?;
+            io::ensure_not_input(&output, &inputs)?;
             io::save_model(&output, &m).with_context(|| format!("writing model {}", m.name()))?;
             eprintln!("wrote {} ({} parameters)", output.display(), m.n_params());
             Ok(())

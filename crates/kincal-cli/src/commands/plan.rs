@@ -5,7 +5,9 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use kincal::cell::plan::{Pairing, PlanOptions, linspace, plan_shells, write_plan_csv};
+use kincal::cell::plan::{
+    MAX_GRID_LINES, Pairing, PlanOptions, linspace, plan_shells, write_plan_csv,
+};
 use kincal::io;
 
 use super::inputs::{
@@ -52,6 +54,13 @@ fn parse_grid(s: &str, what: &str) -> Result<Vec<f64>> {
     let n: usize = v[2]
         .parse()
         .with_context(|| format!("--{what}: COUNT {:?}", v[2]))?;
+    // Checked before the grid is made: a huge COUNT must not allocate first.
+    if n > MAX_GRID_LINES {
+        bail!("--{what}: COUNT {n} is above the limit of {MAX_GRID_LINES}");
+    }
+    if !(a.is_finite() && b.is_finite()) {
+        bail!("--{what}: MIN and MAX must be finite numbers");
+    }
     Ok(linspace(a, b, n))
 }
 

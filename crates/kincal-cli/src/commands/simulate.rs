@@ -3,7 +3,7 @@
 //! measurement CSV and the truth as a model TOML.
 
 use std::fmt::Write as _;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
@@ -171,6 +171,10 @@ pub fn run(args: SimulateArgs) -> Result<()> {
             if n == 0 {
                 bail!("--random: need at least 1 reading");
             }
+            let most = super::benchmark::MAX_READINGS;
+            if n > most {
+                bail!("--random {n} is above the limit of {most} readings");
+            }
             let bar = match fx.bar_index(&args.bar) {
                 Some(b) => b,
                 None => match args.bar.parse::<usize>() {
@@ -207,10 +211,17 @@ pub fn run(args: SimulateArgs) -> Result<()> {
             refused.len()
         );
     }
-    io::save_dataset(&args.out, &data, &nominal, fx)?;
+    // Both files or neither: a stale truth beside new data would mislead.
+    let csv = io::write_dataset(&data, &nominal, fx).map_err(|mut e| {
+        e.path = args.out.clone();
+        e
+    })?;
+    let truth_toml = io::model_to_toml(&truth);
+    let mut files: Vec<(&Path, &[u8])> = vec![(args.out.as_path(), csv.as_bytes())];
     if let Some(t) = &args.truth_out {
-        io::save_model(t, &truth)?;
+        files.push((t.as_path(), truth_toml.as_bytes()));
     }
+    io::write_all_atomic(&files)?;
 
     // The truth's largest length errors (mm): the figures a reader can judge at a glance.
     let mut dev: Vec<(String, String, f64)> = (0..nominal.n_params())

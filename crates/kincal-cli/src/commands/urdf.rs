@@ -147,12 +147,17 @@ pub fn run_export(args: ExportUrdfArgs) -> Result<()> {
                     samples::MODEL_NAMES.join(", ")
                 );
             }
-            refuse_to_overwrite(&args.out, path)?;
+            let mut inputs = vec![path.to_path_buf(), urdf::scales_path(path)];
+            inputs.extend(args.chain.scales.clone());
+            refuse_to_overwrite(&args.out, &inputs)?;
             let (import, _) = import(path, &args.chain)?;
             let options = ExportOptions::from_import(&import);
             (import.model, options)
         }
     };
+    for out in [args.out.clone(), urdf::scales_path(&args.out)] {
+        kincal::io::check_output(&out)?;
+    }
     if args.robot_name.is_some() {
         options.robot_name = args.robot_name;
     }
@@ -168,13 +173,10 @@ pub fn run_export(args: ExportUrdfArgs) -> Result<()> {
     emit(&s)
 }
 
-fn refuse_to_overwrite(out: &Path, input: &Path) -> Result<()> {
-    let same = |a: &Path, b: &Path| match (a.canonicalize(), b.canonicalize()) {
-        (Ok(a), Ok(b)) => a == b,
-        _ => false,
-    };
-    if same(out, input) || same(&urdf::scales_path(out), input) {
-        bail!("refusing to overwrite the input {}", input.display());
-    }
+/// Refuses an export whose URDF or scales file would replace an input (the URDF read, its
+/// scales side file, a `--scales` file).
+fn refuse_to_overwrite(out: &Path, inputs: &[PathBuf]) -> Result<()> {
+    kincal::io::ensure_not_input(out, inputs)?;
+    kincal::io::ensure_not_input(&urdf::scales_path(out), inputs)?;
     Ok(())
 }

@@ -102,6 +102,15 @@ impl OrientationStrategy {
     }
 }
 
+/// Most latitudes, and most longitudes, of a grid (each).
+pub const MAX_GRID_LINES: usize = 1000;
+/// Most grid points (latitudes x longitudes) per pairing: planning takes about 0.1 ms a point.
+pub const MAX_GRID_POINTS: usize = 20_000;
+/// Deepest allowed via bisection ([`PlanOptions::max_via_depth`]).
+pub const MAX_VIA_DEPTH: usize = 12;
+/// Finest allowed path sample step ([`PlanOptions::path_sample_step`], deg or mm).
+pub const MIN_PATH_SAMPLE_STEP: f64 = 1e-3;
+
 /// Planning settings.
 #[derive(Clone, Debug, PartialEq)]
 pub struct PlanOptions {
@@ -217,6 +226,25 @@ impl PlanOptions {
         if self.latitudes_deg.is_empty() || self.longitudes_deg.is_empty() {
             return bad("the grid needs at least one latitude and one longitude".into());
         }
+        let (n_lat, n_lon) = (self.latitudes_deg.len(), self.longitudes_deg.len());
+        if n_lat > MAX_GRID_LINES || n_lon > MAX_GRID_LINES || n_lat * n_lon > MAX_GRID_POINTS {
+            return bad(format!(
+                "{n_lat} latitudes x {n_lon} longitudes is too large a grid: at most \
+                 {MAX_GRID_LINES} lines each and {MAX_GRID_POINTS} points"
+            ));
+        }
+        if self.max_via_depth > MAX_VIA_DEPTH {
+            return bad(format!(
+                "max_via_depth {} is above {MAX_VIA_DEPTH}",
+                self.max_via_depth
+            ));
+        }
+        if self.path_sample_step < MIN_PATH_SAMPLE_STEP {
+            return bad(format!(
+                "path_sample_step {} is below {MIN_PATH_SAMPLE_STEP}",
+                self.path_sample_step
+            ));
+        }
         if let Some(l) = self
             .latitudes_deg
             .iter()
@@ -244,7 +272,14 @@ impl PlanOptions {
                 fixture.bars.len()
             ));
         }
-        for p in &self.pairings {
+        for (k, p) in self.pairings.iter().enumerate() {
+            if self.pairings[..k].contains(p) {
+                return bad(format!(
+                    "pairing chuck {} sphere {} is given twice",
+                    p.chuck + 1,
+                    p.sphere + 1
+                ));
+            }
             if p.chuck >= fixture.chucks_mm.len() || p.sphere >= fixture.spheres_mm.len() {
                 return bad(format!(
                     "pairing chuck {} sphere {} is outside the fixture ({} chucks, {} spheres)",

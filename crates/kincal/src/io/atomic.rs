@@ -1,4 +1,14 @@
-//! Writing output files safely: never a half-written file, never over an input.
+//! Writing output files safely: never a half-written file, never over an input, never over
+//! something that is not a regular file.
+//!
+//! The semantics of an output path, checked for every output of a command before any is
+//! written ([`check_output`]):
+//! - a new name in an existing directory: the file is created;
+//! - an existing regular file: it is replaced whole (a temporary file, then a rename);
+//! - a symbolic link to a regular file: the write goes through the link to its target, which is
+//!   replaced atomically; the link stays a link;
+//! - anything else is refused: a dangling link, a directory, a FIFO, a device, a socket, and `-`
+//!   (outputs are files; tables and JSON go to stdout).
 
 use std::fs::{self, File};
 use std::io::Write;
@@ -7,45 +17,153 @@ use std::sync::atomic::{AtomicU64, Ordering};
 
 use super::{IoError, IoErrorKind};
 
-/// Writes `bytes` to `path` atomically: into a temporary file in the same directory, flushed to
-/// disk (fsync), then renamed over `path`. A reader sees the old file or the new one, never a
-/// part; on failure the temporary file is removed and `path` is untouched.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), IoError> {
-    static COUNTER: AtomicU64 = AtomicU64::new(0);
-    let dir = match path.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
-        _ => PathBuf::from("."),
+/// Where an output path really writes: the path itself, or the target of the symbolic link it
+/// is. Refuses paths that are not (or do not name) a regular file in an existing directory.
+pub fn check_output(path: &Path) -> Result<PathBuf, IoError> {
+    let refuse = |why: String| Err(IoError::new(IoErrorKind::Invalid, path, why));
+    if path.as_os_str() == "-" {
+        return refuse(
+            "\"-\" (stdout) is not an output file here; give a file path (tables and --json \
+             already go to stdout)"
+                .into(),
+        );
+    }
+    if path.file_name().is_none() {
+        return refuse("the path names no file".into());
+    }
+    let target = match fs::symlink_metadata(path) {
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => path.to_path_buf(),
+        Err(e) => return Err(IoError::os(path, "checking", &e)),
+        Ok(meta) if meta.file_type().is_symlink() => match fs::canonicalize(path) {
+            Ok(t) => t,
+            Err(_) => {
+                let to = fs::read_link(path).unwrap_or_default();
+                return refuse(format!(
+                    "is a symbolic link to {}, which does not exist; refusing to write through it",
+                    to.display()
+                ));
+            }
+        },
+        Ok(_) => path.to_path_buf(),
     };
-    let Some(file_name) = path.file_name() else {
-        return Err(IoError::new(
+    match fs::metadata(&target) {
+        Ok(meta) if meta.is_file() => {}
+        Ok(meta) => {
+            return refuse(format!(
+                "is {}, not a regular file; outputs are only written to regular files",
+                describe(&meta.file_type())
+            ));
+        }
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+        Err(e) => return Err(IoError::os(path, "checking", &e)),
+    }
+    let dir = parent_dir(&target);
+    match fs::metadata(&dir) {
+        Ok(meta) if meta.is_dir() => Ok(target),
+        Ok(_) => refuse(format!("{} is not a directory", dir.display())),
+        Err(e) => Err(IoError::new(
             IoErrorKind::Io,
             path,
-            "writing failed: the path names no file",
-        ));
+            format!("writing failed: the directory {} cannot be used ({e})", dir.display()),
+        )),
+    }
+}
+
+/// "a directory", "a FIFO", ... for an error message.
+fn describe(t: &fs::FileType) -> &'static str {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::FileTypeExt;
+        if t.is_fifo() {
+            return "a FIFO (named pipe)";
+        }
+        if t.is_char_device() {
+            return "a character device";
+        }
+        if t.is_block_device() {
+            return "a block device";
+        }
+        if t.is_socket() {
+            return "a socket";
+        }
+    }
+    if t.is_dir() {
+        "a directory"
+    } else {
+        "not a regular file"
+    }
+}
+
+fn parent_dir(path: &Path) -> PathBuf {
+    match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
+        _ => PathBuf::from("."),
+    }
+}
+
+/// Writes `bytes` to `path` atomically: into a temporary file in the same directory, flushed to
+/// disk (fsync), then renamed over `path`. A reader sees the old file or the new one, never a
+/// part; on failure the temporary file is removed and `path` is untouched. `path` follows the
+/// rules of [`check_output`].
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), IoError> {
+    write_all_atomic(&[(path, bytes)])
+}
+
+/// Writes several files as one: every path is checked ([`check_output`], no two the same file)
+/// and every temporary file written and flushed before the first rename, so that a bad path,
+/// a missing directory or a full disk leaves every output untouched.
+pub fn write_all_atomic(files: &[(&Path, &[u8])]) -> Result<(), IoError> {
+    static COUNTER: AtomicU64 = AtomicU64::new(0);
+    let mut targets: Vec<PathBuf> = Vec::with_capacity(files.len());
+    for (k, (path, _)) in files.iter().enumerate() {
+        let target = check_output(path)?;
+        if targets.iter().any(|t| same_file(t, &target)) {
+            return Err(IoError::new(
+                IoErrorKind::Invalid,
+                path,
+                format!("is given as two outputs ({})", files[k].0.display()),
+            ));
+        }
+        targets.push(target);
+    }
+    let mut temps: Vec<PathBuf> = Vec::with_capacity(files.len());
+    let cleanup = |temps: &[PathBuf]| {
+        for t in temps {
+            let _ = fs::remove_file(t);
+        }
     };
-    let tmp = dir.join(format!(
-        ".{}.tmp-{}-{}",
-        file_name.to_string_lossy(),
-        std::process::id(),
-        COUNTER.fetch_add(1, Ordering::Relaxed)
-    ));
-    let result = (|| -> std::io::Result<()> {
-        let mut f = File::create_new(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
-        drop(f);
-        fs::rename(&tmp, path)?;
+    for ((path, bytes), target) in files.iter().zip(&targets) {
+        let dir = parent_dir(target);
+        let name = target.file_name().expect("checked: names a file");
+        let tmp = dir.join(format!(
+            ".{}.tmp-{}-{}",
+            name.to_string_lossy(),
+            std::process::id(),
+            COUNTER.fetch_add(1, Ordering::Relaxed)
+        ));
+        let written = (|| -> std::io::Result<()> {
+            let mut f = File::create_new(&tmp)?;
+            temps.push(tmp.clone());
+            f.write_all(bytes)?;
+            f.sync_all()
+        })();
+        if let Err(e) = written {
+            cleanup(&temps);
+            return Err(IoError::os(path, "writing", &e));
+        }
+    }
+    for (k, ((path, _), target)) in files.iter().zip(&targets).enumerate() {
+        if let Err(e) = fs::rename(&temps[k], target) {
+            cleanup(&temps[k..]);
+            return Err(IoError::os(path, "writing", &e));
+        }
         // Make the rename itself durable. Some systems cannot open a directory; the data is
         // already safe on disk, so that is not an error.
-        if let Ok(d) = File::open(&dir) {
+        if let Ok(d) = File::open(parent_dir(target)) {
             let _ = d.sync_all();
         }
-        Ok(())
-    })();
-    result.map_err(|e| {
-        let _ = fs::remove_file(&tmp);
-        IoError::os(path, "writing", &e)
-    })
+    }
+    Ok(())
 }
 
 /// Refuses an output path that is one of the inputs (compared after resolving `.`/`..` and

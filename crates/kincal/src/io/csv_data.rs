@@ -525,6 +525,20 @@ fn parse_header(
         extras: Vec::new(),
         names: header.iter().map(|s| s.trim().to_string()).collect(),
     };
+    if header.len() == 1
+        && let Some(only) = header.get(0)
+        && let Some(d) = [';', '\t', '|'].into_iter().find(|&d| only.contains(d))
+    {
+        return Err(ctx.err(
+            IoErrorKind::Syntax,
+            line,
+            None,
+            format!(
+                "the header is one column holding {d:?} characters: the file looks \
+                 {d:?}-delimited; kincal reads comma-separated values (save as CSV with ',')"
+            ),
+        ));
+    }
     let classes: Vec<Class> = header.iter().map(classify).collect();
     if !classes
         .iter()
@@ -557,7 +571,10 @@ fn parse_header(
                 return Err(ctx.err(IoErrorKind::Units, line, Some(name), msg));
             }
             Class::Extra => {
-                if let Some(first) = layout.extras.iter().find(|&&e| header[e] == header[c]) {
+                if let Some(first) = layout
+                    .extras
+                    .iter()
+                    .find(|&&e| header[e].trim().eq_ignore_ascii_case(header[c].trim())) {
                     return Err(dup(*first));
                 }
                 layout.extras.push(c);
@@ -709,8 +726,29 @@ fn parse_num(ctx: &Ctx, line: usize, column: &str, cell: &str) -> Result<f64, Io
             Some(column),
             format!("{s:?} is not a finite number"),
         )),
-        Ok(v) => Ok(v),
+        Ok(v) if v.abs() > MAX_ABS_VALUE => Err(ctx.err(
+            IoErrorKind::Invalid,
+            line,
+            Some(column),
+            format!("{s} is beyond the accepted range (magnitude at most {MAX_ABS_VALUE:e})"),
+        )),
+        Ok(v) if v == 0.0 && underflowed(s) => Err(ctx.err(
+            IoErrorKind::Invalid,
+            line,
+            Some(column),
+            format!("{s} is too small to represent (it would read as 0)"),
+        )),
+        Ok(v) => Ok(v + 0.0),
     }
+}
+
+/// Largest magnitude of a number in a data file (mm, deg): far beyond any cell, far from overflow.
+pub const MAX_ABS_VALUE: f64 = 1e9;
+
+/// Whether number text with a non-zero digit in its mantissa parsed to zero.
+fn underflowed(s: &str) -> bool {
+    let mantissa = s.split(['e', 'E']).next().unwrap_or(s);
+    mantissa.bytes().any(|b| (b'1'..=b'9').contains(&b))
 }
 
 fn parse_u64(ctx: &Ctx, line: usize, column: &str, cell: &str) -> Result<u64, IoError> {

@@ -160,12 +160,15 @@ pub fn parse_fixture(text: &str, path: &Path) -> Result<FixtureFile, IoError> {
         ];
         for (key, slot) in SIGMA_KEYS.iter().zip(slots) {
             if let Some((v, span)) = sec.f64_opt(key)? {
-                if v <= 0.0 {
+                if !NoiseSigmas::in_range(v) {
+                    let (lo, hi) = NoiseSigmas::RANGE;
                     return Err(sec.err(
                         IoErrorKind::Invalid,
                         span.start,
                         key,
-                        format!("a noise sigma must be positive, found {v}"),
+                        format!(
+                            "a noise sigma must be in [{lo:e}, {hi:e}] (mm or deg), found {v}"
+                        ),
                     ));
                 }
                 *slot = v;

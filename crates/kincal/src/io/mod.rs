@@ -18,7 +18,7 @@ pub mod urdf;
 use std::fmt;
 use std::path::{Path, PathBuf};
 
-pub use atomic::{ensure_not_input, same_file, write_atomic};
+pub use atomic::{check_output, ensure_not_input, same_file, write_all_atomic, write_atomic};
 pub use csv_data::{CsvOptions, load_dataset, parse_dataset, save_dataset, write_dataset};
 pub use fixture_toml::{
     FixtureFile, PoseMmDeg, fixture_to_toml, load_fixture, parse_fixture, save_fixture,
@@ -230,6 +230,14 @@ fn write_located(
 /// not UTF-8 is an error naming the line of the first bad byte.
 pub fn decode_text(bytes: &[u8], path: &Path) -> Result<String, IoError> {
     let bytes = bytes.strip_prefix(b"\xEF\xBB\xBF").unwrap_or(bytes);
+    if let Some(why) = not_utf8_text(bytes) {
+        return Err(IoError::new(
+            IoErrorKind::Encoding,
+            path,
+            format!("{why}; save the file as UTF-8"),
+        )
+        .at_line(1));
+    }
     match std::str::from_utf8(bytes) {
         Ok(s) => Ok(s.to_string()),
         Err(e) => {
@@ -248,6 +256,34 @@ pub fn decode_text(bytes: &[u8], path: &Path) -> Result<String, IoError> {
     }
 }
 
+/// What a file that is valid UTF-8 byte by byte but not text is: UTF-16 (with or without a byte
+/// order mark; ASCII in UTF-16 is full of NUL bytes) or binary.
+fn not_utf8_text(bytes: &[u8]) -> Option<&'static str> {
+    if bytes.starts_with(b"\xFF\xFE") || bytes.starts_with(b"\xFE\xFF") {
+        return Some("the file is UTF-16 (it starts with a UTF-16 byte order mark)");
+    }
+    let nul = bytes.iter().position(|&b| b == 0)?;
+    let head = &bytes[..bytes.len().min(512)];
+    let (even, odd) = head.iter().enumerate().fold((0, 0), |(e, o), (i, &b)| {
+        if b != 0 {
+            (e, o)
+        } else if i % 2 == 0 {
+            (e + 1, o)
+        } else {
+            (e, o + 1)
+        }
+    });
+    Some(if odd > head.len() / 4 && even == 0 {
+        "the file looks like UTF-16 little-endian text (every other byte is 0)"
+    } else if even > head.len() / 4 && odd == 0 {
+        "the file looks like UTF-16 big-endian text (every other byte is 0)"
+    } else if nul < 512 {
+        "the file holds NUL bytes: it is binary, not text"
+    } else {
+        "the file holds NUL bytes, which text never does"
+    })
+}
+
 /// Reads a whole text file (see [`decode_text`]).
 pub fn read_text(path: &Path) -> Result<String, IoError> {
     let bytes = std::fs::read(path).map_err(|e| IoError::os(path, "reading", &e))?;
@@ -257,5 +293,6 @@ pub fn read_text(path: &Path) -> Result<String, IoError> {
 /// The shortest decimal text that parses back to exactly `v` (Rust's `{:?}`: `460.0`, `0.1`,
 /// `1e-7`, `inf`). Valid both as a TOML float and for Rust's `f64::from_str`.
 pub(crate) fn fmt_f64(v: f64) -> String {
-    format!("{v:?}")
+    // `+ 0.0` writes a negative zero as 0.0: the sign of a zero means nothing in these files.
+    format!("{:?}", v + 0.0)
 }

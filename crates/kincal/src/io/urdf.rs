@@ -133,11 +133,10 @@ pub struct UrdfImport {
 /// file; those about an element carry its 1-based line.
 #[derive(Debug, thiserror::Error)]
 pub enum UrdfError {
-    #[error("{file}: cannot read: {source}")]
-    Read {
-        file: String,
-        source: std::io::Error,
-    },
+    /// The OS refused the read (the message is in the text; no separate cause, so it is not
+    /// printed twice).
+    #[error("{file}: cannot read: {message}")]
+    Read { file: String, message: String },
     #[error(transparent)]
     Write(#[from] crate::io::IoError),
     #[error("{file}:{line}:{column}: not well-formed XML: {message}")]
@@ -254,13 +253,20 @@ struct UrdfJoint {
     mimic: Option<String>,
 }
 
+/// A file's text: an OS error as [`UrdfError::Read`], text that is not UTF-8 as the shared
+/// decoder's error naming the line ([`crate::io::decode_text`]).
+fn read_urdf_text(path: &Path) -> Result<String, UrdfError> {
+    let bytes = std::fs::read(path).map_err(|e| UrdfError::Read {
+        file: path.display().to_string(),
+        message: e.to_string(),
+    })?;
+    Ok(crate::io::decode_text(&bytes, path)?)
+}
+
 /// Reads a URDF file; see [`parse_urdf`].
 pub fn read_urdf(path: &Path, options: &ImportOptions) -> Result<UrdfImport, UrdfError> {
     let file = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|source| UrdfError::Read {
-        file: file.clone(),
-        source,
-    })?;
+    let text = read_urdf_text(path)?;
     parse_urdf(&text, &file, options)
 }
 
@@ -385,6 +391,7 @@ pub fn parse_urdf(
 
     // Walk up from the tip: each link has at most one parent joint, so the path is unique.
     let mut path = Vec::new();
+    let mut on_path = std::collections::HashSet::new();
     let mut link = tip.clone();
     while link != base {
         let Some(&j) = parent_joint_of.get(&link) else {
@@ -400,7 +407,7 @@ pub fn parse_urdf(
                 hint,
             });
         };
-        if path.len() > joints.len() || path.contains(&j) {
+        if path.len() > joints.len() || !on_path.insert(j) {
             return Err(UrdfError::Cycle {
                 file: file.into(),
                 line: joints[j].line,
@@ -448,24 +455,30 @@ fn unique_leaf_below(
     link_order: &[String],
     joints: &[UrdfJoint],
 ) -> Result<String, UrdfError> {
-    // Breadth-first over children, bounded so that a cycle cannot loop forever.
-    let mut below = vec![base.to_string()];
+    // Breadth-first over children (a map, so linear in the joints), bounded so that a cycle
+    // cannot loop forever.
+    let mut children: HashMap<&str, Vec<&str>> = HashMap::new();
+    for j in joints {
+        children.entry(j.parent.as_str()).or_default().push(&j.child);
+    }
+    let mut below: Vec<&str> = vec![base];
+    let mut seen: std::collections::HashSet<&str> = below.iter().copied().collect();
     let mut i = 0;
     while i < below.len() && below.len() <= link_order.len() {
-        let parent = below[i].clone();
-        for j in joints.iter().filter(|j| j.parent == parent) {
-            if !below.contains(&j.child) {
-                below.push(j.child.clone());
+        for &child in children.get(below[i]).map(Vec::as_slice).unwrap_or(&[]) {
+            if seen.insert(child) {
+                below.push(child);
             }
         }
         i += 1;
     }
-    let leaves: Vec<&String> = below
+    let leaves: Vec<&str> = below
         .iter()
-        .filter(|l| !joints.iter().any(|j| &j.parent == *l))
+        .copied()
+        .filter(|l| !children.contains_key(l))
         .collect();
     match leaves.as_slice() {
-        [one] if *one != base => Ok((*one).clone()),
+        [one] if *one != base => Ok((*one).to_string()),
         [_] | [] => Err(UrdfError::Ambiguous {
             file: file.into(),
             message: format!("no link below base link {base:?}; name the tip link"),
@@ -1021,7 +1034,7 @@ pub struct ExportedFiles {
 }
 
 /// Writes `model` as URDF to `urdf_path` and its encoder scales to [`scales_path`]`(urdf_path)`,
-/// each atomically (a temporary file in the same directory, then a rename).
+/// both or neither ([`crate::io::write_all_atomic`]).
 pub fn write_urdf(
     model: &Model,
     urdf_path: &Path,
@@ -1029,8 +1042,11 @@ pub fn write_urdf(
 ) -> Result<ExportedFiles, UrdfError> {
     let text = urdf_string(model, options)?;
     let scales = scales_path(urdf_path);
-    crate::io::write_atomic(urdf_path, text.as_bytes())?;
-    crate::io::write_atomic(&scales, scales_toml_string(model).as_bytes())?;
+    let scales_text = scales_toml_string(model);
+    crate::io::write_all_atomic(&[
+        (urdf_path, text.as_bytes()),
+        (&scales, scales_text.as_bytes()),
+    ])?;
     Ok(ExportedFiles {
         urdf: urdf_path.to_path_buf(),
         scales,
@@ -1068,10 +1084,7 @@ pub fn parse_scales(text: &str, file: &str) -> Result<Vec<JointScale>, UrdfError
 /// Reads a scales side file; see [`parse_scales`].
 pub fn read_scales(path: &Path) -> Result<Vec<JointScale>, UrdfError> {
     let file = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|source| UrdfError::Read {
-        file: file.clone(),
-        source,
-    })?;
+    let text = read_urdf_text(path)?;
     parse_scales(&text, &file)
 }
 

@@ -40,6 +40,15 @@ impl Default for NoiseSigmas {
 }
 
 impl NoiseSigmas {
+    /// The accepted range of every sigma (mm or deg). Beyond it the weights (1 / sigma) leave the
+    /// range in which the Jacobian's squares stay finite and meaningful.
+    pub const RANGE: (f64, f64) = (1e-6, 1e3);
+
+    /// Whether `v` is an accepted sigma ([`NoiseSigmas::RANGE`]).
+    pub fn in_range(v: f64) -> bool {
+        (Self::RANGE.0..=Self::RANGE.1).contains(&v)
+    }
+
     /// The sigma of one residual component of `kind` (component index within the observation).
     pub fn sigma(&self, kind: ObservationKind, component: usize) -> f64 {
         match kind {

@@ -170,11 +170,29 @@ pub enum ModelError {
     },
     #[error("joint {name}: encoder scale is zero")]
     ZeroScale { name: String },
+    #[error("parameter {name} = {value} {unit} is outside the accepted range (magnitude {range})")]
+    OutOfRange {
+        name: String,
+        value: f64,
+        unit: Unit,
+        range: &'static str,
+    },
+    #[error("{0} joints: a model has at most {MAX_JOINTS}")]
+    TooManyJoints(usize),
     #[error("two joints are named {0:?}")]
     DuplicateJoint(String),
     #[error("unknown parameter {0:?} (names look like L3.x, L2.beta, J2.offset, J6.scale)")]
     UnknownParam(String),
 }
+
+/// Most joints of a model: the analyses are cubic in the parameter count.
+pub const MAX_JOINTS: usize = 64;
+/// Largest magnitude of a length parameter (mm; 1 km).
+pub const MAX_LENGTH_MM: f64 = 1e6;
+/// Largest magnitude of an angle parameter (deg).
+pub const MAX_ANGLE_DEG: f64 = 1e6;
+/// Range of an encoder scale's magnitude.
+pub const SCALE_RANGE: (f64, f64) = (1e-3, 1e3);
 
 /// A serial robot: its joints and the current value of every parameter.
 #[derive(Clone, Debug, PartialEq)]
@@ -209,6 +227,9 @@ impl Model {
     ) -> Result<Model, ModelError> {
         if joints.is_empty() {
             return Err(ModelError::NoJoints);
+        }
+        if joints.len() > MAX_JOINTS {
+            return Err(ModelError::TooManyJoints(joints.len()));
         }
         let expected = param_count(joints.len());
         if params.len() != expected {
@@ -255,6 +276,23 @@ impl Model {
                 return Err(ModelError::NotFinite {
                     name: self.param_name(i),
                     value: v,
+                });
+            }
+            let unit = self.param_unit(i);
+            let (ok, range) = match unit {
+                Unit::Mm => (v.abs() <= MAX_LENGTH_MM, "at most 1e6 mm"),
+                Unit::Deg => (v.abs() <= MAX_ANGLE_DEG, "at most 1e6 deg"),
+                Unit::Unitless => (
+                    v == 0.0 || (SCALE_RANGE.0..=SCALE_RANGE.1).contains(&v.abs()),
+                    "from 1e-3 to 1e3",
+                ),
+            };
+            if !ok {
+                return Err(ModelError::OutOfRange {
+                    name: self.param_name(i),
+                    value: v,
+                    unit,
+                    range,
                 });
             }
         }

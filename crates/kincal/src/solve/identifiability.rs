@@ -169,7 +169,7 @@ pub enum IdentifiabilityError {
     Model(#[from] ModelError),
     #[error("unknown {field} = {value} is not finite")]
     NotFinite { field: String, value: f64 },
-    #[error("noise sigma {field} = {value} must be positive and finite")]
+    #[error("noise sigma {field} = {value} is outside the accepted range [1e-6, 1e3] (mm or deg)")]
     BadSigma { field: &'static str, value: f64 },
     #[error("reading {reading}: {field} {index} does not exist (the fixture has {available})")]
     BadIndex {
@@ -186,6 +186,11 @@ pub enum IdentifiabilityError {
         "{field}: unknown parameter {name:?} (names look like L3.x, L2.beta, J2.offset, J6.scale, bar460.offset)"
     )]
     UnknownParam { field: &'static str, name: String },
+    #[error(
+        "the singular value decomposition did not converge (non-finite or extreme values in the \
+         weighted Jacobian: check the sigmas and the model's values)"
+    )]
+    Decomposition,
     #[error("parameter {0} is both forced fixed and forced free")]
     ForcedBoth(String),
     #[error(
@@ -376,7 +381,7 @@ pub(crate) fn check_problem(problem: &Problem, params: &[f64]) -> Result<(), Ide
         ("pose_orientation_deg", s.pose_orientation_deg, used[2]),
     ];
     for (field, value, in_use) in sigmas {
-        if in_use && !(value > 0.0 && value.is_finite()) {
+        if in_use && !crate::NoiseSigmas::in_range(value) {
             return Err(IdentifiabilityError::BadSigma { field, value });
         }
     }
@@ -467,14 +472,9 @@ pub fn scaled_factor(
     })
 }
 
-/// Singular values of a matrix, descending.
-fn sorted_singular_values(m: &DMatrix<f64>) -> Vec<f64> {
-    if m.ncols() == 0 || m.nrows() == 0 {
-        return Vec::new();
-    }
-    let mut s: Vec<f64> = m.singular_values().iter().copied().collect();
-    s.sort_by(|a, b| b.total_cmp(a));
-    s
+/// Singular values of a matrix, descending (bounded work: [`crate::solve::bounded`]).
+fn sorted_singular_values(m: &DMatrix<f64>) -> Result<Vec<f64>, IdentifiabilityError> {
+    crate::solve::bounded::singular_values(m).ok_or(IdentifiabilityError::Decomposition)
 }
 
 /// The number of parameters `problem`'s data identify at `params`: the numerical rank of the
@@ -485,7 +485,7 @@ pub fn count_identified(
     opts: &IdentifiabilityOptions,
 ) -> Result<usize, IdentifiabilityError> {
     let factor = scaled_factor(problem, params, opts)?;
-    let s = sorted_singular_values(&factor.r_scaled);
+    let s = sorted_singular_values(&factor.r_scaled)?;
     Ok(numerical_rank(&s, opts.rank_tolerance))
 }
 
@@ -711,7 +711,7 @@ pub fn analyze(
 
     let factor = scaled_factor(problem, params, opts)?;
     let np = problem.n_params();
-    let s = sorted_singular_values(&factor.r_scaled);
+    let s = sorted_singular_values(&factor.r_scaled)?;
     let smax = s.first().copied().unwrap_or(0.0);
     let tolerance = opts.rank_tolerance * smax;
     let rank = numerical_rank(&s, opts.rank_tolerance);
@@ -771,7 +771,7 @@ pub fn analyze(
     let fixed: Vec<usize> = (0..np).filter(|i| !free.contains(i)).collect();
 
     let free_columns = select_columns(&factor.r_scaled, &free);
-    let sf = sorted_singular_values(&free_columns);
+    let sf = sorted_singular_values(&free_columns)?;
     let free_min = sf.last().copied().unwrap_or(0.0);
     let condition_number = (!free.is_empty() && free_min > 0.0).then(|| sf[0] / free_min);
     let free_min_singular_value = if smax > 0.0 { free_min / smax } else { 0.0 };
@@ -1073,7 +1073,7 @@ fn affine_dimension(points: &[nalgebra::Vector3<f64>]) -> usize {
         return 0;
     }
     let m = DMatrix::from_fn(3, d.len(), |i, k| d[k][i]);
-    m.singular_values().iter().filter(|&&s| s > tol).count()
+    crate::solve::bounded::singular_values(&m).map_or(0, |s| s.iter().filter(|&&s| s > tol).count())
 }
 
 /// Directions a set of points with this affine dimension cannot see as a rigid body: 3

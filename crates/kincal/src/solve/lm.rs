@@ -27,6 +27,9 @@ use crate::solve::loss::{Loss, LossError};
 use crate::solve::normal::{NormalEquations, accumulate, all_residuals, evaluate_cost};
 use crate::solve::validate::{ResidualStats, residual_statistics};
 
+/// Most LM iterations a solve may be given ([`CalibrationOptions::max_iterations`]).
+pub const MAX_ITERATIONS: usize = 10_000;
+
 /// Which parameters are held at their starting value.
 #[derive(Clone, Debug, PartialEq, Default, Serialize)]
 #[serde(rename_all = "snake_case")]
@@ -160,8 +163,8 @@ impl CalibrationOptions {
             })
         };
         let positive = |v: f64| v.is_finite() && v > 0.0;
-        if self.max_iterations == 0 {
-            return bad("max_iterations", "must be at least 1");
+        if !(1..=MAX_ITERATIONS).contains(&self.max_iterations) {
+            return bad("max_iterations", "must be from 1 to 10000");
         }
         if !positive(self.initial_lambda) {
             return bad("initial_lambda", "must be finite and positive");
@@ -467,7 +470,9 @@ fn gradient_measure(ne: &NormalEquations, free_idx: &[usize]) -> f64 {
 pub(crate) fn scaled_rank(ne: &NormalEquations, free_idx: &[usize], tol: f64) -> usize {
     let d: Vec<f64> = free_idx.iter().map(|&j| ne.jtj[(j, j)]).collect();
     let (a, _, _) = scaled_free_system(ne, free_idx, &d);
-    let eig = a.symmetric_eigenvalues();
+    let Some(eig) = crate::solve::bounded::symmetric_eigen(a).map(|e| e.eigenvalues) else {
+        return 0;
+    };
     let max = eig.iter().fold(0.0f64, |m, &v| m.max(v));
     if max <= 0.0 {
         return 0;

@@ -1,8 +1,9 @@
 //! Identification: Levenberg-Marquardt ([`lm`]) on streamed normal equations ([`normal`]) with
 //! robust losses ([`loss`]), the identifiability analysis ([`identifiability`], on the streamed
 //! QR factor of [`qr`]), the covariance of the result ([`uncertainty`]) and residual statistics
-//! ([`validate`]).
+//! ([`validate`]); decompositions with bounded work ([`bounded`]).
 
+pub mod bounded;
 pub mod identifiability;
 pub mod lm;
 pub mod loss;

@@ -185,7 +185,7 @@ pub fn estimate_uncertainty(
     let a = DMatrix::from_fn(nf, nf, |i, k| {
         ne.jtj[(free_idx[i], free_idx[k])] * s[i] * s[k]
     });
-    let eig = a.symmetric_eigen();
+    let eig = crate::solve::bounded::symmetric_eigen(a).ok_or(UncertaintyError::NonFinite)?;
     let max = eig.eigenvalues.iter().fold(0.0f64, |m, &v| m.max(v));
     let cut = options.rank_tolerance * options.rank_tolerance * max;
     let kept: Vec<usize> = (0..nf).filter(|&k| eig.eigenvalues[k] > cut).collect();
