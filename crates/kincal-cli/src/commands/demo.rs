@@ -60,7 +60,7 @@ fn output_dir(out: Option<PathBuf>, seed: u64) -> Result<PathBuf> {
     if let Some(dir) = out {
         if dir.exists() && (!dir.is_dir() || std::fs::read_dir(&dir)?.next().is_some()) {
             bail!(
-                "{} exists and is not an empty folder; kincal demo writes into a fresh folder",
+                "{} exists and is not empty (or not a folder); kincal demo writes into a fresh folder",
                 dir.display()
             );
         }
