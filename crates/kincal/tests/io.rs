@@ -28,9 +28,29 @@ fn blessing() -> bool {
     std::env::var_os("KINCAL_BLESS").is_some()
 }
 
+/// [`nasty_any`] within the magnitude every input file accepts ([`io::MAX_ABS_VALUE`]).
+fn nasty_f64(rng: &mut ChaCha8Rng) -> f64 {
+    loop {
+        let v = nasty_any(rng);
+        if v.abs() <= io::MAX_ABS_VALUE {
+            return v;
+        }
+    }
+}
+
+/// [`nasty_f64`] within `[lo, hi]` in magnitude, either sign.
+fn nasty_magnitude(rng: &mut ChaCha8Rng, lo: f64, hi: f64) -> f64 {
+    loop {
+        let v = nasty_any(rng);
+        if (lo..=hi).contains(&v.abs()) {
+            return v;
+        }
+    }
+}
+
 /// An f64 drawn to stress printing: ordinary values, extremes, subnormals, negative zero, and
 /// arbitrary bit patterns.
-fn nasty_f64(rng: &mut ChaCha8Rng) -> f64 {
+fn nasty_any(rng: &mut ChaCha8Rng) -> f64 {
     match rng.random_range(0..8) {
         0 => rng.random_range(-1000.0..1000.0),
         1 => -0.0,
@@ -83,12 +103,12 @@ fn random_model(rng: &mut ChaCha8Rng) -> Model {
             }
         })
         .collect();
-    let mut params: Vec<f64> = (0..param_count(n)).map(|_| nasty_f64(rng)).collect();
+    // Values within the model's ranges (lengths and angles to 1e6, scales 1e-3 to 1e3).
+    let mut params: Vec<f64> = (0..param_count(n))
+        .map(|_| nasty_magnitude(rng, 0.0, 1e6))
+        .collect();
     for j in 0..n {
-        let scale = &mut params[8 * j + 7];
-        if *scale == 0.0 {
-            *scale = 1.0;
-        }
+        params[8 * j + 7] = nasty_magnitude(rng, 1e-3, 1e3);
     }
     let name = NASTY_NAMES[rng.random_range(0..NASTY_NAMES.len())];
     let mut m = Model::try_new(name, joints, params).expect("random model is valid");
@@ -199,6 +219,7 @@ fn random_fixture_file(rng: &mut ChaCha8Rng) -> FixtureFile {
         })
         .collect();
     let positive = |rng: &mut ChaCha8Rng| nasty_f64(rng).abs().max(f64::MIN_POSITIVE);
+    let sigma = |rng: &mut ChaCha8Rng| nasty_magnitude(rng, 1e-6, 1e3).abs();
     FixtureFile {
         fixture: Fixture {
             chucks_mm,
@@ -206,10 +227,10 @@ fn random_fixture_file(rng: &mut ChaCha8Rng) -> FixtureFile {
             bars,
         },
         sigmas: NoiseSigmas {
-            ballbar_mm: positive(rng),
-            position_mm: positive(rng),
-            pose_position_mm: positive(rng),
-            pose_orientation_deg: positive(rng),
+            ballbar_mm: sigma(rng),
+            position_mm: sigma(rng),
+            pose_position_mm: sigma(rng),
+            pose_orientation_deg: sigma(rng),
         },
         root_in_world: rng.random_bool(0.5).then(|| PoseMmDeg {
             x_mm: nasty_f64(rng),
@@ -649,6 +670,11 @@ fn csv_corpus_errors_name_file_line_and_column() {
             "is positive",
         ),
         e("not_utf8.csv", Encoding, 3, None, "not UTF-8"),
+        e("huge.csv", Invalid, 3, Some("q2_deg"), "beyond the accepted range"),
+        e("underflow.csv", Invalid, 4, Some("length_mm"), "too small to represent"),
+        e("utf16le.csv", Encoding, 1, None, "UTF-16 little-endian"),
+        e("semicolon.csv", Syntax, 1, None, "\";\"-delimited"),
+        e("extra_case.csv", Invalid, 1, Some("note"), "appears twice"),
     ];
     let model = puma560();
     let fixture = paper_fixture();
@@ -810,6 +836,20 @@ fn toml_corpus_errors_name_file_line_and_field() {
             "is below lower_deg",
         ),
         e(
+            "model_huge_link.toml",
+            Invalid,
+            10,
+            Some("z_mm"),
+            "beyond the accepted range",
+        ),
+        e(
+            "model_tiny_value.toml",
+            Invalid,
+            3,
+            Some("x_mm"),
+            "too small to represent",
+        ),
+        e(
             "model_zero_scale.toml",
             Invalid,
             8,
@@ -893,6 +933,13 @@ fn toml_corpus_errors_name_file_line_and_field() {
             14,
             Some("ballbar_mm"),
             "must be positive",
+        ),
+        e(
+            "fixture_tiny_sigma.toml",
+            Invalid,
+            14,
+            Some("ballbar_mm"),
+            "from 1e-6 to 1e3",
         ),
         e(
             "fixture_duplicate_bar.toml",

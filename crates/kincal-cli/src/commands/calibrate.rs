@@ -24,7 +24,8 @@ use kincal::{Problem, io};
 use serde::Serialize;
 
 use super::inputs::{
-    DataArgs, ExitWith, check_names, check_outputs, emit, emit_json, load_inputs, num, split_names,
+    DataArgs, ExitWith, check_names, check_outputs, emit, emit_json, fixed, load_inputs, num,
+    split_names,
 };
 
 /// Readings whose weighted residual exceeds this many sigma are listed as outliers.
@@ -447,11 +448,11 @@ fn text_sections(
     for r in rows {
         let _ = writeln!(
             s,
-            "{:<14} {:>5} {:>16.6} {:>16.6} {:>13} {:>12} {:>6}",
+            "{:<14} {:>5} {:>16} {:>16} {:>13} {:>12} {:>6}",
             r.name,
             r.unit,
-            r.before,
-            r.after,
+            fixed(r.before, 6),
+            fixed(r.after, 6),
             if r.fixed {
                 "-".into()
             } else {

@@ -305,8 +305,31 @@ pub fn is_broken_pipe(err: &anyhow::Error) -> bool {
 /// `v` with enough digits for a table column: fixed for ordinary sizes, scientific otherwise.
 pub fn num(v: f64, decimals: usize) -> String {
     if v == 0.0 || (1e-3..1e7).contains(&v.abs()) {
-        format!("{v:.decimals$}")
+        fixed(v, decimals)
     } else {
         format!("{v:.3e}")
+    }
+}
+
+/// `v` with `decimals` decimals, never `-0.000`: a value that rounds to zero prints unsigned.
+pub fn fixed(v: f64, decimals: usize) -> String {
+    let text = format!("{v:.decimals$}");
+    match text.strip_prefix('-') {
+        Some(rest) if rest.bytes().all(|b| b == b'0' || b == b'.') => rest.to_string(),
+        _ => text,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn negative_zero_and_tiny_negatives_print_unsigned() {
+        assert_eq!(fixed(-0.0, 4), "0.0000");
+        assert_eq!(fixed(-1e-9, 3), "0.000");
+        assert_eq!(fixed(-0.0006, 3), "-0.001");
+        assert_eq!(num(-0.0, 2), "0.00");
+        assert_eq!(num(-2.5, 1), "-2.5");
     }
 }

@@ -33,7 +33,8 @@ use std::path::Path;
 use nalgebra::Vector3;
 
 use super::{
-    Field, IoError, IoErrorKind, Loaded, Warning, WarningKind, atomic, fmt_f64, read_text,
+    Field, IoError, IoErrorKind, Loaded, MAX_ABS_VALUE, Warning, WarningKind, atomic, fmt_f64,
+    read_text, underflowed,
 };
 use crate::measure::fixture::Fixture;
 use crate::measure::measurement::{Dataset, Observation, ObservationKind, Reading};
@@ -738,17 +739,8 @@ fn parse_num(ctx: &Ctx, line: usize, column: &str, cell: &str) -> Result<f64, Io
             Some(column),
             format!("{s} is too small to represent (it would read as 0)"),
         )),
-        Ok(v) => Ok(v + 0.0),
+        Ok(v) => Ok(v),
     }
-}
-
-/// Largest magnitude of a number in a data file (mm, deg): far beyond any cell, far from overflow.
-pub const MAX_ABS_VALUE: f64 = 1e9;
-
-/// Whether number text with a non-zero digit in its mantissa parsed to zero.
-fn underflowed(s: &str) -> bool {
-    let mantissa = s.split(['e', 'E']).next().unwrap_or(s);
-    mantissa.bytes().any(|b| (b'1'..=b'9').contains(&b))
 }
 
 fn parse_u64(ctx: &Ctx, line: usize, column: &str, cell: &str) -> Result<u64, IoError> {

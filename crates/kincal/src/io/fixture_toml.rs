@@ -167,7 +167,8 @@ pub fn parse_fixture(text: &str, path: &Path) -> Result<FixtureFile, IoError> {
                         span.start,
                         key,
                         format!(
-                            "a noise sigma must be in [{lo:e}, {hi:e}] (mm or deg), found {v}"
+                            "a noise sigma must be positive, from {lo:e} to {hi:e} (mm or deg), \
+                             found {v}"
                         ),
                     ));
                 }

@@ -290,9 +290,18 @@ pub fn read_text(path: &Path) -> Result<String, IoError> {
     decode_text(&bytes, path)
 }
 
+/// Largest magnitude of a finite number in any input file (mm, deg, unitless): far beyond any
+/// real cell, far from overflow when squared and summed.
+pub const MAX_ABS_VALUE: f64 = 1e9;
+
+/// Whether number text with a non-zero digit in its mantissa parsed to zero (`1e-400`).
+pub(crate) fn underflowed(s: &str) -> bool {
+    let mantissa = s.split(['e', 'E']).next().unwrap_or(s);
+    mantissa.bytes().any(|b| (b'1'..=b'9').contains(&b))
+}
+
 /// The shortest decimal text that parses back to exactly `v` (Rust's `{:?}`: `460.0`, `0.1`,
 /// `1e-7`, `inf`). Valid both as a TOML float and for Rust's `f64::from_str`.
 pub(crate) fn fmt_f64(v: f64) -> String {
-    // `+ 0.0` writes a negative zero as 0.0: the sign of a zero means nothing in these files.
-    format!("{:?}", v + 0.0)
+    format!("{v:?}")
 }

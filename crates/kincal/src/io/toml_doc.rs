@@ -7,7 +7,7 @@ use std::path::Path;
 use toml::Spanned;
 use toml::de::{DeTable, DeValue};
 
-use super::{Field, IoError, IoErrorKind};
+use super::{Field, IoError, IoErrorKind, MAX_ABS_VALUE, underflowed};
 
 /// A TOML document and what is needed to turn byte offsets into lines.
 pub(crate) struct Doc<'a> {
@@ -126,6 +126,14 @@ impl<'d, 'a, 'i> Section<'d, 'a, 'i> {
         };
         let span = v.span();
         let value = match v.get_ref() {
+            DeValue::Float(x) if underflowed(x.as_str()) && x.as_str().parse() == Ok(0.0) => {
+                return Err(self.err(
+                    IoErrorKind::Invalid,
+                    span.start,
+                    key,
+                    format!("{} is too small to represent (it would read as 0)", x.as_str()),
+                ));
+            }
             DeValue::Float(x) => x.as_str().parse::<f64>().ok(),
             DeValue::Integer(i) if i.radix() == 10 => i.as_str().parse::<f64>().ok(),
             DeValue::Integer(i) => i64::from_str_radix(i.as_str(), i.radix())
@@ -149,6 +157,14 @@ impl<'d, 'a, 'i> Section<'d, 'a, 'i> {
                 span.start,
                 key,
                 format!("expected a finite number, found {value}"),
+            ));
+        }
+        if value.is_finite() && value.abs() > MAX_ABS_VALUE {
+            return Err(self.err(
+                IoErrorKind::Invalid,
+                span.start,
+                key,
+                format!("{value:e} is beyond the accepted range (magnitude at most {MAX_ABS_VALUE:e})"),
             ));
         }
         Ok(Some((value, span)))

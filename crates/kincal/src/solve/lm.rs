@@ -25,6 +25,7 @@ use crate::measure::problem::Problem;
 use crate::solve::identifiability::{ExperimentLimits, experiment_limits};
 use crate::solve::loss::{Loss, LossError};
 use crate::solve::normal::{NormalEquations, accumulate, all_residuals, evaluate_cost};
+use crate::solve::null_projection::NullConstraint;
 use crate::solve::validate::{ResidualStats, residual_statistics};
 
 /// Most LM iterations a solve may be given ([`CalibrationOptions::max_iterations`]).
@@ -328,6 +329,10 @@ pub struct CalibrationSummary {
     /// Final residual statistics per kind in physical units (mm / deg).
     pub residuals: Vec<ResidualStats>,
     pub loss: Loss,
+    /// Free directions the data did not determine at the start, which every step was kept out
+    /// of, so that they hold their start values ([`crate::solve::null_projection`]); 0 when the
+    /// free set is identifiable.
+    pub held_directions: usize,
 }
 
 impl CalibrationSummary {
@@ -534,6 +539,8 @@ fn calibrate_on_pool(
     }
     let initial_cost = ne.cost;
     let mut dmax: Vec<f64> = free_idx.iter().map(|&j| ne.jtj[(j, j)]).collect();
+    let null_constraint = NullConstraint::at_start(&ne, &free_idx, options.rank_tolerance);
+    let held_directions = null_constraint.as_ref().map_or(0, NullConstraint::directions);
     let mut lambda = options.initial_lambda;
     let mut trace = vec![IterationRecord {
         iteration: 0,
@@ -558,7 +565,10 @@ fn calibrate_on_pool(
             break;
         }
         iteration += 1;
-        let (mut a, g, s) = scaled_free_system(&ne, &free_idx, &dmax);
+        let (mut a, mut g, s) = scaled_free_system(&ne, &free_idx, &dmax);
+        if let Some(c) = &null_constraint {
+            c.restrict(&mut a, &mut g, &s);
+        }
         for i in 0..a.nrows() {
             a[(i, i)] += lambda;
         }
@@ -728,7 +738,12 @@ fn calibrate_on_pool(
             ),
         )
     } else {
-        let held = if undetermined > 0 {
+        let held = if held_directions > 0 {
+            format!(
+                "; {held_directions} free directions not determined by the data at the start, \
+                 held at their start values (every step was kept out of them)"
+            )
+        } else if undetermined > 0 {
             format!(
                 "; {undetermined} free directions not determined by the data, held at their \
                  start values"
@@ -763,5 +778,6 @@ fn calibrate_on_pool(
         reduced_chi_square,
         residuals,
         loss,
+        held_directions,
     })
 }

@@ -8,6 +8,7 @@ pub mod identifiability;
 pub mod lm;
 pub mod loss;
 pub mod normal;
+pub mod null_projection;
 pub mod qr;
 pub mod uncertainty;
 pub mod validate;
