@@ -60,9 +60,23 @@ fn dataset() -> &'static (PathBuf, PathBuf) {
     DATA.get_or_init(|| {
         let (plan, data) = (path("plan.csv"), path("data.csv"));
         ok(&[
-            "plan", "--out", s(&plan), "--latitudes", "20,70,3", "--longitudes", "130,230,5",
+            "plan",
+            "--out",
+            s(&plan),
+            "--latitudes",
+            "20,70,3",
+            "--longitudes",
+            "130,230,5",
         ]);
-        ok(&["simulate", "--plan", s(&plan), "--seed", "1", "--out", s(&data)]);
+        ok(&[
+            "simulate",
+            "--plan",
+            s(&plan),
+            "--seed",
+            "1",
+            "--out",
+            s(&data),
+        ]);
         (plan, data)
     })
 }
@@ -79,9 +93,17 @@ fn outputs_write_through_symlinks_and_refuse_what_is_not_a_regular_file() {
     let _ = std::fs::remove_file(&link);
     std::os::unix::fs::symlink(&target, &link).unwrap();
     ok(&["model", "convert", "puma560", "-o", s(&link)]);
-    assert!(std::fs::symlink_metadata(&link).unwrap().file_type().is_symlink());
+    assert!(
+        std::fs::symlink_metadata(&link)
+            .unwrap()
+            .file_type()
+            .is_symlink()
+    );
     let written = std::fs::read_to_string(&target).unwrap();
-    assert!(written.contains("L1"), "the target holds the model: {written}");
+    assert!(
+        written.contains("L1"),
+        "the target holds the model: {written}"
+    );
 
     // A FIFO: refused before anything opens it (opening it would block).
     let fifo = sub.join("pipe.toml");
@@ -91,7 +113,12 @@ fn outputs_write_through_symlinks_and_refuse_what_is_not_a_regular_file() {
         let err = fails(&["model", "convert", "puma560", "-o", s(&fifo)]);
         assert!(err.contains("FIFO"), "{err}");
         use std::os::unix::fs::FileTypeExt;
-        assert!(std::fs::symlink_metadata(&fifo).unwrap().file_type().is_fifo());
+        assert!(
+            std::fs::symlink_metadata(&fifo)
+                .unwrap()
+                .file_type()
+                .is_fifo()
+        );
         // The same for a data command, refused before the work.
         let (plan, _) = dataset();
         let err = fails(&["simulate", "--plan", s(plan), "--out", s(&fifo)]);
@@ -122,7 +149,13 @@ fn a_command_with_several_outputs_writes_all_or_none() {
     std::fs::write(&sim, "old data").unwrap();
     let bad_truth = path("nodir/t.toml");
     let err = fails(&[
-        "simulate", "--plan", s(plan), "--out", s(&sim), "--truth-out", s(&bad_truth),
+        "simulate",
+        "--plan",
+        s(plan),
+        "--out",
+        s(&sim),
+        "--truth-out",
+        s(&bad_truth),
     ]);
     assert!(err.contains("nodir"), "{err}");
     assert_eq!(std::fs::read_to_string(&sim).unwrap(), "old data");
@@ -154,39 +187,81 @@ fn out_of_range_numbers_are_refused_before_any_work() {
     for sigma in ["ballbar_mm=1e-160", "ballbar_mm=1e300", "ballbar_mm=1e-7"] {
         let err = fails(&["identifiability", "--data", s(data), "--sigma", sigma]);
         assert!(err.contains("accepted range"), "{sigma}: {err}");
-        let err = fails(&["calibrate", "--data", s(data), "--sigma", sigma, "--out", s(&path("c.toml"))]);
+        let err = fails(&[
+            "calibrate",
+            "--data",
+            s(data),
+            "--sigma",
+            sigma,
+            "--out",
+            s(&path("c.toml")),
+        ]);
         assert!(err.contains("accepted range"), "{sigma}: {err}");
     }
-    let err = fails(&["plan", "--out", s(&path("p.csv")), "--latitudes", "10,20,1000000000"]);
+    let err = fails(&[
+        "plan",
+        "--out",
+        s(&path("p.csv")),
+        "--latitudes",
+        "10,20,1000000000",
+    ]);
     assert!(err.contains("limit"), "{err}");
     let err = fails(&[
-        "plan", "--out", s(&path("p.csv")), "--latitudes", "10,20,500", "--longitudes", "0,360,500",
+        "plan",
+        "--out",
+        s(&path("p.csv")),
+        "--latitudes",
+        "10,20,500",
+        "--longitudes",
+        "0,360,500",
     ]);
     assert!(err.contains("too large a grid"), "{err}");
-    let err = fails(&["simulate", "--random", "100000000000", "--out", s(&path("r.csv"))]);
+    let err = fails(&[
+        "simulate",
+        "--random",
+        "100000000000",
+        "--out",
+        s(&path("r.csv")),
+    ]);
     assert!(err.contains("limit"), "{err}");
     let err = fails(&[
-        "calibrate", "--data", s(data), "--max-iterations", "100000000", "--out", s(&path("c.toml")),
+        "calibrate",
+        "--data",
+        s(data),
+        "--max-iterations",
+        "100000000",
+        "--out",
+        s(&path("c.toml")),
     ]);
     assert!(err.contains("max_iterations"), "{err}");
     // A fixture file's sigma is held to the same range, naming the file and key.
     let fx = path("fixture.toml");
     let text = String::from_utf8(ok(&["fixture", "show"]).stdout).unwrap();
     let text = text.replace("ballbar_mm = 0.03", "ballbar_mm = 1e-300");
-    assert!(text.contains("1e-300"), "the fixture TOML has a ballbar_mm key: {text}");
+    assert!(
+        text.contains("1e-300"),
+        "the fixture TOML has a ballbar_mm key: {text}"
+    );
     std::fs::write(&fx, text).unwrap();
     let err = fails(&["identifiability", "--data", s(data), "--fixture", s(&fx)]);
-    assert!(err.contains("fixture.toml") && err.contains("ballbar_mm"), "{err}");
-    // A model value of 1e308 is refused at load, naming the parameter.
+    assert!(
+        err.contains("fixture.toml") && err.contains("ballbar_mm"),
+        "{err}"
+    );
+    // A model value of 1e308 (or 2e6 mm) is refused at load, naming the key or parameter.
     let model = path("huge.toml");
     let design = String::from_utf8(ok(&["model", "show", "puma560"]).stdout).unwrap();
     assert!(design.contains("L1.z"));
     ok(&["model", "convert", "puma560", "-o", s(&model)]);
     let toml = std::fs::read_to_string(&model).unwrap();
-    let huge = replace_first_value(&toml, "z_mm", "1e308");
-    std::fs::write(&model, huge).unwrap();
-    let err = fails(&["model", "show", s(&model)]);
-    assert!(err.contains("accepted range") && err.contains(".z"), "{err}");
+    for (value, says) in [("1e308", "z_mm"), ("2e6", "L1.z")] {
+        std::fs::write(&model, replace_first_value(&toml, "z_mm", value)).unwrap();
+        let err = fails(&["model", "show", s(&model)]);
+        assert!(
+            err.contains("accepted range") && err.contains(says),
+            "{value}: {err}"
+        );
+    }
 }
 
 /// `toml` with the first `key = value` line's value replaced.
@@ -226,40 +301,69 @@ fn bad_files_are_named_for_what_they_are() {
     let mut lines: Vec<String> = text.lines().map(str::to_string).collect();
     let header: Vec<&str> = lines[0].split(',').collect();
     let q1 = header.iter().position(|h| h.starts_with("q1")).unwrap();
-    for (value, says) in [("1e308", "accepted range"), ("1e200", "accepted range"), ("1e-400", "too small")] {
+    for (value, says) in [
+        ("1e308", "accepted range"),
+        ("1e200", "accepted range"),
+        ("1e-400", "too small"),
+    ] {
         let mut cells: Vec<String> = lines[2].split(',').map(str::to_string).collect();
         cells[q1] = value.into();
         let saved = std::mem::replace(&mut lines[2], cells.join(","));
         let p = write("extreme.csv", (lines.join("\n") + "\n").as_bytes());
         lines[2] = saved;
         let err = fails(&["validate", "--data", s(&p)]);
-        assert!(err.contains("extreme.csv:3") && err.contains(says), "{value}: {err}");
+        assert!(
+            err.contains("extreme.csv:3") && err.contains(says),
+            "{value}: {err}"
+        );
     }
     // An extra column repeated in another case.
     let dup: Vec<String> = text
         .lines()
         .enumerate()
-        .map(|(i, l)| if i == 0 { format!("{l},Note,note") } else { format!("{l},a,b") })
+        .map(|(i, l)| {
+            if i == 0 {
+                format!("{l},Note,note")
+            } else {
+                format!("{l},a,b")
+            }
+        })
         .collect();
-    let err = fails(&["validate", "--data", s(&write("dup.csv", (dup.join("\n") + "\n").as_bytes()))]);
+    let err = fails(&[
+        "validate",
+        "--data",
+        s(&write("dup.csv", (dup.join("\n") + "\n").as_bytes())),
+    ]);
     assert!(err.contains("appears twice"), "{err}");
     // A Latin-1 URDF: the line of the first bad byte, and the cause said once.
     let urdf = std::fs::read_to_string(
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../kincal/tests/data/urdf/ur5.urdf"),
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../kincal/tests/data/urdf/ur5_robot.urdf"),
     )
     .unwrap();
     let mut latin1 = urdf.into_bytes();
     let at = latin1.iter().position(|&b| b == b'\n').unwrap() + 1;
     latin1.splice(at..at, b"<!-- caf\xE9 -->\n".iter().copied());
     let err = fails(&["model", "show", s(&write("latin1.urdf", &latin1))]);
-    assert!(err.contains("latin1.urdf:2") && err.contains("UTF-8"), "{err}");
-    assert_eq!(err.matches("UTF-8").count(), 1, "said once: {err}");
+    assert!(
+        err.contains("latin1.urdf:2") && err.contains("UTF-8"),
+        "{err}"
+    );
+    assert!(
+        !err.contains("caused by") && !err.contains("stream did not"),
+        "said once: {err}"
+    );
 }
 
 #[test]
 fn repeated_keys_and_pairings_are_refused() {
     let (_, data) = dataset();
-    let err = fails(&["identifiability", "--data", s(data), "--sigma", "ballbar_mm=0.03,ballbar_mm=0.05"]);
+    let err = fails(&[
+        "identifiability",
+        "--data",
+        s(data),
+        "--sigma",
+        "ballbar_mm=0.03,ballbar_mm=0.05",
+    ]);
     assert!(err.contains("given twice"), "{err}");
     let err = fails(&["plan", "--out", s(&path("p2.csv")), "--pairings", "1-1,1-1"]);
     assert!(err.contains("given twice"), "{err}");
@@ -268,9 +372,13 @@ fn repeated_keys_and_pairings_are_refused() {
 #[test]
 fn a_failed_demo_leaves_no_folder() {
     let out = path("demo-fails");
-    let err = fails(&["demo", "--quick", "--out", s(&out), "--lvdt-mm", "-1"]);
+    let err = fails(&["demo", "--quick", "--out", s(&out), "--lvdt-mm=-1"]);
     assert!(!err.is_empty());
-    assert!(!out.exists(), "a failed demo must not leave {}", out.display());
+    assert!(
+        !out.exists(),
+        "a failed demo must not leave {}",
+        out.display()
+    );
 }
 
 #[test]
@@ -278,8 +386,19 @@ fn all_free_drift_along_undetermined_directions_is_projected_back() {
     let (_, data) = dataset();
     let cal = path("all_free.toml");
     let out = run(&[
-        "calibrate", "--data", s(data), "--sigma", "ballbar_mm=0.03", "--all-free", "--fix", "L1.x",
-        "--max-iterations", "500", "--out", s(&cal), "--json",
+        "calibrate",
+        "--data",
+        s(data),
+        "--sigma",
+        "ballbar_mm=0.03",
+        "--all-free",
+        "--fix",
+        "L1.x",
+        "--max-iterations",
+        "500",
+        "--out",
+        s(&cal),
+        "--json",
     ]);
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!err.contains("panicked"), "{err}");
@@ -304,23 +423,58 @@ fn all_free_drift_along_undetermined_directions_is_projected_back() {
     let index = |n: &str| design.iter().position(|(name, _)| name == n).unwrap();
     let (z1, z2) = (index("L1.z"), index("L2.z"));
     let moved = |k: usize| params[k].as_f64().unwrap() - design[k].1;
-    assert!((moved(z1) - moved(z2)).abs() < 1e-6, "{} vs {}", moved(z1), moved(z2));
-    let default = run(&[
-        "calibrate", "--data", s(data), "--sigma", "ballbar_mm=0.03", "--out", s(&path("default.toml")), "--json",
-    ]);
-    let d: Value = serde_json::from_slice(&default.stdout).expect("JSON");
-    let dp = d["summary"]["params"].as_array().unwrap();
-    let sum_default = dp[z1].as_f64().unwrap() + dp[z2].as_f64().unwrap();
-    let sum_free = params[z1].as_f64().unwrap() + params[z2].as_f64().unwrap();
-    assert!((sum_default - sum_free).abs() < 0.05, "{sum_default} vs {sum_free}");
+    assert!(
+        (moved(z1) - moved(z2)).abs() < 1e-6,
+        "{} vs {}",
+        moved(z1),
+        moved(z2)
+    );
+    // All free (nothing fixed): the same fit as the default choice of a minimal free set.
+    let summary_of = |extra: &[&str]| -> Value {
+        let mut args = vec![
+            "calibrate",
+            "--data",
+            s(data),
+            "--sigma",
+            "ballbar_mm=0.03",
+            "--json",
+            "--out",
+        ];
+        let out = path("free_or_default.toml");
+        args.push(s(&out));
+        args.extend_from_slice(extra);
+        let v: Value = serde_json::from_slice(&run(&args).stdout).expect("JSON");
+        v["summary"].clone()
+    };
+    let (free, default) = (summary_of(&["--all-free"]), summary_of(&[]));
+    let sum = |v: &Value| v["params"][z1].as_f64().unwrap() + v["params"][z2].as_f64().unwrap();
+    assert!(
+        (sum(&free) - sum(&default)).abs() < 0.01,
+        "{} vs {}",
+        sum(&free),
+        sum(&default)
+    );
+    let chi = |v: &Value| v["reduced_chi_square"].as_f64().unwrap();
+    assert!(
+        (chi(&free) / chi(&default) - 1.0).abs() < 1e-3,
+        "{} vs {}",
+        chi(&free),
+        chi(&default)
+    );
 }
 
 /// The design PUMA 560's (name, value) pairs, from `model show --json`.
 fn puma_params() -> Vec<(String, f64)> {
-    let v: Value = serde_json::from_slice(&ok(&["model", "show", "puma560", "--json"]).stdout).unwrap();
+    let v: Value =
+        serde_json::from_slice(&ok(&["model", "show", "puma560", "--json"]).stdout).unwrap();
     v.as_array()
         .unwrap()
         .iter()
-        .map(|p| (p["name"].as_str().unwrap().to_string(), p["value"].as_f64().unwrap()))
+        .map(|p| {
+            (
+                p["name"].as_str().unwrap().to_string(),
+                p["value"].as_f64().unwrap(),
+            )
+        })
         .collect()
 }

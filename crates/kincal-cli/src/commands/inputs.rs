@@ -191,7 +191,9 @@ fn apply_sigmas(sigmas: &mut NoiseSigmas, text: &str) -> Result<()> {
         }
         if !NoiseSigmas::in_range(v) {
             let (lo, hi) = NoiseSigmas::RANGE;
-            bail!("--sigma: {key} = {v} is outside the accepted range [{lo:e}, {hi:e}] (mm or deg)");
+            bail!(
+                "--sigma: {key} = {v} is outside the accepted range [{lo:e}, {hi:e}] (mm or deg)"
+            );
         }
         match key.as_str() {
             "ballbar_mm" => sigmas.ballbar_mm = v,

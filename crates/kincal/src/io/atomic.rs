@@ -64,7 +64,10 @@ pub fn check_output(path: &Path) -> Result<PathBuf, IoError> {
         Err(e) => Err(IoError::new(
             IoErrorKind::Io,
             path,
-            format!("writing failed: the directory {} cannot be used ({e})", dir.display()),
+            format!(
+                "writing failed: the directory {} cannot be used ({e})",
+                dir.display()
+            ),
         )),
     }
 }

@@ -575,7 +575,8 @@ fn parse_header(
                 if let Some(first) = layout
                     .extras
                     .iter()
-                    .find(|&&e| header[e].trim().eq_ignore_ascii_case(header[c].trim())) {
+                    .find(|&&e| header[e].trim().eq_ignore_ascii_case(header[c].trim()))
+                {
                     return Err(dup(*first));
                 }
                 layout.extras.push(c);

@@ -131,7 +131,10 @@ impl<'d, 'a, 'i> Section<'d, 'a, 'i> {
                     IoErrorKind::Invalid,
                     span.start,
                     key,
-                    format!("{} is too small to represent (it would read as 0)", x.as_str()),
+                    format!(
+                        "{} is too small to represent (it would read as 0)",
+                        x.as_str()
+                    ),
                 ));
             }
             DeValue::Float(x) => x.as_str().parse::<f64>().ok(),
@@ -164,7 +167,9 @@ impl<'d, 'a, 'i> Section<'d, 'a, 'i> {
                 IoErrorKind::Invalid,
                 span.start,
                 key,
-                format!("{value:e} is beyond the accepted range (magnitude at most {MAX_ABS_VALUE:e})"),
+                format!(
+                    "{value:e} is beyond the accepted range (magnitude at most {MAX_ABS_VALUE:e})"
+                ),
             ));
         }
         Ok(Some((value, span)))

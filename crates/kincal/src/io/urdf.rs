@@ -459,7 +459,10 @@ fn unique_leaf_below(
     // cannot loop forever.
     let mut children: HashMap<&str, Vec<&str>> = HashMap::new();
     for j in joints {
-        children.entry(j.parent.as_str()).or_default().push(&j.child);
+        children
+            .entry(j.parent.as_str())
+            .or_default()
+            .push(&j.child);
     }
     let mut below: Vec<&str> = vec![base];
     let mut seen: std::collections::HashSet<&str> = below.iter().copied().collect();

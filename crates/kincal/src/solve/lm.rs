@@ -540,7 +540,9 @@ fn calibrate_on_pool(
     let initial_cost = ne.cost;
     let mut dmax: Vec<f64> = free_idx.iter().map(|&j| ne.jtj[(j, j)]).collect();
     let null_constraint = NullConstraint::at_start(&ne, &free_idx, options.rank_tolerance);
-    let held_directions = null_constraint.as_ref().map_or(0, NullConstraint::directions);
+    let held_directions = null_constraint
+        .as_ref()
+        .map_or(0, NullConstraint::directions);
     let mut lambda = options.initial_lambda;
     let mut trace = vec![IterationRecord {
         iteration: 0,
