@@ -685,7 +685,7 @@ fn csv_corpus_errors_name_file_line_and_column() {
             "too small to represent",
         ),
         e("utf16le.csv", Encoding, 1, None, "UTF-16 little-endian"),
-        e("semicolon.csv", Syntax, 1, None, "\";\"-delimited"),
+        e("semicolon.csv", Syntax, 1, None, "';'-delimited"),
         e("extra_case.csv", Invalid, 1, Some("note"), "appears twice"),
     ];
     let model = puma560();

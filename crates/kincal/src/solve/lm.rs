@@ -568,9 +568,9 @@ fn calibrate_on_pool(
         }
         iteration += 1;
         let (mut a, mut g, s) = scaled_free_system(&ne, &free_idx, &dmax);
-        if let Some(c) = &null_constraint {
-            c.restrict(&mut a, &mut g, &s);
-        }
+        let projector = null_constraint
+            .as_ref()
+            .map(|c| c.restrict(&mut a, &mut g, &s));
         for i in 0..a.nrows() {
             a[(i, i)] += lambda;
         }
@@ -592,7 +592,10 @@ fn calibrate_on_pool(
             last_accepted = false;
             continue;
         };
-        let y = chol.solve(&g);
+        let mut y = chol.solve(&g);
+        if let Some(p) = &projector {
+            p.apply(&mut y);
+        }
         let step_norm_scaled = y.norm();
         let mut trial = p.clone();
         let mut dp_norm2 = 0.0;

@@ -18,6 +18,26 @@ pub(crate) struct NullConstraint {
     null_scaled: DMatrix<f64>,
     /// The start's scaling `s0 = 1 / sqrt(diag(J^T J))` over the free parameters.
     s0: Vec<f64>,
+    /// Free parameters whose column is zero at the start (a joint that never moved): their
+    /// steps are set to exactly 0, so that they keep their start values bit for bit.
+    dead: Vec<usize>,
+}
+
+/// The projector of one iteration, applied to its solved step.
+pub(crate) struct StepProjector<'c> {
+    p: DMatrix<f64>,
+    dead: &'c [usize],
+}
+
+impl StepProjector<'_> {
+    /// `y <- P y`: removes the rounding the damped solve leaves along the held directions
+    /// (divided by a small lambda, it would otherwise become a drift).
+    pub(crate) fn apply(&self, y: &mut DVector<f64>) {
+        *y = &self.p * &*y;
+        for &i in self.dead {
+            y[i] = 0.0;
+        }
+    }
 }
 
 impl NullConstraint {
@@ -45,7 +65,14 @@ impl NullConstraint {
             return None;
         }
         let null_scaled = DMatrix::from_fn(nf, null.len(), |i, c| eig.eigenvectors[(i, null[c])]);
-        Some(NullConstraint { null_scaled, s0 })
+        let dead = (0..nf)
+            .filter(|&i| ne.jtj[(free_idx[i], free_idx[i])] == 0.0)
+            .collect();
+        Some(NullConstraint {
+            null_scaled,
+            s0,
+            dead,
+        })
     }
 
     /// How many directions are held.
@@ -56,8 +83,14 @@ impl NullConstraint {
     /// Restricts the damped system `a y = g`, in scaled variables `y = dp / s`, to steps with no
     /// component along the start's null directions: with `P` the projector onto the allowed
     /// steps, `a <- P a P` and `g <- P g`. Then `(P a P + lambda I) y = P g` has its solution
-    /// in the range of `P`, and the solve goes on as before.
-    pub(crate) fn restrict(&self, a: &mut DMatrix<f64>, g: &mut DVector<f64>, s: &[f64]) {
+    /// in the range of `P`, and the solve goes on as before; the returned projector cleans the
+    /// solved step.
+    pub(crate) fn restrict(
+        &self,
+        a: &mut DMatrix<f64>,
+        g: &mut DVector<f64>,
+        s: &[f64],
+    ) -> StepProjector<'_> {
         // A step y leaves null direction k alone when v_k . (s * y / s0) = 0.
         let nf = s.len();
         let c = DMatrix::from_fn(nf, self.directions(), |i, k| {
@@ -67,6 +100,10 @@ impl NullConstraint {
         let p = DMatrix::identity(nf, nf) - &q * q.transpose();
         *a = &p * &*a * &p;
         *g = &p * &*g;
+        StepProjector {
+            p,
+            dead: &self.dead,
+        }
     }
 }
 
@@ -95,11 +132,12 @@ mod tests {
         let s: Vec<f64> = (0..3).map(|i| 1.0 / jtj[(i, i)].sqrt()).collect();
         let mut a = DMatrix::from_fn(3, 3, |i, k| jtj[(i, k)] * s[i] * s[k]);
         let mut g = DVector::from_fn(3, |i, _| jtr[i] * s[i]);
-        c.restrict(&mut a, &mut g, &s);
+        let projector = c.restrict(&mut a, &mut g, &s);
         for i in 0..3 {
-            a[(i, i)] += 1e-12;
+            a[(i, i)] += 1e-14;
         }
-        let y = a.cholesky().expect("regular once restricted").solve(&g);
+        let mut y = a.cholesky().expect("regular once restricted").solve(&g);
+        projector.apply(&mut y);
         let dp: Vec<f64> = (0..3).map(|i| y[i] * s[i]).collect();
         // Independent reference, by hand: with u = dp0 + dp1 the problem is J' = [[1,0],[1,1],
         // [2,1]] in (u, dp2), normal equations [[6,3],[3,2]] (u, dp2) = (9, 5); the two equal
