@@ -760,3 +760,50 @@ fn bad_scales_files_report_line() {
     let e = urdf_string(&odd, &ExportOptions::default()).unwrap_err();
     assert!(matches!(e, UrdfError::Options(_)), "{e:?}");
 }
+
+/// A chain of many fixed joints: every one is folded, the end point is where the offsets add up
+/// to, and an error at the end of the long file names its line (the import is linear in the
+/// file: line numbers come from a table, children from a map).
+#[test]
+fn long_chains_of_fixed_joints_fold_and_errors_keep_their_lines() {
+    let n = 20_000;
+    let mut lines = vec![
+        "<?xml version=\"1.0\"?>".to_string(),
+        "<robot name=\"long\">".to_string(),
+        "<link name=\"l0\"/>".to_string(),
+    ];
+    for i in 0..n {
+        let (parent, child) = (format!("l{i}"), format!("l{}", i + 1));
+        lines.push(format!("<link name=\"{child}\"/>"));
+        let (kind, axis) = if i == n / 2 {
+            (
+                "revolute",
+                "<axis xyz=\"0 0 1\"/><limit lower=\"-1\" upper=\"1\"/>",
+            )
+        } else {
+            ("fixed", "")
+        };
+        lines.push(format!(
+            "<joint name=\"j{i}\" type=\"{kind}\"><parent link=\"{parent}\"/><child link=\"{child}\"/><origin xyz=\"0 0 0.0001\"/>{axis}</joint>"
+        ));
+    }
+    lines.push("</robot>".to_string());
+    let text = lines.join("\n");
+    let import = parse_urdf(&text, "long.urdf", &ImportOptions::default()).unwrap();
+    assert_eq!(import.folded_fixed_joints.len(), n - 1);
+    assert_eq!(import.model.n_joints(), 1);
+    // Independent reference: n offsets of 0.1 mm along z, joint at zero.
+    let chain = Chain::new(&import.model);
+    let mut ws = Workspace::new(&chain);
+    let tip = forward_kinematics(&chain, &mut ws, &[0.0]);
+    let z = tip.translation_mm.z;
+    assert!((z - 0.1 * n as f64).abs() < 1e-6, "{z}");
+    // A bad joint type on the last joint line: the error names that line.
+    let last = lines.len() - 1;
+    lines[last - 1] = lines[last - 1].replace("type=\"fixed\"", "type=\"screw\"");
+    let err = parse_urdf(&lines.join("\n"), "long.urdf", &ImportOptions::default()).unwrap_err();
+    assert!(
+        err.to_string().contains(&format!("long.urdf:{last}")),
+        "{err}"
+    );
+}

@@ -286,7 +286,7 @@ pub fn parse_urdf(
             message: e.to_string(),
         }
     })?;
-    let p = Parser { file, doc: &doc };
+    let p = Parser::new(file, &doc);
     let robot = doc.root_element();
     if robot.tag_name().name() != "robot" {
         return Err(p.element_error(
@@ -587,14 +587,29 @@ fn build_model<'j>(
     })
 }
 
-struct Parser<'a, 'input> {
+struct Parser<'a> {
     file: &'a str,
-    doc: &'a roxmltree::Document<'input>,
+    /// Byte offsets of the line starts: a line number is a binary search, not a scan from the
+    /// top of the file (which made the import quadratic in the number of elements).
+    line_starts: Vec<usize>,
 }
 
-impl<'a, 'input> Parser<'a, 'input> {
+impl<'a> Parser<'a> {
+    fn new(file: &'a str, doc: &roxmltree::Document) -> Self {
+        let text = doc.input_text();
+        let line_starts = std::iter::once(0)
+            .chain(text.match_indices('\n').map(|(i, _)| i + 1))
+            .collect();
+        Parser { file, line_starts }
+    }
+
+    /// The 1-based line of byte offset `pos`.
+    fn line_at(&self, pos: usize) -> u32 {
+        self.line_starts.partition_point(|&start| start <= pos) as u32
+    }
+
     fn line(&self, node: roxmltree::Node) -> u32 {
-        self.doc.text_pos_at(node.range().start).row
+        self.line_at(node.range().start)
     }
 
     fn element_error(&self, node: roxmltree::Node, element: String, message: String) -> UrdfError {
@@ -615,7 +630,7 @@ impl<'a, 'input> Parser<'a, 'input> {
     ) -> UrdfError {
         let line = node
             .attribute_node(attr)
-            .map(|a| self.doc.text_pos_at(a.range().start).row)
+            .map(|a| self.line_at(a.range().start))
             .unwrap_or_else(|| self.line(node));
         UrdfError::Element {
             file: self.file.to_string(),
@@ -625,7 +640,7 @@ impl<'a, 'input> Parser<'a, 'input> {
         }
     }
 
-    fn required_attr<'n>(
+    fn required_attr<'n, 'input>(
         &self,
         node: roxmltree::Node<'n, 'input>,
         attr: &str,
@@ -689,7 +704,7 @@ impl<'a, 'input> Parser<'a, 'input> {
         Ok(out)
     }
 
-    fn child<'n>(
+    fn child<'n, 'input>(
         &self,
         node: roxmltree::Node<'n, 'input>,
         tag: &str,
