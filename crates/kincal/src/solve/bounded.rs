@@ -4,7 +4,7 @@
 //! 1 (decompositions commute with a scale), and the iteration count is bounded: a failure is a
 //! `None` the caller turns into an error, never a hang.
 
-use nalgebra::{DMatrix, SymmetricEigen};
+use nalgebra::{DMatrix, SVD, SymmetricEigen};
 
 /// Iterations allowed: far above the few per singular value that convergence takes.
 fn max_iterations(n: usize) -> usize {
@@ -31,6 +31,19 @@ pub fn singular_values(m: &DMatrix<f64>) -> Option<Vec<f64>> {
     let mut s: Vec<f64> = svd.singular_values.iter().map(|v| v * scale).collect();
     s.sort_by(|a, b| b.total_cmp(a));
     Some(s)
+}
+
+/// The SVD of `m` (with `U`, `V^T` as asked); `None` if `m` is not finite or the SVD does not
+/// converge. Singular values come unsorted, as nalgebra gives them.
+pub fn svd(m: &DMatrix<f64>, u: bool, v: bool) -> Option<SVD<f64, nalgebra::Dyn, nalgebra::Dyn>> {
+    let scale = finite_scale(m)?;
+    let n = m.nrows().max(m.ncols());
+    if scale == 0.0 || m.is_empty() {
+        return m.clone().try_svd(u, v, f64::EPSILON, 1);
+    }
+    let mut svd = (m / scale).try_svd(u, v, f64::EPSILON, max_iterations(n))?;
+    svd.singular_values *= scale;
+    Some(svd)
 }
 
 /// Eigen-decomposition of the symmetric matrix `m`; `None` if `m` is not finite or the solver

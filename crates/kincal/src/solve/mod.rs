@@ -4,11 +4,15 @@
 //! ([`validate`]); decompositions with bounded work ([`bounded`]).
 
 pub mod bounded;
+pub mod calibration;
+pub mod diagnostics;
+pub mod experiment;
 pub mod identifiability;
 pub mod lm;
 pub mod loss;
 pub mod normal;
 pub mod null_projection;
 pub mod qr;
+pub mod rank;
 pub mod uncertainty;
 pub mod validate;

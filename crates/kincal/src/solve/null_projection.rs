@@ -5,7 +5,10 @@
 //! and over many iterations the solve can trade +-3 m between them for a rounding-level gain.
 //! The data cannot tell such a drift from none, so every step is projected onto the complement
 //! of the start's null space: those directions keep their start values, as if a minimal set had
-//! been held fixed, and the summary counts them.
+//! been held fixed, and the summary counts them. The null directions are read from the scaled
+//! `J^T J` at the start, at a relative singular value of at most
+//! [`crate::solve::rank::NORMAL_EQUATIONS_FLOOR`] (below it, `J^T J` cannot tell a weak direction
+//! from an exact redundancy).
 
 use nalgebra::{DMatrix, DVector};
 
