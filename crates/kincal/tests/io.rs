@@ -221,7 +221,6 @@ fn random_fixture_file(rng: &mut ChaCha8Rng) -> FixtureFile {
             travel_mm: rng.random_range(1e-3..100.0),
         })
         .collect();
-    let positive = |rng: &mut ChaCha8Rng| nasty_f64(rng).abs().max(f64::MIN_POSITIVE);
     let sigma = |rng: &mut ChaCha8Rng| nasty_magnitude(rng, 1e-6, 1e3).abs();
     FixtureFile {
         fixture: Fixture {
