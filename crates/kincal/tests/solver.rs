@@ -736,3 +736,87 @@ fn readings_that_do_not_fit_the_set_up_are_errors_not_panics() {
     let text = err.to_string();
     assert!(text.contains("17") && text.contains("chuck"), "{text}");
 }
+
+/// With 30% gross outliers a robust fit recovers the parameters; its verdict is judged on the
+/// inliers (the down-weighted readings would put the chi-square in the hundreds) and counts the
+/// readings it set aside, which are the corrupted ones.
+#[test]
+fn a_robust_fit_is_judged_on_its_inliers() {
+    let s = setup(5);
+    let mut rng = ChaCha8Rng::seed_from_u64(16);
+    let noise = 0.01;
+    let clean = simulate(&s.truth, &s.fixture, &mut rng, 1000, noise);
+    let mut dirty = Dataset::new(clean.n_joints());
+    let mut corrupted = 0;
+    for i in 0..clean.len() {
+        let mut reading = *clean.reading(i);
+        if rng.random_range(0.0..1.0) < 0.3
+            && let Observation::BallBar { length_mm, .. } = &mut reading.observation
+        {
+            *length_mm +=
+                rng.random_range(1.0..5.0) * if rng.random_bool(0.5) { 1.0 } else { -1.0 };
+            corrupted += 1;
+        }
+        dirty.push(clean.q(i), reading);
+    }
+    let sigmas = NoiseSigmas {
+        ballbar_mm: noise,
+        ..NoiseSigmas::default()
+    };
+    let problem = Problem::new(&s.design, &s.fixture, &dirty, sigmas);
+    let free = Some(FreeSet::all_free_except(
+        problem.n_params(),
+        &regular_fixed(&problem),
+    ));
+    // Plain least squares on the same data: not usable, and far off.
+    let plain = calibrate(
+        &problem,
+        &CalibrationOptions {
+            free: free.clone(),
+            ..CalibrationOptions::default()
+        },
+    )
+    .unwrap();
+    assert!(!plain.usable && plain.inlier.is_none());
+    let plain_error = held_out_error(&s.truth, &estimate(&s.design, &plain.params), &s.fixture, 8);
+    for loss in [Loss::Huber { scale: 3.0 }, Loss::Cauchy { scale: 3.0 }] {
+        let options = CalibrationOptions {
+            loss,
+            free: free.clone(),
+            ..CalibrationOptions::default()
+        };
+        let summary = calibrate(&problem, &options).unwrap();
+        assert!(summary.usable, "{loss:?}: {}", summary.usable_reason);
+        let fit = summary.inlier.expect("a robust loss reports its inliers");
+        // The corrupted readings (1 to 5 mm at a sigma of 0.01 mm) and about 0.3% of the clean
+        // ones (beyond 3 sigma) are down-weighted.
+        let clean_tail = (clean.len() - corrupted) as f64 * 0.0027;
+        let extra = fit.downweighted as f64 - corrupted as f64;
+        assert!(
+            (0.0..=4.0 * clean_tail + 3.0).contains(&extra),
+            "{loss:?}: {} down-weighted, {corrupted} corrupted",
+            fit.downweighted
+        );
+        assert_eq!(fit.inliers + fit.downweighted, dirty.len());
+        assert!((0.8..1.2).contains(&fit.reduced_chi_square), "{fit:?}");
+        assert!(
+            summary.reduced_chi_square > 10.0,
+            "the robust cost counts the outliers"
+        );
+        assert!(
+            summary.usable_reason.contains("down-weighted"),
+            "{}",
+            summary.usable_reason
+        );
+        let error = held_out_error(
+            &s.truth,
+            &estimate(&s.design, &summary.params),
+            &s.fixture,
+            8,
+        );
+        assert!(
+            error < plain_error / 3.0,
+            "{loss:?}: held-out {error} mm, LS {plain_error} mm"
+        );
+    }
+}

@@ -170,3 +170,45 @@ pub fn find_outliers(problem: &Problem, weighted: &[f64], threshold_sigma: f64) 
     out.sort_by(|a, b| b.size_sigma.total_cmp(&a.size_sigma));
     out
 }
+
+/// A robust fit judged on its inliers: the readings within the loss scale, where the loss is
+/// plain least squares. The outliers it down-weighted would otherwise dominate the chi-square of
+/// a fit that has set them aside.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct InlierFit {
+    /// Readings whose weighted residual norm is within the loss scale.
+    pub inliers: usize,
+    /// Readings beyond it, which the loss down-weighted.
+    pub downweighted: usize,
+    /// `sum r^2 / (inlier rows - rank)` over the inliers' weighted residuals (0 when no degree of
+    /// freedom is left). Truncating at the scale lowers it a little (to 0.97 at 3 sigma for
+    /// Gaussian noise).
+    pub reduced_chi_square: f64,
+}
+
+/// [`InlierFit`] of `problem` at `params` for a loss of scale `scale_sigma`, with `rank` the
+/// rank of the free Jacobian.
+pub fn inlier_fit(problem: &Problem, params: &[f64], scale_sigma: f64, rank: usize) -> InlierFit {
+    let weighted = all_residuals(problem, params);
+    let (mut inliers, mut rows, mut sum) = (0, 0, 0.0);
+    let mut downweighted = 0;
+    for b in problem.row_blocks() {
+        let s: f64 = weighted[b.first_row..b.first_row + b.rows]
+            .iter()
+            .map(|r| r * r)
+            .sum();
+        if s <= scale_sigma * scale_sigma {
+            inliers += 1;
+            rows += b.rows;
+            sum += s;
+        } else {
+            downweighted += 1;
+        }
+    }
+    let dof = rows.saturating_sub(rank);
+    InlierFit {
+        inliers,
+        downweighted,
+        reduced_chi_square: if dof > 0 { sum / dof as f64 } else { 0.0 },
+    }
+}

@@ -24,7 +24,7 @@ use serde::Serialize;
 use crate::measure::problem::Problem;
 use crate::measure::problem::ProblemError;
 use crate::model::FreeSet;
-use crate::solve::diagnostics::{ResidualStats, residual_statistics};
+use crate::solve::diagnostics::{InlierFit, ResidualStats, inlier_fit, residual_statistics};
 use crate::solve::experiment::{ExperimentLimits, experiment_limits};
 use crate::solve::loss::{Loss, LossError};
 use crate::solve::normal::{NormalEquations, accumulate, all_residuals, evaluate_cost};
@@ -306,6 +306,8 @@ pub struct CalibrationSummary {
     /// of, so that they hold their start values ([`crate::solve::null_projection`]); 0 when the
     /// free set is identifiable.
     pub held_directions: usize,
+    /// For a robust loss: the fit on its inliers, on which the verdict is judged.
+    pub inlier: Option<InlierFit>,
     /// The scaled factor at the solution, when the ranks needed one (`None` when the normal
     /// equations decided them, or the solution is not finite); the uncertainty figures reuse it.
     #[serde(skip)]
@@ -690,6 +692,20 @@ fn calibrate_on_pool(
     } else {
         Vec::new()
     };
+    // A robust fit is judged on the readings it treats as Gaussian.
+    let inlier = match loss {
+        Loss::Huber { scale } | Loss::Cauchy { scale } if finite => {
+            Some(inlier_fit(problem, &p, scale, rank))
+        }
+        _ => None,
+    };
+    let judged_chi_square = inlier.map_or(reduced_chi_square, |f| f.reduced_chi_square);
+    let judged_on = inlier.map_or(String::new(), |f| {
+        format!(
+            " on the {} inliers ({} readings beyond the loss scale down-weighted)",
+            f.inliers, f.downweighted
+        )
+    });
     let (usable, usable_reason) = if !finite {
         (false, "non-finite parameters or cost".to_string())
     } else if !termination.is_converged() {
@@ -708,11 +724,12 @@ fn calibrate_on_pool(
                  experiment lacks ({undetermined} free directions held at their start values)"
             ),
         )
-    } else if reduced_chi_square.is_nan() || reduced_chi_square > options.max_reduced_chi_square {
+    } else if judged_chi_square.is_nan() || judged_chi_square > options.max_reduced_chi_square {
         (
             false,
             format!(
-                "residuals far above the noise: reduced chi-square {reduced_chi_square:.3} > {}",
+                "residuals far above the noise: reduced chi-square {judged_chi_square:.3}{judged_on} \
+                 > {}",
                 options.max_reduced_chi_square
             ),
         )
@@ -732,7 +749,7 @@ fn calibrate_on_pool(
         };
         (
             true,
-            format!("converged, reduced chi-square {reduced_chi_square:.3}{held}"),
+            format!("converged, reduced chi-square {judged_chi_square:.3}{judged_on}{held}"),
         )
     };
     Ok(CalibrationSummary {
@@ -758,6 +775,7 @@ fn calibrate_on_pool(
         residuals,
         loss,
         held_directions,
+        inlier,
         factor,
     })
 }
