@@ -842,3 +842,55 @@ fn plan_simulate_calibrate_is_bit_identical_for_a_seed_and_any_thread_count() {
     let d = run(16, 2);
     assert_ne!(bits(&a), bits(&d));
 }
+
+/// A joint commanded constant whose readings only jitter (0.14 deg of encoder noise) is named:
+/// its spread is judged against what excitation looks like, not against exact constancy.
+#[test]
+fn a_joint_that_only_jitters_is_named() {
+    let fixture = paper_fixture();
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let mut configs = random_configs(&mut rng, 300);
+    for q in &mut configs {
+        // Uniform jitter of +-0.25 deg (standard deviation 0.14 deg).
+        q[5] = 30.0 + rng.random_range(-0.25..0.25);
+    }
+    let data = ballbar_data(&truth(7), &fixture, &configs, &nine_pairings(), &mut rng);
+    let design = puma560();
+    let problem = Problem::new(&design, &fixture, &data, sigmas());
+    let report = analyze(
+        &problem,
+        &problem.initial_params(),
+        &IdentifiabilityOptions::default(),
+    )
+    .unwrap();
+    let spread = configs
+        .iter()
+        .map(|q| q[5])
+        .fold(f64::NEG_INFINITY, f64::max)
+        - configs.iter().map(|q| q[5]).fold(f64::INFINITY, f64::min);
+    assert!(
+        report.experiment.iter().any(|i| matches!(
+            i,
+            ExperimentIssue::JointBarelyMoved { joint: 6, range, .. } if (range - spread).abs() < 1e-12
+        )),
+        "{:?}",
+        report.experiment
+    );
+    assert!(
+        report
+            .notes
+            .iter()
+            .any(|n| n.contains("joint 6 barely moved")),
+        "{:#?}",
+        report.notes
+    );
+    // Joints that move over their range are not named.
+    assert!(
+        !report
+            .experiment
+            .iter()
+            .any(|i| matches!(i, ExperimentIssue::JointBarelyMoved { joint, .. } if *joint != 6)),
+        "{:?}",
+        report.experiment
+    );
+}

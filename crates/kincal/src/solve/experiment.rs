@@ -2,6 +2,11 @@
 //! chuck or sphere, collinear chucks or spheres, a joint that never moved, too few readings. The
 //! identifiability analysis and the solver's verdict both read [`experiment_limits`].
 
+/// A joint whose readings span less than this (deg for revolute, mm for prismatic joints) is
+/// reported as barely moved: real excitation spans tens of degrees, encoder jitter a fraction of
+/// one.
+pub const MIN_JOINT_RANGE: f64 = 2.0;
+
 use std::fmt;
 
 use nalgebra::DMatrix;
@@ -30,6 +35,13 @@ pub enum ExperimentIssue {
     JointNeverMoved {
         joint: usize,
         value: f64,
+        unit: String,
+    },
+    /// A joint's readings span less than [`MIN_JOINT_RANGE`] (deg or mm): what it shows is
+    /// jitter, about the size of encoder noise, so its scale is fitted to noise.
+    JointBarelyMoved {
+        joint: usize,
+        range: f64,
         unit: String,
     },
     /// All ball-bar readings use one chuck and one sphere.
@@ -81,6 +93,13 @@ impl fmt::Display for ExperimentIssue {
                 "joint {joint} never moved (q{joint} constant at {value} {unit}): its scale is \
                  not identifiable (it acts as J{joint}.offset), nor is its axis told apart from \
                  the neighbouring links; move joint {joint} over its range"
+            ),
+            ExperimentIssue::JointBarelyMoved { joint, range, unit } => write!(
+                f,
+                "joint {joint} barely moved (q{joint} spans {range:.3} {unit}, under \
+                 {MIN_JOINT_RANGE} {unit}: jitter the size of encoder noise, not excitation): \
+                 J{joint}.scale is fitted to noise; move joint {joint} over its range or fix \
+                 J{joint}.scale"
             ),
             ExperimentIssue::OnePairing { chuck, sphere } => write!(
                 f,
@@ -282,6 +301,12 @@ pub fn experiment_limits(problem: &Problem) -> ExperimentLimits {
                 max = max.saturating_sub(match kind {
                     JointKind::Revolute => 5,
                     JointKind::Prismatic => 3,
+                });
+            } else if hi - lo < MIN_JOINT_RANGE {
+                issues.push(ExperimentIssue::JointBarelyMoved {
+                    joint: j + 1,
+                    range: hi - lo,
+                    unit: model.joints()[j].kind.unit().to_string(),
                 });
             }
         }

@@ -306,7 +306,9 @@ pub struct CalibrationSummary {
     /// of, so that they hold their start values ([`crate::solve::null_projection`]); 0 when the
     /// free set is identifiable.
     pub held_directions: usize,
-    /// For a robust loss: the fit on its inliers, on which the verdict is judged.
+    /// For a robust loss: the fit on its inliers, on which the verdict is judged (absent from
+    /// the JSON for plain least squares).
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub inlier: Option<InlierFit>,
     /// The scaled factor at the solution, when the ranks needed one (`None` when the normal
     /// equations decided them, or the solution is not finite); the uncertainty figures reuse it.
