@@ -467,7 +467,8 @@ fn all_free_drift_along_undetermined_directions_is_projected_back() {
 fn puma_params() -> Vec<(String, f64)> {
     let v: Value =
         serde_json::from_slice(&ok(&["model", "show", "puma560", "--json"]).stdout).unwrap();
-    v.as_array()
+    v["parameters"]
+        .as_array()
         .unwrap()
         .iter()
         .map(|p| {
