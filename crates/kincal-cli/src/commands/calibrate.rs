@@ -10,7 +10,7 @@
 //! `--report` file is written in both cases, for it is what explains the failure.
 
 use std::fmt::Write as _;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
@@ -28,7 +28,8 @@ use kincal::{Problem, io};
 use serde::Serialize;
 
 use super::inputs::{
-    DataArgs, ExitWith, check_names, check_outputs, emit, emit_json, load_inputs, num, split_names,
+    DataArgs, ExitWith, check_names, check_outputs, emit, emit_json, fixed, load_inputs, num,
+    split_names,
 };
 
 /// Readings whose weighted residual exceeds this many sigma are listed as outliers.
@@ -221,6 +222,7 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
     clock.lap();
     let calibrated = report.calibrated_model(model)?;
     let sections = text_sections(&report);
+    // The report and the model together, or neither.
     let md = args.report.as_ref().map(|_| {
         sections.markdown(&format!(
             "Calibration of {} on {}",
@@ -229,15 +231,17 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
         ))
     });
     let render_s = clock.lap();
-    if let (Some(path), Some(md)) = (&args.report, &md) {
-        io::write_atomic(path, md.as_bytes())?;
-    }
     let summary = &report.summary;
     let write_model = summary.usable || args.allow_unusable;
-    // The model last: a failure above (say, an unwritable report) leaves no model behind.
-    if write_model {
-        io::save_model(&args.out, &calibrated)?;
+    let model_toml = write_model.then(|| io::model_to_toml(&calibrated));
+    let mut files: Vec<(&Path, &[u8])> = Vec::new();
+    if let (Some(path), Some(md)) = (&args.report, &md) {
+        files.push((path.as_path(), md.as_bytes()));
     }
+    if let Some(text) = &model_toml {
+        files.push((args.out.as_path(), text.as_bytes()));
+    }
+    io::write_all_atomic(&files)?;
     let times = &mut report.stage_times_s;
     times.read_s = read_s;
     times.check_s = check_s;
@@ -399,11 +403,11 @@ fn text_sections(report: &CalibrationReport) -> Sections {
     for r in rows {
         let _ = writeln!(
             s,
-            "{:<14} {:>5} {:>16.6} {:>16.6} {:>13} {:>12} {:>6}",
+            "{:<14} {:>5} {:>16} {:>16} {:>13} {:>12} {:>6}",
             r.name,
             r.unit,
-            r.before,
-            r.after,
+            fixed(r.before, 6),
+            fixed(r.after, 6),
             if r.fixed {
                 "-".into()
             } else {

@@ -184,9 +184,17 @@ pub fn load_inputs(args: &DataArgs) -> Result<Inputs> {
 
 /// Overrides noise sigmas from `--sigma KEY=VALUE,...`.
 fn apply_sigmas(sigmas: &mut NoiseSigmas, text: &str) -> Result<()> {
-    for (key, v) in parse_key_values("--sigma", text)? {
-        if v <= 0.0 {
-            bail!("--sigma: {key} must be positive, got {v}");
+    let pairs = parse_key_values("--sigma", text)?;
+    for (k, (key, v)) in pairs.iter().enumerate() {
+        let (key, v) = (key.clone(), *v);
+        if pairs[..k].iter().any(|(other, _)| *other == key) {
+            bail!("--sigma: {key} is given twice");
+        }
+        if !NoiseSigmas::in_range(v) {
+            let (lo, hi) = NoiseSigmas::RANGE;
+            bail!(
+                "--sigma: {key} = {v} is outside the accepted range [{lo:e}, {hi:e}] (mm or deg)"
+            );
         }
         match key.as_str() {
             "ballbar_mm" => sigmas.ballbar_mm = v,
@@ -225,9 +233,11 @@ pub fn check_names(option: &str, names: &[String], known: &[String]) -> Result<(
     Ok(())
 }
 
-/// Refuses outputs that are inputs or that name the same file twice.
+/// Refuses outputs that are inputs, that name the same file twice, or that cannot be written
+/// ([`io::check_output`]: not a regular file, no such directory), before any work is done.
 pub fn check_outputs(outputs: &[&Path], inputs: &[PathBuf]) -> Result<()> {
     for (k, out) in outputs.iter().enumerate() {
+        io::check_output(out)?;
         io::ensure_not_input(out, inputs)?;
         if outputs[..k].iter().any(|o| io::same_file(o, out)) {
             bail!("{} is given as two different outputs", out.display());
@@ -304,8 +314,31 @@ pub fn is_broken_pipe(err: &anyhow::Error) -> bool {
 /// `v` with enough digits for a table column: fixed for ordinary sizes, scientific otherwise.
 pub fn num(v: f64, decimals: usize) -> String {
     if v == 0.0 || (1e-3..1e7).contains(&v.abs()) {
-        format!("{v:.decimals$}")
+        fixed(v, decimals)
     } else {
         format!("{v:.3e}")
+    }
+}
+
+/// `v` with `decimals` decimals, never `-0.000`: a value that rounds to zero prints unsigned.
+pub fn fixed(v: f64, decimals: usize) -> String {
+    let text = format!("{v:.decimals$}");
+    match text.strip_prefix('-') {
+        Some(rest) if rest.bytes().all(|b| b == b'0' || b == b'.') => rest.to_string(),
+        _ => text,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn negative_zero_and_tiny_negatives_print_unsigned() {
+        assert_eq!(fixed(-0.0, 4), "0.0000");
+        assert_eq!(fixed(-1e-9, 3), "0.000");
+        assert_eq!(fixed(-0.0006, 3), "-0.001");
+        assert_eq!(num(-0.0, 2), "0.00");
+        assert_eq!(num(-2.5, 1), "-2.5");
     }
 }

@@ -33,7 +33,10 @@ use std::path::Path;
 use nalgebra::Vector3;
 
 use super::csv_records::{Record, Records};
-use super::{Field, IoError, IoErrorKind, Loaded, Warning, WarningKind, atomic, fmt_f64};
+use super::{
+    Field, IoError, IoErrorKind, Loaded, MAX_ABS_VALUE, Warning, WarningKind, atomic, fmt_f64,
+    underflowed,
+};
 use crate::measure::fixture::Fixture;
 use crate::measure::measurement::{Dataset, Observation, ObservationKind, Reading};
 use crate::model::{JointKind, Model};
@@ -688,6 +691,20 @@ fn parse_header(ctx: &Ctx, line: usize, header: &Record, model: &Model) -> Resul
         extra_names: Vec::new(),
         names: header.iter().map(|s| s.trim().to_string()).collect(),
     };
+    if header.len() == 1
+        && let only = header.get(0)
+        && let Some(d) = [';', '\t', '|'].into_iter().find(|&d| only.contains(d))
+    {
+        return Err(ctx.err(
+            IoErrorKind::Syntax,
+            line,
+            None,
+            format!(
+                "the header is one column holding {d:?} characters: the file looks \
+                 {d:?}-delimited; kincal reads comma-separated values (save as CSV with ',')"
+            ),
+        ));
+    }
     let classes: Vec<Class> = header.iter().map(classify).collect();
     if !classes
         .iter()
@@ -723,7 +740,7 @@ fn parse_header(ctx: &Ctx, line: usize, header: &Record, model: &Model) -> Resul
                 if let Some(first) = layout
                     .extras
                     .iter()
-                    .find(|&&e| header.get(e) == header.get(c))
+                    .find(|&&e| header_eq_ignore_case(header.get(e), header.get(c)))
                 {
                     return Err(dup(*first));
                 }
@@ -922,6 +939,18 @@ fn parse_num(ctx: &Ctx, line: usize, column: &str, cell: &str) -> Result<f64, Io
             line,
             Some(column),
             format!("{s:?} is not a finite number"),
+        )),
+        Ok(v) if v.abs() > MAX_ABS_VALUE => Err(ctx.err(
+            IoErrorKind::Invalid,
+            line,
+            Some(column),
+            format!("{s} is beyond the accepted range (magnitude at most {MAX_ABS_VALUE:e})"),
+        )),
+        Ok(v) if v == 0.0 && underflowed(s) => Err(ctx.err(
+            IoErrorKind::Invalid,
+            line,
+            Some(column),
+            format!("{s} is too small to represent (it would read as 0)"),
         )),
         Ok(v) => Ok(v),
     }
@@ -1266,6 +1295,11 @@ pub fn save_dataset(
         e
     })?;
     atomic::write_atomic(path, text.as_bytes())
+}
+
+/// Whether two header names differ only in case or surrounding spaces (`X_mm` and `x_mm`).
+fn header_eq_ignore_case(a: &str, b: &str) -> bool {
+    a.trim().eq_ignore_ascii_case(b.trim())
 }
 
 #[cfg(test)]

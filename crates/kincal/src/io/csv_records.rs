@@ -70,10 +70,19 @@ impl<R: Read> Lines<'_, R> {
                 }
             }
             self.raw.truncate(got);
-            if self.at_start && self.raw.len() >= 3 {
+            if self.at_start && (self.raw.len() >= 3 || self.eof) {
                 self.at_start = false;
                 if self.raw.starts_with(b"\xEF\xBB\xBF") {
                     self.raw.drain(..3);
+                }
+                // UTF-16 and binary files pass the UTF-8 check byte by byte: name them.
+                if let Some(why) = super::not_utf8_text(&self.raw) {
+                    return Err(IoError::new(
+                        IoErrorKind::Encoding,
+                        self.path,
+                        format!("{why}; save the file as UTF-8"),
+                    )
+                    .at_line(1));
                 }
             }
             if self.eof {

@@ -193,14 +193,13 @@ impl ScaledFactor {
     }
 }
 
-/// Singular values of a matrix, descending.
+/// Singular values of a matrix, descending, with bounded work ([`crate::solve::bounded`]). If
+/// the SVD fails (a non-finite entry, or no convergence within its bound; the factors built here
+/// are finite and column-scaled, so neither is expected) every value is NaN, which counts as
+/// rank 0: a not-usable verdict, never a hang.
 pub fn sorted_singular_values(m: &DMatrix<f64>) -> Vec<f64> {
-    if m.ncols() == 0 || m.nrows() == 0 {
-        return Vec::new();
-    }
-    let mut s: Vec<f64> = m.singular_values().iter().copied().collect();
-    s.sort_by(|a, b| b.total_cmp(a));
-    s
+    crate::solve::bounded::singular_values(m)
+        .unwrap_or_else(|| vec![f64::NAN; m.nrows().min(m.ncols())])
 }
 
 /// The number of singular values `s` (descending) above `rank_tolerance * s[0]`.
@@ -235,8 +234,8 @@ pub fn rank_from_normal(
     let a = DMatrix::from_fn(cols.len(), cols.len(), |i, k| {
         jtj[(cols[i], cols[k])] / (d[i] * d[k]).sqrt()
     });
-    let mut s: Vec<f64> = a
-        .symmetric_eigenvalues()
+    let mut s: Vec<f64> = crate::solve::bounded::symmetric_eigen(a)?
+        .eigenvalues
         .iter()
         .map(|&l| l.max(0.0).sqrt())
         .collect();

@@ -210,7 +210,8 @@ pub fn uncertainty_from_factor(
     let free_idx = free.free_indices();
     let nf = free_idx.len();
     let unknowns = problem.unknowns();
-    let svd = factor.columns(&free_idx).svd(false, true);
+    let svd = crate::solve::bounded::svd(&factor.columns(&free_idx), false, true)
+        .ok_or(UncertaintyError::NonFinite)?;
     let v_t = svd.v_t.as_ref().expect("SVD with V");
     let sv: Vec<f64> = svd.singular_values.iter().copied().collect();
     let max = sv.iter().fold(0.0f64, |m, &v| m.max(v));
