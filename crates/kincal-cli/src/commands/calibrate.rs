@@ -10,7 +10,7 @@
 //! `--report` file is written in both cases, for it is what explains the failure.
 
 use std::fmt::Write as _;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
@@ -22,13 +22,14 @@ use kincal::solve::identifiability::IdentifiabilityOptions;
 use kincal::solve::lm::CalibrationOptions;
 use kincal::solve::loss::Loss;
 use kincal::solve::rank::DEFAULT_RANK_TOLERANCE;
+use kincal::solve::timing::StageClock;
 use kincal::solve::uncertainty::UncertaintyOptions;
 use kincal::{Problem, io};
 use serde::Serialize;
 
 use super::inputs::{
-    DataArgs, ExitWith, build_stations, check_names, check_outputs, emit, emit_json, load_inputs,
-    num, split_names,
+    DataArgs, ExitWith, build_stations, check_names, check_outputs, emit, emit_json, fixed,
+    load_inputs, num, split_names,
 };
 
 /// Readings whose weighted residual exceeds this many sigma are listed as outliers.
@@ -51,6 +52,10 @@ pub struct CalibrateArgs {
     /// Print the summary and uncertainty as JSON instead of tables.
     #[arg(long)]
     json: bool,
+    /// Also print the wall time of each stage (read, check, identifiability, solve,
+    /// uncertainty, report, write) to stderr; `--json` always has them (`stage_times_s`).
+    #[arg(long)]
+    verbose: bool,
     /// Parameters to hold fixed, comma-separated (L3.x,J2.offset,...).
     #[arg(long, value_delimiter = ',')]
     fix: Vec<String>,
@@ -165,8 +170,10 @@ fn residual_table(before: &[ResidualStats], after: &[ResidualStats]) -> String {
 const STATION_MAX_ITERATIONS: usize = 1000;
 
 pub fn run(args: CalibrateArgs) -> Result<()> {
+    let mut clock = StageClock::start();
     let loss = parse_loss(&args.loss)?;
     let inputs = load_inputs(&args.data)?;
+    let read_s = clock.lap();
     let mut outputs = vec![args.out.as_path()];
     outputs.extend(args.report.as_deref());
     check_outputs(&outputs, &inputs.files)?;
@@ -220,25 +227,42 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
         free,
         outlier_threshold_sigma: OUTLIER_THRESHOLD_SIGMA,
     };
-    let report = calibrate_with_report(&problem, &options)?;
-    let summary = &report.summary;
+    let check_s = clock.lap();
+    let mut report = calibrate_with_report(&problem, &options)?;
+    clock.lap();
     let calibrated = report.calibrated_model(model)?;
-    let write_model = summary.usable || args.allow_unusable;
-    let written = write_model.then_some(&args.out);
-
     let sections = text_sections(&report);
-    if let Some(report) = &args.report {
-        let md = sections.markdown(&format!(
+    // The report and the model together, or neither.
+    let md = args.report.as_ref().map(|_| {
+        sections.markdown(&format!(
             "Calibration of {} on {}",
             model.name(),
             args.data.data.display()
-        ));
-        io::write_atomic(report, md.as_bytes())?;
+        ))
+    });
+    let render_s = clock.lap();
+    let summary = &report.summary;
+    let write_model = summary.usable || args.allow_unusable;
+    let model_toml = write_model.then(|| io::model_to_toml(&calibrated));
+    let mut files: Vec<(&Path, &[u8])> = Vec::new();
+    if let (Some(path), Some(md)) = (&args.report, &md) {
+        files.push((path.as_path(), md.as_bytes()));
     }
-    // The model last: a failure above (say, an unwritable report) leaves no model behind.
-    if write_model {
-        io::save_model(&args.out, &calibrated)?;
+    if let Some(text) = &model_toml {
+        files.push((args.out.as_path(), text.as_bytes()));
     }
+    io::write_all_atomic(&files)?;
+    let times = &mut report.stage_times_s;
+    times.read_s = read_s;
+    times.check_s = check_s;
+    times.report_s += render_s;
+    times.write_s = clock.lap();
+    times.total_s = clock.total();
+    if args.verbose {
+        eprintln!("time: {}", times.summary_line());
+    }
+    let summary = &report.summary;
+    let written = write_model.then_some(&args.out);
 
     if args.json {
         emit_json(
@@ -462,11 +486,11 @@ fn text_sections(report: &CalibrationReport) -> Sections {
     for r in rows {
         let _ = writeln!(
             s,
-            "{:<14} {:>5} {:>16.6} {:>16.6} {:>13} {:>12} {:>6}",
+            "{:<14} {:>5} {:>16} {:>16} {:>13} {:>12} {:>6}",
             r.name,
             r.unit,
-            r.before,
-            r.after,
+            fixed(r.before, 6),
+            fixed(r.after, 6),
             if r.fixed {
                 "-".into()
             } else {

@@ -39,8 +39,10 @@ use std::path::Path;
 
 use nalgebra::Vector3;
 
+use super::csv_records::{Record, Records};
 use super::{
-    Field, IoError, IoErrorKind, Loaded, Warning, WarningKind, atomic, fmt_f64, read_text,
+    Field, IoError, IoErrorKind, Loaded, MAX_ABS_VALUE, Warning, WarningKind, atomic, fmt_f64,
+    underflowed,
 };
 use crate::measure::fixture::Fixture;
 use crate::measure::measurement::{Dataset, Observation, ObservationKind, Reading};
@@ -65,7 +67,7 @@ impl Default for CsvOptions {
 }
 
 /// A known non-joint column (joint columns are kept apart, in `Layout::joints`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum Col {
     Kind,
     Pose,
@@ -161,22 +163,26 @@ fn classify(raw: &str) -> Class {
 /// The layout the header declares.
 struct Layout {
     n_cols: usize,
-    /// File column of each known column.
-    at: HashMap<Col, usize>,
+    /// File column of each known column, by `Col as usize`.
+    at: [Option<usize>; N_COLS],
     /// File column of each joint, in joint order.
     joints: Vec<usize>,
-    /// File columns of the extra columns, in order.
+    /// File columns of the extra columns, in order, and their names as written.
     extras: Vec<usize>,
+    extra_names: Vec<String>,
     /// Header names, as written (trimmed), for messages.
     names: Vec<String>,
 }
 
+/// Number of [`Col`] variants.
+const N_COLS: usize = 12;
+
 impl Layout {
     fn has(&self, c: Col) -> bool {
-        self.at.contains_key(&c)
+        self.at[c as usize].is_some()
     }
     fn col(&self, c: Col) -> Option<usize> {
-        self.at.get(&c).copied()
+        self.at[c as usize]
     }
 }
 
@@ -225,39 +231,21 @@ fn col_label(c: Col) -> &'static str {
     }
 }
 
-/// Reads a measurement CSV file against a model and fixture.
+/// Warnings of one kind listed in full in [`Loaded::warnings`]; the rest are only counted, in
+/// [`Loaded::warnings_not_listed`] (a random-pose file can warn on every row).
+pub const MAX_LISTED_WARNINGS: usize = 1000;
+
+/// Reads a measurement CSV file against a model and fixture, streaming: the text is never held
+/// whole, only the readings.
 pub fn load_dataset(
     path: &Path,
     model: &Model,
     fixture: &Fixture,
     options: &CsvOptions,
 ) -> Result<Loaded<Dataset>, IoError> {
-    parse_dataset(&read_text(path)?, path, model, fixture, options)
-}
-
-/// Errors and warnings about one file.
-struct Ctx<'a> {
-    path: &'a Path,
-    warnings: Vec<Warning>,
-}
-
-impl Ctx<'_> {
-    fn err(&self, kind: IoErrorKind, line: usize, column: Option<&str>, msg: String) -> IoError {
-        let mut e = IoError::new(kind, self.path, msg).at_line(line);
-        if let Some(c) = column {
-            e = e.with_field(Field::Column(c.to_string()));
-        }
-        e
-    }
-    fn warn(&mut self, kind: WarningKind, line: usize, column: &str, message: String) {
-        self.warnings.push(Warning {
-            kind,
-            path: self.path.to_path_buf(),
-            line: Some(line),
-            field: Some(Field::Column(column.to_string())),
-            message,
-        });
-    }
+    let file = std::fs::File::open(path).map_err(|e| IoError::os(path, "reading", &e))?;
+    let size = file.metadata().map_or(0, |m| m.len() as usize);
+    read_dataset(file, size, path, model, fixture, options)
 }
 
 /// Parses measurement CSV text; `path` names the file in errors and warnings.
@@ -268,140 +256,395 @@ pub fn parse_dataset(
     fixture: &Fixture,
     options: &CsvOptions,
 ) -> Result<Loaded<Dataset>, IoError> {
-    let text = text.strip_prefix('\u{FEFF}').unwrap_or(text);
+    read_dataset(text.as_bytes(), text.len(), path, model, fixture, options)
+}
+
+/// Errors and warnings about one file.
+struct Ctx<'a> {
+    path: &'a Path,
+    warnings: Vec<Warning>,
+    /// Warnings listed so far, by kind (duplicate, outside travel, outside limits).
+    listed: [usize; 3],
+    not_listed: usize,
+}
+
+impl Ctx<'_> {
+    fn err(&self, kind: IoErrorKind, line: usize, column: Option<&str>, msg: String) -> IoError {
+        let mut e = IoError::new(kind, self.path, msg).at_line(line);
+        if let Some(c) = column {
+            e = e.with_field(Field::Column(c.to_string()));
+        }
+        e
+    }
+    /// A warning; its message is only formatted while the kind has room in the list.
+    fn warn(
+        &mut self,
+        kind: WarningKind,
+        line: usize,
+        column: &str,
+        message: impl FnOnce() -> String,
+    ) {
+        let k = match kind {
+            WarningKind::Duplicate => 0,
+            WarningKind::OutsideTravel => 1,
+            WarningKind::OutsideLimits => 2,
+        };
+        if self.listed[k] >= MAX_LISTED_WARNINGS {
+            self.not_listed += 1;
+            return;
+        }
+        self.listed[k] += 1;
+        self.warnings.push(Warning {
+            kind,
+            path: self.path.to_path_buf(),
+            line: Some(line),
+            field: Some(Field::Column(column.to_string())),
+            message: message(),
+        });
+    }
+}
+
+/// The measurement CSV from any source of bytes; `size` (bytes, 0 if unknown) sizes the
+/// readings up front.
+fn read_dataset<R: std::io::Read>(
+    source: R,
+    size: usize,
+    path: &Path,
+    model: &Model,
+    fixture: &Fixture,
+    options: &CsvOptions,
+) -> Result<Loaded<Dataset>, IoError> {
     let mut ctx = Ctx {
         path,
         warnings: Vec::new(),
+        listed: [0; 3],
+        not_listed: 0,
     };
-    let mut reader = csv::ReaderBuilder::new()
-        .has_headers(false)
-        .flexible(true)
-        .comment(Some(b'#'))
-        .from_reader(text.as_bytes());
-    let mut records = Vec::new();
-    for rec in reader.records() {
-        let rec = rec.map_err(|e| {
-            let line = e.position().map_or(1, |p| p.line() as usize);
-            ctx.err(IoErrorKind::Syntax, line, None, format!("CSV syntax: {e}"))
-        })?;
-        let line = rec.position().map_or(1, |p| p.line() as usize);
-        // Blank lines (or lines of only separators and spaces) carry nothing.
-        if rec.iter().all(|f| f.trim().is_empty()) {
-            continue;
-        }
-        records.push((line, rec));
-    }
-    let Some((header_line, header)) = records.first() else {
+    let mut records = Records::new(source, path);
+    let Some(header) = records.next_record()? else {
         return Err(IoError::new(
             IoErrorKind::Empty,
             path,
             "the file is empty; expected a header line and one reading per row",
         ));
     };
-    let layout = parse_header(&ctx, *header_line, header, model)?;
-    if records.len() == 1 {
+    let header_line = header.line;
+    let layout = parse_header(&ctx, header_line, &header, model)?;
+    let Some(first) = records.next_record()? else {
         return Err(ctx.err(
             IoErrorKind::Empty,
-            *header_line,
+            header_line,
             None,
             "the file has a header but no readings".into(),
         ));
-    }
+    };
     // Without a `kind` column, the columns say what every row is.
     let fixed_kind = if layout.has(Col::Kind) {
         None
     } else {
-        Some(implied_kind(&ctx, *header_line, &layout)?)
+        Some(implied_kind(&ctx, header_line, &layout)?)
     };
+    let mut rows = Rows::new(&layout, fixed_kind, model, fixture, header_line);
+    rows.data.reserve(size / (first.bytes() + 1) + 1);
+    rows.read(&mut ctx, &first)?;
+    while let Some(record) = records.next_record()? {
+        rows.read(&mut ctx, &record)?;
+    }
+    let Rows {
+        mut data, units, ..
+    } = rows;
+    data.shrink_to_fit();
+    if options.check_units {
+        check_units(&ctx, &layout, &units, model, fixture)?;
+    }
+    Ok(Loaded {
+        value: data,
+        warnings: ctx.warnings,
+        warnings_not_listed: ctx.not_listed,
+    })
+}
 
-    let mut data = Dataset::new(model.n_joints());
-    data.extra_names = layout
-        .extras
-        .iter()
-        .map(|&c| header[c].to_string())
-        .collect();
-    let mut q = vec![0.0; model.n_joints()];
-    let mut extra = Vec::with_capacity(layout.extras.len());
-    let mut first_line: HashMap<(u8, u64, usize, usize), usize> = HashMap::new();
-    // For the unit checks: (line, length, bar) of ball-bar rows, (line, |p|) of positions.
-    let mut lengths: Vec<(usize, f64, usize)> = Vec::new();
-    let mut positions: Vec<(usize, f64)> = Vec::new();
-    let mut lines = Vec::new();
+/// What identifies a repeated reading: (kind, pose id, chuck, sphere).
+type Key = (u8, u64, usize, usize);
 
-    for (row, (line, rec)) in records.iter().enumerate().skip(1) {
-        let line = *line;
+fn key_of(r: &Reading) -> Key {
+    match r.observation {
+        Observation::BallBar { chuck, sphere, .. } => (0, r.pose_id, chuck, sphere),
+        Observation::Position { sphere, .. } => (1, r.pose_id, 0, sphere),
+        Observation::Pose { .. } => (2, r.pose_id, 0, 0),
+        Observation::Socket { sphere, socket } => (3, r.pose_id, socket, sphere),
+        Observation::Distance { a, b, .. } => (4, r.pose_id, a, b),
+        Observation::Prior { unknown, .. } => (5, r.pose_id, unknown, 0),
+    }
+}
+
+/// Finds repeated readings. While pose ids do not decrease (the usual file), only the current
+/// pose id's readings are kept; after that, every reading's key, in a map.
+#[derive(Default)]
+struct Duplicates {
+    run: Vec<(Key, usize)>,
+    map: Option<HashMap<Key, usize>>,
+    /// Line of every reading so far, to build the map.
+    lines: Vec<usize>,
+}
+
+/// Readings of one pose id searched one by one before the map takes over.
+const MAX_RUN: usize = 64;
+
+impl Duplicates {
+    /// The line of an earlier reading with `key`, if any; records this one (reading number
+    /// `data.len()`, at `line`).
+    fn earlier(&mut self, key: Key, line: usize, data: &Dataset) -> Option<usize> {
+        if self.map.is_none() {
+            let pose = self.run.first().map(|(k, _)| k.1);
+            if pose.is_some_and(|p| key.1 < p) || self.run.len() >= MAX_RUN {
+                let mut map = HashMap::with_capacity(2 * data.len());
+                for (r, reading) in data.readings().iter().enumerate() {
+                    map.entry(key_of(reading)).or_insert(self.lines[r]);
+                }
+                self.map = Some(map);
+            } else if pose.is_some_and(|p| key.1 > p) {
+                self.run.clear();
+            }
+        }
+        self.lines.push(line);
+        if let Some(map) = &mut self.map {
+            return match map.entry(key) {
+                std::collections::hash_map::Entry::Occupied(e) => Some(*e.get()),
+                std::collections::hash_map::Entry::Vacant(v) => {
+                    v.insert(line);
+                    None
+                }
+            };
+        }
+        match self.run.iter().find(|(k, _)| *k == key) {
+            Some(&(_, first)) => Some(first),
+            None => {
+                self.run.push((key, line));
+                None
+            }
+        }
+    }
+}
+
+/// What the unit checks need, gathered row by row (see [`check_units`]).
+struct UnitEvidence {
+    first_row_line: usize,
+    rows: usize,
+    lengths: usize,
+    /// Line and bar of the first ball-bar reading.
+    first_length: (usize, usize),
+    longest: f64,
+    all_lengths_tiny: bool,
+    /// 1/100 of the model's reach (mm).
+    tiny_position_mm: f64,
+    positions: usize,
+    first_position_line: usize,
+    farthest: f64,
+    all_positions_tiny: bool,
+    /// The largest |q| of any revolute joint (deg).
+    largest_revolute: f64,
+}
+
+/// The data rows, read one by one into the dataset.
+struct Rows<'a> {
+    layout: &'a Layout,
+    fixed_kind: Option<ObservationKind>,
+    model: &'a Model,
+    fixture: &'a Fixture,
+    header_line: usize,
+    /// Data rows so far (the default pose id is the row's 1-based number).
+    row: u64,
+    data: Dataset,
+    q: Vec<f64>,
+    extra: Vec<String>,
+    revolute: Vec<usize>,
+    duplicates: Duplicates,
+    units: UnitEvidence,
+}
+
+impl<'a> Rows<'a> {
+    fn new(
+        layout: &'a Layout,
+        fixed_kind: Option<ObservationKind>,
+        model: &'a Model,
+        fixture: &'a Fixture,
+        header_line: usize,
+    ) -> Self {
+        let mut data = Dataset::new(model.n_joints());
+        data.extra_names = layout.extra_names.clone();
+        Rows {
+            layout,
+            fixed_kind,
+            model,
+            fixture,
+            header_line,
+            row: 0,
+            data,
+            q: vec![0.0; model.n_joints()],
+            extra: Vec::with_capacity(layout.extras.len()),
+            revolute: (0..model.n_joints())
+                .filter(|&j| model.joints()[j].kind == JointKind::Revolute)
+                .collect(),
+            duplicates: Duplicates::default(),
+            units: UnitEvidence {
+                first_row_line: 0,
+                rows: 0,
+                lengths: 0,
+                first_length: (0, 0),
+                longest: 0.0,
+                all_lengths_tiny: true,
+                tiny_position_mm: 0.01 * reach_mm(model),
+                positions: 0,
+                first_position_line: 0,
+                farthest: 0.0,
+                all_positions_tiny: true,
+                largest_revolute: 0.0,
+            },
+        }
+    }
+
+    /// The row's kind: the file's, or its `kind` cell (whose columns must be present).
+    fn kind(&self, ctx: &Ctx, rec: &Record) -> Result<ObservationKind, IoError> {
+        if let Some(k) = self.fixed_kind {
+            return Ok(k);
+        }
+        let layout = self.layout;
+        let c = layout.col(Col::Kind).expect("kind column");
+        let k = parse_kind(ctx, rec.line, rec.get(c))?;
+        if let Some(&missing) = required(k).iter().find(|&&r| !layout.has(r)) {
+            return Err(ctx.err(
+                IoErrorKind::Missing,
+                rec.line,
+                Some("kind"),
+                format!(
+                    "a {} row needs a {} column, and the header has none",
+                    kind_word(k),
+                    col_label(missing)
+                ),
+            ));
+        }
+        Ok(k)
+    }
+
+    /// Reads one data row into the dataset.
+    fn read(&mut self, ctx: &mut Ctx, rec: &Record) -> Result<(), IoError> {
+        let (layout, line) = (self.layout, rec.line);
         if rec.len() != layout.n_cols {
             return Err(ctx.err(
                 IoErrorKind::ColumnCount,
                 line,
                 None,
                 format!(
-                    "{} columns, but the header (line {header_line}) has {}",
+                    "{} columns, but the header (line {}) has {}",
                     rec.len(),
+                    self.header_line,
                     layout.n_cols
                 ),
             ));
         }
-        let cell = |c: usize| rec.get(c).unwrap_or("");
-        let kind = match fixed_kind {
-            Some(k) => k,
-            None => {
-                let c = layout.col(Col::Kind).expect("kind column");
-                let k = parse_kind(&ctx, line, cell(c))?;
-                if let Some(&missing) = required(k).iter().find(|&&r| !layout.has(r)) {
-                    return Err(ctx.err(
-                        IoErrorKind::Missing,
-                        line,
-                        Some("kind"),
-                        format!(
-                            "a {} row needs a {} column, and the header has none",
-                            kind_word(k),
-                            col_label(missing)
-                        ),
-                    ));
-                }
-                k
-            }
-        };
+        let kind = self.kind(ctx, rec)?;
+        self.row += 1;
         let pose_id = match layout.col(Col::Pose) {
-            Some(c) => parse_u64(&ctx, line, &layout.names[c], cell(c))?,
-            None => row as u64,
+            Some(c) => parse_u64(ctx, line, &layout.names[c], rec.get(c))?,
+            None => self.row,
         };
         for (j, &c) in layout.joints.iter().enumerate() {
-            q[j] = if kind == ObservationKind::Distance {
+            self.q[j] = if kind == ObservationKind::Distance {
                 0.0
             } else {
-                parse_num(&ctx, line, &layout.names[c], cell(c))?
+                parse_num(ctx, line, &layout.names[c], rec.get(c))?
             };
         }
+        let observation = self.observation(ctx, rec, kind)?;
+        let reading = Reading {
+            pose_id,
+            observation,
+        };
+        if let Some(first) = self.duplicates.earlier(key_of(&reading), line, &self.data) {
+            let column = if layout.has(Col::Pose) {
+                "pose"
+            } else {
+                "kind"
+            };
+            ctx.warn(WarningKind::Duplicate, line, column, || {
+                let what = match observation {
+                    Observation::BallBar { chuck, sphere, .. } => {
+                        format!("pose {pose_id}, chuck {}, sphere {}", chuck + 1, sphere + 1)
+                    }
+                    Observation::Position { sphere, .. } => {
+                        format!("position of sphere {} at pose {pose_id}", sphere + 1)
+                    }
+                    Observation::Pose { .. } => format!("pose {pose_id}"),
+                    _ => format!("{} row at pose {pose_id}", kind_word(kind)),
+                };
+                format!("{what} repeats line {first}")
+            });
+        }
+        for (j, joint) in self.model.joints().iter().enumerate() {
+            let v = self.q[j];
+            if kind != ObservationKind::Distance && !joint.within_limits(v) {
+                ctx.warn(
+                    WarningKind::OutsideLimits,
+                    line,
+                    &layout.names[layout.joints[j]],
+                    || {
+                        let unit = joint.kind.unit();
+                        format!(
+                            "{v} {unit} is outside joint {}'s limits [{}, {}] {unit}",
+                            joint.name, joint.lower, joint.upper
+                        )
+                    },
+                );
+            }
+        }
+        let units = &mut self.units;
+        if units.rows == 0 {
+            units.first_row_line = line;
+        }
+        units.rows += 1;
+        for &j in &self.revolute {
+            units.largest_revolute = units.largest_revolute.max(self.q[j].abs());
+        }
+        self.extra.clear();
+        self.extra
+            .extend(layout.extras.iter().map(|&c| rec.get(c).to_string()));
+        self.data.push_with_extra(&self.q, reading, &self.extra);
+        if let Some(c) = layout.col(Col::Station) {
+            let name = trim(rec.get(c));
+            if !name.is_empty() {
+                let i = self.data.len() - 1;
+                self.data.set_station(i, name);
+            }
+        }
+        Ok(())
+    }
+
+    /// The row's observation, by its kind.
+    fn observation(
+        &mut self,
+        ctx: &mut Ctx,
+        rec: &Record,
+        kind: ObservationKind,
+    ) -> Result<Observation, IoError> {
+        let (layout, fixture, line) = (self.layout, self.fixture, rec.line);
         let num = |col: Col| -> Result<f64, IoError> {
             let c = layout.col(col).expect("required column present");
-            parse_num(&ctx, line, &layout.names[c], cell(c))
+            parse_num(ctx, line, &layout.names[c], rec.get(c))
         };
         let vec3 = |a: Col, b: Col, c: Col| -> Result<Vector3<f64>, IoError> {
             Ok(Vector3::new(num(a)?, num(b)?, num(c)?))
         };
-        let (observation, key) = match kind {
+        let id = |col: Col, what: &str, available: usize| -> Result<usize, IoError> {
+            let c = layout.col(col).expect("id column present");
+            parse_id(ctx, line, &layout.names[c], rec.get(c), available, what)
+        };
+        let units = &mut self.units;
+        match kind {
             ObservationKind::BallBar => {
-                let c = layout.col(Col::Chuck).expect("chuck column");
-                let chuck = parse_id(
-                    &ctx,
-                    line,
-                    &layout.names[c],
-                    cell(c),
-                    fixture.chucks_mm.len(),
-                    "chucks",
-                )?;
-                let c = layout.col(Col::Sphere).expect("sphere column");
-                let sphere = parse_id(
-                    &ctx,
-                    line,
-                    &layout.names[c],
-                    cell(c),
-                    fixture.spheres_mm.len(),
-                    "spheres",
-                )?;
-                let bar = parse_bar(&ctx, line, &layout, cell, fixture)?;
+                let chuck = id(Col::Chuck, "chucks", fixture.chucks_mm.len())?;
+                let sphere = id(Col::Sphere, "spheres", fixture.spheres_mm.len())?;
+                let bar = parse_bar(ctx, line, layout, |c| rec.get(c), fixture)?;
                 let length_mm = num(Col::Length)?;
                 let length_col = &layout.names[layout.col(Col::Length).expect("length")];
                 if length_mm <= 0.0 {
@@ -414,39 +657,31 @@ pub fn parse_dataset(
                 }
                 let b = &fixture.bars[bar];
                 if !b.in_travel(length_mm) {
-                    ctx.warn(
-                        WarningKind::OutsideTravel,
-                        line,
-                        length_col,
+                    ctx.warn(WarningKind::OutsideTravel, line, length_col, || {
                         format!(
                             "{length_mm} mm is outside the travel of bar {} ({}..{} mm)",
                             b.name,
                             b.min_length_mm(),
                             b.max_length_mm()
-                        ),
-                    );
+                        )
+                    });
                 }
-                lengths.push((line, length_mm, bar));
-                (
-                    Observation::BallBar {
-                        chuck,
-                        sphere,
-                        bar,
-                        length_mm,
-                    },
-                    (0u8, pose_id, chuck, sphere),
-                )
+                if units.lengths == 0 {
+                    units.first_length = (line, bar);
+                }
+                units.lengths += 1;
+                units.longest = units.longest.max(length_mm);
+                units.all_lengths_tiny &= length_mm < 0.01 * b.reference_length_mm;
+                Ok(Observation::BallBar {
+                    chuck,
+                    sphere,
+                    bar,
+                    length_mm,
+                })
             }
             ObservationKind::Position => {
                 let sphere = match layout.col(Col::Sphere) {
-                    Some(c) => parse_id(
-                        &ctx,
-                        line,
-                        &layout.names[c],
-                        cell(c),
-                        fixture.spheres_mm.len(),
-                        "spheres",
-                    )?,
+                    Some(_) => id(Col::Sphere, "spheres", fixture.spheres_mm.len())?,
                     None if fixture.spheres_mm.is_empty() => {
                         return Err(ctx.err(
                             IoErrorKind::UnknownId,
@@ -458,113 +693,62 @@ pub fn parse_dataset(
                     None => 0,
                 };
                 let position_mm = vec3(Col::X, Col::Y, Col::Z)?;
-                positions.push((line, position_mm.norm()));
-                (
-                    Observation::Position {
-                        sphere,
-                        position_mm,
-                    },
-                    (1, pose_id, 0, sphere),
-                )
+                units.position(line, position_mm.norm());
+                Ok(Observation::Position {
+                    sphere,
+                    position_mm,
+                })
             }
             ObservationKind::Pose => {
                 let position_mm = vec3(Col::X, Col::Y, Col::Z)?;
                 let rotation_vector_deg = vec3(Col::Rx, Col::Ry, Col::Rz)?;
-                positions.push((line, position_mm.norm()));
-                (
-                    Observation::Pose {
-                        position_mm,
-                        rotation_vector_deg,
-                    },
-                    (2, pose_id, 0, 0),
-                )
+                units.position(line, position_mm.norm());
+                Ok(Observation::Pose {
+                    position_mm,
+                    rotation_vector_deg,
+                })
             }
             ObservationKind::Socket | ObservationKind::Distance | ObservationKind::Prior => {
-                socket_row(&ctx, line, &layout, cell, kind, pose_id, fixture)?
-            }
-        };
-        if let Some(&first) = first_line.get(&key) {
-            let what = match observation {
-                Observation::BallBar { chuck, sphere, .. } => {
-                    format!("pose {pose_id}, chuck {}, sphere {}", chuck + 1, sphere + 1)
-                }
-                Observation::Position { sphere, .. } => {
-                    format!("position of sphere {} at pose {pose_id}", sphere + 1)
-                }
-                Observation::Pose { .. } => format!("pose {pose_id}"),
-                _ => format!("{} row at pose {pose_id}", kind_word(kind)),
-            };
-            let column = if layout.has(Col::Pose) {
-                "pose"
-            } else {
-                "kind"
-            };
-            ctx.warn(
-                WarningKind::Duplicate,
-                line,
-                column,
-                format!("{what} repeats line {first}"),
-            );
-        } else {
-            first_line.insert(key, line);
-        }
-        for (j, joint) in model.joints().iter().enumerate() {
-            if kind != ObservationKind::Distance && !joint.within_limits(q[j]) {
-                let unit = joint.kind.unit();
-                ctx.warn(
-                    WarningKind::OutsideLimits,
-                    line,
-                    &layout.names[layout.joints[j]],
-                    format!(
-                        "{} {unit} is outside joint {}'s limits [{}, {}] {unit}",
-                        q[j], joint.name, joint.lower, joint.upper
-                    ),
-                );
+                socket_row(ctx, line, layout, |c| rec.get(c), kind, fixture)
             }
         }
-        extra.clear();
-        extra.extend(layout.extras.iter().map(|&c| cell(c).to_string()));
-        data.push_with_extra(
-            &q,
-            Reading {
-                pose_id,
-                observation,
-            },
-            &extra,
-        );
-        if let Some(c) = layout.col(Col::Station) {
-            let name = cell(c).trim();
-            if !name.is_empty() {
-                data.set_station(data.len() - 1, name);
-            }
-        }
-        lines.push(line);
     }
-
-    if options.check_units {
-        check_units(
-            &ctx, &layout, &data, &lines, &lengths, &positions, model, fixture,
-        )?;
-    }
-    Ok(Loaded {
-        value: data,
-        warnings: ctx.warnings,
-    })
 }
 
-fn parse_header(
-    ctx: &Ctx,
-    line: usize,
-    header: &csv::StringRecord,
-    model: &Model,
-) -> Result<Layout, IoError> {
+impl UnitEvidence {
+    fn position(&mut self, line: usize, distance_mm: f64) {
+        if self.positions == 0 {
+            self.first_position_line = line;
+        }
+        self.positions += 1;
+        self.farthest = self.farthest.max(distance_mm);
+        self.all_positions_tiny &= distance_mm < self.tiny_position_mm;
+    }
+}
+
+fn parse_header(ctx: &Ctx, line: usize, header: &Record, model: &Model) -> Result<Layout, IoError> {
     let mut layout = Layout {
         n_cols: header.len(),
-        at: HashMap::new(),
+        at: [None; N_COLS],
         joints: vec![usize::MAX; model.n_joints()],
         extras: Vec::new(),
+        extra_names: Vec::new(),
         names: header.iter().map(|s| s.trim().to_string()).collect(),
     };
+    if header.len() == 1
+        && let only = header.get(0)
+        && let Some(d) = [';', '\t', '|'].into_iter().find(|&d| only.contains(d))
+    {
+        return Err(ctx.err(
+            IoErrorKind::Syntax,
+            line,
+            None,
+            format!(
+                "the header is one column holding {d:?} characters: the file looks \
+                 {d:?}-delimited; kincal reads comma-separated values (save as CSV with ',')"
+            ),
+        ));
+    }
     let classes: Vec<Class> = header.iter().map(classify).collect();
     if !classes
         .iter()
@@ -597,10 +781,15 @@ fn parse_header(
                 return Err(ctx.err(IoErrorKind::Units, line, Some(name), msg));
             }
             Class::Extra => {
-                if let Some(first) = layout.extras.iter().find(|&&e| header[e] == header[c]) {
+                if let Some(first) = layout
+                    .extras
+                    .iter()
+                    .find(|&&e| header_eq_ignore_case(header.get(e), header.get(c)))
+                {
                     return Err(dup(*first));
                 }
                 layout.extras.push(c);
+                layout.extra_names.push(header.get(c).to_string());
             }
             Class::Joint(j, unit) => {
                 let Some(joint) = model.joints().get(j) else {
@@ -641,10 +830,10 @@ fn parse_header(
                 layout.joints[j] = c;
             }
             Class::Known(col) => {
-                if let Some(&first) = layout.at.get(&col) {
+                if let Some(first) = layout.col(col) {
                     return Err(dup(first));
                 }
-                layout.at.insert(col, c);
+                layout.at[col as usize] = Some(c);
             }
         }
     }
@@ -729,9 +918,6 @@ fn parse_kind(ctx: &Ctx, line: usize, cell: &str) -> Result<ObservationKind, IoE
     }
 }
 
-/// The duplicate-detection key of a row: (kind tag, pose, two ids).
-type RowKey = (u8, u64, usize, usize);
-
 /// A socket or distance row's observation and duplicate key.
 fn socket_row<'r>(
     ctx: &Ctx,
@@ -739,9 +925,8 @@ fn socket_row<'r>(
     layout: &Layout,
     cell: impl Fn(usize) -> &'r str,
     kind: ObservationKind,
-    pose_id: u64,
     fixture: &Fixture,
-) -> Result<(Observation, RowKey), IoError> {
+) -> Result<Observation, IoError> {
     let socket_id = |col: Col| -> Result<usize, IoError> {
         let c = layout.col(col).expect("required column present");
         Ok(parse_u64(ctx, line, &layout.names[c], cell(c))? as usize)
@@ -763,10 +948,7 @@ fn socket_row<'r>(
             )?,
             None => 0,
         };
-        return Ok((
-            Observation::Socket { sphere, socket: a },
-            (3, pose_id, a, sphere),
-        ));
+        return Ok(Observation::Socket { sphere, socket: a });
     }
     let b = socket_id(Col::SocketB)?;
     let (length_mm, sigma_mm) = (num(Col::Length)?, num(Col::SigmaMm)?);
@@ -784,11 +966,57 @@ fn socket_row<'r>(
         length_mm,
         sigma_mm,
     };
-    Ok((obs, (4, pose_id, a, b)))
+    Ok(obs)
+}
+
+/// `cell` without surrounding white space; most cells have none, and need no look at Unicode.
+fn trim(cell: &str) -> &str {
+    match cell.as_bytes() {
+        [first, .., last] if (b'!'..0x80).contains(first) && (b'!'..0x80).contains(last) => cell,
+        [only] if (b'!'..0x80).contains(only) => cell,
+        _ => cell.trim(),
+    }
+}
+
+/// Decimal text `[+-]digits[.digits]` read exactly when the digits make an integer of at most
+/// 2^53 and there are at most 22 decimals: both it and the power of ten are exact doubles and
+/// their quotient is correctly rounded, so the result is the one `str::parse` gives. `None`
+/// sends everything else (exponents, long mantissas, words) to `str::parse`.
+fn parse_plain_decimal(s: &str) -> Option<f64> {
+    const POW10: [f64; 23] = [
+        1e0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6, 1e7, 1e8, 1e9, 1e10, 1e11, 1e12, 1e13, 1e14, 1e15, 1e16,
+        1e17, 1e18, 1e19, 1e20, 1e21, 1e22,
+    ];
+    let b = s.as_bytes();
+    let (negative, digits) = match b.first()? {
+        b'-' => (true, &b[1..]),
+        b'+' => (false, &b[1..]),
+        _ => (false, b),
+    };
+    let (mut m, mut n_digits, mut decimals, mut dot) = (0u64, 0usize, 0usize, false);
+    for &c in digits {
+        match c {
+            b'0'..=b'9' if n_digits < 19 => {
+                m = m * 10 + u64::from(c - b'0');
+                n_digits += 1;
+                decimals += usize::from(dot);
+            }
+            b'.' if !dot => dot = true,
+            _ => return None,
+        }
+    }
+    if n_digits == 0 || m > 1 << 53 || decimals >= POW10.len() {
+        return None;
+    }
+    let v = m as f64 / POW10[decimals];
+    Some(if negative { -v } else { v })
 }
 
 fn parse_num(ctx: &Ctx, line: usize, column: &str, cell: &str) -> Result<f64, IoError> {
-    let s = cell.trim();
+    let s = trim(cell);
+    if let Some(v) = parse_plain_decimal(s) {
+        return Ok(v);
+    }
     if s.is_empty() {
         return Err(ctx.err(
             IoErrorKind::Missing,
@@ -810,12 +1038,24 @@ fn parse_num(ctx: &Ctx, line: usize, column: &str, cell: &str) -> Result<f64, Io
             Some(column),
             format!("{s:?} is not a finite number"),
         )),
+        Ok(v) if v.abs() > MAX_ABS_VALUE => Err(ctx.err(
+            IoErrorKind::Invalid,
+            line,
+            Some(column),
+            format!("{s} is beyond the accepted range (magnitude at most {MAX_ABS_VALUE:e})"),
+        )),
+        Ok(v) if v == 0.0 && underflowed(s) => Err(ctx.err(
+            IoErrorKind::Invalid,
+            line,
+            Some(column),
+            format!("{s} is too small to represent (it would read as 0)"),
+        )),
         Ok(v) => Ok(v),
     }
 }
 
 fn parse_u64(ctx: &Ctx, line: usize, column: &str, cell: &str) -> Result<u64, IoError> {
-    let s = cell.trim();
+    let s = trim(cell);
     if s.is_empty() {
         return Err(ctx.err(
             IoErrorKind::Missing,
@@ -857,7 +1097,7 @@ fn parse_id(
 
 /// A bar cell: a bar's name, else its 1-based index.
 fn resolve_bar(cell: &str, fixture: &Fixture) -> Option<usize> {
-    let s = cell.trim();
+    let s = trim(cell);
     fixture
         .bar_index(cell)
         .or_else(|| fixture.bar_index(s))
@@ -876,7 +1116,6 @@ fn parse_bar<'r>(
     cell: impl Fn(usize) -> &'r str,
     fixture: &Fixture,
 ) -> Result<usize, IoError> {
-    let names: Vec<&str> = fixture.bars.iter().map(|b| b.name.as_str()).collect();
     let column = layout.col(Col::Bar);
     let text = column.map_or("", &cell);
     if fixture.bars.is_empty() {
@@ -887,10 +1126,11 @@ fn parse_bar<'r>(
             "a ball-bar row needs a bar, and the fixture has no [[bar]]".into(),
         ));
     }
-    if text.trim().is_empty() {
+    if trim(text).is_empty() {
         return Ok(0);
     }
     resolve_bar(text, fixture).ok_or_else(|| {
+        let names: Vec<&str> = fixture.bars.iter().map(|b| b.name.as_str()).collect();
         ctx.err(
             IoErrorKind::UnknownId,
             line,
@@ -924,69 +1164,56 @@ fn reach_mm(model: &Model) -> f64 {
     links + travel
 }
 
-#[allow(clippy::too_many_arguments)]
 fn check_units(
     ctx: &Ctx,
     layout: &Layout,
-    data: &Dataset,
-    lines: &[usize],
-    lengths: &[(usize, f64, usize)],
-    positions: &[(usize, f64)],
+    units: &UnitEvidence,
     model: &Model,
     fixture: &Fixture,
 ) -> Result<(), IoError> {
-    if let Some(&(line, _, bar)) = lengths.first()
-        && lengths
-            .iter()
-            .all(|&(_, l, b)| l < 0.01 * fixture.bars[b].reference_length_mm)
-    {
-        let longest = lengths.iter().map(|t| t.1).fold(0.0, f64::max);
+    if units.lengths > 0 && units.all_lengths_tiny {
+        let (line, bar) = units.first_length;
         let b = &fixture.bars[bar];
         return Err(ctx.err(
             IoErrorKind::Units,
             line,
             Some(&layout.names[layout.col(Col::Length).expect("length")]),
             format!(
-                "all {} ball-bar lengths are at most {longest}, while bar {} reads {}..{} mm: they look like metres; kincal expects mm",
-                lengths.len(),
+                "all {} ball-bar lengths are at most {}, while bar {} reads {}..{} mm: they look like metres; kincal expects mm",
+                units.lengths,
+                units.longest,
                 b.name,
                 b.min_length_mm(),
                 b.max_length_mm()
             ),
         ));
     }
-    let reach = reach_mm(model);
-    if positions.len() >= 2 && reach >= 100.0 && positions.iter().all(|p| p.1 < 0.01 * reach) {
-        let farthest = positions.iter().map(|p| p.1).fold(0.0, f64::max);
+    let reach = 100.0 * units.tiny_position_mm;
+    if units.positions >= 2 && reach >= 100.0 && units.all_positions_tiny {
         return Err(ctx.err(
             IoErrorKind::Units,
-            positions[0].0,
+            units.first_position_line,
             Some(&layout.names[layout.col(Col::X).expect("x column")]),
             format!(
-                "all {} measured positions lie within {farthest} of the origin, while the robot reaches about {reach:.0} mm: they look like metres; kincal expects mm",
-                positions.len()
+                "all {} measured positions lie within {} of the origin, while the robot reaches about {reach:.0} mm: they look like metres; kincal expects mm",
+                units.positions, units.farthest
             ),
         ));
     }
-    let revolute: Vec<usize> = (0..model.n_joints())
+    let widest = (0..model.n_joints())
         .filter(|&j| model.joints()[j].kind == JointKind::Revolute)
-        .collect();
-    let widest = revolute
-        .iter()
-        .map(|&j| (j, model.joints()[j].upper - model.joints()[j].lower))
+        .map(|j| (j, model.joints()[j].upper - model.joints()[j].lower))
         .filter(|(_, span)| span.is_finite())
         .max_by(|a, b| a.1.total_cmp(&b.1));
     if let Some((j_wide, span)) = widest
-        && data.len() >= 2
+        && units.rows >= 2
         && span >= 180.0
     {
-        let largest = (0..data.len())
-            .flat_map(|i| revolute.iter().map(move |&j| data.q(i)[j].abs()))
-            .fold(0.0, f64::max);
+        let largest = units.largest_revolute;
         if largest > 0.0 && largest <= std::f64::consts::TAU {
             return Err(ctx.err(
                 IoErrorKind::Units,
-                lines[0],
+                units.first_row_line,
                 Some(&layout.names[layout.joints[j_wide]]),
                 format!(
                     "every revolute joint reading is within ±2π (the largest |q| is {largest}), while joint {}'s limits span {span} deg: they look like radians; kincal expects degrees",
@@ -1218,4 +1445,66 @@ pub fn save_dataset(
         e
     })?;
     atomic::write_atomic(path, text.as_bytes())
+}
+
+/// Whether two header names differ only in case or surrounding spaces (`X_mm` and `x_mm`).
+fn header_eq_ignore_case(a: &str, b: &str) -> bool {
+    a.trim().eq_ignore_ascii_case(b.trim())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{RngExt, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    #[test]
+    fn plain_decimals_read_as_str_parse_reads_them() {
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        let mut fast = 0;
+        for _ in 0..200_000 {
+            // Random digit strings around the exactness limits, and printed doubles.
+            let text = if rng.random_bool(0.5) {
+                let int: String = (0..rng.random_range(0..12))
+                    .map(|_| char::from(b'0' + rng.random_range(0..10u8)))
+                    .collect();
+                let frac: String = (0..rng.random_range(0..24))
+                    .map(|_| char::from(b'0' + rng.random_range(0..10u8)))
+                    .collect();
+                let sign = ["", "-", "+"][rng.random_range(0..3)];
+                let dot = if rng.random_bool(0.8) { "." } else { "" };
+                format!("{sign}{int}{dot}{frac}")
+            } else {
+                let v: f64 = rng.random_range(-2000.0..2000.0);
+                let digits = rng.random_range(0..8);
+                format!("{v:.digits$}")
+            };
+            let want = text.parse::<f64>().ok();
+            // `None` is always right: str::parse reads it.
+            if let Some(v) = parse_plain_decimal(&text) {
+                fast += 1;
+                assert_eq!(Some(v.to_bits()), want.map(f64::to_bits), "{text:?}");
+            }
+        }
+        assert!(fast > 100_000, "only {fast} took the fast path");
+    }
+
+    #[test]
+    fn trimming_agrees_with_str_trim() {
+        for s in [
+            "",
+            " ",
+            "a",
+            " a",
+            "a ",
+            "\u{a0}1\u{a0}",
+            "1\t",
+            "x y",
+            "\r",
+            "é",
+            "1é",
+        ] {
+            assert_eq!(trim(s), s.trim(), "{s:?}");
+        }
+    }
 }

@@ -135,11 +135,10 @@ pub struct UrdfImport {
 /// file; those about an element carry its 1-based line.
 #[derive(Debug, thiserror::Error)]
 pub enum UrdfError {
-    #[error("{file}: cannot read: {source}")]
-    Read {
-        file: String,
-        source: std::io::Error,
-    },
+    /// The OS refused the read (the message is in the text; no separate cause, so it is not
+    /// printed twice).
+    #[error("{file}: cannot read: {message}")]
+    Read { file: String, message: String },
     #[error(transparent)]
     Write(#[from] crate::io::IoError),
     #[error("{file}:{line}:{column}: not well-formed XML: {message}")]
@@ -243,13 +242,20 @@ struct UrdfJoint {
     mimic: Option<String>,
 }
 
+/// A file's text: an OS error as [`UrdfError::Read`], text that is not UTF-8 as the shared
+/// decoder's error naming the line ([`crate::io::decode_text`]).
+fn read_urdf_text(path: &Path) -> Result<String, UrdfError> {
+    let bytes = std::fs::read(path).map_err(|e| UrdfError::Read {
+        file: path.display().to_string(),
+        message: e.to_string(),
+    })?;
+    Ok(crate::io::decode_text(&bytes, path)?)
+}
+
 /// Reads a URDF file; see [`parse_urdf`].
 pub fn read_urdf(path: &Path, options: &ImportOptions) -> Result<UrdfImport, UrdfError> {
     let file = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|source| UrdfError::Read {
-        file: file.clone(),
-        source,
-    })?;
+    let text = read_urdf_text(path)?;
     parse_urdf(&text, &file, options)
 }
 
@@ -269,7 +275,7 @@ pub fn parse_urdf(
             message: e.to_string(),
         }
     })?;
-    let p = Parser { file, doc: &doc };
+    let p = Parser::new(file, &doc);
     let robot = doc.root_element();
     if robot.tag_name().name() != "robot" {
         return Err(p.element_error(
@@ -374,6 +380,7 @@ pub fn parse_urdf(
 
     // Walk up from the tip: each link has at most one parent joint, so the path is unique.
     let mut path = Vec::new();
+    let mut on_path = std::collections::HashSet::new();
     let mut link = tip.clone();
     while link != base {
         let Some(&j) = parent_joint_of.get(&link) else {
@@ -389,7 +396,7 @@ pub fn parse_urdf(
                 hint,
             });
         };
-        if path.len() > joints.len() || path.contains(&j) {
+        if path.len() > joints.len() || !on_path.insert(j) {
             return Err(UrdfError::Cycle {
                 file: file.into(),
                 line: joints[j].line,
@@ -437,24 +444,33 @@ fn unique_leaf_below(
     link_order: &[String],
     joints: &[UrdfJoint],
 ) -> Result<String, UrdfError> {
-    // Breadth-first over children, bounded so that a cycle cannot loop forever.
-    let mut below = vec![base.to_string()];
+    // Breadth-first over children (a map, so linear in the joints), bounded so that a cycle
+    // cannot loop forever.
+    let mut children: HashMap<&str, Vec<&str>> = HashMap::new();
+    for j in joints {
+        children
+            .entry(j.parent.as_str())
+            .or_default()
+            .push(&j.child);
+    }
+    let mut below: Vec<&str> = vec![base];
+    let mut seen: std::collections::HashSet<&str> = below.iter().copied().collect();
     let mut i = 0;
     while i < below.len() && below.len() <= link_order.len() {
-        let parent = below[i].clone();
-        for j in joints.iter().filter(|j| j.parent == parent) {
-            if !below.contains(&j.child) {
-                below.push(j.child.clone());
+        for &child in children.get(below[i]).map(Vec::as_slice).unwrap_or(&[]) {
+            if seen.insert(child) {
+                below.push(child);
             }
         }
         i += 1;
     }
-    let leaves: Vec<&String> = below
+    let leaves: Vec<&str> = below
         .iter()
-        .filter(|l| !joints.iter().any(|j| &j.parent == *l))
+        .copied()
+        .filter(|l| !children.contains_key(l))
         .collect();
     match leaves.as_slice() {
-        [one] if *one != base => Ok((*one).clone()),
+        [one] if *one != base => Ok((*one).to_string()),
         [_] | [] => Err(UrdfError::Ambiguous {
             file: file.into(),
             message: format!("no link below base link {base:?}; name the tip link"),
@@ -560,14 +576,29 @@ fn build_model<'j>(
     })
 }
 
-struct Parser<'a, 'input> {
+struct Parser<'a> {
     file: &'a str,
-    doc: &'a roxmltree::Document<'input>,
+    /// Byte offsets of the line starts: a line number is a binary search, not a scan from the
+    /// top of the file (which made the import quadratic in the number of elements).
+    line_starts: Vec<usize>,
 }
 
-impl<'a, 'input> Parser<'a, 'input> {
+impl<'a> Parser<'a> {
+    fn new(file: &'a str, doc: &roxmltree::Document) -> Self {
+        let text = doc.input_text();
+        let line_starts = std::iter::once(0)
+            .chain(text.match_indices('\n').map(|(i, _)| i + 1))
+            .collect();
+        Parser { file, line_starts }
+    }
+
+    /// The 1-based line of byte offset `pos`.
+    fn line_at(&self, pos: usize) -> u32 {
+        self.line_starts.partition_point(|&start| start <= pos) as u32
+    }
+
     fn line(&self, node: roxmltree::Node) -> u32 {
-        self.doc.text_pos_at(node.range().start).row
+        self.line_at(node.range().start)
     }
 
     fn element_error(&self, node: roxmltree::Node, element: String, message: String) -> UrdfError {
@@ -588,7 +619,7 @@ impl<'a, 'input> Parser<'a, 'input> {
     ) -> UrdfError {
         let line = node
             .attribute_node(attr)
-            .map(|a| self.doc.text_pos_at(a.range().start).row)
+            .map(|a| self.line_at(a.range().start))
             .unwrap_or_else(|| self.line(node));
         UrdfError::Element {
             file: self.file.to_string(),
@@ -598,7 +629,7 @@ impl<'a, 'input> Parser<'a, 'input> {
         }
     }
 
-    fn required_attr<'n>(
+    fn required_attr<'n, 'input>(
         &self,
         node: roxmltree::Node<'n, 'input>,
         attr: &str,
@@ -662,7 +693,7 @@ impl<'a, 'input> Parser<'a, 'input> {
         Ok(out)
     }
 
-    fn child<'n>(
+    fn child<'n, 'input>(
         &self,
         node: roxmltree::Node<'n, 'input>,
         tag: &str,
@@ -960,7 +991,7 @@ pub struct ExportedFiles {
 }
 
 /// Writes `model` as URDF to `urdf_path` and its encoder scales to [`scales_path`]`(urdf_path)`,
-/// each atomically (a temporary file in the same directory, then a rename).
+/// both or neither ([`crate::io::write_all_atomic`]).
 pub fn write_urdf(
     model: &Model,
     urdf_path: &Path,
@@ -968,8 +999,11 @@ pub fn write_urdf(
 ) -> Result<ExportedFiles, UrdfError> {
     let text = urdf_string(model, options)?;
     let scales = scales_path(urdf_path);
-    crate::io::write_atomic(urdf_path, text.as_bytes())?;
-    crate::io::write_atomic(&scales, scales_toml_string(model).as_bytes())?;
+    let scales_text = scales_toml_string(model);
+    crate::io::write_all_atomic(&[
+        (urdf_path, text.as_bytes()),
+        (&scales, scales_text.as_bytes()),
+    ])?;
     Ok(ExportedFiles {
         urdf: urdf_path.to_path_buf(),
         scales,

@@ -31,7 +31,7 @@ pub enum ProblemError {
     Model(#[from] ModelError),
     #[error("unknown {field} = {value} is not finite")]
     NotFinite { field: String, value: f64 },
-    #[error("noise sigma {field} = {value} must be positive and finite")]
+    #[error("noise sigma {field} = {value} is outside the accepted range [1e-6, 1e3] (mm or deg)")]
     BadSigma { field: &'static str, value: f64 },
     #[error("reading {reading}: {field} {index} does not exist (the fixture has {available})")]
     BadIndex {
@@ -329,7 +329,7 @@ impl<'a> Problem<'a> {
             ("socket_mm", s.socket_mm, used[3]),
         ];
         for (field, value, in_use) in sigmas {
-            if in_use && !(value > 0.0 && value.is_finite()) {
+            if in_use && !crate::NoiseSigmas::in_range(value) {
                 return Err(ProblemError::BadSigma { field, value });
             }
         }

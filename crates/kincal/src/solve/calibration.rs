@@ -14,6 +14,7 @@ use crate::solve::identifiability::{
 };
 use crate::solve::lm::{self, CalibrationOptions, CalibrationSummary, SolveError};
 use crate::solve::sockets::{StationSocketFigures, socket_figures};
+use crate::solve::timing::{StageClock, StageTimes};
 use crate::solve::uncertainty::{self, Uncertainty, UncertaintyOptions};
 
 /// How the held-fixed set is chosen.
@@ -130,6 +131,9 @@ pub struct CalibrationReport {
     /// start model and of the calibrated one, when the data hold socket readings.
     pub sockets_before: Vec<StationSocketFigures>,
     pub sockets_after: Vec<StationSocketFigures>,
+    /// Wall time of the stages run here (identifiability, solve, uncertainty, report); a caller
+    /// that reads and writes files adds its own.
+    pub stage_times_s: StageTimes,
 }
 
 impl CalibrationReport {
@@ -186,6 +190,8 @@ pub fn calibrate_with_report(
     if !(threshold.is_finite() && threshold > 0.0) {
         return Err(WorkflowError::OutlierThreshold(threshold));
     }
+    let mut clock = StageClock::start();
+    let mut times = StageTimes::default();
     let (requested, _, free_names) = requested_free_set(problem, options)?;
     let unknowns = problem.unknowns();
     let initial = problem.initial_params();
@@ -204,17 +210,21 @@ pub fn calibrate_with_report(
             (ident.free_set(), Some(ident))
         }
     };
+    times.identifiability_s = clock.lap();
     let solver = CalibrationOptions {
         free: Some(free.clone()),
         ..options.solver.clone()
     };
     let summary = lm::calibrate(problem, &solver)?;
+    times.solve_s = clock.lap();
     let residuals_before = residual_statistics(problem, &initial);
+    times.report_s = clock.lap();
     let (unc, uncertainty_error) =
         match uncertainty::summary_uncertainty(problem, &summary, &options.uncertainty) {
             Ok(u) => (Some(u), None),
             Err(e) => (None, Some(e.to_string())),
         };
+    times.uncertainty_s = clock.lap();
     let outliers = outlier_report(problem, &summary.params, threshold);
     let std_of = |i: usize| {
         unc.as_ref()
@@ -273,5 +283,10 @@ pub fn calibrate_with_report(
         outlier_threshold_sigma: threshold,
         outliers,
         bar_offsets_identified: problem.identify_bar_offsets,
+        stage_times_s: StageTimes {
+            report_s: times.report_s + clock.lap(),
+            total_s: clock.total(),
+            ..times
+        },
     })
 }

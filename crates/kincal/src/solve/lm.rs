@@ -24,13 +24,20 @@ use serde::Serialize;
 use crate::measure::problem::Problem;
 use crate::measure::problem::ProblemError;
 use crate::model::FreeSet;
-use crate::solve::diagnostics::{ResidualStats, residual_statistics};
+use crate::solve::diagnostics::{InlierFit, ResidualStats, inlier_fit, residual_statistics};
 use crate::solve::experiment::{ExperimentLimits, experiment_limits};
 use crate::solve::loss::{Loss, LossError};
-use crate::solve::normal::{NormalEquations, accumulate, all_residuals, evaluate_cost};
-use crate::solve::rank::{
-    DEFAULT_RANK_TOLERANCE, RankOptions, ScaledFactor, rank_from_normal, scaled_factor,
+use crate::solve::normal::{
+    NormalEquations, accumulate, accumulate_free, all_residuals, evaluate_cost,
 };
+use crate::solve::null_projection::NullConstraint;
+use crate::solve::rank::{
+    DEFAULT_RANK_TOLERANCE, NORMAL_EQUATIONS_FLOOR, RankOptions, ScaledFactor, rank_from_normal,
+    scaled_factor,
+};
+
+/// Most LM iterations a solve may be given ([`CalibrationOptions::max_iterations`]).
+pub const MAX_ITERATIONS: usize = 10_000;
 
 /// How to run the identification. Every field has a documented default.
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -151,8 +158,8 @@ impl CalibrationOptions {
             })
         };
         let positive = |v: f64| v.is_finite() && v > 0.0;
-        if self.max_iterations == 0 {
-            return bad("max_iterations", "must be at least 1");
+        if !(1..=MAX_ITERATIONS).contains(&self.max_iterations) {
+            return bad("max_iterations", "must be from 1 to 10000");
         }
         if !positive(self.initial_lambda) {
             return bad("initial_lambda", "must be finite and positive");
@@ -297,6 +304,14 @@ pub struct CalibrationSummary {
     /// Final residual statistics per kind in physical units (mm / deg).
     pub residuals: Vec<ResidualStats>,
     pub loss: Loss,
+    /// Free directions the data did not determine at the start, which every step was kept out
+    /// of, so that they hold their start values ([`crate::solve::null_projection`]); 0 when the
+    /// free set is identifiable.
+    pub held_directions: usize,
+    /// For a robust loss: the fit on its inliers, on which the verdict is judged (absent from
+    /// the JSON for plain least squares).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub inlier: Option<InlierFit>,
     /// The scaled factor at the solution, when the ranks needed one (`None` when the normal
     /// equations decided them, or the solution is not finite); the uncertainty figures reuse it.
     #[serde(skip)]
@@ -384,6 +399,10 @@ impl CalibrationSummary {
         s
     }
 }
+
+/// A trial whose predicted decrease is within this factor of the function tolerance is taken
+/// for the last step and evaluated over every column (see `calibrate_on_pool`).
+const LAST_STEP_GUESS: f64 = 1e3;
 
 /// Runs the identification. See the module docs for the method.
 pub fn calibrate(
@@ -483,12 +502,33 @@ fn calibrate_on_pool(
     }
     problem.check(&p)?;
     let loss = options.loss;
-    let mut ne = accumulate(problem, &p, &loss);
+    // The steps need the free columns only; the rank over every unknown at the end needs all.
+    // A trial that looks like the last one (its predicted decrease near the tolerance) gets all
+    // columns, so that the last pass usually serves both.
+    let all_free = free_idx.len() == free.len();
+    let normal = |at: &[f64], full: bool| {
+        if full || all_free {
+            accumulate(problem, at, &loss)
+        } else {
+            accumulate_free(problem, at, &loss, free.free_mask())
+        }
+    };
+    let looks_last = |predicted: f64, cost: f64| {
+        predicted <= LAST_STEP_GUESS * options.function_tolerance * cost
+    };
+    let mut ne = normal(&p, false);
+    let mut ne_full = all_free;
     if !ne.cost.is_finite() || ne.jtj.iter().any(|v| !v.is_finite()) {
         return Err(first_non_finite(problem, &p));
     }
     let initial_cost = ne.cost;
     let mut dmax: Vec<f64> = free_idx.iter().map(|&j| ne.jtj[(j, j)]).collect();
+    // J^T J resolves no null direction below its floor (rounding squares the condition).
+    let null_tol = options.rank_tolerance.max(NORMAL_EQUATIONS_FLOOR);
+    let null_constraint = NullConstraint::at_start(&ne, &free_idx, null_tol);
+    let held_directions = null_constraint
+        .as_ref()
+        .map_or(0, NullConstraint::directions);
     let mut lambda = options.initial_lambda;
     let mut trace = vec![IterationRecord {
         iteration: 0,
@@ -513,7 +553,10 @@ fn calibrate_on_pool(
             break;
         }
         iteration += 1;
-        let (mut a, g, s) = scaled_free_system(&ne, &free_idx, &dmax);
+        let (mut a, mut g, s) = scaled_free_system(&ne, &free_idx, &dmax);
+        let projector = null_constraint
+            .as_ref()
+            .map(|c| c.restrict(&mut a, &mut g, &s));
         for i in 0..a.nrows() {
             a[(i, i)] += lambda;
         }
@@ -535,7 +578,10 @@ fn calibrate_on_pool(
             last_accepted = false;
             continue;
         };
-        let y = chol.solve(&g);
+        let mut y = chol.solve(&g);
+        if let Some(p) = &projector {
+            p.apply(&mut y);
+        }
         let step_norm_scaled = y.norm();
         let mut trial = p.clone();
         let mut dp_norm2 = 0.0;
@@ -564,8 +610,9 @@ fn calibrate_on_pool(
             termination = Termination::FunctionTolerance;
             break;
         }
+        let full = looks_last(predicted, ne.cost);
         let (trial_cost, trial_ne) = if last_accepted {
-            let t = accumulate(problem, &trial, &loss);
+            let t = normal(&trial, full);
             // A trial whose normal equations are not finite cannot be accepted.
             let cost = if t.jtj.iter().chain(t.jtr.iter()).all(|v| v.is_finite()) {
                 t.cost
@@ -592,7 +639,7 @@ fn calibrate_on_pool(
             let old_cost = ne.cost;
             let t = match trial_ne {
                 Some(t) => t,
-                None => accumulate(problem, &trial, &loss),
+                None => normal(&trial, full),
             };
             if !t.jtj.iter().chain(t.jtr.iter()).all(|v| v.is_finite()) {
                 termination = Termination::NonFinite;
@@ -600,6 +647,7 @@ fn calibrate_on_pool(
             }
             p = trial;
             ne = t;
+            ne_full = full || all_free;
             accepted_steps += 1;
             last_accepted = true;
             for (d, &j) in dmax.iter_mut().zip(&free_idx) {
@@ -628,6 +676,11 @@ fn calibrate_on_pool(
     let finite = ne.cost.is_finite() && p.iter().all(|v| v.is_finite());
     if !finite {
         termination = Termination::NonFinite;
+    }
+    // The rank over every unknown needs the held columns too: one more pass when the last
+    // step was not guessed.
+    if finite && !ne_full {
+        ne = accumulate(problem, &p, &loss);
     }
     // Ranks at the solution: from the normal equations where they decide it, else on the
     // scaled factor (one more pass over the data).
@@ -670,6 +723,20 @@ fn calibrate_on_pool(
     } else {
         Vec::new()
     };
+    // A robust fit is judged on the readings it treats as Gaussian.
+    let inlier = match loss {
+        Loss::Huber { scale } | Loss::Cauchy { scale } if finite => {
+            Some(inlier_fit(problem, &p, scale, rank))
+        }
+        _ => None,
+    };
+    let judged_chi_square = inlier.map_or(reduced_chi_square, |f| f.reduced_chi_square);
+    let judged_on = inlier.map_or(String::new(), |f| {
+        format!(
+            " on the {} inliers ({} readings beyond the loss scale down-weighted)",
+            f.inliers, f.downweighted
+        )
+    });
     let (usable, usable_reason) = if !finite {
         (false, "non-finite parameters or cost".to_string())
     } else if !termination.is_converged() {
@@ -688,16 +755,22 @@ fn calibrate_on_pool(
                  experiment lacks ({undetermined} free directions held at their start values)"
             ),
         )
-    } else if reduced_chi_square.is_nan() || reduced_chi_square > options.max_reduced_chi_square {
+    } else if judged_chi_square.is_nan() || judged_chi_square > options.max_reduced_chi_square {
         (
             false,
             format!(
-                "residuals far above the noise: reduced chi-square {reduced_chi_square:.3} > {}",
+                "residuals far above the noise: reduced chi-square {judged_chi_square:.3}{judged_on} \
+                 > {}",
                 options.max_reduced_chi_square
             ),
         )
     } else {
-        let held = if undetermined > 0 {
+        let held = if held_directions > 0 {
+            format!(
+                "; {held_directions} free directions not determined by the data at the start, \
+                 held at their start values (every step was kept out of them)"
+            )
+        } else if undetermined > 0 {
             format!(
                 "; {undetermined} free directions not determined by the data, held at their \
                  start values"
@@ -707,7 +780,7 @@ fn calibrate_on_pool(
         };
         (
             true,
-            format!("converged, reduced chi-square {reduced_chi_square:.3}{held}"),
+            format!("converged, reduced chi-square {judged_chi_square:.3}{judged_on}{held}"),
         )
     };
     Ok(CalibrationSummary {
@@ -732,6 +805,8 @@ fn calibrate_on_pool(
         reduced_chi_square,
         residuals,
         loss,
+        held_directions,
+        inlier,
         factor,
     })
 }

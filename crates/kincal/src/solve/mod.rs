@@ -1,8 +1,10 @@
 //! Identification: Levenberg-Marquardt ([`lm`]) on streamed normal equations ([`normal`]) with
 //! robust losses ([`loss`]), the identifiability analysis ([`identifiability`], on the streamed
 //! QR factor of [`qr`]), the covariance of the result ([`uncertainty`]) and residual statistics
-//! ([`validate`]).
+//! ([`validate`]), the time per stage of a run ([`timing`]), and decompositions with bounded
+//! work ([`bounded`]).
 
+pub mod bounded;
 pub mod calibration;
 pub mod diagnostics;
 pub mod experiment;
@@ -11,9 +13,11 @@ pub mod identifiability;
 pub mod lm;
 pub mod loss;
 pub mod normal;
+pub mod null_projection;
 pub mod qr;
 pub mod rank;
 pub mod sockets;
 pub mod start;
+pub mod timing;
 pub mod uncertainty;
 pub mod validate;
