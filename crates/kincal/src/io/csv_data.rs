@@ -175,7 +175,7 @@ struct Layout {
 }
 
 /// Number of [`Col`] variants.
-const N_COLS: usize = 12;
+const N_COLS: usize = 16;
 
 impl Layout {
     fn has(&self, c: Col) -> bool {
