@@ -1,7 +1,8 @@
 //! The robot cell off-line: inverse kinematics ([`ik`]), measurement planning ([`plan`]), the
 //! simulated robot and its noise ([`simulate`], seeded by [`random`]) and the paper's
-//! Stewart-platform comparison ([`stewart`]).
+//! Stewart-platform comparison ([`stewart`]), and compensated robot programs ([`compensate`]).
 
+pub mod compensate;
 pub mod ik;
 pub mod plan;
 pub mod random;

@@ -13,7 +13,10 @@ pub mod csv_data;
 pub mod fixture_toml;
 pub mod model_toml;
 mod toml_doc;
+pub mod ur_kinematics;
 pub mod urdf;
+pub mod urdf_export;
+pub mod urdf_patch;
 
 use std::fmt;
 use std::path::{Path, PathBuf};

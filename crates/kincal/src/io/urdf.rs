@@ -22,36 +22,23 @@
 //!   it is composed in front of `L1`.
 //!
 //! # Export
-//! [`urdf_string`] and [`write_urdf`] write a model as a URDF whose forward kinematics equals the
-//! model's (with every encoder scale 1; see below). Encoder offsets are folded into the joint
-//! origins (`origin = L_i * Rz(offset_i)`, or `* Trans(0, 0, offset_i)` for a prismatic joint), so
-//! that the URDF joint at position `q` sits where our joint is at reading `q`.
-//!
-//! **Encoder scales have no URDF field.** They are written twice: in an XML comment at the top of
-//! the URDF (for people) and in a side file `<stem>.scales.toml` next to it ([`scales_path`],
-//! [`scales_toml_string`]; for machines). The true joint value is `scale * q`; a consumer that
-//! ignores the scales gets the robot with every scale equal to 1. kincal's own importer does not
-//! read the comment: load the side file with [`read_scales`] and apply it with [`apply_scales`].
-//!
-//! Joint limits are written on the URDF joint position, i.e. on the reading `q` (in rad or m);
-//! `effort` and `velocity` are written as 0, for kincal knows no dynamics.
-//!
-//! Export names: the model's joint names for the moving joints; links `link_0 .. link_n` and
-//! `tool` (joined to `link_n` by the fixed joint `tool_joint`), or the names an import recorded
-//! ([`UrdfImport::link_names`]). `link_0` is the model's world frame.
+//! In [`super::urdf_export`] (a complete URDF) and [`super::urdf_patch`] (a source URDF with the
+//! chain's origins replaced); re-exported here.
 
 use std::collections::HashMap;
-use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 
+pub use super::urdf_export::{
+    DEFAULT_EFFORT, DEFAULT_VELOCITY, ExportOptions, ExportedFiles, UnitScaleError,
+    unit_scale_error, urdf_string, write_urdf,
+};
+pub use super::urdf_patch::{patch_urdf, write_patched_urdf};
+use super::urdf_export::MM_PER_M;
 use crate::model::kinematics::{DEG, Pose, rot_z};
 use crate::model::{JointKind, JointParam, Model, ModelError, ParamKind};
-
-/// Millimetres per metre (URDF lengths are metres).
-const MM_PER_M: f64 = 1000.0;
 
 /// How to read a URDF.
 #[derive(Clone, Debug, PartialEq)]
@@ -216,6 +203,9 @@ pub enum UrdfError {
         joint: String,
         model: String,
     },
+    /// A source URDF whose chain is not the model's.
+    #[error("{file}: {message}")]
+    Mismatch { file: String, message: String },
     #[error("{file}:{line}: {message}")]
     Scales {
         file: String,
@@ -228,7 +218,7 @@ pub enum UrdfError {
 // Import
 
 #[derive(Clone, Copy, Debug, PartialEq)]
-enum UrdfJointType {
+pub(crate) enum UrdfJointType {
     Revolute,
     Continuous,
     Prismatic,
@@ -239,19 +229,25 @@ enum UrdfJointType {
 
 /// One `<joint>` as written, lengths already in mm.
 #[derive(Clone, Debug)]
-struct UrdfJoint {
-    name: String,
+pub(crate) struct UrdfJoint {
+    pub(crate) name: String,
     type_name: String,
-    kind: UrdfJointType,
+    pub(crate) kind: UrdfJointType,
     line: u32,
     parent: String,
     child: String,
-    parent_from_joint: Pose,
+    pub(crate) parent_from_joint: Pose,
     /// Unit axis in the joint frame.
-    axis: Vector3<f64>,
+    pub(crate) axis: Vector3<f64>,
     /// `(lower, upper)` in URDF units (rad or m).
     limit: Option<(f64, f64)>,
     mimic: Option<String>,
+}
+
+/// An import with the URDF joints of its path (fixed ones included), base to tip.
+pub(crate) struct ParsedChain {
+    pub(crate) import: UrdfImport,
+    pub(crate) path: Vec<UrdfJoint>,
 }
 
 /// Reads a URDF file; see [`parse_urdf`].
@@ -270,6 +266,15 @@ pub fn parse_urdf(
     file: &str,
     options: &ImportOptions,
 ) -> Result<UrdfImport, UrdfError> {
+    parse_chain(text, file, options).map(|c| c.import)
+}
+
+/// [`parse_urdf`], keeping the URDF joints of the path.
+pub(crate) fn parse_chain(
+    text: &str,
+    file: &str,
+    options: &ImportOptions,
+) -> Result<ParsedChain, UrdfError> {
     options.validate()?;
     let doc = roxmltree::Document::parse(text).map_err(|e| {
         let pos = e.pos();
@@ -412,14 +417,18 @@ pub fn parse_urdf(
     }
     path.reverse();
 
-    build_model(
+    let import = build_model(
         file,
         &robot_name,
         &base,
         &tip,
         path.iter().map(|&j| &joints[j]),
         options,
-    )
+    )?;
+    Ok(ParsedChain {
+        import,
+        path: path.iter().map(|&j| joints[j].clone()).collect(),
+    })
 }
 
 /// Whether `to` is reachable going up from `from`.
@@ -800,7 +809,7 @@ impl<'a, 'input> Parser<'a, 'input> {
 
 /// The shortest rotation taking `+z` onto the unit vector `axis` (the identity for `+z`, a half
 /// turn about x for `-z`).
-fn rotation_z_onto(axis: &Vector3<f64>) -> Matrix3<f64> {
+pub(crate) fn rotation_z_onto(axis: &Vector3<f64>) -> Matrix3<f64> {
     // For axes in the lower half, go through -z (a half turn about x) so that 1 + cos never
     // loses digits: R = flip * R'(flip * axis).
     if axis.z < 0.0 {
@@ -814,52 +823,7 @@ fn rotation_z_onto(axis: &Vector3<f64>) -> Matrix3<f64> {
 }
 
 // ---------------------------------------------------------------------------------------------
-// Export
-
-/// How to write a URDF.
-#[derive(Clone, Debug, Default, PartialEq)]
-pub struct ExportOptions {
-    /// `<robot name>`. Default `None`: the model's name.
-    pub robot_name: Option<String>,
-    /// `n + 2` link names: the world frame, the frame after each joint, the tool. Default `None`:
-    /// `link_0 .. link_n`, `tool`.
-    pub link_names: Option<Vec<String>>,
-}
-
-impl ExportOptions {
-    /// The options that give an imported robot its URDF names back.
-    pub fn from_import(import: &UrdfImport) -> ExportOptions {
-        ExportOptions {
-            robot_name: Some(import.model.name().to_string()),
-            link_names: Some(import.link_names.clone()),
-        }
-    }
-
-    /// Checks the names against `model`: `n + 2`, non-empty and distinct.
-    pub fn validate(&self, model: &Model) -> Result<(), UrdfError> {
-        if let Some(names) = &self.link_names {
-            let want = model.n_joints() + 2;
-            if names.len() != want {
-                return Err(UrdfError::Options(format!(
-                    "link_names: expected {want} names for {} joints, got {}",
-                    model.n_joints(),
-                    names.len()
-                )));
-            }
-            for (i, name) in names.iter().enumerate() {
-                if name.is_empty() || names[..i].contains(name) {
-                    return Err(UrdfError::Options(format!(
-                        "link_names: name {i} ({name:?}) is empty or repeated"
-                    )));
-                }
-            }
-        }
-        if self.robot_name.as_deref() == Some("") {
-            return Err(UrdfError::Options("robot_name is empty".into()));
-        }
-        Ok(())
-    }
-}
+// Encoder scales (no URDF field: a side file)
 
 /// One joint's encoder scale, as the side file stores it.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -890,108 +854,6 @@ pub fn joint_scales(model: &Model) -> Vec<JointScale> {
         .collect()
 }
 
-/// The URDF text of `model` (see the module docs for what is folded where).
-pub fn urdf_string(model: &Model, options: &ExportOptions) -> Result<String, UrdfError> {
-    options.validate(model)?;
-    let n = model.n_joints();
-    let names: Vec<String> = match &options.link_names {
-        Some(names) => names.clone(),
-        None => (0..=n)
-            .map(|i| format!("link_{i}"))
-            .chain(["tool".to_string()])
-            .collect(),
-    };
-    let robot = options.robot_name.as_deref().unwrap_or(model.name());
-    let robot = if robot.is_empty() { "robot" } else { robot };
-    // XML 1.0 cannot carry control characters, escaped or not.
-    let joint_names = model.joints().iter().map(|j| &j.name);
-    for name in names.iter().chain(joint_names).chain([&robot.to_string()]) {
-        if name.chars().any(char::is_control) {
-            return Err(UrdfError::Options(format!(
-                "name {name:?} has control characters, which XML cannot hold"
-            )));
-        }
-    }
-
-    let mut out = String::new();
-    out.push_str("<?xml version=\"1.0\" encoding=\"utf-8\"?>\n");
-    out.push_str("<!-- Written by kincal. Lengths in metres, angles in radians. -->\n");
-    out.push_str(
-        "<!-- kincal encoder scales (no URDF field): the true joint value is scale * (URDF joint\n     \
-         position). A consumer that ignores them gets the robot with every scale 1. Machine-readable\n     \
-         copy: the .scales.toml file next to this one.\n",
-    );
-    for s in joint_scales(model) {
-        let _ = writeln!(out, "     {} scale = {}", comment_safe(&s.name), s.scale);
-    }
-    out.push_str("-->\n");
-    let _ = writeln!(out, "<robot name=\"{}\">", xml_escape(robot));
-    for name in &names {
-        let _ = writeln!(out, "  <link name=\"{}\"/>", xml_escape(name));
-    }
-    for (j, joint) in model.joints().iter().enumerate() {
-        let offset = model.param(ParamKind::Joint {
-            joint: j,
-            which: JointParam::Offset,
-        });
-        let link = Pose::from_link_params(&model.link_params(j));
-        // Fold the encoder offset: the URDF joint at position q is our joint at reading q.
-        let (origin, type_name, to_urdf) = match joint.kind {
-            JointKind::Revolute => (
-                Pose {
-                    rotation: link.rotation * rot_z(offset * DEG),
-                    translation_mm: link.translation_mm,
-                },
-                "revolute",
-                DEG,
-            ),
-            JointKind::Prismatic => (
-                Pose {
-                    rotation: link.rotation,
-                    translation_mm: link.translation_mm + link.rotation * Vector3::z() * offset,
-                },
-                "prismatic",
-                1.0 / MM_PER_M,
-            ),
-        };
-        let _ = writeln!(
-            out,
-            "  <joint name=\"{}\" type=\"{type_name}\">",
-            xml_escape(&joint.name)
-        );
-        let _ = writeln!(out, "    <parent link=\"{}\"/>", xml_escape(&names[j]));
-        let _ = writeln!(out, "    <child link=\"{}\"/>", xml_escape(&names[j + 1]));
-        let _ = writeln!(out, "    {}", origin_element(&origin));
-        out.push_str("    <axis xyz=\"0 0 1\"/>\n");
-        // kincal knows no dynamics: effort and velocity are placeholders.
-        let _ = writeln!(
-            out,
-            "    <limit lower=\"{}\" upper=\"{}\" effort=\"0\" velocity=\"0\"/>",
-            joint.lower * to_urdf,
-            joint.upper * to_urdf
-        );
-        out.push_str("  </joint>\n");
-    }
-    let tool = Pose::from_link_params(&model.link_params(n));
-    out.push_str("  <joint name=\"tool_joint\" type=\"fixed\">\n");
-    let _ = writeln!(out, "    <parent link=\"{}\"/>", xml_escape(&names[n]));
-    let _ = writeln!(out, "    <child link=\"{}\"/>", xml_escape(&names[n + 1]));
-    let _ = writeln!(out, "    {}", origin_element(&tool));
-    out.push_str("  </joint>\n</robot>\n");
-    Ok(out)
-}
-
-/// `<origin xyz rpy>` of a pose: metres, radians, shortest round-trip decimals.
-fn origin_element(pose: &Pose) -> String {
-    let (a, b, g) = crate::model::kinematics::zyx_deg_from_rotation(&pose.rotation);
-    let (alpha, beta, gamma) = (a * DEG, b * DEG, g * DEG);
-    let t = pose.translation_mm / MM_PER_M;
-    format!(
-        "<origin xyz=\"{} {} {}\" rpy=\"{} {} {}\"/>",
-        t.x, t.y, t.z, gamma, beta, alpha
-    )
-}
-
 /// The scales side file: a `[[joint]]` table per joint with `name` and `scale`.
 pub fn scales_toml_string(model: &Model) -> String {
     let body = toml::to_string(&ScalesFile {
@@ -1011,30 +873,6 @@ pub fn scales_path(urdf_path: &Path) -> PathBuf {
         .map(|s| s.to_string_lossy().into_owned())
         .unwrap_or_else(|| "robot".into());
     urdf_path.with_file_name(format!("{stem}.scales.toml"))
-}
-
-/// The files [`write_urdf`] wrote.
-#[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct ExportedFiles {
-    pub urdf: PathBuf,
-    pub scales: PathBuf,
-}
-
-/// Writes `model` as URDF to `urdf_path` and its encoder scales to [`scales_path`]`(urdf_path)`,
-/// each atomically (a temporary file in the same directory, then a rename).
-pub fn write_urdf(
-    model: &Model,
-    urdf_path: &Path,
-    options: &ExportOptions,
-) -> Result<ExportedFiles, UrdfError> {
-    let text = urdf_string(model, options)?;
-    let scales = scales_path(urdf_path);
-    crate::io::write_atomic(urdf_path, text.as_bytes())?;
-    crate::io::write_atomic(&scales, scales_toml_string(model).as_bytes())?;
-    Ok(ExportedFiles {
-        urdf: urdf_path.to_path_buf(),
-        scales,
-    })
 }
 
 /// Parses a scales side file (`file` names it in errors).
@@ -1106,26 +944,6 @@ fn line_of(text: &str, needle: &str) -> u32 {
     text.lines()
         .position(|l| l.contains(needle))
         .map_or(0, |i| i as u32 + 1)
-}
-
-fn xml_escape(s: &str) -> String {
-    let mut out = String::with_capacity(s.len());
-    for c in s.chars() {
-        match c {
-            '&' => out.push_str("&amp;"),
-            '<' => out.push_str("&lt;"),
-            '>' => out.push_str("&gt;"),
-            '"' => out.push_str("&quot;"),
-            '\'' => out.push_str("&apos;"),
-            c => out.push(c),
-        }
-    }
-    out
-}
-
-/// XML comments may not contain `--`.
-fn comment_safe(s: &str) -> String {
-    s.replace("--", "- -")
 }
 
 #[cfg(test)]
