@@ -15,18 +15,27 @@ use kincal::{Dataset, Fixture, Model, NoiseSigmas, samples};
 /// Warnings printed one by one before the rest are only counted.
 const MAX_WARNINGS_SHOWN: usize = 10;
 
+/// Where a URDF's serial chain starts and ends: the same flags on every command that reads a
+/// model. They apply to every URDF the command reads (`--model`, `--reference`, `--nominal`, a
+/// source URDF); built-in and TOML models ignore them.
+#[derive(Args, Debug, Clone, Default)]
+pub struct ChainArgs {
+    /// URDF only: the link the chain starts from (default: the URDF's root link).
+    #[arg(long, alias = "base")]
+    pub base_link: Option<String>,
+    /// URDF only: the link whose frame is the end-point frame (default: the one leaf).
+    #[arg(long, alias = "tip")]
+    pub tip_link: Option<String>,
+}
+
 /// `--model` and, for a URDF, where its chain starts and ends.
 #[derive(Args, Debug, Clone)]
 pub struct ModelArgs {
     /// The robot: a built-in model name (puma560), a model TOML file, or a URDF file (.urdf).
     #[arg(long, default_value = "puma560")]
     pub model: String,
-    /// URDF only: the link the chain starts from (default: the URDF's root link).
-    #[arg(long)]
-    pub base_link: Option<String>,
-    /// URDF only: the link whose frame is the end-point frame (default: the one leaf).
-    #[arg(long)]
-    pub tip_link: Option<String>,
+    #[command(flatten)]
+    pub chain: ChainArgs,
 }
 
 /// `--fixture`.
@@ -99,52 +108,136 @@ pub fn load_fixture(args: &FixtureArgs) -> Result<LoadedFixture> {
     })
 }
 
-/// The model: a built-in name, a `.urdf` file (placed by the fixture's `root_in_world`), or a
-/// model TOML file. Returns the files it read (a URDF's scales side file among them).
-pub fn load_model(args: &ModelArgs, fixture: &LoadedFixture) -> Result<(Model, Vec<PathBuf>)> {
-    let path = Path::new(&args.model);
-    let is_urdf = path
+/// A loaded model, the files it came from and, for a URDF, the import with its link names.
+pub struct LoadedModel {
+    pub model: Model,
+    pub files: Vec<PathBuf>,
+    pub urdf: Option<(PathBuf, urdf::UrdfImport)>,
+}
+
+/// Whether a model spec names a URDF file.
+pub fn is_urdf(spec: &str) -> bool {
+    Path::new(spec)
         .extension()
-        .is_some_and(|e| e.eq_ignore_ascii_case("urdf"));
-    if (args.base_link.is_some() || args.tip_link.is_some()) && !is_urdf {
-        bail!("--base-link and --tip-link apply to a .urdf --model only");
+        .is_some_and(|e| e.eq_ignore_ascii_case("urdf"))
+}
+
+/// The import options for a URDF: the chain flags and the base link's place in the world.
+pub fn urdf_options(chain: &ChainArgs, root_in_world: [f64; 6]) -> Result<ImportOptions> {
+    let options = ImportOptions {
+        base_link: chain.base_link.clone(),
+        tip_link: chain.tip_link.clone(),
+        root_in_world,
+        ..ImportOptions::default()
+    };
+    options.validate()?;
+    Ok(options)
+}
+
+/// Refuses `--base-link`/`--tip-link` when none of the models the command reads is a URDF.
+pub fn check_chain_used(chain: &ChainArgs, specs: &[&str]) -> Result<()> {
+    if (chain.base_link.is_some() || chain.tip_link.is_some()) && !specs.iter().any(|s| is_urdf(s))
+    {
+        bail!("--base-link and --tip-link apply to a .urdf model, and none is given");
     }
-    if is_urdf {
-        let options = ImportOptions {
-            base_link: args.base_link.clone(),
-            tip_link: args.tip_link.clone(),
-            root_in_world: fixture
-                .root_in_world
-                .map(|p| p.to_array())
-                .unwrap_or([0.0; 6]),
-            ..ImportOptions::default()
-        };
-        options.validate()?;
+    Ok(())
+}
+
+/// Any model kincal reads: a built-in name, a `.urdf` file (its chain chosen by `chain`, its base
+/// link at `root_in_world`, its scales side file applied when present), or a model TOML file.
+pub fn load_model_spec(
+    spec: &str,
+    chain: &ChainArgs,
+    root_in_world: [f64; 6],
+) -> Result<LoadedModel> {
+    let path = Path::new(spec);
+    if is_urdf(spec) {
+        let options = urdf_options(chain, root_in_world)?;
         let mut import = urdf::read_urdf(path, &options)?;
         let side = urdf::scales_path(path);
         let mut files = vec![path.to_path_buf()];
+        let model_import = import.clone();
         if side.is_file() {
             let list = urdf::read_scales(&side)?;
             urdf::apply_scales(&mut import.model, &list, &side.display().to_string())?;
             eprintln!("note: applied encoder scales from {}", side.display());
             files.push(side);
         }
-        return Ok((import.model, files));
+        return Ok(LoadedModel {
+            model: import.model,
+            files,
+            urdf: Some((path.to_path_buf(), model_import)),
+        });
     }
+    let toml = |path: &Path| -> Result<LoadedModel> {
+        Ok(LoadedModel {
+            model: io::load_model(path)?,
+            files: vec![path.to_path_buf()],
+            urdf: None,
+        })
+    };
     if path.is_file() {
-        return Ok((io::load_model(path)?, vec![path.to_path_buf()]));
+        return toml(path);
     }
-    if let Some(m) = samples::model(&args.model) {
-        return Ok((m, Vec::new()));
+    if let Some(m) = samples::model(spec) {
+        return Ok(LoadedModel {
+            model: m,
+            files: Vec::new(),
+            urdf: None,
+        });
     }
-    if args.model.ends_with(".toml") || args.model.contains(std::path::MAIN_SEPARATOR) {
+    if spec.ends_with(".toml") || spec.contains(std::path::MAIN_SEPARATOR) {
         // Let the loader say what is wrong with the path.
-        return Ok((io::load_model(path)?, vec![path.to_path_buf()]));
+        return toml(path);
     }
     bail!(
-        "--model {:?}: not a file, and not a built-in model ({})",
-        args.model,
+        "model {spec:?}: not a file, and not a built-in model ({})",
         samples::MODEL_NAMES.join(", ")
+    )
+}
+
+/// The fixture's placement of a URDF base link in the world (zero without one).
+pub fn root_in_world(fixture: &LoadedFixture) -> [f64; 6] {
+    fixture
+        .root_in_world
+        .map(|p| p.to_array())
+        .unwrap_or([0.0; 6])
+}
+
+/// `--model` placed by the fixture: the model and the files it read (a URDF's scales side file
+/// among them).
+pub fn load_model(args: &ModelArgs, fixture: &LoadedFixture) -> Result<(Model, Vec<PathBuf>)> {
+    load_model_among(args, fixture, &[])
+}
+
+/// [`load_model`] for a command that also reads the models `others` (the chain flags may be
+/// meant for one of those).
+pub fn load_model_among(
+    args: &ModelArgs,
+    fixture: &LoadedFixture,
+    others: &[&str],
+) -> Result<(Model, Vec<PathBuf>)> {
+    let mut specs = vec![args.model.as_str()];
+    specs.extend_from_slice(others);
+    check_chain_used(&args.chain, &specs)?;
+    let loaded = load_model_spec(&args.model, &args.chain, root_in_world(fixture))?;
+    Ok((loaded.model, loaded.files))
+}
+
+/// Refuses an output whose suffix is not one of `suffixes` (lower case, without the dot):
+/// `calibrate --out x.urdf` would otherwise write TOML into a file named `.urdf`.
+pub fn require_suffix(option: &str, path: &Path, suffixes: &[&str], writes: &str) -> Result<()> {
+    let ext = path
+        .extension()
+        .map(|e| e.to_string_lossy().to_ascii_lowercase());
+    if ext.as_deref().is_some_and(|e| suffixes.contains(&e)) {
+        return Ok(());
+    }
+    let want: Vec<String> = suffixes.iter().map(|s| format!(".{s}")).collect();
+    bail!(
+        "{option} {}: this writes {writes}; name the file {}",
+        path.display(),
+        want.join(" or ")
     )
 }
 
@@ -163,11 +256,16 @@ pub fn print_warnings(warnings: &[Warning]) {
 
 /// Loads the fixture, the model and the measurement CSV.
 pub fn load_inputs(args: &DataArgs) -> Result<Inputs> {
+    load_inputs_among(args, &[])
+}
+
+/// [`load_inputs`] for a command that also reads the models `others`.
+pub fn load_inputs_among(args: &DataArgs, others: &[&str]) -> Result<Inputs> {
     let mut fixture = load_fixture(&args.fixture)?;
     if let Some(text) = &args.sigma {
         apply_sigmas(&mut fixture.sigmas, text)?;
     }
-    let (model, model_path) = load_model(&args.model, &fixture)?;
+    let (model, model_path) = load_model_among(&args.model, &fixture, others)?;
     let loaded = io::load_dataset(&args.data, &model, &fixture.fixture, &CsvOptions::default())?;
     print_warnings(&loaded.warnings);
     let mut files: Vec<PathBuf> = vec![args.data.clone()];

@@ -1,13 +1,15 @@
 //! `kincal model ...`: look at robot models, and write them as TOML.
 
 use std::fmt::Write as _;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use clap::Subcommand;
 use kincal::{Model, io};
 
-use super::inputs::{FixtureArgs, ModelArgs, emit, emit_json, load_fixture, load_model};
+use super::inputs::{
+    ChainArgs, check_chain_used, check_outputs, emit, emit_json, load_model_spec, require_suffix,
+};
 
 #[derive(Subcommand)]
 pub enum ModelCommand {
@@ -15,52 +17,58 @@ pub enum ModelCommand {
     Show {
         /// A built-in model name (puma560), a model TOML file or a URDF file.
         model: String,
+        #[command(flatten)]
+        chain: ChainArgs,
         /// Print JSON instead of a table.
         #[arg(long)]
         json: bool,
     },
-    /// Import a serial chain from a URDF file and print it.
+    /// Import a serial chain from a URDF file, print it, and write it as model TOML with -o.
     ImportUrdf(super::urdf::ImportUrdfArgs),
-    /// Write a model as URDF, its encoder scales in <stem>.scales.toml.
+    /// Write a model as URDF (patching its source URDF when there is one), its encoder scales in
+    /// <stem>.scales.toml.
     ExportUrdf(super::urdf::ExportUrdfArgs),
-    /// Write a model (built-in name or TOML file) as model TOML, losslessly.
+    /// Write a 6-joint model as the UR ROS 2 description's kinematics parameters (YAML).
+    ExportUrKinematics(super::urdf::ExportUrArgs),
+    /// Write a model as model TOML, losslessly.
     Convert {
         /// A built-in model name (puma560), a model TOML file or a URDF file.
         model: String,
+        #[command(flatten)]
+        chain: ChainArgs,
         /// Output TOML file (written atomically; never over the input).
         #[arg(short, long)]
         output: PathBuf,
     },
 }
 
-/// A built-in model by name, a model TOML file or a URDF (its whole chain, from the root link to
-/// the one leaf, at the world origin): what `--model` accepts everywhere.
-pub fn resolve_model(spec: &str) -> Result<Model> {
-    let args = ModelArgs {
-        model: spec.to_string(),
-        base_link: None,
-        tip_link: None,
-    };
-    let fixture = load_fixture(&FixtureArgs {
-        fixture: "paper".into(),
-    })?;
-    Ok(load_model(&args, &fixture)?.0)
+/// Any model kincal reads, at the world origin: what the positional MODEL of `model ...` accepts.
+pub fn resolve_model(spec: &str, chain: &ChainArgs) -> Result<(Model, Vec<PathBuf>)> {
+    check_chain_used(chain, &[spec])?;
+    let loaded = load_model_spec(spec, chain, [0.0; 6])?;
+    Ok((loaded.model, loaded.files))
 }
 
 pub fn run(cmd: ModelCommand) -> Result<()> {
     match cmd {
         ModelCommand::ImportUrdf(args) => super::urdf::run_import(args),
         ModelCommand::ExportUrdf(args) => super::urdf::run_export(args),
-        ModelCommand::Show { model, json } => {
-            let m = resolve_model(&model)?;
+        ModelCommand::ExportUrKinematics(args) => super::urdf::run_export_ur(args),
+        ModelCommand::Show { model, chain, json } => {
+            let (m, _) = resolve_model(&model, &chain)?;
             if json {
                 return emit_json(&model_params_json(&m));
             }
             emit(&model_table(&m)?)
         }
-        ModelCommand::Convert { model, output } => {
-            let m = resolve_model(&model)?;
-            io::ensure_not_input(&output, &[Path::new(&model)])?;
+        ModelCommand::Convert {
+            model,
+            chain,
+            output,
+        } => {
+            require_suffix("-o", &output, &["toml"], "model TOML")?;
+            let (m, files) = resolve_model(&model, &chain)?;
+            check_outputs(&[output.as_path()], &files)?;
             io::save_model(&output, &m).with_context(|| format!("writing model {}", m.name()))?;
             eprintln!("wrote {} ({} parameters)", output.display(), m.n_params());
             Ok(())

@@ -1,24 +1,27 @@
-//! `kincal model import-urdf` and `kincal model export-urdf`.
+//! `kincal model import-urdf`, `export-urdf` and `export-ur-kinematics`.
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use kincal::io::urdf::{self, ExportOptions, ImportOptions};
-use kincal::model::samples;
+use kincal::io::ur_kinematics::{UrKinematics, ur_kinematics, write_ur_kinematics};
+use kincal::io::urdf::{self, ExportCheck, ExportOptions, ImportOptions};
+use kincal::io::{self, PoseMmDeg};
+use kincal::model::kinematics::Pose;
+use serde::Serialize;
 
-use super::inputs::{emit, emit_json};
+use super::inputs::{
+    ChainArgs, FixtureArgs, check_chain_used, check_outputs, emit, emit_json, is_urdf,
+    load_fixture, load_model_spec, require_suffix, root_in_world, urdf_options,
+};
 
-/// Where the chain starts and ends in a URDF, and where it sits in the world.
 #[derive(Args)]
-pub struct ChainArgs {
-    /// The link the chain starts from (default: the URDF's root link).
-    #[arg(long)]
-    base: Option<String>,
-    /// The link whose frame is the end-point frame (default: the one leaf below the base).
-    #[arg(long)]
-    tip: Option<String>,
+pub struct ImportUrdfArgs {
+    /// The URDF file.
+    urdf: PathBuf,
+    #[command(flatten)]
+    chain: ChainArgs,
     /// Pose of the base link in the world frame, "x,y,z,alpha,beta,gamma" in mm and degrees
     /// (Trans * Rz * Ry * Rx, like a link).
     #[arg(long, allow_hyphen_values = true)]
@@ -29,14 +32,9 @@ pub struct ChainArgs {
     /// Encoder scales side file to apply (written by export-urdf as <stem>.scales.toml).
     #[arg(long)]
     scales: Option<PathBuf>,
-}
-
-#[derive(Args)]
-pub struct ImportUrdfArgs {
-    /// The URDF file.
-    urdf: PathBuf,
-    #[command(flatten)]
-    chain: ChainArgs,
+    /// Also write the chain as model TOML here (atomically; never over the input).
+    #[arg(short, long)]
+    output: Option<PathBuf>,
     /// Print JSON instead of a table.
     #[arg(long)]
     json: bool,
@@ -44,58 +42,88 @@ pub struct ImportUrdfArgs {
 
 #[derive(Args)]
 pub struct ExportUrdfArgs {
-    /// A built-in model name (puma560) or a URDF file to re-export.
+    /// The model: a built-in name (puma560), a model TOML file or a URDF file.
     model: String,
     /// The URDF to write; the encoder scales go to <stem>.scales.toml next to it.
     out: PathBuf,
+    /// The URDF the model came from: write a copy of it in which only the chain's joint origins
+    /// change (meshes, inertials, limits and everything else kept byte for byte). Default: the
+    /// model itself when it is a URDF; without one, a complete URDF of the chain.
+    #[arg(long)]
+    source: Option<PathBuf>,
     #[command(flatten)]
     chain: ChainArgs,
-    /// The <robot name> (default: the model's name).
+    /// The fixture whose `root_in_world` placed the source URDF's base link in the world during
+    /// calibration ("paper" has none: the base link is the world frame).
+    #[command(flatten)]
+    fixture: FixtureArgs,
+    /// The <robot name> of a complete URDF (default: the model's name).
     #[arg(long)]
     robot_name: Option<String>,
+    /// Print the report as JSON.
+    #[arg(long)]
+    json: bool,
 }
 
-fn import_options(chain: &ChainArgs) -> Result<ImportOptions> {
-    let root_in_world = match &chain.root_in_world {
+#[derive(Args)]
+pub struct ExportUrArgs {
+    /// The calibrated model (6 revolute joints): built-in name, TOML or URDF.
+    model: String,
+    /// The kinematics parameters YAML to write (pass it to the UR driver as kinematics_params).
+    out: PathBuf,
+    #[command(flatten)]
+    chain: ChainArgs,
+    /// Where the description's base_link sits in the model's world frame,
+    /// "x,y,z,alpha,beta,gamma" in mm and degrees (default: the fixture's root_in_world, else the
+    /// world origin).
+    #[arg(long, allow_hyphen_values = true)]
+    base_link_in_world: Option<String>,
+    #[command(flatten)]
+    fixture: FixtureArgs,
+    /// Print the report as JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+fn parse_pose(option: &str, text: &str) -> Result<[f64; 6]> {
+    let values: Vec<f64> = text
+        .split(',')
+        .map(|t| {
+            t.trim()
+                .parse::<f64>()
+                .ok()
+                .filter(|v| v.is_finite())
+                .with_context(|| format!("{option}: {t:?} is not a finite number"))
+        })
+        .collect::<Result<_>>()?;
+    <[f64; 6]>::try_from(values.as_slice()).map_err(|_| {
+        anyhow::anyhow!(
+            "{option}: expected 6 numbers x,y,z (mm),alpha,beta,gamma (deg), got {}",
+            values.len()
+        )
+    })
+}
+
+pub fn run_import(args: ImportUrdfArgs) -> Result<()> {
+    let root = match &args.root_in_world {
         None => [0.0; 6],
-        Some(text) => {
-            let values: Vec<f64> = text
-                .split(',')
-                .map(|t| {
-                    t.trim()
-                        .parse::<f64>()
-                        .with_context(|| format!("--root-in-world: {t:?} is not a number"))
-                })
-                .collect::<Result<_>>()?;
-            let Ok(pose) = <[f64; 6]>::try_from(values.as_slice()) else {
-                bail!(
-                    "--root-in-world: expected 6 numbers x,y,z (mm),alpha,beta,gamma (deg), got {}",
-                    values.len()
-                );
-            };
-            pose
-        }
+        Some(text) => parse_pose("--root-in-world", text)?,
     };
     let options = ImportOptions {
-        base_link: chain.base.clone(),
-        tip_link: chain.tip.clone(),
-        root_in_world,
-        continuous_limit_deg: chain.continuous_limit_deg,
+        continuous_limit_deg: args.continuous_limit_deg,
+        ..urdf_options(&args.chain, root)?
     };
     options.validate()?;
-    Ok(options)
-}
-
-/// Imports `path`, applying the scales file if one is given (and noting one that is not).
-fn import(path: &Path, chain: &ChainArgs) -> Result<(urdf::UrdfImport, Option<PathBuf>)> {
-    let mut import = urdf::read_urdf(path, &import_options(chain)?)?;
-    match &chain.scales {
+    let mut import = urdf::read_urdf(&args.urdf, &options)?;
+    let mut inputs = vec![args.urdf.clone()];
+    match &args.scales {
         Some(scales) => {
             let list = urdf::read_scales(scales)?;
             urdf::apply_scales(&mut import.model, &list, &scales.display().to_string())?;
+            inputs.push(scales.clone());
         }
         None => {
-            let side = urdf::scales_path(path);
+            let side = urdf::scales_path(&args.urdf);
             if side.exists() {
                 eprintln!(
                     "note: {} exists; pass --scales {} to apply its encoder scales (now all 1)",
@@ -105,11 +133,12 @@ fn import(path: &Path, chain: &ChainArgs) -> Result<(urdf::UrdfImport, Option<Pa
             }
         }
     }
-    Ok((import, chain.scales.clone()))
-}
-
-pub fn run_import(args: ImportUrdfArgs) -> Result<()> {
-    let (import, scales) = import(&args.urdf, &args.chain)?;
+    if let Some(out) = &args.output {
+        require_suffix("-o", out, &["toml"], "model TOML")?;
+        check_outputs(&[out.as_path()], &inputs)?;
+        io::save_model(out, &import.model)?;
+        eprintln!("wrote {}", out.display());
+    }
     let m = &import.model;
     if args.json {
         let params = super::model::model_params_json(m);
@@ -119,7 +148,7 @@ pub fn run_import(args: ImportUrdfArgs) -> Result<()> {
             "params": params,
             "link_names": import.link_names,
             "folded_fixed_joints": import.folded_fixed_joints,
-            "scales_file": scales,
+            "scales_file": args.scales,
         });
         return emit_json(&out);
     }
@@ -135,46 +164,200 @@ pub fn run_import(args: ImportUrdfArgs) -> Result<()> {
     emit(&s)
 }
 
+/// What `export-urdf` did, for people and `--json`.
+#[derive(Serialize)]
+struct ExportReport {
+    urdf: PathBuf,
+    scales: PathBuf,
+    /// The source URDF patched, if any.
+    source: Option<PathBuf>,
+    /// Joints whose origin changed (patch export).
+    changed_joints: Vec<String>,
+    /// A tool link the patch added.
+    added_link: Option<String>,
+    /// The written file read back as a standard URDF reader reads it, against the model.
+    check: ExportCheck,
+}
+
 pub fn run_export(args: ExportUrdfArgs) -> Result<()> {
-    let (model, mut options) = match samples::model(&args.model) {
-        Some(m) => (m, ExportOptions::default()),
-        None => {
-            let path = Path::new(&args.model);
-            if !path.exists() {
-                bail!(
-                    "{:?} is neither a built-in model ({}) nor a file",
-                    args.model,
-                    samples::MODEL_NAMES.join(", ")
-                );
+    require_suffix("out", &args.out, &["urdf"], "URDF")?;
+    let mut specs = vec![args.model.as_str()];
+    let source_spec = args.source.as_ref().map(|p| p.display().to_string());
+    specs.extend(source_spec.as_deref());
+    check_chain_used(&args.chain, &specs)?;
+    let fixture = load_fixture(&args.fixture)?;
+    let root = root_in_world(&fixture);
+    let loaded = load_model_spec(&args.model, &args.chain, root)?;
+    let model = &loaded.model;
+    let source = match (&args.source, &loaded.urdf) {
+        (Some(s), _) => {
+            if !is_urdf(&s.display().to_string()) {
+                bail!("--source {}: not a .urdf file", s.display());
             }
-            refuse_to_overwrite(&args.out, path)?;
-            let (import, _) = import(path, &args.chain)?;
-            let options = ExportOptions::from_import(&import);
-            (import.model, options)
+            Some(s.clone())
+        }
+        (None, Some((path, _))) => Some(path.clone()),
+        (None, None) => None,
+    };
+    let mut inputs = loaded.files.clone();
+    inputs.extend(source.clone());
+    inputs.extend(fixture.path.clone());
+    let scales = urdf::scales_path(&args.out);
+    check_outputs(&[args.out.as_path(), scales.as_path()], &inputs)?;
+
+    let report = match &source {
+        Some(src) => {
+            let options = urdf_options(&args.chain, root)?;
+            let (files, patched) = urdf::write_patched_urdf(src, &options, model, &args.out)?;
+            let check =
+                urdf::check_export(model, &patched.text, &args.out.display().to_string(), &options)?;
+            ExportReport {
+                urdf: files.urdf,
+                scales: files.scales,
+                source: Some(src.clone()),
+                changed_joints: patched.changed_joints,
+                added_link: patched.added_link,
+                check,
+            }
+        }
+        None => {
+            let options = ExportOptions {
+                robot_name: args.robot_name.clone(),
+                ..ExportOptions::default()
+            };
+            let files = urdf::write_urdf(model, &args.out, &options)?;
+            let text = urdf::urdf_string(model, &options)?;
+            let check = urdf::check_export(
+                model,
+                &text,
+                &args.out.display().to_string(),
+                &options.read_back(model),
+            )?;
+            ExportReport {
+                urdf: files.urdf,
+                scales: files.scales,
+                source: None,
+                changed_joints: Vec::new(),
+                added_link: None,
+                check,
+            }
         }
     };
-    if args.robot_name.is_some() {
-        options.robot_name = args.robot_name;
+    if args.json {
+        return emit_json(&report);
     }
-    let files = urdf::write_urdf(&model, &args.out, &options)?;
+    emit(&export_text(&report, model.n_joints())?)
+}
+
+fn export_text(r: &ExportReport, n_joints: usize) -> Result<String> {
+    let mut s = String::new();
+    match &r.source {
+        Some(src) => writeln!(
+            s,
+            "wrote {} (a copy of {} with {} joint origins changed{}) and {}",
+            r.urdf.display(),
+            src.display(),
+            r.changed_joints.len(),
+            r.added_link
+                .as_ref()
+                .map_or(String::new(), |l| format!(", tool link {l} added")),
+            r.scales.display()
+        )?,
+        None => writeln!(
+            s,
+            "wrote {} ({n_joints} joints; limits from the model, effort and velocity placeholders) and {}",
+            r.urdf.display(),
+            r.scales.display()
+        )?,
+    }
+    scale_note(&mut s, &r.check, "URDF reader", Some(&r.scales))?;
+    Ok(s)
+}
+
+/// What a reader that ignores encoder scales gets, and what to do about it.
+fn scale_note(
+    s: &mut String,
+    check: &ExportCheck,
+    reader: &str,
+    side: Option<&Path>,
+) -> Result<()> {
+    let d = &check.read_back;
+    writeln!(
+        s,
+        "read as a standard {reader} reads it (encoder scales ignored), the file is off the model \
+         by RMS {:.4} mm, worst {:.4} mm (end-point, {} configurations over the joint ranges)",
+        d.rms_mm, d.max_mm, d.samples
+    )?;
+    if !check.scales_all_one {
+        writeln!(
+            s,
+            "note: the model has encoder scales other than 1, which a {reader} cannot carry{}. \
+             For a controller that cannot take scales, recalibrate with `kincal calibrate \
+             --fix-scales ...` (every scale held at 1): it reports what that costs on your data.",
+            side.map_or(String::new(), |p| format!(
+                " (kincal reads them from {})",
+                p.display()
+            ))
+        )?;
+    }
+    Ok(())
+}
+
+/// What `export-ur-kinematics` did.
+#[derive(Serialize)]
+struct UrReport {
+    file: PathBuf,
+    kinematics: UrKinematics,
+    /// The model with every scale 1 (what the file carries) against the model.
+    check: ExportCheck,
+}
+
+pub fn run_export_ur(args: ExportUrArgs) -> Result<()> {
+    require_suffix("out", &args.out, &["yaml", "yml"], "YAML")?;
+    check_chain_used(&args.chain, &[&args.model])?;
+    let fixture = load_fixture(&args.fixture)?;
+    let root = root_in_world(&fixture);
+    let loaded = load_model_spec(&args.model, &args.chain, root)?;
+    let mut inputs = loaded.files.clone();
+    inputs.extend(fixture.path.clone());
+    check_outputs(&[args.out.as_path()], &inputs)?;
+    let base = match &args.base_link_in_world {
+        Some(text) => parse_pose("--base-link-in-world", text)?,
+        None => fixture
+            .root_in_world
+            .map(|p: PoseMmDeg| p.to_array())
+            .unwrap_or([0.0; 6]),
+    };
+    let model = &loaded.model;
+    let k = ur_kinematics(model, &Pose::from_link_params(&base))?;
+    write_ur_kinematics(&args.out, &k, model.name())?;
+    let unit = urdf::with_unit_scales(model);
+    let check = ExportCheck {
+        read_back: urdf::fk_difference(model, &unit, 2000, 1),
+        scales_all_one: unit.params() == model.params(),
+    };
+    let report = UrReport {
+        file: args.out.clone(),
+        kinematics: k,
+        check,
+    };
+    if args.json {
+        return emit_json(&report);
+    }
     let mut s = String::new();
     writeln!(
         s,
-        "wrote {} ({} joints) and {}",
-        files.urdf.display(),
-        model.n_joints(),
-        files.scales.display()
+        "wrote {} (hash {}); pass it to the UR driver as kinematics_params",
+        report.file.display(),
+        report.kinematics.hash
     )?;
+    let t = report.kinematics.endpoint_in_tool0;
+    writeln!(
+        s,
+        "the model's end-point in tool0 (set it as the TCP): x {:.4} y {:.4} z {:.4} mm, \
+         alpha {:.4} beta {:.4} gamma {:.4} deg",
+        t[0], t[1], t[2], t[3], t[4], t[5]
+    )?;
+    scale_note(&mut s, &report.check, "UR driver", None)?;
     emit(&s)
-}
-
-fn refuse_to_overwrite(out: &Path, input: &Path) -> Result<()> {
-    let same = |a: &Path, b: &Path| match (a.canonicalize(), b.canonicalize()) {
-        (Ok(a), Ok(b)) => a == b,
-        _ => false,
-    };
-    if same(out, input) || same(&urdf::scales_path(out), input) {
-        bail!("refusing to overwrite the input {}", input.display());
-    }
-    Ok(())
 }

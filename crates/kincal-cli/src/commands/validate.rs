@@ -9,7 +9,9 @@ use kincal::solve::validate::{ResidualStats, endpoint_position_errors, residual_
 use kincal::{Model, Problem};
 use serde::Serialize;
 
-use super::inputs::{DataArgs, Inputs, ModelArgs, emit, emit_json, load_inputs, load_model, num};
+use super::inputs::{
+    DataArgs, Inputs, emit, emit_json, load_inputs_among, load_model_spec, num, root_in_world,
+};
 
 #[derive(Args)]
 pub struct ValidateArgs {
@@ -53,11 +55,12 @@ struct ValidateJson {
 
 /// Another model of the same chain (`--reference`, `--truth`), checked against `model`.
 fn load_other(option: &str, spec: &str, args: &ValidateArgs, inputs: &Inputs) -> Result<Model> {
-    let margs = ModelArgs {
-        model: spec.to_string(),
-        ..args.data.model.clone()
-    };
-    let (other, _) = load_model(&margs, &inputs.fixture)?;
+    let other = load_model_spec(
+        spec,
+        &args.data.model.chain,
+        root_in_world(&inputs.fixture),
+    )?
+    .model;
     let same_joints = other.n_joints() == inputs.model.n_joints()
         && other
             .joints()
@@ -75,7 +78,8 @@ fn load_other(option: &str, spec: &str, args: &ValidateArgs, inputs: &Inputs) ->
 }
 
 pub fn run(args: ValidateArgs) -> Result<()> {
-    let inputs = load_inputs(&args.data)?;
+    let others: Vec<&str> = args.reference.iter().chain(&args.truth).map(String::as_str).collect();
+    let inputs = load_inputs_among(&args.data, &others)?;
     let fx = &inputs.fixture;
     let problem = Problem::new(&inputs.model, &fx.fixture, &inputs.data, fx.sigmas);
     let after = residual_statistics(&problem, inputs.model.params());

@@ -12,7 +12,7 @@
 //! The export folds the encoder offsets into the origins (like the URDF export), puts the
 //! model's world frame at `world_from_base_link` (the URDF `base_link` in the world) and reports
 //! what the file cannot hold: the model's end-point in `tool0` (a TCP to set on the controller)
-//! and the encoder scales (see [`super::urdf_export::unit_scale_error`]).
+//! and the encoder scales (see [`super::urdf_export::with_unit_scales`]).
 
 use std::fmt::Write as _;
 use std::path::Path;

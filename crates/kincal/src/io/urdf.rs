@@ -32,8 +32,8 @@ use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 
 pub use super::urdf_export::{
-    DEFAULT_EFFORT, DEFAULT_VELOCITY, ExportOptions, ExportedFiles, UnitScaleError,
-    unit_scale_error, urdf_string, write_urdf,
+    DEFAULT_EFFORT, DEFAULT_VELOCITY, ExportCheck, ExportOptions, ExportedFiles, FkDifference,
+    check_export, fk_difference, urdf_string, with_unit_scales, write_urdf,
 };
 pub use super::urdf_patch::{patch_urdf, write_patched_urdf};
 use super::urdf_export::MM_PER_M;

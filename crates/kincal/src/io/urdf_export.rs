@@ -9,7 +9,7 @@
 //! **Encoder scales have no URDF field.** They are written twice: in an XML comment at the top of
 //! the URDF (for people) and in a side file `<stem>.scales.toml` next to it
 //! ([`super::urdf::scales_path`]; for machines). A consumer that ignores them gets the robot with
-//! every scale 1; [`unit_scale_error`] says how far that robot is from the model.
+//! every scale 1; [`check_export`] says how far that robot is from the model.
 //!
 //! Joint limits are written on the URDF joint position, i.e. on the reading `q` (in rad or m);
 //! `effort` and `velocity` are placeholders ([`DEFAULT_EFFORT`], [`DEFAULT_VELOCITY`]), for
@@ -64,6 +64,23 @@ impl ExportOptions {
         }
     }
 
+    /// The link names [`urdf_string`] writes for `model`.
+    pub fn names(&self, model: &Model) -> Vec<String> {
+        match &self.link_names {
+            Some(names) => names.clone(),
+            None => (0..=model.n_joints())
+                .map(|i| format!("link_{i}"))
+                .chain(["tool".to_string()])
+                .collect(),
+        }
+    }
+
+    /// How to read the written chain back: from the first link to the tool link.
+    pub fn read_back(&self, model: &Model) -> super::urdf::ImportOptions {
+        let names = self.names(model);
+        super::urdf::ImportOptions::between(&names[0], &names[names.len() - 1])
+    }
+
     /// Checks the names against `model`: `n + 2`, non-empty and distinct.
     pub fn validate(&self, model: &Model) -> Result<(), UrdfError> {
         if let Some(names) = &self.link_names {
@@ -99,13 +116,7 @@ impl ExportOptions {
 pub fn urdf_string(model: &Model, options: &ExportOptions) -> Result<String, UrdfError> {
     options.validate(model)?;
     let n = model.n_joints();
-    let names: Vec<String> = match &options.link_names {
-        Some(names) => names.clone(),
-        None => (0..=n)
-            .map(|i| format!("link_{i}"))
-            .chain(["tool".to_string()])
-            .collect(),
-    };
+    let names = options.names(model);
     let robot = options.robot_name.as_deref().unwrap_or(model.name());
     let robot = if robot.is_empty() { "robot" } else { robot };
     // XML 1.0 cannot carry control characters, escaped or not.
@@ -233,20 +244,46 @@ pub(crate) fn comment_safe(s: &str) -> String {
 }
 
 
-/// How far a consumer that ignores the encoder scales (a standard URDF reader, a controller's
-/// kinematics file) lands from the model: end-point position error over the joint ranges.
+/// End-point position difference of two models of one chain over the first one's joint ranges.
 #[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct UnitScaleError {
+pub struct FkDifference {
     /// Random configurations inside the joint limits (uniform, seeded).
     pub samples: usize,
     pub rms_mm: f64,
     pub max_mm: f64,
-    /// Whether every scale is already 1 (then both errors are 0).
-    pub scales_all_one: bool,
 }
 
-/// The [`UnitScaleError`] of `model` over `samples` configurations drawn with `seed`.
-pub fn unit_scale_error(model: &Model, samples: usize, seed: u64) -> UnitScaleError {
+/// The [`FkDifference`] of `a` and `b` (same joints) over `samples` readings drawn with `seed`.
+pub fn fk_difference(a: &Model, b: &Model, samples: usize, seed: u64) -> FkDifference {
+    let (chain_a, chain_b) = (Chain::new(a), Chain::new(b));
+    let (mut ws_a, mut ws_b) = (Workspace::new(&chain_a), Workspace::new(&chain_b));
+    let mut rng = crate::cell::random::rng_from_seed(seed);
+    let (mut sum_sq, mut max_mm) = (0.0, 0.0f64);
+    let mut q = vec![0.0; a.n_joints()];
+    for _ in 0..samples {
+        for (qj, joint) in q.iter_mut().zip(a.joints()) {
+            let (lo, hi) = joint.finite_limits();
+            *qj = if hi > lo { rng.random_range(lo..=hi) } else { lo };
+        }
+        let pa = forward_kinematics(&chain_a, &mut ws_a, &q).translation_mm;
+        let pb = forward_kinematics(&chain_b, &mut ws_b, &q).translation_mm;
+        let e = (pa - pb).norm();
+        sum_sq += e * e;
+        max_mm = max_mm.max(e);
+    }
+    FkDifference {
+        samples,
+        rms_mm: if samples == 0 {
+            0.0
+        } else {
+            (sum_sq / samples as f64).sqrt()
+        },
+        max_mm,
+    }
+}
+
+/// `model` with every encoder scale 1: what a reader that ignores the scales sees.
+pub fn with_unit_scales(model: &Model) -> Model {
     let mut unit = model.clone();
     for j in 0..model.n_joints() {
         unit.set_param(
@@ -257,29 +294,31 @@ pub fn unit_scale_error(model: &Model, samples: usize, seed: u64) -> UnitScaleEr
             1.0,
         );
     }
-    let scales_all_one = unit.params() == model.params();
-    let (chain, unit_chain) = (Chain::new(model), Chain::new(&unit));
-    let (mut ws, mut unit_ws) = (Workspace::new(&chain), Workspace::new(&unit_chain));
-    let mut rng = crate::cell::random::rng_from_seed(seed);
-    let (mut sum_sq, mut max_mm) = (0.0, 0.0f64);
-    let mut q = vec![0.0; model.n_joints()];
-    for _ in 0..samples {
-        for (qj, joint) in q.iter_mut().zip(model.joints()) {
-            let (lo, hi) = joint.finite_limits();
-            *qj = if hi > lo { rng.random_range(lo..=hi) } else { lo };
-        }
-        let a = forward_kinematics(&chain, &mut ws, &q).translation_mm;
-        let b = forward_kinematics(&unit_chain, &mut unit_ws, &q).translation_mm;
-        let e = (a - b).norm();
-        sum_sq += e * e;
-        max_mm = max_mm.max(e);
-    }
-    UnitScaleError {
-        samples,
-        rms_mm: if samples == 0 { 0.0 } else { (sum_sq / samples as f64).sqrt() },
-        max_mm,
-        scales_all_one,
-    }
+    unit
+}
+
+/// What an exported file does to the model: its FK read back the way a standard URDF reader
+/// reads it (scales ignored), against the model's.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ExportCheck {
+    pub read_back: FkDifference,
+    /// Whether every encoder scale is 1 (then only rounding separates the two).
+    pub scales_all_one: bool,
+}
+
+/// Reads the exported URDF `text` back (the chain `options` selects, without scales) and
+/// compares its FK with `model`'s over 2000 seeded configurations.
+pub fn check_export(
+    model: &Model,
+    text: &str,
+    file: &str,
+    options: &super::urdf::ImportOptions,
+) -> Result<ExportCheck, UrdfError> {
+    let back = super::urdf::parse_urdf(text, file, options)?.model;
+    Ok(ExportCheck {
+        read_back: fk_difference(model, &back, 2000, 1),
+        scales_all_one: with_unit_scales(model).params() == model.params(),
+    })
 }
 
 /// The URDF origin of moving joint `j`: its link with the encoder offset folded in.
