@@ -41,6 +41,9 @@ enum Command {
     Validate(commands::validate::ValidateArgs),
     /// What the data identify: `kincal identifiability --data data.csv`.
     Identifiability(commands::identifiability::IdentifiabilityArgs),
+    /// Correct a robot program for the calibration:
+    /// `kincal compensate --model cal.toml --nominal puma560 --targets program.csv --out out.csv`.
+    Compensate(commands::compensate::CompensateArgs),
 }
 
 fn main() -> ExitCode {
@@ -55,6 +58,7 @@ fn main() -> ExitCode {
         Command::Calibrate(args) => commands::calibrate::run(args),
         Command::Validate(args) => commands::validate::run(args),
         Command::Identifiability(args) => commands::identifiability::run(args),
+        Command::Compensate(args) => commands::compensate::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -2,6 +2,7 @@
 
 pub mod benchmark;
 pub mod calibrate;
+pub mod compensate;
 pub mod demo;
 pub mod fixture;
 pub mod identifiability;

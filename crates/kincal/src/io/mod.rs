@@ -13,6 +13,7 @@ pub mod csv_data;
 pub mod fixture_toml;
 pub mod model_toml;
 mod toml_doc;
+pub mod targets_csv;
 pub mod ur_kinematics;
 pub mod urdf;
 pub mod urdf_export;
