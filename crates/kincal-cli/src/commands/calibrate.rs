@@ -70,6 +70,10 @@ pub struct CalibrateArgs {
     /// Write the model and exit 0 even when the result is not usable.
     #[arg(long)]
     allow_unusable: bool,
+    /// Hold every encoder scale at 1 (for a controller or URDF that cannot take scales), and
+    /// report what that costs: the fit with free scales beside it.
+    #[arg(long)]
+    fix_scales: bool,
     /// Accept an experiment that determines fewer parameters than a full set-up of its kind
     /// would (e.g. two chucks only): the undetermined ones are held, the result can be usable.
     #[arg(long)]
@@ -190,7 +194,14 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
     };
     let np = problem.n_params();
     let names: Vec<String> = (0..np).map(|i| problem.param_name(i)).collect();
-    let fix = split_names(&args.fix);
+    let user_fix = split_names(&args.fix);
+    let mut fix = user_fix.clone();
+    if args.fix_scales {
+        let scales = names
+            .iter()
+            .filter(|n| n.starts_with('J') && n.ends_with(".scale"));
+        fix.extend(scales.filter(|n| !user_fix.contains(n)).cloned());
+    }
     let free = split_names(&args.free);
     check_names("--fix", &fix, &names)?;
     check_names("--free", &free, &names)?;
@@ -198,39 +209,26 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
         bail!("{n} is given to both --fix and --free");
     }
     // The model file's own fixed list is honoured unless --free overrides it.
-    let mut force_fixed = fix.clone();
-    for (i, &f) in model.fixed().iter().enumerate() {
-        if f && !free.contains(&names[i]) && !force_fixed.contains(&names[i]) {
-            force_fixed.push(names[i].clone());
+    let forced = |fix: &[String]| {
+        let mut force_fixed = fix.to_vec();
+        for (i, &f) in model.fixed().iter().enumerate() {
+            if f && !free.contains(&names[i]) && !force_fixed.contains(&names[i]) {
+                force_fixed.push(names[i].clone());
+            }
         }
-    }
+        force_fixed
+    };
+    let force_fixed = forced(&fix);
 
     let initial = problem.initial_params();
-    let (held_fixed_by, fixed_indices, rank_line) = if args.all_free {
-        let ix: Vec<usize> = force_fixed
-            .iter()
-            .filter_map(|n| names.iter().position(|m| m == n))
-            .collect();
-        ("all-free", ix, None)
-    } else {
-        let opts = IdentifiabilityOptions {
-            force_fixed: force_fixed.clone(),
-            force_free: free.clone(),
-            ..IdentifiabilityOptions::default()
-        };
-        let ident = identifiability::analyze(&problem, &initial, &opts)
-            .context("choosing the parameters to hold fixed (identifiability analysis)")?;
-        let line = format!(
-            "identifiability: rank {} of {} unknowns (at most {} for end-point data); holding {} fixed",
-            ident.rank,
-            np,
-            ident.max_identifiable,
-            ident.fixed.len()
-        );
-        let ix = ident.fixed.iter().map(|p| p.index).collect();
-        ("identifiability", ix, Some(line))
-    };
-
+    let (held_fixed_by, fixed_indices, rank_line) = choose_fixed(
+        &problem,
+        &initial,
+        &names,
+        &force_fixed,
+        &free,
+        args.all_free,
+    )?;
     let options = CalibrationOptions {
         max_iterations: args.max_iterations,
         loss,
@@ -239,6 +237,20 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
         ..CalibrationOptions::default()
     };
     let summary = kincal::calibrate(&problem, &options)?;
+    let scales_cost = if args.fix_scales {
+        let unforced = forced(&user_fix);
+        let (_, ix, _) = choose_fixed(&problem, &initial, &names, &unforced, &free, args.all_free)?;
+        let free_scales = kincal::calibrate(
+            &problem,
+            &CalibrationOptions {
+                fixed: FixedParams::Indices(ix),
+                ..options.clone()
+            },
+        )?;
+        Some(scales_cost_line(&summary, &free_scales))
+    } else {
+        None
+    };
     let before = residual_statistics(&problem, &initial);
     let unc = uncertainty::summary_uncertainty(&problem, &summary, &UncertaintyOptions::default());
     let (unc, unc_error) = match unc {
@@ -312,6 +324,9 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
         })?;
     } else {
         let mut s = sections.terminal();
+        if let Some(line) = &scales_cost {
+            writeln!(s, "{line}")?;
+        }
         match written {
             Some(p) => writeln!(s, "wrote {}", p.display())?,
             None => writeln!(
@@ -547,4 +562,62 @@ fn text_sections(
     }
     sec.push(("Outliers".to_string(), s));
     Sections(sec)
+}
+
+/// Which unknowns to hold: the forced ones with `--all-free`, else the identifiability choice.
+fn choose_fixed(
+    problem: &Problem,
+    initial: &[f64],
+    names: &[String],
+    force_fixed: &[String],
+    free: &[String],
+    all_free: bool,
+) -> Result<(&'static str, Vec<usize>, Option<String>)> {
+    let np = problem.n_params();
+    Ok(if all_free {
+        let ix: Vec<usize> = force_fixed
+            .iter()
+            .filter_map(|n| names.iter().position(|m| m == n))
+            .collect();
+        ("all-free", ix, None)
+    } else {
+        let opts = IdentifiabilityOptions {
+            force_fixed: force_fixed.to_vec(),
+            force_free: free.to_vec(),
+            ..IdentifiabilityOptions::default()
+        };
+        let ident = identifiability::analyze(problem, initial, &opts)
+            .context("choosing the parameters to hold fixed (identifiability analysis)")?;
+        let line = format!(
+            "identifiability: rank {} of {} unknowns (at most {} for end-point data); holding {} fixed",
+            ident.rank,
+            np,
+            ident.max_identifiable,
+            ident.fixed.len()
+        );
+        let ix = ident.fixed.iter().map(|p| p.index).collect();
+        ("identifiability", ix, Some(line))
+    })
+}
+
+/// What holding the encoder scales at 1 costs: the fit RMS of each kind beside the free fit's.
+fn scales_cost_line(fixed: &CalibrationSummary, free: &CalibrationSummary) -> String {
+    let parts: Vec<String> = fixed
+        .residuals
+        .iter()
+        .map(|a| {
+            let b = free.residuals.iter().find(|b| b.kind == a.kind);
+            format!(
+                "{:?} RMS {} {} (free scales: {})",
+                a.kind,
+                num(a.rms, 5),
+                a.unit,
+                b.map_or("-".into(), |b| num(b.rms, 5))
+            )
+        })
+        .collect();
+    format!(
+        "encoder scales held at 1 (--fix-scales): {}",
+        parts.join("; ")
+    )
 }

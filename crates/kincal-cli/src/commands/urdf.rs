@@ -209,8 +209,12 @@ pub fn run_export(args: ExportUrdfArgs) -> Result<()> {
         Some(src) => {
             let options = urdf_options(&args.chain, root)?;
             let (files, patched) = urdf::write_patched_urdf(src, &options, model, &args.out)?;
-            let check =
-                urdf::check_export(model, &patched.text, &args.out.display().to_string(), &options)?;
+            let check = urdf::check_export(
+                model,
+                &patched.text,
+                &args.out.display().to_string(),
+                &options,
+            )?;
             ExportReport {
                 urdf: files.urdf,
                 scales: files.scales,

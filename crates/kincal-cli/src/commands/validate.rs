@@ -55,12 +55,8 @@ struct ValidateJson {
 
 /// Another model of the same chain (`--reference`, `--truth`), checked against `model`.
 fn load_other(option: &str, spec: &str, args: &ValidateArgs, inputs: &Inputs) -> Result<Model> {
-    let other = load_model_spec(
-        spec,
-        &args.data.model.chain,
-        root_in_world(&inputs.fixture),
-    )?
-    .model;
+    let other =
+        load_model_spec(spec, &args.data.model.chain, root_in_world(&inputs.fixture))?.model;
     let same_joints = other.n_joints() == inputs.model.n_joints()
         && other
             .joints()
@@ -78,7 +74,12 @@ fn load_other(option: &str, spec: &str, args: &ValidateArgs, inputs: &Inputs) ->
 }
 
 pub fn run(args: ValidateArgs) -> Result<()> {
-    let others: Vec<&str> = args.reference.iter().chain(&args.truth).map(String::as_str).collect();
+    let others: Vec<&str> = args
+        .reference
+        .iter()
+        .chain(&args.truth)
+        .map(String::as_str)
+        .collect();
     let inputs = load_inputs_among(&args.data, &others)?;
     let fx = &inputs.fixture;
     let problem = Problem::new(&inputs.model, &fx.fixture, &inputs.data, fx.sigmas);

@@ -19,14 +19,7 @@ use crate::io::{Field, IoError, IoErrorKind};
 use crate::model::{JointKind, Model};
 
 /// The pose columns, in order.
-pub const POSE_COLUMNS: [&str; 6] = [
-    "x_mm",
-    "y_mm",
-    "z_mm",
-    "alpha_deg",
-    "beta_deg",
-    "gamma_deg",
-];
+pub const POSE_COLUMNS: [&str; 6] = ["x_mm", "y_mm", "z_mm", "alpha_deg", "beta_deg", "gamma_deg"];
 
 /// The targets of a file.
 #[derive(Clone, Debug, PartialEq)]
@@ -84,9 +77,7 @@ pub fn read_targets(path: &Path, model: &Model) -> Result<TargetsFile, IoError> 
 
 /// Parses targets `text` (`path` names it in errors).
 pub fn parse_targets(text: &str, path: &Path, model: &Model) -> Result<TargetsFile, IoError> {
-    let bad = |kind, line: usize, message: String| {
-        IoError::new(kind, path, message).at_line(line)
-    };
+    let bad = |kind, line: usize, message: String| IoError::new(kind, path, message).at_line(line);
     let mut r = csv::ReaderBuilder::new()
         .has_headers(true)
         .trim(csv::Trim::All)
@@ -176,7 +167,10 @@ pub fn parse_targets(text: &str, path: &Path, model: &Model) -> Result<TargetsFi
             })
     };
     let joints = |line: usize, rec: &[String]| -> Result<Vec<f64>, IoError> {
-        joint_columns.iter().map(|&c| number(line, rec, c)).collect()
+        joint_columns
+            .iter()
+            .map(|&c| number(line, rec, c))
+            .collect()
     };
     let targets = match pose_columns {
         None => Targets::Joints(
@@ -196,7 +190,11 @@ pub fn parse_targets(text: &str, path: &Path, model: &Model) -> Result<TargetsFi
                         *v = number(line, rec, c)?;
                     }
                     let blank = joint_columns.iter().all(|&c| rec[c].is_empty());
-                    let joint_hint = if blank { None } else { Some(joints(line, rec)?) };
+                    let joint_hint = if blank {
+                        None
+                    } else {
+                        Some(joints(line, rec)?)
+                    };
                     Ok(PoseTarget { pose, joint_hint })
                 })
                 .collect::<Result<_, IoError>>()?,
@@ -214,9 +212,8 @@ pub fn parse_targets(text: &str, path: &Path, model: &Model) -> Result<TargetsFi
 
 /// The compensated copy of `file` as CSV text (see the module docs).
 pub fn compensated_csv(file: &TargetsFile, rows: &[CompensatedRow]) -> Result<String, IoError> {
-    let fail = |e: &dyn std::fmt::Display| {
-        IoError::new(IoErrorKind::Io, Path::new("-"), e.to_string())
-    };
+    let fail =
+        |e: &dyn std::fmt::Display| IoError::new(IoErrorKind::Io, Path::new("-"), e.to_string());
     let mut w = csv::Writer::from_writer(Vec::new());
     let mut header = file.header.clone();
     header.extend(

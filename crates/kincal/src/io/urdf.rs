@@ -31,12 +31,12 @@ use std::path::{Path, PathBuf};
 use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 
+use super::urdf_export::MM_PER_M;
 pub use super::urdf_export::{
     DEFAULT_EFFORT, DEFAULT_VELOCITY, ExportCheck, ExportOptions, ExportedFiles, FkDifference,
     check_export, fk_difference, urdf_string, with_unit_scales, write_urdf,
 };
 pub use super::urdf_patch::{patch_urdf, write_patched_urdf};
-use super::urdf_export::MM_PER_M;
 use crate::model::kinematics::{DEG, Pose, rot_z};
 use crate::model::{JointKind, JointParam, Model, ModelError, ParamKind};
 

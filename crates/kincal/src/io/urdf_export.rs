@@ -102,7 +102,9 @@ impl ExportOptions {
         }
         for (what, v) in [("effort", self.effort), ("velocity", self.velocity)] {
             if v.is_some_and(|v| !(v.is_finite() && v > 0.0)) {
-                return Err(UrdfError::Options(format!("{what} must be positive and finite")));
+                return Err(UrdfError::Options(format!(
+                    "{what} must be positive and finite"
+                )));
             }
         }
         if self.robot_name.as_deref() == Some("") {
@@ -243,7 +245,6 @@ pub(crate) fn comment_safe(s: &str) -> String {
     s.replace("--", "- -")
 }
 
-
 /// End-point position difference of two models of one chain over the first one's joint ranges.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct FkDifference {
@@ -263,7 +264,11 @@ pub fn fk_difference(a: &Model, b: &Model, samples: usize, seed: u64) -> FkDiffe
     for _ in 0..samples {
         for (qj, joint) in q.iter_mut().zip(a.joints()) {
             let (lo, hi) = joint.finite_limits();
-            *qj = if hi > lo { rng.random_range(lo..=hi) } else { lo };
+            *qj = if hi > lo {
+                rng.random_range(lo..=hi)
+            } else {
+                lo
+            };
         }
         let pa = forward_kinematics(&chain_a, &mut ws_a, &q).translation_mm;
         let pb = forward_kinematics(&chain_b, &mut ws_b, &q).translation_mm;

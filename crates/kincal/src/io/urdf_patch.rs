@@ -193,7 +193,11 @@ fn origin_edits(
         let at = first.range().start;
         let line_start = source[..at].rfind('\n').map_or(0, |i| i + 1);
         let indent = &source[line_start..at];
-        let indent = if indent.trim().is_empty() { indent } else { " " };
+        let indent = if indent.trim().is_empty() {
+            indent
+        } else {
+            " "
+        };
         return vec![(
             at..at,
             format!("<origin xyz=\"{xyz}\" rpy=\"{rpy}\"/>\n{indent}"),
