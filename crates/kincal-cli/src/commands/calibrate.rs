@@ -24,7 +24,8 @@ use kincal::{Problem, io};
 use serde::Serialize;
 
 use super::inputs::{
-    DataArgs, ExitWith, check_names, check_outputs, emit, emit_json, load_inputs, num, split_names,
+    DataArgs, ExitWith, check_names, check_outputs, emit, emit_json, load_inputs, num,
+    require_suffix, split_names,
 };
 
 /// Readings whose weighted residual exceeds this many sigma are listed as outliers.
@@ -177,6 +178,10 @@ fn residual_table(before: &[ResidualStats], after: &[ResidualStats]) -> String {
 
 pub fn run(args: CalibrateArgs) -> Result<()> {
     let loss = parse_loss(&args.loss)?;
+    require_suffix("--out", &args.out, &["toml"], "model TOML")?;
+    if let Some(r) = &args.report {
+        require_suffix("--report", r, &["md"], "Markdown")?;
+    }
     let inputs = load_inputs(&args.data)?;
     let mut outputs = vec![args.out.as_path()];
     outputs.extend(args.report.as_deref());

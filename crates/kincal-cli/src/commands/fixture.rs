@@ -6,7 +6,7 @@ use anyhow::Result;
 use clap::Subcommand;
 use kincal::io::{self, FixtureFile};
 
-use super::inputs::{FixtureArgs, check_outputs, emit, load_fixture};
+use super::inputs::{FixtureArgs, check_outputs, emit, load_fixture, require_suffix};
 
 #[derive(Subcommand)]
 pub enum FixtureCommand {
@@ -41,6 +41,7 @@ pub fn run(cmd: FixtureCommand) -> Result<()> {
     match cmd {
         FixtureCommand::Show { fixture } => emit(&io::fixture_to_toml(&as_file(&fixture)?.0)),
         FixtureCommand::Convert { fixture, output } => {
+            require_suffix("-o", &output, &["toml"], "fixture TOML")?;
             let (file, input) = as_file(&fixture)?;
             check_outputs(&[output.as_path()], &input.into_iter().collect::<Vec<_>>())?;
             io::save_fixture(&output, &file)?;

@@ -10,6 +10,7 @@ use kincal::io;
 
 use super::inputs::{
     FixtureArgs, ModelArgs, check_outputs, emit, emit_json, load_fixture, load_model,
+    require_suffix,
 };
 
 #[derive(Args)]
@@ -80,6 +81,7 @@ fn parse_pairings(s: &str) -> Result<Vec<Pairing>> {
 }
 
 pub fn run(args: PlanArgs) -> Result<()> {
+    require_suffix("--out", &args.out, &["csv"], "plan CSV")?;
     let loaded = load_fixture(&args.fixture)?;
     let (model, model_file) = load_model(&args.model, &loaded)?;
     let inputs: Vec<PathBuf> = model_file.into_iter().chain(loaded.path.clone()).collect();

@@ -14,7 +14,7 @@ use serde::Serialize;
 
 use super::inputs::{
     FixtureArgs, ModelArgs, check_outputs, emit, emit_json, load_fixture, load_model,
-    parse_key_values,
+    parse_key_values, require_suffix,
 };
 
 /// Mixed into the seed for the readings, so that the perturbation and the noise draw from
@@ -136,6 +136,10 @@ fn parse_tolerance(text: Option<&str>) -> Result<ToleranceModel> {
 }
 
 pub fn run(args: SimulateArgs) -> Result<()> {
+    require_suffix("--out", &args.out, &["csv"], "measurement CSV")?;
+    if let Some(t) = &args.truth_out {
+        require_suffix("--truth-out", t, &["toml"], "model TOML")?;
+    }
     let noise = parse_noise(args.noise.as_deref())?;
     let tolerance = parse_tolerance(args.tolerance.as_deref())?;
     let fixture = load_fixture(&args.fixture)?;
