@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use assert_cmd::Command;
 use kincal::io;
 use kincal::model::kinematics::{Chain, Workspace, forward_kinematics};
-use kincal::model::samples::puma560;
+use kincal::samples::puma560;
 
 /// The commands of the README block that follows "A calibration from real readings:", comments
 /// dropped.

@@ -7,7 +7,7 @@ use kincal::cell::compensate::{
 };
 use kincal::cell::simulate::{ToleranceModel, perturb};
 use kincal::model::kinematics::{Chain, Workspace, forward_kinematics};
-use kincal::model::samples::puma560;
+use kincal::samples::puma560;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 

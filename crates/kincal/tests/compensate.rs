@@ -10,10 +10,9 @@ use kincal::cell::simulate::{ToleranceModel, perturb, simulate};
 use kincal::model::kinematics::{
     Chain, Pose, Workspace, forward_kinematics, joint_jacobian, rotation_vector,
 };
-use kincal::model::samples::{paper_fixture, puma560};
-use kincal::solve::identifiability;
-use kincal::solve::lm::{CalibrationOptions, FixedParams, calibrate};
-use kincal::{IdentifiabilityOptions, Model, NoiseSigmas, Problem};
+use kincal::samples::{paper_fixture, puma560};
+use kincal::solve::calibration::{WorkflowOptions, calibrate_with_report};
+use kincal::{Model, NoiseSigmas, Problem};
 use nalgebra::Vector3;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -229,21 +228,9 @@ fn compensation_with_a_calibrated_model_leaves_the_calibration_error() {
         ..NoiseSigmas::default()
     };
     let problem = Problem::new(&nominal, &fixture, &run.data, sigmas);
-    let ident = identifiability::analyze(
-        &problem,
-        &problem.initial_params(),
-        &IdentifiabilityOptions::default(),
-    )
-    .unwrap();
-    let summary = calibrate(
-        &problem,
-        &CalibrationOptions {
-            fixed: FixedParams::Indices(ident.fixed.iter().map(|p| p.index).collect()),
-            ..CalibrationOptions::default()
-        },
-    )
-    .unwrap();
-    let calibrated = nominal.with_params(&summary.params).unwrap();
+    let report = calibrate_with_report(&problem, &WorkflowOptions::default()).unwrap();
+    assert!(report.summary.usable, "{}", report.summary.usable_reason);
+    let calibrated = report.calibrated_model(&nominal).unwrap();
 
     // The program: the other shell's data poses, which the fit never saw. The point that
     // matters is the sphere plate's centre, which ball-bar data locate.

@@ -13,8 +13,8 @@ use kincal::io::urdf::{
     urdf_string,
 };
 use kincal::model::kinematics::{Chain, Pose, Workspace, forward_kinematics, rotation_vector};
-use kincal::model::samples::puma560;
 use kincal::model::{JointKind, Model};
+use kincal::samples::puma560;
 use nalgebra::{Isometry3, Translation3, Unit, UnitQuaternion, Vector3};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;

@@ -94,6 +94,33 @@ pub struct PoseTarget {
     pub joint_hint: Option<Vec<f64>>,
 }
 
+/// A calibrated IK that reached its goal: joints and residuals (mm, deg).
+struct Reached {
+    q: Vec<f64>,
+    position_mm: f64,
+    orientation_deg: f64,
+}
+
+/// A calibrated IK that did not: why, and the best residuals (mm, deg).
+struct Failure {
+    status: RowStatus,
+    message: String,
+    position_mm: f64,
+    orientation_deg: f64,
+}
+
+impl Failure {
+    fn into_row(self, row: usize) -> CompensatedRow {
+        failed(
+            row,
+            self.status,
+            self.message,
+            self.position_mm,
+            self.orientation_deg,
+        )
+    }
+}
+
 /// Per-thread scratch: both chains and their workspaces.
 struct Kin<'a> {
     calibrated: &'a Model,
@@ -124,7 +151,7 @@ impl<'a> Kin<'a> {
         random_starts: usize,
         seed: u64,
         opts: &CompensateOptions,
-    ) -> Result<(Vec<f64>, f64, f64), (RowStatus, String, f64, f64)> {
+    ) -> Result<Reached, Failure> {
         let target = IkTarget {
             point_endpoint_mm: Vector3::zeros(),
             target_world_mm: goal.translation_mm,
@@ -148,7 +175,11 @@ impl<'a> Kin<'a> {
             seeds,
             &ik,
         ) {
-            Ok(s) => Ok((s.q, s.position_error_mm, s.orientation_error_deg)),
+            Ok(s) => Ok(Reached {
+                q: s.q,
+                position_mm: s.position_error_mm,
+                orientation_deg: s.orientation_error_deg,
+            }),
             Err(IkError::NotConverged {
                 best_position_error_mm,
                 best_orientation_error_deg,
@@ -156,14 +187,19 @@ impl<'a> Kin<'a> {
                 ..
             }) => {
                 let (status, message) = self.why_not(&best_q);
-                Err((
+                Err(Failure {
                     status,
                     message,
-                    best_position_error_mm,
-                    best_orientation_error_deg,
-                ))
+                    position_mm: best_position_error_mm,
+                    orientation_deg: best_orientation_error_deg,
+                })
             }
-            Err(e) => Err((RowStatus::Invalid, e.to_string(), f64::NAN, f64::NAN)),
+            Err(e) => Err(Failure {
+                status: RowStatus::Invalid,
+                message: e.to_string(),
+                position_mm: f64::NAN,
+                orientation_deg: f64::NAN,
+            }),
         }
     }
 
@@ -314,16 +350,16 @@ pub fn compensate_joint_targets(
                 }
                 let goal = forward_kinematics(&kin.nom_chain, &mut kin.nom_ws, q);
                 match kin.reach(&goal, &[q], 0, opts.seed, opts) {
-                    Ok((q_new, pos, rot)) => CompensatedRow {
+                    Ok(r) => CompensatedRow {
                         row,
                         status: RowStatus::Ok,
-                        output: q_new,
+                        output: r.q,
                         joints: Vec::new(),
-                        position_residual_mm: pos,
-                        orientation_residual_deg: rot,
+                        position_residual_mm: r.position_mm,
+                        orientation_residual_deg: r.orientation_deg,
                         message: String::new(),
                     },
-                    Err((status, message, pos, rot)) => failed(row, status, message, pos, rot),
+                    Err(f) => f.into_row(row),
                 }
             },
         )
@@ -370,19 +406,19 @@ pub fn compensate_pose_targets(
                 };
                 let row_seed = opts.seed ^ (row as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
                 match kin.reach(&goal, &seeds, starts, row_seed, opts) {
-                    Ok((q, pos, rot)) => {
-                        let sent = forward_kinematics(&kin.nom_chain, &mut kin.nom_ws, &q);
+                    Ok(r) => {
+                        let sent = forward_kinematics(&kin.nom_chain, &mut kin.nom_ws, &r.q);
                         CompensatedRow {
                             row,
                             status: RowStatus::Ok,
                             output: sent.to_link_params().to_vec(),
-                            joints: q,
-                            position_residual_mm: pos,
-                            orientation_residual_deg: rot,
+                            joints: r.q,
+                            position_residual_mm: r.position_mm,
+                            orientation_residual_deg: r.orientation_deg,
                             message: String::new(),
                         }
                     }
-                    Err((status, message, pos, rot)) => failed(row, status, message, pos, rot),
+                    Err(f) => f.into_row(row),
                 }
             },
         )
