@@ -158,14 +158,15 @@ fn residual_table(before: &[ResidualStats], after: &[ResidualStats]) -> String {
 
 pub fn run(args: CalibrateArgs) -> Result<()> {
     let loss = parse_loss(&args.loss)?;
-    require_suffix("--out", &args.out, &["toml"], "model TOML")?;
-    if let Some(r) = &args.report {
-        require_suffix("--report", r, &["md"], "Markdown")?;
-    }
     let inputs = load_inputs(&args.data)?;
     let mut outputs = vec![args.out.as_path()];
     outputs.extend(args.report.as_deref());
     check_outputs(&outputs, &inputs.files)?;
+    // After the input check, whose refusal says more when an output is an input.
+    require_suffix("--out", &args.out, &["toml"], "model TOML")?;
+    if let Some(r) = &args.report {
+        require_suffix("--report", r, &["md"], "Markdown")?;
+    }
 
     let model = &inputs.model;
     let problem = Problem {
