@@ -209,7 +209,7 @@ fn pose_targets_without_hints_and_failures_are_reported_by_row() {
 fn compensation_with_a_calibrated_model_leaves_the_calibration_error() {
     let (nominal, fixture) = (puma560(), paper_fixture());
     // The demo's robot: the paper's manufacturing tolerances.
-    let truth = perturb(&nominal, &kincal::paper::paper_tolerances(), 3);
+    let truth = perturb(&nominal, &kincal::paper::paper_tolerances(), 1);
     let plan = |bar| {
         plan_shells(
             &nominal,
