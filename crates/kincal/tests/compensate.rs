@@ -283,3 +283,43 @@ fn compensation_with_a_calibrated_model_leaves_the_calibration_error() {
         "compensated {a} mm vs calibration error {c} mm"
     );
 }
+
+#[test]
+fn targets_files_name_the_line_and_column_of_bad_input() {
+    use kincal::io::targets_csv::{Targets, compensated_csv, parse_targets};
+    let model = puma560();
+    let path = std::path::Path::new("targets.csv");
+    let err = |text: &str| parse_targets(text, path, &model).unwrap_err().to_string();
+    let e = err("q1_deg,q2_deg,q3_deg,q4_deg,q5_deg,q6_deg\n1,2,3,4,5,6\n1,x,3,4,5,6\n");
+    assert!(
+        e.contains("targets.csv:3") && e.contains("column q2_deg"),
+        "{e}"
+    );
+    let e = err("q1_deg,q2_mm,q3_deg,q4_deg,q5_deg,q6_deg\n1,2,3,4,5,6\n");
+    assert!(e.contains("targets.csv:1") && e.contains("q2_mm"), "{e}");
+    let e = err("x_mm,y_mm,z_mm,alpha_deg,beta_deg\n1,2,3,4,5\n");
+    assert!(e.contains("gamma_deg is missing"), "{e}");
+    let e = err("a,b\n1,2\n");
+    assert!(e.contains("no target columns"), "{e}");
+    let e = err("q1_deg,q2_deg,q3_deg,q4_deg,q5_deg,q6_deg\n");
+    assert!(e.contains("no targets"), "{e}");
+
+    // A pose file with hints: blank hints are no hint; the output keeps rows and columns.
+    let text = "id,x_mm,y_mm,z_mm,alpha_deg,beta_deg,gamma_deg,q1,q2,q3,q4,q5,q6\n\
+                a,1,2,3,4,5,6,,,,,,\nb,1,2,3,4,5,6,1,2,3,4,5,6\n";
+    let file = parse_targets(text, path, &model).unwrap();
+    let Targets::Poses(p) = &file.targets else {
+        panic!("a pose file")
+    };
+    assert_eq!(p[0].joint_hint, None);
+    assert_eq!(
+        p[1].joint_hint.as_deref(),
+        Some(&[1.0, 2.0, 3.0, 4.0, 5.0, 6.0][..])
+    );
+    let rows = compensate_pose_targets(&model, &model, p, &CompensateOptions::default()).unwrap();
+    let out = compensated_csv(&file, &rows).unwrap();
+    let lines: Vec<&str> = out.lines().collect();
+    assert_eq!(lines.len(), 3);
+    assert!(lines[0].ends_with(",status,position_residual_mm,orientation_residual_deg,message"));
+    assert!(lines[1].starts_with("a,") && lines[2].starts_with("b,"));
+}

@@ -88,57 +88,7 @@ pub fn parse_targets(text: &str, path: &Path, model: &Model) -> Result<TargetsFi
         .iter()
         .map(str::to_string)
         .collect();
-    let mut joint_columns = Vec::new();
-    for (j, joint) in model.joints().iter().enumerate() {
-        match joint_column(&header, j, joint.kind) {
-            Err(m) => return Err(bad(IoErrorKind::Units, 1, m)),
-            Ok(Some(c)) => joint_columns.push(c),
-            Ok(None) => {}
-        }
-    }
-    let pose: Vec<Option<usize>> = POSE_COLUMNS
-        .iter()
-        .map(|c| header.iter().position(|h| h == c))
-        .collect();
-    let pose_columns = if pose.iter().any(Option::is_some) {
-        if let Some(k) = pose.iter().position(Option::is_none) {
-            return Err(bad(
-                IoErrorKind::Missing,
-                1,
-                format!(
-                    "a pose file needs all of {}; {} is missing",
-                    POSE_COLUMNS.join(", "),
-                    POSE_COLUMNS[k]
-                ),
-            ));
-        }
-        Some(std::array::from_fn(|k| pose[k].expect("checked")))
-    } else {
-        None
-    };
-    let n = model.n_joints();
-    if !joint_columns.is_empty() && joint_columns.len() != n {
-        return Err(bad(
-            IoErrorKind::JointCount,
-            1,
-            format!(
-                "the model {} has {n} joints, so the joint columns are q1..q{n}; found {}",
-                model.name(),
-                joint_columns.len()
-            ),
-        ));
-    }
-    if pose_columns.is_none() && joint_columns.is_empty() {
-        return Err(bad(
-            IoErrorKind::Missing,
-            1,
-            format!(
-                "no target columns: joint targets need q1_deg..q{n}_deg (qN_mm for a prismatic \
-                 joint), pose targets {}",
-                POSE_COLUMNS.join(", ")
-            ),
-        ));
-    }
+    let (joint_columns, pose_columns) = target_columns(&header, path, model)?;
     let mut records = Vec::new();
     let mut lines = Vec::new();
     for rec in r.records() {
@@ -208,6 +158,62 @@ pub fn parse_targets(text: &str, path: &Path, model: &Model) -> Result<TargetsFi
         pose_columns,
         targets,
     })
+}
+
+/// The joint columns (all of them or none) and the pose columns (all or none) of a header.
+type Columns = (Vec<usize>, Option<[usize; 6]>);
+
+fn target_columns(header: &[String], path: &Path, model: &Model) -> Result<Columns, IoError> {
+    let bad = |kind, message: String| IoError::new(kind, path, message).at_line(1);
+    let mut joint_columns = Vec::new();
+    for (j, joint) in model.joints().iter().enumerate() {
+        match joint_column(header, j, joint.kind) {
+            Err(m) => return Err(bad(IoErrorKind::Units, m)),
+            Ok(Some(c)) => joint_columns.push(c),
+            Ok(None) => {}
+        }
+    }
+    let pose: Vec<Option<usize>> = POSE_COLUMNS
+        .iter()
+        .map(|c| header.iter().position(|h| h == c))
+        .collect();
+    let pose_columns = if pose.iter().any(Option::is_some) {
+        if let Some(k) = pose.iter().position(Option::is_none) {
+            return Err(bad(
+                IoErrorKind::Missing,
+                format!(
+                    "a pose file needs all of {}; {} is missing",
+                    POSE_COLUMNS.join(", "),
+                    POSE_COLUMNS[k]
+                ),
+            ));
+        }
+        Some(std::array::from_fn(|k| pose[k].expect("checked")))
+    } else {
+        None
+    };
+    let n = model.n_joints();
+    if !joint_columns.is_empty() && joint_columns.len() != n {
+        return Err(bad(
+            IoErrorKind::JointCount,
+            format!(
+                "the model {} has {n} joints, so the joint columns are q1..q{n}; found {}",
+                model.name(),
+                joint_columns.len()
+            ),
+        ));
+    }
+    if pose_columns.is_none() && joint_columns.is_empty() {
+        return Err(bad(
+            IoErrorKind::Missing,
+            format!(
+                "no target columns: joint targets need q1_deg..q{n}_deg (qN_mm for a prismatic \
+                 joint), pose targets {}",
+                POSE_COLUMNS.join(", ")
+            ),
+        ));
+    }
+    Ok((joint_columns, pose_columns))
 }
 
 /// The compensated copy of `file` as CSV text (see the module docs).
