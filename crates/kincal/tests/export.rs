@@ -7,10 +7,10 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use kincal::cell::simulate::{ToleranceModel, perturb};
+use kincal::io::scales_toml::{apply_scales, joint_scales};
 use kincal::io::ur_kinematics::{UR_SEGMENTS, ur_kinematics, ur_kinematics_yaml};
 use kincal::io::urdf::{
-    ExportOptions, ImportOptions, apply_scales, check_export, joint_scales, parse_urdf, patch_urdf,
-    urdf_string,
+    ExportOptions, ImportOptions, check_export, parse_urdf, patch_urdf, urdf_string,
 };
 use kincal::model::kinematics::{Chain, Pose, Workspace, forward_kinematics, rotation_vector};
 use kincal::model::{JointKind, Model};
@@ -339,7 +339,7 @@ fn patch_export_fills_missing_origins_and_adds_a_tool_link_where_needed() {
     let mut read = parse_urdf(&patched.text, "patched.urdf", &back)
         .unwrap()
         .model;
-    apply_scales(&mut read, &joint_scales(&cal), "scales").unwrap();
+    apply_scales(&mut read, &joint_scales(&cal), Path::new("scales")).unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(4);
     for _ in 0..200 {
         let q = random_readings(&cal, &mut rng);

@@ -107,7 +107,7 @@ pub fn run(args: CompensateArgs) -> Result<()> {
         failures,
     };
     if args.json {
-        emit_json(&report)?;
+        emit_json("compensation", &report)?;
     } else {
         emit(&report_text(&report)?)?;
     }

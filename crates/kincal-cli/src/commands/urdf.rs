@@ -7,7 +7,7 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 use kincal::io::ur_kinematics::{UrKinematics, ur_kinematics, write_ur_kinematics};
 use kincal::io::urdf::{self, ExportCheck, ExportOptions, ImportOptions};
-use kincal::io::{self, PoseMmDeg};
+use kincal::io::{self, PoseMmDeg, scales_toml};
 use kincal::model::kinematics::Pose;
 use serde::Serialize;
 
@@ -118,12 +118,12 @@ pub fn run_import(args: ImportUrdfArgs) -> Result<()> {
     let mut inputs = vec![args.urdf.clone()];
     match &args.scales {
         Some(scales) => {
-            let list = urdf::read_scales(scales)?;
-            urdf::apply_scales(&mut import.model, &list, &scales.display().to_string())?;
+            let list = scales_toml::read_scales(scales)?;
+            scales_toml::apply_scales(&mut import.model, &list, scales)?;
             inputs.push(scales.clone());
         }
         None => {
-            let side = urdf::scales_path(&args.urdf);
+            let side = scales_toml::scales_path(&args.urdf);
             if side.exists() {
                 eprintln!(
                     "note: {} exists; pass --scales {} to apply its encoder scales (now all 1)",
@@ -141,7 +141,7 @@ pub fn run_import(args: ImportUrdfArgs) -> Result<()> {
     }
     let m = &import.model;
     if args.json {
-        let params = super::model::model_params_json(m);
+        let params = super::model_view::model_params_json(m);
         let out = serde_json::json!({
             "name": m.name(),
             "joints": m.joints(),
@@ -150,9 +150,9 @@ pub fn run_import(args: ImportUrdfArgs) -> Result<()> {
             "folded_fixed_joints": import.folded_fixed_joints,
             "scales_file": args.scales,
         });
-        return emit_json(&out);
+        return emit_json("model", &out);
     }
-    let mut s = super::model::model_table(m)?;
+    let mut s = super::model_view::model_table(m)?;
     writeln!(s, "\nURDF links: {}", import.link_names.join(" -> "))?;
     if !import.folded_fixed_joints.is_empty() {
         writeln!(
@@ -202,7 +202,7 @@ pub fn run_export(args: ExportUrdfArgs) -> Result<()> {
     let mut inputs = loaded.files.clone();
     inputs.extend(source.clone());
     inputs.extend(fixture.path.clone());
-    let scales = urdf::scales_path(&args.out);
+    let scales = scales_toml::scales_path(&args.out);
     check_outputs(&[args.out.as_path(), scales.as_path()], &inputs)?;
 
     let report = match &source {
@@ -248,7 +248,7 @@ pub fn run_export(args: ExportUrdfArgs) -> Result<()> {
         }
     };
     if args.json {
-        return emit_json(&report);
+        return emit_json("urdf-export", &report);
     }
     emit(&export_text(&report, model.n_joints())?)
 }
@@ -346,7 +346,7 @@ pub fn run_export_ur(args: ExportUrArgs) -> Result<()> {
         check,
     };
     if args.json {
-        return emit_json(&report);
+        return emit_json("ur-kinematics-export", &report);
     }
     let mut s = String::new();
     writeln!(

@@ -8,7 +8,7 @@
 //!
 //! **Encoder scales have no URDF field.** They are written twice: in an XML comment at the top of
 //! the URDF (for people) and in a side file `<stem>.scales.toml` next to it
-//! ([`super::urdf::scales_path`]; for machines). A consumer that ignores them gets the robot with
+//! ([`super::scales_toml`]; for machines). A consumer that ignores them gets the robot with
 //! every scale 1; [`check_export`] says how far that robot is from the model.
 //!
 //! Joint limits are written on the URDF joint position, i.e. on the reading `q` (in rad or m);
@@ -26,7 +26,8 @@ use nalgebra::Vector3;
 use rand::RngExt;
 use serde::Serialize;
 
-use super::urdf::{UrdfError, UrdfImport, joint_scales, scales_path, scales_toml_string};
+use super::scales_toml::{joint_scales, scales_path, scales_toml_string};
+use super::urdf::{UrdfError, UrdfImport};
 use crate::model::kinematics::{Chain, DEG, Pose, Workspace, forward_kinematics, rot_z};
 use crate::model::{JointKind, JointParam, Model, ParamKind};
 

@@ -18,10 +18,8 @@
 
 use nalgebra::Vector3;
 
-use super::urdf::{
-    ImportOptions, UrdfError, UrdfJointType, parse_chain, rotation_z_onto, scales_path,
-    scales_toml_string,
-};
+use super::scales_toml::{scales_path, scales_toml_string};
+use super::urdf::{ImportOptions, UrdfError, UrdfJointType, parse_chain, rotation_z_onto};
 use super::urdf_export::{ExportedFiles, joint_origin, origin_attributes, xml_escape};
 use crate::model::Model;
 use crate::model::kinematics::{Pose, rotation_vector};
