@@ -9,9 +9,9 @@ use std::process::Command;
 use kincal::cell::simulate::{ToleranceModel, perturb};
 use kincal::io::scales_toml::{apply_scales, joint_scales};
 use kincal::io::ur_kinematics::{UR_SEGMENTS, ur_kinematics, ur_kinematics_yaml};
-use kincal::io::urdf::{
-    ExportOptions, ImportOptions, check_export, parse_urdf, patch_urdf, urdf_string,
-};
+use kincal::io::urdf::{ImportOptions, parse_urdf};
+use kincal::io::urdf_export::{ExportOptions, check_export, urdf_string};
+use kincal::io::urdf_patch::patch_urdf;
 use kincal::model::kinematics::{Chain, Pose, Workspace, forward_kinematics, rotation_vector};
 use kincal::model::{JointKind, Model};
 use kincal::samples::puma560;
@@ -384,7 +384,7 @@ fn the_scales_warning_figures_match_an_independent_reader() {
     assert!(d.max_mm <= max_mm * 1.05 && d.max_mm > 0.7 * max_mm);
 
     // With every scale 1 only rounding remains.
-    let unit = kincal::io::urdf::with_unit_scales(&cal);
+    let unit = kincal::io::urdf_export::with_unit_scales(&cal);
     let patched = patch_urdf(&text, "ur5", &options, &unit).unwrap();
     let check = check_export(&unit, &patched.text, "ur5", &options).unwrap();
     assert!(check.scales_all_one && check.read_back.max_mm < 1e-9);
@@ -462,7 +462,7 @@ fn ur_kinematics_file_has_the_models_fk_under_the_descriptions_semantics() {
         Translation3::from(tcp.translation_mm / 1000.0),
         UnitQuaternion::from_matrix(&tcp.rotation),
     );
-    let unit = kincal::io::urdf::with_unit_scales(&cal);
+    let unit = kincal::io::urdf_export::with_unit_scales(&cal);
     let mut rng = ChaCha8Rng::seed_from_u64(8);
     for _ in 0..300 {
         let q = random_readings(&cal, &mut rng);

@@ -4,9 +4,8 @@
 use std::path::{Path, PathBuf};
 
 use kincal::io::scales_toml::{apply_scales, parse_scales, read_scales, scales_path};
-use kincal::io::urdf::{
-    ExportOptions, ImportOptions, UrdfError, parse_urdf, read_urdf, urdf_string, write_urdf,
-};
+use kincal::io::urdf::{ImportOptions, UrdfError, parse_urdf, read_urdf};
+use kincal::io::urdf_export::{ExportOptions, urdf_string, write_urdf};
 use kincal::model::kinematics::{Chain, Pose, Workspace, forward_kinematics, rotation_vector};
 use kincal::model::{Joint, JointKind, JointParam, Model, ParamKind};
 use kincal::samples::puma560;

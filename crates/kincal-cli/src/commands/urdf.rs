@@ -6,7 +6,9 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use kincal::io::ur_kinematics::{UrKinematics, ur_kinematics, write_ur_kinematics};
-use kincal::io::urdf::{self, ExportCheck, ExportOptions, ImportOptions};
+use kincal::io::urdf::{self, ImportOptions};
+use kincal::io::urdf_export::{self, ExportCheck, ExportOptions};
+use kincal::io::urdf_patch;
 use kincal::io::{self, PoseMmDeg, scales_toml};
 use kincal::model::kinematics::Pose;
 use serde::Serialize;
@@ -208,8 +210,8 @@ pub fn run_export(args: ExportUrdfArgs) -> Result<()> {
     let report = match &source {
         Some(src) => {
             let options = urdf_options(&args.chain, root)?;
-            let (files, patched) = urdf::write_patched_urdf(src, &options, model, &args.out)?;
-            let check = urdf::check_export(
+            let (files, patched) = urdf_patch::write_patched_urdf(src, &options, model, &args.out)?;
+            let check = urdf_export::check_export(
                 model,
                 &patched.text,
                 &args.out.display().to_string(),
@@ -229,9 +231,9 @@ pub fn run_export(args: ExportUrdfArgs) -> Result<()> {
                 robot_name: args.robot_name.clone(),
                 ..ExportOptions::default()
             };
-            let files = urdf::write_urdf(model, &args.out, &options)?;
-            let text = urdf::urdf_string(model, &options)?;
-            let check = urdf::check_export(
+            let files = urdf_export::write_urdf(model, &args.out, &options)?;
+            let text = urdf_export::urdf_string(model, &options)?;
+            let check = urdf_export::check_export(
                 model,
                 &text,
                 &args.out.display().to_string(),
@@ -335,9 +337,9 @@ pub fn run_export_ur(args: ExportUrArgs) -> Result<()> {
     let model = &loaded.model;
     let k = ur_kinematics(model, &Pose::from_link_params(&base))?;
     write_ur_kinematics(&args.out, &k, model.name())?;
-    let unit = urdf::with_unit_scales(model);
+    let unit = urdf_export::with_unit_scales(model);
     let check = ExportCheck {
-        read_back: urdf::fk_difference(model, &unit, 2000, 1),
+        read_back: urdf_export::fk_difference(model, &unit, 2000, 1),
         scales_all_one: unit.params() == model.params(),
     };
     let report = UrReport {

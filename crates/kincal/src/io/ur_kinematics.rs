@@ -20,7 +20,8 @@ use std::path::Path;
 use nalgebra::Vector3;
 use serde::Serialize;
 
-use super::urdf_export::{MM_PER_M, joint_origin};
+use super::urdf::MM_PER_M;
+use super::urdf_export::joint_origin;
 use crate::model::kinematics::{Pose, rot_x, rot_y, rot_z};
 use crate::model::{JointKind, Model};
 

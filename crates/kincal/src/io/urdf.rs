@@ -22,22 +22,19 @@
 //!   it is composed in front of `L1`.
 //!
 //! # Export
-//! In [`super::urdf_export`] (a complete URDF) and [`super::urdf_patch`] (a source URDF with the
-//! chain's origins replaced); re-exported here.
+//! In `io::urdf_export` (a complete URDF) and `io::urdf_patch` (a source URDF with the chain's
+//! origins replaced), which build on this module.
 
 use std::collections::HashMap;
 use std::path::Path;
 
 use nalgebra::{Matrix3, Vector3};
 
-use super::urdf_export::MM_PER_M;
-pub use super::urdf_export::{
-    DEFAULT_EFFORT, DEFAULT_VELOCITY, ExportCheck, ExportOptions, ExportedFiles, FkDifference,
-    check_export, fk_difference, urdf_string, with_unit_scales, write_urdf,
-};
-pub use super::urdf_patch::{patch_urdf, write_patched_urdf};
 use crate::model::kinematics::{DEG, Pose, rot_z};
 use crate::model::{JointKind, Model, ModelError};
+
+/// Millimetres per metre (URDF lengths are metres).
+pub(crate) const MM_PER_M: f64 = 1000.0;
 
 /// How to read a URDF.
 #[derive(Clone, Debug, PartialEq)]

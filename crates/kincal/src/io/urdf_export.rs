@@ -27,12 +27,9 @@ use rand::RngExt;
 use serde::Serialize;
 
 use super::scales_toml::{joint_scales, scales_path, scales_toml_string};
-use super::urdf::{UrdfError, UrdfImport};
+use super::urdf::{MM_PER_M, UrdfError, UrdfImport};
 use crate::model::kinematics::{Chain, DEG, Pose, Workspace, forward_kinematics, rot_z};
 use crate::model::{JointKind, JointParam, Model, ParamKind};
-
-/// Millimetres per metre (URDF lengths are metres).
-pub(crate) const MM_PER_M: f64 = 1000.0;
 
 /// How to write a URDF.
 #[derive(Clone, Debug, Default, PartialEq)]
