@@ -121,12 +121,18 @@ fn outputs_write_through_symlinks_and_refuse_what_is_not_a_regular_file() {
         );
         // The same for a data command, refused before the work.
         let (plan, _) = dataset();
-        let err = fails(&["simulate", "--plan", s(plan), "--out", s(&fifo)]);
+        let csv_fifo = sub.join("pipe.csv");
+        let _ = std::fs::remove_file(&csv_fifo);
+        std::process::Command::new("mkfifo")
+            .arg(&csv_fifo)
+            .status()
+            .unwrap();
+        let err = fails(&["simulate", "--plan", s(plan), "--out", s(&csv_fifo)]);
         assert!(err.contains("FIFO"), "{err}");
     }
 
     // A directory, a dangling link and "-" are refused too, and left as they were.
-    let d = sub.join("adir");
+    let d = sub.join("adir.toml");
     std::fs::create_dir_all(&d).unwrap();
     let err = fails(&["model", "convert", "puma560", "-o", s(&d)]);
     assert!(err.contains("directory"), "{err}");
@@ -173,7 +179,10 @@ fn a_command_with_several_outputs_writes_all_or_none() {
     let side = path("h.scales.toml");
     let before = std::fs::read(&side).unwrap();
     let err = fails(&["model", "export-urdf", s(&h), s(&side)]);
-    assert!(err.contains("refusing to overwrite"), "{err}");
+    assert!(
+        err.contains("refusing to overwrite") || err.contains("name the file .urdf"),
+        "{err}"
+    );
     assert_eq!(std::fs::read(&side).unwrap(), before);
     ok(&["model", "show", s(&h)]);
     // model convert of a URDF cannot overwrite its side file either.

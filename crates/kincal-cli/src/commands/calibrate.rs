@@ -29,7 +29,7 @@ use serde::Serialize;
 
 use super::inputs::{
     DataArgs, ExitWith, check_names, check_outputs, emit, emit_json, fixed, load_inputs, num,
-    split_names,
+    require_suffix, split_names,
 };
 
 /// Readings whose weighted residual exceeds this many sigma are listed as outliers.
@@ -84,6 +84,10 @@ pub struct CalibrateArgs {
     /// Write the model and exit 0 even when the result is not usable.
     #[arg(long)]
     allow_unusable: bool,
+    /// Hold every encoder scale at 1 (for a controller or URDF that cannot take scales), and
+    /// report what that costs: the fit with free scales beside it.
+    #[arg(long)]
+    fix_scales: bool,
     /// Accept an experiment that determines fewer parameters than a full set-up of its kind
     /// would (e.g. two chucks only): the undetermined ones are held, the result can be usable.
     #[arg(long)]
@@ -173,6 +177,11 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
     let mut outputs = vec![args.out.as_path()];
     outputs.extend(args.report.as_deref());
     check_outputs(&outputs, &inputs.files)?;
+    // After the input check, whose refusal says more when an output is an input.
+    require_suffix("--out", &args.out, &["toml"], "model TOML")?;
+    if let Some(r) = &args.report {
+        require_suffix("--report", r, &["md"], "Markdown")?;
+    }
 
     let model = &inputs.model;
     let problem = Problem {
@@ -185,7 +194,14 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
         )
     };
     let names = problem.unknowns().names();
-    let fix = split_names(&args.fix);
+    let user_fix = split_names(&args.fix);
+    let mut fix = user_fix.clone();
+    if args.fix_scales {
+        let scales = names
+            .iter()
+            .filter(|n| n.starts_with('J') && n.ends_with(".scale"));
+        fix.extend(scales.filter(|n| !user_fix.contains(n)).cloned());
+    }
     let free = split_names(&args.free);
     check_names("--fix", &fix, &names)?;
     check_names("--free", &free, &names)?;
@@ -219,6 +235,19 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
     };
     let check_s = clock.lap();
     let mut report = calibrate_with_report(&problem, &options)?;
+    // What holding the scales costs: the same workflow with them free.
+    let scales_cost = if args.fix_scales {
+        let free_scales = calibrate_with_report(
+            &problem,
+            &WorkflowOptions {
+                fix: user_fix,
+                ..options.clone()
+            },
+        )?;
+        Some(scales_cost_line(&report, &free_scales))
+    } else {
+        None
+    };
     clock.lap();
     let calibrated = report.calibrated_model(model)?;
     let sections = text_sections(&report);
@@ -264,6 +293,9 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
         )?;
     } else {
         let mut s = sections.terminal();
+        if let Some(line) = &scales_cost {
+            writeln!(s, "{line}")?;
+        }
         match written {
             Some(p) => writeln!(s, "wrote {}", p.display())?,
             None => writeln!(
@@ -512,4 +544,27 @@ fn text_sections(report: &CalibrationReport) -> Sections {
     }
     sec.push(("Outliers".to_string(), s));
     Sections(sec)
+}
+
+/// What holding the encoder scales at 1 costs: the fit RMS of each kind beside the free fit's.
+fn scales_cost_line(fixed: &CalibrationReport, free: &CalibrationReport) -> String {
+    let parts: Vec<String> = fixed
+        .summary
+        .residuals
+        .iter()
+        .map(|a| {
+            let b = free.summary.residuals.iter().find(|b| b.kind == a.kind);
+            format!(
+                "{:?} RMS {} {} (free scales: {})",
+                a.kind,
+                num(a.rms, 5),
+                a.unit,
+                b.map_or("-".into(), |b| num(b.rms, 5))
+            )
+        })
+        .collect();
+    format!(
+        "encoder scales held at 1 (--fix-scales): {}",
+        parts.join("; ")
+    )
 }
