@@ -44,6 +44,9 @@ enum Command {
     /// Convert other tools' recordings: `kincal import mukca FOLDER... --out data.csv`.
     #[command(subcommand)]
     Import(commands::import::ImportCommand),
+    /// Correct a robot program for the calibration:
+    /// `kincal compensate --model cal.toml --nominal puma560 --targets program.csv --out out.csv`.
+    Compensate(commands::compensate::CompensateArgs),
 }
 
 fn main() -> ExitCode {
@@ -59,6 +62,7 @@ fn main() -> ExitCode {
         Command::Calibrate(args) => commands::calibrate::run(args),
         Command::Validate(args) => commands::validate::run(args),
         Command::Identifiability(args) => commands::identifiability::run(args),
+        Command::Compensate(args) => commands::compensate::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

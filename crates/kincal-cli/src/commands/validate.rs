@@ -13,7 +13,8 @@ use serde::Serialize;
 
 use super::calibrate::socket_table;
 use super::inputs::{
-    DataArgs, Inputs, ModelArgs, build_stations, emit, emit_json, load_inputs, load_model, num,
+    DataArgs, Inputs, build_stations, emit, emit_json, load_inputs_among, load_model_spec, num,
+    root_in_world,
 };
 
 #[derive(Args)]
@@ -66,11 +67,8 @@ struct ValidateJson {
 
 /// Another model of the same chain (`--reference`, `--truth`), checked against `model`.
 fn load_other(option: &str, spec: &str, args: &ValidateArgs, inputs: &Inputs) -> Result<Model> {
-    let margs = ModelArgs {
-        model: spec.to_string(),
-        ..args.data.model.clone()
-    };
-    let (other, _) = load_model(&margs, &inputs.fixture)?;
+    let other =
+        load_model_spec(spec, &args.data.model.chain, root_in_world(&inputs.fixture))?.model;
     let same_joints = other.n_joints() == inputs.model.n_joints()
         && other
             .joints()
@@ -88,7 +86,13 @@ fn load_other(option: &str, spec: &str, args: &ValidateArgs, inputs: &Inputs) ->
 }
 
 pub fn run(args: ValidateArgs) -> Result<()> {
-    let inputs = load_inputs(&args.data)?;
+    let others: Vec<&str> = args
+        .reference
+        .iter()
+        .chain(&args.truth)
+        .map(String::as_str)
+        .collect();
+    let inputs = load_inputs_among(&args.data, &others)?;
     let fx = &inputs.fixture;
     let reference = match &args.reference {
         None => None,

@@ -17,8 +17,12 @@ pub mod model_toml;
 pub mod mukca;
 pub mod plan_csv;
 pub mod scales_toml;
+pub mod targets_csv;
 mod toml_doc;
+pub mod ur_kinematics;
 pub mod urdf;
+pub mod urdf_export;
+pub mod urdf_patch;
 
 use std::fmt;
 use std::path::{Path, PathBuf};
