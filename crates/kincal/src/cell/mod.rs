@@ -2,8 +2,11 @@
 //! simulated robot and its noise ([`simulate`], seeded by [`random`]) and the paper's
 //! Stewart-platform comparison ([`stewart`]).
 
+pub mod exchange;
 pub mod ik;
 pub mod plan;
+pub mod predict;
 pub mod random;
+pub mod select;
 pub mod simulate;
 pub mod stewart;

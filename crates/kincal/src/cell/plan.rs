@@ -702,18 +702,7 @@ pub fn plan_shells(
     opts: &PlanOptions,
 ) -> Result<(Plan, PlanReport), PlanError> {
     opts.validate(model, fixture)?;
-    // Plan on limits narrowed by the margin; everything below sees only those.
-    let narrowed: Vec<Joint> = model
-        .joints()
-        .iter()
-        .map(|j| Joint {
-            lower: j.lower + opts.joint_limit_margin,
-            upper: j.upper - opts.joint_limit_margin,
-            ..j.clone()
-        })
-        .collect();
-    let narrowed = Model::try_new(model.name(), narrowed, model.params().to_vec())
-        .map_err(|e| PlanError::InvalidOptions(e.to_string()))?;
+    let (narrowed, relaxed) = narrowed_models(model, opts)?;
     let model = &narrowed;
     let pairings = if opts.pairings.is_empty() {
         all_pairings(fixture)
@@ -722,17 +711,6 @@ pub fn plan_shells(
     };
     let bar = &fixture.bars[opts.bar];
     let radius_mm = bar.reference_length_mm;
-    let relaxed_joints: Vec<Joint> = model
-        .joints()
-        .iter()
-        .map(|j| Joint {
-            lower: j.lower - 720.0,
-            upper: j.upper + 720.0,
-            ..j.clone()
-        })
-        .collect();
-    let relaxed = Model::try_new(model.name(), relaxed_joints, model.params().to_vec())
-        .map_err(|e| PlanError::InvalidOptions(e.to_string()))?;
     let chain = Chain::new(model);
     let ws = Workspace::new(&chain);
     let mid_q: Vec<f64> = model
@@ -890,6 +868,153 @@ pub fn plan_shells(
         pairings: reports,
     };
     Ok((plan, report))
+}
+
+/// The model with limits narrowed by the margin (everything the planner checks sees only
+/// those), and the same with limits opened wide (to tell limits from reach).
+fn narrowed_models(model: &Model, opts: &PlanOptions) -> Result<(Model, Model), PlanError> {
+    let with_limits = |widen: f64| {
+        let joints: Vec<Joint> = model
+            .joints()
+            .iter()
+            .map(|j| Joint {
+                lower: j.lower - widen,
+                upper: j.upper + widen,
+                ..j.clone()
+            })
+            .collect();
+        Model::try_new(model.name(), joints, model.params().to_vec())
+            .map_err(|e| PlanError::InvalidOptions(e.to_string()))
+    };
+    let narrowed = with_limits(-opts.joint_limit_margin)?;
+    let relaxed = with_limits(720.0 - opts.joint_limit_margin)?;
+    Ok((narrowed, relaxed))
+}
+
+/// What [`reconnect`] did.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct ReconnectReport {
+    /// Moves between kept data points planned afresh (straight, or through new via points).
+    pub replanned_moves: usize,
+    /// Moves for which no fresh path passed the checks, so the candidate plan's own path was
+    /// kept (its dropped data points become via points).
+    pub kept_paths: usize,
+    pub via_points: usize,
+}
+
+/// The data points of `plan` with `keep[k]` set (`k` counting data points), in the plan's order,
+/// connected afresh: between consecutive kept points of one pairing the planner's move checks
+/// (travel, limits, clearance, singularity, branch) and via-point bisection run again; where they
+/// find no path, the plan's own path between the two points is kept, which passed them when the
+/// plan was made. `opts` are the options the plan was made with.
+pub fn reconnect(
+    model: &Model,
+    fixture: &Fixture,
+    opts: &PlanOptions,
+    plan: &Plan,
+    keep: &[bool],
+) -> Result<(Plan, ReconnectReport), PlanError> {
+    if keep.len() != plan.n_data() {
+        return Err(PlanError::InvalidOptions(format!(
+            "{} keep flags for {} data points",
+            keep.len(),
+            plan.n_data()
+        )));
+    }
+    opts.validate(model, fixture)?;
+    let (narrowed, relaxed) = narrowed_models(model, opts)?;
+    let chain = Chain::new(&narrowed);
+    let ws = Workspace::new(&chain);
+    let mut planner = Planner {
+        model: &narrowed,
+        relaxed,
+        chain,
+        ws,
+        fixture,
+        opts,
+        chuck: Vector3::zeros(),
+        sphere: Vector3::zeros(),
+        radius_mm: 0.0,
+        branch: None,
+        max_dev_mm: 0.0,
+    };
+    let mut out = Plan::default();
+    let mut report = ReconnectReport::default();
+    // Index into plan.points of the last kept data point, and its node.
+    let mut last: Option<(usize, Node)> = None;
+    let mut k = 0;
+    for (index, p) in plan.points.iter().enumerate() {
+        if p.kind != PointKind::Data {
+            continue;
+        }
+        let kept = keep[k];
+        k += 1;
+        if !kept {
+            continue;
+        }
+        if p.bar >= fixture.bars.len()
+            || p.chuck >= fixture.chucks_mm.len()
+            || p.sphere >= fixture.spheres_mm.len()
+        {
+            return Err(PlanError::InvalidOptions(format!(
+                "plan point {index}: chuck, sphere or bar outside the fixture"
+            )));
+        }
+        if p.bar != opts.bar {
+            return Err(PlanError::InvalidOptions(format!(
+                "plan point {index} is on bar {}, the options on bar {}",
+                p.bar + 1,
+                opts.bar + 1
+            )));
+        }
+        let node = Node {
+            dir: Planner::shell_dir(p.latitude_deg, p.longitude_deg),
+            q: p.q.clone(),
+        };
+        let same_pairing = last.as_ref().is_some_and(|(i, _)| {
+            let a = &plan.points[*i];
+            (a.chuck, a.sphere, a.bar) == (p.chuck, p.sphere, p.bar)
+        });
+        if same_pairing {
+            let (li, lnode) = last.as_ref().expect("checked");
+            match planner.connect(lnode, &node, opts.max_via_depth) {
+                Some(vias) => {
+                    report.replanned_moves += 1;
+                    report.via_points += vias.len();
+                    for v in vias {
+                        let (lat, lon) = lat_lon_deg(&v.dir);
+                        out.points.push(PlanPoint {
+                            kind: PointKind::Via,
+                            latitude_deg: lat,
+                            longitude_deg: lon,
+                            q: v.q,
+                            ..p.clone()
+                        });
+                    }
+                }
+                None => {
+                    report.kept_paths += 1;
+                    for between in &plan.points[li + 1..index] {
+                        report.via_points += 1;
+                        out.points.push(PlanPoint {
+                            kind: PointKind::Via,
+                            ..between.clone()
+                        });
+                    }
+                }
+            }
+        } else {
+            planner.chuck = fixture.chucks_mm[p.chuck];
+            planner.sphere = fixture.spheres_mm[p.sphere];
+            planner.radius_mm = p.shell_radius_mm;
+            planner.branch = None;
+            let m = planner.manipulability(&p.q);
+            planner.branch = Some(m.signum());
+        }
+        out.points.push(p.clone());
+        last = Some((index, node));
+    }
+    Ok((out, report))
 }
 
 /// Column names of a plan file for `model`: `index,kind,chuck,sphere,bar,shell_radius_mm,

@@ -153,6 +153,29 @@ pub fn estimate_uncertainty(
     loss: &Loss,
     options: &UncertaintyOptions,
 ) -> Result<Uncertainty, UncertaintyError> {
+    uncertainty_scaled(problem, params, free, loss, options, true)
+}
+
+/// The uncertainty the stated sigmas predict, before any reading is taken: as
+/// [`estimate_uncertainty`] with the residual sigma taken as 1 (the readings' values, and so the
+/// residuals, do not enter; the data set only gives the configurations and kinds).
+pub fn predicted_uncertainty(
+    problem: &Problem,
+    params: &[f64],
+    free: &[bool],
+    options: &UncertaintyOptions,
+) -> Result<Uncertainty, UncertaintyError> {
+    uncertainty_scaled(problem, params, free, &Loss::Squared, options, false)
+}
+
+fn uncertainty_scaled(
+    problem: &Problem,
+    params: &[f64],
+    free: &[bool],
+    loss: &Loss,
+    options: &UncertaintyOptions,
+    from_residuals: bool,
+) -> Result<Uncertainty, UncertaintyError> {
     options.validate()?;
     let n = problem.n_params();
     for len in [params.len(), free.len()] {
@@ -195,7 +218,11 @@ pub fn estimate_uncertainty(
         return Err(UncertaintyError::NoDegreesOfFreedom { residuals: m, rank });
     }
     let dof = m - rank;
-    let s2 = 2.0 * ne.cost / dof as f64;
+    let s2 = if from_residuals {
+        2.0 * ne.cost / dof as f64
+    } else {
+        1.0
+    };
     // Pseudo-inverse in scaled variables, then back to interface units.
     let mut cov = DMatrix::<f64>::zeros(nf, nf);
     for &k in &kept {

@@ -1,0 +1,216 @@
+//! Fewer readings on the demo's simulated PUMA 560 cell: the 835-reading grid of the 460 mm
+//! shells against selected and random subsets of it, by held-out end-point error against the
+//! truth (the 610 mm shells' configurations, the sphere plate's centre), and the predicted RMS
+//! against the Monte Carlo one.
+//!
+//! `cargo run --release -p kincal --example plan_study -- [SEEDS] [RANDOM_SUBSETS] [BACKLASH_DEG]`
+//! (defaults 20, 5 and the demo noise's 0.004).
+
+use kincal::cell::exchange::Criterion;
+use kincal::cell::plan::{self, Plan, PlanOptions, PointKind};
+use kincal::cell::predict::{self, Region, plate_centre_mm};
+use kincal::cell::random::rng_from_seed;
+use kincal::cell::select::{SelectOptions, SelectSize, select_plan};
+use kincal::cell::simulate::{perturb, simulate};
+use kincal::paper::{ReproductionOptions, paper_noise, paper_tolerances};
+use kincal::solve::identifiability::{IdentifiabilityOptions, analyze};
+use kincal::solve::lm::{CalibrationOptions, FixedParams, calibrate};
+use kincal::solve::validate::endpoint_position_errors;
+use kincal::{Fixture, Model, NoiseSigmas, Problem, samples};
+use rand::RngExt;
+
+struct Design {
+    name: String,
+    plans: Vec<Plan>,
+    predicted_rms_mm: f64,
+}
+
+/// Held-out RMS end-point error (mm) of a calibration from `plan`'s simulated readings.
+fn held_out(
+    nominal: &Model,
+    truth: &Model,
+    fixture: &Fixture,
+    plan: &Plan,
+    sigmas: NoiseSigmas,
+    noise: &kincal::cell::simulate::NoiseModel,
+    seed: u64,
+    region: &Region,
+) -> f64 {
+    let data = simulate(truth, fixture, plan, noise, seed).unwrap().data;
+    let problem = Problem::new(nominal, fixture, &data, sigmas);
+    let ident = analyze(
+        &problem,
+        &problem.initial_params(),
+        &IdentifiabilityOptions::default(),
+    )
+    .unwrap();
+    let opts = CalibrationOptions {
+        fixed: FixedParams::Indices(ident.fixed.iter().map(|p| p.index).collect()),
+        ..CalibrationOptions::default()
+    };
+    let summary = calibrate(&problem, &opts).unwrap();
+    let calibrated = nominal
+        .with_params(&summary.params[..nominal.n_params()])
+        .unwrap();
+    endpoint_position_errors(
+        truth,
+        &calibrated,
+        &region.point_in_endpoint_mm,
+        &region.configurations,
+    )
+    .unwrap()
+    .rms_mm
+}
+
+fn median(v: &[f64]) -> f64 {
+    let mut s = v.to_vec();
+    s.sort_by(f64::total_cmp);
+    let n = s.len();
+    if n % 2 == 1 {
+        s[n / 2]
+    } else {
+        0.5 * (s[n / 2 - 1] + s[n / 2])
+    }
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    let seeds: u64 = args.get(1).map_or(20, |s| s.parse().unwrap());
+    let subsets: usize = args.get(2).map_or(5, |s| s.parse().unwrap());
+    let mut noise = paper_noise();
+    if let Some(b) = args.get(3) {
+        noise.backlash_deg = b.parse().unwrap();
+    }
+    let nominal = samples::puma560();
+    let fixture = samples::paper_fixture();
+    let repro = ReproductionOptions::paper(1);
+    let sigmas = NoiseSigmas {
+        ballbar_mm: repro.ballbar_sigma_mm,
+        ..NoiseSigmas::default()
+    };
+    let fit_opts: PlanOptions = repro.plan_fit.clone();
+    let (grid, _) = plan::plan_shells(&nominal, &fixture, &fit_opts).unwrap();
+    let (held, _) = plan::plan_shells(&nominal, &fixture, &repro.plan_crossval).unwrap();
+    let region = Region::from_plan(&held, plate_centre_mm(&fixture));
+    let predicted = |plan: &Plan| {
+        let data = predict::plan_dataset(&nominal, &fixture, plan).unwrap();
+        let problem = Problem::new(&nominal, &fixture, &data, sigmas);
+        predict::predict(&problem, &region).unwrap().rms_mm
+    };
+    let mut designs = vec![Design {
+        name: format!("grid {}", grid.n_data()),
+        predicted_rms_mm: predicted(&grid),
+        plans: vec![grid.clone()],
+    }];
+    for (n, criterion) in [
+        (60, Criterion::D),
+        (60, Criterion::I),
+        (120, Criterion::D),
+        (120, Criterion::A),
+        (120, Criterion::E),
+        (120, Criterion::I),
+    ] {
+        let t = std::time::Instant::now();
+        let opts = SelectOptions {
+            size: SelectSize::Readings(n),
+            criterion,
+            ..SelectOptions::default()
+        };
+        let (plan, report) =
+            select_plan(&nominal, &fixture, sigmas, &grid, &fit_opts, &region, &opts).unwrap();
+        eprintln!(
+            "select {n} {criterion:?}: {:.2} s, {} pairings, {} vias, {} kept paths, predicted {:.4} mm",
+            t.elapsed().as_secs_f64(),
+            report.pairings,
+            report.reconnect.via_points,
+            report.reconnect.kept_paths,
+            report.predicted_rms_mm
+        );
+        designs.push(Design {
+            name: format!("select {n} {criterion:?}"),
+            predicted_rms_mm: predicted(&plan),
+            plans: vec![plan],
+        });
+    }
+    // Random subsets of the same candidates, connected the same way.
+    for n in [60, 120] {
+        let mut plans = Vec::new();
+        let mut rng = rng_from_seed(0xabc + n as u64);
+        for _ in 0..seeds as usize * subsets {
+            let mut keep = vec![false; grid.n_data()];
+            let mut chosen = 0;
+            while chosen < n {
+                let k = rng.random_range(0..keep.len());
+                if !keep[k] {
+                    keep[k] = true;
+                    chosen += 1;
+                }
+            }
+            plans.push(
+                plan::reconnect(&nominal, &fixture, &fit_opts, &grid, &keep)
+                    .unwrap()
+                    .0,
+            );
+        }
+        let pred: Vec<f64> = plans.iter().take(20).map(predicted).collect();
+        designs.push(Design {
+            name: format!("random {n}"),
+            predicted_rms_mm: median(&pred),
+            plans,
+        });
+    }
+    println!(
+        "noise: {noise:?}; {seeds} seeds (truth and noise); held-out: {} configurations",
+        region.configurations.len()
+    );
+    println!(
+        "{:<16} {:>9} {:>11} {:>11} {:>11} {:>11} {:>10}",
+        "design", "readings", "predicted", "MC rms", "median", "p90", "MC/pred"
+    );
+    let mut grid_median = 0.0;
+    for d in &designs {
+        let mut errs = Vec::new();
+        for seed in 1..=seeds {
+            let truth = perturb(&nominal, &paper_tolerances(), seed);
+            let per_seed = d.plans.len() / seeds as usize;
+            let plans: Vec<&Plan> = if d.plans.len() == 1 {
+                vec![&d.plans[0]]
+            } else {
+                d.plans[(seed as usize - 1) * per_seed..seed as usize * per_seed]
+                    .iter()
+                    .collect()
+            };
+            for p in plans {
+                errs.push(held_out(
+                    &nominal,
+                    &truth,
+                    &fixture,
+                    p,
+                    sigmas,
+                    &noise,
+                    seed ^ 0x460,
+                    &region,
+                ));
+            }
+        }
+        let mc = (errs.iter().map(|e| e * e).sum::<f64>() / errs.len() as f64).sqrt();
+        let med = median(&errs);
+        if d.name.starts_with("grid") {
+            grid_median = med;
+        }
+        let mut s = errs.clone();
+        s.sort_by(f64::total_cmp);
+        let p90 = s[((0.9 * s.len() as f64).ceil() as usize).clamp(1, s.len()) - 1];
+        println!(
+            "{:<16} {:>9} {:>9.4}mm {:>9.4}mm {:>9.4}mm {:>9.4}mm {:>10.2}   median/grid {:.2}",
+            d.name,
+            d.plans[0].points.iter().filter(|p| p.kind == PointKind::Data).count(),
+            d.predicted_rms_mm,
+            mc,
+            med,
+            p90,
+            mc / d.predicted_rms_mm,
+            med / grid_median
+        );
+    }
+}

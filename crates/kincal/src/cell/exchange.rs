@@ -1,0 +1,707 @@
+//! Optimal choice of readings from a candidate pool: a greedy start and DETMAX-style exchanges
+//! on the Fisher information, by rank-one updates.
+//!
+//! Each candidate contributes the rows `X_i` (`k_i x P`, one per scalar residual) of the scaled,
+//! weighted identification Jacobian; a design's information is `M = sum X_i^T X_i`. The
+//! criteria (all in the scaled variables):
+//! - **D**: maximise `log det M` (scale-invariant: any column scaling shifts it by a constant);
+//! - **A**: minimise `tr M^-1`;
+//! - **E**: maximise the smallest eigenvalue of `M`;
+//! - **I**: minimise `tr(W M^-1)` for a given `W` (for `W = mean G^T G` over a workspace
+//!   region, `G` the end-point position Jacobian, this is the predicted mean squared end-point
+//!   error).
+//!
+//! The selector keeps `M^-1` and, for every candidate, `D_i = X_i M^-1 X_i^T` and (A, I)
+//! `A_i = X_i M^-1 W M^-1 X_i^T` (`k_i x k_i`). Adding or removing one row `x` changes `M^-1`
+//! by Sherman-Morrison, and every `D_i`, `A_i` by two dot products per row (`x_i . M^-1 x` and
+//! `x_i . M^-1 W M^-1 x`), so a step costs `O(N P)`, not a refit. The gain of adding candidate
+//! `i` is `log det(I + D_i)` (D) or `tr((I + D_i)^-1 A_i)` (A, I); the loss of removing it uses
+//! `I - D_i`. E evaluates the best few candidates by first-order gain exactly (an eigen
+//! decomposition each).
+//!
+//! The start is greedy on `M + ridge I` (a small ridge keeps `M^-1` finite while the design is
+//! still rank-deficient); E starts from the D-greedy design. An exchange adds the best candidate,
+//! then removes the worst member; it stops when the best to remove is the one just added, or no
+//! exchange improves the criterion. Seeded random starts, each exchanged to convergence, may
+//! find a better design; the best is kept. Ties go to the lowest index, so the result depends
+//! only on the inputs and the seed.
+
+use nalgebra::{DMatrix, DVector};
+use rand::RngExt;
+use serde::Serialize;
+
+use crate::cell::random::rng_from_seed;
+
+/// A design criterion (see the module docs).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Criterion {
+    D,
+    A,
+    E,
+    I,
+}
+
+impl Criterion {
+    /// `d`, `a`, `e` or `i`.
+    pub fn parse(s: &str) -> Option<Criterion> {
+        match s.to_ascii_lowercase().as_str() {
+            "d" => Some(Criterion::D),
+            "a" => Some(Criterion::A),
+            "e" => Some(Criterion::E),
+            "i" => Some(Criterion::I),
+            _ => None,
+        }
+    }
+}
+
+/// The candidates' rows and groups (bar mountings: a group is one chuck/sphere pairing).
+#[derive(Clone, Debug, PartialEq)]
+pub struct CandidateRows {
+    /// Number of columns `P`.
+    pub dim: usize,
+    /// All rows, row-major, `dim` per row, candidate after candidate.
+    pub rows: Vec<f64>,
+    /// Row range of candidate `i`: `starts[i]..starts[i + 1]`.
+    pub starts: Vec<usize>,
+    /// Group of each candidate (0 for all when there are no groups).
+    pub groups: Vec<usize>,
+}
+
+impl CandidateRows {
+    pub fn len(&self) -> usize {
+        self.groups.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.groups.is_empty()
+    }
+    fn n_rows(&self, i: usize) -> usize {
+        self.starts[i + 1] - self.starts[i]
+    }
+    fn row(&self, r: usize) -> &[f64] {
+        &self.rows[r * self.dim..(r + 1) * self.dim]
+    }
+    /// The information `sum X_i^T X_i` of `members`.
+    pub fn information(&self, members: &[usize]) -> DMatrix<f64> {
+        let p = self.dim;
+        let mut m = DMatrix::zeros(p, p);
+        for &i in members {
+            for r in self.starts[i]..self.starts[i + 1] {
+                let x = self.row(r);
+                for a in 0..p {
+                    for b in 0..p {
+                        m[(a, b)] += x[a] * x[b];
+                    }
+                }
+            }
+        }
+        m
+    }
+}
+
+/// Settings of [`select`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct ExchangeOptions {
+    /// Readings to choose.
+    pub n: usize,
+    pub criterion: Criterion,
+    /// At most this many distinct groups (bar mountings) in the design. Default `None`.
+    pub max_groups: Option<usize>,
+    /// Seeded random starts after the greedy one. Default 2.
+    pub restarts: usize,
+    pub seed: u64,
+    /// Most exchanges per start. Default 2000.
+    pub max_exchanges: usize,
+    /// Ridge added to `M` (scaled units, where a reading adds about 1 to each diagonal entry).
+    /// Default 1e-4.
+    pub ridge: f64,
+}
+
+impl Default for ExchangeOptions {
+    fn default() -> Self {
+        ExchangeOptions {
+            n: 0,
+            criterion: Criterion::D,
+            max_groups: None,
+            restarts: 2,
+            seed: 1,
+            max_exchanges: 2000,
+            ridge: 1e-4,
+        }
+    }
+}
+
+/// Why a selection cannot be made.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ExchangeError {
+    #[error("asked for {asked} readings from {available} candidates")]
+    TooMany { asked: usize, available: usize },
+    #[error("asked for no readings")]
+    Zero,
+    #[error("criterion I needs a weight matrix of size {0}")]
+    NoWeight(usize),
+    #[error("max_groups must be at least 1")]
+    NoGroups,
+    #[error("the options are invalid: {0}")]
+    Invalid(&'static str),
+}
+
+/// A chosen design.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Selection {
+    /// Candidate indices, ascending.
+    pub selected: Vec<usize>,
+    pub criterion: Criterion,
+    /// The criterion of the design without the ridge: `log det M` (D), `tr M^-1` (A),
+    /// `lambda_min(M)` (E), `tr(W M^-1)` (I); infinite (A, I) or `-inf` (D) for a singular design.
+    pub value: f64,
+    /// Exchanges made in the start that won.
+    pub exchanges: usize,
+    /// Which start won: 0 the greedy one, k the k-th random one.
+    pub start: usize,
+    /// Distinct groups in the design.
+    pub groups: usize,
+}
+
+/// `log det`, `tr(A^-1 B)` and friends of the small `k x k` blocks, by Cholesky.
+fn small_cholesky(a: &mut [f64], k: usize) -> Option<f64> {
+    let mut logdet = 0.0;
+    for j in 0..k {
+        let mut d = a[j * k + j];
+        for t in 0..j {
+            d -= a[j * k + t] * a[j * k + t];
+        }
+        if !(d > 0.0) {
+            return None;
+        }
+        let l = d.sqrt();
+        a[j * k + j] = l;
+        logdet += 2.0 * l.ln();
+        for i in j + 1..k {
+            let mut v = a[i * k + j];
+            for t in 0..j {
+                v -= a[i * k + t] * a[j * k + t];
+            }
+            a[i * k + j] = v / l;
+        }
+    }
+    Some(logdet)
+}
+
+/// `tr(L L^T)^-1 B` for the factor in `l` (lower triangle) and symmetric `b`.
+fn small_trace_solve(l: &[f64], b: &[f64], k: usize) -> f64 {
+    // Solve L Y = B, then tr(L^-T Y) = tr(L^-1 ... ): tr(C^-1 B) = sum of |L^-1 b_col|^2-like
+    // terms; with k <= 6 the plain way is clearest: X = C^-1 B column by column.
+    let mut tr = 0.0;
+    let mut y = [0.0; 8];
+    for c in 0..k {
+        for i in 0..k {
+            let mut v = b[i * k + c];
+            for t in 0..i {
+                v -= l[i * k + t] * y[t];
+            }
+            y[i] = v / l[i * k + i];
+        }
+        for i in (0..k).rev() {
+            let mut v = y[i];
+            for t in i + 1..k {
+                v -= l[t * k + i] * y[t];
+            }
+            y[i] = v / l[i * k + i];
+        }
+        tr += y[c];
+    }
+    tr
+}
+
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+/// The selector's state for one design.
+struct State<'a> {
+    c: &'a CandidateRows,
+    criterion: Criterion,
+    weight: Option<&'a DMatrix<f64>>,
+    /// Largest rows per candidate; blocks are stored `kmax^2` apart.
+    kmax: usize,
+    m: DMatrix<f64>,
+    minv: DMatrix<f64>,
+    /// `D_i` blocks (k_i x k_i, stride kmax^2).
+    d: Vec<f64>,
+    /// `A_i` blocks (A and I only).
+    a: Vec<f64>,
+    member: Vec<bool>,
+    group_count: Vec<usize>,
+    ridge: f64,
+}
+
+impl<'a> State<'a> {
+    fn new(
+        c: &'a CandidateRows,
+        criterion: Criterion,
+        weight: Option<&'a DMatrix<f64>>,
+        ridge: f64,
+    ) -> State<'a> {
+        let kmax = (0..c.len()).map(|i| c.n_rows(i)).max().unwrap_or(1).max(1);
+        let n_groups = c.groups.iter().max().map_or(1, |g| g + 1);
+        let mut s = State {
+            c,
+            criterion,
+            weight,
+            kmax,
+            m: DMatrix::identity(c.dim, c.dim) * ridge,
+            minv: DMatrix::zeros(c.dim, c.dim),
+            d: vec![0.0; c.len() * kmax * kmax],
+            a: vec![0.0; c.len() * kmax * kmax],
+            member: vec![false; c.len()],
+            group_count: vec![0; n_groups],
+            ridge,
+        };
+        s.refresh();
+        s
+    }
+
+    fn tracks_a(&self) -> bool {
+        matches!(self.criterion, Criterion::A | Criterion::I)
+    }
+
+    /// `W v` (the identity for A).
+    fn weigh(&self, v: &DVector<f64>) -> DVector<f64> {
+        match self.weight {
+            Some(w) if self.criterion == Criterion::I => w * v,
+            _ => v.clone(),
+        }
+    }
+
+    /// Recomputes `M^-1`, `D_i` and `A_i` from `M` (after many updates, against drift).
+    fn refresh(&mut self) {
+        let p = self.c.dim;
+        self.minv = match self.m.clone().cholesky() {
+            Some(ch) => ch.inverse(),
+            None => self
+                .m
+                .clone()
+                .pseudo_inverse(1e-300)
+                .unwrap_or_else(|_| DMatrix::zeros(p, p)),
+        };
+        let b = if self.tracks_a() {
+            let w = match self.weight {
+                Some(w) if self.criterion == Criterion::I => w.clone(),
+                _ => DMatrix::identity(p, p),
+            };
+            Some(&self.minv * w * &self.minv)
+        } else {
+            None
+        };
+        let kk = self.kmax * self.kmax;
+        let mut u = DVector::zeros(p);
+        let mut ub = vec![DVector::zeros(p); self.kmax];
+        let mut um = vec![DVector::zeros(p); self.kmax];
+        for i in 0..self.c.len() {
+            let s = self.c.starts[i];
+            let k = self.c.n_rows(i);
+            for r in 0..k {
+                u.copy_from_slice(self.c.row(s + r));
+                um[r] = &self.minv * &u;
+                if let Some(b) = &b {
+                    ub[r] = b * &u;
+                }
+            }
+            for r in 0..k {
+                let xr = self.c.row(s + r);
+                for t in 0..k {
+                    self.d[i * kk + r * k + t] = dot(xr, um[t].as_slice());
+                    if b.is_some() {
+                        self.a[i * kk + r * k + t] = dot(xr, ub[t].as_slice());
+                    }
+                }
+            }
+        }
+    }
+
+    /// Adds (`sign = 1`) or removes (`-1`) one row `x` of the design.
+    fn update_row(&mut self, x: &[f64], sign: f64) {
+        let p = self.c.dim;
+        let xv = DVector::from_column_slice(x);
+        let v = &self.minv * &xv;
+        let dk = dot(x, v.as_slice());
+        let c = sign / (1.0 + sign * dk);
+        let (z, vwv) = if self.tracks_a() {
+            let wv = self.weigh(&v);
+            (Some(&self.minv * &wv), dot(v.as_slice(), wv.as_slice()))
+        } else {
+            (None, 0.0)
+        };
+        let kk = self.kmax * self.kmax;
+        let mut s = [0.0; 8];
+        let mut y = [0.0; 8];
+        for i in 0..self.c.len() {
+            let st = self.c.starts[i];
+            let k = self.c.n_rows(i);
+            for r in 0..k {
+                let xr = self.c.row(st + r);
+                s[r] = dot(xr, v.as_slice());
+                if let Some(z) = &z {
+                    y[r] = dot(xr, z.as_slice());
+                }
+            }
+            let base = i * kk;
+            for r in 0..k {
+                for t in 0..k {
+                    self.d[base + r * k + t] -= c * s[r] * s[t];
+                    if z.is_some() {
+                        self.a[base + r * k + t] +=
+                            -c * (s[r] * y[t] + y[r] * s[t]) + c * c * vwv * s[r] * s[t];
+                    }
+                }
+            }
+        }
+        for a in 0..p {
+            for b in 0..p {
+                self.minv[(a, b)] -= c * v[a] * v[b];
+                self.m[(a, b)] += sign * x[a] * x[b];
+            }
+        }
+    }
+
+    fn apply(&mut self, i: usize, sign: f64) {
+        for r in self.c.starts[i]..self.c.starts[i + 1] {
+            let x = self.c.row(r).to_vec();
+            self.update_row(&x, sign);
+        }
+        self.member[i] = sign > 0.0;
+        let g = self.c.groups[i];
+        if sign > 0.0 {
+            self.group_count[g] += 1;
+        } else {
+            self.group_count[g] -= 1;
+        }
+    }
+
+    /// Change in the loss (the criterion to minimise) of adding (`sign = 1`) or removing
+    /// (`-1`) candidate `i`, from the maintained blocks; `None` if the change is not finite.
+    fn delta(&self, i: usize, sign: f64) -> Option<f64> {
+        let k = self.c.n_rows(i);
+        let kk = self.kmax * self.kmax;
+        let mut blk = [0.0; 64];
+        for t in 0..k * k {
+            blk[t] = sign * self.d[i * kk + t];
+        }
+        for r in 0..k {
+            blk[r * k + r] += 1.0;
+        }
+        let logdet = small_cholesky(&mut blk[..k * k], k)?;
+        match self.criterion {
+            // Loss -log det M: adding changes it by -log det(I + D), removing by -log det(I - D).
+            Criterion::D | Criterion::E => Some(-logdet),
+            Criterion::A | Criterion::I => {
+                let tr = small_trace_solve(&blk[..k * k], &self.a[i * kk..i * kk + k * k], k);
+                Some(-sign * tr)
+            }
+        }
+    }
+
+    /// The smallest eigenvalue of `M + sign X_i^T X_i`, exactly.
+    fn lambda_min_with(&self, i: usize, sign: f64) -> f64 {
+        let mut m = self.m.clone();
+        for r in self.c.starts[i]..self.c.starts[i + 1] {
+            let x = self.c.row(r);
+            for a in 0..self.c.dim {
+                for b in 0..self.c.dim {
+                    m[(a, b)] += sign * x[a] * x[b];
+                }
+            }
+        }
+        lambda_min(&m)
+    }
+
+    fn eligible_to_add(&self, i: usize, max_groups: Option<usize>) -> bool {
+        if self.member[i] {
+            return false;
+        }
+        match max_groups {
+            Some(cap) if self.group_count[self.c.groups[i]] == 0 => {
+                self.group_count.iter().filter(|&&n| n > 0).count() < cap
+            }
+            _ => true,
+        }
+    }
+
+    /// The candidate to add (best loss change) among the eligible ones.
+    fn best_add(&self, max_groups: Option<usize>) -> Option<usize> {
+        if self.criterion == Criterion::E {
+            return self.best_e(true, max_groups);
+        }
+        let mut best: Option<(usize, f64)> = None;
+        for i in 0..self.c.len() {
+            if !self.eligible_to_add(i, max_groups) {
+                continue;
+            }
+            if let Some(d) = self.delta(i, 1.0)
+                && best.is_none_or(|(_, b)| d < b)
+            {
+                best = Some((i, d));
+            }
+        }
+        best.map(|b| b.0)
+    }
+
+    /// The member whose removal costs least.
+    fn best_remove(&self) -> Option<usize> {
+        if self.criterion == Criterion::E {
+            return self.best_e(false, None);
+        }
+        let mut best: Option<(usize, f64)> = None;
+        for i in (0..self.c.len()).filter(|&i| self.member[i]) {
+            let d = self.delta(i, -1.0).unwrap_or(f64::INFINITY);
+            if best.is_none_or(|(_, b)| d < b) {
+                best = Some((i, d));
+            }
+        }
+        best.map(|b| b.0)
+    }
+
+    /// E: rank candidates by the first-order change of the smallest eigenvalue
+    /// (`|X_i u_min|^2`), then evaluate the best few exactly.
+    fn best_e(&self, adding: bool, max_groups: Option<usize>) -> Option<usize> {
+        const EXACT: usize = 8;
+        let eig = self.m.clone().symmetric_eigen();
+        let kmin = (0..self.c.dim)
+            .min_by(|&a, &b| eig.eigenvalues[a].total_cmp(&eig.eigenvalues[b]))
+            .unwrap_or(0);
+        let u = eig.eigenvectors.column(kmin);
+        let mut scored: Vec<(usize, f64)> = (0..self.c.len())
+            .filter(|&i| {
+                if adding {
+                    self.eligible_to_add(i, max_groups)
+                } else {
+                    self.member[i]
+                }
+            })
+            .map(|i| {
+                let g: f64 = (self.c.starts[i]..self.c.starts[i + 1])
+                    .map(|r| dot(self.c.row(r), u.as_slice()).powi(2))
+                    .sum();
+                (i, g)
+            })
+            .collect();
+        // Adding: largest first-order gain first; removing: smallest first-order loss first.
+        if adding {
+            scored.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
+        } else {
+            scored.sort_by(|a, b| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0)));
+        }
+        let sign = if adding { 1.0 } else { -1.0 };
+        scored
+            .iter()
+            .take(EXACT)
+            .map(|&(i, _)| (i, self.lambda_min_with(i, sign)))
+            .fold(None, |best: Option<(usize, f64)>, (i, l)| match best {
+                Some((_, b)) if b >= l => best,
+                _ => Some((i, l)),
+            })
+            .map(|b| b.0)
+    }
+
+    fn members(&self) -> Vec<usize> {
+        (0..self.c.len()).filter(|&i| self.member[i]).collect()
+    }
+
+    /// The loss of the current design with the ridge (what the steps compare).
+    fn loss(&self) -> f64 {
+        criterion_loss(&self.m, self.criterion, self.weight)
+    }
+}
+
+fn lambda_min(m: &DMatrix<f64>) -> f64 {
+    m.clone()
+        .symmetric_eigenvalues()
+        .iter()
+        .fold(f64::INFINITY, |a, &v| a.min(v))
+}
+
+/// The loss (criterion to minimise) of information `m`: `-log det`, `tr m^-1`, `-lambda_min`,
+/// `tr(W m^-1)`; `+inf` for a singular `m`.
+fn criterion_loss(m: &DMatrix<f64>, criterion: Criterion, weight: Option<&DMatrix<f64>>) -> f64 {
+    match criterion {
+        Criterion::E => -lambda_min(m),
+        _ => {
+            let Some(ch) = m.clone().cholesky() else {
+                return f64::INFINITY;
+            };
+            match criterion {
+                Criterion::D => -2.0 * ch.l().diagonal().iter().map(|v| v.ln()).sum::<f64>(),
+                Criterion::A => ch.inverse().trace(),
+                _ => {
+                    let w = weight.expect("checked by select");
+                    (w * ch.inverse()).trace()
+                }
+            }
+        }
+    }
+}
+
+/// The criterion value ([`Selection::value`]) of `members`, without a ridge.
+pub fn criterion_value(
+    c: &CandidateRows,
+    members: &[usize],
+    criterion: Criterion,
+    weight: Option<&DMatrix<f64>>,
+) -> f64 {
+    let loss = criterion_loss(&c.information(members), criterion, weight);
+    match criterion {
+        Criterion::D | Criterion::E => -loss,
+        _ => loss,
+    }
+}
+
+/// Exchanges until no exchange improves the loss; returns the number made.
+fn exchange(state: &mut State, opts: &ExchangeOptions) -> usize {
+    let mut made = 0;
+    let mut loss = state.loss();
+    while made < opts.max_exchanges {
+        let Some(add) = state.best_add(opts.max_groups) else {
+            break;
+        };
+        state.apply(add, 1.0);
+        let Some(remove) = state.best_remove() else {
+            state.apply(add, -1.0);
+            break;
+        };
+        if remove == add {
+            state.apply(add, -1.0);
+            break;
+        }
+        state.apply(remove, -1.0);
+        let new_loss = state.loss();
+        if !(new_loss < loss - 1e-10 * loss.abs().max(1.0)) {
+            state.apply(remove, 1.0);
+            state.apply(add, -1.0);
+            break;
+        }
+        loss = new_loss;
+        made += 1;
+        if made % 64 == 0 {
+            state.refresh();
+        }
+    }
+    state.refresh();
+    made
+}
+
+/// Chooses `opts.n` of the candidates by the criterion (see the module docs). `weight` is the
+/// `P x P` matrix of criterion I (ignored by the others).
+pub fn select(
+    c: &CandidateRows,
+    weight: Option<&DMatrix<f64>>,
+    opts: &ExchangeOptions,
+) -> Result<Selection, ExchangeError> {
+    if opts.n == 0 {
+        return Err(ExchangeError::Zero);
+    }
+    if opts.n > c.len() {
+        return Err(ExchangeError::TooMany {
+            asked: opts.n,
+            available: c.len(),
+        });
+    }
+    if opts.max_groups == Some(0) {
+        return Err(ExchangeError::NoGroups);
+    }
+    if !(opts.ridge > 0.0 && opts.ridge.is_finite()) {
+        return Err(ExchangeError::Invalid("ridge must be positive"));
+    }
+    if opts.criterion == Criterion::I
+        && weight.is_none_or(|w| w.nrows() != c.dim || w.ncols() != c.dim)
+    {
+        return Err(ExchangeError::NoWeight(c.dim));
+    }
+    // The greedy start (D-greedy for E).
+    let start_criterion = if opts.criterion == Criterion::E {
+        Criterion::D
+    } else {
+        opts.criterion
+    };
+    let mut state = State::new(c, start_criterion, weight, opts.ridge);
+    for _ in 0..opts.n {
+        let Some(i) = state.best_add(opts.max_groups) else {
+            break;
+        };
+        state.apply(i, 1.0);
+    }
+    state.criterion = opts.criterion;
+    state.refresh();
+    let mut best = (state.members(), exchange(&mut state, opts), 0, state.loss());
+    let mut rng = rng_from_seed(opts.seed);
+    for start in 1..=opts.restarts {
+        let mut s = State::new(c, opts.criterion, weight, opts.ridge);
+        let mut tries = 0;
+        while s.members().len() < opts.n && tries < 100 * c.len() {
+            let i = rng.random_range(0..c.len());
+            if s.eligible_to_add(i, opts.max_groups) {
+                s.member[i] = true;
+                s.group_count[c.groups[i]] += 1;
+            }
+            tries += 1;
+        }
+        s.m = c.information(&s.members()) + DMatrix::identity(c.dim, c.dim) * s.ridge;
+        s.refresh();
+        let made = exchange(&mut s, opts);
+        let loss = s.loss();
+        if loss < best.3 {
+            best = (s.members(), made, start, loss);
+        }
+    }
+    let (selected, exchanges, start, _) = best;
+    let mut groups: Vec<usize> = selected.iter().map(|&i| c.groups[i]).collect();
+    groups.sort_unstable();
+    groups.dedup();
+    Ok(Selection {
+        value: criterion_value(c, &selected, opts.criterion, weight),
+        selected,
+        criterion: opts.criterion,
+        exchanges,
+        start,
+        groups: groups.len(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::cell::random::standard_normal;
+
+    fn random_rows(n: usize, p: usize, k: usize, seed: u64) -> CandidateRows {
+        let mut rng = rng_from_seed(seed);
+        let rows = (0..n * k * p).map(|_| standard_normal(&mut rng)).collect();
+        CandidateRows {
+            dim: p,
+            rows,
+            starts: (0..=n).map(|i| i * k).collect(),
+            groups: (0..n).map(|i| i % 3).collect(),
+        }
+    }
+
+    /// The maintained blocks equal a direct computation after a run of updates.
+    #[test]
+    fn rank_one_updates_match_a_direct_computation() {
+        for k in [1, 3] {
+            let c = random_rows(40, 5, k, 7);
+            let w = DMatrix::from_fn(5, 5, |i, j| if i == j { 2.0 + i as f64 } else { 0.1 });
+            let mut s = State::new(&c, Criterion::I, Some(&w), 1e-3);
+            for i in [3, 9, 1, 20, 33, 7, 12] {
+                s.apply(i, 1.0);
+            }
+            s.apply(9, -1.0);
+            let (d, a) = (s.d.clone(), s.a.clone());
+            let m = c.information(&[3, 1, 20, 33, 7, 12]) + DMatrix::identity(5, 5) * 1e-3;
+            assert!((&s.m - &m).norm() < 1e-9);
+            s.refresh();
+            let scale = d.iter().chain(&a).fold(0.0f64, |m, v| m.max(v.abs()));
+            for (x, y) in d.iter().chain(&a).zip(s.d.iter().chain(&s.a)) {
+                assert!((x - y).abs() < 1e-9 * scale, "{x} vs {y}");
+            }
+        }
+    }
+}

@@ -1,0 +1,318 @@
+//! Fewer readings: choose the data points of a candidate plan (the shell grid) that identify the
+//! robot best, by the exchange algorithm of [`crate::cell::exchange`], and connect them into a
+//! plan the robot can run ([`crate::cell::plan::reconnect`]).
+//!
+//! The candidates' rows are the weighted identification Jacobian at the nominal model over the
+//! free set the identifiability analysis chooses for the whole pool, each column divided by its
+//! RMS over the pool (so that a reading adds about 1 to each diagonal entry of the information;
+//! the D criterion does not depend on this, A and E do). Readings keep the candidate plan's order
+//! (pairing by pairing, serpentine on each shell), which is already a short path; a pairing is one
+//! bar mounting, and `max_pairings` caps how many the plan uses.
+
+use nalgebra::DMatrix;
+use serde::Serialize;
+
+use crate::cell::exchange::{self, CandidateRows, Criterion, ExchangeOptions, Selection};
+use crate::cell::plan::{self, Plan, PlanOptions, ReconnectReport};
+use crate::cell::predict::{self, PredictError, Region};
+use crate::measure::fixture::Fixture;
+use crate::measure::measurement::Observation;
+use crate::measure::problem::Problem;
+use crate::measure::residual::NoiseSigmas;
+use crate::model::Model;
+use crate::model::kinematics::{Workspace, forward_kinematics, point_param_jacobian};
+use crate::solve::identifiability::{self, IdentifiabilityOptions};
+
+/// How many readings to choose.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SelectSize {
+    /// Exactly this many.
+    Readings(usize),
+    /// The fewest whose predicted RMS end-point error over the region is at most this (mm).
+    TargetRmsMm(f64),
+}
+
+/// Settings of [`select_plan`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct SelectOptions {
+    pub size: SelectSize,
+    /// Default D.
+    pub criterion: Criterion,
+    /// At most this many chuck/sphere pairings (bar mountings). Default `None`.
+    pub max_pairings: Option<usize>,
+    /// Seeded random starts after the greedy one. Default 2.
+    pub restarts: usize,
+    pub seed: u64,
+}
+
+impl Default for SelectOptions {
+    fn default() -> Self {
+        SelectOptions {
+            size: SelectSize::Readings(120),
+            criterion: Criterion::D,
+            max_pairings: None,
+            restarts: 2,
+            seed: 1,
+        }
+    }
+}
+
+/// Why a selection cannot be made.
+#[derive(Debug, thiserror::Error)]
+pub enum SelectError {
+    #[error("{0}")]
+    Predict(#[from] PredictError),
+    #[error("identifiability of the candidates: {0}")]
+    Identifiability(#[from] identifiability::IdentifiabilityError),
+    #[error("selection: {0}")]
+    Exchange(#[from] exchange::ExchangeError),
+    #[error("planning: {0}")]
+    Plan(#[from] plan::PlanError),
+    #[error(
+        "no plan from these candidates reaches {target_mm} mm: all {candidates} give \
+         {best_mm:.4} mm predicted RMS"
+    )]
+    TargetUnreachable {
+        target_mm: f64,
+        candidates: usize,
+        best_mm: f64,
+    },
+    #[error("the target must be a positive number of mm, got {0}")]
+    BadTarget(f64),
+}
+
+/// The candidates' scaled rows over the free set, with what maps them back.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Information {
+    pub rows: CandidateRows,
+    /// Flat indices of the free unknowns: the columns.
+    pub free: Vec<usize>,
+    /// Each column's divisor (its RMS over the pool's rows).
+    pub scales: Vec<f64>,
+}
+
+/// Rows of every reading of `problem` at its model's values, over the free set the
+/// identifiability analysis chooses for all of them; `groups[i]` is reading `i`'s group.
+pub fn information_rows(
+    problem: &Problem,
+    groups: Vec<usize>,
+) -> Result<Information, SelectError> {
+    let params = problem.initial_params();
+    let ident = identifiability::analyze(problem, &params, &IdentifiabilityOptions::default())?;
+    let free: Vec<usize> = ident.free.iter().map(|p| p.index).collect();
+    let np = problem.n_params();
+    let chain = problem.chain(&params);
+    let mut ws = Workspace::new(&chain);
+    let (mut residuals, mut full) = (Vec::new(), Vec::new());
+    let n = problem.data.len();
+    problem.evaluate_rows(&chain, &mut ws, &params, 0..n, &mut residuals, Some(&mut full));
+    let n_rows = residuals.len();
+    let p = free.len();
+    let mut scales = vec![0.0; p];
+    for r in 0..n_rows {
+        for (c, &j) in free.iter().enumerate() {
+            scales[c] += full[r * np + j].powi(2);
+        }
+    }
+    for s in &mut scales {
+        *s = (*s / n_rows.max(1) as f64).sqrt();
+        if !(*s > 0.0) {
+            *s = 1.0;
+        }
+    }
+    let mut rows = Vec::with_capacity(n_rows * p);
+    for r in 0..n_rows {
+        rows.extend(free.iter().zip(&scales).map(|(&j, s)| full[r * np + j] / s));
+    }
+    let mut starts = vec![0];
+    for i in 0..n {
+        starts.push(starts[i] + problem.data.reading(i).observation.dim());
+    }
+    Ok(Information {
+        rows: CandidateRows {
+            dim: p,
+            rows,
+            starts,
+            groups,
+        },
+        free,
+        scales,
+    })
+}
+
+/// The weight of criterion I in the scaled columns: the mean over the region of `G^T G`, `G` the
+/// `3 x P` Jacobian of the point's world position (mm per parameter unit, columns divided by the
+/// scales). With it, `tr(W M^-1)` is the predicted mean squared end-point error (mm^2).
+pub fn region_weight(problem: &Problem, info: &Information, region: &Region) -> DMatrix<f64> {
+    let params = problem.initial_params();
+    let chain = problem.chain(&params);
+    let mut ws = Workspace::new(&chain);
+    let np_model = problem.model.n_params();
+    let p = info.free.len();
+    let mut w = DMatrix::zeros(p, p);
+    let mut rows = vec![0.0; 3 * np_model];
+    for q in &region.configurations {
+        let pose = forward_kinematics(&chain, &mut ws, q);
+        let x = pose.transform_point(&region.point_in_endpoint_mm);
+        {
+            let (a, rest) = rows.split_at_mut(np_model);
+            let (b, c) = rest.split_at_mut(np_model);
+            point_param_jacobian(&chain, &ws, &x, [a, b, c]);
+        }
+        for k in 0..3 {
+            let g: Vec<f64> = info
+                .free
+                .iter()
+                .zip(&info.scales)
+                .map(|(&j, s)| if j < np_model { rows[k * np_model + j] / s } else { 0.0 })
+                .collect();
+            for a in 0..p {
+                for b in 0..p {
+                    w[(a, b)] += g[a] * g[b];
+                }
+            }
+        }
+    }
+    w / region.configurations.len().max(1) as f64
+}
+
+/// The predicted RMS end-point error (mm) over the region of the design `members`.
+pub fn predicted_rms_mm(info: &Information, weight: &DMatrix<f64>, members: &[usize]) -> f64 {
+    exchange::criterion_value(&info.rows, members, Criterion::I, Some(weight))
+        .max(0.0)
+        .sqrt()
+}
+
+/// What [`select_plan`] chose.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct SelectReport {
+    pub candidates: usize,
+    pub selected: usize,
+    pub criterion: Criterion,
+    /// The criterion's value ([`exchange::Selection::value`]).
+    pub criterion_value: f64,
+    /// Chuck/sphere pairings used: bar mountings.
+    pub pairings: usize,
+    /// The candidate pool's prediction, and the selection's (RMS over the region, mm).
+    pub candidates_predicted_rms_mm: f64,
+    pub predicted_rms_mm: f64,
+    pub exchanges: usize,
+    /// 0: the greedy start won; k: the k-th random start.
+    pub start: usize,
+    pub reconnect: ReconnectReport,
+    /// For a target: each size tried and its predicted RMS (mm), in the order tried.
+    pub sizes_tried: Vec<(usize, f64)>,
+}
+
+/// Chooses data points of `candidates` (a plan from [`plan::plan_shells`] with `plan_opts`) and
+/// returns the runnable plan of them. The region sets criterion I and the predicted figures.
+pub fn select_plan(
+    model: &Model,
+    fixture: &Fixture,
+    sigmas: NoiseSigmas,
+    candidates: &Plan,
+    plan_opts: &PlanOptions,
+    region: &Region,
+    opts: &SelectOptions,
+) -> Result<(Plan, SelectReport), SelectError> {
+    let data = predict::plan_dataset(model, fixture, candidates)?;
+    let problem = Problem::new(model, fixture, &data, sigmas);
+    let (nc, ns) = (fixture.chucks_mm.len(), fixture.spheres_mm.len());
+    let groups = data
+        .readings()
+        .iter()
+        .map(|r| match r.observation {
+            Observation::BallBar {
+                chuck, sphere, bar, ..
+            } => (bar * nc + chuck) * ns + sphere,
+            _ => 0,
+        })
+        .collect();
+    let info = information_rows(&problem, groups)?;
+    if region.configurations.is_empty() {
+        return Err(PredictError::EmptyRegion.into());
+    }
+    let weight = region_weight(&problem, &info, region);
+    let all: Vec<usize> = (0..info.rows.len()).collect();
+    let pool_rms = predicted_rms_mm(&info, &weight, &all);
+    let run = |n: usize| -> Result<(Selection, f64), SelectError> {
+        let ex = ExchangeOptions {
+            n,
+            criterion: opts.criterion,
+            max_groups: opts.max_pairings,
+            restarts: opts.restarts,
+            seed: opts.seed,
+            ..ExchangeOptions::default()
+        };
+        let s = exchange::select(&info.rows, Some(&weight), &ex)?;
+        let rms = predicted_rms_mm(&info, &weight, &s.selected);
+        Ok((s, rms))
+    };
+    let mut sizes_tried = Vec::new();
+    let (selection, rms) = match opts.size {
+        SelectSize::Readings(n) => run(n)?,
+        SelectSize::TargetRmsMm(target) => {
+            if !(target > 0.0 && target.is_finite()) {
+                return Err(SelectError::BadTarget(target));
+            }
+            let (mut lo, mut hi) = (info.free.len().min(all.len()), all.len());
+            let top = run(hi)?;
+            sizes_tried.push((hi, top.1));
+            if top.1 > target {
+                return Err(SelectError::TargetUnreachable {
+                    target_mm: target,
+                    candidates: all.len(),
+                    best_mm: top.1,
+                });
+            }
+            let mut best = top;
+            // The smallest size meeting the target, by bisection (the predicted error falls
+            // with the size of an optimal design).
+            while lo < hi {
+                let mid = (lo + hi) / 2;
+                let r = run(mid)?;
+                sizes_tried.push((mid, r.1));
+                if r.1 <= target {
+                    hi = mid;
+                    best = r;
+                } else {
+                    lo = mid + 1;
+                }
+            }
+            best
+        }
+    };
+    // Data readings are the candidate plan's data points in order (none is out of travel at
+    // nominal, which plan_dataset would drop): map them back through pose_id.
+    let mut data_index = vec![usize::MAX; candidates.points.len()];
+    let mut k = 0;
+    for (i, p) in candidates.points.iter().enumerate() {
+        if p.kind == plan::PointKind::Data {
+            data_index[i] = k;
+            k += 1;
+        }
+    }
+    let mut keep = vec![false; candidates.n_data()];
+    for &s in &selection.selected {
+        let pose = data.reading(s).pose_id as usize;
+        keep[data_index[pose]] = true;
+    }
+    let (plan, reconnect) = plan::reconnect(model, fixture, plan_opts, candidates, &keep)?;
+    Ok((
+        plan,
+        SelectReport {
+            candidates: all.len(),
+            selected: selection.selected.len(),
+            criterion: selection.criterion,
+            criterion_value: selection.value,
+            pairings: selection.groups,
+            candidates_predicted_rms_mm: pool_rms,
+            predicted_rms_mm: rms,
+            exchanges: selection.exchanges,
+            start: selection.start,
+            reconnect,
+            sizes_tried,
+        },
+    ))
+}
