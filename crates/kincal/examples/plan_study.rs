@@ -3,8 +3,9 @@
 //! truth (the 610 mm shells' configurations, the sphere plate's centre), and the predicted RMS
 //! against the Monte Carlo one.
 //!
-//! `cargo run --release -p kincal --example plan_study -- [SEEDS] [RANDOM_SUBSETS] [BACKLASH_DEG]`
-//! (defaults 20, 5 and the demo noise's 0.004).
+//! `cargo run --release -p kincal --example plan_study -- [SEEDS] [RANDOM_SUBSETS] [BACKLASH_DEG]
+//! [POSTURES]` (defaults 20, 5, the demo noise's 0.004 and 9 wrist postures per grid point in the
+//! candidate pool; 1 makes the grid itself the pool).
 
 use kincal::cell::exchange::Criterion;
 use kincal::cell::plan::{self, Plan, PlanOptions, PointKind};
@@ -91,6 +92,27 @@ fn main() {
     let fit_opts: PlanOptions = repro.plan_fit.clone();
     let (grid, _) = plan::plan_shells(&nominal, &fixture, &fit_opts).unwrap();
     let (held, _) = plan::plan_shells(&nominal, &fixture, &repro.plan_crossval).unwrap();
+    // The candidates: the same shells with every wrist posture at each grid point.
+    let per_point: usize = args.get(4).map_or(9, |s| s.parse().unwrap());
+    let mut pool_opts = PlanOptions {
+        orientations_per_point: per_point,
+        ..fit_opts.clone()
+    };
+    if let (Ok(t), Ok(r)) = (std::env::var("TILTS"), std::env::var("ROLLS")) {
+        let list = |s: &str| s.split(',').map(|v| v.parse().unwrap()).collect();
+        pool_opts.orientation = plan::OrientationStrategy::Varied {
+            tilts_deg: list(&t),
+            rolls_deg: list(&r),
+        };
+    }
+    let t = std::time::Instant::now();
+    let (pool, _) = plan::plan_shells(&nominal, &fixture, &pool_opts).unwrap();
+    eprintln!(
+        "candidates: {} data points, {} vias ({:.2} s)",
+        pool.n_data(),
+        pool.n_via(),
+        t.elapsed().as_secs_f64()
+    );
     let region = Region::from_plan(&held, plate_centre_mm(&fixture));
     let predicted = |plan: &Plan| {
         let data = predict::plan_dataset(&nominal, &fixture, plan).unwrap();
@@ -117,7 +139,7 @@ fn main() {
             ..SelectOptions::default()
         };
         let (plan, report) =
-            select_plan(&nominal, &fixture, sigmas, &grid, &fit_opts, &region, &opts).unwrap();
+            select_plan(&nominal, &fixture, sigmas, &pool, &pool_opts, &region, &opts).unwrap();
         eprintln!(
             "select {n} {criterion:?}: {:.2} s, {} pairings, {} vias, {} kept paths, predicted {:.4} mm",
             t.elapsed().as_secs_f64(),
@@ -137,7 +159,7 @@ fn main() {
         let mut plans = Vec::new();
         let mut rng = rng_from_seed(0xabc + n as u64);
         for _ in 0..seeds as usize * subsets {
-            let mut keep = vec![false; grid.n_data()];
+            let mut keep = vec![false; pool.n_data()];
             let mut chosen = 0;
             while chosen < n {
                 let k = rng.random_range(0..keep.len());
@@ -147,7 +169,7 @@ fn main() {
                 }
             }
             plans.push(
-                plan::reconnect(&nominal, &fixture, &fit_opts, &grid, &keep)
+                plan::reconnect(&nominal, &fixture, &pool_opts, &pool, &keep)
                     .unwrap()
                     .0,
             );

@@ -122,6 +122,10 @@ pub struct PlanOptions {
     /// How many of the orientation strategy's candidates a point tries, from its own in the
     /// cycle onwards, before the fallback. Default 2.
     pub orientation_tries: usize,
+    /// Data points per grid point, each with another of the orientation strategy's candidates
+    /// (all of them are tried, in the cycle's order). Default 1; more makes a candidate pool for
+    /// pose selection ([`crate::cell::select`]).
+    pub orientations_per_point: usize,
     /// The fallback, and the goal at via points: the plate normal anywhere within this cone
     /// about the bar (deg), IK choosing the orientation nearest the previous point's. Default
     /// 40 deg.
@@ -168,6 +172,7 @@ impl Default for PlanOptions {
             orientation: OrientationStrategy::default(),
             max_bar_angle_deg: 60.0,
             orientation_tries: 2,
+            orientations_per_point: 1,
             fallback_cone_deg: 40.0,
             min_endpoint_height_mm: 20.0,
             min_manipulability: 0.01,
@@ -757,16 +762,27 @@ pub fn plan_shells(
             for lon in lons {
                 let dir = Planner::shell_dir(lat, lon);
                 let mut furthest = Stage::Unreachable;
-                let mut done = None;
+                let per_point = opts.orientations_per_point.max(1);
+                let tries = if per_point > 1 {
+                    usize::MAX
+                } else {
+                    opts.orientation_tries
+                };
                 let mut candidates: Vec<Option<(f64, f64)>> = opts
                     .orientation
                     .candidates(k)
                     .into_iter()
-                    .take(opts.orientation_tries)
+                    .take(tries)
                     .map(Some)
                     .collect();
                 candidates.push(None);
+                let mut planned_here = 0;
+                let first_k = k;
                 for candidate in candidates {
+                    // The cone fallback only when no listed orientation worked.
+                    if planned_here >= per_point || (candidate.is_none() && planned_here > 0) {
+                        break;
+                    }
                     let result = match &prev {
                         None => planner.solve_point(&dir, candidate, &[&start_q], 8),
                         Some(p) => planner.solve_point(&dir, candidate, &[&p.q], 0),
@@ -782,17 +798,45 @@ pub fn plan_shells(
                         None => Some(Vec::new()),
                         Some(p) => planner.connect(p, &node, opts.max_via_depth),
                     };
-                    match vias {
-                        Some(v) => {
-                            done = Some((node, v));
-                            break;
-                        }
-                        None => furthest = Stage::NoPath,
+                    let Some(vias) = vias else {
+                        furthest = Stage::NoPath;
+                        continue;
+                    };
+                    k += 1;
+                    planned_here += 1;
+                    let m = planner.manipulability(&node.q);
+                    if planner.branch.is_none() {
+                        planner.branch = Some(m.signum());
                     }
+                    min_manip = min_manip.min(m.abs());
+                    let point = |kind, n: &Node| {
+                        let (lat, lon) = lat_lon_deg(&n.dir);
+                        PlanPoint {
+                            kind,
+                            chuck: pairing.chuck,
+                            sphere: pairing.sphere,
+                            bar: opts.bar,
+                            shell_radius_mm: radius_mm,
+                            latitude_deg: lat,
+                            longitude_deg: lon,
+                            q: n.q.clone(),
+                        }
+                    };
+                    vias_total += vias.len();
+                    for v in &vias {
+                        plan.points.push(point(PointKind::Via, v));
+                    }
+                    let mut data = point(PointKind::Data, &node);
+                    // Keep the grid's own numbers for data points (no round trip through atan2).
+                    data.latitude_deg = lat;
+                    data.longitude_deg = lon;
+                    plan.points.push(data);
+                    planned += 1;
+                    prev = Some(node);
                 }
-                let Some((node, vias)) = done else {
+                if planned_here == 0 {
                     if furthest == Stage::Unreachable {
-                        let (tilt, roll) = opts.orientation.candidates(k)[0];
+                        let (tilt, roll) = opts.orientation.candidates(first_k)[0];
                         let seed = prev.as_ref().map_or(&start_q, |p| &p.q).clone();
                         if planner.reachable_ignoring_limits(&dir, tilt, roll, &seed) {
                             furthest = Stage::JointLimit;
@@ -805,38 +849,7 @@ pub fn plan_shells(
                         Stage::Interference => rejected.interference += 1,
                         Stage::NoPath => rejected.no_path += 1,
                     }
-                    continue;
-                };
-                k += 1;
-                let m = planner.manipulability(&node.q);
-                if planner.branch.is_none() {
-                    planner.branch = Some(m.signum());
                 }
-                min_manip = min_manip.min(m.abs());
-                let point = |kind, n: &Node| {
-                    let (lat, lon) = lat_lon_deg(&n.dir);
-                    PlanPoint {
-                        kind,
-                        chuck: pairing.chuck,
-                        sphere: pairing.sphere,
-                        bar: opts.bar,
-                        shell_radius_mm: radius_mm,
-                        latitude_deg: lat,
-                        longitude_deg: lon,
-                        q: n.q.clone(),
-                    }
-                };
-                vias_total += vias.len();
-                for v in &vias {
-                    plan.points.push(point(PointKind::Via, v));
-                }
-                let mut data = point(PointKind::Data, &node);
-                // Keep the grid's own numbers for data points (no round trip through atan2).
-                data.latitude_deg = lat;
-                data.longitude_deg = lon;
-                plan.points.push(data);
-                planned += 1;
-                prev = Some(node);
             }
         }
         reports.push(PairingReport {
