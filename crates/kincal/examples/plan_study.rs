@@ -98,6 +98,14 @@ fn main() {
         orientations_per_point: per_point,
         ..fit_opts.clone()
     };
+    if let (Ok(a), Ok(b)) = (std::env::var("LATS"), std::env::var("LONS")) {
+        let grid = |s: &str| {
+            let v: Vec<f64> = s.split(',').map(|v| v.parse().unwrap()).collect();
+            plan::linspace(v[0], v[1], v[2] as usize)
+        };
+        pool_opts.latitudes_deg = grid(&a);
+        pool_opts.longitudes_deg = grid(&b);
+    }
     if let (Ok(t), Ok(r)) = (std::env::var("TILTS"), std::env::var("ROLLS")) {
         let list = |s: &str| s.split(',').map(|v| v.parse().unwrap()).collect();
         pool_opts.orientation = plan::OrientationStrategy::Varied {
@@ -141,8 +149,10 @@ fn main() {
         let (plan, report) =
             select_plan(&nominal, &fixture, sigmas, &pool, &pool_opts, &region, &opts).unwrap();
         eprintln!(
-            "select {n} {criterion:?}: {:.2} s, {} pairings, {} vias, {} kept paths, predicted {:.4} mm",
+            "select {n} {criterion:?}: {:.2} s, {} exchanges (start {}), {} pairings, {} vias, {} kept paths, predicted {:.4} mm",
             t.elapsed().as_secs_f64(),
+            report.exchanges,
+            report.start,
             report.pairings,
             report.reconnect.via_points,
             report.reconnect.kept_paths,
@@ -153,6 +163,9 @@ fn main() {
             predicted_rms_mm: predicted(&plan),
             plans: vec![plan],
         });
+    }
+    if std::env::var("PREDICT_ONLY").is_ok() {
+        return;
     }
     // Random subsets of the same candidates, connected the same way.
     for n in [60, 120] {

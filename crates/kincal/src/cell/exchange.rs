@@ -632,7 +632,8 @@ pub fn select(
     }
     state.criterion = opts.criterion;
     state.refresh();
-    let mut best = (state.members(), exchange(&mut state, opts), 0, state.loss());
+    let made = exchange(&mut state, opts);
+    let mut best = (state.members(), made, 0, state.loss());
     let mut rng = rng_from_seed(opts.seed);
     for start in 1..=opts.restarts {
         let mut s = State::new(c, opts.criterion, weight, opts.ridge);

@@ -1030,6 +1030,57 @@ pub fn reconnect(
     Ok((out, report))
 }
 
+/// One point of a plan as the neutral JSON plan file writes it (ids 1-based, as in every file).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct PlanRecord {
+    pub index: usize,
+    pub kind: PointKind,
+    pub chuck: usize,
+    pub sphere: usize,
+    pub bar: String,
+    pub shell_radius_mm: f64,
+    pub latitude_deg: f64,
+    pub longitude_deg: f64,
+    /// Joint readings: deg for revolute, mm for prismatic joints (see `joint_units`).
+    pub q: Vec<f64>,
+}
+
+/// A plan as the neutral JSON file: the joint units and the points in order.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct PlanFile {
+    pub model: String,
+    /// `deg` or `mm` per joint.
+    pub joint_units: Vec<String>,
+    pub points: Vec<PlanRecord>,
+}
+
+/// The JSON view of `plan` ([`PlanFile`]).
+pub fn plan_file(plan: &Plan, model: &Model, fixture: &Fixture) -> PlanFile {
+    PlanFile {
+        model: model.name().to_string(),
+        joint_units: model.joints().iter().map(|j| j.kind.unit().to_string()).collect(),
+        points: plan
+            .points
+            .iter()
+            .enumerate()
+            .map(|(index, p)| PlanRecord {
+                index,
+                kind: p.kind,
+                chuck: p.chuck + 1,
+                sphere: p.sphere + 1,
+                bar: fixture
+                    .bars
+                    .get(p.bar)
+                    .map_or_else(|| (p.bar + 1).to_string(), |b| b.name.clone()),
+                shell_radius_mm: p.shell_radius_mm,
+                latitude_deg: p.latitude_deg,
+                longitude_deg: p.longitude_deg,
+                q: p.q.clone(),
+            })
+            .collect(),
+    }
+}
+
 /// Column names of a plan file for `model`: `index,kind,chuck,sphere,bar,shell_radius_mm,
 /// latitude_deg,longitude_deg,q1_deg..` (`qN_mm` for a prismatic joint).
 pub fn plan_csv_header(model: &Model) -> Vec<String> {

@@ -14,6 +14,7 @@ pub mod fixture_toml;
 pub mod model_toml;
 mod toml_doc;
 pub mod urdf;
+pub mod urscript;
 
 use std::fmt;
 use std::path::{Path, PathBuf};
