@@ -33,6 +33,11 @@ enum Command {
     Fixture(commands::fixture::FixtureCommand),
     /// Plan ball-bar shells off-line: `kincal plan --out plan.csv`.
     Plan(commands::plan::PlanArgs),
+    /// Predict a plan's accuracy before the robot moves: `kincal predict --plan plan.csv`.
+    Predict(commands::predict::PredictArgs),
+    /// Turn a controller's log into the measurement CSV: `kincal import urscript-log --log L --plan P --out data.csv`.
+    #[command(subcommand)]
+    Import(commands::import::ImportCommand),
     /// Simulate ball-bar readings of a perturbed robot: `kincal simulate --plan plan.csv --out data.csv`.
     Simulate(commands::simulate::SimulateArgs),
     /// Calibrate a model from measured data: `kincal calibrate --data data.csv --out calibrated.toml`.
@@ -51,6 +56,8 @@ fn main() -> ExitCode {
         Command::Model(cmd) => commands::model::run(cmd),
         Command::Fixture(cmd) => commands::fixture::run(cmd),
         Command::Plan(args) => commands::plan::run(args),
+        Command::Predict(args) => commands::predict::run(args),
+        Command::Import(cmd) => commands::import::run(cmd),
         Command::Simulate(args) => commands::simulate::run(args),
         Command::Calibrate(args) => commands::calibrate::run(args),
         Command::Validate(args) => commands::validate::run(args),

@@ -356,3 +356,121 @@ mod tests {
         }
     }
 }
+
+/// The predicted 1-sigma end-point error over a region: a map of the points' world x-y positions
+/// (the horizontal plane through the fixture), coloured by the error, beside its histogram.
+pub fn predicted_error(
+    stem: &Path,
+    positions_mm: &[[f64; 3]],
+    sigma_mm: &[f64],
+    title: &str,
+) -> Result<Vec<PathBuf>> {
+    draw_both(
+        stem,
+        &PredictedError {
+            positions_mm,
+            sigma_mm,
+            title,
+        },
+    )
+}
+
+struct PredictedError<'a> {
+    positions_mm: &'a [[f64; 3]],
+    sigma_mm: &'a [f64],
+    title: &'a str,
+}
+
+/// Blue (low) through green to red (high), for `t` in [0, 1].
+fn heat(t: f64) -> RGBColor {
+    let t = t.clamp(0.0, 1.0);
+    let (r, g, b) = if t < 0.5 {
+        (0.0, 2.0 * t, 1.0 - 2.0 * t)
+    } else {
+        (2.0 * t - 1.0, 2.0 - 2.0 * t, 0.0)
+    };
+    RGBColor((r * 220.0) as u8, (g * 200.0) as u8, (b * 230.0) as u8)
+}
+
+impl Figure for PredictedError<'_> {
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<()> {
+        root.fill(&WHITE).map_err(err)?;
+        let root = root
+            .titled(self.title, (FONT, 22))
+            .map_err(err)?;
+        let (left, right) = root.split_horizontally(SIZE.0 as i32 * 11 / 20);
+        let range = |k: usize| {
+            let (lo, hi) = self
+                .positions_mm
+                .iter()
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| {
+                    (a.min(p[k]), b.max(p[k]))
+                });
+            if lo.is_finite() && hi > lo {
+                let pad = 0.05 * (hi - lo);
+                (lo - pad, hi + pad)
+            } else {
+                (-1.0, 1.0)
+            }
+        };
+        let ((x0, x1), (y0, y1)) = (range(0), range(1));
+        let smax = self.sigma_mm.iter().fold(1e-12f64, |m, &v| m.max(v));
+        let mut map = ChartBuilder::on(&left)
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(55)
+            .build_cartesian_2d(x0..x1, y0..y1)
+            .map_err(err)?;
+        map.configure_mesh()
+            .x_desc("world x (mm)")
+            .y_desc("world y (mm)")
+            .x_label_formatter(&|v| format!("{v:.0}"))
+            .y_label_formatter(&|v| format!("{v:.0}"))
+            .label_style((FONT, 14))
+            .draw()
+            .map_err(err)?;
+        map.draw_series(
+            self.positions_mm
+                .iter()
+                .zip(self.sigma_mm)
+                .map(|(p, &s)| Circle::new((p[0], p[1]), 3, heat(s / smax).filled())),
+        )
+        .map_err(err)?;
+        map.draw_series(std::iter::once(Text::new(
+            format!("colour: 0 (blue) to {smax:.3} mm (red)"),
+            (x0 + 0.02 * (x1 - x0), y1 - 0.04 * (y1 - y0)),
+            (FONT, 14),
+        )))
+        .map_err(err)?;
+        let bins = 30usize;
+        let width = smax * 1.02 / bins as f64;
+        let mut counts = vec![0usize; bins];
+        for &s in self.sigma_mm {
+            counts[((s / width) as usize).min(bins - 1)] += 1;
+        }
+        let ymax = counts.iter().copied().max().unwrap_or(1) as f64 * 1.1;
+        let mut hist = ChartBuilder::on(&right)
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(50)
+            .build_cartesian_2d(0.0..smax * 1.02, 0.0..ymax)
+            .map_err(err)?;
+        hist.configure_mesh()
+            .x_desc("predicted 1-sigma end-point error (mm)")
+            .y_desc("configurations")
+            .x_label_formatter(&|v| format!("{v:.3}"))
+            .y_label_formatter(&|v| format!("{v:.0}"))
+            .label_style((FONT, 14))
+            .draw()
+            .map_err(err)?;
+        hist.draw_series(counts.iter().enumerate().map(|(k, &c)| {
+            let a = k as f64 * width;
+            Rectangle::new(
+                [(a, 0.0), (a + width, c as f64)],
+                heat((a + 0.5 * width) / smax).filled(),
+            )
+        }))
+        .map_err(err)?;
+        Ok(())
+    }
+}

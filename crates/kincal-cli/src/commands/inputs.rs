@@ -182,7 +182,7 @@ pub fn load_inputs(args: &DataArgs) -> Result<Inputs> {
 }
 
 /// Overrides noise sigmas from `--sigma KEY=VALUE,...`.
-fn apply_sigmas(sigmas: &mut NoiseSigmas, text: &str) -> Result<()> {
+pub fn apply_sigmas(sigmas: &mut NoiseSigmas, text: &str) -> Result<()> {
     for (key, v) in parse_key_values("--sigma", text)? {
         if v <= 0.0 {
             bail!("--sigma: {key} must be positive, got {v}");

@@ -1,16 +1,26 @@
-//! `kincal plan`: plan the ball-bar shells off-line and write the plan as CSV.
+//! `kincal plan`: plan the ball-bar shells off-line, or choose the fewest readings from them
+//! (`--select N`, `--target-mm E`), and write the plan as CSV, JSON or a URScript program, with
+//! its observability and predicted accuracy.
 
 use std::fmt::Write as _;
 use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use kincal::cell::plan::{Pairing, PlanOptions, linspace, plan_shells, write_plan_csv};
+use kincal::cell::exchange::Criterion;
+use kincal::cell::plan::{
+    Pairing, PlanOptions, PlanReport, linspace, plan_file, plan_shells, write_plan_csv,
+};
+use kincal::cell::predict::Prediction;
+use kincal::cell::select::{SelectOptions, SelectReport, SelectSize, select_plan};
 use kincal::io;
+use kincal::io::urscript::{UrScriptOptions, WaitFor, write_urscript};
+use serde::Serialize;
 
 use super::inputs::{
-    FixtureArgs, ModelArgs, check_outputs, emit, emit_json, load_fixture, load_model,
+    FixtureArgs, ModelArgs, apply_sigmas, check_outputs, emit, emit_json, load_fixture, load_model,
 };
+use super::predict;
 
 #[derive(Args)]
 pub struct PlanArgs {
@@ -33,9 +43,100 @@ pub struct PlanArgs {
     /// Pairings as CHUCK-SPHERE pairs, 1-based, comma-separated (e.g. 1-1,2-3); default all 9.
     #[arg(long)]
     pairings: Option<String>,
+    /// Choose this many readings from the candidate pool (the grid with --postures wrist
+    /// postures at each point) by the exchange algorithm.
+    #[arg(long, conflicts_with = "target_mm")]
+    select: Option<usize>,
+    /// Choose the fewest readings whose predicted RMS end-point error over the region is at most
+    /// this (mm).
+    #[arg(long)]
+    target_mm: Option<f64>,
+    /// Selection criterion: d (det of the information), a (its inverse's trace), e (its
+    /// smallest eigenvalue) or i (the predicted end-point error over --region).
+    #[arg(long, default_value = "i")]
+    criterion: String,
+    /// At most this many chuck/sphere pairings (bar mountings) in a selected plan.
+    #[arg(long)]
+    max_pairings: Option<usize>,
+    /// Wrist postures per grid point in the candidate pool of --select / --target-mm (of the 9
+    /// tilt/roll combinations).
+    #[arg(long, default_value_t = 9)]
+    postures: usize,
+    /// Seed of the selection's random starts and of a random region.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Random starts of the exchange, after the greedy one.
+    #[arg(long, default_value_t = 2)]
+    restarts: usize,
+    /// Where the accuracy matters, for the prediction and criterion i: `plan` (the plan's data
+    /// points; with a selection, the candidates'), `shells:BAR`, `random:N` or a plan CSV.
+    #[arg(long, default_value = "plan")]
+    region: String,
+    /// Output format: csv, json or urscript (default: by the extension of --out: .json, .script
+    /// or .urscript, else csv).
+    #[arg(long)]
+    format: Option<String>,
+    /// URScript: wait at each reading for the operator to type the length (`operator`) or for
+    /// standard digital input N (`din:N`).
+    #[arg(long, default_value = "operator")]
+    wait: String,
+    /// Noise sigmas overriding the fixture's for the prediction: KEY=VALUE,...
+    #[arg(long)]
+    sigma: Option<String>,
+    /// Write the predicted-error figure as STEM.png and STEM.svg.
+    #[arg(long)]
+    figure: Option<PathBuf>,
     /// Print the report as JSON.
     #[arg(long)]
     json: bool,
+}
+
+#[derive(Serialize)]
+struct PlanJson<'a> {
+    plan: &'a PlanReport,
+    selection: Option<&'a SelectReport>,
+    prediction: &'a Prediction,
+}
+
+#[derive(Clone, Copy, PartialEq)]
+enum Format {
+    Csv,
+    Json,
+    UrScript,
+}
+
+fn format_of(args: &PlanArgs) -> Result<Format> {
+    let name = match &args.format {
+        Some(f) => f.to_ascii_lowercase(),
+        None => args
+            .out
+            .extension()
+            .and_then(|e| e.to_str())
+            .map(|e| e.to_ascii_lowercase())
+            .unwrap_or_default(),
+    };
+    Ok(match name.as_str() {
+        "json" => Format::Json,
+        "urscript" | "script" => Format::UrScript,
+        "csv" | "" => Format::Csv,
+        _ if args.format.is_none() => Format::Csv,
+        other => bail!("--format {other:?}: expected csv, json or urscript"),
+    })
+}
+
+fn parse_wait(s: &str) -> Result<WaitFor> {
+    if s == "operator" {
+        return Ok(WaitFor::Operator);
+    }
+    if let Some(n) = s.strip_prefix("din:") {
+        let n: u8 = n
+            .parse()
+            .ok()
+            .filter(|&n| n < 8)
+            .with_context(|| format!("--wait din:N: {n:?} is not an input 0 to 7"))?;
+        return Ok(WaitFor::DigitalInput(n));
+    }
+    bail!("--wait {s:?}: expected operator or din:N")
 }
 
 fn parse_grid(s: &str, what: &str) -> Result<Vec<f64>> {
@@ -83,7 +184,14 @@ pub fn run(args: PlanArgs) -> Result<()> {
     let loaded = load_fixture(&args.fixture)?;
     let (model, model_file) = load_model(&args.model, &loaded)?;
     let inputs: Vec<PathBuf> = model_file.into_iter().chain(loaded.path.clone()).collect();
-    check_outputs(&[args.out.as_path()], &inputs)?;
+    let figure_files: Vec<PathBuf> = args
+        .figure
+        .iter()
+        .flat_map(|f| [f.with_extension("png"), f.with_extension("svg")])
+        .collect();
+    let mut outputs = vec![args.out.as_path()];
+    outputs.extend(figure_files.iter().map(PathBuf::as_path));
+    check_outputs(&outputs, &inputs)?;
     let fixture = loaded.fixture;
     let bar = match fixture.bar_index(&args.bar) {
         Some(b) => b,
@@ -101,7 +209,20 @@ pub fn run(args: PlanArgs) -> Result<()> {
             ),
         },
     };
-    let opts = PlanOptions {
+    let format = format_of(&args)?;
+    let wait = parse_wait(&args.wait)?;
+    let criterion = Criterion::parse(&args.criterion)
+        .with_context(|| format!("--criterion {:?}: expected d, a, e or i", args.criterion))?;
+    let mut sigmas = loaded.sigmas;
+    if let Some(text) = &args.sigma {
+        apply_sigmas(&mut sigmas, text)?;
+    }
+    let size = match (args.select, args.target_mm) {
+        (Some(n), _) => Some(SelectSize::Readings(n)),
+        (None, Some(e)) => Some(SelectSize::TargetRmsMm(e)),
+        (None, None) => None,
+    };
+    let mut opts = PlanOptions {
         bar,
         latitudes_deg: parse_grid(&args.latitudes, "latitudes")?,
         longitudes_deg: parse_grid(&args.longitudes, "longitudes")?,
@@ -111,19 +232,73 @@ pub fn run(args: PlanArgs) -> Result<()> {
         },
         ..PlanOptions::default()
     };
-    let (plan, report) = plan_shells(&model, &fixture, &opts)?;
+    if size.is_some() {
+        if args.postures == 0 {
+            bail!("--postures must be at least 1");
+        }
+        opts.orientations_per_point = args.postures;
+    }
+    let (grid, report) = plan_shells(&model, &fixture, &opts)?;
+    let region = predict::parse_region(&args.region, &grid, &model, &fixture, args.seed)?;
+    let (plan, selection) = match size {
+        None => (grid, None),
+        Some(size) => {
+            let sel = SelectOptions {
+                size,
+                criterion,
+                max_pairings: args.max_pairings,
+                restarts: args.restarts,
+                seed: args.seed,
+            };
+            let (plan, r) = select_plan(&model, &fixture, sigmas, &grid, &opts, &region, &sel)?;
+            (plan, Some(r))
+        }
+    };
+    // The plan's own data points are the region of an unselected plan's `plan` keyword.
+    let region = if size.is_some() || args.region != "plan" {
+        region
+    } else {
+        predict::parse_region("plan", &plan, &model, &fixture, args.seed)?
+    };
+    let prediction = predict::predict_plan(&model, &fixture, sigmas, &plan, &region)?;
 
-    let mut csv = Vec::new();
-    write_plan_csv(&plan, &model, &mut csv)?;
-    io::write_atomic(&args.out, &csv)?;
+    let bytes = match format {
+        Format::Csv => {
+            let mut csv = Vec::new();
+            write_plan_csv(&plan, &model, &mut csv)?;
+            csv
+        }
+        Format::Json => {
+            let mut j = serde_json::to_vec_pretty(&plan_file(&plan, &model, &fixture))?;
+            j.push(b'\n');
+            j
+        }
+        Format::UrScript => {
+            let o = UrScriptOptions {
+                wait,
+                ..UrScriptOptions::default()
+            };
+            write_urscript(&plan, &model, &fixture, &o)?.into_bytes()
+        }
+    };
+    io::write_atomic(&args.out, &bytes)?;
+    let mut figures = Vec::new();
+    if let Some(stem) = &args.figure {
+        figures = predict::figure(stem, &prediction, "predicted end-point error of the plan")?;
+    }
 
     if args.json {
-        return emit_json(&report);
+        return emit_json(&PlanJson {
+            plan: &report,
+            selection: selection.as_ref(),
+            prediction: &prediction,
+        });
     }
     let mut s = String::new();
     writeln!(
         s,
-        "plan for {} on {} ({} mm shells): {} data points, {} via points, {} of {} grid points rejected",
+        "{} for {} on {} ({} mm shells): {} data points, {} via points, {} of {} grid points rejected",
+        if selection.is_some() { "candidates" } else { "plan" },
         model.name(),
         report.bar,
         report.shell_radius_mm,
@@ -166,6 +341,34 @@ pub fn run(args: PlanArgs) -> Result<()> {
             p.max_bar_deviation_mm
         )?;
     }
+    if let Some(r) = &selection {
+        writeln!(
+            s,
+            "selected {} of {} readings by criterion {} (value {:.6e}; {} exchanges, start {}), {} pairings (bar mountings), {} via points ({} moves replanned, {} kept the candidates' path)",
+            r.selected,
+            r.candidates,
+            args.criterion.to_ascii_lowercase(),
+            r.criterion_value,
+            r.exchanges,
+            r.start,
+            r.pairings,
+            r.reconnect.via_points,
+            r.reconnect.replanned_moves,
+            r.reconnect.kept_paths
+        )?;
+        writeln!(
+            s,
+            "predicted RMS over the region: all {} candidates {:.4} mm, the selection {:.4} mm",
+            r.candidates, r.candidates_predicted_rms_mm, r.predicted_rms_mm
+        )?;
+        for (n, rms) in &r.sizes_tried {
+            writeln!(s, "  tried {n} readings: {rms:.4} mm")?;
+        }
+    }
+    predict::render(&mut s, &prediction, &sigmas, &args.region)?;
     writeln!(s, "wrote {}", args.out.display())?;
+    for f in figures {
+        writeln!(s, "wrote {}", f.display())?;
+    }
     emit(&s)
 }

@@ -346,3 +346,56 @@ pub fn read_urscript_log(
     }
     Ok(data)
 }
+
+/// Bar lengths by plan index from a CSV with columns `index` and `length_mm` (others ignored),
+/// for readings logged without a length.
+pub fn read_lengths_csv(path: &Path) -> Result<HashMap<usize, f64>, IoError> {
+    let text = crate::io::read_text(path)?;
+    let mut r = csv::ReaderBuilder::new()
+        .trim(csv::Trim::All)
+        .from_reader(text.as_bytes());
+    let header = r
+        .headers()
+        .map_err(|e| IoError::new(IoErrorKind::Syntax, path, e.to_string()).at_line(1))?
+        .clone();
+    let col = |name: &str| {
+        header
+            .iter()
+            .position(|h| h.eq_ignore_ascii_case(name))
+            .ok_or_else(|| {
+                IoError::new(IoErrorKind::Missing, path, "missing header column")
+                    .at_line(1)
+                    .with_field(crate::io::Field::Column(name.into()))
+            })
+    };
+    let (ci, cl) = (col("index")?, col("length_mm")?);
+    let mut out = HashMap::new();
+    for rec in r.records() {
+        let rec = rec.map_err(|e| IoError::new(IoErrorKind::Syntax, path, e.to_string()))?;
+        let line = rec.position().map_or(0, |p| p.line() as usize);
+        let at = |column: &str, m: String, kind| {
+            IoError::new(kind, path, m)
+                .at_line(line)
+                .with_field(crate::io::Field::Column(column.into()))
+        };
+        let (i, l) = (rec.get(ci).unwrap_or(""), rec.get(cl).unwrap_or(""));
+        let index: usize = i.parse().map_err(|_| {
+            at("index", format!("{i:?} is not a plan index"), IoErrorKind::Type)
+        })?;
+        let length: f64 = l
+            .parse()
+            .ok()
+            .filter(|v: &f64| v.is_finite() && *v > 0.0)
+            .ok_or_else(|| {
+                at("length_mm", format!("{l:?} is not a positive length"), IoErrorKind::Invalid)
+            })?;
+        if out.insert(index, length).is_some() {
+            return Err(at(
+                "index",
+                format!("plan index {index} given twice"),
+                IoErrorKind::Invalid,
+            ));
+        }
+    }
+    Ok(out)
+}

@@ -214,10 +214,10 @@ fn uncertainty_scaled(
     let kept: Vec<usize> = (0..nf).filter(|&k| eig.eigenvalues[k] > cut).collect();
     let rank = kept.len();
     let m = ne.n_residuals;
-    if m <= rank {
+    if from_residuals && m <= rank {
         return Err(UncertaintyError::NoDegreesOfFreedom { residuals: m, rank });
     }
-    let dof = m - rank;
+    let dof = m.saturating_sub(rank);
     let s2 = if from_residuals {
         2.0 * ne.cost / dof as f64
     } else {
