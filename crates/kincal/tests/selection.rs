@@ -1,0 +1,415 @@
+//! Fewer readings: the exchange algorithm against brute force, the predicted accuracy against an
+//! independent finite-difference covariance, selected and reconnected plans, and the URScript
+//! program and log round trips.
+
+use std::collections::HashMap;
+use std::path::Path;
+use std::sync::OnceLock;
+
+use kincal::cell::exchange::{self, CandidateRows, Criterion, ExchangeOptions};
+use kincal::cell::plan::*;
+use kincal::cell::predict::{self, Observability, Region, plate_centre_mm};
+use kincal::cell::random::{rng_from_seed, standard_normal};
+use kincal::cell::select::{self, SelectOptions, SelectSize, select_plan};
+use kincal::cell::simulate::{NoiseModel, perturb, simulate};
+use kincal::io::urscript::{self, UrScriptOptions, WaitFor};
+use kincal::model::samples::{paper_fixture, puma560};
+use kincal::paper::paper_tolerances;
+use kincal::solve::identifiability::{IdentifiabilityOptions, analyze};
+use kincal::*;
+use nalgebra::{DMatrix, Vector3};
+
+/// A small candidate pool: a 4 x 6 grid on every pairing with three wrist postures per point.
+fn pool() -> &'static (Plan, PlanOptions) {
+    static POOL: OnceLock<(Plan, PlanOptions)> = OnceLock::new();
+    POOL.get_or_init(|| {
+        let opts = PlanOptions {
+            latitudes_deg: linspace(15.0, 65.0, 4),
+            longitudes_deg: linspace(130.0, 230.0, 6),
+            orientations_per_point: 3,
+            ..PlanOptions::default()
+        };
+        let (plan, _) = plan_shells(&puma560(), &paper_fixture(), &opts).unwrap();
+        (plan, opts)
+    })
+}
+
+fn random_rows(n: usize, p: usize, seed: u64) -> CandidateRows {
+    let mut rng = rng_from_seed(seed);
+    CandidateRows {
+        dim: p,
+        rows: (0..n * p).map(|_| standard_normal(&mut rng)).collect(),
+        starts: (0..=n).collect(),
+        groups: vec![0; n],
+    }
+}
+
+/// Every `k`-subset of `0..n`.
+fn subsets(n: usize, k: usize) -> Vec<Vec<usize>> {
+    let mut out = Vec::new();
+    let mut cur = Vec::new();
+    fn rec(start: usize, n: usize, k: usize, cur: &mut Vec<usize>, out: &mut Vec<Vec<usize>>) {
+        if cur.len() == k {
+            out.push(cur.clone());
+            return;
+        }
+        for i in start..n {
+            cur.push(i);
+            rec(i + 1, n, k, cur, out);
+            cur.pop();
+        }
+    }
+    rec(0, n, k, &mut cur, &mut out);
+    out
+}
+
+/// Information of a subset, written out here (not the library's).
+fn gram(c: &CandidateRows, s: &[usize]) -> DMatrix<f64> {
+    let x = DMatrix::from_fn(s.len(), c.dim, |r, j| c.rows[s[r] * c.dim + j]);
+    x.transpose() * x
+}
+
+#[test]
+fn exchange_finds_the_brute_force_optimum() {
+    let (n, p, k) = (13, 4, 6);
+    let w = DMatrix::from_fn(p, p, |i, j| if i == j { 1.0 + i as f64 } else { 0.2 });
+    for seed in 1..=5 {
+        let c = random_rows(n, p, seed);
+        // Brute force over all 1716 designs, by LU determinant and explicit inverse.
+        let all = subsets(n, k);
+        let score = |s: &[usize], crit: Criterion| -> f64 {
+            let m = gram(&c, s);
+            match crit {
+                Criterion::D => m.determinant().ln(),
+                Criterion::A => -m.clone().try_inverse().unwrap().trace(),
+                Criterion::I => -(&w * m.clone().try_inverse().unwrap()).trace(),
+                Criterion::E => m.symmetric_eigenvalues().min(),
+            }
+        };
+        for crit in [Criterion::D, Criterion::A, Criterion::E, Criterion::I] {
+            let best = all
+                .iter()
+                .map(|s| score(s, crit))
+                .fold(f64::NEG_INFINITY, f64::max);
+            let sel = exchange::select(
+                &c,
+                Some(&w),
+                &ExchangeOptions {
+                    n: k,
+                    criterion: crit,
+                    restarts: 4,
+                    seed,
+                    ..ExchangeOptions::default()
+                },
+            )
+            .unwrap();
+            assert_eq!(sel.selected.len(), k);
+            let got = score(&sel.selected, crit);
+            // The reported value is the design's own.
+            let reported = match crit {
+                Criterion::D | Criterion::E => sel.value,
+                _ => -sel.value,
+            };
+            assert!((reported - got).abs() < 1e-9 * got.abs().max(1.0), "{crit:?}");
+            assert!(
+                got >= best - 1e-9 * best.abs().max(1.0),
+                "{crit:?} seed {seed}: {got} below the optimum {best}"
+            );
+        }
+    }
+}
+
+#[test]
+fn exchange_is_deterministic_and_caps_groups() {
+    let mut c = random_rows(300, 6, 9);
+    c.groups = (0..300).map(|i| i % 7).collect();
+    let opts = ExchangeOptions {
+        n: 25,
+        max_groups: Some(3),
+        seed: 4,
+        ..ExchangeOptions::default()
+    };
+    let a = exchange::select(&c, None, &opts).unwrap();
+    let b = exchange::select(&c, None, &opts).unwrap();
+    assert_eq!(a, b);
+    assert_eq!(a.selected.len(), 25);
+    let mut groups: Vec<usize> = a.selected.iter().map(|&i| c.groups[i]).collect();
+    groups.sort_unstable();
+    groups.dedup();
+    assert!(groups.len() <= 3 && a.groups == groups.len(), "{groups:?}");
+    // Without the cap the design is at least as good.
+    let free = exchange::select(&c, None, &ExchangeOptions { max_groups: None, ..opts }).unwrap();
+    assert!(free.value >= a.value - 1e-9);
+    assert!(exchange::select(&c, None, &ExchangeOptions { n: 301, ..opts }).is_err());
+    assert!(
+        exchange::select(&c, None, &ExchangeOptions { criterion: Criterion::I, ..opts }).is_err()
+    );
+}
+
+#[test]
+fn observability_indices_of_known_singular_values() {
+    let o = Observability::from_singular_values(&[4.0, 2.0, 1.0, 1e-14], 3);
+    assert_eq!(o.identified, 3);
+    assert!((o.o1_geometric_mean - 2.0).abs() < 1e-12);
+    assert_eq!(o.o3_smallest, 1.0);
+    assert!((o.o4_noise_amplification - 0.25).abs() < 1e-15);
+    assert!((o.condition_number - 4.0).abs() < 1e-15);
+    assert!((o.o5_harmonic - 1.0 / 1.75).abs() < 1e-15);
+}
+
+/// World position of `point` with the model's parameters `p`.
+fn position(model: &Model, p: &[f64], q: &[f64], point: &Vector3<f64>) -> Vector3<f64> {
+    let m = model.with_params(p).unwrap();
+    let chain = Chain::new(&m);
+    let mut ws = Workspace::new(&chain);
+    forward_kinematics(&chain, &mut ws, q).transform_point(point)
+}
+
+#[test]
+fn predicted_error_matches_a_finite_difference_covariance() {
+    let (model, fixture) = (puma560(), paper_fixture());
+    let (candidates, _) = pool();
+    // Every fourth candidate: a plan of about 150 readings.
+    let mut plan = Plan::default();
+    for p in candidates.points.iter().filter(|p| p.kind == PointKind::Data).step_by(4) {
+        plan.points.push(p.clone());
+    }
+    let sigma = 0.05;
+    let sigmas = NoiseSigmas {
+        ballbar_mm: sigma,
+        ..NoiseSigmas::default()
+    };
+    let held = Region::from_plan(&plan, plate_centre_mm(&fixture));
+    let region = Region {
+        configurations: held.configurations[..5].to_vec(),
+        ..held
+    };
+    let data = predict::plan_dataset(&model, &fixture, &plan).unwrap();
+    let problem = Problem::new(&model, &fixture, &data, sigmas);
+    let pred = predict::predict(&problem, &region).unwrap();
+    assert_eq!(pred.readings, plan.n_data());
+    assert_eq!(pred.undetermined, 0);
+
+    // Independent: the free set's Jacobian by central differences of the bar lengths.
+    let ident = analyze(
+        &problem,
+        &problem.initial_params(),
+        &IdentifiabilityOptions::default(),
+    )
+    .unwrap();
+    let free: Vec<usize> = ident.free.iter().map(|p| p.index).collect();
+    assert_eq!(free.len(), pred.free);
+    let p0 = model.params().to_vec();
+    let h = 1e-5;
+    let step = |j: usize, d: f64| {
+        let mut p = p0.clone();
+        p[j] += d;
+        p
+    };
+    let mut jac = DMatrix::zeros(plan.n_data(), free.len());
+    for (r, pt) in plan.points.iter().enumerate() {
+        let (c, s) = (fixture.chucks_mm[pt.chuck], fixture.spheres_mm[pt.sphere]);
+        for (k, &j) in free.iter().enumerate() {
+            let lp = (position(&model, &step(j, h), &pt.q, &s) - c).norm();
+            let lm = (position(&model, &step(j, -h), &pt.q, &s) - c).norm();
+            jac[(r, k)] = (lp - lm) / (2.0 * h) / sigma;
+        }
+    }
+    let cov = (jac.transpose() * &jac).try_inverse().unwrap();
+    for (q, got) in region.configurations.iter().zip(&pred.points) {
+        let pt = region.point_in_endpoint_mm;
+        let mut g = DMatrix::zeros(3, free.len());
+        for (k, &j) in free.iter().enumerate() {
+            let d = (position(&model, &step(j, h), q, &pt) - position(&model, &step(j, -h), q, &pt))
+                / (2.0 * h);
+            for a in 0..3 {
+                g[(a, k)] = d[a];
+            }
+        }
+        let want = (&g * &cov * g.transpose()).trace().sqrt();
+        assert!(
+            (got.sigma_mm - want).abs() < 1e-3 * want,
+            "{} vs {want}",
+            got.sigma_mm
+        );
+    }
+    let rms = (pred.points.iter().map(|p| p.sigma_mm.powi(2)).sum::<f64>() / 5.0).sqrt();
+    assert!((pred.rms_mm - rms).abs() < 1e-12);
+
+    // The selection's criterion I (its own Sherman-Morrison path) gives the same RMS.
+    let groups = vec![0; data.len()];
+    let info = select::information_rows(&problem, groups).unwrap();
+    let w = select::region_weight(&problem, &info, &region);
+    let all: Vec<usize> = (0..data.len()).collect();
+    let via_select = select::predicted_rms_mm(&info, &w, &all);
+    assert!((via_select - pred.rms_mm).abs() < 1e-6 * pred.rms_mm);
+}
+
+/// Bar length on the nominal robot.
+fn bar_length(model: &Model, fixture: &Fixture, p: &PlanPoint) -> f64 {
+    let s = fixture.spheres_mm[p.sphere];
+    (position(model, model.params(), &p.q, &s) - fixture.chucks_mm[p.chuck]).norm()
+}
+
+#[test]
+fn selected_plan_keeps_chosen_points_and_checked_moves() {
+    let (model, fixture) = (puma560(), paper_fixture());
+    let (candidates, opts) = pool();
+    let region = Region::random(&model, &fixture, 200, 20.0, plate_centre_mm(&fixture), 3);
+    assert_eq!(region.configurations.len(), 200);
+    let sel = SelectOptions {
+        size: SelectSize::Readings(60),
+        max_pairings: Some(5),
+        ..SelectOptions::default()
+    };
+    let sigmas = NoiseSigmas::default();
+    let (plan, report) =
+        select_plan(&model, &fixture, sigmas, candidates, opts, &region, &sel).unwrap();
+    let again = select_plan(&model, &fixture, sigmas, candidates, opts, &region, &sel).unwrap();
+    assert_eq!(plan, again.0, "the same seed gives the same plan");
+    assert_eq!(plan.n_data(), 60);
+    assert_eq!(report.selected, 60);
+    assert!(report.pairings <= 5);
+    let mut pairings: Vec<(usize, usize)> = plan.points.iter().map(|p| (p.chuck, p.sphere)).collect();
+    pairings.dedup();
+    assert_eq!(pairings.len(), report.pairings, "each pairing visited once");
+    // Every data point is a candidate's, in the candidates' order.
+    let cand: Vec<&PlanPoint> =
+        candidates.points.iter().filter(|p| p.kind == PointKind::Data).collect();
+    let mut at = 0;
+    for p in plan.points.iter().filter(|p| p.kind == PointKind::Data) {
+        at += cand[at..].iter().position(|c| *c == p).expect("a candidate, in order") + 1;
+    }
+    // Independent check of every move: limits, and the bar in travel on 0.25-deg samples.
+    let bar = &fixture.bars[0];
+    for w in plan.points.windows(2) {
+        assert!(model.within_limits(&w[1].q));
+        if (w[0].chuck, w[0].sphere) != (w[1].chuck, w[1].sphere) {
+            continue;
+        }
+        let step = w[0].q.iter().zip(&w[1].q).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+        let n = (step / 0.25).ceil().max(1.0) as usize;
+        for s in 0..=n {
+            let t = s as f64 / n as f64;
+            let mut p = w[0].clone();
+            p.q = w[0].q.iter().zip(&w[1].q).map(|(a, b)| a + (b - a) * t).collect();
+            let l = bar_length(&model, &fixture, &p);
+            assert!(bar.in_travel(l), "move sample at {l} mm");
+        }
+    }
+    // The prediction is better than the pool's worst-case and finite.
+    assert!(report.predicted_rms_mm.is_finite() && report.predicted_rms_mm > 0.0);
+    assert!(report.candidates_predicted_rms_mm < report.predicted_rms_mm);
+
+    // A target: the smallest size meeting it (the size below it does not).
+    let target = report.predicted_rms_mm;
+    let sel_t = SelectOptions {
+        size: SelectSize::TargetRmsMm(target),
+        max_pairings: None,
+        ..sel
+    };
+    let (tplan, t) = select_plan(&model, &fixture, sigmas, candidates, opts, &region, &sel_t).unwrap();
+    assert!(t.predicted_rms_mm <= target);
+    assert_eq!(tplan.n_data(), t.selected);
+    assert!(t.selected <= 60, "no cap: at most the capped size");
+    if let Some(&(_, below)) = t.sizes_tried.iter().find(|(n, _)| *n == t.selected - 1) {
+        assert!(below > target);
+    }
+    let too_low = SelectOptions {
+        size: SelectSize::TargetRmsMm(1e-6),
+        ..sel_t
+    };
+    assert!(select_plan(&model, &fixture, sigmas, candidates, opts, &region, &too_low).is_err());
+}
+
+#[test]
+fn urscript_of_the_demo_plan_parses_back_into_the_same_poses() {
+    let (model, fixture) = (puma560(), paper_fixture());
+    let (plan, _) = plan_shells(&model, &fixture, &PlanOptions::default()).unwrap();
+    assert_eq!(plan.n_data(), 835);
+    let text = urscript::write_urscript(&plan, &model, &fixture, &UrScriptOptions::default())
+        .unwrap();
+    let moves = urscript::parse_urscript_moves(&text, Path::new("demo.script")).unwrap();
+    assert_eq!(moves.len(), plan.points.len());
+    for (k, (m, p)) in moves.iter().zip(&plan.points).enumerate() {
+        assert_eq!(m.index, k);
+        assert_eq!(m.kind, p.kind);
+        assert_eq!(m.q_deg, p.q, "point {k}: the same bits");
+    }
+    // One mounting dialogue per pairing, one length request per reading.
+    assert_eq!(text.matches("popup(\"Mount").count(), 9);
+    assert_eq!(text.matches("request_float_from_primary_client").count(), 835);
+    let din = UrScriptOptions {
+        wait: WaitFor::DigitalInput(3),
+        ..UrScriptOptions::default()
+    };
+    let text = urscript::write_urscript(&plan, &model, &fixture, &din).unwrap();
+    assert_eq!(text.matches("get_standard_digital_in(3)").count(), 2 * 835);
+    // A damaged line is named.
+    let bad = text.replacen("movej([d2r(", "movej([d2r(x", 1);
+    let e = urscript::parse_urscript_moves(&bad, Path::new("demo.script")).unwrap_err();
+    assert!(e.to_string().starts_with("demo.script:"), "{e}");
+}
+
+#[test]
+fn urscript_log_becomes_the_measurement_data() {
+    let (model, fixture) = (puma560(), paper_fixture());
+    let (candidates, _) = pool();
+    let mut plan = Plan::default();
+    plan.points = candidates.points[..120].to_vec();
+    let truth = perturb(&model, &paper_tolerances(), 5);
+    let run = simulate(&truth, &fixture, &plan, &NoiseModel::default(), 5).unwrap();
+    // A controller log as a UR writes it: a time stamp and source before each message.
+    let mut log = String::from("2026-12-15 10:00:00.000 Program kincal_plan started\n");
+    let mut lengths = HashMap::new();
+    for (i, r) in run.data.readings().iter().enumerate() {
+        let Observation::BallBar { length_mm, .. } = r.observation else {
+            unreachable!()
+        };
+        let q: Vec<String> = run.data.q(i)
+            .iter()
+            .map(|d| format!("{}", (d.to_radians() * 1e6).round() as i64))
+            .collect();
+        // Every other reading without a length (digital input): it comes from the file.
+        let um = if i % 2 == 0 {
+            ((length_mm * 1000.0).round() as i64).to_string()
+        } else {
+            lengths.insert(r.pose_id as usize, length_mm);
+            "-1".to_string()
+        };
+        log.push_str(&format!(
+            "2026-12-15 10:00:{:02}.000 ROBOT_CONTROLLER kincal_reading [{}, {um}, {}]\n",
+            i % 60,
+            r.pose_id,
+            q.join(", ")
+        ));
+    }
+    let path = Path::new("log_history.txt");
+    let data = urscript::read_urscript_log(&log, path, &plan, &model, &fixture, &lengths).unwrap();
+    assert_eq!(data.len(), run.data.len());
+    for i in 0..data.len() {
+        assert_eq!(data.reading(i).pose_id, run.data.reading(i).pose_id);
+        for (a, b) in data.q(i).iter().zip(run.data.q(i)) {
+            assert!((a - b).abs() < 0.51e-6_f64.to_degrees(), "{a} vs {b}");
+        }
+        match (data.reading(i).observation, run.data.reading(i).observation) {
+            (
+                Observation::BallBar { chuck, sphere, bar, length_mm },
+                Observation::BallBar { chuck: c, sphere: s, bar: b, length_mm: l },
+            ) => {
+                assert_eq!((chuck, sphere, bar), (c, s, b));
+                assert!((length_mm - l).abs() <= 0.5e-3 + 1e-12);
+            }
+            _ => panic!("not a ball-bar reading"),
+        }
+    }
+    // Bad lines are named by line; a missing length is an error.
+    let e = urscript::read_urscript_log(&log, path, &plan, &model, &fixture, &HashMap::new())
+        .unwrap_err();
+    assert!(e.to_string().contains("log_history.txt:3:"), "{e}");
+    let via = plan.points.iter().position(|p| p.kind == PointKind::Via).unwrap();
+    let bad = format!("{log}kincal_reading [{via}, 460000, 0, 0, 0, 0, 0, 0]\n");
+    let e = urscript::read_urscript_log(&bad, path, &plan, &model, &fixture, &lengths).unwrap_err();
+    assert!(e.to_string().contains("not a data point"), "{e}");
+    assert!(urscript::read_urscript_log("nothing", path, &plan, &model, &fixture, &lengths).is_err());
+}
