@@ -395,9 +395,7 @@ fn heat(t: f64) -> RGBColor {
 impl Figure for PredictedError<'_> {
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<()> {
         root.fill(&WHITE).map_err(err)?;
-        let root = root
-            .titled(self.title, (FONT, 22))
-            .map_err(err)?;
+        let root = root.titled(self.title, (FONT, 22)).map_err(err)?;
         let (left, right) = root.split_horizontally(SIZE.0 as i32 * 11 / 20);
         let range = |k: usize| {
             let (lo, hi) = self

@@ -45,3 +45,73 @@ fn plan_nine_pairings_460(bencher: divan::Bencher) {
     let options = PlanOptions::default();
     bencher.bench(|| black_box(plan_shells(&model, &fixture, &options).unwrap()));
 }
+
+/// The candidate pool of pose selection (the 460 mm shells with all 9 wrist postures at each
+/// grid point: 5022 readings), its rows and the weight of criterion I over the 610 mm shells.
+fn selection_inputs() -> (
+    kincal::Model,
+    kincal::Fixture,
+    kincal::cell::plan::Plan,
+    PlanOptions,
+    kincal::cell::predict::Region,
+) {
+    use kincal::cell::predict::{Region, plate_centre_mm};
+    let (model, fixture) = (puma560(), paper_fixture());
+    let opts = PlanOptions {
+        orientations_per_point: 9,
+        ..PlanOptions::default()
+    };
+    let (pool, _) = plan_shells(&model, &fixture, &opts).unwrap();
+    let held = PlanOptions {
+        bar: 1,
+        ..PlanOptions::default()
+    };
+    let region = Region::from_plan(
+        &plan_shells(&model, &fixture, &held).unwrap().0,
+        plate_centre_mm(&fixture),
+    );
+    (model, fixture, pool, opts, region)
+}
+
+/// Choosing 120 of the 5022 candidates by the exchange alone (greedy start, exchanges, two
+/// random starts), rows prebuilt; single-threaded code.
+#[divan::bench(args = ["d", "i"], sample_count = 5, sample_size = 1)]
+fn select_120_of_5000(bencher: divan::Bencher, criterion: &str) {
+    use kincal::cell::exchange::{self, Criterion, ExchangeOptions};
+    use kincal::cell::{predict, select};
+    let (model, fixture, pool, _, region) = selection_inputs();
+    let data = predict::plan_dataset(&model, &fixture, &pool).unwrap();
+    assert_eq!(data.len(), 5022);
+    let problem = Problem::new(&model, &fixture, &data, NoiseSigmas::default());
+    let info = select::information_rows(&problem, vec![0; data.len()]).unwrap();
+    let weight = select::region_weight(&problem, &info, &region);
+    let opts = ExchangeOptions {
+        n: 120,
+        criterion: Criterion::parse(criterion).unwrap(),
+        ..ExchangeOptions::default()
+    };
+    bencher.bench(|| black_box(exchange::select(&info.rows, Some(&weight), &opts).unwrap()));
+}
+
+/// The whole of `kincal plan --select 120` after the pool is planned: nominal readings, the
+/// identifiability analysis, rows, the exchange (criterion I) and the reconnected paths.
+#[divan::bench(sample_count = 3, sample_size = 1)]
+fn select_plan_120_of_5000(bencher: divan::Bencher) {
+    use kincal::cell::select::{SelectOptions, select_plan};
+    let (model, fixture, pool, opts, region) = selection_inputs();
+    let sel = SelectOptions::default();
+    bencher.bench(|| {
+        black_box(
+            select_plan(
+                &model,
+                &fixture,
+                NoiseSigmas::default(),
+                &pool,
+                &opts,
+                &region,
+                &sel,
+            )
+            .unwrap(),
+        )
+    });
+}

@@ -146,8 +146,10 @@ fn main() {
             criterion,
             ..SelectOptions::default()
         };
-        let (plan, report) =
-            select_plan(&nominal, &fixture, sigmas, &pool, &pool_opts, &region, &opts).unwrap();
+        let (plan, report) = select_plan(
+            &nominal, &fixture, sigmas, &pool, &pool_opts, &region, &opts,
+        )
+        .unwrap();
         eprintln!(
             "select {n} {criterion:?}: {:.2} s, {} exchanges (start {}), {} pairings, {} vias, {} kept paths, predicted {:.4} mm",
             t.elapsed().as_secs_f64(),
@@ -239,7 +241,11 @@ fn main() {
         println!(
             "{:<16} {:>9} {:>9.4}mm {:>9.4}mm {:>9.4}mm {:>9.4}mm {:>10.2}   median/grid {:.2}",
             d.name,
-            d.plans[0].points.iter().filter(|p| p.kind == PointKind::Data).count(),
+            d.plans[0]
+                .points
+                .iter()
+                .filter(|p| p.kind == PointKind::Data)
+                .count(),
             d.predicted_rms_mm,
             mc,
             med,

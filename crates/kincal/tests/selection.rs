@@ -110,7 +110,10 @@ fn exchange_finds_the_brute_force_optimum() {
                 Criterion::D | Criterion::E => sel.value,
                 _ => -sel.value,
             };
-            assert!((reported - got).abs() < 1e-9 * got.abs().max(1.0), "{crit:?}");
+            assert!(
+                (reported - got).abs() < 1e-9 * got.abs().max(1.0),
+                "{crit:?}"
+            );
             assert!(
                 got >= best - 1e-9 * best.abs().max(1.0),
                 "{crit:?} seed {seed}: {got} below the optimum {best}"
@@ -138,11 +141,27 @@ fn exchange_is_deterministic_and_caps_groups() {
     groups.dedup();
     assert!(groups.len() <= 3 && a.groups == groups.len(), "{groups:?}");
     // Without the cap the design is at least as good.
-    let free = exchange::select(&c, None, &ExchangeOptions { max_groups: None, ..opts }).unwrap();
+    let free = exchange::select(
+        &c,
+        None,
+        &ExchangeOptions {
+            max_groups: None,
+            ..opts
+        },
+    )
+    .unwrap();
     assert!(free.value >= a.value - 1e-9);
     assert!(exchange::select(&c, None, &ExchangeOptions { n: 301, ..opts }).is_err());
     assert!(
-        exchange::select(&c, None, &ExchangeOptions { criterion: Criterion::I, ..opts }).is_err()
+        exchange::select(
+            &c,
+            None,
+            &ExchangeOptions {
+                criterion: Criterion::I,
+                ..opts
+            }
+        )
+        .is_err()
     );
 }
 
@@ -171,7 +190,12 @@ fn predicted_error_matches_a_finite_difference_covariance() {
     let (candidates, _) = pool();
     // Every fourth candidate: a plan of about 150 readings.
     let mut plan = Plan::default();
-    for p in candidates.points.iter().filter(|p| p.kind == PointKind::Data).step_by(4) {
+    for p in candidates
+        .points
+        .iter()
+        .filter(|p| p.kind == PointKind::Data)
+        .step_by(4)
+    {
         plan.points.push(p.clone());
     }
     let sigma = 0.05;
@@ -220,7 +244,8 @@ fn predicted_error_matches_a_finite_difference_covariance() {
         let pt = region.point_in_endpoint_mm;
         let mut g = DMatrix::zeros(3, free.len());
         for (k, &j) in free.iter().enumerate() {
-            let d = (position(&model, &step(j, h), q, &pt) - position(&model, &step(j, -h), q, &pt))
+            let d = (position(&model, &step(j, h), q, &pt)
+                - position(&model, &step(j, -h), q, &pt))
                 / (2.0 * h);
             for a in 0..3 {
                 g[(a, k)] = d[a];
@@ -270,15 +295,23 @@ fn selected_plan_keeps_chosen_points_and_checked_moves() {
     assert_eq!(plan.n_data(), 60);
     assert_eq!(report.selected, 60);
     assert!(report.pairings <= 5);
-    let mut pairings: Vec<(usize, usize)> = plan.points.iter().map(|p| (p.chuck, p.sphere)).collect();
+    let mut pairings: Vec<(usize, usize)> =
+        plan.points.iter().map(|p| (p.chuck, p.sphere)).collect();
     pairings.dedup();
     assert_eq!(pairings.len(), report.pairings, "each pairing visited once");
     // Every data point is a candidate's, in the candidates' order.
-    let cand: Vec<&PlanPoint> =
-        candidates.points.iter().filter(|p| p.kind == PointKind::Data).collect();
+    let cand: Vec<&PlanPoint> = candidates
+        .points
+        .iter()
+        .filter(|p| p.kind == PointKind::Data)
+        .collect();
     let mut at = 0;
     for p in plan.points.iter().filter(|p| p.kind == PointKind::Data) {
-        at += cand[at..].iter().position(|c| *c == p).expect("a candidate, in order") + 1;
+        at += cand[at..]
+            .iter()
+            .position(|c| *c == p)
+            .expect("a candidate, in order")
+            + 1;
     }
     // Independent check of every move: limits, and the bar in travel on 0.25-deg samples.
     let bar = &fixture.bars[0];
@@ -287,12 +320,22 @@ fn selected_plan_keeps_chosen_points_and_checked_moves() {
         if (w[0].chuck, w[0].sphere) != (w[1].chuck, w[1].sphere) {
             continue;
         }
-        let step = w[0].q.iter().zip(&w[1].q).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+        let step = w[0]
+            .q
+            .iter()
+            .zip(&w[1].q)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
         let n = (step / 0.25).ceil().max(1.0) as usize;
         for s in 0..=n {
             let t = s as f64 / n as f64;
             let mut p = w[0].clone();
-            p.q = w[0].q.iter().zip(&w[1].q).map(|(a, b)| a + (b - a) * t).collect();
+            p.q = w[0]
+                .q
+                .iter()
+                .zip(&w[1].q)
+                .map(|(a, b)| a + (b - a) * t)
+                .collect();
             let l = bar_length(&model, &fixture, &p);
             assert!(bar.in_travel(l), "move sample at {l} mm");
         }
@@ -308,7 +351,8 @@ fn selected_plan_keeps_chosen_points_and_checked_moves() {
         max_pairings: None,
         ..sel
     };
-    let (tplan, t) = select_plan(&model, &fixture, sigmas, candidates, opts, &region, &sel_t).unwrap();
+    let (tplan, t) =
+        select_plan(&model, &fixture, sigmas, candidates, opts, &region, &sel_t).unwrap();
     assert!(t.predicted_rms_mm <= target);
     assert_eq!(tplan.n_data(), t.selected);
     assert!(t.selected <= 60, "no cap: at most the capped size");
@@ -319,7 +363,12 @@ fn selected_plan_keeps_chosen_points_and_checked_moves() {
         size: SelectSize::TargetRmsMm(1e-6),
         ..sel_t
     };
-    assert!(select_plan(&model, &fixture, sigmas, candidates, opts, &region, &too_low).is_err());
+    assert!(
+        select_plan(
+            &model, &fixture, sigmas, candidates, opts, &region, &too_low
+        )
+        .is_err()
+    );
 }
 
 #[test]
@@ -327,8 +376,8 @@ fn urscript_of_the_demo_plan_parses_back_into_the_same_poses() {
     let (model, fixture) = (puma560(), paper_fixture());
     let (plan, _) = plan_shells(&model, &fixture, &PlanOptions::default()).unwrap();
     assert_eq!(plan.n_data(), 835);
-    let text = urscript::write_urscript(&plan, &model, &fixture, &UrScriptOptions::default())
-        .unwrap();
+    let text =
+        urscript::write_urscript(&plan, &model, &fixture, &UrScriptOptions::default()).unwrap();
     let moves = urscript::parse_urscript_moves(&text, Path::new("demo.script")).unwrap();
     assert_eq!(moves.len(), plan.points.len());
     for (k, (m, p)) in moves.iter().zip(&plan.points).enumerate() {
@@ -338,7 +387,10 @@ fn urscript_of_the_demo_plan_parses_back_into_the_same_poses() {
     }
     // One mounting dialogue per pairing, one length request per reading.
     assert_eq!(text.matches("popup(\"Mount").count(), 9);
-    assert_eq!(text.matches("request_float_from_primary_client").count(), 835);
+    assert_eq!(
+        text.matches("request_float_from_primary_client").count(),
+        835
+    );
     let din = UrScriptOptions {
         wait: WaitFor::DigitalInput(3),
         ..UrScriptOptions::default()
@@ -366,7 +418,9 @@ fn urscript_log_becomes_the_measurement_data() {
         let Observation::BallBar { length_mm, .. } = r.observation else {
             unreachable!()
         };
-        let q: Vec<String> = run.data.q(i)
+        let q: Vec<String> = run
+            .data
+            .q(i)
             .iter()
             .map(|d| format!("{}", (d.to_radians() * 1e6).round() as i64))
             .collect();
@@ -394,8 +448,18 @@ fn urscript_log_becomes_the_measurement_data() {
         }
         match (data.reading(i).observation, run.data.reading(i).observation) {
             (
-                Observation::BallBar { chuck, sphere, bar, length_mm },
-                Observation::BallBar { chuck: c, sphere: s, bar: b, length_mm: l },
+                Observation::BallBar {
+                    chuck,
+                    sphere,
+                    bar,
+                    length_mm,
+                },
+                Observation::BallBar {
+                    chuck: c,
+                    sphere: s,
+                    bar: b,
+                    length_mm: l,
+                },
             ) => {
                 assert_eq!((chuck, sphere, bar), (c, s, b));
                 assert!((length_mm - l).abs() <= 0.5e-3 + 1e-12);
@@ -407,9 +471,15 @@ fn urscript_log_becomes_the_measurement_data() {
     let e = urscript::read_urscript_log(&log, path, &plan, &model, &fixture, &HashMap::new())
         .unwrap_err();
     assert!(e.to_string().contains("log_history.txt:3:"), "{e}");
-    let via = plan.points.iter().position(|p| p.kind == PointKind::Via).unwrap();
+    let via = plan
+        .points
+        .iter()
+        .position(|p| p.kind == PointKind::Via)
+        .unwrap();
     let bad = format!("{log}kincal_reading [{via}, 460000, 0, 0, 0, 0, 0, 0]\n");
     let e = urscript::read_urscript_log(&bad, path, &plan, &model, &fixture, &lengths).unwrap_err();
     assert!(e.to_string().contains("not a data point"), "{e}");
-    assert!(urscript::read_urscript_log("nothing", path, &plan, &model, &fixture, &lengths).is_err());
+    assert!(
+        urscript::read_urscript_log("nothing", path, &plan, &model, &fixture, &lengths).is_err()
+    );
 }

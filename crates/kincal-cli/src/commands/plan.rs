@@ -298,7 +298,11 @@ pub fn run(args: PlanArgs) -> Result<()> {
     writeln!(
         s,
         "{} for {} on {} ({} mm shells): {} data points, {} via points, {} of {} grid points rejected",
-        if selection.is_some() { "candidates" } else { "plan" },
+        if selection.is_some() {
+            "candidates"
+        } else {
+            "plan"
+        },
         model.name(),
         report.bar,
         report.shell_radius_mm,

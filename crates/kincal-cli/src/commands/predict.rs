@@ -46,8 +46,7 @@ pub struct PredictArgs {
 
 /// Reads a plan CSV.
 pub fn load_plan(path: &Path, model: &Model, fixture: &Fixture) -> Result<Plan> {
-    let file =
-        std::fs::File::open(path).with_context(|| format!("opening {}", path.display()))?;
+    let file = std::fs::File::open(path).with_context(|| format!("opening {}", path.display()))?;
     Ok(read_plan_csv(
         BufReader::new(file),
         &path.display().to_string(),
@@ -166,7 +165,11 @@ pub fn run(args: PredictArgs) -> Result<()> {
     let p = predict_plan(&model, fixture, loaded.sigmas, &plan, &region)?;
     let mut written = Vec::new();
     if let Some(stem) = &args.figure {
-        written = figure(stem, &p, &format!("{}: predicted end-point error", args.plan.display()))?;
+        written = figure(
+            stem,
+            &p,
+            &format!("{}: predicted end-point error", args.plan.display()),
+        )?;
     }
     if args.json {
         return emit_json(&p);

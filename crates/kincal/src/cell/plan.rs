@@ -1058,7 +1058,11 @@ pub struct PlanFile {
 pub fn plan_file(plan: &Plan, model: &Model, fixture: &Fixture) -> PlanFile {
     PlanFile {
         model: model.name().to_string(),
-        joint_units: model.joints().iter().map(|j| j.kind.unit().to_string()).collect(),
+        joint_units: model
+            .joints()
+            .iter()
+            .map(|j| j.kind.unit().to_string())
+            .collect(),
         points: plan
             .points
             .iter()

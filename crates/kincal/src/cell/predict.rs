@@ -118,7 +118,11 @@ pub enum PredictError {
 
 /// The plan's readings at their nominal values: the ball-bar lengths the nominal robot would
 /// read at the data points (none out of travel on a checked plan).
-pub fn plan_dataset(model: &Model, fixture: &Fixture, plan: &Plan) -> Result<Dataset, PredictError> {
+pub fn plan_dataset(
+    model: &Model,
+    fixture: &Fixture,
+    plan: &Plan,
+) -> Result<Dataset, PredictError> {
     let run = simulate::simulate(model, fixture, plan, &NoiseModel::none(), 0)?;
     if run.data.is_empty() {
         return Err(PredictError::NoData);
@@ -226,8 +230,12 @@ pub fn predict(problem: &Problem, region: &Region) -> Result<Prediction, Predict
     let ident = identifiability::analyze(problem, &params, &IdentifiabilityOptions::default())?;
     let observability = Observability::from_singular_values(&ident.singular_values, ident.rank);
     let free = ident.fixed_mask().iter().map(|f| !f).collect::<Vec<_>>();
-    let unc =
-        uncertainty::predicted_uncertainty(problem, &params, &free, &UncertaintyOptions::default())?;
+    let unc = uncertainty::predicted_uncertainty(
+        problem,
+        &params,
+        &free,
+        &UncertaintyOptions::default(),
+    )?;
     let chain = problem.chain(&params);
     let mut ws = Workspace::new(&chain);
     let mut points = Vec::with_capacity(region.configurations.len());

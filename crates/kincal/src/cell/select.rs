@@ -37,7 +37,7 @@ pub enum SelectSize {
 #[derive(Clone, Debug, PartialEq)]
 pub struct SelectOptions {
     pub size: SelectSize,
-    /// Default D.
+    /// Default I (the predicted end-point error over the region).
     pub criterion: Criterion,
     /// At most this many chuck/sphere pairings (bar mountings). Default `None`.
     pub max_pairings: Option<usize>,
@@ -50,7 +50,7 @@ impl Default for SelectOptions {
     fn default() -> Self {
         SelectOptions {
             size: SelectSize::Readings(120),
-            criterion: Criterion::D,
+            criterion: Criterion::I,
             max_pairings: None,
             restarts: 2,
             seed: 1,
@@ -94,10 +94,7 @@ pub struct Information {
 
 /// Rows of every reading of `problem` at its model's values, over the free set the
 /// identifiability analysis chooses for all of them; `groups[i]` is reading `i`'s group.
-pub fn information_rows(
-    problem: &Problem,
-    groups: Vec<usize>,
-) -> Result<Information, SelectError> {
+pub fn information_rows(problem: &Problem, groups: Vec<usize>) -> Result<Information, SelectError> {
     let params = problem.initial_params();
     let ident = identifiability::analyze(problem, &params, &IdentifiabilityOptions::default())?;
     let free: Vec<usize> = ident.free.iter().map(|p| p.index).collect();
@@ -106,7 +103,14 @@ pub fn information_rows(
     let mut ws = Workspace::new(&chain);
     let (mut residuals, mut full) = (Vec::new(), Vec::new());
     let n = problem.data.len();
-    problem.evaluate_rows(&chain, &mut ws, &params, 0..n, &mut residuals, Some(&mut full));
+    problem.evaluate_rows(
+        &chain,
+        &mut ws,
+        &params,
+        0..n,
+        &mut residuals,
+        Some(&mut full),
+    );
     let n_rows = residuals.len();
     let p = free.len();
     let mut scales = vec![0.0; p];
@@ -165,7 +169,13 @@ pub fn region_weight(problem: &Problem, info: &Information, region: &Region) -> 
                 .free
                 .iter()
                 .zip(&info.scales)
-                .map(|(&j, s)| if j < np_model { rows[k * np_model + j] / s } else { 0.0 })
+                .map(|(&j, s)| {
+                    if j < np_model {
+                        rows[k * np_model + j] / s
+                    } else {
+                        0.0
+                    }
+                })
                 .collect();
             for a in 0..p {
                 for b in 0..p {

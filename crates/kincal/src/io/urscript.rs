@@ -133,10 +133,13 @@ pub fn write_urscript(
                 message: "needs six finite joint values".into(),
             });
         }
-        let bar = fixture.bars.get(p.bar).ok_or_else(|| UrScriptError::Point {
-            index,
-            message: format!("bar {} is not in the fixture", p.bar + 1),
-        })?;
+        let bar = fixture
+            .bars
+            .get(p.bar)
+            .ok_or_else(|| UrScriptError::Point {
+                index,
+                message: format!("bar {} is not in the fixture", p.bar + 1),
+            })?;
         if pairing != Some((p.chuck, p.sphere, p.bar)) {
             pairing = Some((p.chuck, p.sphere, p.bar));
             let _ = writeln!(
@@ -154,7 +157,10 @@ pub fn write_urscript(
                 p.sphere + 1
             );
         }
-        let joints: Vec<String> = p.q.iter().map(|v| format!("d2r({})", fmt_f64(*v))).collect();
+        let joints: Vec<String> =
+            p.q.iter()
+                .map(|v| format!("d2r({})", fmt_f64(*v)))
+                .collect();
         let kind = match p.kind {
             PointKind::Data => "data",
             PointKind::Via => "via",
@@ -185,7 +191,10 @@ pub fn write_urscript(
             }
         }
     }
-    let _ = writeln!(w, "  popup(\"kincal plan done: {reading} readings\", \"kincal\")");
+    let _ = writeln!(
+        w,
+        "  popup(\"kincal plan done: {reading} readings\", \"kincal\")"
+    );
     let _ = writeln!(w, "end");
     let _ = writeln!(w, "kincal_plan()");
     Ok(s)
@@ -267,7 +276,9 @@ pub fn read_urscript_log(
         };
         let bad = |m: String| IoError::new(IoErrorKind::Syntax, path, m).at_line(line_no);
         let rest = &line[pos + LOG_MARKER.len()..];
-        let open = rest.find('[').ok_or_else(|| bad("no [ after the marker".into()))?;
+        let open = rest
+            .find('[')
+            .ok_or_else(|| bad("no [ after the marker".into()))?;
         let close = rest.find(']').ok_or_else(|| bad("no closing ]".into()))?;
         let values: Vec<i64> = rest[open + 1..close.max(open + 1)]
             .split(',')
@@ -276,7 +287,12 @@ pub fn read_urscript_log(
                 // URScript may print a whole float as 123.0.
                 v.parse::<i64>()
                     .ok()
-                    .or_else(|| v.parse::<f64>().ok().filter(|f| f.fract() == 0.0).map(|f| f as i64))
+                    .or_else(|| {
+                        v.parse::<f64>()
+                            .ok()
+                            .filter(|f| f.fract() == 0.0)
+                            .map(|f| f as i64)
+                    })
                     .ok_or_else(|| bad(format!("{v:?} is not a whole number")))
             })
             .collect::<Result<_, _>>()?;
@@ -290,7 +306,12 @@ pub fn read_urscript_log(
         let index = usize::try_from(values[0])
             .ok()
             .filter(|&i| i < plan.points.len() && plan.points[i].kind == PointKind::Data)
-            .ok_or_else(|| bad(format!("plan index {} is not a data point of the plan", values[0])))?;
+            .ok_or_else(|| {
+                bad(format!(
+                    "plan index {} is not a data point of the plan",
+                    values[0]
+                ))
+            })?;
         let length_mm = if values[1] >= 0 {
             values[1] as f64 / 1000.0
         } else {
@@ -380,14 +401,22 @@ pub fn read_lengths_csv(path: &Path) -> Result<HashMap<usize, f64>, IoError> {
         };
         let (i, l) = (rec.get(ci).unwrap_or(""), rec.get(cl).unwrap_or(""));
         let index: usize = i.parse().map_err(|_| {
-            at("index", format!("{i:?} is not a plan index"), IoErrorKind::Type)
+            at(
+                "index",
+                format!("{i:?} is not a plan index"),
+                IoErrorKind::Type,
+            )
         })?;
         let length: f64 = l
             .parse()
             .ok()
             .filter(|v: &f64| v.is_finite() && *v > 0.0)
             .ok_or_else(|| {
-                at("length_mm", format!("{l:?} is not a positive length"), IoErrorKind::Invalid)
+                at(
+                    "length_mm",
+                    format!("{l:?} is not a positive length"),
+                    IoErrorKind::Invalid,
+                )
             })?;
         if out.insert(index, length).is_some() {
             return Err(at(
