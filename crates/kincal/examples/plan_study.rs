@@ -14,8 +14,7 @@ use kincal::cell::random::rng_from_seed;
 use kincal::cell::select::{SelectOptions, SelectSize, select_plan};
 use kincal::cell::simulate::{perturb, simulate};
 use kincal::paper::{ReproductionOptions, paper_noise, paper_tolerances};
-use kincal::solve::identifiability::{IdentifiabilityOptions, analyze};
-use kincal::solve::lm::{CalibrationOptions, FixedParams, calibrate};
+use kincal::solve::calibration::{WorkflowOptions, calibrate_with_report};
 use kincal::solve::validate::endpoint_position_errors;
 use kincal::{Fixture, Model, NoiseSigmas, Problem, samples};
 use rand::RngExt;
@@ -39,20 +38,8 @@ fn held_out(
 ) -> f64 {
     let data = simulate(truth, fixture, plan, noise, seed).unwrap().data;
     let problem = Problem::new(nominal, fixture, &data, sigmas);
-    let ident = analyze(
-        &problem,
-        &problem.initial_params(),
-        &IdentifiabilityOptions::default(),
-    )
-    .unwrap();
-    let opts = CalibrationOptions {
-        fixed: FixedParams::Indices(ident.fixed.iter().map(|p| p.index).collect()),
-        ..CalibrationOptions::default()
-    };
-    let summary = calibrate(&problem, &opts).unwrap();
-    let calibrated = nominal
-        .with_params(&summary.params[..nominal.n_params()])
-        .unwrap();
+    let report = calibrate_with_report(&problem, &WorkflowOptions::default()).unwrap();
+    let calibrated = report.calibrated_model(nominal).unwrap();
     endpoint_position_errors(
         truth,
         &calibrated,

@@ -229,7 +229,7 @@ pub fn predict(problem: &Problem, region: &Region) -> Result<Prediction, Predict
     let params = problem.initial_params();
     let ident = identifiability::analyze(problem, &params, &IdentifiabilityOptions::default())?;
     let observability = Observability::from_singular_values(&ident.singular_values, ident.rank);
-    let free = ident.fixed_mask().iter().map(|f| !f).collect::<Vec<_>>();
+    let free = ident.free_set();
     let unc = uncertainty::predicted_uncertainty(
         problem,
         &params,
