@@ -307,56 +307,6 @@ impl Figure for BeforeAfter<'_> {
     }
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn figures_are_written_as_png_and_svg_with_text() {
-        let dir = std::env::temp_dir().join(format!("kincal-plots-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let r: Vec<f64> = (0..500)
-            .map(|i| ((i * 37 % 101) as f64 - 50.0) * 0.002)
-            .collect();
-        let lon: Vec<f64> = (0..500).map(|i| (i % 36) as f64 * 10.0 - 180.0).collect();
-        let mut files = residual_histogram(&dir.join("fig4"), &r, "Fig. 4").unwrap();
-        files.extend(residual_vs_longitude(&dir.join("fig3"), &lon, &r, "Fig. 3").unwrap());
-        let before: Vec<f64> = r.iter().map(|v| v.abs() * 100.0 + 0.5).collect();
-        let after: Vec<f64> = r.iter().map(|v| v.abs() + 1e-3).collect();
-        files
-            .extend(position_error_before_after(&dir.join("err"), &before, &after, "err").unwrap());
-        for f in &files {
-            let bytes = std::fs::read(f).unwrap();
-            assert!(bytes.len() > 1000, "{} is too small", f.display());
-            if f.extension().unwrap() == "svg" {
-                let text = String::from_utf8(bytes).unwrap();
-                assert!(
-                    text.contains("<svg") && text.contains("<text"),
-                    "{}",
-                    f.display()
-                );
-            } else {
-                assert_eq!(&bytes[1..4], b"PNG");
-            }
-        }
-        // No temporary file is left behind.
-        let leftovers = std::fs::read_dir(&dir)
-            .unwrap()
-            .filter(|e| {
-                e.as_ref()
-                    .unwrap()
-                    .file_name()
-                    .to_string_lossy()
-                    .contains("partial")
-            })
-            .count();
-        assert_eq!(leftovers, 0);
-        if std::env::var_os("KINCAL_KEEP_PLOTS").is_none() {
-            std::fs::remove_dir_all(&dir).unwrap();
-        }
-    }
-}
-
 /// The predicted 1-sigma end-point error over a region: a map of the points' world x-y positions
 /// (the horizontal plane through the fixture), coloured by the error, beside its histogram.
 pub fn predicted_error(
@@ -470,5 +420,55 @@ impl Figure for PredictedError<'_> {
         }))
         .map_err(err)?;
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn figures_are_written_as_png_and_svg_with_text() {
+        let dir = std::env::temp_dir().join(format!("kincal-plots-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let r: Vec<f64> = (0..500)
+            .map(|i| ((i * 37 % 101) as f64 - 50.0) * 0.002)
+            .collect();
+        let lon: Vec<f64> = (0..500).map(|i| (i % 36) as f64 * 10.0 - 180.0).collect();
+        let mut files = residual_histogram(&dir.join("fig4"), &r, "Fig. 4").unwrap();
+        files.extend(residual_vs_longitude(&dir.join("fig3"), &lon, &r, "Fig. 3").unwrap());
+        let before: Vec<f64> = r.iter().map(|v| v.abs() * 100.0 + 0.5).collect();
+        let after: Vec<f64> = r.iter().map(|v| v.abs() + 1e-3).collect();
+        files
+            .extend(position_error_before_after(&dir.join("err"), &before, &after, "err").unwrap());
+        for f in &files {
+            let bytes = std::fs::read(f).unwrap();
+            assert!(bytes.len() > 1000, "{} is too small", f.display());
+            if f.extension().unwrap() == "svg" {
+                let text = String::from_utf8(bytes).unwrap();
+                assert!(
+                    text.contains("<svg") && text.contains("<text"),
+                    "{}",
+                    f.display()
+                );
+            } else {
+                assert_eq!(&bytes[1..4], b"PNG");
+            }
+        }
+        // No temporary file is left behind.
+        let leftovers = std::fs::read_dir(&dir)
+            .unwrap()
+            .filter(|e| {
+                e.as_ref()
+                    .unwrap()
+                    .file_name()
+                    .to_string_lossy()
+                    .contains("partial")
+            })
+            .count();
+        assert_eq!(leftovers, 0);
+        if std::env::var_os("KINCAL_KEEP_PLOTS").is_none() {
+            std::fs::remove_dir_all(&dir).unwrap();
+        }
     }
 }

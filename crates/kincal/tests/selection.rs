@@ -407,8 +407,9 @@ fn urscript_of_the_demo_plan_parses_back_into_the_same_poses() {
 fn urscript_log_becomes_the_measurement_data() {
     let (model, fixture) = (puma560(), paper_fixture());
     let (candidates, _) = pool();
-    let mut plan = Plan::default();
-    plan.points = candidates.points[..120].to_vec();
+    let plan = Plan {
+        points: candidates.points[..120].to_vec(),
+    };
     let truth = perturb(&model, &paper_tolerances(), 5);
     let run = simulate(&truth, &fixture, &plan, &NoiseModel::default(), 5).unwrap();
     // A controller log as a UR writes it: a time stamp and source before each message.

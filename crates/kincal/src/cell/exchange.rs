@@ -171,7 +171,8 @@ fn small_cholesky(a: &mut [f64], k: usize) -> Option<f64> {
         for t in 0..j {
             d -= a[j * k + t] * a[j * k + t];
         }
-        if !(d > 0.0) {
+        // NaN fails too.
+        if d.is_nan() || d <= 0.0 {
             return None;
         }
         let l = d.sqrt();
@@ -575,7 +576,8 @@ fn exchange(state: &mut State, opts: &ExchangeOptions) -> usize {
         }
         state.apply(remove, -1.0);
         let new_loss = state.loss();
-        if !(new_loss < loss - 1e-10 * loss.abs().max(1.0)) {
+        let improved = new_loss < loss - 1e-10 * loss.abs().max(1.0);
+        if !improved {
             state.apply(remove, 1.0);
             state.apply(add, -1.0);
             break;

@@ -121,7 +121,7 @@ pub fn information_rows(problem: &Problem, groups: Vec<usize>) -> Result<Informa
     }
     for s in &mut scales {
         *s = (*s / n_rows.max(1) as f64).sqrt();
-        if !(*s > 0.0) {
+        if s.is_nan() || *s <= 0.0 {
             *s = 1.0;
         }
     }
