@@ -95,7 +95,8 @@ pub struct PlanArgs {
 struct PlanJson<'a> {
     plan: &'a PlanReport,
     selection: Option<&'a SelectReport>,
-    prediction: &'a Prediction,
+    /// `None` when the plan cannot be predicted (no data points, say); the text says why.
+    prediction: Option<&'a Prediction>,
 }
 
 #[derive(Clone, Copy, PartialEq)]
@@ -260,7 +261,8 @@ pub fn run(args: PlanArgs) -> Result<()> {
     } else {
         predict::parse_region("plan", &plan, &model, &fixture, args.seed)?
     };
-    let prediction = predict::predict_plan(&model, &fixture, sigmas, &plan, &region)?;
+    // A plan is written even when it cannot be predicted (too few points for the analysis).
+    let prediction = predict::predict_plan(&model, &fixture, sigmas, &plan, &region);
 
     let bytes = match format {
         Format::Csv => {
@@ -284,14 +286,17 @@ pub fn run(args: PlanArgs) -> Result<()> {
     io::write_atomic(&args.out, &bytes)?;
     let mut figures = Vec::new();
     if let Some(stem) = &args.figure {
-        figures = predict::figure(stem, &prediction, "predicted end-point error of the plan")?;
+        match &prediction {
+            Ok(p) => figures = predict::figure(stem, p, "predicted end-point error of the plan")?,
+            Err(e) => bail!("no figure: the plan cannot be predicted: {e}"),
+        }
     }
 
     if args.json {
         return emit_json(&PlanJson {
             plan: &report,
             selection: selection.as_ref(),
-            prediction: &prediction,
+            prediction: prediction.as_ref().ok(),
         });
     }
     let mut s = String::new();
@@ -369,7 +374,10 @@ pub fn run(args: PlanArgs) -> Result<()> {
             writeln!(s, "  tried {n} readings: {rms:.4} mm")?;
         }
     }
-    predict::render(&mut s, &prediction, &sigmas, &args.region)?;
+    match &prediction {
+        Ok(p) => predict::render(&mut s, p, &sigmas, &args.region)?,
+        Err(e) => writeln!(s, "no prediction: {e}")?,
+    }
     writeln!(s, "wrote {}", args.out.display())?;
     for f in figures {
         writeln!(s, "wrote {}", f.display())?;
