@@ -80,11 +80,14 @@ pub fn run(args: IdentifiabilityArgs) -> Result<()> {
     };
     let obs = Observability::from_singular_values(&a.singular_values, a.rank);
     if args.json {
-        return emit_json(&IdentJson {
-            analysis: &a,
-            observability: &obs,
-            pairings: table.as_ref(),
-        });
+        return emit_json(
+            "identifiability",
+            &IdentJson {
+                analysis: &a,
+                observability: &obs,
+                pairings: table.as_ref(),
+            },
+        );
     }
 
     let mut s = String::new();

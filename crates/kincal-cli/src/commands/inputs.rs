@@ -8,6 +8,8 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
+use kincal::io::json::Versioned;
+use kincal::io::scales_toml;
 use kincal::io::urdf::{self, ImportOptions};
 use kincal::io::{self, CsvOptions, PoseMmDeg, Warning};
 use kincal::{Dataset, Fixture, Model, NoiseSigmas, samples};
@@ -121,11 +123,11 @@ pub fn load_model(args: &ModelArgs, fixture: &LoadedFixture) -> Result<(Model, V
         };
         options.validate()?;
         let mut import = urdf::read_urdf(path, &options)?;
-        let side = urdf::scales_path(path);
+        let side = scales_toml::scales_path(path);
         let mut files = vec![path.to_path_buf()];
         if side.is_file() {
-            let list = urdf::read_scales(&side)?;
-            urdf::apply_scales(&mut import.model, &list, &side.display().to_string())?;
+            let list = scales_toml::read_scales(&side)?;
+            scales_toml::apply_scales(&mut import.model, &list, &side)?;
             eprintln!("note: applied encoder scales from {}", side.display());
             files.push(side);
         }
@@ -279,11 +281,17 @@ pub fn emit(text: &str) -> Result<()> {
     Ok(())
 }
 
-/// Serialises `value` as pretty JSON and writes it with a trailing newline.
-pub fn emit_json<T: serde::Serialize>(value: &T) -> Result<()> {
-    let mut s = serde_json::to_string_pretty(value)?;
+/// `value` as a pretty JSON document of kind `kind` (`{"schema": "kincal.<kind>/1", ...}`),
+/// with a trailing newline.
+pub fn json_document<T: serde::Serialize + ?Sized>(kind: &str, value: &T) -> Result<String> {
+    let mut s = serde_json::to_string_pretty(&Versioned::new(kind, value))?;
     s.push('\n');
-    emit(&s)
+    Ok(s)
+}
+
+/// Writes `value` to stdout as a JSON document of kind `kind` ([`json_document`]).
+pub fn emit_json<T: serde::Serialize + ?Sized>(kind: &str, value: &T) -> Result<()> {
+    emit(&json_document(kind, value)?)
 }
 
 /// Whether an error chain holds a broken-pipe write error.

@@ -8,6 +8,7 @@ pub mod identifiability;
 pub mod import;
 pub mod inputs;
 pub mod model;
+pub mod model_view;
 pub mod plan;
 pub mod predict;
 pub mod simulate;

@@ -8,17 +8,17 @@ use std::path::PathBuf;
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use kincal::cell::exchange::Criterion;
-use kincal::cell::plan::{
-    Pairing, PlanOptions, PlanReport, linspace, plan_file, plan_shells, write_plan_csv,
-};
+use kincal::cell::plan::{Pairing, PlanOptions, PlanReport, linspace, plan_file, plan_shells};
 use kincal::cell::predict::Prediction;
 use kincal::cell::select::{SelectOptions, SelectReport, SelectSize, select_plan};
 use kincal::io;
+use kincal::io::plan_csv::write_plan_csv;
 use kincal::io::urscript::{UrScriptOptions, WaitFor, write_urscript};
 use serde::Serialize;
 
 use super::inputs::{
-    FixtureArgs, ModelArgs, apply_sigmas, check_outputs, emit, emit_json, load_fixture, load_model,
+    FixtureArgs, ModelArgs, apply_sigmas, check_outputs, emit, emit_json, json_document,
+    load_fixture, load_model,
 };
 use super::predict;
 
@@ -93,6 +93,7 @@ pub struct PlanArgs {
 
 #[derive(Serialize)]
 struct PlanJson<'a> {
+    #[serde(flatten)]
     plan: &'a PlanReport,
     selection: Option<&'a SelectReport>,
     /// `None` when the plan cannot be predicted (no data points, say); the text says why.
@@ -271,9 +272,7 @@ pub fn run(args: PlanArgs) -> Result<()> {
             csv
         }
         Format::Json => {
-            let mut j = serde_json::to_vec_pretty(&plan_file(&plan, &model, &fixture))?;
-            j.push(b'\n');
-            j
+            json_document("plan-file", &plan_file(&plan, &model, &fixture))?.into_bytes()
         }
         Format::UrScript => {
             let o = UrScriptOptions {
@@ -293,11 +292,14 @@ pub fn run(args: PlanArgs) -> Result<()> {
     }
 
     if args.json {
-        return emit_json(&PlanJson {
-            plan: &report,
-            selection: selection.as_ref(),
-            prediction: prediction.as_ref().ok(),
-        });
+        return emit_json(
+            "plan",
+            &PlanJson {
+                plan: &report,
+                selection: selection.as_ref(),
+                prediction: prediction.as_ref().ok(),
+            },
+        );
     }
     let mut s = String::new();
     writeln!(

@@ -7,8 +7,9 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use kincal::cell::plan::{self, Plan, PlanOptions, read_plan_csv};
+use kincal::cell::plan::{self, Plan, PlanOptions};
 use kincal::cell::predict::{self, Prediction, Region, plate_centre_mm};
+use kincal::io::plan_csv::read_plan_csv;
 use kincal::{Fixture, Model, NoiseSigmas, Problem};
 
 use super::inputs::{
@@ -172,7 +173,7 @@ pub fn run(args: PredictArgs) -> Result<()> {
         )?;
     }
     if args.json {
-        return emit_json(&p);
+        return emit_json("prediction", &p);
     }
     let mut s = String::new();
     render(&mut s, &p, &loaded.sigmas, &args.region)?;
