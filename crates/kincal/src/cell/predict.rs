@@ -206,17 +206,6 @@ pub struct Prediction {
     pub points: Vec<PredictedPoint>,
 }
 
-/// The value at or below which `q` of the values lie (nearest rank).
-pub fn percentile(values: &[f64], q: f64) -> f64 {
-    if values.is_empty() {
-        return f64::NAN;
-    }
-    let mut v = values.to_vec();
-    v.sort_by(f64::total_cmp);
-    let k = ((q * v.len() as f64).ceil() as usize).clamp(1, v.len());
-    v[k - 1]
-}
-
 /// Predicts the accuracy the readings of `problem` (any kinds; their values do not enter) give
 /// over `region`, at the model's values.
 pub fn predict(problem: &Problem, region: &Region) -> Result<Prediction, PredictError> {
@@ -236,28 +225,34 @@ pub fn predict(problem: &Problem, region: &Region) -> Result<Prediction, Predict
         &free,
         &UncertaintyOptions::default(),
     )?;
+    let accuracy = unc.predicted_position_errors(
+        problem,
+        &params,
+        &region.configurations,
+        &region.point_in_endpoint_mm,
+    )?;
     let chain = problem.chain(&params);
     let mut ws = Workspace::new(&chain);
-    let mut points = Vec::with_capacity(region.configurations.len());
-    for q in &region.configurations {
-        let sigma_mm =
-            unc.expected_position_error_mm(problem, &params, q, &region.point_in_endpoint_mm)?;
-        let p = point_world_mm(&chain, &mut ws, q, &region.point_in_endpoint_mm);
-        points.push(PredictedPoint {
-            position_mm: [p.x, p.y, p.z],
-            sigma_mm,
-        });
-    }
-    let sig: Vec<f64> = points.iter().map(|p| p.sigma_mm).collect();
-    let rms_mm = (sig.iter().map(|s| s * s).sum::<f64>() / sig.len() as f64).sqrt();
+    let points = region
+        .configurations
+        .iter()
+        .zip(&accuracy.per_configuration_mm)
+        .map(|(q, &sigma_mm)| {
+            let p = point_world_mm(&chain, &mut ws, q, &region.point_in_endpoint_mm);
+            PredictedPoint {
+                position_mm: [p.x, p.y, p.z],
+                sigma_mm,
+            }
+        })
+        .collect();
     Ok(Prediction {
         readings: problem.data.len(),
         observability,
         free: ident.free.len(),
         undetermined: unc.undetermined.len(),
-        rms_mm,
-        p95_mm: percentile(&sig, 0.95),
-        max_mm: sig.iter().fold(0.0f64, |m, &v| m.max(v)),
+        rms_mm: accuracy.rms_mm,
+        p95_mm: accuracy.p95_mm,
+        max_mm: accuracy.max_mm,
         points,
     })
 }
