@@ -736,3 +736,41 @@ fn readings_that_do_not_fit_the_set_up_are_errors_not_panics() {
     let text = err.to_string();
     assert!(text.contains("17") && text.contains("chuck"), "{text}");
 }
+
+/// The solver accumulates only the free columns while it steps (the kernel's free block is bit
+/// for bit the full one's, see `solve::normal`'s tests); what it reports must be what a full
+/// accumulation at its result gives: the final cost, the reduced chi-square, and the rank over
+/// every unknown, recounted here from a full pass by the test's own eigenvalue count.
+#[test]
+fn skipping_held_columns_changes_no_reported_figure() {
+    let s = setup(8);
+    let mut rng = ChaCha8Rng::seed_from_u64(9);
+    let data = simulate(&s.truth, &s.fixture, &mut rng, 3000, 0.01);
+    let sigmas = NoiseSigmas {
+        ballbar_mm: 0.01,
+        ..NoiseSigmas::default()
+    };
+    let problem = Problem::new(&s.design, &s.fixture, &data, sigmas);
+    let np = problem.n_params();
+    let options = CalibrationOptions {
+        free: Some(FreeSet::all_free_except(np, &regular_fixed(&problem))),
+        ..CalibrationOptions::default()
+    };
+    let summary = calibrate(&problem, &options).unwrap();
+    assert!(summary.usable, "{}", summary.full_report());
+    assert_eq!(summary.n_free, 36);
+    let full = accumulate(&problem, &summary.params, &Loss::Squared);
+    assert_eq!(summary.final_cost.to_bits(), full.cost.to_bits());
+    let dof = summary.n_residuals - summary.rank;
+    assert_eq!(summary.reduced_chi_square, 2.0 * full.cost / dof as f64);
+    // Singular values of the unit-column J over every unknown, from J^T J (resolvable to about
+    // 1e-7 of the largest; the 36 identifiable ones are far above, the 18 redundancies below).
+    let d: Vec<f64> = (0..np).map(|j| full.jtj[(j, j)].sqrt()).collect();
+    let scaled = nalgebra::DMatrix::from_fn(np, np, |a, b| full.jtj[(a, b)] / (d[a] * d[b]));
+    let eig = scaled.symmetric_eigenvalues();
+    let max = eig.max();
+    let rank = eig.iter().filter(|&&v| v > 1e-12 * max).count();
+    assert_eq!(rank, 36);
+    assert_eq!(summary.rank_all_unknowns, rank);
+    assert_eq!(summary.rank, summary.n_free);
+}
