@@ -6,6 +6,7 @@ use std::fmt::Write as _;
 use anyhow::Result;
 use clap::Args;
 use kincal::Problem;
+use kincal::cell::predict::Observability;
 use kincal::solve::identifiability::{self, Identifiability, IdentifiabilityOptions, PairingTable};
 use kincal::solve::rank::DEFAULT_RANK_TOLERANCE;
 use serde::Serialize;
@@ -42,6 +43,7 @@ pub struct IdentifiabilityArgs {
 #[derive(Serialize)]
 struct IdentJson<'a> {
     analysis: &'a Identifiability,
+    observability: &'a Observability,
     pairings: Option<&'a PairingTable>,
 }
 
@@ -76,11 +78,13 @@ pub fn run(args: IdentifiabilityArgs) -> Result<()> {
     } else {
         None
     };
+    let obs = Observability::from_singular_values(&a.singular_values, a.rank);
     if args.json {
         return emit_json(
             "identifiability",
             &IdentJson {
                 analysis: &a,
+                observability: &obs,
                 pairings: table.as_ref(),
             },
         );
@@ -139,6 +143,15 @@ pub fn run(args: IdentifiabilityArgs) -> Result<()> {
     if let Some(c) = a.condition_number {
         writeln!(s, "condition number of the free set (scaled): {c:.3e}")?;
     }
+    writeln!(
+        s,
+        "observability over the {} identified singular values: O1 (geometric mean) {:.4e}, O3 (smallest) {:.4e}, O4 (noise amplification) {:.4e}, O5 {:.4e}",
+        obs.identified,
+        obs.o1_geometric_mean,
+        obs.o3_smallest,
+        obs.o4_noise_amplification,
+        obs.o5_harmonic
+    )?;
     writeln!(
         s,
         "\nfree ({}): {}",

@@ -286,7 +286,7 @@ pub fn load_inputs_among(args: &DataArgs, others: &[&str]) -> Result<Inputs> {
 }
 
 /// Overrides noise sigmas from `--sigma KEY=VALUE,...`.
-fn apply_sigmas(sigmas: &mut NoiseSigmas, text: &str) -> Result<()> {
+pub fn apply_sigmas(sigmas: &mut NoiseSigmas, text: &str) -> Result<()> {
     let pairs = parse_key_values("--sigma", text)?;
     for (k, (key, v)) in pairs.iter().enumerate() {
         let (key, v) = (key.clone(), *v);

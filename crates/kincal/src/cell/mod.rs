@@ -4,8 +4,11 @@
 
 pub mod align;
 pub mod compensate;
+pub mod exchange;
 pub mod ik;
 pub mod plan;
+pub mod predict;
 pub mod random;
+pub mod select;
 pub mod simulate;
 pub mod stewart;

@@ -129,6 +129,10 @@ pub struct PlanOptions {
     /// How many of the orientation strategy's candidates a point tries, from its own in the
     /// cycle onwards, before the fallback. Default 2.
     pub orientation_tries: usize,
+    /// Data points per grid point, each with another of the orientation strategy's candidates
+    /// (all of them are tried, in the cycle's order). Default 1; more makes a candidate pool for
+    /// pose selection ([`crate::cell::select`]).
+    pub orientations_per_point: usize,
     /// The fallback, and the goal at via points: the plate normal anywhere within this cone
     /// about the bar (deg), IK choosing the orientation nearest the previous point's. Default
     /// 40 deg.
@@ -175,6 +179,7 @@ impl Default for PlanOptions {
             orientation: OrientationStrategy::default(),
             max_bar_angle_deg: 60.0,
             orientation_tries: 2,
+            orientations_per_point: 1,
             fallback_cone_deg: 40.0,
             min_endpoint_height_mm: 20.0,
             min_manipulability: 0.01,
@@ -726,18 +731,7 @@ pub fn plan_shells(
     opts: &PlanOptions,
 ) -> Result<(Plan, PlanReport), PlanError> {
     opts.validate(model, fixture)?;
-    // Plan on limits narrowed by the margin; everything below sees only those.
-    let narrowed: Vec<Joint> = model
-        .joints()
-        .iter()
-        .map(|j| Joint {
-            lower: j.lower + opts.joint_limit_margin,
-            upper: j.upper - opts.joint_limit_margin,
-            ..j.clone()
-        })
-        .collect();
-    let narrowed = Model::try_new(model.name(), narrowed, model.params().to_vec())
-        .map_err(|e| PlanError::InvalidOptions(e.to_string()))?;
+    let (narrowed, relaxed) = narrowed_models(model, opts)?;
     let model = &narrowed;
     let pairings = if opts.pairings.is_empty() {
         all_pairings(fixture)
@@ -746,17 +740,6 @@ pub fn plan_shells(
     };
     let bar = &fixture.bars[opts.bar];
     let radius_mm = bar.reference_length_mm;
-    let relaxed_joints: Vec<Joint> = model
-        .joints()
-        .iter()
-        .map(|j| Joint {
-            lower: j.lower - 720.0,
-            upper: j.upper + 720.0,
-            ..j.clone()
-        })
-        .collect();
-    let relaxed = Model::try_new(model.name(), relaxed_joints, model.params().to_vec())
-        .map_err(|e| PlanError::InvalidOptions(e.to_string()))?;
     let chain = Chain::new(model);
     let ws = Workspace::new(&chain);
     let mid_q: Vec<f64> = model
@@ -803,16 +786,27 @@ pub fn plan_shells(
             for lon in lons {
                 let dir = Planner::shell_dir(lat, lon);
                 let mut furthest = Stage::Unreachable;
-                let mut done = None;
+                let per_point = opts.orientations_per_point.max(1);
+                let tries = if per_point > 1 {
+                    usize::MAX
+                } else {
+                    opts.orientation_tries
+                };
                 let mut candidates: Vec<Option<(f64, f64)>> = opts
                     .orientation
                     .candidates(k)
                     .into_iter()
-                    .take(opts.orientation_tries)
+                    .take(tries)
                     .map(Some)
                     .collect();
                 candidates.push(None);
+                let mut planned_here = 0;
+                let first_k = k;
                 for candidate in candidates {
+                    // The cone fallback only when no listed orientation worked.
+                    if planned_here >= per_point || (candidate.is_none() && planned_here > 0) {
+                        break;
+                    }
                     let result = match &prev {
                         None => planner.solve_point(&dir, candidate, &[&start_q], 8),
                         Some(p) => planner.solve_point(&dir, candidate, &[&p.q], 0),
@@ -828,17 +822,45 @@ pub fn plan_shells(
                         None => Some(Vec::new()),
                         Some(p) => planner.connect(p, &node, opts.max_via_depth),
                     };
-                    match vias {
-                        Some(v) => {
-                            done = Some((node, v));
-                            break;
-                        }
-                        None => furthest = Stage::NoPath,
+                    let Some(vias) = vias else {
+                        furthest = Stage::NoPath;
+                        continue;
+                    };
+                    k += 1;
+                    planned_here += 1;
+                    let m = planner.manipulability(&node.q);
+                    if planner.branch.is_none() {
+                        planner.branch = Some(m.signum());
                     }
+                    min_manip = min_manip.min(m.abs());
+                    let point = |kind, n: &Node| {
+                        let (lat, lon) = lat_lon_deg(&n.dir);
+                        PlanPoint {
+                            kind,
+                            chuck: pairing.chuck,
+                            sphere: pairing.sphere,
+                            bar: opts.bar,
+                            shell_radius_mm: radius_mm,
+                            latitude_deg: lat,
+                            longitude_deg: lon,
+                            q: n.q.clone(),
+                        }
+                    };
+                    vias_total += vias.len();
+                    for v in &vias {
+                        plan.points.push(point(PointKind::Via, v));
+                    }
+                    let mut data = point(PointKind::Data, &node);
+                    // Keep the grid's own numbers for data points (no round trip through atan2).
+                    data.latitude_deg = lat;
+                    data.longitude_deg = lon;
+                    plan.points.push(data);
+                    planned += 1;
+                    prev = Some(node);
                 }
-                let Some((node, vias)) = done else {
+                if planned_here == 0 {
                     if furthest == Stage::Unreachable {
-                        let (tilt, roll) = opts.orientation.candidates(k)[0];
+                        let (tilt, roll) = opts.orientation.candidates(first_k)[0];
                         let seed = prev.as_ref().map_or(&start_q, |p| &p.q).clone();
                         if planner.reachable_ignoring_limits(&dir, tilt, roll, &seed) {
                             furthest = Stage::JointLimit;
@@ -851,38 +873,7 @@ pub fn plan_shells(
                         Stage::Interference => rejected.interference += 1,
                         Stage::NoPath => rejected.no_path += 1,
                     }
-                    continue;
-                };
-                k += 1;
-                let m = planner.manipulability(&node.q);
-                if planner.branch.is_none() {
-                    planner.branch = Some(m.signum());
                 }
-                min_manip = min_manip.min(m.abs());
-                let point = |kind, n: &Node| {
-                    let (lat, lon) = lat_lon_deg(&n.dir);
-                    PlanPoint {
-                        kind,
-                        chuck: pairing.chuck,
-                        sphere: pairing.sphere,
-                        bar: opts.bar,
-                        shell_radius_mm: radius_mm,
-                        latitude_deg: lat,
-                        longitude_deg: lon,
-                        q: n.q.clone(),
-                    }
-                };
-                vias_total += vias.len();
-                for v in &vias {
-                    plan.points.push(point(PointKind::Via, v));
-                }
-                let mut data = point(PointKind::Data, &node);
-                // Keep the grid's own numbers for data points (no round trip through atan2).
-                data.latitude_deg = lat;
-                data.longitude_deg = lon;
-                plan.points.push(data);
-                planned += 1;
-                prev = Some(node);
             }
         }
         reports.push(PairingReport {
@@ -914,4 +905,206 @@ pub fn plan_shells(
         pairings: reports,
     };
     Ok((plan, report))
+}
+
+/// The model with limits narrowed by the margin (everything the planner checks sees only
+/// those), and the same with limits opened wide (to tell limits from reach).
+fn narrowed_models(model: &Model, opts: &PlanOptions) -> Result<(Model, Model), PlanError> {
+    let with_limits = |widen: f64| {
+        let joints: Vec<Joint> = model
+            .joints()
+            .iter()
+            .map(|j| Joint {
+                lower: j.lower - widen,
+                upper: j.upper + widen,
+                ..j.clone()
+            })
+            .collect();
+        Model::try_new(model.name(), joints, model.params().to_vec())
+            .map_err(|e| PlanError::InvalidOptions(e.to_string()))
+    };
+    let narrowed = with_limits(-opts.joint_limit_margin)?;
+    let relaxed = with_limits(720.0 - opts.joint_limit_margin)?;
+    Ok((narrowed, relaxed))
+}
+
+/// What [`reconnect`] did.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct ReconnectReport {
+    /// Moves between kept data points planned afresh (straight, or through new via points).
+    pub replanned_moves: usize,
+    /// Moves for which no fresh path passed the checks, so the candidate plan's own path was
+    /// kept (its dropped data points become via points).
+    pub kept_paths: usize,
+    pub via_points: usize,
+}
+
+/// The data points of `plan` with `keep[k]` set (`k` counting data points), in the plan's order,
+/// connected afresh: between consecutive kept points of one pairing the planner's move checks
+/// (travel, limits, clearance, singularity, branch) and via-point bisection run again; where they
+/// find no path, the plan's own path between the two points is kept, which passed them when the
+/// plan was made. `opts` are the options the plan was made with.
+pub fn reconnect(
+    model: &Model,
+    fixture: &Fixture,
+    opts: &PlanOptions,
+    plan: &Plan,
+    keep: &[bool],
+) -> Result<(Plan, ReconnectReport), PlanError> {
+    if keep.len() != plan.n_data() {
+        return Err(PlanError::InvalidOptions(format!(
+            "{} keep flags for {} data points",
+            keep.len(),
+            plan.n_data()
+        )));
+    }
+    opts.validate(model, fixture)?;
+    let (narrowed, relaxed) = narrowed_models(model, opts)?;
+    let chain = Chain::new(&narrowed);
+    let ws = Workspace::new(&chain);
+    let mut planner = Planner {
+        model: &narrowed,
+        relaxed,
+        chain,
+        ws,
+        fixture,
+        opts,
+        chuck: Vector3::zeros(),
+        sphere: Vector3::zeros(),
+        radius_mm: 0.0,
+        branch: None,
+        max_dev_mm: 0.0,
+    };
+    let mut out = Plan::default();
+    let mut report = ReconnectReport::default();
+    // Index into plan.points of the last kept data point, and its node.
+    let mut last: Option<(usize, Node)> = None;
+    let mut k = 0;
+    for (index, p) in plan.points.iter().enumerate() {
+        if p.kind != PointKind::Data {
+            continue;
+        }
+        let kept = keep[k];
+        k += 1;
+        if !kept {
+            continue;
+        }
+        if p.bar >= fixture.bars.len()
+            || p.chuck >= fixture.chucks_mm.len()
+            || p.sphere >= fixture.spheres_mm.len()
+        {
+            return Err(PlanError::InvalidOptions(format!(
+                "plan point {index}: chuck, sphere or bar outside the fixture"
+            )));
+        }
+        if p.bar != opts.bar {
+            return Err(PlanError::InvalidOptions(format!(
+                "plan point {index} is on bar {}, the options on bar {}",
+                p.bar + 1,
+                opts.bar + 1
+            )));
+        }
+        let node = Node {
+            dir: Planner::shell_dir(p.latitude_deg, p.longitude_deg),
+            q: p.q.clone(),
+        };
+        let same_pairing = last.as_ref().is_some_and(|(i, _)| {
+            let a = &plan.points[*i];
+            (a.chuck, a.sphere, a.bar) == (p.chuck, p.sphere, p.bar)
+        });
+        if same_pairing {
+            let (li, lnode) = last.as_ref().expect("checked");
+            match planner.connect(lnode, &node, opts.max_via_depth) {
+                Some(vias) => {
+                    report.replanned_moves += 1;
+                    report.via_points += vias.len();
+                    for v in vias {
+                        let (lat, lon) = lat_lon_deg(&v.dir);
+                        out.points.push(PlanPoint {
+                            kind: PointKind::Via,
+                            latitude_deg: lat,
+                            longitude_deg: lon,
+                            q: v.q,
+                            ..p.clone()
+                        });
+                    }
+                }
+                None => {
+                    report.kept_paths += 1;
+                    for between in &plan.points[li + 1..index] {
+                        report.via_points += 1;
+                        out.points.push(PlanPoint {
+                            kind: PointKind::Via,
+                            ..between.clone()
+                        });
+                    }
+                }
+            }
+        } else {
+            planner.chuck = fixture.chucks_mm[p.chuck];
+            planner.sphere = fixture.spheres_mm[p.sphere];
+            planner.radius_mm = p.shell_radius_mm;
+            planner.branch = None;
+            let m = planner.manipulability(&p.q);
+            planner.branch = Some(m.signum());
+        }
+        out.points.push(p.clone());
+        last = Some((index, node));
+    }
+    Ok((out, report))
+}
+
+/// One point of a plan as the neutral JSON plan file writes it (ids 1-based, as in every file).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct PlanRecord {
+    pub index: usize,
+    pub kind: PointKind,
+    pub chuck: usize,
+    pub sphere: usize,
+    pub bar: String,
+    pub shell_radius_mm: f64,
+    pub latitude_deg: f64,
+    pub longitude_deg: f64,
+    /// Joint readings: deg for revolute, mm for prismatic joints (see `joint_units`).
+    pub q: Vec<f64>,
+}
+
+/// A plan as the neutral JSON file: the joint units and the points in order.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct PlanFile {
+    pub model: String,
+    /// `deg` or `mm` per joint.
+    pub joint_units: Vec<String>,
+    pub points: Vec<PlanRecord>,
+}
+
+/// The JSON view of `plan` ([`PlanFile`]).
+pub fn plan_file(plan: &Plan, model: &Model, fixture: &Fixture) -> PlanFile {
+    PlanFile {
+        model: model.name().to_string(),
+        joint_units: model
+            .joints()
+            .iter()
+            .map(|j| j.kind.unit().to_string())
+            .collect(),
+        points: plan
+            .points
+            .iter()
+            .enumerate()
+            .map(|(index, p)| PlanRecord {
+                index,
+                kind: p.kind,
+                chuck: p.chuck + 1,
+                sphere: p.sphere + 1,
+                bar: fixture
+                    .bars
+                    .get(p.bar)
+                    .map_or_else(|| (p.bar + 1).to_string(), |b| b.name.clone()),
+                shell_radius_mm: p.shell_radius_mm,
+                latitude_deg: p.latitude_deg,
+                longitude_deg: p.longitude_deg,
+                q: p.q.clone(),
+            })
+            .collect(),
+    }
 }

@@ -22,6 +22,7 @@ pub mod ur_kinematics;
 pub mod urdf;
 pub mod urdf_export;
 pub mod urdf_patch;
+pub mod urscript;
 
 use std::fmt;
 use std::path::{Path, PathBuf};

@@ -194,6 +194,26 @@ fn check_lengths(
     Ok(())
 }
 
+/// The uncertainty the stated sigmas predict, before any reading is taken: as
+/// [`estimate_uncertainty`] with the residual sigma taken as 1 (the readings' values, and so the
+/// residuals, do not enter; the data set gives only the configurations and kinds).
+pub fn predicted_uncertainty(
+    problem: &Problem,
+    params: &[f64],
+    free: &FreeSet,
+    options: &UncertaintyOptions,
+) -> Result<Uncertainty, UncertaintyError> {
+    options.validate()?;
+    check_lengths(problem, params, free)?;
+    let rank_options = RankOptions {
+        rank_tolerance: options.rank_tolerance,
+        ..RankOptions::default()
+    };
+    let factor = scaled_factor(problem, params, &Loss::Squared, &rank_options)
+        .map_err(|_| UncertaintyError::NonFinite)?;
+    from_factor(problem, params, free, &factor, options, false)
+}
+
 /// Uncertainty from a scaled factor of the problem at `params` ([`scaled_factor`]).
 pub fn uncertainty_from_factor(
     problem: &Problem,
@@ -201,6 +221,18 @@ pub fn uncertainty_from_factor(
     free: &FreeSet,
     factor: &ScaledFactor,
     options: &UncertaintyOptions,
+) -> Result<Uncertainty, UncertaintyError> {
+    from_factor(problem, params, free, factor, options, true)
+}
+
+/// `from_residuals`: scale by the observed residual sigma (after a solve), else by 1.
+fn from_factor(
+    problem: &Problem,
+    params: &[f64],
+    free: &FreeSet,
+    factor: &ScaledFactor,
+    options: &UncertaintyOptions,
+    from_residuals: bool,
 ) -> Result<Uncertainty, UncertaintyError> {
     options.validate()?;
     check_lengths(problem, params, free)?;
@@ -220,11 +252,15 @@ pub fn uncertainty_from_factor(
     let null: Vec<usize> = (0..sv.len()).filter(|&k| sv[k] <= cut).collect();
     let rank = kept.len();
     let m = factor.n_rows;
-    if m <= rank {
+    if from_residuals && m <= rank {
         return Err(UncertaintyError::NoDegreesOfFreedom { residuals: m, rank });
     }
-    let dof = m - rank;
-    let s2 = 2.0 * factor.cost / dof as f64;
+    let dof = m.saturating_sub(rank);
+    let s2 = if from_residuals {
+        2.0 * factor.cost / dof as f64
+    } else {
+        1.0
+    };
     // Per-column scale back to interface units: J = J_s D.
     let d_inv: Vec<f64> = free_idx
         .iter()
