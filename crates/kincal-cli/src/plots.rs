@@ -9,6 +9,8 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::FontStyle;
 
+use kincal::solve::diagnostics::{self, Histogram};
+
 const SIZE: (u32, u32) = (900, 560);
 const FONT: &str = "sans-serif";
 
@@ -22,12 +24,24 @@ fn register_fonts() {
 }
 
 /// A figure that can draw itself on any plotters backend.
-trait Figure {
+pub trait Figure {
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<()>;
 }
 
+/// The figure as an SVG document (for inlining in an HTML report).
+pub fn svg_string(figure: &impl Figure) -> Result<String> {
+    register_fonts();
+    let mut out = String::new();
+    {
+        let root = SVGBackend::with_string(&mut out, SIZE).into_drawing_area();
+        figure.draw(&root)?;
+        root.present().map_err(|e| anyhow!("drawing an SVG: {e}"))?;
+    }
+    Ok(out)
+}
+
 /// Draws one figure into `<stem>.png` and `<stem>.svg` and returns both paths.
-fn draw_both(stem: &Path, figure: &impl Figure) -> Result<Vec<PathBuf>> {
+pub fn draw_both(stem: &Path, figure: &impl Figure) -> Result<Vec<PathBuf>> {
     register_fonts();
     let png = stem.with_extension("png");
     let svg = stem.with_extension("svg");
@@ -35,22 +49,15 @@ fn draw_both(stem: &Path, figure: &impl Figure) -> Result<Vec<PathBuf>> {
         let name = p.file_stem().and_then(|s| s.to_str()).unwrap_or("figure");
         p.with_file_name(format!(".{name}.partial.{ext}"))
     };
-    let (png_tmp, svg_tmp) = (tmp(&png, "png"), tmp(&svg, "svg"));
+    let png_tmp = tmp(&png, "png");
     {
         let root = BitMapBackend::new(&png_tmp, SIZE).into_drawing_area();
         figure.draw(&root)?;
         root.present()
             .map_err(|e| anyhow!("drawing {}: {e}", png.display()))?;
     }
-    {
-        let root = SVGBackend::new(&svg_tmp, SIZE).into_drawing_area();
-        figure.draw(&root)?;
-        root.present()
-            .map_err(|e| anyhow!("drawing {}: {e}", svg.display()))?;
-    }
-    for (from, to) in [(&png_tmp, &png), (&svg_tmp, &svg)] {
-        std::fs::rename(from, to).with_context(|| format!("writing {}", to.display()))?;
-    }
+    std::fs::rename(&png_tmp, &png).with_context(|| format!("writing {}", png.display()))?;
+    kincal::io::write_atomic(&svg, svg_string(figure)?.as_bytes())?;
     Ok(vec![png, svg])
 }
 
@@ -58,53 +65,37 @@ fn err<E: std::fmt::Debug>(e: E) -> anyhow::Error {
     anyhow!("plotting: {e:?}")
 }
 
-/// Mean and (population) standard deviation.
-pub fn mean_sd(values: &[f64]) -> (f64, f64) {
-    let n = values.len().max(1) as f64;
-    let mean = values.iter().sum::<f64>() / n;
-    let var = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n;
-    (mean, var.sqrt())
+/// A tick label with `digits` decimals that never reads "-0.00".
+pub fn tick(v: f64, digits: usize) -> String {
+    let s = format!("{v:.digits$}");
+    match s.strip_prefix('-') {
+        Some(rest) if rest.chars().all(|c| c == '0' || c == '.') => rest.to_string(),
+        _ => s,
+    }
 }
 
-/// Fig. 4: histogram of residuals (mm) with the fitted Gaussian (same mean and sd, scaled to the
-/// histogram's area).
-pub fn residual_histogram(stem: &Path, residuals_mm: &[f64], title: &str) -> Result<Vec<PathBuf>> {
-    draw_both(
-        stem,
-        &Histogram {
-            residuals_mm,
-            title,
-        },
-    )
+/// Decimals that resolve a tick step of about `span / 5`.
+fn digits_for(span: f64) -> usize {
+    let step = (span / 5.0).abs().max(1e-12);
+    (-step.log10().floor()).clamp(0.0, 6.0) as usize
 }
 
-struct Histogram<'a> {
-    residuals_mm: &'a [f64],
-    title: &'a str,
+/// A residual histogram with its Gaussian; the bins ([`kincal::solve::diagnostics::histogram`])
+/// cover every value, so the legend's n is what is drawn.
+pub struct HistogramFigure<'a> {
+    pub histogram: &'a Histogram,
+    pub title: &'a str,
+    /// `"residual: measured - computed length (mm)"`.
+    pub x_desc: &'a str,
+    pub unit: &'a str,
 }
 
-impl Figure for Histogram<'_> {
+impl Figure for HistogramFigure<'_> {
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<()> {
-        let residuals_mm = self.residuals_mm;
-        let (mean, sd) = mean_sd(residuals_mm);
-        let sd = sd.max(1e-9);
-        let half = 4.0 * sd;
-        let (lo, hi) = (mean - half, mean + half);
-        let bins = 40usize;
-        let width = (hi - lo) / bins as f64;
-        let mut counts = vec![0usize; bins];
-        for &r in residuals_mm {
-            let k = ((r - lo) / width).floor();
-            if k >= 0.0 && (k as usize) < bins {
-                counts[k as usize] += 1;
-            }
-        }
-        let n = residuals_mm.len() as f64;
-        let gauss = |x: f64| {
-            n * width * (-(x - mean).powi(2) / (2.0 * sd * sd)).exp()
-                / (sd * (2.0 * std::f64::consts::PI).sqrt())
-        };
-        let ymax = (counts.iter().copied().max().unwrap_or(1) as f64).max(gauss(mean)) * 1.15;
+        let h = self.histogram;
+        let (lo, hi) = (h.lo, h.hi().max(h.lo + 1e-12));
+        let ymax = (h.counts.iter().copied().max().unwrap_or(1) as f64).max(h.gaussian(h.mean))
+            * 1.3;
         root.fill(&WHITE).map_err(err)?;
         let mut chart = ChartBuilder::on(root)
             .caption(self.title, (FONT, 22))
@@ -113,36 +104,39 @@ impl Figure for Histogram<'_> {
             .y_label_area_size(60)
             .build_cartesian_2d(lo..hi, 0.0..ymax)
             .map_err(err)?;
+        let d = digits_for(hi - lo);
         chart
             .configure_mesh()
-            .x_desc("residual: measured - computed length (mm)")
-            .y_desc("readings")
-            .x_label_formatter(&|v| format!("{:.2}", v + 0.0))
+            .x_desc(self.x_desc)
+            .y_desc("readings per bin")
+            .x_label_formatter(&|v| tick(*v, d))
             .y_label_formatter(&|v| format!("{v:.0}"))
             .label_style((FONT, 15))
             .draw()
             .map_err(err)?;
         let fill = BLUE.mix(0.45).filled();
         chart
-            .draw_series(counts.iter().enumerate().map(|(k, &c)| {
-                let x0 = lo + k as f64 * width;
-                Rectangle::new([(x0, 0.0), (x0 + width, c as f64)], fill)
+            .draw_series(h.counts.iter().enumerate().map(|(k, &c)| {
+                let x0 = lo + k as f64 * h.width;
+                Rectangle::new([(x0, 0.0), (x0 + h.width, c as f64)], fill)
             }))
             .map_err(err)?
-            .label(format!("residuals (n = {})", residuals_mm.len()))
+            .label(format!("residuals (n = {}, all shown)", h.n))
             .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 18, y + 5)], fill));
         let curve: Vec<(f64, f64)> = (0..=200)
             .map(|i| {
                 let x = lo + (hi - lo) * i as f64 / 200.0;
-                (x, gauss(x))
+                (x, h.gaussian(x))
             })
             .collect();
+        let u = self.unit;
         chart
             .draw_series(LineSeries::new(curve, RED.stroke_width(2)))
             .map_err(err)?
             .label(format!(
-                "Gaussian: mean {:.4} mm, sd {sd:.4} mm",
-                mean + 0.0
+                "Gaussian: mean {} {u}, sd {} {u}",
+                tick(h.mean, 4),
+                tick(h.sd, 4)
             ))
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], RED.stroke_width(2)));
         chart
@@ -157,6 +151,109 @@ impl Figure for Histogram<'_> {
     }
 }
 
+/// One scatter panel: points `(x, y)` with a zero line when `zero_line`.
+pub struct Panel<'a> {
+    pub xs: &'a [f64],
+    pub ys: &'a [f64],
+    pub x_desc: String,
+    pub y_desc: String,
+    pub caption: String,
+    /// A y axis symmetric about 0 with a zero line (residuals), else from 0 up (sizes).
+    pub signed: bool,
+}
+
+fn range(v: &[f64]) -> (f64, f64) {
+    let (a, b) = v
+        .iter()
+        .filter(|x| x.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| {
+            (a.min(x), b.max(x))
+        });
+    if a.is_finite() { (a, b) } else { (0.0, 1.0) }
+}
+
+impl Panel<'_> {
+    fn draw_on<DB: DrawingBackend>(&self, area: &DrawingArea<DB, Shift>, font: u32) -> Result<()> {
+        let (xlo, xhi) = range(self.xs);
+        let pad = ((xhi - xlo) * 0.03).max(1e-9);
+        let (xlo, xhi) = (xlo - pad, xhi + pad);
+        let big = self.ys.iter().fold(0.0f64, |m, y| m.max(y.abs())).max(1e-9) * 1.1;
+        let (ylo, yhi) = if self.signed { (-big, big) } else { (0.0, big) };
+        let mut chart = ChartBuilder::on(area)
+            .caption(&self.caption, (FONT, font + 4))
+            .margin(8)
+            .x_label_area_size(font * 3)
+            .y_label_area_size(font * 4)
+            .build_cartesian_2d(xlo..xhi, ylo..yhi)
+            .map_err(err)?;
+        let (dx, dy) = (digits_for(xhi - xlo), digits_for(yhi - ylo));
+        chart
+            .configure_mesh()
+            .x_desc(self.x_desc.as_str())
+            .y_desc(self.y_desc.as_str())
+            .x_labels(6)
+            .y_labels(6)
+            .x_label_formatter(&|v| tick(*v, dx))
+            .y_label_formatter(&|v| tick(*v, dy))
+            .label_style((FONT, font))
+            .draw()
+            .map_err(err)?;
+        chart
+            .draw_series(
+                self.xs
+                    .iter()
+                    .zip(self.ys)
+                    .map(|(&x, &y)| Circle::new((x, y), 2, BLUE.mix(0.5).filled())),
+            )
+            .map_err(err)?;
+        if self.signed {
+            chart
+                .draw_series(LineSeries::new(
+                    [(xlo, 0.0), (xhi, 0.0)],
+                    BLACK.stroke_width(1),
+                ))
+                .map_err(err)?;
+        }
+        Ok(())
+    }
+}
+
+/// Scatter panels on a grid of `columns` columns under one title.
+pub struct PanelGrid<'a> {
+    pub title: &'a str,
+    pub panels: Vec<Panel<'a>>,
+    pub columns: usize,
+}
+
+impl Figure for PanelGrid<'_> {
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<()> {
+        root.fill(&WHITE).map_err(err)?;
+        let root = root.titled(self.title, (FONT, 22)).map_err(err)?;
+        let cols = self.columns.clamp(1, self.panels.len().max(1));
+        let rows = self.panels.len().div_ceil(cols).max(1);
+        let font = if self.panels.len() > 1 { 12 } else { 15 };
+        let areas = root.split_evenly((rows, cols));
+        for (panel, area) in self.panels.iter().zip(&areas) {
+            panel.draw_on(area, font)?;
+        }
+        Ok(())
+    }
+}
+
+/// Fig. 4: histogram of residuals (mm) with the fitted Gaussian.
+pub fn residual_histogram(stem: &Path, residuals_mm: &[f64], title: &str) -> Result<Vec<PathBuf>> {
+    let histogram = diagnostics::histogram(residuals_mm, 40);
+    draw_both(
+        stem,
+        &HistogramFigure {
+            histogram: &histogram,
+            title,
+            x_desc: "residual: measured - computed length (mm)",
+            unit: "mm",
+        },
+    )
+}
+
 /// Fig. 3: residual (mm) against the longitude (deg) of the data point on its shell.
 pub fn residual_vs_longitude(
     stem: &Path,
@@ -166,76 +263,23 @@ pub fn residual_vs_longitude(
 ) -> Result<Vec<PathBuf>> {
     draw_both(
         stem,
-        &Scatter {
-            longitude_deg,
-            residuals_mm,
+        &PanelGrid {
             title,
+            columns: 1,
+            panels: vec![Panel {
+                xs: longitude_deg,
+                ys: residuals_mm,
+                x_desc: "longitude on the shell (deg)".into(),
+                y_desc: "residual (mm)".into(),
+                caption: String::new(),
+                signed: true,
+            }],
         },
     )
 }
 
-struct Scatter<'a> {
-    longitude_deg: &'a [f64],
-    residuals_mm: &'a [f64],
-    title: &'a str,
-}
-
-impl Figure for Scatter<'_> {
-    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<()> {
-        let (_, sd) = mean_sd(self.residuals_mm);
-        let ylim = self
-            .residuals_mm
-            .iter()
-            .fold(4.0 * sd, |m, r| m.max(r.abs()))
-            .max(1e-6)
-            * 1.1;
-        let (xlo, xhi) = self
-            .longitude_deg
-            .iter()
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| {
-                (a.min(x), b.max(x))
-            });
-        let (xlo, xhi) = if xlo.is_finite() {
-            (xlo - 5.0, xhi + 5.0)
-        } else {
-            (-180.0, 180.0)
-        };
-        root.fill(&WHITE).map_err(err)?;
-        let mut chart = ChartBuilder::on(root)
-            .caption(self.title, (FONT, 22))
-            .margin(15)
-            .x_label_area_size(45)
-            .y_label_area_size(60)
-            .build_cartesian_2d(xlo..xhi, -ylim..ylim)
-            .map_err(err)?;
-        chart
-            .configure_mesh()
-            .x_desc("longitude on the shell (deg)")
-            .y_desc("residual (mm)")
-            .x_label_formatter(&|v| format!("{v:.0}"))
-            .y_label_formatter(&|v| format!("{:.2}", v + 0.0))
-            .label_style((FONT, 15))
-            .draw()
-            .map_err(err)?;
-        chart
-            .draw_series(
-                self.longitude_deg
-                    .iter()
-                    .zip(self.residuals_mm)
-                    .map(|(&x, &y)| Circle::new((x, y), 2, BLUE.mix(0.6).filled())),
-            )
-            .map_err(err)?;
-        chart
-            .draw_series(LineSeries::new(
-                [(xlo, 0.0), (xhi, 0.0)],
-                BLACK.stroke_width(1),
-            ))
-            .map_err(err)?;
-        Ok(())
-    }
-}
-
-/// End-point position error (mm) per held-out pose, before and after calibration, log scale.
+/// Plate-centre position error (mm) of held-out poses, before and after calibration: each set
+/// sorted, against the share of poses with a smaller error (a distribution, log scale).
 pub fn position_error_before_after(
     stem: &Path,
     before_mm: &[f64],
@@ -262,21 +306,25 @@ impl Figure for BeforeAfter<'_> {
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<()> {
         let all = || self.before_mm.iter().chain(self.after_mm);
         let lo = all().fold(f64::INFINITY, |m, &v| m.min(v)).max(1e-6) * 0.5;
-        let hi = all().fold(0.0f64, |m, &v| m.max(v)).max(lo * 10.0) * 2.0;
-        let n = self.before_mm.len().max(self.after_mm.len()).max(1) as f64;
+        // Room above the data for the legend (a decade on the log axis).
+        let hi = all().fold(0.0f64, |m, &v| m.max(v)).max(lo * 10.0) * 12.0;
         root.fill(&WHITE).map_err(err)?;
         let mut chart = ChartBuilder::on(root)
             .caption(self.title, (FONT, 22))
             .margin(15)
             .x_label_area_size(45)
             .y_label_area_size(70)
-            .build_cartesian_2d(0.0..n, (lo..hi).log_scale())
+            .build_cartesian_2d(0.0..100.0, (lo..hi).log_scale())
             .map_err(err)?;
         chart
             .configure_mesh()
-            .x_desc("held-out pose")
-            .y_desc("end-point position error (mm)")
+            .x_desc("held-out poses with a smaller error (%)")
+            .y_desc("plate-centre position error (mm)")
             .x_label_formatter(&|v| format!("{v:.0}"))
+            .y_label_formatter(&|v| {
+                let d = if *v >= 1.0 { 0 } else { digits_for(*v * 5.0) };
+                tick(*v, d)
+            })
             .label_style((FONT, 15))
             .draw()
             .map_err(err)?;
@@ -284,21 +332,26 @@ impl Figure for BeforeAfter<'_> {
             (self.before_mm, RED, "before calibration (design model)"),
             (self.after_mm, BLUE, "after calibration"),
         ] {
+            let mut sorted = values.to_vec();
+            sorted.sort_by(f64::total_cmp);
+            let n = sorted.len().max(1) as f64;
+            let points: Vec<(f64, f64)> = sorted
+                .iter()
+                .enumerate()
+                .map(|(i, &v)| (100.0 * (i as f64 + 0.5) / n, v.max(lo)))
+                .collect();
             chart
-                .draw_series(
-                    values
-                        .iter()
-                        .enumerate()
-                        .map(|(i, &v)| Circle::new((i as f64, v.max(lo)), 2, color.filled())),
-                )
+                .draw_series(LineSeries::new(points, color.stroke_width(2)))
                 .map_err(err)?
-                .label(label)
-                .legend(move |(x, y)| Circle::new((x + 8, y), 4, color.filled()));
+                .label(format!("{label}: n = {}", values.len()))
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2))
+                });
         }
         chart
             .configure_series_labels()
             .label_font((FONT, 15))
-            .position(SeriesLabelPosition::UpperRight)
+            .position(SeriesLabelPosition::UpperLeft)
             .background_style(WHITE.mix(0.85))
             .border_style(BLACK)
             .draw()

@@ -17,14 +17,17 @@ use clap::Args;
 use kincal::solve::calibration::{
     CalibrationReport, HeldChoice, WorkflowOptions, calibrate_with_report,
 };
-use kincal::solve::diagnostics::ResidualStats;
+use kincal::solve::diagnostics::{PointErrorStats, ResidualKind, ResidualStats};
+use kincal::solve::validate::{self, HeldOut};
 use kincal::solve::lm::CalibrationOptions;
 use kincal::solve::loss::Loss;
 use kincal::{Problem, io};
 use serde::Serialize;
 
+use super::calibrate_report::{ReportForm, ReportText, write_report};
 use super::inputs::{
-    DataArgs, ExitWith, check_names, check_outputs, emit, emit_json, load_inputs, num, split_names,
+    DataArgs, ExitWith, check_names, check_outputs, emit, emit_json, fixed, load_inputs, num,
+    print_warnings, split_names,
 };
 
 /// Readings whose weighted residual exceeds this many sigma are listed as outliers.
@@ -41,9 +44,15 @@ pub struct CalibrateArgs {
     /// Where to write the calibrated model TOML (atomically; never over an input).
     #[arg(long)]
     out: PathBuf,
-    /// Also write the report as Markdown here.
+    /// Also write the report with figures: `x.html` (one self-contained file, figures inline),
+    /// `x.md` (Markdown, PNG and SVG figures beside it as `x_<figure>.png`), or a folder (both,
+    /// and the JSON).
     #[arg(long)]
     report: Option<PathBuf>,
+    /// Held-out readings (a measurement CSV of the same cell, not fitted): the report and the
+    /// tables add their residuals and predicted accuracy with the calibrated model.
+    #[arg(long)]
+    validate_data: Option<PathBuf>,
     /// Print the summary and uncertainty as JSON instead of tables.
     #[arg(long)]
     json: bool,
@@ -104,6 +113,8 @@ fn parse_loss(text: &str) -> Result<Loss> {
 struct CalibrateJson<'a> {
     #[serde(flatten)]
     report: &'a CalibrationReport,
+    /// With `--validate-data`: the held-out readings' figures.
+    validation: Option<&'a HeldOut>,
     model_written: Option<&'a PathBuf>,
 }
 
@@ -115,13 +126,6 @@ impl Sections {
         let mut s = String::new();
         for (title, body) in &self.0 {
             let _ = write!(s, "{title}\n{body}\n");
-        }
-        s
-    }
-    fn markdown(&self, heading: &str) -> String {
-        let mut s = format!("# {heading}\n\n");
-        for (title, body) in &self.0 {
-            let _ = write!(s, "## {title}\n\n```text\n{body}```\n\n");
         }
         s
     }
@@ -153,9 +157,25 @@ fn residual_table(before: &[ResidualStats], after: &[ResidualStats]) -> String {
 
 pub fn run(args: CalibrateArgs) -> Result<()> {
     let loss = parse_loss(&args.loss)?;
-    let inputs = load_inputs(&args.data)?;
+    let mut inputs = load_inputs(&args.data)?;
+    let held_data = match &args.validate_data {
+        Some(path) => {
+            let loaded = io::load_dataset(
+                path,
+                &inputs.model,
+                &inputs.fixture.fixture,
+                &io::CsvOptions::default(),
+            )?;
+            print_warnings(&loaded.warnings);
+            inputs.files.push(path.clone());
+            Some(loaded.value)
+        }
+        None => None,
+    };
+    let form = args.report.as_deref().map(ReportForm::of);
+    let report_file = form.as_ref().map(ReportForm::main_file);
     let mut outputs = vec![args.out.as_path()];
-    outputs.extend(args.report.as_deref());
+    outputs.extend(report_file.as_deref());
     check_outputs(&outputs, &inputs.files)?;
 
     let model = &inputs.model;
@@ -199,14 +219,44 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
     let write_model = summary.usable || args.allow_unusable;
     let written = write_model.then_some(&args.out);
 
-    let sections = text_sections(&report);
-    if let Some(report) = &args.report {
-        let md = sections.markdown(&format!(
-            "Calibration of {} on {}",
-            model.name(),
-            args.data.data.display()
+    let held_problem = held_data.as_ref().map(|d| Problem {
+        data: d,
+        ..problem
+    });
+    let held = held_problem.as_ref().map(|p| {
+        validate::held_out(
+            p,
+            &problem.initial_params(),
+            &summary.params,
+            report.uncertainty.as_ref(),
+        )
+    });
+    let mut sections = text_sections(&report);
+    if let Some(h) = &held {
+        sections.0.push((
+            "Validation on held-out data".to_string(),
+            validation_text(h, args.validate_data.as_deref()),
         ));
-        io::write_atomic(report, md.as_bytes())?;
+    }
+    let mut report_files = Vec::new();
+    if let Some(form) = &form {
+        let text = ReportText {
+            title: format!(
+                "Calibration of {} on {}",
+                model.name(),
+                args.data.data.display()
+            ),
+            verdict: verdict_line(&report),
+            usable: summary.usable,
+            sections: &sections.0,
+        };
+        let json = serde_json::to_string_pretty(&CalibrateJson {
+            report: &report,
+            validation: held.as_ref(),
+            model_written: written,
+        })?;
+        let held_pair = held_problem.as_ref().zip(held.as_ref());
+        report_files = write_report(form, &problem, &report, &text, held_pair, &json)?;
     }
     // The model last: a failure above (say, an unwritable report) leaves no model behind.
     if write_model {
@@ -216,6 +266,7 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
     if args.json {
         emit_json(&CalibrateJson {
             report: &report,
+            validation: held.as_ref(),
             model_written: written,
         })?;
     } else {
@@ -227,8 +278,12 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
                 "no model written: the result is not usable (--allow-unusable writes it anyway)"
             )?,
         }
-        if let Some(r) = &args.report {
-            writeln!(s, "wrote {}", r.display())?;
+        if let Some(first) = report_files.first() {
+            let more = report_files.len() - 1;
+            match more {
+                0 => writeln!(s, "wrote {}", first.display())?,
+                _ => writeln!(s, "wrote {} (and {more} more files)", first.display())?,
+            }
         }
         emit(&s)?;
     }
@@ -251,7 +306,6 @@ fn text_sections(report: &CalibrationReport) -> Sections {
     let rows = &report.parameters;
     let unc = report.uncertainty.as_ref();
     let unc_error = report.uncertainty_error.as_deref();
-    let outliers = &report.outliers;
     let held_fixed = &report.held_fixed;
     let held_fixed_by = match report.held_fixed_by {
         HeldChoice::Identifiability => "identifiability",
@@ -339,10 +393,13 @@ fn text_sections(report: &CalibrationReport) -> Sections {
     );
     sec.push(("Levenberg-Marquardt".to_string(), s));
 
-    sec.push((
-        "Residuals (measured - computed)".to_string(),
-        residual_table(before, &summary.residuals),
-    ));
+    let mut s = residual_table(before, &summary.residuals);
+    if !report.point_errors_after.is_empty() {
+        let _ = writeln!(s, "per measured point, 3-D distance |measured - computed|:");
+        s.push_str(&point_error_lines("before", &report.point_errors_before));
+        s.push_str(&point_error_lines("after", &report.point_errors_after));
+    }
+    sec.push(("Residuals (measured - computed)".to_string(), s));
 
     let mut s = String::new();
     let _ = writeln!(
@@ -359,11 +416,11 @@ fn text_sections(report: &CalibrationReport) -> Sections {
     for r in rows {
         let _ = writeln!(
             s,
-            "{:<14} {:>5} {:>16.6} {:>16.6} {:>13} {:>12} {:>6}",
+            "{:<14} {:>5} {:>16} {:>16} {:>13} {:>12} {:>6}",
             r.name,
             r.unit,
-            r.before,
-            r.after,
+            fixed(r.before, 6),
+            fixed(r.after, 6),
             if r.fixed {
                 "-".into()
             } else {
@@ -435,26 +492,72 @@ fn text_sections(report: &CalibrationReport) -> Sections {
     }
     sec.push(("Uncertainty".to_string(), s));
 
+    sec.push((
+        "Predicted end-point accuracy".to_string(),
+        predicted_text(report),
+    ));
+    sec.push((
+        "Residuals per pairing (chuck / sphere / bar)".to_string(),
+        groups_text(report),
+    ));
+    sec.push(("Outliers".to_string(), outliers_text(report)));
+    Sections(sec)
+}
+
+/// The verdict and why, in one line.
+fn verdict_line(report: &CalibrationReport) -> String {
+    let s = &report.summary;
+    format!(
+        "{}: {}",
+        if s.usable { "USABLE" } else { "NOT USABLE" },
+        s.usable_reason
+    )
+}
+
+/// The stated sigma of each kind of residual the data hold, as `ball-bar 0.03 mm`.
+fn stated_sigma_words(report: &CalibrationReport) -> String {
+    let sg = &report.stated_sigmas;
+    let kinds: Vec<String> = report
+        .summary
+        .residuals
+        .iter()
+        .map(|r| match r.kind {
+            ResidualKind::BallBar => format!("ball-bar {} mm", sg.ballbar_mm),
+            ResidualKind::Position => format!("position {} mm", sg.position_mm),
+            ResidualKind::PosePosition => format!("pose position {} mm", sg.pose_position_mm),
+            ResidualKind::PoseOrientation => {
+                format!("pose orientation {} deg", sg.pose_orientation_deg)
+            }
+        })
+        .collect();
+    kinds.join(", ")
+}
+
+fn outliers_text(report: &CalibrationReport) -> String {
     let mut s = String::new();
-    if outliers.is_empty() {
+    let t = report.outlier_threshold_sigma;
+    let fitted = report.uncertainty.as_ref().map(|u| u.residual_sigma);
+    let _ = writeln!(
+        s,
+        "{} readings beyond {t} x the stated sigma ({}); {}",
+        report.outliers.len(),
+        stated_sigma_words(report),
+        match fitted {
+            Some(f) => format!(
+                "{} beyond {t} x the fitted sigma ({} x the stated: the fit's own scatter)",
+                report.outliers_beyond_fitted_sigma,
+                fixed(f, 3)
+            ),
+            None => "no fitted sigma (no uncertainty figures)".to_string(),
+        }
+    );
+    if !report.outliers.is_empty() {
         let _ = writeln!(
             s,
-            "no reading beyond {} sigma",
-            report.outlier_threshold_sigma
-        );
-    } else {
-        let _ = writeln!(
-            s,
-            "{} readings beyond {} sigma, largest first:",
-            outliers.len(),
-            report.outlier_threshold_sigma
-        );
-        let _ = writeln!(
-            s,
-            "{:>8} {:>8} {:>12} {:>12}",
+            "largest first (size in stated sigmas and in mm):\n{:>8} {:>8} {:>12} {:>12}",
             "row", "pose", "size (sigma)", "size (mm)"
         );
-        for o in outliers.iter().take(MAX_LISTED) {
+        for o in report.outliers.iter().take(MAX_LISTED) {
             // Data rows are numbered from 1, like the CSV's readings.
             let _ = writeln!(
                 s,
@@ -466,6 +569,111 @@ fn text_sections(report: &CalibrationReport) -> Sections {
             );
         }
     }
-    sec.push(("Outliers".to_string(), s));
-    Sections(sec)
+    s
+}
+
+fn predicted_text(report: &CalibrationReport) -> String {
+    let mut s = String::new();
+    match &report.predicted_accuracy {
+        Some(p) => {
+            let _ = writeln!(
+                s,
+                "predicted 1-sigma position error of the measured point (sphere) at the \
+                 configurations of {} of the {} readings:",
+                p.n_configurations, p.n_readings
+            );
+            let _ = writeln!(
+                s,
+                "  RMS {} mm, median {} mm, p95 {} mm, max {} mm",
+                fixed(p.rms_mm, 4),
+                fixed(p.p50_mm, 4),
+                fixed(p.p95_mm, 4),
+                fixed(p.max_mm, 4)
+            );
+            let _ = writeln!(
+                s,
+                "the parameter covariance propagated to the end-point: it holds the noise model's \
+                 independent per-reading noise (scaled to the fit), not systematic errors the \
+                 model lacks (backlash, compliance, thermal drift), which add to it"
+            );
+        }
+        None => {
+            let _ = writeln!(s, "none: there are no uncertainty figures");
+        }
+    }
+    s
+}
+
+fn groups_text(report: &CalibrationReport) -> String {
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "{:<34} {:>8} {:>12} {:>12} {:>12}",
+        "pairing", "readings", "mean (mm)", "RMS (mm)", "max|r| (mm)"
+    );
+    for g in &report.groups {
+        let _ = writeln!(
+            s,
+            "{:<34} {:>8} {:>12} {:>12} {:>12}",
+            g.label,
+            g.readings,
+            g.mean.map_or("-".into(), |m| fixed(m, 4)),
+            fixed(g.rms, 4),
+            fixed(g.max_abs, 4)
+        );
+    }
+    let _ = writeln!(
+        s,
+        "(positions: RMS and max of the 3-D distance per reading; a pairing whose mean is off \
+         the others points at its bar's length or its chuck)"
+    );
+    s
+}
+
+/// Per-point 3-D position errors, a line per kind.
+pub fn point_error_lines(label: &str, stats: &[PointErrorStats]) -> String {
+    let mut s = String::new();
+    for p in stats {
+        let _ = writeln!(
+            s,
+            "{label:<10} {:<14} {:>7} points: RMS {} mm, mean {}, p50 {}, p90 {}, p95 {}, p99 {}, max {} mm",
+            format!("{:?}", p.kind),
+            p.points,
+            fixed(p.rms_mm, 4),
+            fixed(p.mean_mm, 4),
+            fixed(p.p50_mm, 4),
+            fixed(p.p90_mm, 4),
+            fixed(p.p95_mm, 4),
+            fixed(p.p99_mm, 4),
+            fixed(p.max_mm, 4)
+        );
+    }
+    s
+}
+
+fn validation_text(h: &HeldOut, path: Option<&std::path::Path>) -> String {
+    let c = &h.comparison;
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "{} held-out readings{} (not fitted), design values -> calibrated:",
+        c.n_readings,
+        path.map_or(String::new(), |p| format!(" from {}", p.display()))
+    );
+    s.push_str(&residual_table(&c.before, &c.after));
+    if !c.point_after.is_empty() {
+        let _ = writeln!(s, "per measured point, 3-D distance:");
+        s.push_str(&point_error_lines("before", &c.point_before));
+        s.push_str(&point_error_lines("after", &c.point_after));
+    }
+    if let Some(p) = &h.predicted_accuracy {
+        let _ = writeln!(
+            s,
+            "predicted 1-sigma end-point error there: RMS {} mm, p95 {} mm, max {} mm",
+            fixed(p.rms_mm, 4),
+            fixed(p.p95_mm, 4),
+            fixed(p.max_mm, 4)
+        );
+    }
+    s
 }

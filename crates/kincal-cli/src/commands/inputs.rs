@@ -297,8 +297,17 @@ pub fn is_broken_pipe(err: &anyhow::Error) -> bool {
 /// `v` with enough digits for a table column: fixed for ordinary sizes, scientific otherwise.
 pub fn num(v: f64, decimals: usize) -> String {
     if v == 0.0 || (1e-3..1e7).contains(&v.abs()) {
-        format!("{v:.decimals$}")
+        fixed(v, decimals)
     } else {
         format!("{v:.3e}")
+    }
+}
+
+/// `v` with `decimals` decimals; a value that rounds to zero reads `0.000`, never `-0.000`.
+pub fn fixed(v: f64, decimals: usize) -> String {
+    let s = format!("{v:.decimals$}");
+    match s.strip_prefix('-') {
+        Some(rest) if rest.bytes().all(|c| c == b'0' || c == b'.') => rest.to_string(),
+        _ => s,
     }
 }

@@ -2,6 +2,7 @@
 
 pub mod benchmark;
 pub mod calibrate;
+pub mod calibrate_report;
 pub mod demo;
 pub mod fixture;
 pub mod identifiability;

@@ -13,7 +13,7 @@ use crate::model::kinematics::{
 };
 
 /// Standard deviation of each kind of observation: the weights of the least-squares problem.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct NoiseSigmas {
     /// Ball-bar length noise (mm).
     pub ballbar_mm: f64,

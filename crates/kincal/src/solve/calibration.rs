@@ -8,12 +8,16 @@ use serde::Serialize;
 
 use crate::measure::problem::Problem;
 use crate::model::{FreeSet, Model, ModelError};
-use crate::solve::diagnostics::{Outlier, ResidualStats, outlier_report, residual_statistics};
+use crate::measure::residual::NoiseSigmas;
+use crate::solve::diagnostics::{
+    GroupStats, Outlier, PointErrorStats, ResidualStats, group_statistics, outlier_report,
+    point_error_statistics, residual_statistics,
+};
 use crate::solve::identifiability::{
     self, Identifiability, IdentifiabilityError, IdentifiabilityOptions,
 };
 use crate::solve::lm::{self, CalibrationOptions, CalibrationSummary, SolveError};
-use crate::solve::uncertainty::{self, Uncertainty, UncertaintyOptions};
+use crate::solve::uncertainty::{self, PredictedAccuracy, Uncertainty, UncertaintyOptions};
 
 /// Version of the [`CalibrationReport`] JSON layout.
 pub const REPORT_SCHEMA: &str = "kincal.calibration/1";
@@ -123,8 +127,22 @@ pub struct CalibrationReport {
     /// The correlation threshold of `uncertainty.correlations`.
     pub correlation_threshold: f64,
     pub outlier_threshold_sigma: f64,
-    /// Readings beyond `outlier_threshold_sigma`, largest first.
+    /// Readings beyond `outlier_threshold_sigma` of the stated sigmas, largest first.
     pub outliers: Vec<Outlier>,
+    /// The stated sigmas (the weights) the outliers are counted against.
+    pub stated_sigmas: NoiseSigmas,
+    /// Readings beyond `outlier_threshold_sigma` of the fitted sigma (the stated sigmas times
+    /// `uncertainty.residual_sigma`): those that stand out of the fit's own scatter. Equals
+    /// `outliers.len()` when there are no uncertainty figures.
+    pub outliers_beyond_fitted_sigma: usize,
+    /// Per-point 3-D position errors (laser-tracker and pose readings) before and after.
+    pub point_errors_before: Vec<PointErrorStats>,
+    pub point_errors_after: Vec<PointErrorStats>,
+    /// Residual statistics per pairing (chuck, sphere, bar), tracked sphere or pose, after.
+    pub groups: Vec<GroupStats>,
+    /// The predicted end-point accuracy over the data's configurations (none without
+    /// uncertainty figures).
+    pub predicted_accuracy: Option<PredictedAccuracy>,
     /// Whether the bar offsets are among the unknowns (they are not part of a model file).
     pub bar_offsets_identified: bool,
 }
@@ -204,6 +222,15 @@ pub fn calibrate_with_report(
             Err(e) => (None, Some(e.to_string())),
         };
     let outliers = outlier_report(problem, &summary.params, threshold);
+    let outliers_beyond_fitted_sigma = match &unc {
+        Some(u) if u.residual_sigma > 0.0 => {
+            outlier_report(problem, &summary.params, threshold * u.residual_sigma).len()
+        }
+        _ => outliers.len(),
+    };
+    let predicted_accuracy = unc
+        .as_ref()
+        .and_then(|u| u.predicted_accuracy(problem, &summary.params).ok());
     let std_of = |i: usize| {
         unc.as_ref()
             .and_then(|u| u.params.iter().find(|p| p.index == i))
@@ -222,6 +249,8 @@ pub fn calibrate_with_report(
             fixed: summary.free.is_fixed(i),
         })
         .collect();
+    let point_errors_after = point_error_statistics(problem, &summary.params);
+    let groups = group_statistics(problem, &summary.params);
     Ok(CalibrationReport {
         schema: REPORT_SCHEMA,
         model_name: problem.model.name().to_string(),
@@ -237,6 +266,12 @@ pub fn calibrate_with_report(
         correlation_threshold: options.uncertainty.correlation_threshold,
         outlier_threshold_sigma: threshold,
         outliers,
+        stated_sigmas: problem.sigmas,
+        outliers_beyond_fitted_sigma,
+        point_errors_before: point_error_statistics(problem, &initial),
+        point_errors_after,
+        groups,
+        predicted_accuracy,
         bar_offsets_identified: problem.identify_bar_offsets,
     })
 }

@@ -170,3 +170,230 @@ pub fn find_outliers(problem: &Problem, weighted: &[f64], threshold_sigma: f64) 
     out.sort_by(|a, b| b.size_sigma.total_cmp(&a.size_sigma));
     out
 }
+
+/// One scalar residual row at the solution, in its physical unit, with the reading it came from.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct RowResidual {
+    /// Index of the reading in the data set (0-based).
+    pub reading: usize,
+    pub kind: ResidualKind,
+    /// `measured - computed` (mm or deg).
+    pub value: f64,
+}
+
+/// Every scalar residual of `problem`'s data at unknowns `params`, in reading order.
+pub fn row_residuals(problem: &Problem, params: &[f64]) -> Vec<RowResidual> {
+    let weighted = all_residuals(problem, params);
+    let mut out = Vec::with_capacity(weighted.len());
+    for b in problem.row_blocks() {
+        let kind = problem.data.reading(b.reading).observation.kind();
+        for k in 0..b.rows {
+            out.push(RowResidual {
+                reading: b.reading,
+                kind: ResidualKind::of(kind, k),
+                value: weighted[b.first_row + k] * problem.sigmas.sigma(kind, k),
+            });
+        }
+    }
+    out
+}
+
+/// A histogram whose bins cover every value (none is dropped), with the Gaussian of the same
+/// mean and standard deviation to draw over it.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Histogram {
+    /// Left edge of the first bin.
+    pub lo: f64,
+    /// Bin width (same unit as the values).
+    pub width: f64,
+    /// Counts per bin; they sum to `n`.
+    pub counts: Vec<usize>,
+    pub n: usize,
+    pub mean: f64,
+    /// Population standard deviation.
+    pub sd: f64,
+}
+
+impl Histogram {
+    /// Right edge of the last bin.
+    pub fn hi(&self) -> f64 {
+        self.lo + self.width * self.counts.len() as f64
+    }
+    /// The Gaussian of `mean` and `sd` at `x`, scaled to the histogram's area (readings per bin).
+    pub fn gaussian(&self, x: f64) -> f64 {
+        let sd = self.sd.max(1e-300);
+        self.n as f64 * self.width * (-(x - self.mean).powi(2) / (2.0 * sd * sd)).exp()
+            / (sd * (2.0 * std::f64::consts::PI).sqrt())
+    }
+}
+
+/// `bins` equal bins (at least 1) symmetric about the mean, wide enough for the farthest value
+/// and at least +-4 sd (so the Gaussian's tails show). Empty input gives an empty histogram.
+pub fn histogram(values: &[f64], bins: usize) -> Histogram {
+    let bins = bins.max(1);
+    let n = values.len();
+    let mean = values.iter().sum::<f64>() / n.max(1) as f64;
+    let sd = (values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n.max(1) as f64).sqrt();
+    let far = values.iter().fold(0.0f64, |m, v| m.max((v - mean).abs()));
+    // A hair beyond the farthest value, so that it falls inside the last bin, not on its edge.
+    let half = (4.0 * sd).max(far * (1.0 + 1e-9)).max(1e-12);
+    let lo = mean - half;
+    let width = 2.0 * half / bins as f64;
+    let mut counts = vec![0usize; if n == 0 { 0 } else { bins }];
+    for &v in values {
+        let k = (((v - lo) / width).floor().max(0.0) as usize).min(bins - 1);
+        counts[k] += 1;
+    }
+    Histogram {
+        lo,
+        width,
+        counts,
+        n,
+        mean,
+        sd,
+    }
+}
+
+/// The 3-D position error per measured point (laser-tracker or pose readings): one distance per
+/// reading, `|measured - computed|`, not per coordinate.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct PointErrorStats {
+    /// [`ResidualKind::Position`] or [`ResidualKind::PosePosition`].
+    pub kind: ResidualKind,
+    /// Number of points (readings).
+    pub points: usize,
+    pub rms_mm: f64,
+    pub mean_mm: f64,
+    pub max_mm: f64,
+    /// Percentiles of the distance (nearest rank).
+    pub p50_mm: f64,
+    pub p90_mm: f64,
+    pub p95_mm: f64,
+    pub p99_mm: f64,
+}
+
+/// Nearest-rank percentiles `ps` of `v` (reordered in place).
+fn percentiles<const N: usize>(v: &mut [f64], ps: [f64; N]) -> [f64; N] {
+    let n = v.len();
+    ps.map(|p| {
+        let k = ((p * n as f64).ceil() as usize).clamp(1, n) - 1;
+        *v.select_nth_unstable_by(k, f64::total_cmp).1
+    })
+}
+
+/// Per-point 3-D position errors of every position and pose reading at unknowns `params`.
+pub fn point_error_statistics(problem: &Problem, params: &[f64]) -> Vec<PointErrorStats> {
+    let rows = row_residuals(problem, params);
+    let mut groups: [Vec<f64>; 2] = Default::default();
+    let mut i = 0;
+    while i < rows.len() {
+        let r = rows[i];
+        let g = match r.kind {
+            ResidualKind::Position => 0,
+            ResidualKind::PosePosition => 1,
+            _ => {
+                i += 1;
+                continue;
+            }
+        };
+        let d = rows[i..i + 3].iter().map(|r| r.value * r.value).sum::<f64>();
+        groups[g].push(d.sqrt());
+        i += 3;
+    }
+    [ResidualKind::Position, ResidualKind::PosePosition]
+        .into_iter()
+        .zip(groups)
+        .filter(|(_, v)| !v.is_empty())
+        .map(|(kind, mut v)| {
+            let n = v.len() as f64;
+            let rms_mm = (v.iter().map(|d| d * d).sum::<f64>() / n).sqrt();
+            let mean_mm = v.iter().sum::<f64>() / n;
+            let [p50_mm, p90_mm, p95_mm, p99_mm, max_mm] =
+                percentiles(&mut v, [0.5, 0.9, 0.95, 0.99, 1.0]);
+            PointErrorStats {
+                kind,
+                points: v.len(),
+                rms_mm,
+                mean_mm,
+                max_mm,
+                p50_mm,
+                p90_mm,
+                p95_mm,
+                p99_mm,
+            }
+        })
+        .collect()
+}
+
+/// Residual statistics of one pairing (chuck, sphere, bar), one tracked sphere, or the pose
+/// readings: a bar set wrong or a loose chuck shows as one group off the others.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct GroupStats {
+    /// `"chuck 1 / sphere 2 / bar460"`, `"sphere 2 (position)"` or `"pose"` (1-based).
+    pub label: String,
+    pub kind: ResidualKind,
+    pub unit: &'static str,
+    pub readings: usize,
+    /// Mean signed length residual (ball-bar groups only; a bar offset shows here).
+    pub mean: Option<f64>,
+    /// RMS of the per-reading residual (length, or 3-D distance for positions).
+    pub rms: f64,
+    pub max_abs: f64,
+}
+
+/// Residual statistics per pairing at unknowns `params`, in order of first appearance.
+pub fn group_statistics(problem: &Problem, params: &[f64]) -> Vec<GroupStats> {
+    use crate::measure::measurement::Observation;
+    let rows = row_residuals(problem, params);
+    let mut labels: Vec<(String, ResidualKind)> = Vec::new();
+    let mut sums: Vec<(usize, f64, f64, f64)> = Vec::new();
+    for b in problem.row_blocks() {
+        let obs = problem.data.reading(b.reading).observation;
+        let (label, kind) = match obs {
+            Observation::BallBar {
+                chuck, sphere, bar, ..
+            } => (
+                format!(
+                    "chuck {} / sphere {} / {}",
+                    chuck + 1,
+                    sphere + 1,
+                    problem.fixture.bars.get(bar).map_or("?", |b| b.name.as_str())
+                ),
+                ResidualKind::BallBar,
+            ),
+            Observation::Position { sphere, .. } => {
+                (format!("sphere {} (position)", sphere + 1), ResidualKind::Position)
+            }
+            Observation::Pose { .. } => ("pose".to_string(), ResidualKind::PosePosition),
+        };
+        let block = &rows[b.first_row..b.first_row + b.rows.min(3)];
+        let signed = block[0].value;
+        let size = block.iter().map(|r| r.value * r.value).sum::<f64>().sqrt();
+        let g = match labels.iter().position(|(l, _)| *l == label) {
+            Some(g) => g,
+            None => {
+                labels.push((label, kind));
+                sums.push((0, 0.0, 0.0, 0.0));
+                labels.len() - 1
+            }
+        };
+        let s = &mut sums[g];
+        s.0 += 1;
+        s.1 += signed;
+        s.2 += size * size;
+        s.3 = s.3.max(size);
+    }
+    labels
+        .into_iter()
+        .zip(sums)
+        .map(|((label, kind), (n, sum, sq, max))| GroupStats {
+            label,
+            kind,
+            unit: "mm",
+            readings: n,
+            mean: (kind == ResidualKind::BallBar).then(|| sum / n as f64),
+            rms: (sq / n as f64).sqrt(),
+            max_abs: max,
+        })
+        .collect()
+}

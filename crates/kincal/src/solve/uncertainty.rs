@@ -319,6 +319,30 @@ pub fn uncertainty_from_factor(
     })
 }
 
+/// At most this many configurations are propagated by [`Uncertainty::predicted_accuracy`]; a
+/// larger data set is sampled at an even stride (the figures are statistics, not a list).
+pub const PREDICTION_MAX_CONFIGURATIONS: usize = 20_000;
+
+/// The predicted end-point accuracy over a data set's workspace: at each reading's joint values,
+/// the 1-sigma position error (mm, `sqrt(trace)` of the propagated 3 x 3 covariance) of the point
+/// that reading measured (its sphere, or the end-point frame's origin for a pose reading). It
+/// holds only what the noise model holds: independent per-reading noise of the stated (scaled)
+/// sigmas; systematic errors the model lacks (backlash, compliance, thermal drift) add to it.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct PredictedAccuracy {
+    pub n_readings: usize,
+    /// Configurations evaluated: every reading, or an even stride of at most
+    /// [`PREDICTION_MAX_CONFIGURATIONS`].
+    pub n_configurations: usize,
+    pub rms_mm: f64,
+    pub p50_mm: f64,
+    pub p95_mm: f64,
+    pub max_mm: f64,
+    /// The reading index and predicted error (mm) of every configuration evaluated.
+    #[serde(skip)]
+    pub per_configuration_mm: Vec<(usize, f64)>,
+}
+
 impl Uncertainty {
     /// Covariance (mm^2, world frame) of the predicted world position of `point_in_endpoint_mm`
     /// at joint readings `q`, propagated from the parameter covariance at unknowns `params`.
@@ -376,5 +400,45 @@ impl Uncertainty {
             .trace()
             .max(0.0)
             .sqrt())
+    }
+
+    /// The predicted 1-sigma end-point error over the configurations of `problem`'s data at
+    /// unknowns `params` (see [`PredictedAccuracy`]).
+    pub fn predicted_accuracy(
+        &self,
+        problem: &Problem,
+        params: &[f64],
+    ) -> Result<PredictedAccuracy, UncertaintyError> {
+        use crate::measure::measurement::Observation;
+        let n = problem.data.len();
+        if n == 0 {
+            return Err(UncertaintyError::NoData);
+        }
+        let stride = n.div_ceil(PREDICTION_MAX_CONFIGURATIONS);
+        let mut per = Vec::with_capacity(n / stride + 1);
+        for i in (0..n).step_by(stride) {
+            let point = match problem.data.reading(i).observation {
+                Observation::BallBar { sphere, .. } | Observation::Position { sphere, .. } => {
+                    problem.fixture.spheres_mm[sphere]
+                }
+                Observation::Pose { .. } => Vector3::zeros(),
+            };
+            let e = self.expected_position_error_mm(problem, params, problem.data.q(i), &point)?;
+            per.push((i, e));
+        }
+        let mut v: Vec<f64> = per.iter().map(|p| p.1).collect();
+        let m = v.len();
+        let rms_mm = (v.iter().map(|e| e * e).sum::<f64>() / m as f64).sqrt();
+        v.sort_by(f64::total_cmp);
+        let pct = |p: f64| v[((p * m as f64).ceil() as usize).clamp(1, m) - 1];
+        Ok(PredictedAccuracy {
+            n_readings: n,
+            n_configurations: m,
+            rms_mm,
+            p50_mm: pct(0.5),
+            p95_mm: pct(0.95),
+            max_mm: v[m - 1],
+            per_configuration_mm: per,
+        })
     }
 }

@@ -7,20 +7,54 @@ use serde::Serialize;
 use crate::measure::problem::Problem;
 use crate::model::Model;
 use crate::model::kinematics::{Chain, Workspace, point_world_mm};
-use crate::solve::diagnostics::{ResidualStats, residual_statistics};
+use crate::solve::diagnostics::{
+    PointErrorStats, ResidualStats, point_error_statistics, residual_statistics,
+};
+use crate::solve::uncertainty::{PredictedAccuracy, Uncertainty};
 
 /// Residual statistics of the same data before and after calibration.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Comparison {
+    pub n_readings: usize,
+    /// Per scalar residual (a position reading counts three).
     pub before: Vec<ResidualStats>,
     pub after: Vec<ResidualStats>,
+    /// Per measured point in 3-D (a position reading counts one distance).
+    pub point_before: Vec<PointErrorStats>,
+    pub point_after: Vec<PointErrorStats>,
 }
 
 /// Compares unknowns `before` and `after` on `problem`'s data.
 pub fn compare(problem: &Problem, before: &[f64], after: &[f64]) -> Comparison {
     Comparison {
+        n_readings: problem.data.len(),
         before: residual_statistics(problem, before),
         after: residual_statistics(problem, after),
+        point_before: point_error_statistics(problem, before),
+        point_after: point_error_statistics(problem, after),
+    }
+}
+
+/// A calibration checked on readings it was not fitted to.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct HeldOut {
+    pub comparison: Comparison,
+    /// The fit's predicted end-point accuracy at the held-out configurations.
+    pub predicted_accuracy: Option<PredictedAccuracy>,
+}
+
+/// Validation on held-out data: `problem` holds the held-out readings (same model and set-up as
+/// the fit), `before` the start values and `after` the calibrated unknowns; `uncertainty` is the
+/// fit's (its covariance is propagated to the held-out configurations).
+pub fn held_out(
+    problem: &Problem,
+    before: &[f64],
+    after: &[f64],
+    uncertainty: Option<&Uncertainty>,
+) -> HeldOut {
+    HeldOut {
+        comparison: compare(problem, before, after),
+        predicted_accuracy: uncertainty.and_then(|u| u.predicted_accuracy(problem, after).ok()),
     }
 }
 
