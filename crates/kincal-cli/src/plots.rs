@@ -26,6 +26,10 @@ fn register_fonts() {
 /// A figure that can draw itself on any plotters backend.
 pub trait Figure {
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<()>;
+    /// Pixels (PNG) or user units (SVG).
+    fn size(&self) -> (u32, u32) {
+        SIZE
+    }
 }
 
 /// The figure as an SVG document (for inlining in an HTML report).
@@ -33,7 +37,7 @@ pub fn svg_string(figure: &impl Figure) -> Result<String> {
     register_fonts();
     let mut out = String::new();
     {
-        let root = SVGBackend::with_string(&mut out, SIZE).into_drawing_area();
+        let root = SVGBackend::with_string(&mut out, figure.size()).into_drawing_area();
         figure.draw(&root)?;
         root.present().map_err(|e| anyhow!("drawing an SVG: {e}"))?;
     }
@@ -51,7 +55,7 @@ pub fn draw_both(stem: &Path, figure: &impl Figure) -> Result<Vec<PathBuf>> {
     };
     let png_tmp = tmp(&png, "png");
     {
-        let root = BitMapBackend::new(&png_tmp, SIZE).into_drawing_area();
+        let root = BitMapBackend::new(&png_tmp, figure.size()).into_drawing_area();
         figure.draw(&root)?;
         root.present()
             .map_err(|e| anyhow!("drawing {}: {e}", png.display()))?;
@@ -94,8 +98,8 @@ impl Figure for HistogramFigure<'_> {
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<()> {
         let h = self.histogram;
         let (lo, hi) = (h.lo, h.hi().max(h.lo + 1e-12));
-        let ymax = (h.counts.iter().copied().max().unwrap_or(1) as f64).max(h.gaussian(h.mean))
-            * 1.3;
+        let ymax =
+            (h.counts.iter().copied().max().unwrap_or(1) as f64).max(h.gaussian(h.mean)) * 1.3;
         root.fill(&WHITE).map_err(err)?;
         let mut chart = ChartBuilder::on(root)
             .caption(self.title, (FONT, 22))
@@ -191,8 +195,9 @@ impl Panel<'_> {
             .configure_mesh()
             .x_desc(self.x_desc.as_str())
             .y_desc(self.y_desc.as_str())
-            .x_labels(6)
-            .y_labels(6)
+            .x_labels(if font > 12 { 12 } else { 6 })
+            .y_labels(if font > 12 { 10 } else { 6 })
+            .light_line_style(TRANSPARENT)
             .x_label_formatter(&|v| tick(*v, dx))
             .y_label_formatter(&|v| tick(*v, dy))
             .label_style((FONT, font))
@@ -226,6 +231,10 @@ pub struct PanelGrid<'a> {
 }
 
 impl Figure for PanelGrid<'_> {
+    fn size(&self) -> (u32, u32) {
+        let rows = self.panels.len().div_ceil(self.columns.max(1)) as u32;
+        (SIZE.0, SIZE.1.max(60 + 330 * rows))
+    }
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<()> {
         root.fill(&WHITE).map_err(err)?;
         let root = root.titled(self.title, (FONT, 22)).map_err(err)?;

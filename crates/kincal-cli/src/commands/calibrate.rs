@@ -18,9 +18,9 @@ use kincal::solve::calibration::{
     CalibrationReport, HeldChoice, WorkflowOptions, calibrate_with_report,
 };
 use kincal::solve::diagnostics::{PointErrorStats, ResidualKind, ResidualStats};
-use kincal::solve::validate::{self, HeldOut};
 use kincal::solve::lm::CalibrationOptions;
 use kincal::solve::loss::Loss;
+use kincal::solve::validate::{self, HeldOut};
 use kincal::{Problem, io};
 use serde::Serialize;
 
@@ -219,10 +219,7 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
     let write_model = summary.usable || args.allow_unusable;
     let written = write_model.then_some(&args.out);
 
-    let held_problem = held_data.as_ref().map(|d| Problem {
-        data: d,
-        ..problem
-    });
+    let held_problem = held_data.as_ref().map(|d| Problem { data: d, ..problem });
     let held = held_problem.as_ref().map(|p| {
         validate::held_out(
             p,

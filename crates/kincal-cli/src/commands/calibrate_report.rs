@@ -30,7 +30,11 @@ pub enum ReportForm {
 
 impl ReportForm {
     pub fn of(path: &Path) -> ReportForm {
-        match path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase) {
+        match path
+            .extension()
+            .and_then(|e| e.to_str())
+            .map(str::to_ascii_lowercase)
+        {
             Some(e) if e == "md" || e == "markdown" => ReportForm::Markdown(path.into()),
             Some(e) if e == "html" || e == "htm" => ReportForm::Html(path.into()),
             _ => ReportForm::Folder(path.into()),
@@ -67,6 +71,12 @@ impl Figure for Drawn<'_> {
             Drawn::Grid(f) => f.draw(root),
         }
     }
+    fn size(&self) -> (u32, u32) {
+        match self {
+            Drawn::Histogram(f) => f.size(),
+            Drawn::Grid(f) => f.size(),
+        }
+    }
 }
 
 /// The data behind the figures, borrowed by them.
@@ -80,7 +90,7 @@ struct FigureData {
     values: Vec<f64>,
     joints: Vec<Vec<f64>>,
     joint_units: Vec<&'static str>,
-    predicted_reading_no: Vec<f64>,
+    predicted_distance_mm: Vec<f64>,
     predicted_mm: Vec<f64>,
     held_out: Option<diagnostics::Histogram>,
     stride: usize,
@@ -127,20 +137,34 @@ fn figure_data(
             JointKind::Prismatic => "mm",
         })
         .collect();
-    let (predicted_reading_no, predicted_mm) = report
+    // The workspace's natural coordinate: how far the point is from the chucks that measured it.
+    let chucks = &problem.fixture.chucks_mm;
+    let centroid = chucks.iter().sum::<nalgebra::Vector3<f64>>() / chucks.len().max(1) as f64;
+    let (predicted_distance_mm, predicted_mm) = report
         .predicted_accuracy
         .as_ref()
         .map(|p| {
-            let s = p.per_configuration_mm.len().div_ceil(MAX_SCATTER_POINTS).max(1);
-            p.per_configuration_mm
+            let s = p
+                .per_configuration
+                .len()
+                .div_ceil(MAX_SCATTER_POINTS)
+                .max(1);
+            p.per_configuration
                 .iter()
                 .step_by(s)
-                .map(|&(i, e)| (i as f64 + 1.0, e))
+                .map(|c| {
+                    let w = nalgebra::Vector3::from(c.point_world_mm);
+                    ((w - centroid).norm(), c.error_mm)
+                })
                 .unzip()
         })
         .unwrap_or_default();
     let held_out = held_out_rows.map(|r| {
-        let v: Vec<f64> = r.iter().filter(|r| r.kind == kind).map(|r| r.value).collect();
+        let v: Vec<f64> = r
+            .iter()
+            .filter(|r| r.kind == kind)
+            .map(|r| r.value)
+            .collect();
         diagnostics::histogram(&v, 40)
     });
     Some(FigureData {
@@ -155,7 +179,7 @@ fn figure_data(
         values: drawn.iter().map(|r| r.value).collect(),
         joints,
         joint_units,
-        predicted_reading_no,
+        predicted_distance_mm,
         predicted_mm,
         held_out,
         stride,
@@ -242,16 +266,17 @@ fn figures<'a>(d: &'a FigureData, model_joint_names: &[String]) -> Vec<Fig<'a>> 
         out.push(Fig {
             name: "predicted_accuracy",
             caption: "Predicted 1-sigma end-point position error at each reading's configuration \
-                      (the parameter covariance propagated to the point measured). It holds the \
-                      noise model's independent noise only; systematic errors add to it."
+                      (the parameter covariance propagated to the point measured), against the \
+                      point's distance from the chucks. It holds the noise model's independent \
+                      noise only; systematic errors (backlash, compliance) add to it."
                 .into(),
             figure: Drawn::Grid(PanelGrid {
                 title: "Predicted end-point accuracy over the data's workspace",
                 columns: 1,
                 panels: vec![Panel {
-                    xs: &d.predicted_reading_no,
+                    xs: &d.predicted_distance_mm,
                     ys: &d.predicted_mm,
-                    x_desc: "reading (row of the data, from 1)".into(),
+                    x_desc: "distance of the measured point from the chucks' centroid (mm)".into(),
                     y_desc: "predicted 1-sigma position error (mm)".into(),
                     caption: String::new(),
                     signed: false,
@@ -355,8 +380,16 @@ pub fn write_report(
 ) -> Result<Vec<PathBuf>> {
     let held_rows = held_out.map(|(p, _)| diagnostics::row_residuals(p, &report.summary.params));
     let data = figure_data(problem, report, held_rows.as_deref());
-    let names: Vec<String> = problem.model.joints().iter().map(|j| j.name.clone()).collect();
-    let figs = data.as_ref().map(|d| figures(d, &names)).unwrap_or_default();
+    let names: Vec<String> = problem
+        .model
+        .joints()
+        .iter()
+        .map(|j| j.name.clone())
+        .collect();
+    let figs = data
+        .as_ref()
+        .map(|d| figures(d, &names))
+        .unwrap_or_default();
     let mut files = Vec::new();
     let svgs = || -> Result<Vec<(String, String)>> {
         figs.iter()
@@ -389,7 +422,10 @@ pub fn write_report(
         }
         ReportForm::Folder(d) => {
             if d.is_file() {
-                bail!("--report {}: a file; give a folder, x.md or x.html", d.display());
+                bail!(
+                    "--report {}: a file; give a folder, x.md or x.html",
+                    d.display()
+                );
             }
             std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
             let linked = md_figures(d, "")?;

@@ -203,7 +203,7 @@ fn write_outputs(dir: &Path, rep: &Reproduction, data: &ReproductionData) -> Res
         &dir.join("position_error_before_after"),
         &data.held_out_before_mm,
         &data.held_out_after_mm,
-        "End-point position error on held-out poses (610 mm shells)",
+        "Plate-centre position error on held-out poses (610 mm shells)",
     )?);
     put("report.md", report_markdown(rep, data).as_bytes())?;
     files.extend(figures);
@@ -290,12 +290,12 @@ pub fn terminal_summary(rep: &Reproduction, data: &ReproductionData) -> String {
             "0.34 mm".into(),
         ),
         (
-            "held-out end-point error, design model".into(),
+            "held-out plate-centre error, design model".into(),
             format!("{:.3} mm", rep.position_error_before_mm),
             "-".into(),
         ),
         (
-            "held-out end-point error, calibrated".into(),
+            "held-out plate-centre error, calibrated".into(),
             format!("{:.4} mm", rep.position_error_after_mm),
             "-".into(),
         ),
@@ -447,17 +447,33 @@ pub fn report_markdown(rep: &Reproduction, data: &ReproductionData) -> String {
     let _ = writeln!(w, "![Fig. 3](fig3_residual_vs_longitude.png)\n");
     let _ = writeln!(w, "![cross-validation](crossval_residual_histogram.png)\n");
 
-    let _ = writeln!(w, "## Accuracy where it matters: the end-point\n");
+    let _ = writeln!(w, "## Accuracy where it matters: the plate centre\n");
     let _ = writeln!(
         w,
         "On the {} held-out poses of the 610 mm shells, the plate centre's position error \
          against the true robot is {:.3} mm RMS with the design model and **{:.4} mm** after \
-         calibration ({:.0}x smaller); the parameter covariance predicts {:.4} mm.\n",
+         calibration ({:.0}x smaller); the parameter covariance predicts {:.4} mm ({:.2}x less \
+         than the truth gives).\n",
         data.held_out_after_mm.len(),
         rep.position_error_before_mm,
         rep.position_error_after_mm,
         rep.position_error_before_mm / rep.position_error_after_mm.max(1e-12),
-        rep.position_error_predicted_mm
+        rep.position_error_predicted_mm,
+        rep.position_error_after_mm / rep.position_error_predicted_mm.max(1e-12)
+    );
+    let _ = writeln!(
+        w,
+        "The prediction holds only what the noise model holds: independent noise per reading, \
+         scaled to the fit. It leaves out the gears' backlash (the link lags the encoder by the \
+         half-play, {} here, against the direction the joint last moved), a systematic joint \
+         error no parameter models. Measured over seeds 1 to 8 (docs/usage.md, `kincal demo`), \
+         backlash adds about a tenth (true error 0.193 mm RMS with it, 0.176 mm without, \
+         against 0.140 and 0.133 mm predicted); the rest of the gap stays with the LVDT's noise \
+         alone (1.34x), and one seed's figure is one draw of the calibration's error.\n",
+        rep.noise
+            .split(", ")
+            .find(|p| p.starts_with("backlash"))
+            .unwrap_or("backlash 0 deg")
     );
     let _ = writeln!(w, "![position error](position_error_before_after.png)\n");
     let st = &data.stewart;

@@ -10,7 +10,7 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 use kincal::io::urdf::{self, ImportOptions};
 use kincal::io::{self, CsvOptions, PoseMmDeg, Warning};
-use kincal::{Dataset, Fixture, Model, NoiseSigmas, samples};
+use kincal::{Chain, Dataset, Fixture, Model, NoiseSigmas, samples};
 
 /// Warnings printed one by one before the rest are only counted.
 const MAX_WARNINGS_SHOWN: usize = 10;
@@ -131,6 +131,15 @@ pub fn load_model(args: &ModelArgs, fixture: &LoadedFixture) -> Result<(Model, V
         }
         return Ok((import.model, files));
     }
+    if let (Some(_), Some(fx)) = (&fixture.root_in_world, &fixture.path) {
+        bail!(
+            "--fixture {}: its [root_in_world] places a URDF robot's base link, but --model {} \
+             is a kincal model, whose first link ([[link]] 1) places its base in the world: \
+             move the placement into that link, or remove [root_in_world]",
+            fx.display(),
+            args.model
+        );
+    }
     if path.is_file() {
         return Ok((io::load_model(path)?, vec![path.to_path_buf()]));
     }
@@ -146,6 +155,27 @@ pub fn load_model(args: &ModelArgs, fixture: &LoadedFixture) -> Result<(Model, V
         args.model,
         samples::MODEL_NAMES.join(", ")
     )
+}
+
+/// Warns on stderr when the robot's base (joint 1's origin) stands on the fixture: a robot
+/// placed there (a URDF without `[root_in_world]` sits on chuck 1) gives readings no real cell
+/// could, and a calibration that starts far from the truth.
+pub fn warn_placement(model: &Model, fixture: &Fixture) {
+    let base = Chain::new(model).base_world_mm();
+    if let Some(p) = fixture.base_placement(&base)
+        && p.inside_fixture
+    {
+        eprintln!(
+            "warning: the robot's base (joint 1 at x {} y {} z {} mm in the world frame) stands \
+             inside the fixture, {} mm from chuck {}: place it with the model's first link, or \
+             for a URDF with [root_in_world] in the fixture TOML (docs/formats.md)",
+            fixed(p.base_world_mm[0], 1),
+            fixed(p.base_world_mm[1], 1),
+            fixed(p.base_world_mm[2], 1),
+            fixed(p.nearest_chuck_distance_mm, 1),
+            p.nearest_chuck + 1
+        );
+    }
 }
 
 /// Prints reader warnings to stderr: the first few in full, then a count.
@@ -168,6 +198,7 @@ pub fn load_inputs(args: &DataArgs) -> Result<Inputs> {
         apply_sigmas(&mut fixture.sigmas, text)?;
     }
     let (model, model_path) = load_model(&args.model, &fixture)?;
+    warn_placement(&model, &fixture.fixture);
     let loaded = io::load_dataset(&args.data, &model, &fixture.fixture, &CsvOptions::default())?;
     print_warnings(&loaded.warnings);
     let mut files: Vec<PathBuf> = vec![args.data.clone()];

@@ -10,6 +10,7 @@ use kincal::io;
 
 use super::inputs::{
     FixtureArgs, ModelArgs, check_outputs, emit, emit_json, load_fixture, load_model,
+    warn_placement,
 };
 
 #[derive(Args)]
@@ -82,6 +83,7 @@ fn parse_pairings(s: &str) -> Result<Vec<Pairing>> {
 pub fn run(args: PlanArgs) -> Result<()> {
     let loaded = load_fixture(&args.fixture)?;
     let (model, model_file) = load_model(&args.model, &loaded)?;
+    warn_placement(&model, &loaded.fixture);
     let inputs: Vec<PathBuf> = model_file.into_iter().chain(loaded.path.clone()).collect();
     check_outputs(&[args.out.as_path()], &inputs)?;
     let fixture = loaded.fixture;

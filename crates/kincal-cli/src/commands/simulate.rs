@@ -14,7 +14,7 @@ use serde::Serialize;
 
 use super::inputs::{
     FixtureArgs, ModelArgs, check_outputs, emit, emit_json, load_fixture, load_model,
-    parse_key_values,
+    parse_key_values, warn_placement,
 };
 
 /// Mixed into the seed for the readings, so that the perturbation and the noise draw from
@@ -140,6 +140,7 @@ pub fn run(args: SimulateArgs) -> Result<()> {
     let tolerance = parse_tolerance(args.tolerance.as_deref())?;
     let fixture = load_fixture(&args.fixture)?;
     let (nominal, model_path) = load_model(&args.model, &fixture)?;
+    warn_placement(&nominal, &fixture.fixture);
     let mut inputs: Vec<PathBuf> = Vec::new();
     inputs.extend(model_path);
     inputs.extend(fixture.path.clone());

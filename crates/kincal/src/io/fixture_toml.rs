@@ -85,6 +85,9 @@ const SIGMA_KEYS: [&str; 4] = [
     "pose_orientation_deg",
 ];
 
+/// A bar reference length (mm) below this is taken for metres: no ball-bar is 1 cm long.
+pub const MIN_BAR_LENGTH_MM: f64 = 10.0;
+
 /// Reads a fixture TOML file.
 pub fn load_fixture(path: &Path) -> Result<FixtureFile, IoError> {
     parse_fixture(&read_text(path)?, path)
@@ -140,6 +143,19 @@ pub fn parse_fixture(text: &str, path: &Path) -> Result<FixtureFile, IoError> {
             Ok(v)
         };
         let reference_length_mm = positive("reference_length_mm")?;
+        if reference_length_mm < MIN_BAR_LENGTH_MM {
+            let span = sec.f64_req("reference_length_mm")?.1;
+            return Err(sec.err(
+                IoErrorKind::Invalid,
+                span.start,
+                "reference_length_mm",
+                format!(
+                    "{reference_length_mm} mm is shorter than any ball-bar ({MIN_BAR_LENGTH_MM} mm); \
+                     it looks like metres ({} mm?): kincal expects mm",
+                    fmt_f64(reference_length_mm * 1000.0)
+                ),
+            ));
+        }
         let travel_mm = positive("travel_mm")?;
         bars.push(BallBar {
             name,
@@ -233,7 +249,7 @@ fn points(top: &Section, key: &str) -> Result<Vec<Vector3<f64>>, IoError> {
     Ok(out)
 }
 
-/// The fixture file as TOML that [`parse_fixture`] reads back exactly (bit for bit).
+/// The fixture file as TOML that [`parse_fixture`] reads back exactly (bit for bit; -0 as 0).
 pub fn fixture_to_toml(file: &FixtureFile) -> String {
     let mut out = String::from(
         "# kincal fixture: chucks in the world frame, spheres in the end-point frame (mm).\n",
@@ -267,14 +283,30 @@ pub fn fixture_to_toml(file: &FixtureFile) -> String {
     ]) {
         out.push_str(&format!("{key} = {}\n", fmt_f64(v)));
     }
-    if let Some(root) = &file.root_in_world {
-        out.push_str("\n[root_in_world] # world_from_root of a URDF robot\n");
-        for (key, v) in POSE_KEYS.iter().zip(root.to_array()) {
-            out.push_str(&format!("{key} = {}\n", fmt_f64(v)));
+    match &file.root_in_world {
+        Some(root) => {
+            out.push_str("\n[root_in_world] # world_from_root of a URDF robot\n");
+            for (key, v) in POSE_KEYS.iter().zip(root.to_array()) {
+                out.push_str(&format!("{key} = {}\n", fmt_f64(v)));
+            }
         }
+        None => out.push_str(ROOT_IN_WORLD_HINT),
     }
     out
 }
+
+/// What a fixture without a placement says about it: a URDF robot's base link would sit at the
+/// world origin (chuck 1) without one. Commented out, for kincal's own models place their base
+/// with their first link and refuse a `[root_in_world]`.
+const ROOT_IN_WORLD_HINT: &str = "
+# For a URDF robot: where its base link sits in this world frame (mm, deg; a link's
+# Trans(x, y, z) Rz(alpha) Ry(beta) Rx(gamma)). Without it the base sits at the world origin,
+# on chuck 1. kincal's own model TOML places its base with its first link ([[link]] 1) instead.
+# The built-in PUMA 560's base, for example:
+# [root_in_world]
+# x_mm = -800.0
+# z_mm = -200.0
+";
 
 /// Writes the fixture TOML atomically.
 pub fn save_fixture(path: &Path, file: &FixtureFile) -> Result<(), IoError> {

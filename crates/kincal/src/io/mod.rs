@@ -257,5 +257,10 @@ pub fn read_text(path: &Path) -> Result<String, IoError> {
 /// The shortest decimal text that parses back to exactly `v` (Rust's `{:?}`: `460.0`, `0.1`,
 /// `1e-7`, `inf`). Valid both as a TOML float and for Rust's `f64::from_str`.
 pub(crate) fn fmt_f64(v: f64) -> String {
-    format!("{v:?}")
+    // `{:?}` is the shortest text that reads back to the same bits; -0 is written 0.
+    if v == 0.0 {
+        "0.0".to_string()
+    } else {
+        format!("{v:?}")
+    }
 }

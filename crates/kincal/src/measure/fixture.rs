@@ -36,7 +36,49 @@ pub struct Fixture {
     pub bars: Vec<BallBar>,
 }
 
+/// Horizontal distance (mm) from a chuck within which a robot base is taken to stand on the
+/// fixture: a base is wider than this, and a ball-bar needs room around its chuck.
+pub const BASE_CLEARANCE_MM: f64 = 150.0;
+
+/// Where a robot's base stands relative to the chucks (world frame, horizontal = x, y).
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct BasePlacement {
+    /// The base point in the world frame (mm): joint 1's origin.
+    pub base_world_mm: [f64; 3],
+    /// The nearest chuck (0-based) and its horizontal distance (mm) from the base.
+    pub nearest_chuck: usize,
+    pub nearest_chuck_distance_mm: f64,
+    /// Whether the base is within the chucks' footprint: the circle about their centroid
+    /// through the farthest chuck, or within [`BASE_CLEARANCE_MM`] of a chuck.
+    pub inside_fixture: bool,
+}
+
 impl Fixture {
+    /// Where a base at `base_world_mm` stands relative to the chucks; `None` without chucks.
+    pub fn base_placement(&self, base_world_mm: &Vector3<f64>) -> Option<BasePlacement> {
+        let horizontal = |a: &Vector3<f64>, b: &Vector3<f64>| (a.xy() - b.xy()).norm();
+        let (nearest_chuck, d) = self
+            .chucks_mm
+            .iter()
+            .map(|c| horizontal(c, base_world_mm))
+            .enumerate()
+            .min_by(|a, b| a.1.total_cmp(&b.1))?;
+        let n = self.chucks_mm.len() as f64;
+        let centroid = self.chucks_mm.iter().sum::<Vector3<f64>>() / n;
+        let radius = self
+            .chucks_mm
+            .iter()
+            .map(|c| horizontal(c, &centroid))
+            .fold(0.0f64, f64::max);
+        let inside = d < BASE_CLEARANCE_MM || horizontal(base_world_mm, &centroid) < radius;
+        Some(BasePlacement {
+            base_world_mm: [base_world_mm.x, base_world_mm.y, base_world_mm.z],
+            nearest_chuck,
+            nearest_chuck_distance_mm: d,
+            inside_fixture: inside,
+        })
+    }
+
     /// Index of a bar by name.
     pub fn bar_index(&self, name: &str) -> Option<usize> {
         self.bars.iter().position(|b| b.name == name)

@@ -257,6 +257,11 @@ impl Chain {
         Chain { links, joints }
     }
 
+    /// The base point in the world frame (mm): joint 1's origin, which no joint moves.
+    pub fn base_world_mm(&self) -> Vector3<f64> {
+        self.links[0].translation_mm
+    }
+
     pub fn n_joints(&self) -> usize {
         self.joints.len()
     }

@@ -7,8 +7,8 @@
 use serde::Serialize;
 
 use crate::measure::problem::Problem;
-use crate::model::{FreeSet, Model, ModelError};
 use crate::measure::residual::NoiseSigmas;
+use crate::model::{FreeSet, Model, ModelError};
 use crate::solve::diagnostics::{
     GroupStats, Outlier, PointErrorStats, ResidualStats, group_statistics, outlier_report,
     point_error_statistics, residual_statistics,

@@ -296,7 +296,10 @@ pub fn point_error_statistics(problem: &Problem, params: &[f64]) -> Vec<PointErr
                 continue;
             }
         };
-        let d = rows[i..i + 3].iter().map(|r| r.value * r.value).sum::<f64>();
+        let d = rows[i..i + 3]
+            .iter()
+            .map(|r| r.value * r.value)
+            .sum::<f64>();
         groups[g].push(d.sqrt());
         i += 3;
     }
@@ -357,13 +360,18 @@ pub fn group_statistics(problem: &Problem, params: &[f64]) -> Vec<GroupStats> {
                     "chuck {} / sphere {} / {}",
                     chuck + 1,
                     sphere + 1,
-                    problem.fixture.bars.get(bar).map_or("?", |b| b.name.as_str())
+                    problem
+                        .fixture
+                        .bars
+                        .get(bar)
+                        .map_or("?", |b| b.name.as_str())
                 ),
                 ResidualKind::BallBar,
             ),
-            Observation::Position { sphere, .. } => {
-                (format!("sphere {} (position)", sphere + 1), ResidualKind::Position)
-            }
+            Observation::Position { sphere, .. } => (
+                format!("sphere {} (position)", sphere + 1),
+                ResidualKind::Position,
+            ),
             Observation::Pose { .. } => ("pose".to_string(), ResidualKind::PosePosition),
         };
         let block = &rows[b.first_row..b.first_row + b.rows.min(3)];

@@ -338,9 +338,20 @@ pub struct PredictedAccuracy {
     pub p50_mm: f64,
     pub p95_mm: f64,
     pub max_mm: f64,
-    /// The reading index and predicted error (mm) of every configuration evaluated.
+    /// Every configuration evaluated (not in the JSON: it is as long as the data).
     #[serde(skip)]
-    pub per_configuration_mm: Vec<(usize, f64)>,
+    pub per_configuration: Vec<PredictedPoint>,
+}
+
+/// The predicted error at one reading's configuration.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct PredictedPoint {
+    /// Index of the reading (0-based).
+    pub reading: usize,
+    /// The measured point's predicted world position (mm).
+    pub point_world_mm: [f64; 3],
+    /// Its predicted 1-sigma position error (mm).
+    pub error_mm: f64,
 }
 
 impl Uncertainty {
@@ -423,10 +434,18 @@ impl Uncertainty {
                 }
                 Observation::Pose { .. } => Vector3::zeros(),
             };
-            let e = self.expected_position_error_mm(problem, params, problem.data.q(i), &point)?;
-            per.push((i, e));
+            let q = problem.data.q(i);
+            let error_mm = self.expected_position_error_mm(problem, params, q, &point)?;
+            let chain = problem.chain(params);
+            let mut ws = Workspace::new(&chain);
+            let p = forward_kinematics(&chain, &mut ws, q).transform_point(&point);
+            per.push(PredictedPoint {
+                reading: i,
+                point_world_mm: [p.x, p.y, p.z],
+                error_mm,
+            });
         }
-        let mut v: Vec<f64> = per.iter().map(|p| p.1).collect();
+        let mut v: Vec<f64> = per.iter().map(|p| p.error_mm).collect();
         let m = v.len();
         let rms_mm = (v.iter().map(|e| e * e).sum::<f64>() / m as f64).sqrt();
         v.sort_by(f64::total_cmp);
@@ -438,7 +457,7 @@ impl Uncertainty {
             p50_mm: pct(0.5),
             p95_mm: pct(0.95),
             max_mm: v[m - 1],
-            per_configuration_mm: per,
+            per_configuration: per,
         })
     }
 }
