@@ -7,7 +7,6 @@ use anyhow::Result;
 use clap::Args;
 use kincal::Problem;
 use kincal::solve::identifiability::{self, Identifiability, IdentifiabilityOptions, PairingTable};
-use kincal::solve::rank::DEFAULT_RANK_TOLERANCE;
 use serde::Serialize;
 
 use super::inputs::{DataArgs, check_names, emit, emit_json, load_inputs, split_names};
@@ -35,7 +34,8 @@ pub struct IdentifiabilityArgs {
     #[arg(long, value_delimiter = ',')]
     free: Vec<String>,
     /// Relative singular value below which a direction counts as unidentified.
-    #[arg(long, default_value_t = DEFAULT_RANK_TOLERANCE)]
+    // Written "1e-9", not clap's "0.000000001"; a test checks it is DEFAULT_RANK_TOLERANCE.
+    #[arg(long, default_value = "1e-9")]
     rank_tolerance: f64,
 }
 
@@ -191,4 +191,13 @@ pub fn run(args: IdentifiabilityArgs) -> Result<()> {
         }
     }
     emit(&s)
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn the_printed_rank_tolerance_default_is_the_library_s() {
+        let default: f64 = "1e-9".parse().unwrap();
+        assert_eq!(default, kincal::solve::rank::DEFAULT_RANK_TOLERANCE);
+    }
 }

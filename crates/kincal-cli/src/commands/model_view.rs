@@ -40,7 +40,8 @@ pub fn model_table(m: &Model) -> Result<String> {
             "{:<12} {:>5} {:>22}{}",
             m.param_name(i),
             m.param_unit(i).to_string(),
-            format!("{}", m.params()[i]),
+            // Shortest round trip; `+ 0.0` turns -0 into 0.
+            format!("{}", m.params()[i] + 0.0),
             if m.free_set().is_fixed(i) {
                 "  fixed"
             } else {
@@ -59,8 +60,8 @@ pub fn model_table(m: &Model) -> Result<String> {
             i + 1,
             j.name,
             j.kind,
-            j.lower,
-            j.upper
+            j.lower + 0.0,
+            j.upper + 0.0
         )?;
     }
     Ok(s)

@@ -125,7 +125,29 @@ pub fn run_import(args: ImportUrdfArgs) -> Result<()> {
         return emit_json(&out);
     }
     let mut s = super::model_view::model_table(m)?;
-    writeln!(s, "\nURDF links: {}", import.link_names.join(" -> "))?;
+    let placed = match import_options(&args.chain)?.root_in_world {
+        r if r == [0.0; 6] => "at the world origin (--root-in-world places it)".to_string(),
+        r => format!(
+            "by --root-in-world at x {} y {} z {} mm, alpha {} beta {} gamma {} deg",
+            r[0] + 0.0,
+            r[1] + 0.0,
+            r[2] + 0.0,
+            r[3] + 0.0,
+            r[4] + 0.0,
+            r[5] + 0.0
+        ),
+    };
+    writeln!(
+        s,
+        "\nbase: URDF link {:?} ({}), placed {placed}",
+        import.base_link,
+        if args.chain.base.is_some() {
+            "--base"
+        } else {
+            "the URDF's root link; --base starts elsewhere"
+        }
+    )?;
+    writeln!(s, "chain links: {}", import.link_names[1..].join(" -> "))?;
     if !import.folded_fixed_joints.is_empty() {
         writeln!(
             s,

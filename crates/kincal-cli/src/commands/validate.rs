@@ -5,7 +5,9 @@ use std::fmt::Write as _;
 
 use anyhow::{Result, bail};
 use clap::Args;
-use kincal::solve::diagnostics::{ResidualStats, residual_statistics};
+use kincal::solve::diagnostics::{
+    PointErrorStats, ResidualStats, point_error_statistics, residual_statistics,
+};
 use kincal::solve::validate::endpoint_position_errors;
 use kincal::{Model, Problem};
 use serde::Serialize;
@@ -48,6 +50,10 @@ struct ValidateJson {
     before: Option<Vec<ResidualStats>>,
     /// Statistics of `--model`.
     after: Vec<ResidualStats>,
+    /// Per measured point (position and pose readings): the 3-D distance |measured - computed|,
+    /// one per reading, of the reference (if given) and of `--model`.
+    point_before: Option<Vec<PointErrorStats>>,
+    point_after: Vec<PointErrorStats>,
     /// End-point errors against `--truth` (the reference's first, if given).
     truth_errors: Vec<TruthErrors>,
 }
@@ -88,6 +94,11 @@ pub fn run(args: ValidateArgs) -> Result<()> {
         let p = Problem::new(r, &fx.fixture, &inputs.data, fx.sigmas);
         residual_statistics(&p, r.params())
     });
+    let point_after = point_error_statistics(&problem, inputs.model.params());
+    let point_before = reference.as_ref().map(|r| {
+        let p = Problem::new(r, &fx.fixture, &inputs.data, fx.sigmas);
+        point_error_statistics(&p, r.params())
+    });
     let mut truth_errors = Vec::new();
     if let Some(spec) = &args.truth {
         let truth = load_other("--truth", spec, &args, &inputs)?;
@@ -120,6 +131,8 @@ pub fn run(args: ValidateArgs) -> Result<()> {
             readings: inputs.data.len(),
             before,
             after,
+            point_before,
+            point_after,
             truth_errors,
         });
     }
@@ -127,7 +140,8 @@ pub fn run(args: ValidateArgs) -> Result<()> {
     let mut s = String::new();
     writeln!(
         s,
-        "{} readings; residual = measured - computed, in each kind's unit",
+        "{} readings; residual = measured - computed, in each kind's unit, per coordinate (a \
+         position reading counts 3; the mean is of the signed x, y and z)",
         inputs.data.len()
     )?;
     writeln!(
@@ -168,6 +182,33 @@ pub fn run(args: ValidateArgs) -> Result<()> {
             }
         } else {
             line(&mut s, "model", a);
+        }
+    }
+    if !point_after.is_empty() {
+        writeln!(
+            s,
+            "\nper measured point: the 3-D distance |measured - computed| (mm), one per reading"
+        )?;
+        writeln!(
+            s,
+            "{:<16} {:<10} {:>7} {:>10} {:>10} {:>10} {:>10} {:>10} {:>10}",
+            "kind", "model", "points", "RMS", "mean", "p50", "p95", "p99", "max"
+        )?;
+        let refs = point_before.iter().flatten().map(|p| ("reference", p));
+        for (label, p) in refs.chain(point_after.iter().map(|p| ("model", p))) {
+            writeln!(
+                s,
+                "{:<16} {:<10} {:>7} {:>10} {:>10} {:>10} {:>10} {:>10} {:>10}",
+                format!("{:?}", p.kind),
+                label,
+                p.points,
+                num(p.rms_mm, 5),
+                num(p.mean_mm, 5),
+                num(p.p50_mm, 5),
+                num(p.p95_mm, 5),
+                num(p.p99_mm, 5),
+                num(p.max_mm, 5)
+            )?;
         }
     }
     if !truth_errors.is_empty() {

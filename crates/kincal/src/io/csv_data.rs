@@ -888,7 +888,7 @@ fn check_units(
                 lines[0],
                 Some(&layout.names[layout.joints[j_wide]]),
                 format!(
-                    "every revolute joint reading is within ±2π (the largest |q| is {largest}), while joint {}'s limits span {span} deg: they look like radians; kincal expects degrees",
+                    "every revolute joint reading is within ±2π (the largest |q| is {largest:.4}), while joint {}'s limits span {span:.1} deg: they look like radians; kincal expects degrees",
                     model.joints()[j_wide].name
                 ),
             ));

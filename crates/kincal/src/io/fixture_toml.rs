@@ -151,8 +151,8 @@ pub fn parse_fixture(text: &str, path: &Path) -> Result<FixtureFile, IoError> {
                 "reference_length_mm",
                 format!(
                     "{reference_length_mm} mm is shorter than any ball-bar ({MIN_BAR_LENGTH_MM} mm); \
-                     it looks like metres ({} mm?): kincal expects mm",
-                    fmt_f64(reference_length_mm * 1000.0)
+                     it looks like metres (about {:.0} mm?): kincal expects mm",
+                    reference_length_mm * 1000.0
                 ),
             ));
         }

@@ -129,6 +129,8 @@ pub struct UrdfImport {
     pub link_names: Vec<String>,
     /// Fixed joints folded into link transforms, in chain order.
     pub folded_fixed_joints: Vec<String>,
+    /// The URDF link the chain starts from (the root, or `base_link`), whatever `link_names[0]`.
+    pub base_link: String,
 }
 
 /// Why a URDF (or its scales side file) could not be read or written. Every variant names the
@@ -557,6 +559,7 @@ fn build_model<'j>(
         model,
         link_names,
         folded_fixed_joints: folded,
+        base_link: base.to_string(),
     })
 }
 

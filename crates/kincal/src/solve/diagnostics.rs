@@ -405,3 +405,40 @@ pub fn group_statistics(problem: &Problem, params: &[f64]) -> Vec<GroupStats> {
         })
         .collect()
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn histogram_bins_hold_every_value_even_far_ones() {
+        // 200 values near 0 and one 40 sd out: a +-4 sd axis would drop it.
+        let mut v: Vec<f64> = (0..200)
+            .map(|i| ((i * 37) % 21) as f64 * 0.001 - 0.01)
+            .collect();
+        v.push(0.3);
+        let h = histogram(&v, 40);
+        assert_eq!(h.counts.iter().sum::<usize>(), v.len());
+        assert_eq!(h.n, v.len());
+        assert!(h.lo <= -0.01 && h.hi() > 0.3, "{} .. {}", h.lo, h.hi());
+        assert_eq!(
+            *h.counts.last().unwrap(),
+            1,
+            "the far value is in the last bin"
+        );
+        let mean = v.iter().sum::<f64>() / v.len() as f64;
+        assert!((h.mean - mean).abs() < 1e-15);
+        // The Gaussian's area over the bins is close to n.
+        let area: f64 = (0..4000)
+            .map(|i| h.gaussian(h.lo + (h.hi() - h.lo) * (i as f64 + 0.5) / 4000.0))
+            .sum::<f64>()
+            * (h.hi() - h.lo)
+            / 4000.0
+            / h.width;
+        assert!(
+            (area - v.len() as f64).abs() < 0.01 * v.len() as f64,
+            "{area}"
+        );
+        assert!(histogram(&[], 10).counts.is_empty());
+    }
+}

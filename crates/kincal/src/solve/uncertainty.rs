@@ -461,3 +461,109 @@ impl Uncertainty {
         })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::measure::measurement::{Dataset, Observation, Reading};
+    use crate::measure::residual::NoiseSigmas;
+    use crate::model::kinematics::point_world_mm;
+    use crate::samples::{paper_fixture, puma560};
+
+    /// The predicted error is `sqrt(trace(J C J^T))` with `J` the point's parameter Jacobian:
+    /// checked against central differences of the forward kinematics and an explicit sum.
+    #[test]
+    fn predicted_accuracy_is_the_covariance_propagated_by_finite_differences() {
+        let model = puma560();
+        let fixture = paper_fixture();
+        let mut data = Dataset::new(6);
+        let qs = [
+            [10.0, -40.0, 160.0, 20.0, -50.0, 30.0],
+            [-60.0, -20.0, 180.0, -70.0, 40.0, 100.0],
+            [100.0, -70.0, 140.0, 5.0, 70.0, -120.0],
+        ];
+        for (k, q) in qs.iter().enumerate() {
+            let observation = Observation::BallBar {
+                chuck: 0,
+                sphere: k,
+                bar: 0,
+                length_mm: 460.0,
+            };
+            data.push(
+                q,
+                Reading {
+                    pose_id: k as u64,
+                    observation,
+                },
+            );
+        }
+        let problem = Problem::new(&model, &fixture, &data, NoiseSigmas::default());
+        let free_idx = [0usize, 4, 9, 16, 23, 40];
+        let mut free = FreeSet::all_free(problem.n_params());
+        for i in 0..problem.n_params() {
+            if !free_idx.contains(&i) {
+                free.fix(i);
+            }
+        }
+        // A known covariance: SPD, with correlations.
+        let nf = free_idx.len();
+        let a = DMatrix::from_fn(nf, nf, |i, j| ((i * 7 + j * 3) % 5) as f64 * 0.01 + 0.002);
+        let cov = &a * a.transpose() + DMatrix::identity(nf, nf) * 1e-4;
+        let unc = Uncertainty {
+            free,
+            n_residuals: 3,
+            rank: nf,
+            degrees_of_freedom: 1,
+            residual_sigma: 1.0,
+            covariance: cov.clone(),
+            params: Vec::new(),
+            correlations: Vec::new(),
+            undetermined: Vec::new(),
+        };
+        let params = problem.initial_params();
+        let got = unc.predicted_accuracy(&problem, &params).unwrap();
+        let mut want = Vec::new();
+        for (k, q) in qs.iter().enumerate() {
+            let point = fixture.spheres_mm[k];
+            let fk = |p: &[f64]| {
+                let chain = Chain::with_params(&model, p);
+                let mut ws = Workspace::new(&chain);
+                point_world_mm(&chain, &mut ws, q, &point)
+            };
+            let h = 1e-6;
+            let cols: Vec<Vector3<f64>> = free_idx
+                .iter()
+                .map(|&j| {
+                    let (mut up, mut down) = (params.clone(), params.clone());
+                    up[j] += h;
+                    down[j] -= h;
+                    (fk(&up) - fk(&down)) / (2.0 * h)
+                })
+                .collect();
+            let mut trace = 0.0;
+            for r in 0..3 {
+                for i in 0..nf {
+                    for j in 0..nf {
+                        trace += cols[i][r] * cov[(i, j)] * cols[j][r];
+                    }
+                }
+            }
+            want.push(trace.sqrt());
+        }
+        assert_eq!(got.n_configurations, 3);
+        for (p, w) in got.per_configuration.iter().zip(&want) {
+            assert!(
+                (p.error_mm - w).abs() < 1e-6 * w.max(1.0),
+                "{} vs {w}",
+                p.error_mm
+            );
+        }
+        let rms = (want.iter().map(|w| w * w).sum::<f64>() / 3.0).sqrt();
+        let max = want.iter().fold(0.0f64, |m, &w| m.max(w));
+        assert!((got.rms_mm - rms).abs() < 1e-6 && (got.max_mm - max).abs() < 1e-6);
+        assert_eq!(
+            got.p95_mm, got.max_mm,
+            "nearest rank of 3: p95 is the largest"
+        );
+    }
+}
