@@ -35,6 +35,18 @@ pub struct PlanArgs {
     /// Pairings as CHUCK-SPHERE pairs, 1-based, comma-separated (e.g. 1-1,2-3); default all 9.
     #[arg(long)]
     pairings: Option<String>,
+    /// Lowest end-point frame origin above the chuck plane (mm) at every sample of every move:
+    /// the sphere plate must not touch the table.
+    #[arg(long, default_value_t = PlanOptions::default().min_endpoint_height_mm)]
+    min_plate_height_mm: f64,
+    /// The bar stays this far inside its travel (mm) along every move on the nominal model,
+    /// room for the true robot's deviation.
+    #[arg(long, default_value_t = PlanOptions::default().travel_margin_mm)]
+    travel_margin_mm: f64,
+    /// Lowest normalised manipulability |det J_n| at every point and along every move (the
+    /// table's "min |J|" column reports what the plan reached).
+    #[arg(long, default_value_t = PlanOptions::default().min_manipulability)]
+    min_manipulability: f64,
     /// Print the report as JSON.
     #[arg(long)]
     json: bool,
@@ -112,8 +124,20 @@ pub fn run(args: PlanArgs) -> Result<()> {
             Some(p) => parse_pairings(p)?,
             None => Vec::new(),
         },
+        min_endpoint_height_mm: args.min_plate_height_mm,
+        travel_margin_mm: args.travel_margin_mm,
+        min_manipulability: args.min_manipulability,
         ..PlanOptions::default()
     };
+    for (name, v) in [
+        ("--min-plate-height-mm", args.min_plate_height_mm),
+        ("--travel-margin-mm", args.travel_margin_mm),
+        ("--min-manipulability", args.min_manipulability),
+    ] {
+        if !(v.is_finite() && v >= 0.0) {
+            bail!("{name} {v}: want a finite number, 0 or more");
+        }
+    }
     let (plan, report) = plan_shells(&model, &fixture, &opts)?;
 
     let mut csv = Vec::new();
