@@ -18,16 +18,19 @@ use kincal::solve::calibration::{
     CalibrationReport, HeldChoice, WorkflowOptions, calibrate_with_report,
 };
 use kincal::solve::diagnostics::{PointErrorStats, ResidualKind, ResidualStats};
+use kincal::solve::identifiability::IdentifiabilityOptions;
 use kincal::solve::lm::CalibrationOptions;
 use kincal::solve::loss::Loss;
+use kincal::solve::rank::DEFAULT_RANK_TOLERANCE;
+use kincal::solve::uncertainty::UncertaintyOptions;
 use kincal::solve::validate::{self, HeldOut};
 use kincal::{Problem, io};
 use serde::Serialize;
 
 use super::calibrate_report::{ReportForm, ReportText, write_report};
 use super::inputs::{
-    DataArgs, ExitWith, check_names, check_outputs, emit, emit_json, fixed, load_inputs, num,
-    print_warnings, split_names,
+    DataArgs, ExitWith, check_names, check_outputs, emit, emit_json, fixed, json_document,
+    load_inputs, num, print_warnings, split_names,
 };
 
 /// Readings whose weighted residual exceeds this many sigma are listed as outliers.
@@ -76,6 +79,11 @@ pub struct CalibrateArgs {
     /// Most LM iterations (accepted or rejected).
     #[arg(long, default_value_t = CalibrationOptions::default().max_iterations)]
     max_iterations: usize,
+    /// Relative tolerance on the singular values of the column-scaled Jacobian for every rank
+    /// this command counts (the held-fixed choice, the rank at the solution, the undetermined
+    /// directions of the covariance).
+    #[arg(long, default_value_t = DEFAULT_RANK_TOLERANCE)]
+    rank_tolerance: f64,
     /// Write the model and exit 0 even when the result is not usable.
     #[arg(long)]
     allow_unusable: bool,
@@ -201,7 +209,16 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
             max_iterations: args.max_iterations,
             loss,
             require_identified: !args.allow_partial,
+            rank_tolerance: args.rank_tolerance,
             ..CalibrationOptions::default()
+        },
+        identifiability: IdentifiabilityOptions {
+            rank_tolerance: args.rank_tolerance,
+            ..IdentifiabilityOptions::default()
+        },
+        uncertainty: UncertaintyOptions {
+            rank_tolerance: args.rank_tolerance,
+            ..UncertaintyOptions::default()
         },
         choice: if args.all_free {
             HeldChoice::AllFree
@@ -211,7 +228,6 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
         fix,
         free,
         outlier_threshold_sigma: OUTLIER_THRESHOLD_SIGMA,
-        ..WorkflowOptions::default()
     };
     let report = calibrate_with_report(&problem, &options)?;
     let summary = &report.summary;
@@ -247,11 +263,14 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
             usable: summary.usable,
             sections: &sections.0,
         };
-        let json = serde_json::to_string_pretty(&CalibrateJson {
-            report: &report,
-            validation: held.as_ref(),
-            model_written: written,
-        })?;
+        let json = json_document(
+            "calibration",
+            &CalibrateJson {
+                report: &report,
+                validation: held.as_ref(),
+                model_written: written,
+            },
+        )?;
         let held_pair = held_problem.as_ref().zip(held.as_ref());
         report_files = write_report(form, &problem, &report, &text, held_pair, &json)?;
     }
@@ -261,11 +280,14 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
     }
 
     if args.json {
-        emit_json(&CalibrateJson {
-            report: &report,
-            validation: held.as_ref(),
-            model_written: written,
-        })?;
+        emit_json(
+            "calibration",
+            &CalibrateJson {
+                report: &report,
+                validation: held.as_ref(),
+                model_written: written,
+            },
+        )?;
     } else {
         let mut s = sections.terminal();
         match written {
