@@ -100,10 +100,15 @@ fn random_model(rng: &mut ChaCha8Rng) -> Model {
     m
 }
 
+/// Bit for bit, except that -0 is written (and so read back) as 0: files never show `-0`.
 fn assert_same_bits(a: &[f64], b: &[f64], what: &str) {
     assert_eq!(a.len(), b.len(), "{what}: length");
     for (i, (x, y)) in a.iter().zip(b).enumerate() {
-        assert_eq!(x.to_bits(), y.to_bits(), "{what}[{i}]: {x:?} vs {y:?}");
+        if *x == 0.0 {
+            assert_eq!(y.to_bits(), 0.0f64.to_bits(), "{what}[{i}]: {x:?} vs {y:?}");
+        } else {
+            assert_eq!(x.to_bits(), y.to_bits(), "{what}[{i}]: {x:?} vs {y:?}");
+        }
     }
 }
 
@@ -197,7 +202,8 @@ fn random_fixture_file(rng: &mut ChaCha8Rng) -> FixtureFile {
     let bars = (0..rng.random_range(0..4))
         .map(|k| BallBar {
             name: format!("bar{k}"),
-            reference_length_mm: rng.random_range(1.0..1000.0),
+            // At least 10 mm: a shorter bar is refused as metres.
+            reference_length_mm: rng.random_range(10.0..1000.0),
             travel_mm: rng.random_range(1e-3..100.0),
         })
         .collect();

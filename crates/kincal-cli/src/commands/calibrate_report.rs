@@ -345,9 +345,9 @@ fn html(text: &ReportText, figs: &[(String, String)]) -> String {
     for (caption, svg) in figs {
         // The SVG document's XML declaration is not allowed inside HTML.
         let body = svg.find("<svg").map_or(svg.as_str(), |i| &svg[i..]);
-        let _ = write!(
+        let _ = writeln!(
             s,
-            "<figure>{body}<figcaption>{}</figcaption></figure>\n",
+            "<figure>{body}<figcaption>{}</figcaption></figure>",
             html_escape(caption)
         );
     }
