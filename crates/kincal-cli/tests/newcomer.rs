@@ -148,7 +148,7 @@ fn the_report_folder_holds_html_with_inline_figures_markdown_pngs_and_json() {
         p["max_mm"].as_f64().unwrap(),
     );
     assert!(0.0 < rms && rms <= max && p95 <= max, "{p}");
-    assert_eq!(p["n_configurations"], j["n_readings"]);
+    assert_eq!(p["configurations"], j["n_readings"]);
     // The held-out residuals with the calibrated model are near the noise (0.03 mm), far
     // below the design model's (mm).
     let v = &j["validation"]["comparison"];

@@ -22,6 +22,7 @@ use kincal::solve::identifiability::IdentifiabilityOptions;
 use kincal::solve::lm::CalibrationOptions;
 use kincal::solve::loss::Loss;
 use kincal::solve::rank::DEFAULT_RANK_TOLERANCE;
+use kincal::solve::timing::StageClock;
 use kincal::solve::uncertainty::UncertaintyOptions;
 use kincal::solve::validate::{self, HeldOut};
 use kincal::{Problem, io};
@@ -59,6 +60,10 @@ pub struct CalibrateArgs {
     /// Print the summary and uncertainty as JSON instead of tables.
     #[arg(long)]
     json: bool,
+    /// Also print the wall time of each stage (read, check, identifiability, solve,
+    /// uncertainty, report, write) to stderr; `--json` always has them (`stage_times_s`).
+    #[arg(long)]
+    verbose: bool,
     /// Parameters to hold fixed, comma-separated (L3.x,J2.offset,...).
     #[arg(long, value_delimiter = ',')]
     fix: Vec<String>,
@@ -164,6 +169,7 @@ fn residual_table(before: &[ResidualStats], after: &[ResidualStats]) -> String {
 }
 
 pub fn run(args: CalibrateArgs) -> Result<()> {
+    let mut clock = StageClock::start();
     let loss = parse_loss(&args.loss)?;
     let mut inputs = load_inputs(&args.data)?;
     let held_data = match &args.validate_data {
@@ -174,12 +180,13 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
                 &inputs.fixture.fixture,
                 &io::CsvOptions::default(),
             )?;
-            print_warnings(&loaded.warnings);
+            print_warnings(&loaded.warnings, loaded.warnings_not_listed);
             inputs.files.push(path.clone());
             Some(loaded.value)
         }
         None => None,
     };
+    let read_s = clock.lap();
     let form = args.report.as_deref().map(ReportForm::of);
     let report_file = form.as_ref().map(ReportForm::main_file);
     let mut outputs = vec![args.out.as_path()];
@@ -229,10 +236,12 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
         free,
         outlier_threshold_sigma: OUTLIER_THRESHOLD_SIGMA,
     };
-    let report = calibrate_with_report(&problem, &options)?;
-    let summary = &report.summary;
+    let check_s = clock.lap();
+    let mut report = calibrate_with_report(&problem, &options)?;
+    clock.lap();
     let calibrated = report.calibrated_model(model)?;
-    let write_model = summary.usable || args.allow_unusable;
+    let usable = report.summary.usable;
+    let write_model = usable || args.allow_unusable;
     let written = write_model.then_some(&args.out);
 
     let held_problem = held_data.as_ref().map(|d| Problem { data: d, ..problem });
@@ -240,7 +249,7 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
         validate::held_out(
             p,
             &problem.initial_params(),
-            &summary.params,
+            &report.summary.params,
             report.uncertainty.as_ref(),
         )
     });
@@ -251,6 +260,7 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
             validation_text(h, args.validate_data.as_deref()),
         ));
     }
+    let render_s = clock.lap();
     let mut report_files = Vec::new();
     if let Some(form) = &form {
         let text = ReportText {
@@ -260,7 +270,7 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
                 args.data.data.display()
             ),
             verdict: verdict_line(&report),
-            usable: summary.usable,
+            usable,
             sections: &sections.0,
         };
         let json = json_document(
@@ -278,6 +288,16 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
     if write_model {
         io::save_model(&args.out, &calibrated)?;
     }
+    let times = &mut report.stage_times_s;
+    times.read_s = read_s;
+    times.check_s = check_s;
+    times.report_s += render_s;
+    times.write_s = clock.lap();
+    times.total_s = clock.total();
+    if args.verbose {
+        eprintln!("time: {}", times.summary_line());
+    }
+    let summary = &report.summary;
 
     if args.json {
         emit_json(
@@ -599,15 +619,16 @@ fn predicted_text(report: &CalibrationReport) -> String {
                 s,
                 "predicted 1-sigma position error of the measured point (sphere) at the \
                  configurations of {} of the {} readings:",
-                p.n_configurations, p.n_readings
+                p.accuracy.configurations, p.n_readings
             );
+            let a = &p.accuracy;
             let _ = writeln!(
                 s,
                 "  RMS {} mm, median {} mm, p95 {} mm, max {} mm",
-                fixed(p.rms_mm, 4),
-                fixed(p.p50_mm, 4),
-                fixed(p.p95_mm, 4),
-                fixed(p.max_mm, 4)
+                fixed(a.rms_mm, 4),
+                fixed(a.p50_mm, 4),
+                fixed(a.p95_mm, 4),
+                fixed(a.max_mm, 4)
             );
             let _ = writeln!(
                 s,
@@ -685,7 +706,7 @@ fn validation_text(h: &HeldOut, path: Option<&std::path::Path>) -> String {
         s.push_str(&point_error_lines("before", &c.point_before));
         s.push_str(&point_error_lines("after", &c.point_after));
     }
-    if let Some(p) = &h.predicted_accuracy {
+    if let Some(p) = h.predicted_accuracy.as_ref().map(|p| &p.accuracy) {
         let _ = writeln!(
             s,
             "predicted 1-sigma end-point error there: RMS {} mm, p95 {} mm, max {} mm",

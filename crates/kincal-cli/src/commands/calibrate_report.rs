@@ -144,12 +144,8 @@ fn figure_data(
         .predicted_accuracy
         .as_ref()
         .map(|p| {
-            let s = p
-                .per_configuration
-                .len()
-                .div_ceil(MAX_SCATTER_POINTS)
-                .max(1);
-            p.per_configuration
+            let s = p.points.len().div_ceil(MAX_SCATTER_POINTS).max(1);
+            p.points
                 .iter()
                 .step_by(s)
                 .map(|c| {

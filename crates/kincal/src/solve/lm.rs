@@ -27,7 +27,9 @@ use crate::model::FreeSet;
 use crate::solve::diagnostics::{ResidualStats, residual_statistics};
 use crate::solve::experiment::{ExperimentLimits, experiment_limits};
 use crate::solve::loss::{Loss, LossError};
-use crate::solve::normal::{NormalEquations, accumulate, all_residuals, evaluate_cost};
+use crate::solve::normal::{
+    NormalEquations, accumulate, accumulate_free, all_residuals, evaluate_cost,
+};
 use crate::solve::rank::{
     DEFAULT_RANK_TOLERANCE, RankOptions, ScaledFactor, rank_from_normal, scaled_factor,
 };
@@ -385,6 +387,10 @@ impl CalibrationSummary {
     }
 }
 
+/// A trial whose predicted decrease is within this factor of the function tolerance is taken
+/// for the last step and evaluated over every column (see `calibrate_on_pool`).
+const LAST_STEP_GUESS: f64 = 1e3;
+
 /// Runs the identification. See the module docs for the method.
 pub fn calibrate(
     problem: &Problem,
@@ -483,7 +489,22 @@ fn calibrate_on_pool(
     }
     problem.check(&p)?;
     let loss = options.loss;
-    let mut ne = accumulate(problem, &p, &loss);
+    // The steps need the free columns only; the rank over every unknown at the end needs all.
+    // A trial that looks like the last one (its predicted decrease near the tolerance) gets all
+    // columns, so that the last pass usually serves both.
+    let all_free = free_idx.len() == free.len();
+    let normal = |at: &[f64], full: bool| {
+        if full || all_free {
+            accumulate(problem, at, &loss)
+        } else {
+            accumulate_free(problem, at, &loss, free.free_mask())
+        }
+    };
+    let looks_last = |predicted: f64, cost: f64| {
+        predicted <= LAST_STEP_GUESS * options.function_tolerance * cost
+    };
+    let mut ne = normal(&p, false);
+    let mut ne_full = all_free;
     if !ne.cost.is_finite() || ne.jtj.iter().any(|v| !v.is_finite()) {
         return Err(first_non_finite(problem, &p));
     }
@@ -563,8 +584,9 @@ fn calibrate_on_pool(
             termination = Termination::FunctionTolerance;
             break;
         }
+        let full = looks_last(predicted, ne.cost);
         let (trial_cost, trial_ne) = if last_accepted {
-            let t = accumulate(problem, &trial, &loss);
+            let t = normal(&trial, full);
             // A trial whose normal equations are not finite cannot be accepted.
             let cost = if t.jtj.iter().chain(t.jtr.iter()).all(|v| v.is_finite()) {
                 t.cost
@@ -591,7 +613,7 @@ fn calibrate_on_pool(
             let old_cost = ne.cost;
             let t = match trial_ne {
                 Some(t) => t,
-                None => accumulate(problem, &trial, &loss),
+                None => normal(&trial, full),
             };
             if !t.jtj.iter().chain(t.jtr.iter()).all(|v| v.is_finite()) {
                 termination = Termination::NonFinite;
@@ -599,6 +621,7 @@ fn calibrate_on_pool(
             }
             p = trial;
             ne = t;
+            ne_full = full || all_free;
             accepted_steps += 1;
             last_accepted = true;
             for (d, &j) in dmax.iter_mut().zip(&free_idx) {
@@ -627,6 +650,11 @@ fn calibrate_on_pool(
     let finite = ne.cost.is_finite() && p.iter().all(|v| v.is_finite());
     if !finite {
         termination = Termination::NonFinite;
+    }
+    // The rank over every unknown needs the held columns too: one more pass when the last
+    // step was not guessed.
+    if finite && !ne_full {
+        ne = accumulate(problem, &p, &loss);
     }
     // Ranks at the solution: from the normal equations where they decide it, else on the
     // scaled factor (one more pass over the data).

@@ -329,18 +329,15 @@ pub const PREDICTION_MAX_CONFIGURATIONS: usize = 20_000;
 /// holds only what the noise model holds: independent per-reading noise of the stated (scaled)
 /// sigmas; systematic errors the model lacks (backlash, compliance, thermal drift) add to it.
 #[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct PredictedAccuracy {
+pub struct DataAccuracy {
     pub n_readings: usize,
-    /// Configurations evaluated: every reading, or an even stride of at most
+    /// Over the configurations evaluated: every reading, or an even stride of at most
     /// [`PREDICTION_MAX_CONFIGURATIONS`].
-    pub n_configurations: usize,
-    pub rms_mm: f64,
-    pub p50_mm: f64,
-    pub p95_mm: f64,
-    pub max_mm: f64,
+    #[serde(flatten)]
+    pub accuracy: PredictedAccuracy,
     /// Every configuration evaluated (not in the JSON: it is as long as the data).
     #[serde(skip)]
-    pub per_configuration: Vec<PredictedPoint>,
+    pub points: Vec<PredictedPoint>,
 }
 
 /// The predicted error at one reading's configuration.
@@ -414,12 +411,12 @@ impl Uncertainty {
     }
 
     /// The predicted 1-sigma end-point error over the configurations of `problem`'s data at
-    /// unknowns `params` (see [`PredictedAccuracy`]).
-    pub fn predicted_accuracy(
+    /// unknowns `params` (see [`DataAccuracy`]).
+    pub fn predicted_data_accuracy(
         &self,
         problem: &Problem,
         params: &[f64],
-    ) -> Result<PredictedAccuracy, UncertaintyError> {
+    ) -> Result<DataAccuracy, UncertaintyError> {
         use crate::measure::measurement::Observation;
         let n = problem.data.len();
         if n == 0 {
@@ -445,20 +442,67 @@ impl Uncertainty {
                 error_mm,
             });
         }
-        let mut v: Vec<f64> = per.iter().map(|p| p.error_mm).collect();
-        let m = v.len();
-        let rms_mm = (v.iter().map(|e| e * e).sum::<f64>() / m as f64).sqrt();
-        v.sort_by(f64::total_cmp);
-        let pct = |p: f64| v[((p * m as f64).ceil() as usize).clamp(1, m) - 1];
-        Ok(PredictedAccuracy {
+        let errors = per.iter().map(|p| p.error_mm).collect();
+        Ok(DataAccuracy {
             n_readings: n,
-            n_configurations: m,
-            rms_mm,
-            p50_mm: pct(0.5),
-            p95_mm: pct(0.95),
-            max_mm: v[m - 1],
-            per_configuration: per,
+            accuracy: PredictedAccuracy::from_errors(errors),
+            points: per,
         })
+    }
+
+    /// The predicted 1-sigma end-point position error (mm) of `point_in_endpoint_mm` over the
+    /// configurations `q_list`: each one's `sqrt(trace)` of the propagated covariance, and
+    /// their RMS, 95th percentile (nearest rank) and maximum.
+    pub fn predicted_position_errors(
+        &self,
+        problem: &Problem,
+        params: &[f64],
+        q_list: &[Vec<f64>],
+        point_in_endpoint_mm: &Vector3<f64>,
+    ) -> Result<PredictedAccuracy, UncertaintyError> {
+        let per_configuration_mm = q_list
+            .iter()
+            .map(|q| self.expected_position_error_mm(problem, params, q, point_in_endpoint_mm))
+            .collect::<Result<Vec<f64>, _>>()?;
+        Ok(PredictedAccuracy::from_errors(per_configuration_mm))
+    }
+}
+
+/// Predicted 1-sigma end-point position errors over a set of configurations (mm).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct PredictedAccuracy {
+    pub configurations: usize,
+    pub rms_mm: f64,
+    /// Median (nearest rank).
+    pub p50_mm: f64,
+    pub p95_mm: f64,
+    pub max_mm: f64,
+    #[serde(skip)]
+    pub per_configuration_mm: Vec<f64>,
+}
+
+impl PredictedAccuracy {
+    /// Statistics of per-configuration errors (0 for an empty list).
+    pub fn from_errors(per_configuration_mm: Vec<f64>) -> PredictedAccuracy {
+        let n = per_configuration_mm.len();
+        let mut sorted = per_configuration_mm.clone();
+        sorted.sort_by(f64::total_cmp);
+        let at = |p: f64| {
+            if n == 0 {
+                0.0
+            } else {
+                sorted[((p * n as f64).ceil() as usize).clamp(1, n) - 1]
+            }
+        };
+        let rms_mm = (sorted.iter().map(|e| e * e).sum::<f64>() / n.max(1) as f64).sqrt();
+        PredictedAccuracy {
+            configurations: n,
+            rms_mm,
+            p50_mm: at(0.5),
+            p95_mm: at(0.95),
+            max_mm: at(1.0),
+            per_configuration_mm,
+        }
     }
 }
 
@@ -521,7 +565,8 @@ mod tests {
             undetermined: Vec::new(),
         };
         let params = problem.initial_params();
-        let got = unc.predicted_accuracy(&problem, &params).unwrap();
+        let data_accuracy = unc.predicted_data_accuracy(&problem, &params).unwrap();
+        let got = &data_accuracy.accuracy;
         let mut want = Vec::new();
         for (k, q) in qs.iter().enumerate() {
             let point = fixture.spheres_mm[k];
@@ -550,8 +595,8 @@ mod tests {
             }
             want.push(trace.sqrt());
         }
-        assert_eq!(got.n_configurations, 3);
-        for (p, w) in got.per_configuration.iter().zip(&want) {
+        assert_eq!(got.configurations, 3);
+        for (p, w) in data_accuracy.points.iter().zip(&want) {
             assert!(
                 (p.error_mm - w).abs() < 1e-6 * w.max(1.0),
                 "{} vs {w}",

@@ -12,7 +12,7 @@ use crate::model::kinematics::{Chain, Workspace, point_world_mm};
 use crate::solve::diagnostics::{
     PointErrorStats, ResidualStats, point_error_statistics, residual_statistics,
 };
-use crate::solve::uncertainty::{PredictedAccuracy, Uncertainty};
+use crate::solve::uncertainty::{DataAccuracy, Uncertainty};
 
 /// Residual statistics of the same data before and after calibration.
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -42,7 +42,7 @@ pub fn compare(problem: &Problem, before: &[f64], after: &[f64]) -> Comparison {
 pub struct HeldOut {
     pub comparison: Comparison,
     /// The fit's predicted end-point accuracy at the held-out configurations.
-    pub predicted_accuracy: Option<PredictedAccuracy>,
+    pub predicted_accuracy: Option<DataAccuracy>,
 }
 
 /// Validation on held-out data: `problem` holds the held-out readings (same model and set-up as
@@ -56,7 +56,8 @@ pub fn held_out(
 ) -> HeldOut {
     HeldOut {
         comparison: compare(problem, before, after),
-        predicted_accuracy: uncertainty.and_then(|u| u.predicted_accuracy(problem, after).ok()),
+        predicted_accuracy: uncertainty
+            .and_then(|u| u.predicted_data_accuracy(problem, after).ok()),
     }
 }
 
