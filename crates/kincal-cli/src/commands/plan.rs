@@ -20,7 +20,7 @@ use serde::Serialize;
 
 use super::inputs::{
     FixtureArgs, ModelArgs, apply_sigmas, check_outputs, emit, emit_json, json_document,
-    load_fixture, load_model, require_suffix,
+    load_fixture, load_model, require_suffix, warn_placement,
 };
 use super::predict;
 
@@ -88,6 +88,18 @@ pub struct PlanArgs {
     /// Write the predicted-error figure as STEM.png and STEM.svg.
     #[arg(long)]
     figure: Option<PathBuf>,
+    /// Lowest end-point frame origin above the chuck plane (mm) at every sample of every move:
+    /// the sphere plate must not touch the table.
+    #[arg(long, default_value_t = PlanOptions::default().min_endpoint_height_mm)]
+    min_plate_height_mm: f64,
+    /// The bar stays this far inside its travel (mm) along every move on the nominal model,
+    /// room for the true robot's deviation.
+    #[arg(long, default_value_t = PlanOptions::default().travel_margin_mm)]
+    travel_margin_mm: f64,
+    /// Lowest normalised manipulability |det J_n| at every point and along every move (the
+    /// table's "min |J|" column reports what the plan reached).
+    #[arg(long, default_value_t = PlanOptions::default().min_manipulability)]
+    min_manipulability: f64,
     /// Print the report as JSON.
     #[arg(long)]
     json: bool,
@@ -202,6 +214,7 @@ pub fn run(args: PlanArgs) -> Result<()> {
     }
     let loaded = load_fixture(&args.fixture)?;
     let (model, model_file) = load_model(&args.model, &loaded)?;
+    warn_placement(&model, &loaded.fixture);
     let inputs: Vec<PathBuf> = model_file.into_iter().chain(loaded.path.clone()).collect();
     let figure_files: Vec<PathBuf> = args
         .figure
@@ -248,6 +261,9 @@ pub fn run(args: PlanArgs) -> Result<()> {
             Some(p) => parse_pairings(p)?,
             None => Vec::new(),
         },
+        min_endpoint_height_mm: args.min_plate_height_mm,
+        travel_margin_mm: args.travel_margin_mm,
+        min_manipulability: args.min_manipulability,
         ..PlanOptions::default()
     };
     if size.is_some() {
@@ -255,6 +271,15 @@ pub fn run(args: PlanArgs) -> Result<()> {
             bail!("--postures must be at least 1");
         }
         opts.orientations_per_point = args.postures;
+    }
+    for (name, v) in [
+        ("--min-plate-height-mm", args.min_plate_height_mm),
+        ("--travel-margin-mm", args.travel_margin_mm),
+        ("--min-manipulability", args.min_manipulability),
+    ] {
+        if !(v.is_finite() && v >= 0.0) {
+            bail!("{name} {v}: want a finite number, 0 or more");
+        }
     }
     let (grid, report) = plan_shells(&model, &fixture, &opts)?;
     let region = predict::parse_region(&args.region, &grid, &model, &fixture, args.seed)?;

@@ -356,6 +356,38 @@ fn from_factor(
     })
 }
 
+/// At most this many configurations are propagated by [`Uncertainty::predicted_accuracy`]; a
+/// larger data set is sampled at an even stride (the figures are statistics, not a list).
+pub const PREDICTION_MAX_CONFIGURATIONS: usize = 20_000;
+
+/// The predicted end-point accuracy over a data set's workspace: at each reading's joint values,
+/// the 1-sigma position error (mm, `sqrt(trace)` of the propagated 3 x 3 covariance) of the point
+/// that reading measured (its sphere, or the end-point frame's origin for a pose reading). It
+/// holds only what the noise model holds: independent per-reading noise of the stated (scaled)
+/// sigmas; systematic errors the model lacks (backlash, compliance, thermal drift) add to it.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct DataAccuracy {
+    pub n_readings: usize,
+    /// Over the configurations evaluated: every reading, or an even stride of at most
+    /// [`PREDICTION_MAX_CONFIGURATIONS`].
+    #[serde(flatten)]
+    pub accuracy: PredictedAccuracy,
+    /// Every configuration evaluated (not in the JSON: it is as long as the data).
+    #[serde(skip)]
+    pub points: Vec<PredictedPoint>,
+}
+
+/// The predicted error at one reading's configuration.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct PredictedPoint {
+    /// Index of the reading (0-based).
+    pub reading: usize,
+    /// The measured point's predicted world position (mm).
+    pub point_world_mm: [f64; 3],
+    /// Its predicted 1-sigma position error (mm).
+    pub error_mm: f64,
+}
+
 impl Uncertainty {
     /// Covariance (mm^2, world frame) of the predicted world position of `point_in_endpoint_mm`
     /// at joint readings `q`, propagated from the parameter covariance at unknowns `params`.
@@ -415,6 +447,46 @@ impl Uncertainty {
             .sqrt())
     }
 
+    /// The predicted 1-sigma end-point error over the configurations of `problem`'s data at
+    /// unknowns `params` (see [`DataAccuracy`]).
+    pub fn predicted_data_accuracy(
+        &self,
+        problem: &Problem,
+        params: &[f64],
+    ) -> Result<DataAccuracy, UncertaintyError> {
+        use crate::measure::measurement::Observation;
+        let n = problem.data.len();
+        if n == 0 {
+            return Err(UncertaintyError::NoData);
+        }
+        let stride = n.div_ceil(PREDICTION_MAX_CONFIGURATIONS);
+        let mut per = Vec::with_capacity(n / stride + 1);
+        for i in (0..n).step_by(stride) {
+            let point = match problem.data.reading(i).observation {
+                Observation::BallBar { sphere, .. } | Observation::Position { sphere, .. } => {
+                    problem.fixture.spheres_mm[sphere]
+                }
+                Observation::Pose { .. } => Vector3::zeros(),
+            };
+            let q = problem.data.q(i);
+            let error_mm = self.expected_position_error_mm(problem, params, q, &point)?;
+            let chain = problem.chain(params);
+            let mut ws = Workspace::new(&chain);
+            let p = forward_kinematics(&chain, &mut ws, q).transform_point(&point);
+            per.push(PredictedPoint {
+                reading: i,
+                point_world_mm: [p.x, p.y, p.z],
+                error_mm,
+            });
+        }
+        let errors = per.iter().map(|p| p.error_mm).collect();
+        Ok(DataAccuracy {
+            n_readings: n,
+            accuracy: PredictedAccuracy::from_errors(errors),
+            points: per,
+        })
+    }
+
     /// The predicted 1-sigma end-point position error (mm) of `point_in_endpoint_mm` over the
     /// configurations `q_list`: each one's `sqrt(trace)` of the propagated covariance, and
     /// their RMS, 95th percentile (nearest rank) and maximum.
@@ -438,6 +510,8 @@ impl Uncertainty {
 pub struct PredictedAccuracy {
     pub configurations: usize,
     pub rms_mm: f64,
+    /// Median (nearest rank).
+    pub p50_mm: f64,
     pub p95_mm: f64,
     pub max_mm: f64,
     #[serde(skip)]
@@ -461,9 +535,117 @@ impl PredictedAccuracy {
         PredictedAccuracy {
             configurations: n,
             rms_mm,
+            p50_mm: at(0.5),
             p95_mm: at(0.95),
             max_mm: at(1.0),
             per_configuration_mm,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::measure::measurement::{Dataset, Observation, Reading};
+    use crate::measure::residual::NoiseSigmas;
+    use crate::model::kinematics::point_world_mm;
+    use crate::samples::{paper_fixture, puma560};
+
+    /// The predicted error is `sqrt(trace(J C J^T))` with `J` the point's parameter Jacobian:
+    /// checked against central differences of the forward kinematics and an explicit sum.
+    #[test]
+    fn predicted_accuracy_is_the_covariance_propagated_by_finite_differences() {
+        let model = puma560();
+        let fixture = paper_fixture();
+        let mut data = Dataset::new(6);
+        let qs = [
+            [10.0, -40.0, 160.0, 20.0, -50.0, 30.0],
+            [-60.0, -20.0, 180.0, -70.0, 40.0, 100.0],
+            [100.0, -70.0, 140.0, 5.0, 70.0, -120.0],
+        ];
+        for (k, q) in qs.iter().enumerate() {
+            let observation = Observation::BallBar {
+                chuck: 0,
+                sphere: k,
+                bar: 0,
+                length_mm: 460.0,
+            };
+            data.push(
+                q,
+                Reading {
+                    pose_id: k as u64,
+                    observation,
+                },
+            );
+        }
+        let problem = Problem::new(&model, &fixture, &data, NoiseSigmas::default());
+        let free_idx = [0usize, 4, 9, 16, 23, 40];
+        let mut free = FreeSet::all_free(problem.n_params());
+        for i in 0..problem.n_params() {
+            if !free_idx.contains(&i) {
+                free.fix(i);
+            }
+        }
+        // A known covariance: SPD, with correlations.
+        let nf = free_idx.len();
+        let a = DMatrix::from_fn(nf, nf, |i, j| ((i * 7 + j * 3) % 5) as f64 * 0.01 + 0.002);
+        let cov = &a * a.transpose() + DMatrix::identity(nf, nf) * 1e-4;
+        let unc = Uncertainty {
+            free,
+            n_residuals: 3,
+            rank: nf,
+            degrees_of_freedom: 1,
+            residual_sigma: 1.0,
+            covariance: cov.clone(),
+            params: Vec::new(),
+            correlations: Vec::new(),
+            undetermined: Vec::new(),
+        };
+        let params = problem.initial_params();
+        let data_accuracy = unc.predicted_data_accuracy(&problem, &params).unwrap();
+        let got = &data_accuracy.accuracy;
+        let mut want = Vec::new();
+        for (k, q) in qs.iter().enumerate() {
+            let point = fixture.spheres_mm[k];
+            let fk = |p: &[f64]| {
+                let chain = Chain::with_params(&model, p);
+                let mut ws = Workspace::new(&chain);
+                point_world_mm(&chain, &mut ws, q, &point)
+            };
+            let h = 1e-6;
+            let cols: Vec<Vector3<f64>> = free_idx
+                .iter()
+                .map(|&j| {
+                    let (mut up, mut down) = (params.clone(), params.clone());
+                    up[j] += h;
+                    down[j] -= h;
+                    (fk(&up) - fk(&down)) / (2.0 * h)
+                })
+                .collect();
+            let mut trace = 0.0;
+            for r in 0..3 {
+                for i in 0..nf {
+                    for j in 0..nf {
+                        trace += cols[i][r] * cov[(i, j)] * cols[j][r];
+                    }
+                }
+            }
+            want.push(trace.sqrt());
+        }
+        assert_eq!(got.configurations, 3);
+        for (p, w) in data_accuracy.points.iter().zip(&want) {
+            assert!(
+                (p.error_mm - w).abs() < 1e-6 * w.max(1.0),
+                "{} vs {w}",
+                p.error_mm
+            );
+        }
+        let rms = (want.iter().map(|w| w * w).sum::<f64>() / 3.0).sqrt();
+        let max = want.iter().fold(0.0f64, |m, &w| m.max(w));
+        assert!((got.rms_mm - rms).abs() < 1e-6 && (got.max_mm - max).abs() < 1e-6);
+        assert_eq!(
+            got.p95_mm, got.max_mm,
+            "nearest rank of 3: p95 is the largest"
+        );
     }
 }
