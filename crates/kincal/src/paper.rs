@@ -361,8 +361,7 @@ pub fn reproduce(
         fixture.bars[0].reference_length_mm,
     )?;
 
-    let std_by_index: std::collections::HashMap<usize, Option<f64>> =
-        unc.params.iter().map(|p| (p.index, p.std_dev)).collect();
+    let std_devs = unc.model_std_devs(&fit_problem, &summary.params);
     let parameters = (0..nominal.n_params())
         .map(|i| ParameterRow {
             name: nominal.param_name(i),
@@ -370,7 +369,7 @@ pub fn reproduce(
             design: nominal.params()[i],
             truth: truth.params()[i],
             optimized: calibrated.params()[i],
-            std_dev: std_by_index.get(&i).copied().flatten(),
+            std_dev: if summary.free[i] { std_devs[i] } else { None },
             held_fixed: !summary.free[i],
         })
         .collect();

@@ -219,7 +219,7 @@ fn position_of_a_point_on_joint_six_axis_identifies_30_not_the_papers_32() {
         .map(|c| c.fixed.name.as_str())
         .collect();
     unseen.sort();
-    assert_eq!(unseen, ["J6.offset", "J6.scale", "L6.beta", "L7.alpha"]);
+    assert_eq!(unseen, ["J6.offset", "J6.scale", "L6.ry", "L7.rz"]);
     // Off the axis, the same three chucks see 33 (Table I, one sphere, three chucks).
     let fixture = paper_fixture();
     let data = pairing_data(&model, &fixture, &[(0, 0), (1, 0), (2, 0)], 5);
@@ -261,13 +261,14 @@ fn nine_pairings_hold_fixed_table_two_eighteen_and_free_the_rest_with_full_rank(
     let s = &report.singular_values;
     assert!(s[36] < 1e-12 * s[0], "37th singular value {}", s[36] / s[0]);
     assert!(report.rank_gap.unwrap() > 1e6);
-    // Table II's held-fixed set: J_i.offset, L(i+1).z, L(i+1).alpha for every joint.
+    // Table II's held-fixed set: J_i.offset, L(i+1).z, L(i+1).alpha for every joint (alpha's
+    // unknown is the chart's rz, the rotation about joint i's axis).
     let mut table_two: Vec<String> = (1..=6)
         .flat_map(|i| {
             [
                 format!("J{i}.offset"),
                 format!("L{}.z", i + 1),
-                format!("L{}.alpha", i + 1),
+                format!("L{}.rz", i + 1),
             ]
         })
         .collect();
@@ -329,10 +330,10 @@ fn held_parameters_are_indistinguishable_from_their_combinations() {
         .iter()
         .find(|c| c.fixed.name == "J1.offset")
         .unwrap();
-    assert_eq!(j1.terms[0].param.name, "L1.alpha");
+    assert_eq!(j1.terms[0].param.name, "L1.rz");
     assert!((j1.terms[0].coefficient - 1.0).abs() < 1e-9, "{}", j1.text);
     assert!(
-        j1.text.starts_with("J1.offset ~ 1.000 L1.alpha"),
+        j1.text.starts_with("J1.offset ~ 1.000 L1.rz"),
         "{}",
         j1.text
     );
@@ -471,7 +472,7 @@ fn user_overrides_force_parameters_fixed_or_free() {
     };
     let report = analyze(&problem, model.params(), &opts).unwrap();
     assert!(report.free.iter().any(|p| p.name == "J1.offset"));
-    assert!(report.fixed.iter().any(|p| p.name == "L1.alpha"));
+    assert!(report.fixed.iter().any(|p| p.name == "L1.rz"));
     assert_eq!(report.free.len(), 36);
 
     // Forcing two duplicates free is singular, and the error says what it duplicates.
@@ -482,7 +483,7 @@ fn user_overrides_force_parameters_fixed_or_free() {
     match analyze(&problem, model.params(), &opts) {
         Err(IdentifiabilityError::ForcedFreeSingular { name, combination }) => {
             assert_eq!(name, "J1.offset");
-            assert!(combination.contains("L1.alpha"), "{combination}");
+            assert!(combination.contains("L1.rz"), "{combination}");
         }
         other => panic!("expected a singular forced-free set, got {other:?}"),
     }

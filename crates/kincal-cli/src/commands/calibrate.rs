@@ -24,7 +24,7 @@ use kincal::{Problem, io};
 use serde::Serialize;
 
 use super::inputs::{
-    DataArgs, ExitWith, check_names, check_outputs, emit, emit_json, load_inputs, num, split_names,
+    DataArgs, ExitWith, canonical_names, check_outputs, emit, emit_json, load_inputs, num, split_names,
 };
 
 /// Readings whose weighted residual exceeds this many sigma are listed as outliers.
@@ -190,10 +190,8 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
     };
     let np = problem.n_params();
     let names: Vec<String> = (0..np).map(|i| problem.param_name(i)).collect();
-    let fix = split_names(&args.fix);
-    let free = split_names(&args.free);
-    check_names("--fix", &fix, &names)?;
-    check_names("--free", &free, &names)?;
+    let fix = canonical_names("--fix", &split_names(&args.fix), &problem)?;
+    let free = canonical_names("--free", &split_names(&args.free), &problem)?;
     if let Some(n) = fix.iter().find(|n| free.contains(n)) {
         bail!("{n} is given to both --fix and --free");
     }
@@ -251,9 +249,17 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
         .iter()
         .flat_map(|u| u.params.iter().map(|p| (p.index, p.std_dev)))
         .collect();
+    // Rows hold the model's values (link angles as alpha, beta, gamma) and their deviations.
+    let model_std = unc
+        .as_ref()
+        .map(|u| u.model_std_devs(&problem, &summary.params));
     let rows: Vec<ParamRow> = (0..np)
         .map(|i| ParamRow {
-            name: names[i].clone(),
+            name: if i < model.n_params() {
+                model.param_name(i)
+            } else {
+                names[i].clone()
+            },
             unit: if i < model.n_params() {
                 model.param_unit(i).to_string()
             } else {
@@ -262,7 +268,10 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
             before: initial[i],
             after: summary.params[i],
             change: summary.params[i] - initial[i],
-            std_dev: std_by_index.get(&i).copied().flatten(),
+            std_dev: match &model_std {
+                Some(m) if i < model.n_params() && summary.free[i] => m[i],
+                _ => std_by_index.get(&i).copied().flatten(),
+            },
             fixed: !summary.free[i],
         })
         .collect();

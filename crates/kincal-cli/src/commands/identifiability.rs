@@ -11,7 +11,7 @@ use kincal::solve::identifiability::{
 };
 use serde::Serialize;
 
-use super::inputs::{DataArgs, check_names, emit, emit_json, load_inputs, split_names};
+use super::inputs::{DataArgs, canonical_names, emit, emit_json, load_inputs, split_names};
 
 /// Singular values listed at each end and on each side of the rank.
 const SHOWN: usize = 4;
@@ -53,13 +53,8 @@ pub fn run(args: IdentifiabilityArgs) -> Result<()> {
         identify_bar_offsets: args.identify_bar_offsets,
         ..Problem::new(&inputs.model, &fx.fixture, &inputs.data, fx.sigmas)
     };
-    let names: Vec<String> = (0..problem.n_params())
-        .map(|i| problem.param_name(i))
-        .collect();
-    let fix = split_names(&args.fix);
-    let free = split_names(&args.free);
-    check_names("--fix", &fix, &names)?;
-    check_names("--free", &free, &names)?;
+    let fix = canonical_names("--fix", &split_names(&args.fix), &problem)?;
+    let free = canonical_names("--free", &split_names(&args.free), &problem)?;
     let opts = IdentifiabilityOptions {
         rank_tolerance: args.rank_tolerance,
         force_fixed: fix,

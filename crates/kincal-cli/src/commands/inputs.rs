@@ -10,7 +10,7 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 use kincal::io::urdf::{self, ImportOptions};
 use kincal::io::{self, CsvOptions, PoseMmDeg, Warning};
-use kincal::{Dataset, Fixture, Model, NoiseSigmas, samples};
+use kincal::{Dataset, Fixture, Model, NoiseSigmas, Problem, samples};
 
 /// Warnings printed one by one before the rest are only counted.
 const MAX_WARNINGS_SHOWN: usize = 10;
@@ -211,17 +211,19 @@ pub fn split_names(list: &[String]) -> Vec<String> {
         .collect()
 }
 
-/// Checks that every name is one of `known` (the problem's unknowns), naming the option.
-pub fn check_names(option: &str, names: &[String], known: &[String]) -> Result<()> {
-    for name in names {
-        if !known.iter().any(|k| k == name) {
-            bail!(
-                "{option}: unknown parameter {name:?}; names look like L3.x, L2.beta, J2.offset, \
-                 J6.scale, bar460.offset (`kincal model show MODEL` lists a model's)"
-            );
-        }
-    }
-    Ok(())
+/// The problem's own name of every unknown in `names` (`L2.alpha` is the unknown `L2.rz`),
+/// naming the option of one it does not know.
+pub fn canonical_names(option: &str, names: &[String], problem: &Problem) -> Result<Vec<String>> {
+    names
+        .iter()
+        .map(|name| match problem.find_param(name) {
+            Some(i) => Ok(problem.param_name(i)),
+            None => bail!(
+                "{option}: unknown parameter {name:?}; names look like L3.x, L2.rz (or L2.alpha), \
+                 J2.offset, J6.scale, bar460.offset (`kincal model show MODEL` lists a model's)"
+            ),
+        })
+        .collect()
 }
 
 /// Refuses outputs that are inputs or that name the same file twice.

@@ -56,19 +56,21 @@ impl<'a> Problem<'a> {
         }
     }
 
-    /// Name of unknown `i`: a model parameter name, or `bar460.offset` for a bar offset.
+    /// Name of unknown `i`: a model parameter name (link rotations by their chart name, `L3.rz`;
+    /// see [`crate::model::chart`]), or `bar460.offset` for a bar offset.
     pub fn param_name(&self, i: usize) -> String {
         let m = self.model.n_params();
         if i < m {
-            self.model.param_name(i)
+            crate::model::chart::unknown_name(self.model, i)
         } else {
             format!("{}.offset", self.fixture.bars[i - m].name)
         }
     }
 
-    /// Index of the unknown named `name` (a model parameter name or `bar460.offset`).
+    /// Index of the unknown named `name` (a chart name `L3.rz`, a model parameter name such as
+    /// `L3.alpha` for the same unknown, or `bar460.offset`).
     pub fn find_param(&self, name: &str) -> Option<usize> {
-        self.model.find_param(name).ok().or_else(|| {
+        crate::model::chart::find_unknown(self.model, name).or_else(|| {
             (self.model.n_params()..self.n_params()).find(|&i| self.param_name(i) == name)
         })
     }

@@ -257,8 +257,11 @@ mod tests {
             for j in 0..np {
                 let h = 1e-4 * model.params()[j].abs().max(1.0);
                 let eval = |delta: f64| {
+                    // A step in the chart coordinates the rows are derivatives for.
                     let mut p = model.params().to_vec();
-                    p[j] += delta;
+                    let mut step = vec![0.0; np];
+                    step[j] = delta;
+                    crate::model::chart::retract(&model, &mut p, &step);
                     let c = Chain::with_params(&model, &p);
                     let mut w = Workspace::new(&c);
                     let mut r = [0.0; 6];

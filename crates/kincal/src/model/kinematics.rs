@@ -6,7 +6,9 @@
 //!
 //! Frames: `world` is the measurement frame (for the ball-bar, the chuck fixture's), `endpoint`
 //! is the frame after the last link `L(n+1)`. Points on the end-point are given in `endpoint`.
-//! Derivatives are per interface unit: per mm, per degree, per unit of encoder scale.
+//! Derivatives are per interface unit: per mm, per degree, per unit of encoder scale. A link's
+//! rotation columns are with respect to the chart coordinates of [`crate::model::chart`] (`rz`,
+//! `ry`, `rx` in the slots of alpha, beta, gamma), never the Euler angles themselves.
 
 use nalgebra::{Matrix3, Vector3};
 
@@ -203,7 +205,8 @@ fn mat_mul(a: &Matrix3<f64>, b: &Matrix3<f64>) -> Matrix3<f64> {
 struct LinkCache {
     rotation: Matrix3<f64>,
     translation_mm: Vector3<f64>,
-    /// Axes of alpha, beta, gamma in the proximal frame: z, Rz*y, Rz*Ry*x.
+    /// Axes of the chart's rotations (slots of alpha, beta, gamma) in the proximal frame: z,
+    /// Rz*y, Rz*x ([`crate::model::chart`]).
     angle_axes: [Vector3<f64>; 3],
 }
 
@@ -235,12 +238,10 @@ impl Chain {
         let links = (0..model.n_links())
             .map(|l| {
                 let p = &params[stride * l..stride * l + 6];
-                let (rz, ry, rx) = (rot_z(p[3] * DEG), rot_y(p[4] * DEG), rot_x(p[5] * DEG));
-                let rzy = rz * ry;
                 LinkCache {
-                    rotation: rzy * rx,
+                    rotation: rotation_zyx_deg(p[3], p[4], p[5]),
                     translation_mm: Vector3::new(p[0], p[1], p[2]),
-                    angle_axes: [Vector3::z(), rz * Vector3::y(), rzy * Vector3::x()],
+                    angle_axes: crate::model::chart::rotation_axes(p[3]),
                 }
             })
             .collect();
@@ -601,16 +602,22 @@ mod tests {
         (0..n).map(|_| rng.random_range(-170.0..170.0)).collect()
     }
 
-    /// Central differences of `f` over every parameter, step scaled to the parameter's size.
+    /// Central differences of `f` over every chart coordinate (crate::model::chart), step
+    /// scaled to the parameter's size.
     fn numeric_columns(model: &Model, f: impl Fn(&Chain) -> Vec<f64>) -> Vec<Vec<f64>> {
         let p0 = model.params().to_vec();
+        let stepped = |j: usize, h: f64| {
+            let mut p = p0.clone();
+            let mut step = vec![0.0; p0.len()];
+            step[j] = h;
+            crate::model::chart::retract(model, &mut p, &step);
+            p
+        };
         (0..p0.len())
             .map(|j| {
                 let h = 1e-5 * p0[j].abs().max(1.0);
-                let mut plus = p0.clone();
-                plus[j] += h;
-                let mut minus = p0.clone();
-                minus[j] -= h;
+                let plus = stepped(j, h);
+                let minus = stepped(j, -h);
                 let fp = f(&Chain::with_params(model, &plus));
                 let fm = f(&Chain::with_params(model, &minus));
                 fp.iter()

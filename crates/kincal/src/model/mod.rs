@@ -10,6 +10,7 @@
 //! is a plain value: it never changes during a computation (see [`crate::model::kinematics::Chain`] for
 //! the per-update cache).
 
+pub mod chart;
 pub mod kinematics;
 pub mod samples;
 

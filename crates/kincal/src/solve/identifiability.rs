@@ -49,7 +49,7 @@
 //! assert_eq!(report.rank, 36);
 //! assert_eq!(report.fixed.len(), 18);
 //! let j1 = report.combinations.iter().find(|c| c.fixed.name == "J1.offset").unwrap();
-//! assert!(j1.text.starts_with("J1.offset ~ 1.000 L1.alpha"));
+//! assert!(j1.text.starts_with("J1.offset ~ 1.000 L1.rz"));
 //! ```
 
 use std::fmt;

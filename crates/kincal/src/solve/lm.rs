@@ -1,7 +1,9 @@
 //! Levenberg-Marquardt identification (paper eq. 7-10), Ceres style: a [`Problem`], plain
 //! [`CalibrationOptions`], and a [`CalibrationSummary`] that says what happened.
 //!
-//! Each iteration solves, on the free parameters only,
+//! The unknowns are the chart coordinates of [`crate::model::chart`] (link rotations as small
+//! rotations about orthonormal axes, re-centred after every step), so no link geometry makes the
+//! problem singular. Each iteration solves, on the free parameters only,
 //! `(J^T J + lambda D) dp = J^T r`, with `D` the running maximum of `diag(J^T J)` over the
 //! iterations (Marquardt's scaling as MINPACK keeps it), so that mm, degrees and unitless scales
 //! are damped alike. The system is solved in the scaled variables `y = D^(1/2) dp`, where the
@@ -22,6 +24,7 @@ use nalgebra::{DMatrix, DVector};
 use serde::Serialize;
 
 use crate::measure::problem::Problem;
+use crate::model::chart::retract;
 use crate::solve::identifiability::{ExperimentLimits, experiment_limits};
 use crate::solve::loss::{Loss, LossError};
 use crate::solve::normal::{NormalEquations, accumulate, all_residuals, evaluate_cost};
@@ -578,14 +581,17 @@ fn calibrate_on_pool(
         let y = chol.solve(&g);
         let step_norm_scaled = y.norm();
         let mut trial = p.clone();
+        let mut step = vec![0.0; p.len()];
         let mut dp_norm2 = 0.0;
         let mut p_norm2 = 0.0;
         for (k, &j) in free_idx.iter().enumerate() {
             let dp = y[k] * s[k];
-            trial[j] += dp;
+            step[j] = dp;
             dp_norm2 += dp * dp;
             p_norm2 += p[j] * p[j];
         }
+        // The step is in chart coordinates, re-centred on `p` (model::chart).
+        retract(problem.model, &mut trial, &step);
         let ptol = options.parameter_tolerance;
         if dp_norm2.sqrt() <= ptol * (p_norm2.sqrt() + ptol) {
             termination = Termination::ParameterTolerance;

@@ -284,6 +284,41 @@ pub fn estimate_uncertainty(
 }
 
 impl Uncertainty {
+    /// Standard deviation of every model parameter as the model file writes it (link angles as
+    /// alpha, beta, gamma; the covariance is in chart coordinates, [`crate::model::chart`]) at
+    /// unknowns `params`: `None` for a parameter the data do not determine, `Some(0)` for one
+    /// held fixed, and infinity for an angle at gimbal lock, which no data determine alone.
+    pub fn model_std_devs(&self, problem: &Problem, params: &[f64]) -> Vec<Option<f64>> {
+        let model = problem.model;
+        let mut var: Vec<Option<f64>> = vec![Some(0.0); model.n_params()];
+        let pos: std::collections::HashMap<usize, usize> =
+            self.free.iter().enumerate().map(|(k, &j)| (j, k)).collect();
+        for (k, p) in self.params.iter().enumerate() {
+            if p.index < model.n_params() {
+                var[p.index] = p.std_dev.map(|_| self.covariance[(k, k)]);
+            }
+        }
+        let stride = crate::model::LINK_PARAMS + crate::model::JOINT_PARAMS;
+        for l in 0..model.n_links() {
+            let s = stride * l + 3;
+            if (s..s + 3).all(|i| !pos.contains_key(&i)) {
+                continue;
+            }
+            let block = Matrix3::from_fn(|a, b| match (pos.get(&(s + a)), pos.get(&(s + b))) {
+                (Some(&i), Some(&k)) => self.covariance[(i, k)],
+                _ => 0.0,
+            });
+            let euler = crate::model::chart::euler_covariance(params[s + 1], &block);
+            // alpha moves with rz and rx, beta with ry, gamma with rx.
+            let needs = [[0, 2], [1, 1], [2, 2]];
+            let known: Vec<bool> = (0..3).map(|a| var[s + a].is_some()).collect();
+            for (a, n) in needs.iter().enumerate() {
+                var[s + a] = (known[n[0]] && known[n[1]]).then(|| euler[(a, a)]);
+            }
+        }
+        var.into_iter().map(|v| v.map(|v| v.max(0.0).sqrt())).collect()
+    }
+
     /// Covariance (mm^2, world frame) of the predicted world position of `point_in_endpoint_mm`
     /// at joint readings `q`, propagated from the parameter covariance at unknowns `params`.
     pub fn position_covariance_mm2(
