@@ -14,8 +14,9 @@ use kincal::solve::lm::FixedParams;
 use kincal::solve::uncertainty::{UncertaintyOptions, summary_uncertainty};
 use kincal::solve::validate::endpoint_position_errors;
 use kincal::{
-    BallBar, CalibrationOptions, CalibrationSummary, Chain, Dataset, Fixture, IdentifiabilityOptions,
-    JointKind, Model, NoiseSigmas, Observation, Problem, Workspace, calibrate,
+    BallBar, CalibrationOptions, CalibrationSummary, Chain, Dataset, Fixture,
+    IdentifiabilityOptions, JointKind, Model, NoiseSigmas, Observation, Problem, Workspace,
+    calibrate,
 };
 use nalgebra::{DMatrix, DVector, Isometry3, Translation3, UnitQuaternion, Vector3};
 use rand::{RngExt, SeedableRng};
@@ -235,7 +236,11 @@ impl Reference {
                 joint: j,
                 which: JointParam::Offset,
             });
-            x.push(if self.revolute[j] { offset * DEG } else { offset });
+            x.push(if self.revolute[j] {
+                offset * DEG
+            } else {
+                offset
+            });
             x.push(model.param(ParamKind::Joint {
                 joint: j,
                 which: JointParam::Scale,
@@ -358,7 +363,11 @@ fn a_tilted_ur5_shoulder_is_recovered_to_the_noise_floor_as_well_as_an_independe
     );
     // The noise floor: the fit's cost is the reference's, its error what its covariance predicts.
     assert!(f.summary.final_cost <= 1.0001 * ref_cost);
-    assert!(f.held_out_mm <= 1.05 * ref_mm, "{} vs {ref_mm}", f.held_out_mm);
+    assert!(
+        f.held_out_mm <= 1.05 * ref_mm,
+        "{} vs {ref_mm}",
+        f.held_out_mm
+    );
     assert!(f.held_out_mm < 3.0 * f.predicted_mm);
     assert!(f.held_out_mm < 0.03);
     // The FK of the calibrated model equals the reference fit's to well within the noise.
@@ -466,9 +475,197 @@ fn a_link_a_rounding_away_from_the_lock_converges_within_ten_iterations() {
         let data = ballbar_data(&truth, 540, seed);
         let f = fit(&nominal, &truth, &data, &CalibrationOptions::default());
         assert_eq!(f.rank, 36);
-        assert!(f.summary.termination.is_converged(), "{:?}", f.summary.termination);
-        assert!(f.summary.iterations <= 10, "{} iterations", f.summary.iterations);
+        assert!(
+            f.summary.termination.is_converged(),
+            "{:?}",
+            f.summary.termination
+        );
+        assert!(
+            f.summary.iterations <= 10,
+            "{} iterations",
+            f.summary.iterations
+        );
         assert!(f.summary.usable, "{}", f.summary.usable_reason);
         assert!(f.held_out_mm < 0.05, "{} mm", f.held_out_mm);
     }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Sensor frames, poorly determined results, unseen columns.
+
+/// `truth` with its base placed by `world_from_base` in front of L1.
+fn placed(truth: &Model, world_from_base: &Pose) -> Model {
+    let l1 = Pose::from_link_params(&truth.link_params(0));
+    let mut p = truth.params().to_vec();
+    p[..6].copy_from_slice(&world_from_base.compose(&l1).to_link_params());
+    truth.with_params(&p).unwrap()
+}
+
+/// Readings of `truth` at random configurations: sphere positions (`poses == false`, three
+/// spheres round-robin) or end-point poses, with Gaussian noise of `sigma_mm` / `sigma_deg`.
+fn tracker_data(
+    truth: &Model,
+    configs: &[Vec<f64>],
+    poses: bool,
+    sigma_mm: f64,
+    sigma_deg: f64,
+    seed: u64,
+) -> Dataset {
+    use kincal::cell::random::standard_normal;
+    let fixture = cell();
+    let chain = Chain::new(truth);
+    let mut ws = Workspace::new(&chain);
+    let mut rng = ChaCha8Rng::seed_from_u64(seed + 1000);
+    let mut data = Dataset::new(truth.n_joints());
+    for (i, q) in configs.iter().enumerate() {
+        let pose = kincal::forward_kinematics(&chain, &mut ws, q);
+        let mut noise = |s: f64| Vector3::from_fn(|_, _| s * standard_normal(&mut rng));
+        let observation = if poses {
+            let r = nalgebra::Rotation3::from_scaled_axis(noise(sigma_deg * DEG))
+                * nalgebra::Rotation3::from_matrix_unchecked(pose.rotation);
+            Observation::Pose {
+                position_mm: pose.translation_mm + noise(sigma_mm),
+                rotation_vector_deg: r.scaled_axis() / DEG,
+            }
+        } else {
+            let sphere = i % 3;
+            Observation::Position {
+                sphere,
+                position_mm: pose.transform_point(&fixture.spheres_mm[sphere]) + noise(sigma_mm),
+            }
+        };
+        data.push(
+            q,
+            kincal::Reading {
+                pose_id: i as u64,
+                observation,
+            },
+        );
+    }
+    data
+}
+
+#[test]
+fn positions_in_a_sensor_frame_turned_120_deg_and_5_m_away_converge_with_defaults() {
+    let nominal = ur5();
+    let sensor_from_base = Pose {
+        rotation: kincal::model::kinematics::rotation_zyx_deg(120.0, 15.0, -10.0),
+        translation_mm: Vector3::new(5000.0, -800.0, 300.0),
+    };
+    let truth = placed(
+        &perturb(&nominal, &ToleranceModel::default(), 6),
+        &sensor_from_base,
+    );
+    let data = tracker_data(&truth, &random_configs(&truth, 300, 6), false, 0.01, 0.0, 6);
+    let fixture = cell();
+    let problem = Problem::new(&nominal, &fixture, &data, NoiseSigmas::default());
+    let summary = calibrate(&problem, &CalibrationOptions::default()).unwrap();
+    let placement = summary
+        .sensor_placement
+        .as_ref()
+        .expect("a closed-form start");
+    eprintln!("{placement:?}\n{}", summary.brief_report());
+    assert!(placement.rotation_deg > 100.0 && placement.shift_mm > 4000.0);
+    assert!(placement.rms_after_mm < 10.0, "{}", placement.rms_after_mm);
+    assert!(
+        summary.termination.is_converged(),
+        "{:?}",
+        summary.termination
+    );
+    assert!(summary.usable, "{}", summary.usable_reason);
+    assert!(summary.iterations <= 10);
+    let calibrated = nominal.with_params(&summary.params).unwrap();
+    let held = random_configs(&nominal, 100, 98);
+    let err = endpoint_position_errors(&truth, &calibrated, &fixture.spheres_mm[0], &held).unwrap();
+    assert!(err.rms_mm < 0.02, "{} mm", err.rms_mm);
+    // Without the closed-form start the same solve does not get there.
+    let plain = calibrate(
+        &problem,
+        &CalibrationOptions {
+            place_sensor_frame: false,
+            ..CalibrationOptions::default()
+        },
+    )
+    .unwrap();
+    eprintln!("without: {}", plain.brief_report());
+    assert!(summary.iterations < plain.iterations);
+}
+
+#[test]
+fn a_few_camera_poses_of_a_ur10_are_poorly_determined() {
+    let nominal = ur10();
+    let truth = perturb(&nominal, &ToleranceModel::default(), 3);
+    // 23 camera poses (0.5 mm, 0.1 deg) within 20 deg of one configuration, where the camera
+    // sees the marker.
+    let home = [0.0, -90.0, 90.0, -90.0, 90.0, 0.0];
+    let configs: Vec<Vec<f64>> = random_configs(&nominal, 23, 3)
+        .iter()
+        .map(|q| {
+            q.iter()
+                .zip(home)
+                .map(|(v, h)| h + v / 360.0 * 20.0)
+                .collect()
+        })
+        .collect();
+    let data = tracker_data(&truth, &configs, true, 0.5, 0.1, 3);
+    let fixture = cell();
+    let sigmas = NoiseSigmas {
+        pose_position_mm: 0.5,
+        pose_orientation_deg: 0.1,
+        ..NoiseSigmas::default()
+    };
+    let problem = Problem::new(&nominal, &fixture, &data, sigmas);
+    let ident = kincal::solve::identifiability::analyze(
+        &problem,
+        nominal.params(),
+        &IdentifiabilityOptions::default(),
+    )
+    .unwrap();
+    let options = CalibrationOptions {
+        fixed: FixedParams::Indices(ident.fixed.iter().map(|p| p.index).collect()),
+        ..CalibrationOptions::default()
+    };
+    let summary = calibrate(&problem, &options).unwrap();
+    let e = summary.predicted_workspace.as_ref().unwrap();
+    eprintln!(
+        "{} {}\n{:?}",
+        e.rms_mm,
+        summary.usable_reason,
+        &e.contributions_mm[..3]
+    );
+    assert!(summary.termination.is_converged());
+    assert!(e.rms_mm > 1.0);
+    assert!(!summary.usable);
+    assert!(summary.usable_reason.contains("poorly determined"));
+    assert!(summary.usable_reason.contains(&e.contributions_mm[0].0));
+    // A generous threshold accepts the same result.
+    let loose = calibrate(
+        &problem,
+        &CalibrationOptions {
+            max_predicted_error_mm: 1e3,
+            ..options
+        },
+    )
+    .unwrap();
+    assert!(loose.usable, "{}", loose.usable_reason);
+}
+
+#[test]
+fn unseen_is_judged_per_unit_not_across_units() {
+    let model = ur5();
+    let data = ballbar_data(&model, 300, 2);
+    let fixture = cell();
+    let problem = Problem::new(&model, &fixture, &data, sigmas());
+    let opts = IdentifiabilityOptions {
+        rank_tolerance: 1e-3,
+        ..IdentifiabilityOptions::default()
+    };
+    let report = kincal::solve::identifiability::analyze(&problem, model.params(), &opts).unwrap();
+    let unseen: Vec<&str> = report
+        .combinations
+        .iter()
+        .filter(|c| c.unseen)
+        .map(|c| c.fixed.name.as_str())
+        .collect();
+    assert!(unseen.is_empty(), "{unseen:?}");
 }

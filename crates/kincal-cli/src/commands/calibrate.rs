@@ -24,7 +24,8 @@ use kincal::{Problem, io};
 use serde::Serialize;
 
 use super::inputs::{
-    DataArgs, ExitWith, canonical_names, check_outputs, emit, emit_json, load_inputs, num, split_names,
+    DataArgs, ExitWith, canonical_names, check_outputs, emit, emit_json, load_inputs, num,
+    split_names,
 };
 
 /// Readings whose weighted residual exceeds this many sigma are listed as outliers.
@@ -384,6 +385,14 @@ fn text_sections(
         }
     );
     let _ = writeln!(s, "loss: {:?}", summary.loss);
+    if let Some(p) = &summary.sensor_placement {
+        let _ = writeln!(
+            s,
+            "start: the sensor frame placed in closed form (Kabsch) from {} points: L1 turned \
+             {:.3} deg and shifted {:.1} mm; point RMS {:.3} -> {:.3} mm",
+            p.n_points, p.rotation_deg, p.shift_mm, p.rms_before_mm, p.rms_after_mm
+        );
+    }
     sec.push(("Problem".to_string(), s));
 
     let mut s = String::new();

@@ -40,7 +40,11 @@ const ROTATION_NAMES: [&str; 3] = ["rz", "ry", "rx"];
 pub fn rotation_axes(alpha_deg: f64) -> [Vector3<f64>; 3] {
     // The same sine and cosine as the link's own Rz(alpha) (kinematics::rot_z).
     let (s, c) = (alpha_deg * DEG).sin_cos();
-    [Vector3::z(), Vector3::new(-s, c, 0.0), Vector3::new(c, s, 0.0)]
+    [
+        Vector3::z(),
+        Vector3::new(-s, c, 0.0),
+        Vector3::new(c, s, 0.0),
+    ]
 }
 
 /// Rotation matrix of a rotation vector (radians), Rodrigues' formula.
@@ -62,7 +66,8 @@ pub fn step_link(link: &[f64; 6], step: &[f64; 6]) -> [f64; 6] {
     let axes = rotation_axes(link[3]);
     let phi = (axes[0] * step[3] + axes[1] * step[4] + axes[2] * step[5]) * DEG;
     // Rz(a) Exp(R^T phi) Ry Rx = Exp(phi) Rz(a) Ry Rx with phi in the proximal frame.
-    let r = exp_rotation(&phi) * crate::model::kinematics::rotation_zyx_deg(link[3], link[4], link[5]);
+    let r =
+        exp_rotation(&phi) * crate::model::kinematics::rotation_zyx_deg(link[3], link[4], link[5]);
     let (alpha, beta, gamma) = zyx_near(&r, link[3]);
     out[3] = alpha;
     out[4] = beta;
@@ -189,7 +194,11 @@ mod tests {
                 let p = step_link(&link, &step);
                 let r = rotation_zyx_deg(p[3], p[4], p[5]);
                 let want = exp_rotation(&(axes[k] * 1e-3 * DEG)) * r0;
-                assert!((r - want).norm() < 1e-12, "{link:?} {k}: {}", (r - want).norm());
+                assert!(
+                    (r - want).norm() < 1e-12,
+                    "{link:?} {k}: {}",
+                    (r - want).norm()
+                );
             }
         }
     }
@@ -217,7 +226,10 @@ mod tests {
         assert_eq!(find_unknown(&m, "L2.ry"), m.find_param("L2.beta").ok());
         assert_eq!(find_unknown(&m, "L2.gamma"), m.find_param("L2.gamma").ok());
         assert_eq!(find_unknown(&m, "L9.rz"), None);
-        assert_eq!(describe(&m, m.find_param("L3.alpha").unwrap()).unwrap(), "rotation of L3 about J2's axis");
+        assert_eq!(
+            describe(&m, m.find_param("L3.alpha").unwrap()).unwrap(),
+            "rotation of L3 about J2's axis"
+        );
     }
 
     #[test]

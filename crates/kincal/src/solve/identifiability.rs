@@ -86,7 +86,7 @@ pub const DEFAULT_RANK_TOLERANCE: f64 = 1e-9;
 pub struct IdentifiabilityOptions {
     /// Singular values of the column-scaled Jacobian at or below `rank_tolerance * sigma_max`
     /// count as zero; columns whose norm is at or below `rank_tolerance` times the largest
-    /// column norm count as unseen. Default [`DEFAULT_RANK_TOLERANCE`] (1e-9). Must be in (0, 1).
+    /// column norm of the same unit (mm, deg or unitless) count as unseen. Default [`DEFAULT_RANK_TOLERANCE`] (1e-9). Must be in (0, 1).
     pub rank_tolerance: f64,
     /// Parameter names (`L3.x`, `J2.offset`, `bar460.offset`) to try first when choosing the free
     /// set, most wanted first; every other parameter follows in [`default_free_order`]. Default
@@ -301,8 +301,8 @@ pub struct ScaledFactor {
     pub r_scaled: DMatrix<f64>,
     /// `|J e_j|` of the weighted, unscaled Jacobian.
     pub column_norms: Vec<f64>,
-    /// Columns the data do not see (norm at or below `rank_tolerance` times the largest): left
-    /// at zero in `r_scaled`.
+    /// Columns the data do not see (norm at or below `rank_tolerance` times the largest of their
+    /// unit): left at zero in `r_scaled`.
     pub unseen: Vec<bool>,
     pub n_rows: usize,
 }
@@ -445,10 +445,23 @@ pub fn scaled_factor(
         }
     }
     let column_norms = qr.column_norms();
-    let largest = column_norms.iter().fold(0.0f64, |m, &v| m.max(v));
-    let unseen: Vec<bool> = column_norms
-        .iter()
-        .map(|&v| v <= opts.rank_tolerance * largest)
+    // A column is unseen when it is nothing beside the largest column of its own unit: norms of
+    // mm, deg and unitless columns are not comparable (a joint scale's column is thousands of
+    // times a translation's).
+    let unit_of = |j: usize| {
+        if j < problem.model.n_params() {
+            problem.model.param_unit(j)
+        } else {
+            crate::model::Unit::Mm
+        }
+    };
+    let largest_of = |unit| {
+        (0..np)
+            .filter(|&j| unit_of(j) == unit)
+            .fold(0.0f64, |m, j| m.max(column_norms[j]))
+    };
+    let unseen: Vec<bool> = (0..np)
+        .map(|j| column_norms[j] <= opts.rank_tolerance * largest_of(unit_of(j)))
         .collect();
     let mut r_scaled = qr.r();
     for j in 0..np {

@@ -24,7 +24,15 @@ use nalgebra::{DMatrix, DVector};
 use serde::Serialize;
 
 use crate::measure::problem::Problem;
+use crate::model::LINK_PARAMS;
 use crate::model::chart::retract;
+use crate::solve::placement::{SensorPlacement, sensor_placement};
+use crate::solve::uncertainty::{EndpointPrediction, UncertaintyOptions, uncertainty_from_normal};
+
+/// Configurations the predicted end-point uncertainty is averaged over (evenly spaced readings).
+const PREDICTION_CONFIGS: usize = 400;
+/// Seed of the configurations within the joint limits the verdict's prediction is taken over.
+const PREDICTION_SEED: u64 = 0x5eed_0e0d;
 use crate::solve::identifiability::{ExperimentLimits, experiment_limits};
 use crate::solve::loss::{Loss, LossError};
 use crate::solve::normal::{NormalEquations, accumulate, all_residuals, evaluate_cost};
@@ -93,13 +101,23 @@ pub struct CalibrationOptions {
     /// condition number, so 1e-8 is about the resolvable floor).
     pub rank_tolerance: f64,
     /// The result is usable only if the data determine everything data of their kind can: the
-    /// rank over all unknowns, free or fixed ([`CalibrationSummary::rank_all_unknowns`]), must
+    /// rank over all unknowns, free or fixed, at the start and at the solution
+    /// ([`CalibrationSummary::rank_all_unknowns`]), must
     /// reach [`ExperimentLimits::kind_max_identifiable`] (36 for the PUMA with ball-bar or pose
     /// data), or the residual count if smaller. A set-up with collinear chucks, one pairing or a
     /// joint that never moved then gives a not-usable verdict that says how many directions are
     /// missing, whichever parameters are held fixed. Default true; set false to use a
     /// deliberately partial experiment.
     pub require_identified: bool,
+    /// When the readings are positions or poses (no ball-bar lengths) and all of L1 is free,
+    /// start from the closed-form placement of the sensor frame ([`crate::solve::placement`]):
+    /// a tracker or camera may stand anywhere. Default true.
+    pub place_sensor_frame: bool,
+    /// The result is flagged "poorly determined" (not usable) when the predicted end-point
+    /// position uncertainty, the parameter covariance propagated to the readings' points at 400
+    /// configurations drawn within the joint limits (RMS of `sqrt(trace)`, mm), is above this.
+    /// Default 1 mm: several times what a ball-bar or tracker calibration of a 1 m arm reaches.
+    pub max_predicted_error_mm: f64,
 }
 
 impl Default for CalibrationOptions {
@@ -121,6 +139,8 @@ impl Default for CalibrationOptions {
             max_reduced_chi_square: 4.0,
             rank_tolerance: 1e-6,
             require_identified: true,
+            place_sensor_frame: true,
+            max_predicted_error_mm: 1.0,
         }
     }
 }
@@ -200,6 +220,9 @@ impl CalibrationOptions {
         }
         if !positive(self.max_reduced_chi_square) {
             return bad("max_reduced_chi_square", "must be finite and positive");
+        }
+        if !positive(self.max_predicted_error_mm) {
+            return bad("max_predicted_error_mm", "must be finite and positive");
         }
         if !(positive(self.rank_tolerance) && self.rank_tolerance < 1.0) {
             return bad("rank_tolerance", "must be in (0, 1)");
@@ -311,14 +334,16 @@ pub struct CalibrationSummary {
     pub n_free: usize,
     /// Numerical rank of the scaled free Jacobian at the end (`rank_tolerance`).
     pub rank: usize,
+    /// The same at the start; a result whose two ranks differ is not usable.
+    pub rank_start: usize,
     /// `n_free - rank`: free directions the data do not determine. LM leaves them at their
     /// start values (they see no gradient).
     pub undetermined: usize,
     /// The rank the kind of data could reach with a complete set-up
     /// ([`ExperimentLimits::kind_max_identifiable`]).
     pub kind_max_identifiable: usize,
-    /// Numerical rank of the scaled Jacobian over every unknown, free or fixed: what these data
-    /// determine whatever is held.
+    /// Numerical rank of the scaled Jacobian over every unknown, free or fixed, the smaller of
+    /// its values at the start and at the solution: what these data determine whatever is held.
     pub rank_all_unknowns: usize,
     /// `n_residuals - rank`.
     pub degrees_of_freedom: usize,
@@ -328,6 +353,16 @@ pub struct CalibrationSummary {
     /// Final residual statistics per kind in physical units (mm / deg).
     pub residuals: Vec<ResidualStats>,
     pub loss: Loss,
+    /// The closed-form placement of the sensor frame the solve started from, if it applied
+    /// ([`CalibrationOptions::place_sensor_frame`]).
+    pub sensor_placement: Option<SensorPlacement>,
+    /// The predicted end-point position uncertainty over the readings' configurations at the
+    /// solution (`None` without degrees of freedom); see
+    /// [`CalibrationOptions::max_predicted_error_mm`].
+    pub predicted_endpoint: Option<EndpointPrediction>,
+    /// The same over configurations drawn within the joint limits (seeded): the figure the
+    /// "poorly determined" verdict judges.
+    pub predicted_workspace: Option<EndpointPrediction>,
 }
 
 impl CalibrationSummary {
@@ -366,6 +401,14 @@ impl CalibrationSummary {
             self.rank
         );
         let _ = writeln!(s, "  loss                 {:?}", self.loss);
+        if let Some(p) = &self.sensor_placement {
+            let _ = writeln!(
+                s,
+                "  sensor frame         placed in closed form from {} points: turned {:.3} deg, \
+                 shifted {:.1} mm (point RMS {:.3} -> {:.3} mm)",
+                p.n_points, p.rotation_deg, p.shift_mm, p.rms_before_mm, p.rms_after_mm
+            );
+        }
         let _ = writeln!(s, "  initial cost         {:.6e}", self.initial_cost);
         let _ = writeln!(s, "  final cost           {:.6e}", self.final_cost);
         let _ = writeln!(s, "  reduced chi-square   {:.4}", self.reduced_chi_square);
@@ -525,12 +568,25 @@ fn calibrate_on_pool(
         });
     }
     crate::solve::identifiability::check_problem(problem, &p).map_err(SolveError::Problem)?;
+    let l1_free = free[..LINK_PARAMS].iter().all(|&f| f);
+    let sensor_placement = if options.place_sensor_frame && l1_free {
+        sensor_placement(problem, &p)
+    } else {
+        None
+    };
+    if let Some(s) = &sensor_placement {
+        p[..LINK_PARAMS].copy_from_slice(&s.l1_after);
+    }
     let loss = options.loss;
     let mut ne = accumulate(problem, &p, &loss);
     if !ne.cost.is_finite() || ne.jtj.iter().any(|v| !v.is_finite()) {
         return Err(first_non_finite(problem, &p));
     }
     let initial_cost = ne.cost;
+    // The ranks at the start: the free set must be as determined there as at the solution.
+    let all_idx: Vec<usize> = (0..free.len()).collect();
+    let rank_start = scaled_rank(&ne, &free_idx, options.rank_tolerance);
+    let rank_all_start = scaled_rank(&ne, &all_idx, options.rank_tolerance);
     let mut dmax: Vec<f64> = free_idx.iter().map(|&j| ne.jtj[(j, j)]).collect();
     let mut lambda = options.initial_lambda;
     let mut trace = vec![IterationRecord {
@@ -691,9 +747,8 @@ fn calibrate_on_pool(
     } = experiment_limits(problem);
     let undetermined = free_idx.len().saturating_sub(rank);
     let wanted_rank = kind_max_identifiable.min(m);
-    let all_idx: Vec<usize> = (0..free.len()).collect();
     let rank_all_unknowns = if finite {
-        scaled_rank(&ne, &all_idx, options.rank_tolerance)
+        scaled_rank(&ne, &all_idx, options.rank_tolerance).min(rank_all_start)
     } else {
         0
     };
@@ -702,6 +757,23 @@ fn calibrate_on_pool(
     } else {
         Vec::new()
     };
+    let predicted_endpoint = if finite && dof > 0 {
+        let opts = UncertaintyOptions {
+            rank_tolerance: options.rank_tolerance,
+            ..UncertaintyOptions::default()
+        };
+        uncertainty_from_normal(problem, &p, &free, &ne, &opts)
+            .ok()
+            .map(|u| {
+                (
+                    u.predicted_over_readings(problem, &p, PREDICTION_CONFIGS),
+                    u.predicted_over_workspace(problem, &p, PREDICTION_CONFIGS, PREDICTION_SEED),
+                )
+            })
+    } else {
+        None
+    };
+    let (predicted_endpoint, predicted_workspace) = predicted_endpoint.unzip();
     let (usable, usable_reason) = if !finite {
         (false, "non-finite parameters or cost".to_string())
     } else if !termination.is_converged() {
@@ -710,6 +782,15 @@ fn calibrate_on_pool(
         (
             false,
             "no degrees of freedom left to check the fit".to_string(),
+        )
+    } else if rank_start != rank {
+        (
+            false,
+            format!(
+                "the free parameters have rank {rank_start} at the start and {rank} at the \
+                 solution: the estimate moved through a configuration of the parameters the data \
+                 cannot resolve"
+            ),
         )
     } else if options.require_identified && rank_all_unknowns < wanted_rank {
         (
@@ -728,6 +809,27 @@ fn calibrate_on_pool(
                 options.max_reduced_chi_square
             ),
         )
+    } else if let Some(e) = predicted_workspace
+        .as_ref()
+        .filter(|e| e.rms_mm > options.max_predicted_error_mm)
+    {
+        let worst: Vec<String> = e
+            .contributions_mm
+            .iter()
+            .take(3)
+            .map(|(name, mm)| format!("{name} ({mm:.3} mm)"))
+            .collect();
+        (
+            false,
+            format!(
+                "poorly determined: the predicted end-point uncertainty is {:.3} mm RMS over the \
+                 joints' ranges (max {:.3} mm) > {} mm; worst determined: {}",
+                e.rms_mm,
+                e.max_mm,
+                options.max_predicted_error_mm,
+                worst.join(", ")
+            ),
+        )
     } else {
         let held = if undetermined > 0 {
             format!(
@@ -737,9 +839,20 @@ fn calibrate_on_pool(
         } else {
             String::new()
         };
+        let predicted = predicted_endpoint
+            .as_ref()
+            .zip(predicted_workspace.as_ref())
+            .map(|(r, w)| {
+                format!(
+                    ", predicted end-point uncertainty {:.4} mm RMS at the readings, {:.4} mm over \
+                     the joints' ranges",
+                    r.rms_mm, w.rms_mm
+                )
+            })
+            .unwrap_or_default();
         (
             true,
-            format!("converged, reduced chi-square {reduced_chi_square:.3}{held}"),
+            format!("converged, reduced chi-square {reduced_chi_square:.3}{predicted}{held}"),
         )
     };
     Ok(CalibrationSummary {
@@ -757,6 +870,7 @@ fn calibrate_on_pool(
         n_residuals: m,
         n_free: free_idx.len(),
         rank,
+        rank_start,
         undetermined,
         kind_max_identifiable,
         rank_all_unknowns,
@@ -764,5 +878,8 @@ fn calibrate_on_pool(
         reduced_chi_square,
         residuals,
         loss,
+        sensor_placement,
+        predicted_endpoint,
+        predicted_workspace,
     })
 }

@@ -1,5 +1,5 @@
 //! Identification: Levenberg-Marquardt ([`lm`]) on streamed normal equations ([`normal`]) with
-//! robust losses ([`loss`]), the identifiability analysis ([`identifiability`], on the streamed
+//! robust losses ([`loss`]) from a closed-form start for an unknown sensor frame ([`placement`]), the identifiability analysis ([`identifiability`], on the streamed
 //! QR factor of [`qr`]), the covariance of the result ([`uncertainty`]) and residual statistics
 //! ([`validate`]).
 
@@ -7,6 +7,7 @@ pub mod identifiability;
 pub mod lm;
 pub mod loss;
 pub mod normal;
+pub mod placement;
 pub mod qr;
 pub mod uncertainty;
 pub mod validate;

@@ -18,7 +18,7 @@ use crate::measure::problem::Problem;
 use crate::model::kinematics::{Chain, Workspace, forward_kinematics, point_param_jacobian};
 use crate::solve::lm::CalibrationSummary;
 use crate::solve::loss::Loss;
-use crate::solve::normal::accumulate;
+use crate::solve::normal::{NormalEquations, accumulate};
 
 /// How to compute the uncertainty figures.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
@@ -130,6 +130,26 @@ pub struct Uncertainty {
     pub undetermined: Vec<UndeterminedDirection>,
 }
 
+/// The point (end-point frame, mm) reading `i` measures: its sphere, or the end-point origin.
+fn reading_point(problem: &Problem, i: usize) -> Vector3<f64> {
+    match problem.data.reading(i).observation {
+        crate::Observation::BallBar { sphere, .. }
+        | crate::Observation::Position { sphere, .. } => problem.fixture.spheres_mm[sphere],
+        crate::Observation::Pose { .. } => Vector3::zeros(),
+    }
+}
+
+/// The predicted end-point position uncertainty over a set of configurations.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct EndpointPrediction {
+    /// RMS and largest (mm) of the per-configuration `sqrt(trace)` of the position covariance.
+    pub rms_mm: f64,
+    pub max_mm: f64,
+    pub n_configs: usize,
+    /// Each free unknown's own share (its variance alone, mm RMS), largest first.
+    pub contributions_mm: Vec<(String, f64)>,
+}
+
 /// Uncertainty of a solve's result (its parameters, free mask and loss).
 pub fn summary_uncertainty(
     problem: &Problem,
@@ -166,12 +186,27 @@ pub fn estimate_uncertainty(
     if problem.data.is_empty() {
         return Err(UncertaintyError::NoData);
     }
+    if !free.iter().any(|&f| f) {
+        return Err(UncertaintyError::NothingFree);
+    }
+    let ne = accumulate(problem, params, loss);
+    uncertainty_from_normal(problem, params, free, &ne, options)
+}
+
+/// [`estimate_uncertainty`] from normal equations already accumulated at `params`.
+pub fn uncertainty_from_normal(
+    problem: &Problem,
+    params: &[f64],
+    free: &[bool],
+    ne: &NormalEquations,
+    options: &UncertaintyOptions,
+) -> Result<Uncertainty, UncertaintyError> {
+    let n = problem.n_params();
     let free_idx: Vec<usize> = (0..n).filter(|&i| free[i]).collect();
     let nf = free_idx.len();
     if nf == 0 {
         return Err(UncertaintyError::NothingFree);
     }
-    let ne = accumulate(problem, params, loss);
     if !ne.cost.is_finite() || ne.jtj.iter().any(|v| !v.is_finite()) {
         return Err(UncertaintyError::NonFinite);
     }
@@ -316,7 +351,9 @@ impl Uncertainty {
                 var[s + a] = (known[n[0]] && known[n[1]]).then(|| euler[(a, a)]);
             }
         }
-        var.into_iter().map(|v| v.map(|v| v.max(0.0).sqrt())).collect()
+        var.into_iter()
+            .map(|v| v.map(|v| v.max(0.0).sqrt()))
+            .collect()
     }
 
     /// Covariance (mm^2, world frame) of the predicted world position of `point_in_endpoint_mm`
@@ -360,6 +397,102 @@ impl Uncertainty {
         });
         let c = &jf * &self.covariance * jf.transpose();
         Ok(Matrix3::from_fn(|r, k| c[(r, k)]))
+    }
+
+    /// The predicted end-point position uncertainty over the configurations of `problem`'s
+    /// readings (at most `max_configs` of them, evenly spaced), at each reading's point (its
+    /// sphere; the end-point origin for a pose).
+    pub fn predicted_over_readings(
+        &self,
+        problem: &Problem,
+        params: &[f64],
+        max_configs: usize,
+    ) -> EndpointPrediction {
+        let n = problem.data.len();
+        let step = n.div_ceil(max_configs.max(1)).max(1);
+        let items = (0..n)
+            .step_by(step)
+            .map(|i| (problem.data.q(i).to_vec(), reading_point(problem, i)));
+        self.predicted_at(problem, params, items)
+    }
+
+    /// The same over `n` configurations drawn uniformly within the joint limits (seeded), the
+    /// readings' points taken in turn: what the calibrated robot is good for across its
+    /// workspace, not only where it was measured.
+    pub fn predicted_over_workspace(
+        &self,
+        problem: &Problem,
+        params: &[f64],
+        n: usize,
+        seed: u64,
+    ) -> EndpointPrediction {
+        use rand::RngExt;
+        let mut rng = crate::cell::random::rng_from_seed(seed);
+        let joints = problem.model.joints();
+        let m = problem.data.len().max(1);
+        let items: Vec<(Vec<f64>, Vector3<f64>)> = (0..n)
+            .map(|k| {
+                let q = joints
+                    .iter()
+                    .map(|j| {
+                        let (lo, hi) = j.finite_limits();
+                        rng.random_range(lo..=hi)
+                    })
+                    .collect();
+                (q, reading_point(problem, k % m))
+            })
+            .collect();
+        self.predicted_at(problem, params, items.into_iter())
+    }
+
+    /// `sqrt(trace)` of the position covariance at each (configuration, end-point point), and
+    /// each free unknown's own share of it (its variance alone, mm RMS), largest first.
+    fn predicted_at(
+        &self,
+        problem: &Problem,
+        params: &[f64],
+        items: impl Iterator<Item = (Vec<f64>, Vector3<f64>)>,
+    ) -> EndpointPrediction {
+        let chain = problem.chain(params);
+        let mut ws = Workspace::new(&chain);
+        let np = problem.model.n_params();
+        let nf = self.free.len();
+        let mut rows = vec![0.0; 3 * np];
+        let (mut sum_sq, mut max_mm, mut count) = (0.0, 0.0f64, 0);
+        let mut share = vec![0.0; nf];
+        for (q, point) in items {
+            let pose = forward_kinematics(&chain, &mut ws, &q);
+            let p = pose.transform_point(&point);
+            {
+                let (a, rest) = rows.split_at_mut(np);
+                let (b, c) = rest.split_at_mut(np);
+                point_param_jacobian(&chain, &ws, &p, [a, b, c]);
+            }
+            let jf = DMatrix::from_fn(3, nf, |k, c| {
+                let j = self.free[c];
+                if j < np { rows[k * np + j] } else { 0.0 }
+            });
+            let var = (&jf * &self.covariance * jf.transpose()).trace().max(0.0);
+            sum_sq += var;
+            max_mm = max_mm.max(var.sqrt());
+            count += 1;
+            for (c, s) in share.iter_mut().enumerate() {
+                *s += jf.column(c).norm_squared() * self.covariance[(c, c)].max(0.0);
+            }
+        }
+        let count_f = count.max(1) as f64;
+        let mut worst: Vec<(String, f64)> = share
+            .iter()
+            .enumerate()
+            .map(|(c, &s)| (problem.param_name(self.free[c]), (s / count_f).sqrt()))
+            .collect();
+        worst.sort_by(|a, b| b.1.total_cmp(&a.1));
+        EndpointPrediction {
+            rms_mm: (sum_sq / count_f).sqrt(),
+            max_mm,
+            n_configs: count,
+            contributions_mm: worst,
+        }
     }
 
     /// Expected position error (mm): `sqrt(trace)` of [`Uncertainty::position_covariance_mm2`].
