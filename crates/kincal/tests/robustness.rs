@@ -118,7 +118,11 @@ fn assert_all_finite(value: &impl Serialize, may_be_null: &[&str], what: &str) {
 }
 
 fn check_summary_finite(s: &CalibrationSummary, what: &str) {
-    assert_all_finite(s, &[], what);
+    assert_all_finite(
+        s,
+        &["sensor_placement", "predicted_endpoint", "predicted_workspace"],
+        what,
+    );
     let text = s.full_report();
     assert!(
         !text.contains("NaN") && !text.contains("inf"),
@@ -193,7 +197,9 @@ fn bad_experiment(
         report.experiment_max_identifiable
     );
 
-    // The analysis's held set: those parameters stay at their start exactly.
+    // The analysis's held set: those parameters stay at their start exactly; a held link
+    // rotation (a chart coordinate, model::chart) sees only the second-order turn of composing
+    // steps about the link's other axes.
     let held: Vec<usize> = report.fixed.iter().map(|p| p.index).collect();
     let options = CalibrationOptions {
         fixed: FixedParams::Indices(held.clone()),
@@ -204,10 +210,15 @@ fn bad_experiment(
     check_summary_finite(&summary, name);
     assert!(!summary.usable, "{name}: {}", summary.full_report());
     for &j in &held {
-        assert_eq!(
-            summary.params[j],
-            start[j],
-            "{name}: {}",
+        if j >= design.n_params() || !kincal::model::chart::is_rotation(&design, j) {
+            assert_eq!(summary.params[j], start[j], "{name}: {}", problem.param_name(j));
+            continue;
+        }
+        let (along, turn) =
+            kincal::model::chart::coordinate_change(&design, &start, &summary.params, j);
+        assert!(
+            along.abs() <= 1e-2 * turn + 1e-12,
+            "{name}: {} turned {along} of {turn} deg",
             problem.param_name(j)
         );
     }

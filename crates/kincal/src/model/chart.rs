@@ -113,6 +113,24 @@ pub fn retract(model: &Model, params: &mut [f64], step: &[f64]) {
     }
 }
 
+/// How far `end` is from `start` along unknown `i` (flat model parameters): the difference of
+/// the values, or for a link rotation the component (deg) of the link's turn from `start` to
+/// `end`, `log(R_end R_start^T)`, along the chart axis of `i` at `start`. Also the whole turn
+/// (deg) of that link, zero for other unknowns.
+pub fn coordinate_change(model: &Model, start: &[f64], end: &[f64], i: usize) -> (f64, f64) {
+    let ParamKind::Link { link, which } = model.kind(i) else {
+        return (end[i] - start[i], 0.0);
+    };
+    let k = which as usize;
+    if k < 3 {
+        return (end[i] - start[i], 0.0);
+    }
+    let s = (LINK_PARAMS + JOINT_PARAMS) * link;
+    let rotation = |p: &[f64]| crate::model::kinematics::rotation_zyx_deg(p[s + 3], p[s + 4], p[s + 5]);
+    let turn = crate::model::kinematics::rotation_vector(&(rotation(end) * rotation(start).transpose())) / DEG;
+    (rotation_axes(start[s + 3])[k - 3].dot(&turn), turn.norm())
+}
+
 /// Whether flat parameter `i` is a link rotation (its chart coordinate is not the model's value).
 pub fn is_rotation(model: &Model, i: usize) -> bool {
     matches!(model.kind(i), ParamKind::Link { which, .. } if (which as usize) >= 3)
