@@ -10,8 +10,7 @@ use kincal::cell::simulate::{NoiseModel, ToleranceModel, perturb, random_ballbar
 use kincal::io::urdf::{ImportOptions, read_urdf};
 use kincal::model::kinematics::{Pose, point_world_mm};
 use kincal::model::{JointParam, LINK_PARAMS, ParamKind};
-use kincal::solve::lm::FixedParams;
-use kincal::solve::uncertainty::{UncertaintyOptions, summary_uncertainty};
+use kincal::solve::calibration::{WorkflowOptions, calibrate_with_report};
 use kincal::solve::validate::endpoint_position_errors;
 use kincal::{
     BallBar, CalibrationOptions, CalibrationSummary, Chain, Dataset, Fixture,
@@ -113,24 +112,22 @@ struct Fit {
 fn fit(nominal: &Model, truth: &Model, data: &Dataset, options: &CalibrationOptions) -> Fit {
     let fixture = cell();
     let problem = Problem::new(nominal, &fixture, data, sigmas());
-    let ident = kincal::solve::identifiability::analyze(
+    let report = calibrate_with_report(
         &problem,
-        &problem.initial_params(),
-        &IdentifiabilityOptions::default(),
+        &WorkflowOptions {
+            solver: options.clone(),
+            ..WorkflowOptions::default()
+        },
     )
     .unwrap();
-    let options = CalibrationOptions {
-        fixed: FixedParams::Indices(ident.fixed.iter().map(|p| p.index).collect()),
-        ..options.clone()
-    };
-    let summary = calibrate(&problem, &options).unwrap();
-    let calibrated = nominal.with_params(&summary.params).unwrap();
+    let summary = report.summary.clone();
+    let calibrated = report.calibrated_model(nominal).unwrap();
     let held = random_configs(nominal, 200, 99);
     let point = fixture.spheres_mm[0];
     let held_out_mm = endpoint_position_errors(truth, &calibrated, &point, &held)
         .unwrap()
         .rms_mm;
-    let unc = summary_uncertainty(&problem, &summary, &UncertaintyOptions::default()).unwrap();
+    let unc = report.uncertainty.as_ref().unwrap();
     let mut sq = 0.0;
     for q in &held {
         let e = unc
@@ -139,7 +136,7 @@ fn fit(nominal: &Model, truth: &Model, data: &Dataset, options: &CalibrationOpti
         sq += e * e;
     }
     Fit {
-        rank: ident.rank,
+        rank: report.identifiability.as_ref().unwrap().rank,
         summary,
         calibrated,
         held_out_mm,
@@ -615,39 +612,27 @@ fn a_few_camera_poses_of_a_ur10_are_poorly_determined() {
         ..NoiseSigmas::default()
     };
     let problem = Problem::new(&nominal, &fixture, &data, sigmas);
-    let ident = kincal::solve::identifiability::analyze(
-        &problem,
-        nominal.params(),
-        &IdentifiabilityOptions::default(),
-    )
-    .unwrap();
-    let options = CalibrationOptions {
-        fixed: FixedParams::Indices(ident.fixed.iter().map(|p| p.index).collect()),
-        ..CalibrationOptions::default()
-    };
-    let summary = calibrate(&problem, &options).unwrap();
-    let e = summary.predicted_workspace.as_ref().unwrap();
-    eprintln!(
-        "{} {}\n{:?}",
-        e.rms_mm,
-        summary.usable_reason,
-        &e.contributions_mm[..3]
-    );
+    let report = calibrate_with_report(&problem, &WorkflowOptions::default()).unwrap();
+    let summary = &report.summary;
+    let e = report.predicted_workspace.as_ref().unwrap();
+    eprintln!("{}\n{:?}", summary.usable_reason, &e.contributions_mm[..3]);
     assert!(summary.termination.is_converged());
     assert!(e.rms_mm > 1.0);
+    // Where the camera saw it, the robot is well determined; away from there it is not.
+    assert!(report.predicted_at_readings.as_ref().unwrap().rms_mm < 1.0);
     assert!(!summary.usable);
     assert!(summary.usable_reason.contains("poorly determined"));
     assert!(summary.usable_reason.contains(&e.contributions_mm[0].0));
     // A generous threshold accepts the same result.
-    let loose = calibrate(
+    let loose = calibrate_with_report(
         &problem,
-        &CalibrationOptions {
+        &WorkflowOptions {
             max_predicted_error_mm: 1e3,
-            ..options
+            ..WorkflowOptions::default()
         },
     )
     .unwrap();
-    assert!(loose.usable, "{}", loose.usable_reason);
+    assert!(loose.summary.usable, "{}", loose.summary.usable_reason);
 }
 
 #[test]

@@ -8,9 +8,10 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
+use kincal::io::scales_toml;
 use kincal::io::urdf::{self, ImportOptions};
 use kincal::io::{self, CsvOptions, PoseMmDeg, Warning};
-use kincal::{Dataset, Fixture, Model, NoiseSigmas, Problem, samples};
+use kincal::{Dataset, Fixture, Model, NoiseSigmas, samples};
 
 /// Warnings printed one by one before the rest are only counted.
 const MAX_WARNINGS_SHOWN: usize = 10;
@@ -121,11 +122,11 @@ pub fn load_model(args: &ModelArgs, fixture: &LoadedFixture) -> Result<(Model, V
         };
         options.validate()?;
         let mut import = urdf::read_urdf(path, &options)?;
-        let side = urdf::scales_path(path);
+        let side = scales_toml::scales_path(path);
         let mut files = vec![path.to_path_buf()];
         if side.is_file() {
-            let list = urdf::read_scales(&side)?;
-            urdf::apply_scales(&mut import.model, &list, &side.display().to_string())?;
+            let list = scales_toml::read_scales(&side)?;
+            scales_toml::apply_scales(&mut import.model, &list, &side)?;
             eprintln!("note: applied encoder scales from {}", side.display());
             files.push(side);
         }
@@ -211,19 +212,19 @@ pub fn split_names(list: &[String]) -> Vec<String> {
         .collect()
 }
 
-/// The problem's own name of every unknown in `names` (`L2.alpha` is the unknown `L2.rz`),
-/// naming the option of one it does not know.
-pub fn canonical_names(option: &str, names: &[String], problem: &Problem) -> Result<Vec<String>> {
-    names
-        .iter()
-        .map(|name| match problem.find_param(name) {
-            Some(i) => Ok(problem.param_name(i)),
-            None => bail!(
+/// Checks that every name is one of `known` (the problem's unknowns; `L2.alpha` names the
+/// unknown `L2.rz`), naming the option.
+pub fn check_names(option: &str, names: &[String], known: &[String]) -> Result<()> {
+    for name in names {
+        let own = kincal::model::chart::canonical_name(name);
+        if !known.iter().any(|k| *k == own) {
+            bail!(
                 "{option}: unknown parameter {name:?}; names look like L3.x, L2.rz (or L2.alpha), \
                  J2.offset, J6.scale, bar460.offset (`kincal model show MODEL` lists a model's)"
-            ),
-        })
-        .collect()
+            );
+        }
+    }
+    Ok(())
 }
 
 /// Refuses outputs that are inputs or that name the same file twice.

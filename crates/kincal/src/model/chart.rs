@@ -126,8 +126,11 @@ pub fn coordinate_change(model: &Model, start: &[f64], end: &[f64], i: usize) ->
         return (end[i] - start[i], 0.0);
     }
     let s = (LINK_PARAMS + JOINT_PARAMS) * link;
-    let rotation = |p: &[f64]| crate::model::kinematics::rotation_zyx_deg(p[s + 3], p[s + 4], p[s + 5]);
-    let turn = crate::model::kinematics::rotation_vector(&(rotation(end) * rotation(start).transpose())) / DEG;
+    let rotation =
+        |p: &[f64]| crate::model::kinematics::rotation_zyx_deg(p[s + 3], p[s + 4], p[s + 5]);
+    let turn =
+        crate::model::kinematics::rotation_vector(&(rotation(end) * rotation(start).transpose()))
+            / DEG;
     (rotation_axes(start[s + 3])[k - 3].dot(&turn), turn.norm())
 }
 
@@ -157,6 +160,18 @@ pub fn find_unknown(model: &Model, name: &str) -> Option<usize> {
     let k = ROTATION_NAMES.iter().position(|&r| r == field)?;
     let euler = LinkParam::ALL[3 + k].name();
     model.find_param(&format!("{head}.{euler}")).ok()
+}
+
+/// The unknown's own name for `name`: `L3.alpha`, `L3.beta`, `L3.gamma` become `L3.rz`,
+/// `L3.ry`, `L3.rx`; every other name is returned as it is.
+pub fn canonical_name(name: &str) -> String {
+    if let Some((head, field)) = name.split_once('.')
+        && head.starts_with('L')
+        && let Some(k) = ["alpha", "beta", "gamma"].iter().position(|&e| e == field)
+    {
+        return format!("{head}.{}", ROTATION_NAMES[k]);
+    }
+    name.to_string()
 }
 
 /// What a link rotation unknown turns about, in words: "rotation of L3 about J2's axis".
@@ -195,7 +210,7 @@ pub fn euler_covariance(beta_deg: f64, chart: &Matrix3<f64>) -> Matrix3<f64> {
 mod tests {
     use super::*;
     use crate::model::kinematics::rotation_zyx_deg;
-    use crate::model::samples::puma560;
+    use crate::samples::puma560;
 
     #[test]
     fn steps_turn_about_the_named_axes() {

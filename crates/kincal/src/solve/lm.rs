@@ -24,34 +24,17 @@ use nalgebra::{DMatrix, DVector};
 use serde::Serialize;
 
 use crate::measure::problem::Problem;
-use crate::model::LINK_PARAMS;
+use crate::measure::problem::ProblemError;
 use crate::model::chart::retract;
-use crate::solve::placement::{SensorPlacement, sensor_placement};
-use crate::solve::uncertainty::{EndpointPrediction, UncertaintyOptions, uncertainty_from_normal};
-
-/// Configurations the predicted end-point uncertainty is averaged over (evenly spaced readings).
-const PREDICTION_CONFIGS: usize = 400;
-/// Seed of the configurations within the joint limits the verdict's prediction is taken over.
-const PREDICTION_SEED: u64 = 0x5eed_0e0d;
-use crate::solve::identifiability::{ExperimentLimits, experiment_limits};
+use crate::model::{FreeSet, LINK_PARAMS};
+use crate::solve::diagnostics::{ResidualStats, residual_statistics};
+use crate::solve::experiment::experiment_limits;
 use crate::solve::loss::{Loss, LossError};
 use crate::solve::normal::{NormalEquations, accumulate, all_residuals, evaluate_cost};
-use crate::solve::validate::{ResidualStats, residual_statistics};
-
-/// Which parameters are held at their starting value.
-#[derive(Clone, Debug, PartialEq, Default, Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum FixedParams {
-    /// The model's declared fixed mask ([`crate::Model::fixed`]); bar offsets are free.
-    #[default]
-    ModelMask,
-    /// Every unknown is free.
-    None,
-    /// These flat indices (into `problem.n_params()`) are fixed.
-    Indices(Vec<usize>),
-    /// These names (`L3.x`, `J2.offset`, `bar460.offset`) are fixed.
-    Names(Vec<String>),
-}
+use crate::solve::placement::{SensorPlacement, sensor_placement};
+use crate::solve::rank::{
+    DEFAULT_RANK_TOLERANCE, RankOptions, ScaledFactor, rank_from_normal, scaled_factor,
+};
 
 /// How to run the identification. Every field has a documented default.
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -89,21 +72,23 @@ pub struct CalibrationOptions {
     pub min_relative_decrease: f64,
     /// Robust loss on each reading's weighted residual block. Default [`Loss::Squared`].
     pub loss: Loss,
-    /// Parameters held fixed. Default: the model's declared mask.
-    pub fixed: FixedParams,
+    /// Which unknowns move (one flag per unknown of the problem). Default `None`: the problem's
+    /// declared free set ([`Problem::declared_free`]: the model file's fixed parameters held,
+    /// bar offsets free).
+    pub free: Option<FreeSet>,
     /// Worker threads (`None`: rayon's global pool). Results do not depend on it.
     pub threads: Option<usize>,
     /// The result is usable only if `2 cost / (m - rank)` (the reduced chi-square of the
     /// weighted residuals) is at most this. Default 4 (RMS residual twice the stated sigmas).
     pub max_reduced_chi_square: f64,
-    /// Singular values of the scaled free Jacobian below `rank_tolerance * max` count as zero
-    /// when the rank and degrees of freedom are reported. Default 1e-6 (`J^T J` squares the
-    /// condition number, so 1e-8 is about the resolvable floor).
+    /// Singular values of the column-scaled Jacobian at or below `rank_tolerance * max` count as
+    /// zero when the rank and degrees of freedom are reported (the rank service,
+    /// [`crate::solve::rank`], on the factor at the solution). Default
+    /// [`DEFAULT_RANK_TOLERANCE`].
     pub rank_tolerance: f64,
     /// The result is usable only if the data determine everything data of their kind can: the
-    /// rank over all unknowns, free or fixed, at the start and at the solution
-    /// ([`CalibrationSummary::rank_all_unknowns`]), must
-    /// reach [`ExperimentLimits::kind_max_identifiable`] (36 for the PUMA with ball-bar or pose
+    /// rank over all unknowns, free or fixed ([`CalibrationSummary::rank_all_unknowns`]), must
+    /// reach [`crate::solve::experiment::ExperimentLimits::kind_max_identifiable`] (36 for the PUMA with ball-bar or pose
     /// data), or the residual count if smaller. A set-up with collinear chucks, one pairing or a
     /// joint that never moved then gives a not-usable verdict that says how many directions are
     /// missing, whichever parameters are held fixed. Default true; set false to use a
@@ -113,11 +98,6 @@ pub struct CalibrationOptions {
     /// start from the closed-form placement of the sensor frame ([`crate::solve::placement`]):
     /// a tracker or camera may stand anywhere. Default true.
     pub place_sensor_frame: bool,
-    /// The result is flagged "poorly determined" (not usable) when the predicted end-point
-    /// position uncertainty, the parameter covariance propagated to the readings' points at 400
-    /// configurations drawn within the joint limits (RMS of `sqrt(trace)`, mm), is above this.
-    /// Default 1 mm: several times what a ball-bar or tracker calibration of a 1 m arm reaches.
-    pub max_predicted_error_mm: f64,
 }
 
 impl Default for CalibrationOptions {
@@ -134,13 +114,12 @@ impl Default for CalibrationOptions {
             gradient_tolerance: 1e-10,
             min_relative_decrease: 1e-3,
             loss: Loss::Squared,
-            fixed: FixedParams::ModelMask,
+            free: None,
             threads: None,
             max_reduced_chi_square: 4.0,
-            rank_tolerance: 1e-6,
+            rank_tolerance: DEFAULT_RANK_TOLERANCE,
             require_identified: true,
             place_sensor_frame: true,
-            max_predicted_error_mm: 1.0,
         }
     }
 }
@@ -151,8 +130,8 @@ pub enum SolveError {
     #[error("the data set has no readings")]
     NoData,
     /// The data do not fit the model or set-up (joint count, chuck/sphere/bar ids, sigmas).
-    #[error("{0}")]
-    Problem(crate::solve::identifiability::IdentifiabilityError),
+    #[error(transparent)]
+    Problem(#[from] ProblemError),
     #[error("{residuals} residuals cannot determine {free} free parameters")]
     TooFewResiduals { residuals: usize, free: usize },
     #[error("every parameter is fixed")]
@@ -161,10 +140,8 @@ pub enum SolveError {
     NonFiniteStart { name: String, value: f64 },
     #[error("reading {reading} (pose {pose_id}) gives a non-finite residual at the start")]
     NonFiniteResidual { reading: usize, pose_id: u64 },
-    #[error("fixed parameter index {index} is outside the {n} unknowns")]
-    FixedIndex { index: usize, n: usize },
-    #[error("unknown parameter name {0:?} in the fixed list")]
-    UnknownName(String),
+    #[error("the free set covers {got} unknowns, the problem has {expected}")]
+    FreeSetLength { expected: usize, got: usize },
     #[error("option {field}: {reason}")]
     InvalidOption { field: &'static str, reason: String },
     #[error("loss: {0}")]
@@ -221,9 +198,6 @@ impl CalibrationOptions {
         if !positive(self.max_reduced_chi_square) {
             return bad("max_reduced_chi_square", "must be finite and positive");
         }
-        if !positive(self.max_predicted_error_mm) {
-            return bad("max_predicted_error_mm", "must be finite and positive");
-        }
         if !(positive(self.rank_tolerance) && self.rank_tolerance < 1.0) {
             return bad("rank_tolerance", "must be in (0, 1)");
         }
@@ -231,35 +205,16 @@ impl CalibrationOptions {
         Ok(())
     }
 
-    /// The free mask over `problem.n_params()` unknowns.
-    pub fn free_mask(&self, problem: &Problem) -> Result<Vec<bool>, SolveError> {
-        let n = problem.n_params();
-        let mut free = vec![true; n];
-        match &self.fixed {
-            FixedParams::None => {}
-            FixedParams::ModelMask => {
-                for (f, &fixed) in free.iter_mut().zip(problem.model.fixed()) {
-                    *f = !fixed;
-                }
-            }
-            FixedParams::Indices(list) => {
-                for &index in list {
-                    if index >= n {
-                        return Err(SolveError::FixedIndex { index, n });
-                    }
-                    free[index] = false;
-                }
-            }
-            FixedParams::Names(list) => {
-                for name in list {
-                    let index = problem
-                        .find_param(name)
-                        .ok_or_else(|| SolveError::UnknownName(name.clone()))?;
-                    free[index] = false;
-                }
-            }
+    /// The free set over `problem.n_params()` unknowns.
+    pub fn free_set(&self, problem: &Problem) -> Result<FreeSet, SolveError> {
+        match &self.free {
+            None => Ok(problem.declared_free()),
+            Some(f) if f.len() == problem.n_params() => Ok(f.clone()),
+            Some(f) => Err(SolveError::FreeSetLength {
+                expected: problem.n_params(),
+                got: f.len(),
+            }),
         }
-        Ok(free)
     }
 }
 
@@ -328,8 +283,8 @@ pub struct CalibrationSummary {
     /// Final unknowns (model parameters then bar offsets), interface units.
     pub params: Vec<f64>,
     pub param_names: Vec<String>,
-    /// Free mask the solve used.
-    pub free: Vec<bool>,
+    /// The free set the solve used.
+    pub free: FreeSet,
     pub n_residuals: usize,
     pub n_free: usize,
     /// Numerical rank of the scaled free Jacobian at the end (`rank_tolerance`).
@@ -340,10 +295,11 @@ pub struct CalibrationSummary {
     /// start values (they see no gradient).
     pub undetermined: usize,
     /// The rank the kind of data could reach with a complete set-up
-    /// ([`ExperimentLimits::kind_max_identifiable`]).
+    /// ([`crate::solve::experiment::ExperimentLimits::kind_max_identifiable`]).
     pub kind_max_identifiable: usize,
     /// Numerical rank of the scaled Jacobian over every unknown, free or fixed, the smaller of
-    /// its values at the start and at the solution: what these data determine whatever is held.
+    /// its values at the start and at the solution: what these data
+    /// determine whatever is held.
     pub rank_all_unknowns: usize,
     /// `n_residuals - rank`.
     pub degrees_of_freedom: usize,
@@ -353,16 +309,13 @@ pub struct CalibrationSummary {
     /// Final residual statistics per kind in physical units (mm / deg).
     pub residuals: Vec<ResidualStats>,
     pub loss: Loss,
+    /// The scaled factor at the solution, when the ranks needed one (`None` when the normal
+    /// equations decided them, or the solution is not finite); the uncertainty figures reuse it.
+    #[serde(skip)]
+    pub factor: Option<ScaledFactor>,
     /// The closed-form placement of the sensor frame the solve started from, if it applied
     /// ([`CalibrationOptions::place_sensor_frame`]).
     pub sensor_placement: Option<SensorPlacement>,
-    /// The predicted end-point position uncertainty over the readings' configurations at the
-    /// solution (`None` without degrees of freedom); see
-    /// [`CalibrationOptions::max_predicted_error_mm`].
-    pub predicted_endpoint: Option<EndpointPrediction>,
-    /// The same over configurations drawn within the joint limits (seeded): the figure the
-    /// "poorly determined" verdict judges.
-    pub predicted_workspace: Option<EndpointPrediction>,
 }
 
 impl CalibrationSummary {
@@ -402,12 +355,7 @@ impl CalibrationSummary {
         );
         let _ = writeln!(s, "  loss                 {:?}", self.loss);
         if let Some(p) = &self.sensor_placement {
-            let _ = writeln!(
-                s,
-                "  sensor frame         placed in closed form from {} points: turned {:.3} deg, \
-                 shifted {:.1} mm (point RMS {:.3} -> {:.3} mm)",
-                p.n_points, p.rotation_deg, p.shift_mm, p.rms_before_mm, p.rms_after_mm
-            );
+            let _ = writeln!(s, "  sensor frame         {}", p.describe());
         }
         let _ = writeln!(s, "  initial cost         {:.6e}", self.initial_cost);
         let _ = writeln!(s, "  final cost           {:.6e}", self.final_cost);
@@ -508,36 +456,20 @@ fn gradient_measure(ne: &NormalEquations, free_idx: &[usize]) -> f64 {
         .fold(0.0, f64::max)
 }
 
-/// Numerical rank of the free Jacobian from the scaled `J^T J`: eigenvalues above
-/// `tol^2 * max` (singular values above `tol * max`).
-pub(crate) fn scaled_rank(ne: &NormalEquations, free_idx: &[usize], tol: f64) -> usize {
-    let d: Vec<f64> = free_idx.iter().map(|&j| ne.jtj[(j, j)]).collect();
-    let (a, _, _) = scaled_free_system(ne, free_idx, &d);
-    let eig = a.symmetric_eigenvalues();
-    let max = eig.iter().fold(0.0f64, |m, &v| m.max(v));
-    if max <= 0.0 {
-        return 0;
-    }
-    eig.iter().filter(|&&v| v > tol * tol * max).count()
-}
-
 fn first_non_finite(problem: &Problem, params: &[f64]) -> SolveError {
     let r = all_residuals(problem, params);
-    let mut row = 0;
-    for (i, reading) in problem.data.readings().iter().enumerate() {
-        let d = reading.observation.dim();
-        if r[row..row + d].iter().any(|v| !v.is_finite()) {
-            return SolveError::NonFiniteResidual {
-                reading: i,
-                pose_id: reading.pose_id,
-            };
-        }
-        row += d;
-    }
-    // The residuals are finite but their sum overflowed.
+    // The first reading with a non-finite residual; if all are finite their sum overflowed.
+    let reading = problem
+        .row_blocks()
+        .find(|b| {
+            r[b.first_row..b.first_row + b.rows]
+                .iter()
+                .any(|v| !v.is_finite())
+        })
+        .map_or(0, |b| b.reading);
     SolveError::NonFiniteResidual {
-        reading: 0,
-        pose_id: problem.data.reading(0).pose_id,
+        reading,
+        pose_id: problem.data.reading(reading).pose_id,
     }
 }
 
@@ -548,8 +480,8 @@ fn calibrate_on_pool(
     if problem.data.is_empty() {
         return Err(SolveError::NoData);
     }
-    let free = options.free_mask(problem)?;
-    let free_idx: Vec<usize> = (0..free.len()).filter(|&i| free[i]).collect();
+    let free = options.free_set(problem)?;
+    let free_idx = free.free_indices();
     if free_idx.is_empty() {
         return Err(SolveError::NothingFree);
     }
@@ -567,8 +499,8 @@ fn calibrate_on_pool(
             value: p[i],
         });
     }
-    crate::solve::identifiability::check_problem(problem, &p).map_err(SolveError::Problem)?;
-    let l1_free = free[..LINK_PARAMS].iter().all(|&f| f);
+    problem.check(&p)?;
+    let l1_free = (0..LINK_PARAMS).all(|i| free.is_free(i));
     let sensor_placement = if options.place_sensor_frame && l1_free {
         sensor_placement(problem, &p)
     } else {
@@ -584,9 +516,9 @@ fn calibrate_on_pool(
     }
     let initial_cost = ne.cost;
     // The ranks at the start: the free set must be as determined there as at the solution.
-    let all_idx: Vec<usize> = (0..free.len()).collect();
-    let rank_start = scaled_rank(&ne, &free_idx, options.rank_tolerance);
-    let rank_all_start = scaled_rank(&ne, &all_idx, options.rank_tolerance);
+    let kind_max_identifiable = experiment_limits(problem).kind_max_identifiable;
+    let (rank_start, rank_all_start, _) =
+        ranks(problem, &p, &ne, &free_idx, options, kind_max_identifiable)?;
     let mut dmax: Vec<f64> = free_idx.iter().map(|&j| ne.jtj[(j, j)]).collect();
     let mut lambda = options.initial_lambda;
     let mut trace = vec![IterationRecord {
@@ -730,50 +662,25 @@ fn calibrate_on_pool(
     if !finite {
         termination = Termination::NonFinite;
     }
-    let rank = if finite {
-        scaled_rank(&ne, &free_idx, options.rank_tolerance)
+    let (rank, rank_all_end, factor) = if finite {
+        ranks(problem, &p, &ne, &free_idx, options, kind_max_identifiable)?
     } else {
-        0
+        (0, 0, None)
     };
+    let rank_all_unknowns = rank_all_end.min(rank_all_start);
     let dof = m.saturating_sub(rank);
     let reduced_chi_square = if dof > 0 {
         2.0 * ne.cost / dof as f64
     } else {
         0.0
     };
-    let ExperimentLimits {
-        kind_max_identifiable,
-        ..
-    } = experiment_limits(problem);
     let undetermined = free_idx.len().saturating_sub(rank);
-    let wanted_rank = kind_max_identifiable.min(m);
-    let rank_all_unknowns = if finite {
-        scaled_rank(&ne, &all_idx, options.rank_tolerance).min(rank_all_start)
-    } else {
-        0
-    };
     let residuals = if finite {
         residual_statistics(problem, &p)
     } else {
         Vec::new()
     };
-    let predicted_endpoint = if finite && dof > 0 {
-        let opts = UncertaintyOptions {
-            rank_tolerance: options.rank_tolerance,
-            ..UncertaintyOptions::default()
-        };
-        uncertainty_from_normal(problem, &p, &free, &ne, &opts)
-            .ok()
-            .map(|u| {
-                (
-                    u.predicted_over_readings(problem, &p, PREDICTION_CONFIGS),
-                    u.predicted_over_workspace(problem, &p, PREDICTION_CONFIGS, PREDICTION_SEED),
-                )
-            })
-    } else {
-        None
-    };
-    let (predicted_endpoint, predicted_workspace) = predicted_endpoint.unzip();
+    let wanted_rank = kind_max_identifiable.min(m);
     let (usable, usable_reason) = if !finite {
         (false, "non-finite parameters or cost".to_string())
     } else if !termination.is_converged() {
@@ -788,8 +695,7 @@ fn calibrate_on_pool(
             false,
             format!(
                 "the free parameters have rank {rank_start} at the start and {rank} at the \
-                 solution: the estimate moved through a configuration of the parameters the data \
-                 cannot resolve"
+                 solution: the estimate moved through parameters the data cannot resolve"
             ),
         )
     } else if options.require_identified && rank_all_unknowns < wanted_rank {
@@ -809,27 +715,6 @@ fn calibrate_on_pool(
                 options.max_reduced_chi_square
             ),
         )
-    } else if let Some(e) = predicted_workspace
-        .as_ref()
-        .filter(|e| e.rms_mm > options.max_predicted_error_mm)
-    {
-        let worst: Vec<String> = e
-            .contributions_mm
-            .iter()
-            .take(3)
-            .map(|(name, mm)| format!("{name} ({mm:.3} mm)"))
-            .collect();
-        (
-            false,
-            format!(
-                "poorly determined: the predicted end-point uncertainty is {:.3} mm RMS over the \
-                 joints' ranges (max {:.3} mm) > {} mm; worst determined: {}",
-                e.rms_mm,
-                e.max_mm,
-                options.max_predicted_error_mm,
-                worst.join(", ")
-            ),
-        )
     } else {
         let held = if undetermined > 0 {
             format!(
@@ -839,20 +724,9 @@ fn calibrate_on_pool(
         } else {
             String::new()
         };
-        let predicted = predicted_endpoint
-            .as_ref()
-            .zip(predicted_workspace.as_ref())
-            .map(|(r, w)| {
-                format!(
-                    ", predicted end-point uncertainty {:.4} mm RMS at the readings, {:.4} mm over \
-                     the joints' ranges",
-                    r.rms_mm, w.rms_mm
-                )
-            })
-            .unwrap_or_default();
         (
             true,
-            format!("converged, reduced chi-square {reduced_chi_square:.3}{predicted}{held}"),
+            format!("converged, reduced chi-square {reduced_chi_square:.3}{held}"),
         )
     };
     Ok(CalibrationSummary {
@@ -878,8 +752,41 @@ fn calibrate_on_pool(
         reduced_chi_square,
         residuals,
         loss,
+        factor,
         sensor_placement,
-        predicted_endpoint,
-        predicted_workspace,
     })
+}
+
+/// The numerical ranks of the free unknowns and of all unknowns at `p`: from the normal
+/// equations where they decide it, else on the scaled factor (one more pass over the data),
+/// which is returned for the uncertainty figures to reuse.
+fn ranks(
+    problem: &Problem,
+    p: &[f64],
+    ne: &NormalEquations,
+    free_idx: &[usize],
+    options: &CalibrationOptions,
+    kind_max_identifiable: usize,
+) -> Result<(usize, usize, Option<ScaledFactor>), SolveError> {
+    let tol = options.rank_tolerance;
+    let all_idx: Vec<usize> = (0..p.len()).collect();
+    let quick = |cols: &[usize]| rank_from_normal(&ne.jtj, cols, tol, kind_max_identifiable);
+    let (quick_free, quick_all) = (quick(free_idx), quick(&all_idx));
+    let factor = if quick_free.is_none() || quick_all.is_none() {
+        let opts = RankOptions {
+            rank_tolerance: tol,
+            ..RankOptions::default()
+        };
+        Some(scaled_factor(problem, p, &options.loss, &opts)?)
+    } else {
+        None
+    };
+    let count = |quick: Option<usize>, cols: &[usize]| {
+        quick.unwrap_or_else(|| factor.as_ref().map_or(0, |f| f.rank(cols, tol)))
+    };
+    Ok((
+        count(quick_free, free_idx),
+        count(quick_all, &all_idx),
+        factor,
+    ))
 }

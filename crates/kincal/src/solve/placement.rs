@@ -34,6 +34,17 @@ pub struct SensorPlacement {
     pub l1_after: [f64; 6],
 }
 
+impl SensorPlacement {
+    /// One line for reports.
+    pub fn describe(&self) -> String {
+        format!(
+            "placed in closed form (Kabsch) from {} points: L1 turned {:.3} deg and shifted {:.1} \
+             mm; point RMS {:.3} -> {:.3} mm",
+            self.n_points, self.rotation_deg, self.shift_mm, self.rms_before_mm, self.rms_after_mm
+        )
+    }
+}
+
 /// Kabsch/Horn: the rotation and translation minimising `sum |b_i - (R a_i + t)|^2`.
 pub fn rigid_fit(a: &[Vector3<f64>], b: &[Vector3<f64>]) -> Pose {
     let n = a.len().max(1) as f64;
