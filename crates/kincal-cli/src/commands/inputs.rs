@@ -217,7 +217,7 @@ pub fn split_names(list: &[String]) -> Vec<String> {
 pub fn check_names(option: &str, names: &[String], known: &[String]) -> Result<()> {
     for name in names {
         let own = kincal::model::chart::canonical_name(name);
-        if !known.iter().any(|k| *k == own) {
+        if !known.contains(&own) {
             bail!(
                 "{option}: unknown parameter {name:?}; names look like L3.x, L2.rz (or L2.alpha), \
                  J2.offset, J6.scale, bar460.offset (`kincal model show MODEL` lists a model's)"

@@ -135,7 +135,7 @@ pub fn sensor_placement(problem: &Problem, params: &[f64]) -> Option<SensorPlace
         .map(|p| correction.transform_point(p))
         .collect();
     let rms_after_mm = rms(&moved, &measured);
-    if !(rms_after_mm < rms_before_mm) {
+    if rms_after_mm.is_nan() || rms_after_mm >= rms_before_mm {
         return None;
     }
     let l1: [f64; 6] = params[..LINK_PARAMS].try_into().expect("six L1 parameters");
