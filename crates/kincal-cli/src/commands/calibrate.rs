@@ -82,6 +82,10 @@ pub struct CalibrateArgs {
     /// would (e.g. two chucks only): the undetermined ones are held, the result can be usable.
     #[arg(long)]
     allow_partial: bool,
+    /// Flag the result "poorly determined" (not usable) when the predicted end-point position
+    /// uncertainty over the joints' ranges is above this many mm.
+    #[arg(long, default_value_t = WorkflowOptions::default().max_predicted_error_mm)]
+    max_predicted_error_mm: f64,
 }
 
 fn parse_loss(text: &str) -> Result<Loss> {
@@ -208,6 +212,7 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
         fix,
         free,
         outlier_threshold_sigma: OUTLIER_THRESHOLD_SIGMA,
+        max_predicted_error_mm: args.max_predicted_error_mm,
     };
     let report = calibrate_with_report(&problem, &options)?;
     let summary = &report.summary;

@@ -36,16 +36,8 @@ use crate::model::{JOINT_PARAMS, LINK_PARAMS, LinkParam, Model, ParamKind};
 const ROTATION_NAMES: [&str; 3] = ["rz", "ry", "rx"];
 
 /// The chart's rotation axes in the link's proximal frame, in the slots of alpha, beta, gamma:
-/// `z`, `Rz(alpha) y`, `Rz(alpha) x`.
-pub fn rotation_axes(alpha_deg: f64) -> [Vector3<f64>; 3] {
-    // The same sine and cosine as the link's own Rz(alpha) (kinematics::rot_z).
-    let (s, c) = (alpha_deg * DEG).sin_cos();
-    [
-        Vector3::z(),
-        Vector3::new(-s, c, 0.0),
-        Vector3::new(c, s, 0.0),
-    ]
-}
+/// `z`, `Rz(alpha) y`, `Rz(alpha) x` (defined beside the kernels that differentiate along them).
+pub use crate::model::kinematics::chart_rotation_axes as rotation_axes;
 
 /// Rotation matrix of a rotation vector (radians), Rodrigues' formula.
 pub fn exp_rotation(v: &Vector3<f64>) -> Matrix3<f64> {

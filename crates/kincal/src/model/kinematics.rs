@@ -65,6 +65,19 @@ impl Pose {
     }
 }
 
+/// The axes (proximal frame) of the chart coordinates the link rotation columns are
+/// derivatives for ([`crate::model::chart`]), in the slots of alpha, beta, gamma: `z`,
+/// `Rz(alpha) y`, `Rz(alpha) x`.
+pub fn chart_rotation_axes(alpha_deg: f64) -> [Vector3<f64>; 3] {
+    // The same sine and cosine as the link's own Rz(alpha) (rot_z).
+    let (s, c) = (alpha_deg * DEG).sin_cos();
+    [
+        Vector3::z(),
+        Vector3::new(-s, c, 0.0),
+        Vector3::new(c, s, 0.0),
+    ]
+}
+
 /// `Rz(alpha) * Ry(beta) * Rx(gamma)`, angles in degrees.
 pub fn rotation_zyx_deg(alpha_deg: f64, beta_deg: f64, gamma_deg: f64) -> Matrix3<f64> {
     rot_z(alpha_deg * DEG) * rot_y(beta_deg * DEG) * rot_x(gamma_deg * DEG)
@@ -241,7 +254,7 @@ impl Chain {
                 LinkCache {
                     rotation: rotation_zyx_deg(p[3], p[4], p[5]),
                     translation_mm: Vector3::new(p[0], p[1], p[2]),
-                    angle_axes: crate::model::chart::rotation_axes(p[3]),
+                    angle_axes: chart_rotation_axes(p[3]),
                 }
             })
             .collect();

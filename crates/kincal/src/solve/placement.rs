@@ -4,13 +4,14 @@
 //! anywhere and turned any way about the robot; from design values LM then starts metres and
 //! half a turn away, outside the region where its linear model holds. Before LM, the rigid motion
 //! that best maps the nominal model's predicted points onto the measured ones is found in closed
-//! form (Kabsch/Horn: the SVD of the points' cross-covariance) and composed in front of the first
+//! form ([`crate::cell::align::rigid_fit`], Kabsch) and composed in front of the first
 //! link `L1` (the world-from-base placement). Pose readings give three points each (the end-point
 //! origin and two points 100 mm along its x and y axes), so that orientations count too.
 
 use nalgebra::{Matrix3, Vector3};
 use serde::Serialize;
 
+use crate::cell::align::rigid_fit;
 use crate::measure::measurement::Observation;
 use crate::measure::problem::Problem;
 use crate::model::LINK_PARAMS;
@@ -42,26 +43,6 @@ impl SensorPlacement {
              mm; point RMS {:.3} -> {:.3} mm",
             self.n_points, self.rotation_deg, self.shift_mm, self.rms_before_mm, self.rms_after_mm
         )
-    }
-}
-
-/// Kabsch/Horn: the rotation and translation minimising `sum |b_i - (R a_i + t)|^2`.
-pub fn rigid_fit(a: &[Vector3<f64>], b: &[Vector3<f64>]) -> Pose {
-    let n = a.len().max(1) as f64;
-    let ca = a.iter().sum::<Vector3<f64>>() / n;
-    let cb = b.iter().sum::<Vector3<f64>>() / n;
-    let mut h = Matrix3::zeros();
-    for (p, q) in a.iter().zip(b) {
-        h += (q - cb) * (p - ca).transpose();
-    }
-    let svd = h.svd(true, true);
-    let (u, v_t) = (svd.u.expect("u"), svd.v_t.expect("v_t"));
-    // A reflection is never a rigid motion: flip the weakest axis instead.
-    let d = (u * v_t).determinant().signum();
-    let rotation = u * Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, d)) * v_t;
-    Pose {
-        rotation,
-        translation_mm: cb - rotation * ca,
     }
 }
 
@@ -128,7 +109,7 @@ pub fn sensor_placement(problem: &Problem, params: &[f64]) -> Option<SensorPlace
     if predicted.len() < 3 || !spans_a_plane(&predicted) || !spans_a_plane(&measured) {
         return None;
     }
-    let correction = rigid_fit(&predicted, &measured);
+    let correction = rigid_fit(&predicted, &measured)?;
     let rms_before_mm = rms(&predicted, &measured);
     let moved: Vec<Vector3<f64>> = predicted
         .iter()
@@ -164,29 +145,4 @@ fn spans_a_plane(points: &[Vector3<f64>]) -> bool {
     let mut e: Vec<f64> = cov.symmetric_eigenvalues().iter().copied().collect();
     e.sort_by(|a, b| b.total_cmp(a));
     e[0] > 0.0 && e[1] > 1e-12 * e[0]
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::model::kinematics::rotation_zyx_deg;
-
-    #[test]
-    fn rigid_fit_recovers_a_motion_exactly() {
-        let a: Vec<Vector3<f64>> = (0..10)
-            .map(|k| {
-                let t = k as f64;
-                Vector3::new(t.sin() * 300.0, (2.0 * t).cos() * 200.0, t * 17.0)
-            })
-            .collect();
-        let motion = Pose {
-            rotation: rotation_zyx_deg(120.0, -30.0, 75.0),
-            translation_mm: Vector3::new(5000.0, -200.0, 40.0),
-        };
-        let b: Vec<Vector3<f64>> = a.iter().map(|p| motion.transform_point(p)).collect();
-        let fit = rigid_fit(&a, &b);
-        assert!((fit.rotation - motion.rotation).norm() < 1e-12);
-        assert!((fit.translation_mm - motion.translation_mm).norm() < 1e-9);
-        assert!(fit.rotation.determinant() > 0.0);
-    }
 }
