@@ -13,6 +13,7 @@ use crate::solve::identifiability::{
     self, Identifiability, IdentifiabilityError, IdentifiabilityOptions,
 };
 use crate::solve::lm::{self, CalibrationOptions, CalibrationSummary, SolveError};
+use crate::solve::timing::{StageClock, StageTimes};
 use crate::solve::uncertainty::{self, EndpointPrediction, Uncertainty, UncertaintyOptions};
 
 /// How the held-fixed set is chosen.
@@ -140,6 +141,9 @@ pub struct CalibrationReport {
     /// calibrated robot is good for across its workspace, judged against
     /// [`WorkflowOptions::max_predicted_error_mm`].
     pub predicted_workspace: Option<EndpointPrediction>,
+    /// Wall time of the stages run here (identifiability, solve, uncertainty, report); a caller
+    /// that reads and writes files adds its own.
+    pub stage_times_s: StageTimes,
 }
 
 impl CalibrationReport {
@@ -191,6 +195,8 @@ pub fn calibrate_with_report(
     if !(max_mm.is_finite() && max_mm > 0.0) {
         return Err(WorkflowError::PredictedThreshold(max_mm));
     }
+    let mut clock = StageClock::start();
+    let mut times = StageTimes::default();
     let (requested, _, free_names) = requested_free_set(problem, options)?;
     let unknowns = problem.unknowns();
     let initial = problem.initial_params();
@@ -209,17 +215,21 @@ pub fn calibrate_with_report(
             (ident.free_set(), Some(ident))
         }
     };
+    times.identifiability_s = clock.lap();
     let solver = CalibrationOptions {
         free: Some(free.clone()),
         ..options.solver.clone()
     };
     let mut summary = lm::calibrate(problem, &solver)?;
+    times.solve_s = clock.lap();
     let residuals_before = residual_statistics(problem, &initial);
+    times.report_s = clock.lap();
     let (unc, uncertainty_error) =
         match uncertainty::summary_uncertainty(problem, &summary, &options.uncertainty) {
             Ok(u) => (Some(u), None),
             Err(e) => (None, Some(e.to_string())),
         };
+    times.uncertainty_s = clock.lap();
     let outliers = outlier_report(problem, &summary.params, threshold);
     let (predicted_at_readings, predicted_workspace) = match &unc {
         Some(u) => (
@@ -283,6 +293,11 @@ pub fn calibrate_with_report(
         bar_offsets_identified: problem.identify_bar_offsets,
         predicted_at_readings,
         predicted_workspace,
+        stage_times_s: StageTimes {
+            report_s: times.report_s + clock.lap(),
+            total_s: clock.total(),
+            ..times
+        },
     })
 }
 

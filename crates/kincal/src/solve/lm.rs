@@ -30,11 +30,11 @@ use crate::model::{FreeSet, LINK_PARAMS};
 use crate::solve::diagnostics::{ResidualStats, residual_statistics};
 use crate::solve::experiment::experiment_limits;
 use crate::solve::loss::{Loss, LossError};
-use crate::solve::normal::{NormalEquations, accumulate, all_residuals, evaluate_cost};
-use crate::solve::placement::{SensorPlacement, sensor_placement};
-use crate::solve::rank::{
-    DEFAULT_RANK_TOLERANCE, RankOptions, ScaledFactor, rank_from_normal, scaled_factor,
+use crate::solve::normal::{
+    NormalEquations, accumulate, accumulate_free, all_residuals, evaluate_cost,
 };
+use crate::solve::placement::{SensorPlacement, sensor_placement};
+use crate::solve::rank::{DEFAULT_RANK_TOLERANCE, ScaledFactor, free_and_all_ranks};
 
 /// How to run the identification. Every field has a documented default.
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -403,6 +403,10 @@ impl CalibrationSummary {
     }
 }
 
+/// A trial whose predicted decrease is within this factor of the function tolerance is taken
+/// for the last step and evaluated over every column (see `calibrate_on_pool`).
+const LAST_STEP_GUESS: f64 = 1e3;
+
 /// Runs the identification. See the module docs for the method.
 pub fn calibrate(
     problem: &Problem,
@@ -510,15 +514,38 @@ fn calibrate_on_pool(
         p[..LINK_PARAMS].copy_from_slice(&s.l1_after);
     }
     let loss = options.loss;
-    let mut ne = accumulate(problem, &p, &loss);
+    // The steps need the free columns only; the rank over every unknown at the end needs all.
+    // A trial that looks like the last one (its predicted decrease near the tolerance) gets all
+    // columns, so that the last pass usually serves both.
+    let all_free = free_idx.len() == free.len();
+    let normal = |at: &[f64], full: bool| {
+        if full || all_free {
+            accumulate(problem, at, &loss)
+        } else {
+            accumulate_free(problem, at, &loss, free.free_mask())
+        }
+    };
+    let looks_last = |predicted: f64, cost: f64| {
+        predicted <= LAST_STEP_GUESS * options.function_tolerance * cost
+    };
+    // The start's ranks need every column, as the end's do.
+    let mut ne = normal(&p, true);
+    let mut ne_full = true;
     if !ne.cost.is_finite() || ne.jtj.iter().any(|v| !v.is_finite()) {
         return Err(first_non_finite(problem, &p));
     }
     let initial_cost = ne.cost;
     // The ranks at the start: the free set must be as determined there as at the solution.
     let kind_max_identifiable = experiment_limits(problem).kind_max_identifiable;
-    let (rank_start, rank_all_start, _) =
-        ranks(problem, &p, &ne, &free_idx, options, kind_max_identifiable)?;
+    let (rank_start, rank_all_start, _) = free_and_all_ranks(
+        problem,
+        &p,
+        &ne.jtj,
+        &free_idx,
+        &options.loss,
+        options.rank_tolerance,
+        kind_max_identifiable,
+    )?;
     let mut dmax: Vec<f64> = free_idx.iter().map(|&j| ne.jtj[(j, j)]).collect();
     let mut lambda = options.initial_lambda;
     let mut trace = vec![IterationRecord {
@@ -597,8 +624,9 @@ fn calibrate_on_pool(
             termination = Termination::FunctionTolerance;
             break;
         }
+        let full = looks_last(predicted, ne.cost);
         let (trial_cost, trial_ne) = if last_accepted {
-            let t = accumulate(problem, &trial, &loss);
+            let t = normal(&trial, full);
             // A trial whose normal equations are not finite cannot be accepted.
             let cost = if t.jtj.iter().chain(t.jtr.iter()).all(|v| v.is_finite()) {
                 t.cost
@@ -625,7 +653,7 @@ fn calibrate_on_pool(
             let old_cost = ne.cost;
             let t = match trial_ne {
                 Some(t) => t,
-                None => accumulate(problem, &trial, &loss),
+                None => normal(&trial, full),
             };
             if !t.jtj.iter().chain(t.jtr.iter()).all(|v| v.is_finite()) {
                 termination = Termination::NonFinite;
@@ -633,6 +661,7 @@ fn calibrate_on_pool(
             }
             p = trial;
             ne = t;
+            ne_full = full || all_free;
             accepted_steps += 1;
             last_accepted = true;
             for (d, &j) in dmax.iter_mut().zip(&free_idx) {
@@ -662,8 +691,21 @@ fn calibrate_on_pool(
     if !finite {
         termination = Termination::NonFinite;
     }
+    // The rank over every unknown needs the held columns too: one more pass when the last
+    // step was not guessed.
+    if finite && !ne_full {
+        ne = accumulate(problem, &p, &loss);
+    }
     let (rank, rank_all_end, factor) = if finite {
-        ranks(problem, &p, &ne, &free_idx, options, kind_max_identifiable)?
+        free_and_all_ranks(
+            problem,
+            &p,
+            &ne.jtj,
+            &free_idx,
+            &options.loss,
+            options.rank_tolerance,
+            kind_max_identifiable,
+        )?
     } else {
         (0, 0, None)
     };
@@ -755,38 +797,4 @@ fn calibrate_on_pool(
         factor,
         sensor_placement,
     })
-}
-
-/// The numerical ranks of the free unknowns and of all unknowns at `p`: from the normal
-/// equations where they decide it, else on the scaled factor (one more pass over the data),
-/// which is returned for the uncertainty figures to reuse.
-fn ranks(
-    problem: &Problem,
-    p: &[f64],
-    ne: &NormalEquations,
-    free_idx: &[usize],
-    options: &CalibrationOptions,
-    kind_max_identifiable: usize,
-) -> Result<(usize, usize, Option<ScaledFactor>), SolveError> {
-    let tol = options.rank_tolerance;
-    let all_idx: Vec<usize> = (0..p.len()).collect();
-    let quick = |cols: &[usize]| rank_from_normal(&ne.jtj, cols, tol, kind_max_identifiable);
-    let (quick_free, quick_all) = (quick(free_idx), quick(&all_idx));
-    let factor = if quick_free.is_none() || quick_all.is_none() {
-        let opts = RankOptions {
-            rank_tolerance: tol,
-            ..RankOptions::default()
-        };
-        Some(scaled_factor(problem, p, &options.loss, &opts)?)
-    } else {
-        None
-    };
-    let count = |quick: Option<usize>, cols: &[usize]| {
-        quick.unwrap_or_else(|| factor.as_ref().map_or(0, |f| f.rank(cols, tol)))
-    };
-    Ok((
-        count(quick_free, free_idx),
-        count(quick_all, &all_idx),
-        factor,
-    ))
 }

@@ -254,3 +254,37 @@ pub fn rank_from_normal(
     let clear = numerical_rank(&s, NORMAL_EQUATIONS_FLOOR);
     (clear == s.len() || clear >= max_rank).then_some(clear)
 }
+
+/// The numerical ranks of the free unknowns `free_idx` and of all unknowns at `params`: from
+/// the normal equations `jtj` (every column) where they decide it, else on the scaled factor
+/// (one more pass over the data), which is returned for the uncertainty figures to reuse.
+pub fn free_and_all_ranks(
+    problem: &Problem,
+    params: &[f64],
+    jtj: &DMatrix<f64>,
+    free_idx: &[usize],
+    loss: &Loss,
+    rank_tolerance: f64,
+    max_rank: usize,
+) -> Result<(usize, usize, Option<ScaledFactor>), ProblemError> {
+    let all_idx: Vec<usize> = (0..params.len()).collect();
+    let quick = |cols: &[usize]| rank_from_normal(jtj, cols, rank_tolerance, max_rank);
+    let (quick_free, quick_all) = (quick(free_idx), quick(&all_idx));
+    let factor = if quick_free.is_none() || quick_all.is_none() {
+        let opts = RankOptions {
+            rank_tolerance,
+            ..RankOptions::default()
+        };
+        Some(scaled_factor(problem, params, loss, &opts)?)
+    } else {
+        None
+    };
+    let count = |quick: Option<usize>, cols: &[usize]| {
+        quick.unwrap_or_else(|| factor.as_ref().map_or(0, |f| f.rank(cols, rank_tolerance)))
+    };
+    Ok((
+        count(quick_free, free_idx),
+        count(quick_all, &all_idx),
+        factor,
+    ))
+}
