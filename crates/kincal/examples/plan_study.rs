@@ -10,10 +10,10 @@
 use kincal::cell::exchange::Criterion;
 use kincal::cell::plan::{self, Plan, PlanOptions, PointKind};
 use kincal::cell::predict::{self, Region, plate_centre_mm};
-use kincal::cell::random::rng_from_seed;
 use kincal::cell::select::{SelectOptions, SelectSize, select_plan};
 use kincal::cell::simulate::{perturb, simulate};
 use kincal::paper::{ReproductionOptions, paper_noise, paper_tolerances};
+use kincal::random::rng_from_seed;
 use kincal::solve::calibration::{WorkflowOptions, calibrate_with_report};
 use kincal::solve::validate::endpoint_position_errors;
 use kincal::{Fixture, Model, NoiseSigmas, Problem, samples};

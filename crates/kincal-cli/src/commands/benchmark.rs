@@ -11,9 +11,9 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use kincal::cell::align::aligned_rms_mm;
 use kincal::cell::simulate::{NoiseModel, perturb, random_ballbar_dataset};
 use kincal::model::FreeSet;
+use kincal::model::align::aligned_rms_mm;
 use kincal::paper::paper_tolerances;
 use kincal::samples::{paper_fixture, puma560};
 use kincal::solve::lm::{CalibrationOptions, calibrate};

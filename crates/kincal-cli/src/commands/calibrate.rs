@@ -100,6 +100,10 @@ pub struct CalibrateArgs {
     /// would (e.g. two chucks only): the undetermined ones are held, the result can be usable.
     #[arg(long)]
     allow_partial: bool,
+    /// Flag the result "poorly determined" (not usable) when the predicted end-point position
+    /// uncertainty over the joints' ranges is above this many mm.
+    #[arg(long, default_value_t = WorkflowOptions::default().max_predicted_error_mm)]
+    max_predicted_error_mm: f64,
 }
 
 fn parse_loss(text: &str) -> Result<Loss> {
@@ -251,6 +255,7 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
         fix,
         free,
         outlier_threshold_sigma: OUTLIER_THRESHOLD_SIGMA,
+        max_predicted_error_mm: args.max_predicted_error_mm,
     };
     let check_s = clock.lap();
     let mut report = calibrate_with_report(&problem, &options)?;
@@ -417,6 +422,9 @@ fn text_sections(report: &CalibrationReport) -> Sections {
         }
     );
     let _ = writeln!(s, "loss: {:?}", summary.loss);
+    if let Some(p) = &summary.sensor_placement {
+        let _ = writeln!(s, "start: the sensor frame {}", p.describe());
+    }
     sec.push(("Problem".to_string(), s));
 
     let mut s = String::new();

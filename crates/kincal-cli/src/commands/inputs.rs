@@ -356,13 +356,15 @@ pub fn split_names(list: &[String]) -> Vec<String> {
         .collect()
 }
 
-/// Checks that every name is one of `known` (the problem's unknowns), naming the option.
+/// Checks that every name is one of `known` (the problem's unknowns; `L2.alpha` names the
+/// unknown `L2.rz`), naming the option.
 pub fn check_names(option: &str, names: &[String], known: &[String]) -> Result<()> {
     for name in names {
-        if !known.iter().any(|k| k == name) {
+        let own = kincal::model::chart::canonical_name(name);
+        if !known.contains(&own) {
             bail!(
-                "{option}: unknown parameter {name:?}; names look like L3.x, L2.beta, J2.offset, \
-                 J6.scale, bar460.offset (`kincal model show MODEL` lists a model's)"
+                "{option}: unknown parameter {name:?}; names look like L3.x, L2.rz (or L2.alpha), \
+                 J2.offset, J6.scale, bar460.offset (`kincal model show MODEL` lists a model's)"
             );
         }
     }

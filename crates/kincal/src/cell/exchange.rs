@@ -30,7 +30,7 @@ use nalgebra::{DMatrix, DVector};
 use rand::RngExt;
 use serde::Serialize;
 
-use crate::cell::random::rng_from_seed;
+use crate::random::rng_from_seed;
 
 /// A design criterion (see the module docs).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
@@ -673,7 +673,7 @@ pub fn select(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::cell::random::standard_normal;
+    use crate::random::standard_normal;
 
     fn random_rows(n: usize, p: usize, k: usize, seed: u64) -> CandidateRows {
         let mut rng = rng_from_seed(seed);

@@ -16,13 +16,13 @@ use rand::RngExt;
 use serde::Serialize;
 
 use crate::cell::plan::{Plan, PointKind};
-use crate::cell::random::rng_from_seed;
 use crate::cell::simulate::{self, NoiseModel};
 use crate::measure::fixture::Fixture;
 use crate::measure::measurement::Dataset;
 use crate::measure::problem::Problem;
 use crate::model::Model;
 use crate::model::kinematics::{Chain, Workspace, point_world_mm};
+use crate::random::rng_from_seed;
 use crate::solve::identifiability::{self, IdentifiabilityOptions};
 use crate::solve::uncertainty::{self, UncertaintyOptions};
 

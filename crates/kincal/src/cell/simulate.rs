@@ -17,7 +17,7 @@ use nalgebra::Vector3;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use crate::cell::random::standard_normal;
+use crate::random::standard_normal;
 use serde::Serialize;
 
 use crate::cell::plan::{Plan, PointKind};

@@ -172,7 +172,7 @@ mod tests {
     #[test]
     fn factor_matches_a_monte_carlo_of_leg_errors() {
         // Independent check: perturb leg lengths, solve the linearised platform, measure RMS.
-        use crate::cell::random::standard_normal as normal;
+        use crate::random::standard_normal as normal;
         use rand::SeedableRng;
         use rand_chacha::ChaCha8Rng;
         let f = paper_fixture();

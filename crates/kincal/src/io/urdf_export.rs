@@ -259,7 +259,7 @@ pub struct FkDifference {
 pub fn fk_difference(a: &Model, b: &Model, samples: usize, seed: u64) -> FkDifference {
     let (chain_a, chain_b) = (Chain::new(a), Chain::new(b));
     let (mut ws_a, mut ws_b) = (Workspace::new(&chain_a), Workspace::new(&chain_b));
-    let mut rng = crate::cell::random::rng_from_seed(seed);
+    let mut rng = crate::random::rng_from_seed(seed);
     let (mut sum_sq, mut max_mm) = (0.0, 0.0f64);
     let mut q = vec![0.0; a.n_joints()];
     for _ in 0..samples {

@@ -10,6 +10,8 @@
 //! is a plain value: it never changes during a computation (see [`crate::model::kinematics::Chain`] for
 //! the per-update cache).
 
+pub mod align;
+pub mod chart;
 pub mod free_set;
 pub mod kinematics;
 

@@ -18,7 +18,9 @@ use crate::solve::identifiability::{
 };
 use crate::solve::lm::{self, CalibrationOptions, CalibrationSummary, SolveError};
 use crate::solve::timing::{StageClock, StageTimes};
-use crate::solve::uncertainty::{self, DataAccuracy, Uncertainty, UncertaintyOptions};
+use crate::solve::uncertainty::{
+    self, DataAccuracy, EndpointPrediction, Uncertainty, UncertaintyOptions,
+};
 
 /// How the held-fixed set is chosen.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
@@ -51,6 +53,11 @@ pub struct WorkflowOptions {
     pub uncertainty: UncertaintyOptions,
     /// Readings whose weighted residual exceeds this many sigma are listed. Default 4.
     pub outlier_threshold_sigma: f64,
+    /// A usable result is flagged "poorly determined" (and made not usable) when the predicted
+    /// end-point position uncertainty over the joints' ranges
+    /// ([`CalibrationReport::predicted_workspace`], mm RMS) is above this. Default 1 mm: several
+    /// times what a ball-bar or tracker calibration of a 1 m arm reaches.
+    pub max_predicted_error_mm: f64,
 }
 
 impl Default for WorkflowOptions {
@@ -63,6 +70,7 @@ impl Default for WorkflowOptions {
             identifiability: IdentifiabilityOptions::default(),
             uncertainty: UncertaintyOptions::default(),
             outlier_threshold_sigma: 4.0,
+            max_predicted_error_mm: 1.0,
         }
     }
 }
@@ -72,13 +80,15 @@ impl Default for WorkflowOptions {
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum WorkflowError {
     #[error(
-        "{field}: unknown parameter {name:?} (names look like L3.x, L2.beta, J2.offset, J6.scale, bar460.offset)"
+        "{field}: unknown parameter {name:?} (names look like L3.x, L2.rz (or L2.alpha), J2.offset, J6.scale, bar460.offset)"
     )]
     UnknownName { field: &'static str, name: String },
     #[error("{0} is given both to fix and to keep free")]
     FixedAndFree(String),
     #[error("option outlier_threshold_sigma = {0}: want a finite positive number")]
     OutlierThreshold(f64),
+    #[error("option max_predicted_error_mm = {0}: want a finite positive number")]
+    PredictedThreshold(f64),
     #[error("choosing the parameters to hold fixed (identifiability analysis): {0}")]
     Identifiability(#[from] IdentifiabilityError),
     #[error(transparent)]
@@ -87,7 +97,9 @@ pub enum WorkflowError {
     Model(#[from] ModelError),
 }
 
-/// One row of the parameter table: an unknown before and after, in its unit.
+/// One row of the parameter table: an unknown before and after, in its unit. Link angles are
+/// the model's (alpha, beta, gamma, as the model file writes them), their deviations propagated
+/// from the chart coordinates the solve used ([`Uncertainty::model_std_devs`]).
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct ParameterRow {
     pub name: String,
@@ -142,6 +154,13 @@ pub struct CalibrationReport {
     pub predicted_accuracy: Option<DataAccuracy>,
     /// Whether the bar offsets are among the unknowns (they are not part of a model file).
     pub bar_offsets_identified: bool,
+    /// The predicted end-point position uncertainty (mm) at the readings' configurations and
+    /// points, from the covariance; `None` without covariance.
+    pub predicted_at_readings: Option<EndpointPrediction>,
+    /// The same over 400 configurations drawn within the joint limits (seeded): what the
+    /// calibrated robot is good for across its workspace, judged against
+    /// [`WorkflowOptions::max_predicted_error_mm`].
+    pub predicted_workspace: Option<EndpointPrediction>,
     /// Wall time of the stages run here (identifiability, solve, uncertainty, report); a caller
     /// that reads and writes files adds its own.
     pub stage_times_s: StageTimes,
@@ -192,6 +211,10 @@ pub fn calibrate_with_report(
     if !(threshold.is_finite() && threshold > 0.0) {
         return Err(WorkflowError::OutlierThreshold(threshold));
     }
+    let max_mm = options.max_predicted_error_mm;
+    if !(max_mm.is_finite() && max_mm > 0.0) {
+        return Err(WorkflowError::PredictedThreshold(max_mm));
+    }
     let mut clock = StageClock::start();
     let mut times = StageTimes::default();
     let (requested, _, free_names) = requested_free_set(problem, options)?;
@@ -217,7 +240,7 @@ pub fn calibrate_with_report(
         free: Some(free.clone()),
         ..options.solver.clone()
     };
-    let summary = lm::calibrate(problem, &solver)?;
+    let mut summary = lm::calibrate(problem, &solver)?;
     times.solve_s = clock.lap();
     let residuals_before = residual_statistics(problem, &initial);
     times.report_s = clock.lap();
@@ -237,16 +260,43 @@ pub fn calibrate_with_report(
     let predicted_accuracy = unc
         .as_ref()
         .and_then(|u| u.predicted_data_accuracy(problem, &summary.params).ok());
-    let std_of = |i: usize| {
-        unc.as_ref()
+    let (predicted_at_readings, predicted_workspace) = match &unc {
+        Some(u) => (
+            Some(u.predicted_over_readings(problem, &summary.params, PREDICTION_CONFIGS)),
+            Some(u.predicted_over_workspace(
+                problem,
+                &summary.params,
+                PREDICTION_CONFIGS,
+                PREDICTION_SEED,
+            )),
+        ),
+        None => (None, None),
+    };
+    judge_prediction(
+        &mut summary,
+        predicted_workspace.as_ref(),
+        options.max_predicted_error_mm,
+    );
+    let model_std = unc
+        .as_ref()
+        .map(|u| u.model_std_devs(problem, &summary.params));
+    let n_model = problem.model.n_params();
+    let std_of = |i: usize| match &model_std {
+        Some(m) if i < n_model => m[i].filter(|_| summary.free.is_free(i)),
+        _ => unc
+            .as_ref()
             .and_then(|u| u.params.iter().find(|p| p.index == i))
-            .and_then(|p| p.std_dev)
+            .and_then(|p| p.std_dev),
     };
     let parameters = unknowns
         .iter()
         .enumerate()
         .map(|(i, u)| ParameterRow {
-            name: u.name.clone(),
+            name: if i < n_model {
+                problem.model.param_name(i)
+            } else {
+                u.name.clone()
+            },
             unit: u.unit.to_string(),
             before: initial[i],
             after: summary.params[i],
@@ -278,10 +328,47 @@ pub fn calibrate_with_report(
         groups,
         predicted_accuracy,
         bar_offsets_identified: problem.identify_bar_offsets,
+        predicted_at_readings,
+        predicted_workspace,
         stage_times_s: StageTimes {
             report_s: times.report_s + clock.lap(),
             total_s: clock.total(),
             ..times
         },
     })
+}
+
+/// Configurations the predicted end-point uncertainty is taken over.
+const PREDICTION_CONFIGS: usize = 400;
+/// Seed of the configurations within the joint limits.
+const PREDICTION_SEED: u64 = 0x5eed_0e0d;
+
+/// A usable result whose predicted end-point uncertainty over the joints' ranges is above
+/// `max_mm` becomes "poorly determined", naming the unknowns that contribute most; a usable one
+/// gets the figure in its reason.
+fn judge_prediction(summary: &mut CalibrationSummary, e: Option<&EndpointPrediction>, max_mm: f64) {
+    let Some(e) = e.filter(|_| summary.usable) else {
+        return;
+    };
+    if e.rms_mm <= max_mm {
+        summary.usable_reason += &format!(
+            "; predicted end-point uncertainty {:.4} mm RMS over the joints' ranges",
+            e.rms_mm
+        );
+        return;
+    }
+    let worst: Vec<String> = e
+        .contributions_mm
+        .iter()
+        .take(3)
+        .map(|(name, mm)| format!("{name} ({mm:.3} mm)"))
+        .collect();
+    summary.usable = false;
+    summary.usable_reason = format!(
+        "poorly determined: the predicted end-point uncertainty is {:.3} mm RMS over the joints' \
+         ranges (max {:.3} mm) > {max_mm} mm; worst determined: {}",
+        e.rms_mm,
+        e.max_mm,
+        worst.join(", ")
+    );
 }

@@ -1,5 +1,5 @@
 //! Identification: Levenberg-Marquardt ([`lm`]) on streamed normal equations ([`normal`]) with
-//! robust losses ([`loss`]), the identifiability analysis ([`identifiability`], on the streamed
+//! robust losses ([`loss`]) from a closed-form start for an unknown sensor frame ([`placement`]), the identifiability analysis ([`identifiability`], on the streamed
 //! QR factor of [`qr`]), the covariance of the result ([`uncertainty`]) and residual statistics
 //! ([`validate`]), the time per stage of a run ([`timing`]), and decompositions with bounded
 //! work ([`bounded`]).
@@ -13,6 +13,7 @@ pub mod lm;
 pub mod loss;
 pub mod normal;
 pub mod null_projection;
+pub mod placement;
 pub mod qr;
 pub mod rank;
 pub mod timing;

@@ -131,6 +131,26 @@ pub struct Uncertainty {
     pub undetermined: Vec<UndeterminedDirection>,
 }
 
+/// The point (end-point frame, mm) reading `i` measures: its sphere, or the end-point origin.
+fn reading_point(problem: &Problem, i: usize) -> Vector3<f64> {
+    match problem.data.reading(i).observation {
+        crate::Observation::BallBar { sphere, .. }
+        | crate::Observation::Position { sphere, .. } => problem.fixture.spheres_mm[sphere],
+        crate::Observation::Pose { .. } => Vector3::zeros(),
+    }
+}
+
+/// The predicted end-point position uncertainty over a set of configurations.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct EndpointPrediction {
+    /// RMS and largest (mm) of the per-configuration `sqrt(trace)` of the position covariance.
+    pub rms_mm: f64,
+    pub max_mm: f64,
+    pub n_configs: usize,
+    /// Each free unknown's own share (its variance alone, mm RMS), largest first.
+    pub contributions_mm: Vec<(String, f64)>,
+}
+
 /// Uncertainty of a solve's result (its parameters, free set and loss), on the factor the solve
 /// counted its rank on when it built one, else on a new one.
 pub fn summary_uncertainty(
@@ -389,6 +409,48 @@ pub struct PredictedPoint {
 }
 
 impl Uncertainty {
+    /// Standard deviation of every model parameter as the model file writes it (link angles as
+    /// alpha, beta, gamma; the covariance is in chart coordinates, [`crate::model::chart`]) at
+    /// unknowns `params`: `None` for a parameter the data do not determine, `Some(0)` for one
+    /// held fixed, and infinity for an angle at gimbal lock, which no data determine alone.
+    pub fn model_std_devs(&self, problem: &Problem, params: &[f64]) -> Vec<Option<f64>> {
+        let model = problem.model;
+        let mut var: Vec<Option<f64>> = vec![Some(0.0); model.n_params()];
+        let pos: std::collections::HashMap<usize, usize> = self
+            .free
+            .free_indices()
+            .into_iter()
+            .enumerate()
+            .map(|(k, j)| (j, k))
+            .collect();
+        for (k, p) in self.params.iter().enumerate() {
+            if p.index < model.n_params() {
+                var[p.index] = p.std_dev.map(|_| self.covariance[(k, k)]);
+            }
+        }
+        let stride = crate::model::LINK_PARAMS + crate::model::JOINT_PARAMS;
+        for l in 0..model.n_links() {
+            let s = stride * l + 3;
+            if (s..s + 3).all(|i| !pos.contains_key(&i)) {
+                continue;
+            }
+            let block = Matrix3::from_fn(|a, b| match (pos.get(&(s + a)), pos.get(&(s + b))) {
+                (Some(&i), Some(&k)) => self.covariance[(i, k)],
+                _ => 0.0,
+            });
+            let euler = crate::model::chart::euler_covariance(params[s + 1], &block);
+            // alpha moves with rz and rx, beta with ry, gamma with rx.
+            let needs = [[0, 2], [1, 1], [2, 2]];
+            let known: Vec<bool> = (0..3).map(|a| var[s + a].is_some()).collect();
+            for (a, n) in needs.iter().enumerate() {
+                var[s + a] = (known[n[0]] && known[n[1]]).then(|| euler[(a, a)]);
+            }
+        }
+        var.into_iter()
+            .map(|v| v.map(|v| v.max(0.0).sqrt()))
+            .collect()
+    }
+
     /// Covariance (mm^2, world frame) of the predicted world position of `point_in_endpoint_mm`
     /// at joint readings `q`, propagated from the parameter covariance at unknowns `params`.
     pub fn position_covariance_mm2(
@@ -430,6 +492,103 @@ impl Uncertainty {
         });
         let c = &jf * &self.covariance * jf.transpose();
         Ok(Matrix3::from_fn(|r, k| c[(r, k)]))
+    }
+
+    /// The predicted end-point position uncertainty over the configurations of `problem`'s
+    /// readings (at most `max_configs` of them, evenly spaced), at each reading's point (its
+    /// sphere; the end-point origin for a pose).
+    pub fn predicted_over_readings(
+        &self,
+        problem: &Problem,
+        params: &[f64],
+        max_configs: usize,
+    ) -> EndpointPrediction {
+        let n = problem.data.len();
+        let step = n.div_ceil(max_configs.max(1)).max(1);
+        let items = (0..n)
+            .step_by(step)
+            .map(|i| (problem.data.q(i).to_vec(), reading_point(problem, i)));
+        self.predicted_at(problem, params, items)
+    }
+
+    /// The same over `n` configurations drawn uniformly within the joint limits (seeded), the
+    /// readings' points taken in turn: what the calibrated robot is good for across its
+    /// workspace, not only where it was measured.
+    pub fn predicted_over_workspace(
+        &self,
+        problem: &Problem,
+        params: &[f64],
+        n: usize,
+        seed: u64,
+    ) -> EndpointPrediction {
+        use rand::RngExt;
+        let mut rng = crate::random::rng_from_seed(seed);
+        let joints = problem.model.joints();
+        let m = problem.data.len().max(1);
+        let items: Vec<(Vec<f64>, Vector3<f64>)> = (0..n)
+            .map(|k| {
+                let q = joints
+                    .iter()
+                    .map(|j| {
+                        let (lo, hi) = j.finite_limits();
+                        rng.random_range(lo..=hi)
+                    })
+                    .collect();
+                (q, reading_point(problem, k % m))
+            })
+            .collect();
+        self.predicted_at(problem, params, items.into_iter())
+    }
+
+    /// `sqrt(trace)` of the position covariance at each (configuration, end-point point), and
+    /// each free unknown's own share of it (its variance alone, mm RMS), largest first.
+    fn predicted_at(
+        &self,
+        problem: &Problem,
+        params: &[f64],
+        items: impl Iterator<Item = (Vec<f64>, Vector3<f64>)>,
+    ) -> EndpointPrediction {
+        let chain = problem.chain(params);
+        let mut ws = Workspace::new(&chain);
+        let np = problem.model.n_params();
+        let free_idx = self.free.free_indices();
+        let nf = free_idx.len();
+        let mut rows = vec![0.0; 3 * np];
+        let (mut sum_sq, mut max_mm, mut count) = (0.0, 0.0f64, 0);
+        let mut share = vec![0.0; nf];
+        for (q, point) in items {
+            let pose = forward_kinematics(&chain, &mut ws, &q);
+            let p = pose.transform_point(&point);
+            {
+                let (a, rest) = rows.split_at_mut(np);
+                let (b, c) = rest.split_at_mut(np);
+                point_param_jacobian(&chain, &ws, &p, [a, b, c]);
+            }
+            let jf = DMatrix::from_fn(3, nf, |k, c| {
+                let j = free_idx[c];
+                if j < np { rows[k * np + j] } else { 0.0 }
+            });
+            let var = (&jf * &self.covariance * jf.transpose()).trace().max(0.0);
+            sum_sq += var;
+            max_mm = max_mm.max(var.sqrt());
+            count += 1;
+            for (c, s) in share.iter_mut().enumerate() {
+                *s += jf.column(c).norm_squared() * self.covariance[(c, c)].max(0.0);
+            }
+        }
+        let count_f = count.max(1) as f64;
+        let mut worst: Vec<(String, f64)> = share
+            .iter()
+            .enumerate()
+            .map(|(c, &s)| (problem.param_name(free_idx[c]), (s / count_f).sqrt()))
+            .collect();
+        worst.sort_by(|a, b| b.1.total_cmp(&a.1));
+        EndpointPrediction {
+            rms_mm: (sum_sq / count_f).sqrt(),
+            max_mm,
+            n_configs: count,
+            contributions_mm: worst,
+        }
     }
 
     /// Expected position error (mm): `sqrt(trace)` of [`Uncertainty::position_covariance_mm2`].
