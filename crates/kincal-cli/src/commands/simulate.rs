@@ -8,7 +8,7 @@ use std::path::PathBuf;
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use kincal::cell::plan::read_plan_csv;
-use kincal::cell::simulate::{self, NoiseModel, ToleranceModel};
+use kincal::cell::simulate::{self, NoiseModel, READINGS_SEED_SALT, ToleranceModel};
 use kincal::io;
 use serde::Serialize;
 
@@ -17,9 +17,6 @@ use super::inputs::{
     parse_key_values,
 };
 
-/// Mixed into the seed for the readings, so that the perturbation and the noise draw from
-/// different streams.
-const READINGS_SEED_SALT: u64 = 0x5eed_da7a;
 
 #[derive(Args)]
 pub struct SimulateArgs {

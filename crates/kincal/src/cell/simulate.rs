@@ -26,6 +26,10 @@ use crate::measure::measurement::{Dataset, Observation, Reading};
 use crate::model::kinematics::{Chain, Workspace, forward_kinematics};
 use crate::model::{JointKind, JointParam, LinkParam, Model, ParamKind};
 
+/// Mixed into a simulation's seed for the readings (`seed ^ READINGS_SEED_SALT`), so that the
+/// perturbation ([`perturb`] with `seed`) and the noise draw from different streams.
+pub const READINGS_SEED_SALT: u64 = 0x5eed_da7a;
+
 /// Manufacturing tolerances: the standard deviation of each kind of parameter's error.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct ToleranceModel {
