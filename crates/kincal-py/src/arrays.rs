@@ -64,9 +64,10 @@ impl<'py> Rows<'py> {
 
     /// The values row-major: the array's own memory when it is float64 and C-contiguous.
     pub fn values(&self) -> Cow<'_, [f64]> {
+        // `as_slice` also accepts Fortran order, whose memory is column by column.
         match self.array.as_slice() {
-            Ok(s) => Cow::Borrowed(s),
-            Err(_) => Cow::Owned(self.array.as_array().iter().copied().collect()),
+            Ok(s) if self.array.is_c_contiguous() => Cow::Borrowed(s),
+            _ => Cow::Owned(self.array.as_array().iter().copied().collect()),
         }
     }
 }

@@ -5,8 +5,8 @@ use std::path::PathBuf;
 use kincal::io::{self, CsvOptions};
 use kincal::{Dataset, Observation, Reading};
 use nalgebra::Vector3;
-use numpy::ndarray::Array2;
-use numpy::{IntoPyArray, PyArray2};
+use numpy::ndarray::{Array1, Array2};
+use numpy::{IntoPyArray, PyArray1, PyArray2};
 use pyo3::prelude::*;
 
 use crate::arrays::{Rows, ids};
@@ -40,6 +40,22 @@ fn zero_based(values: Vec<i64>, name: &str) -> PyResult<Vec<usize>> {
                 })
         })
         .collect()
+}
+
+impl Readings {
+    fn ids<'py>(
+        &self,
+        py: Python<'py>,
+        id: impl Fn(&Observation) -> Option<usize>,
+    ) -> Bound<'py, PyArray1<i64>> {
+        let v: Vec<i64> = self
+            .data
+            .readings()
+            .iter()
+            .map(|r| id(&r.observation).map_or(0, |i| i as i64 + 1))
+            .collect();
+        Array1::from(v).into_pyarray(py)
+    }
 }
 
 #[pymethods]
@@ -190,6 +206,57 @@ impl Readings {
         Ok(Array2::from_shape_vec((n, nj), flat)
             .map_err(kincal_err)?
             .into_pyarray(py))
+    }
+
+    /// `(n,)` ball-bar lengths (mm); NaN for readings of another kind.
+    #[getter]
+    fn lengths_mm<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        let v: Vec<f64> = self
+            .data
+            .readings()
+            .iter()
+            .map(|r| match r.observation {
+                Observation::BallBar { length_mm, .. } => length_mm,
+                _ => f64::NAN,
+            })
+            .collect();
+        Array1::from(v).into_pyarray(py)
+    }
+
+    /// `(n,)` chuck ids (from 1); 0 for readings that have none.
+    #[getter]
+    fn chuck<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<i64>> {
+        self.ids(py, |o| match *o {
+            Observation::BallBar { chuck, .. } => Some(chuck),
+            _ => None,
+        })
+    }
+
+    /// `(n,)` sphere ids (from 1); 0 for readings that have none (poses).
+    #[getter]
+    fn sphere<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<i64>> {
+        self.ids(py, |o| match *o {
+            Observation::BallBar { sphere, .. } | Observation::Position { sphere, .. } => {
+                Some(sphere)
+            }
+            _ => None,
+        })
+    }
+
+    /// `(n,)` bar ids (from 1); 0 for readings that have none.
+    #[getter]
+    fn bar<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<i64>> {
+        self.ids(py, |o| match *o {
+            Observation::BallBar { bar, .. } => Some(bar),
+            _ => None,
+        })
+    }
+
+    /// `(n,)` pose ids.
+    #[getter]
+    fn pose_id<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<u64>> {
+        let v: Vec<u64> = self.data.readings().iter().map(|r| r.pose_id).collect();
+        Array1::from(v).into_pyarray(py)
     }
 
     /// The kind of each reading: `"ballbar"`, `"position"` or `"pose"`.

@@ -366,10 +366,11 @@ fn tolerance_model(tolerance: Option<&Bound<'_, PyAny>>) -> PyResult<ToleranceMo
 /// encoder_offset, scale, or "none") running `plan`, or taking `random` readings at random
 /// configurations with bar `bar`, with measurement and robot noise (`noise`: a dict over
 /// lvdt_mm, repeatability_deg, backlash_deg, counts_per_deg, compliance_deg_per_nmm, or
-/// "none"). The same seed gives the same readings as `kincal simulate --seed`.
+/// "none"). `seed` draws the perturbation, `readings_seed` (default `seed` mixed with a fixed
+/// salt, as in `kincal simulate --seed`) the noise and the random configurations.
 #[pyfunction]
 #[pyo3(signature = (model, fixture, plan = None, *, random = None, bar = None, seed = 1,
-    noise = None, tolerance = None))]
+    readings_seed = None, noise = None, tolerance = None))]
 pub fn simulate(
     py: Python<'_>,
     model: &PyModel,
@@ -378,6 +379,7 @@ pub fn simulate(
     random: Option<usize>,
     bar: Option<&Bound<'_, PyAny>>,
     seed: u64,
+    readings_seed: Option<u64>,
     noise: Option<&Bound<'_, PyAny>>,
     tolerance: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<Simulation> {
@@ -389,7 +391,7 @@ pub fn simulate(
         None => 0,
     };
     let truth = sim::perturb(&model.model, &tolerance, seed);
-    let readings_seed = seed ^ READINGS_SEED_SALT;
+    let readings_seed = readings_seed.unwrap_or(seed ^ READINGS_SEED_SALT);
     let (data, refused) = match (plan, random) {
         (Some(p), None) => {
             let run = py

@@ -117,3 +117,18 @@ fn calibration_one_thread(bencher: divan::Bencher, n: usize) {
 fn calibration_two_threads(bencher: divan::Bencher, n: usize) {
     bench_calibration(bencher, n, Some(2));
 }
+
+/// The whole workflow (`calibrate_with_report`: the solve, residual statistics, uncertainty,
+/// outliers) with every parameter free: the library's side of `bench/python_calibrate.py`, which
+/// makes the same data in Python and passes them in as numpy arrays.
+#[divan::bench(args = [100_000], sample_count = 5, sample_size = 1)]
+fn workflow_all_free(bencher: divan::Bencher, n: usize) {
+    use kincal::solve::calibration::{HeldChoice, WorkflowOptions, calibrate_with_report};
+    let (model, fixture, data) = simulated(n);
+    let problem = Problem::new(&model, &fixture, &data, sigmas());
+    let options = WorkflowOptions {
+        choice: HeldChoice::AllFree,
+        ..WorkflowOptions::default()
+    };
+    bencher.bench(|| black_box(calibrate_with_report(&problem, &options).unwrap()));
+}
