@@ -5,9 +5,9 @@ use std::path::PathBuf;
 use kincal::io::{self, FixtureFile};
 use kincal::{NoiseSigmas, samples};
 use nalgebra::Vector3;
+use numpy::IntoPyArray;
 use numpy::PyArray2;
 use numpy::ndarray::Array2;
-use numpy::IntoPyArray;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 

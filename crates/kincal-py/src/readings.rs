@@ -113,10 +113,20 @@ impl Readings {
         let (obj, name, cols, what) = if let Some(o) = lengths_mm {
             (o, "lengths_mm", None, "ball-bar lengths, mm")
         } else if let Some(o) = positions_mm {
-            (o, "positions_mm", Some(3), "world x, y, z of the sphere, mm")
+            (
+                o,
+                "positions_mm",
+                Some(3),
+                "world x, y, z of the sphere, mm",
+            )
         } else {
             let o = poses.expect("one is given");
-            (o, "poses", Some(6), "x, y, z mm then rotation vector rx, ry, rz deg")
+            (
+                o,
+                "poses",
+                Some(6),
+                "x, y, z mm then rotation vector rx, ry, rz deg",
+            )
         };
         let values = Rows::new(obj, name, cols, what)?;
         if values.n != n {

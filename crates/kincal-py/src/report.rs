@@ -75,7 +75,12 @@ impl PyCalibrationReport {
     fn covariance_names(&self) -> Vec<String> {
         let rows = &self.report.parameters;
         match &self.report.uncertainty {
-            Some(u) => u.free.free_indices().iter().map(|&i| rows[i].name.clone()).collect(),
+            Some(u) => u
+                .free
+                .free_indices()
+                .iter()
+                .map(|&i| rows[i].name.clone())
+                .collect(),
             None => Vec::new(),
         }
     }

@@ -282,11 +282,7 @@ pub struct Simulation {
 }
 
 /// Overrides of a serde-friendly struct's numeric fields from a dict, naming the allowed keys.
-fn set_fields(
-    d: &Bound<'_, PyDict>,
-    what: &str,
-    slots: &mut [(&str, &mut f64)],
-) -> PyResult<()> {
+fn set_fields(d: &Bound<'_, PyDict>, what: &str, slots: &mut [(&str, &mut f64)]) -> PyResult<()> {
     for (k, v) in d.iter() {
         let key: String = k.extract()?;
         let v: f64 = v.extract()?;
@@ -401,9 +397,7 @@ pub fn simulate(
         }
         (None, Some(n)) => {
             let data = py
-                .detach(|| {
-                    sim::random_ballbar_dataset(&truth, fx, bar, n, &noise, readings_seed)
-                })
+                .detach(|| sim::random_ballbar_dataset(&truth, fx, bar, n, &noise, readings_seed))
                 .map_err(kincal_err)?;
             (data, Vec::new())
         }
@@ -437,7 +431,10 @@ pub fn validate<'py>(
     let p = problem(model, fixture, readings, sigmas, false)?;
     p.check(model.model.params()).map_err(kincal_err)?;
     let out = PyDict::new(py);
-    out.set_item("model", to_py(py, &residual_statistics(&p, model.model.params()))?)?;
+    out.set_item(
+        "model",
+        to_py(py, &residual_statistics(&p, model.model.params()))?,
+    )?;
     let before = match reference {
         Some(r) => {
             let rp = problem(r, fixture, readings, sigmas, false)?;

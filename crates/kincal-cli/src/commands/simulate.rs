@@ -17,7 +17,6 @@ use super::inputs::{
     parse_key_values,
 };
 
-
 #[derive(Args)]
 pub struct SimulateArgs {
     #[command(flatten)]
