@@ -3,6 +3,7 @@
 
 use std::path::PathBuf;
 
+use kincal::io::scales_toml;
 use kincal::io::urdf::{self, ExportOptions, ImportOptions};
 use kincal::model::kinematics::DEG;
 use kincal::{Chain, JointKind, Model, Workspace, forward_kinematics, io, samples};
@@ -180,11 +181,10 @@ impl PyModel {
         };
         options.validate().map_err(kincal_err)?;
         let mut import = urdf::read_urdf(&path, &options).map_err(kincal_err)?;
-        let side = urdf::scales_path(&path);
+        let side = scales_toml::scales_path(&path);
         if side.is_file() {
-            let list = urdf::read_scales(&side).map_err(kincal_err)?;
-            urdf::apply_scales(&mut import.model, &list, &side.display().to_string())
-                .map_err(kincal_err)?;
+            let list = scales_toml::read_scales(&side).map_err(io_err)?;
+            scales_toml::apply_scales(&mut import.model, &list, &side).map_err(io_err)?;
         }
         Ok(PyModel {
             model: import.model,
@@ -211,7 +211,7 @@ impl PyModel {
 
     /// The encoder scales as the TOML side file `to_urdf` leaves out.
     fn scales_toml(&self) -> String {
-        urdf::scales_toml_string(&self.model)
+        scales_toml::scales_toml_string(&self.model)
     }
 
     #[getter]

@@ -1,8 +1,9 @@
 //! The library's analyses as functions: `calibrate` (the one calibration workflow),
 //! `identifiability`, `plan`, `simulate` and `validate`. Solves run with the GIL released.
 
-use kincal::cell::plan::{Pairing, Plan, PlanOptions, PlanReport, plan_shells, write_plan_csv};
+use kincal::cell::plan::{Pairing, Plan, PlanOptions, PlanReport, plan_shells};
 use kincal::cell::simulate::{self as sim, NoiseModel, READINGS_SEED_SALT, ToleranceModel};
+use kincal::io::plan_csv::write_plan_csv;
 use kincal::solve::calibration::{HeldChoice, WorkflowOptions, calibrate_with_report};
 use kincal::solve::diagnostics::residual_statistics;
 use kincal::solve::identifiability::{self as ident, IdentifiabilityOptions};
