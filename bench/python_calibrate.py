@@ -28,11 +28,12 @@ sim = kincal.simulate(
 r = sim.readings
 joints, lengths, chuck, sphere = r.joints, r.lengths_mm, r.chuck, r.sphere
 
-convert, total = [], []
+convert, convert_cpu, total = [], [], []
 for _ in range(repeat):
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     readings = kincal.Readings.from_arrays(model, joints, lengths_mm=lengths, chuck=chuck, sphere=sphere)
-    t1 = time.perf_counter()
+    t1, c1 = time.perf_counter(), time.process_time()
+    convert_cpu.append(c1 - c0)
     report = kincal.calibrate(model, fixture, readings, all_free=True, sigmas={"ballbar_mm": 0.02})
     t2 = time.perf_counter()
     convert.append(t1 - t0)
@@ -41,6 +42,7 @@ for _ in range(repeat):
 
 ms = lambda v: f"{1e3 * v:.1f} ms"
 print(f"{n} readings, {report.iterations} iterations, {repeat} runs")
-print(f"Readings.from_arrays: median {ms(statistics.median(convert))}")
+print(f"Readings.from_arrays: median {ms(statistics.median(convert))} "
+      f"(CPU {ms(statistics.median(convert_cpu))})")
 print(f"from_arrays + calibrate: median {ms(statistics.median(total))}, "
       f"min {ms(min(total))}, max {ms(max(total))}")

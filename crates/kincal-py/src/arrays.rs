@@ -3,7 +3,6 @@
 
 use std::borrow::Cow;
 
-use numpy::ndarray::Dimension;
 use numpy::{AllowTypeChange, PyArrayLikeDyn, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 
@@ -51,15 +50,23 @@ impl<'py> Rows<'py> {
                 )));
             }
         };
-        let view = array.as_array();
-        if let Some((at, v)) = view.indexed_iter().find(|(_, v)| !v.is_finite()) {
-            let index = at.slice().iter().map(usize::to_string).collect::<Vec<_>>();
+        let rows = Rows { array, n, cols: c };
+        // Row-major position of the first bad value, read on the slice (fast) not by index.
+        if let Some((k, v)) = rows
+            .values()
+            .iter()
+            .enumerate()
+            .find(|(_, v)| !v.is_finite())
+        {
+            let at = match cols {
+                Some(_) => format!("{}, {}", k / c, k % c),
+                None => k.to_string(),
+            };
             return Err(KincalError::new_err(format!(
-                "{name}[{}] = {v}: every value must be a finite number ({what})",
-                index.join(", ")
+                "{name}[{at}] = {v}: every value must be a finite number ({what})"
             )));
         }
-        Ok(Rows { array, n, cols: c })
+        Ok(rows)
     }
 
     /// The values row-major: the array's own memory when it is float64 and C-contiguous.
