@@ -1,6 +1,7 @@
 //! The library's reports as Python objects: attributes for the figures people use, numpy for
 //! vectors and matrices, and the whole report as a dict or JSON through its serde form.
 
+use kincal::io::json::Versioned;
 use kincal::solve::calibration::CalibrationReport;
 use kincal::solve::identifiability::Identifiability;
 use numpy::ndarray::{Array1, Array2};
@@ -10,7 +11,7 @@ use pyo3::prelude::*;
 use crate::model::{Parameters, PyModel};
 use crate::{kincal_err, to_json, to_py};
 
-/// What `calibrate` did and found: the library's `CalibrationReport` (schema
+/// What `calibrate` did and found: the library's `CalibrationReport` (as a document of schema
 /// `kincal.calibration/1`, the same as `kincal calibrate --json`).
 #[pyclass(name = "CalibrationReport", module = "kincal", frozen)]
 pub struct PyCalibrationReport {
@@ -154,14 +155,15 @@ impl PyCalibrationReport {
         })
     }
 
-    /// The whole report as a dict (the JSON of `kincal calibrate --json`).
+    /// The whole report as a dict: the document `kincal calibrate --json` prints (schema
+    /// `kincal.calibration/1`).
     fn to_dict<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
-        to_py(py, &self.report)
+        to_py(py, &Versioned::new("calibration", &self.report))
     }
 
     /// The whole report as JSON text.
     fn to_json(&self) -> PyResult<String> {
-        to_json(&self.report)
+        to_json(&Versioned::new("calibration", &self.report))
     }
 
     fn __repr__(&self) -> String {
