@@ -22,6 +22,7 @@ use kincal::solve::identifiability::IdentifiabilityOptions;
 use kincal::solve::lm::CalibrationOptions;
 use kincal::solve::loss::Loss;
 use kincal::solve::rank::DEFAULT_RANK_TOLERANCE;
+use kincal::solve::timing::StageClock;
 use kincal::solve::uncertainty::UncertaintyOptions;
 use kincal::{Problem, io};
 use serde::Serialize;
@@ -50,6 +51,10 @@ pub struct CalibrateArgs {
     /// Print the summary and uncertainty as JSON instead of tables.
     #[arg(long)]
     json: bool,
+    /// Also print the wall time of each stage (read, check, identifiability, solve,
+    /// uncertainty, report, write) to stderr; `--json` always has them (`stage_times_s`).
+    #[arg(long)]
+    verbose: bool,
     /// Parameters to hold fixed, comma-separated (L3.x,J2.offset,...).
     #[arg(long, value_delimiter = ',')]
     fix: Vec<String>,
@@ -160,8 +165,10 @@ fn residual_table(before: &[ResidualStats], after: &[ResidualStats]) -> String {
 }
 
 pub fn run(args: CalibrateArgs) -> Result<()> {
+    let mut clock = StageClock::start();
     let loss = parse_loss(&args.loss)?;
     let inputs = load_inputs(&args.data)?;
+    let read_s = clock.lap();
     let mut outputs = vec![args.out.as_path()];
     outputs.extend(args.report.as_deref());
     check_outputs(&outputs, &inputs.files)?;
@@ -209,25 +216,39 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
         free,
         outlier_threshold_sigma: OUTLIER_THRESHOLD_SIGMA,
     };
-    let report = calibrate_with_report(&problem, &options)?;
-    let summary = &report.summary;
+    let check_s = clock.lap();
+    let mut report = calibrate_with_report(&problem, &options)?;
+    clock.lap();
     let calibrated = report.calibrated_model(model)?;
-    let write_model = summary.usable || args.allow_unusable;
-    let written = write_model.then_some(&args.out);
-
     let sections = text_sections(&report);
-    if let Some(report) = &args.report {
-        let md = sections.markdown(&format!(
+    let md = args.report.as_ref().map(|_| {
+        sections.markdown(&format!(
             "Calibration of {} on {}",
             model.name(),
             args.data.data.display()
-        ));
-        io::write_atomic(report, md.as_bytes())?;
+        ))
+    });
+    let render_s = clock.lap();
+    if let (Some(path), Some(md)) = (&args.report, &md) {
+        io::write_atomic(path, md.as_bytes())?;
     }
+    let summary = &report.summary;
+    let write_model = summary.usable || args.allow_unusable;
     // The model last: a failure above (say, an unwritable report) leaves no model behind.
     if write_model {
         io::save_model(&args.out, &calibrated)?;
     }
+    let times = &mut report.stage_times_s;
+    times.read_s = read_s;
+    times.check_s = check_s;
+    times.report_s += render_s;
+    times.write_s = clock.lap();
+    times.total_s = clock.total();
+    if args.verbose {
+        eprintln!("time: {}", times.summary_line());
+    }
+    let summary = &report.summary;
+    let written = write_model.then_some(&args.out);
 
     if args.json {
         emit_json(
