@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use kincal::cell::simulate::{self, NoiseModel, ToleranceModel};
+use kincal::cell::simulate::{self, NoiseModel, READINGS_SEED_SALT, ToleranceModel};
 use kincal::io;
 use kincal::io::plan_csv::read_plan_csv;
 use serde::Serialize;
@@ -16,10 +16,6 @@ use super::inputs::{
     FixtureArgs, ModelArgs, check_outputs, emit, emit_json, load_fixture, load_model,
     parse_key_values, require_suffix, warn_placement,
 };
-
-/// Mixed into the seed for the readings, so that the perturbation and the noise draw from
-/// different streams.
-const READINGS_SEED_SALT: u64 = 0x5eed_da7a;
 
 #[derive(Args)]
 pub struct SimulateArgs {
