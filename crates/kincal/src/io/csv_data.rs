@@ -34,8 +34,7 @@ use nalgebra::Vector3;
 
 use super::csv_records::{Record, Records};
 use super::{
-    Field, IoError, IoErrorKind, Loaded, MAX_ABS_VALUE, Warning, WarningKind, atomic, fmt_f64,
-    underflowed,
+    Field, IoError, IoErrorKind, Loaded, MAX_ABS_VALUE, Warning, WarningKind, underflowed,
 };
 use crate::measure::fixture::Fixture;
 use crate::measure::measurement::{Dataset, Observation, ObservationKind, Reading};
@@ -61,7 +60,7 @@ impl Default for CsvOptions {
 
 /// A known non-joint column (joint columns are kept apart, in `Layout::joints`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-enum Col {
+pub(super) enum Col {
     Kind,
     Pose,
     Chuck,
@@ -77,7 +76,7 @@ enum Col {
 }
 
 /// A header name's meaning: a known column, a unit mistake (the message), or an extra column.
-enum Class {
+pub(super) enum Class {
     Known(Col),
     /// A joint reading (0-based joint) and the unit its suffix gave (`None` for a bare `q1`).
     Joint(usize, Option<JointKind>),
@@ -85,7 +84,7 @@ enum Class {
     Extra,
 }
 
-fn classify(raw: &str) -> Class {
+pub(super) fn classify(raw: &str) -> Class {
     let name = raw.trim().to_ascii_lowercase();
     let known = match name.as_str() {
         "kind" => Some(Col::Kind),
@@ -171,7 +170,7 @@ impl Layout {
     }
 }
 
-fn kind_word(kind: ObservationKind) -> &'static str {
+pub(super) fn kind_word(kind: ObservationKind) -> &'static str {
     match kind {
         ObservationKind::BallBar => "ballbar",
         ObservationKind::Position => "position",
@@ -998,7 +997,7 @@ fn parse_id(
 }
 
 /// A bar cell: a bar's name, else its 1-based index.
-fn resolve_bar(cell: &str, fixture: &Fixture) -> Option<usize> {
+pub(super) fn resolve_bar(cell: &str, fixture: &Fixture) -> Option<usize> {
     let s = trim(cell);
     fixture
         .bar_index(cell)
@@ -1125,176 +1124,6 @@ fn check_units(
         }
     }
     Ok(())
-}
-
-/// The dataset as CSV in the format [`parse_dataset`] reads, floats written so that they read
-/// back bit for bit. The header holds only the columns the readings use (a `kind` column only
-/// when kinds are mixed); bars are written by name, or by index where a name would not read back.
-pub fn write_dataset(data: &Dataset, model: &Model, fixture: &Fixture) -> Result<String, IoError> {
-    let here = Path::new("<csv writer>");
-    if data.n_joints() != model.n_joints() {
-        return Err(IoError::new(
-            IoErrorKind::JointCount,
-            here,
-            format!(
-                "the data has {} joint readings per row and the model {} has {} joints",
-                data.n_joints(),
-                model.name(),
-                model.n_joints()
-            ),
-        ));
-    }
-    let kinds: Vec<ObservationKind> = {
-        let mut k: Vec<_> = data
-            .readings()
-            .iter()
-            .map(|r| r.observation.kind())
-            .collect();
-        k.sort();
-        k.dedup();
-        k
-    };
-    let has = |k| kinds.contains(&k);
-    let ballbar = has(ObservationKind::BallBar);
-    let position = has(ObservationKind::Position);
-    let pose = has(ObservationKind::Pose);
-    let mut header: Vec<String> = Vec::new();
-    if kinds.len() > 1 {
-        header.push("kind".into());
-    }
-    header.push("pose".into());
-    if ballbar {
-        header.push("chuck".into());
-    }
-    if ballbar || position {
-        header.push("sphere".into());
-    }
-    if ballbar {
-        header.push("bar".into());
-    }
-    for (j, joint) in model.joints().iter().enumerate() {
-        header.push(format!("q{}_{}", j + 1, joint.kind.unit()));
-    }
-    if ballbar {
-        header.push("length_mm".into());
-    }
-    if position || pose {
-        header.extend(["x_mm", "y_mm", "z_mm"].map(String::from));
-    }
-    if pose {
-        header.extend(["rx_deg", "ry_deg", "rz_deg"].map(String::from));
-    }
-    let n_known = header.len();
-    for (k, name) in data.extra_names.iter().enumerate() {
-        if !matches!(classify(name), Class::Extra) || data.extra_names[..k].contains(name) {
-            return Err(IoError::new(
-                IoErrorKind::Invalid,
-                here,
-                format!("extra column {name:?} would not read back as an extra column (it is a known column name, a unit mistake or a repeat)"),
-            )
-            .with_field(Field::Column(name.clone())));
-        }
-        header.push(name.clone());
-    }
-    // Bar cells, by name where the name reads back as the same bar.
-    let bar_cells: Vec<String> = (0..fixture.bars.len())
-        .map(|i| {
-            let name = &fixture.bars[i].name;
-            if resolve_bar(name, fixture) == Some(i) && !name.trim().is_empty() {
-                name.clone()
-            } else {
-                (i + 1).to_string()
-            }
-        })
-        .collect();
-
-    let mut w = csv::WriterBuilder::new()
-        .terminator(csv::Terminator::Any(b'\n'))
-        .from_writer(Vec::new());
-    let write_err = |e: csv::Error| IoError::new(IoErrorKind::Io, here, e.to_string());
-    w.write_record(&header).map_err(write_err)?;
-    let n_extra = data.extra_names.len();
-    let mut row: Vec<String> = Vec::with_capacity(header.len());
-    for i in 0..data.len() {
-        let r = data.reading(i);
-        row.clear();
-        row.resize(n_known, String::new());
-        let mut c = 0;
-        let mut put = |row: &mut Vec<String>, on: bool, v: String| {
-            if on {
-                row[c] = v;
-                c += 1;
-            }
-        };
-        let obs = r.observation;
-        put(&mut row, kinds.len() > 1, kind_word(obs.kind()).into());
-        put(&mut row, true, r.pose_id.to_string());
-        let (chuck, sphere, bar) = match obs {
-            Observation::BallBar {
-                chuck, sphere, bar, ..
-            } => (
-                (chuck + 1).to_string(),
-                (sphere + 1).to_string(),
-                match bar_cells.get(bar) {
-                    Some(cell) => cell.clone(),
-                    None => (bar + 1).to_string(),
-                },
-            ),
-            Observation::Position { sphere, .. } => {
-                (String::new(), (sphere + 1).to_string(), String::new())
-            }
-            Observation::Pose { .. } => Default::default(),
-        };
-        put(&mut row, ballbar, chuck);
-        put(&mut row, ballbar || position, sphere);
-        put(&mut row, ballbar, bar);
-        for &v in data.q(i) {
-            put(&mut row, true, fmt_f64(v));
-        }
-        let (length, p, rv) = match obs {
-            Observation::BallBar { length_mm, .. } => (Some(length_mm), None, None),
-            Observation::Position { position_mm, .. } => (None, Some(position_mm), None),
-            Observation::Pose {
-                position_mm,
-                rotation_vector_deg,
-            } => (None, Some(position_mm), Some(rotation_vector_deg)),
-        };
-        put(&mut row, ballbar, length.map(fmt_f64).unwrap_or_default());
-        for k in 0..3 {
-            put(
-                &mut row,
-                position || pose,
-                p.map(|v| fmt_f64(v[k])).unwrap_or_default(),
-            );
-        }
-        for k in 0..3 {
-            put(
-                &mut row,
-                pose,
-                rv.map(|v| fmt_f64(v[k])).unwrap_or_default(),
-            );
-        }
-        row.extend_from_slice(&data.extra_values[i * n_extra..(i + 1) * n_extra]);
-        w.write_record(&row).map_err(write_err)?;
-    }
-    let bytes = w
-        .into_inner()
-        .map_err(|e| IoError::new(IoErrorKind::Io, here, e.to_string()))?;
-    Ok(String::from_utf8(bytes).expect("CSV of UTF-8 strings is UTF-8"))
-}
-
-/// Writes the dataset CSV atomically.
-pub fn save_dataset(
-    path: &Path,
-    data: &Dataset,
-    model: &Model,
-    fixture: &Fixture,
-) -> Result<(), IoError> {
-    let text = write_dataset(data, model, fixture).map_err(|mut e| {
-        e.path = path.to_path_buf();
-        e
-    })?;
-    atomic::write_atomic(path, text.as_bytes())
 }
 
 /// Whether two header names differ only in case or surrounding spaces (`X_mm` and `x_mm`).

@@ -11,6 +11,7 @@
 pub mod atomic;
 pub mod csv_data;
 mod csv_records;
+pub mod csv_write;
 pub mod fixture_toml;
 pub mod json;
 pub mod model_toml;
@@ -28,7 +29,8 @@ use std::fmt;
 use std::path::{Path, PathBuf};
 
 pub use atomic::{check_output, ensure_not_input, same_file, write_all_atomic, write_atomic};
-pub use csv_data::{CsvOptions, load_dataset, parse_dataset, save_dataset, write_dataset};
+pub use csv_data::{CsvOptions, load_dataset, parse_dataset};
+pub use csv_write::{save_dataset, write_dataset};
 pub use fixture_toml::{
     FixtureFile, PoseMmDeg, fixture_to_toml, load_fixture, parse_fixture, save_fixture,
 };
