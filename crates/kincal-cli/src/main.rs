@@ -33,6 +33,12 @@ enum Command {
     Fixture(commands::fixture::FixtureCommand),
     /// Plan ball-bar shells off-line: `kincal plan --out plan.csv`.
     Plan(commands::plan::PlanArgs),
+    /// Predict a plan's accuracy before the robot moves: `kincal predict --plan plan.csv`.
+    Predict(commands::predict::PredictArgs),
+    /// Turn other tools' recordings into the measurement CSV: `kincal import urscript-log --log L
+    /// --plan P --out data.csv`, `kincal import mukca FOLDER... --out data.csv`.
+    #[command(subcommand)]
+    Import(commands::import::ImportCommand),
     /// Simulate ball-bar readings of a perturbed robot: `kincal simulate --plan plan.csv --out data.csv`.
     Simulate(commands::simulate::SimulateArgs),
     /// Calibrate a model from measured data: `kincal calibrate --data data.csv --out calibrated.toml`.
@@ -41,9 +47,6 @@ enum Command {
     Validate(commands::validate::ValidateArgs),
     /// What the data identify: `kincal identifiability --data data.csv`.
     Identifiability(commands::identifiability::IdentifiabilityArgs),
-    /// Convert other tools' recordings: `kincal import mukca FOLDER... --out data.csv`.
-    #[command(subcommand)]
-    Import(commands::import::ImportCommand),
     /// Correct a robot program for the calibration:
     /// `kincal compensate --model cal.toml --nominal puma560 --targets program.csv --out out.csv`.
     Compensate(commands::compensate::CompensateArgs),
@@ -58,6 +61,7 @@ fn main() -> ExitCode {
         Command::Fixture(cmd) => commands::fixture::run(cmd),
         Command::Import(cmd) => commands::import::run(cmd),
         Command::Plan(args) => commands::plan::run(args),
+        Command::Predict(args) => commands::predict::run(args),
         Command::Simulate(args) => commands::simulate::run(args),
         Command::Calibrate(args) => commands::calibrate::run(args),
         Command::Validate(args) => commands::validate::run(args),

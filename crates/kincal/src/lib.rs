@@ -5,6 +5,7 @@ pub mod io;
 pub mod measure;
 pub mod model;
 pub mod paper;
+pub mod random;
 pub mod samples;
 pub mod solve;
 

@@ -61,6 +61,17 @@ fn calibrate_on(nominal: &Model, placements: &[&str]) -> Model {
         "{placements:?}: {}",
         report.summary.usable_reason
     );
+    // The sockets' place is unknown: the base-frame prediction is a caveat, not the verdict.
+    let ws = report.predicted_workspace.as_ref().unwrap();
+    assert_eq!(
+        ws.rms_mm > wo.max_predicted_error_mm,
+        report
+            .summary
+            .usable_reason
+            .contains("caveat: the world frame is not seen"),
+        "{placements:?}: {}",
+        report.summary.usable_reason
+    );
     let ident = report.identifiability.as_ref().unwrap();
     let gauge = ident
         .gauge

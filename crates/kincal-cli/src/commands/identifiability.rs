@@ -6,8 +6,8 @@ use std::fmt::Write as _;
 use anyhow::Result;
 use clap::Args;
 use kincal::Problem;
+use kincal::cell::predict::Observability;
 use kincal::solve::identifiability::{self, Identifiability, IdentifiabilityOptions, PairingTable};
-use kincal::solve::rank::DEFAULT_RANK_TOLERANCE;
 use serde::Serialize;
 
 use super::inputs::{DataArgs, check_names, emit, emit_json, load_inputs, split_names};
@@ -35,13 +35,15 @@ pub struct IdentifiabilityArgs {
     #[arg(long, value_delimiter = ',')]
     free: Vec<String>,
     /// Relative singular value below which a direction counts as unidentified.
-    #[arg(long, default_value_t = DEFAULT_RANK_TOLERANCE)]
+    // Written "1e-9", not clap's "0.000000001"; a test checks it is DEFAULT_RANK_TOLERANCE.
+    #[arg(long, default_value = "1e-9")]
     rank_tolerance: f64,
 }
 
 #[derive(Serialize)]
 struct IdentJson<'a> {
     analysis: &'a Identifiability,
+    observability: &'a Observability,
     pairings: Option<&'a PairingTable>,
 }
 
@@ -78,11 +80,13 @@ pub fn run(args: IdentifiabilityArgs) -> Result<()> {
     } else {
         None
     };
+    let obs = Observability::from_singular_values(&a.singular_values, a.rank);
     if args.json {
         return emit_json(
             "identifiability",
             &IdentJson {
                 analysis: &a,
+                observability: &obs,
                 pairings: table.as_ref(),
             },
         );
@@ -143,6 +147,15 @@ pub fn run(args: IdentifiabilityArgs) -> Result<()> {
     }
     writeln!(
         s,
+        "observability over the {} identified singular values: O1 (geometric mean) {:.4e}, O3 (smallest) {:.4e}, O4 (noise amplification) {:.4e}, O5 {:.4e}",
+        obs.identified,
+        obs.o1_geometric_mean,
+        obs.o3_smallest,
+        obs.o4_noise_amplification,
+        obs.o5_harmonic
+    )?;
+    writeln!(
+        s,
         "\nfree ({}): {}",
         a.free.len(),
         a.free
@@ -196,4 +209,13 @@ pub fn run(args: IdentifiabilityArgs) -> Result<()> {
         }
     }
     emit(&s)
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn the_printed_rank_tolerance_default_is_the_library_s() {
+        let default: f64 = "1e-9".parse().unwrap();
+        assert_eq!(default, kincal::solve::rank::DEFAULT_RANK_TOLERANCE);
+    }
 }

@@ -13,7 +13,7 @@ use kincal::io::json::Versioned;
 use kincal::io::scales_toml;
 use kincal::io::urdf::{self, ImportOptions};
 use kincal::io::{self, CsvOptions, PoseMmDeg, Warning};
-use kincal::{Dataset, Fixture, Model, NoiseSigmas, samples};
+use kincal::{Chain, Dataset, Fixture, Model, NoiseSigmas, samples};
 
 /// Warnings printed one by one before the rest are only counted.
 const MAX_WARNINGS_SHOWN: usize = 10;
@@ -228,6 +228,17 @@ pub fn load_model_among(
     specs.extend_from_slice(others);
     check_chain_used(&args.chain, &specs)?;
     let loaded = load_model_spec(&args.model, &args.chain, root_in_world(fixture))?;
+    if loaded.urdf.is_none()
+        && let (Some(_), Some(fx)) = (&fixture.root_in_world, &fixture.path)
+    {
+        bail!(
+            "--fixture {}: its [root_in_world] places a URDF robot's base link, but --model {} \
+             is a kincal model, whose first link ([[link]] 1) places its base in the world: \
+             move the placement into that link, or remove [root_in_world]",
+            fx.display(),
+            args.model
+        );
+    }
     Ok((loaded.model, loaded.files))
 }
 
@@ -251,6 +262,27 @@ pub fn require_suffix(option: &str, path: &Path, suffixes: &[&str], writes: &str
         path.display(),
         want.join(" or ")
     )
+}
+
+/// Warns on stderr when the robot's base (joint 1's origin) stands on the fixture: a robot
+/// placed there (a URDF without `[root_in_world]` sits on chuck 1) gives readings no real cell
+/// could, and a calibration that starts far from the truth.
+pub fn warn_placement(model: &Model, fixture: &Fixture) {
+    let base = Chain::new(model).base_world_mm();
+    if let Some(p) = fixture.base_placement(&base)
+        && p.inside_fixture
+    {
+        eprintln!(
+            "warning: the robot's base (joint 1 at x {} y {} z {} mm in the world frame) stands \
+             inside the fixture, {} mm from chuck {}: place it with the model's first link, or \
+             for a URDF with [root_in_world] in the fixture TOML (docs/formats.md)",
+            fixed(p.base_world_mm[0], 1),
+            fixed(p.base_world_mm[1], 1),
+            fixed(p.base_world_mm[2], 1),
+            fixed(p.nearest_chuck_distance_mm, 1),
+            p.nearest_chuck + 1
+        );
+    }
 }
 
 /// Prints reader warnings to stderr: the first few in full, then a count.
@@ -277,6 +309,7 @@ pub fn load_inputs_among(args: &DataArgs, others: &[&str]) -> Result<Inputs> {
         apply_sigmas(&mut fixture.sigmas, text)?;
     }
     let (model, model_path) = load_model_among(&args.model, &fixture, others)?;
+    warn_placement(&model, &fixture.fixture);
     let loaded = io::load_dataset(&args.data, &model, &fixture.fixture, &CsvOptions::default())?;
     print_warnings(&loaded.warnings, loaded.warnings_not_listed);
     let mut files: Vec<PathBuf> = vec![args.data.clone()];
@@ -291,7 +324,7 @@ pub fn load_inputs_among(args: &DataArgs, others: &[&str]) -> Result<Inputs> {
 }
 
 /// Overrides noise sigmas from `--sigma KEY=VALUE,...`.
-fn apply_sigmas(sigmas: &mut NoiseSigmas, text: &str) -> Result<()> {
+pub fn apply_sigmas(sigmas: &mut NoiseSigmas, text: &str) -> Result<()> {
     let pairs = parse_key_values("--sigma", text)?;
     for (k, (key, v)) in pairs.iter().enumerate() {
         let (key, v) = (key.clone(), *v);
@@ -328,13 +361,15 @@ pub fn split_names(list: &[String]) -> Vec<String> {
         .collect()
 }
 
-/// Checks that every name is one of `known` (the problem's unknowns), naming the option.
+/// Checks that every name is one of `known` (the problem's unknowns; `L2.alpha` names the
+/// unknown `L2.rz`), naming the option.
 pub fn check_names(option: &str, names: &[String], known: &[String]) -> Result<()> {
     for name in names {
-        if !known.iter().any(|k| k == name) {
+        let own = kincal::model::chart::canonical_name(name);
+        if !known.contains(&own) {
             bail!(
-                "{option}: unknown parameter {name:?}; names look like L3.x, L2.beta, J2.offset, \
-                 J6.scale, bar460.offset (`kincal model show MODEL` lists a model's)"
+                "{option}: unknown parameter {name:?}; names look like L3.x, L2.rz (or L2.alpha), \
+                 J2.offset, J6.scale, bar460.offset (`kincal model show MODEL` lists a model's)"
             );
         }
     }

@@ -2,6 +2,7 @@
 
 pub mod benchmark;
 pub mod calibrate;
+pub mod calibrate_report;
 pub mod compensate;
 pub mod demo;
 pub mod fixture;
@@ -11,6 +12,7 @@ pub mod inputs;
 pub mod model;
 pub mod model_view;
 pub mod plan;
+pub mod predict;
 pub mod simulate;
 pub mod urdf;
 pub mod validate;

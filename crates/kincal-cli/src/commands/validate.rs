@@ -5,7 +5,9 @@ use std::fmt::Write as _;
 
 use anyhow::{Result, bail};
 use clap::Args;
-use kincal::solve::diagnostics::{ResidualStats, residual_statistics};
+use kincal::solve::diagnostics::{
+    PointErrorStats, ResidualStats, point_error_statistics, residual_statistics,
+};
 use kincal::solve::sockets::{StationSocketFigures, fit_stations, socket_figures};
 use kincal::solve::validate::endpoint_errors_over_points;
 use kincal::{Model, Problem};
@@ -58,6 +60,10 @@ struct ValidateJson {
     before: Option<Vec<ResidualStats>>,
     /// Statistics of `--model`.
     after: Vec<ResidualStats>,
+    /// Per measured point (position and pose readings): the 3-D distance |measured - computed|,
+    /// one per reading, of the reference (if given) and of `--model`.
+    point_before: Option<Vec<PointErrorStats>>,
+    point_after: Vec<PointErrorStats>,
     /// End-point errors against `--truth` (the reference's first, if given).
     truth_errors: Vec<TruthErrors>,
     /// Socket figures per station of the reference (if given) and of `--model`.
@@ -99,20 +105,28 @@ pub fn run(args: ValidateArgs) -> Result<()> {
         Some(spec) => Some(load_other("--reference", spec, &args, &inputs)?),
     };
     // Statistics of `model`: at the stations' closed-form start, or re-fitted (robot held).
-    let stats = |model: &Model| -> Result<Vec<ResidualStats>> {
+    type Stats = (Vec<ResidualStats>, Vec<PointErrorStats>);
+    let stats = |model: &Model| -> Result<Stats> {
         let stations = build_stations(&inputs, model)?;
         let problem = Problem {
             stations: stations.as_ref(),
             ..Problem::new(model, &fx.fixture, &inputs.data, fx.sigmas)
         };
-        if args.fit_stations && stations.is_some() {
-            let fit = fit_stations(&problem)?;
-            return Ok(residual_statistics(&problem, &fit.params));
-        }
-        Ok(residual_statistics(&problem, &problem.initial_params()))
+        let params = if args.fit_stations && stations.is_some() {
+            fit_stations(&problem)?.params
+        } else {
+            problem.initial_params()
+        };
+        Ok((
+            residual_statistics(&problem, &params),
+            point_error_statistics(&problem, &params),
+        ))
     };
-    let after = stats(&inputs.model)?;
-    let before = reference.as_ref().map(stats).transpose()?;
+    let (after, point_after) = stats(&inputs.model)?;
+    let (before, point_before) = match reference.as_ref().map(stats).transpose()? {
+        Some((b, p)) => (Some(b), Some(p)),
+        None => (None, None),
+    };
     let sockets_after = socket_figures(&inputs.model, &fx.fixture, &inputs.data);
     let sockets_before = reference
         .as_ref()
@@ -142,6 +156,8 @@ pub fn run(args: ValidateArgs) -> Result<()> {
                 readings: inputs.data.len(),
                 before,
                 after,
+                point_before,
+                point_after,
                 truth_errors,
                 sockets_before,
                 sockets_after,
@@ -152,7 +168,8 @@ pub fn run(args: ValidateArgs) -> Result<()> {
     let mut s = String::new();
     writeln!(
         s,
-        "{} readings; residual = measured - computed, in each kind's unit",
+        "{} readings; residual = measured - computed, in each kind's unit, per coordinate (a \
+         position reading counts 3; the mean is of the signed x, y and z)",
         inputs.data.len()
     )?;
     writeln!(
@@ -193,6 +210,33 @@ pub fn run(args: ValidateArgs) -> Result<()> {
             }
         } else {
             line(&mut s, "model", a);
+        }
+    }
+    if !point_after.is_empty() {
+        writeln!(
+            s,
+            "\nper measured point: the 3-D distance |measured - computed| (mm), one per reading"
+        )?;
+        writeln!(
+            s,
+            "{:<16} {:<10} {:>7} {:>10} {:>10} {:>10} {:>10} {:>10} {:>10}",
+            "kind", "model", "points", "RMS", "mean", "p50", "p95", "p99", "max"
+        )?;
+        let refs = point_before.iter().flatten().map(|p| ("reference", p));
+        for (label, p) in refs.chain(point_after.iter().map(|p| ("model", p))) {
+            writeln!(
+                s,
+                "{:<16} {:<10} {:>7} {:>10} {:>10} {:>10} {:>10} {:>10} {:>10}",
+                format!("{:?}", p.kind),
+                label,
+                p.points,
+                num(p.rms_mm, 5),
+                num(p.mean_mm, 5),
+                num(p.p50_mm, 5),
+                num(p.p95_mm, 5),
+                num(p.p99_mm, 5),
+                num(p.max_mm, 5)
+            )?;
         }
     }
     if !truth_errors.is_empty() {

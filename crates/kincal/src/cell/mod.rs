@@ -1,11 +1,12 @@
 //! The robot cell off-line: inverse kinematics ([`ik`]), measurement planning ([`plan`]), the
-//! simulated robot and its noise ([`simulate`], seeded by [`random`]) and the paper's
+//! simulated robot and its noise ([`simulate`], seeded by [`crate::random`]) and the paper's
 //! Stewart-platform comparison ([`stewart`]), and compensated robot programs ([`compensate`]).
 
-pub mod align;
 pub mod compensate;
+pub mod exchange;
 pub mod ik;
 pub mod plan;
-pub mod random;
+pub mod predict;
+pub mod select;
 pub mod simulate;
 pub mod stewart;

@@ -11,6 +11,7 @@
 pub mod atomic;
 pub mod csv_data;
 mod csv_records;
+pub mod csv_write;
 pub mod fixture_toml;
 pub mod json;
 pub mod model_toml;
@@ -23,12 +24,14 @@ pub mod ur_kinematics;
 pub mod urdf;
 pub mod urdf_export;
 pub mod urdf_patch;
+pub mod urscript;
 
 use std::fmt;
 use std::path::{Path, PathBuf};
 
 pub use atomic::{check_output, ensure_not_input, same_file, write_all_atomic, write_atomic};
-pub use csv_data::{CsvOptions, load_dataset, parse_dataset, save_dataset, write_dataset};
+pub use csv_data::{CsvOptions, load_dataset, parse_dataset};
+pub use csv_write::{save_dataset, write_dataset};
 pub use fixture_toml::{
     FixtureFile, PoseMmDeg, fixture_to_toml, load_fixture, parse_fixture, save_fixture,
 };
@@ -315,5 +318,10 @@ pub(crate) fn underflowed(s: &str) -> bool {
 /// The shortest decimal text that parses back to exactly `v` (Rust's `{:?}`: `460.0`, `0.1`,
 /// `1e-7`, `inf`). Valid both as a TOML float and for Rust's `f64::from_str`.
 pub(crate) fn fmt_f64(v: f64) -> String {
-    format!("{v:?}")
+    // `{:?}` is the shortest text that reads back to the same bits; -0 is written 0.
+    if v == 0.0 {
+        "0.0".to_string()
+    } else {
+        format!("{v:?}")
+    }
 }

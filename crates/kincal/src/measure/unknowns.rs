@@ -48,7 +48,8 @@ impl Unknown {
         if i < n_model {
             return Unknown {
                 kind: UnknownKind::Model(model.kind(i)),
-                name: model.param_name(i),
+                // Link rotations are chart coordinates (model::chart): L3.rz, not L3.alpha.
+                name: crate::model::chart::unknown_name(model, i),
                 unit: model.param_unit(i),
             };
         }
@@ -71,7 +72,7 @@ pub struct Unknowns {
 /// A name given by the user that is not one of the unknowns.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 #[error(
-    "{field}: unknown parameter {name:?} (names look like L3.x, L2.beta, J2.offset, J6.scale, bar460.offset)"
+    "{field}: unknown parameter {name:?} (names look like L3.x, L2.rz (or L2.alpha), J2.offset, J6.scale, bar460.offset)"
 )]
 pub struct UnknownName {
     pub field: &'static str,
@@ -128,8 +129,10 @@ impl Unknowns {
     pub fn names(&self) -> Vec<String> {
         self.list.iter().map(|u| u.name.clone()).collect()
     }
-    /// Flat index of the unknown named `name`.
+    /// Flat index of the unknown named `name` (`L3.alpha`, `L3.beta`, `L3.gamma` name the
+    /// chart's `L3.rz`, `L3.ry`, `L3.rx`).
     pub fn find(&self, name: &str) -> Option<usize> {
+        let name = crate::model::chart::canonical_name(name);
         self.list.iter().position(|u| u.name == name)
     }
     /// Flat indices of `names`, in order; `field` names the option in the error.

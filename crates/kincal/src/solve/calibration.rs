@@ -7,15 +7,22 @@
 use serde::Serialize;
 
 use crate::measure::problem::Problem;
+use crate::measure::residual::NoiseSigmas;
 use crate::model::{FreeSet, Model, ModelError};
-use crate::solve::diagnostics::{Outlier, ResidualStats, outlier_report, residual_statistics};
+use crate::solve::diagnostics::{
+    GroupStats, Outlier, PointErrorStats, ResidualStats, group_statistics, outlier_report,
+    point_error_statistics, residual_statistics,
+};
+use crate::solve::gauge::Gauge;
 use crate::solve::identifiability::{
     self, Identifiability, IdentifiabilityError, IdentifiabilityOptions,
 };
 use crate::solve::lm::{self, CalibrationOptions, CalibrationSummary, SolveError};
 use crate::solve::sockets::{StationSocketFigures, socket_figures};
 use crate::solve::timing::{StageClock, StageTimes};
-use crate::solve::uncertainty::{self, Uncertainty, UncertaintyOptions};
+use crate::solve::uncertainty::{
+    self, DataAccuracy, EndpointPrediction, Uncertainty, UncertaintyOptions,
+};
 
 /// How the held-fixed set is chosen.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
@@ -48,6 +55,11 @@ pub struct WorkflowOptions {
     pub uncertainty: UncertaintyOptions,
     /// Readings whose weighted residual exceeds this many sigma are listed. Default 4.
     pub outlier_threshold_sigma: f64,
+    /// A usable result is flagged "poorly determined" (and made not usable) when the predicted
+    /// end-point position uncertainty over the joints' ranges
+    /// ([`CalibrationReport::predicted_workspace`], mm RMS) is above this. Default 1 mm: several
+    /// times what a ball-bar or tracker calibration of a 1 m arm reaches.
+    pub max_predicted_error_mm: f64,
 }
 
 impl Default for WorkflowOptions {
@@ -60,6 +72,7 @@ impl Default for WorkflowOptions {
             identifiability: IdentifiabilityOptions::default(),
             uncertainty: UncertaintyOptions::default(),
             outlier_threshold_sigma: 4.0,
+            max_predicted_error_mm: 1.0,
         }
     }
 }
@@ -69,13 +82,15 @@ impl Default for WorkflowOptions {
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum WorkflowError {
     #[error(
-        "{field}: unknown parameter {name:?} (names look like L3.x, L2.beta, J2.offset, J6.scale, bar460.offset)"
+        "{field}: unknown parameter {name:?} (names look like L3.x, L2.rz (or L2.alpha), J2.offset, J6.scale, bar460.offset)"
     )]
     UnknownName { field: &'static str, name: String },
     #[error("{0} is given both to fix and to keep free")]
     FixedAndFree(String),
     #[error("option outlier_threshold_sigma = {0}: want a finite positive number")]
     OutlierThreshold(f64),
+    #[error("option max_predicted_error_mm = {0}: want a finite positive number")]
+    PredictedThreshold(f64),
     #[error("choosing the parameters to hold fixed (identifiability analysis): {0}")]
     Identifiability(#[from] IdentifiabilityError),
     #[error(transparent)]
@@ -84,7 +99,9 @@ pub enum WorkflowError {
     Model(#[from] ModelError),
 }
 
-/// One row of the parameter table: an unknown before and after, in its unit.
+/// One row of the parameter table: an unknown before and after, in its unit. Link angles are
+/// the model's (alpha, beta, gamma, as the model file writes them), their deviations propagated
+/// from the chart coordinates the solve used ([`Uncertainty::model_std_devs`]).
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct ParameterRow {
     pub name: String,
@@ -121,8 +138,22 @@ pub struct CalibrationReport {
     /// The correlation threshold of `uncertainty.correlations`.
     pub correlation_threshold: f64,
     pub outlier_threshold_sigma: f64,
-    /// Readings beyond `outlier_threshold_sigma`, largest first.
+    /// Readings beyond `outlier_threshold_sigma` of the stated sigmas, largest first.
     pub outliers: Vec<Outlier>,
+    /// The stated sigmas (the weights) the outliers are counted against.
+    pub stated_sigmas: NoiseSigmas,
+    /// Readings beyond `outlier_threshold_sigma` of the fitted sigma (the stated sigmas times
+    /// `uncertainty.residual_sigma`): those that stand out of the fit's own scatter. Equals
+    /// `outliers.len()` when there are no uncertainty figures.
+    pub outliers_beyond_fitted_sigma: usize,
+    /// Per-point 3-D position errors (laser-tracker and pose readings) before and after.
+    pub point_errors_before: Vec<PointErrorStats>,
+    pub point_errors_after: Vec<PointErrorStats>,
+    /// Residual statistics per pairing (chuck, sphere, bar), tracked sphere or pose, after.
+    pub groups: Vec<GroupStats>,
+    /// The predicted end-point accuracy over the data's configurations (none without
+    /// uncertainty figures).
+    pub predicted_accuracy: Option<DataAccuracy>,
     /// Whether the bar offsets are among the unknowns (they are not part of a model file).
     pub bar_offsets_identified: bool,
     /// Readings per station (name, count), when the problem has stations.
@@ -131,6 +162,13 @@ pub struct CalibrationReport {
     /// start model and of the calibrated one, when the data hold socket readings.
     pub sockets_before: Vec<StationSocketFigures>,
     pub sockets_after: Vec<StationSocketFigures>,
+    /// The predicted end-point position uncertainty (mm) at the readings' configurations and
+    /// points, from the covariance; `None` without covariance.
+    pub predicted_at_readings: Option<EndpointPrediction>,
+    /// The same over 400 configurations drawn within the joint limits (seeded): what the
+    /// calibrated robot is good for across its workspace, judged against
+    /// [`WorkflowOptions::max_predicted_error_mm`].
+    pub predicted_workspace: Option<EndpointPrediction>,
     /// Wall time of the stages run here (identifiability, solve, uncertainty, report); a caller
     /// that reads and writes files adds its own.
     pub stage_times_s: StageTimes,
@@ -190,6 +228,10 @@ pub fn calibrate_with_report(
     if !(threshold.is_finite() && threshold > 0.0) {
         return Err(WorkflowError::OutlierThreshold(threshold));
     }
+    let max_mm = options.max_predicted_error_mm;
+    if !(max_mm.is_finite() && max_mm > 0.0) {
+        return Err(WorkflowError::PredictedThreshold(max_mm));
+    }
     let mut clock = StageClock::start();
     let mut times = StageTimes::default();
     let (requested, _, free_names) = requested_free_set(problem, options)?;
@@ -215,7 +257,7 @@ pub fn calibrate_with_report(
         free: Some(free.clone()),
         ..options.solver.clone()
     };
-    let summary = lm::calibrate(problem, &solver)?;
+    let mut summary = lm::calibrate(problem, &solver)?;
     times.solve_s = clock.lap();
     let residuals_before = residual_statistics(problem, &initial);
     times.report_s = clock.lap();
@@ -226,16 +268,54 @@ pub fn calibrate_with_report(
         };
     times.uncertainty_s = clock.lap();
     let outliers = outlier_report(problem, &summary.params, threshold);
-    let std_of = |i: usize| {
-        unc.as_ref()
+    let outliers_beyond_fitted_sigma = match &unc {
+        Some(u) if u.residual_sigma > 0.0 => {
+            outlier_report(problem, &summary.params, threshold * u.residual_sigma).len()
+        }
+        _ => outliers.len(),
+    };
+    let predicted_accuracy = unc
+        .as_ref()
+        .and_then(|u| u.predicted_data_accuracy(problem, &summary.params).ok());
+    let (predicted_at_readings, predicted_workspace) = match &unc {
+        Some(u) => (
+            Some(u.predicted_over_readings(problem, &summary.params, PREDICTION_CONFIGS)),
+            Some(u.predicted_over_workspace(
+                problem,
+                &summary.params,
+                PREDICTION_CONFIGS,
+                PREDICTION_SEED,
+            )),
+        ),
+        None => (None, None),
+    };
+    let gauge = identifiability.as_ref().and_then(|i| i.gauge.as_ref());
+    judge_prediction(
+        &mut summary,
+        predicted_workspace.as_ref(),
+        options.max_predicted_error_mm,
+        gauge,
+    );
+    let model_std = unc
+        .as_ref()
+        .map(|u| u.model_std_devs(problem, &summary.params));
+    let n_model = problem.model.n_params();
+    let std_of = |i: usize| match &model_std {
+        Some(m) if i < n_model => m[i].filter(|_| summary.free.is_free(i)),
+        _ => unc
+            .as_ref()
             .and_then(|u| u.params.iter().find(|p| p.index == i))
-            .and_then(|p| p.std_dev)
+            .and_then(|p| p.std_dev),
     };
     let parameters = unknowns
         .iter()
         .enumerate()
         .map(|(i, u)| ParameterRow {
-            name: u.name.clone(),
+            name: if i < n_model {
+                problem.model.param_name(i)
+            } else {
+                u.name.clone()
+            },
             unit: u.unit.to_string(),
             before: initial[i],
             after: summary.params[i],
@@ -265,6 +345,8 @@ pub fn calibrate_with_report(
             )
         }
     };
+    let point_errors_after = point_error_statistics(problem, &summary.params);
+    let groups = group_statistics(problem, &summary.params);
     Ok(CalibrationReport {
         station_readings,
         sockets_before,
@@ -282,11 +364,73 @@ pub fn calibrate_with_report(
         correlation_threshold: options.uncertainty.correlation_threshold,
         outlier_threshold_sigma: threshold,
         outliers,
+        stated_sigmas: problem.sigmas,
+        outliers_beyond_fitted_sigma,
+        point_errors_before: point_error_statistics(problem, &initial),
+        point_errors_after,
+        groups,
+        predicted_accuracy,
         bar_offsets_identified: problem.identify_bar_offsets,
+        predicted_at_readings,
+        predicted_workspace,
         stage_times_s: StageTimes {
             report_s: times.report_s + clock.lap(),
             total_s: clock.total(),
             ..times
         },
     })
+}
+
+/// Configurations the predicted end-point uncertainty is taken over.
+const PREDICTION_CONFIGS: usize = 400;
+/// Seed of the configurations within the joint limits.
+const PREDICTION_SEED: u64 = 0x5eed_0e0d;
+
+/// A usable result whose predicted end-point uncertainty over the joints' ranges is above
+/// `max_mm` becomes "poorly determined", naming the unknowns that contribute most; a usable one
+/// gets the figure in its reason. When the data do not see the world (`gauge`: every socket
+/// unknown), positions relative to the base are not what they measure: the figure is stated as a
+/// caveat and does not decide the verdict.
+fn judge_prediction(
+    summary: &mut CalibrationSummary,
+    e: Option<&EndpointPrediction>,
+    max_mm: f64,
+    gauge: Option<&Gauge>,
+) {
+    let Some(e) = e.filter(|_| summary.usable) else {
+        return;
+    };
+    if e.rms_mm <= max_mm {
+        summary.usable_reason += &format!(
+            "; predicted end-point uncertainty {:.4} mm RMS over the joints' ranges",
+            e.rms_mm
+        );
+        return;
+    }
+    let worst: Vec<String> = e
+        .contributions_mm
+        .iter()
+        .take(3)
+        .map(|(name, mm)| format!("{name} ({mm:.3} mm)"))
+        .collect();
+    if let Some(g) = gauge {
+        summary.usable_reason += &format!(
+            "; caveat: {} is not seen ({}), so positions relative to the base are poorly \
+             determined: {:.3} mm RMS predicted over the joints' ranges (worst: {}); readings \
+             at known points (a known socket, a tracker) would fix them",
+            g.what,
+            g.convention,
+            e.rms_mm,
+            worst.join(", ")
+        );
+        return;
+    }
+    summary.usable = false;
+    summary.usable_reason = format!(
+        "poorly determined: the predicted end-point uncertainty is {:.3} mm RMS over the joints' \
+         ranges (max {:.3} mm) > {max_mm} mm; worst determined: {}",
+        e.rms_mm,
+        e.max_mm,
+        worst.join(", ")
+    );
 }

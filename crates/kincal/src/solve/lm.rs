@@ -1,7 +1,9 @@
 //! Levenberg-Marquardt identification (paper eq. 7-10), Ceres style: a [`Problem`], plain
 //! [`CalibrationOptions`], and a [`CalibrationSummary`] that says what happened.
 //!
-//! Each iteration solves, on the free parameters only,
+//! The unknowns are the chart coordinates of [`crate::model::chart`] (link rotations as small
+//! rotations about orthonormal axes, re-centred after every step), so no link geometry makes the
+//! problem singular. Each iteration solves, on the free parameters only,
 //! `(J^T J + lambda D) dp = J^T r`, with `D` the running maximum of `diag(J^T J)` over the
 //! iterations (Marquardt's scaling as MINPACK keeps it), so that mm, degrees and unitless scales
 //! are damped alike. The system is solved in the scaled variables `y = D^(1/2) dp`, where the
@@ -23,17 +25,18 @@ use serde::Serialize;
 
 use crate::measure::problem::Problem;
 use crate::measure::problem::ProblemError;
-use crate::model::FreeSet;
+use crate::model::chart::retract;
+use crate::model::{FreeSet, LINK_PARAMS};
 use crate::solve::diagnostics::{InlierFit, ResidualStats, inlier_fit, residual_statistics};
-use crate::solve::experiment::{ExperimentLimits, experiment_limits};
+use crate::solve::experiment::experiment_limits;
 use crate::solve::loss::{Loss, LossError};
 use crate::solve::normal::{
     NormalEquations, accumulate, accumulate_free, all_residuals, evaluate_cost,
 };
 use crate::solve::null_projection::NullConstraint;
+use crate::solve::placement::{SensorPlacement, sensor_placement};
 use crate::solve::rank::{
-    DEFAULT_RANK_TOLERANCE, NORMAL_EQUATIONS_FLOOR, RankOptions, ScaledFactor, rank_from_normal,
-    scaled_factor,
+    DEFAULT_RANK_TOLERANCE, NORMAL_EQUATIONS_FLOOR, ScaledFactor, free_and_all_ranks,
 };
 
 /// Most LM iterations a solve may be given ([`CalibrationOptions::max_iterations`]).
@@ -91,12 +94,16 @@ pub struct CalibrationOptions {
     pub rank_tolerance: f64,
     /// The result is usable only if the data determine everything data of their kind can: the
     /// rank over all unknowns, free or fixed ([`CalibrationSummary::rank_all_unknowns`]), must
-    /// reach [`ExperimentLimits::kind_max_identifiable`] (36 for the PUMA with ball-bar or pose
+    /// reach [`crate::solve::experiment::ExperimentLimits::kind_max_identifiable`] (36 for the PUMA with ball-bar or pose
     /// data), or the residual count if smaller. A set-up with collinear chucks, one pairing or a
     /// joint that never moved then gives a not-usable verdict that says how many directions are
     /// missing, whichever parameters are held fixed. Default true; set false to use a
     /// deliberately partial experiment.
     pub require_identified: bool,
+    /// When the readings are positions or poses (no ball-bar lengths) and all of L1 is free,
+    /// start from the closed-form placement of the sensor frame ([`crate::solve::placement`]):
+    /// a tracker or camera may stand anywhere. Default true.
+    pub place_sensor_frame: bool,
 }
 
 impl Default for CalibrationOptions {
@@ -118,6 +125,7 @@ impl Default for CalibrationOptions {
             max_reduced_chi_square: 4.0,
             rank_tolerance: DEFAULT_RANK_TOLERANCE,
             require_identified: true,
+            place_sensor_frame: true,
         }
     }
 }
@@ -287,13 +295,16 @@ pub struct CalibrationSummary {
     pub n_free: usize,
     /// Numerical rank of the scaled free Jacobian at the end (`rank_tolerance`).
     pub rank: usize,
+    /// The same at the start; a result whose two ranks differ is not usable.
+    pub rank_start: usize,
     /// `n_free - rank`: free directions the data do not determine. LM leaves them at their
     /// start values (they see no gradient).
     pub undetermined: usize,
     /// The rank the kind of data could reach with a complete set-up
-    /// ([`ExperimentLimits::kind_max_identifiable`]).
+    /// ([`crate::solve::experiment::ExperimentLimits::kind_max_identifiable`]).
     pub kind_max_identifiable: usize,
-    /// Numerical rank of the scaled Jacobian over every unknown, free or fixed: what these data
+    /// Numerical rank of the scaled Jacobian over every unknown, free or fixed, the smaller of
+    /// its values at the start and at the solution: what these data
     /// determine whatever is held.
     pub rank_all_unknowns: usize,
     /// `n_residuals - rank`.
@@ -316,6 +327,9 @@ pub struct CalibrationSummary {
     /// equations decided them, or the solution is not finite); the uncertainty figures reuse it.
     #[serde(skip)]
     pub factor: Option<ScaledFactor>,
+    /// The closed-form placement of the sensor frame the solve started from, if it applied
+    /// ([`CalibrationOptions::place_sensor_frame`]).
+    pub sensor_placement: Option<SensorPlacement>,
 }
 
 impl CalibrationSummary {
@@ -354,6 +368,9 @@ impl CalibrationSummary {
             self.rank
         );
         let _ = writeln!(s, "  loss                 {:?}", self.loss);
+        if let Some(p) = &self.sensor_placement {
+            let _ = writeln!(s, "  sensor frame         {}", p.describe());
+        }
         let _ = writeln!(s, "  initial cost         {:.6e}", self.initial_cost);
         let _ = writeln!(s, "  final cost           {:.6e}", self.final_cost);
         let _ = writeln!(s, "  reduced chi-square   {:.4}", self.reduced_chi_square);
@@ -501,6 +518,15 @@ fn calibrate_on_pool(
         });
     }
     problem.check(&p)?;
+    let l1_free = (0..LINK_PARAMS).all(|i| free.is_free(i));
+    let sensor_placement = if options.place_sensor_frame && l1_free {
+        sensor_placement(problem, &p)
+    } else {
+        None
+    };
+    if let Some(s) = &sensor_placement {
+        p[..LINK_PARAMS].copy_from_slice(&s.l1_after);
+    }
     let loss = options.loss;
     // The steps need the free columns only; the rank over every unknown at the end needs all.
     // A trial that looks like the last one (its predicted decrease near the tolerance) gets all
@@ -516,12 +542,24 @@ fn calibrate_on_pool(
     let looks_last = |predicted: f64, cost: f64| {
         predicted <= LAST_STEP_GUESS * options.function_tolerance * cost
     };
-    let mut ne = normal(&p, false);
-    let mut ne_full = all_free;
+    // The start's ranks need every column, as the end's do.
+    let mut ne = normal(&p, true);
+    let mut ne_full = true;
     if !ne.cost.is_finite() || ne.jtj.iter().any(|v| !v.is_finite()) {
         return Err(first_non_finite(problem, &p));
     }
     let initial_cost = ne.cost;
+    // The ranks at the start: the free set must be as determined there as at the solution.
+    let kind_max_identifiable = experiment_limits(problem).kind_max_identifiable;
+    let (rank_start, rank_all_start, _) = free_and_all_ranks(
+        problem,
+        &p,
+        &ne.jtj,
+        &free_idx,
+        &options.loss,
+        options.rank_tolerance,
+        kind_max_identifiable,
+    )?;
     let mut dmax: Vec<f64> = free_idx.iter().map(|&j| ne.jtj[(j, j)]).collect();
     // J^T J resolves no null direction below its floor (rounding squares the condition).
     let null_tol = options.rank_tolerance.max(NORMAL_EQUATIONS_FLOOR);
@@ -584,14 +622,17 @@ fn calibrate_on_pool(
         }
         let step_norm_scaled = y.norm();
         let mut trial = p.clone();
+        let mut step = vec![0.0; p.len()];
         let mut dp_norm2 = 0.0;
         let mut p_norm2 = 0.0;
         for (k, &j) in free_idx.iter().enumerate() {
             let dp = y[k] * s[k];
-            trial[j] += dp;
+            step[j] = dp;
             dp_norm2 += dp * dp;
             p_norm2 += p[j] * p[j];
         }
+        // The step is in chart coordinates, re-centred on `p` (model::chart).
+        retract(problem.model, &mut trial, &step);
         problem.retract(&p, &mut trial);
         let ptol = options.parameter_tolerance;
         if dp_norm2.sqrt() <= ptol * (p_norm2.sqrt() + ptol) {
@@ -682,34 +723,20 @@ fn calibrate_on_pool(
     if finite && !ne_full {
         ne = accumulate(problem, &p, &loss);
     }
-    // Ranks at the solution: from the normal equations where they decide it, else on the
-    // scaled factor (one more pass over the data).
-    let all_idx: Vec<usize> = (0..free.len()).collect();
-    let tol = options.rank_tolerance;
-    let ExperimentLimits {
-        kind_max_identifiable,
-        ..
-    } = experiment_limits(problem);
-    let quick = |cols: &[usize]| {
-        finite
-            .then(|| rank_from_normal(&ne.jtj, cols, tol, kind_max_identifiable))
-            .flatten()
-    };
-    let (quick_free, quick_all) = (quick(&free_idx), quick(&all_idx));
-    let factor = if finite && (quick_free.is_none() || quick_all.is_none()) {
-        let opts = RankOptions {
-            rank_tolerance: tol,
-            ..RankOptions::default()
-        };
-        Some(scaled_factor(problem, &p, &loss, &opts)?)
+    let (rank, rank_all_end, factor) = if finite {
+        free_and_all_ranks(
+            problem,
+            &p,
+            &ne.jtj,
+            &free_idx,
+            &options.loss,
+            options.rank_tolerance,
+            kind_max_identifiable,
+        )?
     } else {
-        None
+        (0, 0, None)
     };
-    let count = |quick: Option<usize>, cols: &[usize]| {
-        quick.unwrap_or_else(|| factor.as_ref().map_or(0, |f| f.rank(cols, tol)))
-    };
-    let rank = count(quick_free, &free_idx);
-    let rank_all_unknowns = count(quick_all, &all_idx);
+    let rank_all_unknowns = rank_all_end.min(rank_all_start);
     let dof = m.saturating_sub(rank);
     let reduced_chi_square = if dof > 0 {
         2.0 * ne.cost / dof as f64
@@ -717,7 +744,6 @@ fn calibrate_on_pool(
         0.0
     };
     let undetermined = free_idx.len().saturating_sub(rank);
-    let wanted_rank = kind_max_identifiable.min(m);
     let residuals = if finite {
         residual_statistics(problem, &p)
     } else {
@@ -737,6 +763,7 @@ fn calibrate_on_pool(
             f.inliers, f.downweighted
         )
     });
+    let wanted_rank = kind_max_identifiable.min(m);
     let (usable, usable_reason) = if !finite {
         (false, "non-finite parameters or cost".to_string())
     } else if !termination.is_converged() {
@@ -745,6 +772,14 @@ fn calibrate_on_pool(
         (
             false,
             "no degrees of freedom left to check the fit".to_string(),
+        )
+    } else if rank < rank_start {
+        (
+            false,
+            format!(
+                "the free parameters have rank {rank_start} at the start and {rank} at the \
+                 solution: the estimate moved through parameters the data cannot resolve"
+            ),
         )
     } else if options.require_identified && rank_all_unknowns < wanted_rank {
         (
@@ -798,6 +833,7 @@ fn calibrate_on_pool(
         n_residuals: m,
         n_free: free_idx.len(),
         rank,
+        rank_start,
         undetermined,
         kind_max_identifiable,
         rank_all_unknowns,
@@ -808,5 +844,6 @@ fn calibrate_on_pool(
         held_directions,
         inlier,
         factor,
+        sensor_placement,
     })
 }

@@ -6,7 +6,7 @@
 //!    of encoder scale) and differ in size by orders of magnitude, which would make any singular
 //!    value threshold depend on the choice of units. Each column is divided by its Euclidean norm
 //!    (`J_s = J D^-1`, `D = diag(|J e_j|)`). A column whose norm is at most `rank_tolerance` times
-//!    the largest is one the data do not see at all: it stays zero (never blown up to unit size).
+//!    the largest of its unit (mm, deg, unitless) is one the data do not see at all: it stays zero (never blown up to unit size).
 //! 2. **A streamed R factor.** `J` is folded into the `P x P` triangular factor `R` of its QR
 //!    decomposition block by block ([`crate::solve::qr::StreamedQr`]), so a million readings never
 //!    need the full `J` in memory. `R` has the singular values of `J` to working precision, where
@@ -69,8 +69,8 @@ pub struct ScaledFactor {
     pub r_scaled: DMatrix<f64>,
     /// `|J e_j|` of the weighted, unscaled Jacobian.
     pub column_norms: Vec<f64>,
-    /// Columns the data do not see (norm at or below `rank_tolerance` times the largest): left
-    /// at zero in `r_scaled`.
+    /// Columns the data do not see (norm at or below `rank_tolerance` times the largest column
+    /// of the same unit, mm, deg or unitless): left at zero in `r_scaled`.
     pub unseen: Vec<bool>,
     pub n_rows: usize,
     /// `1/2 sum rho` of the (loss-corrected) residuals at the factor's unknowns.
@@ -152,10 +152,17 @@ pub fn scaled_factor(
         }
     }
     let column_norms = qr.column_norms();
-    let largest = column_norms.iter().fold(0.0f64, |m, &v| m.max(v));
-    let unseen: Vec<bool> = column_norms
-        .iter()
-        .map(|&v| v <= opts.rank_tolerance * largest)
+    // A column is unseen when it is nothing beside the largest column of its own unit: norms of
+    // mm, deg and unitless columns are not comparable (a joint scale's column is thousands of
+    // times a translation's).
+    let unit_of = |j: usize| problem.param_unit(j);
+    let largest_of = |unit| {
+        (0..np)
+            .filter(|&j| unit_of(j) == unit)
+            .fold(0.0f64, |m, j| m.max(column_norms[j]))
+    };
+    let unseen: Vec<bool> = (0..np)
+        .map(|j| column_norms[j] <= opts.rank_tolerance * largest_of(unit_of(j)))
         .collect();
     let mut r_scaled = qr.r();
     for j in 0..np {
@@ -245,4 +252,38 @@ pub fn rank_from_normal(
     }
     let clear = numerical_rank(&s, NORMAL_EQUATIONS_FLOOR);
     (clear == s.len() || clear >= max_rank).then_some(clear)
+}
+
+/// The numerical ranks of the free unknowns `free_idx` and of all unknowns at `params`: from
+/// the normal equations `jtj` (every column) where they decide it, else on the scaled factor
+/// (one more pass over the data), which is returned for the uncertainty figures to reuse.
+pub fn free_and_all_ranks(
+    problem: &Problem,
+    params: &[f64],
+    jtj: &DMatrix<f64>,
+    free_idx: &[usize],
+    loss: &Loss,
+    rank_tolerance: f64,
+    max_rank: usize,
+) -> Result<(usize, usize, Option<ScaledFactor>), ProblemError> {
+    let all_idx: Vec<usize> = (0..params.len()).collect();
+    let quick = |cols: &[usize]| rank_from_normal(jtj, cols, rank_tolerance, max_rank);
+    let (quick_free, quick_all) = (quick(free_idx), quick(&all_idx));
+    let factor = if quick_free.is_none() || quick_all.is_none() {
+        let opts = RankOptions {
+            rank_tolerance,
+            ..RankOptions::default()
+        };
+        Some(scaled_factor(problem, params, loss, &opts)?)
+    } else {
+        None
+    };
+    let count = |quick: Option<usize>, cols: &[usize]| {
+        quick.unwrap_or_else(|| factor.as_ref().map_or(0, |f| f.rank(cols, rank_tolerance)))
+    };
+    Ok((
+        count(quick_free, free_idx),
+        count(quick_all, &all_idx),
+        factor,
+    ))
 }
