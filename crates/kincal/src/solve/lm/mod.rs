@@ -1,0 +1,347 @@
+//! Levenberg-Marquardt identification (paper eq. 7-10), Ceres style: a [`Problem`], plain
+//! [`CalibrationOptions`], and a [`CalibrationSummary`] that says what happened.
+//!
+//! The unknowns are the chart coordinates of [`crate::model::chart`] (link rotations as small
+//! rotations about orthonormal axes, re-centred after every step), so no link geometry makes the
+//! problem singular. Each iteration solves, on the free parameters only,
+//! `(J^T J + lambda D) dp = J^T r`, with `D` the running maximum of `diag(J^T J)` over the
+//! iterations (Marquardt's scaling as MINPACK keeps it), so that mm, degrees and unitless scales
+//! are damped alike. The system is solved in the scaled variables `y = D^(1/2) dp`, where the
+//! matrix has a unit diagonal, by Cholesky; if the factorisation fails (a singular `J^T J` with a
+//! too small lambda) lambda is raised and the step retried. This is what lets the solve run with
+//! all 54 PUMA parameters free although `J^T J` has rank 36: lambda keeps the system regular and
+//! the undetermined directions simply see no gradient.
+//!
+//! A trial step is accepted when the cost falls by at least `min_relative_decrease` of the fall
+//! the linear model predicts; then lambda is multiplied by `lambda_decrease`, otherwise by
+//! `lambda_increase`. After an accepted step the next trial is evaluated with its Jacobian
+//! straight away (it is usually accepted too, and the pass then serves as the next iteration's
+//! normal equations); after a rejected one, with a residual-only pass.
+
+use nalgebra::DMatrix;
+
+use crate::measure::problem::Problem;
+use crate::model::{FreeSet, LINK_PARAMS};
+use crate::solve::diagnostics::{InlierFit, ResidualStats, inlier_fit, residual_statistics};
+use crate::solve::experiment::experiment_limits;
+use crate::solve::loss::Loss;
+use crate::solve::normal::{accumulate, all_residuals};
+use crate::solve::null_projection::NullConstraint;
+use crate::solve::placement::{SensorPlacement, sensor_placement};
+use crate::solve::rank::{NORMAL_EQUATIONS_FLOOR, free_and_all_ranks};
+use iterate::{Iterate, Lm};
+
+mod iterate;
+mod options;
+mod summary;
+
+pub use options::{CalibrationOptions, MAX_ITERATIONS, SolveError};
+pub use summary::{CalibrationSummary, IterationRecord, Termination};
+
+/// Runs the identification. See the module docs for the method.
+pub fn calibrate(
+    problem: &Problem,
+    options: &CalibrationOptions,
+) -> Result<CalibrationSummary, SolveError> {
+    options.validate()?;
+    match options.threads {
+        None => calibrate_on_pool(problem, options),
+        Some(k) => rayon::ThreadPoolBuilder::new()
+            .num_threads(k)
+            .build()
+            .map_err(|e| SolveError::ThreadPool(e.to_string()))?
+            .install(|| calibrate_on_pool(problem, options)),
+    }
+}
+
+fn first_non_finite(problem: &Problem, params: &[f64]) -> SolveError {
+    let r = all_residuals(problem, params);
+    // The first reading with a non-finite residual; if all are finite their sum overflowed.
+    let reading = problem
+        .row_blocks()
+        .find(|b| {
+            r[b.first_row..b.first_row + b.rows]
+                .iter()
+                .any(|v| !v.is_finite())
+        })
+        .map_or(0, |b| b.reading);
+    SolveError::NonFiniteResidual {
+        reading,
+        pose_id: problem.data.reading(reading).pose_id,
+    }
+}
+
+/// Where a solve starts: the free set, its flat indices and the start point.
+struct Start {
+    free: FreeSet,
+    free_idx: Vec<usize>,
+    params: Vec<f64>,
+    sensor_placement: Option<SensorPlacement>,
+}
+
+/// Checks the problem and the options and finds the start (the model's values, with the sensor
+/// frame placed in closed form where that applies).
+fn start(problem: &Problem, options: &CalibrationOptions) -> Result<Start, SolveError> {
+    if problem.data.is_empty() {
+        return Err(SolveError::NoData);
+    }
+    let free = options.free_set(problem)?;
+    let free_idx = free.free_indices();
+    if free_idx.is_empty() {
+        return Err(SolveError::NothingFree);
+    }
+    let m = problem.n_residuals();
+    if m < free_idx.len() {
+        return Err(SolveError::TooFewResiduals {
+            residuals: m,
+            free: free_idx.len(),
+        });
+    }
+    let mut params = problem.initial_params();
+    if let Some(i) = params.iter().position(|v| !v.is_finite()) {
+        return Err(SolveError::NonFiniteStart {
+            name: problem.param_name(i),
+            value: params[i],
+        });
+    }
+    problem.check(&params)?;
+    let l1_free = (0..LINK_PARAMS).all(|i| free.is_free(i));
+    let sensor_placement = if options.place_sensor_frame && l1_free {
+        sensor_placement(problem, &params)
+    } else {
+        None
+    };
+    if let Some(s) = &sensor_placement {
+        params[..LINK_PARAMS].copy_from_slice(&s.l1_after);
+    }
+    Ok(Start {
+        free,
+        free_idx,
+        params,
+        sensor_placement,
+    })
+}
+
+fn calibrate_on_pool(
+    problem: &Problem,
+    options: &CalibrationOptions,
+) -> Result<CalibrationSummary, SolveError> {
+    let Start {
+        free,
+        free_idx,
+        params,
+        sensor_placement,
+    } = start(problem, options)?;
+    let m = problem.n_residuals();
+    let loss = options.loss;
+    // The start's ranks need every column, as the end's do.
+    let ne = accumulate(problem, &params, &loss);
+    if !ne.cost.is_finite() || ne.jtj.iter().any(|v| !v.is_finite()) {
+        return Err(first_non_finite(problem, &params));
+    }
+    let initial_cost = ne.cost;
+    // The ranks at the start: the free set must be as determined there as at the solution.
+    let kind_max_identifiable = experiment_limits(problem).kind_max_identifiable;
+    let ranks = |at: &[f64], jtj: &DMatrix<f64>| {
+        free_and_all_ranks(
+            problem,
+            at,
+            jtj,
+            &free_idx,
+            &options.loss,
+            options.rank_tolerance,
+            kind_max_identifiable,
+        )
+    };
+    let (rank_start, rank_all_start, _) = ranks(&params, &ne.jtj)?;
+    // J^T J resolves no null direction below its floor (rounding squares the condition).
+    let null_tol = options.rank_tolerance.max(NORMAL_EQUATIONS_FLOOR);
+    let lm = Lm {
+        problem,
+        options,
+        free: &free,
+        free_idx: &free_idx,
+        all_free: free_idx.len() == free.len(),
+        null_constraint: NullConstraint::at_start(&ne, &free_idx, null_tol),
+    };
+    let held_directions = lm
+        .null_constraint
+        .as_ref()
+        .map_or(0, NullConstraint::directions);
+    let mut it = Iterate::at_start(params, ne, options.initial_lambda, &free_idx);
+    let mut termination = lm.run(&mut it);
+    let Iterate {
+        p, mut ne, ne_full, ..
+    } = it;
+    let finite = ne.cost.is_finite() && p.iter().all(|v| v.is_finite());
+    if !finite {
+        termination = Termination::NonFinite;
+    }
+    // The rank over every unknown needs the held columns too: one more pass when the last
+    // step was not guessed.
+    if finite && !ne_full {
+        ne = accumulate(problem, &p, &loss);
+    }
+    let (rank, rank_all_end, factor) = if finite {
+        ranks(&p, &ne.jtj)?
+    } else {
+        (0, 0, None)
+    };
+    let rank_all_unknowns = rank_all_end.min(rank_all_start);
+    let dof = m.saturating_sub(rank);
+    let reduced_chi_square = if dof > 0 {
+        2.0 * ne.cost / dof as f64
+    } else {
+        0.0
+    };
+    let undetermined = free_idx.len().saturating_sub(rank);
+    let (residuals, inlier) = fit_statistics(problem, &p, &loss, rank, finite);
+    let (usable, usable_reason) = verdict(&Verdict {
+        options,
+        finite,
+        termination,
+        dof,
+        rank,
+        rank_start,
+        rank_all_unknowns,
+        wanted_rank: kind_max_identifiable.min(m),
+        undetermined,
+        held_directions,
+        reduced_chi_square,
+        inlier,
+    });
+    Ok(CalibrationSummary {
+        termination,
+        usable,
+        usable_reason,
+        initial_cost,
+        final_cost: ne.cost,
+        iterations: it.accepted_steps,
+        total_iterations: it.iteration,
+        trace: it.trace,
+        param_names: (0..p.len()).map(|i| problem.param_name(i)).collect(),
+        params: p,
+        free,
+        n_residuals: m,
+        n_free: free_idx.len(),
+        rank,
+        rank_start,
+        undetermined,
+        kind_max_identifiable,
+        rank_all_unknowns,
+        degrees_of_freedom: dof,
+        reduced_chi_square,
+        residuals,
+        loss,
+        held_directions,
+        inlier,
+        factor,
+        sensor_placement,
+    })
+}
+
+/// The residual statistics at the solution and, for a robust loss, the fit of its inliers (a
+/// robust fit is judged on the readings it treats as Gaussian).
+fn fit_statistics(
+    problem: &Problem,
+    p: &[f64],
+    loss: &Loss,
+    rank: usize,
+    finite: bool,
+) -> (Vec<ResidualStats>, Option<InlierFit>) {
+    if !finite {
+        return (Vec::new(), None);
+    }
+    let inlier = match *loss {
+        Loss::Huber { scale } | Loss::Cauchy { scale } => Some(inlier_fit(problem, p, scale, rank)),
+        Loss::Squared => None,
+    };
+    (residual_statistics(problem, p), inlier)
+}
+
+/// What the verdict of a solve is judged on.
+struct Verdict<'a> {
+    options: &'a CalibrationOptions,
+    finite: bool,
+    termination: Termination,
+    dof: usize,
+    rank: usize,
+    rank_start: usize,
+    rank_all_unknowns: usize,
+    wanted_rank: usize,
+    undetermined: usize,
+    held_directions: usize,
+    reduced_chi_square: f64,
+    inlier: Option<InlierFit>,
+}
+
+/// Whether the result is usable, and why: converged, as determined at the solution as at the
+/// start, identified as far as the data kind allows (if required), residuals at the noise.
+fn verdict(v: &Verdict) -> (bool, String) {
+    let judged_chi_square = v
+        .inlier
+        .map_or(v.reduced_chi_square, |f| f.reduced_chi_square);
+    let judged_on = v.inlier.map_or(String::new(), |f| {
+        format!(
+            " on the {} inliers ({} readings beyond the loss scale down-weighted)",
+            f.inliers, f.downweighted
+        )
+    });
+    let (rank, rank_start, termination) = (v.rank, v.rank_start, v.termination);
+    let (rank_all_unknowns, wanted_rank) = (v.rank_all_unknowns, v.wanted_rank);
+    let (undetermined, held_directions) = (v.undetermined, v.held_directions);
+    if !v.finite {
+        (false, "non-finite parameters or cost".to_string())
+    } else if !termination.is_converged() {
+        (false, format!("did not converge ({termination:?})"))
+    } else if v.dof == 0 {
+        (
+            false,
+            "no degrees of freedom left to check the fit".to_string(),
+        )
+    } else if rank < rank_start {
+        (
+            false,
+            format!(
+                "the free parameters have rank {rank_start} at the start and {rank} at the \
+                 solution: the estimate moved through parameters the data cannot resolve"
+            ),
+        )
+    } else if v.options.require_identified && rank_all_unknowns < wanted_rank {
+        (
+            false,
+            format!(
+                "the data determine only {rank_all_unknowns} of the {wanted_rank} parameters \
+                 data of this kind can identify: see the identifiability analysis for what the \
+                 experiment lacks ({undetermined} free directions held at their start values)"
+            ),
+        )
+    } else if judged_chi_square.is_nan() || judged_chi_square > v.options.max_reduced_chi_square {
+        (
+            false,
+            format!(
+                "residuals far above the noise: reduced chi-square {judged_chi_square:.3}{judged_on} \
+                 > {}",
+                v.options.max_reduced_chi_square
+            ),
+        )
+    } else {
+        let held = if held_directions > 0 {
+            format!(
+                "; {held_directions} free directions not determined by the data at the start, \
+                 held at their start values (every step was kept out of them)"
+            )
+        } else if undetermined > 0 {
+            format!(
+                "; {undetermined} free directions not determined by the data, held at their \
+                 start values"
+            )
+        } else {
+            String::new()
+        };
+        (
+            true,
+            format!("converged, reduced chi-square {judged_chi_square:.3}{judged_on}{held}"),
+        )
+    }
+}
