@@ -3,6 +3,7 @@
 pub mod benchmark;
 pub mod calibrate;
 pub mod calibrate_report;
+pub mod calibrate_text;
 pub mod compensate;
 pub mod demo;
 pub mod fixture;

@@ -13,7 +13,7 @@ use kincal::solve::validate::endpoint_errors_over_points;
 use kincal::{Model, Problem};
 use serde::Serialize;
 
-use super::calibrate::socket_table;
+use super::calibrate_text::socket_table;
 use super::inputs::{
     DataArgs, Inputs, build_stations, emit, emit_json, load_inputs_among, load_model_spec, num,
     root_in_world,
