@@ -148,29 +148,67 @@ pub fn run(args: ValidateArgs) -> Result<()> {
             });
         }
     }
+    let v = ValidateJson {
+        model: inputs.model.name().to_string(),
+        readings: inputs.data.len(),
+        before,
+        after,
+        point_before,
+        point_after,
+        truth_errors,
+        sockets_before,
+        sockets_after,
+    };
     if args.json {
-        return emit_json(
-            "validation",
-            &ValidateJson {
-                model: inputs.model.name().to_string(),
-                readings: inputs.data.len(),
-                before,
-                after,
-                point_before,
-                point_after,
-                truth_errors,
-                sockets_before,
-                sockets_after,
-            },
-        );
+        return emit_json("validation", &v);
     }
+    emit(&validation_text(&v)?)
+}
 
+/// The figures as the terminal shows them.
+fn validation_text(v: &ValidateJson) -> Result<String> {
+    let mut s = residual_text(v)?;
+    if !v.point_after.is_empty() {
+        s.push_str(&point_text(v)?);
+    }
+    if !v.truth_errors.is_empty() {
+        writeln!(
+            s,
+            "\nend-point position error against the true model (every sphere, every reading):"
+        )?;
+        let labels = if v.truth_errors.len() == 2 {
+            vec!["reference", "model"]
+        } else {
+            vec!["model"]
+        };
+        for (label, e) in labels.iter().zip(&v.truth_errors) {
+            writeln!(
+                s,
+                "  {label:<10} RMS {} mm, max {} mm over {} points",
+                num(e.rms_mm, 5),
+                num(e.max_mm, 5),
+                e.points
+            )?;
+        }
+    }
+    if !v.sockets_after.is_empty() {
+        writeln!(
+            s,
+            "\nsocket figures per station (before: --reference, after: --model):"
+        )?;
+        s.push_str(&socket_table(&v.sockets_before, &v.sockets_after));
+    }
+    Ok(s)
+}
+
+/// Residual statistics per kind, of the reference (if given) and of the model.
+fn residual_text(v: &ValidateJson) -> Result<String> {
     let mut s = String::new();
     writeln!(
         s,
         "{} readings; residual = measured - computed, in each kind's unit, per coordinate (a \
          position reading counts 3; the mean is of the signed x, y and z)",
-        inputs.data.len()
+        v.readings
     )?;
     writeln!(
         s,
@@ -193,8 +231,9 @@ pub fn run(args: ValidateArgs) -> Result<()> {
             num(st.p99_abs, 5)
         );
     };
-    for a in &after {
-        if let Some(b) = before
+    for a in &v.after {
+        if let Some(b) = v
+            .before
             .as_ref()
             .and_then(|v| v.iter().find(|b| b.kind == a.kind))
         {
@@ -212,59 +251,36 @@ pub fn run(args: ValidateArgs) -> Result<()> {
             line(&mut s, "model", a);
         }
     }
-    if !point_after.is_empty() {
-        writeln!(
-            s,
-            "\nper measured point: the 3-D distance |measured - computed| (mm), one per reading"
-        )?;
+    Ok(s)
+}
+
+/// The per-point 3-D errors of the reference (if given) and of the model.
+fn point_text(v: &ValidateJson) -> Result<String> {
+    let mut s = String::new();
+    writeln!(
+        s,
+        "\nper measured point: the 3-D distance |measured - computed| (mm), one per reading"
+    )?;
+    writeln!(
+        s,
+        "{:<16} {:<10} {:>7} {:>10} {:>10} {:>10} {:>10} {:>10} {:>10}",
+        "kind", "model", "points", "RMS", "mean", "p50", "p95", "p99", "max"
+    )?;
+    let refs = v.point_before.iter().flatten().map(|p| ("reference", p));
+    for (label, p) in refs.chain(v.point_after.iter().map(|p| ("model", p))) {
         writeln!(
             s,
             "{:<16} {:<10} {:>7} {:>10} {:>10} {:>10} {:>10} {:>10} {:>10}",
-            "kind", "model", "points", "RMS", "mean", "p50", "p95", "p99", "max"
+            format!("{:?}", p.kind),
+            label,
+            p.points,
+            num(p.rms_mm, 5),
+            num(p.mean_mm, 5),
+            num(p.p50_mm, 5),
+            num(p.p95_mm, 5),
+            num(p.p99_mm, 5),
+            num(p.max_mm, 5)
         )?;
-        let refs = point_before.iter().flatten().map(|p| ("reference", p));
-        for (label, p) in refs.chain(point_after.iter().map(|p| ("model", p))) {
-            writeln!(
-                s,
-                "{:<16} {:<10} {:>7} {:>10} {:>10} {:>10} {:>10} {:>10} {:>10}",
-                format!("{:?}", p.kind),
-                label,
-                p.points,
-                num(p.rms_mm, 5),
-                num(p.mean_mm, 5),
-                num(p.p50_mm, 5),
-                num(p.p95_mm, 5),
-                num(p.p99_mm, 5),
-                num(p.max_mm, 5)
-            )?;
-        }
     }
-    if !truth_errors.is_empty() {
-        writeln!(
-            s,
-            "\nend-point position error against the true model (every sphere, every reading):"
-        )?;
-        let labels = if truth_errors.len() == 2 {
-            vec!["reference", "model"]
-        } else {
-            vec!["model"]
-        };
-        for (label, e) in labels.iter().zip(&truth_errors) {
-            writeln!(
-                s,
-                "  {label:<10} RMS {} mm, max {} mm over {} points",
-                num(e.rms_mm, 5),
-                num(e.max_mm, 5),
-                e.points
-            )?;
-        }
-    }
-    if !sockets_after.is_empty() {
-        writeln!(
-            s,
-            "\nsocket figures per station (before: --reference, after: --model):"
-        )?;
-        s.push_str(&socket_table(&sockets_before, &sockets_after));
-    }
-    emit(&s)
+    Ok(s)
 }
