@@ -533,47 +533,64 @@ fn analysis_notes(inp: &NotesInput) -> Vec<String> {
 
 /// The full identifiability analysis of `problem`'s data at unknowns `params` (model parameters,
 /// then bar offsets if identified; usually [`Problem::initial_params`]).
-pub fn analyze(
-    problem: &Problem,
-    params: &[f64],
-    opts: &IdentifiabilityOptions,
-) -> Result<Identifiability, IdentifiabilityError> {
-    opts.validate()?;
-    // Resolve names before the (possibly long) pass over the data.
-    let resolve = |field, names: &[String]| -> Result<Vec<usize>, IdentifiabilityError> {
-        names
-            .iter()
-            .map(|n| find_unknown(problem, field, n))
-            .collect()
-    };
-    let force_free = resolve("force_free", &opts.force_free)?;
-    let mut force_fixed = resolve("force_fixed", &opts.force_fixed)?;
-    // What the data can never see is held by its convention before anything is chosen.
-    let gauge = world_gauge(problem);
-    for n in gauge.iter().flat_map(|g| &g.fixed) {
-        let i = find_unknown(problem, "gauge", n)?;
-        if !force_fixed.contains(&i) {
-            force_fixed.push(i);
+/// The forced and preferred lists as flat indices; the gauge's convention joins the forced fixed.
+struct Forced {
+    free: Vec<usize>,
+    fixed: Vec<usize>,
+    prefer_free: Vec<usize>,
+}
+
+impl Forced {
+    fn resolve(
+        problem: &Problem,
+        opts: &IdentifiabilityOptions,
+    ) -> Result<Forced, IdentifiabilityError> {
+        // Resolve names before the (possibly long) pass over the data.
+        let resolve = |field, names: &[String]| -> Result<Vec<usize>, IdentifiabilityError> {
+            names
+                .iter()
+                .map(|n| find_unknown(problem, field, n))
+                .collect()
+        };
+        let force_free = resolve("force_free", &opts.force_free)?;
+        let mut force_fixed = resolve("force_fixed", &opts.force_fixed)?;
+        // What the data can never see is held by its convention before anything is chosen.
+        for n in world_gauge(problem).iter().flat_map(|g| &g.fixed) {
+            let i = find_unknown(problem, "gauge", n)?;
+            if !force_fixed.contains(&i) {
+                force_fixed.push(i);
+            }
         }
-    }
-    let prefer_free = resolve("prefer_free", &opts.prefer_free)?;
-    if let Some(&i) = force_free.iter().find(|i| force_fixed.contains(i)) {
-        return Err(IdentifiabilityError::ForcedBoth(problem.param_name(i)));
-    }
+        let prefer_free = resolve("prefer_free", &opts.prefer_free)?;
+        if let Some(&i) = force_free.iter().find(|i| force_fixed.contains(i)) {
+            return Err(IdentifiabilityError::ForcedBoth(problem.param_name(i)));
+        }
 
-    let factor = rank::scaled_factor(problem, params, &Loss::Squared, &opts.rank_options())?;
+        Ok(Forced {
+            free: force_free,
+            fixed: force_fixed,
+            prefer_free,
+        })
+    }
+}
+
+/// The free set: a greedy Gram-Schmidt over the scaled columns (twice, for orthogonality to
+/// working precision), in the order forced free, preferred, then the default order; a column
+/// whose remainder is below `tolerance` is held. Forced fixed never enter.
+fn greedy_free(
+    problem: &Problem,
+    factor: &ScaledFactor,
+    forced: &Forced,
+    tolerance: f64,
+    opts: &IdentifiabilityOptions,
+) -> Result<Vec<usize>, IdentifiabilityError> {
     let np = problem.n_params();
-    let s = sorted_singular_values(&factor.r_scaled);
-    let smax = s.first().copied().unwrap_or(0.0);
-    let tolerance = opts.rank_tolerance * smax;
-    let rank = numerical_rank(&s, opts.rank_tolerance);
-    let rank_gap = (rank > 0 && rank < s.len() && s[rank] > 0.0).then(|| s[rank - 1] / s[rank]);
-
+    let (force_free, force_fixed, prefer_free) = (&forced.free, &forced.fixed, &forced.prefer_free);
     // The order to try: forced free, preferred, then the default order; forced fixed never.
     let mut order: Vec<usize> = Vec::with_capacity(np);
     for i in force_free
         .iter()
-        .chain(&prefer_free)
+        .chain(prefer_free)
         .copied()
         .chain(default_free_order(problem))
     {
@@ -582,7 +599,6 @@ pub fn analyze(
         }
     }
 
-    // Greedy Gram-Schmidt (twice, for orthogonality to working precision) in that order.
     let mut basis: Vec<DVector<f64>> = Vec::new();
     let mut free: Vec<usize> = Vec::new();
     for &i in &order {
@@ -608,7 +624,7 @@ pub fn analyze(
             free.push(i);
         } else if force_free.contains(&i) {
             let cols = select_columns(&factor.r_scaled, &free);
-            let c = combination(problem, &factor, &free, &cols, i, opts.combination_drop);
+            let c = combination(problem, factor, &free, &cols, i, opts.combination_drop);
             let text = c
                 .text
                 .split_once('~')
@@ -619,6 +635,26 @@ pub fn analyze(
             });
         }
     }
+    Ok(free)
+}
+
+pub fn analyze(
+    problem: &Problem,
+    params: &[f64],
+    opts: &IdentifiabilityOptions,
+) -> Result<Identifiability, IdentifiabilityError> {
+    opts.validate()?;
+    let forced = Forced::resolve(problem, opts)?;
+    let gauge = world_gauge(problem);
+    let factor = rank::scaled_factor(problem, params, &Loss::Squared, &opts.rank_options())?;
+    let np = problem.n_params();
+    let s = sorted_singular_values(&factor.r_scaled);
+    let smax = s.first().copied().unwrap_or(0.0);
+    let tolerance = opts.rank_tolerance * smax;
+    let rank = numerical_rank(&s, opts.rank_tolerance);
+    let rank_gap = (rank > 0 && rank < s.len() && s[rank] > 0.0).then(|| s[rank - 1] / s[rank]);
+
+    let mut free = greedy_free(problem, &factor, &forced, tolerance, opts)?;
     free.sort_unstable();
     let fixed: Vec<usize> = (0..np).filter(|i| !free.contains(i)).collect();
 
@@ -655,7 +691,7 @@ pub fn analyze(
         rank_gap,
         n_free: free.len(),
         combinations: &combinations,
-        force_fixed: &force_fixed,
+        force_fixed: &forced.fixed,
         rank_tolerance: opts.rank_tolerance,
     });
     if let Some(g) = &gauge {
