@@ -1,0 +1,138 @@
+//! Reconnecting a selection of a plan's data points into a plan the robot can run.
+
+use nalgebra::Vector3;
+use serde::Serialize;
+
+use crate::measure::fixture::Fixture;
+use crate::model::Model;
+use crate::model::kinematics::{Chain, Workspace};
+
+use super::options::{PlanError, PlanOptions};
+use super::planner::{Node, Planner, lat_lon_deg, narrowed_models};
+use super::types::{Plan, PlanPoint, PointKind};
+
+/// What [`reconnect`] did.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct ReconnectReport {
+    /// Moves between kept data points planned afresh (straight, or through new via points).
+    pub replanned_moves: usize,
+    /// Moves for which no fresh path passed the checks, so the candidate plan's own path was
+    /// kept (its dropped data points become via points).
+    pub kept_paths: usize,
+    pub via_points: usize,
+}
+
+/// The data points of `plan` with `keep[k]` set (`k` counting data points), in the plan's order,
+/// connected afresh: between consecutive kept points of one pairing the planner's move checks
+/// (travel, limits, clearance, singularity, branch) and via-point bisection run again; where they
+/// find no path, the plan's own path between the two points is kept, which passed them when the
+/// plan was made. `opts` are the options the plan was made with.
+pub fn reconnect(
+    model: &Model,
+    fixture: &Fixture,
+    opts: &PlanOptions,
+    plan: &Plan,
+    keep: &[bool],
+) -> Result<(Plan, ReconnectReport), PlanError> {
+    if keep.len() != plan.n_data() {
+        return Err(PlanError::InvalidOptions(format!(
+            "{} keep flags for {} data points",
+            keep.len(),
+            plan.n_data()
+        )));
+    }
+    opts.validate(model, fixture)?;
+    let (narrowed, relaxed) = narrowed_models(model, opts)?;
+    let chain = Chain::new(&narrowed);
+    let ws = Workspace::new(&chain);
+    let mut planner = Planner {
+        model: &narrowed,
+        relaxed,
+        chain,
+        ws,
+        fixture,
+        opts,
+        chuck: Vector3::zeros(),
+        sphere: Vector3::zeros(),
+        radius_mm: 0.0,
+        branch: None,
+        max_dev_mm: 0.0,
+    };
+    let mut out = Plan::default();
+    let mut report = ReconnectReport::default();
+    // Index into plan.points of the last kept data point, and its node.
+    let mut last: Option<(usize, Node)> = None;
+    let mut k = 0;
+    for (index, p) in plan.points.iter().enumerate() {
+        if p.kind != PointKind::Data {
+            continue;
+        }
+        let kept = keep[k];
+        k += 1;
+        if !kept {
+            continue;
+        }
+        if p.bar >= fixture.bars.len()
+            || p.chuck >= fixture.chucks_mm.len()
+            || p.sphere >= fixture.spheres_mm.len()
+        {
+            return Err(PlanError::InvalidOptions(format!(
+                "plan point {index}: chuck, sphere or bar outside the fixture"
+            )));
+        }
+        if p.bar != opts.bar {
+            return Err(PlanError::InvalidOptions(format!(
+                "plan point {index} is on bar {}, the options on bar {}",
+                p.bar + 1,
+                opts.bar + 1
+            )));
+        }
+        let node = Node {
+            dir: Planner::shell_dir(p.latitude_deg, p.longitude_deg),
+            q: p.q.clone(),
+        };
+        let same_pairing = last.as_ref().is_some_and(|(i, _)| {
+            let a = &plan.points[*i];
+            (a.chuck, a.sphere, a.bar) == (p.chuck, p.sphere, p.bar)
+        });
+        if same_pairing {
+            let (li, lnode) = last.as_ref().expect("checked");
+            match planner.connect(lnode, &node, opts.max_via_depth) {
+                Some(vias) => {
+                    report.replanned_moves += 1;
+                    report.via_points += vias.len();
+                    for v in vias {
+                        let (lat, lon) = lat_lon_deg(&v.dir);
+                        out.points.push(PlanPoint {
+                            kind: PointKind::Via,
+                            latitude_deg: lat,
+                            longitude_deg: lon,
+                            q: v.q,
+                            ..p.clone()
+                        });
+                    }
+                }
+                None => {
+                    report.kept_paths += 1;
+                    for between in &plan.points[li + 1..index] {
+                        report.via_points += 1;
+                        out.points.push(PlanPoint {
+                            kind: PointKind::Via,
+                            ..between.clone()
+                        });
+                    }
+                }
+            }
+        } else {
+            planner.chuck = fixture.chucks_mm[p.chuck];
+            planner.sphere = fixture.spheres_mm[p.sphere];
+            planner.radius_mm = p.shell_radius_mm;
+            planner.branch = None;
+            let m = planner.manipulability(&p.q);
+            planner.branch = Some(m.signum());
+        }
+        out.points.push(p.clone());
+        last = Some((index, node));
+    }
+    Ok((out, report))
+}
