@@ -25,6 +25,7 @@
 //! threshold and its sign fixed cannot have changed branch (elbow, shoulder or wrist flip), for
 //! each change passes through `det J = 0`.
 
+pub mod interference;
 mod options;
 mod planner;
 mod reconnect;

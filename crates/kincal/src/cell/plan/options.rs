@@ -5,6 +5,7 @@ use crate::cell::ik::IkOptions;
 use crate::measure::fixture::Fixture;
 use crate::model::Model;
 
+use super::interference::DEFAULT_LINK_RADIUS_MM;
 use super::types::Pairing;
 
 /// How the end-point orientation is chosen at each data point.
@@ -94,6 +95,11 @@ pub struct PlanOptions {
     /// Lowest allowed end-point frame origin above the chuck plane (mm), at every sample of every
     /// move: the plate must not touch the table. Default 20 mm.
     pub min_endpoint_height_mm: f64,
+    /// Radius (mm) of the capsule about each link's segment between consecutive joint frame
+    /// origins (and from the last joint to the end point), kept `min_endpoint_height_mm` from the
+    /// table plane and from every chuck at every sample of every move
+    /// ([`super::interference`]). Default [`DEFAULT_LINK_RADIUS_MM`].
+    pub link_radius_mm: f64,
     /// Lowest allowed normalised Yoshikawa measure `|det J_n|` (see the module docs), at every
     /// point and along every move. Default 0.01.
     pub min_manipulability: f64,
@@ -136,6 +142,7 @@ impl Default for PlanOptions {
             orientations_per_point: 1,
             fallback_cone_deg: 40.0,
             min_endpoint_height_mm: 20.0,
+            link_radius_mm: DEFAULT_LINK_RADIUS_MM,
             min_manipulability: 0.01,
             characteristic_length_mm: 500.0,
             travel_margin_mm: 7.5,
@@ -170,6 +177,19 @@ pub enum PlanError {
 impl PlanOptions {
     /// Checks the options against the model and the fixture.
     pub fn validate(&self, model: &Model, fixture: &Fixture) -> Result<(), PlanError> {
+        self.check_grid()?;
+        self.check_joints(model)?;
+        self.check_fixture(fixture)?;
+        self.check_orientation()?;
+        self.check_thresholds(fixture)?;
+        self.check_model(model)?;
+        self.ik
+            .validate()
+            .map_err(|e| PlanError::InvalidOptions(e.to_string()))
+    }
+
+    /// The grid, the via depth and the sample step.
+    fn check_grid(&self) -> Result<(), PlanError> {
         let bad = |m: String| Err(PlanError::InvalidOptions(m));
         if self.latitudes_deg.is_empty() || self.longitudes_deg.is_empty() {
             return bad("the grid needs at least one latitude and one longitude".into());
@@ -205,6 +225,12 @@ impl PlanOptions {
         if self.longitudes_deg.iter().any(|l| !l.is_finite()) {
             return bad("longitudes must be finite".into());
         }
+        Ok(())
+    }
+
+    /// The joint limit margin against every joint's range.
+    fn check_joints(&self, model: &Model) -> Result<(), PlanError> {
+        let bad = |m: String| Err(PlanError::InvalidOptions(m));
         if let Some(j) = model.joints().iter().find(|j| {
             !(self.joint_limit_margin >= 0.0 && 2.0 * self.joint_limit_margin < j.upper - j.lower)
         }) {
@@ -213,6 +239,12 @@ impl PlanOptions {
                 self.joint_limit_margin, j.name, j.lower, j.upper
             ));
         }
+        Ok(())
+    }
+
+    /// The bar and the pairings against the fixture.
+    fn check_fixture(&self, fixture: &Fixture) -> Result<(), PlanError> {
+        let bad = |m: String| Err(PlanError::InvalidOptions(m));
         if self.bar >= fixture.bars.len() {
             return bad(format!(
                 "bar {} does not exist (the fixture has {})",
@@ -238,6 +270,12 @@ impl PlanOptions {
                 ));
             }
         }
+        Ok(())
+    }
+
+    /// The orientation strategy's tilts and rolls.
+    fn check_orientation(&self) -> Result<(), PlanError> {
+        let bad = |m: String| Err(PlanError::InvalidOptions(m));
         if let OrientationStrategy::Varied {
             tilts_deg,
             rolls_deg,
@@ -254,6 +292,12 @@ impl PlanOptions {
                 return bad("tilts must lie within max_bar_angle_deg, rolls be finite".into());
             }
         }
+        Ok(())
+    }
+
+    /// The checks' thresholds: angles, lengths, steps, margins.
+    fn check_thresholds(&self, fixture: &Fixture) -> Result<(), PlanError> {
+        let bad = |m: String| Err(PlanError::InvalidOptions(m));
         let positive = [
             ("max_bar_angle_deg", self.max_bar_angle_deg),
             ("characteristic_length_mm", self.characteristic_length_mm),
@@ -283,6 +327,18 @@ impl PlanOptions {
         {
             return bad("min_manipulability must be >= 0, min_endpoint_height_mm finite".into());
         }
+        if !(self.link_radius_mm >= 0.0 && self.link_radius_mm.is_finite()) {
+            return bad(format!(
+                "link_radius_mm must be finite and 0 or more, got {}",
+                self.link_radius_mm
+            ));
+        }
+        Ok(())
+    }
+
+    /// The start and the arm's joint count.
+    fn check_model(&self, model: &Model) -> Result<(), PlanError> {
+        let bad = |m: String| Err(PlanError::InvalidOptions(m));
         if let Some(q) = &self.start_q
             && q.len() != model.n_joints()
         {
@@ -295,8 +351,6 @@ impl PlanOptions {
         if model.n_joints() != 6 {
             return bad("shell planning needs a 6-joint arm".into());
         }
-        self.ik
-            .validate()
-            .map_err(|e| PlanError::InvalidOptions(e.to_string()))
+        Ok(())
     }
 }

@@ -10,6 +10,7 @@ use crate::model::kinematics::{
 };
 use crate::model::{Joint, JointKind, Model};
 
+use super::interference::ArmCheck;
 use super::options::{PlanError, PlanOptions};
 
 /// The normalised Yoshikawa measure `det J_n` (signed; see the module docs) at the last
@@ -52,6 +53,7 @@ pub(super) enum Stage {
     JointLimit,
     Singular,
     Interference,
+    ArmInterference,
     NoPath,
 }
 
@@ -69,9 +71,36 @@ pub(super) struct Planner<'a> {
     /// Sign of `det J_n` of the pairing's branch, once its first point is planned.
     pub(super) branch: Option<f64>,
     pub(super) max_dev_mm: f64,
+    /// The arm's links against the table and the chucks.
+    pub(super) arm: ArmCheck,
 }
 
-impl Planner<'_> {
+impl<'a> Planner<'a> {
+    /// A planner on `model` (limits already narrowed) for no pairing yet.
+    pub(super) fn new(
+        model: &'a Model,
+        relaxed: Model,
+        fixture: &'a Fixture,
+        opts: &'a PlanOptions,
+    ) -> Planner<'a> {
+        let chain = Chain::new(model);
+        let ws = Workspace::new(&chain);
+        Planner {
+            model,
+            relaxed,
+            chain,
+            ws,
+            fixture,
+            opts,
+            chuck: Vector3::zeros(),
+            sphere: Vector3::zeros(),
+            radius_mm: 0.0,
+            branch: None,
+            max_dev_mm: 0.0,
+            arm: ArmCheck::new(fixture, opts.link_radius_mm),
+        }
+    }
+
     pub(super) fn shell_dir(lat_deg: f64, lon_deg: f64) -> Vector3<f64> {
         let (sl, cl) = (lat_deg * DEG).sin_cos();
         let (so, co) = (lon_deg * DEG).sin_cos();
@@ -139,6 +168,15 @@ impl Planner<'_> {
         (clear, length)
     }
 
+    /// Whether every link keeps the clearance margin from the table and the chucks at the last
+    /// FK ([`super::interference`]).
+    pub(super) fn arm_clear_at_last_fk(&self) -> bool {
+        self.arm
+            .clearance_at_last_fk(&self.ws, self.model.n_joints())
+            .clearance_mm
+            >= self.opts.min_endpoint_height_mm
+    }
+
     /// Plans one data point from orientation candidate (tilt, roll), seeded by `seeds`.
     pub(super) fn solve_point(
         &mut self,
@@ -186,6 +224,9 @@ impl Planner<'_> {
         }
         if !self.clear_at_last_fk().0 {
             return Err(Stage::Interference);
+        }
+        if !self.arm_clear_at_last_fk() {
+            return Err(Stage::ArmInterference);
         }
         Ok(Node { dir: *dir, q })
     }
@@ -238,7 +279,12 @@ impl Planner<'_> {
             }
             let m = self.manipulability(&q);
             let (clear, length) = self.clear_at_last_fk();
-            if !clear || length < lo || length > hi || m * branch < self.opts.min_manipulability {
+            if !clear
+                || !self.arm_clear_at_last_fk()
+                || length < lo
+                || length > hi
+                || m * branch < self.opts.min_manipulability
+            {
                 return false;
             }
             max_dev = max_dev.max((length - bar.reference_length_mm).abs());

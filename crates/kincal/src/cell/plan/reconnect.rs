@@ -1,11 +1,9 @@
 //! Reconnecting a selection of a plan's data points into a plan the robot can run.
 
-use nalgebra::Vector3;
 use serde::Serialize;
 
 use crate::measure::fixture::Fixture;
 use crate::model::Model;
-use crate::model::kinematics::{Chain, Workspace};
 
 use super::options::{PlanError, PlanOptions};
 use super::planner::{Node, Planner, lat_lon_deg, narrowed_models};
@@ -43,21 +41,7 @@ pub fn reconnect(
     }
     opts.validate(model, fixture)?;
     let (narrowed, relaxed) = narrowed_models(model, opts)?;
-    let chain = Chain::new(&narrowed);
-    let ws = Workspace::new(&chain);
-    let mut planner = Planner {
-        model: &narrowed,
-        relaxed,
-        chain,
-        ws,
-        fixture,
-        opts,
-        chuck: Vector3::zeros(),
-        sphere: Vector3::zeros(),
-        radius_mm: 0.0,
-        branch: None,
-        max_dev_mm: 0.0,
-    };
+    let mut planner = Planner::new(&narrowed, relaxed, fixture, opts);
     let mut out = Plan::default();
     let mut report = ReconnectReport::default();
     // Index into plan.points of the last kept data point, and its node.

@@ -3,7 +3,7 @@
 
 use serde::Serialize;
 
-use crate::measure::fixture::Fixture;
+use crate::measure::fixture::{BasePlacement, Fixture};
 use crate::model::Model;
 
 /// A chuck/sphere pairing (0-based indices into the fixture).
@@ -78,13 +78,20 @@ pub struct Rejections {
     pub singular: usize,
     /// The bar leans too far from the plate normal, or the plate comes too near the table.
     pub interference: usize,
+    /// A link of the arm comes too near the table or a chuck ([`super::interference`]).
+    pub arm_interference: usize,
     /// No move from the previous point stays in travel, in branch and clear, even with vias.
     pub no_path: usize,
 }
 
 impl Rejections {
     pub fn total(&self) -> usize {
-        self.unreachable + self.joint_limit + self.singular + self.interference + self.no_path
+        self.unreachable
+            + self.joint_limit
+            + self.singular
+            + self.interference
+            + self.arm_interference
+            + self.no_path
     }
 }
 
@@ -111,6 +118,13 @@ pub struct PairingReport {
 pub struct PlanReport {
     pub bar: String,
     pub shell_radius_mm: f64,
+    /// The table plane's height (mm, world): the lowest chuck.
+    pub table_height_mm: f64,
+    /// Radius of the links' capsules checked against the table and the chucks (mm).
+    pub link_radius_mm: f64,
+    /// Where the robot's base (joint 1's origin) stands relative to the chucks; `None` without
+    /// chucks.
+    pub base: Option<BasePlacement>,
     pub pairings: Vec<PairingReport>,
     pub grid_points: usize,
     pub planned: usize,
