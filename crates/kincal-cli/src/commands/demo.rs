@@ -359,7 +359,7 @@ pub fn report_markdown(rep: &Reproduction, data: &ReproductionData) -> String {
         let _ = writeln!(
             w,
             "- {label}: {} grid points, {} data poses planned, {} via points, {} rejected \
-             (unreachable {}, joint limit {}, singular {}, interference {}, no path {}).",
+             (unreachable {}, joint limit {}, singular {}, interference {}, arm on the table {}, no path {}).",
             r.grid_points,
             r.planned,
             r.via_points,
@@ -368,6 +368,7 @@ pub fn report_markdown(rep: &Reproduction, data: &ReproductionData) -> String {
             r.rejected.joint_limit,
             r.rejected.singular,
             r.rejected.interference,
+            r.rejected.arm_interference,
             r.rejected.no_path
         );
     }

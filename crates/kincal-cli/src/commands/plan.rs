@@ -8,18 +8,21 @@ use std::path::PathBuf;
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use kincal::cell::exchange::Criterion;
+use kincal::cell::plan::interference::{Obstacle, check_plan};
 use kincal::cell::plan::{
-    MAX_GRID_LINES, Pairing, PlanOptions, PlanReport, linspace, plan_file, plan_shells,
+    MAX_GRID_LINES, Pairing, Plan, PlanOptions, PlanReport, linspace, plan_file, plan_shells,
 };
 use kincal::cell::predict::Prediction;
 use kincal::cell::select::{SelectOptions, SelectReport, SelectSize, select_plan};
 use kincal::io;
 use kincal::io::plan_csv::write_plan_csv;
 use kincal::io::urscript::{UrScriptOptions, WaitFor, write_urscript};
+use kincal::measure::fixture::Fixture;
+use kincal::model::Model;
 use serde::Serialize;
 
 use super::inputs::{
-    FixtureArgs, ModelArgs, apply_sigmas, check_outputs, emit, emit_json, json_document,
+    FixtureArgs, ModelArgs, apply_sigmas, check_outputs, emit, emit_json, fixed, json_document,
     load_fixture, load_model, require_suffix, warn_placement,
 };
 use super::predict;
@@ -100,6 +103,11 @@ pub struct PlanArgs {
     /// table's "min |J|" column reports what the plan reached).
     #[arg(long, default_value_t = PlanOptions::default().min_manipulability)]
     min_manipulability: f64,
+    /// Radius of the capsule about each link (mm; the segment between consecutive joint
+    /// origins, and from the last joint to the end point), kept --min-plate-height-mm from the
+    /// table and from every chuck (the table's "arm" column counts what it rejects).
+    #[arg(long, default_value_t = PlanOptions::default().link_radius_mm)]
+    link_radius_mm: f64,
     /// Print the report as JSON.
     #[arg(long)]
     json: bool,
@@ -225,22 +233,7 @@ pub fn run(args: PlanArgs) -> Result<()> {
     outputs.extend(figure_files.iter().map(PathBuf::as_path));
     check_outputs(&outputs, &inputs)?;
     let fixture = loaded.fixture;
-    let bar = match fixture.bar_index(&args.bar) {
-        Some(b) => b,
-        None => match args.bar.parse::<usize>() {
-            Ok(k) if k >= 1 && k <= fixture.bars.len() => k - 1,
-            _ => bail!(
-                "unknown bar {:?}; bars: {}",
-                args.bar,
-                fixture
-                    .bars
-                    .iter()
-                    .map(|b| b.name.as_str())
-                    .collect::<Vec<_>>()
-                    .join(", ")
-            ),
-        },
-    };
+    let bar = bar_index(&args.bar, &fixture)?;
     let wait = parse_wait(&args.wait)?;
     let criterion = Criterion::parse(&args.criterion)
         .with_context(|| format!("--criterion {:?}: expected d, a, e or i", args.criterion))?;
@@ -253,34 +246,7 @@ pub fn run(args: PlanArgs) -> Result<()> {
         (None, Some(e)) => Some(SelectSize::TargetRmsMm(e)),
         (None, None) => None,
     };
-    let mut opts = PlanOptions {
-        bar,
-        latitudes_deg: parse_grid(&args.latitudes, "latitudes")?,
-        longitudes_deg: parse_grid(&args.longitudes, "longitudes")?,
-        pairings: match &args.pairings {
-            Some(p) => parse_pairings(p)?,
-            None => Vec::new(),
-        },
-        min_endpoint_height_mm: args.min_plate_height_mm,
-        travel_margin_mm: args.travel_margin_mm,
-        min_manipulability: args.min_manipulability,
-        ..PlanOptions::default()
-    };
-    if size.is_some() {
-        if args.postures == 0 {
-            bail!("--postures must be at least 1");
-        }
-        opts.orientations_per_point = args.postures;
-    }
-    for (name, v) in [
-        ("--min-plate-height-mm", args.min_plate_height_mm),
-        ("--travel-margin-mm", args.travel_margin_mm),
-        ("--min-manipulability", args.min_manipulability),
-    ] {
-        if !(v.is_finite() && v >= 0.0) {
-            bail!("{name} {v}: want a finite number, 0 or more");
-        }
-    }
+    let opts = plan_options(&args, bar, size.is_some())?;
     let (grid, report) = plan_shells(&model, &fixture, &opts)?;
     let region = predict::parse_region(&args.region, &grid, &model, &fixture, args.seed)?;
     let (plan, selection) = match size {
@@ -306,23 +272,7 @@ pub fn run(args: PlanArgs) -> Result<()> {
     // A plan is written even when it cannot be predicted (too few points for the analysis).
     let prediction = predict::predict_plan(&model, &fixture, sigmas, &plan, &region);
 
-    let bytes = match format {
-        Format::Csv => {
-            let mut csv = Vec::new();
-            write_plan_csv(&plan, &model, &mut csv)?;
-            csv
-        }
-        Format::Json => {
-            json_document("plan-file", &plan_file(&plan, &model, &fixture))?.into_bytes()
-        }
-        Format::UrScript => {
-            let o = UrScriptOptions {
-                wait,
-                ..UrScriptOptions::default()
-            };
-            write_urscript(&plan, &model, &fixture, &o)?.into_bytes()
-        }
-    };
+    let bytes = plan_bytes(format, wait, &plan, &model, &fixture)?;
     io::write_atomic(&args.out, &bytes)?;
     let mut figures = Vec::new();
     if let Some(stem) = &args.figure {
@@ -343,79 +293,9 @@ pub fn run(args: PlanArgs) -> Result<()> {
         );
     }
     let mut s = String::new();
-    writeln!(
-        s,
-        "{} for {} on {} ({} mm shells): {} data points, {} via points, {} of {} grid points rejected",
-        if selection.is_some() {
-            "candidates"
-        } else {
-            "plan"
-        },
-        model.name(),
-        report.bar,
-        report.shell_radius_mm,
-        report.planned,
-        report.via_points,
-        report.rejected.total(),
-        report.grid_points
-    )?;
-    writeln!(
-        s,
-        "{:>5} {:>6} {:>5} {:>7} {:>5} {:>11} {:>6} {:>8} {:>11} {:>7} {:>7} {:>8}",
-        "chuck",
-        "sphere",
-        "grid",
-        "planned",
-        "vias",
-        "unreachable",
-        "limits",
-        "singular",
-        "interfering",
-        "no path",
-        "min |J|",
-        "max dev"
-    )?;
-    for p in &report.pairings {
-        writeln!(
-            s,
-            "{:>5} {:>6} {:>5} {:>7} {:>5} {:>11} {:>6} {:>8} {:>11} {:>7} {:>7.3} {:>6.1}mm",
-            p.chuck,
-            p.sphere,
-            p.grid_points,
-            p.planned,
-            p.via_points,
-            p.rejected.unreachable,
-            p.rejected.joint_limit,
-            p.rejected.singular,
-            p.rejected.interference,
-            p.rejected.no_path,
-            p.min_manipulability,
-            p.max_bar_deviation_mm
-        )?;
-    }
+    render_report(&mut s, &report, model.name(), selection.is_some())?;
     if let Some(r) = &selection {
-        writeln!(
-            s,
-            "selected {} of {} readings by criterion {} (value {:.6e}; {} exchanges, start {}), {} pairings (bar mountings), {} via points ({} moves replanned, {} kept the candidates' path)",
-            r.selected,
-            r.candidates,
-            args.criterion.to_ascii_lowercase(),
-            r.criterion_value,
-            r.exchanges,
-            r.start,
-            r.pairings,
-            r.reconnect.via_points,
-            r.reconnect.replanned_moves,
-            r.reconnect.kept_paths
-        )?;
-        writeln!(
-            s,
-            "predicted RMS over the region: all {} candidates {:.4} mm, the selection {:.4} mm",
-            r.candidates, r.candidates_predicted_rms_mm, r.predicted_rms_mm
-        )?;
-        for (n, rms) in &r.sizes_tried {
-            writeln!(s, "  tried {n} readings: {rms:.4} mm")?;
-        }
+        render_selection(&mut s, r, &args.criterion)?;
     }
     match &prediction {
         Ok(p) => predict::render(&mut s, p, &sigmas, &args.region)?,
@@ -426,4 +306,221 @@ pub fn run(args: PlanArgs) -> Result<()> {
         writeln!(s, "wrote {}", f.display())?;
     }
     emit(&s)
+}
+
+/// The bar by name, or by its 1-based index.
+fn bar_index(name: &str, fixture: &Fixture) -> Result<usize> {
+    if let Some(b) = fixture.bar_index(name) {
+        return Ok(b);
+    }
+    match name.parse::<usize>() {
+        Ok(k) if k >= 1 && k <= fixture.bars.len() => Ok(k - 1),
+        _ => bail!(
+            "unknown bar {:?}; bars: {}",
+            name,
+            fixture
+                .bars
+                .iter()
+                .map(|b| b.name.as_str())
+                .collect::<Vec<_>>()
+                .join(", ")
+        ),
+    }
+}
+
+/// The planner's options from the arguments; `select` makes a candidate pool (`--postures`).
+fn plan_options(args: &PlanArgs, bar: usize, select: bool) -> Result<PlanOptions> {
+    let mut opts = PlanOptions {
+        bar,
+        latitudes_deg: parse_grid(&args.latitudes, "latitudes")?,
+        longitudes_deg: parse_grid(&args.longitudes, "longitudes")?,
+        pairings: match &args.pairings {
+            Some(p) => parse_pairings(p)?,
+            None => Vec::new(),
+        },
+        min_endpoint_height_mm: args.min_plate_height_mm,
+        travel_margin_mm: args.travel_margin_mm,
+        min_manipulability: args.min_manipulability,
+        link_radius_mm: args.link_radius_mm,
+        ..PlanOptions::default()
+    };
+    if select {
+        if args.postures == 0 {
+            bail!("--postures must be at least 1");
+        }
+        opts.orientations_per_point = args.postures;
+    }
+    for (name, v) in [
+        ("--min-plate-height-mm", args.min_plate_height_mm),
+        ("--travel-margin-mm", args.travel_margin_mm),
+        ("--min-manipulability", args.min_manipulability),
+        ("--link-radius-mm", args.link_radius_mm),
+    ] {
+        if !(v.is_finite() && v >= 0.0) {
+            bail!("{name} {v}: want a finite number, 0 or more");
+        }
+    }
+    Ok(opts)
+}
+
+/// The plan file's bytes in `format`.
+fn plan_bytes(
+    format: Format,
+    wait: WaitFor,
+    plan: &Plan,
+    model: &Model,
+    fixture: &Fixture,
+) -> Result<Vec<u8>> {
+    Ok(match format {
+        Format::Csv => {
+            let mut csv = Vec::new();
+            write_plan_csv(plan, model, &mut csv)?;
+            csv
+        }
+        Format::Json => json_document("plan-file", &plan_file(plan, model, fixture))?.into_bytes(),
+        Format::UrScript => {
+            let o = UrScriptOptions {
+                wait,
+                ..UrScriptOptions::default()
+            };
+            write_urscript(plan, model, fixture, &o)?.into_bytes()
+        }
+    })
+}
+
+/// The planner's summary line, where the base stands, and the per-pairing table.
+fn render_report(s: &mut String, report: &PlanReport, model: &str, pool: bool) -> Result<()> {
+    writeln!(
+        s,
+        "{} for {} on {} ({} mm shells): {} data points, {} via points, {} of {} grid points rejected",
+        if pool { "candidates" } else { "plan" },
+        model,
+        report.bar,
+        report.shell_radius_mm,
+        report.planned,
+        report.via_points,
+        report.rejected.total(),
+        report.grid_points
+    )?;
+    if let Some(b) = &report.base {
+        writeln!(
+            s,
+            "robot base (joint 1) at x {} y {} z {} mm, {} mm from chuck {}{}; links checked as {} mm capsules against the table at z {} mm",
+            fixed(b.base_world_mm[0], 1),
+            fixed(b.base_world_mm[1], 1),
+            fixed(b.base_world_mm[2], 1),
+            fixed(b.nearest_chuck_distance_mm, 1),
+            b.nearest_chuck + 1,
+            if b.inside_fixture {
+                ": INSIDE the fixture"
+            } else {
+                ""
+            },
+            fixed(report.link_radius_mm, 1),
+            fixed(report.table_height_mm, 1),
+        )?;
+    }
+    writeln!(
+        s,
+        "{:>5} {:>6} {:>5} {:>7} {:>5} {:>11} {:>6} {:>8} {:>11} {:>5} {:>7} {:>7} {:>8}",
+        "chuck",
+        "sphere",
+        "grid",
+        "planned",
+        "vias",
+        "unreachable",
+        "limits",
+        "singular",
+        "interfering",
+        "arm",
+        "no path",
+        "min |J|",
+        "max dev"
+    )?;
+    for p in &report.pairings {
+        writeln!(
+            s,
+            "{:>5} {:>6} {:>5} {:>7} {:>5} {:>11} {:>6} {:>8} {:>11} {:>5} {:>7} {:>7.3} {:>6.1}mm",
+            p.chuck,
+            p.sphere,
+            p.grid_points,
+            p.planned,
+            p.via_points,
+            p.rejected.unreachable,
+            p.rejected.joint_limit,
+            p.rejected.singular,
+            p.rejected.interference,
+            p.rejected.arm_interference,
+            p.rejected.no_path,
+            p.min_manipulability,
+            p.max_bar_deviation_mm
+        )?;
+    }
+    Ok(())
+}
+
+/// What the selection chose and what it predicts.
+fn render_selection(s: &mut String, r: &SelectReport, criterion: &str) -> Result<()> {
+    writeln!(
+        s,
+        "selected {} of {} readings by criterion {} (value {:.6e}; {} exchanges, start {}), {} pairings (bar mountings), {} via points ({} moves replanned, {} kept the candidates' path)",
+        r.selected,
+        r.candidates,
+        criterion.to_ascii_lowercase(),
+        r.criterion_value,
+        r.exchanges,
+        r.start,
+        r.pairings,
+        r.reconnect.via_points,
+        r.reconnect.replanned_moves,
+        r.reconnect.kept_paths
+    )?;
+    writeln!(
+        s,
+        "predicted RMS over the region: all {} candidates {:.4} mm, the selection {:.4} mm",
+        r.candidates, r.candidates_predicted_rms_mm, r.predicted_rms_mm
+    )?;
+    for (n, rms) in &r.sizes_tried {
+        writeln!(s, "  tried {n} readings: {rms:.4} mm")?;
+    }
+    Ok(())
+}
+
+/// Warns when `plan` brings the arm's links (capsules of the planner's default radius) within the
+/// planner's default margin of the table or a chuck, at a point or along a move of one pairing.
+pub fn warn_arm_interference(model: &Model, fixture: &Fixture, plan: &Plan, name: &str) {
+    let d = PlanOptions::default();
+    let r = check_plan(
+        model,
+        fixture,
+        plan,
+        d.link_radius_mm,
+        d.min_endpoint_height_mm,
+        d.path_sample_step,
+    );
+    let Some(first) = r.first.first() else {
+        return;
+    };
+    let what = match first.clearance.obstacle {
+        Obstacle::Table => "the table".to_string(),
+        Obstacle::Chuck(c) => format!("chuck {c}"),
+    };
+    eprintln!(
+        "warning: {name}: the arm comes within {} mm of the table or a chuck at {} of {} points \
+         and along {} moves (links as {} mm capsules); first at point {}{}: link {} is {} mm \
+         from {what}",
+        fixed(r.margin_mm, 1),
+        r.interfering_points,
+        r.points,
+        r.interfering_moves,
+        fixed(r.link_radius_mm, 1),
+        first.index + 1,
+        if first.on_move {
+            " (the move into it)"
+        } else {
+            ""
+        },
+        first.clearance.link,
+        fixed(first.clearance.clearance_mm, 1),
+    );
 }

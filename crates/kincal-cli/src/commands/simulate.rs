@@ -165,6 +165,12 @@ pub fn run(args: SimulateArgs) -> Result<()> {
             if plan.n_data() == 0 {
                 bail!("{}: the plan has no data points", plan_path.display());
             }
+            super::plan::warn_arm_interference(
+                &nominal,
+                fx,
+                &plan,
+                &plan_path.display().to_string(),
+            );
             let run = simulate::simulate(&truth, fx, &plan, &noise, readings_seed)?;
             (run.data, run.out_of_travel, 0)
         }
