@@ -8,9 +8,10 @@
 //! candidate pool; 1 makes the grid itself the pool).
 
 use kincal::cell::exchange::Criterion;
+use kincal::cell::exchange_bound::approximate_i_bound;
 use kincal::cell::plan::{self, Plan, PlanOptions, PointKind};
 use kincal::cell::predict::{self, Region, plate_centre_mm};
-use kincal::cell::select::{SelectOptions, SelectSize, select_plan};
+use kincal::cell::select::{self, SelectOptions, SelectSize, select_plan};
 use kincal::cell::simulate::{perturb, simulate};
 use kincal::paper::{ReproductionOptions, paper_noise, paper_tolerances};
 use kincal::random::rng_from_seed;
@@ -100,6 +101,9 @@ fn main() {
             rolls_deg: list(&r),
         };
     }
+    if let Ok(r) = std::env::var("LINK_RADIUS_MM") {
+        pool_opts.link_radius_mm = r.parse().unwrap();
+    }
     let t = std::time::Instant::now();
     let (pool, _) = plan::plan_shells(&nominal, &fixture, &pool_opts).unwrap();
     eprintln!(
@@ -114,6 +118,40 @@ fn main() {
         let problem = Problem::new(&nominal, &fixture, &data, sigmas);
         predict::predict(&problem, &region).unwrap().rms_mm
     };
+    // The information bound: no n readings of the pool predict better than the optimal
+    // approximate design spread over n.
+    if std::env::var("NO_BOUND").is_err() {
+        let t = std::time::Instant::now();
+        let data = predict::plan_dataset(&nominal, &fixture, &pool).unwrap();
+        let problem = Problem::new(&nominal, &fixture, &data, sigmas);
+        let info = select::information_rows(&problem, vec![0; data.len()]).unwrap();
+        let weight = select::region_weight(&problem, &info, &region);
+        let all: Vec<usize> = (0..info.rows.len()).collect();
+        let grid_pred = predicted(&grid);
+        match approximate_i_bound(&info.rows, &weight, 1e-3, 20_000) {
+            Some(b) => {
+                eprintln!(
+                    "information bound ({} iterations, {:.1} s, gap {:.2}%, support {}): pool of {} {:.4} mm; grid {} predicted {:.4} mm",
+                    b.iterations,
+                    t.elapsed().as_secs_f64(),
+                    100.0 * (b.phi - b.lower_bound) / b.phi,
+                    b.support,
+                    all.len(),
+                    select::predicted_rms_mm(&info, &weight, &all),
+                    grid.n_data(),
+                    grid_pred
+                );
+                for n in [60, 120, 150, 200] {
+                    eprintln!(
+                        "  any {n} readings of the pool: predicted RMS >= {:.4} mm ({:.2}x the grid's prediction)",
+                        b.rms_bound_mm(n),
+                        b.rms_bound_mm(n) / grid_pred
+                    );
+                }
+            }
+            None => eprintln!("information bound: the pool's information is singular"),
+        }
+    }
     let mut designs = vec![Design {
         name: format!("grid {}", grid.n_data()),
         predicted_rms_mm: predicted(&grid),

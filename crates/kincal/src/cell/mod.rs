@@ -4,6 +4,7 @@
 
 pub mod compensate;
 pub mod exchange;
+pub mod exchange_bound;
 pub mod ik;
 pub mod plan;
 pub mod predict;
