@@ -74,6 +74,7 @@ impl PyFixture {
                 fixture: samples::paper_fixture(),
                 sigmas: NoiseSigmas::default(),
                 root_in_world: None,
+                stations: Default::default(),
             },
         })
     }

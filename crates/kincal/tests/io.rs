@@ -239,6 +239,7 @@ fn random_fixture_file(rng: &mut ChaCha8Rng) -> FixtureFile {
             position_mm: sigma(rng),
             pose_position_mm: sigma(rng),
             pose_orientation_deg: sigma(rng),
+            socket_mm: sigma(rng),
         },
         root_in_world: rng.random_bool(0.5).then(|| PoseMmDeg {
             x_mm: nasty_f64(rng),
@@ -248,6 +249,7 @@ fn random_fixture_file(rng: &mut ChaCha8Rng) -> FixtureFile {
             beta_deg: nasty_f64(rng),
             gamma_deg: -0.0,
         }),
+        stations: Default::default(),
     }
 }
 
@@ -295,6 +297,7 @@ fn paper_fixture_file_is_the_writer_output_and_loads() {
         fixture: paper_fixture(),
         sigmas: NoiseSigmas::default(),
         root_in_world: None,
+        stations: Default::default(),
     };
     if blessing() {
         std::fs::write(&path, io::fixture_to_toml(&file)).unwrap();
@@ -380,6 +383,13 @@ fn dataset_bits(d: &Dataset) -> Vec<f64> {
                 v.extend(position_mm.iter());
                 v.extend(rotation_vector_deg.iter());
             }
+            Observation::Distance {
+                length_mm,
+                sigma_mm,
+                ..
+            } => v.extend([length_mm, sigma_mm]),
+            Observation::Socket { .. } => {}
+            Observation::Prior { value, sigma, .. } => v.extend([value, sigma]),
         }
     }
     v

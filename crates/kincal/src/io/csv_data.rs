@@ -15,6 +15,13 @@
 //!   mm for prismatic ones; exactly the model's joints.
 //! - `length_mm`; `x_mm, y_mm, z_mm` (world frame); `rx_deg, ry_deg, rz_deg` (rotation vector of
 //!   `world_from_endpoint`).
+//! - `station` (optional): the name of the station (instrument set-up or fixture placement) the
+//!   reading was taken at; positions are then in that station's frame. Blank or absent: the
+//!   first station (the world).
+//! - `kind = socket`: the ball (`sphere`, default 1) sits in socket `socket` (the tool's id,
+//!   an integer >= 0) of the row's station; no measurement columns.
+//! - `kind = distance`: a known distance `length_mm` with sigma `sigma_mm` between sockets
+//!   `socket` and `socket_b` of the row's station; its joint cells are ignored (may be blank).
 //! - Anything else is kept, verbatim and in order, in `Dataset::extra_names/extra_values`.
 //!
 //! Lines starting with `#` are comments; blank lines are skipped; a UTF-8 byte order mark and
@@ -73,6 +80,10 @@ pub(super) enum Col {
     Rx,
     Ry,
     Rz,
+    Station,
+    Socket,
+    SocketB,
+    SigmaMm,
 }
 
 /// A header name's meaning: a known column, a unit mistake (the message), or an extra column.
@@ -99,6 +110,10 @@ pub(super) fn classify(raw: &str) -> Class {
         "rx_deg" => Some(Col::Rx),
         "ry_deg" => Some(Col::Ry),
         "rz_deg" => Some(Col::Rz),
+        "station" => Some(Col::Station),
+        "socket" => Some(Col::Socket),
+        "socket_b" => Some(Col::SocketB),
+        "sigma_mm" => Some(Col::SigmaMm),
         _ => None,
     };
     if let Some(c) = known {
@@ -159,7 +174,7 @@ struct Layout {
 }
 
 /// Number of [`Col`] variants.
-const N_COLS: usize = 12;
+const N_COLS: usize = 16;
 
 impl Layout {
     fn has(&self, c: Col) -> bool {
@@ -175,6 +190,9 @@ pub(super) fn kind_word(kind: ObservationKind) -> &'static str {
         ObservationKind::BallBar => "ballbar",
         ObservationKind::Position => "position",
         ObservationKind::Pose => "pose",
+        ObservationKind::Socket => "socket",
+        ObservationKind::Distance => "distance",
+        ObservationKind::Prior => "prior",
     }
 }
 
@@ -184,6 +202,10 @@ fn required(kind: ObservationKind) -> &'static [Col] {
         ObservationKind::BallBar => &[Col::Chuck, Col::Sphere, Col::Length],
         ObservationKind::Position => &[Col::X, Col::Y, Col::Z],
         ObservationKind::Pose => &[Col::X, Col::Y, Col::Z, Col::Rx, Col::Ry, Col::Rz],
+        ObservationKind::Socket => &[Col::Socket],
+        ObservationKind::Distance => &[Col::Socket, Col::SocketB, Col::Length, Col::SigmaMm],
+        // Priors come from the set-up, not from data files.
+        ObservationKind::Prior => &[],
     }
 }
 
@@ -201,6 +223,10 @@ fn col_label(c: Col) -> &'static str {
         Col::Rx => "rx_deg",
         Col::Ry => "ry_deg",
         Col::Rz => "rz_deg",
+        Col::Station => "station",
+        Col::Socket => "socket",
+        Col::SocketB => "socket_b",
+        Col::SigmaMm => "sigma_mm",
     }
 }
 
@@ -345,6 +371,9 @@ fn key_of(r: &Reading) -> Key {
         Observation::BallBar { chuck, sphere, .. } => (0, r.pose_id, chuck, sphere),
         Observation::Position { sphere, .. } => (1, r.pose_id, 0, sphere),
         Observation::Pose { .. } => (2, r.pose_id, 0, 0),
+        Observation::Socket { sphere, socket } => (3, r.pose_id, socket, sphere),
+        Observation::Distance { a, b, .. } => (4, r.pose_id, a, b),
+        Observation::Prior { unknown, .. } => (5, r.pose_id, unknown, 0),
     }
 }
 
@@ -520,7 +549,11 @@ impl<'a> Rows<'a> {
             None => self.row,
         };
         for (j, &c) in layout.joints.iter().enumerate() {
-            self.q[j] = parse_num(ctx, line, &layout.names[c], rec.get(c))?;
+            self.q[j] = if kind == ObservationKind::Distance {
+                0.0
+            } else {
+                parse_num(ctx, line, &layout.names[c], rec.get(c))?
+            };
         }
         let observation = self.observation(ctx, rec, kind)?;
         let reading = Reading {
@@ -542,13 +575,14 @@ impl<'a> Rows<'a> {
                         format!("position of sphere {} at pose {pose_id}", sphere + 1)
                     }
                     Observation::Pose { .. } => format!("pose {pose_id}"),
+                    _ => format!("{} row at pose {pose_id}", kind_word(kind)),
                 };
                 format!("{what} repeats line {first}")
             });
         }
         for (j, joint) in self.model.joints().iter().enumerate() {
             let v = self.q[j];
-            if !joint.within_limits(v) {
+            if kind != ObservationKind::Distance && !joint.within_limits(v) {
                 ctx.warn(
                     WarningKind::OutsideLimits,
                     line,
@@ -575,6 +609,13 @@ impl<'a> Rows<'a> {
         self.extra
             .extend(layout.extras.iter().map(|&c| rec.get(c).to_string()));
         self.data.push_with_extra(&self.q, reading, &self.extra);
+        if let Some(c) = layout.col(Col::Station) {
+            let name = trim(rec.get(c));
+            if !name.is_empty() {
+                let i = self.data.len() - 1;
+                self.data.set_station(i, name);
+            }
+        }
         Ok(())
     }
 
@@ -665,6 +706,9 @@ impl<'a> Rows<'a> {
                     position_mm,
                     rotation_vector_deg,
                 })
+            }
+            ObservationKind::Socket | ObservationKind::Distance | ObservationKind::Prior => {
+                socket_row(ctx, line, layout, |c| rec.get(c), kind, fixture)
             }
         }
     }
@@ -823,6 +867,7 @@ fn implied_kind(ctx: &Ctx, line: usize, layout: &Layout) -> Result<ObservationKi
                 "the header has both ball-bar (length_mm) and position columns; add a kind column (ballbar|position|pose) to say which each row is".into(),
             ));
         }
+        (false, false) if layout.has(Col::Socket) => ObservationKind::Socket,
         (true, false) => ObservationKind::BallBar,
         (false, true) if has_rot => ObservationKind::Pose,
         (false, true) => ObservationKind::Position,
@@ -855,6 +900,8 @@ fn parse_kind(ctx: &Ctx, line: usize, cell: &str) -> Result<ObservationKind, IoE
         "ballbar" | "ball-bar" | "ball_bar" => Ok(ObservationKind::BallBar),
         "position" => Ok(ObservationKind::Position),
         "pose" => Ok(ObservationKind::Pose),
+        "socket" => Ok(ObservationKind::Socket),
+        "distance" => Ok(ObservationKind::Distance),
         "" => Err(ctx.err(
             IoErrorKind::Missing,
             line,
@@ -868,6 +915,57 @@ fn parse_kind(ctx: &Ctx, line: usize, cell: &str) -> Result<ObservationKind, IoE
             format!("{other:?} is not a kind; expected ballbar, position or pose"),
         )),
     }
+}
+
+/// A socket or distance row's observation and duplicate key.
+fn socket_row<'r>(
+    ctx: &Ctx,
+    line: usize,
+    layout: &Layout,
+    cell: impl Fn(usize) -> &'r str,
+    kind: ObservationKind,
+    fixture: &Fixture,
+) -> Result<Observation, IoError> {
+    let socket_id = |col: Col| -> Result<usize, IoError> {
+        let c = layout.col(col).expect("required column present");
+        Ok(parse_u64(ctx, line, &layout.names[c], cell(c))? as usize)
+    };
+    let num = |col: Col| -> Result<f64, IoError> {
+        let c = layout.col(col).expect("required column present");
+        parse_num(ctx, line, &layout.names[c], cell(c))
+    };
+    let a = socket_id(Col::Socket)?;
+    if kind == ObservationKind::Socket {
+        let sphere = match layout.col(Col::Sphere) {
+            Some(c) => parse_id(
+                ctx,
+                line,
+                &layout.names[c],
+                cell(c),
+                fixture.spheres_mm.len(),
+                "spheres",
+            )?,
+            None => 0,
+        };
+        return Ok(Observation::Socket { sphere, socket: a });
+    }
+    let b = socket_id(Col::SocketB)?;
+    let (length_mm, sigma_mm) = (num(Col::Length)?, num(Col::SigmaMm)?);
+    if !(length_mm > 0.0 && sigma_mm > 0.0) {
+        return Err(ctx.err(
+            IoErrorKind::Invalid,
+            line,
+            Some("sigma_mm"),
+            format!("distance {length_mm} mm, sigma {sigma_mm} mm: both must be positive"),
+        ));
+    }
+    let obs = Observation::Distance {
+        a,
+        b,
+        length_mm,
+        sigma_mm,
+    };
+    Ok(obs)
 }
 
 /// `cell` without surrounding white space; most cells have none, and need no look at Unicode.

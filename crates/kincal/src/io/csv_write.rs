@@ -40,25 +40,47 @@ pub fn write_dataset(data: &Dataset, model: &Model, fixture: &Fixture) -> Result
     let ballbar = has(ObservationKind::BallBar);
     let position = has(ObservationKind::Position);
     let pose = has(ObservationKind::Pose);
+    let socket = has(ObservationKind::Socket);
+    let distance = has(ObservationKind::Distance);
+    if has(ObservationKind::Prior) {
+        return Err(IoError::new(
+            IoErrorKind::Invalid,
+            here,
+            "prior rows come from the set-up (fixture file), not from a data file".to_string(),
+        ));
+    }
+    let stations = data.has_stations();
     let mut header: Vec<String> = Vec::new();
-    if kinds.len() > 1 {
+    if kinds.len() > 1 || distance {
         header.push("kind".into());
     }
     header.push("pose".into());
+    if stations {
+        header.push("station".into());
+    }
     if ballbar {
         header.push("chuck".into());
     }
-    if ballbar || position {
+    if ballbar || position || socket {
         header.push("sphere".into());
     }
     if ballbar {
         header.push("bar".into());
     }
+    if socket || distance {
+        header.push("socket".into());
+    }
+    if distance {
+        header.push("socket_b".into());
+    }
     for (j, joint) in model.joints().iter().enumerate() {
         header.push(format!("q{}_{}", j + 1, joint.kind.unit()));
     }
-    if ballbar {
+    if ballbar || distance {
         header.push("length_mm".into());
+    }
+    if distance {
+        header.push("sigma_mm".into());
     }
     if position || pose {
         header.extend(["x_mm", "y_mm", "z_mm"].map(String::from));
@@ -109,8 +131,20 @@ pub fn write_dataset(data: &Dataset, model: &Model, fixture: &Fixture) -> Result
             }
         };
         let obs = r.observation;
-        put(&mut row, kinds.len() > 1, kind_word(obs.kind()).into());
+        put(
+            &mut row,
+            kinds.len() > 1 || distance,
+            kind_word(obs.kind()).into(),
+        );
         put(&mut row, true, r.pose_id.to_string());
+        put(
+            &mut row,
+            stations,
+            data.station_names
+                .get(data.station(i))
+                .cloned()
+                .unwrap_or_default(),
+        );
         let (chuck, sphere, bar) = match obs {
             Observation::BallBar {
                 chuck, sphere, bar, ..
@@ -122,26 +156,44 @@ pub fn write_dataset(data: &Dataset, model: &Model, fixture: &Fixture) -> Result
                     None => (bar + 1).to_string(),
                 },
             ),
-            Observation::Position { sphere, .. } => {
+            Observation::Position { sphere, .. } | Observation::Socket { sphere, .. } => {
                 (String::new(), (sphere + 1).to_string(), String::new())
             }
-            Observation::Pose { .. } => Default::default(),
+            _ => Default::default(),
         };
         put(&mut row, ballbar, chuck);
-        put(&mut row, ballbar || position, sphere);
+        put(&mut row, ballbar || position || socket, sphere);
         put(&mut row, ballbar, bar);
+        let (socket_a, socket_b) = match obs {
+            Observation::Socket { socket, .. } => (socket.to_string(), String::new()),
+            Observation::Distance { a, b, .. } => (a.to_string(), b.to_string()),
+            _ => Default::default(),
+        };
+        put(&mut row, socket || distance, socket_a);
+        put(&mut row, distance, socket_b);
         for &v in data.q(i) {
             put(&mut row, true, fmt_f64(v));
         }
         let (length, p, rv) = match obs {
             Observation::BallBar { length_mm, .. } => (Some(length_mm), None, None),
+            Observation::Distance { length_mm, .. } => (Some(length_mm), None, None),
             Observation::Position { position_mm, .. } => (None, Some(position_mm), None),
             Observation::Pose {
                 position_mm,
                 rotation_vector_deg,
             } => (None, Some(position_mm), Some(rotation_vector_deg)),
+            _ => (None, None, None),
         };
-        put(&mut row, ballbar, length.map(fmt_f64).unwrap_or_default());
+        put(
+            &mut row,
+            ballbar || distance,
+            length.map(fmt_f64).unwrap_or_default(),
+        );
+        let sigma = match obs {
+            Observation::Distance { sigma_mm, .. } => fmt_f64(sigma_mm),
+            _ => String::new(),
+        };
+        put(&mut row, distance, sigma);
         for k in 0..3 {
             put(
                 &mut row,

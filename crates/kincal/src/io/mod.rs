@@ -15,6 +15,7 @@ pub mod csv_write;
 pub mod fixture_toml;
 pub mod json;
 pub mod model_toml;
+pub mod mukca;
 pub mod plan_csv;
 pub mod scales_toml;
 pub mod targets_csv;

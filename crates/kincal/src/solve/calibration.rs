@@ -13,10 +13,12 @@ use crate::solve::diagnostics::{
     GroupStats, Outlier, PointErrorStats, ResidualStats, group_statistics, outlier_report,
     point_error_statistics, residual_statistics,
 };
+use crate::solve::gauge::Gauge;
 use crate::solve::identifiability::{
     self, Identifiability, IdentifiabilityError, IdentifiabilityOptions,
 };
 use crate::solve::lm::{self, CalibrationOptions, CalibrationSummary, SolveError};
+use crate::solve::sockets::{StationSocketFigures, socket_figures};
 use crate::solve::timing::{StageClock, StageTimes};
 use crate::solve::uncertainty::{
     self, DataAccuracy, EndpointPrediction, Uncertainty, UncertaintyOptions,
@@ -154,6 +156,12 @@ pub struct CalibrationReport {
     pub predicted_accuracy: Option<DataAccuracy>,
     /// Whether the bar offsets are among the unknowns (they are not part of a model file).
     pub bar_offsets_identified: bool,
+    /// Readings per station (name, count), when the problem has stations.
+    pub station_readings: Vec<(String, usize)>,
+    /// Socket figures per station (readings per socket, consistency, distance error) of the
+    /// start model and of the calibrated one, when the data hold socket readings.
+    pub sockets_before: Vec<StationSocketFigures>,
+    pub sockets_after: Vec<StationSocketFigures>,
     /// The predicted end-point position uncertainty (mm) at the readings' configurations and
     /// points, from the covariance; `None` without covariance.
     pub predicted_at_readings: Option<EndpointPrediction>,
@@ -198,6 +206,15 @@ fn requested_free_set(
     }
     for &i in &fix {
         set.fix(i);
+    }
+    // The convention that fixes what the data never see holds in every choice.
+    for n in crate::solve::gauge::world_gauge(problem)
+        .iter()
+        .flat_map(|g| &g.fixed)
+    {
+        if let Some(i) = unknowns.find(n) {
+            set.fix(i);
+        }
     }
     Ok((set, fix, free))
 }
@@ -272,10 +289,12 @@ pub fn calibrate_with_report(
         ),
         None => (None, None),
     };
+    let gauge = identifiability.as_ref().and_then(|i| i.gauge.as_ref());
     judge_prediction(
         &mut summary,
         predicted_workspace.as_ref(),
         options.max_predicted_error_mm,
+        gauge,
     );
     let model_std = unc
         .as_ref()
@@ -305,9 +324,33 @@ pub fn calibrate_with_report(
             fixed: summary.free.is_fixed(i),
         })
         .collect();
+    let (station_readings, sockets_before, sockets_after) = match problem.stations {
+        None => Default::default(),
+        Some(st) => {
+            let mut counts = vec![0; st.stations().len()];
+            for i in 0..problem.data.len() {
+                counts[problem.data.station(i)] += 1;
+            }
+            let calibrated = problem
+                .model
+                .with_params(&summary.params[..problem.model.n_params()])?;
+            (
+                st.stations()
+                    .iter()
+                    .zip(counts)
+                    .map(|(s, n)| (s.name.clone(), n))
+                    .collect(),
+                socket_figures(problem.model, problem.fixture, problem.data),
+                socket_figures(&calibrated, problem.fixture, problem.data),
+            )
+        }
+    };
     let point_errors_after = point_error_statistics(problem, &summary.params);
     let groups = group_statistics(problem, &summary.params);
     Ok(CalibrationReport {
+        station_readings,
+        sockets_before,
+        sockets_after,
         model_name: problem.model.name().to_string(),
         n_readings: problem.data.len(),
         held_fixed_by: options.choice,
@@ -345,8 +388,15 @@ const PREDICTION_SEED: u64 = 0x5eed_0e0d;
 
 /// A usable result whose predicted end-point uncertainty over the joints' ranges is above
 /// `max_mm` becomes "poorly determined", naming the unknowns that contribute most; a usable one
-/// gets the figure in its reason.
-fn judge_prediction(summary: &mut CalibrationSummary, e: Option<&EndpointPrediction>, max_mm: f64) {
+/// gets the figure in its reason. When the data do not see the world (`gauge`: every socket
+/// unknown), positions relative to the base are not what they measure: the figure is stated as a
+/// caveat and does not decide the verdict.
+fn judge_prediction(
+    summary: &mut CalibrationSummary,
+    e: Option<&EndpointPrediction>,
+    max_mm: f64,
+    gauge: Option<&Gauge>,
+) {
     let Some(e) = e.filter(|_| summary.usable) else {
         return;
     };
@@ -363,6 +413,18 @@ fn judge_prediction(summary: &mut CalibrationSummary, e: Option<&EndpointPredict
         .take(3)
         .map(|(name, mm)| format!("{name} ({mm:.3} mm)"))
         .collect();
+    if let Some(g) = gauge {
+        summary.usable_reason += &format!(
+            "; caveat: {} is not seen ({}), so positions relative to the base are poorly \
+             determined: {:.3} mm RMS predicted over the joints' ranges (worst: {}); readings \
+             at known points (a known socket, a tracker) would fix them",
+            g.what,
+            g.convention,
+            e.rms_mm,
+            worst.join(", ")
+        );
+        return;
+    }
     summary.usable = false;
     summary.usable_reason = format!(
         "poorly determined: the predicted end-point uncertainty is {:.3} mm RMS over the joints' \

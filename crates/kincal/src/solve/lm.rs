@@ -633,6 +633,7 @@ fn calibrate_on_pool(
         }
         // The step is in chart coordinates, re-centred on `p` (model::chart).
         retract(problem.model, &mut trial, &step);
+        problem.retract(&p, &mut trial);
         let ptol = options.parameter_tolerance;
         if dp_norm2.sqrt() <= ptol * (p_norm2.sqrt() + ptol) {
             termination = Termination::ParameterTolerance;
