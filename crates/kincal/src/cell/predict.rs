@@ -15,6 +15,7 @@ use nalgebra::Vector3;
 use rand::RngExt;
 use serde::Serialize;
 
+use crate::cell::plan::interference::table_height_mm;
 use crate::cell::plan::{Plan, PointKind};
 use crate::cell::simulate::{self, NoiseModel};
 use crate::measure::fixture::Fixture;
@@ -68,12 +69,7 @@ impl Region {
         point_in_endpoint_mm: Vector3<f64>,
         seed: u64,
     ) -> Region {
-        let table_z = fixture
-            .chucks_mm
-            .iter()
-            .map(|c| c.z)
-            .fold(f64::INFINITY, f64::min);
-        let table_z = if table_z.is_finite() { table_z } else { 0.0 };
+        let table_z = table_height_mm(fixture);
         let chain = Chain::new(model);
         let mut ws = Workspace::new(&chain);
         let mut rng = rng_from_seed(seed);
