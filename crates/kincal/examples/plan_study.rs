@@ -5,7 +5,11 @@
 //!
 //! `cargo run --release -p kincal --example plan_study -- [SEEDS] [RANDOM_SUBSETS] [BACKLASH_DEG]
 //! [POSTURES]` (defaults 20, 5, the demo noise's 0.004 and 9 wrist postures per grid point in the
-//! candidate pool; 1 makes the grid itself the pool).
+//! candidate pool; 1 makes the grid itself the pool). Environment: `LATS`, `LONS` (MIN,MAX,COUNT)
+//! for the pool's grid, `TILTS`, `ROLLS` for its postures, `JOINT_NOISE_DEG` for the selection's
+//! joint noise (default the cell's repeatability, 0.02 deg), `LINK_RADIUS_MM` for the planner's
+//! arm check, `NO_BOUND` to skip the information bound, `PREDICT_ONLY` to stop before the Monte
+//! Carlo.
 
 use kincal::cell::exchange::Criterion;
 use kincal::cell::exchange_bound::approximate_i_bound;
@@ -70,6 +74,10 @@ fn main() {
     if let Some(b) = args.get(3) {
         noise.backlash_deg = b.parse().unwrap();
     }
+    // The selection weighs each reading by the cell's joint noise (its repeatability) unless
+    // JOINT_NOISE_DEG says otherwise (0: by the ball-bar sigma alone).
+    let joint_noise_deg: f64 =
+        std::env::var("JOINT_NOISE_DEG").map_or(noise.repeatability_deg, |v| v.parse().unwrap());
     let nominal = samples::puma560();
     let fixture = samples::paper_fixture();
     let repro = ReproductionOptions::paper(1);
@@ -124,10 +132,22 @@ fn main() {
         let t = std::time::Instant::now();
         let data = predict::plan_dataset(&nominal, &fixture, &pool).unwrap();
         let problem = Problem::new(&nominal, &fixture, &data, sigmas);
+        // With JOINT_NOISE_DEG, every reading carries sigma^2 + joint_noise^2 |dL/dq|^2, the
+        // grid's figure too (on its own rows).
+        let joint_noise = joint_noise_deg;
         let info = select::information_rows(&problem, vec![0; data.len()]).unwrap();
         let weight = select::region_weight(&problem, &info, &region);
+        let info = select::noise_weighted(&problem, &info, joint_noise);
         let all: Vec<usize> = (0..info.rows.len()).collect();
-        let grid_pred = predicted(&grid);
+        let grid_pred = {
+            let data = predict::plan_dataset(&nominal, &fixture, &grid).unwrap();
+            let problem = Problem::new(&nominal, &fixture, &data, sigmas);
+            let gi = select::information_rows(&problem, vec![0; data.len()]).unwrap();
+            let gw = select::region_weight(&problem, &gi, &region);
+            let gi = select::noise_weighted(&problem, &gi, joint_noise);
+            let members: Vec<usize> = (0..gi.rows.len()).collect();
+            select::predicted_rms_mm(&gi, &gw, &members)
+        };
         match approximate_i_bound(&info.rows, &weight, 1e-3, 20_000) {
             Some(b) => {
                 eprintln!(
@@ -169,6 +189,7 @@ fn main() {
         let opts = SelectOptions {
             size: SelectSize::Readings(n),
             criterion,
+            joint_noise_deg: std::env::var("JOINT_NOISE_DEG").map_or(0.0, |v| v.parse().unwrap()),
             ..SelectOptions::default()
         };
         let (plan, report) = select_plan(
@@ -222,7 +243,7 @@ fn main() {
         });
     }
     println!(
-        "noise: {noise:?}; {seeds} seeds (truth and noise); held-out: {} configurations",
+        "noise: {noise:?}; selection's joint noise {joint_noise_deg} deg; {seeds} seeds (truth and noise); held-out: {} configurations",
         region.configurations.len()
     );
     println!(

@@ -70,6 +70,10 @@ pub struct PlanArgs {
     /// Seed of the selection's random starts and of a random region.
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// Noise of each joint's reading (deg, 1 sigma: servo repeatability) beyond the sensor's
+    /// sigma: the selection then shuns readings whose length the joints' noise moves most.
+    #[arg(long, default_value_t = 0.0)]
+    joint_noise_deg: f64,
     /// Random starts of the exchange, after the greedy one.
     #[arg(long, default_value_t = 2)]
     restarts: usize,
@@ -258,6 +262,7 @@ pub fn run(args: PlanArgs) -> Result<()> {
                 max_pairings: args.max_pairings,
                 restarts: args.restarts,
                 seed: args.seed,
+                joint_noise_deg: args.joint_noise_deg,
             };
             let (plan, r) = select_plan(&model, &fixture, sigmas, &grid, &opts, &region, &sel)?;
             (plan, Some(r))
@@ -355,6 +360,7 @@ fn plan_options(args: &PlanArgs, bar: usize, select: bool) -> Result<PlanOptions
         ("--travel-margin-mm", args.travel_margin_mm),
         ("--min-manipulability", args.min_manipulability),
         ("--link-radius-mm", args.link_radius_mm),
+        ("--joint-noise-deg", args.joint_noise_deg),
     ] {
         if !(v.is_finite() && v >= 0.0) {
             bail!("{name} {v}: want a finite number, 0 or more");

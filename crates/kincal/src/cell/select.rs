@@ -44,6 +44,11 @@ pub struct SelectOptions {
     /// Seeded random starts after the greedy one. Default 2.
     pub restarts: usize,
     pub seed: u64,
+    /// Noise of each joint's reading (deg, 1 sigma; servo repeatability) that the readings carry
+    /// beyond the sensor's sigma. The exchange then weighs each reading by its own noise,
+    /// `sigma^2 + joint_noise^2 |dL/dq|^2`, so that it shuns readings whose length the joints'
+    /// noise moves most; the reported predictions stay at the sigmas alone. Default 0.
+    pub joint_noise_deg: f64,
 }
 
 impl Default for SelectOptions {
@@ -54,6 +59,7 @@ impl Default for SelectOptions {
             max_pairings: None,
             restarts: 2,
             seed: 1,
+            joint_noise_deg: 0.0,
         }
     }
 }
@@ -143,6 +149,60 @@ pub fn information_rows(problem: &Problem, groups: Vec<usize>) -> Result<Informa
         free,
         scales,
     })
+}
+
+/// `info` with each reading's rows divided by its noise factor `sqrt(1 + joint_noise^2 |g|^2)`,
+/// `g` its weighted derivative in every joint's reading (deg) at the model's values: the rows of a
+/// reading whose noise is `sigma^2 + joint_noise^2 |dL/dq|^2` (see
+/// [`SelectOptions::joint_noise_deg`]). The columns keep their scales.
+pub fn noise_weighted(problem: &Problem, info: &Information, joint_noise_deg: f64) -> Information {
+    let mut out = info.clone();
+    if joint_noise_deg <= 0.0 {
+        return out;
+    }
+    let params = problem.initial_params();
+    let chain = problem.chain(&params);
+    let mut ws = Workspace::new(&chain);
+    let (mut residuals, mut full) = (Vec::new(), Vec::new());
+    let n = problem.data.len();
+    let np = problem.n_params();
+    problem.evaluate_rows(
+        &chain,
+        &mut ws,
+        &params,
+        0..n,
+        &mut residuals,
+        Some(&mut full),
+    );
+    let offsets: Vec<usize> = (0..problem.model.n_joints())
+        .map(|joint| {
+            crate::model::param_index(crate::model::ParamKind::Joint {
+                joint,
+                which: crate::model::JointParam::Offset,
+            })
+        })
+        .collect();
+    let p = info.rows.dim;
+    for i in 0..info.rows.len() {
+        let rows = info.rows.starts[i]..info.rows.starts[i + 1];
+        // The reading's joint sensitivity: its largest row's, in the sigma-weighted units.
+        let g2 = rows
+            .clone()
+            .map(|r| {
+                offsets
+                    .iter()
+                    .map(|&j| full[r * np + j].powi(2))
+                    .sum::<f64>()
+            })
+            .fold(0.0, f64::max);
+        let factor = (1.0 + joint_noise_deg * joint_noise_deg * g2).sqrt();
+        for r in rows {
+            for v in &mut out.rows.rows[r * p..(r + 1) * p] {
+                *v /= factor;
+            }
+        }
+    }
+    out
 }
 
 /// The weight of criterion I in the scaled columns: the mean over the region of `G^T G`, `G` the
@@ -246,6 +306,7 @@ pub fn select_plan(
     let weight = region_weight(&problem, &info, region);
     let all: Vec<usize> = (0..info.rows.len()).collect();
     let pool_rms = predicted_rms_mm(&info, &weight, &all);
+    let chosen_on = noise_weighted(&problem, &info, opts.joint_noise_deg);
     let run = |n: usize| -> Result<(Selection, f64), SelectError> {
         let ex = ExchangeOptions {
             n,
@@ -255,7 +316,7 @@ pub fn select_plan(
             seed: opts.seed,
             ..ExchangeOptions::default()
         };
-        let s = exchange::select(&info.rows, Some(&weight), &ex)?;
+        let s = exchange::select(&chosen_on.rows, Some(&weight), &ex)?;
         let rms = predicted_rms_mm(&info, &weight, &s.selected);
         Ok((s, rms))
     };
