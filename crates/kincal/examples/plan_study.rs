@@ -127,49 +127,24 @@ fn main() {
         predict::predict(&problem, &region).unwrap().rms_mm
     };
     // The information bound: no n readings of the pool predict better than the optimal
-    // approximate design spread over n.
+    // approximate design spread over n. At the ball-bar sigma alone (the model of the
+    // predictions), and with each reading's joint noise added (the selection's model; the grid's
+    // figure on its own rows the same way).
     if std::env::var("NO_BOUND").is_err() {
-        let t = std::time::Instant::now();
-        let data = predict::plan_dataset(&nominal, &fixture, &pool).unwrap();
-        let problem = Problem::new(&nominal, &fixture, &data, sigmas);
-        // With JOINT_NOISE_DEG, every reading carries sigma^2 + joint_noise^2 |dL/dq|^2, the
-        // grid's figure too (on its own rows).
-        let joint_noise = joint_noise_deg;
-        let info = select::information_rows(&problem, vec![0; data.len()]).unwrap();
-        let weight = select::region_weight(&problem, &info, &region);
-        let info = select::noise_weighted(&problem, &info, joint_noise);
-        let all: Vec<usize> = (0..info.rows.len()).collect();
-        let grid_pred = {
-            let data = predict::plan_dataset(&nominal, &fixture, &grid).unwrap();
-            let problem = Problem::new(&nominal, &fixture, &data, sigmas);
-            let gi = select::information_rows(&problem, vec![0; data.len()]).unwrap();
-            let gw = select::region_weight(&problem, &gi, &region);
-            let gi = select::noise_weighted(&problem, &gi, joint_noise);
-            let members: Vec<usize> = (0..gi.rows.len()).collect();
-            select::predicted_rms_mm(&gi, &gw, &members)
-        };
-        match approximate_i_bound(&info.rows, &weight, 1e-3, 20_000) {
-            Some(b) => {
-                eprintln!(
-                    "information bound ({} iterations, {:.1} s, gap {:.2}%, support {}): pool of {} {:.4} mm; grid {} predicted {:.4} mm",
-                    b.iterations,
-                    t.elapsed().as_secs_f64(),
-                    100.0 * (b.phi - b.lower_bound) / b.phi,
-                    b.support,
-                    all.len(),
-                    select::predicted_rms_mm(&info, &weight, &all),
-                    grid.n_data(),
-                    grid_pred
-                );
-                for n in [60, 120, 150, 200] {
-                    eprintln!(
-                        "  any {n} readings of the pool: predicted RMS >= {:.4} mm ({:.2}x the grid's prediction)",
-                        b.rms_bound_mm(n),
-                        b.rms_bound_mm(n) / grid_pred
-                    );
-                }
-            }
-            None => eprintln!("information bound: the pool's information is singular"),
+        let mut noises = vec![0.0];
+        if joint_noise_deg > 0.0 {
+            noises.push(joint_noise_deg);
+        }
+        for joint_noise in noises {
+            information_bound(
+                &nominal,
+                &fixture,
+                &pool,
+                &grid,
+                &region,
+                sigmas,
+                joint_noise,
+            );
         }
     }
     let mut designs = vec![Design {
@@ -189,7 +164,7 @@ fn main() {
         let opts = SelectOptions {
             size: SelectSize::Readings(n),
             criterion,
-            joint_noise_deg: std::env::var("JOINT_NOISE_DEG").map_or(0.0, |v| v.parse().unwrap()),
+            joint_noise_deg,
             ..SelectOptions::default()
         };
         let (plan, report) = select_plan(
@@ -299,5 +274,58 @@ fn main() {
             mc / d.predicted_rms_mm,
             med / grid_median
         );
+    }
+}
+
+/// Prints the information bound on criterion I for designs of a few sizes from `pool`, against
+/// the grid's prediction, with readings weighed by `joint_noise_deg` (see
+/// `select::noise_weighted`).
+fn information_bound(
+    nominal: &Model,
+    fixture: &Fixture,
+    pool: &Plan,
+    grid: &Plan,
+    region: &Region,
+    sigmas: NoiseSigmas,
+    joint_noise_deg: f64,
+) {
+    let t = std::time::Instant::now();
+    let rows = |plan: &Plan| {
+        let data = predict::plan_dataset(nominal, fixture, plan).unwrap();
+        let problem = Problem::new(nominal, fixture, &data, sigmas);
+        let info = select::information_rows(&problem, vec![0; data.len()]).unwrap();
+        let weight = select::region_weight(&problem, &info, region);
+        (
+            select::noise_weighted(&problem, &info, joint_noise_deg),
+            weight,
+        )
+    };
+    let (info, weight) = rows(pool);
+    let (grid_info, grid_weight) = rows(grid);
+    let members: Vec<usize> = (0..grid_info.rows.len()).collect();
+    let grid_pred = select::predicted_rms_mm(&grid_info, &grid_weight, &members);
+    let all: Vec<usize> = (0..info.rows.len()).collect();
+    match approximate_i_bound(&info.rows, &weight, 1e-3, 20_000) {
+        Some(b) => {
+            eprintln!(
+                "information bound, joint noise {joint_noise_deg} deg ({} iterations, {:.1} s, gap {:.2}%, support {}): pool of {} {:.4} mm; grid {} predicted {:.4} mm",
+                b.iterations,
+                t.elapsed().as_secs_f64(),
+                100.0 * (b.phi - b.lower_bound) / b.phi,
+                b.support,
+                all.len(),
+                select::predicted_rms_mm(&info, &weight, &all),
+                grid.n_data(),
+                grid_pred
+            );
+            for n in [60, 120, 150, 200] {
+                eprintln!(
+                    "  any {n} readings of the pool: predicted RMS >= {:.4} mm ({:.2}x the grid's prediction)",
+                    b.rms_bound_mm(n),
+                    b.rms_bound_mm(n) / grid_pred
+                );
+            }
+        }
+        None => eprintln!("information bound: the pool's information is singular"),
     }
 }
