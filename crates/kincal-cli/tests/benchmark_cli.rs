@@ -1,11 +1,9 @@
 //! `kincal benchmark` as a black box: the JSON report's figures are those of a working solve
 //! (no timing is checked).
 
-use assert_cmd::Command;
+mod support;
 
-fn kincal() -> Command {
-    Command::cargo_bin("kincal").unwrap()
-}
+use support::kincal;
 
 #[test]
 fn benchmark_json_reports_an_accurate_calibration() {

@@ -1,64 +1,32 @@
 //! The data commands as a black box: `plan -> simulate -> identifiability -> calibrate ->
 //! validate` in a temporary directory, and the errors a user meets on the way.
 
-use std::path::{Path, PathBuf};
-use std::process::{Output, Stdio};
+mod support;
+
+use std::path::PathBuf;
+use std::process::Stdio;
 use std::sync::OnceLock;
 
-use assert_cmd::Command;
 use serde_json::Value;
+use support::{Scratch, json, kincal, ok, run, s, stderr};
+
+const SCRATCH: Scratch = Scratch("kincal-cli-data");
 
 /// Ball-bar sigma (mm) the calibrations weigh by: the simulated default noise (LVDT 0.02 mm,
 /// joint repeatability 0.02 deg) gives about 0.03 mm RMS, which the built-in fixture's 0.01 mm
 /// would call "far above the noise".
 const SIGMA: &str = "ballbar_mm=0.03";
 
-fn kincal() -> Command {
-    Command::cargo_bin("kincal").unwrap()
-}
-
-fn dir() -> PathBuf {
-    let d = std::env::temp_dir().join(format!("kincal-cli-data-{}", std::process::id()));
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn path(name: &str) -> PathBuf {
-    dir().join(name)
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
-
-fn run(args: &[&str]) -> Output {
-    kincal().args(args).output().unwrap()
-}
-
-fn ok(args: &[&str]) -> Output {
-    let out = run(args);
-    assert!(
-        out.status.success(),
-        "{args:?} failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    out
-}
-
-fn stderr(out: &Output) -> String {
-    String::from_utf8_lossy(&out.stderr).into_owned()
-}
-
-fn json(out: &Output) -> Value {
-    serde_json::from_slice(&out.stdout).expect("stdout is JSON")
-}
-
 /// The shared data set: a small plan (15 grid points on each of the 9 pairings), simulated
 /// once per test run with seed 1. Returns (plan, data, truth).
 fn dataset() -> &'static (PathBuf, PathBuf, PathBuf) {
     static DATA: OnceLock<(PathBuf, PathBuf, PathBuf)> = OnceLock::new();
     DATA.get_or_init(|| {
-        let (plan, data, truth) = (path("plan.csv"), path("data.csv"), path("truth.toml"));
+        let (plan, data, truth) = (
+            SCRATCH.path("plan.csv"),
+            SCRATCH.path("data.csv"),
+            SCRATCH.path("truth.toml"),
+        );
         ok(&[
             "plan",
             "--out",
@@ -97,8 +65,8 @@ fn ballbar_rms(stats: &Value) -> f64 {
 #[test]
 fn round_trip_plan_simulate_identify_calibrate_validate() {
     let (plan, data, truth) = dataset();
-    let cal = path("calibrated.toml");
-    let report = path("report.md");
+    let cal = SCRATCH.path("calibrated.toml");
+    let report = SCRATCH.path("report.md");
 
     // The simulated run reports what it kept; its file holds as many readings.
     let sim = ok(&[
@@ -108,7 +76,7 @@ fn round_trip_plan_simulate_identify_calibrate_validate() {
         "--seed",
         "1",
         "--out",
-        s(&path("data-again.csv")),
+        s(&SCRATCH.path("data-again.csv")),
         "--json",
     ]);
     let sim = json(&sim);
@@ -119,7 +87,7 @@ fn round_trip_plan_simulate_identify_calibrate_validate() {
     // Same seed, same bytes.
     assert_eq!(
         std::fs::read(data).unwrap(),
-        std::fs::read(path("data-again.csv")).unwrap()
+        std::fs::read(SCRATCH.path("data-again.csv")).unwrap()
     );
 
     // All nine pairings identify the 36 parameters of eq. 1.
@@ -217,7 +185,7 @@ fn round_trip_plan_simulate_identify_calibrate_validate() {
 
 #[test]
 fn random_configurations_simulate_and_calibrate() {
-    let data = path("random.csv");
+    let data = SCRATCH.path("random.csv");
     let out = ok(&[
         "simulate",
         "--random",
@@ -237,7 +205,7 @@ fn random_configurations_simulate_and_calibrate() {
         "--data",
         s(&data),
         "--out",
-        s(&path("random-cal.toml")),
+        s(&SCRATCH.path("random-cal.toml")),
         "--json",
     ]));
     assert_eq!(c["summary"]["usable"], true);
@@ -248,7 +216,7 @@ fn random_configurations_simulate_and_calibrate() {
 #[test]
 fn an_unusable_result_exits_2_and_writes_no_model_unless_allowed() {
     let (_, data, _) = dataset();
-    let cal = path("unusable.toml");
+    let cal = SCRATCH.path("unusable.toml");
     let out = run(&[
         "calibrate",
         "--data",
@@ -285,9 +253,9 @@ fn a_missing_file_is_named() {
     let out = run(&[
         "calibrate",
         "--data",
-        s(&path("no-such-data.csv")),
+        s(&SCRATCH.path("no-such-data.csv")),
         "--out",
-        s(&path("x.toml")),
+        s(&SCRATCH.path("x.toml")),
     ]);
     assert!(!out.status.success());
     let e = stderr(&out);
@@ -299,9 +267,9 @@ fn a_missing_file_is_named() {
     let out = run(&[
         "validate",
         "--model",
-        s(&path("no-such-model.toml")),
+        s(&SCRATCH.path("no-such-model.toml")),
         "--data",
-        s(&path("x.csv")),
+        s(&SCRATCH.path("x.csv")),
     ]);
     assert!(!out.status.success());
     assert!(
@@ -321,11 +289,11 @@ fn a_bad_csv_cell_names_the_line_and_the_column() {
     let mut cells: Vec<String> = lines[2].split(',').map(str::to_string).collect();
     cells[col] = "4x0.5".into();
     lines[2] = cells.join(",");
-    let bad = path("bad.csv");
+    let bad = SCRATCH.path("bad.csv");
     std::fs::write(&bad, lines.join("\n")).unwrap();
     for cmd in ["calibrate", "identifiability", "validate"] {
         let mut args = vec![cmd, "--data", s(&bad)];
-        let out_path = path("bad-out.toml");
+        let out_path = SCRATCH.path("bad-out.toml");
         if cmd == "calibrate" {
             args.extend(["--out", s(&out_path)]);
         }
@@ -355,7 +323,7 @@ fn outputs_never_overwrite_inputs() {
         "--data",
         s(data),
         "--out",
-        s(&path("ok.toml")),
+        s(&SCRATCH.path("ok.toml")),
         "--report",
         s(data),
     ]);
@@ -382,14 +350,14 @@ fn unknown_parameter_names_are_refused() {
             "--data",
             s(data),
             "--out",
-            s(&path("never.toml")),
+            s(&SCRATCH.path("never.toml")),
             option,
             "L2.x,L9.x",
         ]);
         assert!(!out.status.success());
         let e = stderr(&out);
         assert!(e.contains(option) && e.contains("\"L9.x\""), "{e}");
-        assert!(!path("never.toml").exists());
+        assert!(!SCRATCH.path("never.toml").exists());
     }
     // A known name is taken: --fix L2.x holds it at the design value.
     let c = json(&ok(&[
@@ -399,7 +367,7 @@ fn unknown_parameter_names_are_refused() {
         "--sigma",
         SIGMA,
         "--out",
-        s(&path("fixed-l2x.toml")),
+        s(&SCRATCH.path("fixed-l2x.toml")),
         "--fix",
         "L2.x",
         "--json",
@@ -481,7 +449,11 @@ fn bad_option_values_are_errors_not_panics() {
         &["validate", "--data", "x.csv", "--model", "nope"],
     ];
     for args in cases {
-        let out = kincal().current_dir(dir()).args(*args).output().unwrap();
+        let out = kincal()
+            .current_dir(SCRATCH.dir())
+            .args(*args)
+            .output()
+            .unwrap();
         assert_eq!(out.status.code(), Some(1), "{args:?}: {}", stderr(&out));
         let e = stderr(&out);
         assert!(
@@ -489,7 +461,7 @@ fn bad_option_values_are_errors_not_panics() {
             "{args:?}: {e}"
         );
     }
-    assert!(!path("x.csv").exists());
+    assert!(!SCRATCH.path("x.csv").exists());
 }
 
 /// Output to a reader that has gone (`kincal ... | head`) ends quietly, not with a panic.
@@ -519,7 +491,7 @@ fn a_closed_stdout_is_a_quiet_exit() {
 
 #[test]
 fn the_built_in_fixture_converts_to_a_file_that_loads_the_same() {
-    let file = path("cell.toml");
+    let file = SCRATCH.path("cell.toml");
     let _ = std::fs::remove_file(&file);
     ok(&["fixture", "convert", "-o", s(&file)]);
     let shown_builtin = ok(&["fixture", "show"]).stdout;

@@ -1,13 +1,14 @@
 //! `kincal demo` end to end: the paper's figures from summary.json (issue: the main job).
 
+mod support;
+
 use std::path::Path;
 
-use assert_cmd::Command;
 use serde_json::Value;
+use support::kincal;
 
 fn run_demo(dir: &Path, seed: u64) -> Value {
-    let out = Command::cargo_bin("kincal")
-        .unwrap()
+    let out = kincal()
         .args(["demo", "--quick", "--seed", &seed.to_string(), "--out"])
         .arg(dir)
         .output()
@@ -140,8 +141,7 @@ fn demo_refuses_a_non_empty_output_folder() {
     let tmp = std::env::temp_dir().join(format!("kincal-demo-busy-{}", std::process::id()));
     std::fs::create_dir_all(&tmp).unwrap();
     std::fs::write(tmp.join("keep.txt"), "mine").unwrap();
-    let out = Command::cargo_bin("kincal")
-        .unwrap()
+    let out = kincal()
         .args(["demo", "--quick", "--out"])
         .arg(&tmp)
         .output()

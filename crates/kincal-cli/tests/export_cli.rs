@@ -1,49 +1,14 @@
 //! Every command takes every model (same chain flags everywhere), outputs refuse a suffix that
 //! is not what they write, and the export and compensation commands report as they should.
 
-use std::path::{Path, PathBuf};
+mod support;
 
-use assert_cmd::Command;
-
-fn ur5() -> String {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../kincal/tests/data/urdf/ur5_robot.urdf")
-        .display()
-        .to_string()
-}
-
-fn scratch(name: &str) -> PathBuf {
-    let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("export-cli-{name}"));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
-
-/// Runs kincal in `dir`; returns (exit code, stdout, stderr).
-fn kincal(dir: &Path, args: &[&str]) -> (i32, String, String) {
-    let out = Command::cargo_bin("kincal")
-        .unwrap()
-        .current_dir(dir)
-        .args(args)
-        .output()
-        .unwrap();
-    (
-        out.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
-}
-
-fn ok(dir: &Path, args: &[&str]) -> String {
-    let (code, out, err) = kincal(dir, args);
-    assert_eq!(code, 0, "{args:?}:\n{out}\n{err}");
-    out
-}
+use support::{fresh_dir, ok_in, run_in, ur5};
 
 #[test]
 fn outputs_refuse_a_suffix_that_is_not_what_they_write() {
-    let dir = scratch("suffix");
-    ok(
+    let dir = fresh_dir("export-cli-suffix");
+    ok_in(
         &dir,
         &[
             "plan",
@@ -55,7 +20,7 @@ fn outputs_refuse_a_suffix_that_is_not_what_they_write() {
             "150,210,3",
         ],
     );
-    ok(
+    ok_in(
         &dir,
         &["simulate", "--plan", "plan.csv", "--out", "data.csv"],
     );
@@ -75,7 +40,7 @@ fn outputs_refuse_a_suffix_that_is_not_what_they_write() {
         ],
     ];
     for args in cases {
-        let (code, _, err) = kincal(&dir, args);
+        let (code, _, err) = run_in(&dir, args);
         assert_ne!(code, 0, "{args:?}");
         assert!(err.contains("name the file ."), "{args:?}: {err}");
         let out = args
@@ -88,15 +53,15 @@ fn outputs_refuse_a_suffix_that_is_not_what_they_write() {
 
 #[test]
 fn every_command_takes_a_urdf_with_the_same_chain_flags() {
-    let dir = scratch("chain-flags");
-    let u = ur5();
+    let dir = fresh_dir("export-cli-chain-flags");
+    let u = ur5().display().to_string();
     // The UR5 file has several leaves: without --tip-link the chain is ambiguous.
-    let (code, _, err) = kincal(&dir, &["model", "show", &u]);
+    let (code, _, err) = run_in(&dir, &["model", "show", &u]);
     assert_ne!(code, 0);
     assert!(err.contains("name the tip link"), "{err}");
-    let shown = ok(&dir, &["model", "show", &u, "--tip-link", "tool0"]);
+    let shown = ok_in(&dir, &["model", "show", &u, "--tip-link", "tool0"]);
     assert!(shown.contains("6 joints"), "{shown}");
-    ok(
+    ok_in(
         &dir,
         &[
             "model",
@@ -108,7 +73,7 @@ fn every_command_takes_a_urdf_with_the_same_chain_flags() {
             "ur5.toml",
         ],
     );
-    ok(
+    ok_in(
         &dir,
         &[
             "model",
@@ -127,7 +92,7 @@ fn every_command_takes_a_urdf_with_the_same_chain_flags() {
         std::fs::read_to_string(dir.join("imported.toml")).unwrap()
     );
     // The chain flags apply to a URDF given as --reference while --model is TOML.
-    ok(
+    ok_in(
         &dir,
         &[
             "simulate",
@@ -141,7 +106,7 @@ fn every_command_takes_a_urdf_with_the_same_chain_flags() {
             "truth.toml",
         ],
     );
-    let out = ok(
+    let out = ok_in(
         &dir,
         &[
             "validate",
@@ -157,17 +122,17 @@ fn every_command_takes_a_urdf_with_the_same_chain_flags() {
     );
     assert!(out.contains("reference"), "{out}");
     // ... and are refused when no model is a URDF.
-    let (code, _, err) = kincal(&dir, &["model", "show", "ur5.toml", "--tip-link", "tool0"]);
+    let (code, _, err) = run_in(&dir, &["model", "show", "ur5.toml", "--tip-link", "tool0"]);
     assert_ne!(code, 0);
     assert!(err.contains("--tip-link apply to a .urdf"), "{err}");
 
     // Export of a TOML model, with and without the source URDF.
-    let complete = ok(
+    let complete = ok_in(
         &dir,
         &["model", "export-urdf", "truth.toml", "complete.urdf"],
     );
     assert!(complete.contains("placeholders"), "{complete}");
-    let patched = ok(
+    let patched = ok_in(
         &dir,
         &[
             "model",
@@ -185,7 +150,7 @@ fn every_command_takes_a_urdf_with_the_same_chain_flags() {
     let source = std::fs::read_to_string(&u).unwrap();
     let written = std::fs::read_to_string(dir.join("patched.urdf")).unwrap();
     assert_eq!(source.lines().count(), written.lines().count());
-    let yaml = ok(
+    let yaml = ok_in(
         &dir,
         &[
             "model",
@@ -207,8 +172,8 @@ fn every_command_takes_a_urdf_with_the_same_chain_flags() {
 
 #[test]
 fn compensate_reports_every_failed_row_by_number() {
-    let dir = scratch("compensate");
-    ok(
+    let dir = fresh_dir("export-cli-compensate");
+    ok_in(
         &dir,
         &[
             "simulate",
@@ -228,7 +193,7 @@ fn compensate_reports_every_failed_row_by_number() {
          c,-60,-35,160,20,-45,-20\n",
     )
     .unwrap();
-    let (code, out, err) = kincal(
+    let (code, out, err) = run_in(
         &dir,
         &[
             "compensate",
@@ -259,7 +224,7 @@ fn compensate_reports_every_failed_row_by_number() {
         "x_mm,y_mm,z_mm,alpha_deg,beta_deg,gamma_deg\n100,200,300,0,0,0\n",
     )
     .unwrap();
-    let (code, _, err) = kincal(
+    let (code, _, err) = run_in(
         &dir,
         &[
             "compensate",

@@ -1,41 +1,25 @@
 //! `kincal model show/convert` with model TOML files, as a black box.
 
-use std::path::{Path, PathBuf};
+mod support;
 
-use assert_cmd::Command;
+use std::path::Path;
 
-fn kincal() -> Command {
-    Command::cargo_bin("kincal").unwrap()
-}
+use support::{Scratch, kincal, ok_stdout};
 
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("kincal-cli-model-io-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir.join(name)
-}
-
-fn stdout_of(args: &[&str]) -> String {
-    let out = kincal().args(args).output().unwrap();
-    assert!(
-        out.status.success(),
-        "{args:?}: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8(out.stdout).unwrap()
-}
+const SCRATCH: Scratch = Scratch("kincal-cli-model-io");
 
 #[test]
 fn convert_then_show_gives_the_built_in_model_back() {
-    let first = scratch("puma.toml");
-    let second = scratch("puma-again.toml");
+    let first = SCRATCH.path("puma.toml");
+    let second = SCRATCH.path("puma-again.toml");
     kincal()
         .args(["model", "convert", "puma560", "-o"])
         .arg(&first)
         .assert()
         .success();
     // The file shows exactly as the built-in model does.
-    let builtin = stdout_of(&["model", "show", "puma560", "--json"]);
-    let from_file = stdout_of(&["model", "show", first.to_str().unwrap(), "--json"]);
+    let builtin = ok_stdout(&["model", "show", "puma560", "--json"]);
+    let from_file = ok_stdout(&["model", "show", first.to_str().unwrap(), "--json"]);
     assert_eq!(builtin, from_file);
     assert!(builtin.contains("\"L1.x\""));
     // Converting the file again writes the same bytes.

@@ -2,60 +2,27 @@
 //! fixture, the per-point 3-D position error of `validate`, the robot placement warning, and the
 //! numbers of a written model TOML.
 
-use std::path::{Path, PathBuf};
-use std::process::Output;
+mod support;
+
+use std::path::PathBuf;
 use std::sync::OnceLock;
 
-use assert_cmd::Command;
 use serde_json::Value;
+use support::{Scratch, ok, run, s, stderr, ur5};
 
-fn dir() -> PathBuf {
-    let d = std::env::temp_dir().join(format!("kincal-newcomer-{}", std::process::id()));
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn path(name: &str) -> PathBuf {
-    dir().join(name)
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
-
-fn run(args: &[&str]) -> Output {
-    Command::cargo_bin("kincal")
-        .unwrap()
-        .args(args)
-        .output()
-        .unwrap()
-}
-
-fn ok(args: &[&str]) -> Output {
-    let out = run(args);
-    assert!(
-        out.status.success(),
-        "{args:?} failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    out
-}
-
-fn stderr(out: &Output) -> String {
-    String::from_utf8_lossy(&out.stderr).into_owned()
-}
-
-fn ur5() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../kincal/tests/data/urdf/ur5_robot.urdf")
-}
+const SCRATCH: Scratch = Scratch("kincal-newcomer");
 
 /// A small plan on all nine pairings, simulated with seed 1 (the fit) and the same true robot
 /// read again on another grid with other noise (the held-out data). Returns (data, held).
 fn datasets() -> &'static (PathBuf, PathBuf) {
     static DATA: OnceLock<(PathBuf, PathBuf)> = OnceLock::new();
     DATA.get_or_init(|| {
-        let (plan, plan2) = (path("plan.csv"), path("plan2.csv"));
-        let (data, held, truth) = (path("data.csv"), path("held.csv"), path("truth.toml"));
+        let (plan, plan2) = (SCRATCH.path("plan.csv"), SCRATCH.path("plan2.csv"));
+        let (data, held, truth) = (
+            SCRATCH.path("data.csv"),
+            SCRATCH.path("held.csv"),
+            SCRATCH.path("truth.toml"),
+        );
         for (p, lat, lon) in [
             (&plan, "20,70,3", "130,230,5"),
             (&plan2, "25,65,2", "140,220,3"),
@@ -99,7 +66,7 @@ fn datasets() -> &'static (PathBuf, PathBuf) {
 #[test]
 fn the_report_folder_holds_html_with_inline_figures_markdown_pngs_and_json() {
     let (data, held) = datasets();
-    let rep = path("report");
+    let rep = SCRATCH.path("report");
     ok(&[
         "calibrate",
         "--data",
@@ -107,7 +74,7 @@ fn the_report_folder_holds_html_with_inline_figures_markdown_pngs_and_json() {
         "--validate-data",
         s(held),
         "--out",
-        s(&path("cal.toml")),
+        s(&SCRATCH.path("cal.toml")),
         "--report",
         s(&rep),
     ]);
@@ -160,7 +127,7 @@ fn the_report_folder_holds_html_with_inline_figures_markdown_pngs_and_json() {
 #[test]
 fn a_markdown_report_writes_its_figures_beside_it_and_an_html_one_only_itself() {
     let (data, _) = datasets();
-    let sub = path("md");
+    let sub = SCRATCH.path("md");
     std::fs::create_dir_all(&sub).unwrap();
     let md = sub.join("cal.md");
     ok(&[
@@ -175,7 +142,7 @@ fn a_markdown_report_writes_its_figures_beside_it_and_an_html_one_only_itself() 
     let text = std::fs::read_to_string(&md).unwrap();
     assert!(text.contains("](cal_residual_histogram.png)"));
     assert!(sub.join("cal_residual_vs_joints.png").is_file());
-    let html_dir = path("html");
+    let html_dir = SCRATCH.path("html");
     std::fs::create_dir_all(&html_dir).unwrap();
     let html = html_dir.join("cal.html");
     ok(&[
@@ -197,7 +164,7 @@ fn a_markdown_report_writes_its_figures_beside_it_and_an_html_one_only_itself() 
 
 #[test]
 fn a_bar_length_in_metres_is_refused_with_file_and_line() {
-    let cell = path("metres.toml");
+    let cell = SCRATCH.path("metres.toml");
     ok(&["fixture", "convert", "-o", s(&cell)]);
     let text = std::fs::read_to_string(&cell).unwrap();
     assert!(text.contains("reference_length_mm = 460.0"), "{text}");
@@ -256,7 +223,11 @@ travel_mm = 4.0
 
 #[test]
 fn validate_reports_the_error_per_point_in_3d() {
-    let (model, fixture, data) = (path("one.toml"), path("one-fx.toml"), path("one.csv"));
+    let (model, fixture, data) = (
+        SCRATCH.path("one.toml"),
+        SCRATCH.path("one-fx.toml"),
+        SCRATCH.path("one.csv"),
+    );
     std::fs::write(&model, ONE_JOINT_MODEL).unwrap();
     std::fs::write(&fixture, ONE_SPHERE_FIXTURE).unwrap();
     // Measured = the sphere's true position + a known error vector per reading.
@@ -345,7 +316,7 @@ fn a_robot_standing_on_the_fixture_is_warned_about_and_a_placed_one_is_not() {
             "--random",
             "3",
             "--out",
-            s(&path(name)),
+            s(&SCRATCH.path(name)),
         ])
     };
     // Without [root_in_world] the UR5's base sits at the world origin: on chuck 1.
@@ -354,7 +325,7 @@ fn a_robot_standing_on_the_fixture_is_warned_about_and_a_placed_one_is_not() {
         err.contains("stands inside the fixture") && err.contains("from chuck 1"),
         "{err}"
     );
-    let cell = path("placed.toml");
+    let cell = SCRATCH.path("placed.toml");
     ok(&["fixture", "convert", "-o", s(&cell)]);
     let text = std::fs::read_to_string(&cell).unwrap();
     assert!(
@@ -369,7 +340,13 @@ fn a_robot_standing_on_the_fixture_is_warned_about_and_a_placed_one_is_not() {
     let err = stderr(&sim(s(&cell), "ur5-placed.csv"));
     assert!(!err.contains("inside the fixture"), "{err}");
     // The built-in PUMA stands 800 mm behind chuck 1: no warning.
-    let out = ok(&["simulate", "--random", "3", "--out", s(&path("puma.csv"))]);
+    let out = ok(&[
+        "simulate",
+        "--random",
+        "3",
+        "--out",
+        s(&SCRATCH.path("puma.csv")),
+    ]);
     assert!(!stderr(&out).contains("inside the fixture"));
     // A kincal model places its base with its first link: a [root_in_world] is refused, not
     // silently ignored.
@@ -380,7 +357,7 @@ fn a_robot_standing_on_the_fixture_is_warned_about_and_a_placed_one_is_not() {
         "--random",
         "3",
         "--out",
-        s(&path("puma-root.csv")),
+        s(&SCRATCH.path("puma-root.csv")),
     ]);
     assert!(!out.status.success());
     assert!(stderr(&out).contains("[root_in_world]"), "{}", stderr(&out));
@@ -398,7 +375,7 @@ fn number_tokens(text: &str) -> Vec<String> {
 
 #[test]
 fn a_model_toml_writes_shortest_round_trip_numbers_and_never_minus_zero() {
-    let src = path("odd.toml");
+    let src = SCRATCH.path("odd.toml");
     let odd = ONE_JOINT_MODEL
         .replace(
             "[[link]]\n\n[[joint]]",
@@ -406,7 +383,7 @@ fn a_model_toml_writes_shortest_round_trip_numbers_and_never_minus_zero() {
         )
         .replace("x_mm = 100.0", "x_mm = -572.3000000000001\nbeta_deg = -0.0");
     std::fs::write(&src, &odd).unwrap();
-    let out = path("odd-out.toml");
+    let out = SCRATCH.path("odd-out.toml");
     ok(&["model", "convert", s(&src), "-o", s(&out)]);
     let text = std::fs::read_to_string(&out).unwrap();
     let tokens = number_tokens(&text);
@@ -423,7 +400,7 @@ fn a_model_toml_writes_shortest_round_trip_numbers_and_never_minus_zero() {
     }
     // And a calibrated model as `calibrate` writes it.
     let (data, _) = datasets();
-    let cal = path("cal-numbers.toml");
+    let cal = SCRATCH.path("cal-numbers.toml");
     ok(&["calibrate", "--data", s(data), "--out", s(&cal)]);
     for t in number_tokens(&std::fs::read_to_string(&cal).unwrap()) {
         let v: f64 = t.parse().unwrap();

@@ -1,37 +1,14 @@
 //! `kincal plan --select`, `kincal predict` and `kincal import urscript-log` as a black box: a
 //! selected plan as CSV and URScript, its prediction, a controller log turned back into data.
 
-use std::path::PathBuf;
-use std::process::Output;
+mod support;
 
-use assert_cmd::Command;
 use kincal::Observation;
 use kincal::io::{CsvOptions, load_dataset};
 use kincal::samples::{paper_fixture, puma560};
+use support::{Scratch, ok_stdout, run};
 
-fn dir() -> PathBuf {
-    let d = std::env::temp_dir().join(format!("kincal-cli-select-{}", std::process::id()));
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn run(args: &[&str]) -> Output {
-    Command::cargo_bin("kincal")
-        .unwrap()
-        .args(args)
-        .output()
-        .unwrap()
-}
-
-fn ok(args: &[&str]) -> String {
-    let out = run(args);
-    assert!(
-        out.status.success(),
-        "kincal {args:?} failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8(out.stdout).unwrap()
-}
+const SCRATCH: Scratch = Scratch("kincal-cli-select");
 
 const GRID: [&str; 6] = [
     "--latitudes",
@@ -44,28 +21,28 @@ const GRID: [&str; 6] = [
 
 #[test]
 fn select_predict_script_and_log() {
-    let d = dir();
+    let d = SCRATCH.dir();
     let p = |n: &str| d.join(n).to_str().unwrap().to_string();
     let (csv, script, log, data) = (p("sel.csv"), p("sel.script"), p("log.txt"), p("data.csv"));
     let mut args = vec!["plan", "--select", "40", "--out", &csv];
     args.extend(GRID);
-    let text = ok(&args);
+    let text = ok_stdout(&args);
     assert!(text.contains("selected 40 of "), "{text}");
     assert!(text.contains("predicted 1-sigma end-point error"), "{text}");
     let first = std::fs::read(&csv).unwrap();
-    ok(&args);
+    ok_stdout(&args);
     assert_eq!(first, std::fs::read(&csv).unwrap(), "same seed, same bytes");
 
     let mut sargs = vec![
         "plan", "--select", "40", "--out", &script, "--wait", "din:1",
     ];
     sargs.extend(GRID);
-    ok(&sargs);
+    ok_stdout(&sargs);
     let program = std::fs::read_to_string(&script).unwrap();
     assert_eq!(program.matches("get_standard_digital_in(1)").count(), 80);
 
     let fig = p("pred");
-    let pred = ok(&[
+    let pred = ok_stdout(&[
         "predict",
         "--plan",
         &csv,
@@ -76,14 +53,14 @@ fn select_predict_script_and_log() {
     ]);
     assert!(pred.contains("over 50 configurations"), "{pred}");
     assert!(d.join("pred.png").is_file() && d.join("pred.svg").is_file());
-    let json = ok(&["predict", "--plan", &csv, "--json"]);
+    let json = ok_stdout(&["predict", "--plan", &csv, "--json"]);
     let v: serde_json::Value = serde_json::from_str(&json).unwrap();
     assert_eq!(v["readings"], 40);
     assert!(v["rms_mm"].as_f64().unwrap() > 0.0);
 
     // The script's plan, simulated, as a controller would log it (lengths typed in).
     let sim = p("sim.csv");
-    ok(&["simulate", "--plan", &csv, "--seed", "3", "--out", &sim]);
+    ok_stdout(&["simulate", "--plan", &csv, "--seed", "3", "--out", &sim]);
     let (model, fixture) = (puma560(), paper_fixture());
     let simulated = load_dataset(
         std::path::Path::new(&sim),
@@ -112,7 +89,7 @@ fn select_predict_script_and_log() {
         ));
     }
     std::fs::write(&log, &text).unwrap();
-    let out = ok(&[
+    let out = ok_stdout(&[
         "import",
         "urscript-log",
         "--log",
@@ -195,5 +172,5 @@ fn bad_selection_options_are_errors() {
 }
 
 fn p_out(name: &str) -> String {
-    dir().join(name).to_str().unwrap().to_string()
+    SCRATCH.dir().join(name).to_str().unwrap().to_string()
 }

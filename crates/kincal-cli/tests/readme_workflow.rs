@@ -3,12 +3,14 @@
 //! and then checks that applying the result works: the URDF parses (and passes `check_urdf` when
 //! installed) and the compensated program reaches the nominal poses on the true robot.
 
+mod support;
+
 use std::path::{Path, PathBuf};
 
-use assert_cmd::Command;
 use kincal::io;
 use kincal::model::kinematics::{Chain, Workspace, forward_kinematics};
 use kincal::samples::puma560;
+use support::kincal;
 
 /// The commands of the README block that follows "A calibration from real readings:", comments
 /// dropped.
@@ -32,12 +34,7 @@ fn readme_commands() -> Vec<Vec<String>> {
 }
 
 fn run(dir: &Path, args: &[String]) -> String {
-    let out = Command::cargo_bin("kincal")
-        .unwrap()
-        .current_dir(dir)
-        .args(args)
-        .output()
-        .unwrap();
+    let out = kincal().current_dir(dir).args(args).output().unwrap();
     assert!(
         out.status.success(),
         "`{}` failed:\n{}\n{}",

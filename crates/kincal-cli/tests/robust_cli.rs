@@ -3,62 +3,21 @@
 //! before work starts), and diagnoses that say what is wrong (encodings, delimiters, extreme
 //! values, duplicates). Everything happens in a temporary directory; no test touches `/dev`.
 
+mod support;
+
 use std::path::{Path, PathBuf};
-use std::process::Output;
 use std::sync::OnceLock;
-use std::time::Duration;
 
-use assert_cmd::Command;
 use serde_json::Value;
+use support::{Scratch, fails, ok, run, s};
 
-fn dir() -> PathBuf {
-    let d = std::env::temp_dir().join(format!("kincal-cli-robust-{}", std::process::id()));
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn path(name: &str) -> PathBuf {
-    dir().join(name)
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
-
-/// Runs kincal with a timeout: a hang is a failure, not a stuck test run.
-fn run(args: &[&str]) -> Output {
-    Command::cargo_bin("kincal")
-        .unwrap()
-        .args(args)
-        .timeout(Duration::from_secs(60))
-        .output()
-        .unwrap()
-}
-
-fn ok(args: &[&str]) -> Output {
-    let out = run(args);
-    assert!(
-        out.status.success(),
-        "{args:?} failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    out
-}
-
-/// Runs a command that must fail with exit code 1; returns its stderr.
-fn fails(args: &[&str]) -> String {
-    let out = run(args);
-    let err = String::from_utf8_lossy(&out.stderr).into_owned();
-    assert_eq!(out.status.code(), Some(1), "{args:?}: {err}");
-    assert!(!err.contains("panicked"), "{args:?}: {err}");
-    err
-}
+const SCRATCH: Scratch = Scratch("kincal-cli-robust");
 
 /// A small plan and its simulated data (seed 1), made once.
 fn dataset() -> &'static (PathBuf, PathBuf) {
     static DATA: OnceLock<(PathBuf, PathBuf)> = OnceLock::new();
     DATA.get_or_init(|| {
-        let (plan, data) = (path("plan.csv"), path("data.csv"));
+        let (plan, data) = (SCRATCH.path("plan.csv"), SCRATCH.path("data.csv"));
         ok(&[
             "plan",
             "--out",
@@ -84,7 +43,7 @@ fn dataset() -> &'static (PathBuf, PathBuf) {
 #[cfg(unix)]
 #[test]
 fn outputs_write_through_symlinks_and_refuse_what_is_not_a_regular_file() {
-    let sub = path("links");
+    let sub = SCRATCH.path("links");
     std::fs::create_dir_all(&sub).unwrap();
     // A link to a shared model: the write goes to the target, and the link stays a link.
     let target = sub.join("shared_cal.toml");
@@ -151,9 +110,9 @@ fn outputs_write_through_symlinks_and_refuse_what_is_not_a_regular_file() {
 fn a_command_with_several_outputs_writes_all_or_none() {
     let (plan, _) = dataset();
     // simulate: the truth's directory is missing, so the data file must stay as it was.
-    let sim = path("sim.csv");
+    let sim = SCRATCH.path("sim.csv");
     std::fs::write(&sim, "old data").unwrap();
-    let bad_truth = path("nodir/t.toml");
+    let bad_truth = SCRATCH.path("nodir/t.toml");
     let err = fails(&[
         "simulate",
         "--plan",
@@ -167,16 +126,16 @@ fn a_command_with_several_outputs_writes_all_or_none() {
     assert_eq!(std::fs::read_to_string(&sim).unwrap(), "old data");
 
     // export-urdf: the scales file's name is taken by a directory, so no URDF either.
-    let urdf = path("blocked.urdf");
+    let urdf = SCRATCH.path("blocked.urdf");
     let _ = std::fs::remove_file(&urdf);
-    std::fs::create_dir_all(path("blocked.scales.toml")).unwrap();
+    std::fs::create_dir_all(SCRATCH.path("blocked.scales.toml")).unwrap();
     fails(&["model", "export-urdf", "puma560", s(&urdf)]);
     assert!(!urdf.exists(), "the URDF must not be written alone");
 
     // export-urdf onto an input's side file: refused, the side file untouched.
-    let h = path("h.urdf");
+    let h = SCRATCH.path("h.urdf");
     ok(&["model", "export-urdf", "puma560", s(&h)]);
-    let side = path("h.scales.toml");
+    let side = SCRATCH.path("h.scales.toml");
     let before = std::fs::read(&side).unwrap();
     let err = fails(&["model", "export-urdf", s(&h), s(&side)]);
     assert!(
@@ -203,14 +162,14 @@ fn out_of_range_numbers_are_refused_before_any_work() {
             "--sigma",
             sigma,
             "--out",
-            s(&path("c.toml")),
+            s(&SCRATCH.path("c.toml")),
         ]);
         assert!(err.contains("accepted range"), "{sigma}: {err}");
     }
     let err = fails(&[
         "plan",
         "--out",
-        s(&path("p.csv")),
+        s(&SCRATCH.path("p.csv")),
         "--latitudes",
         "10,20,1000000000",
     ]);
@@ -218,7 +177,7 @@ fn out_of_range_numbers_are_refused_before_any_work() {
     let err = fails(&[
         "plan",
         "--out",
-        s(&path("p.csv")),
+        s(&SCRATCH.path("p.csv")),
         "--latitudes",
         "10,20,500",
         "--longitudes",
@@ -230,7 +189,7 @@ fn out_of_range_numbers_are_refused_before_any_work() {
         "--random",
         "100000000000",
         "--out",
-        s(&path("r.csv")),
+        s(&SCRATCH.path("r.csv")),
     ]);
     assert!(err.contains("limit"), "{err}");
     let err = fails(&[
@@ -240,11 +199,11 @@ fn out_of_range_numbers_are_refused_before_any_work() {
         "--max-iterations",
         "100000000",
         "--out",
-        s(&path("c.toml")),
+        s(&SCRATCH.path("c.toml")),
     ]);
     assert!(err.contains("max_iterations"), "{err}");
     // A fixture file's sigma is held to the same range, naming the file and key.
-    let fx = path("fixture.toml");
+    let fx = SCRATCH.path("fixture.toml");
     let text = String::from_utf8(ok(&["fixture", "show"]).stdout).unwrap();
     let text = text.replace("ballbar_mm = 0.03", "ballbar_mm = 1e-300");
     assert!(
@@ -258,7 +217,7 @@ fn out_of_range_numbers_are_refused_before_any_work() {
         "{err}"
     );
     // A model value of 1e308 (or 2e6 mm) is refused at load, naming the key or parameter.
-    let model = path("huge.toml");
+    let model = SCRATCH.path("huge.toml");
     let design = String::from_utf8(ok(&["model", "show", "puma560"]).stdout).unwrap();
     assert!(design.contains("L1.z"));
     ok(&["model", "convert", "puma560", "-o", s(&model)]);
@@ -294,7 +253,7 @@ fn bad_files_are_named_for_what_they_are() {
     let (_, data) = dataset();
     let text = std::fs::read_to_string(data).unwrap();
     let write = |name: &str, bytes: &[u8]| {
-        let p = path(name);
+        let p = SCRATCH.path(name);
         std::fs::write(&p, bytes).unwrap();
         p
     };
@@ -374,13 +333,19 @@ fn repeated_keys_and_pairings_are_refused() {
         "ballbar_mm=0.03,ballbar_mm=0.05",
     ]);
     assert!(err.contains("given twice"), "{err}");
-    let err = fails(&["plan", "--out", s(&path("p2.csv")), "--pairings", "1-1,1-1"]);
+    let err = fails(&[
+        "plan",
+        "--out",
+        s(&SCRATCH.path("p2.csv")),
+        "--pairings",
+        "1-1,1-1",
+    ]);
     assert!(err.contains("given twice"), "{err}");
 }
 
 #[test]
 fn a_failed_demo_leaves_no_folder() {
-    let out = path("demo-fails");
+    let out = SCRATCH.path("demo-fails");
     let err = fails(&["demo", "--quick", "--out", s(&out), "--lvdt-mm=-1"]);
     assert!(!err.is_empty());
     assert!(
@@ -393,7 +358,7 @@ fn a_failed_demo_leaves_no_folder() {
 #[test]
 fn all_free_drift_along_undetermined_directions_is_projected_back() {
     let (_, data) = dataset();
-    let cal = path("all_free.toml");
+    let cal = SCRATCH.path("all_free.toml");
     let out = run(&[
         "calibrate",
         "--data",
@@ -449,7 +414,7 @@ fn all_free_drift_along_undetermined_directions_is_projected_back() {
             "--json",
             "--out",
         ];
-        let out = path("free_or_default.toml");
+        let out = SCRATCH.path("free_or_default.toml");
         args.push(s(&out));
         args.extend_from_slice(extra);
         let v: Value = serde_json::from_slice(&run(&args).stdout).expect("JSON");

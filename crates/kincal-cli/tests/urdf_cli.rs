@@ -1,16 +1,10 @@
 //! `kincal model import-urdf` / `export-urdf` as a black box.
 
+mod support;
+
 use std::path::PathBuf;
 
-use assert_cmd::Command;
-
-fn ur5() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../kincal/tests/data/urdf/ur5_robot.urdf")
-}
-
-fn kincal() -> Command {
-    Command::cargo_bin("kincal").unwrap()
-}
+use support::{kincal, ur5};
 
 #[test]
 fn import_urdf_prints_the_chain_as_json() {

@@ -76,6 +76,7 @@ use crate::measure::residual::NoiseSigmas;
 use crate::model::Model;
 use crate::samples;
 use crate::solve::calibration::{WorkflowError, WorkflowOptions, calibrate_with_report};
+use crate::solve::endpoint_prediction::{PredictedAccuracy, PredictionSites};
 use crate::solve::identifiability::{self, IdentifiabilityOptions};
 use crate::solve::lm::{CalibrationOptions, CalibrationSummary, IterationRecord};
 use crate::solve::uncertainty;
@@ -371,9 +372,12 @@ pub fn reproduce(
         .collect();
     let before = validate::endpoint_position_errors(&truth, &nominal, &plate_centre, &held_q)?;
     let after = validate::endpoint_position_errors(&truth, &calibrated, &plate_centre, &held_q)?;
-    let position_error_predicted_mm = unc
-        .predicted_position_errors(&fit_problem, &summary.params, &held_q, &plate_centre)?
-        .rms_mm;
+    let held_sites = PredictionSites::Configurations {
+        q_list: &held_q,
+        point_in_endpoint_mm: plate_centre,
+    };
+    let held_errors = unc.predicted_position_errors(&fit_problem, &summary.params, &held_sites)?;
+    let position_error_predicted_mm = PredictedAccuracy::from(&held_errors).rms_mm;
 
     let st = stewart::analyze(
         &fixture.chucks_mm,

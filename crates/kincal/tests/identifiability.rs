@@ -1,6 +1,9 @@
 //! Identifiability: the paper's counts (Table I, position-only data), the held-fixed choice, the
 //! streamed R factor against a full SVD, and bad input.
 
+mod common;
+
+use common::random_q;
 use kincal::measure::problem::ProblemError;
 use kincal::measure::residual::predict;
 use kincal::model::kinematics::{Chain, Workspace};
@@ -18,15 +21,6 @@ use rand_chacha::ChaCha8Rng;
 
 /// Readings per ball-bar pairing (or per position / pose data set).
 const PER_PAIRING: usize = 150;
-
-/// Joint readings drawn uniformly within the model's limits.
-fn random_q(model: &Model, rng: &mut ChaCha8Rng) -> Vec<f64> {
-    model
-        .joints()
-        .iter()
-        .map(|j| rng.random_range(j.lower..j.upper))
-        .collect()
-}
 
 /// Appends `n` readings of `template` (its measured values replaced by the model's prediction)
 /// at random configurations.

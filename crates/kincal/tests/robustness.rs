@@ -1,6 +1,9 @@
 //! Issue 7: bad experiments, bad readings, far starts, and a deterministic pipeline. Simulated
 //! PUMA 560 ball-bar data with a known truth.
 
+mod common;
+
+use common::{estimate, gaussian, random_configs, random_q};
 use kincal::cell::plan::{PlanOptions, linspace, plan_shells};
 use kincal::cell::simulate::{NoiseModel, ToleranceModel, perturb, simulate};
 use kincal::measure::measurement::{Dataset, Observation, Reading};
@@ -31,20 +34,6 @@ fn sigmas() -> NoiseSigmas {
         ballbar_mm: NOISE_MM,
         ..NoiseSigmas::default()
     }
-}
-
-fn gaussian(rng: &mut ChaCha8Rng) -> f64 {
-    let u1: f64 = rng.random_range(f64::EPSILON..1.0);
-    let u2: f64 = rng.random_range(0.0..1.0);
-    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
-}
-
-fn random_q(model: &Model, rng: &mut ChaCha8Rng) -> Vec<f64> {
-    model
-        .joints()
-        .iter()
-        .map(|j| rng.random_range(j.lower..j.upper))
-        .collect()
 }
 
 /// Ball-bar readings of `truth` at `configs`, pairing `k` of the list for reading `k` (cycled),
@@ -261,9 +250,9 @@ fn bad_experiment(
     report
 }
 
-fn random_configs(rng: &mut ChaCha8Rng, n: usize) -> Vec<Vec<f64>> {
-    let design = puma560();
-    (0..n).map(|_| random_q(&design, rng)).collect()
+/// `n` configurations of the PUMA 560 within its limits.
+fn random_puma_configs(rng: &mut ChaCha8Rng, n: usize) -> Vec<Vec<f64>> {
+    random_configs(&puma560(), rng, n)
 }
 
 #[test]
@@ -278,7 +267,7 @@ fn collinear_chucks_lose_the_rotation_about_their_line() {
     let data = ballbar_data(
         &truth(1),
         &fixture,
-        &random_configs(&mut rng, 300),
+        &random_puma_configs(&mut rng, 300),
         &nine_pairings(),
         &mut rng,
     );
@@ -305,7 +294,7 @@ fn collinear_spheres_lose_the_rotation_about_their_line() {
     let data = ballbar_data(
         &truth(2),
         &fixture,
-        &random_configs(&mut rng, 300),
+        &random_puma_configs(&mut rng, 300),
         &nine_pairings(),
         &mut rng,
     );
@@ -326,7 +315,7 @@ fn one_pairing_identifies_table_one_s_thirty() {
     let data = ballbar_data(
         &truth(3),
         &fixture,
-        &random_configs(&mut rng, 300),
+        &random_puma_configs(&mut rng, 300),
         &[(0, 0)],
         &mut rng,
     );
@@ -371,7 +360,7 @@ fn all_readings_at_one_configuration_identify_almost_nothing() {
 fn a_joint_that_never_moves_leaves_its_scale_unidentified() {
     let fixture = paper_fixture();
     let mut rng = ChaCha8Rng::seed_from_u64(5);
-    let mut configs = random_configs(&mut rng, 300);
+    let mut configs = random_puma_configs(&mut rng, 300);
     for q in &mut configs {
         q[2] = 10.0;
     }
@@ -400,7 +389,7 @@ fn a_joint_that_never_moves_leaves_its_scale_unidentified() {
     );
 
     // Joint 6 still at 0 deg: its scale's column is zero, so the solve never touches it.
-    let mut configs = random_configs(&mut rng, 300);
+    let mut configs = random_puma_configs(&mut rng, 300);
     for q in &mut configs {
         q[5] = 0.0;
     }
@@ -436,7 +425,7 @@ fn fewer_readings_than_parameters_is_an_error_or_not_usable() {
     let data = ballbar_data(
         &truth(6),
         &fixture,
-        &random_configs(&mut rng, 20),
+        &random_puma_configs(&mut rng, 20),
         &nine_pairings(),
         &mut rng,
     );
@@ -505,7 +494,7 @@ fn all_zero_length_bars_are_named_and_never_usable() {
     let good = ballbar_data(
         &truth(7),
         &fixture,
-        &random_configs(&mut rng, 200),
+        &random_puma_configs(&mut rng, 200),
         &nine_pairings(),
         &mut rng,
     );
@@ -591,10 +580,6 @@ fn near_data_mm(truth: &Model, estimate: &Model, fixture: &Fixture, data: &Datas
                 .max_mm
         })
         .fold(0.0, f64::max)
-}
-
-fn estimate(design: &Model, params: &[f64]) -> Model {
-    design.with_params(&params[..design.n_params()]).unwrap()
 }
 
 /// A small planned experiment: 4 x 6 grid on the 460 mm shells of all nine pairings, run on
@@ -746,7 +731,7 @@ fn far_starts_converge_or_say_not_usable() {
     let data = ballbar_data(
         &truth,
         &fixture,
-        &random_configs(&mut rng, 400),
+        &random_puma_configs(&mut rng, 400),
         &nine_pairings(),
         &mut rng,
     );
@@ -861,7 +846,7 @@ fn plan_simulate_calibrate_is_bit_identical_for_a_seed_and_any_thread_count() {
 fn a_joint_that_only_jitters_is_named() {
     let fixture = paper_fixture();
     let mut rng = ChaCha8Rng::seed_from_u64(7);
-    let mut configs = random_configs(&mut rng, 300);
+    let mut configs = random_puma_configs(&mut rng, 300);
     for q in &mut configs {
         // Uniform jitter of +-0.25 deg (standard deviation 0.14 deg).
         q[5] = 30.0 + rng.random_range(-0.25..0.25);

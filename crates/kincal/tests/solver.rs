@@ -1,6 +1,9 @@
 //! Identification, uncertainty and validation on simulated PUMA 560 ball-bar data with a known
 //! truth.
 
+mod common;
+
+use common::{estimate, gaussian, random_configs};
 use kincal::measure::measurement::{Dataset, Observation, Reading};
 use kincal::model::FreeSet;
 use kincal::model::kinematics::{Chain, Workspace, point_world_mm};
@@ -33,18 +36,6 @@ fn perturbed(model: &Model, rng: &mut ChaCha8Rng, mm: f64, deg: f64, scale: f64)
     model.with_params(&p).unwrap()
 }
 
-fn random_configs(model: &Model, rng: &mut ChaCha8Rng, n: usize) -> Vec<Vec<f64>> {
-    (0..n)
-        .map(|_| {
-            model
-                .joints()
-                .iter()
-                .map(|j| rng.random_range(j.lower..j.upper))
-                .collect()
-        })
-        .collect()
-}
-
 /// Ball-bar readings from `truth` at random configurations, cycling through all nine
 /// chuck/sphere pairings; Gaussian length noise of `noise_mm` (Box-Muller, seeded).
 fn simulate(
@@ -75,12 +66,6 @@ fn simulate(
         );
     }
     data
-}
-
-fn gaussian(rng: &mut ChaCha8Rng) -> f64 {
-    let u1: f64 = rng.random_range(f64::EPSILON..1.0);
-    let u2: f64 = rng.random_range(0.0..1.0);
-    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
 }
 
 /// The worst held-out end-point error (mm) at the three sphere points on fresh configurations.
@@ -147,10 +132,6 @@ fn setup(seed: u64) -> Setup {
         design,
         truth,
     }
-}
-
-fn estimate(design: &Model, params: &[f64]) -> Model {
-    design.with_params(&params[..design.n_params()]).unwrap()
 }
 
 /// Table II's 18 fixed parameters are not stated for link 1; this takes the preference order

@@ -330,12 +330,14 @@ fn check_same_joints(calibrated: &Model, nominal: &Model) -> Result<(), Compensa
     }
 }
 
-/// Joint targets of the nominal model, compensated for the calibrated one (see the module docs).
-pub fn compensate_joint_targets(
+/// The scaffold both compensations share: checks the two models agree, then solves every
+/// target in parallel (one [`Kin`] per thread), `solve_row(kin, row, target)` with the 1-based
+/// row number, keeping the input order.
+fn compensate_rows<T: Sync>(
     calibrated: &Model,
     nominal: &Model,
-    targets: &[Vec<f64>],
-    opts: &CompensateOptions,
+    targets: &[T],
+    solve_row: impl Fn(&mut Kin, usize, &T) -> CompensatedRow + Sync + Send,
 ) -> Result<Vec<CompensatedRow>, CompensateError> {
     check_same_joints(calibrated, nominal)?;
     Ok(targets
@@ -343,27 +345,44 @@ pub fn compensate_joint_targets(
         .enumerate()
         .map_init(
             || Kin::new(calibrated, nominal),
-            |kin, (i, q)| {
-                let row = i + 1;
-                if let Err((status, message)) = check_joints(nominal, q, "target") {
-                    return failed(row, status, message, f64::NAN, f64::NAN);
-                }
-                let goal = forward_kinematics(&kin.nom_chain, &mut kin.nom_ws, q);
-                match kin.reach(&goal, &[q], 0, opts.seed, opts) {
-                    Ok(r) => CompensatedRow {
-                        row,
-                        status: RowStatus::Ok,
-                        output: r.q,
-                        joints: Vec::new(),
-                        position_residual_mm: r.position_mm,
-                        orientation_residual_deg: r.orientation_deg,
-                        message: String::new(),
-                    },
-                    Err(f) => f.into_row(row),
-                }
-            },
+            |kin, (i, target)| solve_row(kin, i + 1, target),
         )
         .collect())
+}
+
+/// A row that reached its goal: `output` sent to the controller, `joints` the calibrated ones.
+fn reached_row(row: usize, output: Vec<f64>, joints: Vec<f64>, r: &Reached) -> CompensatedRow {
+    CompensatedRow {
+        row,
+        status: RowStatus::Ok,
+        output,
+        joints,
+        position_residual_mm: r.position_mm,
+        orientation_residual_deg: r.orientation_deg,
+        message: String::new(),
+    }
+}
+
+/// Joint targets of the nominal model, compensated for the calibrated one (see the module docs).
+pub fn compensate_joint_targets(
+    calibrated: &Model,
+    nominal: &Model,
+    targets: &[Vec<f64>],
+    opts: &CompensateOptions,
+) -> Result<Vec<CompensatedRow>, CompensateError> {
+    compensate_rows(calibrated, nominal, targets, |kin, row, q| {
+        if let Err((status, message)) = check_joints(nominal, q, "target") {
+            return failed(row, status, message, f64::NAN, f64::NAN);
+        }
+        let goal = forward_kinematics(&kin.nom_chain, &mut kin.nom_ws, q);
+        match kin.reach(&goal, &[q], 0, opts.seed, opts) {
+            Ok(r) => {
+                let output = r.q.clone();
+                reached_row(row, output, Vec::new(), &r)
+            }
+            Err(f) => f.into_row(row),
+        }
+    })
 }
 
 /// Pose targets (mm, deg) the real robot should reach, turned into the poses to send a
@@ -374,55 +393,38 @@ pub fn compensate_pose_targets(
     targets: &[PoseTarget],
     opts: &CompensateOptions,
 ) -> Result<Vec<CompensatedRow>, CompensateError> {
-    check_same_joints(calibrated, nominal)?;
-    Ok(targets
-        .par_iter()
-        .enumerate()
-        .map_init(
-            || Kin::new(calibrated, nominal),
-            |kin, (i, t)| {
-                let row = i + 1;
-                if t.pose.iter().any(|v| !v.is_finite()) {
-                    return failed(
-                        row,
-                        RowStatus::Invalid,
-                        "the pose is not finite".into(),
-                        f64::NAN,
-                        f64::NAN,
-                    );
-                }
-                let seeds: Vec<&[f64]> = t.joint_hint.iter().map(Vec::as_slice).collect();
-                if let Some(hint) = &t.joint_hint
-                    && let Err((status, message)) = check_joints(calibrated, hint, "joint hint")
-                {
-                    return failed(row, status, message, f64::NAN, f64::NAN);
-                }
-                let goal = Pose::from_link_params(&t.pose);
-                // With a hint, stay on its branch; without one, search.
-                let starts = if seeds.is_empty() {
-                    opts.random_starts
-                } else {
-                    0
-                };
-                let row_seed = opts.seed ^ (row as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
-                match kin.reach(&goal, &seeds, starts, row_seed, opts) {
-                    Ok(r) => {
-                        let sent = forward_kinematics(&kin.nom_chain, &mut kin.nom_ws, &r.q);
-                        CompensatedRow {
-                            row,
-                            status: RowStatus::Ok,
-                            output: sent.to_link_params().to_vec(),
-                            joints: r.q,
-                            position_residual_mm: r.position_mm,
-                            orientation_residual_deg: r.orientation_deg,
-                            message: String::new(),
-                        }
-                    }
-                    Err(f) => f.into_row(row),
-                }
-            },
-        )
-        .collect())
+    compensate_rows(calibrated, nominal, targets, |kin, row, t| {
+        if t.pose.iter().any(|v| !v.is_finite()) {
+            return failed(
+                row,
+                RowStatus::Invalid,
+                "the pose is not finite".into(),
+                f64::NAN,
+                f64::NAN,
+            );
+        }
+        let seeds: Vec<&[f64]> = t.joint_hint.iter().map(Vec::as_slice).collect();
+        if let Some(hint) = &t.joint_hint
+            && let Err((status, message)) = check_joints(calibrated, hint, "joint hint")
+        {
+            return failed(row, status, message, f64::NAN, f64::NAN);
+        }
+        let goal = Pose::from_link_params(&t.pose);
+        // With a hint, stay on its branch; without one, search.
+        let starts = if seeds.is_empty() {
+            opts.random_starts
+        } else {
+            0
+        };
+        let row_seed = opts.seed ^ (row as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+        match kin.reach(&goal, &seeds, starts, row_seed, opts) {
+            Ok(r) => {
+                let sent = forward_kinematics(&kin.nom_chain, &mut kin.nom_ws, &r.q);
+                reached_row(row, sent.to_link_params().to_vec(), r.q.clone(), &r)
+            }
+            Err(f) => f.into_row(row),
+        }
+    })
 }
 
 /// Counts and worst residuals of a compensation, for reports.

@@ -23,6 +23,7 @@ use crate::measure::problem::Problem;
 use crate::model::Model;
 use crate::model::kinematics::{Chain, Workspace, point_world_mm};
 use crate::random::rng_from_seed;
+use crate::solve::endpoint_prediction::{PredictedAccuracy, PredictionSites};
 use crate::solve::identifiability::{self, IdentifiabilityOptions};
 use crate::solve::uncertainty::{self, UncertaintyOptions};
 
@@ -225,24 +226,18 @@ pub fn predict(problem: &Problem, region: &Region) -> Result<Prediction, Predict
         &free,
         &UncertaintyOptions::default(),
     )?;
-    let accuracy = unc.predicted_position_errors(
-        problem,
-        &params,
-        &region.configurations,
-        &region.point_in_endpoint_mm,
-    )?;
-    let chain = problem.chain(&params);
-    let mut ws = Workspace::new(&chain);
-    let points = region
-        .configurations
+    let sites = PredictionSites::Configurations {
+        q_list: &region.configurations,
+        point_in_endpoint_mm: region.point_in_endpoint_mm,
+    };
+    let errors = unc.predicted_position_errors(problem, &params, &sites)?;
+    let accuracy = PredictedAccuracy::from(&errors);
+    let points = errors
+        .sites
         .iter()
-        .zip(&accuracy.per_configuration_mm)
-        .map(|(q, &sigma_mm)| {
-            let p = point_world_mm(&chain, &mut ws, q, &region.point_in_endpoint_mm);
-            PredictedPoint {
-                position_mm: [p.x, p.y, p.z],
-                sigma_mm,
-            }
+        .map(|s| PredictedPoint {
+            position_mm: s.point_world_mm,
+            sigma_mm: s.error_mm(),
         })
         .collect();
     Ok(Prediction {

@@ -13,14 +13,13 @@ use crate::solve::diagnostics::{
     GroupStats, Outlier, PointErrorStats, ResidualStats, group_statistics, outlier_report,
     point_error_statistics, residual_statistics,
 };
+use crate::solve::endpoint_prediction::{DataAccuracy, EndpointPrediction, PredictionSites};
 use crate::solve::identifiability::{
     self, Identifiability, IdentifiabilityError, IdentifiabilityOptions,
 };
 use crate::solve::lm::{self, CalibrationOptions, CalibrationSummary, SolveError};
 use crate::solve::timing::{StageClock, StageTimes};
-use crate::solve::uncertainty::{
-    self, DataAccuracy, EndpointPrediction, Uncertainty, UncertaintyOptions,
-};
+use crate::solve::uncertainty::{self, Uncertainty, UncertaintyOptions};
 
 /// How the held-fixed set is chosen.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
@@ -259,19 +258,22 @@ pub fn calibrate_with_report(
     };
     let predicted_accuracy = unc
         .as_ref()
-        .and_then(|u| u.predicted_data_accuracy(problem, &summary.params).ok());
-    let (predicted_at_readings, predicted_workspace) = match &unc {
-        Some(u) => (
-            Some(u.predicted_over_readings(problem, &summary.params, PREDICTION_CONFIGS)),
-            Some(u.predicted_over_workspace(
-                problem,
-                &summary.params,
-                PREDICTION_CONFIGS,
-                PREDICTION_SEED,
-            )),
-        ),
-        None => (None, None),
+        .and_then(|u| DataAccuracy::of(u, problem, &summary.params).ok());
+    let endpoint = |sites: PredictionSites| {
+        unc.as_ref()
+            .and_then(|u| {
+                u.predicted_position_errors(problem, &summary.params, &sites)
+                    .ok()
+            })
+            .map(EndpointPrediction::from)
     };
+    let predicted_at_readings = endpoint(PredictionSites::Readings {
+        max_configs: PREDICTION_CONFIGS,
+    });
+    let predicted_workspace = endpoint(PredictionSites::Workspace {
+        n: PREDICTION_CONFIGS,
+        seed: PREDICTION_SEED,
+    });
     judge_prediction(
         &mut summary,
         predicted_workspace.as_ref(),

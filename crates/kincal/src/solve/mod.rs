@@ -7,6 +7,7 @@
 pub mod bounded;
 pub mod calibration;
 pub mod diagnostics;
+pub mod endpoint_prediction;
 pub mod experiment;
 pub mod identifiability;
 pub mod lm;

@@ -12,7 +12,8 @@ use crate::model::kinematics::{Chain, Workspace, point_world_mm};
 use crate::solve::diagnostics::{
     PointErrorStats, ResidualStats, point_error_statistics, residual_statistics,
 };
-use crate::solve::uncertainty::{DataAccuracy, Uncertainty};
+use crate::solve::endpoint_prediction::DataAccuracy;
+use crate::solve::uncertainty::Uncertainty;
 
 /// Residual statistics of the same data before and after calibration.
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -56,8 +57,7 @@ pub fn held_out(
 ) -> HeldOut {
     HeldOut {
         comparison: compare(problem, before, after),
-        predicted_accuracy: uncertainty
-            .and_then(|u| u.predicted_data_accuracy(problem, after).ok()),
+        predicted_accuracy: uncertainty.and_then(|u| DataAccuracy::of(u, problem, after).ok()),
     }
 }
 

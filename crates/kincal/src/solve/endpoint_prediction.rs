@@ -1,0 +1,404 @@
+//! The predicted end-point position error: the parameter covariance of an [`Uncertainty`]
+//! propagated to the world position of an end-point point, at a set of sites (configurations
+//! with the point at each). One call, [`Uncertainty::predicted_position_errors`], serves every
+//! form the reports show: over a data set's readings ([`DataAccuracy`]), over the joints' ranges
+//! ([`EndpointPrediction`]) and over a region's configurations ([`PredictedAccuracy`]).
+//!
+//! It holds only what the noise model holds: independent per-reading noise of the stated
+//! (scaled) sigmas; systematic errors the model lacks (backlash, compliance, thermal drift) add
+//! to it.
+
+use nalgebra::Vector3;
+use serde::Serialize;
+
+use crate::measure::measurement::Observation;
+use crate::measure::problem::Problem;
+use crate::model::kinematics::{Workspace, forward_kinematics};
+use crate::solve::uncertainty::{Uncertainty, UncertaintyError, check_configuration};
+
+/// At most this many configurations of a data set are propagated for its [`DataAccuracy`]; a
+/// larger data set is sampled at an even stride (the figures are statistics, not a list).
+pub const PREDICTION_MAX_CONFIGURATIONS: usize = 20_000;
+
+/// Where the end-point error is predicted.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum PredictionSites<'a> {
+    /// The configurations of the problem's readings (at most `max_configs` of them, at an even
+    /// stride), each at the point it measured (its sphere; the end-point origin for a pose).
+    Readings { max_configs: usize },
+    /// `n` configurations drawn uniformly within the joint limits (seeded), the readings'
+    /// points taken in turn: what the calibrated robot is good for across its workspace, not
+    /// only where it was measured.
+    Workspace { n: usize, seed: u64 },
+    /// Given configurations, all at one point of the end-point frame (mm).
+    Configurations {
+        q_list: &'a [Vec<f64>],
+        point_in_endpoint_mm: Vector3<f64>,
+    },
+}
+
+/// The predicted error at one site.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct PredictedSite {
+    /// Index of the reading (0-based) for [`PredictionSites::Readings`].
+    pub reading: Option<usize>,
+    /// The point's predicted world position (mm).
+    pub point_world_mm: [f64; 3],
+    /// Trace of the propagated 3 x 3 position covariance (mm^2).
+    pub variance_mm2: f64,
+}
+
+impl PredictedSite {
+    /// Its predicted 1-sigma position error (mm): `sqrt(trace)` of the position covariance.
+    pub fn error_mm(&self) -> f64 {
+        self.variance_mm2.sqrt()
+    }
+}
+
+/// The predicted end-point position error at every site, and each free unknown's share.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct PositionErrors {
+    pub sites: Vec<PredictedSite>,
+    /// Each free unknown's own share (its variance alone, mm RMS over the sites), largest first.
+    pub contributions_mm: Vec<(String, f64)>,
+}
+
+impl Uncertainty {
+    /// The predicted 1-sigma end-point position error at `sites`, propagated from the
+    /// covariance at unknowns `params` of `problem`.
+    pub fn predicted_position_errors(
+        &self,
+        problem: &Problem,
+        params: &[f64],
+        sites: &PredictionSites,
+    ) -> Result<PositionErrors, UncertaintyError> {
+        let configurations = site_configurations(problem, sites)?;
+        let chain = problem.chain(params);
+        let mut ws = Workspace::new(&chain);
+        let free_idx = self.free.free_indices();
+        let mut rows = Vec::new();
+        let mut share = vec![0.0; free_idx.len()];
+        let mut out = Vec::with_capacity(configurations.len());
+        for (reading, q, point) in configurations {
+            check_configuration(problem, params, &q)?;
+            let p = forward_kinematics(&chain, &mut ws, &q).transform_point(&point);
+            let jf = self.free_point_jacobian(&chain, &ws, &p, &mut rows);
+            let variance_mm2 = (&jf * &self.covariance * jf.transpose()).trace().max(0.0);
+            for (c, s) in share.iter_mut().enumerate() {
+                *s += jf.column(c).norm_squared() * self.covariance[(c, c)].max(0.0);
+            }
+            out.push(PredictedSite {
+                reading,
+                point_world_mm: [p.x, p.y, p.z],
+                variance_mm2,
+            });
+        }
+        let count = out.len().max(1) as f64;
+        let mut contributions_mm: Vec<(String, f64)> = share
+            .iter()
+            .enumerate()
+            .map(|(c, &s)| (problem.param_name(free_idx[c]), (s / count).sqrt()))
+            .collect();
+        contributions_mm.sort_by(|a, b| b.1.total_cmp(&a.1));
+        Ok(PositionErrors {
+            sites: out,
+            contributions_mm,
+        })
+    }
+}
+
+/// The point (end-point frame, mm) reading `i` measures: its sphere, or the end-point origin.
+fn reading_point(problem: &Problem, i: usize) -> Vector3<f64> {
+    match problem.data.reading(i).observation {
+        Observation::BallBar { sphere, .. } | Observation::Position { sphere, .. } => {
+            problem.fixture.spheres_mm[sphere]
+        }
+        Observation::Pose { .. } => Vector3::zeros(),
+    }
+}
+
+/// (reading, joint values, point in the end-point frame in mm) of every site.
+type Site = (Option<usize>, Vec<f64>, Vector3<f64>);
+
+fn site_configurations(
+    problem: &Problem,
+    sites: &PredictionSites,
+) -> Result<Vec<Site>, UncertaintyError> {
+    let n_readings = problem.data.len();
+    Ok(match *sites {
+        PredictionSites::Readings { max_configs } => {
+            if n_readings == 0 {
+                return Err(UncertaintyError::NoData);
+            }
+            let step = n_readings.div_ceil(max_configs.max(1)).max(1);
+            (0..n_readings)
+                .step_by(step)
+                .map(|i| {
+                    (
+                        Some(i),
+                        problem.data.q(i).to_vec(),
+                        reading_point(problem, i),
+                    )
+                })
+                .collect()
+        }
+        PredictionSites::Workspace { n, seed } => {
+            use rand::RngExt;
+            let mut rng = crate::random::rng_from_seed(seed);
+            let joints = problem.model.joints();
+            let m = n_readings.max(1);
+            (0..n)
+                .map(|k| {
+                    let q = joints
+                        .iter()
+                        .map(|j| {
+                            let (lo, hi) = j.finite_limits();
+                            rng.random_range(lo..=hi)
+                        })
+                        .collect();
+                    (None, q, reading_point(problem, k % m))
+                })
+                .collect()
+        }
+        PredictionSites::Configurations {
+            q_list,
+            point_in_endpoint_mm,
+        } => q_list
+            .iter()
+            .map(|q| (None, q.clone(), point_in_endpoint_mm))
+            .collect(),
+    })
+}
+
+/// The predicted end-point position uncertainty over a set of configurations.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct EndpointPrediction {
+    /// RMS and largest (mm) of the per-configuration `sqrt(trace)` of the position covariance.
+    pub rms_mm: f64,
+    pub max_mm: f64,
+    pub n_configs: usize,
+    /// Each free unknown's own share (its variance alone, mm RMS), largest first.
+    pub contributions_mm: Vec<(String, f64)>,
+}
+
+impl From<PositionErrors> for EndpointPrediction {
+    fn from(errors: PositionErrors) -> EndpointPrediction {
+        let sum_sq: f64 = errors.sites.iter().map(|s| s.variance_mm2).sum();
+        let max_mm = errors.sites.iter().fold(0.0f64, |m, s| m.max(s.error_mm()));
+        let count = errors.sites.len();
+        EndpointPrediction {
+            rms_mm: (sum_sq / count.max(1) as f64).sqrt(),
+            max_mm,
+            n_configs: count,
+            contributions_mm: errors.contributions_mm,
+        }
+    }
+}
+
+/// Predicted 1-sigma end-point position errors over a set of configurations (mm).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct PredictedAccuracy {
+    pub configurations: usize,
+    pub rms_mm: f64,
+    /// Median (nearest rank).
+    pub p50_mm: f64,
+    pub p95_mm: f64,
+    pub max_mm: f64,
+    #[serde(skip)]
+    pub per_configuration_mm: Vec<f64>,
+}
+
+impl PredictedAccuracy {
+    /// Statistics of per-configuration errors (0 for an empty list).
+    pub fn from_errors(per_configuration_mm: Vec<f64>) -> PredictedAccuracy {
+        let n = per_configuration_mm.len();
+        let mut sorted = per_configuration_mm.clone();
+        sorted.sort_by(f64::total_cmp);
+        let at = |p: f64| {
+            if n == 0 {
+                0.0
+            } else {
+                sorted[((p * n as f64).ceil() as usize).clamp(1, n) - 1]
+            }
+        };
+        let rms_mm = (sorted.iter().map(|e| e * e).sum::<f64>() / n.max(1) as f64).sqrt();
+        PredictedAccuracy {
+            configurations: n,
+            rms_mm,
+            p50_mm: at(0.5),
+            p95_mm: at(0.95),
+            max_mm: at(1.0),
+            per_configuration_mm,
+        }
+    }
+}
+
+impl From<&PositionErrors> for PredictedAccuracy {
+    fn from(errors: &PositionErrors) -> PredictedAccuracy {
+        PredictedAccuracy::from_errors(errors.sites.iter().map(PredictedSite::error_mm).collect())
+    }
+}
+
+/// The predicted end-point accuracy over a data set's workspace: at each reading's joint values,
+/// the 1-sigma position error (mm) of the point that reading measured (its sphere, or the
+/// end-point frame's origin for a pose reading).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct DataAccuracy {
+    pub n_readings: usize,
+    /// Over the configurations evaluated: every reading, or an even stride of at most
+    /// [`PREDICTION_MAX_CONFIGURATIONS`].
+    #[serde(flatten)]
+    pub accuracy: PredictedAccuracy,
+    /// Every configuration evaluated (not in the JSON: it is as long as the data).
+    #[serde(skip)]
+    pub points: Vec<PredictedPoint>,
+}
+
+/// The predicted error at one reading's configuration.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct PredictedPoint {
+    /// Index of the reading (0-based).
+    pub reading: usize,
+    /// The measured point's predicted world position (mm).
+    pub point_world_mm: [f64; 3],
+    /// Its predicted 1-sigma position error (mm).
+    pub error_mm: f64,
+}
+
+impl DataAccuracy {
+    /// The predicted 1-sigma end-point error over the readings of `problem`'s data at unknowns
+    /// `params` (at most [`PREDICTION_MAX_CONFIGURATIONS`] of them).
+    pub fn of(
+        uncertainty: &Uncertainty,
+        problem: &Problem,
+        params: &[f64],
+    ) -> Result<DataAccuracy, UncertaintyError> {
+        let sites = PredictionSites::Readings {
+            max_configs: PREDICTION_MAX_CONFIGURATIONS,
+        };
+        let errors = uncertainty.predicted_position_errors(problem, params, &sites)?;
+        let points = errors
+            .sites
+            .iter()
+            .map(|s| PredictedPoint {
+                reading: s.reading.expect("a reading site"),
+                point_world_mm: s.point_world_mm,
+                error_mm: s.error_mm(),
+            })
+            .collect();
+        Ok(DataAccuracy {
+            n_readings: problem.data.len(),
+            accuracy: PredictedAccuracy::from(&errors),
+            points,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::measure::measurement::{Dataset, Observation, Reading};
+    use crate::measure::residual::NoiseSigmas;
+    use crate::model::FreeSet;
+    use crate::model::kinematics::{Chain, point_world_mm};
+    use crate::samples::{paper_fixture, puma560};
+    use nalgebra::DMatrix;
+
+    /// The predicted error is `sqrt(trace(J C J^T))` with `J` the point's parameter Jacobian:
+    /// checked against central differences of the forward kinematics and an explicit sum.
+    #[test]
+    fn predicted_accuracy_is_the_covariance_propagated_by_finite_differences() {
+        let model = puma560();
+        let fixture = paper_fixture();
+        let mut data = Dataset::new(6);
+        let qs = [
+            [10.0, -40.0, 160.0, 20.0, -50.0, 30.0],
+            [-60.0, -20.0, 180.0, -70.0, 40.0, 100.0],
+            [100.0, -70.0, 140.0, 5.0, 70.0, -120.0],
+        ];
+        for (k, q) in qs.iter().enumerate() {
+            let observation = Observation::BallBar {
+                chuck: 0,
+                sphere: k,
+                bar: 0,
+                length_mm: 460.0,
+            };
+            data.push(
+                q,
+                Reading {
+                    pose_id: k as u64,
+                    observation,
+                },
+            );
+        }
+        let problem = Problem::new(&model, &fixture, &data, NoiseSigmas::default());
+        let free_idx = [0usize, 4, 9, 16, 23, 40];
+        let mut free = FreeSet::all_free(problem.n_params());
+        for i in 0..problem.n_params() {
+            if !free_idx.contains(&i) {
+                free.fix(i);
+            }
+        }
+        // A known covariance: SPD, with correlations.
+        let nf = free_idx.len();
+        let a = DMatrix::from_fn(nf, nf, |i, j| ((i * 7 + j * 3) % 5) as f64 * 0.01 + 0.002);
+        let cov = &a * a.transpose() + DMatrix::identity(nf, nf) * 1e-4;
+        let unc = Uncertainty {
+            free,
+            n_residuals: 3,
+            rank: nf,
+            degrees_of_freedom: 1,
+            residual_sigma: 1.0,
+            covariance: cov.clone(),
+            params: Vec::new(),
+            correlations: Vec::new(),
+            undetermined: Vec::new(),
+        };
+        let params = problem.initial_params();
+        let data_accuracy = DataAccuracy::of(&unc, &problem, &params).unwrap();
+        let got = &data_accuracy.accuracy;
+        let mut want = Vec::new();
+        for (k, q) in qs.iter().enumerate() {
+            let point = fixture.spheres_mm[k];
+            let fk = |p: &[f64]| {
+                let chain = Chain::with_params(&model, p);
+                let mut ws = Workspace::new(&chain);
+                point_world_mm(&chain, &mut ws, q, &point)
+            };
+            let h = 1e-6;
+            let cols: Vec<Vector3<f64>> = free_idx
+                .iter()
+                .map(|&j| {
+                    let (mut up, mut down) = (params.clone(), params.clone());
+                    up[j] += h;
+                    down[j] -= h;
+                    (fk(&up) - fk(&down)) / (2.0 * h)
+                })
+                .collect();
+            let mut trace = 0.0;
+            for r in 0..3 {
+                for i in 0..nf {
+                    for j in 0..nf {
+                        trace += cols[i][r] * cov[(i, j)] * cols[j][r];
+                    }
+                }
+            }
+            want.push(trace.sqrt());
+        }
+        assert_eq!(got.configurations, 3);
+        for (p, w) in data_accuracy.points.iter().zip(&want) {
+            assert!(
+                (p.error_mm - w).abs() < 1e-6 * w.max(1.0),
+                "{} vs {w}",
+                p.error_mm
+            );
+        }
+        let rms = (want.iter().map(|w| w * w).sum::<f64>() / 3.0).sqrt();
+        let max = want.iter().fold(0.0f64, |m, &w| m.max(w));
+        assert!((got.rms_mm - rms).abs() < 1e-6 && (got.max_mm - max).abs() < 1e-6);
+        assert_eq!(
+            got.p95_mm, got.max_mm,
+            "nearest rank of 3: p95 is the largest"
+        );
+    }
+}

@@ -1,0 +1,33 @@
+//! Helpers the library's integration tests share: seeded random joint readings and noise, and
+//! the model a solve's unknowns describe. Each test file uses a part.
+#![allow(dead_code)]
+
+use kincal::model::Model;
+use rand::RngExt;
+use rand_chacha::ChaCha8Rng;
+
+/// Joint readings drawn uniformly within the model's limits (deg, mm for prismatic joints).
+pub fn random_q(model: &Model, rng: &mut ChaCha8Rng) -> Vec<f64> {
+    model
+        .joints()
+        .iter()
+        .map(|j| rng.random_range(j.lower..j.upper))
+        .collect()
+}
+
+/// `n` configurations of [`random_q`].
+pub fn random_configs(model: &Model, rng: &mut ChaCha8Rng, n: usize) -> Vec<Vec<f64>> {
+    (0..n).map(|_| random_q(model, rng)).collect()
+}
+
+/// A standard normal sample (Box-Muller).
+pub fn gaussian(rng: &mut ChaCha8Rng) -> f64 {
+    let u1: f64 = rng.random_range(f64::EPSILON..1.0);
+    let u2: f64 = rng.random_range(0.0..1.0);
+    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+}
+
+/// The model the robot part of a solve's unknowns `params` describes (bar offsets dropped).
+pub fn estimate(design: &Model, params: &[f64]) -> Model {
+    design.with_params(&params[..design.n_params()]).unwrap()
+}
