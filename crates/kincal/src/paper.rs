@@ -64,6 +64,26 @@ pub struct Reproduction {
     pub noise: String,
 }
 
+impl Reproduction {
+    /// How many times smaller the held-out position error is after calibration than before.
+    pub fn position_error_improvement(&self) -> f64 {
+        self.position_error_before_mm / self.position_error_after_mm.max(1e-12)
+    }
+
+    /// The true held-out position error after calibration over the covariance's prediction.
+    pub fn position_error_true_over_predicted(&self) -> f64 {
+        self.position_error_after_mm / self.position_error_predicted_mm.max(1e-12)
+    }
+
+    /// The backlash part of [`Reproduction::noise`] ("backlash 0.004 deg").
+    pub fn backlash_words(&self) -> &str {
+        self.noise
+            .split(", ")
+            .find(|p| p.starts_with("backlash"))
+            .unwrap_or("backlash 0 deg")
+    }
+}
+
 use nalgebra::Vector3;
 
 use crate::cell::plan::{self, PlanOptions, PlanReport};
@@ -75,7 +95,9 @@ use crate::measure::problem::Problem;
 use crate::measure::residual::NoiseSigmas;
 use crate::model::Model;
 use crate::samples;
-use crate::solve::calibration::{WorkflowError, WorkflowOptions, calibrate_with_report};
+use crate::solve::calibration::{
+    CalibrationReport, WorkflowError, WorkflowOptions, calibrate_with_report,
+};
 use crate::solve::endpoint_prediction::{PredictedAccuracy, PredictionSites};
 use crate::solve::identifiability::{self, IdentifiabilityOptions};
 use crate::solve::lm::{CalibrationOptions, CalibrationSummary, IterationRecord};
@@ -339,45 +361,27 @@ pub fn reproduce(
     let summary = report.summary.clone();
 
     progress(Stage::Validating);
-    let to_mm = |problem: &Problem, params: &[f64]| -> Vec<f64> {
-        crate::solve::normal::all_residuals(problem, params)
-            .iter()
-            .map(|r| r * opts.ballbar_sigma_mm)
-            .collect()
-    };
-    let fit_residuals_mm = to_mm(&fit_problem, &summary.params);
+    let fit_residuals_mm = residuals_mm(&fit_problem, &summary.params, opts.ballbar_sigma_mm);
     let fit_longitude_deg: Vec<f64> = fit_data
         .extra_f64("longitude_deg")
         .map(|v| v.into_iter().map(|x| x.unwrap_or(f64::NAN)).collect())
         .unwrap_or_default();
     let cv_problem = Problem::new(&calibrated, &fixture, &crossval_data, sigmas);
-    let crossval_residuals_mm = to_mm(&cv_problem, calibrated.params());
-    let rms = |v: &[f64]| (v.iter().map(|x| x * x).sum::<f64>() / v.len().max(1) as f64).sqrt();
+    let crossval_residuals_mm =
+        residuals_mm(&cv_problem, calibrated.params(), opts.ballbar_sigma_mm);
     let fit_rms_mm = rms(&fit_residuals_mm);
     let fit_mean_mm = fit_residuals_mm.iter().sum::<f64>() / fit_residuals_mm.len().max(1) as f64;
     let crossval_rms_mm = rms(&crossval_residuals_mm);
-
-    // Held-out poses: the 610 mm shells' data poses, which the fit never saw. The point is the
-    // centre of the sphere plate (what a tool on it would be).
-    let plate_centre = fixture
-        .spheres_mm
-        .iter()
-        .fold(Vector3::zeros(), |a, s| a + s)
-        / fixture.spheres_mm.len() as f64;
-    let held_q: Vec<Vec<f64>> = plan_cv
-        .points
-        .iter()
-        .filter(|p| p.kind == plan::PointKind::Data)
-        .map(|p| p.q.clone())
-        .collect();
-    let before = validate::endpoint_position_errors(&truth, &nominal, &plate_centre, &held_q)?;
-    let after = validate::endpoint_position_errors(&truth, &calibrated, &plate_centre, &held_q)?;
-    let held_sites = PredictionSites::Configurations {
-        q_list: &held_q,
-        point_in_endpoint_mm: plate_centre,
-    };
-    let held_errors = unc.predicted_position_errors(&fit_problem, &summary.params, &held_sites)?;
-    let position_error_predicted_mm = PredictedAccuracy::from(&held_errors).rms_mm;
+    let held = plate_centre_errors(
+        &HeldOutModels {
+            nominal: &nominal,
+            truth: &truth,
+            calibrated: &calibrated,
+        },
+        &fixture,
+        &plan_cv,
+        (&fit_problem, &summary.params, &unc),
+    )?;
 
     let st = stewart::analyze(
         &fixture.chucks_mm,
@@ -385,22 +389,8 @@ pub fn reproduce(
         fixture.bars[0].reference_length_mm,
     )?;
 
-    let parameters = report.parameters[..nominal.n_params()]
-        .iter()
-        .enumerate()
-        .map(|(i, row)| ParameterRow {
-            name: row.name.clone(),
-            unit: row.unit.clone(),
-            design: row.before,
-            truth: truth.params()[i],
-            optimized: row.after,
-            std_dev: row.std_dev,
-            held_fixed: row.fixed,
-        })
-        .collect();
+    let parameters = table2_rows(&report, &truth);
     let trace = summary.trace.clone();
-
-    let n = &opts.noise;
     let reproduction = Reproduction {
         seed: opts.seed,
         table1: counts.table1,
@@ -418,13 +408,10 @@ pub fn reproduce(
         crossval_rms_mm,
         cartesian_factor: st.position_factor,
         cartesian_error_from_factor_mm: st.position_factor * fit_rms_mm,
-        position_error_before_mm: before.rms_mm,
-        position_error_after_mm: after.rms_mm,
-        position_error_predicted_mm,
-        noise: format!(
-            "LVDT {} mm, joint repeatability {} deg, backlash {} deg, {} encoder counts/deg",
-            n.lvdt_mm, n.repeatability_deg, n.backlash_deg, n.counts_per_deg
-        ),
+        position_error_before_mm: held.before.rms_mm,
+        position_error_after_mm: held.after.rms_mm,
+        position_error_predicted_mm: held.predicted_rms_mm,
+        noise: noise_words(&opts.noise),
     };
     let data = ReproductionData {
         nominal,
@@ -438,11 +425,100 @@ pub fn reproduce(
         fit_residuals_mm,
         fit_longitude_deg,
         crossval_residuals_mm,
-        held_out_before_mm: before.distances_mm,
-        held_out_after_mm: after.distances_mm,
+        held_out_before_mm: held.before.distances_mm,
+        held_out_after_mm: held.after.distances_mm,
         solver_summary: summary,
         identifiability: ident,
         stewart: st,
     };
     Ok((reproduction, data))
+}
+
+/// The weighted residuals of `problem` at `params`, in mm (times the ball-bar sigma).
+fn residuals_mm(problem: &Problem, params: &[f64], ballbar_sigma_mm: f64) -> Vec<f64> {
+    crate::solve::normal::all_residuals(problem, params)
+        .iter()
+        .map(|r| r * ballbar_sigma_mm)
+        .collect()
+}
+
+fn rms(v: &[f64]) -> f64 {
+    (v.iter().map(|x| x * x).sum::<f64>() / v.len().max(1) as f64).sqrt()
+}
+
+/// The three robots the held-out poses compare: design, true and calibrated.
+struct HeldOutModels<'a> {
+    nominal: &'a Model,
+    truth: &'a Model,
+    calibrated: &'a Model,
+}
+
+/// The plate centre's position error (mm) on the held-out poses, against the true robot.
+struct PlateCentreErrors {
+    before: validate::EndpointErrors,
+    after: validate::EndpointErrors,
+    /// RMS predicted from the fit's parameter covariance.
+    predicted_rms_mm: f64,
+}
+
+/// Held-out poses: the cross-validation plan's data poses, which the fit never saw. The point is
+/// the centre of the sphere plate (what a tool on it would be). `fit` is the fitted problem,
+/// its unknowns and their uncertainty.
+fn plate_centre_errors(
+    models: &HeldOutModels,
+    fixture: &Fixture,
+    plan_cv: &plan::Plan,
+    fit: (&Problem, &[f64], &uncertainty::Uncertainty),
+) -> Result<PlateCentreErrors, PaperError> {
+    let plate_centre = fixture
+        .spheres_mm
+        .iter()
+        .fold(Vector3::zeros(), |a, s| a + s)
+        / fixture.spheres_mm.len() as f64;
+    let held_q: Vec<Vec<f64>> = plan_cv
+        .points
+        .iter()
+        .filter(|p| p.kind == plan::PointKind::Data)
+        .map(|p| p.q.clone())
+        .collect();
+    let before =
+        validate::endpoint_position_errors(models.truth, models.nominal, &plate_centre, &held_q)?;
+    let after =
+        validate::endpoint_position_errors(models.truth, models.calibrated, &plate_centre, &held_q)?;
+    let held_sites = PredictionSites::Configurations {
+        q_list: &held_q,
+        point_in_endpoint_mm: plate_centre,
+    };
+    let (fit_problem, fit_params, unc) = fit;
+    let held_errors = unc.predicted_position_errors(fit_problem, fit_params, &held_sites)?;
+    Ok(PlateCentreErrors {
+        before,
+        after,
+        predicted_rms_mm: PredictedAccuracy::from(&held_errors).rms_mm,
+    })
+}
+
+/// Table II: the robot parameters of the calibration report with the true values beside them.
+fn table2_rows(report: &CalibrationReport, truth: &Model) -> Vec<ParameterRow> {
+    report.parameters[..truth.n_params()]
+        .iter()
+        .enumerate()
+        .map(|(i, row)| ParameterRow {
+            name: row.name.clone(),
+            unit: row.unit.clone(),
+            design: row.before,
+            truth: truth.params()[i],
+            optimized: row.after,
+            std_dev: row.std_dev,
+            held_fixed: row.fixed,
+        })
+        .collect()
+}
+
+/// The simulation's noise settings in words.
+fn noise_words(n: &NoiseModel) -> String {
+    format!(
+        "LVDT {} mm, joint repeatability {} deg, backlash {} deg, {} encoder counts/deg",
+        n.lvdt_mm, n.repeatability_deg, n.backlash_deg, n.counts_per_deg
+    )
 }

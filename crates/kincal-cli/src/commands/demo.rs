@@ -343,6 +343,18 @@ pub fn report_markdown(rep: &Reproduction, data: &ReproductionData) -> String {
          *Complete parameter identification of a robot from partial pose information*. Noise: {}.\n",
         rep.seed, rep.noise
     );
+    cell_section(w, rep, data);
+    table1_section(w, rep);
+    position_only_section(w, rep);
+    solve_section(w, rep, data);
+    crossval_section(w, rep);
+    plate_centre_section(w, rep, data);
+    table2_section(w, rep);
+    s
+}
+
+/// The cell: fixture, planned shells, readings kept.
+fn cell_section(w: &mut String, rep: &Reproduction, data: &ReproductionData) {
     let _ = writeln!(w, "## Cell\n");
     let _ = writeln!(
         w,
@@ -376,7 +388,10 @@ pub fn report_markdown(rep: &Reproduction, data: &ReproductionData) -> String {
         "- Readings kept: {} on the 460 mm shells, {} on the 610 mm shells.\n",
         rep.fit_readings, rep.crossval_readings
     );
+}
 
+/// Table I: identified parameters by pairing, beside the paper's.
+fn table1_section(w: &mut String, rep: &Reproduction) {
     let _ = writeln!(w, "## Table I: identified parameters by pairing\n");
     let _ = writeln!(w, "| chucks \\ spheres | 1 | 2 | 3 | paper |");
     let _ = writeln!(w, "|---|---|---|---|---|");
@@ -396,6 +411,10 @@ pub fn report_markdown(rep: &Reproduction, data: &ReproductionData) -> String {
         "\nAll nine pairings: {} of {} parameters identified (`5 n_r + 3 n_p + 6` = 36).\n",
         rep.identified, rep.n_parameters
     );
+}
+
+/// Position-only data: what one sphere's xyz and a point on axis 6 identify.
+fn position_only_section(w: &mut String, rep: &Reproduction) {
     let _ = writeln!(w, "## Position-only data\n");
     let _ = writeln!(
         w,
@@ -414,7 +433,10 @@ pub fn report_markdown(rep: &Reproduction, data: &ReproductionData) -> String {
          which carries a scale per joint.\n",
         rep.position_only_on_axis_identified
     );
+}
 
+/// The Levenberg-Marquardt trace from design values.
+fn solve_section(w: &mut String, rep: &Reproduction, data: &ReproductionData) {
     let _ = writeln!(w, "## Levenberg-Marquardt from design values\n");
     let _ = writeln!(w, "| iteration | cost | lambda | scaled step | accepted |");
     let _ = writeln!(w, "|---|---|---|---|---|");
@@ -431,7 +453,10 @@ pub fn report_markdown(rep: &Reproduction, data: &ReproductionData) -> String {
         "\n{} accepted iterations (paper: within ten); termination {:?}; usable: {} ({}).\n",
         rep.iterations, sum.termination, sum.usable, sum.usable_reason
     );
+}
 
+/// Cross-validation on the 610 mm shells, with the residual figures.
+fn crossval_section(w: &mut String, rep: &Reproduction) {
     let _ = writeln!(w, "## Cross-validation\n");
     let _ = writeln!(w, "| set | readings | RMS residual (mm) | paper (mm) |");
     let _ = writeln!(w, "|---|---|---|---|");
@@ -453,7 +478,10 @@ pub fn report_markdown(rep: &Reproduction, data: &ReproductionData) -> String {
     let _ = writeln!(w, "![Fig. 4](fig4_residual_histogram.png)\n");
     let _ = writeln!(w, "![Fig. 3](fig3_residual_vs_longitude.png)\n");
     let _ = writeln!(w, "![cross-validation](crossval_residual_histogram.png)\n");
+}
 
+/// The plate centre's position error (mm): true, predicted, and the Stewart-platform view.
+fn plate_centre_section(w: &mut String, rep: &Reproduction, data: &ReproductionData) {
     let _ = writeln!(w, "## Accuracy where it matters: the plate centre\n");
     let _ = writeln!(
         w,
@@ -464,9 +492,9 @@ pub fn report_markdown(rep: &Reproduction, data: &ReproductionData) -> String {
         data.held_out_after_mm.len(),
         rep.position_error_before_mm,
         rep.position_error_after_mm,
-        rep.position_error_before_mm / rep.position_error_after_mm.max(1e-12),
+        rep.position_error_improvement(),
         rep.position_error_predicted_mm,
-        rep.position_error_after_mm / rep.position_error_predicted_mm.max(1e-12)
+        rep.position_error_true_over_predicted()
     );
     let _ = writeln!(
         w,
@@ -477,10 +505,7 @@ pub fn report_markdown(rep: &Reproduction, data: &ReproductionData) -> String {
          backlash adds about a tenth (true error 0.193 mm RMS with it, 0.176 mm without, \
          against 0.140 and 0.133 mm predicted); the rest of the gap stays with the LVDT's noise \
          alone (1.34x), and one seed's figure is one draw of the calibration's error.\n",
-        rep.noise
-            .split(", ")
-            .find(|p| p.starts_with("backlash"))
-            .unwrap_or("backlash 0 deg")
+        rep.backlash_words()
     );
     let _ = writeln!(w, "![position error](position_error_before_after.png)\n");
     let st = &data.stewart;
@@ -501,7 +526,10 @@ pub fn report_markdown(rep: &Reproduction, data: &ReproductionData) -> String {
         rep.cartesian_error_from_factor_mm,
         rep.fit_readings
     );
+}
 
+/// Table II: design, true and optimized parameters, and the files written.
+fn table2_section(w: &mut String, rep: &Reproduction) {
     let _ = writeln!(w, "## Table II: parameters\n");
     let _ = writeln!(
         w,
@@ -541,5 +569,4 @@ pub fn report_markdown(rep: &Reproduction, data: &ReproductionData) -> String {
          identifiability.json, calibrated.toml / truth.toml / design.toml (models), \
          data_460mm.csv / data_610mm.csv (the simulated readings)."
     );
-    s
 }

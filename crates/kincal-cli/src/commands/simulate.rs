@@ -151,22 +151,69 @@ pub fn run(args: SimulateArgs) -> Result<()> {
 
     let fx = &fixture.fixture;
     let truth = simulate::perturb(&nominal, &tolerance, args.seed);
+    let simulated = simulate_readings(&args, &nominal, &truth, fx, &noise)?;
+    if simulated.data.is_empty() {
+        bail!(
+            "every one of the {} data points fell outside the bar's travel: no readings to write",
+            simulated.refused.len()
+        );
+    }
+    write_outputs(&args, &simulated.data, &nominal, &truth, fx)?;
+    let report = SimulateReport {
+        model: nominal.name().to_string(),
+        seed: args.seed,
+        readings_kept: simulated.data.len(),
+        refused_out_of_travel: simulated.refused,
+        outside_travel_kept: simulated.outside_kept,
+        noise,
+        tolerance,
+        largest_deviations: simulate::largest_length_deviations(&nominal, &truth, 5),
+        data_file: args.out.clone(),
+        truth_file: args.truth_out.clone(),
+    };
+    if args.json {
+        return emit_json("simulation", &report);
+    }
+    emit(&report_text(&report)?)
+}
+
+/// The simulated readings, and what the bar's travel did to them.
+struct Simulated {
+    data: kincal::Dataset,
+    /// Plan indices of data points refused (true length out of the bar's travel).
+    refused: Vec<usize>,
+    /// With --random: readings outside the bar's travel (kept).
+    outside_kept: usize,
+}
+
+/// Reads the true robot at the plan's data points (`--plan`) or at `--random N` configurations.
+fn simulate_readings(
+    args: &SimulateArgs,
+    nominal: &kincal::model::Model,
+    truth: &kincal::model::Model,
+    fx: &kincal::Fixture,
+    noise: &NoiseModel,
+) -> Result<Simulated> {
     let readings_seed = args.seed ^ READINGS_SEED_SALT;
-    let (data, refused, outside_kept) = match (&args.plan, args.random) {
+    match (&args.plan, args.random) {
         (Some(plan_path), _) => {
             let file = std::fs::File::open(plan_path)
                 .with_context(|| format!("cannot open the plan {}", plan_path.display()))?;
             let plan = read_plan_csv(
                 std::io::BufReader::new(file),
                 &plan_path.display().to_string(),
-                &nominal,
+                nominal,
                 fx,
             )?;
             if plan.n_data() == 0 {
                 bail!("{}: the plan has no data points", plan_path.display());
             }
-            let run = simulate::simulate(&truth, fx, &plan, &noise, readings_seed)?;
-            (run.data, run.out_of_travel, 0)
+            let run = simulate::simulate(truth, fx, &plan, noise, readings_seed)?;
+            Ok(Simulated {
+                data: run.data,
+                refused: run.out_of_travel,
+                outside_kept: 0,
+            })
         }
         (None, Some(n)) => {
             if n == 0 {
@@ -176,83 +223,63 @@ pub fn run(args: SimulateArgs) -> Result<()> {
             if n > most {
                 bail!("--random {n} is above the limit of {most} readings");
             }
-            let bar = match fx.bar_index(&args.bar) {
-                Some(b) => b,
-                None => match args.bar.parse::<usize>() {
-                    Ok(k) if k >= 1 && k <= fx.bars.len() => k - 1,
-                    _ => bail!(
-                        "--bar {:?}: the fixture's bars are {}",
-                        args.bar,
-                        fx.bars
-                            .iter()
-                            .map(|b| b.name.as_str())
-                            .collect::<Vec<_>>()
-                            .join(", ")
-                    ),
-                },
-            };
-            let data = simulate::random_ballbar_dataset(&truth, fx, bar, n, &noise, readings_seed)?;
-            let outside = data
-                .readings()
-                .iter()
-                .filter(|r| match r.observation {
-                    kincal::Observation::BallBar { bar, length_mm, .. } => {
-                        !fx.bars[bar].in_travel(length_mm)
-                    }
-                    _ => false,
-                })
-                .count();
-            (data, Vec::new(), outside)
+            let bar = bar_index(fx, &args.bar)?;
+            let data = simulate::random_ballbar_dataset(truth, fx, bar, n, noise, readings_seed)?;
+            let outside_kept = simulate::readings_outside_travel(&data, fx);
+            Ok(Simulated {
+                data,
+                refused: Vec::new(),
+                outside_kept,
+            })
         }
         (None, None) => bail!("give --plan PLAN.csv or --random N"),
-    };
-    if data.is_empty() {
-        bail!(
-            "every one of the {} data points fell outside the bar's travel: no readings to write",
-            refused.len()
-        );
     }
-    // Both files or neither: a stale truth beside new data would mislead.
-    let csv = io::write_dataset(&data, &nominal, fx).map_err(|mut e| {
+}
+
+/// `--bar`: a bar's name, or its 1-based number.
+fn bar_index(fx: &kincal::Fixture, bar: &str) -> Result<usize> {
+    Ok(match fx.bar_index(bar) {
+        Some(b) => b,
+        None => match bar.parse::<usize>() {
+            Ok(k) if k >= 1 && k <= fx.bars.len() => k - 1,
+            _ => bail!(
+                "--bar {:?}: the fixture's bars are {}",
+                bar,
+                fx.bars
+                    .iter()
+                    .map(|b| b.name.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ),
+        },
+    })
+}
+
+/// Writes the data CSV and the truth TOML: both files or neither (a stale truth beside new data
+/// would mislead).
+fn write_outputs(
+    args: &SimulateArgs,
+    data: &kincal::Dataset,
+    nominal: &kincal::model::Model,
+    truth: &kincal::model::Model,
+    fx: &kincal::Fixture,
+) -> Result<()> {
+    let csv = io::write_dataset(data, nominal, fx).map_err(|mut e| {
         e.path = args.out.clone();
         e
     })?;
-    let truth_toml = io::model_to_toml(&truth);
+    let truth_toml = io::model_to_toml(truth);
     let mut files: Vec<(&Path, &[u8])> = vec![(args.out.as_path(), csv.as_bytes())];
     if let Some(t) = &args.truth_out {
         files.push((t.as_path(), truth_toml.as_bytes()));
     }
     io::write_all_atomic(&files)?;
+    Ok(())
+}
 
-    // The truth's largest length errors (mm): the figures a reader can judge at a glance.
-    let mut dev: Vec<(String, String, f64)> = (0..nominal.n_params())
-        .map(|i| {
-            (
-                nominal.param_name(i),
-                nominal.param_unit(i).to_string(),
-                truth.params()[i] - nominal.params()[i],
-            )
-        })
-        .collect();
-    dev.sort_by(|a, b| b.2.abs().total_cmp(&a.2.abs()));
-    dev.retain(|d| d.1 == "mm");
-    dev.truncate(5);
-
-    let report = SimulateReport {
-        model: nominal.name().to_string(),
-        seed: args.seed,
-        readings_kept: data.len(),
-        refused_out_of_travel: refused,
-        outside_travel_kept: outside_kept,
-        noise,
-        tolerance,
-        largest_deviations: dev,
-        data_file: args.out.clone(),
-        truth_file: args.truth_out.clone(),
-    };
-    if args.json {
-        return emit_json("simulation", &report);
-    }
+/// The report as text.
+fn report_text(report: &SimulateReport) -> Result<String> {
+    let (noise, tolerance) = (&report.noise, &report.tolerance);
     let mut s = String::new();
     writeln!(
         s,
@@ -262,10 +289,11 @@ pub fn run(args: SimulateArgs) -> Result<()> {
         report.readings_kept,
         report.refused_out_of_travel.len()
     )?;
-    if outside_kept > 0 {
+    if report.outside_travel_kept > 0 {
         writeln!(
             s,
-            "note: --random draws configurations without a travel check; {outside_kept} readings lie outside the bar's travel (kept; the reader will warn)"
+            "note: --random draws configurations without a travel check; {} readings lie outside the bar's travel (kept; the reader will warn)",
+            report.outside_travel_kept
         )?;
     }
     writeln!(
@@ -297,9 +325,9 @@ pub fn run(args: SimulateArgs) -> Result<()> {
             largest.join(", ")
         )?;
     }
-    writeln!(s, "wrote {}", args.out.display())?;
-    if let Some(t) = &args.truth_out {
+    writeln!(s, "wrote {}", report.data_file.display())?;
+    if let Some(t) = &report.truth_file {
         writeln!(s, "wrote {} (the true model)", t.display())?;
     }
-    emit(&s)
+    Ok(s)
 }

@@ -412,3 +412,36 @@ pub fn random_ballbar_dataset(
     }
     Ok(data)
 }
+
+/// How many of `data`'s ball-bar readings lie outside their bar's travel.
+pub fn readings_outside_travel(data: &Dataset, fixture: &Fixture) -> usize {
+    data.readings()
+        .iter()
+        .filter(|r| match r.observation {
+            Observation::BallBar { bar, length_mm, .. } => !fixture.bars[bar].in_travel(length_mm),
+            _ => false,
+        })
+        .count()
+}
+
+/// The `n` largest length errors of `truth` against `nominal`: (name, unit, truth - nominal in
+/// mm), largest first; the figures a reader can judge at a glance.
+pub fn largest_length_deviations(
+    nominal: &Model,
+    truth: &Model,
+    n: usize,
+) -> Vec<(String, String, f64)> {
+    let mut dev: Vec<(String, String, f64)> = (0..nominal.n_params())
+        .map(|i| {
+            (
+                nominal.param_name(i),
+                nominal.param_unit(i).to_string(),
+                truth.params()[i] - nominal.params()[i],
+            )
+        })
+        .collect();
+    dev.sort_by(|a, b| b.2.abs().total_cmp(&a.2.abs()));
+    dev.retain(|d| d.1 == "mm");
+    dev.truncate(n);
+    dev
+}
