@@ -350,38 +350,27 @@ pub fn reproduce(
         .expect("the workflow ran the identifiability choice");
 
     progress(Stage::Uncertainty);
-    let unc = match &report.uncertainty {
-        Some(u) => u.clone(),
-        None => {
-            return Err(PaperError::Uncertainty(
-                report.uncertainty_error.clone().unwrap_or_default(),
-            ));
-        }
-    };
+    let unc = report.uncertainty.clone().ok_or_else(|| {
+        PaperError::Uncertainty(report.uncertainty_error.clone().unwrap_or_default())
+    })?;
     let summary = report.summary.clone();
 
     progress(Stage::Validating);
     let fit_residuals_mm = residuals_mm(&fit_problem, &summary.params, opts.ballbar_sigma_mm);
-    let fit_longitude_deg: Vec<f64> = fit_data
-        .extra_f64("longitude_deg")
-        .map(|v| v.into_iter().map(|x| x.unwrap_or(f64::NAN)).collect())
-        .unwrap_or_default();
+    let fit_longitude_deg = longitudes_deg(&fit_data);
     let cv_problem = Problem::new(&calibrated, &fixture, &crossval_data, sigmas);
     let crossval_residuals_mm =
         residuals_mm(&cv_problem, calibrated.params(), opts.ballbar_sigma_mm);
     let fit_rms_mm = rms(&fit_residuals_mm);
     let fit_mean_mm = fit_residuals_mm.iter().sum::<f64>() / fit_residuals_mm.len().max(1) as f64;
     let crossval_rms_mm = rms(&crossval_residuals_mm);
-    let held = plate_centre_errors(
-        &HeldOutModels {
-            nominal: &nominal,
-            truth: &truth,
-            calibrated: &calibrated,
-        },
-        &fixture,
-        &plan_cv,
-        (&fit_problem, &summary.params, &unc),
-    )?;
+    let models = HeldOutModels {
+        nominal: &nominal,
+        truth: &truth,
+        calibrated: &calibrated,
+    };
+    let fit = (&fit_problem, summary.params.as_slice(), &unc);
+    let held = plate_centre_errors(&models, &fixture, &plan_cv, fit)?;
 
     let st = stewart::analyze(
         &fixture.chucks_mm,
@@ -442,6 +431,13 @@ fn residuals_mm(problem: &Problem, params: &[f64], ballbar_sigma_mm: f64) -> Vec
         .collect()
 }
 
+/// Each reading's shell longitude (deg; NaN where the data set has none).
+fn longitudes_deg(data: &Dataset) -> Vec<f64> {
+    data.extra_f64("longitude_deg")
+        .map(|v| v.into_iter().map(|x| x.unwrap_or(f64::NAN)).collect())
+        .unwrap_or_default()
+}
+
 fn rms(v: &[f64]) -> f64 {
     (v.iter().map(|x| x * x).sum::<f64>() / v.len().max(1) as f64).sqrt()
 }
@@ -470,11 +466,7 @@ fn plate_centre_errors(
     plan_cv: &plan::Plan,
     fit: (&Problem, &[f64], &uncertainty::Uncertainty),
 ) -> Result<PlateCentreErrors, PaperError> {
-    let plate_centre = fixture
-        .spheres_mm
-        .iter()
-        .fold(Vector3::zeros(), |a, s| a + s)
-        / fixture.spheres_mm.len() as f64;
+    let plate_centre = crate::cell::predict::plate_centre_mm(fixture);
     let held_q: Vec<Vec<f64>> = plan_cv
         .points
         .iter()
@@ -483,8 +475,12 @@ fn plate_centre_errors(
         .collect();
     let before =
         validate::endpoint_position_errors(models.truth, models.nominal, &plate_centre, &held_q)?;
-    let after =
-        validate::endpoint_position_errors(models.truth, models.calibrated, &plate_centre, &held_q)?;
+    let after = validate::endpoint_position_errors(
+        models.truth,
+        models.calibrated,
+        &plate_centre,
+        &held_q,
+    )?;
     let held_sites = PredictionSites::Configurations {
         q_list: &held_q,
         point_in_endpoint_mm: plate_centre,

@@ -11,15 +11,15 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
+use kincal::cell::predict::plate_centre_mm;
 use kincal::cell::simulate::{NoiseModel, perturb, random_ballbar_dataset};
 use kincal::model::FreeSet;
-use kincal::model::align::aligned_rms_mm;
 use kincal::paper::paper_tolerances;
 use kincal::samples::{paper_fixture, puma560};
 use kincal::solve::lm::{CalibrationOptions, calibrate};
-use kincal::solve::validate::{ballbar_length_rms_mm, endpoint_position_errors};
-use kincal::{Model, NoiseSigmas, Problem};
-use nalgebra::Vector3;
+use kincal::solve::timing::TimeSpread;
+use kincal::solve::validate::compare_with_truth;
+use kincal::{NoiseSigmas, Problem};
 use serde::Serialize;
 
 #[derive(Args)]
@@ -94,15 +94,6 @@ fn seconds(d: Duration) -> f64 {
     d.as_secs_f64()
 }
 
-fn median(sorted: &[f64]) -> f64 {
-    let n = sorted.len();
-    if n % 2 == 1 {
-        sorted[n / 2]
-    } else {
-        0.5 * (sorted[n / 2 - 1] + sorted[n / 2])
-    }
-}
-
 fn run_pool<T: Send>(threads: Option<usize>, f: impl FnOnce() -> T + Send) -> Result<T> {
     match threads {
         None => Ok(f()),
@@ -119,6 +110,18 @@ fn run_pool<T: Send>(threads: Option<usize>, f: impl FnOnce() -> T + Send) -> Re
 pub const MAX_READINGS: usize = 10_000_000;
 
 pub fn run(args: BenchmarkArgs) -> Result<()> {
+    check_ranges(&args)?;
+    let report = measure(&args)?;
+    if args.json {
+        print!("{}", super::inputs::json_document("benchmark", &report)?);
+        return Ok(());
+    }
+    print_report(&report);
+    Ok(())
+}
+
+/// Every option in its range before any work starts.
+fn check_ranges(args: &BenchmarkArgs) -> Result<()> {
     if args.readings < 100 {
         bail!(
             "--readings must be at least 100 (54 parameters), got {}",
@@ -144,6 +147,12 @@ pub fn run(args: BenchmarkArgs) -> Result<()> {
             bail!("{option} {value} is above the limit of {most}");
         }
     }
+    Ok(())
+}
+
+/// Simulates the data set, times the calibrations and checks the result on held-out
+/// configurations against the true robot.
+fn measure(args: &BenchmarkArgs) -> Result<BenchmarkReport> {
     let nominal = puma560();
     let fixture = paper_fixture();
     let truth = perturb(&nominal, &paper_tolerances(), args.seed);
@@ -193,27 +202,17 @@ pub fn run(args: BenchmarkArgs) -> Result<()> {
         &NoiseModel::none(),
         args.seed ^ HELD_OUT_SEED_XOR,
     )?;
-    let held_q: Vec<Vec<f64>> = (0..held.len()).map(|i| held.q(i).to_vec()).collect();
-    let plate_centre = fixture
-        .spheres_mm
-        .iter()
-        .fold(Vector3::zeros(), |a, s| a + s)
-        / fixture.spheres_mm.len() as f64;
-    let after = endpoint_position_errors(&truth, &calibrated, &plate_centre, &held_q)?;
-    let points = |m: &Model| -> Vec<Vector3<f64>> {
-        let chain = kincal::Chain::new(m);
-        let mut ws = kincal::Workspace::new(&chain);
-        held_q
-            .iter()
-            .map(|q| kincal::model::kinematics::point_world_mm(&chain, &mut ws, q, &plate_centre))
-            .collect()
-    };
-    let aligned = aligned_rms_mm(&points(&calibrated), &points(&truth));
-    let before = endpoint_position_errors(&truth, &nominal, &plate_centre, &held_q)?;
-
-    let mut sorted = times.clone();
-    sorted.sort_by(f64::total_cmp);
-    let report = BenchmarkReport {
+    let plate_centre = plate_centre_mm(&fixture);
+    let vs_truth = compare_with_truth(
+        &truth,
+        &nominal,
+        &calibrated,
+        &fixture,
+        &held,
+        &plate_centre,
+    )?;
+    let spread = TimeSpread::of(&times);
+    Ok(BenchmarkReport {
         readings: args.readings,
         free_params: summary.n_free,
         repeat: args.repeat,
@@ -223,9 +222,9 @@ pub fn run(args: BenchmarkArgs) -> Result<()> {
         noise_mm: NOISE_MM,
         data_build_s,
         data_bytes,
-        median_s: median(&sorted),
-        min_s: sorted[0],
-        max_s: sorted[sorted.len() - 1],
+        median_s: spread.median_s,
+        min_s: spread.min_s,
+        max_s: spread.max_s,
         times_s: times,
         iterations: summary.iterations,
         total_iterations: summary.total_iterations,
@@ -233,16 +232,15 @@ pub fn run(args: BenchmarkArgs) -> Result<()> {
         usable: summary.usable,
         rank: summary.rank,
         fit_rms_mm: summary.residuals.first().map_or(f64::NAN, |s| s.rms),
-        held_out_configurations: held_q.len(),
-        held_out_position_rms_mm: after.rms_mm,
-        held_out_position_rms_before_mm: before.rms_mm,
-        held_out_distance_rms_mm: ballbar_length_rms_mm(&calibrated, &fixture, &held),
-        held_out_position_rms_aligned_mm: aligned,
-    };
-    if args.json {
-        print!("{}", super::inputs::json_document("benchmark", &report)?);
-        return Ok(());
-    }
+        held_out_configurations: vs_truth.configurations,
+        held_out_position_rms_mm: vs_truth.position_rms_mm,
+        held_out_position_rms_before_mm: vs_truth.position_rms_before_mm,
+        held_out_distance_rms_mm: vs_truth.distance_rms_mm,
+        held_out_position_rms_aligned_mm: vs_truth.position_rms_aligned_mm,
+    })
+}
+
+fn print_report(report: &BenchmarkReport) {
     println!(
         "kincal benchmark: {} ball-bar readings (0.02 mm noise, 9 pairings), {} free parameters, {} thread(s)",
         report.readings, report.free_params, report.threads_used
@@ -269,5 +267,4 @@ pub fn run(args: BenchmarkArgs) -> Result<()> {
         report.held_out_position_rms_aligned_mm,
         report.held_out_distance_rms_mm
     );
-    Ok(())
 }

@@ -90,6 +90,21 @@ pub fn run(args: IdentifiabilityArgs) -> Result<()> {
         );
     }
 
+    emit(&report_text(
+        &a,
+        &obs,
+        table.as_ref(),
+        problem.identify_bar_offsets,
+    )?)
+}
+
+/// The analysis as text; `identify_bar_offsets` says the bounds count the bars.
+fn report_text(
+    a: &Identifiability,
+    obs: &Observability,
+    table: Option<&PairingTable>,
+    identify_bar_offsets: bool,
+) -> Result<String> {
     let mut s = String::new();
     writeln!(
         s,
@@ -101,12 +116,47 @@ pub fn run(args: IdentifiabilityArgs) -> Result<()> {
         "identified: {} parameters (rank); the most end-point data can identify: {} (5 n_r + 3 n_p + 6{})",
         a.rank,
         a.max_identifiable,
-        if problem.identify_bar_offsets {
+        if identify_bar_offsets {
             " + bars used"
         } else {
             ""
         }
     )?;
+    singular_values_text(&mut s, a)?;
+    writeln!(
+        s,
+        "observability over the {} identified singular values: O1 (geometric mean) {:.4e}, O3 (smallest) {:.4e}, O4 (noise amplification) {:.4e}, O5 {:.4e}",
+        obs.identified,
+        obs.o1_geometric_mean,
+        obs.o3_smallest,
+        obs.o4_noise_amplification,
+        obs.o5_harmonic
+    )?;
+    held_fixed_text(&mut s, a)?;
+    if let Some(t) = table {
+        writeln!(
+            s,
+            "\nparameters identified by the ball-bar readings of chucks 1..k with spheres 1..m (readings in brackets):"
+        )?;
+        let ns = t.counts.first().map_or(0, Vec::len);
+        write!(s, "{:>8}", "k \\ m")?;
+        for m in 1..=ns {
+            write!(s, " {:>12}", m)?;
+        }
+        writeln!(s)?;
+        for (k, row) in t.counts.iter().enumerate() {
+            write!(s, "{:>8}", k + 1)?;
+            for (m, count) in row.iter().enumerate() {
+                write!(s, " {:>12}", format!("{count} ({})", t.readings[k][m]))?;
+            }
+            writeln!(s)?;
+        }
+    }
+    Ok(s)
+}
+
+/// The largest singular values, those around the rank, the gap there and the condition number.
+fn singular_values_text(s: &mut String, a: &Identifiability) -> std::fmt::Result {
     let sv = &a.singular_values;
     let fmt = |range: std::ops::Range<usize>| -> String {
         range
@@ -143,15 +193,11 @@ pub fn run(args: IdentifiabilityArgs) -> Result<()> {
     if let Some(c) = a.condition_number {
         writeln!(s, "condition number of the free set (scaled): {c:.3e}")?;
     }
-    writeln!(
-        s,
-        "observability over the {} identified singular values: O1 (geometric mean) {:.4e}, O3 (smallest) {:.4e}, O4 (noise amplification) {:.4e}, O5 {:.4e}",
-        obs.identified,
-        obs.o1_geometric_mean,
-        obs.o3_smallest,
-        obs.o4_noise_amplification,
-        obs.o5_harmonic
-    )?;
+    Ok(())
+}
+
+/// The free set, the held-fixed set with what each cannot be told apart from, and the notes.
+fn held_fixed_text(s: &mut String, a: &Identifiability) -> std::fmt::Result {
     writeln!(
         s,
         "\nfree ({}): {}",
@@ -187,26 +233,7 @@ pub fn run(args: IdentifiabilityArgs) -> Result<()> {
     for note in &a.notes {
         writeln!(s, "note: {note}")?;
     }
-    if let Some(t) = &table {
-        writeln!(
-            s,
-            "\nparameters identified by the ball-bar readings of chucks 1..k with spheres 1..m (readings in brackets):"
-        )?;
-        let ns = t.counts.first().map_or(0, Vec::len);
-        write!(s, "{:>8}", "k \\ m")?;
-        for m in 1..=ns {
-            write!(s, " {:>12}", m)?;
-        }
-        writeln!(s)?;
-        for (k, row) in t.counts.iter().enumerate() {
-            write!(s, "{:>8}", k + 1)?;
-            for (m, count) in row.iter().enumerate() {
-                write!(s, " {:>12}", format!("{count} ({})", t.readings[k][m]))?;
-            }
-            writeln!(s)?;
-        }
-    }
-    emit(&s)
+    Ok(())
 }
 
 #[cfg(test)]

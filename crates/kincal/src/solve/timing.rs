@@ -74,6 +74,33 @@ impl StageClock {
     }
 }
 
+/// Median, least and largest of repeated timings (s).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct TimeSpread {
+    pub median_s: f64,
+    pub min_s: f64,
+    pub max_s: f64,
+}
+
+impl TimeSpread {
+    /// Of `times_s` (not empty).
+    pub fn of(times_s: &[f64]) -> TimeSpread {
+        let mut sorted = times_s.to_vec();
+        sorted.sort_by(f64::total_cmp);
+        let n = sorted.len();
+        let median_s = if n % 2 == 1 {
+            sorted[n / 2]
+        } else {
+            0.5 * (sorted[n / 2 - 1] + sorted[n / 2])
+        };
+        TimeSpread {
+            median_s,
+            min_s: sorted[0],
+            max_s: sorted[n - 1],
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -154,6 +154,51 @@ pub fn endpoint_errors_over_points(
     })
 }
 
+/// A calibration against the true robot (a simulation's truth) on held-out configurations.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct TruthComparison {
+    pub configurations: usize,
+    /// RMS distance (mm) of the point's world position, calibrated against true.
+    pub position_rms_mm: f64,
+    /// The same with the design model.
+    pub position_rms_before_mm: f64,
+    /// The same after the best rigid alignment of the calibrated positions onto the true ones.
+    pub position_rms_aligned_mm: f64,
+    /// RMS (mm) of the ball-bar lengths the calibrated model predicts against `held`'s.
+    pub distance_rms_mm: f64,
+}
+
+/// `design` and `calibrated` against `truth` at the configurations of `held` (ball-bar readings
+/// on `fixture`), at `point_in_endpoint_mm`.
+pub fn compare_with_truth(
+    truth: &Model,
+    design: &Model,
+    calibrated: &Model,
+    fixture: &Fixture,
+    held: &Dataset,
+    point_in_endpoint_mm: &Vector3<f64>,
+) -> Result<TruthComparison, ValidateError> {
+    let held_q: Vec<Vec<f64>> = (0..held.len()).map(|i| held.q(i).to_vec()).collect();
+    let after = endpoint_position_errors(truth, calibrated, point_in_endpoint_mm, &held_q)?;
+    let points = |m: &Model| -> Vec<Vector3<f64>> {
+        let chain = Chain::new(m);
+        let mut ws = Workspace::new(&chain);
+        held_q
+            .iter()
+            .map(|q| point_world_mm(&chain, &mut ws, q, point_in_endpoint_mm))
+            .collect()
+    };
+    let aligned = crate::model::align::aligned_rms_mm(&points(calibrated), &points(truth));
+    let before = endpoint_position_errors(truth, design, point_in_endpoint_mm, &held_q)?;
+    Ok(TruthComparison {
+        configurations: held_q.len(),
+        position_rms_mm: after.rms_mm,
+        position_rms_before_mm: before.rms_mm,
+        position_rms_aligned_mm: aligned,
+        distance_rms_mm: ballbar_length_rms_mm(calibrated, fixture, held),
+    })
+}
+
 /// RMS (mm) of the ball-bar lengths `model` predicts on `fixture` against the lengths `data`
 /// holds (other readings are skipped; 0 without ball-bar readings).
 pub fn ballbar_length_rms_mm(model: &Model, fixture: &Fixture, data: &Dataset) -> f64 {
