@@ -67,14 +67,6 @@ pub fn read_plan_csv(
     fixture: &Fixture,
 ) -> Result<Plan, IoError> {
     let path = Path::new(file);
-    let err = |line: usize, column: &str, message: String| {
-        let e = IoError::new(IoErrorKind::Invalid, path, message).at_line(line);
-        if column == "-" {
-            e
-        } else {
-            e.with_field(Field::Column(column.to_string()))
-        }
-    };
     let mut r = csv::ReaderBuilder::new()
         .has_headers(true)
         .flexible(true)
@@ -82,85 +74,124 @@ pub fn read_plan_csv(
         .from_reader(input);
     let header = r
         .headers()
-        .map_err(|e| err(1, "-", format!("cannot read the header: {e}")))?
+        .map_err(|e| plan_error(path, 1, "-", format!("cannot read the header: {e}")))?
         .clone();
     let want = plan_csv_header(model);
+    check_header(path, &header, &want)?;
+    let mut plan = Plan::default();
+    for rec in r.records() {
+        let rec = rec.map_err(|e| {
+            let line = e.position().map_or(0, |p| p.line() as usize);
+            plan_error(path, line, "-", e.to_string())
+        })?;
+        let row = PlanRow {
+            path,
+            line: rec.position().map_or(0, |p| p.line() as usize),
+            rec: &rec,
+            want: &want,
+        };
+        plan.points.push(row.point(model, fixture)?);
+    }
+    Ok(plan)
+}
+
+/// An error at `line` (1-based) of the plan CSV, in `column` ("-" for the whole line).
+fn plan_error(path: &Path, line: usize, column: &str, message: String) -> IoError {
+    let e = IoError::new(IoErrorKind::Invalid, path, message).at_line(line);
+    if column == "-" {
+        e
+    } else {
+        e.with_field(Field::Column(column.to_string()))
+    }
+}
+
+/// The header is exactly `want`, in order.
+fn check_header(path: &Path, header: &csv::StringRecord, want: &[String]) -> Result<(), IoError> {
     for (k, name) in want.iter().enumerate() {
         match header.get(k) {
             Some(h) if h == name => {}
             Some(h) => {
-                return Err(err(
+                return Err(plan_error(
+                    path,
                     1,
                     name,
                     format!("header column {} is {h:?}, expected {name:?}", k + 1),
                 ));
             }
-            None => return Err(err(1, name, "missing header column".into())),
+            None => return Err(plan_error(path, 1, name, "missing header column".into())),
         }
     }
     if header.len() != want.len() {
-        return Err(err(
+        return Err(plan_error(
+            path,
             1,
             "-",
             format!("{} header columns, expected {}", header.len(), want.len()),
         ));
     }
-    let mut plan = Plan::default();
-    for rec in r.records() {
-        let rec = rec.map_err(|e| {
-            let line = e.position().map_or(0, |p| p.line() as usize);
-            err(line, "-", e.to_string())
-        })?;
-        let line = rec.position().map_or(0, |p| p.line() as usize);
-        if rec.len() != want.len() {
-            return Err(err(
-                line,
+    Ok(())
+}
+
+/// One record of the plan CSV at `line`, its columns named by `want`.
+struct PlanRow<'a> {
+    path: &'a Path,
+    line: usize,
+    rec: &'a csv::StringRecord,
+    want: &'a [String],
+}
+
+impl PlanRow<'_> {
+    fn error(&self, column: &str, message: String) -> IoError {
+        plan_error(self.path, self.line, column, message)
+    }
+
+    /// Column `k` as a finite number.
+    fn num(&self, k: usize) -> Result<f64, IoError> {
+        let s = &self.rec[k];
+        s.parse::<f64>()
+            .ok()
+            .filter(|v| v.is_finite())
+            .ok_or_else(|| {
+                self.error(
+                    &self.want[k],
+                    format!("expected a finite number, got {s:?}"),
+                )
+            })
+    }
+
+    /// Column `k` as a 1-based id of one of `count` items, returned 0-based.
+    fn id(&self, k: usize, count: usize) -> Result<usize, IoError> {
+        let s = &self.rec[k];
+        match s.parse::<usize>() {
+            Ok(v) if v >= 1 && v <= count => Ok(v - 1),
+            _ => Err(self.error(
+                &self.want[k],
+                format!("expected an id from 1 to {count}, got {s:?}"),
+            )),
+        }
+    }
+
+    /// The plan point: kind, pairing, shell and joint values (within the limits).
+    fn point(&self, model: &Model, fixture: &Fixture) -> Result<PlanPoint, IoError> {
+        if self.rec.len() != self.want.len() {
+            return Err(self.error(
                 "-",
-                format!("{} fields, expected {}", rec.len(), want.len()),
+                format!("{} fields, expected {}", self.rec.len(), self.want.len()),
             ));
         }
-        let num = |k: usize| -> Result<f64, IoError> {
-            let s = &rec[k];
-            s.parse::<f64>()
-                .ok()
-                .filter(|v| v.is_finite())
-                .ok_or_else(|| {
-                    err(
-                        line,
-                        &want[k],
-                        format!("expected a finite number, got {s:?}"),
-                    )
-                })
-        };
-        let id = |k: usize, count: usize| -> Result<usize, IoError> {
-            let s = &rec[k];
-            match s.parse::<usize>() {
-                Ok(v) if v >= 1 && v <= count => Ok(v - 1),
-                _ => Err(err(
-                    line,
-                    &want[k],
-                    format!("expected an id from 1 to {count}, got {s:?}"),
-                )),
-            }
-        };
-        let kind = match &rec[1] {
+        let kind = match &self.rec[1] {
             "data" => PointKind::Data,
             "via" => PointKind::Via,
             other => {
-                return Err(err(
-                    line,
-                    "kind",
-                    format!("expected data or via, got {other:?}"),
-                ));
+                return Err(self.error("kind", format!("expected data or via, got {other:?}")));
             }
         };
         let mut q = Vec::with_capacity(model.n_joints());
         for (j, joint) in model.joints().iter().enumerate() {
-            let v = num(8 + j)?;
+            let v = self.num(8 + j)?;
             if !joint.within_limits(v) {
-                return Err(err(
-                    line,
-                    &want[8 + j],
+                return Err(self.error(
+                    &self.want[8 + j],
                     format!(
                         "{v} is outside joint {}'s limits [{}, {}]",
                         joint.name, joint.lower, joint.upper
@@ -169,16 +200,15 @@ pub fn read_plan_csv(
             }
             q.push(v);
         }
-        plan.points.push(PlanPoint {
+        Ok(PlanPoint {
             kind,
-            chuck: id(2, fixture.chucks_mm.len())?,
-            sphere: id(3, fixture.spheres_mm.len())?,
-            bar: id(4, fixture.bars.len())?,
-            shell_radius_mm: num(5)?,
-            latitude_deg: num(6)?,
-            longitude_deg: num(7)?,
+            chuck: self.id(2, fixture.chucks_mm.len())?,
+            sphere: self.id(3, fixture.spheres_mm.len())?,
+            bar: self.id(4, fixture.bars.len())?,
+            shell_radius_mm: self.num(5)?,
+            latitude_deg: self.num(6)?,
+            longitude_deg: self.num(7)?,
             q,
-        });
+        })
     }
-    Ok(plan)
 }

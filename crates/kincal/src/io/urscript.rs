@@ -77,6 +77,60 @@ pub fn write_urscript(
     fixture: &Fixture,
     opts: &UrScriptOptions,
 ) -> Result<String, UrScriptError> {
+    check_urscript_input(model, opts)?;
+    let n_data = plan.n_data();
+    let mut s = String::new();
+    let w = &mut s;
+    write_header(w, plan, model, opts);
+    let mut pairing = None;
+    let mut reading = 0;
+    for (index, p) in plan.points.iter().enumerate() {
+        if p.q.len() != 6 || p.q.iter().any(|v| !v.is_finite()) {
+            return Err(UrScriptError::Point {
+                index,
+                message: "needs six finite joint values".into(),
+            });
+        }
+        let bar = fixture
+            .bars
+            .get(p.bar)
+            .ok_or_else(|| UrScriptError::Point {
+                index,
+                message: format!("bar {} is not in the fixture", p.bar + 1),
+            })?;
+        if pairing != Some((p.chuck, p.sphere, p.bar)) {
+            pairing = Some((p.chuck, p.sphere, p.bar));
+            write_pairing_change(w, p, &bar.name);
+        }
+        let joints: Vec<String> =
+            p.q.iter()
+                .map(|v| format!("d2r({})", fmt_f64(*v)))
+                .collect();
+        let kind = match p.kind {
+            PointKind::Data => "data",
+            PointKind::Via => "via",
+        };
+        let _ = writeln!(
+            w,
+            "  movej([{}], a=kincal_a, v=kincal_v) # {kind} {index}",
+            joints.join(", ")
+        );
+        if p.kind == PointKind::Data {
+            reading += 1;
+            write_reading(w, opts, index, reading, n_data);
+        }
+    }
+    let _ = writeln!(
+        w,
+        "  popup(\"kincal plan done: {reading} readings\", \"kincal\")"
+    );
+    let _ = writeln!(w, "end");
+    let _ = writeln!(w, "kincal_plan()");
+    Ok(s)
+}
+
+/// A UR arm (six revolute joints) and usable speeds, acceleration and settle time.
+fn check_urscript_input(model: &Model, opts: &UrScriptOptions) -> Result<(), UrScriptError> {
     if model.n_joints() != 6 || model.joints().iter().any(|j| j.kind != JointKind::Revolute) {
         return Err(UrScriptError::Joints(format!(
             "{} joints, not all revolute or not six",
@@ -94,9 +148,13 @@ pub fn write_urscript(
     if !(opts.settle_s >= 0.0 && opts.settle_s.is_finite()) {
         return Err(UrScriptError::Option("settle_s must be >= 0".into()));
     }
+    Ok(())
+}
+
+/// The program's comments, its speed and acceleration (rad/s, rad/s^2 from deg), and the
+/// logging function.
+fn write_header(w: &mut String, plan: &Plan, model: &Model, opts: &UrScriptOptions) {
     let n_data = plan.n_data();
-    let mut s = String::new();
-    let w = &mut s;
     let _ = writeln!(
         w,
         "# kincal plan for {}: {} data points, {} via points.",
@@ -124,80 +182,52 @@ pub fn write_urscript(
         q.join(", ")
     );
     let _ = writeln!(w, "  end");
-    let mut pairing = None;
-    let mut reading = 0;
-    for (index, p) in plan.points.iter().enumerate() {
-        if p.q.len() != 6 || p.q.iter().any(|v| !v.is_finite()) {
-            return Err(UrScriptError::Point {
-                index,
-                message: "needs six finite joint values".into(),
-            });
-        }
-        let bar = fixture
-            .bars
-            .get(p.bar)
-            .ok_or_else(|| UrScriptError::Point {
-                index,
-                message: format!("bar {} is not in the fixture", p.bar + 1),
-            })?;
-        if pairing != Some((p.chuck, p.sphere, p.bar)) {
-            pairing = Some((p.chuck, p.sphere, p.bar));
-            let _ = writeln!(
-                w,
-                "  # pairing: chuck {}, sphere {}, bar {}",
-                p.chuck + 1,
-                p.sphere + 1,
-                bar.name
-            );
-            let _ = writeln!(
-                w,
-                "  popup(\"Mount {} between chuck {} and sphere {}, then press Continue\", \"kincal\", blocking=True)",
-                bar.name,
-                p.chuck + 1,
-                p.sphere + 1
-            );
-        }
-        let joints: Vec<String> =
-            p.q.iter()
-                .map(|v| format!("d2r({})", fmt_f64(*v)))
-                .collect();
-        let kind = match p.kind {
-            PointKind::Data => "data",
-            PointKind::Via => "via",
-        };
-        let _ = writeln!(
-            w,
-            "  movej([{}], a=kincal_a, v=kincal_v) # {kind} {index}",
-            joints.join(", ")
-        );
-        if p.kind == PointKind::Data {
-            reading += 1;
-            if opts.settle_s > 0.0 {
-                let _ = writeln!(w, "  sleep({})", fmt_f64(opts.settle_s));
-            }
-            match opts.wait {
-                WaitFor::Operator => {
-                    let _ = writeln!(
-                        w,
-                        "  kincal_len = request_float_from_primary_client(\"Reading {reading} of {n_data} (plan point {index}): bar length in mm?\")"
-                    );
-                    let _ = writeln!(w, "  kincal_log({index}, floor(kincal_len * 1000 + 0.5))");
-                }
-                WaitFor::DigitalInput(n) => {
-                    let _ = writeln!(w, "  while not get_standard_digital_in({n}): sync() end");
-                    let _ = writeln!(w, "  kincal_log({index}, -1)");
-                    let _ = writeln!(w, "  while get_standard_digital_in({n}): sync() end");
-                }
-            }
-        }
-    }
+}
+
+/// The operator's prompt to mount the bar of point `p`'s pairing.
+fn write_pairing_change(w: &mut String, p: &crate::cell::plan::PlanPoint, bar_name: &str) {
     let _ = writeln!(
         w,
-        "  popup(\"kincal plan done: {reading} readings\", \"kincal\")"
+        "  # pairing: chuck {}, sphere {}, bar {}",
+        p.chuck + 1,
+        p.sphere + 1,
+        bar_name
     );
-    let _ = writeln!(w, "end");
-    let _ = writeln!(w, "kincal_plan()");
-    Ok(s)
+    let _ = writeln!(
+        w,
+        "  popup(\"Mount {} between chuck {} and sphere {}, then press Continue\", \"kincal\", blocking=True)",
+        bar_name,
+        p.chuck + 1,
+        p.sphere + 1
+    );
+}
+
+/// After reaching data point `index` (reading `reading` of `n_data`): settle, wait for the
+/// length (typed in, or a digital input), log it.
+fn write_reading(
+    w: &mut String,
+    opts: &UrScriptOptions,
+    index: usize,
+    reading: usize,
+    n_data: usize,
+) {
+    if opts.settle_s > 0.0 {
+        let _ = writeln!(w, "  sleep({})", fmt_f64(opts.settle_s));
+    }
+    match opts.wait {
+        WaitFor::Operator => {
+            let _ = writeln!(
+                w,
+                "  kincal_len = request_float_from_primary_client(\"Reading {reading} of {n_data} (plan point {index}): bar length in mm?\")"
+            );
+            let _ = writeln!(w, "  kincal_log({index}, floor(kincal_len * 1000 + 0.5))");
+        }
+        WaitFor::DigitalInput(n) => {
+            let _ = writeln!(w, "  while not get_standard_digital_in({n}): sync() end");
+            let _ = writeln!(w, "  kincal_log({index}, -1)");
+            let _ = writeln!(w, "  while get_standard_digital_in({n}): sync() end");
+        }
+    }
 }
 
 /// One `movej` of a script written by [`write_urscript`].

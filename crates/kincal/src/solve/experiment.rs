@@ -206,63 +206,20 @@ pub struct ExperimentLimits {
 /// Reads `problem`'s data and fixture for the experiment issues of [`ExperimentIssue`], without
 /// evaluating the model. Indices outside the fixture are skipped (the analysis reports them).
 pub fn experiment_limits(problem: &Problem) -> ExperimentLimits {
-    let (model, fixture, data) = (problem.model, problem.fixture, problem.data);
+    let (model, fixture) = (problem.model, problem.fixture);
     let mut issues = Vec::new();
     let mut max = model.max_identifiable();
     if problem.identify_bar_offsets {
         max += bars_used(problem);
     }
     let full = max;
-    let n = data.len();
-    let nj = model.n_joints().min(data.n_joints());
-
-    // Which chucks, spheres and pairings the readings use: flags indexed by id, one pass.
-    let (nc, ns) = (fixture.chucks_mm.len(), fixture.spheres_mm.len());
-    let (mut chuck_used, mut sphere_used, mut point_used) =
-        (vec![false; nc], vec![false; ns], vec![false; ns]);
-    let mut pairing_used = vec![false; nc * ns];
-    let (mut has_bar, mut has_position, mut has_pose) = (false, false, false);
-    let (mut outside, mut example) = (0, None);
-    for (i, r) in data.readings().iter().enumerate() {
-        match r.observation {
-            Observation::BallBar {
-                chuck,
-                sphere,
-                length_mm,
-                ..
-            } => {
-                has_bar = true;
-                if chuck < nc && sphere < ns {
-                    chuck_used[chuck] = true;
-                    sphere_used[sphere] = true;
-                    pairing_used[chuck * ns + sphere] = true;
-                }
-                if length_mm <= 0.0 {
-                    outside += 1;
-                    example.get_or_insert((i, length_mm));
-                }
-            }
-            Observation::Position { sphere, .. } => {
-                has_position = true;
-                if sphere < ns {
-                    sphere_used[sphere] = true;
-                    point_used[sphere] = true;
-                }
-            }
-            Observation::Pose { .. } => has_pose = true,
-        }
-    }
-    let ids = |used: &[bool]| -> Vec<usize> { (0..used.len()).filter(|&k| used[k]).collect() };
-    let (chucks, spheres, point_spheres) = (ids(&chuck_used), ids(&sphere_used), ids(&point_used));
-    let pairings: Vec<(usize, usize)> = ids(&pairing_used)
-        .into_iter()
-        .map(|k| (k / ns, k % ns))
-        .collect();
+    let used = Usage::of(problem);
 
     // What the kind of data could identify at best.
     let mut kind_max = full;
-    if !has_bar && !has_pose && has_position {
-        let pts: Vec<_> = point_spheres
+    if !used.has_bar && !used.has_pose && used.has_position {
+        let pts: Vec<_> = used
+            .point_spheres
             .iter()
             .map(|&s| fixture.spheres_mm[s])
             .collect();
@@ -270,13 +227,121 @@ pub fn experiment_limits(problem: &Problem) -> ExperimentLimits {
     }
 
     let m = problem.n_residuals();
-    if n > 0 && m < problem.n_params() {
+    if !problem.data.is_empty() && m < problem.n_params() {
         issues.push(ExperimentIssue::FewerResidualsThanParams {
             residuals: m,
             params: problem.n_params(),
             identifiable: full,
         });
     }
+    joint_motion_issues(problem, &mut issues, &mut max);
+    if used.pairings.len() == 1 && !used.has_position && !used.has_pose {
+        let (chuck, sphere) = used.pairings[0];
+        issues.push(ExperimentIssue::OnePairing {
+            chuck: chuck + 1,
+            sphere: sphere + 1,
+        });
+    }
+    collinear_issues(problem, &used, &mut issues, &mut max);
+    if let Some((reading, length_mm)) = used.example_not_positive {
+        issues.push(ExperimentIssue::LengthsNotPositive {
+            count: used.not_positive,
+            total: problem
+                .data
+                .readings()
+                .iter()
+                .filter(|r| matches!(r.observation, Observation::BallBar { .. }))
+                .count(),
+            example_reading: reading,
+            example_length_mm: length_mm,
+        });
+    }
+    ExperimentLimits {
+        issues,
+        max_identifiable: max.min(m),
+        kind_max_identifiable: kind_max,
+    }
+}
+
+/// Which chucks, spheres and pairings the readings use (ids ascending), and which kinds.
+struct Usage {
+    chucks: Vec<usize>,
+    spheres: Vec<usize>,
+    /// Spheres of position readings.
+    point_spheres: Vec<usize>,
+    /// (chuck, sphere) of ball-bar readings.
+    pairings: Vec<(usize, usize)>,
+    has_bar: bool,
+    has_position: bool,
+    has_pose: bool,
+    /// Ball-bar lengths (mm) at or below 0, and the first: (reading, length).
+    not_positive: usize,
+    example_not_positive: Option<(usize, f64)>,
+}
+
+impl Usage {
+    /// Flags indexed by id, in one pass over the readings.
+    fn of(problem: &Problem) -> Usage {
+        let fixture = problem.fixture;
+        let (nc, ns) = (fixture.chucks_mm.len(), fixture.spheres_mm.len());
+        let (mut chuck_used, mut sphere_used, mut point_used) =
+            (vec![false; nc], vec![false; ns], vec![false; ns]);
+        let mut pairing_used = vec![false; nc * ns];
+        let (mut has_bar, mut has_position, mut has_pose) = (false, false, false);
+        let (mut outside, mut example) = (0, None);
+        for (i, r) in problem.data.readings().iter().enumerate() {
+            match r.observation {
+                Observation::BallBar {
+                    chuck,
+                    sphere,
+                    length_mm,
+                    ..
+                } => {
+                    has_bar = true;
+                    if chuck < nc && sphere < ns {
+                        chuck_used[chuck] = true;
+                        sphere_used[sphere] = true;
+                        pairing_used[chuck * ns + sphere] = true;
+                    }
+                    if length_mm <= 0.0 {
+                        outside += 1;
+                        example.get_or_insert((i, length_mm));
+                    }
+                }
+                Observation::Position { sphere, .. } => {
+                    has_position = true;
+                    if sphere < ns {
+                        sphere_used[sphere] = true;
+                        point_used[sphere] = true;
+                    }
+                }
+                Observation::Pose { .. } => has_pose = true,
+            }
+        }
+        let ids = |used: &[bool]| -> Vec<usize> { (0..used.len()).filter(|&k| used[k]).collect() };
+        Usage {
+            chucks: ids(&chuck_used),
+            spheres: ids(&sphere_used),
+            point_spheres: ids(&point_used),
+            pairings: ids(&pairing_used)
+                .into_iter()
+                .map(|k| (k / ns, k % ns))
+                .collect(),
+            has_bar,
+            has_position,
+            has_pose,
+            not_positive: outside,
+            example_not_positive: example,
+        }
+    }
+}
+
+/// One configuration only, or joints that never (or barely) move; a joint that never moves
+/// takes its parameters off `max`.
+fn joint_motion_issues(problem: &Problem, issues: &mut Vec<ExperimentIssue>, max: &mut usize) {
+    let (model, data) = (problem.model, problem.data);
+    let n = data.len();
+    let nj = model.n_joints().min(data.n_joints());
     // Range of every joint's readings, in one pass over the rows (the data may be 10^6 long).
     let (mut lo, mut hi) = (vec![f64::INFINITY; nj], vec![f64::NEG_INFINITY; nj]);
     for i in 0..n {
@@ -298,7 +363,7 @@ pub fn experiment_limits(problem: &Problem) -> ExperimentLimits {
                     value: q0,
                     unit: kind.unit().to_string(),
                 });
-                max = max.saturating_sub(match kind {
+                *max = max.saturating_sub(match kind {
                     JointKind::Revolute => 5,
                     JointKind::Prismatic => 3,
                 });
@@ -311,51 +376,42 @@ pub fn experiment_limits(problem: &Problem) -> ExperimentLimits {
             }
         }
     }
-    if pairings.len() == 1 && !has_position && !has_pose {
-        let (chuck, sphere) = pairings[0];
-        issues.push(ExperimentIssue::OnePairing {
-            chuck: chuck + 1,
-            sphere: sphere + 1,
-        });
-    }
-    if has_bar && !has_position && !has_pose {
-        let pts: Vec<_> = chucks.iter().map(|&c| fixture.chucks_mm[c]).collect();
+}
+
+/// Chucks (ball-bar data alone) or spheres (no pose data) on a line or at a point: the
+/// rotations about it are lost, and taken off `max`.
+fn collinear_issues(
+    problem: &Problem,
+    used: &Usage,
+    issues: &mut Vec<ExperimentIssue>,
+    max: &mut usize,
+) {
+    let fixture = problem.fixture;
+    if used.has_bar && !used.has_position && !used.has_pose {
+        let pts: Vec<_> = used.chucks.iter().map(|&c| fixture.chucks_mm[c]).collect();
         let lost = rotations_lost(affine_dimension(&pts));
         if lost > 0 {
             issues.push(ExperimentIssue::CollinearChucks {
-                chucks: chucks.clone(),
+                chucks: used.chucks.clone(),
                 lost,
             });
-            max = max.saturating_sub(lost);
+            *max = max.saturating_sub(lost);
         }
     }
-    if (has_bar || has_position) && !has_pose {
-        let pts: Vec<_> = spheres.iter().map(|&s| fixture.spheres_mm[s]).collect();
+    if (used.has_bar || used.has_position) && !used.has_pose {
+        let pts: Vec<_> = used
+            .spheres
+            .iter()
+            .map(|&s| fixture.spheres_mm[s])
+            .collect();
         let lost = rotations_lost(affine_dimension(&pts));
         if lost > 0 {
             issues.push(ExperimentIssue::CollinearSpheres {
-                spheres: spheres.clone(),
+                spheres: used.spheres.clone(),
                 lost,
             });
-            max = max.saturating_sub(lost);
+            *max = max.saturating_sub(lost);
         }
-    }
-    if let Some((reading, length_mm)) = example {
-        issues.push(ExperimentIssue::LengthsNotPositive {
-            count: outside,
-            total: data
-                .readings()
-                .iter()
-                .filter(|r| matches!(r.observation, Observation::BallBar { .. }))
-                .count(),
-            example_reading: reading,
-            example_length_mm: length_mm,
-        });
-    }
-    ExperimentLimits {
-        issues,
-        max_identifiable: max.min(m),
-        kind_max_identifiable: kind_max,
     }
 }
 
