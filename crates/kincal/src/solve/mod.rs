@@ -1,8 +1,9 @@
 //! Identification: Levenberg-Marquardt ([`lm`]) on streamed normal equations ([`normal`]) with
-//! robust losses ([`loss`]) from a closed-form start for an unknown sensor frame ([`placement`]), the identifiability analysis ([`identifiability`], on the streamed
-//! QR factor of [`qr`]), the covariance of the result ([`uncertainty`]) and residual statistics
-//! ([`validate`]), the time per stage of a run ([`timing`]), and decompositions with bounded
-//! work ([`bounded`]).
+//! robust losses ([`loss`]) from a closed-form start for an unknown sensor frame
+//! ([`placement`]), the identifiability analysis ([`identifiability`], on the streamed QR factor
+//! of [`qr`]), the covariance of the result ([`uncertainty`]) and the end-point error it
+//! predicts ([`endpoint_prediction`]), residual statistics ([`validate`]), the time per stage of
+//! a run ([`timing`]), and decompositions with bounded work ([`bounded`]).
 
 pub mod bounded;
 pub mod calibration;

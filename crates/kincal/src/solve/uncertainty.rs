@@ -1,7 +1,8 @@
 //! Uncertainty of the identified parameters, queried after a solve (Ceres' `Covariance` in
 //! spirit): the residual sigma with the right degrees of freedom, the covariance of the free
 //! parameters, their standard deviations, the strongest correlations, the directions the data do
-//! not determine, and the propagation to the predicted world position of an end-point point.
+//! not determine, and the propagation to the predicted world position of an end-point point
+//! (over many configurations: [`crate::solve::endpoint_prediction`]).
 //!
 //! Method: on the column-scaled `R` factor of the rank service ([`crate::solve::rank`]), with
 //! `D = diag(|J e_j|)` over the free set, the scaled free columns `A = R_s[:, free]` are split by
