@@ -269,7 +269,8 @@ impl Readings {
         Array1::from(v).into_pyarray(py)
     }
 
-    /// The kind of each reading: `"ballbar"`, `"position"` or `"pose"`.
+    /// The kind of each reading: `"ballbar"`, `"position"`, `"pose"`, `"socket"`, `"distance"`
+    /// or `"prior"`.
     #[getter]
     fn kinds(&self) -> Vec<&'static str> {
         self.data
@@ -279,6 +280,9 @@ impl Readings {
                 Observation::BallBar { .. } => "ballbar",
                 Observation::Position { .. } => "position",
                 Observation::Pose { .. } => "pose",
+                Observation::Socket { .. } => "socket",
+                Observation::Distance { .. } => "distance",
+                Observation::Prior { .. } => "prior",
             })
             .collect()
     }

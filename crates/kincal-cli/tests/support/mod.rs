@@ -37,6 +37,13 @@ pub fn assert_success(args: &[&str], out: &Output) {
     );
 }
 
+/// Runs a prepared kincal command, which must succeed; returns its stdout.
+pub fn succeeds(cmd: &mut Command) -> String {
+    let out = cmd.output().unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
+    stdout(&out)
+}
+
 /// Runs kincal, which must succeed.
 pub fn ok(args: &[&str]) -> Output {
     let out = run(args);

@@ -23,6 +23,9 @@ pub struct NoiseSigmas {
     pub pose_position_mm: f64,
     /// Pose measurements: orientation noise per axis (deg).
     pub pose_orientation_deg: f64,
+    /// Ball-in-socket readings: how far the ball's centre may sit from the socket's, per axis
+    /// (mm): the seating's play plus the robot's repeatability.
+    pub socket_mm: f64,
 }
 
 impl Default for NoiseSigmas {
@@ -35,11 +38,22 @@ impl Default for NoiseSigmas {
             position_mm: 0.01,
             pose_position_mm: 0.01,
             pose_orientation_deg: 0.01,
+            socket_mm: 0.1,
         }
     }
 }
 
 impl NoiseSigmas {
+    /// The sigma of residual component `component` of `obs`: its kind's, or the row's own for a
+    /// distance or a prior.
+    pub fn row_sigma(&self, obs: &Observation, component: usize) -> f64 {
+        match *obs {
+            Observation::Distance { sigma_mm, .. } => sigma_mm,
+            Observation::Prior { sigma, .. } => sigma,
+            _ => self.sigma(obs.kind(), component),
+        }
+    }
+
     /// The accepted range of every sigma (mm or deg). Beyond it the weights (1 / sigma) leave the
     /// range in which the Jacobian's squares stay finite and meaningful.
     pub const RANGE: (f64, f64) = (1e-6, 1e3);
@@ -56,6 +70,9 @@ impl NoiseSigmas {
             ObservationKind::Position => self.position_mm,
             ObservationKind::Pose if component < 3 => self.pose_position_mm,
             ObservationKind::Pose => self.pose_orientation_deg,
+            ObservationKind::Socket => self.socket_mm,
+            // These rows carry their own sigma.
+            ObservationKind::Distance | ObservationKind::Prior => 1.0,
         }
     }
 }
@@ -89,6 +106,11 @@ pub fn predict(
             out[..3].copy_from_slice(p.as_slice());
             out[3..6].copy_from_slice(r.as_slice());
             6
+        }
+        // These need the stations' unknowns ([`crate::measure::station_residual`]).
+        Observation::Socket { .. } | Observation::Distance { .. } | Observation::Prior { .. } => {
+            out[..obs.dim()].fill(0.0);
+            obs.dim()
         }
     }
 }
@@ -178,6 +200,16 @@ pub fn weighted_residuals(
             }
             6
         }
+        // Evaluated with the stations' unknowns ([`crate::measure::station_residual`]);
+        // `Problem::check` keeps them from this path.
+        Observation::Socket { .. } | Observation::Distance { .. } | Observation::Prior { .. } => {
+            let n = obs.dim();
+            residuals[..n].fill(0.0);
+            if let Some(jac) = jacobian {
+                jac[..n * np].fill(0.0);
+            }
+            n
+        }
     }
 }
 
@@ -208,6 +240,7 @@ mod tests {
             position_mm: 0.05,
             pose_position_mm: 0.1,
             pose_orientation_deg: 0.03,
+            socket_mm: 0.1,
         };
         let model = perturbed(&puma560(), &mut rng);
         let q = [20.0, -40.0, 30.0, 15.0, 40.0, -60.0];

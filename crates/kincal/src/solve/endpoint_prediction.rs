@@ -110,10 +110,12 @@ impl Uncertainty {
 /// The point (end-point frame, mm) reading `i` measures: its sphere, or the end-point origin.
 fn reading_point(problem: &Problem, i: usize) -> Vector3<f64> {
     match problem.data.reading(i).observation {
-        Observation::BallBar { sphere, .. } | Observation::Position { sphere, .. } => {
-            problem.fixture.spheres_mm[sphere]
+        Observation::BallBar { sphere, .. }
+        | Observation::Position { sphere, .. }
+        | Observation::Socket { sphere, .. } => problem.fixture.spheres_mm[sphere],
+        Observation::Pose { .. } | Observation::Distance { .. } | Observation::Prior { .. } => {
+            Vector3::zeros()
         }
-        Observation::Pose { .. } => Vector3::zeros(),
     }
 }
 

@@ -77,7 +77,10 @@ fn point_pairs(problem: &Problem, params: &[f64]) -> (Vec<Vector3<f64>>, Vec<Vec
                     measured.push(m.transform_point(&l));
                 }
             }
-            Observation::BallBar { .. } => {}
+            Observation::BallBar { .. }
+            | Observation::Socket { .. }
+            | Observation::Distance { .. }
+            | Observation::Prior { .. } => {}
         }
     }
     (predicted, measured)
@@ -98,10 +101,12 @@ fn rms(a: &[Vector3<f64>], b: &[Vector3<f64>]) -> f64 {
 /// problem's unknowns; the returned placement's `l1_after` replaces their first six.
 pub fn sensor_placement(problem: &Problem, params: &[f64]) -> Option<SensorPlacement> {
     let data = problem.data;
-    if data
-        .readings()
-        .iter()
-        .any(|r| matches!(r.observation, Observation::BallBar { .. }))
+    // Stations carry their own frames and start (solve::start).
+    if problem.stations.is_some()
+        || data
+            .readings()
+            .iter()
+            .any(|r| matches!(r.observation, Observation::BallBar { .. }))
     {
         return None;
     }

@@ -15,6 +15,16 @@ pub fn random_q(model: &Model, rng: &mut ChaCha8Rng) -> Vec<f64> {
         .collect()
 }
 
+/// Joint readings drawn uniformly within the model's limits clipped to `+-limit` (deg): clear
+/// of the wrap-around at 180 deg.
+pub fn random_q_within(model: &Model, rng: &mut ChaCha8Rng, limit: f64) -> Vec<f64> {
+    model
+        .joints()
+        .iter()
+        .map(|j| rng.random_range(j.lower.max(-limit)..j.upper.min(limit)))
+        .collect()
+}
+
 /// `n` configurations of [`random_q`].
 pub fn random_configs(model: &Model, rng: &mut ChaCha8Rng, n: usize) -> Vec<Vec<f64>> {
     (0..n).map(|_| random_q(model, rng)).collect()
