@@ -1,22 +1,17 @@
 //! Beyond the ball-bar: calibration from laser-tracker positions, from full poses, and from a
 //! mix of all three kinds, each recovering a simulated truth.
 
+mod common;
+
+use common::random_q_within;
 use kincal::cell::simulate::{ToleranceModel, perturb};
 use kincal::model::kinematics::{Chain, DEG, Workspace, forward_kinematics, rotation_vector};
 use kincal::samples::{paper_fixture, puma560};
 use kincal::solve::identifiability::{self, IdentifiabilityOptions};
 use kincal::solve::lm::{CalibrationOptions, calibrate};
 use kincal::{Dataset, Fixture, Model, NoiseSigmas, Observation, Problem, Reading};
-use rand::{RngExt, SeedableRng};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-
-fn random_q(model: &Model, rng: &mut ChaCha8Rng) -> Vec<f64> {
-    model
-        .joints()
-        .iter()
-        .map(|j| rng.random_range(j.lower.max(-170.0)..j.upper.min(170.0)))
-        .collect()
-}
 
 /// Noise-free readings of `truth`: reading `i` is of kind `kinds[i % kinds.len()]`.
 fn readings(truth: &Model, fixture: &Fixture, kinds: &[&str], n: usize, seed: u64) -> Dataset {
@@ -25,7 +20,7 @@ fn readings(truth: &Model, fixture: &Fixture, kinds: &[&str], n: usize, seed: u6
     let mut ws = Workspace::new(&chain);
     let mut data = Dataset::new(truth.n_joints());
     for i in 0..n {
-        let q = random_q(truth, &mut rng);
+        let q = random_q_within(truth, &mut rng, 170.0);
         let pose = forward_kinematics(&chain, &mut ws, &q);
         let (chuck, sphere) = (i % 3, (i / 3) % 3);
         let observation = match kinds[i % kinds.len()] {
@@ -88,7 +83,7 @@ fn held_out(truth: &Model, fitted: &Model, point: &nalgebra::Vector3<f64>) -> (f
     let (mut wt, mut wf) = (Workspace::new(&ct), Workspace::new(&cf));
     let (mut pos, mut ori) = (0.0f64, 0.0f64);
     for _ in 0..200 {
-        let q = random_q(truth, &mut rng);
+        let q = random_q_within(truth, &mut rng, 170.0);
         let (pt, pf) = (
             forward_kinematics(&ct, &mut wt, &q),
             forward_kinematics(&cf, &mut wf, &q),
