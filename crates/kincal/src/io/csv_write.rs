@@ -26,68 +26,8 @@ pub fn write_dataset(data: &Dataset, model: &Model, fixture: &Fixture) -> Result
             ),
         ));
     }
-    let kinds: Vec<ObservationKind> = {
-        let mut k: Vec<_> = data
-            .readings()
-            .iter()
-            .map(|r| r.observation.kind())
-            .collect();
-        k.sort();
-        k.dedup();
-        k
-    };
-    let has = |k| kinds.contains(&k);
-    let ballbar = has(ObservationKind::BallBar);
-    let position = has(ObservationKind::Position);
-    let pose = has(ObservationKind::Pose);
-    let socket = has(ObservationKind::Socket);
-    let distance = has(ObservationKind::Distance);
-    if has(ObservationKind::Prior) {
-        return Err(IoError::new(
-            IoErrorKind::Invalid,
-            here,
-            "prior rows come from the set-up (fixture file), not from a data file".to_string(),
-        ));
-    }
-    let stations = data.has_stations();
-    let mut header: Vec<String> = Vec::new();
-    if kinds.len() > 1 || distance {
-        header.push("kind".into());
-    }
-    header.push("pose".into());
-    if stations {
-        header.push("station".into());
-    }
-    if ballbar {
-        header.push("chuck".into());
-    }
-    if ballbar || position || socket {
-        header.push("sphere".into());
-    }
-    if ballbar {
-        header.push("bar".into());
-    }
-    if socket || distance {
-        header.push("socket".into());
-    }
-    if distance {
-        header.push("socket_b".into());
-    }
-    for (j, joint) in model.joints().iter().enumerate() {
-        header.push(format!("q{}_{}", j + 1, joint.kind.unit()));
-    }
-    if ballbar || distance {
-        header.push("length_mm".into());
-    }
-    if distance {
-        header.push("sigma_mm".into());
-    }
-    if position || pose {
-        header.extend(["x_mm", "y_mm", "z_mm"].map(String::from));
-    }
-    if pose {
-        header.extend(["rx_deg", "ry_deg", "rz_deg"].map(String::from));
-    }
+    let columns = Columns::of(data, here)?;
+    let mut header = columns.header(model);
     let n_known = header.len();
     for (k, name) in data.extra_names.iter().enumerate() {
         if !matches!(classify(name), Class::Extra) || data.extra_names[..k].contains(name) {
@@ -100,17 +40,7 @@ pub fn write_dataset(data: &Dataset, model: &Model, fixture: &Fixture) -> Result
         }
         header.push(name.clone());
     }
-    // Bar cells, by name where the name reads back as the same bar.
-    let bar_cells: Vec<String> = (0..fixture.bars.len())
-        .map(|i| {
-            let name = &fixture.bars[i].name;
-            if resolve_bar(name, fixture) == Some(i) && !name.trim().is_empty() {
-                name.clone()
-            } else {
-                (i + 1).to_string()
-            }
-        })
-        .collect();
+    let bar_cells = bar_cells(fixture);
 
     let mut w = csv::WriterBuilder::new()
         .terminator(csv::Terminator::Any(b'\n'))
@@ -120,26 +50,112 @@ pub fn write_dataset(data: &Dataset, model: &Model, fixture: &Fixture) -> Result
     let n_extra = data.extra_names.len();
     let mut row: Vec<String> = Vec::with_capacity(header.len());
     for i in 0..data.len() {
-        let r = data.reading(i);
         row.clear();
         row.resize(n_known, String::new());
+        columns.fill_row(data, i, &bar_cells, &mut row);
+        row.extend_from_slice(&data.extra_values[i * n_extra..(i + 1) * n_extra]);
+        w.write_record(&row).map_err(write_err)?;
+    }
+    let bytes = w
+        .into_inner()
+        .map_err(|e| IoError::new(IoErrorKind::Io, here, e.to_string()))?;
+    Ok(String::from_utf8(bytes).expect("CSV of UTF-8 strings is UTF-8"))
+}
+
+/// Which known columns the readings use.
+struct Columns {
+    kind: bool,
+    station: bool,
+    ballbar: bool,
+    position: bool,
+    pose: bool,
+    socket: bool,
+    distance: bool,
+}
+
+impl Columns {
+    /// The columns of `data`'s readings; prior readings have none (`here` names the writer in
+    /// the error).
+    fn of(data: &Dataset, here: &Path) -> Result<Columns, IoError> {
+        let kinds: Vec<ObservationKind> = {
+            let mut k: Vec<_> = data
+                .readings()
+                .iter()
+                .map(|r| r.observation.kind())
+                .collect();
+            k.sort();
+            k.dedup();
+            k
+        };
+        let has = |k| kinds.contains(&k);
+        if has(ObservationKind::Prior) {
+            return Err(IoError::new(
+                IoErrorKind::Invalid,
+                here,
+                "prior rows come from the set-up (fixture file), not from a data file".to_string(),
+            ));
+        }
+        let distance = has(ObservationKind::Distance);
+        Ok(Columns {
+            kind: kinds.len() > 1 || distance,
+            station: data.has_stations(),
+            ballbar: has(ObservationKind::BallBar),
+            position: has(ObservationKind::Position),
+            pose: has(ObservationKind::Pose),
+            socket: has(ObservationKind::Socket),
+            distance,
+        })
+    }
+
+    fn sphere(&self) -> bool {
+        self.ballbar || self.position || self.socket
+    }
+
+    fn length(&self) -> bool {
+        self.ballbar || self.distance
+    }
+
+    /// The header's known columns, in the order [`Columns::fill_row`] fills them.
+    fn header(&self, model: &Model) -> Vec<String> {
+        let mut header: Vec<String> = Vec::new();
+        let mut push = |on: bool, names: &[&str]| {
+            if on {
+                header.extend(names.iter().map(|s| s.to_string()));
+            }
+        };
+        push(self.kind, &["kind"]);
+        push(true, &["pose"]);
+        push(self.station, &["station"]);
+        push(self.ballbar, &["chuck"]);
+        push(self.sphere(), &["sphere"]);
+        push(self.ballbar, &["bar"]);
+        push(self.socket || self.distance, &["socket"]);
+        push(self.distance, &["socket_b"]);
+        for (j, joint) in model.joints().iter().enumerate() {
+            push(true, &[&format!("q{}_{}", j + 1, joint.kind.unit())]);
+        }
+        push(self.length(), &["length_mm"]);
+        push(self.distance, &["sigma_mm"]);
+        push(self.position || self.pose, &["x_mm", "y_mm", "z_mm"]);
+        push(self.pose, &["rx_deg", "ry_deg", "rz_deg"]);
+        header
+    }
+
+    /// The known cells of reading `i` into `row` (blank, one cell per known column).
+    fn fill_row(&self, data: &Dataset, i: usize, bar_cells: &[String], row: &mut [String]) {
+        let r = data.reading(i);
         let mut c = 0;
-        let mut put = |row: &mut Vec<String>, on: bool, v: String| {
+        let mut put = |on: bool, v: String| {
             if on {
                 row[c] = v;
                 c += 1;
             }
         };
         let obs = r.observation;
+        put(self.kind, kind_word(obs.kind()).into());
+        put(true, r.pose_id.to_string());
         put(
-            &mut row,
-            kinds.len() > 1 || distance,
-            kind_word(obs.kind()).into(),
-        );
-        put(&mut row, true, r.pose_id.to_string());
-        put(
-            &mut row,
-            stations,
+            self.station,
             data.station_names
                 .get(data.station(i))
                 .cloned()
@@ -161,18 +177,18 @@ pub fn write_dataset(data: &Dataset, model: &Model, fixture: &Fixture) -> Result
             }
             _ => Default::default(),
         };
-        put(&mut row, ballbar, chuck);
-        put(&mut row, ballbar || position || socket, sphere);
-        put(&mut row, ballbar, bar);
+        put(self.ballbar, chuck);
+        put(self.sphere(), sphere);
+        put(self.ballbar, bar);
         let (socket_a, socket_b) = match obs {
             Observation::Socket { socket, .. } => (socket.to_string(), String::new()),
             Observation::Distance { a, b, .. } => (a.to_string(), b.to_string()),
             _ => Default::default(),
         };
-        put(&mut row, socket || distance, socket_a);
-        put(&mut row, distance, socket_b);
+        put(self.socket || self.distance, socket_a);
+        put(self.distance, socket_b);
         for &v in data.q(i) {
-            put(&mut row, true, fmt_f64(v));
+            put(true, fmt_f64(v));
         }
         let (length, p, rv) = match obs {
             Observation::BallBar { length_mm, .. } => (Some(length_mm), None, None),
@@ -184,37 +200,37 @@ pub fn write_dataset(data: &Dataset, model: &Model, fixture: &Fixture) -> Result
             } => (None, Some(position_mm), Some(rotation_vector_deg)),
             _ => (None, None, None),
         };
-        put(
-            &mut row,
-            ballbar || distance,
-            length.map(fmt_f64).unwrap_or_default(),
-        );
+        put(self.length(), length.map(fmt_f64).unwrap_or_default());
         let sigma = match obs {
             Observation::Distance { sigma_mm, .. } => fmt_f64(sigma_mm),
             _ => String::new(),
         };
-        put(&mut row, distance, sigma);
+        put(self.distance, sigma);
         for k in 0..3 {
             put(
-                &mut row,
-                position || pose,
+                self.position || self.pose,
                 p.map(|v| fmt_f64(v[k])).unwrap_or_default(),
             );
         }
         for k in 0..3 {
-            put(
-                &mut row,
-                pose,
-                rv.map(|v| fmt_f64(v[k])).unwrap_or_default(),
-            );
+            put(self.pose, rv.map(|v| fmt_f64(v[k])).unwrap_or_default());
         }
-        row.extend_from_slice(&data.extra_values[i * n_extra..(i + 1) * n_extra]);
-        w.write_record(&row).map_err(write_err)?;
     }
-    let bytes = w
-        .into_inner()
-        .map_err(|e| IoError::new(IoErrorKind::Io, here, e.to_string()))?;
-    Ok(String::from_utf8(bytes).expect("CSV of UTF-8 strings is UTF-8"))
+}
+
+/// The cell of each bar: its name where the name reads back as the same bar, else its 1-based
+/// index.
+fn bar_cells(fixture: &Fixture) -> Vec<String> {
+    (0..fixture.bars.len())
+        .map(|i| {
+            let name = &fixture.bars[i].name;
+            if resolve_bar(name, fixture) == Some(i) && !name.trim().is_empty() {
+                name.clone()
+            } else {
+                (i + 1).to_string()
+            }
+        })
+        .collect()
 }
 
 /// Writes the dataset CSV atomically.

@@ -132,33 +132,29 @@ pub fn parse_fixture(text: &str, path: &Path) -> Result<FixtureFile, IoError> {
     )?;
     let chucks_mm = points(&top, "chuck")?;
     let spheres_mm = points(&top, "sphere")?;
+    let bars = bars(&top)?;
+    let sigmas = sigmas(&top)?;
+    let root_in_world = root_in_world(&top)?;
+    let stations = stations_spec(&top)?;
+    Ok(FixtureFile {
+        fixture: Fixture {
+            chucks_mm,
+            spheres_mm,
+            bars,
+        },
+        sigmas,
+        root_in_world,
+        stations,
+    })
+}
 
+/// The `[[bar]]` tables: unique names, positive reference length and travel (mm).
+fn bars(top: &Section) -> Result<Vec<BallBar>, IoError> {
     let mut bars: Vec<BallBar> = Vec::new();
     for (k, &table) in top.tables("bar")?.iter().enumerate() {
-        let sec = Section::new(&doc, table, Some(format!("bar {}", k + 1)));
+        let sec = Section::new(top.doc, table, Some(format!("bar {}", k + 1)));
         sec.check_keys(&["name", "reference_length_mm", "travel_mm"], |_| None)?;
-        let name = match sec.str_opt("name")? {
-            None => return Err(sec.missing("name")),
-            Some((s, span)) => {
-                if s.trim().is_empty() || s.trim() != s {
-                    return Err(sec.err(
-                        IoErrorKind::Invalid,
-                        span.start,
-                        "name",
-                        format!("{s:?}: a bar name must be non-empty, without surrounding spaces"),
-                    ));
-                }
-                if let Some(other) = bars.iter().position(|b| b.name == s) {
-                    return Err(sec.err(
-                        IoErrorKind::Invalid,
-                        span.start,
-                        "name",
-                        format!("bar {} is already named {s:?}", other + 1),
-                    ));
-                }
-                s.to_string()
-            }
-        };
+        let name = bar_name(&sec, &bars)?;
         let positive = |key: &str| -> Result<f64, IoError> {
             let (v, span) = sec.f64_req(key)?;
             if v <= 0.0 {
@@ -192,10 +188,40 @@ pub fn parse_fixture(text: &str, path: &Path) -> Result<FixtureFile, IoError> {
             travel_mm,
         });
     }
+    Ok(bars)
+}
 
+/// A bar's `name`: required, without surrounding spaces, not one of the `earlier` bars'.
+fn bar_name(sec: &Section, earlier: &[BallBar]) -> Result<String, IoError> {
+    match sec.str_opt("name")? {
+        None => Err(sec.missing("name")),
+        Some((s, span)) => {
+            if s.trim().is_empty() || s.trim() != s {
+                return Err(sec.err(
+                    IoErrorKind::Invalid,
+                    span.start,
+                    "name",
+                    format!("{s:?}: a bar name must be non-empty, without surrounding spaces"),
+                ));
+            }
+            if let Some(other) = earlier.iter().position(|b| b.name == s) {
+                return Err(sec.err(
+                    IoErrorKind::Invalid,
+                    span.start,
+                    "name",
+                    format!("bar {} is already named {s:?}", other + 1),
+                ));
+            }
+            Ok(s.to_string())
+        }
+    }
+}
+
+/// The `[sigma]` table (mm or deg); defaults for the keys it leaves out.
+fn sigmas(top: &Section) -> Result<NoiseSigmas, IoError> {
     let mut sigmas = NoiseSigmas::default();
     if let Some(table) = top.table_opt("sigma")? {
-        let sec = Section::new(&doc, table, Some("sigma".into()));
+        let sec = Section::new(top.doc, table, Some("sigma".into()));
         sec.check_keys(&SIGMA_KEYS, |_| None)?;
         let slots = [
             &mut sigmas.ballbar_mm,
@@ -222,38 +248,28 @@ pub fn parse_fixture(text: &str, path: &Path) -> Result<FixtureFile, IoError> {
             }
         }
     }
+    Ok(sigmas)
+}
 
-    let root_in_world = match top.table_opt("root_in_world")? {
-        None => None,
-        Some(table) => {
-            let sec = Section::new(&doc, table, Some("root_in_world".into()));
-            sec.check_keys(&POSE_KEYS, |_| None)?;
-            let v: Vec<f64> = POSE_KEYS
-                .iter()
-                .map(|k| sec.f64_or(k, 0.0))
-                .collect::<Result<_, _>>()?;
-            Some(PoseMmDeg {
-                x_mm: v[0],
-                y_mm: v[1],
-                z_mm: v[2],
-                alpha_deg: v[3],
-                beta_deg: v[4],
-                gamma_deg: v[5],
-            })
-        }
+/// The `[root_in_world]` table (`world_from_root`, mm and deg; absent keys 0), if any.
+fn root_in_world(top: &Section) -> Result<Option<PoseMmDeg>, IoError> {
+    let Some(table) = top.table_opt("root_in_world")? else {
+        return Ok(None);
     };
-
-    let stations = stations_spec(&top)?;
-    Ok(FixtureFile {
-        fixture: Fixture {
-            chucks_mm,
-            spheres_mm,
-            bars,
-        },
-        sigmas,
-        root_in_world,
-        stations,
-    })
+    let sec = Section::new(top.doc, table, Some("root_in_world".into()));
+    sec.check_keys(&POSE_KEYS, |_| None)?;
+    let v: Vec<f64> = POSE_KEYS
+        .iter()
+        .map(|k| sec.f64_or(k, 0.0))
+        .collect::<Result<_, _>>()?;
+    Ok(Some(PoseMmDeg {
+        x_mm: v[0],
+        y_mm: v[1],
+        z_mm: v[2],
+        alpha_deg: v[3],
+        beta_deg: v[4],
+        gamma_deg: v[5],
+    }))
 }
 
 /// `"known"` / `"unknown"` under `key` (default known).

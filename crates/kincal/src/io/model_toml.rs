@@ -162,19 +162,7 @@ fn read_joint(
     params: &mut [f64],
     free: &mut FreeSet,
 ) -> Result<Joint, IoError> {
-    let kind = match sec.str_opt("kind")? {
-        None => return Err(sec.missing("kind")),
-        Some(("revolute", _)) => JointKind::Revolute,
-        Some(("prismatic", _)) => JointKind::Prismatic,
-        Some((other, span)) => {
-            return Err(sec.err(
-                IoErrorKind::Invalid,
-                span.start,
-                "kind",
-                format!("{other:?} is not a joint kind; expected \"revolute\" or \"prismatic\""),
-            ));
-        }
-    };
+    let kind = joint_kind(sec)?;
     let u = suffix(kind);
     let (lower_key, upper_key, offset_key) = (
         format!("lower_{u}"),
@@ -200,23 +188,7 @@ fn read_joint(
             )
         })
     })?;
-    let joint_name = match sec.str_opt("name")? {
-        Some((s, span)) => {
-            if s.is_empty() {
-                return Err(sec.err(IoErrorKind::Invalid, span.start, "name", "is empty"));
-            }
-            if let Some(k) = earlier.iter().position(|o| o.name == s) {
-                return Err(sec.err(
-                    IoErrorKind::Invalid,
-                    span.start,
-                    "name",
-                    format!("joint {} is already named {s:?}", k + 1),
-                ));
-            }
-            s.to_string()
-        }
-        None => format!("J{}", j + 1),
-    };
+    let joint_name = joint_name(sec, j, earlier)?;
     // Limits may be infinite (a joint without stops); NaN is not a limit.
     let lower = sec
         .f64_opt_ext(&lower_key, true)?
@@ -250,6 +222,60 @@ fn read_joint(
         }
         Some((s, _)) => s,
     };
+    fix_joint_params(sec, &offset_key, offset_i, free)?;
+    Ok(Joint {
+        name: joint_name,
+        kind,
+        lower: lower.0,
+        upper: upper.0,
+    })
+}
+
+/// A joint's `kind`: `"revolute"` or `"prismatic"`, required.
+fn joint_kind(sec: &Section) -> Result<JointKind, IoError> {
+    match sec.str_opt("kind")? {
+        None => Err(sec.missing("kind")),
+        Some(("revolute", _)) => Ok(JointKind::Revolute),
+        Some(("prismatic", _)) => Ok(JointKind::Prismatic),
+        Some((other, span)) => Err(sec.err(
+            IoErrorKind::Invalid,
+            span.start,
+            "kind",
+            format!("{other:?} is not a joint kind; expected \"revolute\" or \"prismatic\""),
+        )),
+    }
+}
+
+/// Joint `j`'s (0-based) `name`, not empty and not one of the `earlier` joints'; `J{j+1}` when
+/// absent.
+fn joint_name(sec: &Section, j: usize, earlier: &[Joint]) -> Result<String, IoError> {
+    Ok(match sec.str_opt("name")? {
+        Some((s, span)) => {
+            if s.is_empty() {
+                return Err(sec.err(IoErrorKind::Invalid, span.start, "name", "is empty"));
+            }
+            if let Some(k) = earlier.iter().position(|o| o.name == s) {
+                return Err(sec.err(
+                    IoErrorKind::Invalid,
+                    span.start,
+                    "name",
+                    format!("joint {} is already named {s:?}", k + 1),
+                ));
+            }
+            s.to_string()
+        }
+        None => format!("J{}", j + 1),
+    })
+}
+
+/// A joint's `fixed` list: its offset (key `offset_key`, parameter `offset_i`) or its scale
+/// (parameter `offset_i + 1`).
+fn fix_joint_params(
+    sec: &Section,
+    offset_key: &str,
+    offset_i: usize,
+    free: &mut FreeSet,
+) -> Result<(), IoError> {
     for (item, span) in sec.str_list("fixed")? {
         let i = if item == offset_key {
             offset_i
@@ -265,12 +291,7 @@ fn read_joint(
         };
         free.fix(i);
     }
-    Ok(Joint {
-        name: joint_name,
-        kind,
-        lower: lower.0,
-        upper: upper.0,
-    })
+    Ok(())
 }
 
 /// The model as TOML, in chain order (`L1, J1, L2, ..., L(n+1)`), every value written so that

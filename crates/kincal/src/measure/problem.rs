@@ -187,23 +187,8 @@ impl<'a> Problem<'a> {
     /// Checks the data, the set-up and unknowns `params` before any evaluation, so that bad
     /// input gives an error rather than a panic or a NaN.
     pub fn check(&self, params: &[f64]) -> Result<(), ProblemError> {
-        let (model, fixture, data) = (self.model, self.fixture, self.data);
-        if params.len() != self.n_params() {
-            return Err(ProblemError::ParamCount {
-                expected: self.n_params(),
-                got: params.len(),
-            });
-        }
-        let np_model = model.n_params();
-        model.check_params(&params[..np_model])?;
-        for (i, &v) in params.iter().enumerate().skip(np_model) {
-            if !v.is_finite() {
-                return Err(ProblemError::NotFinite {
-                    field: self.param_name(i),
-                    value: v,
-                });
-            }
-        }
+        let (model, data) = (self.model, self.data);
+        self.check_unknowns(params)?;
         if data.is_empty() {
             return Err(ProblemError::NoReadings);
         }
@@ -215,120 +200,152 @@ impl<'a> Problem<'a> {
         }
         self.check_station_names()?;
         let unknowns = self.stations.map(|_| self.unknowns());
-        let mut used = [false; 4];
+        let mut used = SigmasUsed::default();
         for (i, reading) in data.readings().iter().enumerate() {
-            let check = |field, index: usize, available: usize| {
-                if index < available {
-                    Ok(())
-                } else {
-                    Err(ProblemError::BadIndex {
-                        reading: i,
-                        field,
-                        index,
-                        available,
-                    })
-                }
-            };
-            let bad = |what: String| ProblemError::Stations { reading: i, what };
-            let station = data.station(i);
-            check(
-                "station",
-                station,
-                self.stations.map_or(1, |s| s.stations().len()),
-            )?;
-            let socket = |id: usize| {
-                self.stations
-                    .and_then(|st| st.socket_index(station, id))
-                    .ok_or_else(|| {
-                        bad(format!(
-                            "socket {id} of station {} is not in the set-up",
-                            station + 1
-                        ))
-                    })
-            };
-            match reading.observation {
-                Observation::BallBar {
-                    chuck, sphere, bar, ..
-                } => {
-                    check("chuck", chuck, fixture.chucks_mm.len())?;
-                    check("sphere", sphere, fixture.spheres_mm.len())?;
-                    if self.identify_bar_offsets {
-                        check("bar", bar, fixture.bars.len())?;
-                    }
-                    used[0] = true;
-                }
-                Observation::Position { sphere, .. } => {
-                    check("sphere", sphere, fixture.spheres_mm.len())?;
-                    used[1] = true;
-                }
-                Observation::Pose { .. } => {
-                    if let Some(st) = self.stations {
-                        let s = &st.stations()[station];
-                        let f = &s.world_from_station;
-                        if s.unknown
-                            || f.translation_mm.norm() > 0.0
-                            || f.rotation != nalgebra::Matrix3::identity()
-                        {
-                            return Err(bad(
-                                "pose readings are in the world frame: their station must be known and at the identity".into(),
-                            ));
-                        }
-                    }
-                    used[2] = true
-                }
-                Observation::Socket { sphere, socket: id } => {
-                    check("sphere", sphere, fixture.spheres_mm.len())?;
-                    socket(id)?;
-                    used[3] = true;
-                }
-                Observation::Distance {
-                    a,
-                    b,
-                    length_mm,
-                    sigma_mm,
-                } => {
-                    if socket(a)? == socket(b)? {
-                        return Err(bad("a distance joins two different sockets".into()));
-                    }
-                    if !(length_mm.is_finite() && sigma_mm > 0.0 && sigma_mm.is_finite()) {
-                        return Err(bad(format!(
-                            "distance {length_mm} mm, sigma {sigma_mm} mm: want finite values and a positive sigma"
-                        )));
-                    }
-                }
-                Observation::Prior {
-                    unknown,
-                    value,
-                    sigma,
-                } => {
-                    let list = unknowns
-                        .as_ref()
-                        .ok_or_else(|| bad("a prior needs the stations' set-up".into()))?;
-                    check("unknown", unknown, list.len())?;
-                    if let UnknownKind::StationFrame { axis, .. } = list.get(unknown).kind
-                        && axis >= 3
-                    {
-                        return Err(bad(format!(
-                            "{}: priors on a station's rotation are not supported",
-                            list.name(unknown)
-                        )));
-                    }
-                    if !(value.is_finite() && sigma > 0.0 && sigma.is_finite()) {
-                        return Err(bad(format!(
-                            "prior on {}: value {value}, sigma {sigma}: want finite values and a positive sigma",
-                            list.name(unknown)
-                        )));
-                    }
-                }
+            self.check_reading(i, &reading.observation, unknowns.as_ref(), &mut used)?;
+        }
+        self.check_sigmas(&used)
+    }
+
+    /// The number of unknowns `params`, and each a valid value.
+    fn check_unknowns(&self, params: &[f64]) -> Result<(), ProblemError> {
+        if params.len() != self.n_params() {
+            return Err(ProblemError::ParamCount {
+                expected: self.n_params(),
+                got: params.len(),
+            });
+        }
+        let np_model = self.model.n_params();
+        self.model.check_params(&params[..np_model])?;
+        for (i, &v) in params.iter().enumerate().skip(np_model) {
+            if !v.is_finite() {
+                return Err(ProblemError::NotFinite {
+                    field: self.param_name(i),
+                    value: v,
+                });
             }
         }
+        Ok(())
+    }
+
+    /// Reading `i`'s indices into the fixture and the set-up, and its own values; marks the
+    /// noise sigmas it is weighted by in `used`. `unknowns`: the problem's, when it has stations.
+    fn check_reading(
+        &self,
+        i: usize,
+        observation: &Observation,
+        unknowns: Option<&Unknowns>,
+        used: &mut SigmasUsed,
+    ) -> Result<(), ProblemError> {
+        let fixture = self.fixture;
+        let check = |field, index: usize, available: usize| {
+            if index < available {
+                Ok(())
+            } else {
+                Err(ProblemError::BadIndex {
+                    reading: i,
+                    field,
+                    index,
+                    available,
+                })
+            }
+        };
+        let bad = |what: String| ProblemError::Stations { reading: i, what };
+        let station = self.data.station(i);
+        check(
+            "station",
+            station,
+            self.stations.map_or(1, |s| s.stations().len()),
+        )?;
+        let socket = |id: usize| {
+            self.stations
+                .and_then(|st| st.socket_index(station, id))
+                .ok_or_else(|| {
+                    bad(format!(
+                        "socket {id} of station {} is not in the set-up",
+                        station + 1
+                    ))
+                })
+        };
+        match *observation {
+            Observation::BallBar {
+                chuck, sphere, bar, ..
+            } => {
+                check("chuck", chuck, fixture.chucks_mm.len())?;
+                check("sphere", sphere, fixture.spheres_mm.len())?;
+                if self.identify_bar_offsets {
+                    check("bar", bar, fixture.bars.len())?;
+                }
+                used.ballbar = true;
+            }
+            Observation::Position { sphere, .. } => {
+                check("sphere", sphere, fixture.spheres_mm.len())?;
+                used.position = true;
+            }
+            Observation::Pose { .. } => {
+                self.check_pose_station(station).map_err(bad)?;
+                used.pose = true
+            }
+            Observation::Socket { sphere, socket: id } => {
+                check("sphere", sphere, fixture.spheres_mm.len())?;
+                socket(id)?;
+                used.socket = true;
+            }
+            Observation::Distance {
+                a,
+                b,
+                length_mm,
+                sigma_mm,
+            } => {
+                if socket(a)? == socket(b)? {
+                    return Err(bad("a distance joins two different sockets".into()));
+                }
+                if !(length_mm.is_finite() && sigma_mm > 0.0 && sigma_mm.is_finite()) {
+                    return Err(bad(format!(
+                        "distance {length_mm} mm, sigma {sigma_mm} mm: want finite values and a positive sigma"
+                    )));
+                }
+            }
+            Observation::Prior {
+                unknown,
+                value,
+                sigma,
+            } => {
+                let list =
+                    unknowns.ok_or_else(|| bad("a prior needs the stations' set-up".into()))?;
+                check("unknown", unknown, list.len())?;
+                check_prior(list, unknown, value, sigma).map_err(bad)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Pose readings are in the world frame: their station must be known and at the identity.
+    fn check_pose_station(&self, station: usize) -> Result<(), String> {
+        if let Some(st) = self.stations {
+            let s = &st.stations()[station];
+            let f = &s.world_from_station;
+            if s.unknown
+                || f.translation_mm.norm() > 0.0
+                || f.rotation != nalgebra::Matrix3::identity()
+            {
+                return Err(
+                    "pose readings are in the world frame: their station must be known and at the identity".into(),
+                );
+            }
+        }
+        Ok(())
+    }
+
+    /// Every noise sigma the readings are weighted by is in range.
+    fn check_sigmas(&self, used: &SigmasUsed) -> Result<(), ProblemError> {
         let s = &self.sigmas;
         let sigmas: [(&'static str, f64, bool); 5] = [
-            ("ballbar_mm", s.ballbar_mm, used[0]),
-            ("position_mm", s.position_mm, used[1]),
-            ("pose_position_mm", s.pose_position_mm, used[2]),
-            ("pose_orientation_deg", s.pose_orientation_deg, used[2]),
-            ("socket_mm", s.socket_mm, used[3]),
+            ("ballbar_mm", s.ballbar_mm, used.ballbar),
+            ("position_mm", s.position_mm, used.position),
+            ("pose_position_mm", s.pose_position_mm, used.pose),
+            ("pose_orientation_deg", s.pose_orientation_deg, used.pose),
+            ("socket_mm", s.socket_mm, used.socket),
         ];
         for (field, value, in_use) in sigmas {
             if in_use && !crate::NoiseSigmas::in_range(value) {
@@ -577,4 +594,34 @@ impl<'a> Problem<'a> {
             residuals.extend_from_slice(&r[..dim]);
         }
     }
+}
+
+/// Which noise sigmas the readings are weighted by.
+#[derive(Default)]
+struct SigmasUsed {
+    ballbar: bool,
+    position: bool,
+    /// Both pose sigmas (position mm, orientation deg).
+    pose: bool,
+    socket: bool,
+}
+
+/// A prior of `value` with `sigma` on unknown `unknown` (an index into `list`): not on a
+/// station's rotation, finite, with a positive sigma.
+fn check_prior(list: &Unknowns, unknown: usize, value: f64, sigma: f64) -> Result<(), String> {
+    if let UnknownKind::StationFrame { axis, .. } = list.get(unknown).kind
+        && axis >= 3
+    {
+        return Err(format!(
+            "{}: priors on a station's rotation are not supported",
+            list.name(unknown)
+        ));
+    }
+    if !(value.is_finite() && sigma > 0.0 && sigma.is_finite()) {
+        return Err(format!(
+            "prior on {}: value {value}, sigma {sigma}: want finite values and a positive sigma",
+            list.name(unknown)
+        ));
+    }
+    Ok(())
 }
