@@ -2,9 +2,8 @@
 
 use super::columns::{Class, Col, N_COLS, classify, col_label, kind_word, required};
 use super::report::Ctx;
-use crate::io::IoError;
-use crate::io::IoErrorKind;
 use crate::io::csv_records::Record;
+use crate::io::{IoError, IoErrorKind};
 use crate::measure::measurement::ObservationKind;
 use crate::model::{JointKind, Model};
 

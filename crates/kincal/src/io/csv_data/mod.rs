@@ -33,6 +33,11 @@
 //! says they are metres or radians (see [`CsvOptions::check_units`]). Warnings (reading goes on):
 //! a repeated (pose, chuck, sphere), a ball-bar length outside its bar's travel, a joint reading
 //! outside its limits.
+//!
+//! The reader's pieces: `columns` (what a header name means), `header` (the file column of each),
+//! `cells` (one cell as a number, id, kind or bar), `rows` (one row into the dataset),
+//! `duplicates`, `units` (the metres and radians checks) and `report` (errors and warnings
+//! naming file, line and column); records come from `io::csv_records`.
 
 mod cells;
 mod columns;

@@ -4,8 +4,10 @@ use std::path::Path;
 
 use crate::io::{Field, IoError, IoErrorKind, Warning, WarningKind};
 
-/// Warnings of one kind listed in full in [`Loaded::warnings`]; the rest are only counted, in
-/// [`Loaded::warnings_not_listed`] (a random-pose file can warn on every row).
+/// Warnings of one kind listed in full in
+/// [`Loaded::warnings`](crate::io::Loaded::warnings); the rest are only counted, in
+/// [`Loaded::warnings_not_listed`](crate::io::Loaded::warnings_not_listed) (a random-pose file
+/// can warn on every row).
 pub const MAX_LISTED_WARNINGS: usize = 1000;
 
 /// Errors and warnings about one file.
