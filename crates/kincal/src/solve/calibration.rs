@@ -233,24 +233,9 @@ pub fn calibrate_with_report(
     }
     let mut clock = StageClock::start();
     let mut times = StageTimes::default();
-    let (requested, _, free_names) = requested_free_set(problem, options)?;
     let unknowns = problem.unknowns();
     let initial = problem.initial_params();
-    let (free, identifiability) = match options.choice {
-        HeldChoice::AllFree => (requested, None),
-        HeldChoice::Identifiability => {
-            let opts = IdentifiabilityOptions {
-                force_fixed: unknowns.fixed_names(&requested),
-                force_free: free_names
-                    .iter()
-                    .map(|&i| unknowns.name(i).to_string())
-                    .collect(),
-                ..options.identifiability.clone()
-            };
-            let ident = identifiability::analyze(problem, &initial, &opts)?;
-            (ident.free_set(), Some(ident))
-        }
-    };
+    let (free, identifiability) = choose_free(problem, options, &initial)?;
     times.identifiability_s = clock.lap();
     let solver = CalibrationOptions {
         free: Some(free.clone()),
@@ -298,55 +283,9 @@ pub fn calibrate_with_report(
         options.max_predicted_error_mm,
         gauge,
     );
-    let model_std = unc
-        .as_ref()
-        .map(|u| u.model_std_devs(problem, &summary.params));
-    let n_model = problem.model.n_params();
-    let std_of = |i: usize| match &model_std {
-        Some(m) if i < n_model => m[i].filter(|_| summary.free.is_free(i)),
-        _ => unc
-            .as_ref()
-            .and_then(|u| u.params.iter().find(|p| p.index == i))
-            .and_then(|p| p.std_dev),
-    };
-    let parameters = unknowns
-        .iter()
-        .enumerate()
-        .map(|(i, u)| ParameterRow {
-            name: if i < n_model {
-                problem.model.param_name(i)
-            } else {
-                u.name.clone()
-            },
-            unit: u.unit.to_string(),
-            before: initial[i],
-            after: summary.params[i],
-            change: summary.params[i] - initial[i],
-            std_dev: std_of(i),
-            fixed: summary.free.is_fixed(i),
-        })
-        .collect();
-    let (station_readings, sockets_before, sockets_after) = match problem.stations {
-        None => Default::default(),
-        Some(st) => {
-            let mut counts = vec![0; st.stations().len()];
-            for i in 0..problem.data.len() {
-                counts[problem.data.station(i)] += 1;
-            }
-            let calibrated = problem
-                .model
-                .with_params(&summary.params[..problem.model.n_params()])?;
-            (
-                st.stations()
-                    .iter()
-                    .zip(counts)
-                    .map(|(s, n)| (s.name.clone(), n))
-                    .collect(),
-                socket_figures(problem.model, problem.fixture, problem.data),
-                socket_figures(&calibrated, problem.fixture, problem.data),
-            )
-        }
-    };
+    let parameters = parameter_rows(problem, &summary, unc.as_ref(), &initial);
+    let (station_readings, sockets_before, sockets_after) =
+        station_figures(problem, &summary.params)?;
     let point_errors_after = point_error_statistics(problem, &summary.params);
     let groups = group_statistics(problem, &summary.params);
     Ok(CalibrationReport {
@@ -380,6 +319,98 @@ pub fn calibrate_with_report(
             total_s: clock.total(),
             ..times
         },
+    })
+}
+
+/// The free set the solve gets: the requested one as it is (`HeldChoice::AllFree`), or the
+/// identifiability analysis' choice within it, with that analysis.
+fn choose_free(
+    problem: &Problem,
+    options: &WorkflowOptions,
+    initial: &[f64],
+) -> Result<(FreeSet, Option<Identifiability>), WorkflowError> {
+    let (requested, _, free_names) = requested_free_set(problem, options)?;
+    let unknowns = problem.unknowns();
+    Ok(match options.choice {
+        HeldChoice::AllFree => (requested, None),
+        HeldChoice::Identifiability => {
+            let opts = IdentifiabilityOptions {
+                force_fixed: unknowns.fixed_names(&requested),
+                force_free: free_names
+                    .iter()
+                    .map(|&i| unknowns.name(i).to_string())
+                    .collect(),
+                ..options.identifiability.clone()
+            };
+            let ident = identifiability::analyze(problem, initial, &opts)?;
+            (ident.free_set(), Some(ident))
+        }
+    })
+}
+
+/// One row per unknown: before, after, change and sigma in its unit, held or not.
+fn parameter_rows(
+    problem: &Problem,
+    summary: &CalibrationSummary,
+    unc: Option<&Uncertainty>,
+    initial: &[f64],
+) -> Vec<ParameterRow> {
+    let unknowns = problem.unknowns();
+    let model_std = unc.map(|u| u.model_std_devs(problem, &summary.params));
+    let n_model = problem.model.n_params();
+    let std_of = |i: usize| match &model_std {
+        Some(m) if i < n_model => m[i].filter(|_| summary.free.is_free(i)),
+        _ => unc
+            .and_then(|u| u.params.iter().find(|p| p.index == i))
+            .and_then(|p| p.std_dev),
+    };
+    unknowns
+        .iter()
+        .enumerate()
+        .map(|(i, u)| ParameterRow {
+            name: if i < n_model {
+                problem.model.param_name(i)
+            } else {
+                u.name.clone()
+            },
+            unit: u.unit.to_string(),
+            before: initial[i],
+            after: summary.params[i],
+            change: summary.params[i] - initial[i],
+            std_dev: std_of(i),
+            fixed: summary.free.is_fixed(i),
+        })
+        .collect()
+}
+
+/// Readings per station and the socket figures before and after, when the problem has stations.
+type StationFigures = (
+    Vec<(String, usize)>,
+    Vec<StationSocketFigures>,
+    Vec<StationSocketFigures>,
+);
+
+fn station_figures(problem: &Problem, params: &[f64]) -> Result<StationFigures, WorkflowError> {
+    Ok(match problem.stations {
+        None => Default::default(),
+        Some(st) => {
+            let mut counts = vec![0; st.stations().len()];
+            for i in 0..problem.data.len() {
+                counts[problem.data.station(i)] += 1;
+            }
+            let calibrated = problem
+                .model
+                .with_params(&params[..problem.model.n_params()])?;
+            (
+                st.stations()
+                    .iter()
+                    .zip(counts)
+                    .map(|(s, n)| (s.name.clone(), n))
+                    .collect(),
+                socket_figures(problem.model, problem.fixture, problem.data),
+                socket_figures(&calibrated, problem.fixture, problem.data),
+            )
+        }
     })
 }
 
