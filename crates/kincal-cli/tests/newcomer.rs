@@ -408,3 +408,80 @@ fn a_model_toml_writes_shortest_round_trip_numbers_and_never_minus_zero() {
         assert!(!(v == 0.0 && t.starts_with('-')), "{t}");
     }
 }
+
+/// Two chucks leave the world's rotation about their line unseen: `identifiability` and
+/// `calibrate` count the same rank, the verdict says why and how to accept the result.
+#[test]
+fn two_chucks_give_the_same_rank_in_identifiability_and_calibrate_and_say_why() {
+    let dir = SCRATCH.path("two-chucks");
+    std::fs::create_dir_all(&dir).unwrap();
+    let p = |n: &str| dir.join(n);
+    let paper = String::from_utf8(ok(&["fixture", "show", "--fixture", "paper"]).stdout).unwrap();
+    // Chuck 3 left out: chucks 1 and 2 only.
+    let start = paper.find("[[chuck]] # world frame\nid = 3").unwrap();
+    let end = start + paper[start..].find("\n\n").unwrap() + 2;
+    let two = format!("{}{}", &paper[..start], &paper[end..]);
+    assert_eq!(two.matches("[[chuck]]").count(), 2);
+    std::fs::write(p("two.toml"), two).unwrap();
+    let fx = p("two.toml");
+    // The paper's shells: enough to determine the robot but for the unseen rotation.
+    ok(&[
+        "plan",
+        "--fixture",
+        s(&fx),
+        "--out",
+        s(&p("plan.csv")),
+    ]);
+    ok(&[
+        "simulate",
+        "--fixture",
+        s(&fx),
+        "--plan",
+        s(&p("plan.csv")),
+        "--out",
+        s(&p("data.csv")),
+    ]);
+    let ident = support::json(&ok(&[
+        "identifiability",
+        "--fixture",
+        s(&fx),
+        "--data",
+        s(&p("data.csv")),
+        "--json",
+    ]));
+    let out = run(&[
+        "calibrate",
+        "--fixture",
+        s(&fx),
+        "--data",
+        s(&p("data.csv")),
+        "--out",
+        s(&p("cal.toml")),
+        "--json",
+    ]);
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    let cal = support::json(&out);
+    let rank = ident["analysis"]["rank"].as_u64().unwrap();
+    assert_eq!(rank, 35, "{ident}");
+    assert_eq!(cal["identifiability"]["rank"].as_u64(), Some(rank));
+    assert_eq!(cal["summary"]["rank_all_unknowns"].as_u64(), Some(rank));
+    let reason = cal["summary"]["usable_reason"].as_str().unwrap();
+    assert!(reason.contains("only 35 of the 36"), "{reason}");
+    assert!(
+        reason.contains("chucks are collinear (chucks 1, 2)"),
+        "{reason}"
+    );
+    assert!(reason.contains("--allow-partial"), "{reason}");
+    let partial = support::json(&ok(&[
+        "calibrate",
+        "--fixture",
+        s(&fx),
+        "--data",
+        s(&p("data.csv")),
+        "--out",
+        s(&p("cal.toml")),
+        "--json",
+        "--allow-partial",
+    ]));
+    assert_eq!(partial["summary"]["usable"], Value::Bool(true), "{partial}");
+}

@@ -141,7 +141,8 @@ fn calibrate_on_pool(
     }
     let initial_cost = ne.cost;
     // The ranks at the start: the free set must be as determined there as at the solution.
-    let kind_max_identifiable = experiment_limits(problem).kind_max_identifiable;
+    let limits = experiment_limits(problem);
+    let kind_max_identifiable = limits.kind_max_identifiable;
     let ranks = |at: &[f64], jtj: &DMatrix<f64>| {
         free_and_all_ranks(
             problem,
@@ -209,6 +210,7 @@ fn calibrate_on_pool(
         held_directions,
         reduced_chi_square,
         inlier,
+        experiment_issues: limits.issues.iter().map(ToString::to_string).collect(),
     });
     Ok(CalibrationSummary {
         termination,
@@ -273,6 +275,8 @@ struct Verdict<'a> {
     held_directions: usize,
     reduced_chi_square: f64,
     inlier: Option<InlierFit>,
+    /// What the experiment lacks (`solve::experiment`), said when the rank falls short.
+    experiment_issues: Vec<String>,
 }
 
 /// Whether the result is usable, and why: converged, as determined at the solution as at the
@@ -312,8 +316,15 @@ fn verdict(v: &Verdict) -> (bool, String) {
             false,
             format!(
                 "the data determine only {rank_all_unknowns} of the {wanted_rank} parameters \
-                 data of this kind can identify: see the identifiability analysis for what the \
-                 experiment lacks ({undetermined} free directions held at their start values)"
+                 data of this kind can identify: {}; --allow-partial accepts the result with \
+                 what the data cannot see held at its start values",
+                if v.experiment_issues.is_empty() {
+                    "the configurations do not excite every independent parameter (see `kincal \
+                     identifiability`)"
+                        .to_string()
+                } else {
+                    v.experiment_issues.join("; ")
+                }
             ),
         )
     } else if judged_chi_square.is_nan() || judged_chi_square > v.options.max_reduced_chi_square {
