@@ -20,7 +20,6 @@ use kincal::solve::calibration::{
 use kincal::solve::identifiability::IdentifiabilityOptions;
 use kincal::solve::lm::CalibrationOptions;
 use kincal::solve::loss::Loss;
-use kincal::solve::rank::DEFAULT_RANK_TOLERANCE;
 use kincal::solve::timing::StageClock;
 use kincal::solve::uncertainty::UncertaintyOptions;
 use kincal::solve::validate::{self, HeldOut};
@@ -88,7 +87,8 @@ pub struct CalibrateArgs {
     /// Relative tolerance on the singular values of the column-scaled Jacobian for every rank
     /// this command counts (the held-fixed choice, the rank at the solution, the undetermined
     /// directions of the covariance).
-    #[arg(long, default_value_t = DEFAULT_RANK_TOLERANCE)]
+    // Written "1e-9", not clap's "0.000000001"; a test checks it is DEFAULT_RANK_TOLERANCE.
+    #[arg(long, default_value = "1e-9")]
     rank_tolerance: f64,
     /// Write the model and exit 0 even when the result is not usable.
     #[arg(long)]

@@ -20,7 +20,7 @@ pub enum FixtureCommand {
         #[command(flatten)]
         fixture: FixtureArgs,
         /// Output TOML file.
-        #[arg(short, long)]
+        #[arg(short, long = "out", visible_alias = "output")]
         output: PathBuf,
     },
 }

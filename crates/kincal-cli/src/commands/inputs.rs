@@ -486,6 +486,17 @@ pub fn build_stations(inputs: &Inputs, model: &Model) -> Result<Option<Stations>
 }
 
 /// `v` with `decimals` decimals, never `-0.000`: a value that rounds to zero prints unsigned.
+/// `v` with at most `decimals` decimals and no trailing zeros (`89.99999999971945` -> `90`,
+/// `-572.3000000000001` -> `-572.3`), never `-0`: for tables, where the file keeps every digit.
+pub fn trimmed(v: f64, decimals: usize) -> String {
+    let text = fixed(v, decimals);
+    if text.contains('.') {
+        text.trim_end_matches('0').trim_end_matches('.').to_string()
+    } else {
+        text
+    }
+}
+
 pub fn fixed(v: f64, decimals: usize) -> String {
     let text = format!("{v:.decimals$}");
     match text.strip_prefix('-') {
@@ -497,6 +508,16 @@ pub fn fixed(v: f64, decimals: usize) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn trimmed_numbers_drop_zeros_and_never_read_minus_zero() {
+        assert_eq!(trimmed(89.99999999971945, 6), "90");
+        assert_eq!(trimmed(-572.3000000000001, 6), "-572.3");
+        assert_eq!(trimmed(-1e-12, 6), "0");
+        assert_eq!(trimmed(-0.0, 6), "0");
+        assert_eq!(trimmed(1500.0, 6), "1500");
+        assert_eq!(trimmed(0.0012345678, 6), "0.001235");
+    }
 
     #[test]
     fn negative_zero_and_tiny_negatives_print_unsigned() {

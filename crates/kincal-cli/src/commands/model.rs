@@ -36,7 +36,7 @@ pub enum ModelCommand {
         #[command(flatten)]
         chain: ChainArgs,
         /// Output TOML file (written atomically; never over the input).
-        #[arg(short, long)]
+        #[arg(short, long = "out", visible_alias = "output")]
         output: PathBuf,
     },
 }

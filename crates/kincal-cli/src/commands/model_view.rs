@@ -6,6 +6,8 @@ use std::fmt::Write as _;
 use anyhow::Result;
 use kincal::Model;
 
+use super::inputs::trimmed;
+
 /// Every parameter as `{name, unit, value, fixed}`, for `--json`.
 pub fn model_params_json(m: &Model) -> Vec<serde_json::Value> {
     (0..m.n_params())
@@ -20,6 +22,9 @@ pub fn model_params_json(m: &Model) -> Vec<serde_json::Value> {
         .collect()
 }
 
+/// Decimals of a value in the table (0.000001 mm, deg).
+const TABLE_DECIMALS: usize = 6;
+
 /// The table `model show` prints: every parameter with its unit and value, then the joints.
 pub fn model_table(m: &Model) -> Result<String> {
     let mut s = String::new();
@@ -33,15 +38,18 @@ pub fn model_table(m: &Model) -> Result<String> {
         m.n_params(),
         m.max_identifiable()
     )?;
-    writeln!(s, "{:<12} {:>5} {:>22}", "parameter", "unit", "value")?;
+    writeln!(
+        s,
+        "{:<12} {:>5} {:>16}   (at most {TABLE_DECIMALS} decimals; the model file keeps every digit)",
+        "parameter", "unit", "value"
+    )?;
     for i in 0..m.n_params() {
         writeln!(
             s,
-            "{:<12} {:>5} {:>22}{}",
+            "{:<12} {:>5} {:>16}{}",
             m.param_name(i),
             m.param_unit(i).to_string(),
-            // Shortest round trip; `+ 0.0` turns -0 into 0.
-            format!("{}", m.params()[i] + 0.0),
+            trimmed(m.params()[i], TABLE_DECIMALS),
             if m.free_set().is_fixed(i) {
                 "  fixed"
             } else {
@@ -60,8 +68,8 @@ pub fn model_table(m: &Model) -> Result<String> {
             i + 1,
             j.name,
             j.kind,
-            j.lower + 0.0,
-            j.upper + 0.0
+            trimmed(j.lower, TABLE_DECIMALS),
+            trimmed(j.upper, TABLE_DECIMALS)
         )?;
     }
     Ok(s)

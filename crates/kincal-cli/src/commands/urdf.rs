@@ -35,7 +35,7 @@ pub struct ImportUrdfArgs {
     #[arg(long)]
     scales: Option<PathBuf>,
     /// Also write the chain as model TOML here (atomically; never over the input).
-    #[arg(short, long)]
+    #[arg(short, long = "out", visible_alias = "output")]
     output: Option<PathBuf>,
     /// Print JSON instead of a table.
     #[arg(long)]
