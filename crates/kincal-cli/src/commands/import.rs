@@ -120,10 +120,11 @@ fn mukca(args: MukcaArgs) -> Result<()> {
     if let Some(path) = &args.fixture_out {
         io::save_fixture(path, &imp.fixture)?;
     }
+    let n = args.folders.len();
     eprintln!(
-        "{} readings from {} placements into {}",
+        "{} readings from {n} placement{} into {}",
         imp.data.len(),
-        args.folders.len(),
+        if n == 1 { "" } else { "s" },
         args.out.display()
     );
     Ok(())
