@@ -2,8 +2,11 @@
 //! a segment-plane and segment-point distance written here, on the PUMA 560 of the paper and on
 //! UR robots from their public URDFs placed on the paper's fixture.
 
+mod common;
+
 use std::path::PathBuf;
 
+use common::random_q;
 use kincal::cell::plan::interference::{ArmCheck, Obstacle, check_plan, table_height_mm};
 use kincal::cell::plan::{Plan, PlanOptions, PlanPoint, PointKind, linspace, plan_shells};
 use kincal::io::urdf::{ImportOptions, read_urdf};
@@ -12,7 +15,7 @@ use kincal::model::Model;
 use kincal::model::kinematics::{Chain, Workspace, forward_kinematics};
 use kincal::samples::{paper_fixture, puma560};
 use nalgebra::Vector3;
-use rand::{RngExt, SeedableRng};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 fn urdf(file: &str, root_in_world: [f64; 6]) -> Model {
@@ -65,17 +68,6 @@ fn reference_clearance(
         }
     }
     best
-}
-
-fn random_q(model: &Model, rng: &mut ChaCha8Rng) -> Vec<f64> {
-    model
-        .joints()
-        .iter()
-        .map(|j| {
-            let (lo, hi) = j.finite_limits();
-            rng.random_range(lo..=hi)
-        })
-        .collect()
 }
 
 fn plan_of(q: Vec<f64>) -> Plan {

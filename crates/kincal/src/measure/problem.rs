@@ -542,34 +542,23 @@ impl<'a> Problem<'a> {
                 jac.resize(start + dim * row_stride, 0.0);
                 start
             });
-            let n = match (jac_block, jacobian.as_deref_mut()) {
-                (Some(start), Some(jac)) => station_rows(
-                    chain,
-                    ws,
-                    &state,
-                    &cols,
-                    &self.sigmas,
-                    q,
-                    self.data.station(i),
-                    obs,
-                    params,
-                    &mut r,
-                    Some(&mut jac[start..]),
-                ),
-                _ => station_rows(
-                    chain,
-                    ws,
-                    &state,
-                    &cols,
-                    &self.sigmas,
-                    q,
-                    self.data.station(i),
-                    obs,
-                    params,
-                    &mut r,
-                    None,
-                ),
+            let jac_rows = match (jac_block, jacobian.as_deref_mut()) {
+                (Some(start), Some(jac)) => Some(&mut jac[start..]),
+                _ => None,
             };
+            let n = station_rows(
+                chain,
+                ws,
+                &state,
+                &cols,
+                &self.sigmas,
+                q,
+                self.data.station(i),
+                obs,
+                params,
+                &mut r,
+                jac_rows,
+            );
             if n.is_none() {
                 // A pose reading: the model's rows alone.
                 let want = jac_block.is_some();
