@@ -20,27 +20,39 @@ fn dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/mukca")
 }
 
-fn panda() -> Model {
+/// The nominal model of `urdf` (in the data folder) up to the ball.
+fn nominal(urdf: &str) -> Model {
     let options = ImportOptions {
         tip_link: Some("ball_link".into()),
         ..ImportOptions::default()
     };
-    read_urdf(&dir().join("panda.urdf"), &options)
-        .unwrap()
-        .model
+    read_urdf(&dir().join(urdf), &options).unwrap().model
 }
 
-fn import(placements: &[&str]) -> MukcaImport {
+fn panda() -> Model {
+    nominal("panda.urdf")
+}
+
+/// `placements` of the robot folder `robot` (`panda_1`, `panda_1_with_sensor`).
+fn import_in(robot: &str, placements: &[&str]) -> MukcaImport {
     let folders: Vec<PathBuf> = placements
         .iter()
-        .map(|p| dir().join("panda_1").join(p))
+        .map(|p| dir().join(robot).join(p))
         .collect();
     import_mukca(&folders, 7, &MukcaOptions::default()).unwrap()
 }
 
+fn import(placements: &[&str]) -> MukcaImport {
+    import_in("panda_1", placements)
+}
+
 /// Calibrates `nominal` on `placements` with the workflow's defaults; returns the model.
 fn calibrate_on(nominal: &Model, placements: &[&str]) -> Model {
-    let imp = import(placements);
+    calibrate_in("panda_1", nominal, placements)
+}
+
+fn calibrate_in(robot: &str, nominal: &Model, placements: &[&str]) -> Model {
+    let imp = import_in(robot, placements);
     let fixture = &imp.fixture.fixture;
     let mut stations = imp
         .fixture
@@ -83,7 +95,11 @@ fn calibrate_on(nominal: &Model, placements: &[&str]) -> Model {
 }
 
 fn figures(model: &Model, placement: &str) -> StationSocketFigures {
-    let imp = import(&[placement]);
+    figures_in("panda_1", model, placement)
+}
+
+fn figures_in(robot: &str, model: &Model, placement: &str) -> StationSocketFigures {
+    let imp = import_in(robot, &[placement]);
     let mut f = socket_figures(model, &imp.fixture.fixture, &imp.data);
     assert_eq!(f.len(), 1);
     f.remove(0)
@@ -182,4 +198,40 @@ fn held_out_placements_refit_only_their_sockets() {
         (d - 50.0).abs() <= (m - 50.0).abs() + 1e-9,
         "{d} vs means {m}"
     );
+}
+
+/// The same robot with a force sensor between flange and hand (`panda_plus_bota.urdf`):
+/// the data set's nominal figures, and one placement predicting the other.
+#[test]
+fn the_panda_with_a_sensor_calibrated_on_one_placement_predicts_the_other() {
+    let robot = "panda_1_with_sensor";
+    let nominal = nominal("panda_plus_bota.urdf");
+    // The data set's README: nominal panda_plus_bota.urdf, all rows.
+    for (p, (consistency, distance)) in [("front", (10.424, 1.199)), ("left", (11.284, 2.253))] {
+        let f = figures_in(robot, &nominal, p);
+        assert!((f.consistency_mm - consistency).abs() < 1e-3, "{p}: {f:?}");
+        assert!(
+            (f.distance_error_mm.unwrap() - distance).abs() < 1e-3,
+            "{p}: {f:?}"
+        );
+        let imp = import_in(robot, &[p]);
+        assert!((reference_consistency(&nominal, &imp.data) - f.consistency_mm).abs() < 1e-9);
+    }
+    let front = calibrate_in(robot, &nominal, &["front"]);
+    for p in ["front", "left"] {
+        let (n, c) = (figures_in(robot, &nominal, p), figures_in(robot, &front, p));
+        eprintln!(
+            "{p:<6} consistency / distance error (mm): nominal {:.3} / {:.3}, trained on front \
+             {:.3} / {:.3}",
+            n.consistency_mm,
+            n.distance_error_mm.unwrap(),
+            c.consistency_mm,
+            c.distance_error_mm.unwrap()
+        );
+        assert!(c.consistency_mm < 0.3 * n.consistency_mm, "{p}: {c:?}");
+        assert!(
+            c.distance_error_mm.unwrap() < 0.5 * n.distance_error_mm.unwrap(),
+            "{p}: {c:?}"
+        );
+    }
 }
