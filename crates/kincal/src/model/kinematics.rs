@@ -12,6 +12,9 @@
 
 use nalgebra::{Matrix3, Vector3};
 
+use crate::model::mimic::{ReadingSource, reading_sources};
+pub use crate::model::trig::sin_cos_deg;
+pub(crate) use crate::model::trig::fma;
 use crate::model::{JointKind, LINK_PARAMS, Model};
 
 /// Degrees to radians.
@@ -101,51 +104,6 @@ pub fn zyx_deg_from_rotation(r: &Matrix3<f64>) -> (f64, f64, f64) {
     (alpha / DEG, beta / DEG, gamma / DEG)
 }
 
-/// `(sin, cos)` of an angle in degrees, to within about an ulp of the exact values.
-///
-/// Faster than `(x * DEG).sin_cos()` (the forward kinematics' hot spot) and more exact: the
-/// argument is reduced to [-45, 45] deg by an exact subtraction of a multiple of 90 deg before
-/// the conversion to radians, so `sin_cos_deg(90.0) == (1.0, 0.0)`. The kernels are fdlibm's
-/// (musl's branch-free form), valid on [-pi/4, pi/4]. Non-finite input gives NaN.
-#[inline]
-pub fn sin_cos_deg(x_deg: f64) -> (f64, f64) {
-    const S1: f64 = -1.666_666_666_666_663_2e-1;
-    const S2: f64 = 8.333_333_333_322_49e-3;
-    const S3: f64 = -1.984_126_982_985_795e-4;
-    const S4: f64 = 2.755_731_370_707_006_8e-6;
-    const S5: f64 = -2.505_076_025_340_686_3e-8;
-    const S6: f64 = 1.589_690_995_211_55e-10;
-    const C1: f64 = 4.166_666_666_666_66e-2;
-    const C2: f64 = -1.388_888_888_887_411e-3;
-    const C3: f64 = 2.480_158_728_947_673e-5;
-    const C4: f64 = -2.755_731_435_139_066_3e-7;
-    const C5: f64 = 2.087_572_321_298_175e-9;
-    const C6: f64 = -1.135_964_755_778_819_5e-11;
-    let k = (x_deg * (1.0 / 90.0)).round_ties_even();
-    // Exact: both terms are multiples of ulp(x) and the difference is smaller than |x|.
-    let x = (x_deg - 90.0 * k) * DEG;
-    let z = x * x;
-    let w = z * z;
-    let r = fma(z, fma(z, S4, S3), S2) + z * w * fma(z, S6, S5);
-    let sin = fma(z * x, fma(z, r, S1), x);
-    let r = z * fma(z, fma(z, C3, C2), C1) + w * w * fma(z, fma(z, C6, C5), C4);
-    let hz = 0.5 * z;
-    let one_minus_hz = 1.0 - hz;
-    let cos = one_minus_hz + (((1.0 - one_minus_hz) - hz) + z * r);
-    // Quadrant, without branches (random angles would mispredict a jump table): odd quarter
-    // turns swap sin and cos; sin is negative in quadrants 2 and 3, cos in 1 and 2. A NaN k casts
-    // to 0 and the NaN passes through the polynomials.
-    let quadrant = k as i64 as u64;
-    let odd = quadrant & 1 == 1;
-    let (s, c) = (if odd { cos } else { sin }, if odd { sin } else { cos });
-    let sin_sign = ((quadrant >> 1) & 1) << 63;
-    let cos_sign = ((quadrant.wrapping_add(1) >> 1) & 1) << 63;
-    (
-        f64::from_bits(s.to_bits() ^ sin_sign),
-        f64::from_bits(c.to_bits() ^ cos_sign),
-    )
-}
-
 pub fn rot_x(a: f64) -> Matrix3<f64> {
     let (s, c) = a.sin_cos();
     Matrix3::new(1.0, 0.0, 0.0, 0.0, c, -s, 0.0, s, c)
@@ -176,16 +134,6 @@ pub fn rotation_vector(r: &Matrix3<f64>) -> Vector3<f64> {
     } else {
         // Near a half turn the skew part vanishes; nalgebra takes the axis from the symmetric part.
         nalgebra::Rotation3::from_matrix_unchecked(*r).scaled_axis()
-    }
-}
-
-/// `a * b + c`, fused when the target has FMA (a software `mul_add` would be slow).
-#[inline(always)]
-pub(crate) fn fma(a: f64, b: f64, c: f64) -> f64 {
-    if cfg!(target_feature = "fma") {
-        a.mul_add(b, c)
-    } else {
-        a * b + c
     }
 }
 
@@ -235,6 +183,9 @@ struct JointCache {
 pub struct Chain {
     links: Vec<LinkCache>,
     joints: Vec<JointCache>,
+    /// Per joint, where its reading comes from (mimic joints follow their master).
+    sources: Vec<ReadingSource>,
+    n_readings: usize,
 }
 
 impl Chain {
@@ -268,7 +219,12 @@ impl Chain {
                 scale: params[stride * j + 7],
             })
             .collect();
-        Chain { links, joints }
+        Chain {
+            links,
+            joints,
+            sources: reading_sources(model),
+            n_readings: model.n_readings(),
+        }
     }
 
     /// The base point in the world frame (mm): joint 1's origin, which no joint moves.
@@ -278,6 +234,11 @@ impl Chain {
 
     pub fn n_joints(&self) -> usize {
         self.joints.len()
+    }
+
+    /// Readings per configuration: the actuated joints ([`Model::actuated`]).
+    pub fn n_readings(&self) -> usize {
+        self.n_readings
     }
 
     /// Number of parameters the derivatives have columns for.
@@ -302,7 +263,7 @@ pub struct Workspace {
     /// Joint axis (world, unit) and the frame origin on it (world, mm), one per joint.
     joint_axis: Vec<Vector3<f64>>,
     joint_origin_mm: Vec<Vector3<f64>>,
-    /// Joint readings of the last evaluation.
+    /// Every joint's reading (mimic joints' expanded) at the last evaluation.
     q: Vec<f64>,
     /// Joint variables (deg or mm) and, for revolute joints, their sines and cosines, computed
     /// in one pass ahead of the chain of products (a loop the compiler can vectorise).
@@ -342,16 +303,23 @@ impl Workspace {
     }
 }
 
-/// Pose of the end-point frame in the world frame at joint readings `q`, also recording every
-/// intermediate frame in `ws` for the derivative functions below.
+/// Pose of the end-point frame in the world frame at joint readings `q` (the actuated joints'),
+/// also recording every intermediate frame in `ws` for the derivative functions below.
 pub fn forward_kinematics(chain: &Chain, ws: &mut Workspace, q: &[f64]) -> Pose {
     let n = chain.n_joints();
-    assert_eq!(q.len(), n, "joint reading count");
+    assert_eq!(q.len(), chain.n_readings, "joint reading count");
+    if chain.n_readings == n {
+        ws.q.copy_from_slice(q);
+    } else {
+        for (qj, source) in ws.q.iter_mut().zip(&chain.sources) {
+            *qj = source.value(q);
+        }
+    }
     for ((value, sc), (joint, &q)) in ws
         .joint_value
         .iter_mut()
         .zip(ws.joint_sin_cos.iter_mut())
-        .zip(chain.joints.iter().zip(q))
+        .zip(chain.joints.iter().zip(&ws.q))
     {
         *value = joint.offset + joint.scale * q;
         *sc = sin_cos_deg(*value);
@@ -387,7 +355,6 @@ pub fn forward_kinematics(chain: &Chain, ws: &mut Workspace, q: &[f64]) -> Pose 
             pos += axis * value;
         }
     }
-    ws.q.copy_from_slice(q);
     let pose = Pose {
         rotation: rot,
         translation_mm: pos,
@@ -529,27 +496,31 @@ pub fn orientation_param_jacobian(chain: &Chain, ws: &Workspace, rows: [&mut [f6
 }
 
 /// Joint-space Jacobian of a point fixed to the end-point and of the end-point orientation:
-/// column j is `(d point / d q_j [mm per reading unit], d rotation vector / d q_j [rad per reading
-/// unit])`. Call after [`forward_kinematics`].
+/// column k is `(d point / d q_k [mm per reading unit], d rotation vector / d q_k [rad per reading
+/// unit])`, one per actuated reading; a mimic joint adds its column times its multiplier to its
+/// master's (the chain rule). Call after [`forward_kinematics`].
 pub fn joint_jacobian(
     chain: &Chain,
     ws: &Workspace,
     point_world_mm: &Vector3<f64>,
 ) -> Vec<[f64; 6]> {
-    (0..chain.n_joints())
-        .map(|j| {
-            let axis = ws.joint_axis[j];
-            let scale = chain.joints[j].scale;
-            let (lin, ang) = match chain.joints[j].kind {
-                JointKind::Revolute => (
-                    axis.cross(&(point_world_mm - ws.joint_origin_mm[j])) * (scale * DEG),
-                    axis * (scale * DEG),
-                ),
-                JointKind::Prismatic => (axis * scale, Vector3::zeros()),
-            };
-            [lin.x, lin.y, lin.z, ang.x, ang.y, ang.z]
-        })
-        .collect()
+    let mut columns = vec![[0.0; 6]; chain.n_readings];
+    for (j, source) in chain.sources.iter().enumerate() {
+        let (k, dq_dreading) = source.driver();
+        let axis = ws.joint_axis[j];
+        let scale = chain.joints[j].scale * dq_dreading;
+        let (lin, ang) = match chain.joints[j].kind {
+            JointKind::Revolute => (
+                axis.cross(&(point_world_mm - ws.joint_origin_mm[j])) * (scale * DEG),
+                axis * (scale * DEG),
+            ),
+            JointKind::Prismatic => (axis * scale, Vector3::zeros()),
+        };
+        for (c, v) in columns[k].iter_mut().zip([lin.x, lin.y, lin.z, ang.x, ang.y, ang.z]) {
+            *c += v;
+        }
+    }
+    columns
 }
 
 #[cfg(test)]
@@ -559,32 +530,6 @@ mod tests {
     use crate::samples::puma560;
     use rand::{RngExt, SeedableRng};
     use rand_chacha::ChaCha8Rng;
-
-    #[test]
-    fn sin_cos_deg_matches_libm() {
-        let mut rng = ChaCha8Rng::seed_from_u64(5);
-        for _ in 0..100_000 {
-            let x: f64 = rng.random_range(-1000.0..1000.0);
-            let (s, c) = sin_cos_deg(x);
-            // Reference on an argument reduced to [-180, 180] deg, where libm's own error and
-            // that of the conversion to radians stay below 4e-16.
-            let (rs, rc) = ((x - 360.0 * (x / 360.0).round()) * DEG).sin_cos();
-            assert!(
-                (s - rs).abs() < 1e-15 && (c - rc).abs() < 1e-15,
-                "{x}: {s} {c}"
-            );
-        }
-        for k in -8i32..=8 {
-            // Exact at whole quarter turns (libm in radians is not).
-            let (s, c) = sin_cos_deg(90.0 * f64::from(k));
-            let want = [(0.0, 1.0), (1.0, 0.0), (0.0, -1.0), (-1.0, 0.0)][k.rem_euclid(4) as usize];
-            assert!(s == want.0 && c == want.1, "{k}: {s} {c}");
-        }
-        let tiny = 1e-9;
-        assert!((sin_cos_deg(tiny).0 / (tiny * DEG) - 1.0).abs() < 1e-15);
-        assert!((sin_cos_deg(30.0).0 - 0.5).abs() < 1e-16);
-        assert!(sin_cos_deg(f64::NAN).0.is_nan() && sin_cos_deg(f64::INFINITY).1.is_nan());
-    }
 
     /// A random chain of `n` joints, some prismatic, with arbitrary geometry.
     fn random_model(rng: &mut ChaCha8Rng, n: usize) -> Model {

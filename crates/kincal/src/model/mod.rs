@@ -14,8 +14,11 @@ pub mod align;
 pub mod chart;
 pub mod free_set;
 pub mod kinematics;
+pub mod mimic;
+pub mod trig;
 
 pub use free_set::FreeSet;
+pub use mimic::Mimic;
 
 use std::fmt;
 
@@ -187,6 +190,8 @@ pub enum ModelError {
     DuplicateJoint(String),
     #[error("unknown parameter {0:?} (names look like L3.x, L2.beta, J2.offset, J6.scale)")]
     UnknownParam(String),
+    #[error("mimic joint {name:?}: {message}")]
+    Mimic { name: String, message: String },
 }
 
 /// Most joints of a model: the analyses are cubic in the parameter count.
@@ -205,6 +210,10 @@ pub struct Model {
     joints: Vec<Joint>,
     params: Vec<f64>,
     free: FreeSet,
+    /// Per chain joint, its mimic relation (`None`: an actuated joint with its own reading).
+    mimic: Vec<Option<Mimic>>,
+    /// Chain indices of the actuated joints, in chain order: the readings' columns.
+    actuated: Vec<usize>,
 }
 
 /// Number of parameters of a chain with `n_joints` joints: `6 (n+1) + 2 n`.
@@ -256,11 +265,14 @@ impl Model {
             }
         }
         let n = params.len();
+        let n_joints = joints.len();
         let model = Model {
             name: name.into(),
             joints,
             params,
             free: FreeSet::all_free(n),
+            mimic: vec![None; n_joints],
+            actuated: (0..n_joints).collect(),
         };
         model.check_params(&model.params)?;
         Ok(model)
@@ -488,14 +500,58 @@ impl Model {
             .expect("six link parameters")
     }
 
-    /// Whether every reading of `q` is within its joint's limits.
+    /// Whether every actuated reading of `q` is within its joint's limits. A mimic joint's
+    /// limits are carried (for export) but not checked: its master's bound it.
     pub fn within_limits(&self, q: &[f64]) -> bool {
-        q.len() == self.joints.len()
+        q.len() == self.n_readings()
             && self
-                .joints
-                .iter()
+                .reading_joints()
                 .zip(q)
                 .all(|(j, &qi)| j.within_limits(qi))
+    }
+
+    /// Joint `j`'s mimic relation, `None` for an actuated joint.
+    pub fn mimic(&self, j: usize) -> Option<&Mimic> {
+        self.mimic[j].as_ref()
+    }
+    /// Whether any joint is a mimic joint.
+    pub fn has_mimic(&self) -> bool {
+        self.actuated.len() < self.joints.len()
+    }
+    /// Declares the mimic relations, one entry per chain joint (see [`mimic`]).
+    pub fn set_mimics(&mut self, mimic: Vec<Option<Mimic>>) -> Result<(), ModelError> {
+        if mimic.len() != self.joints.len() {
+            return Err(ModelError::ParamCount {
+                joints: self.joints.len(),
+                expected: self.joints.len(),
+                got: mimic.len(),
+            });
+        }
+        let names: Vec<String> = self.joints.iter().map(|j| j.name.clone()).collect();
+        mimic::check_mimics(&names, &mimic)?;
+        self.actuated = (0..mimic.len()).filter(|&j| mimic[j].is_none()).collect();
+        self.mimic = mimic;
+        Ok(())
+    }
+    /// Chain indices of the actuated joints (those with a reading), in chain order.
+    pub fn actuated(&self) -> &[usize] {
+        &self.actuated
+    }
+    /// Number of readings per configuration: the actuated joints.
+    pub fn n_readings(&self) -> usize {
+        self.actuated.len()
+    }
+    /// The actuated joints, in reading order.
+    pub fn reading_joints(&self) -> impl ExactSizeIterator<Item = &Joint> + Clone + '_ {
+        self.actuated.iter().map(|&j| &self.joints[j])
+    }
+    /// Per chain joint, its column in the readings (`None` for a mimic joint).
+    pub fn reading_columns(&self) -> Vec<Option<usize>> {
+        let mut column = vec![None; self.joints.len()];
+        for (k, &j) in self.actuated.iter().enumerate() {
+            column[j] = Some(k);
+        }
+        column
     }
 }
 
