@@ -206,10 +206,10 @@ impl<'a> Kin<'a> {
     /// Why IK stalled at `q`: a joint at its limit, a singular Jacobian, or neither.
     fn why_not(&mut self, q: &[f64]) -> (RowStatus, String) {
         let model = self.calibrated;
-        if q.len() != model.n_joints() {
+        if q.len() != model.n_readings() {
             return (RowStatus::Unreachable, "IK found no start".into());
         }
-        for (j, joint) in model.joints().iter().enumerate() {
+        for (j, joint) in model.reading_joints().enumerate() {
             if q[j] <= joint.lower + 1e-9 || q[j] >= joint.upper - 1e-9 {
                 return (
                     RowStatus::Limit,
@@ -264,13 +264,13 @@ fn angle_deg(a: &Matrix3<f64>, b: &Matrix3<f64>) -> f64 {
 
 /// Checks a joint vector against the model's joint count, finiteness and limits.
 fn check_joints(model: &Model, q: &[f64], what: &str) -> Result<(), (RowStatus, String)> {
-    if q.len() != model.n_joints() {
+    if q.len() != model.n_readings() {
         return Err((
             RowStatus::Invalid,
             format!(
                 "{what} has {} joint values, the model {}",
                 q.len(),
-                model.n_joints()
+                model.n_readings()
             ),
         ));
     }
@@ -280,8 +280,9 @@ fn check_joints(model: &Model, q: &[f64], what: &str) -> Result<(), (RowStatus, 
             format!("{what}: joint {} is not finite", j + 1),
         ));
     }
-    if let Some(j) = (0..q.len()).find(|&j| !model.joints()[j].within_limits(q[j])) {
-        let joint = &model.joints()[j];
+    let joints: Vec<&crate::model::Joint> = model.reading_joints().collect();
+    if let Some(j) = (0..q.len()).find(|&j| !joints[j].within_limits(q[j])) {
+        let joint = joints[j];
         return Err((
             RowStatus::Limit,
             format!(

@@ -221,7 +221,7 @@ fn orientation_tolerance_deg(goal: &OrientationGoal) -> f64 {
 
 /// Brings revolute readings outside the limits back by whole turns where that lands inside.
 fn wrap_into_limits(model: &Model, q: &mut [f64]) {
-    for (j, joint) in model.joints().iter().enumerate() {
+    for (j, joint) in model.reading_joints().enumerate() {
         if joint.kind != JointKind::Revolute {
             continue;
         }
@@ -234,7 +234,7 @@ fn wrap_into_limits(model: &Model, q: &mut [f64]) {
 }
 
 fn clamp_to_limits(model: &Model, q: &mut [f64]) {
-    for (j, joint) in model.joints().iter().enumerate() {
+    for (j, joint) in model.reading_joints().enumerate() {
         q[j] = q[j].clamp(joint.lower, joint.upper);
     }
 }
@@ -322,7 +322,7 @@ pub fn solve_ik(
     opts: &IkOptions,
 ) -> Result<IkSolution, IkError> {
     opts.validate()?;
-    let n = model.n_joints();
+    let n = model.n_readings();
     if n > MAX_IK_JOINTS {
         return Err(IkError::TooManyJoints(n));
     }
@@ -363,7 +363,7 @@ pub fn solve_ik(
             wrap_into_limits(model, &mut q);
             clamp_to_limits(model, &mut q);
         } else {
-            for (j, joint) in model.joints().iter().enumerate() {
+            for (j, joint) in model.reading_joints().enumerate() {
                 let (lo, hi) = joint.finite_limits();
                 q[j] = rng.random_range(lo..=hi);
             }

@@ -251,7 +251,7 @@ impl PlanOptions {
         if self.longitudes_deg.iter().any(|l| !l.is_finite()) {
             return bad("longitudes must be finite".into());
         }
-        if let Some(j) = model.joints().iter().find(|j| {
+        if let Some(j) = model.reading_joints().find(|j| {
             !(self.joint_limit_margin >= 0.0 && 2.0 * self.joint_limit_margin < j.upper - j.lower)
         }) {
             return bad(format!(
@@ -330,15 +330,15 @@ impl PlanOptions {
             return bad("min_manipulability must be >= 0, min_endpoint_height_mm finite".into());
         }
         if let Some(q) = &self.start_q
-            && q.len() != model.n_joints()
+            && q.len() != model.n_readings()
         {
             return bad(format!(
                 "start_q has {} values, the model {} joints",
                 q.len(),
-                model.n_joints()
+                model.n_readings()
             ));
         }
-        if model.n_joints() != 6 {
+        if model.n_readings() != 6 {
             return bad("shell planning needs a 6-joint arm".into());
         }
         self.ik
@@ -486,6 +486,8 @@ enum Stage {
 
 struct Planner<'a> {
     model: &'a Model,
+    /// The actuated joints (the readings' and the joint Jacobian's columns).
+    reading_joints: Vec<Joint>,
     /// The same robot with joint limits opened wide, to tell limits from reach.
     relaxed: Model,
     chain: Chain,
@@ -549,7 +551,7 @@ impl Planner<'_> {
         signed_manipulability(
             &self.chain,
             &self.ws,
-            self.model.joints(),
+            &self.reading_joints,
             self.opts.characteristic_length_mm,
         )
     }
@@ -743,8 +745,7 @@ pub fn plan_shells(
     let chain = Chain::new(model);
     let ws = Workspace::new(&chain);
     let mid_q: Vec<f64> = model
-        .joints()
-        .iter()
+        .reading_joints()
         .map(|j| 0.5 * (j.lower + j.upper))
         .collect();
     let start_q = opts.start_q.clone().unwrap_or(mid_q);
@@ -753,6 +754,7 @@ pub fn plan_shells(
     let mut reports = Vec::new();
     let mut planner = Planner {
         model,
+        reading_joints: model.reading_joints().cloned().collect(),
         relaxed,
         chain,
         ws,
@@ -920,7 +922,8 @@ fn narrowed_models(model: &Model, opts: &PlanOptions) -> Result<(Model, Model), 
                 ..j.clone()
             })
             .collect();
-        Model::try_new(model.name(), joints, model.params().to_vec())
+        model
+            .with_joint_limits(&joints)
             .map_err(|e| PlanError::InvalidOptions(e.to_string()))
     };
     let narrowed = with_limits(-opts.joint_limit_margin)?;
@@ -963,6 +966,7 @@ pub fn reconnect(
     let chain = Chain::new(&narrowed);
     let ws = Workspace::new(&chain);
     let mut planner = Planner {
+        reading_joints: narrowed.reading_joints().cloned().collect(),
         model: &narrowed,
         relaxed,
         chain,
@@ -1083,8 +1087,7 @@ pub fn plan_file(plan: &Plan, model: &Model, fixture: &Fixture) -> PlanFile {
     PlanFile {
         model: model.name().to_string(),
         joint_units: model
-            .joints()
-            .iter()
+            .reading_joints()
             .map(|j| j.kind.unit().to_string())
             .collect(),
         points: plan

@@ -82,8 +82,7 @@ impl Region {
         while configurations.len() < n && tries < 1000 * n.max(1) {
             tries += 1;
             let q: Vec<f64> = model
-                .joints()
-                .iter()
+                .reading_joints()
                 .map(|j| {
                     let (lo, hi) = j.finite_limits();
                     rng.random_range(lo..=hi)

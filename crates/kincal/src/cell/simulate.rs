@@ -203,7 +203,7 @@ impl<'a> Robot<'a> {
             chain,
             ws,
             noise,
-            last_motion: vec![1.0; truth.n_joints()],
+            last_motion: vec![1.0; truth.n_readings()],
             last_cmd: None,
         }
     }
@@ -233,7 +233,7 @@ impl<'a> Robot<'a> {
         let mut logged = vec![0.0; n];
         let mut link = vec![0.0; n];
         for j in 0..n {
-            let revolute = self.truth.joints()[j].kind == JointKind::Revolute;
+            let revolute = self.truth.joints()[self.truth.actuated()[j]].kind == JointKind::Revolute;
             // Repeatability and backlash are angles: prismatic joints (mm) take neither.
             let repeat = if revolute {
                 self.noise.repeatability_deg
@@ -275,8 +275,7 @@ impl<'a> Robot<'a> {
 
 fn joint_column_names(model: &Model, suffix: &str) -> Vec<String> {
     model
-        .joints()
-        .iter()
+        .reading_joints()
         .enumerate()
         .map(|(j, joint)| format!("q{}_{suffix}{}", j + 1, joint.kind.unit()))
         .collect()
@@ -295,7 +294,7 @@ pub fn simulate(
     noise.validate().map_err(SimulateError::Noise)?;
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut robot = Robot::new(truth, *noise);
-    let n = truth.n_joints();
+    let n = truth.n_readings();
     let mut data = Dataset::new(n);
     data.extra_names = vec![
         "shell_radius_mm".into(),
@@ -376,12 +375,12 @@ pub fn random_ballbar_dataset(
     }
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut robot = Robot::new(truth, *noise);
-    let nj = truth.n_joints();
+    let nj = truth.n_readings();
     let mut data = Dataset::new(nj);
     let (nc, ns) = (fixture.chucks_mm.len(), fixture.spheres_mm.len());
     let mut q = vec![0.0; nj];
     for i in 0..n {
-        for (j, joint) in truth.joints().iter().enumerate() {
+        for (j, joint) in truth.reading_joints().enumerate() {
             let (lo, hi) = joint.finite_limits();
             q[j] = rng.random_range(lo..=hi);
             robot.last_motion[j] = if rng.random_range(0.0..1.0) < 0.5 {

@@ -441,7 +441,7 @@ impl<'a> Rows<'a> {
         fixture: &'a Fixture,
         header_line: usize,
     ) -> Self {
-        let mut data = Dataset::new(model.n_joints());
+        let mut data = Dataset::new(model.n_readings());
         data.extra_names = layout.extra_names.clone();
         Rows {
             layout,
@@ -451,10 +451,11 @@ impl<'a> Rows<'a> {
             header_line,
             row: 0,
             data,
-            q: vec![0.0; model.n_joints()],
+            q: vec![0.0; model.n_readings()],
             extra: Vec::with_capacity(layout.extras.len()),
-            revolute: (0..model.n_joints())
-                .filter(|&j| model.joints()[j].kind == JointKind::Revolute)
+            revolute: (model.reading_joints().enumerate())
+                .filter(|(_, joint)| joint.kind == JointKind::Revolute)
+                .map(|(j, _)| j)
                 .collect(),
             duplicates: Duplicates::default(),
             units: UnitEvidence {
@@ -546,7 +547,7 @@ impl<'a> Rows<'a> {
                 format!("{what} repeats line {first}")
             });
         }
-        for (j, joint) in self.model.joints().iter().enumerate() {
+        for (j, joint) in self.model.reading_joints().enumerate() {
             let v = self.q[j];
             if !joint.within_limits(v) {
                 ctx.warn(
@@ -685,7 +686,7 @@ fn parse_header(ctx: &Ctx, line: usize, header: &Record, model: &Model) -> Resul
     let mut layout = Layout {
         n_cols: header.len(),
         at: [None; N_COLS],
-        joints: vec![usize::MAX; model.n_joints()],
+        joints: vec![usize::MAX; model.n_readings()],
         extras: Vec::new(),
         extra_names: Vec::new(),
         names: header.iter().map(|s| s.trim().to_string()).collect(),
@@ -747,7 +748,7 @@ fn parse_header(ctx: &Ctx, line: usize, header: &Record, model: &Model) -> Resul
                 layout.extra_names.push(header.get(c).to_string());
             }
             Class::Joint(j, unit) => {
-                let Some(joint) = model.joints().get(j) else {
+                let Some(joint) = model.reading_joints().nth(j) else {
                     return Err(ctx.err(
                         IoErrorKind::JointCount,
                         line,
@@ -755,8 +756,8 @@ fn parse_header(ctx: &Ctx, line: usize, header: &Record, model: &Model) -> Resul
                         format!(
                             "the model {} has {} joints, so its readings are q1..q{}",
                             model.name(),
-                            model.n_joints(),
-                            model.n_joints()
+                            model.n_readings(),
+                            model.n_readings()
                         ),
                     ));
                 };
@@ -803,7 +804,7 @@ fn parse_header(ctx: &Ctx, line: usize, header: &Record, model: &Model) -> Resul
                 j + 1,
                 j + 1,
                 model.name(),
-                model.n_joints()
+                model.n_readings()
             ),
         ));
     }
@@ -1056,8 +1057,7 @@ fn reach_mm(model: &Model) -> f64 {
         })
         .sum();
     let travel: f64 = model
-        .joints()
-        .iter()
+        .reading_joints()
         .filter(|j| j.kind == JointKind::Prismatic)
         .map(|j| j.lower.abs().max(j.upper.abs()))
         .filter(|t| t.is_finite())
@@ -1101,9 +1101,10 @@ fn check_units(
             ),
         ));
     }
-    let widest = (0..model.n_joints())
-        .filter(|&j| model.joints()[j].kind == JointKind::Revolute)
-        .map(|j| (j, model.joints()[j].upper - model.joints()[j].lower))
+    let reading_joints: Vec<&crate::model::Joint> = model.reading_joints().collect();
+    let widest = (0..reading_joints.len())
+        .filter(|&j| reading_joints[j].kind == JointKind::Revolute)
+        .map(|j| (j, reading_joints[j].upper - reading_joints[j].lower))
         .filter(|(_, span)| span.is_finite())
         .max_by(|a, b| a.1.total_cmp(&b.1));
     if let Some((j_wide, span)) = widest
@@ -1118,7 +1119,7 @@ fn check_units(
                 Some(&layout.names[layout.joints[j_wide]]),
                 format!(
                     "every revolute joint reading is within ±2π (the largest |q| is {largest:.4}), while joint {}'s limits span {span:.1} deg: they look like radians; kincal expects degrees",
-                    model.joints()[j_wide].name
+                    reading_joints[j_wide].name
                 ),
             ));
         }

@@ -14,7 +14,7 @@ use crate::model::Model;
 /// when kinds are mixed); bars are written by name, or by index where a name would not read back.
 pub fn write_dataset(data: &Dataset, model: &Model, fixture: &Fixture) -> Result<String, IoError> {
     let here = Path::new("<csv writer>");
-    if data.n_joints() != model.n_joints() {
+    if data.n_joints() != model.n_readings() {
         return Err(IoError::new(
             IoErrorKind::JointCount,
             here,
@@ -22,7 +22,7 @@ pub fn write_dataset(data: &Dataset, model: &Model, fixture: &Fixture) -> Result
                 "the data has {} joint readings per row and the model {} has {} joints",
                 data.n_joints(),
                 model.name(),
-                model.n_joints()
+                model.n_readings()
             ),
         ));
     }
@@ -54,7 +54,7 @@ pub fn write_dataset(data: &Dataset, model: &Model, fixture: &Fixture) -> Result
     if ballbar {
         header.push("bar".into());
     }
-    for (j, joint) in model.joints().iter().enumerate() {
+    for (j, joint) in model.reading_joints().enumerate() {
         header.push(format!("q{}_{}", j + 1, joint.kind.unit()));
     }
     if ballbar {

@@ -25,7 +25,7 @@ pub fn plan_csv_header(model: &Model) -> Vec<String> {
     .iter()
     .map(|s| s.to_string())
     .collect();
-    for (j, joint) in model.joints().iter().enumerate() {
+    for (j, joint) in model.reading_joints().enumerate() {
         h.push(format!("q{}_{}", j + 1, joint.kind.unit()));
     }
     h
@@ -154,8 +154,8 @@ pub fn read_plan_csv(
                 ));
             }
         };
-        let mut q = Vec::with_capacity(model.n_joints());
-        for (j, joint) in model.joints().iter().enumerate() {
+        let mut q = Vec::with_capacity(model.n_readings());
+        for (j, joint) in model.reading_joints().enumerate() {
             let v = num(8 + j)?;
             if !joint.within_limits(v) {
                 return Err(err(

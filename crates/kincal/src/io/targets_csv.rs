@@ -166,7 +166,7 @@ type Columns = (Vec<usize>, Option<[usize; 6]>);
 fn target_columns(header: &[String], path: &Path, model: &Model) -> Result<Columns, IoError> {
     let bad = |kind, message: String| IoError::new(kind, path, message).at_line(1);
     let mut joint_columns = Vec::new();
-    for (j, joint) in model.joints().iter().enumerate() {
+    for (j, joint) in model.reading_joints().enumerate() {
         match joint_column(header, j, joint.kind) {
             Err(m) => return Err(bad(IoErrorKind::Units, m)),
             Ok(Some(c)) => joint_columns.push(c),
@@ -192,7 +192,7 @@ fn target_columns(header: &[String], path: &Path, model: &Model) -> Result<Colum
     } else {
         None
     };
-    let n = model.n_joints();
+    let n = model.n_readings();
     if !joint_columns.is_empty() && joint_columns.len() != n {
         return Err(bad(
             IoErrorKind::JointCount,

@@ -153,10 +153,10 @@ impl<'a> Problem<'a> {
         if data.is_empty() {
             return Err(ProblemError::NoReadings);
         }
-        if data.n_joints() != model.n_joints() {
+        if data.n_joints() != model.n_readings() {
             return Err(ProblemError::JointCount {
                 data: data.n_joints(),
-                model: model.n_joints(),
+                model: model.n_readings(),
             });
         }
         let mut used = [false; 3];

@@ -510,6 +510,15 @@ impl Model {
                 .all(|(j, &qi)| j.within_limits(qi))
     }
 
+    /// A copy with the limits of `joints` (same names and kinds, in chain order); parameters,
+    /// free set and mimic relations are kept.
+    pub fn with_joint_limits(&self, joints: &[Joint]) -> Result<Model, ModelError> {
+        let mut m = Model::try_new(self.name.clone(), joints.to_vec(), self.params.clone())?;
+        m.free = self.free.clone();
+        m.set_mimics(self.mimic.clone())?;
+        Ok(m)
+    }
+
     /// Joint `j`'s mimic relation, `None` for an actuated joint.
     pub fn mimic(&self, j: usize) -> Option<&Mimic> {
         self.mimic[j].as_ref()

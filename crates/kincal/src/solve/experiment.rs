@@ -214,7 +214,8 @@ pub fn experiment_limits(problem: &Problem) -> ExperimentLimits {
     }
     let full = max;
     let n = data.len();
-    let nj = model.n_joints().min(data.n_joints());
+    let nj = model.n_readings().min(data.n_joints());
+    let reading_joints: Vec<&crate::model::Joint> = model.reading_joints().collect();
 
     // Which chucks, spheres and pairings the readings use: flags indexed by id, one pass.
     let (nc, ns) = (fixture.chucks_mm.len(), fixture.spheres_mm.len());
@@ -292,7 +293,7 @@ pub fn experiment_limits(problem: &Problem) -> ExperimentLimits {
         for j in 0..nj {
             let (q0, lo, hi) = (data.q(0)[j], lo[j], hi[j]);
             if hi - lo <= 1e-9 * hi.abs().max(1.0) {
-                let kind = model.joints()[j].kind;
+                let kind = reading_joints[j].kind;
                 issues.push(ExperimentIssue::JointNeverMoved {
                     joint: j + 1,
                     value: q0,
@@ -306,7 +307,7 @@ pub fn experiment_limits(problem: &Problem) -> ExperimentLimits {
                 issues.push(ExperimentIssue::JointBarelyMoved {
                     joint: j + 1,
                     range: hi - lo,
-                    unit: model.joints()[j].kind.unit().to_string(),
+                    unit: reading_joints[j].kind.unit().to_string(),
                 });
             }
         }

@@ -460,7 +460,7 @@ impl Uncertainty {
         q: &[f64],
         point_in_endpoint_mm: &Vector3<f64>,
     ) -> Result<Matrix3<f64>, UncertaintyError> {
-        let nj = problem.model.n_joints();
+        let nj = problem.model.n_readings();
         if q.len() != nj {
             return Err(UncertaintyError::ConfigLength {
                 got: q.len(),
@@ -523,7 +523,7 @@ impl Uncertainty {
     ) -> EndpointPrediction {
         use rand::RngExt;
         let mut rng = crate::random::rng_from_seed(seed);
-        let joints = problem.model.joints();
+        let joints: Vec<&crate::model::Joint> = problem.model.reading_joints().collect();
         let m = problem.data.len().max(1);
         let items: Vec<(Vec<f64>, Vector3<f64>)> = (0..n)
             .map(|k| {

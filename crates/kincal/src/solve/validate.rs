@@ -93,11 +93,11 @@ pub fn endpoint_position_errors(
     point_in_endpoint_mm: &Vector3<f64>,
     q_list: &[Vec<f64>],
 ) -> Result<EndpointErrors, ValidateError> {
-    let n = model_a.n_joints();
-    if model_b.n_joints() != n {
+    let n = model_a.n_readings();
+    if model_b.n_readings() != n {
         return Err(ValidateError::JointCount {
             a: n,
-            b: model_b.n_joints(),
+            b: model_b.n_readings(),
         });
     }
     if q_list.is_empty() {
