@@ -35,7 +35,7 @@ impl PyModel {
     /// Joint readings of an `(n, joints)` array in the controller's units (deg, mm), converting
     /// revolute columns from radians when `units == "rad"`.
     pub fn joint_readings(&self, rows: &Rows<'_>, units: &str) -> PyResult<Vec<f64>> {
-        let kinds: Vec<JointKind> = self.model.joints().iter().map(|j| j.kind).collect();
+        let kinds: Vec<JointKind> = self.model.reading_joints().map(|j| j.kind).collect();
         let mut q = rows.values().into_owned();
         match units {
             "deg" => {}
@@ -60,11 +60,11 @@ impl PyModel {
     /// A checked `(n, joints)` array of joint readings.
     pub fn joints_array<'py>(&self, q: &Bound<'py, PyAny>, name: &str) -> PyResult<Rows<'py>> {
         let what = format!(
-            "joint readings of {}'s {} joints: deg for revolute, mm for prismatic",
+            "joint readings of {}'s {} actuated joints: deg for revolute, mm for prismatic",
             self.model.name(),
-            self.model.n_joints()
+            self.model.n_readings()
         );
-        Rows::new(q, name, Some(self.model.n_joints()), &what)
+        Rows::new(q, name, Some(self.model.n_readings()), &what)
     }
 }
 
@@ -226,6 +226,12 @@ impl PyModel {
         self.model.n_joints()
     }
 
+    /// Joint readings per configuration: the actuated joints (a mimic joint has none).
+    #[getter]
+    fn n_readings(&self) -> usize {
+        self.model.n_readings()
+    }
+
     /// `"revolute"` or `"prismatic"` for each joint.
     #[getter]
     fn joint_kinds(&self) -> Vec<&'static str> {
@@ -281,7 +287,7 @@ impl PyModel {
         };
         let rows = self.joints_array(&q, "q")?;
         let values = self.joint_readings(&rows, units)?;
-        let nj = self.model.n_joints();
+        let nj = self.model.n_readings();
         let n = rows.n;
         let model = &self.model;
         let out = py.detach(|| {

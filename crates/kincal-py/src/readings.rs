@@ -184,7 +184,7 @@ impl Readings {
                 })
             }
         };
-        let nj = model.model.n_joints();
+        let nj = model.model.n_readings();
         let mut data = Dataset::new(nj);
         for i in 0..n {
             let reading = Reading {

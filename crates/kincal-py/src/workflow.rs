@@ -194,7 +194,7 @@ impl PyPlan {
     /// order (deg, mm).
     #[getter]
     fn joints<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let nj = self.model.model.n_joints();
+        let nj = self.model.model.n_readings();
         let flat: Vec<f64> = self.plan.points.iter().flat_map(|p| p.q.clone()).collect();
         Ok(Array2::from_shape_vec((self.plan.points.len(), nj), flat)
             .map_err(kincal_err)?

@@ -124,14 +124,13 @@ fn figure_data(
     let histogram = diagnostics::histogram(&all, 40);
     let stride = rows.len().div_ceil(MAX_SCATTER_POINTS).max(1);
     let drawn: Vec<&RowResidual> = rows.iter().step_by(stride).collect();
-    let nj = problem.model.n_joints();
+    let nj = problem.model.n_readings();
     let joints = (0..nj)
         .map(|j| drawn.iter().map(|r| problem.data.q(r.reading)[j]).collect())
         .collect();
     let joint_units = problem
         .model
-        .joints()
-        .iter()
+        .reading_joints()
         .map(|j| match j.kind {
             JointKind::Revolute => "deg",
             JointKind::Prismatic => "mm",
@@ -378,8 +377,7 @@ pub fn write_report(
     let data = figure_data(problem, report, held_rows.as_deref());
     let names: Vec<String> = problem
         .model
-        .joints()
-        .iter()
+        .reading_joints()
         .map(|j| j.name.clone())
         .collect();
     let figs = data

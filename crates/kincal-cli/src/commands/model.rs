@@ -61,6 +61,7 @@ pub fn run(cmd: ModelCommand) -> Result<()> {
                     &serde_json::json!({
                         "model": m.name(),
                         "parameters": super::model_view::model_params_json(&m),
+                        "joints": super::model_view::model_joints_json(&m),
                     }),
                 );
             }

@@ -6,6 +6,24 @@ use std::fmt::Write as _;
 use anyhow::Result;
 use kincal::Model;
 
+/// Every joint with its mimic relation (`null` for an actuated joint), for `--json`.
+pub fn model_joints_json(m: &Model) -> Vec<serde_json::Value> {
+    (m.joints().iter().enumerate())
+        .map(|(i, j)| {
+            let mut v = serde_json::to_value(j).unwrap_or_default();
+            v["mimic"] = m.mimic(i).map_or(serde_json::Value::Null, |r| {
+                serde_json::json!({
+                    "joint": m.joints()[r.master].name,
+                    "multiplier": r.multiplier,
+                    "offset": r.offset,
+                    "offset_unit": j.kind.unit().to_string(),
+                })
+            });
+            v
+        })
+        .collect()
+}
+
 /// Every parameter as `{name, unit, value, fixed}`, for `--json`.
 pub fn model_params_json(m: &Model) -> Vec<serde_json::Value> {
     (0..m.n_params())
@@ -54,14 +72,38 @@ pub fn model_table(m: &Model) -> Result<String> {
         "\njoints (limits on the reading q; deg for revolute, mm for prismatic):"
     )?;
     for (i, j) in m.joints().iter().enumerate() {
+        let mimic = match m.mimic(i) {
+            None => String::new(),
+            Some(r) => {
+                let master = &m.joints()[r.master];
+                let u = j.kind.unit();
+                format!(
+                    "  mimic: q = {} {u}/{} * q_J{} ({}) + {} {u}, no reading of its own",
+                    r.multiplier,
+                    master.kind.unit(),
+                    r.master + 1,
+                    master.name,
+                    r.offset + 0.0
+                )
+            }
+        };
         writeln!(
             s,
-            "  J{:<3} {:<24} {:?} [{}, {}]",
+            "  J{:<3} {:<24} {:?} [{}, {}]{mimic}",
             i + 1,
             j.name,
             j.kind,
             j.lower + 0.0,
             j.upper + 0.0
+        )?;
+    }
+    if m.has_mimic() {
+        let names: Vec<&str> = m.reading_joints().map(|j| j.name.as_str()).collect();
+        writeln!(
+            s,
+            "readings (q1..q{}): the actuated joints {}",
+            names.len(),
+            names.join(", ")
         )?;
     }
     Ok(s)

@@ -146,7 +146,8 @@ pub fn run_import(args: ImportUrdfArgs) -> Result<()> {
         let params = super::model_view::model_params_json(m);
         let out = serde_json::json!({
             "name": m.name(),
-            "joints": m.joints(),
+            "joints": super::model_view::model_joints_json(m),
+            "mimic_masters_off_chain": import.mimic_masters_off_chain,
             "params": params,
             "link_names": import.link_names,
             "folded_fixed_joints": import.folded_fixed_joints,
@@ -183,6 +184,13 @@ pub fn run_import(args: ImportUrdfArgs) -> Result<()> {
             s,
             "fixed joints folded into links: {}",
             import.folded_fixed_joints.join(", ")
+        )?;
+    }
+    for (joint, master) in &import.mimic_masters_off_chain {
+        writeln!(
+            s,
+            "note: joint {joint:?} mimics {master:?}, which is off the chain: it is an actuated \
+             joint here, its reading the mimic's value (multiplier * q_master + offset)"
         )?;
     }
     emit(&s)

@@ -14,6 +14,9 @@
 //! upper_deg = 160.0
 //! offset_deg = 0.0    # optional, default 0
 //! scale = 1.0         # optional, default 1
+//! mimic_joint = "J1"  # optional: no reading of its own, q = mimic_multiplier * q_J1 +
+//! mimic_multiplier = 0.5   # mimic_offset_deg (defaults 1 and 0; units: this joint's
+//! mimic_offset_deg = 2.0   # reading unit, per the master's for the multiplier)
 //! ```
 //!
 //! There are `n` `[[joint]]` tables and `n + 1` `[[link]]` tables (the chain is
@@ -25,7 +28,8 @@ use std::path::Path;
 use super::toml_doc::{Doc, Section};
 use super::{IoError, IoErrorKind, atomic, fmt_f64, read_text};
 use crate::model::{
-    FreeSet, JOINT_PARAMS, Joint, JointKind, JointParam, LINK_PARAMS, LinkParam, Model, ParamKind,
+    FreeSet, JOINT_PARAMS, Joint, JointKind, JointParam, LINK_PARAMS, LinkParam, Mimic, Model,
+    ParamKind,
     param_index,
 };
 
@@ -91,18 +95,23 @@ pub fn parse_model(text: &str, path: &Path) -> Result<Model, IoError> {
     let mut joints: Vec<Joint> = Vec::with_capacity(n);
     let mut params = vec![0.0; crate::model::param_count(n)];
     let mut free = FreeSet::all_free(params.len());
+    let mut mimics = Vec::with_capacity(n);
     for (l, &table) in link_tables.iter().enumerate() {
         let sec = Section::new(&doc, table, Some(format!("link {}", l + 1)));
         read_link(&sec, l, &mut params, &mut free)?;
     }
-    for (j, &table) in joint_tables.iter().enumerate() {
-        let sec = Section::new(&doc, table, Some(format!("joint {}", j + 1)));
-        let joint = read_joint(&sec, j, &joints, &mut params, &mut free)?;
+    let sections: Vec<Section> = (joint_tables.iter().enumerate())
+        .map(|(j, &table)| Section::new(&doc, table, Some(format!("joint {}", j + 1))))
+        .collect();
+    for (j, sec) in sections.iter().enumerate() {
+        let (joint, mimic) = read_joint(sec, j, &joints, &mut params, &mut free)?;
         joints.push(joint);
+        mimics.push(mimic);
     }
 
     let mut model = Model::try_new(name, joints, params)
         .map_err(|e| IoError::new(IoErrorKind::Invalid, path, e.to_string()))?;
+    set_mimics(path, &mut model, &sections, mimics)?;
     // Top-level `fixed = ["L1.x", "J6.offset"]`, by parameter name, adds to the per-table lists.
     for (item, span) in top.str_list("fixed")? {
         let i = model
@@ -153,15 +162,75 @@ fn read_link(
     Ok(())
 }
 
-/// One `[[joint]]` table: kind, name (unique among `earlier`), limits, offset, scale and its
-/// `fixed` list.
+/// A joint table's mimic keys: master name (and its offset in the file), multiplier, offset.
+struct MimicKeys {
+    master: String,
+    at: usize,
+    multiplier: f64,
+    offset: f64,
+}
+
+/// Resolves the mimic keys of every joint (a master may come later in the chain).
+fn set_mimics(
+    path: &Path,
+    model: &mut Model,
+    sections: &[Section],
+    keys: Vec<Option<MimicKeys>>,
+) -> Result<(), IoError> {
+    let mut relations = Vec::with_capacity(keys.len());
+    for (j, k) in keys.iter().enumerate() {
+        let Some(k) = k else {
+            relations.push(None);
+            continue;
+        };
+        let sec = &sections[j];
+        let Some(master) = model.joints().iter().position(|o| o.name == k.master) else {
+            return Err(sec.err(
+                IoErrorKind::Unknown,
+                k.at,
+                "mimic_joint",
+                format!("no joint is named {:?}", k.master),
+            ));
+        };
+        relations.push(Some(Mimic {
+            master,
+            multiplier: k.multiplier,
+            offset: k.offset,
+        }));
+        let mut one = vec![None; keys.len()];
+        one[j] = relations[j].clone();
+        // Checked one at a time so that the error points at this table.
+        let masters_actuated = keys[master].is_none();
+        if let Err(e) = model.set_mimics(one).and_then(|()| {
+            if masters_actuated {
+                Ok(())
+            } else {
+                Err(crate::model::ModelError::Mimic {
+                    name: model.joints()[j].name.clone(),
+                    message: format!(
+                        "its master {:?} is itself a mimic joint; name the actuated joint",
+                        k.master
+                    ),
+                })
+            }
+        }) {
+            return Err(sec.err(IoErrorKind::Invalid, k.at, "mimic_joint", e.to_string()));
+        }
+    }
+    model
+        .set_mimics(relations)
+        .map_err(|e| IoError::new(IoErrorKind::Invalid, path, e.to_string()))
+}
+
+/// One `[[joint]]` table: kind, name (unique among `earlier`), limits, offset, scale, its
+/// `fixed` list and its mimic keys.
 fn read_joint(
     sec: &Section,
     j: usize,
     earlier: &[Joint],
     params: &mut [f64],
     free: &mut FreeSet,
-) -> Result<Joint, IoError> {
+) -> Result<(Joint, Option<MimicKeys>), IoError> {
     let kind = match sec.str_opt("kind")? {
         None => return Err(sec.missing("kind")),
         Some(("revolute", _)) => JointKind::Revolute,
@@ -176,10 +245,11 @@ fn read_joint(
         }
     };
     let u = suffix(kind);
-    let (lower_key, upper_key, offset_key) = (
+    let (lower_key, upper_key, offset_key, mimic_offset_key) = (
         format!("lower_{u}"),
         format!("upper_{u}"),
         format!("offset_{u}"),
+        format!("mimic_offset_{u}"),
     );
     let allowed = [
         "name",
@@ -189,6 +259,9 @@ fn read_joint(
         &offset_key,
         "scale",
         "fixed",
+        "mimic_joint",
+        "mimic_multiplier",
+        &mimic_offset_key,
     ];
     sec.check_keys(&allowed, |key| {
         let other = if u == "deg" { "_mm" } else { "_deg" };
@@ -265,12 +338,34 @@ fn read_joint(
         };
         free.fix(i);
     }
-    Ok(Joint {
+    let mimic = match sec.str_opt("mimic_joint")? {
+        Some((master, span)) => Some(MimicKeys {
+            master: master.to_string(),
+            at: span.start,
+            multiplier: sec.f64_or("mimic_multiplier", 1.0)?,
+            offset: sec.f64_or(&mimic_offset_key, 0.0)?,
+        }),
+        None => {
+            for key in ["mimic_multiplier", mimic_offset_key.as_str()] {
+                if let Some(v) = sec.get(key) {
+                    return Err(sec.err(
+                        IoErrorKind::Invalid,
+                        v.span().start,
+                        key,
+                        "only a mimic joint (one with mimic_joint) has this key",
+                    ));
+                }
+            }
+            None
+        }
+    };
+    let joint = Joint {
         name: joint_name,
         kind,
         lower: lower.0,
         upper: upper.0,
-    })
+    };
+    Ok((joint, mimic))
 }
 
 /// The model as TOML, in chain order (`L1, J1, L2, ..., L(n+1)`), every value written so that
@@ -316,6 +411,12 @@ pub fn model_to_toml(model: &Model) -> String {
             out.push_str(&format!("upper_{u} = {}\n", fmt_f64(joint.upper)));
             out.push_str(&format!("offset_{u} = {}\n", fmt_f64(p[off])));
             out.push_str(&format!("scale = {}\n", fmt_f64(p[off + 1])));
+            if let Some(m) = model.mimic(l) {
+                let master = &model.joints()[m.master].name;
+                out.push_str(&format!("mimic_joint = {}\n", quote(master)));
+                out.push_str(&format!("mimic_multiplier = {}\n", fmt_f64(m.multiplier)));
+                out.push_str(&format!("mimic_offset_{u} = {}\n", fmt_f64(m.offset)));
+            }
             let offset_key = format!("offset_{u}");
             let mut held = Vec::new();
             if fixed[off] {

@@ -25,12 +25,14 @@ pub struct JointScale {
     pub scale: f64,
 }
 
-/// Every joint's encoder scale, in chain order.
+/// Every actuated joint's encoder scale, in chain order. A mimic joint's scale is not listed:
+/// the URDF carries it exactly, in its `<mimic multiplier offset>` ([`super::urdf_export`]).
 pub fn joint_scales(model: &Model) -> Vec<JointScale> {
     model
         .joints()
         .iter()
         .enumerate()
+        .filter(|(j, _)| model.mimic(*j).is_none())
         .map(|(j, joint)| JointScale {
             name: joint.name.clone(),
             scale: model.param(ParamKind::Joint {

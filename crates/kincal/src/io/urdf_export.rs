@@ -11,6 +11,11 @@
 //! ([`super::scales_toml`]; for machines). A consumer that ignores them gets the robot with
 //! every scale 1; [`check_export`] says how far that robot is from the model.
 //!
+//! **Mimic joints** are written with `<mimic joint multiplier offset>` in rad or m, their encoder
+//! scale folded into both (the URDF position of a mimic joint is `scale * (multiplier * q_master
+//! + offset)`, exact, since a mimic joint has no encoder of its own), their offset into the
+//! origin as for any joint. Their scale is therefore not in the side file.
+//!
 //! Joint limits are written on the URDF joint position, i.e. on the reading `q` (in rad or m);
 //! `effort` and `velocity` are placeholders ([`DEFAULT_EFFORT`], [`DEFAULT_VELOCITY`]), for
 //! kincal knows no dynamics. Links carry no geometry or inertia.
@@ -162,7 +167,22 @@ pub fn urdf_string(model: &Model, options: &ExportOptions) -> Result<String, Urd
         let _ = writeln!(out, "    {}", origin_element(&origin));
         out.push_str("    <axis xyz=\"0 0 1\"/>\n");
         // kincal knows no dynamics: effort and velocity are placeholders.
-        let (lower, upper) = joint.finite_limits();
+        let (mut lower, mut upper) = joint.finite_limits();
+        if let Some(m) = urdf_mimic(model, j) {
+            let _ = writeln!(
+                out,
+                "    <mimic joint=\"{}\" multiplier=\"{}\" offset=\"{}\"/>",
+                xml_escape(&model.joints()[m.master].name),
+                m.multiplier,
+                m.offset
+            );
+            // The URDF position is the reading times the folded scale.
+            let scale = joint_scale(model, j);
+            (lower, upper) = (lower * scale, upper * scale);
+            if lower > upper {
+                (lower, upper) = (upper, lower);
+            }
+        }
         let _ = writeln!(
             out,
             "    <limit lower=\"{}\" upper=\"{}\" effort=\"{}\" velocity=\"{}\"/>",
@@ -261,9 +281,9 @@ pub fn fk_difference(a: &Model, b: &Model, samples: usize, seed: u64) -> FkDiffe
     let (mut ws_a, mut ws_b) = (Workspace::new(&chain_a), Workspace::new(&chain_b));
     let mut rng = crate::random::rng_from_seed(seed);
     let (mut sum_sq, mut max_mm) = (0.0, 0.0f64);
-    let mut q = vec![0.0; a.n_joints()];
+    let mut q = vec![0.0; a.n_readings()];
     for _ in 0..samples {
-        for (qj, joint) in q.iter_mut().zip(a.joints()) {
+        for (qj, joint) in q.iter_mut().zip(a.reading_joints()) {
             let (lo, hi) = joint.finite_limits();
             *qj = if hi > lo {
                 rng.random_range(lo..=hi)
@@ -288,10 +308,11 @@ pub fn fk_difference(a: &Model, b: &Model, samples: usize, seed: u64) -> FkDiffe
     }
 }
 
-/// `model` with every encoder scale 1: what a reader that ignores the scales sees.
+/// `model` with every actuated joint's encoder scale 1: what a reader that ignores the scales
+/// sees (a mimic joint's scale is in its URDF multiplier, so it stays).
 pub fn with_unit_scales(model: &Model) -> Model {
     let mut unit = model.clone();
-    for j in 0..model.n_joints() {
+    for j in model.actuated().iter().copied() {
         unit.set_param(
             ParamKind::Joint {
                 joint: j,
@@ -324,6 +345,35 @@ pub fn check_export(
     Ok(ExportCheck {
         read_back: fk_difference(model, &back, 2000, 1),
         scales_all_one: with_unit_scales(model).params() == model.params(),
+    })
+}
+
+fn joint_scale(model: &Model, j: usize) -> f64 {
+    model.param(ParamKind::Joint {
+        joint: j,
+        which: JointParam::Scale,
+    })
+}
+
+/// URDF units (rad or m) per reading unit of a joint kind.
+fn to_urdf_unit(kind: JointKind) -> f64 {
+    match kind {
+        JointKind::Revolute => DEG,
+        JointKind::Prismatic => 1.0 / MM_PER_M,
+    }
+}
+
+/// Joint `j`'s `<mimic>` in URDF units (multiplier rad or m per rad or m, offset rad or m), its
+/// encoder scale folded in; `None` for an actuated joint.
+pub(crate) fn urdf_mimic(model: &Model, j: usize) -> Option<crate::model::Mimic> {
+    let m = model.mimic(j)?;
+    let scale = joint_scale(model, j);
+    let to_mimic = to_urdf_unit(model.joints()[j].kind);
+    let to_master = to_urdf_unit(model.joints()[m.master].kind);
+    Some(crate::model::Mimic {
+        master: m.master,
+        multiplier: scale * m.multiplier * to_mimic / to_master,
+        offset: scale * m.offset * to_mimic,
     })
 }
 

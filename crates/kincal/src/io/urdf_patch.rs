@@ -1,5 +1,8 @@
 //! URDF export that patches the URDF a model came from: only the chain's joint origins change.
 //!
+//! The `<mimic multiplier offset>` of a mimic joint on the chain is rewritten too (the mimic
+//! joint's calibrated encoder scale folded in, as in [`super::urdf_export`]).
+//!
 //! Meshes, inertials, limits, dynamics, collision, transmissions, other branches and comments
 //! stay byte for byte: the new `xyz`/`rpy` values are spliced into the source text at the
 //! attribute spans the XML parser reports, nothing is re-serialised. An origin whose value does
@@ -20,7 +23,7 @@ use nalgebra::Vector3;
 
 use super::scales_toml::{scales_path, scales_toml_string};
 use super::urdf::{ImportOptions, UrdfError, UrdfJointType, parse_chain, rotation_z_onto};
-use super::urdf_export::{ExportedFiles, joint_origin, origin_attributes, xml_escape};
+use super::urdf_export::{ExportedFiles, joint_origin, origin_attributes, urdf_mimic, xml_escape};
 use crate::model::Model;
 use crate::model::kinematics::{Pose, rotation_vector};
 
@@ -53,7 +56,15 @@ fn check_same_chain(model: &Model, source: &Model, file: &str) -> Result<(), Urd
             source.n_joints()
         )));
     }
-    for (a, b) in model.joints().iter().zip(source.joints()) {
+    for (j, (a, b)) in model.joints().iter().zip(source.joints()).enumerate() {
+        let master = |m: &Model| m.mimic(j).map(|r| r.master);
+        if master(model) != master(source) {
+            return Err(mismatch(format!(
+                "model joint {:?} and the file's differ in their mimic relation (a mimic joint \
+                 must mimic the same master in both)",
+                a.name
+            )));
+        }
         if a.name != b.name || a.kind != b.kind {
             return Err(mismatch(format!(
                 "model joint {:?} ({:?}) is not the file's {:?} ({:?}); pick the chain with the \
@@ -134,6 +145,32 @@ pub fn patch_urdf(
         edits.extend(origin_edits(source, node, origin));
         changed_joints.push(uj.name.clone());
     }
+    for (j, k) in moving_path_indices(&chain.path).into_iter().enumerate() {
+        let (Some(new), Some(old)) = (urdf_mimic(model, j), &chain.path[k].mimic) else {
+            continue;
+        };
+        let same = |a: f64, b: f64| (a - b).abs() <= 1e-15 * a.abs().max(b.abs()).max(1.0);
+        if same(new.multiplier, old.multiplier) && same(new.offset, old.offset) {
+            continue;
+        }
+        let uj = &chain.path[k];
+        let node = robot
+            .children()
+            .find(|c| c.has_tag_name("joint") && c.attribute("name") == Some(uj.name.as_str()))
+            .and_then(|c| c.children().find(|m| m.has_tag_name("mimic")))
+            .expect("the parser found this mimic");
+        edits.extend(attribute_edits(
+            node,
+            &[
+                ("multiplier", new.multiplier.to_string()),
+                ("offset", new.offset.to_string()),
+            ],
+            "<mimic".len(),
+        ));
+        if !changed_joints.contains(&uj.name) {
+            changed_joints.push(uj.name.clone());
+        }
+    }
     let mut added_link = None;
     if add_tool {
         let names = &chain.import.link_names;
@@ -201,11 +238,21 @@ fn origin_edits(
             format!("<origin xyz=\"{xyz}\" rpy=\"{rpy}\"/>\n{indent}"),
         )];
     };
+    attribute_edits(element, &[("xyz", xyz), ("rpy", rpy)], "<origin".len())
+}
+
+/// New values of `element`'s attributes in place, missing ones appended to its tag (whose name
+/// and `<` take `tag_len` bytes).
+fn attribute_edits(
+    element: roxmltree::Node,
+    values: &[(&str, String)],
+    tag_len: usize,
+) -> Vec<(std::ops::Range<usize>, String)> {
     let mut edits = Vec::new();
     let mut append = String::new();
-    for (name, value) in [("xyz", xyz), ("rpy", rpy)] {
-        match element.attribute_node(name) {
-            Some(a) => edits.push((a.range_value(), value)),
+    for (name, value) in values {
+        match element.attribute_node(*name) {
+            Some(a) => edits.push((a.range_value(), value.clone())),
             None => append.push_str(&format!(" {name}=\"{value}\"")),
         }
     }
@@ -214,10 +261,17 @@ fn origin_edits(
             .attributes()
             .map(|a| a.range().end)
             .max()
-            .unwrap_or(element.range().start + "<origin".len());
+            .unwrap_or(element.range().start + tag_len);
         edits.push((at..at, append));
     }
     edits
+}
+
+/// Indices into `path` of its moving joints, in order.
+fn moving_path_indices(path: &[super::urdf::UrdfJoint]) -> Vec<usize> {
+    (0..path.len())
+        .filter(|&k| path[k].kind != UrdfJointType::Fixed)
+        .collect()
 }
 
 /// `source` with each range replaced by its text (ranges do not overlap).

@@ -41,7 +41,7 @@ use std::path::Path;
 pub(crate) use chain::{parse_chain, rotation_z_onto};
 pub(crate) use options::MM_PER_M;
 pub use options::{ImportOptions, UrdfError, UrdfImport};
-pub(crate) use xml::UrdfJointType;
+pub(crate) use xml::{UrdfJoint, UrdfJointType};
 
 /// decoder's error naming the line ([`crate::io::decode_text`]).
 fn read_urdf_text(path: &Path) -> Result<String, UrdfError> {
