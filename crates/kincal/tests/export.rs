@@ -3,6 +3,8 @@
 //! scales gets, the UR kinematics file against an independent FK of its documented semantics,
 //! and urdfdom's `check_urdf` on every exported URDF.
 
+mod support;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -15,9 +17,10 @@ use kincal::io::urdf_patch::patch_urdf;
 use kincal::model::kinematics::{Chain, Pose, Workspace, forward_kinematics, rotation_vector};
 use kincal::model::{JointKind, Model};
 use kincal::samples::puma560;
-use nalgebra::{Isometry3, Translation3, Unit, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use support::urdf_fk::{iso, reference_fk, reference_path};
 
 fn data(name: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -66,89 +69,7 @@ fn pose_gap(a: &Pose, b: &Pose) -> (f64, f64) {
 }
 
 // ---------------------------------------------------------------------------------------------
-// An independent URDF forward kinematics (nalgebra isometries, metres), from the file's text.
-
-struct RefJoint {
-    kind: String,
-    parent: String,
-    child: String,
-    origin: Isometry3<f64>,
-    axis: Vector3<f64>,
-}
-
-fn three(node: Option<roxmltree::Node>, attr: &str, default: [f64; 3]) -> [f64; 3] {
-    match node.and_then(|n| n.attribute(attr)) {
-        Some(text) => {
-            let v: Vec<f64> = text
-                .split_whitespace()
-                .map(|t| t.parse().unwrap())
-                .collect();
-            [v[0], v[1], v[2]]
-        }
-        None => default,
-    }
-}
-
-fn iso(xyz: [f64; 3], rpy: [f64; 3]) -> Isometry3<f64> {
-    Isometry3::from_parts(
-        Translation3::new(xyz[0], xyz[1], xyz[2]),
-        UnitQuaternion::from_euler_angles(rpy[0], rpy[1], rpy[2]),
-    )
-}
-
-fn reference_path(text: &str, base: &str, tip: &str) -> Vec<RefJoint> {
-    let doc = roxmltree::Document::parse(text).unwrap();
-    let mut joints: Vec<Option<RefJoint>> = doc
-        .root_element()
-        .children()
-        .filter(|n| n.has_tag_name("joint"))
-        .map(|n| {
-            let child = |tag: &str| n.children().find(|c| c.has_tag_name(tag));
-            Some(RefJoint {
-                kind: n.attribute("type").unwrap().to_string(),
-                parent: child("parent").unwrap().attribute("link").unwrap().into(),
-                child: child("child").unwrap().attribute("link").unwrap().into(),
-                origin: iso(
-                    three(child("origin"), "xyz", [0.0; 3]),
-                    three(child("origin"), "rpy", [0.0; 3]),
-                ),
-                axis: Vector3::from(three(child("axis"), "xyz", [1.0, 0.0, 0.0])),
-            })
-        })
-        .collect();
-    let mut path = Vec::new();
-    let mut link = tip.to_string();
-    while link != base {
-        let j = joints
-            .iter()
-            .position(|j| j.as_ref().is_some_and(|j| j.child == link))
-            .unwrap();
-        let joint = joints[j].take().unwrap();
-        link = joint.parent.clone();
-        path.push(joint);
-    }
-    path.reverse();
-    path
-}
-
-/// `base_from_tip` (mm) with the moving joints at the URDF positions `q_urdf` (rad or m).
-fn reference_fk(path: &[RefJoint], q_urdf: &[f64]) -> Pose {
-    let mut t = Isometry3::identity();
-    let mut q = q_urdf.iter();
-    for j in path {
-        t *= j.origin;
-        let axis = Unit::new_normalize(j.axis);
-        match j.kind.as_str() {
-            "fixed" => {}
-            "prismatic" => t *= Translation3::from(axis.into_inner() * *q.next().unwrap()),
-            _ => t *= UnitQuaternion::from_axis_angle(&axis, *q.next().unwrap()),
-        }
-    }
-    Pose {
-        rotation: t.rotation.to_rotation_matrix().into_inner(),
-        translation_mm: t.translation.vector * 1000.0,
-    }
-}
+// The independent URDF forward kinematics is in `support::urdf_fk`.
 
 /// URDF joint positions for readings `q`: the true joint value `scale * q` when `with_scales`,
 /// else `q` (what a reader that ignores the scales uses), in rad or m.

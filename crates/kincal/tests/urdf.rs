@@ -1,6 +1,8 @@
 //! URDF import and export: exact round trips, real third-party URDFs against an independent
 //! forward kinematics written here from the URDF joint origins and axes, and error reports.
 
+mod support;
+
 use std::path::{Path, PathBuf};
 
 use kincal::io::scales_toml::{apply_scales, parse_scales, read_scales, scales_path};
@@ -9,9 +11,9 @@ use kincal::io::urdf_export::{ExportOptions, urdf_string, write_urdf};
 use kincal::model::kinematics::{Chain, Pose, Workspace, forward_kinematics, rotation_vector};
 use kincal::model::{Joint, JointKind, JointParam, Model, ParamKind};
 use kincal::samples::puma560;
-use nalgebra::{Isometry3, Translation3, Unit, UnitQuaternion, Vector3};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use support::urdf_fk::{reference_fk, reference_path};
 
 const POSITION_TOL_MM: f64 = 1e-9;
 const ORIENTATION_TOL_RAD: f64 = 1e-12;
@@ -85,85 +87,7 @@ fn round_trip(model: &Model) -> Model {
 }
 
 // ---------------------------------------------------------------------------------------------
-// An independent URDF forward kinematics: nalgebra isometries and quaternions, metres.
-
-struct RefJoint {
-    kind: String,
-    parent: String,
-    child: String,
-    origin: Isometry3<f64>,
-    axis: Vector3<f64>,
-}
-
-fn three(node: Option<roxmltree::Node>, attr: &str, default: [f64; 3]) -> [f64; 3] {
-    match node.and_then(|n| n.attribute(attr)) {
-        Some(text) => {
-            let v: Vec<f64> = text
-                .split_whitespace()
-                .map(|t| t.parse().unwrap())
-                .collect();
-            [v[0], v[1], v[2]]
-        }
-        None => default,
-    }
-}
-
-/// The moving and fixed joints from `base` to `tip`, in order.
-fn reference_path(text: &str, base: &str, tip: &str) -> Vec<RefJoint> {
-    let doc = roxmltree::Document::parse(text).unwrap();
-    let joints: Vec<RefJoint> = doc
-        .root_element()
-        .children()
-        .filter(|n| n.has_tag_name("joint"))
-        .map(|n| {
-            let child = |tag: &str| n.children().find(|c| c.has_tag_name(tag));
-            let xyz = three(child("origin"), "xyz", [0.0; 3]);
-            let rpy = three(child("origin"), "rpy", [0.0; 3]);
-            RefJoint {
-                kind: n.attribute("type").unwrap().to_string(),
-                parent: child("parent").unwrap().attribute("link").unwrap().into(),
-                child: child("child").unwrap().attribute("link").unwrap().into(),
-                origin: Isometry3::from_parts(
-                    Translation3::new(xyz[0], xyz[1], xyz[2]),
-                    UnitQuaternion::from_euler_angles(rpy[0], rpy[1], rpy[2]),
-                ),
-                axis: Vector3::from(three(child("axis"), "xyz", [1.0, 0.0, 0.0])),
-            }
-        })
-        .collect();
-    let mut path = Vec::new();
-    let mut link = tip.to_string();
-    while link != base {
-        let j = joints.iter().position(|j| j.child == link).unwrap();
-        link = joints[j].parent.clone();
-        path.push(j);
-    }
-    let mut joints: Vec<Option<RefJoint>> = joints.into_iter().map(Some).collect();
-    path.iter()
-        .rev()
-        .map(|&j| joints[j].take().unwrap())
-        .collect()
-}
-
-/// `base_from_tip` with the moving joints at `q_urdf` (rad or m), translation in mm.
-fn reference_fk(path: &[RefJoint], q_urdf: &[f64]) -> Pose {
-    let mut t = Isometry3::identity();
-    let mut q = q_urdf.iter();
-    for j in path {
-        t *= j.origin;
-        let axis = Unit::new_normalize(j.axis);
-        match j.kind.as_str() {
-            "fixed" => {}
-            "prismatic" => t *= Translation3::from(axis.into_inner() * *q.next().unwrap()),
-            _ => t *= UnitQuaternion::from_axis_angle(&axis, *q.next().unwrap()),
-        }
-    }
-    assert!(q.next().is_none(), "reading count");
-    Pose {
-        rotation: t.rotation.to_rotation_matrix().into_inner(),
-        translation_mm: t.translation.vector * 1000.0,
-    }
-}
+// The independent URDF forward kinematics is in `support::urdf_fk`.
 
 /// Our readings (deg, mm) in URDF units (rad, m).
 fn to_urdf_units(model: &Model, q: &[f64]) -> Vec<f64> {
@@ -664,17 +588,22 @@ fn unsupported_joint_types_report_line() {
 }
 
 #[test]
-fn mimic_joint_on_the_chain_is_an_error() {
-    let e = read_urdf(
-        &data("panda.urdf"),
-        &ImportOptions::between("panda_link0", "panda_rightfinger"),
-    )
-    .unwrap_err();
-    assert!(
-        matches!(&e, UrdfError::Mimic { line: 342, joint, mimicked, .. } if joint == "panda_finger_joint2" && mimicked == "panda_finger_joint1"),
-        "{e:?}"
+fn a_mimic_joint_whose_master_is_off_the_chain_keeps_a_reading() {
+    // Panda's finger joint2 mimics joint1, which is on the other finger's branch.
+    let path = data("panda.urdf");
+    let options = ImportOptions::between("panda_link0", "panda_rightfinger");
+    let import = read_urdf(&path, &options).unwrap();
+    assert_eq!(
+        import.mimic_masters_off_chain,
+        vec![(
+            "panda_finger_joint2".to_string(),
+            "panda_finger_joint1".to_string()
+        )]
     );
-    assert!(e.to_string().contains("panda.urdf:342:"), "{e}");
+    assert!(!import.model.has_mimic());
+    assert_eq!(import.model.n_readings(), 8);
+    let text = std::fs::read_to_string(&path).unwrap();
+    import_and_check(&text, "panda_link0", "panda_rightfinger", 11);
 }
 
 #[test]

@@ -11,10 +11,13 @@
 //! ([`super::scales_toml`]; for machines). A consumer that ignores them gets the robot with
 //! every scale 1; [`check_export`] says how far that robot is from the model.
 //!
-//! **Mimic joints** are written with `<mimic joint multiplier offset>` in rad or m, their encoder
-//! scale folded into both (the URDF position of a mimic joint is `scale * (multiplier * q_master
-//! + offset)`, exact, since a mimic joint has no encoder of its own), their offset into the
-//! origin as for any joint. Their scale is therefore not in the side file.
+//! **Mimic joints** are written with `<mimic joint multiplier offset>` in rad or m. A URDF mimic
+//! follows its master's position, which is the master's joint value less its encoder offset
+//! (folded into the master's origin) and, for a reader that applies the side file, `scale *
+//! q`: so the multiplier is `scale_mimic * multiplier` and the offset `scale_mimic * (multiplier
+//! * offset_master + offset)` (unit-converted), and the mimic's own encoder offset goes into its
+//! origin as for any joint. This is exact: a mimic joint's scale is carried by the URDF itself
+//! and is not in the side file.
 //!
 //! Joint limits are written on the URDF joint position, i.e. on the reading `q` (in rad or m);
 //! `effort` and `velocity` are placeholders ([`DEFAULT_EFFORT`], [`DEFAULT_VELOCITY`]), for
@@ -364,16 +367,20 @@ fn to_urdf_unit(kind: JointKind) -> f64 {
 }
 
 /// Joint `j`'s `<mimic>` in URDF units (multiplier rad or m per rad or m, offset rad or m), its
-/// encoder scale folded in; `None` for an actuated joint.
+/// encoder scale and its master's encoder offset folded in; `None` for an actuated joint.
 pub(crate) fn urdf_mimic(model: &Model, j: usize) -> Option<crate::model::Mimic> {
     let m = model.mimic(j)?;
     let scale = joint_scale(model, j);
+    let master_offset = model.param(ParamKind::Joint {
+        joint: m.master,
+        which: JointParam::Offset,
+    });
     let to_mimic = to_urdf_unit(model.joints()[j].kind);
     let to_master = to_urdf_unit(model.joints()[m.master].kind);
     Some(crate::model::Mimic {
         master: m.master,
         multiplier: scale * m.multiplier * to_mimic / to_master,
-        offset: scale * m.offset * to_mimic,
+        offset: scale * (m.multiplier * master_offset + m.offset) * to_mimic,
     })
 }
 

@@ -311,8 +311,9 @@ pub fn forward_kinematics(chain: &Chain, ws: &mut Workspace, q: &[f64]) -> Pose 
     if chain.n_readings == n {
         ws.q.copy_from_slice(q);
     } else {
+        let value = |j: usize, qj: f64| chain.joint_value(j, qj);
         for (qj, source) in ws.q.iter_mut().zip(&chain.sources) {
-            *qj = source.value(q);
+            *qj = source.value(q, value);
         }
     }
     for ((value, sc), (joint, &q)) in ws
@@ -418,6 +419,28 @@ pub fn point_param_row(
         c[6] = d_value;
         c[7] = d_value * ws.q[l];
     }
+    mimic_chain_rule(chain, ws, |from, to, factor| row[to] += row[from] * factor);
+}
+
+/// Adds each mimic joint's share to its master's offset and scale columns: the mimic's value
+/// moves with `theta_master` by `scale_mimic * multiplier`. `add(from, to, factor)` adds column
+/// `from` (the mimic's offset column, `d/d theta_mimic`) times `factor` to column `to`.
+fn mimic_chain_rule(chain: &Chain, ws: &Workspace, mut add: impl FnMut(usize, usize, f64)) {
+    if chain.n_readings == chain.joints.len() {
+        return;
+    }
+    let stride = LINK_PARAMS + 2;
+    for (j, source) in chain.sources.iter().enumerate() {
+        if let ReadingSource::Mimic {
+            master, multiplier, ..
+        } = *source
+        {
+            let factor = chain.joints[j].scale * multiplier;
+            let (from, to) = (stride * j + 6, stride * master + 6);
+            add(from, to, factor);
+            add(from, to + 1, factor * ws.q[master]);
+        }
+    }
 }
 
 /// The full 3 x P derivative of a point fixed to the end-point: `rows[k][j] = d point_k /
@@ -460,6 +483,11 @@ pub fn point_param_jacobian(
         put(s + 6, d_value);
         put(s + 7, d_value * ws.q[l]);
     }
+    mimic_chain_rule(chain, ws, |from, to, factor| {
+        for r in [&mut *rx, &mut *ry, &mut *rz] {
+            r[to] += r[from] * factor;
+        }
+    });
 }
 
 /// Derivative of the end-point orientation with respect to every parameter, as the world-frame
@@ -493,6 +521,11 @@ pub fn orientation_param_jacobian(chain: &Chain, ws: &Workspace, rows: [&mut [f6
         put(s + 6, d_value);
         put(s + 7, d_value * ws.q[l]);
     }
+    mimic_chain_rule(chain, ws, |from, to, factor| {
+        for r in [&mut *rx, &mut *ry, &mut *rz] {
+            r[to] += r[from] * factor;
+        }
+    });
 }
 
 /// Joint-space Jacobian of a point fixed to the end-point and of the end-point orientation:
@@ -506,7 +539,16 @@ pub fn joint_jacobian(
 ) -> Vec<[f64; 6]> {
     let mut columns = vec![[0.0; 6]; chain.n_readings];
     for (j, source) in chain.sources.iter().enumerate() {
-        let (k, dq_dreading) = source.driver();
+        // d theta_j / d q_k: the scale, times the master's scale and the multiplier for a mimic.
+        let (k, dq_dreading) = match *source {
+            ReadingSource::Reading(k) => (k, 1.0),
+            ReadingSource::Mimic {
+                master,
+                reading,
+                multiplier,
+                ..
+            } => (reading, multiplier * chain.joints[master].scale),
+        };
         let axis = ws.joint_axis[j];
         let scale = chain.joints[j].scale * dq_dreading;
         let (lin, ang) = match chain.joints[j].kind {

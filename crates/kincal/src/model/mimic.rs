@@ -1,17 +1,20 @@
-//! Mimic joints: a joint of the chain with no reading of its own, driven by another joint's.
+//! Mimic joints: a joint of the chain with no reading of its own, driven by another joint.
 //!
-//! A mimic joint's reading is `q_mimic = multiplier * q_master + offset` (URDF's `<mimic>`), in
-//! the mimic's reading unit (deg or mm): `multiplier` is mimic units per master unit, `offset` is
-//! in mimic units. The relation is structure, like a joint's kind: it is never estimated. The
-//! mimic joint keeps its link and its encoder `offset` and `scale` (`theta = offset + scale *
-//! q_mimic`), which are parameters like any joint's: the calibrated scale is the correction of
-//! the multiplier, the calibrated offset that of the mimic offset (the structural `offset` and the
-//! encoder offset enter as one sum, so only the encoder offset is a parameter).
+//! A mimic joint follows its master's joint value, as URDF's `<mimic>` does: its own "reading"
+//! is `q_mimic = multiplier * theta_master + offset`, where `theta_master = offset_master +
+//! scale_master * q_master` is the master's joint variable (deg or mm), and then `theta_mimic =
+//! offset_mimic + scale_mimic * q_mimic` as for any joint. `multiplier` is mimic units per master
+//! unit, `offset` is in mimic units. The relation is structure, like a joint's kind: it is never
+//! estimated. The mimic joint keeps its link and its encoder offset and scale, which are
+//! parameters like any joint's: the calibrated scale is the correction of the multiplier, the
+//! calibrated offset that of the mimic offset (the structural offset and the encoder offset
+//! enter as one sum). Whether each is identifiable is the identifiability analysis' call: two
+//! collinear prismatic joints, as in a telescoping column, move the end-point by one sum, so
+//! only one of their scales (and one of their offsets and link lengths along the axis) is.
 //!
 //! Readings (joint columns, plans, targets, IK results) carry only the actuated joints, in chain
 //! order ([`Model::actuated`]); [`expand_readings`] gives every joint's reading. A master is an
-//! actuated joint of the same chain (a mimic of a mimic is resolved to the actuated joint at
-//! import).
+//! actuated joint of the same chain (a mimic of a mimic is refused at import).
 
 use serde::Serialize;
 
@@ -33,8 +36,10 @@ pub struct Mimic {
 pub(crate) enum ReadingSource {
     /// Column `k` of the actuated readings.
     Reading(usize),
-    /// `multiplier * q[k] + offset`, column `k` being the master's.
+    /// `multiplier * theta_master + offset`, column `reading` being the master's reading and
+    /// `master` its chain index.
     Mimic {
+        master: usize,
         reading: usize,
         multiplier: f64,
         offset: f64,
@@ -42,27 +47,18 @@ pub(crate) enum ReadingSource {
 }
 
 impl ReadingSource {
-    /// The actuated reading this joint moves with and `d q_joint / d q_reading`.
-    pub(crate) fn driver(self) -> (usize, f64) {
-        match self {
-            ReadingSource::Reading(k) => (k, 1.0),
-            ReadingSource::Mimic {
-                reading,
-                multiplier,
-                ..
-            } => (reading, multiplier),
-        }
-    }
-
+    /// This joint's reading from the actuated readings `q`; `master_value(j, q_j)` is joint
+    /// `j`'s variable at reading `q_j`.
     #[inline(always)]
-    pub(crate) fn value(self, q: &[f64]) -> f64 {
+    pub(crate) fn value(self, q: &[f64], master_value: impl Fn(usize, f64) -> f64) -> f64 {
         match self {
             ReadingSource::Reading(k) => q[k],
             ReadingSource::Mimic {
+                master,
                 reading,
                 multiplier,
                 offset,
-            } => multiplier * q[reading] + offset,
+            } => multiplier * master_value(master, q[reading]) + offset,
         }
     }
 }
@@ -108,6 +104,7 @@ pub(crate) fn reading_sources(model: &Model) -> Vec<ReadingSource> {
         .map(|j| match model.mimic(j) {
             None => ReadingSource::Reading(column[j].expect("an actuated joint has a column")),
             Some(m) => ReadingSource::Mimic {
+                master: m.master,
                 reading: column[m.master].expect("a master is actuated"),
                 multiplier: m.multiplier,
                 offset: m.offset,
@@ -120,5 +117,10 @@ pub(crate) fn reading_sources(model: &Model) -> Vec<ReadingSource> {
 /// [`Model::actuated`] joint).
 pub fn expand_readings(model: &Model, q: &[f64]) -> Vec<f64> {
     assert_eq!(q.len(), model.n_readings(), "actuated reading count");
-    reading_sources(model).iter().map(|s| s.value(q)).collect()
+    let p = model.params();
+    let stride = crate::model::LINK_PARAMS + crate::model::JOINT_PARAMS;
+    let value = |j: usize, qj: f64| p[stride * j + 6] + p[stride * j + 7] * qj;
+    (reading_sources(model).iter())
+        .map(|s| s.value(q, value))
+        .collect()
 }
