@@ -233,7 +233,8 @@ impl<'a> Robot<'a> {
         let mut logged = vec![0.0; n];
         let mut link = vec![0.0; n];
         for j in 0..n {
-            let revolute = self.truth.joints()[self.truth.actuated()[j]].kind == JointKind::Revolute;
+            let revolute =
+                self.truth.joints()[self.truth.actuated()[j]].kind == JointKind::Revolute;
             // Repeatability and backlash are angles: prismatic joints (mm) take neither.
             let repeat = if revolute {
                 self.noise.repeatability_deg

@@ -29,8 +29,7 @@ use super::toml_doc::{Doc, Section};
 use super::{IoError, IoErrorKind, atomic, fmt_f64, read_text};
 use crate::model::{
     FreeSet, JOINT_PARAMS, Joint, JointKind, JointParam, LINK_PARAMS, LinkParam, Mimic, Model,
-    ParamKind,
-    param_index,
+    ParamKind, param_index,
 };
 
 /// Keys of a link table, in parameter order.

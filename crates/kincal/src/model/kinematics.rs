@@ -13,8 +13,8 @@
 use nalgebra::{Matrix3, Vector3};
 
 use crate::model::mimic::{ReadingSource, reading_sources};
-pub use crate::model::trig::sin_cos_deg;
 pub(crate) use crate::model::trig::fma;
+pub use crate::model::trig::sin_cos_deg;
 use crate::model::{JointKind, LINK_PARAMS, Model};
 
 /// Degrees to radians.
@@ -558,7 +558,10 @@ pub fn joint_jacobian(
             ),
             JointKind::Prismatic => (axis * scale, Vector3::zeros()),
         };
-        for (c, v) in columns[k].iter_mut().zip([lin.x, lin.y, lin.z, ang.x, ang.y, ang.z]) {
+        for (c, v) in columns[k]
+            .iter_mut()
+            .zip([lin.x, lin.y, lin.z, ang.x, ang.y, ang.z])
+        {
             *c += v;
         }
     }

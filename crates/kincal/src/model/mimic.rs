@@ -73,7 +73,10 @@ pub(crate) fn check_mimics(names: &[String], mimic: &[Option<Mimic>]) -> Result<
     for (j, m) in mimic.iter().enumerate() {
         let Some(m) = m else { continue };
         if m.master >= names.len() || m.master == j {
-            return Err(bad(j, "its master must be another joint of the chain".into()));
+            return Err(bad(
+                j,
+                "its master must be another joint of the chain".into(),
+            ));
         }
         if mimic[m.master].is_some() {
             return Err(bad(
@@ -123,4 +126,60 @@ pub fn expand_readings(model: &Model, q: &[f64]) -> Vec<f64> {
     (reading_sources(model).iter())
         .map(|s| s.value(q, value))
         .collect()
+}
+
+/// Relative singular-value threshold of [`structural_count`]: `solve::rank`'s default, so that
+/// the count and the identifiability analysis agree on what is determined.
+const STRUCTURAL_RANK_TOLERANCE: f64 = 1e-9;
+
+/// The most parameters end-point poses can identify for a chain with mimic joints: the rank of
+/// the pose Jacobian (columns scaled to unit norm) over seeded random readings inside the
+/// limits. Equation 1's `5 n_r + 3 n_p + 6` assumes independent joints; a mimic joint moving
+/// with its master (a telescoping column's collinear stages, a levelling joint parallel to the
+/// boom) makes parameters enter only in combinations the equation cannot count.
+pub(crate) fn structural_count(model: &Model) -> usize {
+    use crate::model::kinematics::{
+        Chain, Workspace, forward_kinematics, orientation_param_jacobian, point_param_jacobian,
+    };
+    use rand::{RngExt, SeedableRng};
+    let chain = Chain::new(model);
+    let mut ws = Workspace::new(&chain);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+    let np = model.n_params();
+    let configs = np / 3 + 8;
+    let mut jac = nalgebra::DMatrix::<f64>::zeros(6 * configs, np);
+    let mut rows = vec![vec![0.0; np]; 6];
+    for c in 0..configs {
+        let q: Vec<f64> = model
+            .reading_joints()
+            .map(|j| {
+                let (lo, hi) = j.finite_limits();
+                if hi > lo {
+                    rng.random_range(lo..=hi)
+                } else {
+                    lo
+                }
+            })
+            .collect();
+        let pose = forward_kinematics(&chain, &mut ws, &q);
+        let [r0, r1, r2, r3, r4, r5] = rows.get_disjoint_mut([0, 1, 2, 3, 4, 5]).expect("six rows");
+        point_param_jacobian(&chain, &ws, &pose.translation_mm, [r0, r1, r2]);
+        orientation_param_jacobian(&chain, &ws, [r3, r4, r5]);
+        for (k, row) in rows.iter().enumerate() {
+            for (i, &v) in row.iter().enumerate() {
+                jac[(6 * c + k, i)] = v;
+            }
+        }
+    }
+    for mut col in jac.column_iter_mut() {
+        let norm = col.norm();
+        if norm > 0.0 {
+            col /= norm;
+        }
+    }
+    let sv = jac.singular_values();
+    let top = sv.max();
+    sv.iter()
+        .filter(|&&s| s > STRUCTURAL_RANK_TOLERANCE * top)
+        .count()
 }

@@ -48,7 +48,8 @@ pub fn all_joints(text: &str) -> Vec<RefJoint> {
         .map(|n| {
             let child = |tag: &str| n.children().find(|c| c.has_tag_name(tag));
             let number = |node: roxmltree::Node, attr: &str, default: f64| {
-                node.attribute(attr).map_or(default, |t| t.trim().parse().unwrap())
+                node.attribute(attr)
+                    .map_or(default, |t| t.trim().parse().unwrap())
             };
             RefJoint {
                 name: n.attribute("name").unwrap().to_string(),

@@ -4,11 +4,11 @@ use std::collections::HashMap;
 
 use nalgebra::{Matrix3, Vector3};
 
-use super::options::{ImportOptions, MM_PER_M, UrdfError, UrdfImport};
 use super::mimic::path_mimics;
+use super::options::{ImportOptions, MM_PER_M, UrdfError, UrdfImport};
 use super::xml::{UrdfJoint, UrdfJointType, UrdfTree, read_tree};
-use crate::model::{JointKind, Model};
 use crate::model::kinematics::{DEG, Pose};
+use crate::model::{JointKind, Model};
 
 /// An import with the URDF joints of its path (fixed ones included), base to tip.
 pub(crate) struct ParsedChain {
@@ -59,7 +59,7 @@ fn base_link(file: &str, options: &ImportOptions, tree: &UrdfTree) -> Result<Str
         }
         None => {
             let roots: Vec<&String> = tree
-            .link_order
+                .link_order
                 .iter()
                 .filter(|l| !tree.parent_joint_of.contains_key(*l))
                 .collect();
@@ -279,7 +279,6 @@ fn build_model(
     })
 }
 
-
 /// The shortest rotation taking `+z` onto the unit vector `axis` (the identity for `+z`, a half
 /// turn about x for `-z`).
 pub(crate) fn rotation_z_onto(axis: &Vector3<f64>) -> Matrix3<f64> {
@@ -294,7 +293,6 @@ pub(crate) fn rotation_z_onto(axis: &Vector3<f64>) -> Matrix3<f64> {
     let k = v.cross_matrix();
     Matrix3::identity() + k + k * k / (1.0 + axis.z)
 }
-
 
 #[cfg(test)]
 mod tests {

@@ -144,9 +144,7 @@ pub enum UrdfError {
         joint: String,
         kind: String,
     },
-    #[error(
-        "{file}:{line}: joint {joint:?} mimics joint {mimicked:?}: {message}"
-    )]
+    #[error("{file}:{line}: joint {joint:?} mimics joint {mimicked:?}: {message}")]
     Mimic {
         file: String,
         line: u32,

@@ -159,7 +159,12 @@ impl<'a> Parser<'a> {
         self.line_at(node.range().start)
     }
 
-    pub(crate) fn element_error(&self, node: roxmltree::Node, element: String, message: String) -> UrdfError {
+    pub(crate) fn element_error(
+        &self,
+        node: roxmltree::Node,
+        element: String,
+        message: String,
+    ) -> UrdfError {
         UrdfError::Element {
             file: self.file.to_string(),
             line: self.line(node),
