@@ -43,13 +43,18 @@ pub fn model_table(m: &Model) -> Result<String> {
     let mut s = String::new();
     writeln!(
         s,
-        "model {}: {} joints ({} revolute, {} prismatic), {} parameters, at most {} identifiable (5 n_r + 3 n_p + 6)",
+        "model {}: {} joints ({} revolute, {} prismatic), {} parameters, at most {} identifiable ({})",
         m.name(),
         m.n_joints(),
         m.n_revolute(),
         m.n_prismatic(),
         m.n_params(),
-        m.max_identifiable()
+        m.max_identifiable(),
+        if m.has_mimic() {
+            "the pose Jacobian's rank: mimic joints move with their masters"
+        } else {
+            "5 n_r + 3 n_p + 6"
+        }
     )?;
     writeln!(s, "{:<12} {:>5} {:>22}", "parameter", "unit", "value")?;
     for i in 0..m.n_params() {
@@ -78,7 +83,7 @@ pub fn model_table(m: &Model) -> Result<String> {
                 let master = &m.joints()[r.master];
                 let u = j.kind.unit();
                 format!(
-                    "  mimic: q = {} {u}/{} * q_J{} ({}) + {} {u}, no reading of its own",
+                    "  mimic: q = {} {u}/{} * theta_J{} ({}) + {} {u}, no reading of its own",
                     r.multiplier,
                     master.kind.unit(),
                     r.master + 1,
