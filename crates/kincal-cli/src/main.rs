@@ -35,7 +35,8 @@ enum Command {
     Plan(commands::plan::PlanArgs),
     /// Predict a plan's accuracy before the robot moves: `kincal predict --plan plan.csv`.
     Predict(commands::predict::PredictArgs),
-    /// Turn a controller's log into the measurement CSV: `kincal import urscript-log --log L --plan P --out data.csv`.
+    /// Turn other tools' recordings into the measurement CSV: `kincal import urscript-log --log L
+    /// --plan P --out data.csv`, `kincal import mukca FOLDER... --out data.csv`.
     #[command(subcommand)]
     Import(commands::import::ImportCommand),
     /// Simulate ball-bar readings of a perturbed robot: `kincal simulate --plan plan.csv --out data.csv`.
@@ -58,9 +59,9 @@ fn main() -> ExitCode {
         Command::Demo(args) => commands::demo::run(args),
         Command::Model(cmd) => commands::model::run(cmd),
         Command::Fixture(cmd) => commands::fixture::run(cmd),
+        Command::Import(cmd) => commands::import::run(cmd),
         Command::Plan(args) => commands::plan::run(args),
         Command::Predict(args) => commands::predict::run(args),
-        Command::Import(cmd) => commands::import::run(cmd),
         Command::Simulate(args) => commands::simulate::run(args),
         Command::Calibrate(args) => commands::calibrate::run(args),
         Command::Validate(args) => commands::validate::run(args),

@@ -187,6 +187,9 @@ fn kind_words(kind: ResidualKind) -> &'static str {
         ResidualKind::Position => "tracker position (per axis)",
         ResidualKind::PosePosition => "pose position (per axis)",
         ResidualKind::PoseOrientation => "pose orientation (per axis)",
+        ResidualKind::Socket => "ball-in-socket position (per axis)",
+        ResidualKind::Distance => "socket distance",
+        ResidualKind::Prior => "prior",
     }
 }
 

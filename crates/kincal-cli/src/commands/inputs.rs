@@ -2,6 +2,7 @@
 //! loading `--model`, `--fixture` and `--data` with their warnings on stderr, parameter-name
 //! lists, and printing to stdout without panicking on a closed pipe.
 
+use kincal::measure::stations::{Stations, StationsSpec};
 use std::fmt;
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -71,6 +72,8 @@ pub struct LoadedFixture {
     pub fixture: Fixture,
     pub sigmas: NoiseSigmas,
     pub root_in_world: Option<PoseMmDeg>,
+    /// Stations, sockets and unknown fixture points the file declares.
+    pub stations: StationsSpec,
     /// The file it came from (`None` for the built-in one).
     pub path: Option<PathBuf>,
 }
@@ -92,6 +95,7 @@ pub fn load_fixture(args: &FixtureArgs) -> Result<LoadedFixture> {
             fixture: samples::paper_fixture(),
             sigmas: NoiseSigmas::default(),
             root_in_world: None,
+            stations: StationsSpec::default(),
             path: None,
         });
     }
@@ -106,6 +110,7 @@ pub fn load_fixture(args: &FixtureArgs) -> Result<LoadedFixture> {
         fixture: file.fixture,
         sigmas: file.sigmas,
         root_in_world: file.root_in_world,
+        stations: file.stations,
         path: Some(path.to_path_buf()),
     })
 }
@@ -456,6 +461,28 @@ pub fn num(v: f64, decimals: usize) -> String {
     } else {
         format!("{v:.3e}")
     }
+}
+
+/// The stations of the inputs, when the fixture declares any or the data name stations or
+/// sockets: unknown frames and sockets started in closed form from `model` (the nominal one).
+pub fn build_stations(inputs: &Inputs, model: &Model) -> Result<Option<Stations>> {
+    let uses = inputs.data.has_stations()
+        || inputs.data.readings().iter().any(|r| {
+            matches!(
+                r.observation,
+                kincal::Observation::Socket { .. } | kincal::Observation::Distance { .. }
+            )
+        });
+    let spec = &inputs.fixture.stations;
+    if spec.is_empty() && !uses {
+        return Ok(None);
+    }
+    let fx = &inputs.fixture.fixture;
+    let mut stations = spec
+        .for_data(&inputs.data, fx.chucks_mm.len(), fx.spheres_mm.len())
+        .map_err(|e| anyhow::anyhow!("stations: {e}"))?;
+    kincal::solve::start::closed_form_starts(model, fx, &inputs.data, &mut stations);
+    Ok(Some(stations))
 }
 
 /// `v` with `decimals` decimals, never `-0.000`: a value that rounds to zero prints unsigned.

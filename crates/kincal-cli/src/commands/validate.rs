@@ -8,12 +8,15 @@ use clap::Args;
 use kincal::solve::diagnostics::{
     PointErrorStats, ResidualStats, point_error_statistics, residual_statistics,
 };
+use kincal::solve::sockets::{StationSocketFigures, fit_stations, socket_figures};
 use kincal::solve::validate::endpoint_errors_over_points;
 use kincal::{Model, Problem};
 use serde::Serialize;
 
+use super::calibrate::socket_table;
 use super::inputs::{
-    DataArgs, Inputs, emit, emit_json, load_inputs_among, load_model_spec, num, root_in_world,
+    DataArgs, Inputs, build_stations, emit, emit_json, load_inputs_among, load_model_spec, num,
+    root_in_world,
 };
 
 #[derive(Args)]
@@ -28,6 +31,11 @@ pub struct ValidateArgs {
     /// end-point position error (mm) of every sphere against it at the data's joint readings.
     #[arg(long)]
     truth: Option<String>,
+    /// Re-fit only the stations' unknowns (frames, sockets) of the data, the robot held: the
+    /// honest prediction for placements not used in the calibration. Residuals are then those
+    /// of the re-fit.
+    #[arg(long)]
+    fit_stations: bool,
     /// Print JSON instead of tables.
     #[arg(long)]
     json: bool,
@@ -58,6 +66,9 @@ struct ValidateJson {
     point_after: Vec<PointErrorStats>,
     /// End-point errors against `--truth` (the reference's first, if given).
     truth_errors: Vec<TruthErrors>,
+    /// Socket figures per station of the reference (if given) and of `--model`.
+    sockets_before: Vec<StationSocketFigures>,
+    sockets_after: Vec<StationSocketFigures>,
 }
 
 /// Another model of the same chain (`--reference`, `--truth`), checked against `model`.
@@ -89,21 +100,38 @@ pub fn run(args: ValidateArgs) -> Result<()> {
         .collect();
     let inputs = load_inputs_among(&args.data, &others)?;
     let fx = &inputs.fixture;
-    let problem = Problem::new(&inputs.model, &fx.fixture, &inputs.data, fx.sigmas);
-    let after = residual_statistics(&problem, inputs.model.params());
     let reference = match &args.reference {
         None => None,
         Some(spec) => Some(load_other("--reference", spec, &args, &inputs)?),
     };
-    let before = reference.as_ref().map(|r| {
-        let p = Problem::new(r, &fx.fixture, &inputs.data, fx.sigmas);
-        residual_statistics(&p, r.params())
-    });
-    let point_after = point_error_statistics(&problem, inputs.model.params());
-    let point_before = reference.as_ref().map(|r| {
-        let p = Problem::new(r, &fx.fixture, &inputs.data, fx.sigmas);
-        point_error_statistics(&p, r.params())
-    });
+    // Statistics of `model`: at the stations' closed-form start, or re-fitted (robot held).
+    type Stats = (Vec<ResidualStats>, Vec<PointErrorStats>);
+    let stats = |model: &Model| -> Result<Stats> {
+        let stations = build_stations(&inputs, model)?;
+        let problem = Problem {
+            stations: stations.as_ref(),
+            ..Problem::new(model, &fx.fixture, &inputs.data, fx.sigmas)
+        };
+        let params = if args.fit_stations && stations.is_some() {
+            fit_stations(&problem)?.params
+        } else {
+            problem.initial_params()
+        };
+        Ok((
+            residual_statistics(&problem, &params),
+            point_error_statistics(&problem, &params),
+        ))
+    };
+    let (after, point_after) = stats(&inputs.model)?;
+    let (before, point_before) = match reference.as_ref().map(stats).transpose()? {
+        Some((b, p)) => (Some(b), Some(p)),
+        None => (None, None),
+    };
+    let sockets_after = socket_figures(&inputs.model, &fx.fixture, &inputs.data);
+    let sockets_before = reference
+        .as_ref()
+        .map(|r| socket_figures(r, &fx.fixture, &inputs.data))
+        .unwrap_or_default();
     let mut truth_errors = Vec::new();
     if let Some(spec) = &args.truth {
         let truth = load_other("--truth", spec, &args, &inputs)?;
@@ -131,6 +159,8 @@ pub fn run(args: ValidateArgs) -> Result<()> {
                 point_before,
                 point_after,
                 truth_errors,
+                sockets_before,
+                sockets_after,
             },
         );
     }
@@ -228,6 +258,13 @@ pub fn run(args: ValidateArgs) -> Result<()> {
                 e.points
             )?;
         }
+    }
+    if !sockets_after.is_empty() {
+        writeln!(
+            s,
+            "\nsocket figures per station (before: --reference, after: --model):"
+        )?;
+        s.push_str(&socket_table(&sockets_before, &sockets_after));
     }
     emit(&s)
 }

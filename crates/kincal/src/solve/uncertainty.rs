@@ -135,8 +135,11 @@ pub struct Uncertainty {
 fn reading_point(problem: &Problem, i: usize) -> Vector3<f64> {
     match problem.data.reading(i).observation {
         crate::Observation::BallBar { sphere, .. }
-        | crate::Observation::Position { sphere, .. } => problem.fixture.spheres_mm[sphere],
-        crate::Observation::Pose { .. } => Vector3::zeros(),
+        | crate::Observation::Position { sphere, .. }
+        | crate::Observation::Socket { sphere, .. } => problem.fixture.spheres_mm[sphere],
+        crate::Observation::Pose { .. }
+        | crate::Observation::Distance { .. }
+        | crate::Observation::Prior { .. } => Vector3::zeros(),
     }
 }
 
@@ -622,10 +625,12 @@ impl Uncertainty {
         let mut per = Vec::with_capacity(n / stride + 1);
         for i in (0..n).step_by(stride) {
             let point = match problem.data.reading(i).observation {
-                Observation::BallBar { sphere, .. } | Observation::Position { sphere, .. } => {
-                    problem.fixture.spheres_mm[sphere]
-                }
-                Observation::Pose { .. } => Vector3::zeros(),
+                Observation::BallBar { sphere, .. }
+                | Observation::Position { sphere, .. }
+                | Observation::Socket { sphere, .. } => problem.fixture.spheres_mm[sphere],
+                Observation::Pose { .. }
+                | Observation::Distance { .. }
+                | Observation::Prior { .. } => Vector3::zeros(),
             };
             let q = problem.data.q(i);
             let error_mm = self.expected_position_error_mm(problem, params, q, &point)?;
