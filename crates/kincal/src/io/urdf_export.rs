@@ -14,8 +14,9 @@
 //! **Mimic joints** are written with `<mimic joint multiplier offset>` in rad or m. A URDF mimic
 //! follows its master's position, which is the master's joint value less its encoder offset
 //! (folded into the master's origin) and, for a reader that applies the side file, `scale *
-//! q`: so the multiplier is `scale_mimic * multiplier` and the offset `scale_mimic * (multiplier
-//! * offset_master + offset)` (unit-converted), and the mimic's own encoder offset goes into its
+//! q`: so the multiplier is `scale_mimic * multiplier` and the offset
+//! `scale_mimic * (multiplier * offset_master + offset)` (unit-converted), and the mimic's own
+//! encoder offset goes into its
 //! origin as for any joint. This is exact: a mimic joint's scale is carried by the URDF itself
 //! and is not in the side file.
 //!

@@ -65,20 +65,15 @@ fn base_link(file: &str, options: &ImportOptions, tree: &UrdfTree) -> Result<Str
                 .collect();
             match roots.as_slice() {
                 [one] => Ok((*one).clone()),
-                [] => {
-                    return Err(UrdfError::Ambiguous {
-                        file: file.into(),
-                        message:
-                            "no root link (every link is some joint's child); name the base link"
-                                .into(),
-                    });
-                }
-                many => {
-                    return Err(UrdfError::Ambiguous {
-                        file: file.into(),
-                        message: format!("several root links {many:?}; name the base link"),
-                    });
-                }
+                [] => Err(UrdfError::Ambiguous {
+                    file: file.into(),
+                    message: "no root link (every link is some joint's child); name the base link"
+                        .into(),
+                }),
+                many => Err(UrdfError::Ambiguous {
+                    file: file.into(),
+                    message: format!("several root links {many:?}; name the base link"),
+                }),
             }
         }
     }

@@ -43,6 +43,7 @@ pub(crate) use options::MM_PER_M;
 pub use options::{ImportOptions, UrdfError, UrdfImport};
 pub(crate) use xml::{UrdfJoint, UrdfJointType};
 
+/// A file's text: an OS error as [`UrdfError::Read`], text that is not UTF-8 as the shared
 /// decoder's error naming the line ([`crate::io::decode_text`]).
 fn read_urdf_text(path: &Path) -> Result<String, UrdfError> {
     let bytes = std::fs::read(path).map_err(|e| UrdfError::Read {

@@ -132,8 +132,7 @@ pub(crate) struct UrdfMimic {
     pub(crate) line: u32,
 }
 
-/// A file's text: an OS error as [`UrdfError::Read`], text that is not UTF-8 as the shared
-
+/// Reads elements, naming the file and line in its errors.
 pub(crate) struct Parser<'a> {
     file: &'a str,
     /// Byte offsets of the line starts: a line number is a binary search, not a scan from the
