@@ -49,7 +49,7 @@ pub fn model_table(m: &Model) -> Result<String> {
         m.n_revolute(),
         m.n_prismatic(),
         m.n_params(),
-        m.max_identifiable(),
+        kincal::model::structural::max_identifiable(m),
         if m.has_mimic() {
             "the pose Jacobian's rank: mimic joints move with their masters"
         } else {

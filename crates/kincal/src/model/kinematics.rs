@@ -14,11 +14,8 @@ use nalgebra::{Matrix3, Vector3};
 
 use crate::model::mimic::{ReadingSource, reading_sources};
 pub(crate) use crate::model::trig::fma;
-pub use crate::model::trig::sin_cos_deg;
+pub use crate::model::trig::{DEG, sin_cos_deg};
 use crate::model::{JointKind, LINK_PARAMS, Model};
-
-/// Degrees to radians.
-pub const DEG: f64 = std::f64::consts::PI / 180.0;
 
 /// A rigid transform: `p_to = rotation * p_from + translation_mm`.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -15,6 +15,7 @@ pub mod chart;
 pub mod free_set;
 pub mod kinematics;
 pub mod mimic;
+pub mod structural;
 pub mod trig;
 
 pub use free_set::FreeSet;
@@ -352,13 +353,10 @@ impl Model {
     pub fn n_prismatic(&self) -> usize {
         self.n_joints() - self.n_revolute()
     }
-    /// The most parameters that end-point data can identify: `5 n_r + 3 n_p + 6` (paper eq. 1);
-    /// for a chain with mimic joints, the rank of the pose Jacobian over random readings
-    /// ([`mimic`]), which the equation cannot count.
+    /// The most parameters that end-point data can identify: `5 n_r + 3 n_p + 6` (paper eq. 1),
+    /// for independent joints. [`structural::max_identifiable`] also counts chains with mimic
+    /// joints, which the equation cannot.
     pub fn max_identifiable(&self) -> usize {
-        if self.has_mimic() {
-            return mimic::structural_count(self);
-        }
         5 * self.n_revolute() + 3 * self.n_prismatic() + 6
     }
     pub fn n_params(&self) -> usize {

@@ -1,7 +1,8 @@
 //! Sine and cosine of angles in degrees, exact at quarter turns, and a fused multiply-add:
 //! the forward kinematics' scalar kernels.
 
-use crate::model::kinematics::DEG;
+/// Degrees to radians.
+pub const DEG: f64 = std::f64::consts::PI / 180.0;
 
 /// `(sin, cos)` of an angle in degrees, to within about an ulp of the exact values.
 ///

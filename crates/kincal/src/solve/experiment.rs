@@ -208,7 +208,7 @@ pub struct ExperimentLimits {
 pub fn experiment_limits(problem: &Problem) -> ExperimentLimits {
     let (model, fixture, data) = (problem.model, problem.fixture, problem.data);
     let mut issues = Vec::new();
-    let mut max = model.max_identifiable();
+    let mut max = crate::model::structural::max_identifiable(model);
     if problem.identify_bar_offsets {
         max += bars_used(problem);
     }

@@ -642,7 +642,7 @@ pub fn analyze(
         })
         .collect();
 
-    let mut max_identifiable = problem.model.max_identifiable();
+    let mut max_identifiable = crate::model::structural::max_identifiable(problem.model);
     if problem.identify_bar_offsets {
         max_identifiable += bars_used(problem);
     }
