@@ -93,3 +93,62 @@ fn export_urdf_writes_the_urdf_and_its_scales_and_imports_back() {
         .assert()
         .failure();
 }
+
+#[test]
+fn a_mimic_chain_imports_shows_and_exports_its_relations() {
+    let column = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../kincal/tests/data/urdf/column_mimic.urdf");
+    let show = kincal()
+        .args(["model", "show", "--tip", "tool0"])
+        .arg(&column)
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&show.stdout);
+    assert!(
+        show.status.success(),
+        "{}",
+        String::from_utf8_lossy(&show.stderr)
+    );
+    assert!(
+        text.contains("mimic: q = 0.8 mm/mm * theta_J2 (column_prismatic_joint) + 50 mm"),
+        "{text}"
+    );
+    assert!(
+        text.contains("readings (q1..q4): the actuated joints slew_joint, column_prismatic_joint, boom_joint, wrist_joint"),
+        "{text}"
+    );
+    let dir = std::env::temp_dir().join(format!("kincal-mimic-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let toml = dir.join("column.toml");
+    let out = kincal()
+        .args(["model", "import-urdf", "--tip", "tool0", "-o"])
+        .arg(&toml)
+        .arg(&column)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let written = std::fs::read_to_string(&toml).unwrap();
+    assert_eq!(written.matches("mimic_joint = ").count(), 3, "{written}");
+    let urdf = dir.join("column.urdf");
+    let out = kincal()
+        .args(["model", "export-urdf"])
+        .arg(&toml)
+        .arg(&urdf)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let exported = std::fs::read_to_string(&urdf).unwrap();
+    assert!(
+        exported.contains("<mimic joint=\"column_prismatic_joint\" multiplier=\"0.8\""),
+        "{exported}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

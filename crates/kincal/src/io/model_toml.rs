@@ -221,6 +221,29 @@ fn set_mimics(
         .map_err(|e| IoError::new(IoErrorKind::Invalid, path, e.to_string()))
 }
 
+/// A joint table's `mimic_joint`, `mimic_multiplier` and `mimic_offset_{unit}` (`offset_key`).
+fn read_mimic_keys(sec: &Section, offset_key: &str) -> Result<Option<MimicKeys>, IoError> {
+    if let Some((master, span)) = sec.str_opt("mimic_joint")? {
+        return Ok(Some(MimicKeys {
+            master: master.to_string(),
+            at: span.start,
+            multiplier: sec.f64_or("mimic_multiplier", 1.0)?,
+            offset: sec.f64_or(offset_key, 0.0)?,
+        }));
+    }
+    for key in ["mimic_multiplier", offset_key] {
+        if let Some(v) = sec.get(key) {
+            return Err(sec.err(
+                IoErrorKind::Invalid,
+                v.span().start,
+                key,
+                "only a mimic joint (one with mimic_joint) has this key",
+            ));
+        }
+    }
+    Ok(None)
+}
+
 /// One `[[joint]]` table: kind, name (unique among `earlier`), limits, offset, scale, its
 /// `fixed` list and its mimic keys.
 fn read_joint(
@@ -337,27 +360,7 @@ fn read_joint(
         };
         free.fix(i);
     }
-    let mimic = match sec.str_opt("mimic_joint")? {
-        Some((master, span)) => Some(MimicKeys {
-            master: master.to_string(),
-            at: span.start,
-            multiplier: sec.f64_or("mimic_multiplier", 1.0)?,
-            offset: sec.f64_or(&mimic_offset_key, 0.0)?,
-        }),
-        None => {
-            for key in ["mimic_multiplier", mimic_offset_key.as_str()] {
-                if let Some(v) = sec.get(key) {
-                    return Err(sec.err(
-                        IoErrorKind::Invalid,
-                        v.span().start,
-                        key,
-                        "only a mimic joint (one with mimic_joint) has this key",
-                    ));
-                }
-            }
-            None
-        }
-    };
+    let mimic = read_mimic_keys(sec, &mimic_offset_key)?;
     let joint = Joint {
         name: joint_name,
         kind,

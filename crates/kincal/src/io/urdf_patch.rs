@@ -145,30 +145,10 @@ pub fn patch_urdf(
         edits.extend(origin_edits(source, node, origin));
         changed_joints.push(uj.name.clone());
     }
-    for (j, k) in moving_path_indices(&chain.path).into_iter().enumerate() {
-        let (Some(new), Some(old)) = (urdf_mimic(model, j), &chain.path[k].mimic) else {
-            continue;
-        };
-        let same = |a: f64, b: f64| (a - b).abs() <= 1e-15 * a.abs().max(b.abs()).max(1.0);
-        if same(new.multiplier, old.multiplier) && same(new.offset, old.offset) {
-            continue;
-        }
-        let uj = &chain.path[k];
-        let node = robot
-            .children()
-            .find(|c| c.has_tag_name("joint") && c.attribute("name") == Some(uj.name.as_str()))
-            .and_then(|c| c.children().find(|m| m.has_tag_name("mimic")))
-            .expect("the parser found this mimic");
-        edits.extend(attribute_edits(
-            node,
-            &[
-                ("multiplier", new.multiplier.to_string()),
-                ("offset", new.offset.to_string()),
-            ],
-            "<mimic".len(),
-        ));
-        if !changed_joints.contains(&uj.name) {
-            changed_joints.push(uj.name.clone());
+    for (edit, name) in mimic_edits(model, &chain.path, robot) {
+        edits.extend(edit);
+        if !changed_joints.contains(&name) {
+            changed_joints.push(name);
         }
     }
     let mut added_link = None;
@@ -265,6 +245,36 @@ fn attribute_edits(
         edits.push((at..at, append));
     }
     edits
+}
+
+/// The edits of the `<mimic>` elements whose values change, with their joint's name.
+fn mimic_edits(
+    model: &Model,
+    path: &[super::urdf::UrdfJoint],
+    robot: roxmltree::Node,
+) -> Vec<(Vec<(std::ops::Range<usize>, String)>, String)> {
+    let mut out = Vec::new();
+    for (j, k) in moving_path_indices(path).into_iter().enumerate() {
+        let (Some(new), Some(old)) = (urdf_mimic(model, j), &path[k].mimic) else {
+            continue;
+        };
+        let same = |a: f64, b: f64| (a - b).abs() <= 1e-15 * a.abs().max(b.abs()).max(1.0);
+        if same(new.multiplier, old.multiplier) && same(new.offset, old.offset) {
+            continue;
+        }
+        let name = &path[k].name;
+        let node = robot
+            .children()
+            .find(|c| c.has_tag_name("joint") && c.attribute("name") == Some(name.as_str()))
+            .and_then(|c| c.children().find(|m| m.has_tag_name("mimic")))
+            .expect("the parser found this mimic");
+        let values = [
+            ("multiplier", new.multiplier.to_string()),
+            ("offset", new.offset.to_string()),
+        ];
+        out.push((attribute_edits(node, &values, "<mimic".len()), name.clone()));
+    }
+    out
 }
 
 /// Indices into `path` of its moving joints, in order.

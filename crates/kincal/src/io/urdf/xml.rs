@@ -263,6 +263,18 @@ impl<'a> Parser<'a> {
         node.children().find(|c| c.has_tag_name(tag))
     }
 
+    /// A `<mimic joint multiplier offset>` element (URDF's defaults 1 and 0).
+    fn mimic(&self, m: roxmltree::Node, context: &str) -> Result<UrdfMimic, UrdfError> {
+        let [multiplier] = self.numbers::<1>(m, "multiplier", context, Some([1.0]))?;
+        let [offset] = self.numbers::<1>(m, "offset", context, Some([0.0]))?;
+        Ok(UrdfMimic {
+            joint: self.required_attr(m, "joint", context)?.to_string(),
+            multiplier,
+            offset,
+            line: self.line(m),
+        })
+    }
+
     pub(crate) fn joint(
         &self,
         node: roxmltree::Node,
@@ -362,17 +374,7 @@ impl<'a> Parser<'a> {
             ));
         }
         let mimic = match self.child(node, "mimic") {
-            Some(m) => {
-                let [multiplier] =
-                    self.numbers::<1>(m, "multiplier", &ctx("mimic"), Some([1.0]))?;
-                let [offset] = self.numbers::<1>(m, "offset", &ctx("mimic"), Some([0.0]))?;
-                Some(UrdfMimic {
-                    joint: self.required_attr(m, "joint", &ctx("mimic"))?.to_string(),
-                    multiplier,
-                    offset,
-                    line: self.line(m),
-                })
-            }
+            Some(m) => Some(self.mimic(m, &ctx("mimic"))?),
             None => None,
         };
         Ok(UrdfJoint {
