@@ -5,12 +5,17 @@
 //!
 //! `cargo run --release -p kincal --example plan_study -- [SEEDS] [RANDOM_SUBSETS] [BACKLASH_DEG]
 //! [POSTURES]` (defaults 20, 5, the demo noise's 0.004 and 9 wrist postures per grid point in the
-//! candidate pool; 1 makes the grid itself the pool).
+//! candidate pool; 1 makes the grid itself the pool). Environment: `LATS`, `LONS` (MIN,MAX,COUNT)
+//! for the pool's grid, `TILTS`, `ROLLS` for its postures, `JOINT_NOISE_DEG` for the selection's
+//! joint noise (default the cell's repeatability, 0.02 deg), `LINK_RADIUS_MM` for the planner's
+//! arm check, `NO_BOUND` to skip the information bound, `PREDICT_ONLY` to stop before the Monte
+//! Carlo.
 
 use kincal::cell::exchange::Criterion;
+use kincal::cell::exchange_bound::approximate_i_bound;
 use kincal::cell::plan::{self, Plan, PlanOptions, PointKind};
 use kincal::cell::predict::{self, Region, plate_centre_mm};
-use kincal::cell::select::{SelectOptions, SelectSize, select_plan};
+use kincal::cell::select::{self, SelectOptions, SelectSize, select_plan};
 use kincal::cell::simulate::{perturb, simulate};
 use kincal::paper::{ReproductionOptions, paper_noise, paper_tolerances};
 use kincal::random::rng_from_seed;
@@ -69,6 +74,10 @@ fn main() {
     if let Some(b) = args.get(3) {
         noise.backlash_deg = b.parse().unwrap();
     }
+    // The selection weighs each reading by the cell's joint noise (its repeatability) unless
+    // JOINT_NOISE_DEG says otherwise (0: by the ball-bar sigma alone).
+    let joint_noise_deg: f64 =
+        std::env::var("JOINT_NOISE_DEG").map_or(noise.repeatability_deg, |v| v.parse().unwrap());
     let nominal = samples::puma560();
     let fixture = samples::paper_fixture();
     let repro = ReproductionOptions::paper(1);
@@ -100,6 +109,9 @@ fn main() {
             rolls_deg: list(&r),
         };
     }
+    if let Ok(r) = std::env::var("LINK_RADIUS_MM") {
+        pool_opts.link_radius_mm = r.parse().unwrap();
+    }
     let t = std::time::Instant::now();
     let (pool, _) = plan::plan_shells(&nominal, &fixture, &pool_opts).unwrap();
     eprintln!(
@@ -114,6 +126,27 @@ fn main() {
         let problem = Problem::new(&nominal, &fixture, &data, sigmas);
         predict::predict(&problem, &region).unwrap().rms_mm
     };
+    // The information bound: no n readings of the pool predict better than the optimal
+    // approximate design spread over n. At the ball-bar sigma alone (the model of the
+    // predictions), and with each reading's joint noise added (the selection's model; the grid's
+    // figure on its own rows the same way).
+    if std::env::var("NO_BOUND").is_err() {
+        let mut noises = vec![0.0];
+        if joint_noise_deg > 0.0 {
+            noises.push(joint_noise_deg);
+        }
+        for joint_noise in noises {
+            information_bound(
+                &nominal,
+                &fixture,
+                &pool,
+                &grid,
+                &region,
+                sigmas,
+                joint_noise,
+            );
+        }
+    }
     let mut designs = vec![Design {
         name: format!("grid {}", grid.n_data()),
         predicted_rms_mm: predicted(&grid),
@@ -131,6 +164,7 @@ fn main() {
         let opts = SelectOptions {
             size: SelectSize::Readings(n),
             criterion,
+            joint_noise_deg,
             ..SelectOptions::default()
         };
         let (plan, report) = select_plan(
@@ -184,7 +218,7 @@ fn main() {
         });
     }
     println!(
-        "noise: {noise:?}; {seeds} seeds (truth and noise); held-out: {} configurations",
+        "noise: {noise:?}; selection's joint noise {joint_noise_deg} deg; {seeds} seeds (truth and noise); held-out: {} configurations",
         region.configurations.len()
     );
     println!(
@@ -240,5 +274,58 @@ fn main() {
             mc / d.predicted_rms_mm,
             med / grid_median
         );
+    }
+}
+
+/// Prints the information bound on criterion I for designs of a few sizes from `pool`, against
+/// the grid's prediction, with readings weighed by `joint_noise_deg` (see
+/// `select::noise_weighted`).
+fn information_bound(
+    nominal: &Model,
+    fixture: &Fixture,
+    pool: &Plan,
+    grid: &Plan,
+    region: &Region,
+    sigmas: NoiseSigmas,
+    joint_noise_deg: f64,
+) {
+    let t = std::time::Instant::now();
+    let rows = |plan: &Plan| {
+        let data = predict::plan_dataset(nominal, fixture, plan).unwrap();
+        let problem = Problem::new(nominal, fixture, &data, sigmas);
+        let info = select::information_rows(&problem, vec![0; data.len()]).unwrap();
+        let weight = select::region_weight(&problem, &info, region);
+        (
+            select::noise_weighted(&problem, &info, joint_noise_deg),
+            weight,
+        )
+    };
+    let (info, weight) = rows(pool);
+    let (grid_info, grid_weight) = rows(grid);
+    let members: Vec<usize> = (0..grid_info.rows.len()).collect();
+    let grid_pred = select::predicted_rms_mm(&grid_info, &grid_weight, &members);
+    let all: Vec<usize> = (0..info.rows.len()).collect();
+    match approximate_i_bound(&info.rows, &weight, 1e-3, 20_000) {
+        Some(b) => {
+            eprintln!(
+                "information bound, joint noise {joint_noise_deg} deg ({} iterations, {:.1} s, gap {:.2}%, support {}): pool of {} {:.4} mm; grid {} predicted {:.4} mm",
+                b.iterations,
+                t.elapsed().as_secs_f64(),
+                100.0 * (b.phi - b.lower_bound) / b.phi,
+                b.support,
+                all.len(),
+                select::predicted_rms_mm(&info, &weight, &all),
+                grid.n_data(),
+                grid_pred
+            );
+            for n in [60, 120, 150, 200] {
+                eprintln!(
+                    "  any {n} readings of the pool: predicted RMS >= {:.4} mm ({:.2}x the grid's prediction)",
+                    b.rms_bound_mm(n),
+                    b.rms_bound_mm(n) / grid_pred
+                );
+            }
+        }
+        None => eprintln!("information bound: the pool's information is singular"),
     }
 }

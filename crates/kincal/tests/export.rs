@@ -3,11 +3,12 @@
 //! scales gets, the UR kinematics file against an independent FK of its documented semantics,
 //! and urdfdom's `check_urdf` on every exported URDF.
 
-mod support;
+mod common;
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+use common::urdf_fk::{iso, reference_fk, reference_path};
 use kincal::cell::simulate::{ToleranceModel, perturb};
 use kincal::io::scales_toml::{apply_scales, joint_scales};
 use kincal::io::ur_kinematics::{UR_SEGMENTS, ur_kinematics, ur_kinematics_yaml};
@@ -20,7 +21,6 @@ use kincal::samples::puma560;
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use support::urdf_fk::{iso, reference_fk, reference_path};
 
 fn data(name: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -69,7 +69,7 @@ fn pose_gap(a: &Pose, b: &Pose) -> (f64, f64) {
 }
 
 // ---------------------------------------------------------------------------------------------
-// The independent URDF forward kinematics is in `support::urdf_fk`.
+// The independent URDF forward kinematics is in `common::urdf_fk`.
 
 /// URDF joint positions for readings `q`: the true joint value `scale * q` when `with_scales`,
 /// else `q` (what a reader that ignores the scales uses), in rad or m.

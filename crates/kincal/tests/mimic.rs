@@ -1,15 +1,16 @@
 //! Mimic joints on the chain: a telescoping construction-robot column (a prismatic master, two
 //! prismatic mimics with multipliers 0.8 and 0.6 and non-zero offsets) and a boom with a
 //! levelling revolute mimic (multiplier -1, offset 0.1 rad). Imported, checked against an
-//! independent URDF forward kinematics (`support::urdf_fk`), calibrated from simulated readings,
+//! independent URDF forward kinematics (`common::urdf_fk`), calibrated from simulated readings,
 //! exported and patched, round-tripped through the model TOML. The stages and the levelling axis
 //! carry small as-built tilts (a few mrad): exactly collinear stages would make the nominal a
 //! special point where fewer parameters are identifiable than on the real robot.
 
-mod support;
+mod common;
 
 use std::path::Path;
 
+use common::urdf_fk::{is_driven, reference_fk, reference_path};
 use kincal::cell::simulate::{ToleranceModel, perturb};
 use kincal::io::urdf::{ImportOptions, UrdfError, UrdfImport, parse_urdf};
 use kincal::io::urdf_export::{ExportOptions, urdf_string};
@@ -27,7 +28,6 @@ use kincal::{Dataset, Fixture, NoiseSigmas, Observation, Problem, Reading};
 use nalgebra::Vector3;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use support::urdf_fk::{is_driven, reference_fk, reference_path};
 
 /// A telescoping column on a slewing base, a boom with a levelled wrist, and a tool.
 const COLUMN_URDF: &str = include_str!("data/urdf/column_mimic.urdf");

@@ -1,6 +1,9 @@
 //! Stations and fixture points as unknowns: exact derivatives, unknown chucks of a ball-bar
 //! fixture, several tracker set-ups with unknown frames, the closed-form start and the gauge.
 
+mod common;
+
+use common::random_q_within;
 use kincal::cell::simulate::perturb;
 use kincal::measure::stations::{Socket, Station, Stations, rotation_from_vector_deg};
 use kincal::model::kinematics::{Chain, DEG, Pose, Workspace, forward_kinematics, rotation_vector};
@@ -14,14 +17,6 @@ use kincal::{Dataset, Model, NoiseSigmas, Observation, Problem, Reading};
 use nalgebra::{Matrix3, Vector3};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-
-fn random_q(model: &Model, rng: &mut ChaCha8Rng) -> Vec<f64> {
-    model
-        .joints()
-        .iter()
-        .map(|j| rng.random_range(j.lower.max(-170.0)..j.upper.min(170.0)))
-        .collect()
-}
 
 fn gauss(rng: &mut ChaCha8Rng) -> f64 {
     // Box-Muller, written here so the test does not lean on the library's sampler.
@@ -219,7 +214,7 @@ fn ballbar_data(truth: &Model, chucks: &[Vector3<f64>], n: usize, seed: u64) -> 
     let mut ws = Workspace::new(&chain);
     let mut data = Dataset::new(6);
     for i in 0..n {
-        let q = random_q(truth, &mut rng);
+        let q = random_q_within(truth, &mut rng, 170.0);
         let (chuck, sphere) = (i % 3, (i / 3) % 3);
         let p =
             forward_kinematics(&chain, &mut ws, &q).transform_point(&fixture.spheres_mm[sphere]);
@@ -242,7 +237,9 @@ fn ballbar_data(truth: &Model, chucks: &[Vector3<f64>], n: usize, seed: u64) -> 
 
 fn held_out_rms(a: &Model, b: &Model, seed: u64) -> f64 {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let qs: Vec<Vec<f64>> = (0..300).map(|_| random_q(a, &mut rng)).collect();
+    let qs: Vec<Vec<f64>> = (0..300)
+        .map(|_| random_q_within(a, &mut rng, 170.0))
+        .collect();
     endpoint_position_errors(a, b, &paper_fixture().spheres_mm[0], &qs)
         .unwrap()
         .rms_mm
@@ -348,7 +345,7 @@ fn tracker_data(truth: &Model, frames: &[Pose], n: usize, seed: u64) -> Dataset 
     let mut ws = Workspace::new(&chain);
     let mut data = Dataset::new(6);
     for i in 0..n {
-        let q = random_q(truth, &mut rng);
+        let q = random_q_within(truth, &mut rng, 170.0);
         let p = forward_kinematics(&chain, &mut ws, &q).transform_point(&fixture.spheres_mm[0]);
         let s = i % frames.len();
         let noise = Vector3::new(gauss(&mut rng), gauss(&mut rng), gauss(&mut rng)) * 0.01;
@@ -412,7 +409,7 @@ fn tracker_case(truth: &Model, frames: &[Pose]) -> (f64, f64) {
     let mut sum = 0.0;
     let n = 300;
     for _ in 0..n {
-        let q = random_q(truth, &mut rng);
+        let q = random_q_within(truth, &mut rng, 170.0);
         let pt = to_solution
             .transform_point(&forward_kinematics(&chain_t, &mut wt, &q).transform_point(&e));
         let pc = forward_kinematics(&chain_c, &mut wc, &q).transform_point(&e);

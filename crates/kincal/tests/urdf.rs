@@ -1,10 +1,11 @@
 //! URDF import and export: exact round trips, real third-party URDFs against an independent
 //! forward kinematics written here from the URDF joint origins and axes, and error reports.
 
-mod support;
+mod common;
 
 use std::path::{Path, PathBuf};
 
+use common::urdf_fk::{reference_fk, reference_path};
 use kincal::io::scales_toml::{apply_scales, parse_scales, read_scales, scales_path};
 use kincal::io::urdf::{ImportOptions, UrdfError, parse_urdf, read_urdf};
 use kincal::io::urdf_export::{ExportOptions, urdf_string, write_urdf};
@@ -13,7 +14,6 @@ use kincal::model::{Joint, JointKind, JointParam, Model, ParamKind};
 use kincal::samples::puma560;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use support::urdf_fk::{reference_fk, reference_path};
 
 const POSITION_TOL_MM: f64 = 1e-9;
 const ORIENTATION_TOL_RAD: f64 = 1e-12;
@@ -87,7 +87,7 @@ fn round_trip(model: &Model) -> Model {
 }
 
 // ---------------------------------------------------------------------------------------------
-// The independent URDF forward kinematics is in `support::urdf_fk`.
+// The independent URDF forward kinematics is in `common::urdf_fk`.
 
 /// Our readings (deg, mm) in URDF units (rad, m).
 fn to_urdf_units(model: &Model, q: &[f64]) -> Vec<f64> {

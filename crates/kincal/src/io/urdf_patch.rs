@@ -247,12 +247,15 @@ fn attribute_edits(
     edits
 }
 
+/// A byte range of the source and its replacement.
+type TextEdit = (std::ops::Range<usize>, String);
+
 /// The edits of the `<mimic>` elements whose values change, with their joint's name.
 fn mimic_edits(
     model: &Model,
     path: &[super::urdf::UrdfJoint],
     robot: roxmltree::Node,
-) -> Vec<(Vec<(std::ops::Range<usize>, String)>, String)> {
+) -> Vec<(Vec<TextEdit>, String)> {
     let mut out = Vec::new();
     for (j, k) in moving_path_indices(path).into_iter().enumerate() {
         let (Some(new), Some(old)) = (urdf_mimic(model, j), &path[k].mimic) else {
