@@ -425,13 +425,7 @@ fn two_chucks_give_the_same_rank_in_identifiability_and_calibrate_and_say_why() 
     std::fs::write(p("two.toml"), two).unwrap();
     let fx = p("two.toml");
     // The paper's shells: enough to determine the robot but for the unseen rotation.
-    ok(&[
-        "plan",
-        "--fixture",
-        s(&fx),
-        "--out",
-        s(&p("plan.csv")),
-    ]);
+    ok(&["plan", "--fixture", s(&fx), "--out", s(&p("plan.csv"))]);
     ok(&[
         "simulate",
         "--fixture",
