@@ -208,7 +208,7 @@ pub struct ExperimentLimits {
 pub fn experiment_limits(problem: &Problem) -> ExperimentLimits {
     let (model, fixture) = (problem.model, problem.fixture);
     let mut issues = Vec::new();
-    let mut max = model.max_identifiable();
+    let mut max = crate::model::structural::max_identifiable(model);
     if problem.identify_bar_offsets {
         max += bars_used(problem);
     }
@@ -350,7 +350,8 @@ impl Usage {
 fn joint_motion_issues(problem: &Problem, issues: &mut Vec<ExperimentIssue>, max: &mut usize) {
     let (model, data) = (problem.model, problem.data);
     let n = data.len();
-    let nj = model.n_joints().min(data.n_joints());
+    let nj = model.n_readings().min(data.n_joints());
+    let reading_joints: Vec<&crate::model::Joint> = model.reading_joints().collect();
     // Range of every joint's readings, in one pass over the rows (the data may be 10^6 long).
     let (mut lo, mut hi) = (vec![f64::INFINITY; nj], vec![f64::NEG_INFINITY; nj]);
     for i in 0..n {
@@ -366,7 +367,7 @@ fn joint_motion_issues(problem: &Problem, issues: &mut Vec<ExperimentIssue>, max
         for j in 0..nj {
             let (q0, lo, hi) = (data.q(0)[j], lo[j], hi[j]);
             if hi - lo <= 1e-9 * hi.abs().max(1.0) {
-                let kind = model.joints()[j].kind;
+                let kind = reading_joints[j].kind;
                 issues.push(ExperimentIssue::JointNeverMoved {
                     joint: j + 1,
                     value: q0,
@@ -380,7 +381,7 @@ fn joint_motion_issues(problem: &Problem, issues: &mut Vec<ExperimentIssue>, max
                 issues.push(ExperimentIssue::JointBarelyMoved {
                     joint: j + 1,
                     range: hi - lo,
-                    unit: model.joints()[j].kind.unit().to_string(),
+                    unit: reading_joints[j].kind.unit().to_string(),
                 });
             }
         }

@@ -530,7 +530,7 @@ pub(crate) fn check_configuration(
     params: &[f64],
     q: &[f64],
 ) -> Result<(), UncertaintyError> {
-    let nj = problem.model.n_joints();
+    let nj = problem.model.n_readings();
     if q.len() != nj {
         return Err(UncertaintyError::ConfigLength {
             got: q.len(),

@@ -162,8 +162,7 @@ pub fn plan_file(plan: &Plan, model: &Model, fixture: &Fixture) -> PlanFile {
     PlanFile {
         model: model.name().to_string(),
         joint_units: model
-            .joints()
-            .iter()
+            .reading_joints()
             .map(|j| j.kind.unit().to_string())
             .collect(),
         points: plan
