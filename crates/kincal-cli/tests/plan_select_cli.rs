@@ -28,6 +28,8 @@ fn select_predict_script_and_log() {
     args.extend(GRID);
     let text = ok_stdout(&args);
     assert!(text.contains("selected 40 of "), "{text}");
+    // By default the readings are weighed by the documented joint repeatability.
+    assert!(text.contains("with joint noise 0.02 deg"), "{text}");
     assert!(text.contains("predicted 1-sigma end-point error"), "{text}");
     let first = std::fs::read(&csv).unwrap();
     ok_stdout(&args);

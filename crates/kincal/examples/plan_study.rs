@@ -7,8 +7,8 @@
 //! [POSTURES]` (defaults 20, 5, the demo noise's 0.004 and 9 wrist postures per grid point in the
 //! candidate pool; 1 makes the grid itself the pool). Environment: `LATS`, `LONS` (MIN,MAX,COUNT)
 //! for the pool's grid, `TILTS`, `ROLLS` for its postures, `JOINT_NOISE_DEG` for the selection's
-//! joint noise (default the cell's repeatability, 0.02 deg), `LINK_RADIUS_MM` for the planner's
-//! arm check, `NO_BOUND` to skip the information bound, `PREDICT_ONLY` to stop before the Monte
+//! joint noise (default `select::DEFAULT_JOINT_NOISE_DEG`, 0.02 deg, the cell's repeatability),
+//! `LINK_RADIUS_MM` for the planner's arm check, `NO_BOUND` to skip the information bound, `PREDICT_ONLY` to stop before the Monte
 //! Carlo.
 
 use kincal::cell::exchange::Criterion;
@@ -74,10 +74,10 @@ fn main() {
     if let Some(b) = args.get(3) {
         noise.backlash_deg = b.parse().unwrap();
     }
-    // The selection weighs each reading by the cell's joint noise (its repeatability) unless
-    // JOINT_NOISE_DEG says otherwise (0: by the ball-bar sigma alone).
-    let joint_noise_deg: f64 =
-        std::env::var("JOINT_NOISE_DEG").map_or(noise.repeatability_deg, |v| v.parse().unwrap());
+    // The selection weighs each reading by the default joint noise, as `kincal plan` does,
+    // unless JOINT_NOISE_DEG says otherwise (0: by the ball-bar sigma alone).
+    let joint_noise_deg: f64 = std::env::var("JOINT_NOISE_DEG")
+        .map_or(select::DEFAULT_JOINT_NOISE_DEG, |v| v.parse().unwrap());
     let nominal = samples::puma560();
     let fixture = samples::paper_fixture();
     let repro = ReproductionOptions::paper(1);
@@ -172,14 +172,19 @@ fn main() {
         )
         .unwrap();
         eprintln!(
-            "select {n} {criterion:?}: {:.2} s, {} exchanges (start {}), {} pairings, {} vias, {} kept paths, predicted {:.4} mm",
+            "select {n} {criterion:?}: {:.2} s, {} exchanges (start {}), {} pairings, {} vias, {} kept paths, predicted {:.4} mm{}",
             t.elapsed().as_secs_f64(),
             report.exchanges,
             report.start,
             report.pairings,
             report.reconnect.via_points,
             report.reconnect.kept_paths,
-            report.predicted_rms_mm
+            report.predicted_rms_mm,
+            if criterion == Criterion::I {
+                format!(" ({:.4} mm on the weighed rows)", report.criterion_value.max(0.0).sqrt())
+            } else {
+                String::new()
+            }
         );
         designs.push(Design {
             name: format!("select {n} {criterion:?}"),

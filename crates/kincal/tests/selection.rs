@@ -484,3 +484,39 @@ fn urscript_log_becomes_the_measurement_data() {
         urscript::read_urscript_log("nothing", path, &plan, &model, &fixture, &lengths).is_err()
     );
 }
+
+/// The selection weighs readings by the documented joint repeatability unless told otherwise:
+/// its criterion (on the weighed rows) is then above the sigma-only prediction of the same
+/// readings, which is what a weight of 0 gives.
+#[test]
+fn default_selection_weighs_readings_by_the_joint_repeatability() {
+    let (model, fixture) = (puma560(), paper_fixture());
+    let (candidates, opts) = pool();
+    let region = Region::random(&model, &fixture, 100, 20.0, plate_centre_mm(&fixture), 5);
+    let sigmas = NoiseSigmas::default();
+    let run = |sel: &SelectOptions| {
+        select_plan(&model, &fixture, sigmas, candidates, opts, &region, sel)
+            .unwrap()
+            .1
+    };
+    let default = SelectOptions {
+        size: SelectSize::Readings(40),
+        ..SelectOptions::default()
+    };
+    assert_eq!(default.joint_noise_deg, select::DEFAULT_JOINT_NOISE_DEG);
+    assert!(select::DEFAULT_JOINT_NOISE_DEG > 0.0);
+    let weighed = run(&default);
+    assert_eq!(weighed.joint_noise_deg, select::DEFAULT_JOINT_NOISE_DEG);
+    let plain = run(&SelectOptions {
+        joint_noise_deg: 0.0,
+        ..default.clone()
+    });
+    // Without the weight the criterion is the predicted mean squared error itself.
+    let rel = (plain.criterion_value - plain.predicted_rms_mm.powi(2)).abs();
+    assert!(rel < 1e-9 * plain.criterion_value, "{plain:?}");
+    // With it every reading's rows shrink, so its criterion exceeds its own prediction.
+    assert!(
+        weighed.criterion_value > 1.5 * weighed.predicted_rms_mm.powi(2),
+        "{weighed:?}"
+    );
+}

@@ -13,7 +13,9 @@ use kincal::cell::plan::{
     MAX_GRID_LINES, Pairing, Plan, PlanOptions, PlanReport, linspace, plan_file, plan_shells,
 };
 use kincal::cell::predict::Prediction;
-use kincal::cell::select::{SelectOptions, SelectReport, SelectSize, select_plan};
+use kincal::cell::select::{
+    DEFAULT_JOINT_NOISE_DEG, SelectOptions, SelectReport, SelectSize, select_plan,
+};
 use kincal::io;
 use kincal::io::plan_csv::write_plan_csv;
 use kincal::io::urscript::{UrScriptOptions, WaitFor, write_urscript};
@@ -71,8 +73,9 @@ pub struct PlanArgs {
     #[arg(long, default_value_t = 1)]
     seed: u64,
     /// Noise of each joint's reading (deg, 1 sigma: servo repeatability) beyond the sensor's
-    /// sigma: the selection then shuns readings whose length the joints' noise moves most.
-    #[arg(long, default_value_t = 0.0)]
+    /// sigma: the selection then shuns readings whose length the joints' noise moves most; 0
+    /// weighs the readings by the sigmas alone.
+    #[arg(long, default_value_t = DEFAULT_JOINT_NOISE_DEG)]
     joint_noise_deg: f64,
     /// Random starts of the exchange, after the greedy one.
     #[arg(long, default_value_t = 2)]
@@ -469,10 +472,11 @@ fn render_report(s: &mut String, report: &PlanReport, model: &str, pool: bool) -
 fn render_selection(s: &mut String, r: &SelectReport, criterion: &str) -> Result<()> {
     writeln!(
         s,
-        "selected {} of {} readings by criterion {} (value {:.6e}; {} exchanges, start {}), {} pairings (bar mountings), {} via points ({} moves replanned, {} kept the candidates' path)",
+        "selected {} of {} readings by criterion {} with joint noise {} deg (value {:.6e}; {} exchanges, start {}), {} pairings (bar mountings), {} via points ({} moves replanned, {} kept the candidates' path)",
         r.selected,
         r.candidates,
         criterion.to_ascii_lowercase(),
+        r.joint_noise_deg,
         r.criterion_value,
         r.exchanges,
         r.start,

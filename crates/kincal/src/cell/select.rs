@@ -23,6 +23,13 @@ use crate::model::Model;
 use crate::model::kinematics::{Workspace, forward_kinematics, point_param_jacobian};
 use crate::solve::identifiability::{self, IdentifiabilityOptions};
 
+/// The joint noise a selection assumes unless told ([`SelectOptions::joint_noise_deg`], deg,
+/// 1 sigma): the servo repeatability of a PUMA-class arm (about 0.1 mm at a 0.5 m lever), which
+/// is also the demo cell's simulated repeatability. Criteria I and D reward a reading's
+/// sensitivity to the joint offsets, hence to the joints' noise; without this weight they pick
+/// the readings that noise moves most.
+pub const DEFAULT_JOINT_NOISE_DEG: f64 = 0.02;
+
 /// How many readings to choose.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 #[serde(rename_all = "snake_case")]
@@ -47,7 +54,8 @@ pub struct SelectOptions {
     /// Noise of each joint's reading (deg, 1 sigma; servo repeatability) that the readings carry
     /// beyond the sensor's sigma. The exchange then weighs each reading by its own noise,
     /// `sigma^2 + joint_noise^2 |dL/dq|^2`, so that it shuns readings whose length the joints'
-    /// noise moves most; the reported predictions stay at the sigmas alone. Default 0.
+    /// noise moves most; the reported predictions stay at the sigmas alone. 0 weighs by the
+    /// sigmas alone. Default [`DEFAULT_JOINT_NOISE_DEG`].
     pub joint_noise_deg: f64,
 }
 
@@ -59,7 +67,7 @@ impl Default for SelectOptions {
             max_pairings: None,
             restarts: 2,
             seed: 1,
-            joint_noise_deg: 0.0,
+            joint_noise_deg: DEFAULT_JOINT_NOISE_DEG,
         }
     }
 }
@@ -260,7 +268,9 @@ pub struct SelectReport {
     pub candidates: usize,
     pub selected: usize,
     pub criterion: Criterion,
-    /// The criterion's value ([`exchange::Selection::value`]).
+    /// The joint noise the readings were weighed by (deg, 1 sigma; [`SelectOptions`]).
+    pub joint_noise_deg: f64,
+    /// The criterion's value ([`exchange::Selection::value`]) on the weighed readings.
     pub criterion_value: f64,
     /// Chuck/sphere pairings used: bar mountings.
     pub pairings: usize,
@@ -376,6 +386,7 @@ pub fn select_plan(
             candidates: all.len(),
             selected: selection.selected.len(),
             criterion: selection.criterion,
+            joint_noise_deg: opts.joint_noise_deg,
             criterion_value: selection.value,
             pairings: selection.groups,
             candidates_predicted_rms_mm: pool_rms,
