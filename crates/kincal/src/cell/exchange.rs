@@ -20,9 +20,10 @@
 //! decomposition each).
 //!
 //! The start is greedy on `M + ridge I` (a small ridge keeps `M^-1` finite while the design is
-//! still rank-deficient); E starts from the D-greedy design. An exchange adds the best candidate,
-//! then removes the worst member; it stops when the best to remove is the one just added, or no
-//! exchange improves the criterion. Seeded random starts, each exchanged to convergence, may
+//! still rank-deficient); E starts from the D-greedy design. An exchange adds a candidate, then
+//! removes the member whose removal costs least (not the one just added); the best few
+//! candidates to add are tried in turn, and the first pair that improves the criterion is made.
+//! The exchanges stop when none of them does. Seeded random starts, each exchanged to convergence, may
 //! find a better design; the best is kept. Ties go to the lowest index, so the result depends
 //! only on the inputs and the seed.
 
@@ -431,30 +432,39 @@ impl<'a> State<'a> {
 
     /// The candidate to add (best loss change) among the eligible ones.
     fn best_add(&self, max_groups: Option<usize>) -> Option<usize> {
+        self.best_adds(max_groups, 1).first().copied()
+    }
+
+    /// Up to `k` candidates to add, best loss change first (ties: lowest index first). E ranks
+    /// by its exact smallest eigenvalue among the first-order best few.
+    fn best_adds(&self, max_groups: Option<usize>, k: usize) -> Vec<usize> {
         if self.criterion == Criterion::E {
-            return self.best_e(true, max_groups);
+            return self.best_e(true, max_groups, None).into_iter().collect();
         }
-        let mut best: Option<(usize, f64)> = None;
+        let mut best: Vec<(usize, f64)> = Vec::with_capacity(k + 1);
         for i in 0..self.c.len() {
             if !self.eligible_to_add(i, max_groups) {
                 continue;
             }
-            if let Some(d) = self.delta(i, 1.0)
-                && best.is_none_or(|(_, b)| d < b)
-            {
-                best = Some((i, d));
+            let Some(d) = self.delta(i, 1.0) else {
+                continue;
+            };
+            if best.len() < k || d < best[best.len() - 1].1 {
+                let at = best.partition_point(|&(_, b)| b <= d);
+                best.insert(at, (i, d));
+                best.truncate(k);
             }
         }
-        best.map(|b| b.0)
+        best.into_iter().map(|b| b.0).collect()
     }
 
-    /// The member whose removal costs least.
-    fn best_remove(&self) -> Option<usize> {
+    /// The member other than `except` whose removal costs least.
+    fn best_remove_except(&self, except: usize) -> Option<usize> {
         if self.criterion == Criterion::E {
-            return self.best_e(false, None);
+            return self.best_e(false, None, Some(except));
         }
         let mut best: Option<(usize, f64)> = None;
-        for i in (0..self.c.len()).filter(|&i| self.member[i]) {
+        for i in (0..self.c.len()).filter(|&i| self.member[i] && i != except) {
             let d = self.delta(i, -1.0).unwrap_or(f64::INFINITY);
             if best.is_none_or(|(_, b)| d < b) {
                 best = Some((i, d));
@@ -465,7 +475,12 @@ impl<'a> State<'a> {
 
     /// E: rank candidates by the first-order change of the smallest eigenvalue
     /// (`|X_i u_min|^2`), then evaluate the best few exactly.
-    fn best_e(&self, adding: bool, max_groups: Option<usize>) -> Option<usize> {
+    fn best_e(
+        &self,
+        adding: bool,
+        max_groups: Option<usize>,
+        except: Option<usize>,
+    ) -> Option<usize> {
         const EXACT: usize = 8;
         let eig = self.m.clone().symmetric_eigen();
         let kmin = (0..self.c.dim)
@@ -473,6 +488,7 @@ impl<'a> State<'a> {
             .unwrap_or(0);
         let u = eig.eigenvectors.column(kmin);
         let mut scored: Vec<(usize, f64)> = (0..self.c.len())
+            .filter(|&i| Some(i) != except)
             .filter(|&i| {
                 if adding {
                     self.eligible_to_add(i, max_groups)
@@ -557,32 +573,36 @@ pub fn criterion_value(
     }
 }
 
-/// Exchanges until no exchange improves the loss; returns the number made.
+/// Candidates tried to add, best first, before an exchange gives up: the best add alone often
+/// pairs with no improving removal when a slightly worse one does.
+const ADD_TRIES: usize = 8;
+
+/// Exchanges until no exchange improves the loss; returns the number made. Each exchange tries
+/// the [`ADD_TRIES`] best candidates to add in turn, each with the member whose removal then
+/// costs least, and makes the first that improves the loss.
 fn exchange(state: &mut State, opts: &ExchangeOptions) -> usize {
     let mut made = 0;
     let mut loss = state.loss();
     while made < opts.max_exchanges {
-        let Some(add) = state.best_add(opts.max_groups) else {
-            break;
-        };
-        state.apply(add, 1.0);
-        let Some(remove) = state.best_remove() else {
+        let mut improved = false;
+        for add in state.best_adds(opts.max_groups, ADD_TRIES) {
+            state.apply(add, 1.0);
+            let remove = state.best_remove_except(add);
+            if let Some(remove) = remove {
+                state.apply(remove, -1.0);
+                let new_loss = state.loss();
+                if new_loss < loss - 1e-10 * loss.abs().max(1.0) {
+                    loss = new_loss;
+                    improved = true;
+                    break;
+                }
+                state.apply(remove, 1.0);
+            }
             state.apply(add, -1.0);
-            break;
-        };
-        if remove == add {
-            state.apply(add, -1.0);
-            break;
         }
-        state.apply(remove, -1.0);
-        let new_loss = state.loss();
-        let improved = new_loss < loss - 1e-10 * loss.abs().max(1.0);
         if !improved {
-            state.apply(remove, 1.0);
-            state.apply(add, -1.0);
             break;
         }
-        loss = new_loss;
         made += 1;
         if made % 64 == 0 {
             state.refresh();
