@@ -6,10 +6,11 @@
 //! `cargo run --release -p kincal --example plan_study -- [SEEDS] [RANDOM_SUBSETS] [BACKLASH_DEG]
 //! [POSTURES]` (defaults 20, 5, the demo noise's 0.004 and 9 wrist postures per grid point in the
 //! candidate pool; 1 makes the grid itself the pool). Environment: `LATS`, `LONS` (MIN,MAX,COUNT)
-//! for the pool's grid, `TILTS`, `ROLLS` for its postures, `RESTARTS` for the exchange's random starts, `JOINT_NOISE_DEG` for the selection's
-//! joint noise (default `select::DEFAULT_JOINT_NOISE_DEG`, 0.02 deg, the cell's repeatability),
-//! `LINK_RADIUS_MM` for the planner's arm check, `NO_BOUND` to skip the information bound, `PREDICT_ONLY` to stop before the Monte
-//! Carlo.
+//! for the pool's grid, `TILTS`, `ROLLS` for its postures, `RESTARTS` for the exchange's random
+//! starts, `JOINT_NOISE_DEG` for the selection's joint noise (default
+//! `select::DEFAULT_JOINT_NOISE_DEG`, 0.02 deg, the cell's repeatability), `LINK_RADIUS_MM` for
+//! the planner's arm check, `NO_BOUND` to skip the information bound, `PREDICT_ONLY` to stop
+//! before the Monte Carlo.
 
 use kincal::cell::exchange::Criterion;
 use kincal::cell::exchange_bound::approximate_i_bound;
@@ -78,8 +79,8 @@ fn main() {
     // unless JOINT_NOISE_DEG says otherwise (0: by the ball-bar sigma alone).
     let joint_noise_deg: f64 = std::env::var("JOINT_NOISE_DEG")
         .map_or(select::DEFAULT_JOINT_NOISE_DEG, |v| v.parse().unwrap());
-    let restarts: usize = std::env::var("RESTARTS")
-        .map_or(SelectOptions::default().restarts, |v| v.parse().unwrap());
+    let restarts: usize =
+        std::env::var("RESTARTS").map_or(SelectOptions::default().restarts, |v| v.parse().unwrap());
     let nominal = samples::puma560();
     let fixture = samples::paper_fixture();
     let repro = ReproductionOptions::paper(1);
@@ -184,7 +185,10 @@ fn main() {
             report.reconnect.kept_paths,
             report.predicted_rms_mm,
             if criterion == Criterion::I {
-                format!(" ({:.4} mm on the weighed rows)", report.criterion_value.max(0.0).sqrt())
+                format!(
+                    " ({:.4} mm on the weighed rows)",
+                    report.criterion_value.max(0.0).sqrt()
+                )
             } else {
                 String::new()
             }
