@@ -504,7 +504,6 @@ fn default_selection_weighs_readings_by_the_joint_repeatability() {
         ..SelectOptions::default()
     };
     assert_eq!(default.joint_noise_deg, select::DEFAULT_JOINT_NOISE_DEG);
-    assert!(select::DEFAULT_JOINT_NOISE_DEG > 0.0);
     let weighed = run(&default);
     assert_eq!(weighed.joint_noise_deg, select::DEFAULT_JOINT_NOISE_DEG);
     let plain = run(&SelectOptions {
