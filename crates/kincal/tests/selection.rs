@@ -519,3 +519,56 @@ fn default_selection_weighs_readings_by_the_joint_repeatability() {
         "{weighed:?}"
     );
 }
+
+/// Where the exchange stops, none of the 8 best candidates to add (by the loss of the design
+/// with it, computed here by explicit inverses) pairs with a removal that improves the design.
+#[test]
+fn exchange_stops_where_no_near_best_swap_improves() {
+    let (n, p, k) = (60, 5, 12);
+    let w = DMatrix::from_fn(p, p, |i, j| if i == j { 1.0 + i as f64 } else { 0.3 });
+    for seed in 1..=4 {
+        let c = random_rows(n, p, 40 + seed);
+        for crit in [Criterion::D, Criterion::I] {
+            let loss = |s: &[usize]| -> f64 {
+                let m = gram(&c, s);
+                match crit {
+                    Criterion::D => -m.determinant().ln(),
+                    _ => (&w * m.try_inverse().unwrap()).trace(),
+                }
+            };
+            let sel = exchange::select(
+                &c,
+                Some(&w),
+                &ExchangeOptions {
+                    n: k,
+                    criterion: crit,
+                    restarts: 0,
+                    ..ExchangeOptions::default()
+                },
+            )
+            .unwrap();
+            let here = loss(&sel.selected);
+            let mut adds: Vec<(usize, f64)> = (0..n)
+                .filter(|i| !sel.selected.contains(i))
+                .map(|i| {
+                    let mut s = sel.selected.clone();
+                    s.push(i);
+                    (i, loss(&s))
+                })
+                .collect();
+            adds.sort_by(|a, b| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0)));
+            for &(add, _) in adds.iter().take(8) {
+                for &out in &sel.selected {
+                    let mut s: Vec<usize> =
+                        sel.selected.iter().copied().filter(|&i| i != out).collect();
+                    s.push(add);
+                    let swapped = loss(&s);
+                    assert!(
+                        swapped >= here - 1e-8 * here.abs().max(1.0),
+                        "{crit:?} seed {seed}: swapping {out} for {add} gives {swapped} < {here}"
+                    );
+                }
+            }
+        }
+    }
+}
