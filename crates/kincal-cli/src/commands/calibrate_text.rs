@@ -267,7 +267,12 @@ fn parameters_text(report: &CalibrationReport) -> String {
         "std (unit)",
         "fixed"
     );
+    // A held link angle can move a little: the chart holds a rotation about an axis (L2.rz),
+    // which the file's Euler angles spread over alpha, beta and gamma.
+    let mut held_but_moved = false;
     for r in rows {
+        let moved = fixed(r.after, 6) != fixed(r.before, 6);
+        held_but_moved |= r.fixed && moved;
         let _ = writeln!(
             s,
             "{:<14} {:>5} {:>16} {:>16} {:>13} {:>12} {:>6}",
@@ -275,7 +280,7 @@ fn parameters_text(report: &CalibrationReport) -> String {
             r.unit,
             fixed(r.before, 6),
             fixed(r.after, 6),
-            if r.fixed {
+            if r.fixed && !moved {
                 "-".into()
             } else {
                 num(r.change, 6)
@@ -286,6 +291,14 @@ fn parameters_text(report: &CalibrationReport) -> String {
                 (false, None) => "undetermined".into(),
             },
             if r.fixed { "fixed" } else { "" }
+        );
+    }
+    if held_but_moved {
+        let _ = writeln!(
+            s,
+            "a link angle marked fixed can still change: what is held is the link's turn about \
+             an axis (held fixed: {}), which the file's alpha, beta and gamma share",
+            report.held_fixed.join(", ")
         );
     }
     if report.bar_offsets_identified {
