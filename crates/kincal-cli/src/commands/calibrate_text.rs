@@ -128,6 +128,10 @@ pub fn text_sections(report: &CalibrationReport) -> Sections {
         "Residuals per pairing (chuck / sphere / bar)".to_string(),
         groups_text(report),
     ));
+    sec.push((
+        "Systematic residuals (per bar, per station)".to_string(),
+        systematic_text(report),
+    ));
     sec.push(("Outliers".to_string(), outliers_text(report)));
     Sections(sec)
 }
@@ -479,6 +483,60 @@ fn groups_text(report: &CalibrationReport) -> String {
         "(positions: RMS and max of the 3-D distance per reading; a pairing whose mean is off \
          the others points at its bar's length or its chuck)"
     );
+    s
+}
+
+/// Bars and stations whose readings sit off the fit as a group, with the hints.
+fn systematic_text(report: &CalibrationReport) -> String {
+    let sy = &report.systematic;
+    let mut s = String::new();
+    if report.bar_offsets_identified {
+        let _ = writeln!(s, "bar offsets are unknowns of this fit (see Parameters)");
+    } else if !sy.bars.is_empty() {
+        let _ = writeln!(
+            s,
+            "{:<12} {:>8} {:>12} {:>12} {:>14} {:>8}",
+            "bar", "readings", "mean (mm)", "RMS (mm)", "offset (mm)", "z"
+        );
+        for b in &sy.bars {
+            let offset = match (b.offset_mm, b.offset_sigma_mm) {
+                (Some(o), Some(sd)) => format!("{} +- {}", fixed(o, 3), fixed(sd, 3)),
+                _ => "not testable".to_string(),
+            };
+            let _ = writeln!(
+                s,
+                "{:<12} {:>8} {:>12} {:>12} {:>14} {:>8}",
+                b.bar,
+                b.readings,
+                fixed(b.mean_mm, 4),
+                fixed(b.rms_mm, 4),
+                offset,
+                b.z.map_or("-".into(), |z| fixed(z, 1))
+            );
+        }
+    }
+    for st in &sy.stations {
+        let [x, y, z] = st.mean_mm;
+        let _ = writeln!(
+            s,
+            "station {:<12} {:>6} readings, mean ({}, {}, {}) mm, z {}",
+            st.station,
+            st.readings,
+            fixed(x, 4),
+            fixed(y, 4),
+            fixed(z, 4),
+            fixed(st.z, 1)
+        );
+    }
+    let _ = writeln!(
+        s,
+        "(offset: what freeing the bar's length offset would find, with the part the link \
+         lengths absorb taken out; |z| >= {} is flagged)",
+        sy.threshold_z
+    );
+    for h in &sy.hints {
+        let _ = writeln!(s, "hint: {h}");
+    }
     s
 }
 

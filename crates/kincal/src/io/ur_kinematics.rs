@@ -158,7 +158,8 @@ fn segments_yaml(k: &UrKinematics) -> String {
             ("pitch", seg.pitch_rad),
             ("yaw", seg.yaw_rad),
         ] {
-            let _ = writeln!(s, "    {key}: {v}");
+            // `+ 0.0`: never `-0` in the file.
+            let _ = writeln!(s, "    {key}: {}", v + 0.0);
         }
     }
     s

@@ -191,8 +191,9 @@ pub(crate) fn origin_element(pose: &Pose) -> String {
 /// The `xyz` (m) and `rpy` (rad) attribute values of a pose, shortest round-trip decimals.
 pub(crate) fn origin_attributes(pose: &Pose) -> (String, String) {
     let (a, b, g) = crate::model::kinematics::zyx_deg_from_rotation(&pose.rotation);
-    let (alpha, beta, gamma) = (a * DEG, b * DEG, g * DEG);
-    let t = pose.translation_mm / MM_PER_M;
+    // `+ 0.0` turns -0 into 0: no `-0` in a written file.
+    let (alpha, beta, gamma) = (a * DEG + 0.0, b * DEG + 0.0, g * DEG + 0.0);
+    let t = pose.translation_mm / MM_PER_M + Vector3::zeros();
     (
         format!("{} {} {}", t.x, t.y, t.z),
         format!("{gamma} {beta} {alpha}"),

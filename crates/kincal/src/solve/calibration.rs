@@ -19,7 +19,9 @@ use crate::solve::identifiability::{
     self, Identifiability, IdentifiabilityError, IdentifiabilityOptions,
 };
 use crate::solve::lm::{self, CalibrationOptions, CalibrationSummary, SolveError};
+use crate::solve::experiment::{ExperimentIssue, experiment_limits};
 use crate::solve::sockets::{StationSocketFigures, socket_figures};
+use crate::solve::systematic::{SystematicResiduals, systematic_residuals};
 use crate::solve::timing::{StageClock, StageTimes};
 use crate::solve::uncertainty::{self, Uncertainty, UncertaintyOptions};
 
@@ -168,6 +170,11 @@ pub struct CalibrationReport {
     /// calibrated robot is good for across its workspace, judged against
     /// [`WorkflowOptions::max_predicted_error_mm`].
     pub predicted_workspace: Option<EndpointPrediction>,
+    /// Joints whose readings barely moved (jitter, not excitation): their scales are held at
+    /// their start values unless `free` names them.
+    pub unexcited_joints: Vec<ExperimentIssue>,
+    /// Bars and stations whose readings sit off the fit, with hints.
+    pub systematic: SystematicResiduals,
     /// Wall time of the stages run here (identifiability, solve, uncertainty, report); a caller
     /// that reads and writes files adds its own.
     pub stage_times_s: StageTimes,
@@ -205,6 +212,13 @@ fn requested_free_set(
     }
     for &i in &fix {
         set.fix(i);
+    }
+    // A joint that only jitters would have its scale fitted to noise.
+    for joint in unexcited_joints(problem).iter().filter_map(jitter_joint) {
+        let scale = unknowns.find(&format!("J{joint}.scale"));
+        if let Some(i) = scale.filter(|i| !free.contains(i)) {
+            set.fix(i);
+        }
     }
     // The convention that fixes what the data never see holds in every choice.
     for n in crate::solve::gauge::world_gauge(problem)
@@ -288,7 +302,27 @@ pub fn calibrate_with_report(
         station_figures(problem, &summary.params)?;
     let point_errors_after = point_error_statistics(problem, &summary.params);
     let groups = group_statistics(problem, &summary.params);
+    let unexcited_joints = unexcited_joints(problem);
+    for issue in &unexcited_joints {
+        if let ExperimentIssue::JointBarelyMoved { joint, range, unit } = issue {
+            let held = unknowns
+                .find(&format!("J{joint}.scale"))
+                .is_some_and(|i| summary.free.is_fixed(i));
+            summary.usable_reason += &format!(
+                "; joint {joint} barely moved (q{joint} spans {range:.3} {unit}: jitter, not \
+                 excitation): J{joint}.scale {}",
+                if held {
+                    "held at its start value"
+                } else {
+                    "is fitted to noise"
+                }
+            );
+        }
+    }
+    let systematic = systematic_residuals(problem, &summary.params, unc.as_ref());
     Ok(CalibrationReport {
+        unexcited_joints,
+        systematic,
         station_readings,
         sockets_before,
         sockets_after,
@@ -320,6 +354,23 @@ pub fn calibrate_with_report(
             ..times
         },
     })
+}
+
+/// The experiment's joints that barely moved (see [`ExperimentIssue::JointBarelyMoved`]).
+fn unexcited_joints(problem: &Problem) -> Vec<ExperimentIssue> {
+    experiment_limits(problem)
+        .issues
+        .into_iter()
+        .filter(|i| jitter_joint(i).is_some())
+        .collect()
+}
+
+/// The 1-based joint of a barely-moved issue.
+fn jitter_joint(issue: &ExperimentIssue) -> Option<usize> {
+    match issue {
+        ExperimentIssue::JointBarelyMoved { joint, .. } => Some(*joint),
+        _ => None,
+    }
 }
 
 /// The free set the solve gets: the requested one as it is (`HeldChoice::AllFree`), or the

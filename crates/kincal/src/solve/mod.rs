@@ -2,7 +2,7 @@
 //! robust losses ([`loss`]) from a closed-form start for an unknown sensor frame
 //! ([`placement`]), the identifiability analysis ([`identifiability`], on the streamed QR factor
 //! of [`qr`]), the covariance of the result ([`uncertainty`]) and the end-point error it
-//! predicts ([`endpoint_prediction`]), residual statistics ([`validate`]), the time per stage of
+//! predicts ([`endpoint_prediction`]), residual statistics ([`validate`]), bars and stations off the fit ([`systematic`]), the time per stage of
 //! a run ([`timing`]), and decompositions with bounded work ([`bounded`]).
 
 pub mod bounded;
@@ -21,6 +21,7 @@ pub mod qr;
 pub mod rank;
 pub mod sockets;
 pub mod start;
+pub mod systematic;
 pub mod timing;
 pub mod uncertainty;
 pub mod validate;

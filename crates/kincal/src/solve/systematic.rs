@@ -1,0 +1,257 @@
+//! Systematic residuals: whether one bar's (or one station's) readings sit off the fit as a
+//! group, the sign of a bar whose reference length is wrong or a set-up that moved.
+//!
+//! For a bar the test is the score test of its length offset: the mean of its residuals against
+//! their scatter, with the part the free unknowns already absorb (a common length shift the link
+//! lengths can take) taken out. Its figure is the offset freeing it would find (mm), with its
+//! standard deviation; a bar whose offset the free unknowns absorb whole is "not testable". For
+//! a station it is the mean 3-D residual of its readings against their scatter.
+
+use nalgebra::{DVector, Vector3};
+use serde::Serialize;
+
+use crate::measure::measurement::Observation;
+use crate::measure::problem::Problem;
+use crate::model::kinematics::Workspace;
+use crate::solve::normal::all_residuals;
+use crate::solve::uncertainty::Uncertainty;
+
+/// A group whose |z| is at least this is reported as systematic: 3.5 sigma, so that clean data
+/// (z about normal) flag a bar about once in 2000 fits.
+pub const SYSTEMATIC_Z: f64 = 3.5;
+
+/// A bar's readings tested for a length offset the fit lacks.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct BarBias {
+    pub bar: String,
+    pub readings: usize,
+    /// Mean signed residual (measured - computed, mm) of the bar's readings, and their RMS.
+    pub mean_mm: f64,
+    pub rms_mm: f64,
+    /// The length offset (mm, added to the readings) that freeing `<bar>.offset` would find, and
+    /// its standard deviation (at the fit's residual sigma); `None` when not testable.
+    pub offset_mm: Option<f64>,
+    pub offset_sigma_mm: Option<f64>,
+    /// `offset_mm / offset_sigma_mm`.
+    pub z: Option<f64>,
+    /// `|z| >= SYSTEMATIC_Z`.
+    pub significant: bool,
+}
+
+/// A station's 3-D residuals tested for a common shift.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct StationBias {
+    pub station: String,
+    /// Readings with a 3-D position residual (position, pose, socket).
+    pub readings: usize,
+    /// Mean residual vector (mm, the station's frame).
+    pub mean_mm: [f64; 3],
+    /// The largest `|mean| / (scatter / sqrt(n))` over the three axes.
+    pub z: f64,
+    pub significant: bool,
+}
+
+/// Bars and stations whose readings sit off the fit, and what to do about it.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct SystematicResiduals {
+    /// Every bar the ball-bar readings use (empty when the bar offsets are unknowns already).
+    pub bars: Vec<BarBias>,
+    /// Every station, when the data have more than one.
+    pub stations: Vec<StationBias>,
+    /// The threshold of `significant` ([`SYSTEMATIC_Z`]).
+    pub threshold_z: f64,
+    /// One sentence per finding: the bar or station, its figure, the remedy.
+    pub hints: Vec<String>,
+}
+
+/// The diagnosis of `problem`'s residuals at the solution `params`, with the solution's
+/// uncertainty (its free set and covariance; without it the bars are not tested).
+pub fn systematic_residuals(
+    problem: &Problem,
+    params: &[f64],
+    unc: Option<&Uncertainty>,
+) -> SystematicResiduals {
+    let weighted = all_residuals(problem, params);
+    let mut out = SystematicResiduals {
+        threshold_z: SYSTEMATIC_Z,
+        ..Default::default()
+    };
+    if !problem.identify_bar_offsets {
+        out.bars = bar_biases(problem, params, unc, &weighted);
+    }
+    if problem.data.station_names.len() > 1 {
+        out.stations = station_biases(problem, &weighted);
+    }
+    let flagged: Vec<String> = out
+        .bars
+        .iter()
+        .filter(|b| b.significant)
+        .map(|b| {
+            format!(
+                "{} ({:+.3} +- {:.3} mm, z = {:.1})",
+                b.bar,
+                b.offset_mm.unwrap_or(0.0),
+                b.offset_sigma_mm.unwrap_or(0.0),
+                b.z.unwrap_or(0.0)
+            )
+        })
+        .collect();
+    if !flagged.is_empty() {
+        out.hints.push(format!(
+            "the residuals correlate with the bar: freeing its length offset would find {}; \
+             check the bar's reference length or calibrate with --identify-bar-offsets",
+            flagged.join(", ")
+        ));
+    }
+    if let [only] = out.bars.as_slice()
+        && only.offset_mm.is_none()
+    {
+        out.hints.push(format!(
+            "one bar ({}) only: an error in its reference length is taken up by the link lengths \
+             and cannot show in the residuals; its setting must be right (a second bar would \
+             tell)",
+            only.bar
+        ));
+    }
+    for st in out.stations.iter().filter(|st| st.significant) {
+        let [x, y, z] = st.mean_mm;
+        out.hints.push(format!(
+            "the readings of station {} sit off the fit by ({x:+.4}, {y:+.4}, {z:+.4}) mm on \
+             average (z = {:.1}): check that station's set-up, or keep its frame free",
+            st.station, st.z
+        ));
+    }
+    out
+}
+
+/// Per bar: the score test of its offset over the free columns.
+fn bar_biases(
+    problem: &Problem,
+    params: &[f64],
+    unc: Option<&Uncertainty>,
+    weighted: &[f64],
+) -> Vec<BarBias> {
+    let n_bars = problem.fixture.bars.len();
+    // `(J^T J)^+` of the free columns: the covariance without its `s^2`.
+    let (cols, pinv, s) = match unc {
+        Some(u) if u.residual_sigma.is_finite() && u.residual_sigma > 0.0 => {
+            let s = u.residual_sigma;
+            let cols: Vec<usize> = (0..problem.n_params()).filter(|&i| u.free.is_free(i)).collect();
+            (cols, Some(&u.covariance / (s * s)), s)
+        }
+        _ => (Vec::new(), None, 1.0),
+    };
+    let p = cols.len();
+    let np = problem.n_params();
+    // Per bar: readings, sum of physical residuals and their squares, a^T r, a^T a, J^T a.
+    let mut count = vec![0usize; n_bars];
+    let (mut sum, mut sq) = (vec![0.0; n_bars], vec![0.0; n_bars]);
+    let (mut g, mut aa) = (vec![0.0; n_bars], vec![0.0; n_bars]);
+    let mut u = vec![DVector::<f64>::zeros(p); n_bars];
+    let chain = problem.chain(params);
+    let mut ws = Workspace::new(&chain);
+    let (mut res, mut jac) = (Vec::new(), Vec::new());
+    let n = problem.data.len();
+    const CHUNK: usize = 2048;
+    let mut row0 = 0;
+    for start in (0..n).step_by(CHUNK) {
+        let range = start..(start + CHUNK).min(n);
+        res.clear();
+        jac.clear();
+        let want_rows = if pinv.is_some() { Some(&mut jac) } else { None };
+        problem.evaluate_rows(&chain, &mut ws, params, range.clone(), &mut res, want_rows);
+        let mut row = 0;
+        for i in range {
+            let obs = problem.data.reading(i).observation;
+            for k in 0..obs.dim() {
+                if let Observation::BallBar { bar, .. } = obs
+                    && bar < n_bars
+                {
+                    let sigma = problem.sigmas.row_sigma(&obs, 0);
+                    let r = weighted[row0 + row];
+                    count[bar] += 1;
+                    sum[bar] += r * sigma;
+                    sq[bar] += (r * sigma).powi(2);
+                    // The offset's weighted column is 1 / sigma on the bar's rows.
+                    g[bar] += r / sigma;
+                    aa[bar] += 1.0 / (sigma * sigma);
+                    for (a, &c) in cols.iter().enumerate() {
+                        u[bar][a] += jac[(row + k) * np + c] / sigma;
+                    }
+                }
+            }
+            row += obs.dim();
+        }
+        row0 += row;
+    }
+    (0..n_bars)
+        .filter(|&b| count[b] > 0)
+        .map(|b| {
+            let nb = count[b] as f64;
+            // What the free columns leave of the offset's column (its squared norm).
+            let d = pinv
+                .as_ref()
+                .map_or(0.0, |m| aa[b] - (u[b].transpose() * m * &u[b])[(0, 0)]);
+            let testable = d > 1e-6 * aa[b];
+            let offset = testable.then(|| -g[b] / d);
+            let sigma = testable.then(|| s / d.sqrt());
+            let z = offset.zip(sigma).map(|(o, sg)| o / sg);
+            BarBias {
+                bar: problem.fixture.bars[b].name.clone(),
+                readings: count[b],
+                mean_mm: sum[b] / nb,
+                rms_mm: (sq[b] / nb).sqrt(),
+                offset_mm: offset,
+                offset_sigma_mm: sigma,
+                z,
+                significant: z.is_some_and(|z| z.abs() >= SYSTEMATIC_Z),
+            }
+        })
+        .collect()
+}
+
+/// Per station: the mean 3-D residual of its position, pose and socket readings.
+fn station_biases(problem: &Problem, weighted: &[f64]) -> Vec<StationBias> {
+    let names = &problem.data.station_names;
+    let mut acc = vec![(0usize, Vector3::zeros(), Vector3::zeros()); names.len()];
+    for b in problem.row_blocks() {
+        let obs = problem.data.reading(b.reading).observation;
+        let three_d = matches!(
+            obs,
+            Observation::Position { .. } | Observation::Pose { .. } | Observation::Socket { .. }
+        );
+        if !three_d {
+            continue;
+        }
+        let v = Vector3::from_fn(|k, _| {
+            weighted[b.first_row + k] * problem.sigmas.row_sigma(&obs, k)
+        });
+        let a = &mut acc[problem.data.station(b.reading)];
+        a.0 += 1;
+        a.1 += v;
+        a.2 += v.component_mul(&v);
+    }
+    names
+        .iter()
+        .zip(acc)
+        .filter(|(_, a)| a.0 > 1)
+        .map(|(name, (n, sum, sq))| {
+            let nf = n as f64;
+            let mean = sum / nf;
+            let z = (0..3)
+                .map(|k| {
+                    let var = (sq[k] / nf - mean[k] * mean[k]).max(0.0);
+                    let se = (var / nf).sqrt();
+                    if se > 0.0 { mean[k].abs() / se } else { 0.0 }
+                })
+                .fold(0.0, f64::max);
+            StationBias {
+                station: name.clone(),
+                readings: n,
+                mean_mm: [mean.x, mean.y, mean.z],
+                z,
+                significant: z >= SYSTEMATIC_Z,
+            }
+        })
+        .collect()
+}
