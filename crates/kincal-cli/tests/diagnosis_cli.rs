@@ -210,3 +210,41 @@ fn no_file_kincal_writes_holds_a_negative_zero() {
     }
     assert!(negative_zeros(&exported).is_empty(), "{exported}");
 }
+
+#[test]
+fn readings_are_named_by_their_csv_line_everywhere() {
+    // Comments and blank lines count as lines: the 20th reading sits on line 24.
+    let text = simulate(&plan("bar460"), "lines", &[]);
+    let mut lines: Vec<String> = text.lines().map(str::to_string).collect();
+    lines.insert(1, "# a comment".into());
+    lines.insert(2, String::new());
+    lines.insert(3, "# another".into());
+    let header: Vec<&str> = lines[0].split(',').collect();
+    let length = header.iter().position(|h| *h == "length_mm").unwrap();
+    let (bumped_line, bumped_number) = (24, 20);
+    let mut cells: Vec<String> = lines[bumped_line - 1]
+        .split(',')
+        .map(str::to_string)
+        .collect();
+    cells[length] = format!("{}", cells[length].parse::<f64>().unwrap() + 1.0);
+    lines[bumped_line - 1] = cells.join(",");
+    let data = SCRATCH.path("bumped.csv");
+    std::fs::write(&data, lines.join("\n") + "\n").unwrap();
+
+    let report = calibrate_json(&data, &[]);
+    let worst = &report["outliers"][0]["reading"];
+    assert_eq!(worst["line"], bumped_line, "{worst}");
+    assert_eq!(worst["number"], bumped_number, "{worst}");
+    let out_model = SCRATCH.path("cal-lines.toml");
+    let text = support::stdout(&run(&[
+        "calibrate",
+        "--data",
+        s(&data),
+        "--out",
+        s(&out_model),
+        "--allow-unusable",
+    ]));
+    let table = &text[text.find("largest first").expect("an outlier table")..];
+    let first_row = table.lines().nth(2).unwrap();
+    assert!(first_row.contains(&format!("line {bumped_line}")), "{table}");
+}

@@ -697,7 +697,7 @@ fn planned_shells_with_bumped_bars_robust_losses_hold_and_name_them() {
     want.sort_unstable();
     assert_eq!(found, want);
     for o in &outliers {
-        let &(_, d) = bumped.iter().find(|&&(i, _)| i == o.reading).unwrap();
+        let &(_, d) = bumped.iter().find(|&&(i, _)| i == o.index).unwrap();
         assert!(
             (o.size_mm - d.abs()).abs() < 0.1,
             "pose {}: reported {:.3} mm, bumped {d:.3} mm",

@@ -460,11 +460,11 @@ fn robust_losses_resist_gross_outliers() {
     assert!(
         outliers
             .iter()
-            .all(|o| dirty.reading(o.reading) != clean.reading(o.reading))
+            .all(|o| dirty.reading(o.index) != clean.reading(o.index))
     );
     assert_eq!(
         outliers[0].pose_id,
-        dirty.reading(outliers[0].reading).pose_id
+        dirty.reading(outliers[0].index).pose_id
     );
 }
 

@@ -409,15 +409,15 @@ fn outliers_text(report: &CalibrationReport) -> String {
     if !report.outliers.is_empty() {
         let _ = writeln!(
             s,
-            "largest first (size in stated sigmas and in mm):\n{:>8} {:>8} {:>12} {:>12}",
-            "row", "pose", "size (sigma)", "size (mm)"
+            "largest first (size in stated sigmas and in mm):\n{:>14} {:>8} {:>12} {:>12}",
+            "reading", "pose", "size (sigma)", "size (mm)"
         );
         for o in report.outliers.iter().take(MAX_LISTED) {
-            // Data rows are numbered from 1, like the CSV's readings.
+            // The CSV line where the data came from a file, else the 1-based reading number.
             let _ = writeln!(
                 s,
-                "{:>8} {:>8} {:>12.2} {:>12.4}",
-                o.reading + 1,
+                "{:>14} {:>8} {:>12.2} {:>12.4}",
+                o.reading.to_string(),
                 o.pose_id,
                 o.size_sigma,
                 o.size_mm

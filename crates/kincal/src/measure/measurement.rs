@@ -80,6 +80,38 @@ impl Observation {
     }
 }
 
+/// A reading as a user finds it: its line in the CSV it was read from, else (a data set made in
+/// memory) its 1-based number. Every report and error names readings so (`line 12`,
+/// `reading 3`); the JSON has both fields.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+pub struct ReadingRef {
+    /// 1-based position in the data set.
+    pub number: usize,
+    /// The line of the measurement CSV (1-based, the header and comments counted); `None` for a
+    /// reading made in memory.
+    pub line: Option<usize>,
+}
+
+impl std::fmt::Display for ReadingRef {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self.line {
+            Some(line) => write!(f, "line {line}"),
+            None => write!(f, "reading {}", self.number),
+        }
+    }
+}
+
+/// The source line of each reading. Where a reading came from is not what it is: two data sets
+/// with the same readings are equal whatever their lines.
+#[derive(Clone, Debug, Default)]
+struct SourceLines(Vec<usize>);
+
+impl PartialEq for SourceLines {
+    fn eq(&self, _: &SourceLines) -> bool {
+        true
+    }
+}
+
 /// One reading: the robot pose id it was taken at and what was observed.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Reading {
@@ -105,6 +137,8 @@ pub struct Dataset {
     stations: Vec<usize>,
     /// Names of the stations the readings name, in order of first appearance.
     pub station_names: Vec<String>,
+    /// The CSV line of the first `lines.len()` readings (empty for data made in memory).
+    lines: SourceLines,
 }
 
 impl Dataset {
@@ -169,6 +203,20 @@ impl Dataset {
     pub fn station(&self, i: usize) -> usize {
         self.stations.get(i).copied().unwrap_or(0)
     }
+    /// Records that the last reading pushed came from line `line` of its file (readings before
+    /// it without a line keep none).
+    pub fn set_last_line(&mut self, line: usize) {
+        if self.lines.0.len() + 1 == self.readings.len() {
+            self.lines.0.push(line);
+        }
+    }
+    /// Reading `i` as a user finds it: its CSV line, else its 1-based number.
+    pub fn reading_ref(&self, i: usize) -> ReadingRef {
+        ReadingRef {
+            number: i + 1,
+            line: self.lines.0.get(i).copied(),
+        }
+    }
     /// Whether any reading names a station.
     pub fn has_stations(&self) -> bool {
         !self.station_names.is_empty()
@@ -209,8 +257,13 @@ impl Dataset {
         out.extra_names = self.extra_names.clone();
         out.station_names = self.station_names.clone();
         let w = self.extra_names.len();
+        let mut lines_kept = true;
         for i in 0..self.len() {
             if keep(i, &self.readings[i]) {
+                match self.lines.0.get(i) {
+                    Some(&l) if lines_kept => out.lines.0.push(l),
+                    _ => lines_kept = false,
+                }
                 out.q.extend_from_slice(self.q(i));
                 out.readings.push(self.readings[i]);
                 out.extra_values
@@ -221,5 +274,45 @@ impl Dataset {
             }
         }
         out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn reading(pose_id: u64) -> Reading {
+        Reading {
+            pose_id,
+            observation: Observation::Prior {
+                unknown: 0,
+                value: 0.0,
+                sigma: 1.0,
+            },
+        }
+    }
+
+    #[test]
+    fn readings_are_named_by_line_when_they_have_one_else_by_number() {
+        let mut data = Dataset::new(1);
+        data.push(&[0.0], reading(1));
+        data.set_last_line(7);
+        data.push(&[0.0], reading(2));
+        data.set_last_line(9);
+        data.push(&[0.0], reading(3));
+        assert_eq!(data.reading_ref(0).to_string(), "line 7");
+        assert_eq!(data.reading_ref(1).to_string(), "line 9");
+        // Made in memory: its 1-based number, said as such.
+        assert_eq!(data.reading_ref(2).to_string(), "reading 3");
+        let kept = data.filter(|i, _| i != 0);
+        assert_eq!(kept.reading_ref(0).line, Some(9));
+        assert_eq!(kept.reading_ref(0).number, 1);
+        assert_eq!(kept.reading_ref(1).line, None);
+        // Lines do not make readings differ.
+        let mut plain = Dataset::new(1);
+        for p in 1..=3 {
+            plain.push(&[0.0], reading(p));
+        }
+        assert_eq!(plain, data);
     }
 }

@@ -10,7 +10,7 @@
 use std::ops::Range;
 
 use crate::measure::fixture::Fixture;
-use crate::measure::measurement::{Dataset, Observation};
+use crate::measure::measurement::{Dataset, Observation, ReadingRef};
 use crate::measure::residual::{NoiseSigmas, weighted_residuals};
 use crate::measure::station_residual::{Columns, station_rows};
 use crate::measure::stations::{CellState, Stations};
@@ -33,19 +33,19 @@ pub enum ProblemError {
     NotFinite { field: String, value: f64 },
     #[error("noise sigma {field} = {value} is outside the accepted range [1e-6, 1e3] (mm or deg)")]
     BadSigma { field: &'static str, value: f64 },
-    #[error("reading {reading}: {field} {index} does not exist (the fixture has {available})")]
+    #[error("{reading}: {field} {index} does not exist (the fixture has {available})")]
     BadIndex {
-        reading: usize,
+        reading: ReadingRef,
         field: &'static str,
         index: usize,
         available: usize,
     },
     #[error(
-        "reading {reading}: the Jacobian has a non-finite entry for {param} (check its joint readings)"
+        "{reading}: the Jacobian has a non-finite entry for {param} (check its joint readings)"
     )]
-    NonFiniteJacobian { reading: usize, param: String },
-    #[error("reading {reading}: {what}")]
-    Stations { reading: usize, what: String },
+    NonFiniteJacobian { reading: ReadingRef, param: String },
+    #[error("{reading}: {what}")]
+    Stations { reading: ReadingRef, what: String },
     #[error("the data name station {name:?} as station {index}, the set-up has {found:?} there")]
     StationMismatch {
         index: usize,
@@ -243,14 +243,17 @@ impl<'a> Problem<'a> {
                 Ok(())
             } else {
                 Err(ProblemError::BadIndex {
-                    reading: i,
+                    reading: self.data.reading_ref(i),
                     field,
                     index,
                     available,
                 })
             }
         };
-        let bad = |what: String| ProblemError::Stations { reading: i, what };
+        let bad = |what: String| ProblemError::Stations {
+            reading: self.data.reading_ref(i),
+            what,
+        };
         let station = self.data.station(i);
         check(
             "station",

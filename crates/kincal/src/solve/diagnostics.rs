@@ -3,7 +3,7 @@
 
 use serde::Serialize;
 
-use crate::measure::measurement::ObservationKind;
+use crate::measure::measurement::{ObservationKind, ReadingRef};
 use crate::measure::problem::Problem;
 use crate::solve::normal::all_residuals;
 
@@ -134,8 +134,11 @@ pub fn row_sigmas(problem: &Problem) -> Vec<f64> {
 /// One reading whose weighted residual is beyond the outlier threshold.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Outlier {
-    /// Index of the reading in the data set.
-    pub reading: usize,
+    /// Position of the reading in the data set (0-based, for code; not in the JSON).
+    #[serde(skip)]
+    pub index: usize,
+    /// The reading as a user finds it: its CSV line, else its 1-based number.
+    pub reading: ReadingRef,
     /// The planned pose the reading belongs to.
     pub pose_id: u64,
     /// Norm of the weighted residual block (in sigma).
@@ -170,7 +173,8 @@ pub fn find_outliers(problem: &Problem, weighted: &[f64], threshold_sigma: f64) 
                 .sum::<f64>()
                 .sqrt();
             out.push(Outlier {
-                reading: b.reading,
+                index: b.reading,
+                reading: problem.data.reading_ref(b.reading),
                 pose_id: reading.pose_id,
                 size_sigma,
                 size_mm,
@@ -226,7 +230,8 @@ pub fn inlier_fit(problem: &Problem, params: &[f64], scale_sigma: f64, rank: usi
 /// One scalar residual row at the solution, in its physical unit, with the reading it came from.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct RowResidual {
-    /// Index of the reading in the data set (0-based).
+    /// Position of the reading in the data set (0-based, for code; not in the JSON).
+    #[serde(skip)]
     pub reading: usize,
     pub kind: ResidualKind,
     /// `measured - computed` (mm or deg).

@@ -58,7 +58,7 @@ pub enum ExperimentIssue {
     LengthsNotPositive {
         count: usize,
         total: usize,
-        example_reading: usize,
+        example_reading: crate::measure::measurement::ReadingRef,
         example_length_mm: f64,
     },
 }
@@ -152,8 +152,8 @@ impl fmt::Display for ExperimentIssue {
                 example_length_mm,
             } => write!(
                 f,
-                "{count} of {total} ball-bar lengths are zero or negative (reading \
-                 {example_reading}: {example_length_mm} mm), which no bar can read: the fit \
+                "{count} of {total} ball-bar lengths are zero or negative ({example_reading}: \
+                 {example_length_mm} mm), which no bar can read: the fit \
                  cannot match them; check the length column and its unit"
             ),
         }
@@ -252,7 +252,7 @@ pub fn experiment_limits(problem: &Problem) -> ExperimentLimits {
                 .iter()
                 .filter(|r| matches!(r.observation, Observation::BallBar { .. }))
                 .count(),
-            example_reading: reading,
+            example_reading: problem.data.reading_ref(reading),
             example_length_mm: length_mm,
         });
     }

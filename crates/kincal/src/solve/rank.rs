@@ -123,9 +123,11 @@ pub fn scaled_factor(
                         .map(|r| r.observation.dim())
                         .sum();
                     return Err(ProblemError::NonFiniteJacobian {
-                        reading: problem
-                            .reading_of_row(first_row + row)
-                            .unwrap_or(range.start),
+                        reading: problem.data.reading_ref(
+                            problem
+                                .reading_of_row(first_row + row)
+                                .unwrap_or(range.start),
+                        ),
                         param: problem.param_name(col),
                     });
                 }

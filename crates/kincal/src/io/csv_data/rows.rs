@@ -158,6 +158,7 @@ impl<'a> Rows<'a> {
         self.extra
             .extend(layout.extras.iter().map(|&c| rec.get(c).to_string()));
         self.data.push_with_extra(&self.q, reading, &self.extra);
+        self.data.set_last_line(line);
         if let Some(c) = layout.col(Col::Station) {
             let name = trim(rec.get(c));
             if !name.is_empty() {

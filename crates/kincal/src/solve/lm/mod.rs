@@ -66,7 +66,7 @@ fn first_non_finite(problem: &Problem, params: &[f64]) -> SolveError {
         })
         .map_or(0, |b| b.reading);
     SolveError::NonFiniteResidual {
-        reading,
+        reading: problem.data.reading_ref(reading),
         pose_id: problem.data.reading(reading).pose_id,
     }
 }

@@ -112,8 +112,11 @@ pub enum SolveError {
     NothingFree,
     #[error("starting parameter {name} is not finite ({value})")]
     NonFiniteStart { name: String, value: f64 },
-    #[error("reading {reading} (pose {pose_id}) gives a non-finite residual at the start")]
-    NonFiniteResidual { reading: usize, pose_id: u64 },
+    #[error("{reading} (pose {pose_id}) gives a non-finite residual at the start")]
+    NonFiniteResidual {
+        reading: crate::measure::measurement::ReadingRef,
+        pose_id: u64,
+    },
     #[error("the free set covers {got} unknowns, the problem has {expected}")]
     FreeSetLength { expected: usize, got: usize },
     #[error("option {field}: {reason}")]
