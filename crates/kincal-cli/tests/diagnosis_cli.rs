@@ -30,7 +30,15 @@ fn plan(bar: &str) -> PathBuf {
 /// Simulated readings (seed 1: the same robot for every plan) of `plan`, as CSV text.
 fn simulate(plan: &Path, tag: &str, extra: &[&str]) -> String {
     let out = SCRATCH.path(&format!("sim-{tag}.csv"));
-    let mut args = vec!["simulate", "--plan", s(plan), "--seed", "1", "--out", s(&out)];
+    let mut args = vec![
+        "simulate",
+        "--plan",
+        s(plan),
+        "--seed",
+        "1",
+        "--out",
+        s(&out),
+    ];
     args.extend_from_slice(extra);
     ok(&args);
     std::fs::read_to_string(out).unwrap()
@@ -196,7 +204,10 @@ fn negative_zeros(text: &str) -> Vec<String> {
 
 #[test]
 fn no_file_kincal_writes_holds_a_negative_zero() {
-    assert_eq!(negative_zeros("a -0 b -0.000 1e-0 -0e0 -0.1"), ["-0", "-0.000", "-0e0"]);
+    assert_eq!(
+        negative_zeros("a -0 b -0.000 1e-0 -0e0 -0.1"),
+        ["-0", "-0.000", "-0e0"]
+    );
     let urdf = SCRATCH.path("puma.urdf");
     let yaml = SCRATCH.path("puma.yaml");
     let toml = SCRATCH.path("puma.toml");
@@ -206,7 +217,11 @@ fn no_file_kincal_writes_holds_a_negative_zero() {
     let scales = urdf.with_extension("scales.toml");
     for path in [&urdf, &scales, &yaml, &toml] {
         let text = std::fs::read_to_string(path).unwrap();
-        assert!(negative_zeros(&text).is_empty(), "{}:\n{text}", path.display());
+        assert!(
+            negative_zeros(&text).is_empty(),
+            "{}:\n{text}",
+            path.display()
+        );
     }
     assert!(negative_zeros(&exported).is_empty(), "{exported}");
 }
@@ -246,5 +261,8 @@ fn readings_are_named_by_their_csv_line_everywhere() {
     ]));
     let table = &text[text.find("largest first").expect("an outlier table")..];
     let first_row = table.lines().nth(2).unwrap();
-    assert!(first_row.contains(&format!("line {bumped_line}")), "{table}");
+    assert!(
+        first_row.contains(&format!("line {bumped_line}")),
+        "{table}"
+    );
 }

@@ -436,9 +436,61 @@ pub fn emit(text: &str) -> Result<()> {
 /// `value` as a pretty JSON document of kind `kind` (`{"schema": "kincal.<kind>/1", ...}`),
 /// with a trailing newline.
 pub fn json_document<T: serde::Serialize + ?Sized>(kind: &str, value: &T) -> Result<String> {
-    let mut s = serde_json::to_string_pretty(&Versioned::new(kind, value))?;
+    let mut out = Vec::new();
+    let mut ser = serde_json::Serializer::with_formatter(&mut out, UnsignedZeros::default());
+    serde::Serialize::serialize(&Versioned::new(kind, value), &mut ser)?;
+    let mut s = String::from_utf8(out)?;
     s.push('\n');
     Ok(s)
+}
+
+/// serde_json's pretty printer with every `-0` written `0`: a negative zero is an artefact of
+/// arithmetic, not a figure.
+#[derive(Default)]
+struct UnsignedZeros(serde_json::ser::PrettyFormatter<'static>);
+
+impl serde_json::ser::Formatter for UnsignedZeros {
+    fn write_f64<W: ?Sized + std::io::Write>(&mut self, w: &mut W, v: f64) -> std::io::Result<()> {
+        self.0.write_f64(w, v + 0.0)
+    }
+    fn write_f32<W: ?Sized + std::io::Write>(&mut self, w: &mut W, v: f32) -> std::io::Result<()> {
+        self.0.write_f32(w, v + 0.0)
+    }
+    fn begin_array<W: ?Sized + std::io::Write>(&mut self, w: &mut W) -> std::io::Result<()> {
+        self.0.begin_array(w)
+    }
+    fn end_array<W: ?Sized + std::io::Write>(&mut self, w: &mut W) -> std::io::Result<()> {
+        self.0.end_array(w)
+    }
+    fn begin_array_value<W: ?Sized + std::io::Write>(
+        &mut self,
+        w: &mut W,
+        first: bool,
+    ) -> std::io::Result<()> {
+        self.0.begin_array_value(w, first)
+    }
+    fn end_array_value<W: ?Sized + std::io::Write>(&mut self, w: &mut W) -> std::io::Result<()> {
+        self.0.end_array_value(w)
+    }
+    fn begin_object<W: ?Sized + std::io::Write>(&mut self, w: &mut W) -> std::io::Result<()> {
+        self.0.begin_object(w)
+    }
+    fn end_object<W: ?Sized + std::io::Write>(&mut self, w: &mut W) -> std::io::Result<()> {
+        self.0.end_object(w)
+    }
+    fn begin_object_key<W: ?Sized + std::io::Write>(
+        &mut self,
+        w: &mut W,
+        first: bool,
+    ) -> std::io::Result<()> {
+        self.0.begin_object_key(w, first)
+    }
+    fn begin_object_value<W: ?Sized + std::io::Write>(&mut self, w: &mut W) -> std::io::Result<()> {
+        self.0.begin_object_value(w)
+    }
+    fn end_object_value<W: ?Sized + std::io::Write>(&mut self, w: &mut W) -> std::io::Result<()> {
+        self.0.end_object_value(w)
+    }
 }
 
 /// Writes `value` to stdout as a JSON document of kind `kind` ([`json_document`]).
@@ -517,6 +569,14 @@ mod tests {
         assert_eq!(trimmed(-0.0, 6), "0");
         assert_eq!(trimmed(1500.0, 6), "1500");
         assert_eq!(trimmed(0.0012345678, 6), "0.001235");
+    }
+
+    #[test]
+    fn json_documents_hold_no_negative_zero() {
+        let doc =
+            json_document("test", &serde_json::json!({"a": -0.0, "b": [-0.0, -1.5]})).unwrap();
+        assert!(!doc.contains("-0"), "{doc}");
+        assert!(doc.contains("-1.5"), "{doc}");
     }
 
     #[test]

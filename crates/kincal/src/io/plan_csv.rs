@@ -47,11 +47,12 @@ pub fn write_plan_csv(plan: &Plan, model: &Model, out: impl Write) -> Result<(),
             (p.chuck + 1).to_string(),
             (p.sphere + 1).to_string(),
             (p.bar + 1).to_string(),
-            p.shell_radius_mm.to_string(),
-            p.latitude_deg.to_string(),
-            p.longitude_deg.to_string(),
+            // `+ 0.0`: never `-0` in the file.
+            (p.shell_radius_mm + 0.0).to_string(),
+            (p.latitude_deg + 0.0).to_string(),
+            (p.longitude_deg + 0.0).to_string(),
         ];
-        rec.extend(p.q.iter().map(|v| v.to_string()));
+        rec.extend(p.q.iter().map(|v| (v + 0.0).to_string()));
         w.write_record(&rec).map_err(io)?;
     }
     w.flush().map_err(|e| IoError::os(path, "writing", &e))

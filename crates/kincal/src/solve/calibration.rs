@@ -14,12 +14,12 @@ use crate::solve::diagnostics::{
     point_error_statistics, residual_statistics,
 };
 use crate::solve::endpoint_prediction::{DataAccuracy, EndpointPrediction, PredictionSites};
+use crate::solve::experiment::{ExperimentIssue, experiment_limits};
 use crate::solve::gauge::Gauge;
 use crate::solve::identifiability::{
     self, Identifiability, IdentifiabilityError, IdentifiabilityOptions,
 };
 use crate::solve::lm::{self, CalibrationOptions, CalibrationSummary, SolveError};
-use crate::solve::experiment::{ExperimentIssue, experiment_limits};
 use crate::solve::sockets::{StationSocketFigures, socket_figures};
 use crate::solve::systematic::{SystematicResiduals, systematic_residuals};
 use crate::solve::timing::{StageClock, StageTimes};

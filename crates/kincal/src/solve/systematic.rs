@@ -136,7 +136,9 @@ fn bar_biases(
     let (cols, pinv, s) = match unc {
         Some(u) if u.residual_sigma.is_finite() && u.residual_sigma > 0.0 => {
             let s = u.residual_sigma;
-            let cols: Vec<usize> = (0..problem.n_params()).filter(|&i| u.free.is_free(i)).collect();
+            let cols: Vec<usize> = (0..problem.n_params())
+                .filter(|&i| u.free.is_free(i))
+                .collect();
             (cols, Some(&u.covariance / (s * s)), s)
         }
         _ => (Vec::new(), None, 1.0),
@@ -223,9 +225,8 @@ fn station_biases(problem: &Problem, weighted: &[f64]) -> Vec<StationBias> {
         if !three_d {
             continue;
         }
-        let v = Vector3::from_fn(|k, _| {
-            weighted[b.first_row + k] * problem.sigmas.row_sigma(&obs, k)
-        });
+        let v =
+            Vector3::from_fn(|k, _| weighted[b.first_row + k] * problem.sigmas.row_sigma(&obs, k));
         let a = &mut acc[problem.data.station(b.reading)];
         a.0 += 1;
         a.1 += v;
