@@ -569,7 +569,7 @@ fn bad_input_gives_errors_that_name_the_problem() {
     let problem = Problem::new(&model, &fixture, &data, NoiseSigmas::default());
     match analyze(&problem, model.params(), &opts) {
         Err(IdentifiabilityError::Problem(ProblemError::NonFiniteJacobian { reading, .. })) => {
-            assert_eq!(reading, PER_PAIRING)
+            assert_eq!((reading.number, reading.line), (PER_PAIRING + 1, None))
         }
         other => panic!("expected a non-finite Jacobian error, got {other:?}"),
     }

@@ -525,10 +525,16 @@ fn bad_input_gives_errors_not_panics() {
     assert_eq!(
         calibrate(&problem, &options),
         Err(SolveError::NonFiniteResidual {
-            reading: 42,
+            reading: kincal::measure::measurement::ReadingRef {
+                number: 43,
+                line: None
+            },
             pose_id: 42
         })
     );
+    // Made in memory, the reading is named by its 1-based number, said as such.
+    let err = calibrate(&problem, &options).unwrap_err().to_string();
+    assert!(err.starts_with("reading 43 (pose 42)"), "{err}");
 
     let problem = Problem::new(&s.design, &s.fixture, &bad, sigmas);
     let unknown = problem
