@@ -520,7 +520,7 @@ fn all_zero_length_bars_are_named_and_never_usable() {
     assert!(
         report.notes.iter().any(
             |n| n.contains("200 of 200 ball-bar lengths are zero or negative")
-                && n.contains("reading 0: 0 mm")
+                && n.contains("reading 1: 0 mm")
         ),
         "{:#?}",
         report.notes

@@ -721,7 +721,11 @@ fn readings_that_do_not_fit_the_set_up_are_errors_not_panics() {
     let err = calibrate(&problem, &options).unwrap_err();
     assert!(matches!(err, SolveError::Problem(_)), "{err:?}");
     let text = err.to_string();
-    assert!(text.contains("17") && text.contains("chuck"), "{text}");
+    // The 18th reading, said as such (it was made in memory).
+    assert!(
+        text.contains("reading 18") && text.contains("chuck"),
+        "{text}"
+    );
 }
 
 /// The solver accumulates only the free columns while it steps (the kernel's free block is bit

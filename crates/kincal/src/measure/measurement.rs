@@ -88,7 +88,8 @@ pub struct ReadingRef {
     /// 1-based position in the data set.
     pub number: usize,
     /// The line of the measurement CSV (1-based, the header and comments counted); `None` for a
-    /// reading made in memory.
+    /// reading made in memory (then left out of the JSON).
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub line: Option<usize>,
 }
 
