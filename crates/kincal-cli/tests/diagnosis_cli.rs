@@ -44,25 +44,37 @@ fn simulate(plan: &Path, tag: &str, extra: &[&str]) -> String {
     std::fs::read_to_string(out).unwrap()
 }
 
-/// The readings on both bars in one file, bar460's lengths read `shift_mm` off (its pose ids
-/// moved past bar610's so that no reading repeats another).
-fn two_bar_data(shift_mm: f64, name: &str) -> PathBuf {
-    let a = simulate(&plan("bar460"), "460", &[]);
-    let b = simulate(&plan("bar610"), "610", &[]);
-    let header: Vec<&str> = a.lines().next().unwrap().split(',').collect();
+/// One plan on both bars (bar610's points numbered after bar460's), simulated once: the same
+/// robot, independent noise; bar460's lengths then read `shift_mm` off.
+fn two_bar_data(shift_mm: f64, noise: &[&str], name: &str) -> PathBuf {
+    let (a, b) = (plan("bar460"), plan("bar610"));
+    let (a, b) = (
+        std::fs::read_to_string(a).unwrap(),
+        std::fs::read_to_string(b).unwrap(),
+    );
+    let points = a.lines().skip(1).filter(|l| !l.is_empty()).count();
+    let mut both: Vec<String> = a.lines().map(str::to_string).collect();
+    for line in b.lines().skip(1).filter(|l| !l.is_empty()) {
+        let (index, rest) = line.split_once(',').unwrap();
+        both.push(format!(
+            "{},{rest}",
+            index.parse::<usize>().unwrap() + points
+        ));
+    }
+    let plan = SCRATCH.path(&format!("plan-both-{name}"));
+    std::fs::write(&plan, both.join("\n") + "\n").unwrap();
+    let text = simulate(&plan, name, noise);
+    let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
     let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
-    let (pose, bar, length) = (col("pose"), col("bar"), col("length_mm"));
-    let mut out = vec![a.lines().next().unwrap().to_string()];
-    for (text, pose_add) in [(&a, 10_000u64), (&b, 0)] {
-        for line in text.lines().skip(1).filter(|l| !l.starts_with('#')) {
-            let mut cells: Vec<String> = line.split(',').map(str::to_string).collect();
-            cells[pose] = (cells[pose].parse::<u64>().unwrap() + pose_add).to_string();
-            if cells[bar] == "bar460" {
-                let l: f64 = cells[length].parse().unwrap();
-                cells[length] = format!("{}", l + shift_mm);
-            }
-            out.push(cells.join(","));
+    let (bar, length) = (col("bar"), col("length_mm"));
+    let mut out = vec![text.lines().next().unwrap().to_string()];
+    for line in text.lines().skip(1).filter(|l| !l.starts_with('#')) {
+        let mut cells: Vec<String> = line.split(',').map(str::to_string).collect();
+        if cells[bar] == "bar460" {
+            let l: f64 = cells[length].parse().unwrap();
+            cells[length] = format!("{}", l + shift_mm);
         }
+        out.push(cells.join(","));
     }
     let path = SCRATCH.path(name);
     std::fs::write(&path, out.join("\n") + "\n").unwrap();
@@ -112,7 +124,7 @@ fn parameter<'a>(report: &'a Value, name: &str) -> &'a Value {
 #[test]
 fn a_bar_whose_length_is_off_is_named_and_its_offset_recovered() {
     // The bar is 0.5 mm longer than stated: its readings are 0.5 mm short of the true distance.
-    let off = two_bar_data(-0.5, "bar-off.csv");
+    let off = two_bar_data(-0.5, &[], "bar-off.csv");
     let report = calibrate_json(&off, &[]);
     let h = hints(&report);
     assert!(
@@ -153,10 +165,16 @@ fn a_bar_whose_length_is_off_is_named_and_its_offset_recovered() {
     assert!(hints(&freed).is_empty(), "{:?}", hints(&freed));
 
     // Clean data: no hint, every bar within the threshold.
-    let clean = calibrate_json(&two_bar_data(0.0, "bars-clean.csv"), &[]);
-    assert!(hints(&clean).is_empty(), "{:?}", hints(&clean));
-    for b in clean["systematic"]["bars"].as_array().unwrap() {
-        assert_eq!(b["significant"], false, "{b}");
+    // Clean data, and noise-free data (where offset and scatter are rounding): no hint.
+    for (noise, name) in [
+        (&[][..], "bars-clean.csv"),
+        (&["--noise", "none"][..], "bars-exact.csv"),
+    ] {
+        let clean = calibrate_json(&two_bar_data(0.0, noise, name), &[]);
+        assert!(hints(&clean).is_empty(), "{name}: {:?}", hints(&clean));
+        for b in clean["systematic"]["bars"].as_array().unwrap() {
+            assert_eq!(b["significant"], false, "{name}: {b}");
+        }
     }
 }
 

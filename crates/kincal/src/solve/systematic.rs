@@ -20,6 +20,10 @@ use crate::solve::uncertainty::Uncertainty;
 /// (z about normal) flag a bar about once in 2000 fits.
 pub const SYSTEMATIC_Z: f64 = 3.5;
 
+/// ... and whose offset (or mean) is at least this fraction of the stated sigma: on noise-free
+/// data both the offset and its scatter are rounding, and their ratio means nothing.
+pub const SYSTEMATIC_MIN_SIGMA_FRACTION: f64 = 0.1;
+
 /// A bar's readings tested for a length offset the fit lacks.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct BarBias {
@@ -34,7 +38,8 @@ pub struct BarBias {
     pub offset_sigma_mm: Option<f64>,
     /// `offset_mm / offset_sigma_mm`.
     pub z: Option<f64>,
-    /// `|z| >= SYSTEMATIC_Z`.
+    /// `|z| >= SYSTEMATIC_Z` and `|offset_mm|` at least [`SYSTEMATIC_MIN_SIGMA_FRACTION`] of
+    /// the stated ball-bar sigma.
     pub significant: bool,
 }
 
@@ -206,7 +211,10 @@ fn bar_biases(
                 offset_mm: offset,
                 offset_sigma_mm: sigma,
                 z,
-                significant: z.is_some_and(|z| z.abs() >= SYSTEMATIC_Z),
+                significant: z.is_some_and(|z| z.abs() >= SYSTEMATIC_Z)
+                    && offset.is_some_and(|o| {
+                        o.abs() >= SYSTEMATIC_MIN_SIGMA_FRACTION * problem.sigmas.ballbar_mm
+                    }),
             }
         })
         .collect()
@@ -215,7 +223,7 @@ fn bar_biases(
 /// Per station: the mean 3-D residual of its position, pose and socket readings.
 fn station_biases(problem: &Problem, weighted: &[f64]) -> Vec<StationBias> {
     let names = &problem.data.station_names;
-    let mut acc = vec![(0usize, Vector3::zeros(), Vector3::zeros()); names.len()];
+    let mut acc = vec![(0usize, Vector3::zeros(), Vector3::zeros(), 0.0); names.len()];
     for b in problem.row_blocks() {
         let obs = problem.data.reading(b.reading).observation;
         let three_d = matches!(
@@ -231,14 +239,16 @@ fn station_biases(problem: &Problem, weighted: &[f64]) -> Vec<StationBias> {
         a.0 += 1;
         a.1 += v;
         a.2 += v.component_mul(&v);
+        a.3 += problem.sigmas.row_sigma(&obs, 0);
     }
     names
         .iter()
         .zip(acc)
         .filter(|(_, a)| a.0 > 1)
-        .map(|(name, (n, sum, sq))| {
+        .map(|(name, (n, sum, sq, sigma_sum))| {
             let nf = n as f64;
-            let mean = sum / nf;
+            let mean: Vector3<f64> = sum / nf;
+            let big_enough = mean.amax() >= SYSTEMATIC_MIN_SIGMA_FRACTION * sigma_sum / nf;
             let z = (0..3)
                 .map(|k| {
                     let var = (sq[k] / nf - mean[k] * mean[k]).max(0.0);
@@ -251,7 +261,7 @@ fn station_biases(problem: &Problem, weighted: &[f64]) -> Vec<StationBias> {
                 readings: n,
                 mean_mm: [mean.x, mean.y, mean.z],
                 z,
-                significant: z >= SYSTEMATIC_Z,
+                significant: z >= SYSTEMATIC_Z && big_enough,
             }
         })
         .collect()
