@@ -147,7 +147,7 @@ fn site_configurations(
         PredictionSites::Workspace { n, seed } => {
             use rand::RngExt;
             let mut rng = crate::random::rng_from_seed(seed);
-            let joints = problem.model.joints();
+            let joints: Vec<&crate::model::Joint> = problem.model.reading_joints().collect();
             let m = n_readings.max(1);
             (0..n)
                 .map(|k| {

@@ -1,16 +1,19 @@
 //! Helpers the library's integration tests share: seeded random joint readings and noise, and
-//! the model a solve's unknowns describe. Each test file uses a part.
+//! the model a solve's unknowns describe, an independent URDF forward kinematics ([`urdf_fk`]).
+//! Each test file uses a part.
 #![allow(dead_code)]
+
+pub mod urdf_fk;
 
 use kincal::model::Model;
 use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 
-/// Joint readings drawn uniformly within the model's limits (deg, mm for prismatic joints).
+/// Joint readings (the actuated joints') drawn uniformly within the model's limits (deg, mm for
+/// prismatic joints).
 pub fn random_q(model: &Model, rng: &mut ChaCha8Rng) -> Vec<f64> {
     model
-        .joints()
-        .iter()
+        .reading_joints()
         .map(|j| rng.random_range(j.lower..j.upper))
         .collect()
 }
@@ -19,8 +22,7 @@ pub fn random_q(model: &Model, rng: &mut ChaCha8Rng) -> Vec<f64> {
 /// of the wrap-around at 180 deg.
 pub fn random_q_within(model: &Model, rng: &mut ChaCha8Rng, limit: f64) -> Vec<f64> {
     model
-        .joints()
-        .iter()
+        .reading_joints()
         .map(|j| rng.random_range(j.lower.max(-limit)..j.upper.min(limit)))
         .collect()
 }

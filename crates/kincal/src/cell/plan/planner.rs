@@ -59,6 +59,8 @@ pub(super) enum Stage {
 
 pub(super) struct Planner<'a> {
     pub(super) model: &'a Model,
+    /// The actuated joints (the readings' and the joint Jacobian's columns).
+    pub(super) reading_joints: Vec<Joint>,
     /// The same robot with joint limits opened wide, to tell limits from reach.
     pub(super) relaxed: Model,
     pub(super) chain: Chain,
@@ -87,6 +89,7 @@ impl<'a> Planner<'a> {
         let ws = Workspace::new(&chain);
         Planner {
             model,
+            reading_joints: model.reading_joints().cloned().collect(),
             relaxed,
             chain,
             ws,
@@ -149,7 +152,7 @@ impl<'a> Planner<'a> {
         signed_manipulability(
             &self.chain,
             &self.ws,
-            self.model.joints(),
+            &self.reading_joints,
             self.opts.characteristic_length_mm,
         )
     }
@@ -357,7 +360,8 @@ pub(super) fn narrowed_models(
                 ..j.clone()
             })
             .collect();
-        Model::try_new(model.name(), joints, model.params().to_vec())
+        model
+            .with_joint_limits(&joints)
             .map_err(|e| PlanError::InvalidOptions(e.to_string()))
     };
     let narrowed = with_limits(-opts.joint_limit_margin)?;

@@ -27,8 +27,7 @@ pub fn plan_shells(
     };
     let bar = &fixture.bars[opts.bar];
     let mid_q: Vec<f64> = narrowed
-        .joints()
-        .iter()
+        .reading_joints()
         .map(|j| 0.5 * (j.lower + j.upper))
         .collect();
     let start_q = opts.start_q.clone().unwrap_or(mid_q);

@@ -42,7 +42,7 @@ pub(super) fn parse_header(
     let mut layout = Layout {
         n_cols: header.len(),
         at: [None; N_COLS],
-        joints: vec![usize::MAX; model.n_joints()],
+        joints: vec![usize::MAX; model.n_readings()],
         extras: Vec::new(),
         extra_names: Vec::new(),
         names: header.iter().map(|s| s.trim().to_string()).collect(),
@@ -167,7 +167,7 @@ fn check_joint_column(
     j: usize,
     unit: Option<JointKind>,
 ) -> Result<(), IoError> {
-    let Some(joint) = model.joints().get(j) else {
+    let Some(joint) = model.reading_joints().nth(j) else {
         return Err(ctx.err(
             IoErrorKind::JointCount,
             line,
@@ -175,8 +175,8 @@ fn check_joint_column(
             format!(
                 "the model {} has {} joints, so its readings are q1..q{}",
                 model.name(),
-                model.n_joints(),
-                model.n_joints()
+                model.n_readings(),
+                model.n_readings()
             ),
         ));
     };
@@ -220,7 +220,7 @@ fn check_every_joint(
                 j + 1,
                 j + 1,
                 model.name(),
-                model.n_joints()
+                model.n_readings()
             ),
         ));
     }

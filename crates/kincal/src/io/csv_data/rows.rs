@@ -39,7 +39,7 @@ impl<'a> Rows<'a> {
         fixture: &'a Fixture,
         header_line: usize,
     ) -> Self {
-        let mut data = Dataset::new(model.n_joints());
+        let mut data = Dataset::new(model.n_readings());
         data.extra_names = layout.extra_names.clone();
         Rows {
             layout,
@@ -49,10 +49,11 @@ impl<'a> Rows<'a> {
             header_line,
             row: 0,
             data,
-            q: vec![0.0; model.n_joints()],
+            q: vec![0.0; model.n_readings()],
             extra: Vec::with_capacity(layout.extras.len()),
-            revolute: (0..model.n_joints())
-                .filter(|&j| model.joints()[j].kind == JointKind::Revolute)
+            revolute: (model.reading_joints().enumerate())
+                .filter(|(_, joint)| joint.kind == JointKind::Revolute)
+                .map(|(j, _)| j)
                 .collect(),
             duplicates: Duplicates::default(),
             units: UnitEvidence::new(model),
@@ -136,7 +137,7 @@ impl<'a> Rows<'a> {
                 format!("{what} repeats line {first}")
             });
         }
-        for (j, joint) in self.model.joints().iter().enumerate() {
+        for (j, joint) in self.model.reading_joints().enumerate() {
             let v = self.q[j];
             if kind != ObservationKind::Distance && !joint.within_limits(v) {
                 ctx.warn(

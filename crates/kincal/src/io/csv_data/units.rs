@@ -92,8 +92,7 @@ fn reach_mm(model: &Model) -> f64 {
         })
         .sum();
     let travel: f64 = model
-        .joints()
-        .iter()
+        .reading_joints()
         .filter(|j| j.kind == JointKind::Prismatic)
         .map(|j| j.lower.abs().max(j.upper.abs()))
         .filter(|t| t.is_finite())
@@ -137,9 +136,10 @@ pub(super) fn check_units(
             ),
         ));
     }
-    let widest = (0..model.n_joints())
-        .filter(|&j| model.joints()[j].kind == JointKind::Revolute)
-        .map(|j| (j, model.joints()[j].upper - model.joints()[j].lower))
+    let reading_joints: Vec<&crate::model::Joint> = model.reading_joints().collect();
+    let widest = (0..reading_joints.len())
+        .filter(|&j| reading_joints[j].kind == JointKind::Revolute)
+        .map(|j| (j, reading_joints[j].upper - reading_joints[j].lower))
         .filter(|(_, span)| span.is_finite())
         .max_by(|a, b| a.1.total_cmp(&b.1));
     if let Some((j_wide, span)) = widest
@@ -154,7 +154,7 @@ pub(super) fn check_units(
                 Some(&layout.names[layout.joints[j_wide]]),
                 format!(
                     "every revolute joint reading is within ±2π (the largest |q| is {largest:.4}), while joint {}'s limits span {span:.1} deg: they look like radians; kincal expects degrees",
-                    model.joints()[j_wide].name
+                    reading_joints[j_wide].name
                 ),
             ));
         }
