@@ -460,11 +460,11 @@ fn robust_losses_resist_gross_outliers() {
     assert!(
         outliers
             .iter()
-            .all(|o| dirty.reading(o.reading) != clean.reading(o.reading))
+            .all(|o| dirty.reading(o.index) != clean.reading(o.index))
     );
     assert_eq!(
         outliers[0].pose_id,
-        dirty.reading(outliers[0].reading).pose_id
+        dirty.reading(outliers[0].index).pose_id
     );
 }
 
@@ -525,10 +525,16 @@ fn bad_input_gives_errors_not_panics() {
     assert_eq!(
         calibrate(&problem, &options),
         Err(SolveError::NonFiniteResidual {
-            reading: 42,
+            reading: kincal::measure::measurement::ReadingRef {
+                number: 43,
+                line: None
+            },
             pose_id: 42
         })
     );
+    // Made in memory, the reading is named by its 1-based number, said as such.
+    let err = calibrate(&problem, &options).unwrap_err().to_string();
+    assert!(err.starts_with("reading 43 (pose 42)"), "{err}");
 
     let problem = Problem::new(&s.design, &s.fixture, &bad, sigmas);
     let unknown = problem
@@ -715,7 +721,11 @@ fn readings_that_do_not_fit_the_set_up_are_errors_not_panics() {
     let err = calibrate(&problem, &options).unwrap_err();
     assert!(matches!(err, SolveError::Problem(_)), "{err:?}");
     let text = err.to_string();
-    assert!(text.contains("17") && text.contains("chuck"), "{text}");
+    // The 18th reading, said as such (it was made in memory).
+    assert!(
+        text.contains("reading 18") && text.contains("chuck"),
+        "{text}"
+    );
 }
 
 /// The solver accumulates only the free columns while it steps (the kernel's free block is bit
