@@ -18,7 +18,10 @@ use crate::solve::gauge::Gauge;
 use crate::solve::identifiability::{
     self, Identifiability, IdentifiabilityError, IdentifiabilityOptions,
 };
-use crate::solve::lm::{self, CalibrationOptions, CalibrationSummary, SolveError};
+use crate::solve::lm::{self, CalibrationOptions, CalibrationSummary, SolveError, StartPass};
+use crate::solve::loss::Loss;
+use crate::solve::normal::accumulate_with_factor;
+use crate::solve::rank::DEFAULT_BLOCK_READINGS;
 use crate::solve::sockets::{StationSocketFigures, socket_figures};
 use crate::solve::timing::{StageClock, StageTimes};
 use crate::solve::uncertainty::{self, Uncertainty, UncertaintyOptions};
@@ -235,13 +238,13 @@ pub fn calibrate_with_report(
     let mut times = StageTimes::default();
     let unknowns = problem.unknowns();
     let initial = problem.initial_params();
-    let (free, identifiability) = choose_free(problem, options, &initial)?;
+    let (free, identifiability, start) = choose_free(problem, options, &initial)?;
     times.identifiability_s = clock.lap();
     let solver = CalibrationOptions {
         free: Some(free.clone()),
         ..options.solver.clone()
     };
-    let mut summary = lm::calibrate(problem, &solver)?;
+    let mut summary = lm::calibrate_from(problem, &solver, start)?;
     times.solve_s = clock.lap();
     let residuals_before = residual_statistics(problem, &initial);
     times.report_s = clock.lap();
@@ -323,16 +326,17 @@ pub fn calibrate_with_report(
 }
 
 /// The free set the solve gets: the requested one as it is (`HeldChoice::AllFree`), or the
-/// identifiability analysis' choice within it, with that analysis.
+/// identifiability analysis' choice within it, with that analysis and the pass it was made on
+/// when the solve can start from it.
 fn choose_free(
     problem: &Problem,
     options: &WorkflowOptions,
     initial: &[f64],
-) -> Result<(FreeSet, Option<Identifiability>), WorkflowError> {
+) -> Result<(FreeSet, Option<Identifiability>, Option<StartPass>), WorkflowError> {
     let (requested, _, free_names) = requested_free_set(problem, options)?;
     let unknowns = problem.unknowns();
     Ok(match options.choice {
-        HeldChoice::AllFree => (requested, None),
+        HeldChoice::AllFree => (requested, None, None),
         HeldChoice::Identifiability => {
             let opts = IdentifiabilityOptions {
                 force_fixed: unknowns.fixed_names(&requested),
@@ -342,10 +346,42 @@ fn choose_free(
                     .collect(),
                 ..options.identifiability.clone()
             };
-            let ident = identifiability::analyze(problem, initial, &opts)?;
-            (ident.free_set(), Some(ident))
+            let (ident, start) = analyze_at_start(problem, options, initial, &opts)?;
+            (ident.free_set(), Some(ident), start)
         }
     })
+}
+
+/// The identifiability analysis at the design values `initial`. For the plain least-squares
+/// solve, the pass that builds its factor also accumulates the normal equations the solve
+/// starts from (the same rows), so the data are evaluated once for both.
+fn analyze_at_start(
+    problem: &Problem,
+    options: &WorkflowOptions,
+    initial: &[f64],
+    opts: &IdentifiabilityOptions,
+) -> Result<(Identifiability, Option<StartPass>), WorkflowError> {
+    if options.solver.loss != Loss::Squared || options.solver.validate().is_err() {
+        return Ok((identifiability::analyze(problem, initial, opts)?, None));
+    }
+    let rank_options = opts.rank_options();
+    let (ne, factor) = lm::on_pool(&options.solver, || {
+        accumulate_with_factor(problem, initial, &Loss::Squared, &rank_options)
+    })?;
+    let Some(factor) = factor else {
+        // The separate analysis says why there is no factor.
+        return Ok((identifiability::analyze(problem, initial, opts)?, None));
+    };
+    let ident = identifiability::analyze_factor(problem, &factor, opts)?;
+    // The solve's ranks use the factor only if it is the one they would build.
+    let same_factor = rank_options.block_readings == DEFAULT_BLOCK_READINGS;
+    let start = StartPass {
+        params: initial.to_vec(),
+        loss: Loss::Squared,
+        ne,
+        factor: same_factor.then_some(factor),
+    };
+    Ok((ident, Some(start)))
 }
 
 /// One row per unknown: before, after, change and sigma in its unit, held or not.

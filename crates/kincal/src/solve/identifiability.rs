@@ -644,9 +644,22 @@ pub fn analyze(
     opts: &IdentifiabilityOptions,
 ) -> Result<Identifiability, IdentifiabilityError> {
     opts.validate()?;
+    Forced::resolve(problem, opts)?;
+    let factor = rank::scaled_factor(problem, params, &Loss::Squared, &opts.rank_options())?;
+    analyze_factor(problem, &factor, opts)
+}
+
+/// [`analyze`] on a factor already built: [`rank::scaled_factor`] of the problem with
+/// [`Loss::Squared`] and `opts.rank_options()` (a pass that also served something else, such as
+/// the solver's first normal equations).
+pub fn analyze_factor(
+    problem: &Problem,
+    factor: &ScaledFactor,
+    opts: &IdentifiabilityOptions,
+) -> Result<Identifiability, IdentifiabilityError> {
+    opts.validate()?;
     let forced = Forced::resolve(problem, opts)?;
     let gauge = world_gauge(problem);
-    let factor = rank::scaled_factor(problem, params, &Loss::Squared, &opts.rank_options())?;
     let np = problem.n_params();
     let s = sorted_singular_values(&factor.r_scaled);
     let smax = s.first().copied().unwrap_or(0.0);
@@ -654,7 +667,7 @@ pub fn analyze(
     let rank = numerical_rank(&s, opts.rank_tolerance);
     let rank_gap = (rank > 0 && rank < s.len() && s[rank] > 0.0).then(|| s[rank - 1] / s[rank]);
 
-    let mut free = greedy_free(problem, &factor, &forced, tolerance, opts)?;
+    let mut free = greedy_free(problem, factor, &forced, tolerance, opts)?;
     free.sort_unstable();
     let fixed: Vec<usize> = (0..np).filter(|i| !free.contains(i)).collect();
 
@@ -669,7 +682,7 @@ pub fn analyze(
         .map(|&f| {
             combination(
                 problem,
-                &factor,
+                factor,
                 &free,
                 &free_columns,
                 f,

@@ -9,6 +9,9 @@
 //! Determinism: the readings are cut into tasks of [`TASK_READINGS`] (a constant, never the thread
 //! count). Each task folds its chunks in order into its own sums; the task sums are then added in
 //! task order. The result is therefore bit-identical for any number of threads.
+//!
+//! [`accumulate_with_factor`] builds the rank service's `R` factor ([`crate::solve::rank`]) from
+//! the same rows in the same pass.
 
 use std::ops::Range;
 
@@ -18,6 +21,8 @@ use rayon::prelude::*;
 use crate::measure::problem::Problem;
 use crate::model::kinematics::{Chain, Workspace};
 use crate::solve::loss::Loss;
+use crate::solve::qr::StreamedQr;
+use crate::solve::rank::{RankOptions, ScaledFactor};
 
 /// Readings per chunk: the row block folded into `J^T J` by one matrix product.
 pub const CHUNK_READINGS: usize = 256;
@@ -208,6 +213,20 @@ fn accumulate_columns(
         cost += c;
         n_residuals += m;
     }
+    normal_equations(&upper, g, np, cols, cost, n_residuals)
+}
+
+/// The normal equations from the row-major upper triangle `upper` (width `padded` of the kernel's
+/// columns) and `g`, over every column or over `cols` only.
+fn normal_equations(
+    upper: &[f64],
+    g: Vec<f64>,
+    np: usize,
+    cols: Option<&[usize]>,
+    cost: f64,
+    n_residuals: usize,
+) -> NormalEquations {
+    let wk = padded(cols.map_or(np, <[usize]>::len));
     let (jtj, jtr) = match cols {
         None => (
             DMatrix::from_fn(np, np, |r, c| {
@@ -234,6 +253,153 @@ fn accumulate_columns(
         cost,
         n_residuals,
     }
+}
+
+/// One task's sums in [`accumulate_with_factor`]: its normal equations' part and the `R`
+/// factor of each of its blocks with the block's cost (`None` when a block's Jacobian is not
+/// finite).
+struct TaskSums {
+    upper: Vec<f64>,
+    jtr: Vec<f64>,
+    cost: f64,
+    n_residuals: usize,
+    blocks: Option<Vec<(StreamedQr, f64)>>,
+}
+
+/// [`accumulate`] and [`scaled_factor`](crate::solve::rank::scaled_factor) at the same unknowns from one evaluation of the rows,
+/// each bit for bit what its own pass gives: the rows of a block of `opts.block_readings`
+/// readings feed the rank-k update chunk by chunk and the block's Householder factor whole, and
+/// every sum runs in the order of its own pass. The factor is `None` where `scaled_factor`
+/// would fail (unknowns out of range, a non-finite Jacobian entry: call it for the error) or
+/// when the blocks do not tile the tasks (then it is not built).
+pub fn accumulate_with_factor(
+    problem: &Problem,
+    params: &[f64],
+    loss: &Loss,
+    opts: &RankOptions,
+) -> (NormalEquations, Option<ScaledFactor>) {
+    let block = opts.block_readings;
+    let tiles = block > 0 && TASK_READINGS % block == 0 && block % CHUNK_READINGS == 0;
+    if !tiles || problem.check(params).is_err() {
+        return (accumulate(problem, params, loss), None);
+    }
+    let np = problem.n_params();
+    let w = padded(np);
+    let chain = problem.chain(params);
+    // Waves of tasks bound the block factors held at once, as `scaled_factor`'s waves do.
+    const WAVE_TASKS: usize = 32;
+    let mut upper = vec![0.0; w * w];
+    let mut g = vec![0.0; np];
+    let (mut cost, mut n_residuals) = (0.0, 0);
+    let mut qr = Some(StreamedQr::new(np));
+    let mut factor_cost = 0.0;
+    for wave in task_ranges(problem.data.len()).chunks(WAVE_TASKS) {
+        let partials: Vec<TaskSums> = wave
+            .par_iter()
+            .map_init(
+                || Buffers::new(&chain, np),
+                |buf, task| task_with_factor(problem, &chain, params, loss, task, block, buf),
+            )
+            .collect();
+        // Task sums in task order, block factors in block order: as the separate passes.
+        for t in partials {
+            upper.iter_mut().zip(&t.upper).for_each(|(u, v)| *u += v);
+            g.iter_mut().zip(&t.jtr).for_each(|(u, v)| *u += v);
+            cost += t.cost;
+            n_residuals += t.n_residuals;
+            match (&mut qr, t.blocks) {
+                (Some(q), Some(blocks)) => {
+                    for (part, c) in &blocks {
+                        q.merge(part);
+                        factor_cost += c;
+                    }
+                }
+                _ => qr = None,
+            }
+        }
+    }
+    let ne = normal_equations(&upper, g, np, None, cost, n_residuals);
+    let factor = qr.map(|q| ScaledFactor::from_qr(problem, &q, factor_cost, opts.rank_tolerance));
+    (ne, factor)
+}
+
+/// The readings `task` of [`accumulate_with_factor`], block by block, chunk by chunk.
+fn task_with_factor(
+    problem: &Problem,
+    chain: &Chain,
+    params: &[f64],
+    loss: &Loss,
+    task: &Range<usize>,
+    block: usize,
+    buf: &mut Buffers,
+) -> TaskSums {
+    let np = problem.n_params();
+    let w = padded(np);
+    let mut sums = TaskSums {
+        upper: vec![0.0; w * w],
+        jtr: vec![0.0; np],
+        cost: 0.0,
+        n_residuals: 0,
+        blocks: Some(Vec::new()),
+    };
+    let mut block_rows = Vec::new();
+    for block_start in task.clone().step_by(block) {
+        let block_end = (block_start + block).min(task.end);
+        block_rows.clear();
+        let mut block_rho = 0.0;
+        let mut finite = true;
+        for start in (block_start..block_end).step_by(CHUNK_READINGS) {
+            let end = (start + CHUNK_READINGS).min(block_end);
+            buf.residuals.clear();
+            buf.jacobian.clear();
+            problem.evaluate_rows_strided(
+                chain,
+                &mut buf.ws,
+                params,
+                start..end,
+                &mut buf.residuals,
+                Some(&mut buf.jacobian),
+                w,
+            );
+            finite &= buf.jacobian.iter().all(|v| v.is_finite());
+            // Each reading's rho enters the chunk's sum (the normal equations) and the block's
+            // (the factor), each in reading order.
+            let mut chunk_rho = 0.0;
+            let mut row = 0;
+            for i in start..end {
+                let d = problem.data.reading(i).observation.dim();
+                let rho = loss.correct_block(
+                    &mut buf.residuals[row..row + d],
+                    &mut buf.jacobian[row * w..(row + d) * w],
+                    w,
+                );
+                chunk_rho += rho;
+                block_rho += rho;
+                row += d;
+            }
+            sums.cost += 0.5 * chunk_rho;
+            sums.n_residuals += buf.residuals.len();
+            for r in buf.jacobian.chunks_exact(w) {
+                block_rows.extend_from_slice(&r[..np]);
+            }
+            add_padded_chunk(
+                &buf.jacobian,
+                &buf.residuals,
+                w,
+                np,
+                &mut sums.upper,
+                &mut sums.jtr,
+            );
+        }
+        if let (Some(blocks), true) = (&mut sums.blocks, finite) {
+            let mut part = StreamedQr::new(np);
+            part.add_rows(&block_rows);
+            blocks.push((part, 0.5 * block_rho));
+        } else {
+            sums.blocks = None;
+        }
+    }
+    sums
 }
 
 /// The cost at unknowns `params` without any Jacobian (a forward-kinematics pass only).

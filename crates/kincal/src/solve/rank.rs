@@ -151,39 +151,56 @@ pub fn scaled_factor(
             cost += c;
         }
     }
-    let column_norms = qr.column_norms();
-    // A column is unseen when it is nothing beside the largest column of its own unit: norms of
-    // mm, deg and unitless columns are not comparable (a joint scale's column is thousands of
-    // times a translation's).
-    let unit_of = |j: usize| problem.param_unit(j);
-    let largest_of = |unit| {
-        (0..np)
-            .filter(|&j| unit_of(j) == unit)
-            .fold(0.0f64, |m, j| m.max(column_norms[j]))
-    };
-    let unseen: Vec<bool> = (0..np)
-        .map(|j| column_norms[j] <= opts.rank_tolerance * largest_of(unit_of(j)))
-        .collect();
-    let mut r_scaled = qr.r();
-    for j in 0..np {
-        let s = if unseen[j] {
-            0.0
-        } else {
-            1.0 / column_norms[j]
-        };
-        r_scaled.column_mut(j).scale_mut(s);
-    }
-    Ok(ScaledFactor {
-        r_scaled,
-        column_norms,
-        unseen,
-        n_rows: qr.n_rows(),
+    Ok(ScaledFactor::from_qr(
+        problem,
+        &qr,
         cost,
-        rank_tolerance: opts.rank_tolerance,
-    })
+        opts.rank_tolerance,
+    ))
 }
 
 impl ScaledFactor {
+    /// The column-scaled factor of the rows `qr` holds, their cost, with unseen columns judged
+    /// at `rank_tolerance`.
+    pub(crate) fn from_qr(
+        problem: &Problem,
+        qr: &StreamedQr,
+        cost: f64,
+        rank_tolerance: f64,
+    ) -> ScaledFactor {
+        let np = problem.n_params();
+        let column_norms = qr.column_norms();
+        // A column is unseen when it is nothing beside the largest column of its own unit:
+        // norms of mm, deg and unitless columns are not comparable (a joint scale's column is
+        // thousands of times a translation's).
+        let unit_of = |j: usize| problem.param_unit(j);
+        let largest_of = |unit| {
+            (0..np)
+                .filter(|&j| unit_of(j) == unit)
+                .fold(0.0f64, |m, j| m.max(column_norms[j]))
+        };
+        let unseen: Vec<bool> = (0..np)
+            .map(|j| column_norms[j] <= rank_tolerance * largest_of(unit_of(j)))
+            .collect();
+        let mut r_scaled = qr.r();
+        for j in 0..np {
+            let s = if unseen[j] {
+                0.0
+            } else {
+                1.0 / column_norms[j]
+            };
+            r_scaled.column_mut(j).scale_mut(s);
+        }
+        ScaledFactor {
+            r_scaled,
+            column_norms,
+            unseen,
+            n_rows: qr.n_rows(),
+            cost,
+            rank_tolerance,
+        }
+    }
+
     /// Columns `cols` of the scaled factor.
     pub fn columns(&self, cols: &[usize]) -> DMatrix<f64> {
         self.r_scaled.select_columns(cols)
@@ -255,8 +272,10 @@ pub fn rank_from_normal(
 }
 
 /// The numerical ranks of the free unknowns `free_idx` and of all unknowns at `params`: from
-/// the normal equations `jtj` (every column) where they decide it, else on the scaled factor
-/// (one more pass over the data), which is returned for the uncertainty figures to reuse.
+/// the normal equations `jtj` (every column) where they decide it, else on the scaled factor:
+/// `known` (built by the pass that gave `jtj`, with this `loss` and `rank_tolerance`) or one more
+/// pass over the data. The factor, if any, is returned for the uncertainty figures to reuse.
+#[allow(clippy::too_many_arguments)]
 pub fn free_and_all_ranks(
     problem: &Problem,
     params: &[f64],
@@ -265,11 +284,15 @@ pub fn free_and_all_ranks(
     loss: &Loss,
     rank_tolerance: f64,
     max_rank: usize,
+    known: Option<ScaledFactor>,
 ) -> Result<(usize, usize, Option<ScaledFactor>), ProblemError> {
     let all_idx: Vec<usize> = (0..params.len()).collect();
     let quick = |cols: &[usize]| rank_from_normal(jtj, cols, rank_tolerance, max_rank);
     let (quick_free, quick_all) = (quick(free_idx), quick(&all_idx));
-    let factor = if quick_free.is_none() || quick_all.is_none() {
+    let known = known.filter(|f| f.rank_tolerance == rank_tolerance);
+    let factor = if known.is_some() {
+        known
+    } else if quick_free.is_none() || quick_all.is_none() {
         let opts = RankOptions {
             rank_tolerance,
             ..RankOptions::default()

@@ -8,8 +8,11 @@ use super::summary::{IterationRecord, Termination};
 use crate::measure::problem::Problem;
 use crate::model::FreeSet;
 use crate::model::chart::retract;
-use crate::solve::normal::{NormalEquations, accumulate, accumulate_free, evaluate_cost};
+use crate::solve::normal::{
+    NormalEquations, accumulate, accumulate_free, accumulate_with_factor, evaluate_cost,
+};
 use crate::solve::null_projection::NullConstraint;
+use crate::solve::rank::{RankOptions, ScaledFactor};
 
 /// A trial whose predicted decrease is within this factor of the function tolerance is taken
 /// for the last step and evaluated over every column (see `calibrate_on_pool`).
@@ -69,6 +72,9 @@ pub(super) struct Iterate {
     pub(super) ne: NormalEquations,
     /// Whether `ne` holds every column (the rank over every unknown needs them).
     pub(super) ne_full: bool,
+    /// The rank service's factor at `p`, when the pass that gave `ne` built it (the last-step
+    /// guess): the end's ranks and the uncertainty figures need no pass of their own.
+    pub(super) factor: Option<ScaledFactor>,
     /// Running maximum of the free diagonal of `J^T J` (Marquardt's scaling).
     pub(super) dmax: Vec<f64>,
     pub(super) lambda: f64,
@@ -99,6 +105,7 @@ impl Iterate {
             p,
             ne,
             ne_full: true,
+            factor: None,
             lambda,
             accepted_steps: 0,
             last_accepted: true,
@@ -116,13 +123,22 @@ struct Trial {
 
 impl Lm<'_> {
     /// The normal equations at `at`: the free columns only, unless `full`. A trial that looks
-    /// like the last one (its predicted decrease near the tolerance) gets all columns, so that
-    /// the last pass usually serves the end's ranks too.
-    fn normal(&self, at: &[f64], full: bool) -> NormalEquations {
-        if full || self.all_free {
-            accumulate(self.problem, at, &self.options.loss)
+    /// like the last one (its predicted decrease near the tolerance) gets all columns and the
+    /// rank service's factor, so that the last pass usually serves the end's ranks and the
+    /// uncertainty figures too.
+    fn normal(&self, at: &[f64], full: bool) -> (NormalEquations, Option<ScaledFactor>) {
+        let loss = &self.options.loss;
+        if full {
+            let opts = RankOptions {
+                rank_tolerance: self.options.rank_tolerance,
+                ..RankOptions::default()
+            };
+            accumulate_with_factor(self.problem, at, loss, &opts)
+        } else if self.all_free {
+            (accumulate(self.problem, at, loss), None)
         } else {
-            accumulate_free(self.problem, at, &self.options.loss, self.free.free_mask())
+            let ne = accumulate_free(self.problem, at, loss, self.free.free_mask());
+            (ne, None)
         }
     }
 
@@ -168,8 +184,8 @@ impl Lm<'_> {
         let (trial_cost, trial_ne) = if it.last_accepted {
             let t = self.normal(&trial.params, full);
             // A trial whose normal equations are not finite cannot be accepted.
-            let cost = if finite_normal(&t) {
-                t.cost
+            let cost = if finite_normal(&t.0) {
+                t.0.cost
             } else {
                 f64::INFINITY
             };
@@ -200,12 +216,13 @@ impl Lm<'_> {
             return self.raise_lambda(it);
         }
         let old_cost = it.ne.cost;
-        let t = trial_ne.unwrap_or_else(|| self.normal(&trial.params, full));
+        let (t, factor) = trial_ne.unwrap_or_else(|| self.normal(&trial.params, full));
         if !finite_normal(&t) {
             return Some(Termination::NonFinite);
         }
         it.p = trial.params;
         it.ne = t;
+        it.factor = factor;
         it.ne_full = full || self.all_free;
         it.accepted_steps += 1;
         it.last_accepted = true;

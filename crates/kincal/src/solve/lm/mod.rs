@@ -25,10 +25,10 @@ use crate::model::{FreeSet, LINK_PARAMS};
 use crate::solve::diagnostics::{InlierFit, ResidualStats, inlier_fit, residual_statistics};
 use crate::solve::experiment::experiment_limits;
 use crate::solve::loss::Loss;
-use crate::solve::normal::{accumulate, all_residuals};
+use crate::solve::normal::{NormalEquations, accumulate, all_residuals};
 use crate::solve::null_projection::NullConstraint;
 use crate::solve::placement::{SensorPlacement, sensor_placement};
-use crate::solve::rank::{NORMAL_EQUATIONS_FLOOR, free_and_all_ranks};
+use crate::solve::rank::{NORMAL_EQUATIONS_FLOOR, ScaledFactor, free_and_all_ranks};
 use iterate::{Iterate, Lm};
 
 mod iterate;
@@ -43,14 +43,43 @@ pub fn calibrate(
     problem: &Problem,
     options: &CalibrationOptions,
 ) -> Result<CalibrationSummary, SolveError> {
+    calibrate_from(problem, options, None)
+}
+
+/// A pass over the data made before the solve (by the identifiability analysis at the design
+/// values) that the solve may start from: the normal equations at `params` with `loss`, over
+/// every column, and the rank service's factor there if it was built.
+#[derive(Clone, Debug)]
+pub struct StartPass {
+    pub params: Vec<f64>,
+    pub loss: Loss,
+    pub ne: NormalEquations,
+    pub factor: Option<ScaledFactor>,
+}
+
+/// [`calibrate`], starting from `start` when it was made at the solve's start point with its
+/// loss (else it is ignored): the result is the same, one pass over the data sooner.
+pub fn calibrate_from(
+    problem: &Problem,
+    options: &CalibrationOptions,
+    start: Option<StartPass>,
+) -> Result<CalibrationSummary, SolveError> {
     options.validate()?;
+    on_pool(options, || calibrate_on_pool(problem, options, start))?
+}
+
+/// Runs `f` on a pool of `options.threads` threads, or on the current pool.
+pub fn on_pool<T: Send>(
+    options: &CalibrationOptions,
+    f: impl FnOnce() -> T + Send,
+) -> Result<T, SolveError> {
     match options.threads {
-        None => calibrate_on_pool(problem, options),
-        Some(k) => rayon::ThreadPoolBuilder::new()
+        None => Ok(f()),
+        Some(k) => Ok(rayon::ThreadPoolBuilder::new()
             .num_threads(k)
             .build()
             .map_err(|e| SolveError::ThreadPool(e.to_string()))?
-            .install(|| calibrate_on_pool(problem, options)),
+            .install(f)),
     }
 }
 
@@ -125,6 +154,7 @@ fn start(problem: &Problem, options: &CalibrationOptions) -> Result<Start, Solve
 fn calibrate_on_pool(
     problem: &Problem,
     options: &CalibrationOptions,
+    start_pass: Option<StartPass>,
 ) -> Result<CalibrationSummary, SolveError> {
     let Start {
         free,
@@ -135,14 +165,17 @@ fn calibrate_on_pool(
     let m = problem.n_residuals();
     let loss = options.loss;
     // The start's ranks need every column, as the end's do.
-    let ne = accumulate(problem, &params, &loss);
+    let (ne, start_factor) = match start_pass {
+        Some(s) if s.params == params && s.loss == loss => (s.ne, s.factor),
+        _ => (accumulate(problem, &params, &loss), None),
+    };
     if !ne.cost.is_finite() || ne.jtj.iter().any(|v| !v.is_finite()) {
         return Err(first_non_finite(problem, &params));
     }
     let initial_cost = ne.cost;
     // The ranks at the start: the free set must be as determined there as at the solution.
     let kind_max_identifiable = experiment_limits(problem).kind_max_identifiable;
-    let ranks = |at: &[f64], jtj: &DMatrix<f64>| {
+    let ranks = |at: &[f64], jtj: &DMatrix<f64>, known: Option<ScaledFactor>| {
         free_and_all_ranks(
             problem,
             at,
@@ -151,9 +184,10 @@ fn calibrate_on_pool(
             &options.loss,
             options.rank_tolerance,
             kind_max_identifiable,
+            known,
         )
     };
-    let (rank_start, rank_all_start, _) = ranks(&params, &ne.jtj)?;
+    let (rank_start, rank_all_start, _) = ranks(&params, &ne.jtj, start_factor)?;
     // J^T J resolves no null direction below its floor (rounding squares the condition).
     let null_tol = options.rank_tolerance.max(NORMAL_EQUATIONS_FLOOR);
     let lm = Lm {
@@ -171,7 +205,11 @@ fn calibrate_on_pool(
     let mut it = Iterate::at_start(params, ne, options.initial_lambda, &free_idx);
     let mut termination = lm.run(&mut it);
     let Iterate {
-        p, mut ne, ne_full, ..
+        p,
+        mut ne,
+        ne_full,
+        factor: last_factor,
+        ..
     } = it;
     let finite = ne.cost.is_finite() && p.iter().all(|v| v.is_finite());
     if !finite {
@@ -179,11 +217,13 @@ fn calibrate_on_pool(
     }
     // The rank over every unknown needs the held columns too: one more pass when the last
     // step was not guessed.
+    let mut last_factor = last_factor;
     if finite && !ne_full {
         ne = accumulate(problem, &p, &loss);
+        last_factor = None;
     }
     let (rank, rank_all_end, factor) = if finite {
-        ranks(&p, &ne.jtj)?
+        ranks(&p, &ne.jtj, last_factor)?
     } else {
         (0, 0, None)
     };
