@@ -747,4 +747,61 @@ mod tests {
             }
         }
     }
+
+    #[test]
+    fn one_pass_gives_the_separate_passes_bit_for_bit() {
+        use crate::solve::rank::{RankOptions, scaled_factor};
+        let fixture = paper_fixture();
+        let model = puma560();
+        // Not a whole number of chunks, blocks or tasks.
+        let data = data(2 * TASK_READINGS + 300, &fixture);
+        for (offsets, loss, block) in [
+            (false, Loss::Squared, 1024),
+            (true, Loss::Cauchy { scale: 200.0 }, 1024),
+            (false, Loss::Huber { scale: 50.0 }, 256),
+        ] {
+            let mut problem = Problem::new(&model, &fixture, &data, NoiseSigmas::default());
+            problem.identify_bar_offsets = offsets;
+            let mut params = problem.initial_params();
+            params[3] += 0.01;
+            let opts = RankOptions {
+                block_readings: block,
+                ..RankOptions::default()
+            };
+            let separate = (
+                accumulate(&problem, &params, &loss),
+                scaled_factor(&problem, &params, &loss, &opts).unwrap(),
+            );
+            for threads in [1, 2] {
+                let (ne, factor) = rayon::ThreadPoolBuilder::new()
+                    .num_threads(threads)
+                    .build()
+                    .unwrap()
+                    .install(|| accumulate_with_factor(&problem, &params, &loss, &opts));
+                assert_eq!(ne, separate.0, "normal equations, {threads} threads");
+                assert_eq!(
+                    factor.as_ref(),
+                    Some(&separate.1),
+                    "factor, {threads} threads"
+                );
+            }
+        }
+        // Blocks that do not tile the tasks: the normal equations alone.
+        let problem = Problem::new(&model, &fixture, &data, NoiseSigmas::default());
+        let params = problem.initial_params();
+        let opts = RankOptions {
+            block_readings: 1000,
+            ..RankOptions::default()
+        };
+        let (ne, factor) = accumulate_with_factor(&problem, &params, &Loss::Squared, &opts);
+        assert_eq!(ne, accumulate(&problem, &params, &Loss::Squared));
+        assert!(factor.is_none());
+        // Unknowns whose Jacobian is not finite: no factor where scaled_factor has an error.
+        let mut bad = params.clone();
+        bad[problem.model.n_params() - 1] = f64::NAN;
+        let opts = RankOptions::default();
+        let (_, factor) = accumulate_with_factor(&problem, &bad, &Loss::Squared, &opts);
+        assert!(factor.is_none());
+        assert!(scaled_factor(&problem, &bad, &Loss::Squared, &opts).is_err());
+    }
 }
