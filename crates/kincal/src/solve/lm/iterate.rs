@@ -63,6 +63,8 @@ pub(super) struct Lm<'a> {
     pub(super) free_idx: &'a [usize],
     /// Whether every unknown is free (then every pass has all columns).
     pub(super) all_free: bool,
+    /// Whether the last-step guess also builds the rank service's factor.
+    pub(super) end_factor: bool,
     pub(super) null_constraint: Option<NullConstraint>,
 }
 
@@ -128,13 +130,13 @@ impl Lm<'_> {
     /// uncertainty figures too.
     fn normal(&self, at: &[f64], full: bool) -> (NormalEquations, Option<ScaledFactor>) {
         let loss = &self.options.loss;
-        if full {
+        if full && self.end_factor {
             let opts = RankOptions {
                 rank_tolerance: self.options.rank_tolerance,
                 ..RankOptions::default()
             };
             accumulate_with_factor(self.problem, at, loss, &opts)
-        } else if self.all_free {
+        } else if full || self.all_free {
             (accumulate(self.problem, at, loss), None)
         } else {
             let ne = accumulate_free(self.problem, at, loss, self.free.free_mask());

@@ -43,7 +43,7 @@ pub fn calibrate(
     problem: &Problem,
     options: &CalibrationOptions,
 ) -> Result<CalibrationSummary, SolveError> {
-    calibrate_from(problem, options, None)
+    calibrate_on(problem, options, None, false)
 }
 
 /// A pass over the data made before the solve (by the identifiability analysis at the design
@@ -57,15 +57,29 @@ pub struct StartPass {
     pub factor: Option<ScaledFactor>,
 }
 
-/// [`calibrate`], starting from `start` when it was made at the solve's start point with its
-/// loss (else it is ignored): the result is the same, one pass over the data sooner.
+/// [`calibrate`] for a caller that also wants the uncertainty figures: it starts from `start`
+/// when that was made at the solve's start point with its loss (else it is ignored), and the
+/// pass of the step that looks like the last one also builds the rank service's factor, left in
+/// [`CalibrationSummary::factor`] when it is the solution's. The result is the same as
+/// [`calibrate`]'s, with one pass over the data fewer at each end.
 pub fn calibrate_from(
     problem: &Problem,
     options: &CalibrationOptions,
     start: Option<StartPass>,
 ) -> Result<CalibrationSummary, SolveError> {
+    calibrate_on(problem, options, start, true)
+}
+
+fn calibrate_on(
+    problem: &Problem,
+    options: &CalibrationOptions,
+    start: Option<StartPass>,
+    end_factor: bool,
+) -> Result<CalibrationSummary, SolveError> {
     options.validate()?;
-    on_pool(options, || calibrate_on_pool(problem, options, start))?
+    on_pool(options, || {
+        calibrate_on_pool(problem, options, start, end_factor)
+    })?
 }
 
 /// Runs `f` on a pool of `options.threads` threads, or on the current pool.
@@ -155,6 +169,7 @@ fn calibrate_on_pool(
     problem: &Problem,
     options: &CalibrationOptions,
     start_pass: Option<StartPass>,
+    end_factor: bool,
 ) -> Result<CalibrationSummary, SolveError> {
     let Start {
         free,
@@ -196,6 +211,7 @@ fn calibrate_on_pool(
         free: &free,
         free_idx: &free_idx,
         all_free: free_idx.len() == free.len(),
+        end_factor,
         null_constraint: NullConstraint::at_start(&ne, &free_idx, null_tol),
     };
     let held_directions = lm

@@ -109,8 +109,9 @@ pub struct CalibrationSummary {
     /// the JSON for plain least squares).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub inlier: Option<InlierFit>,
-    /// The scaled factor at the solution, when the ranks needed one (`None` when the normal
-    /// equations decided them, or the solution is not finite); the uncertainty figures reuse it.
+    /// The scaled factor at the solution, when the ranks needed one or the last pass built it
+    /// ([`crate::solve::lm::calibrate_from`]); `None` when the normal equations decided the
+    /// ranks, or the solution is not finite. The uncertainty figures reuse it.
     #[serde(skip)]
     pub factor: Option<ScaledFactor>,
     /// The closed-form placement of the sensor frame the solve started from, if it applied
