@@ -279,7 +279,8 @@ pub fn accumulate_with_factor(
     opts: &RankOptions,
 ) -> (NormalEquations, Option<ScaledFactor>) {
     let block = opts.block_readings;
-    let tiles = block > 0 && TASK_READINGS % block == 0 && block % CHUNK_READINGS == 0;
+    let tiles =
+        block > 0 && TASK_READINGS.is_multiple_of(block) && block.is_multiple_of(CHUNK_READINGS);
     if !tiles || problem.check(params).is_err() {
         return (accumulate(problem, params, loss), None);
     }
