@@ -8,7 +8,7 @@
 //! (scaled) sigmas; systematic errors the model lacks (backlash, compliance, thermal drift) add
 //! to it.
 
-use nalgebra::Vector3;
+use nalgebra::{DMatrix, Vector3};
 use serde::Serialize;
 
 use crate::measure::measurement::Observation;
@@ -83,7 +83,7 @@ impl Uncertainty {
             check_configuration(problem, params, &q)?;
             let p = forward_kinematics(&chain, &mut ws, &q).transform_point(&point);
             let jf = self.free_point_jacobian(&chain, &ws, &p, &mut rows);
-            let variance_mm2 = (&jf * &self.covariance * jf.transpose()).trace().max(0.0);
+            let variance_mm2 = propagated_variance(&jf, &self.covariance).max(0.0);
             for (c, s) in share.iter_mut().enumerate() {
                 *s += jf.column(c).norm_squared() * self.covariance[(c, c)].max(0.0);
             }
@@ -105,6 +105,29 @@ impl Uncertainty {
             contributions_mm,
         })
     }
+}
+
+/// `trace(J C J^T)` of a 3-row `jf` and a symmetric `cov`, in one sweep over `cov`'s columns
+/// (a general matrix product of these small dynamic matrices costs several times more).
+fn propagated_variance(jf: &DMatrix<f64>, cov: &DMatrix<f64>) -> f64 {
+    let n = cov.nrows();
+    if jf.nrows() != 3 || jf.ncols() != n || cov.ncols() != n {
+        return (jf * cov * jf.transpose()).trace();
+    }
+    // Column-major: column b of `jf` is its three entries for unknown b.
+    let j = jf.as_slice();
+    let c = cov.as_slice();
+    let mut total = 0.0;
+    for a in 0..n {
+        let (mut d0, mut d1, mut d2) = (0.0, 0.0, 0.0);
+        for (cb, jb) in c[a * n..(a + 1) * n].iter().zip(j.chunks_exact(3)) {
+            d0 += cb * jb[0];
+            d1 += cb * jb[1];
+            d2 += cb * jb[2];
+        }
+        total += j[3 * a] * d0 + j[3 * a + 1] * d1 + j[3 * a + 2] * d2;
+    }
+    total
 }
 
 /// The point (end-point frame, mm) reading `i` measures: its sphere, or the end-point origin.
