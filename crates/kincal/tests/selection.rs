@@ -484,3 +484,91 @@ fn urscript_log_becomes_the_measurement_data() {
         urscript::read_urscript_log("nothing", path, &plan, &model, &fixture, &lengths).is_err()
     );
 }
+
+/// The selection weighs readings by the documented joint repeatability unless told otherwise:
+/// its criterion (on the weighed rows) is then above the sigma-only prediction of the same
+/// readings, which is what a weight of 0 gives.
+#[test]
+fn default_selection_weighs_readings_by_the_joint_repeatability() {
+    let (model, fixture) = (puma560(), paper_fixture());
+    let (candidates, opts) = pool();
+    let region = Region::random(&model, &fixture, 100, 20.0, plate_centre_mm(&fixture), 5);
+    let sigmas = NoiseSigmas::default();
+    let run = |sel: &SelectOptions| {
+        select_plan(&model, &fixture, sigmas, candidates, opts, &region, sel)
+            .unwrap()
+            .1
+    };
+    let default = SelectOptions {
+        size: SelectSize::Readings(40),
+        ..SelectOptions::default()
+    };
+    assert_eq!(default.joint_noise_deg, select::DEFAULT_JOINT_NOISE_DEG);
+    let weighed = run(&default);
+    assert_eq!(weighed.joint_noise_deg, select::DEFAULT_JOINT_NOISE_DEG);
+    let plain = run(&SelectOptions {
+        joint_noise_deg: 0.0,
+        ..default.clone()
+    });
+    // Without the weight the criterion is the predicted mean squared error itself.
+    let rel = (plain.criterion_value - plain.predicted_rms_mm.powi(2)).abs();
+    assert!(rel < 1e-9 * plain.criterion_value, "{plain:?}");
+    // With it every reading's rows shrink, so its criterion exceeds its own prediction.
+    assert!(
+        weighed.criterion_value > 1.5 * weighed.predicted_rms_mm.powi(2),
+        "{weighed:?}"
+    );
+}
+
+/// Where the exchange stops, none of the 8 best candidates to add (by the loss of the design
+/// with it, computed here by explicit inverses) pairs with a removal that improves the design.
+#[test]
+fn exchange_stops_where_no_near_best_swap_improves() {
+    let (n, p, k) = (60, 5, 12);
+    let w = DMatrix::from_fn(p, p, |i, j| if i == j { 1.0 + i as f64 } else { 0.3 });
+    for seed in 1..=4 {
+        let c = random_rows(n, p, 40 + seed);
+        for crit in [Criterion::D, Criterion::I] {
+            let loss = |s: &[usize]| -> f64 {
+                let m = gram(&c, s);
+                match crit {
+                    Criterion::D => -m.determinant().ln(),
+                    _ => (&w * m.try_inverse().unwrap()).trace(),
+                }
+            };
+            let sel = exchange::select(
+                &c,
+                Some(&w),
+                &ExchangeOptions {
+                    n: k,
+                    criterion: crit,
+                    restarts: 0,
+                    ..ExchangeOptions::default()
+                },
+            )
+            .unwrap();
+            let here = loss(&sel.selected);
+            let mut adds: Vec<(usize, f64)> = (0..n)
+                .filter(|i| !sel.selected.contains(i))
+                .map(|i| {
+                    let mut s = sel.selected.clone();
+                    s.push(i);
+                    (i, loss(&s))
+                })
+                .collect();
+            adds.sort_by(|a, b| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0)));
+            for &(add, _) in adds.iter().take(8) {
+                for &out in &sel.selected {
+                    let mut s: Vec<usize> =
+                        sel.selected.iter().copied().filter(|&i| i != out).collect();
+                    s.push(add);
+                    let swapped = loss(&s);
+                    assert!(
+                        swapped >= here - 1e-8 * here.abs().max(1.0),
+                        "{crit:?} seed {seed}: swapping {out} for {add} gives {swapped} < {here}"
+                    );
+                }
+            }
+        }
+    }
+}

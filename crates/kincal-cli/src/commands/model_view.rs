@@ -8,6 +8,24 @@ use kincal::Model;
 
 use super::inputs::trimmed;
 
+/// Every joint with its mimic relation (`null` for an actuated joint), for `--json`.
+pub fn model_joints_json(m: &Model) -> Vec<serde_json::Value> {
+    (m.joints().iter().enumerate())
+        .map(|(i, j)| {
+            let mut v = serde_json::to_value(j).unwrap_or_default();
+            v["mimic"] = m.mimic(i).map_or(serde_json::Value::Null, |r| {
+                serde_json::json!({
+                    "joint": m.joints()[r.master].name,
+                    "multiplier": r.multiplier,
+                    "offset": r.offset,
+                    "offset_unit": j.kind.unit().to_string(),
+                })
+            });
+            v
+        })
+        .collect()
+}
+
 /// Every parameter as `{name, unit, value, fixed}`, for `--json`.
 pub fn model_params_json(m: &Model) -> Vec<serde_json::Value> {
     (0..m.n_params())
@@ -30,13 +48,18 @@ pub fn model_table(m: &Model) -> Result<String> {
     let mut s = String::new();
     writeln!(
         s,
-        "model {}: {} joints ({} revolute, {} prismatic), {} parameters, at most {} identifiable (5 n_r + 3 n_p + 6)",
+        "model {}: {} joints ({} revolute, {} prismatic), {} parameters, at most {} identifiable ({})",
         m.name(),
         m.n_joints(),
         m.n_revolute(),
         m.n_prismatic(),
         m.n_params(),
-        m.max_identifiable()
+        kincal::model::structural::max_identifiable(m),
+        if m.has_mimic() {
+            "the pose Jacobian's rank: mimic joints move with their masters"
+        } else {
+            "5 n_r + 3 n_p + 6"
+        }
     )?;
     writeln!(
         s,
@@ -62,14 +85,38 @@ pub fn model_table(m: &Model) -> Result<String> {
         "\njoints (limits on the reading q; deg for revolute, mm for prismatic):"
     )?;
     for (i, j) in m.joints().iter().enumerate() {
+        let mimic = match m.mimic(i) {
+            None => String::new(),
+            Some(r) => {
+                let master = &m.joints()[r.master];
+                let u = j.kind.unit();
+                format!(
+                    "  mimic: q = {} {u}/{} * theta_J{} ({}) + {} {u}, no reading of its own",
+                    trimmed(r.multiplier, TABLE_DECIMALS),
+                    master.kind.unit(),
+                    r.master + 1,
+                    master.name,
+                    trimmed(r.offset, TABLE_DECIMALS)
+                )
+            }
+        };
         writeln!(
             s,
-            "  J{:<3} {:<24} {:?} [{}, {}]",
+            "  J{:<3} {:<24} {:?} [{}, {}]{mimic}",
             i + 1,
             j.name,
             j.kind,
             trimmed(j.lower, TABLE_DECIMALS),
             trimmed(j.upper, TABLE_DECIMALS)
+        )?;
+    }
+    if m.has_mimic() {
+        let names: Vec<&str> = m.reading_joints().map(|j| j.name.as_str()).collect();
+        writeln!(
+            s,
+            "readings (q1..q{}): the actuated joints {}",
+            names.len(),
+            names.join(", ")
         )?;
     }
     Ok(s)

@@ -188,7 +188,7 @@ pub fn check_plan(
     let check = ArmCheck::new(fixture, link_radius_mm);
     let chain = Chain::new(model);
     let mut ws = Workspace::new(&chain);
-    let n = model.n_joints();
+    let n = model.n_readings();
     let mut out = PlanInterference {
         table_height_mm: check.table_height_mm,
         link_radius_mm,
@@ -230,7 +230,7 @@ pub fn check_plan(
                         q[j] = a.q[j] + (p.q[j] - a.q[j]) * t;
                     }
                     forward_kinematics(&chain, &mut ws, &q);
-                    let c = check.clearance_at_last_fk(&ws, n);
+                    let c = check.clearance_at_last_fk(&ws, model.n_joints());
                     record(&mut out, c);
                     if worst.is_none_or(|w| c.clearance_mm < w.clearance_mm) {
                         worst = Some(c);

@@ -231,7 +231,7 @@ impl PlanOptions {
     /// The joint limit margin against every joint's range.
     fn check_joints(&self, model: &Model) -> Result<(), PlanError> {
         let bad = |m: String| Err(PlanError::InvalidOptions(m));
-        if let Some(j) = model.joints().iter().find(|j| {
+        if let Some(j) = model.reading_joints().find(|j| {
             !(self.joint_limit_margin >= 0.0 && 2.0 * self.joint_limit_margin < j.upper - j.lower)
         }) {
             return bad(format!(
@@ -340,15 +340,15 @@ impl PlanOptions {
     fn check_model(&self, model: &Model) -> Result<(), PlanError> {
         let bad = |m: String| Err(PlanError::InvalidOptions(m));
         if let Some(q) = &self.start_q
-            && q.len() != model.n_joints()
+            && q.len() != model.n_readings()
         {
             return bad(format!(
                 "start_q has {} values, the model {} joints",
                 q.len(),
-                model.n_joints()
+                model.n_readings()
             ));
         }
-        if model.n_joints() != 6 {
+        if model.n_readings() != 6 {
             return bad("shell planning needs a 6-joint arm".into());
         }
         Ok(())
