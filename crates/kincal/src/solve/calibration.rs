@@ -10,7 +10,7 @@ use crate::measure::problem::Problem;
 use crate::measure::residual::NoiseSigmas;
 use crate::model::{FreeSet, Model, ModelError};
 use crate::solve::diagnostics::{
-    GroupStats, Outlier, PointErrorStats, ResidualStats, group_statistics, outlier_report,
+    GroupStats, Outlier, PointErrorStats, ResidualStats, find_outliers, group_statistics,
     point_error_statistics, residual_statistics,
 };
 use crate::solve::endpoint_prediction::{DataAccuracy, EndpointPrediction, PredictionSites};
@@ -20,7 +20,7 @@ use crate::solve::identifiability::{
 };
 use crate::solve::lm::{self, CalibrationOptions, CalibrationSummary, SolveError, StartPass};
 use crate::solve::loss::Loss;
-use crate::solve::normal::accumulate_with_factor;
+use crate::solve::normal::{accumulate_with_factor, all_residuals};
 use crate::solve::rank::DEFAULT_BLOCK_READINGS;
 use crate::solve::sockets::{StationSocketFigures, socket_figures};
 use crate::solve::timing::{StageClock, StageTimes};
@@ -254,13 +254,16 @@ pub fn calibrate_with_report(
             Err(e) => (None, Some(e.to_string())),
         };
     times.uncertainty_s = clock.lap();
-    let outliers = outlier_report(problem, &summary.params, threshold);
+    // One residual pass for both outlier counts.
+    let weighted = all_residuals(problem, &summary.params);
+    let outliers = find_outliers(problem, &weighted, threshold);
     let outliers_beyond_fitted_sigma = match &unc {
         Some(u) if u.residual_sigma > 0.0 => {
-            outlier_report(problem, &summary.params, threshold * u.residual_sigma).len()
+            find_outliers(problem, &weighted, threshold * u.residual_sigma).len()
         }
         _ => outliers.len(),
     };
+    drop(weighted);
     let predicted_accuracy = unc
         .as_ref()
         .and_then(|u| DataAccuracy::of(u, problem, &summary.params).ok());
