@@ -10,7 +10,7 @@ use crate::measure::problem::Problem;
 use crate::measure::residual::NoiseSigmas;
 use crate::model::{FreeSet, Model, ModelError};
 use crate::solve::diagnostics::{
-    GroupStats, Outlier, PointErrorStats, ResidualStats, group_statistics, outlier_report,
+    GroupStats, Outlier, PointErrorStats, ResidualStats, find_outliers, group_statistics,
     point_error_statistics, residual_statistics,
 };
 use crate::solve::endpoint_prediction::{DataAccuracy, EndpointPrediction, PredictionSites};
@@ -19,7 +19,10 @@ use crate::solve::gauge::Gauge;
 use crate::solve::identifiability::{
     self, Identifiability, IdentifiabilityError, IdentifiabilityOptions,
 };
-use crate::solve::lm::{self, CalibrationOptions, CalibrationSummary, SolveError};
+use crate::solve::lm::{self, CalibrationOptions, CalibrationSummary, SolveError, StartPass};
+use crate::solve::loss::Loss;
+use crate::solve::normal::{accumulate_with_factor, all_residuals};
+use crate::solve::rank::DEFAULT_BLOCK_READINGS;
 use crate::solve::sockets::{StationSocketFigures, socket_figures};
 use crate::solve::systematic::{SystematicResiduals, systematic_residuals};
 use crate::solve::timing::{StageClock, StageTimes};
@@ -249,13 +252,13 @@ pub fn calibrate_with_report(
     let mut times = StageTimes::default();
     let unknowns = problem.unknowns();
     let initial = problem.initial_params();
-    let (free, identifiability) = choose_free(problem, options, &initial)?;
+    let (free, identifiability, start) = choose_free(problem, options, &initial)?;
     times.identifiability_s = clock.lap();
     let solver = CalibrationOptions {
         free: Some(free.clone()),
         ..options.solver.clone()
     };
-    let mut summary = lm::calibrate(problem, &solver)?;
+    let mut summary = lm::calibrate_from(problem, &solver, start)?;
     times.solve_s = clock.lap();
     let residuals_before = residual_statistics(problem, &initial);
     times.report_s = clock.lap();
@@ -265,13 +268,16 @@ pub fn calibrate_with_report(
             Err(e) => (None, Some(e.to_string())),
         };
     times.uncertainty_s = clock.lap();
-    let outliers = outlier_report(problem, &summary.params, threshold);
+    // One residual pass for both outlier counts.
+    let weighted = all_residuals(problem, &summary.params);
+    let outliers = find_outliers(problem, &weighted, threshold);
     let outliers_beyond_fitted_sigma = match &unc {
         Some(u) if u.residual_sigma > 0.0 => {
-            outlier_report(problem, &summary.params, threshold * u.residual_sigma).len()
+            find_outliers(problem, &weighted, threshold * u.residual_sigma).len()
         }
         _ => outliers.len(),
     };
+    drop(weighted);
     let predicted_accuracy = unc
         .as_ref()
         .and_then(|u| DataAccuracy::of(u, problem, &summary.params).ok());
@@ -374,16 +380,17 @@ fn jitter_joint(issue: &ExperimentIssue) -> Option<usize> {
 }
 
 /// The free set the solve gets: the requested one as it is (`HeldChoice::AllFree`), or the
-/// identifiability analysis' choice within it, with that analysis.
+/// identifiability analysis' choice within it, with that analysis and the pass it was made on
+/// when the solve can start from it.
 fn choose_free(
     problem: &Problem,
     options: &WorkflowOptions,
     initial: &[f64],
-) -> Result<(FreeSet, Option<Identifiability>), WorkflowError> {
+) -> Result<(FreeSet, Option<Identifiability>, Option<StartPass>), WorkflowError> {
     let (requested, _, free_names) = requested_free_set(problem, options)?;
     let unknowns = problem.unknowns();
     Ok(match options.choice {
-        HeldChoice::AllFree => (requested, None),
+        HeldChoice::AllFree => (requested, None, None),
         HeldChoice::Identifiability => {
             let opts = IdentifiabilityOptions {
                 force_fixed: unknowns.fixed_names(&requested),
@@ -393,10 +400,42 @@ fn choose_free(
                     .collect(),
                 ..options.identifiability.clone()
             };
-            let ident = identifiability::analyze(problem, initial, &opts)?;
-            (ident.free_set(), Some(ident))
+            let (ident, start) = analyze_at_start(problem, options, initial, &opts)?;
+            (ident.free_set(), Some(ident), start)
         }
     })
+}
+
+/// The identifiability analysis at the design values `initial`. For the plain least-squares
+/// solve, the pass that builds its factor also accumulates the normal equations the solve
+/// starts from (the same rows), so the data are evaluated once for both.
+fn analyze_at_start(
+    problem: &Problem,
+    options: &WorkflowOptions,
+    initial: &[f64],
+    opts: &IdentifiabilityOptions,
+) -> Result<(Identifiability, Option<StartPass>), WorkflowError> {
+    if options.solver.loss != Loss::Squared || options.solver.validate().is_err() {
+        return Ok((identifiability::analyze(problem, initial, opts)?, None));
+    }
+    let rank_options = opts.rank_options();
+    let (ne, factor) = lm::on_pool(&options.solver, || {
+        accumulate_with_factor(problem, initial, &Loss::Squared, &rank_options)
+    })?;
+    let Some(factor) = factor else {
+        // The separate analysis says why there is no factor.
+        return Ok((identifiability::analyze(problem, initial, opts)?, None));
+    };
+    let ident = identifiability::analyze_factor(problem, &factor, opts)?;
+    // The solve's ranks use the factor only if it is the one they would build.
+    let same_factor = rank_options.block_readings == DEFAULT_BLOCK_READINGS;
+    let start = StartPass {
+        params: initial.to_vec(),
+        loss: Loss::Squared,
+        ne,
+        factor: same_factor.then_some(factor),
+    };
+    Ok((ident, Some(start)))
 }
 
 /// One row per unknown: before, after, change and sigma in its unit, held or not.

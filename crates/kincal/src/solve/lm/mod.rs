@@ -25,10 +25,10 @@ use crate::model::{FreeSet, LINK_PARAMS};
 use crate::solve::diagnostics::{InlierFit, ResidualStats, inlier_fit, residual_statistics};
 use crate::solve::experiment::experiment_limits;
 use crate::solve::loss::Loss;
-use crate::solve::normal::{accumulate, all_residuals};
+use crate::solve::normal::{NormalEquations, accumulate, all_residuals};
 use crate::solve::null_projection::NullConstraint;
 use crate::solve::placement::{SensorPlacement, sensor_placement};
-use crate::solve::rank::{NORMAL_EQUATIONS_FLOOR, free_and_all_ranks};
+use crate::solve::rank::{NORMAL_EQUATIONS_FLOOR, ScaledFactor, free_and_all_ranks};
 use iterate::{Iterate, Lm};
 
 mod iterate;
@@ -43,14 +43,57 @@ pub fn calibrate(
     problem: &Problem,
     options: &CalibrationOptions,
 ) -> Result<CalibrationSummary, SolveError> {
+    calibrate_on(problem, options, None, false)
+}
+
+/// A pass over the data made before the solve (by the identifiability analysis at the design
+/// values) that the solve may start from: the normal equations at `params` with `loss`, over
+/// every column, and the rank service's factor there if it was built.
+#[derive(Clone, Debug)]
+pub struct StartPass {
+    pub params: Vec<f64>,
+    pub loss: Loss,
+    pub ne: NormalEquations,
+    pub factor: Option<ScaledFactor>,
+}
+
+/// [`calibrate`] for a caller that also wants the uncertainty figures: it starts from `start`
+/// when that was made at the solve's start point with its loss (else it is ignored), and the
+/// pass of the step that looks like the last one also builds the rank service's factor, left in
+/// [`CalibrationSummary::factor`] when it is the solution's. The result is the same as
+/// [`calibrate`]'s, with one pass over the data fewer at each end.
+pub fn calibrate_from(
+    problem: &Problem,
+    options: &CalibrationOptions,
+    start: Option<StartPass>,
+) -> Result<CalibrationSummary, SolveError> {
+    calibrate_on(problem, options, start, true)
+}
+
+fn calibrate_on(
+    problem: &Problem,
+    options: &CalibrationOptions,
+    start: Option<StartPass>,
+    end_factor: bool,
+) -> Result<CalibrationSummary, SolveError> {
     options.validate()?;
+    on_pool(options, || {
+        calibrate_on_pool(problem, options, start, end_factor)
+    })?
+}
+
+/// Runs `f` on a pool of `options.threads` threads, or on the current pool.
+pub fn on_pool<T: Send>(
+    options: &CalibrationOptions,
+    f: impl FnOnce() -> T + Send,
+) -> Result<T, SolveError> {
     match options.threads {
-        None => calibrate_on_pool(problem, options),
-        Some(k) => rayon::ThreadPoolBuilder::new()
+        None => Ok(f()),
+        Some(k) => Ok(rayon::ThreadPoolBuilder::new()
             .num_threads(k)
             .build()
             .map_err(|e| SolveError::ThreadPool(e.to_string()))?
-            .install(|| calibrate_on_pool(problem, options)),
+            .install(f)),
     }
 }
 
@@ -125,6 +168,8 @@ fn start(problem: &Problem, options: &CalibrationOptions) -> Result<Start, Solve
 fn calibrate_on_pool(
     problem: &Problem,
     options: &CalibrationOptions,
+    start_pass: Option<StartPass>,
+    end_factor: bool,
 ) -> Result<CalibrationSummary, SolveError> {
     let Start {
         free,
@@ -135,7 +180,10 @@ fn calibrate_on_pool(
     let m = problem.n_residuals();
     let loss = options.loss;
     // The start's ranks need every column, as the end's do.
-    let ne = accumulate(problem, &params, &loss);
+    let (ne, start_factor) = match start_pass {
+        Some(s) if s.params == params && s.loss == loss => (s.ne, s.factor),
+        _ => (accumulate(problem, &params, &loss), None),
+    };
     if !ne.cost.is_finite() || ne.jtj.iter().any(|v| !v.is_finite()) {
         return Err(first_non_finite(problem, &params));
     }
@@ -143,7 +191,7 @@ fn calibrate_on_pool(
     // The ranks at the start: the free set must be as determined there as at the solution.
     let limits = experiment_limits(problem);
     let kind_max_identifiable = limits.kind_max_identifiable;
-    let ranks = |at: &[f64], jtj: &DMatrix<f64>| {
+    let ranks = |at: &[f64], jtj: &DMatrix<f64>, known: Option<ScaledFactor>| {
         free_and_all_ranks(
             problem,
             at,
@@ -152,9 +200,10 @@ fn calibrate_on_pool(
             &options.loss,
             options.rank_tolerance,
             kind_max_identifiable,
+            known,
         )
     };
-    let (rank_start, rank_all_start, _) = ranks(&params, &ne.jtj)?;
+    let (rank_start, rank_all_start, _) = ranks(&params, &ne.jtj, start_factor)?;
     // J^T J resolves no null direction below its floor (rounding squares the condition).
     let null_tol = options.rank_tolerance.max(NORMAL_EQUATIONS_FLOOR);
     let lm = Lm {
@@ -163,6 +212,7 @@ fn calibrate_on_pool(
         free: &free,
         free_idx: &free_idx,
         all_free: free_idx.len() == free.len(),
+        end_factor,
         null_constraint: NullConstraint::at_start(&ne, &free_idx, null_tol),
     };
     let held_directions = lm
@@ -172,7 +222,11 @@ fn calibrate_on_pool(
     let mut it = Iterate::at_start(params, ne, options.initial_lambda, &free_idx);
     let mut termination = lm.run(&mut it);
     let Iterate {
-        p, mut ne, ne_full, ..
+        p,
+        mut ne,
+        ne_full,
+        factor: last_factor,
+        ..
     } = it;
     let finite = ne.cost.is_finite() && p.iter().all(|v| v.is_finite());
     if !finite {
@@ -180,11 +234,13 @@ fn calibrate_on_pool(
     }
     // The rank over every unknown needs the held columns too: one more pass when the last
     // step was not guessed.
+    let mut last_factor = last_factor;
     if finite && !ne_full {
         ne = accumulate(problem, &p, &loss);
+        last_factor = None;
     }
     let (rank, rank_all_end, factor) = if finite {
-        ranks(&p, &ne.jtj)?
+        ranks(&p, &ne.jtj, last_factor)?
     } else {
         (0, 0, None)
     };
