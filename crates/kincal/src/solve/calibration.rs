@@ -235,19 +235,47 @@ fn requested_free_set(
     Ok((set, fix, free))
 }
 
+impl WorkflowOptions {
+    /// Checks the workflow's own thresholds (the solver checks its options itself).
+    pub fn validate(&self) -> Result<(), WorkflowError> {
+        let threshold = self.outlier_threshold_sigma;
+        if !(threshold.is_finite() && threshold > 0.0) {
+            return Err(WorkflowError::OutlierThreshold(threshold));
+        }
+        let max_mm = self.max_predicted_error_mm;
+        if !(max_mm.is_finite() && max_mm > 0.0) {
+            return Err(WorkflowError::PredictedThreshold(max_mm));
+        }
+        Ok(())
+    }
+}
+
+/// The readings beyond `threshold` stated sigmas, and how many lie beyond as many fitted
+/// sigmas (the fit's own scatter), from one residual pass.
+fn outliers_both_ways(
+    problem: &Problem,
+    params: &[f64],
+    threshold: f64,
+    unc: Option<&Uncertainty>,
+) -> (Vec<Outlier>, usize) {
+    let weighted = all_residuals(problem, params);
+    let outliers = find_outliers(problem, &weighted, threshold);
+    let beyond_fitted = match unc {
+        Some(u) if u.residual_sigma > 0.0 => {
+            find_outliers(problem, &weighted, threshold * u.residual_sigma).len()
+        }
+        _ => outliers.len(),
+    };
+    (outliers, beyond_fitted)
+}
+
 /// Runs the whole calibration of `problem` (its model's values are the start).
 pub fn calibrate_with_report(
     problem: &Problem,
     options: &WorkflowOptions,
 ) -> Result<CalibrationReport, WorkflowError> {
+    options.validate()?;
     let threshold = options.outlier_threshold_sigma;
-    if !(threshold.is_finite() && threshold > 0.0) {
-        return Err(WorkflowError::OutlierThreshold(threshold));
-    }
-    let max_mm = options.max_predicted_error_mm;
-    if !(max_mm.is_finite() && max_mm > 0.0) {
-        return Err(WorkflowError::PredictedThreshold(max_mm));
-    }
     let mut clock = StageClock::start();
     let mut times = StageTimes::default();
     let unknowns = problem.unknowns();
@@ -268,16 +296,8 @@ pub fn calibrate_with_report(
             Err(e) => (None, Some(e.to_string())),
         };
     times.uncertainty_s = clock.lap();
-    // One residual pass for both outlier counts.
-    let weighted = all_residuals(problem, &summary.params);
-    let outliers = find_outliers(problem, &weighted, threshold);
-    let outliers_beyond_fitted_sigma = match &unc {
-        Some(u) if u.residual_sigma > 0.0 => {
-            find_outliers(problem, &weighted, threshold * u.residual_sigma).len()
-        }
-        _ => outliers.len(),
-    };
-    drop(weighted);
+    let (outliers, outliers_beyond_fitted_sigma) =
+        outliers_both_ways(problem, &summary.params, threshold, unc.as_ref());
     let predicted_accuracy = unc
         .as_ref()
         .and_then(|u| DataAccuracy::of(u, problem, &summary.params).ok());

@@ -19,6 +19,7 @@ pub mod null_projection;
 pub mod placement;
 pub mod qr;
 pub mod rank;
+mod rank_k;
 pub mod sockets;
 pub mod start;
 pub mod systematic;

@@ -12,6 +12,7 @@ use crate::solve::normal::{
     NormalEquations, accumulate, accumulate_free, accumulate_with_factor, evaluate_cost,
 };
 use crate::solve::null_projection::NullConstraint;
+use crate::solve::rank::NORMAL_EQUATIONS_FLOOR;
 use crate::solve::rank::{RankOptions, ScaledFactor};
 
 /// A trial whose predicted decrease is within this factor of the function tolerance is taken
@@ -121,6 +122,30 @@ struct Trial {
     params: Vec<f64>,
     step_norm_scaled: f64,
     predicted_decrease: f64,
+}
+
+impl<'a> Lm<'a> {
+    /// The iterations' inputs; the directions the data do not determine at the start (`ne`)
+    /// are held there.
+    pub(super) fn new(
+        problem: &'a Problem<'a>,
+        options: &'a CalibrationOptions,
+        (free, free_idx): (&'a FreeSet, &'a [usize]),
+        end_factor: bool,
+        ne: &NormalEquations,
+    ) -> Self {
+        // J^T J resolves no null direction below its floor (rounding squares the condition).
+        let null_tol = options.rank_tolerance.max(NORMAL_EQUATIONS_FLOOR);
+        Lm {
+            problem,
+            options,
+            free,
+            free_idx,
+            all_free: free_idx.len() == free.len(),
+            end_factor,
+            null_constraint: NullConstraint::at_start(ne, free_idx, null_tol),
+        }
+    }
 }
 
 impl Lm<'_> {

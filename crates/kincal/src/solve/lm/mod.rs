@@ -28,7 +28,7 @@ use crate::solve::loss::Loss;
 use crate::solve::normal::{NormalEquations, accumulate, all_residuals};
 use crate::solve::null_projection::NullConstraint;
 use crate::solve::placement::{SensorPlacement, sensor_placement};
-use crate::solve::rank::{NORMAL_EQUATIONS_FLOOR, ScaledFactor, free_and_all_ranks};
+use crate::solve::rank::{ScaledFactor, free_and_all_ranks};
 use iterate::{Iterate, Lm};
 
 mod iterate;
@@ -165,6 +165,24 @@ fn start(problem: &Problem, options: &CalibrationOptions) -> Result<Start, Solve
     })
 }
 
+/// The normal equations (every column) at the start, and the factor, from the caller's pass
+/// when it was made at this start with this loss, else from a pass of its own.
+fn start_normal(
+    problem: &Problem,
+    params: &[f64],
+    loss: Loss,
+    start_pass: Option<StartPass>,
+) -> Result<(NormalEquations, Option<ScaledFactor>), SolveError> {
+    let (ne, factor) = match start_pass {
+        Some(s) if s.params == params && s.loss == loss => (s.ne, s.factor),
+        _ => (accumulate(problem, params, &loss), None),
+    };
+    if !ne.cost.is_finite() || ne.jtj.iter().any(|v| !v.is_finite()) {
+        return Err(first_non_finite(problem, params));
+    }
+    Ok((ne, factor))
+}
+
 fn calibrate_on_pool(
     problem: &Problem,
     options: &CalibrationOptions,
@@ -179,14 +197,7 @@ fn calibrate_on_pool(
     } = start(problem, options)?;
     let m = problem.n_residuals();
     let loss = options.loss;
-    // The start's ranks need every column, as the end's do.
-    let (ne, start_factor) = match start_pass {
-        Some(s) if s.params == params && s.loss == loss => (s.ne, s.factor),
-        _ => (accumulate(problem, &params, &loss), None),
-    };
-    if !ne.cost.is_finite() || ne.jtj.iter().any(|v| !v.is_finite()) {
-        return Err(first_non_finite(problem, &params));
-    }
+    let (ne, start_factor) = start_normal(problem, &params, loss, start_pass)?;
     let initial_cost = ne.cost;
     // The ranks at the start: the free set must be as determined there as at the solution.
     let limits = experiment_limits(problem);
@@ -204,17 +215,7 @@ fn calibrate_on_pool(
         )
     };
     let (rank_start, rank_all_start, _) = ranks(&params, &ne.jtj, start_factor)?;
-    // J^T J resolves no null direction below its floor (rounding squares the condition).
-    let null_tol = options.rank_tolerance.max(NORMAL_EQUATIONS_FLOOR);
-    let lm = Lm {
-        problem,
-        options,
-        free: &free,
-        free_idx: &free_idx,
-        all_free: free_idx.len() == free.len(),
-        end_factor,
-        null_constraint: NullConstraint::at_start(&ne, &free_idx, null_tol),
-    };
+    let lm = Lm::new(problem, options, (&free, &free_idx), end_factor, &ne);
     let held_directions = lm
         .null_constraint
         .as_ref()
@@ -234,11 +235,12 @@ fn calibrate_on_pool(
     }
     // The rank over every unknown needs the held columns too: one more pass when the last
     // step was not guessed.
-    let mut last_factor = last_factor;
-    if finite && !ne_full {
+    let last_factor = if finite && !ne_full {
         ne = accumulate(problem, &p, &loss);
-        last_factor = None;
-    }
+        None
+    } else {
+        last_factor
+    };
     let (rank, rank_all_end, factor) = if finite {
         ranks(&p, &ne.jtj, last_factor)?
     } else {
