@@ -80,7 +80,7 @@ def test_nan_and_inf_raise_naming_the_cell(puma):
 
 def test_an_id_the_fixture_lacks_is_the_library_error(puma, paper):
     r = kincal.Readings.from_arrays(puma, np.zeros((4, 6)), lengths_mm=np.full(4, 460.0), chuck=7, sphere=1)
-    with pytest.raises(kincal.KincalError, match=r"reading 0: chuck 6 does not exist"):
+    with pytest.raises(kincal.KincalError, match=r"reading 1: chuck 7 does not exist"):
         kincal.calibrate(puma, paper, r)
 
 

@@ -891,3 +891,39 @@ fn a_joint_that_only_jitters_is_named() {
         report.experiment
     );
 }
+
+/// A reading naming a chuck the fixture lacks is an error of the whole workflow, for every
+/// loss (the single pass at the design values must not evaluate it first).
+#[test]
+fn the_workflow_refuses_a_chuck_the_fixture_lacks_for_every_loss() {
+    use kincal::solve::calibration::{WorkflowOptions, calibrate_with_report};
+    let model = puma560();
+    let fixture = paper_fixture();
+    let mut data = Dataset::new(6);
+    for i in 0..4 {
+        data.push(
+            &[0.0; 6],
+            Reading {
+                pose_id: i,
+                observation: Observation::BallBar {
+                    chuck: 6,
+                    sphere: 0,
+                    bar: 0,
+                    length_mm: 460.0,
+                },
+            },
+        );
+    }
+    let problem = Problem::new(&model, &fixture, &data, NoiseSigmas::default());
+    for loss in [Loss::Squared, Loss::Huber { scale: 3.0 }] {
+        let mut options = WorkflowOptions::default();
+        options.solver.loss = loss;
+        let e = calibrate_with_report(&problem, &options)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("reading 1: chuck 7 does not exist (the fixture has 3)"),
+            "{e}"
+        );
+    }
+}

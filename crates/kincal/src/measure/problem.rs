@@ -33,7 +33,8 @@ pub enum ProblemError {
     NotFinite { field: String, value: f64 },
     #[error("noise sigma {field} = {value} is outside the accepted range [1e-6, 1e3] (mm or deg)")]
     BadSigma { field: &'static str, value: f64 },
-    #[error("{reading}: {field} {index} does not exist (the fixture has {available})")]
+    /// `index` is 0-based; the message counts from 1, as fixture files and the CSV do.
+    #[error("{reading}: {field} {} does not exist (the fixture has {available})", .index + 1)]
     BadIndex {
         reading: ReadingRef,
         field: &'static str,

@@ -435,7 +435,11 @@ fn analyze_at_start(
     initial: &[f64],
     opts: &IdentifiabilityOptions,
 ) -> Result<(Identifiability, Option<StartPass>), WorkflowError> {
-    if options.solver.loss != Loss::Squared || options.solver.validate().is_err() {
+    // Bad options or a bad problem: the separate analysis reports them as it always has.
+    if options.solver.loss != Loss::Squared
+        || options.solver.validate().is_err()
+        || problem.check(initial).is_err()
+    {
         return Ok((identifiability::analyze(problem, initial, opts)?, None));
     }
     let rank_options = opts.rank_options();
