@@ -6,7 +6,7 @@ mod common;
 
 use std::path::PathBuf;
 
-use common::random_q;
+use common::random_q_inset;
 use kincal::cell::plan::interference::{ArmCheck, Obstacle, check_plan, table_height_mm};
 use kincal::cell::plan::{Plan, PlanOptions, PlanPoint, PointKind, linspace, plan_shells};
 use kincal::io::urdf::{ImportOptions, read_urdf};
@@ -102,7 +102,7 @@ fn the_clearance_matches_a_reference_distance_on_random_poses() {
         let chain = Chain::new(&model);
         let mut ws = Workspace::new(&chain);
         for _ in 0..200 {
-            let q = random_q(&model, &mut rng);
+            let q = random_q_inset(&model, &mut rng, 0.0);
             forward_kinematics(&chain, &mut ws, &q);
             let got = check.clearance_at_last_fk(&ws, model.n_joints());
             let want = reference_clearance(&model, &fixture, &q, table_z, 25.0);
@@ -127,7 +127,7 @@ fn a_pose_with_the_forearm_below_the_table_is_flagged() {
     let mut ws = Workspace::new(&chain);
     let mut rng = ChaCha8Rng::seed_from_u64(3);
     let q = (0..20_000)
-        .map(|_| random_q(&model, &mut rng))
+        .map(|_| random_q_inset(&model, &mut rng, 0.0))
         .find(|q| {
             let pose = forward_kinematics(&chain, &mut ws, q);
             let forearm_low = ws

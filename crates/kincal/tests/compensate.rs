@@ -2,19 +2,20 @@
 //! targets reach the intended poses exactly; with a model calibrated from noisy ball-bar data the
 //! true error of the compensated targets falls to the calibration's own end-point error.
 
+mod common;
+
+use common::{fk, random_q_inset};
 use kincal::cell::compensate::{
     CompensateOptions, PoseTarget, RowStatus, compensate_joint_targets, compensate_pose_targets,
 };
 use kincal::cell::plan::{PlanOptions, PointKind, plan_shells};
 use kincal::cell::simulate::{ToleranceModel, perturb, simulate};
-use kincal::model::kinematics::{
-    Chain, Pose, Workspace, forward_kinematics, joint_jacobian, rotation_vector,
-};
+use kincal::model::kinematics::{Chain, Pose, Workspace, forward_kinematics, joint_jacobian};
 use kincal::samples::{paper_fixture, puma560};
 use kincal::solve::calibration::{WorkflowOptions, calibrate_with_report};
 use kincal::{Model, NoiseSigmas, Problem};
 use nalgebra::Vector3;
-use rand::{RngExt, SeedableRng};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 /// Configurations well inside the limits (a margin of 10 deg), away from the limits where a
@@ -22,32 +23,14 @@ use rand_chacha::ChaCha8Rng;
 fn inner_configurations(model: &Model, n: usize, seed: u64) -> Vec<Vec<f64>> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     (0..n)
-        .map(|_| {
-            model
-                .joints()
-                .iter()
-                .map(|j| {
-                    let (lo, hi) = j.finite_limits();
-                    rng.random_range(lo + 10.0..=hi - 10.0)
-                })
-                .collect()
-        })
+        .map(|_| random_q_inset(model, &mut rng, 10.0))
         .collect()
 }
 
-fn fk(model: &Model, q: &[f64]) -> Pose {
-    let chain = Chain::new(model);
-    let mut ws = Workspace::new(&chain);
-    forward_kinematics(&chain, &mut ws, q)
-}
-
+/// [`common::pose_gap`] with the turn in degrees.
 fn pose_gap(a: &Pose, b: &Pose) -> (f64, f64) {
-    (
-        (a.translation_mm - b.translation_mm).norm(),
-        rotation_vector(&(a.rotation.transpose() * b.rotation))
-            .norm()
-            .to_degrees(),
-    )
+    let (mm, rad) = common::pose_gap(a, b);
+    (mm, rad.to_degrees())
 }
 
 /// Away from singular configurations (the wrist's at q5 = 0, the elbow's near q3 = 90 deg),

@@ -9,17 +9,18 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use common::urdf_fk::{iso, reference_fk, reference_path};
+use common::{fk, pose_gap, random_q_inset};
 use kincal::cell::simulate::{ToleranceModel, perturb};
 use kincal::io::scales_toml::{apply_scales, joint_scales};
 use kincal::io::ur_kinematics::{UR_SEGMENTS, ur_kinematics, ur_kinematics_yaml};
 use kincal::io::urdf::{ImportOptions, parse_urdf};
 use kincal::io::urdf_export::{ExportOptions, check_export, urdf_string};
 use kincal::io::urdf_patch::patch_urdf;
-use kincal::model::kinematics::{Chain, Pose, Workspace, forward_kinematics, rotation_vector};
+use kincal::model::kinematics::Pose;
 use kincal::model::{JointKind, Model};
 use kincal::samples::puma560;
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
-use rand::{RngExt, SeedableRng};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 fn data(name: &str) -> PathBuf {
@@ -42,30 +43,6 @@ fn calibrated(model: &Model, seed: u64) -> Model {
         ..ToleranceModel::default()
     };
     perturb(model, &tol, seed)
-}
-
-fn random_readings(model: &Model, rng: &mut ChaCha8Rng) -> Vec<f64> {
-    model
-        .joints()
-        .iter()
-        .map(|j| {
-            let (lo, hi) = j.finite_limits();
-            rng.random_range(lo..=hi)
-        })
-        .collect()
-}
-
-fn fk(model: &Model, q: &[f64]) -> Pose {
-    let chain = Chain::new(model);
-    let mut ws = Workspace::new(&chain);
-    forward_kinematics(&chain, &mut ws, q)
-}
-
-fn pose_gap(a: &Pose, b: &Pose) -> (f64, f64) {
-    (
-        (a.translation_mm - b.translation_mm).norm(),
-        rotation_vector(&(a.rotation.transpose() * b.rotation)).norm(),
-    )
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -185,7 +162,7 @@ fn check_patch(file: &str, base: &str, tip: &str, seed: u64) -> String {
     let path = reference_path(&patched.text, base, tip);
     let mut rng = ChaCha8Rng::seed_from_u64(seed + 100);
     for _ in 0..300 {
-        let q = random_readings(&cal, &mut rng);
+        let q = random_q_inset(&cal, &mut rng, 0.0);
         let theirs = reference_fk(&path, &urdf_positions(&cal, &q, true));
         let (dp, dr) = pose_gap(&fk(&cal, &q), &theirs);
         assert!(
@@ -263,7 +240,7 @@ fn patch_export_fills_missing_origins_and_adds_a_tool_link_where_needed() {
     apply_scales(&mut read, &joint_scales(&cal), Path::new("scales")).unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(4);
     for _ in 0..200 {
-        let q = random_readings(&cal, &mut rng);
+        let q = random_q_inset(&cal, &mut rng, 0.0);
         let (dp, dr) = pose_gap(&fk(&cal, &q), &fk(&read, &q));
         assert!(dp < 1e-9 && dr < 1e-12, "{dp:e} mm {dr:e} rad");
     }
@@ -287,7 +264,7 @@ fn the_scales_warning_figures_match_an_independent_reader() {
     let mut rng = ChaCha8Rng::seed_from_u64(6);
     let (mut sq, mut max_mm, n) = (0.0, 0.0f64, 20000);
     for _ in 0..n {
-        let q = random_readings(&cal, &mut rng);
+        let q = random_q_inset(&cal, &mut rng, 0.0);
         let theirs = reference_fk(&path, &urdf_positions(&cal, &q, false));
         let e = (fk(&cal, &q).translation_mm - theirs.translation_mm).norm();
         sq += e * e;
@@ -386,7 +363,7 @@ fn ur_kinematics_file_has_the_models_fk_under_the_descriptions_semantics() {
     let unit = kincal::io::urdf_export::with_unit_scales(&cal);
     let mut rng = ChaCha8Rng::seed_from_u64(8);
     for _ in 0..300 {
-        let q = random_readings(&cal, &mut rng);
+        let q = random_q_inset(&cal, &mut rng, 0.0);
         let mut t = world_from_base * iso([0.0; 3], [0.0, 0.0, PI]);
         for ((_, s), qi) in segments.iter().zip(&q) {
             t *= iso([s[0], s[1], s[2]], [s[3], s[4], s[5]]);

@@ -4,6 +4,9 @@
 //! independent reference fit written here (Gauss-Newton, central-difference Jacobian, SVD
 //! truncation, its own forward kinematics and its own link parameterisation).
 
+mod common;
+
+use common::random_q_inset;
 use std::path::PathBuf;
 
 use kincal::cell::simulate::{NoiseModel, ToleranceModel, perturb, random_ballbar_dataset};
@@ -84,16 +87,7 @@ fn ballbar_data(truth: &Model, n: usize, seed: u64) -> Dataset {
 fn random_configs(model: &Model, n: usize, seed: u64) -> Vec<Vec<f64>> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     (0..n)
-        .map(|_| {
-            model
-                .joints()
-                .iter()
-                .map(|j| {
-                    let (lo, hi) = j.finite_limits();
-                    rng.random_range(lo..=hi)
-                })
-                .collect()
-        })
+        .map(|_| random_q_inset(model, &mut rng, 0.0))
         .collect()
 }
 

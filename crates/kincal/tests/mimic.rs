@@ -11,13 +11,14 @@ mod common;
 use std::path::Path;
 
 use common::urdf_fk::{is_driven, reference_fk, reference_path};
+use common::{fk, pose_gap, random_q_inset};
 use kincal::cell::simulate::{ToleranceModel, perturb};
 use kincal::io::urdf::{ImportOptions, UrdfError, UrdfImport, parse_urdf};
 use kincal::io::urdf_export::{ExportOptions, urdf_string};
 use kincal::io::urdf_patch::patch_urdf;
 use kincal::io::{model_to_toml, parse_model};
 use kincal::model::kinematics::{
-    Chain, DEG, Pose, Workspace, forward_kinematics, joint_jacobian, orientation_param_jacobian,
+    Chain, DEG, Workspace, forward_kinematics, joint_jacobian, orientation_param_jacobian,
     point_param_jacobian, point_param_row, rotation_vector,
 };
 use kincal::model::mimic::expand_readings;
@@ -39,29 +40,6 @@ fn import(text: &str) -> UrdfImport {
         &ImportOptions::between("base_link", "tool0"),
     )
     .unwrap()
-}
-
-fn random_readings(model: &Model, rng: &mut ChaCha8Rng) -> Vec<f64> {
-    model
-        .reading_joints()
-        .map(|j| {
-            let (lo, hi) = j.finite_limits();
-            rng.random_range(lo..=hi)
-        })
-        .collect()
-}
-
-fn fk(model: &Model, q: &[f64]) -> Pose {
-    let chain = Chain::new(model);
-    let mut ws = Workspace::new(&chain);
-    forward_kinematics(&chain, &mut ws, q)
-}
-
-fn pose_gap(a: &Pose, b: &Pose) -> (f64, f64) {
-    (
-        (a.translation_mm - b.translation_mm).norm(),
-        rotation_vector(&(a.rotation.transpose() * b.rotation)).norm(),
-    )
 }
 
 fn scale(model: &Model, j: usize) -> f64 {
@@ -98,7 +76,7 @@ fn gap_to_urdf(model: &Model, text: &str, seed: u64) -> (f64, f64) {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let (mut dp, mut dr) = (0.0f64, 0.0f64);
     for _ in 0..300 {
-        let q = random_readings(model, &mut rng);
+        let q = random_q_inset(model, &mut rng, 0.0);
         let (p, r) = pose_gap(
             &fk(model, &q),
             &reference_fk(&path, &urdf_positions(model, &q)),
@@ -187,7 +165,7 @@ fn parameter_and_joint_jacobians_match_central_differences_through_the_mimics() 
     let mut rng = ChaCha8Rng::seed_from_u64(4);
     for trial in 0..6 {
         let model = perturbed(100 + trial);
-        let q = random_readings(&model, &mut rng);
+        let q = random_q_inset(&model, &mut rng, 0.0);
         let p_e = Vector3::new(30.0, -40.0, 100.0);
         let chain = Chain::new(&model);
         let mut ws = Workspace::new(&chain);
@@ -313,7 +291,7 @@ fn pose_readings(truth: &Model, n: usize, sigma: (f64, f64), seed: u64) -> Datas
     let mut draw = ChaCha8Rng::seed_from_u64(seed + 1);
     let mut data = Dataset::new(truth.n_readings());
     for i in 0..n {
-        let q = random_readings(truth, &mut draw);
+        let q = random_q_inset(truth, &mut draw, 0.0);
         let pose = fk(truth, &q);
         let noise_p = Vector3::new(gauss(), gauss(), gauss()) * sigma.0;
         let noise_r = Vector3::new(gauss(), gauss(), gauss()) * sigma.1;
@@ -375,7 +353,7 @@ fn held_out(truth: &Model, fitted: &Model) -> (f64, f64) {
     let mut rng = ChaCha8Rng::seed_from_u64(99);
     let (mut sum, mut max) = (0.0, 0.0f64);
     for _ in 0..500 {
-        let q = random_readings(truth, &mut rng);
+        let q = random_q_inset(truth, &mut rng, 0.0);
         let e = (fk(truth, &q).translation_mm - fk(fitted, &q).translation_mm).norm();
         sum += e * e;
         max = max.max(e);
@@ -422,7 +400,7 @@ fn a_perturbed_column_is_recovered_to_its_noise_floor_and_exported_exactly() {
     let mut rng = ChaCha8Rng::seed_from_u64(8);
     let mut gap = (0.0f64, 0.0f64);
     for _ in 0..300 {
-        let q = random_readings(&cal, &mut rng);
+        let q = random_q_inset(&cal, &mut rng, 0.0);
         let (p, r) = pose_gap(
             &fk(&cal, &q),
             &reference_fk(&path, &urdf_positions(&cal, &q)),
@@ -459,7 +437,7 @@ fn a_perturbed_column_is_recovered_to_its_noise_floor_and_exported_exactly() {
     }
     let mut rng = ChaCha8Rng::seed_from_u64(9);
     for _ in 0..100 {
-        let q = random_readings(&cal, &mut rng);
+        let q = random_q_inset(&cal, &mut rng, 0.0);
         let (p, _) = pose_gap(&fk(&cal, &q), &fk(&with_scales, &q));
         assert!(p < 1e-9, "read back {p} mm");
     }
@@ -471,7 +449,7 @@ fn a_perturbed_column_is_recovered_to_its_noise_floor_and_exported_exactly() {
     let mut rng = ChaCha8Rng::seed_from_u64(10);
     let mut worst = 0.0f64;
     for _ in 0..300 {
-        let q = random_readings(&design, &mut rng);
+        let q = random_q_inset(&design, &mut rng, 0.0);
         let u = urdf_positions(&design, &q);
         let (p, _) = pose_gap(&reference_fk(&path_out, &u), &reference_fk(&path_in, &u));
         worst = worst.max(p);

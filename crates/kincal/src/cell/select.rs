@@ -106,6 +106,24 @@ pub struct Information {
     pub scales: Vec<f64>,
 }
 
+/// Every weighted residual row of `problem` at `params` with its Jacobian over every unknown
+/// (`n_params()` per row): the row count and the rows.
+fn full_rows(problem: &Problem, params: &[f64]) -> (usize, Vec<f64>) {
+    let chain = problem.chain(params);
+    let mut ws = Workspace::new(&chain);
+    let (mut residuals, mut full) = (Vec::new(), Vec::new());
+    let n = problem.data.len();
+    problem.evaluate_rows(
+        &chain,
+        &mut ws,
+        params,
+        0..n,
+        &mut residuals,
+        Some(&mut full),
+    );
+    (residuals.len(), full)
+}
+
 /// Rows of every reading of `problem` at its model's values, over the free set the
 /// identifiability analysis chooses for all of them; `groups[i]` is reading `i`'s group.
 pub fn information_rows(problem: &Problem, groups: Vec<usize>) -> Result<Information, SelectError> {
@@ -113,19 +131,8 @@ pub fn information_rows(problem: &Problem, groups: Vec<usize>) -> Result<Informa
     let ident = identifiability::analyze(problem, &params, &IdentifiabilityOptions::default())?;
     let free: Vec<usize> = ident.free.iter().map(|p| p.index).collect();
     let np = problem.n_params();
-    let chain = problem.chain(&params);
-    let mut ws = Workspace::new(&chain);
-    let (mut residuals, mut full) = (Vec::new(), Vec::new());
     let n = problem.data.len();
-    problem.evaluate_rows(
-        &chain,
-        &mut ws,
-        &params,
-        0..n,
-        &mut residuals,
-        Some(&mut full),
-    );
-    let n_rows = residuals.len();
+    let (n_rows, full) = full_rows(problem, &params);
     let p = free.len();
     let mut scales = vec![0.0; p];
     for r in 0..n_rows {
@@ -168,20 +175,8 @@ pub fn noise_weighted(problem: &Problem, info: &Information, joint_noise_deg: f6
     if joint_noise_deg <= 0.0 {
         return out;
     }
-    let params = problem.initial_params();
-    let chain = problem.chain(&params);
-    let mut ws = Workspace::new(&chain);
-    let (mut residuals, mut full) = (Vec::new(), Vec::new());
-    let n = problem.data.len();
+    let (_, full) = full_rows(problem, &problem.initial_params());
     let np = problem.n_params();
-    problem.evaluate_rows(
-        &chain,
-        &mut ws,
-        &params,
-        0..n,
-        &mut residuals,
-        Some(&mut full),
-    );
     let offsets: Vec<usize> = (0..problem.model.n_joints())
         .map(|joint| {
             crate::model::param_index(crate::model::ParamKind::Joint {

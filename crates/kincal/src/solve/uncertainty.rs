@@ -161,15 +161,25 @@ pub fn estimate_uncertainty(
     loss: &Loss,
     options: &UncertaintyOptions,
 ) -> Result<Uncertainty, UncertaintyError> {
+    let factor = checked_factor(problem, params, free, loss, options)?;
+    uncertainty_from_factor(problem, params, free, &factor, options)
+}
+
+/// The options and lengths checked, the scaled factor at `params` under `loss`.
+fn checked_factor(
+    problem: &Problem,
+    params: &[f64],
+    free: &FreeSet,
+    loss: &Loss,
+    options: &UncertaintyOptions,
+) -> Result<ScaledFactor, UncertaintyError> {
     options.validate()?;
     check_lengths(problem, params, free)?;
     let rank_options = RankOptions {
         rank_tolerance: options.rank_tolerance,
         ..RankOptions::default()
     };
-    let factor = scaled_factor(problem, params, loss, &rank_options)
-        .map_err(|_| UncertaintyError::NonFinite)?;
-    uncertainty_from_factor(problem, params, free, &factor, options)
+    scaled_factor(problem, params, loss, &rank_options).map_err(|_| UncertaintyError::NonFinite)
 }
 
 fn check_lengths(
@@ -204,14 +214,7 @@ pub fn predicted_uncertainty(
     free: &FreeSet,
     options: &UncertaintyOptions,
 ) -> Result<Uncertainty, UncertaintyError> {
-    options.validate()?;
-    check_lengths(problem, params, free)?;
-    let rank_options = RankOptions {
-        rank_tolerance: options.rank_tolerance,
-        ..RankOptions::default()
-    };
-    let factor = scaled_factor(problem, params, &Loss::Squared, &rank_options)
-        .map_err(|_| UncertaintyError::NonFinite)?;
+    let factor = checked_factor(problem, params, free, &Loss::Squared, options)?;
     from_factor(problem, params, free, &factor, options, false)
 }
 

@@ -118,14 +118,21 @@ pub fn endpoint_position_errors(
         let pb = point_world_mm(&cb, &mut wb, q, point_in_endpoint_mm);
         distances_mm.push((pa - pb).norm());
     }
-    let rms_mm =
-        (distances_mm.iter().map(|d| d * d).sum::<f64>() / distances_mm.len() as f64).sqrt();
-    let max_mm = distances_mm.iter().fold(0.0f64, |m, &d| m.max(d));
-    Ok(EndpointErrors {
-        distances_mm,
-        rms_mm,
-        max_mm,
-    })
+    Ok(EndpointErrors::of(distances_mm))
+}
+
+impl EndpointErrors {
+    /// The distances (mm) with their RMS and largest value.
+    fn of(distances_mm: Vec<f64>) -> Self {
+        let rms_mm =
+            (distances_mm.iter().map(|d| d * d).sum::<f64>() / distances_mm.len() as f64).sqrt();
+        let max_mm = distances_mm.iter().fold(0.0f64, |m, &d| m.max(d));
+        EndpointErrors {
+            distances_mm,
+            rms_mm,
+            max_mm,
+        }
+    }
 }
 
 /// End-point position error of `model` against `truth` over several points on the end-point
@@ -144,14 +151,7 @@ pub fn endpoint_errors_over_points(
     if distances_mm.is_empty() {
         return Err(ValidateError::NoConfigurations);
     }
-    let rms_mm =
-        (distances_mm.iter().map(|d| d * d).sum::<f64>() / distances_mm.len() as f64).sqrt();
-    let max_mm = distances_mm.iter().fold(0.0f64, |m, &d| m.max(d));
-    Ok(EndpointErrors {
-        distances_mm,
-        rms_mm,
-        max_mm,
-    })
+    Ok(EndpointErrors::of(distances_mm))
 }
 
 /// A calibration against the true robot (a simulation's truth) on held-out configurations.

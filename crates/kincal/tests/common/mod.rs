@@ -6,6 +6,7 @@
 pub mod urdf_fk;
 
 use kincal::model::Model;
+use kincal::model::kinematics::{Chain, Pose, Workspace, forward_kinematics, rotation_vector};
 use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 
@@ -15,6 +16,19 @@ pub fn random_q(model: &Model, rng: &mut ChaCha8Rng) -> Vec<f64> {
     model
         .reading_joints()
         .map(|j| rng.random_range(j.lower..j.upper))
+        .collect()
+}
+
+/// Joint readings drawn uniformly within the finite limits (continuous joints clipped to a
+/// turn each way, [`kincal::model::Joint::finite_limits`]) less `margin` at each end, ends
+/// included.
+pub fn random_q_inset(model: &Model, rng: &mut ChaCha8Rng, margin: f64) -> Vec<f64> {
+    model
+        .reading_joints()
+        .map(|j| {
+            let (lo, hi) = j.finite_limits();
+            rng.random_range(lo + margin..=hi - margin)
+        })
         .collect()
 }
 
@@ -42,4 +56,19 @@ pub fn gaussian(rng: &mut ChaCha8Rng) -> f64 {
 /// The model the robot part of a solve's unknowns `params` describes (bar offsets dropped).
 pub fn estimate(design: &Model, params: &[f64]) -> Model {
     design.with_params(&params[..design.n_params()]).unwrap()
+}
+
+/// The end-point pose of `model` at readings `q` (a chain built for the one call).
+pub fn fk(model: &Model, q: &[f64]) -> Pose {
+    let chain = Chain::new(model);
+    let mut ws = Workspace::new(&chain);
+    forward_kinematics(&chain, &mut ws, q)
+}
+
+/// How far apart two poses are: position (mm) and turn (rad).
+pub fn pose_gap(a: &Pose, b: &Pose) -> (f64, f64) {
+    (
+        (a.translation_mm - b.translation_mm).norm(),
+        rotation_vector(&(a.rotation.transpose() * b.rotation)).norm(),
+    )
 }
