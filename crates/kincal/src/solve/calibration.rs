@@ -9,11 +9,10 @@ use serde::Serialize;
 use crate::measure::problem::Problem;
 use crate::measure::residual::NoiseSigmas;
 use crate::model::{FreeSet, Model, ModelError};
-use crate::solve::diagnostics::{
-    GroupStats, Outlier, PointErrorStats, ResidualStats, find_outliers, group_statistics,
-    point_error_statistics, residual_statistics,
+use crate::solve::diagnostics::{GroupStats, Outlier, PointErrorStats, ResidualStats, Residuals};
+use crate::solve::endpoint_prediction::{
+    DataAccuracy, EndpointPrediction, PREDICTION_MAX_CONFIGURATIONS, PredictionSites,
 };
-use crate::solve::endpoint_prediction::{DataAccuracy, EndpointPrediction, PredictionSites};
 use crate::solve::experiment::{ExperimentIssue, experiment_limits};
 use crate::solve::gauge::Gauge;
 use crate::solve::identifiability::{
@@ -21,10 +20,10 @@ use crate::solve::identifiability::{
 };
 use crate::solve::lm::{self, CalibrationOptions, CalibrationSummary, SolveError, StartPass};
 use crate::solve::loss::Loss;
-use crate::solve::normal::{accumulate_with_factor, all_residuals};
+use crate::solve::normal::accumulate_with_factor;
 use crate::solve::rank::DEFAULT_BLOCK_READINGS;
 use crate::solve::sockets::{StationSocketFigures, socket_figures};
-use crate::solve::systematic::{SystematicResiduals, systematic_residuals};
+use crate::solve::systematic::{SystematicResiduals, systematic_residuals_from};
 use crate::solve::timing::{StageClock, StageTimes};
 use crate::solve::uncertainty::{self, Uncertainty, UncertaintyOptions};
 
@@ -253,17 +252,13 @@ impl WorkflowOptions {
 /// The readings beyond `threshold` stated sigmas, and how many lie beyond as many fitted
 /// sigmas (the fit's own scatter), from one residual pass.
 fn outliers_both_ways(
-    problem: &Problem,
-    params: &[f64],
+    residuals: &Residuals,
     threshold: f64,
     unc: Option<&Uncertainty>,
 ) -> (Vec<Outlier>, usize) {
-    let weighted = all_residuals(problem, params);
-    let outliers = find_outliers(problem, &weighted, threshold);
+    let outliers = residuals.outliers(threshold);
     let beyond_fitted = match unc {
-        Some(u) if u.residual_sigma > 0.0 => {
-            find_outliers(problem, &weighted, threshold * u.residual_sigma).len()
-        }
+        Some(u) if u.residual_sigma > 0.0 => residuals.outliers(threshold * u.residual_sigma).len(),
         _ => outliers.len(),
     };
     (outliers, beyond_fitted)
@@ -288,7 +283,8 @@ pub fn calibrate_with_report(
     };
     let mut summary = lm::calibrate_from(problem, &solver, start)?;
     times.solve_s = clock.lap();
-    let residuals_before = residual_statistics(problem, &initial);
+    let before = Residuals::at(problem, &initial);
+    let residuals_before = before.statistics();
     times.report_s = clock.lap();
     let (unc, uncertainty_error) =
         match uncertainty::summary_uncertainty(problem, &summary, &options.uncertainty) {
@@ -296,11 +292,24 @@ pub fn calibrate_with_report(
             Err(e) => (None, Some(e.to_string())),
         };
     times.uncertainty_s = clock.lap();
+    let after = Residuals::at(problem, &summary.params);
     let (outliers, outliers_beyond_fitted_sigma) =
-        outliers_both_ways(problem, &summary.params, threshold, unc.as_ref());
-    let predicted_accuracy = unc
+        outliers_both_ways(&after, threshold, unc.as_ref());
+    // One prediction at the readings serves the data's accuracy and its summary.
+    let at_readings = unc.as_ref().and_then(|u| {
+        u.predicted_position_errors(
+            problem,
+            &summary.params,
+            &PredictionSites::Readings {
+                max_configs: PREDICTION_MAX_CONFIGURATIONS,
+            },
+        )
+        .ok()
+    });
+    let predicted_accuracy = at_readings
         .as_ref()
-        .and_then(|u| DataAccuracy::of(u, problem, &summary.params).ok());
+        .map(|e| DataAccuracy::from_errors(problem.data.len(), e));
+    let predicted_at_readings = at_readings.map(EndpointPrediction::from);
     let endpoint = |sites: PredictionSites| {
         unc.as_ref()
             .and_then(|u| {
@@ -309,9 +318,6 @@ pub fn calibrate_with_report(
             })
             .map(EndpointPrediction::from)
     };
-    let predicted_at_readings = endpoint(PredictionSites::Readings {
-        max_configs: PREDICTION_CONFIGS,
-    });
     let predicted_workspace = endpoint(PredictionSites::Workspace {
         n: PREDICTION_CONFIGS,
         seed: PREDICTION_SEED,
@@ -326,8 +332,8 @@ pub fn calibrate_with_report(
     let parameters = parameter_rows(problem, &summary, unc.as_ref(), &initial);
     let (station_readings, sockets_before, sockets_after) =
         station_figures(problem, &summary.params)?;
-    let point_errors_after = point_error_statistics(problem, &summary.params);
-    let groups = group_statistics(problem, &summary.params);
+    let point_errors_after = after.point_errors();
+    let groups = after.groups();
     let unexcited_joints = unexcited_joints(problem);
     for issue in &unexcited_joints {
         if let ExperimentIssue::JointBarelyMoved { joint, range, unit } = issue {
@@ -345,7 +351,7 @@ pub fn calibrate_with_report(
             );
         }
     }
-    let systematic = systematic_residuals(problem, &summary.params, unc.as_ref());
+    let systematic = systematic_residuals_from(&after, &summary.params, unc.as_ref());
     Ok(CalibrationReport {
         unexcited_joints,
         systematic,
@@ -367,7 +373,7 @@ pub fn calibrate_with_report(
         outliers,
         stated_sigmas: problem.sigmas,
         outliers_beyond_fitted_sigma,
-        point_errors_before: point_error_statistics(problem, &initial),
+        point_errors_before: before.point_errors(),
         point_errors_after,
         groups,
         predicted_accuracy,

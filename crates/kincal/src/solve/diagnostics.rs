@@ -91,33 +91,90 @@ impl ResidualStats {
     }
 }
 
+/// The weighted residuals of every reading of a problem at one set of unknowns (as
+/// [`Problem::evaluate_rows`] gives them, no loss applied), from one pass over the data: every
+/// residual figure of a report derives from them.
+pub struct Residuals<'p> {
+    problem: &'p Problem<'p>,
+    weighted: Vec<f64>,
+}
+
+impl<'p> Residuals<'p> {
+    /// The residuals of `problem` at unknowns `params`.
+    pub fn at(problem: &'p Problem<'p>, params: &[f64]) -> Residuals<'p> {
+        Residuals {
+            problem,
+            weighted: all_residuals(problem, params),
+        }
+    }
+
+    /// Every weighted residual row (in sigma), in reading order.
+    pub fn weighted(&self) -> &[f64] {
+        &self.weighted
+    }
+
+    /// The problem they are residuals of.
+    pub fn problem(&self) -> &'p Problem<'p> {
+        self.problem
+    }
+
+    /// Physical residuals grouped by kind (in [`ResidualKind`] order; kinds without data are
+    /// left out).
+    pub fn statistics(&self) -> Vec<ResidualStats> {
+        let problem = self.problem;
+        let mut groups: [Vec<f64>; 7] = Default::default();
+        for b in problem.row_blocks() {
+            let obs = &problem.data.reading(b.reading).observation;
+            for k in 0..b.rows {
+                let rk = ResidualKind::of(obs.kind(), k);
+                groups[rk as usize]
+                    .push(self.weighted[b.first_row + k] * problem.sigmas.row_sigma(obs, k));
+            }
+        }
+        let kinds = [
+            ResidualKind::BallBar,
+            ResidualKind::Position,
+            ResidualKind::PosePosition,
+            ResidualKind::PoseOrientation,
+            ResidualKind::Socket,
+            ResidualKind::Distance,
+            ResidualKind::Prior,
+        ];
+        kinds
+            .into_iter()
+            .zip(groups)
+            .filter(|(_, v)| !v.is_empty())
+            .map(|(k, v)| ResidualStats::from_values(k, v))
+            .collect()
+    }
+
+    /// Readings whose weighted residual norm exceeds `threshold_sigma`, largest first.
+    pub fn outliers(&self, threshold_sigma: f64) -> Vec<Outlier> {
+        find_outliers(self.problem, &self.weighted, threshold_sigma)
+    }
+
+    /// Every scalar residual in its physical unit, in reading order.
+    pub fn rows(&self) -> Vec<RowResidual> {
+        let problem = self.problem;
+        let mut out = Vec::with_capacity(self.weighted.len());
+        for b in problem.row_blocks() {
+            let kind = problem.data.reading(b.reading).observation.kind();
+            for k in 0..b.rows {
+                out.push(RowResidual {
+                    reading: b.reading,
+                    kind: ResidualKind::of(kind, k),
+                    value: self.weighted[b.first_row + k] * problem.sigmas.sigma(kind, k),
+                });
+            }
+        }
+        out
+    }
+}
+
 /// Physical residuals of every reading at unknowns `params`, grouped by kind (in
 /// [`ResidualKind`] order; kinds without data are left out).
 pub fn residual_statistics(problem: &Problem, params: &[f64]) -> Vec<ResidualStats> {
-    let weighted = all_residuals(problem, params);
-    let mut groups: [Vec<f64>; 7] = Default::default();
-    for b in problem.row_blocks() {
-        let obs = &problem.data.reading(b.reading).observation;
-        for k in 0..b.rows {
-            let rk = ResidualKind::of(obs.kind(), k);
-            groups[rk as usize].push(weighted[b.first_row + k] * problem.sigmas.row_sigma(obs, k));
-        }
-    }
-    let kinds = [
-        ResidualKind::BallBar,
-        ResidualKind::Position,
-        ResidualKind::PosePosition,
-        ResidualKind::PoseOrientation,
-        ResidualKind::Socket,
-        ResidualKind::Distance,
-        ResidualKind::Prior,
-    ];
-    kinds
-        .into_iter()
-        .zip(groups)
-        .filter(|(_, v)| !v.is_empty())
-        .map(|(k, v)| ResidualStats::from_values(k, v))
-        .collect()
+    Residuals::at(problem, params).statistics()
 }
 
 /// The sigma of every scalar residual row of `problem`'s data, in order.
@@ -151,8 +208,7 @@ pub struct Outlier {
 /// Readings of `problem` whose weighted residual norm at unknowns `params` exceeds
 /// `threshold_sigma`, largest first.
 pub fn outlier_report(problem: &Problem, params: &[f64], threshold_sigma: f64) -> Vec<Outlier> {
-    let weighted = all_residuals(problem, params);
-    find_outliers(problem, &weighted, threshold_sigma)
+    Residuals::at(problem, params).outliers(threshold_sigma)
 }
 
 /// Readings whose weighted residual norm exceeds `threshold_sigma`, largest first. `weighted`
@@ -203,27 +259,35 @@ pub struct InlierFit {
 /// [`InlierFit`] of `problem` at `params` for a loss of scale `scale_sigma`, with `rank` the
 /// rank of the free Jacobian.
 pub fn inlier_fit(problem: &Problem, params: &[f64], scale_sigma: f64, rank: usize) -> InlierFit {
-    let weighted = all_residuals(problem, params);
-    let (mut inliers, mut rows, mut sum) = (0, 0, 0.0);
-    let mut downweighted = 0;
-    for b in problem.row_blocks() {
-        let s: f64 = weighted[b.first_row..b.first_row + b.rows]
-            .iter()
-            .map(|r| r * r)
-            .sum();
-        if s <= scale_sigma * scale_sigma {
-            inliers += 1;
-            rows += b.rows;
-            sum += s;
-        } else {
-            downweighted += 1;
+    Residuals::at(problem, params).inlier_fit(scale_sigma, rank)
+}
+
+impl Residuals<'_> {
+    /// [`InlierFit`] for a loss of scale `scale_sigma`, with `rank` the rank of the free
+    /// Jacobian.
+    pub fn inlier_fit(&self, scale_sigma: f64, rank: usize) -> InlierFit {
+        let (problem, weighted) = (self.problem, &self.weighted);
+        let (mut inliers, mut rows, mut sum) = (0, 0, 0.0);
+        let mut downweighted = 0;
+        for b in problem.row_blocks() {
+            let s: f64 = weighted[b.first_row..b.first_row + b.rows]
+                .iter()
+                .map(|r| r * r)
+                .sum();
+            if s <= scale_sigma * scale_sigma {
+                inliers += 1;
+                rows += b.rows;
+                sum += s;
+            } else {
+                downweighted += 1;
+            }
         }
-    }
-    let dof = rows.saturating_sub(rank);
-    InlierFit {
-        inliers,
-        downweighted,
-        reduced_chi_square: if dof > 0 { sum / dof as f64 } else { 0.0 },
+        let dof = rows.saturating_sub(rank);
+        InlierFit {
+            inliers,
+            downweighted,
+            reduced_chi_square: if dof > 0 { sum / dof as f64 } else { 0.0 },
+        }
     }
 }
 
@@ -240,19 +304,7 @@ pub struct RowResidual {
 
 /// Every scalar residual of `problem`'s data at unknowns `params`, in reading order.
 pub fn row_residuals(problem: &Problem, params: &[f64]) -> Vec<RowResidual> {
-    let weighted = all_residuals(problem, params);
-    let mut out = Vec::with_capacity(weighted.len());
-    for b in problem.row_blocks() {
-        let kind = problem.data.reading(b.reading).observation.kind();
-        for k in 0..b.rows {
-            out.push(RowResidual {
-                reading: b.reading,
-                kind: ResidualKind::of(kind, k),
-                value: weighted[b.first_row + k] * problem.sigmas.sigma(kind, k),
-            });
-        }
-    }
-    out
+    Residuals::at(problem, params).rows()
 }
 
 /// A histogram whose bins cover every value (none is dropped), with the Gaussian of the same
@@ -340,49 +392,56 @@ fn percentiles<const N: usize>(v: &mut [f64], ps: [f64; N]) -> [f64; N] {
 
 /// Per-point 3-D position errors of every position and pose reading at unknowns `params`.
 pub fn point_error_statistics(problem: &Problem, params: &[f64]) -> Vec<PointErrorStats> {
-    let rows = row_residuals(problem, params);
-    let mut groups: [Vec<f64>; 2] = Default::default();
-    let mut i = 0;
-    while i < rows.len() {
-        let r = rows[i];
-        let g = match r.kind {
-            ResidualKind::Position => 0,
-            ResidualKind::PosePosition => 1,
-            _ => {
-                i += 1;
-                continue;
-            }
-        };
-        let d = rows[i..i + 3]
-            .iter()
-            .map(|r| r.value * r.value)
-            .sum::<f64>();
-        groups[g].push(d.sqrt());
-        i += 3;
+    Residuals::at(problem, params).point_errors()
+}
+
+impl Residuals<'_> {
+    /// Per-point 3-D position errors of every position and pose reading.
+    pub fn point_errors(&self) -> Vec<PointErrorStats> {
+        let rows = self.rows();
+        let mut groups: [Vec<f64>; 2] = Default::default();
+        let mut i = 0;
+        while i < rows.len() {
+            let r = rows[i];
+            let g = match r.kind {
+                ResidualKind::Position => 0,
+                ResidualKind::PosePosition => 1,
+                _ => {
+                    i += 1;
+                    continue;
+                }
+            };
+            let d = rows[i..i + 3]
+                .iter()
+                .map(|r| r.value * r.value)
+                .sum::<f64>();
+            groups[g].push(d.sqrt());
+            i += 3;
+        }
+        [ResidualKind::Position, ResidualKind::PosePosition]
+            .into_iter()
+            .zip(groups)
+            .filter(|(_, v)| !v.is_empty())
+            .map(|(kind, mut v)| {
+                let n = v.len() as f64;
+                let rms_mm = (v.iter().map(|d| d * d).sum::<f64>() / n).sqrt();
+                let mean_mm = v.iter().sum::<f64>() / n;
+                let [p50_mm, p90_mm, p95_mm, p99_mm, max_mm] =
+                    percentiles(&mut v, [0.5, 0.9, 0.95, 0.99, 1.0]);
+                PointErrorStats {
+                    kind,
+                    points: v.len(),
+                    rms_mm,
+                    mean_mm,
+                    max_mm,
+                    p50_mm,
+                    p90_mm,
+                    p95_mm,
+                    p99_mm,
+                }
+            })
+            .collect()
     }
-    [ResidualKind::Position, ResidualKind::PosePosition]
-        .into_iter()
-        .zip(groups)
-        .filter(|(_, v)| !v.is_empty())
-        .map(|(kind, mut v)| {
-            let n = v.len() as f64;
-            let rms_mm = (v.iter().map(|d| d * d).sum::<f64>() / n).sqrt();
-            let mean_mm = v.iter().sum::<f64>() / n;
-            let [p50_mm, p90_mm, p95_mm, p99_mm, max_mm] =
-                percentiles(&mut v, [0.5, 0.9, 0.95, 0.99, 1.0]);
-            PointErrorStats {
-                kind,
-                points: v.len(),
-                rms_mm,
-                mean_mm,
-                max_mm,
-                p50_mm,
-                p90_mm,
-                p95_mm,
-                p99_mm,
-            }
-        })
-        .collect()
 }
 
 /// Residual statistics of one pairing (chuck, sphere, bar), one tracked sphere, or the pose
@@ -403,80 +462,119 @@ pub struct GroupStats {
 
 /// Residual statistics per pairing at unknowns `params`, in order of first appearance.
 pub fn group_statistics(problem: &Problem, params: &[f64]) -> Vec<GroupStats> {
-    use crate::measure::measurement::Observation;
-    let rows = row_residuals(problem, params);
-    let mut labels: Vec<(String, ResidualKind)> = Vec::new();
-    let mut sums: Vec<(usize, f64, f64, f64)> = Vec::new();
-    for b in problem.row_blocks() {
-        let obs = problem.data.reading(b.reading).observation;
-        let (label, kind) = match obs {
-            Observation::BallBar {
-                chuck, sphere, bar, ..
-            } => (
-                format!(
-                    "chuck {} / sphere {} / {}",
-                    chuck + 1,
-                    sphere + 1,
-                    problem
-                        .fixture
-                        .bars
-                        .get(bar)
-                        .map_or("?", |b| b.name.as_str())
-                ),
-                ResidualKind::BallBar,
-            ),
-            Observation::Position { sphere, .. } => (
-                format!("sphere {} (position)", sphere + 1),
-                ResidualKind::Position,
-            ),
-            Observation::Pose { .. } => ("pose".to_string(), ResidualKind::PosePosition),
-            Observation::Socket { socket, .. } => (
-                format!(
-                    "station {} / socket {socket}",
-                    problem
-                        .data
-                        .station_names
-                        .get(problem.data.station(b.reading))
-                        .map_or("?", String::as_str)
-                ),
-                ResidualKind::Socket,
-            ),
-            Observation::Distance { a, b: s, .. } => (
-                format!("distance socket {a} - socket {s}"),
-                ResidualKind::Distance,
-            ),
-            Observation::Prior { .. } => ("prior".to_string(), ResidualKind::Prior),
-        };
-        let block = &rows[b.first_row..b.first_row + b.rows.min(3)];
-        let signed = block[0].value;
-        let size = block.iter().map(|r| r.value * r.value).sum::<f64>().sqrt();
-        let g = match labels.iter().position(|(l, _)| *l == label) {
-            Some(g) => g,
-            None => {
-                labels.push((label, kind));
-                sums.push((0, 0.0, 0.0, 0.0));
-                labels.len() - 1
-            }
-        };
-        let s = &mut sums[g];
-        s.0 += 1;
-        s.1 += signed;
-        s.2 += size * size;
-        s.3 = s.3.max(size);
+    Residuals::at(problem, params).groups()
+}
+
+impl Residuals<'_> {
+    /// Residual statistics per pairing, in order of first appearance.
+    pub fn groups(&self) -> Vec<GroupStats> {
+        use crate::measure::measurement::Observation;
+        let problem = self.problem;
+        let rows = self.rows();
+        let mut labels: Vec<(String, ResidualKind)> = Vec::new();
+        let mut sums: Vec<(usize, f64, f64, f64)> = Vec::new();
+        // The group of each distinct key; a label is made once per key, not per reading.
+        let mut keys: Vec<((u8, usize, usize, usize), usize)> = Vec::new();
+        for b in problem.row_blocks() {
+            let obs = problem.data.reading(b.reading).observation;
+            let key = match obs {
+                Observation::BallBar {
+                    chuck, sphere, bar, ..
+                } => (0, chuck, sphere, bar),
+                Observation::Position { sphere, .. } => (1, sphere, 0, 0),
+                Observation::Pose { .. } => (2, 0, 0, 0),
+                Observation::Socket { socket, .. } => {
+                    (3, socket, problem.data.station(b.reading), 0)
+                }
+                Observation::Distance { a, b: s, .. } => (4, a, s, 0),
+                Observation::Prior { .. } => (5, 0, 0, 0),
+            };
+            let g = match keys.iter().find(|(k, _)| *k == key) {
+                Some(&(_, g)) => g,
+                None => {
+                    let (label, kind) = group_label(problem, b.reading, &obs);
+                    let g = match labels.iter().position(|(l, _)| *l == label) {
+                        Some(g) => g,
+                        None => {
+                            labels.push((label, kind));
+                            sums.push((0, 0.0, 0.0, 0.0));
+                            labels.len() - 1
+                        }
+                    };
+                    keys.push((key, g));
+                    g
+                }
+            };
+            let block = &rows[b.first_row..b.first_row + b.rows.min(3)];
+            let signed = block[0].value;
+            let size = block.iter().map(|r| r.value * r.value).sum::<f64>().sqrt();
+            let s = &mut sums[g];
+            s.0 += 1;
+            s.1 += signed;
+            s.2 += size * size;
+            s.3 = s.3.max(size);
+        }
+        labels
+            .into_iter()
+            .zip(sums)
+            .map(|((label, kind), (n, sum, sq, max))| GroupStats {
+                label,
+                kind,
+                unit: "mm",
+                readings: n,
+                mean: (kind == ResidualKind::BallBar).then(|| sum / n as f64),
+                rms: (sq / n as f64).sqrt(),
+                max_abs: max,
+            })
+            .collect()
     }
-    labels
-        .into_iter()
-        .zip(sums)
-        .map(|((label, kind), (n, sum, sq, max))| GroupStats {
-            label,
-            kind,
-            unit: "mm",
-            readings: n,
-            mean: (kind == ResidualKind::BallBar).then(|| sum / n as f64),
-            rms: (sq / n as f64).sqrt(),
-            max_abs: max,
-        })
-        .collect()
+}
+
+/// The label and kind of the group reading `i` (observation `obs`) belongs to.
+fn group_label(
+    problem: &Problem,
+    i: usize,
+    obs: &crate::measure::measurement::Observation,
+) -> (String, ResidualKind) {
+    use crate::measure::measurement::Observation;
+    match *obs {
+        Observation::BallBar {
+            chuck, sphere, bar, ..
+        } => (
+            format!(
+                "chuck {} / sphere {} / {}",
+                chuck + 1,
+                sphere + 1,
+                problem
+                    .fixture
+                    .bars
+                    .get(bar)
+                    .map_or("?", |b| b.name.as_str())
+            ),
+            ResidualKind::BallBar,
+        ),
+        Observation::Position { sphere, .. } => (
+            format!("sphere {} (position)", sphere + 1),
+            ResidualKind::Position,
+        ),
+        Observation::Pose { .. } => ("pose".to_string(), ResidualKind::PosePosition),
+        Observation::Socket { socket, .. } => (
+            format!(
+                "station {} / socket {socket}",
+                problem
+                    .data
+                    .station_names
+                    .get(problem.data.station(i))
+                    .map_or("?", String::as_str)
+            ),
+            ResidualKind::Socket,
+        ),
+        Observation::Distance { a, b: s, .. } => (
+            format!("distance socket {a} - socket {s}"),
+            ResidualKind::Distance,
+        ),
+        Observation::Prior { .. } => ("prior".to_string(), ResidualKind::Prior),
+    }
 }
 
 #[cfg(test)]

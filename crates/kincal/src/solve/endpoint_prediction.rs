@@ -14,6 +14,8 @@ use serde::Serialize;
 use crate::measure::measurement::Observation;
 use crate::measure::problem::Problem;
 use crate::model::kinematics::{Workspace, forward_kinematics};
+use rayon::prelude::*;
+
 use crate::solve::uncertainty::{Uncertainty, UncertaintyError, check_configuration};
 
 /// At most this many configurations of a data set are propagated for its [`DataAccuracy`]; a
@@ -73,25 +75,52 @@ impl Uncertainty {
         sites: &PredictionSites,
     ) -> Result<PositionErrors, UncertaintyError> {
         let configurations = site_configurations(problem, sites)?;
+        for (_, q, _) in &configurations {
+            check_configuration(problem, params, q)?;
+        }
         let chain = problem.chain(params);
-        let mut ws = Workspace::new(&chain);
         let free_idx = self.free.free_indices();
-        let mut rows = Vec::new();
-        let mut share = vec![0.0; free_idx.len()];
+        let nf = free_idx.len();
+        let cov_ok = self.covariance.nrows() == nf && self.covariance.ncols() == nf;
+        // Fixed chunks, summed in chunk order: the same bits for any number of threads.
+        let chunks: Vec<(Vec<PredictedSite>, Vec<f64>)> = configurations
+            .par_chunks(SITE_CHUNK)
+            .map(|chunk| {
+                let mut ws = Workspace::new(&chain);
+                let mut rows = Vec::new();
+                let mut jf = vec![0.0; 3 * nf];
+                let mut scratch = vec![0.0; 3 * nf];
+                let mut share = vec![0.0; nf];
+                let mut out = Vec::with_capacity(chunk.len());
+                for (reading, q, point) in chunk {
+                    let p = forward_kinematics(&chain, &mut ws, q).transform_point(point);
+                    self.free_point_rows(&chain, &ws, &p, &free_idx, &mut rows, &mut jf);
+                    let variance_mm2 = if cov_ok {
+                        propagated_variance(&jf, &self.covariance, &mut scratch)
+                    } else {
+                        let m = DMatrix::from_row_slice(3, nf, &jf);
+                        (&m * &self.covariance * m.transpose()).trace()
+                    };
+                    for (c, s) in share.iter_mut().enumerate() {
+                        let col = jf[c] * jf[c]
+                            + jf[nf + c] * jf[nf + c]
+                            + jf[2 * nf + c] * jf[2 * nf + c];
+                        *s += col * self.covariance[(c, c)].max(0.0);
+                    }
+                    out.push(PredictedSite {
+                        reading: *reading,
+                        point_world_mm: [p.x, p.y, p.z],
+                        variance_mm2: variance_mm2.max(0.0),
+                    });
+                }
+                (out, share)
+            })
+            .collect();
+        let mut share = vec![0.0; nf];
         let mut out = Vec::with_capacity(configurations.len());
-        for (reading, q, point) in configurations {
-            check_configuration(problem, params, &q)?;
-            let p = forward_kinematics(&chain, &mut ws, &q).transform_point(&point);
-            let jf = self.free_point_jacobian(&chain, &ws, &p, &mut rows);
-            let variance_mm2 = propagated_variance(&jf, &self.covariance).max(0.0);
-            for (c, s) in share.iter_mut().enumerate() {
-                *s += jf.column(c).norm_squared() * self.covariance[(c, c)].max(0.0);
-            }
-            out.push(PredictedSite {
-                reading,
-                point_world_mm: [p.x, p.y, p.z],
-                variance_mm2,
-            });
+        for (sites, part) in chunks {
+            out.extend(sites);
+            share.iter_mut().zip(&part).for_each(|(s, p)| *s += p);
         }
         let count = out.len().max(1) as f64;
         let mut contributions_mm: Vec<(String, f64)> = share
@@ -107,27 +136,31 @@ impl Uncertainty {
     }
 }
 
-/// `trace(J C J^T)` of a 3-row `jf` and a symmetric `cov`, in one sweep over `cov`'s columns
-/// (a general matrix product of these small dynamic matrices costs several times more).
-fn propagated_variance(jf: &DMatrix<f64>, cov: &DMatrix<f64>) -> f64 {
+/// Sites per task of [`Uncertainty::predicted_position_errors`].
+const SITE_CHUNK: usize = 256;
+
+/// `trace(J C J^T)` of a 3-row `jf` (row-major, `n` free unknowns a row) and a symmetric `n x n`
+/// `cov`: one sweep over `cov`'s columns feeds the three rows' products `C j_r` at once, in
+/// contiguous lanes.
+fn propagated_variance(jf: &[f64], cov: &DMatrix<f64>, scratch: &mut [f64]) -> f64 {
     let n = cov.nrows();
-    if jf.nrows() != 3 || jf.ncols() != n || cov.ncols() != n {
-        return (jf * cov * jf.transpose()).trace();
-    }
-    // Column-major: column b of `jf` is its three entries for unknown b.
-    let j = jf.as_slice();
+    let (j0, rest) = jf.split_at(n);
+    let (j1, j2) = rest.split_at(n);
     let c = cov.as_slice();
-    let mut total = 0.0;
-    for a in 0..n {
-        let (mut d0, mut d1, mut d2) = (0.0, 0.0, 0.0);
-        for (cb, jb) in c[a * n..(a + 1) * n].iter().zip(j.chunks_exact(3)) {
-            d0 += cb * jb[0];
-            d1 += cb * jb[1];
-            d2 += cb * jb[2];
+    scratch.fill(0.0);
+    let (y0, rest) = scratch.split_at_mut(n);
+    let (y1, y2) = rest.split_at_mut(n);
+    for b in 0..n {
+        let col = &c[b * n..(b + 1) * n];
+        let (a0, a1, a2) = (j0[b], j1[b], j2[b]);
+        for (((v0, v1), v2), cb) in y0.iter_mut().zip(y1.iter_mut()).zip(y2.iter_mut()).zip(col) {
+            *v0 += cb * a0;
+            *v1 += cb * a1;
+            *v2 += cb * a2;
         }
-        total += j[3 * a] * d0 + j[3 * a + 1] * d1 + j[3 * a + 2] * d2;
     }
-    total
+    let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
+    dot(j0, y0) + dot(j1, y1) + dot(j2, y2)
 }
 
 /// The point (end-point frame, mm) reading `i` measures: its sphere, or the end-point origin.
@@ -302,6 +335,11 @@ impl DataAccuracy {
             max_configs: PREDICTION_MAX_CONFIGURATIONS,
         };
         let errors = uncertainty.predicted_position_errors(problem, params, &sites)?;
+        Ok(DataAccuracy::from_errors(problem.data.len(), &errors))
+    }
+
+    /// From the errors predicted at the readings of a data set of `n_readings` readings.
+    pub fn from_errors(n_readings: usize, errors: &PositionErrors) -> DataAccuracy {
         let points = errors
             .sites
             .iter()
@@ -311,11 +349,11 @@ impl DataAccuracy {
                 error_mm: s.error_mm(),
             })
             .collect();
-        Ok(DataAccuracy {
-            n_readings: problem.data.len(),
-            accuracy: PredictedAccuracy::from(&errors),
+        DataAccuracy {
+            n_readings,
+            accuracy: PredictedAccuracy::from(errors),
             points,
-        })
+        }
     }
 }
 
@@ -426,4 +464,88 @@ mod tests {
             "nearest rank of 3: p95 is the largest"
         );
     }
+    /// Many sites (several chunks): the same bits on one thread and on two, each site's
+    /// variance equal to `trace(J C J^T)` formed by nalgebra from the same Jacobian.
+    #[test]
+    fn predicted_errors_over_chunks_do_not_depend_on_the_thread_count() {
+        use crate::model::kinematics::point_param_jacobian;
+        let model = puma560();
+        let fixture = paper_fixture();
+        let mut data = Dataset::new(6);
+        let n = 2 * SITE_CHUNK + 37;
+        for k in 0..n {
+            let t = k as f64;
+            let q = [
+                (t * 7.3) % 300.0 - 150.0,
+                (t * 3.1) % 200.0 - 200.0,
+                (t * 5.7) % 120.0 + 40.0,
+                (t * 11.0) % 200.0 - 100.0,
+                (t * 2.3) % 180.0 - 90.0,
+                (t * 13.0) % 300.0 - 150.0,
+            ];
+            let observation = Observation::BallBar {
+                chuck: k % 3,
+                sphere: k % 3,
+                bar: 0,
+                length_mm: 460.0,
+            };
+            data.push(
+                &q,
+                Reading {
+                    observation,
+                    pose_id: k as u64,
+                },
+            );
+        }
+        let problem = Problem::new(&model, &fixture, &data, NoiseSigmas::default());
+        let mut free = FreeSet::all_free(problem.n_params());
+        for i in (0..problem.n_params()).step_by(3) {
+            free.fix(i);
+        }
+        let free_idx = free.free_indices();
+        let nf = free_idx.len();
+        let a = DMatrix::from_fn(nf, nf, |i, j| ((i * 5 + j * 11) % 7) as f64 * 0.003 + 0.001);
+        let unc = Uncertainty {
+            free,
+            n_residuals: n,
+            rank: nf,
+            degrees_of_freedom: n - nf,
+            residual_sigma: 1.0,
+            covariance: &a * a.transpose() + DMatrix::identity(nf, nf) * 1e-5,
+            params: Vec::new(),
+            correlations: Vec::new(),
+            undetermined: Vec::new(),
+        };
+        let params = problem.initial_params();
+        let sites = PredictionSites::Readings { max_configs: n };
+        let on = |threads: usize| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap()
+                .install(|| unc.predicted_position_errors(&problem, &params, &sites))
+                .unwrap()
+        };
+        let (one, two) = (on(1), on(2));
+        assert_eq!(one, two);
+        assert_eq!(one.sites.len(), n);
+        let chain = problem.chain(&params);
+        let mut ws = Workspace::new(&chain);
+        let np = problem.n_params();
+        for (i, site) in one.sites.iter().enumerate() {
+            let point = fixture.spheres_mm[i % 3];
+            let p = forward_kinematics(&chain, &mut ws, data.q(i)).transform_point(&point);
+            let (mut x, mut y, mut z) = (vec![0.0; np], vec![0.0; np], vec![0.0; np]);
+            point_param_jacobian(&chain, &ws, &p, [&mut x, &mut y, &mut z]);
+            let rows = [&x, &y, &z];
+            let jf = DMatrix::from_fn(3, nf, |r, c| rows[r][free_idx[c]]);
+            let want = (&jf * &unc.covariance * jf.transpose()).trace();
+            assert!(
+                (site.variance_mm2 - want).abs() <= 1e-12 * want,
+                "site {i}: {} vs {want}",
+                site.variance_mm2
+            );
+        }
+    }
+
 }

@@ -13,7 +13,7 @@ use serde::Serialize;
 use crate::measure::measurement::Observation;
 use crate::measure::problem::Problem;
 use crate::model::kinematics::Workspace;
-use crate::solve::normal::all_residuals;
+use crate::solve::diagnostics::Residuals;
 use crate::solve::uncertainty::Uncertainty;
 
 /// A group whose |z| is at least this is reported as systematic: 3.5 sigma, so that clean data
@@ -76,16 +76,25 @@ pub fn systematic_residuals(
     params: &[f64],
     unc: Option<&Uncertainty>,
 ) -> SystematicResiduals {
-    let weighted = all_residuals(problem, params);
+    systematic_residuals_from(&Residuals::at(problem, params), params, unc)
+}
+
+/// [`systematic_residuals`] from the residuals at the solution `params`, already evaluated.
+pub fn systematic_residuals_from(
+    residuals: &Residuals,
+    params: &[f64],
+    unc: Option<&Uncertainty>,
+) -> SystematicResiduals {
+    let (problem, weighted) = (residuals.problem(), residuals.weighted());
     let mut out = SystematicResiduals {
         threshold_z: SYSTEMATIC_Z,
         ..Default::default()
     };
     if !problem.identify_bar_offsets {
-        out.bars = bar_biases(problem, params, unc, &weighted);
+        out.bars = bar_biases(problem, params, unc, weighted);
     }
     if problem.data.station_names.len() > 1 {
-        out.stations = station_biases(problem, &weighted);
+        out.stations = station_biases(problem, weighted);
     }
     let flagged: Vec<String> = out
         .bars

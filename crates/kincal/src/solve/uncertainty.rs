@@ -496,6 +496,23 @@ impl Uncertainty {
         point_world_mm: &Vector3<f64>,
         rows: &mut Vec<f64>,
     ) -> DMatrix<f64> {
+        let free_idx = self.free.free_indices();
+        let mut jf = vec![0.0; 3 * free_idx.len()];
+        self.free_point_rows(chain, ws, point_world_mm, &free_idx, rows, &mut jf);
+        DMatrix::from_row_slice(3, free_idx.len(), &jf)
+    }
+
+    /// The free point Jacobian into `jf`, row-major (3 rows of the free unknowns
+    /// `free_idx`), without allocating.
+    pub(crate) fn free_point_rows(
+        &self,
+        chain: &Chain,
+        ws: &Workspace,
+        point_world_mm: &Vector3<f64>,
+        free_idx: &[usize],
+        rows: &mut Vec<f64>,
+        jf: &mut [f64],
+    ) {
         let np = chain.n_params();
         rows.clear();
         rows.resize(3 * np, 0.0);
@@ -504,11 +521,12 @@ impl Uncertainty {
             let (b, c) = rest.split_at_mut(np);
             point_param_jacobian(chain, ws, point_world_mm, [a, b, c]);
         }
-        let free_idx = self.free.free_indices();
-        DMatrix::from_fn(3, free_idx.len(), |k, i| {
-            let j = free_idx[i];
-            if j < np { rows[k * np + j] } else { 0.0 }
-        })
+        let nf = free_idx.len();
+        for k in 0..3 {
+            for (i, &j) in free_idx.iter().enumerate() {
+                jf[k * nf + i] = if j < np { rows[k * np + j] } else { 0.0 };
+            }
+        }
     }
 
     /// Expected position error (mm): `sqrt(trace)` of [`Uncertainty::position_covariance_mm2`].

@@ -22,7 +22,7 @@ use nalgebra::DMatrix;
 
 use crate::measure::problem::Problem;
 use crate::model::{FreeSet, LINK_PARAMS};
-use crate::solve::diagnostics::{InlierFit, ResidualStats, inlier_fit, residual_statistics};
+use crate::solve::diagnostics::{InlierFit, ResidualStats, Residuals};
 use crate::solve::experiment::experiment_limits;
 use crate::solve::loss::Loss;
 use crate::solve::normal::{NormalEquations, accumulate, all_residuals};
@@ -312,11 +312,12 @@ fn fit_statistics(
     if !finite {
         return (Vec::new(), None);
     }
+    let residuals = Residuals::at(problem, p);
     let inlier = match *loss {
-        Loss::Huber { scale } | Loss::Cauchy { scale } => Some(inlier_fit(problem, p, scale, rank)),
+        Loss::Huber { scale } | Loss::Cauchy { scale } => Some(residuals.inlier_fit(scale, rank)),
         Loss::Squared => None,
     };
-    (residual_statistics(problem, p), inlier)
+    (residuals.statistics(), inlier)
 }
 
 /// What the verdict of a solve is judged on.
