@@ -292,7 +292,10 @@ pub fn calibrate_with_report(
             Err(e) => (None, Some(e.to_string())),
         };
     times.uncertainty_s = clock.lap();
-    let after = Residuals::at(problem, &summary.params);
+    let after = match std::mem::take(&mut summary.weighted_residuals) {
+        w if w.len() == problem.n_residuals() => Residuals::from_weighted(problem, w),
+        _ => Residuals::at(problem, &summary.params),
+    };
     let (outliers, outliers_beyond_fitted_sigma) =
         outliers_both_ways(&after, threshold, unc.as_ref());
     // One prediction at the readings serves the data's accuracy and its summary.
@@ -352,6 +355,7 @@ pub fn calibrate_with_report(
         }
     }
     let systematic = systematic_residuals_from(&after, &summary.params, unc.as_ref());
+    summary.weighted_residuals = after.into_weighted();
     Ok(CalibrationReport {
         unexcited_joints,
         systematic,

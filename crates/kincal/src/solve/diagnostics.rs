@@ -108,6 +108,21 @@ impl<'p> Residuals<'p> {
         }
     }
 
+    /// Residuals already evaluated: `weighted` holds every row of `problem` in order.
+    pub fn from_weighted(problem: &'p Problem<'p>, weighted: Vec<f64>) -> Residuals<'p> {
+        assert_eq!(
+            weighted.len(),
+            problem.n_residuals(),
+            "one value per residual row"
+        );
+        Residuals { problem, weighted }
+    }
+
+    /// The weighted residuals, given back.
+    pub fn into_weighted(self) -> Vec<f64> {
+        self.weighted
+    }
+
     /// Every weighted residual row (in sigma), in reading order.
     pub fn weighted(&self) -> &[f64] {
         &self.weighted

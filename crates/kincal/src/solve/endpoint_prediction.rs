@@ -20,7 +20,7 @@ use crate::solve::uncertainty::{Uncertainty, UncertaintyError, check_configurati
 
 /// At most this many configurations of a data set are propagated for its [`DataAccuracy`]; a
 /// larger data set is sampled at an even stride (the figures are statistics, not a list).
-pub const PREDICTION_MAX_CONFIGURATIONS: usize = 20_000;
+pub const PREDICTION_MAX_CONFIGURATIONS: usize = 2_000;
 
 /// Where the end-point error is predicted.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -547,5 +547,4 @@ mod tests {
             );
         }
     }
-
 }

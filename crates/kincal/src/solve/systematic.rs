@@ -8,6 +8,7 @@
 //! a station it is the mean 3-D residual of its readings against their scatter.
 
 use nalgebra::{DVector, Vector3};
+use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::measure::measurement::Observation;
@@ -159,47 +160,61 @@ fn bar_biases(
     };
     let p = cols.len();
     let np = problem.n_params();
-    // Per bar: readings, sum of physical residuals and their squares, a^T r, a^T a, J^T a.
-    let mut count = vec![0usize; n_bars];
-    let (mut sum, mut sq) = (vec![0.0; n_bars], vec![0.0; n_bars]);
-    let (mut g, mut aa) = (vec![0.0; n_bars], vec![0.0; n_bars]);
-    let mut u = vec![DVector::<f64>::zeros(p); n_bars];
     let chain = problem.chain(params);
-    let mut ws = Workspace::new(&chain);
-    let (mut res, mut jac) = (Vec::new(), Vec::new());
     let n = problem.data.len();
+    // Fixed chunks on the pool, summed in chunk order: the same bits for any thread count.
     const CHUNK: usize = 2048;
-    let mut row0 = 0;
-    for start in (0..n).step_by(CHUNK) {
-        let range = start..(start + CHUNK).min(n);
-        res.clear();
-        jac.clear();
-        let want_rows = if pinv.is_some() { Some(&mut jac) } else { None };
-        problem.evaluate_rows(&chain, &mut ws, params, range.clone(), &mut res, want_rows);
-        let mut row = 0;
-        for i in range {
-            let obs = problem.data.reading(i).observation;
-            for k in 0..obs.dim() {
-                if let Observation::BallBar { bar, .. } = obs
-                    && bar < n_bars
-                {
-                    let sigma = problem.sigmas.row_sigma(&obs, 0);
-                    let r = weighted[row0 + row];
-                    count[bar] += 1;
-                    sum[bar] += r * sigma;
-                    sq[bar] += (r * sigma).powi(2);
-                    // The offset's weighted column is 1 / sigma on the bar's rows.
-                    g[bar] += r / sigma;
-                    aa[bar] += 1.0 / (sigma * sigma);
-                    for (a, &c) in cols.iter().enumerate() {
-                        u[bar][a] += jac[(row + k) * np + c] / sigma;
+    let mut chunk_rows = Vec::with_capacity(n.div_ceil(CHUNK));
+    for b in problem.row_blocks().step_by(CHUNK) {
+        chunk_rows.push(b.first_row);
+    }
+    let parts: Vec<BarSums> = chunk_rows
+        .par_iter()
+        .enumerate()
+        .map(|(c, &row0)| {
+            let range = c * CHUNK..((c + 1) * CHUNK).min(n);
+            let mut sums = BarSums::new(n_bars, p);
+            let mut ws = Workspace::new(&chain);
+            let (mut res, mut jac) = (Vec::new(), Vec::new());
+            let want_rows = if pinv.is_some() { Some(&mut jac) } else { None };
+            problem.evaluate_rows(&chain, &mut ws, params, range.clone(), &mut res, want_rows);
+            let mut row = 0;
+            for i in range {
+                let obs = problem.data.reading(i).observation;
+                for k in 0..obs.dim() {
+                    if let Observation::BallBar { bar, .. } = obs
+                        && bar < n_bars
+                    {
+                        let sigma = problem.sigmas.row_sigma(&obs, 0);
+                        let r = weighted[row0 + row];
+                        sums.count[bar] += 1;
+                        sums.sum[bar] += r * sigma;
+                        sums.sq[bar] += (r * sigma).powi(2);
+                        // The offset's weighted column is 1 / sigma on the bar's rows.
+                        sums.g[bar] += r / sigma;
+                        sums.aa[bar] += 1.0 / (sigma * sigma);
+                        for (a, &c) in cols.iter().enumerate() {
+                            sums.u[bar][a] += jac[(row + k) * np + c] / sigma;
+                        }
                     }
                 }
+                row += obs.dim();
             }
-            row += obs.dim();
-        }
-        row0 += row;
+            sums
+        })
+        .collect();
+    let mut total = BarSums::new(n_bars, p);
+    for part in &parts {
+        total.add(part);
     }
+    let BarSums {
+        count,
+        sum,
+        sq,
+        g,
+        aa,
+        u,
+    } = total;
     (0..n_bars)
         .filter(|&b| count[b] > 0)
         .map(|b| {
@@ -227,6 +242,40 @@ fn bar_biases(
             }
         })
         .collect()
+}
+
+/// Per bar: readings, sum of physical residuals and their squares, `a^T r`, `a^T a`, `J^T a`.
+struct BarSums {
+    count: Vec<usize>,
+    sum: Vec<f64>,
+    sq: Vec<f64>,
+    g: Vec<f64>,
+    aa: Vec<f64>,
+    u: Vec<DVector<f64>>,
+}
+
+impl BarSums {
+    fn new(n_bars: usize, p: usize) -> BarSums {
+        BarSums {
+            count: vec![0; n_bars],
+            sum: vec![0.0; n_bars],
+            sq: vec![0.0; n_bars],
+            g: vec![0.0; n_bars],
+            aa: vec![0.0; n_bars],
+            u: vec![DVector::zeros(p); n_bars],
+        }
+    }
+
+    fn add(&mut self, o: &BarSums) {
+        for b in 0..self.count.len() {
+            self.count[b] += o.count[b];
+            self.sum[b] += o.sum[b];
+            self.sq[b] += o.sq[b];
+            self.g[b] += o.g[b];
+            self.aa[b] += o.aa[b];
+            self.u[b] += &o.u[b];
+        }
+    }
 }
 
 /// Per station: the mean 3-D residual of its position, pose and socket readings.

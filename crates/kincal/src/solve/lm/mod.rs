@@ -254,7 +254,7 @@ fn calibrate_on_pool(
         0.0
     };
     let undetermined = free_idx.len().saturating_sub(rank);
-    let (residuals, inlier) = fit_statistics(problem, &p, &loss, rank, finite);
+    let (residuals, inlier, weighted_residuals) = fit_statistics(problem, &p, &loss, rank, finite);
     let (usable, usable_reason) = verdict(&Verdict {
         options,
         finite,
@@ -296,6 +296,7 @@ fn calibrate_on_pool(
         held_directions,
         inlier,
         factor,
+        weighted_residuals,
         sensor_placement,
     })
 }
@@ -308,16 +309,16 @@ fn fit_statistics(
     loss: &Loss,
     rank: usize,
     finite: bool,
-) -> (Vec<ResidualStats>, Option<InlierFit>) {
+) -> (Vec<ResidualStats>, Option<InlierFit>, Vec<f64>) {
     if !finite {
-        return (Vec::new(), None);
+        return (Vec::new(), None, Vec::new());
     }
     let residuals = Residuals::at(problem, p);
     let inlier = match *loss {
         Loss::Huber { scale } | Loss::Cauchy { scale } => Some(residuals.inlier_fit(scale, rank)),
         Loss::Squared => None,
     };
-    (residuals.statistics(), inlier)
+    (residuals.statistics(), inlier, residuals.into_weighted())
 }
 
 /// What the verdict of a solve is judged on.

@@ -114,6 +114,10 @@ pub struct CalibrationSummary {
     /// ranks, or the solution is not finite. The uncertainty figures reuse it.
     #[serde(skip)]
     pub factor: Option<ScaledFactor>,
+    /// The weighted residual of every row at the solution (in sigma, no loss applied; empty
+    /// when the solution is not finite): the residual figures reuse it.
+    #[serde(skip)]
+    pub weighted_residuals: Vec<f64>,
     /// The closed-form placement of the sensor frame the solve started from, if it applied
     /// ([`CalibrationOptions::place_sensor_frame`]).
     pub sensor_placement: Option<SensorPlacement>,
