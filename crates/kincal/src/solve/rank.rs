@@ -175,14 +175,14 @@ impl ScaledFactor {
         // A column is unseen when it is nothing beside the largest column of its own unit:
         // norms of mm, deg and unitless columns are not comparable (a joint scale's column is
         // thousands of times a translation's).
-        let unit_of = |j: usize| problem.param_unit(j);
+        let units: Vec<_> = (0..np).map(|j| problem.param_unit(j)).collect();
         let largest_of = |unit| {
             (0..np)
-                .filter(|&j| unit_of(j) == unit)
+                .filter(|&j| units[j] == unit)
                 .fold(0.0f64, |m, j| m.max(column_norms[j]))
         };
         let unseen: Vec<bool> = (0..np)
-            .map(|j| column_norms[j] <= rank_tolerance * largest_of(unit_of(j)))
+            .map(|j| column_norms[j] <= rank_tolerance * largest_of(units[j]))
             .collect();
         let mut r_scaled = qr.r();
         for j in 0..np {
