@@ -15,7 +15,7 @@ use std::path::PathBuf;
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use kincal::solve::calibration::{
-    CalibrationReport, HeldChoice, WorkflowOptions, calibrate_with_report,
+    CalibrationReport, HeldChoice, WorkflowOptions, calibrate_with_progress, calibrate_with_report,
 };
 use kincal::solve::identifiability::IdentifiabilityOptions;
 use kincal::solve::lm::CalibrationOptions;
@@ -32,8 +32,9 @@ use super::calibrate_text::{
 };
 use super::inputs::{
     DataArgs, ExitWith, Inputs, build_stations, check_names, check_outputs, emit, emit_json,
-    json_document, load_inputs, print_warnings, require_suffix, split_names,
+    json_document, load_inputs_showing, print_warnings, require_suffix, split_names,
 };
+use super::progress::{progress_text, spinner_for_data};
 
 /// Readings whose weighted residual exceeds this many sigma are listed as outliers.
 const OUTLIER_THRESHOLD_SIGMA: f64 = 4.0;
@@ -283,7 +284,8 @@ fn scales_cost(
 pub fn run(args: CalibrateArgs) -> Result<()> {
     let mut clock = StageClock::start();
     let loss = parse_loss(&args.loss)?;
-    let mut inputs = load_inputs(&args.data)?;
+    let bar = spinner_for_data(&args.data.data);
+    let mut inputs = load_inputs_showing(&args.data, &[], &bar)?;
     let held_data = load_held_out(&args, &mut inputs)?;
     let read_s = clock.lap();
     let form = check_calibrate_outputs(&args, &inputs.files)?;
@@ -302,7 +304,9 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
     };
     let (options, user_fix) = workflow_options(&args, &problem, loss)?;
     let check_s = clock.lap();
-    let mut report = calibrate_with_report(&problem, &options)?;
+    let mut report =
+        calibrate_with_progress(&problem, &options, &|p| bar.set_message(progress_text(p)))?;
+    bar.finish_and_clear();
     let scales_cost = scales_cost(&args, &problem, &options, user_fix, &report)?;
     clock.lap();
     let calibrated = report.calibrated_model(model)?;

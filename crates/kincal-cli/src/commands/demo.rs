@@ -6,7 +6,6 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use indicatif::{ProgressBar, ProgressStyle};
 use kincal::io;
 use kincal::paper::{self, Reproduction, ReproductionData, ReproductionOptions, Stage};
 
@@ -99,11 +98,7 @@ pub fn run(args: DemoArgs) -> Result<()> {
     }
     let dir = output_dir(args.out, args.seed)?;
     let start = Instant::now();
-    let bar = ProgressBar::new_spinner();
-    bar.set_style(
-        ProgressStyle::with_template("{spinner} [{elapsed:>3}] {msg}").expect("valid template"),
-    );
-    bar.enable_steady_tick(Duration::from_millis(100));
+    let bar = super::progress::spinner();
     let mut last = Instant::now();
     let mut timings: Vec<(Stage, Duration)> = Vec::new();
     let mut current: Option<Stage> = None;

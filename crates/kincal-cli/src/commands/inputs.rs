@@ -304,6 +304,15 @@ pub fn load_inputs(args: &DataArgs) -> Result<Inputs> {
 
 /// [`load_inputs`] for a command that also reads the models `others`.
 pub fn load_inputs_among(args: &DataArgs, others: &[&str]) -> Result<Inputs> {
+    load_inputs_showing(args, others, &indicatif::ProgressBar::hidden())
+}
+
+/// [`load_inputs_among`] while `bar` shows progress: its warnings print with the bar set aside.
+pub fn load_inputs_showing(
+    args: &DataArgs,
+    others: &[&str],
+    bar: &indicatif::ProgressBar,
+) -> Result<Inputs> {
     let mut fixture = load_fixture(&args.fixture)?;
     if let Some(text) = &args.sigma {
         apply_sigmas(&mut fixture.sigmas, text)?;
@@ -311,7 +320,7 @@ pub fn load_inputs_among(args: &DataArgs, others: &[&str]) -> Result<Inputs> {
     let (model, model_path) = load_model_among(&args.model, &fixture, others)?;
     warn_placement(&model, &fixture.fixture);
     let loaded = io::load_dataset(&args.data, &model, &fixture.fixture, &CsvOptions::default())?;
-    print_warnings(&loaded.warnings, loaded.warnings_not_listed);
+    bar.suspend(|| print_warnings(&loaded.warnings, loaded.warnings_not_listed));
     let mut files: Vec<PathBuf> = vec![args.data.clone()];
     files.extend(model_path);
     files.extend(fixture.path.clone());

@@ -14,6 +14,7 @@ pub mod model;
 pub mod model_view;
 pub mod plan;
 pub mod predict;
+pub mod progress;
 pub mod simulate;
 pub mod urdf;
 pub mod validate;

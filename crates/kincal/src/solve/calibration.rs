@@ -24,7 +24,7 @@ use crate::solve::normal::accumulate_with_factor;
 use crate::solve::rank::DEFAULT_BLOCK_READINGS;
 use crate::solve::sockets::{StationSocketFigures, socket_figures};
 use crate::solve::systematic::{SystematicResiduals, systematic_residuals_from};
-use crate::solve::timing::{StageClock, StageTimes};
+use crate::solve::timing::{Progress, StageClock, StageTimes, no_progress};
 use crate::solve::uncertainty::{self, Uncertainty, UncertaintyOptions};
 
 /// How the held-fixed set is chosen.
@@ -269,20 +269,33 @@ pub fn calibrate_with_report(
     problem: &Problem,
     options: &WorkflowOptions,
 ) -> Result<CalibrationReport, WorkflowError> {
+    calibrate_with_progress(problem, options, &no_progress)
+}
+
+/// [`calibrate_with_report`], telling `progress` each stage and iteration as it starts.
+pub fn calibrate_with_progress(
+    problem: &Problem,
+    options: &WorkflowOptions,
+    progress: &(dyn Fn(Progress) + Sync),
+) -> Result<CalibrationReport, WorkflowError> {
     options.validate()?;
     let threshold = options.outlier_threshold_sigma;
     let mut clock = StageClock::start();
     let mut times = StageTimes::default();
     let unknowns = problem.unknowns();
     let initial = problem.initial_params();
+    if options.choice == HeldChoice::Identifiability {
+        progress(Progress::Identifiability);
+    }
     let (free, identifiability, start) = choose_free(problem, options, &initial)?;
     times.identifiability_s = clock.lap();
     let solver = CalibrationOptions {
         free: Some(free.clone()),
         ..options.solver.clone()
     };
-    let mut summary = lm::calibrate_from(problem, &solver, start)?;
+    let mut summary = lm::calibrate_from(problem, &solver, start, progress)?;
     times.solve_s = clock.lap();
+    progress(Progress::Report);
     let before = Residuals::at(problem, &initial);
     let residuals_before = before.statistics();
     times.report_s = clock.lap();

@@ -1,4 +1,5 @@
-//! Wall time per stage of a calibration run, so that a user sees where the time goes.
+//! Wall time per stage of a calibration run, so that a user sees where the time goes, and the
+//! stage a run is in, for a progress display.
 
 use std::time::Instant;
 
@@ -45,6 +46,20 @@ impl StageTimes {
             .join(", ")
     }
 }
+
+/// What a calibration run is doing, told to a progress display as each step starts.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Progress {
+    /// The identifiability analysis at the design values.
+    Identifiability,
+    /// Levenberg-Marquardt iteration `iteration` (from 1) starts; `cost` is `1/2 chi^2` so far.
+    Iteration { iteration: usize, cost: f64 },
+    /// The covariance and the report's figures.
+    Report,
+}
+
+/// A progress display that shows nothing.
+pub fn no_progress(_: Progress) {}
 
 /// A stopwatch whose laps are charged to stages.
 #[derive(Clone, Copy, Debug)]

@@ -14,6 +14,7 @@ use crate::solve::normal::{
 use crate::solve::null_projection::NullConstraint;
 use crate::solve::rank::NORMAL_EQUATIONS_FLOOR;
 use crate::solve::rank::{RankOptions, ScaledFactor};
+use crate::solve::timing::Progress;
 
 /// A trial whose predicted decrease is within this factor of the function tolerance is taken
 /// for the last step and evaluated over every column (see `calibrate_on_pool`).
@@ -170,8 +171,16 @@ impl Lm<'_> {
     }
 
     /// Runs the iterations from `it` until a test ends them.
-    pub(super) fn run(&self, it: &mut Iterate) -> Termination {
+    pub(super) fn run(
+        &self,
+        it: &mut Iterate,
+        progress: &(dyn Fn(Progress) + Sync),
+    ) -> Termination {
         while it.iteration < self.options.max_iterations {
+            progress(Progress::Iteration {
+                iteration: it.iteration + 1,
+                cost: it.ne.cost,
+            });
             if let Some(t) = self.iterate(it) {
                 return t;
             }

@@ -29,6 +29,7 @@ use crate::solve::normal::{NormalEquations, accumulate, all_residuals};
 use crate::solve::null_projection::NullConstraint;
 use crate::solve::placement::{SensorPlacement, sensor_placement};
 use crate::solve::rank::{ScaledFactor, free_and_all_ranks};
+use crate::solve::timing::{Progress, no_progress};
 use iterate::{Iterate, Lm};
 
 mod iterate;
@@ -43,7 +44,7 @@ pub fn calibrate(
     problem: &Problem,
     options: &CalibrationOptions,
 ) -> Result<CalibrationSummary, SolveError> {
-    calibrate_on(problem, options, None, false)
+    calibrate_on(problem, options, None, false, &no_progress)
 }
 
 /// A pass over the data made before the solve (by the identifiability analysis at the design
@@ -62,12 +63,14 @@ pub struct StartPass {
 /// pass of the step that looks like the last one also builds the rank service's factor, left in
 /// [`CalibrationSummary::factor`] when it is the solution's. The result is the same as
 /// [`calibrate`]'s, with one pass over the data fewer at each end.
+/// `progress` is told each iteration as it starts.
 pub fn calibrate_from(
     problem: &Problem,
     options: &CalibrationOptions,
     start: Option<StartPass>,
+    progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<CalibrationSummary, SolveError> {
-    calibrate_on(problem, options, start, true)
+    calibrate_on(problem, options, start, true, progress)
 }
 
 fn calibrate_on(
@@ -75,10 +78,11 @@ fn calibrate_on(
     options: &CalibrationOptions,
     start: Option<StartPass>,
     end_factor: bool,
+    progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<CalibrationSummary, SolveError> {
     options.validate()?;
     on_pool(options, || {
-        calibrate_on_pool(problem, options, start, end_factor)
+        calibrate_on_pool(problem, options, start, end_factor, progress)
     })?
 }
 
@@ -188,6 +192,7 @@ fn calibrate_on_pool(
     options: &CalibrationOptions,
     start_pass: Option<StartPass>,
     end_factor: bool,
+    progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<CalibrationSummary, SolveError> {
     let Start {
         free,
@@ -221,7 +226,7 @@ fn calibrate_on_pool(
         .as_ref()
         .map_or(0, NullConstraint::directions);
     let mut it = Iterate::at_start(params, ne, options.initial_lambda, &free_idx);
-    let mut termination = lm.run(&mut it);
+    let mut termination = lm.run(&mut it, progress);
     let Iterate {
         p,
         mut ne,
