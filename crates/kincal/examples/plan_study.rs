@@ -81,6 +81,8 @@ fn main() {
         .map_or(select::DEFAULT_JOINT_NOISE_DEG, |v| v.parse().unwrap());
     let restarts: usize =
         std::env::var("RESTARTS").map_or(SelectOptions::default().restarts, |v| v.parse().unwrap());
+    // Development runs take other seeds than the evaluation's 1..=SEEDS.
+    let seed_base: u64 = std::env::var("SEED_BASE").map_or(0, |v| v.parse().unwrap());
     let nominal = samples::puma560();
     let fixture = samples::paper_fixture();
     let repro = ReproductionOptions::paper(1);
@@ -116,7 +118,9 @@ fn main() {
         pool_opts.link_radius_mm = r.parse().unwrap();
     }
     let t = std::time::Instant::now();
-    let (pool, _) = plan::plan_shells(&nominal, &fixture, &pool_opts).unwrap();
+    let branches: usize = std::env::var("BRANCHES").map_or(1, |v| v.parse().unwrap());
+    let (pool, _) =
+        plan::plan_shell_branches(&nominal, &fixture, &pool_opts, branches).unwrap();
     eprintln!(
         "candidates: {} data points, {} vias ({:.2} s)",
         pool.n_data(),
@@ -240,13 +244,14 @@ fn main() {
     let mut grid_median = 0.0;
     for d in &designs {
         let mut errs = Vec::new();
-        for seed in 1..=seeds {
+        for seed in seed_base + 1..=seed_base + seeds {
             let truth = perturb(&nominal, &paper_tolerances(), seed);
             let per_seed = d.plans.len() / seeds as usize;
             let plans: Vec<&Plan> = if d.plans.len() == 1 {
                 vec![&d.plans[0]]
             } else {
-                d.plans[(seed as usize - 1) * per_seed..seed as usize * per_seed]
+                let k = (seed - seed_base) as usize;
+                d.plans[(k - 1) * per_seed..k * per_seed]
                     .iter()
                     .collect()
             };

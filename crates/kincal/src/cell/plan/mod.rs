@@ -25,6 +25,7 @@
 //! threshold and its sign fixed cannot have changed branch (elbow, shoulder or wrist flip), for
 //! each change passes through `det J = 0`.
 
+mod branches;
 pub mod interference;
 mod options;
 mod planner;
@@ -32,6 +33,7 @@ mod reconnect;
 mod shells;
 mod types;
 
+pub use branches::{BRANCH_SEPARATION, plan_shell_branches};
 pub use options::{
     MAX_GRID_LINES, MAX_GRID_POINTS, MAX_VIA_DEPTH, MIN_PATH_SAMPLE_STEP, OrientationStrategy,
     PlanError, PlanOptions, linspace,
