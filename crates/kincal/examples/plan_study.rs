@@ -9,8 +9,13 @@
 //! for the pool's grid, `TILTS`, `ROLLS` for its postures, `RESTARTS` for the exchange's random
 //! starts, `JOINT_NOISE_DEG` for the selection's joint noise (default
 //! `select::DEFAULT_JOINT_NOISE_DEG`, 0.02 deg, the cell's repeatability), `LINK_RADIUS_MM` for
-//! the planner's arm check, `NO_BOUND` to skip the information bound, `PREDICT_ONLY` to stop
-//! before the Monte Carlo.
+//! the planner's arm check, `SELECT_NOISE=cell` to weigh the selection's readings by the simulated
+//! cell's own noise instead (the LVDT's sigma and the joint readings' quantisation and backlash),
+//! `NO_BOUND` to skip the information bound, `PREDICT_ONLY` to stop
+//! before the Monte Carlo, `BRANCHES` for the IK branches per pairing in the pool
+//! (`plan::plan_shell_branches`; default 1), `MAX_PAIRINGS` for the selection's cap on bar
+//! mountings, `SEED_BASE` to simulate seeds `SEED_BASE + 1 ..= SEED_BASE + SEEDS` (development runs
+//! on other seeds than the evaluation's).
 
 use kincal::cell::exchange::Criterion;
 use kincal::cell::exchange_bound::approximate_i_bound;
@@ -56,6 +61,20 @@ fn held_out(
     .rms_mm
 }
 
+/// The simulated cell's reading noise as a selection can model it: the ball-bar's own sigma (mm)
+/// and the error of a logged joint reading against its link's angle (deg, 1 sigma), from the
+/// encoder's quantisation (uniform over a count, `1 / (counts sqrt 12)`) and the backlash (the
+/// half-play, signed by the last motion). The servo repeatability does not count: the encoders
+/// see it.
+fn cell_noise(noise: &kincal::cell::simulate::NoiseModel) -> (f64, f64) {
+    let quantisation = if noise.counts_per_deg > 0.0 {
+        1.0 / (noise.counts_per_deg * 12f64.sqrt())
+    } else {
+        0.0
+    };
+    (noise.lvdt_mm, quantisation.hypot(noise.backlash_deg))
+}
+
 fn median(v: &[f64]) -> f64 {
     let mut s = v.to_vec();
     s.sort_by(f64::total_cmp);
@@ -76,9 +95,15 @@ fn main() {
         noise.backlash_deg = b.parse().unwrap();
     }
     // The selection weighs each reading by the default joint noise, as `kincal plan` does,
-    // unless JOINT_NOISE_DEG says otherwise (0: by the ball-bar sigma alone).
-    let joint_noise_deg: f64 = std::env::var("JOINT_NOISE_DEG")
-        .map_or(select::DEFAULT_JOINT_NOISE_DEG, |v| v.parse().unwrap());
+    // unless JOINT_NOISE_DEG says otherwise (0: by the ball-bar sigma alone), or by the cell's
+    // own noise model with SELECT_NOISE=cell (see `cell_noise`).
+    let cell = std::env::var("SELECT_NOISE").is_ok_and(|v| v == "cell");
+    let joint_noise_deg: f64 = if cell {
+        cell_noise(&noise).1
+    } else {
+        std::env::var("JOINT_NOISE_DEG")
+            .map_or(select::DEFAULT_JOINT_NOISE_DEG, |v| v.parse().unwrap())
+    };
     let restarts: usize =
         std::env::var("RESTARTS").map_or(SelectOptions::default().restarts, |v| v.parse().unwrap());
     // Development runs take other seeds than the evaluation's 1..=SEEDS.
@@ -89,6 +114,15 @@ fn main() {
     let sigmas = NoiseSigmas {
         ballbar_mm: repro.ballbar_sigma_mm,
         ..NoiseSigmas::default()
+    };
+    // The sigmas the selection weighs readings by.
+    let select_sigmas = if cell {
+        NoiseSigmas {
+            ballbar_mm: cell_noise(&noise).0,
+            ..sigmas
+        }
+    } else {
+        sigmas
     };
     let fit_opts: PlanOptions = repro.plan_fit.clone();
     let (grid, _) = plan::plan_shells(&nominal, &fixture, &fit_opts).unwrap();
@@ -119,8 +153,7 @@ fn main() {
     }
     let t = std::time::Instant::now();
     let branches: usize = std::env::var("BRANCHES").map_or(1, |v| v.parse().unwrap());
-    let (pool, _) =
-        plan::plan_shell_branches(&nominal, &fixture, &pool_opts, branches).unwrap();
+    let (pool, _) = plan::plan_shell_branches(&nominal, &fixture, &pool_opts, branches).unwrap();
     eprintln!(
         "candidates: {} data points, {} vias ({:.2} s)",
         pool.n_data(),
@@ -149,7 +182,11 @@ fn main() {
                 &pool,
                 &grid,
                 &region,
-                sigmas,
+                if joint_noise > 0.0 {
+                    select_sigmas
+                } else {
+                    sigmas
+                },
                 joint_noise,
             );
         }
@@ -173,10 +210,17 @@ fn main() {
             criterion,
             joint_noise_deg,
             restarts,
+            max_pairings: std::env::var("MAX_PAIRINGS").ok().map(|v| v.parse().unwrap()),
             ..SelectOptions::default()
         };
         let (plan, report) = select_plan(
-            &nominal, &fixture, sigmas, &pool, &pool_opts, &region, &opts,
+            &nominal,
+            &fixture,
+            select_sigmas,
+            &pool,
+            &pool_opts,
+            &region,
+            &opts,
         )
         .unwrap();
         eprintln!(
@@ -251,9 +295,7 @@ fn main() {
                 vec![&d.plans[0]]
             } else {
                 let k = (seed - seed_base) as usize;
-                d.plans[(k - 1) * per_seed..k * per_seed]
-                    .iter()
-                    .collect()
+                d.plans[(k - 1) * per_seed..k * per_seed].iter().collect()
             };
             for p in plans {
                 errs.push(held_out(

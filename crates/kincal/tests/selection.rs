@@ -572,3 +572,74 @@ fn exchange_stops_where_no_near_best_swap_improves() {
         }
     }
 }
+
+#[test]
+fn branch_pool_plans_each_arm_configuration_apart() {
+    let (model, fixture) = (puma560(), paper_fixture());
+    let opts = PlanOptions {
+        latitudes_deg: linspace(15.0, 65.0, 3),
+        longitudes_deg: linspace(130.0, 230.0, 4),
+        pairings: vec![Pairing {
+            chuck: 0,
+            sphere: 0,
+        }],
+        ..PlanOptions::default()
+    };
+    // One branch is the shell plan itself.
+    let (single, _) = plan_shell_branches(&model, &fixture, &opts, 1).unwrap();
+    assert_eq!(single, plan_shells(&model, &fixture, &opts).unwrap().0);
+    let (plan, reports) = plan_shell_branches(&model, &fixture, &opts, 4).unwrap();
+    assert!(
+        reports.len() >= 2,
+        "the PUMA reaches the shell in more than one branch"
+    );
+    assert!(reports.len() <= 4);
+    assert_eq!(
+        plan.n_data(),
+        reports.iter().map(|r| r.planned).sum::<usize>()
+    );
+    assert_eq!(
+        plan,
+        plan_shell_branches(&model, &fixture, &opts, 4).unwrap().0
+    );
+    // Split the plan where a branch's shells start again at the grid's first row.
+    let data: Vec<&PlanPoint> = plan
+        .points
+        .iter()
+        .filter(|p| p.kind == PointKind::Data)
+        .collect();
+    let mut branches: Vec<Vec<&PlanPoint>> = Vec::new();
+    let mut start = 0;
+    for r in &reports {
+        branches.push(data[start..start + r.planned].to_vec());
+        start += r.planned;
+    }
+    let wrapped = |d: f64| {
+        let d = d.abs() % 360.0;
+        d.min(360.0 - d)
+    };
+    for (b, points) in branches.iter().enumerate() {
+        for p in points {
+            // Every point is on the shell at nominal.
+            assert!(
+                (bar_length(&model, &fixture, p) - fixture.bars[0].reference_length_mm).abs()
+                    < 1e-3
+            );
+        }
+        // Any grid point two branches share has joint readings far apart.
+        for other in &branches[..b] {
+            for p in points {
+                for o in other.iter().filter(|o| {
+                    o.latitude_deg == p.latitude_deg && o.longitude_deg == p.longitude_deg
+                }) {
+                    let far =
+                        p.q.iter()
+                            .zip(&o.q)
+                            .map(|(x, y)| wrapped(x - y))
+                            .fold(0.0, f64::max);
+                    assert!(far > BRANCH_SEPARATION, "{far} deg apart");
+                }
+            }
+        }
+    }
+}

@@ -16,7 +16,6 @@ use crate::cell::exchange::{self, CandidateRows, Criterion, ExchangeOptions, Sel
 use crate::cell::plan::{self, Plan, PlanOptions, ReconnectReport};
 use crate::cell::predict::{self, PredictError, Region};
 use crate::measure::fixture::Fixture;
-use crate::measure::measurement::Observation;
 use crate::measure::problem::Problem;
 use crate::measure::residual::NoiseSigmas;
 use crate::model::Model;
@@ -293,16 +292,15 @@ pub fn select_plan(
 ) -> Result<(Plan, SelectReport), SelectError> {
     let data = predict::plan_dataset(model, fixture, candidates)?;
     let problem = Problem::new(model, fixture, &data, sigmas);
-    let (nc, ns) = (fixture.chucks_mm.len(), fixture.spheres_mm.len());
+    // Data readings are the candidate plan's data points in order (none is out of travel at
+    // nominal, which plan_dataset would drop): map them back through pose_id. A group is a bar
+    // mounting: a pairing, or one IK branch of it.
+    let data_index = plan::data_indices(candidates);
+    let mounting = plan::mountings(model, fixture, plan_opts, candidates)?;
     let groups = data
         .readings()
         .iter()
-        .map(|r| match r.observation {
-            Observation::BallBar {
-                chuck, sphere, bar, ..
-            } => (bar * nc + chuck) * ns + sphere,
-            _ => 0,
-        })
+        .map(|r| mounting[data_index[r.pose_id as usize]])
         .collect();
     let info = information_rows(&problem, groups)?;
     if region.configurations.is_empty() {
@@ -359,16 +357,6 @@ pub fn select_plan(
             best
         }
     };
-    // Data readings are the candidate plan's data points in order (none is out of travel at
-    // nominal, which plan_dataset would drop): map them back through pose_id.
-    let mut data_index = vec![usize::MAX; candidates.points.len()];
-    let mut k = 0;
-    for (i, p) in candidates.points.iter().enumerate() {
-        if p.kind == plan::PointKind::Data {
-            data_index[i] = k;
-            k += 1;
-        }
-    }
     let mut keep = vec![false; candidates.n_data()];
     for &s in &selection.selected {
         let pose = data.reading(s).pose_id as usize;

@@ -39,9 +39,9 @@ pub use options::{
     PlanError, PlanOptions, linspace,
 };
 pub use planner::signed_manipulability;
-pub use reconnect::{ReconnectReport, reconnect};
+pub use reconnect::{ReconnectReport, mountings, reconnect};
 pub use shells::plan_shells;
 pub use types::{
     Pairing, PairingReport, Plan, PlanFile, PlanPoint, PlanRecord, PlanReport, PointKind,
-    Rejections, all_pairings, plan_file,
+    Rejections, all_pairings, data_indices, plan_file,
 };

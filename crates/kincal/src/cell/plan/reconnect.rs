@@ -20,6 +20,73 @@ pub struct ReconnectReport {
     pub via_points: usize,
 }
 
+/// The bar mounting of each data point of `plan` (0, 1, ... in the plan's order): a new one where
+/// the pairing changes, and where two consecutive data points of one pairing with nothing
+/// between them fail the planner's move checks, which only happens between IK branches
+/// ([`super::plan_shell_branches`]; changing branch passes a singularity, so the bar comes off).
+/// `opts` are the options the plan was made with.
+pub fn mountings(
+    model: &Model,
+    fixture: &Fixture,
+    opts: &PlanOptions,
+    plan: &Plan,
+) -> Result<Vec<usize>, PlanError> {
+    opts.validate(model, fixture)?;
+    let (narrowed, relaxed) = narrowed_models(model, opts)?;
+    let mut planner = Planner::new(&narrowed, relaxed, fixture, opts);
+    let mut out = Vec::with_capacity(plan.n_data());
+    let mut last: Option<usize> = None;
+    for (index, p) in plan.points.iter().enumerate() {
+        if p.kind != PointKind::Data {
+            continue;
+        }
+        check_point(fixture, opts, index, p)?;
+        let same = last.is_some_and(|li| {
+            let a = &plan.points[li];
+            (a.chuck, a.sphere, a.bar) == (p.chuck, p.sphere, p.bar)
+                && (li + 1 < index || planner.move_ok(&a.q, &p.q))
+        });
+        if !same {
+            planner.chuck = fixture.chucks_mm[p.chuck];
+            planner.sphere = fixture.spheres_mm[p.sphere];
+            planner.branch = Some(planner.manipulability(&p.q).signum());
+        }
+        let previous = out.last().copied();
+        out.push(match previous {
+            None => 0,
+            Some(m) if same => m,
+            Some(m) => m + 1,
+        });
+        last = Some(index);
+    }
+    Ok(out)
+}
+
+/// Point `index` of a plan against the fixture and the options' bar.
+fn check_point(
+    fixture: &Fixture,
+    opts: &PlanOptions,
+    index: usize,
+    p: &PlanPoint,
+) -> Result<(), PlanError> {
+    if p.bar >= fixture.bars.len()
+        || p.chuck >= fixture.chucks_mm.len()
+        || p.sphere >= fixture.spheres_mm.len()
+    {
+        return Err(PlanError::InvalidOptions(format!(
+            "plan point {index}: chuck, sphere or bar outside the fixture"
+        )));
+    }
+    if p.bar != opts.bar {
+        return Err(PlanError::InvalidOptions(format!(
+            "plan point {index} is on bar {}, the options on bar {}",
+            p.bar + 1,
+            opts.bar + 1
+        )));
+    }
+    Ok(())
+}
+
 /// The data points of `plan` with `keep[k]` set (`k` counting data points), in the plan's order,
 /// connected afresh: between consecutive kept points of one pairing the planner's move checks
 /// (travel, limits, clearance, singularity, branch) and via-point bisection run again; where they
@@ -39,7 +106,8 @@ pub fn reconnect(
             plan.n_data()
         )));
     }
-    opts.validate(model, fixture)?;
+    let mounting = mountings(model, fixture, opts, plan)?;
+    let data_index = super::types::data_indices(plan);
     let (narrowed, relaxed) = narrowed_models(model, opts)?;
     let mut planner = Planner::new(&narrowed, relaxed, fixture, opts);
     let mut out = Plan::default();
@@ -56,30 +124,14 @@ pub fn reconnect(
         if !kept {
             continue;
         }
-        if p.bar >= fixture.bars.len()
-            || p.chuck >= fixture.chucks_mm.len()
-            || p.sphere >= fixture.spheres_mm.len()
-        {
-            return Err(PlanError::InvalidOptions(format!(
-                "plan point {index}: chuck, sphere or bar outside the fixture"
-            )));
-        }
-        if p.bar != opts.bar {
-            return Err(PlanError::InvalidOptions(format!(
-                "plan point {index} is on bar {}, the options on bar {}",
-                p.bar + 1,
-                opts.bar + 1
-            )));
-        }
         let node = Node {
             dir: Planner::shell_dir(p.latitude_deg, p.longitude_deg),
             q: p.q.clone(),
         };
-        let same_pairing = last.as_ref().is_some_and(|(i, _)| {
-            let a = &plan.points[*i];
-            (a.chuck, a.sphere, a.bar) == (p.chuck, p.sphere, p.bar)
-        });
-        if same_pairing {
+        let same_mounting = last
+            .as_ref()
+            .is_some_and(|(i, _)| mounting[data_index[*i]] == mounting[k - 1]);
+        if same_mounting {
             let (li, lnode) = last.as_ref().expect("checked");
             match planner.connect(lnode, &node, opts.max_via_depth) {
                 Some(vias) => {

@@ -67,6 +67,22 @@ impl Plan {
     }
 }
 
+/// For each point of `plan`, its index among the data points (`usize::MAX` for a via point).
+pub fn data_indices(plan: &Plan) -> Vec<usize> {
+    let mut k = 0;
+    plan.points
+        .iter()
+        .map(|p| {
+            if p.kind == PointKind::Data {
+                k += 1;
+                k - 1
+            } else {
+                usize::MAX
+            }
+        })
+        .collect()
+}
+
 /// Grid points rejected, by the furthest check any orientation candidate passed.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
 pub struct Rejections {
