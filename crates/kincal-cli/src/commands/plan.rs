@@ -72,9 +72,10 @@ pub struct PlanArgs {
     /// Seed of the selection's random starts and of a random region.
     #[arg(long, default_value_t = 1)]
     seed: u64,
-    /// Noise of each joint's reading (deg, 1 sigma: servo repeatability) beyond the sensor's
-    /// sigma: the selection then shuns readings whose length the joints' noise moves most; 0
-    /// weighs the readings by the sigmas alone.
+    /// Noise of each joint's reading (deg, 1 sigma) beyond the sensor's sigma: the selection then
+    /// shuns readings whose length the joints' noise moves most; 0 weighs the readings by the
+    /// sigmas alone. Best as the reading's error against the link (an encoder count over sqrt 12
+    /// and the backlash, in quadrature) with --sigma at the sensor's own (docs/usage.md).
     #[arg(long, default_value_t = DEFAULT_JOINT_NOISE_DEG)]
     joint_noise_deg: f64,
     /// Random starts of the exchange, after the greedy one.
