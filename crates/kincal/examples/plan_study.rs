@@ -210,7 +210,9 @@ fn main() {
             criterion,
             joint_noise_deg,
             restarts,
-            max_pairings: std::env::var("MAX_PAIRINGS").ok().map(|v| v.parse().unwrap()),
+            max_pairings: std::env::var("MAX_PAIRINGS")
+                .ok()
+                .map(|v| v.parse().unwrap()),
             ..SelectOptions::default()
         };
         let (plan, report) = select_plan(
