@@ -602,7 +602,16 @@ fn branch_pool_plans_each_arm_configuration_apart() {
         plan,
         plan_shell_branches(&model, &fixture, &opts, 4).unwrap().0
     );
-    // Split the plan where a branch's shells start again at the grid's first row.
+    // Each branch is one bar mounting of its own, in the plan's order.
+    let mounting = mountings(&model, &fixture, &opts, &plan).unwrap();
+    let mut expected = Vec::new();
+    for (b, r) in reports.iter().enumerate() {
+        expected.extend(std::iter::repeat_n(b, r.planned));
+    }
+    assert_eq!(mounting, expected);
+    let single_mountings = mountings(&model, &fixture, &opts, &single).unwrap();
+    assert!(single_mountings.iter().all(|&m| m == 0));
+    // Each branch's data points, in the plan's order.
     let data: Vec<&PlanPoint> = plan
         .points
         .iter()
