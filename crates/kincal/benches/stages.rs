@@ -1,0 +1,82 @@
+//! Each stage of `kincal calibrate` apart, on the data of `kincal calibrate` in
+//! docs/performance.md (the PUMA 560, 8000 or 10^5 ball-bar readings at random configurations,
+//! the paper's fixture): the identifiability analysis and its pass, the solve, the uncertainty
+//! and the report's figures. Reading the CSV is `io`'s bench.
+//!
+//! `cargo bench -p kincal --bench stages`
+
+use std::hint::black_box;
+
+use kincal::cell::simulate::{NoiseModel, perturb, random_ballbar_dataset};
+use kincal::paper::paper_tolerances;
+use kincal::samples::{paper_fixture, puma560};
+use kincal::solve::calibration::{WorkflowOptions, calibrate_with_report};
+use kincal::solve::diagnostics::Residuals;
+use kincal::solve::endpoint_prediction::{PREDICTION_MAX_CONFIGURATIONS, PredictionSites};
+use kincal::solve::systematic::systematic_residuals_from;
+use kincal::solve::uncertainty::summary_uncertainty;
+use kincal::{Dataset, Fixture, Model, NoiseSigmas, Problem};
+
+fn main() {
+    divan::main();
+}
+
+fn simulated(n: usize) -> (Model, Fixture, Dataset) {
+    let fixture = paper_fixture();
+    let truth = perturb(&puma560(), &paper_tolerances(), 1);
+    let noise = NoiseModel {
+        lvdt_mm: 0.02,
+        ..NoiseModel::none()
+    };
+    let data = random_ballbar_dataset(&truth, &fixture, 0, n, &noise, 1).unwrap();
+    (puma560(), fixture, data)
+}
+
+fn sigmas() -> NoiseSigmas {
+    NoiseSigmas {
+        ballbar_mm: 0.02,
+        ..NoiseSigmas::default()
+    }
+}
+
+/// The whole library workflow, as `kincal calibrate` runs it after reading.
+#[divan::bench(args = [8000, 100_000], sample_count = 10, sample_size = 1)]
+fn workflow(bencher: divan::Bencher, n: usize) {
+    let (model, fixture, data) = simulated(n);
+    let problem = Problem::new(&model, &fixture, &data, sigmas());
+    let options = WorkflowOptions::default();
+    bencher.bench(|| black_box(calibrate_with_report(&problem, &options).unwrap()));
+}
+
+/// The report stage's figures at the solution: one residual pass and its statistics, outliers,
+/// groups and point errors, the bar score test, and the predicted error at the readings.
+#[divan::bench(args = [8000, 100_000], sample_count = 10, sample_size = 1)]
+fn report_figures(bencher: divan::Bencher, n: usize) {
+    let (model, fixture, data) = simulated(n);
+    let problem = Problem::new(&model, &fixture, &data, sigmas());
+    let options = WorkflowOptions::default();
+    let report = calibrate_with_report(&problem, &options).unwrap();
+    let params = &report.summary.params;
+    let unc = report.uncertainty.as_ref().unwrap();
+    bencher.bench(|| {
+        let after = Residuals::at(&problem, params);
+        black_box((after.statistics(), after.outliers(3.0), after.groups()));
+        black_box(systematic_residuals_from(&after, params, Some(unc)));
+        let sites = PredictionSites::Readings {
+            max_configs: PREDICTION_MAX_CONFIGURATIONS,
+        };
+        black_box(unc.predicted_position_errors(&problem, params, &sites).unwrap())
+    });
+}
+
+/// The covariance, standard deviations and correlations from the solve's factor.
+#[divan::bench(args = [8000], sample_count = 20)]
+fn uncertainty(bencher: divan::Bencher, n: usize) {
+    let (model, fixture, data) = simulated(n);
+    let problem = Problem::new(&model, &fixture, &data, sigmas());
+    let options = WorkflowOptions::default();
+    let report = calibrate_with_report(&problem, &options).unwrap();
+    bencher.bench(|| {
+        black_box(summary_uncertainty(&problem, &report.summary, &options.uncertainty).unwrap())
+    });
+}
