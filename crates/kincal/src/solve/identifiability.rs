@@ -38,7 +38,7 @@
 
 use std::fmt;
 
-use nalgebra::{DMatrix, DVector};
+use nalgebra::{DMatrix, DVector, Dyn, QR};
 use serde::Serialize;
 
 use crate::measure::fixture::Fixture;
@@ -372,26 +372,43 @@ fn combination_text(fixed: &str, terms: &[Term], unseen: bool) -> String {
     s
 }
 
-/// Least-squares coefficients of `target` on `columns` (independent), and the residual norm.
-fn express(columns: &DMatrix<f64>, target: &DVector<f64>) -> (DVector<f64>, f64) {
-    if columns.ncols() == 0 {
-        return (DVector::zeros(0), target.norm());
+/// The free columns and their QR factorisation, made once for every held column's combination.
+struct FreeColumns {
+    columns: DMatrix<f64>,
+    qr: Option<(QR<f64, Dyn, Dyn>, DMatrix<f64>)>,
+}
+
+impl FreeColumns {
+    fn new(columns: DMatrix<f64>) -> FreeColumns {
+        let qr = (columns.ncols() > 0).then(|| {
+            let qr = columns.clone().qr();
+            let r = qr.r();
+            (qr, r)
+        });
+        FreeColumns { columns, qr }
     }
-    let qr = columns.clone().qr();
-    let qt_b = qr.q().transpose() * target;
-    let r = qr.r();
-    // Back substitution on the (independent, hence non-singular) square R.
-    let k = columns.ncols();
-    let mut c = DVector::zeros(k);
-    for i in (0..k).rev() {
-        let mut v = qt_b[i];
-        for j in i + 1..k {
-            v -= r[(i, j)] * c[j];
+
+    /// Least-squares coefficients of `target` on the (independent) columns, and the residual
+    /// norm.
+    fn express(&self, target: &DVector<f64>) -> (DVector<f64>, f64) {
+        let Some((qr, r)) = &self.qr else {
+            return (DVector::zeros(0), target.norm());
+        };
+        let mut qt_b = target.clone();
+        qr.q_tr_mul(&mut qt_b);
+        // Back substitution on the (independent, hence non-singular) square R.
+        let k = self.columns.ncols();
+        let mut c = DVector::zeros(k);
+        for i in (0..k).rev() {
+            let mut v = qt_b[i];
+            for j in i + 1..k {
+                v -= r[(i, j)] * c[j];
+            }
+            c[i] = if r[(i, i)] != 0.0 { v / r[(i, i)] } else { 0.0 };
         }
-        c[i] = if r[(i, i)] != 0.0 { v / r[(i, i)] } else { 0.0 };
+        let residual = (&self.columns * &c - target).norm();
+        (c, residual)
     }
-    let residual = (columns * &c - target).norm();
-    (c, residual)
 }
 
 /// Builds the combination of a held column `f` on the free columns `free`.
@@ -399,7 +416,7 @@ fn combination(
     problem: &Problem,
     factor: &ScaledFactor,
     free: &[usize],
-    free_columns: &DMatrix<f64>,
+    free_columns: &FreeColumns,
     f: usize,
     drop: f64,
 ) -> Combination {
@@ -412,7 +429,7 @@ fn combination(
     let (c, residual) = if unseen {
         (DVector::zeros(free.len()), 0.0)
     } else {
-        express(free_columns, &target)
+        free_columns.express(&target)
     };
     let mut terms: Vec<Term> = free
         .iter()
@@ -623,7 +640,7 @@ fn greedy_free(
             basis.push(v / norm);
             free.push(i);
         } else if force_free.contains(&i) {
-            let cols = select_columns(&factor.r_scaled, &free);
+            let cols = FreeColumns::new(select_columns(&factor.r_scaled, &free));
             let c = combination(problem, factor, &free, &cols, i, opts.combination_drop);
             let text = c
                 .text
@@ -677,18 +694,10 @@ pub fn analyze_factor(
     let condition_number = (!free.is_empty() && free_min > 0.0).then(|| sf[0] / free_min);
     let free_min_singular_value = if smax > 0.0 { free_min / smax } else { 0.0 };
 
+    let fit = FreeColumns::new(free_columns);
     let combinations: Vec<Combination> = fixed
         .iter()
-        .map(|&f| {
-            combination(
-                problem,
-                factor,
-                &free,
-                &free_columns,
-                f,
-                opts.combination_drop,
-            )
-        })
+        .map(|&f| combination(problem, factor, &free, &fit, f, opts.combination_drop))
         .collect();
 
     let mut max_identifiable = crate::model::structural::max_identifiable(problem.model);
