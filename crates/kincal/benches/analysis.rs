@@ -37,6 +37,30 @@ fn identifiability(bencher: divan::Bencher, n: usize) {
     });
 }
 
+/// The streamed Householder QR alone on `n x 54` rows (the PUMA's column count), as the callers
+/// feed it: blocks of `DEFAULT_BLOCK_READINGS` rows, each factored fresh, merged in order.
+/// Columns span eight decades, as an unscaled Jacobian's do.
+#[divan::bench(args = [8000, 100_000], sample_count = 10, sample_size = 1)]
+fn streamed_qr_54(bencher: divan::Bencher, n: usize) {
+    use kincal::solve::qr::StreamedQr;
+    use kincal::solve::rank::DEFAULT_BLOCK_READINGS;
+    use rand::{RngExt, SeedableRng};
+    let np = 54;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+    let rows: Vec<f64> = (0..n * np)
+        .map(|i| rng.random_range(-1.0..1.0) * 10f64.powi((i % np) as i32 % 9 - 4))
+        .collect();
+    bencher.bench(|| {
+        let mut qr = StreamedQr::new(np);
+        for block in rows.chunks(DEFAULT_BLOCK_READINGS * np) {
+            let mut part = StreamedQr::new(np);
+            part.add_rows(block);
+            qr.merge(&part);
+        }
+        black_box(qr)
+    });
+}
+
 /// The paper's 460 mm shells over all nine pairings (7 x 15 grid each, IK, checked moves, vias).
 #[divan::bench(sample_count = 10, sample_size = 1)]
 fn plan_nine_pairings_460(bencher: divan::Bencher) {
