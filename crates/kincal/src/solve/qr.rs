@@ -77,53 +77,346 @@ impl StreamedQr {
         }
         assert_eq!(rows.len() % n, 0, "rows must have {n} entries each");
         let m = rows.len() / n;
-        // Transpose the block into column-major scratch.
+        // Transpose the block into column-major scratch, a tile of rows at a time so that each
+        // column receives a whole cache line (row by row, every write is a cache and TLB miss).
+        const TILE: usize = 8;
         self.block.clear();
         self.block.resize(m * n, 0.0);
-        for (i, row) in rows.chunks_exact(n).enumerate() {
-            for (j, &v) in row.iter().enumerate() {
-                self.block[j * m + i] = v;
+        for (t, tile) in rows.chunks(TILE * n).enumerate() {
+            let i0 = t * TILE;
+            for (j, col) in self.block.chunks_exact_mut(m).enumerate() {
+                for (dst, row) in col[i0..].iter_mut().zip(tile.chunks_exact(n)) {
+                    *dst = row[j];
+                }
             }
         }
         self.n_rows += m;
-        let (r, a) = (&mut self.r, &mut self.block);
-        for k in 0..n {
-            // The reflector zeroes column k of the block against R[k][k]; rows of R above k and
-            // the other rows of R are untouched (they are zero in column k already).
-            let (head, tail) = a.split_at_mut((k + 1) * m);
-            let ak = &mut head[k * m..];
-            let s = dot(ak, ak);
-            if s == 0.0 {
-                continue;
-            }
-            let rkk = r[k * n + k];
-            let norm = (rkk * rkk + s).sqrt();
-            // alpha = -sign(rkk) norm, so that v0 = rkk - alpha never cancels.
-            let alpha = if rkk >= 0.0 { -norm } else { norm };
-            let v0 = rkk - alpha;
-            let tau = 2.0 / (v0 * v0 + s);
-            for (jj, aj) in tail.chunks_exact_mut(m).enumerate() {
-                let j = k + 1 + jj;
-                let w = v0 * r[k * n + j] + dot(ak, aj);
-                let f = tau * w;
-                r[k * n + j] -= f * v0;
-                for (y, x) in aj.iter_mut().zip(ak.iter()) {
-                    *y -= f * x;
-                }
-            }
-            r[k * n + k] = alpha;
-            ak.iter_mut().for_each(|v| *v = 0.0);
-        }
+        self.fold_block(m, false);
     }
 
     /// Folds in another factorisation of more rows of the same matrix (its `R` rows are rows of
     /// an equivalent matrix). The result depends on the order of merges only through rounding.
     pub fn merge(&mut self, other: &StreamedQr) {
-        assert_eq!(self.n_cols, other.n_cols, "column count");
-        let rows = other.r.clone();
-        let seen = self.n_rows;
-        self.add_rows(&rows);
-        self.n_rows = seen + other.n_rows;
+        let n = self.n_cols;
+        assert_eq!(n, other.n_cols, "column count");
+        if n == 0 {
+            return;
+        }
+        self.block.clear();
+        self.block.resize(n * n, 0.0);
+        for (i, row) in other.r.chunks_exact(n).enumerate() {
+            for (j, &v) in row.iter().enumerate().skip(i) {
+                self.block[j * n + i] = v;
+            }
+        }
+        self.n_rows += other.n_rows;
+        self.fold_block(n, true);
+    }
+
+    /// Folds the column-major `m`-row block in scratch into `R`: panels of [`PANEL`] reflectors,
+    /// each built and applied within its panel one by one, then applied to the columns right of
+    /// the panel together. `triangular`: the block is upper triangular (another `R`), so column
+    /// `j` is zero below row `j` and stays so (each reflector is a combination of earlier
+    /// columns), and a panel's reflectors reach only the rows down to its last column.
+    fn fold_block(&mut self, m: usize, triangular: bool) {
+        let n = self.n_cols;
+        let (r, a) = (&mut self.r, &mut self.block);
+        for k0 in (0..n).step_by(PANEL) {
+            let nb = PANEL.min(n - k0);
+            let mr = if triangular { m.min(k0 + nb) } else { m };
+            let mut v0 = [0.0; PANEL];
+            let mut tau = [0.0; PANEL];
+            for p in 0..nb {
+                let k = k0 + p;
+                // The reflector zeroes column k of the block against R[k][k]; rows of R other
+                // than k are untouched (they are zero in column k already).
+                let (head, tail) = a.split_at_mut((k + 1) * m);
+                let ak = &mut head[k * m..k * m + mr];
+                let s = dot(ak, ak);
+                if s == 0.0 {
+                    // No reflector (tau 0); a column whose squares underflow is dropped.
+                    ak.fill(0.0);
+                    continue;
+                }
+                let rkk = r[k * n + k];
+                let norm = (rkk * rkk + s).sqrt();
+                // alpha = -sign(rkk) norm, so that v0 = rkk - alpha never cancels.
+                let alpha = if rkk >= 0.0 { -norm } else { norm };
+                v0[p] = rkk - alpha;
+                tau[p] = 2.0 / (v0[p] * v0[p] + s);
+                let ak = &*ak;
+                for (jj, aj) in tail.chunks_exact_mut(m).take(k0 + nb - k - 1).enumerate() {
+                    let j = k + 1 + jj;
+                    let aj = &mut aj[..mr];
+                    let f = tau[p] * (v0[p] * r[k * n + j] + dot(ak, aj));
+                    r[k * n + j] -= f * v0[p];
+                    for (y, x) in aj.iter_mut().zip(ak) {
+                        *y -= f * x;
+                    }
+                }
+                r[k * n + k] = alpha;
+            }
+            if k0 + nb < n {
+                let (head, trailing) = a.split_at_mut((k0 + PANEL) * m);
+                let v: [&[f64]; PANEL] =
+                    std::array::from_fn(|p| &head[(k0 + p) * m..(k0 + p) * m + mr]);
+                let panel = Panel {
+                    k0,
+                    v,
+                    v0,
+                    tau,
+                    gram: panel_gram(&v),
+                };
+                for (g, cols) in trailing.chunks_mut(GROUP * m).enumerate() {
+                    let j0 = k0 + PANEL + g * GROUP;
+                    if cols.len() == GROUP * m {
+                        panel.apply::<GROUP>(r, n, j0, cols, m, mr);
+                    } else {
+                        for (q, col) in cols.chunks_exact_mut(m).enumerate() {
+                            panel.apply::<1>(r, n, j0 + q, col, m, mr);
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Reflectors per panel. Applied one at a time, each reflector costs two passes over every
+/// column right of it (a dot product, then an update); a panel applies its four in two passes.
+const PANEL: usize = 4;
+/// Columns right of a panel taken together, so that each reflector entry loaded serves both.
+const GROUP: usize = 2;
+/// Rows per step of the inner loops (an AVX2 register holds four doubles).
+const LANES: usize = 4;
+
+/// The reflectors `H_p = I - tau_p v_p v_p^T` of one panel, as the stacked `[R; block]` sees
+/// them: `v_p` is `v0_p` in row `k0 + p` of `R` and `v[p]` in the block.
+struct Panel<'a> {
+    k0: usize,
+    v: [&'a [f64]; PANEL],
+    v0: [f64; PANEL],
+    tau: [f64; PANEL],
+    /// `v_p . v_q` for `q < p` (block parts only: their `R` parts lie in different rows).
+    gram: [[f64; PANEL]; PANEL],
+}
+
+impl Panel<'_> {
+    /// Applies `H_{PANEL-1} .. H_1 H_0` to the `C` block columns `cols` (each `m` long, of which
+    /// the first `mr` are reached) and to their `R` entries, columns `j0..j0 + C`. With
+    /// `y_p = tau_p v_p . (column after H_0 .. H_{p-1})`, expanded through the Gram entries, all
+    /// dot products come first, then one pass subtracts `sum_p y_p v_p`.
+    fn apply<const C: usize>(
+        &self,
+        r: &mut [f64],
+        n: usize,
+        j0: usize,
+        cols: &mut [f64],
+        m: usize,
+        mr: usize,
+    ) {
+        let mut it = cols.chunks_exact_mut(m);
+        let mut cols: [&mut [f64]; C] = std::array::from_fn(|_| &mut it.next().unwrap()[..mr]);
+        let w = panel_dots(&self.v, &cols);
+        let mut y = [[0.0; C]; PANEL];
+        for p in 0..PANEL {
+            let rp = &mut r[(self.k0 + p) * n + j0..][..C];
+            for q in 0..C {
+                let mut s = self.v0[p] * rp[q] + w[p][q];
+                for pp in 0..p {
+                    s -= self.gram[p][pp] * y[pp][q];
+                }
+                y[p][q] = self.tau[p] * s;
+                rp[q] -= self.v0[p] * y[p][q];
+            }
+        }
+        panel_update(&self.v, &y, &mut cols);
+    }
+}
+
+fn panel_gram(v: &[&[f64]; PANEL]) -> [[f64; PANEL]; PANEL] {
+    let mut g = [[0.0; PANEL]; PANEL];
+    for p in 0..PANEL {
+        for q in 0..p {
+            g[p][q] = dot(v[p], v[q]);
+        }
+    }
+    g
+}
+
+/// `v[p] . c[q]` for every pair, in one pass over the rows (`PANEL * C` independent sums of
+/// [`LANES`] lanes each, the lanes added as `(0 + 2) + (1 + 3)`, then the rows past whole steps).
+fn panel_dots<const C: usize>(v: &[&[f64]; PANEL], c: &[&mut [f64]; C]) -> [[f64; C]; PANEL] {
+    let mr = c[0].len();
+    let nt = mr / LANES;
+    let vc: [&[[f64; LANES]]; PANEL] = std::array::from_fn(|p| &v[p].as_chunks().0[..nt]);
+    let cc: [&[[f64; LANES]]; C] = std::array::from_fn(|q| &c[q].as_chunks().0[..nt]);
+    let acc = lanes::dots(&vc, &cc);
+    let mut out = [[0.0; C]; PANEL];
+    for p in 0..PANEL {
+        for q in 0..C {
+            let a = acc[p][q];
+            let tail: f64 = (nt * LANES..mr).map(|i| v[p][i] * c[q][i]).sum();
+            out[p][q] = (a[0] + a[2]) + (a[1] + a[3]) + tail;
+        }
+    }
+    out
+}
+
+/// `c[q] -= sum_p y[p][q] v[p]`, in one pass over the rows (each entry's terms in order of `p`).
+fn panel_update<const C: usize>(
+    v: &[&[f64]; PANEL],
+    y: &[[f64; C]; PANEL],
+    c: &mut [&mut [f64]; C],
+) {
+    use crate::model::kinematics::fma;
+    let mr = c[0].len();
+    let nt = mr / LANES;
+    let vc: [&[[f64; LANES]]; PANEL] = std::array::from_fn(|p| &v[p].as_chunks().0[..nt]);
+    let neg_y: [[f64; C]; PANEL] = y.map(|row| row.map(|x| -x));
+    {
+        let mut cc: [&mut [[f64; LANES]]; C] =
+            c.each_mut().map(|col| &mut col.as_chunks_mut().0[..nt]);
+        lanes::update(&vc, &neg_y, &mut cc);
+    }
+    for q in 0..C {
+        for i in nt * LANES..mr {
+            for p in 0..PANEL {
+                c[q][i] = fma(neg_y[p][q], v[p][i], c[q][i]);
+            }
+        }
+    }
+}
+
+/// The two inner loops of a panel, on whole steps of [`LANES`] rows: AVX2/FMA registers where the
+/// build targets them (the compiler does not keep the `PANEL x GROUP` sums of plain loops in
+/// registers), plain loops elsewhere. Both give the same bits (each lane one fused chain).
+#[cfg(all(target_arch = "x86_64", target_feature = "avx2", target_feature = "fma"))]
+use avx2 as lanes;
+#[cfg(not(all(target_arch = "x86_64", target_feature = "avx2", target_feature = "fma")))]
+use portable as lanes;
+
+#[cfg(all(target_arch = "x86_64", target_feature = "avx2", target_feature = "fma"))]
+mod avx2 {
+    use super::{LANES, PANEL};
+    use std::arch::x86_64::{
+        __m256d, _mm256_fmadd_pd, _mm256_loadu_pd, _mm256_set1_pd, _mm256_storeu_pd,
+    };
+
+    #[inline(always)]
+    fn load(x: &[f64; LANES]) -> __m256d {
+        // SAFETY: reads four f64 from a four-f64 array; the build enables AVX.
+        unsafe { _mm256_loadu_pd(x.as_ptr()) }
+    }
+
+    #[inline(always)]
+    fn store(x: &mut [f64; LANES], value: __m256d) {
+        // SAFETY: writes four f64 into a four-f64 array; the build enables AVX.
+        unsafe { _mm256_storeu_pd(x.as_mut_ptr(), value) }
+    }
+
+    /// `a * b + c`, one rounding per lane.
+    #[inline(always)]
+    fn fmadd(a: __m256d, b: __m256d, c: __m256d) -> __m256d {
+        // SAFETY: the build enables FMA.
+        unsafe { _mm256_fmadd_pd(a, b, c) }
+    }
+
+    #[inline(always)]
+    fn splat(x: f64) -> __m256d {
+        // SAFETY: the build enables AVX.
+        unsafe { _mm256_set1_pd(x) }
+    }
+
+    /// Lane sums of `v[p] . c[q]` (every slice the same length).
+    #[inline(always)]
+    pub(super) fn dots<const C: usize>(
+        v: &[&[[f64; LANES]]; PANEL],
+        c: &[&[[f64; LANES]]; C],
+    ) -> [[[f64; LANES]; C]; PANEL] {
+        let nt = c[0].len();
+        let mut acc = [[splat(0.0); C]; PANEL];
+        for t in 0..nt {
+            let x: [__m256d; C] = std::array::from_fn(|q| load(&c[q][t]));
+            for p in 0..PANEL {
+                let u = load(&v[p][t]);
+                for q in 0..C {
+                    acc[p][q] = fmadd(u, x[q], acc[p][q]);
+                }
+            }
+        }
+        let mut out = [[[0.0; LANES]; C]; PANEL];
+        for p in 0..PANEL {
+            for q in 0..C {
+                store(&mut out[p][q], acc[p][q]);
+            }
+        }
+        out
+    }
+
+    /// `c[q] += sum_p neg_y[p][q] v[p]`, the terms in order of `p`.
+    #[inline(always)]
+    pub(super) fn update<const C: usize>(
+        v: &[&[[f64; LANES]]; PANEL],
+        neg_y: &[[f64; C]; PANEL],
+        c: &mut [&mut [[f64; LANES]]; C],
+    ) {
+        let nt = v[0].len();
+        let y: [[__m256d; C]; PANEL] = neg_y.map(|row| row.map(splat));
+        for t in 0..nt {
+            let u: [__m256d; PANEL] = std::array::from_fn(|p| load(&v[p][t]));
+            for q in 0..C {
+                let mut x = load(&c[q][t]);
+                for p in 0..PANEL {
+                    x = fmadd(y[p][q], u[p], x);
+                }
+                store(&mut c[q][t], x);
+            }
+        }
+    }
+}
+
+#[cfg_attr(
+    all(target_arch = "x86_64", target_feature = "avx2", target_feature = "fma"),
+    cfg(test)
+)]
+mod portable {
+    use super::{LANES, PANEL};
+    use crate::model::kinematics::fma;
+
+    /// Lane sums of `v[p] . c[q]` (every slice the same length).
+    pub(super) fn dots<const C: usize>(
+        v: &[&[[f64; LANES]]; PANEL],
+        c: &[&[[f64; LANES]]; C],
+    ) -> [[[f64; LANES]; C]; PANEL] {
+        let mut acc = [[[0.0; LANES]; C]; PANEL];
+        for t in 0..c[0].len() {
+            for p in 0..PANEL {
+                for q in 0..C {
+                    for l in 0..LANES {
+                        acc[p][q][l] = fma(v[p][t][l], c[q][t][l], acc[p][q][l]);
+                    }
+                }
+            }
+        }
+        acc
+    }
+
+    /// `c[q] += sum_p neg_y[p][q] v[p]`, the terms in order of `p`.
+    pub(super) fn update<const C: usize>(
+        v: &[&[[f64; LANES]]; PANEL],
+        neg_y: &[[f64; C]; PANEL],
+        c: &mut [&mut [[f64; LANES]]; C],
+    ) {
+        for t in 0..v[0].len() {
+            for q in 0..C {
+                for p in 0..PANEL {
+                    for l in 0..LANES {
+                        c[q][t][l] = fma(neg_y[p][q], v[p][t][l], c[q][t][l]);
+                    }
+                }
+            }
+        }
     }
 }
 
