@@ -124,7 +124,6 @@ impl StreamedQr {
         for k0 in (0..n).step_by(PANEL) {
             let nb = PANEL.min(n - k0);
             let mr = if triangular { m.min(k0 + nb) } else { m };
-            let mut v0 = [0.0; PANEL];
             let mut tau = [0.0; PANEL];
             for p in 0..nb {
                 let k = k0 + p;
@@ -140,16 +139,25 @@ impl StreamedQr {
                 }
                 let rkk = r[k * n + k];
                 let norm = (rkk * rkk + s).sqrt();
-                // alpha = -sign(rkk) norm, so that v0 = rkk - alpha never cancels.
+                // alpha = -sign(rkk) norm, so that v0 = rkk - alpha never cancels. The reflector
+                // is scaled to v0 = 1 (block part a_k / v0, entries at most 1 in size), so that
+                // tau = 2 v0^2 / (v0^2 + s) = -v0 / alpha lies in [1, 2] even where the column
+                // is rounding residue near underflow (a block of fewer rows than columns).
                 let alpha = if rkk >= 0.0 { -norm } else { norm };
-                v0[p] = rkk - alpha;
-                tau[p] = 2.0 / (v0[p] * v0[p] + s);
+                let v0_raw = rkk - alpha;
+                if v0_raw.abs() >= 1e-300 {
+                    let inv = 1.0 / v0_raw;
+                    ak.iter_mut().for_each(|x| *x *= inv);
+                } else {
+                    ak.iter_mut().for_each(|x| *x /= v0_raw);
+                }
+                tau[p] = -v0_raw / alpha;
                 let ak = &*ak;
                 for (jj, aj) in tail.chunks_exact_mut(m).take(k0 + nb - k - 1).enumerate() {
                     let j = k + 1 + jj;
                     let aj = &mut aj[..mr];
-                    let f = tau[p] * (v0[p] * r[k * n + j] + dot(ak, aj));
-                    r[k * n + j] -= f * v0[p];
+                    let f = tau[p] * (r[k * n + j] + dot(ak, aj));
+                    r[k * n + j] -= f;
                     for (y, x) in aj.iter_mut().zip(ak) {
                         *y -= f * x;
                     }
@@ -163,7 +171,6 @@ impl StreamedQr {
                 let panel = Panel {
                     k0,
                     v,
-                    v0,
                     tau,
                     gram: panel_gram(&v),
                 };
@@ -191,11 +198,10 @@ const GROUP: usize = 2;
 const LANES: usize = 4;
 
 /// The reflectors `H_p = I - tau_p v_p v_p^T` of one panel, as the stacked `[R; block]` sees
-/// them: `v_p` is `v0_p` in row `k0 + p` of `R` and `v[p]` in the block.
+/// them: `v_p` is 1 in row `k0 + p` of `R` and `v[p]` in the block (`tau_p = 0`: no reflector).
 struct Panel<'a> {
     k0: usize,
     v: [&'a [f64]; PANEL],
-    v0: [f64; PANEL],
     tau: [f64; PANEL],
     /// `v_p . v_q` for `q < p` (block parts only: their `R` parts lie in different rows).
     gram: [[f64; PANEL]; PANEL],
@@ -222,12 +228,12 @@ impl Panel<'_> {
         for p in 0..PANEL {
             let rp = &mut r[(self.k0 + p) * n + j0..][..C];
             for q in 0..C {
-                let mut s = self.v0[p] * rp[q] + w[p][q];
+                let mut s = rp[q] + w[p][q];
                 for pp in 0..p {
                     s -= self.gram[p][pp] * y[pp][q];
                 }
                 y[p][q] = self.tau[p] * s;
-                rp[q] -= self.v0[p] * y[p][q];
+                rp[q] -= y[p][q];
             }
         }
         panel_update(&self.v, &y, &mut cols);
@@ -291,12 +297,24 @@ fn panel_update<const C: usize>(
 /// The two inner loops of a panel, on whole steps of [`LANES`] rows: AVX2/FMA registers where the
 /// build targets them (the compiler does not keep the `PANEL x GROUP` sums of plain loops in
 /// registers), plain loops elsewhere. Both give the same bits (each lane one fused chain).
-#[cfg(all(target_arch = "x86_64", target_feature = "avx2", target_feature = "fma"))]
+#[cfg(all(
+    target_arch = "x86_64",
+    target_feature = "avx2",
+    target_feature = "fma"
+))]
 use avx2 as lanes;
-#[cfg(not(all(target_arch = "x86_64", target_feature = "avx2", target_feature = "fma")))]
+#[cfg(not(all(
+    target_arch = "x86_64",
+    target_feature = "avx2",
+    target_feature = "fma"
+)))]
 use portable as lanes;
 
-#[cfg(all(target_arch = "x86_64", target_feature = "avx2", target_feature = "fma"))]
+#[cfg(all(
+    target_arch = "x86_64",
+    target_feature = "avx2",
+    target_feature = "fma"
+))]
 mod avx2 {
     use super::{LANES, PANEL};
     use std::arch::x86_64::{
@@ -377,7 +395,11 @@ mod avx2 {
 }
 
 #[cfg_attr(
-    all(target_arch = "x86_64", target_feature = "avx2", target_feature = "fma"),
+    all(
+        target_arch = "x86_64",
+        target_feature = "avx2",
+        target_feature = "fma"
+    ),
     cfg(test)
 )]
 mod portable {
@@ -493,5 +515,178 @@ mod tests {
         for (norm, column) in qr.column_norms().iter().zip(a.column_iter()) {
             assert!((norm - column.norm()).abs() / column.norm() < 1e-13);
         }
+    }
+
+    /// Textbook Householder QR of the whole matrix (one reflector at a time, `m >= n`): the
+    /// upper `n x n` block of the reduced matrix.
+    fn reference_r(a: &DMatrix<f64>) -> DMatrix<f64> {
+        let (m, n) = a.shape();
+        let mut a = a.clone();
+        for k in 0..n {
+            let norm = a.view((k, k), (m - k, 1)).norm();
+            if norm == 0.0 {
+                continue;
+            }
+            let alpha = if a[(k, k)] >= 0.0 { -norm } else { norm };
+            let mut v = a.view((k, k), (m - k, 1)).clone_owned();
+            v[0] -= alpha;
+            let vv = v.norm_squared();
+            for j in k..n {
+                let f = 2.0 * v.dot(&a.view((k, j), (m - k, 1))) / vv;
+                for i in 0..m - k {
+                    a[(k + i, j)] -= f * v[i];
+                }
+            }
+        }
+        a.rows(0, n).upper_triangle()
+    }
+
+    /// Rows `m x n`: columns scaled over 16 decades, one zero column, a column repeated and one
+    /// an exact combination of two others (rank `n - 3`).
+    fn hard_matrix(m: usize, n: usize, seed: u64) -> DMatrix<f64> {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut a = DMatrix::<f64>::from_fn(m, n, |_, j| {
+            rng.random_range(-1.0..1.0) * 10f64.powi((j * 5 % 13) as i32 - 6)
+        });
+        a.column_mut(2).fill(0.0);
+        let repeated = a.column(n - 4).clone_owned();
+        a.set_column(5, &repeated);
+        let combination = a.column(0) * 3.0 - a.column(n - 1) * 0.25;
+        a.set_column(n - 2, &combination);
+        a
+    }
+
+    /// nalgebra's SVD, capped in iterations (uncapped it may not return on a triangle with a
+    /// zero row); the transpose, of the same singular values, where the matrix itself fails.
+    fn descending_singular_values(a: &DMatrix<f64>) -> Vec<f64> {
+        let svd = |m: DMatrix<f64>| m.try_svd(false, false, f64::EPSILON, 10_000);
+        let svd = svd(a.clone()).or_else(|| svd(a.transpose()));
+        let svd = svd.unwrap_or_else(|| panic!("SVD of {} x {}", a.nrows(), a.ncols()));
+        let mut s: Vec<f64> = svd.singular_values.iter().copied().collect();
+        s.sort_by(|x, y| y.total_cmp(x));
+        s
+    }
+
+    /// Largest `|(A^T A - R^T R)_ij| / (|a_i| |a_j|)`: the column-wise backward error.
+    fn gram_error(a: &DMatrix<f64>, r: &DMatrix<f64>) -> f64 {
+        let gram = a.transpose() * a;
+        let gram_r = r.transpose() * r;
+        let norms: Vec<f64> = a.column_iter().map(|c| c.norm()).collect();
+        let mut worst = 0.0f64;
+        for i in 0..a.ncols() {
+            for j in 0..a.ncols() {
+                if norms[i] > 0.0 && norms[j] > 0.0 {
+                    worst =
+                        worst.max((gram[(i, j)] - gram_r[(i, j)]).abs() / (norms[i] * norms[j]));
+                }
+            }
+        }
+        worst
+    }
+
+    #[test]
+    fn blocked_kernel_matches_a_plain_householder_qr_on_hard_columns() {
+        // The PUMA's 54 columns and an odd count (a part panel, one column left over in the
+        // pairs); uneven blocks (fewer rows than columns, rows not in whole SIMD steps), merged.
+        for (m, n, seed) in [(3001, 54, 1), (1300, 13, 2)] {
+            let a = hard_matrix(m, n, seed);
+            let rows: Vec<f64> = (0..m)
+                .flat_map(|i| a.row(i).iter().copied().collect::<Vec<_>>())
+                .collect();
+            let mut qr = StreamedQr::new(n);
+            let cuts = [0, 3, 10, 10 + m / 3, 2 * m / 3 + 1, m];
+            for w in cuts.windows(2) {
+                let mut part = StreamedQr::new(n);
+                part.add_rows(&rows[w[0] * n..w[1] * n]);
+                qr.merge(&part);
+            }
+            assert_eq!(qr.n_rows(), m);
+            let r = qr.r();
+            let r_ref = reference_r(&a);
+            // Column-wise backward error at rounding level, as the plain QR's.
+            let (err, err_ref) = (gram_error(&a, &r), gram_error(&a, &r_ref));
+            assert!(
+                err < 1e-14 && err_ref < 1e-14,
+                "{n}: {err:e} (plain {err_ref:e})"
+            );
+            // Singular values to eps * sigma_max of the SVD of the whole matrix.
+            let s_svd = descending_singular_values(&a);
+            let s = descending_singular_values(&r);
+            let s_ref = descending_singular_values(&r_ref);
+            for k in 0..n {
+                let (d, d_ref) = ((s[k] - s_svd[k]).abs(), (s_ref[k] - s_svd[k]).abs());
+                assert!(d < 1e-14 * s_svd[0], "{n}, {k}: {d:e} (plain {d_ref:e})");
+            }
+            // Column-scaled (as the identifiability analysis scales): the three exact
+            // redundancies at rounding level, every other direction far above.
+            let norms: Vec<f64> = a.column_iter().map(|c| c.norm()).collect();
+            let scaled = DMatrix::from_fn(n, n, |i, j| {
+                if norms[j] > 0.0 {
+                    r[(i, j)] / norms[j]
+                } else {
+                    0.0
+                }
+            });
+            let s_scaled = descending_singular_values(&scaled);
+            assert!(s_scaled[n - 4] > 1e-3 * s_scaled[0]);
+            assert!(s_scaled[n - 3] < 1e-14 * s_scaled[0]);
+            for (j, (norm, column)) in qr.column_norms().iter().zip(a.column_iter()).enumerate() {
+                let expected = column.norm();
+                assert!(
+                    (norm - expected).abs() <= 1e-14 * expected,
+                    "{n}, column {j}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn triangular_merge_equals_folding_the_rows() {
+        let n = 54;
+        let a = hard_matrix(700, n, 3);
+        let rows: Vec<f64> = (0..700)
+            .flat_map(|i| a.row(i).iter().copied().collect::<Vec<_>>())
+            .collect();
+        let mut first = StreamedQr::new(n);
+        first.add_rows(&rows[..300 * n]);
+        let mut second = StreamedQr::new(n);
+        second.add_rows(&rows[300 * n..]);
+        let mut merged = first.clone();
+        merged.merge(&second);
+        let mut folded = first;
+        folded.add_rows(&second.r);
+        let (rm, rf) = (merged.r(), folded.r());
+        let scale = (rf.transpose() * &rf).amax();
+        assert!((rm.transpose() * &rm - rf.transpose() * &rf).amax() < 1e-15 * scale);
+        assert_eq!(merged.n_rows(), 700);
+        assert!(gram_error(&a, &rm) < 1e-14);
+    }
+
+    #[cfg(all(
+        target_arch = "x86_64",
+        target_feature = "avx2",
+        target_feature = "fma"
+    ))]
+    #[test]
+    fn simd_loops_give_the_bits_of_the_plain_loops() {
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        let mut draw = |len: usize| -> Vec<[f64; LANES]> {
+            (0..len)
+                .map(|_| std::array::from_fn(|_| rng.random_range(-1.0..1.0)))
+                .collect()
+        };
+        let v: Vec<Vec<[f64; LANES]>> = (0..PANEL).map(|_| draw(37)).collect();
+        let v: [&[[f64; LANES]]; PANEL] = std::array::from_fn(|p| &v[p][..]);
+        let (c0, c1) = (draw(37), draw(37));
+        assert_eq!(
+            avx2::dots(&v, &[&c0[..], &c1[..]]),
+            portable::dots(&v, &[&c0[..], &c1[..]])
+        );
+        assert_eq!(avx2::dots(&v, &[&c1[..]]), portable::dots(&v, &[&c1[..]]));
+        let neg_y = [[0.5, -2.0], [1.5, 3.0], [-0.25, 7.0], [1e-3, -1e3]];
+        let (mut s0, mut s1, mut p0, mut p1) = (c0.clone(), c1.clone(), c0, c1);
+        avx2::update(&v, &neg_y, &mut [&mut s0[..], &mut s1[..]]);
+        portable::update(&v, &neg_y, &mut [&mut p0[..], &mut p1[..]]);
+        assert_eq!((s0, s1), (p0, p1));
     }
 }
