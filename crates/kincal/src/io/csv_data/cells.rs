@@ -1,5 +1,6 @@
 //! One cell of a measurement CSV read as a number (mm or deg), an id, a row kind or a bar.
 
+use super::number::parse_decimal;
 use super::report::Ctx;
 use crate::io::{IoError, IoErrorKind, MAX_ABS_VALUE, underflowed};
 use crate::measure::fixture::Fixture;
@@ -37,45 +38,12 @@ pub(super) fn trim(cell: &str) -> &str {
     }
 }
 
-/// Decimal text `[+-]digits[.digits]` read exactly when the digits make an integer of at most
-/// 2^53 and there are at most 22 decimals: both it and the power of ten are exact doubles and
-/// their quotient is correctly rounded, so the result is the one `str::parse` gives. `None`
-/// sends everything else (exponents, long mantissas, words) to `str::parse`.
-#[inline]
-fn parse_plain_decimal(s: &str) -> Option<f64> {
-    const POW10: [f64; 23] = [
-        1e0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6, 1e7, 1e8, 1e9, 1e10, 1e11, 1e12, 1e13, 1e14, 1e15, 1e16,
-        1e17, 1e18, 1e19, 1e20, 1e21, 1e22,
-    ];
-    let b = s.as_bytes();
-    let (negative, digits) = match b.first()? {
-        b'-' => (true, &b[1..]),
-        b'+' => (false, &b[1..]),
-        _ => (false, b),
-    };
-    let (mut m, mut n_digits, mut decimals, mut dot) = (0u64, 0usize, 0usize, false);
-    for &c in digits {
-        match c {
-            b'0'..=b'9' if n_digits < 19 => {
-                m = m * 10 + u64::from(c - b'0');
-                n_digits += 1;
-                decimals += usize::from(dot);
-            }
-            b'.' if !dot => dot = true,
-            _ => return None,
-        }
-    }
-    if n_digits == 0 || m > 1 << 53 || decimals >= POW10.len() {
-        return None;
-    }
-    let v = m as f64 / POW10[decimals];
-    Some(if negative { -v } else { v })
-}
-
 #[inline]
 pub(super) fn parse_num(ctx: &Ctx, line: usize, column: &str, cell: &str) -> Result<f64, IoError> {
     let s = trim(cell);
-    if let Some(v) = parse_plain_decimal(s) {
+    if let Some(v) = parse_decimal(s.as_bytes())
+        && v.abs() <= MAX_ABS_VALUE
+    {
         return Ok(v);
     }
     if s.is_empty() {
@@ -126,6 +94,11 @@ pub(super) fn parse_u64(ctx: &Ctx, line: usize, column: &str, cell: &str) -> Res
             "blank; an id is needed".into(),
         ));
     }
+    // Up to 19 digits cannot overflow; anything else (a sign, a word) goes to `str::parse`.
+    let b = s.as_bytes();
+    if b.len() <= 19 && b.iter().all(u8::is_ascii_digit) {
+        return Ok(b.iter().fold(0, |m, &c| m * 10 + u64::from(c - b'0')));
+    }
     s.parse::<u64>().map_err(|_| {
         ctx.err(
             IoErrorKind::Type,
@@ -175,39 +148,6 @@ pub(in crate::io) fn resolve_bar(cell: &str, fixture: &Fixture) -> Option<usize>
 #[cfg(test)]
 mod tests {
     use super::*;
-    use rand::{RngExt, SeedableRng};
-    use rand_chacha::ChaCha8Rng;
-
-    #[test]
-    fn plain_decimals_read_as_str_parse_reads_them() {
-        let mut rng = ChaCha8Rng::seed_from_u64(4);
-        let mut fast = 0;
-        for _ in 0..200_000 {
-            // Random digit strings around the exactness limits, and printed doubles.
-            let text = if rng.random_bool(0.5) {
-                let int: String = (0..rng.random_range(0..12))
-                    .map(|_| char::from(b'0' + rng.random_range(0..10u8)))
-                    .collect();
-                let frac: String = (0..rng.random_range(0..24))
-                    .map(|_| char::from(b'0' + rng.random_range(0..10u8)))
-                    .collect();
-                let sign = ["", "-", "+"][rng.random_range(0..3)];
-                let dot = if rng.random_bool(0.8) { "." } else { "" };
-                format!("{sign}{int}{dot}{frac}")
-            } else {
-                let v: f64 = rng.random_range(-2000.0..2000.0);
-                let digits = rng.random_range(0..8);
-                format!("{v:.digits$}")
-            };
-            let want = text.parse::<f64>().ok();
-            // `None` is always right: str::parse reads it.
-            if let Some(v) = parse_plain_decimal(&text) {
-                fast += 1;
-                assert_eq!(Some(v.to_bits()), want.map(f64::to_bits), "{text:?}");
-            }
-        }
-        assert!(fast > 100_000, "only {fast} took the fast path");
-    }
 
     #[test]
     fn trimming_agrees_with_str_trim() {

@@ -43,6 +43,7 @@ mod cells;
 mod columns;
 mod duplicates;
 mod header;
+mod number;
 mod report;
 mod rows;
 mod units;

@@ -1,0 +1,270 @@
+//! Decimal numbers of a measurement CSV read exactly, without `str::parse` for the usual cells.
+//!
+//! [`parse_decimal`] reads `[+-]digits[.digits]` with at most 19 digits and 22 decimals, the
+//! text the writer and most instruments print, and gives the same `f64` as `str::parse` (the
+//! correctly rounded one, ties to even); anything else is `None`, for `str::parse` to read.
+
+/// 10^k, k = 0..=22: every one an exact double.
+const POW10: [f64; 23] = [
+    1e0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6, 1e7, 1e8, 1e9, 1e10, 1e11, 1e12, 1e13, 1e14, 1e15, 1e16,
+    1e17, 1e18, 1e19, 1e20, 1e21, 1e22,
+];
+
+/// Digits read from `b[i..]` into `m` (wrapping past 19 digits: the caller counts them), and
+/// the index after the last one.
+#[inline(always)]
+fn digits(b: &[u8], mut i: usize, m: &mut u64) -> usize {
+    // Eight digits at a time while eight bytes are left (Lemire's SWAR digit check).
+    while let Some(chunk) = b.get(i..i + 8) {
+        let w = u64::from_le_bytes(chunk.try_into().expect("eight bytes"));
+        let low = w.wrapping_sub(0x3030_3030_3030_3030);
+        let high = w.wrapping_add(0x4646_4646_4646_4646);
+        if (low | high) & 0x8080_8080_8080_8080 != 0 {
+            break;
+        }
+        // The eight digits as a number, in three multiply steps.
+        let v = low.wrapping_mul(10) + (low >> 8);
+        let v = ((v & 0x0000_00ff_0000_00ff).wrapping_mul(0x000f_4240_0000_0064)
+            + ((v >> 16) & 0x0000_00ff_0000_00ff).wrapping_mul(0x0000_2710_0000_0001))
+            >> 32;
+        *m = m.wrapping_mul(100_000_000).wrapping_add(v);
+        i += 8;
+    }
+    while let Some(&c) = b.get(i) {
+        let d = c.wrapping_sub(b'0');
+        if d > 9 {
+            break;
+        }
+        *m = m.wrapping_mul(10).wrapping_add(u64::from(d));
+        i += 1;
+    }
+    i
+}
+
+/// Decimal text `[+-]digits[.digits]` as the `f64` `str::parse` gives, when it has at most 19
+/// digits and 22 decimals; `None` sends everything else (exponents, long mantissas, words,
+/// blanks) to `str::parse`.
+#[inline]
+pub(super) fn parse_decimal(s: &[u8]) -> Option<f64> {
+    let (negative, start) = match s.first()? {
+        b'-' => (true, 1),
+        b'+' => (false, 1),
+        _ => (false, 0),
+    };
+    let mut m = 0u64;
+    let mut i = digits(s, start, &mut m);
+    let int_digits = i - start;
+    let mut decimals = 0;
+    if s.get(i) == Some(&b'.') {
+        let from = i + 1;
+        i = digits(s, from, &mut m);
+        decimals = i - from;
+    }
+    let n_digits = int_digits + decimals;
+    if i != s.len() || n_digits == 0 || n_digits > 19 || decimals >= POW10.len() {
+        return None;
+    }
+    let v = if m <= 1 << 53 {
+        // Both exact: their quotient is the correctly rounded value.
+        m as f64 / POW10[decimals]
+    } else {
+        divide_exactly(m, decimals)
+    };
+    Some(if negative { -v } else { v })
+}
+
+/// `m / 10^decimals` correctly rounded (ties to even), for `m` beyond 2^53 (so not zero) and
+/// `decimals` <= 22, by integer division: 10^d = 5^d 2^d, 5^22 < 2^52.
+fn divide_exactly(m: u64, decimals: usize) -> f64 {
+    let five = 5u128.pow(decimals as u32);
+    // m moved to the top of 128 bits: the quotient has 75 bits or more.
+    let shift = m.leading_zeros() + 64;
+    let n = u128::from(m) << shift;
+    let (q, r) = (n / five, n % five);
+    // Keep 53 bits of q; round on the bits dropped and on the remainder (sticky).
+    let drop = 128 - q.leading_zeros() - 53;
+    let mut sig = (q >> drop) as u64;
+    let half = 1u128 << (drop - 1);
+    let rest = q & ((1u128 << drop) - 1);
+    if rest > half || (rest == half && (r != 0 || sig & 1 == 1)) {
+        sig += 1;
+    }
+    // The value is sig 2^(drop - shift - decimals); sig <= 2^53, so sig as f64 is exact.
+    let exp = drop as i32 - shift as i32 - decimals as i32;
+    sig as f64 * f64::from_bits(((exp + 1023) as u64) << 52)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+    use proptest::test_runner::{Config, TestRunner};
+    use rand::{RngExt, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    /// `parse_decimal` agrees with `str::parse` whenever it answers, and answers on `text`
+    /// when `fast` says it must.
+    fn check(text: &str) -> bool {
+        let want = text.parse::<f64>().ok().map(f64::to_bits);
+        match parse_decimal(text.as_bytes()) {
+            Some(v) => {
+                assert_eq!(Some(v.to_bits()), want, "{text:?}");
+                true
+            }
+            None => false,
+        }
+    }
+
+    #[test]
+    fn edge_cases_read_as_str_parse_reads_them() {
+        let fast = [
+            "0",
+            "-0",
+            "+0",
+            "-0.0",
+            "0.",
+            ".5",
+            "-.5",
+            "5.",
+            "1",
+            "+1",
+            "007",
+            "0.1",
+            "0.2",
+            "0.3",
+            "1.7976931348623157",
+            "9007199254740992",
+            "9007199254740993",
+            "9007199254740995",
+            "9007199254740997",
+            "18014398509481985",
+            "9999999999999999999",
+            "1747.9822724749283",
+            "0.000000000000000001",
+            "1.234567890123456789",
+            "123456789012345678.9",
+            ".0000000000000000001",
+            "4503599627370496.5",
+            "4503599627370497.5",
+            "2.2250738585072014",
+            "-156.82",
+            "460.0132",
+        ];
+        for text in fast {
+            assert!(check(text), "{text:?} took str::parse");
+        }
+        let slow = [
+            "",
+            "-",
+            "+",
+            ".",
+            "-.",
+            "1e3",
+            "1E-3",
+            "1.5e+2",
+            "inf",
+            "-inf",
+            "NaN",
+            "nan",
+            "infinity",
+            "1..2",
+            "1.2.3",
+            "--1",
+            "+-1",
+            "1-",
+            " 1",
+            "1 ",
+            "0x10",
+            "1,5",
+            "12345678901234567890",
+            "0.12345678901234567890",
+            "1.00000000000000000000000",
+            "é",
+            "1_000",
+            "0.0000000000000000000001",
+            "0.000000000000000000001",
+        ];
+        for text in slow {
+            assert!(!check(text), "{text:?} took the fast path");
+        }
+    }
+
+    #[test]
+    fn random_decimals_read_as_str_parse_reads_them() {
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        let mut fast = 0;
+        for _ in 0..200_000 {
+            // Digit strings around the exactness limits, printed doubles, and halfway cases.
+            let text = match rng.random_range(0..3) {
+                0 => {
+                    let digit = |rng: &mut ChaCha8Rng| char::from(b'0' + rng.random_range(0..10u8));
+                    let int: String = (0..rng.random_range(0..20))
+                        .map(|_| digit(&mut rng))
+                        .collect();
+                    let frac: String = (0..rng.random_range(0..24))
+                        .map(|_| digit(&mut rng))
+                        .collect();
+                    let sign = ["", "-", "+"][rng.random_range(0..3)];
+                    let dot = if rng.random_bool(0.8) { "." } else { "" };
+                    format!("{sign}{int}{dot}{frac}")
+                }
+                1 => {
+                    let v: f64 = rng.random_range(-2000.0..2000.0);
+                    if rng.random_bool(0.5) {
+                        format!("{v:?}")
+                    } else {
+                        let digits = rng.random_range(0..8);
+                        format!("{v:.digits$}")
+                    }
+                }
+                _ => {
+                    // An integer halfway between two doubles (ties go to even), or next to it.
+                    let sig: u64 = rng.random_range(1 << 52..1 << 53);
+                    let k = rng.random_range(1..12);
+                    let mid = ((2 * sig + 1) << (k - 1)) as i128 + rng.random_range(-1..=1);
+                    format!("{mid}")
+                }
+            };
+            fast += usize::from(check(&text));
+        }
+        assert!(fast > 100_000, "only {fast} took the fast path");
+    }
+
+    #[test]
+    fn proptest_decimals_read_as_str_parse_reads_them() {
+        let mut runner = TestRunner::new(Config {
+            cases: 4000,
+            ..Config::default()
+        });
+        let text = "[+-]?[0-9]{0,20}(\\.[0-9]{0,24})?";
+        runner
+            .run(&text, |t| {
+                check(&t);
+                Ok(())
+            })
+            .unwrap();
+        // Any double printed in full, with few digits, or with a long mantissa.
+        runner
+            .run(&(any::<u64>(), 0usize..20), |(bits, digits)| {
+                let v = f64::from_bits(bits);
+                if v.is_finite() && v.abs() < 1e19 {
+                    check(&format!("{v:?}"));
+                    check(&format!("{v:.digits$}"));
+                }
+                Ok(())
+            })
+            .unwrap();
+        runner
+            .run(&(1u64..u64::MAX, 0usize..23), |(m, d)| {
+                let s = m.to_string();
+                let text = if d < s.len() {
+                    format!("{}.{}", &s[..s.len() - d], &s[s.len() - d..])
+                } else {
+                    format!("0.{}{s}", "0".repeat(d - s.len()))
+                };
+                check(&text);
+                Ok(())
+            })
+            .unwrap();
+    }
+}
