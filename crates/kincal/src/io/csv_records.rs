@@ -54,22 +54,20 @@ impl<R: Read> Lines<'_, R> {
         Ok(Some((number, start, end)))
     }
 
-    /// Reads the next block and validates its whole lines into `text`.
+    /// Reads the next block and validates its whole lines into `text`. The block's bytes become
+    /// `text` without a copy; only a partial last line is moved, to the next block.
     fn refill(&mut self) -> Result<(), IoError> {
         let complete = loop {
             let have = self.raw.len();
             let want = have.max(BLOCK_BYTES);
-            self.raw.resize(have + want, 0);
-            let mut got = have;
-            while got < self.raw.len() && !self.eof {
-                match self.reader.read(&mut self.raw[got..]) {
-                    Ok(0) => self.eof = true,
-                    Ok(n) => got += n,
-                    Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
-                    Err(e) => return Err(IoError::os(self.path, "reading", &e)),
-                }
+            if !self.eof {
+                self.raw.reserve(want);
+                let got = (&mut self.reader)
+                    .take(want as u64)
+                    .read_to_end(&mut self.raw)
+                    .map_err(|e| IoError::os(self.path, "reading", &e))?;
+                self.eof = got < want;
             }
-            self.raw.truncate(got);
             if self.at_start && (self.raw.len() >= 3 || self.eof) {
                 self.at_start = false;
                 if self.raw.starts_with(b"\xEF\xBB\xBF") {
@@ -93,58 +91,86 @@ impl<R: Read> Lines<'_, R> {
                 break last + 1;
             }
         };
-        let bytes = &self.raw[..complete];
-        let valid = std::str::from_utf8(bytes).map_err(|e| {
-            let good = &bytes[..e.valid_up_to()];
+        let mut next = std::mem::take(&mut self.text).into_bytes();
+        next.clear();
+        next.extend_from_slice(&self.raw[complete..]);
+        self.raw.truncate(complete);
+        let bytes = std::mem::replace(&mut self.raw, next);
+        self.text = String::from_utf8(bytes).map_err(|e| {
+            let good = &e.as_bytes()[..e.utf8_error().valid_up_to()];
             let line = self.line + good.iter().filter(|&&b| b == b'\n').count();
             IoError::new(
                 IoErrorKind::Encoding,
                 self.path,
                 format!(
                     "byte {} is not UTF-8 text; save the file as UTF-8",
-                    self.offset + e.valid_up_to() + 1
+                    self.offset + good.len() + 1
                 ),
             )
             .at_line(line)
         })?;
-        self.text.clear();
-        self.text.push_str(valid);
         self.pos = 0;
         self.offset += complete;
-        self.raw.drain(..complete);
         Ok(())
     }
 }
 
-/// The fields of an unquoted line, as ranges, into `bounds`. Eight bytes at a time: a comma shows
-/// as a zero byte of `word ^ ",,,,,,,,"`, found exactly (no false positives) by the bit trick of
-/// Hacker's Delight 6-1.
-fn split_commas(text: &[u8], bounds: &mut Vec<(usize, usize)>) {
-    const COMMAS: u64 = u64::from_ne_bytes([b','; 8]);
+/// High bit set in exactly the bytes of `x` that are zero (Hacker's Delight 6-1: no false
+/// positives, unlike the shorter test).
+#[inline(always)]
+fn zero_bytes(x: u64) -> u64 {
     const LOW7: u64 = 0x7f7f_7f7f_7f7f_7f7f;
+    !(((x & LOW7) + LOW7) | x | LOW7)
+}
+
+/// Splits the line at the start of `text` at its commas into `bounds`, eight bytes at a time,
+/// stopping at the line end or at a double quote. The line's length, and whether it holds a
+/// quote (then `bounds` is incomplete: the caller unquotes the line).
+#[inline]
+fn scan_line(text: &[u8], bounds: &mut Vec<(usize, usize)>) -> (usize, bool) {
+    const COMMAS: u64 = u64::from_ne_bytes([b','; 8]);
+    const NEWLINES: u64 = u64::from_ne_bytes([b'\n'; 8]);
+    const QUOTES: u64 = u64::from_ne_bytes([b'"'; 8]);
     bounds.clear();
     let mut from = 0;
     let mut base = 0;
     let mut words = text.chunks_exact(8);
     for word in &mut words {
-        let x = u64::from_le_bytes(word.try_into().expect("eight bytes")) ^ COMMAS;
-        // High bit set exactly in the bytes of x that are zero.
-        let mut zero = !(((x & LOW7) + LOW7) | x | LOW7);
-        while zero != 0 {
-            let i = base + zero.trailing_zeros() as usize / 8;
+        let w = u64::from_le_bytes(word.try_into().expect("eight bytes"));
+        let stop = zero_bytes(w ^ NEWLINES) | zero_bytes(w ^ QUOTES);
+        let mut commas = zero_bytes(w ^ COMMAS);
+        if stop != 0 {
+            // Only the commas before the first stop.
+            commas &= (stop & stop.wrapping_neg()) - 1;
+        }
+        while commas != 0 {
+            let i = base + commas.trailing_zeros() as usize / 8;
             bounds.push((from, i));
             from = i + 1;
-            zero &= zero - 1;
+            commas &= commas - 1;
+        }
+        if stop != 0 {
+            let at = base + stop.trailing_zeros() as usize / 8;
+            bounds.push((from, at));
+            return (at, text[at] == b'"');
         }
         base += 8;
     }
     for (k, &b) in words.remainder().iter().enumerate() {
-        if b == b',' {
-            bounds.push((from, base + k));
-            from = base + k + 1;
+        match b {
+            b',' => {
+                bounds.push((from, base + k));
+                from = base + k + 1;
+            }
+            b'\n' | b'"' => {
+                bounds.push((from, base + k));
+                return (base + k, b == b'"');
+            }
+            _ => {}
         }
     }
     bounds.push((from, text.len()));
+    (text.len(), false)
 }
 
 /// One record: its fields as ranges of `text`.
@@ -202,24 +228,28 @@ impl<'p, R: Read> Records<'p, R> {
     /// The next record with a non-blank field; `None` at the end.
     pub fn next_record(&mut self) -> Result<Option<Record<'_>>, IoError> {
         loop {
-            let Some((line, start, end)) = self.lines.next_line()? else {
-                return Ok(None);
-            };
-            let text = &self.lines.text[start..end];
-            if text.is_empty() || text.starts_with('#') {
+            let lines = &mut self.lines;
+            if lines.pos >= lines.text.len() {
+                if lines.eof && lines.raw.is_empty() {
+                    return Ok(None);
+                }
+                lines.refill()?;
                 continue;
             }
-            let quoted = text.contains('"');
-            if quoted {
-                let first = text.to_string();
-                self.unquote(&first)?;
-            } else {
-                split_commas(text.as_bytes(), &mut self.bounds);
+            let start = lines.pos;
+            let rest = &lines.text.as_bytes()[start..];
+            if rest[0] == b'#' {
+                // A comment: the whole line, quotes included.
+                lines.next_line()?;
+                continue;
             }
-            let text = if quoted {
-                match std::str::from_utf8(&self.unquoted) {
-                    Ok(t) => t,
-                    Err(_) => {
+            // The record's line and its text's range in the block (`None`: in `unquoted`).
+            let (line, range) = match scan_line(rest, &mut self.bounds) {
+                (_, true) => {
+                    let (line, a, b) = lines.next_line()?.expect("a line");
+                    let first = lines.text[a..b].to_string();
+                    self.unquote(&first)?;
+                    if std::str::from_utf8(&self.unquoted).is_err() {
                         return Err(IoError::new(
                             IoErrorKind::Encoding,
                             self.lines.path,
@@ -227,31 +257,50 @@ impl<'p, R: Read> Records<'p, R> {
                         )
                         .at_line(line));
                     }
+                    (line, None)
                 }
-            } else {
-                &self.lines.text[start..end]
+                (len, false) => {
+                    let line = lines.line;
+                    lines.line += 1;
+                    lines.pos = start + len + 1;
+                    let mut end = start + len;
+                    if len > 0 && rest[len - 1] == b'\r' {
+                        end -= 1;
+                        let last = self.bounds.last_mut().expect("a field");
+                        last.1 = last.1.min(len - 1);
+                    }
+                    (line, Some((start, end)))
+                }
             };
-            // A first byte that is neither blank nor a separator settles it.
-            let first = text.as_bytes().first().copied().unwrap_or(b' ');
-            let blank = (first <= b' ' || first == b',' || first >= 0x80)
-                && self
-                    .bounds
-                    .iter()
-                    .all(|&(a, b)| text[a..b].trim().is_empty());
-            if blank {
+            if self.is_blank(range) {
                 continue;
             }
-            let text = if quoted {
-                std::str::from_utf8(&self.unquoted).unwrap_or_default()
-            } else {
-                &self.lines.text[start..end]
-            };
             return Ok(Some(Record {
                 line,
-                text,
+                text: self.text_of(range),
                 bounds: &self.bounds,
             }));
         }
+    }
+
+    /// The text of a record found by `next_record`.
+    fn text_of(&self, range: Option<(usize, usize)>) -> &str {
+        match range {
+            Some((a, b)) => &self.lines.text[a..b],
+            None => std::str::from_utf8(&self.unquoted).unwrap_or_default(),
+        }
+    }
+
+    /// Whether every field of the record is blank (it is skipped).
+    fn is_blank(&self, range: Option<(usize, usize)>) -> bool {
+        let text = self.text_of(range);
+        // A first byte that is neither blank nor a separator settles it.
+        let first = text.as_bytes().first().copied().unwrap_or(b' ');
+        (first <= b' ' || first == b',' || first >= 0x80)
+            && self
+                .bounds
+                .iter()
+                .all(|&(a, b)| text[a..b].trim().is_empty())
     }
 
     /// Splits a record holding quotes into `unquoted` and `bounds`, reading on while a quoted
