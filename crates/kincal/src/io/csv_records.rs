@@ -178,6 +178,9 @@ pub(super) struct Record<'a> {
     /// 1-based line the record starts on.
     pub line: usize,
     text: &'a str,
+    /// The record's text and what follows it in the block (a number is read eight bytes at a
+    /// time; see [`Record::window`]).
+    tail: &'a [u8],
     bounds: &'a [(usize, usize)],
 }
 
@@ -192,6 +195,11 @@ impl<'a> Record<'a> {
     /// Field `i` as written (untrimmed); `""` past the end.
     pub fn get(&self, i: usize) -> &'a str {
         self.bounds.get(i).map_or("", |&(a, b)| &self.text[a..b])
+    }
+    /// Field `i` and the text after it to the end of the block (`b""` past the end).
+    #[inline]
+    pub fn window(&self, i: usize) -> &'a [u8] {
+        self.bounds.get(i).map_or(b"", |&(a, _)| &self.tail[a..])
     }
     pub fn iter(&self) -> impl Iterator<Item = &'a str> + '_ {
         (0..self.len()).map(|i| self.get(i))
@@ -275,9 +283,14 @@ impl<'p, R: Read> Records<'p, R> {
             if self.is_blank(range) {
                 continue;
             }
+            let tail = match range {
+                Some((a, _)) => &self.lines.text.as_bytes()[a..],
+                None => &self.unquoted,
+            };
             return Ok(Some(Record {
                 line,
                 text: self.text_of(range),
+                tail,
                 bounds: &self.bounds,
             }));
         }

@@ -1,6 +1,6 @@
 //! One cell of a measurement CSV read as a number (mm or deg), an id, a row kind or a bar.
 
-use super::number::parse_decimal;
+use super::number::{parse_decimal, parse_short_decimal};
 use super::report::Ctx;
 use crate::io::{IoError, IoErrorKind, MAX_ABS_VALUE, underflowed};
 use crate::measure::fixture::Fixture;
@@ -38,8 +38,19 @@ pub(super) fn trim(cell: &str) -> &str {
     }
 }
 
+/// A number cell; `window` is the cell and the text after it (or just the cell), for the
+/// fast path.
 #[inline]
-pub(super) fn parse_num(ctx: &Ctx, line: usize, column: &str, cell: &str) -> Result<f64, IoError> {
+pub(super) fn parse_num(
+    ctx: &Ctx,
+    line: usize,
+    column: &str,
+    cell: &str,
+    window: &[u8],
+) -> Result<f64, IoError> {
+    if let Some(v) = parse_short_decimal(window, cell.len(), MAX_ABS_VALUE as u64) {
+        return Ok(v);
+    }
     let s = trim(cell);
     if let Some(v) = parse_decimal(s.as_bytes())
         && v.abs() <= MAX_ABS_VALUE

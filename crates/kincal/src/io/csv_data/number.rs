@@ -73,6 +73,79 @@ pub(super) fn parse_decimal(s: &[u8]) -> Option<f64> {
     Some(if negative { -v } else { v })
 }
 
+/// High bit set in the first byte of `w` (in memory order) that is not an ASCII digit, and
+/// maybe in later ones (a borrow or carry only runs from a byte that is not a digit).
+#[inline(always)]
+fn non_digits(w: u64) -> u64 {
+    (w.wrapping_sub(0x3030_3030_3030_3030) | w.wrapping_add(0x4646_4646_4646_4646))
+        & 0x8080_8080_8080_8080
+}
+
+/// The value of the `n` <= 8 first bytes of `w` (all digits, in memory order).
+#[inline(always)]
+fn leading_digits(w: u64, n: u32) -> u64 {
+    const ZEROS: u64 = 0x3030_3030_3030_3030;
+    if n == 0 {
+        return 0;
+    }
+    // The digits moved to the end of the word behind '0's: "00044.18" for "44".
+    let x = (w << (64 - 8 * n)) | ZEROS.checked_shr(8 * n).unwrap_or(0);
+    let low = x.wrapping_sub(ZEROS);
+    let v = low.wrapping_mul(10) + (low >> 8);
+    ((v & 0x0000_00ff_0000_00ff).wrapping_mul(0x000f_4240_0000_0064)
+        + ((v >> 16) & 0x0000_00ff_0000_00ff).wrapping_mul(0x0000_2710_0000_0001))
+        >> 32
+}
+
+/// The cell of `len` bytes at the start of `window` (the cell and whatever text follows it) read
+/// as [`parse_decimal`] reads it, when it has at most 8 digits before the point and 8 after:
+/// without a loop over its bytes, eight of them at a time. `None` for anything else, also when
+/// it is beyond `max_abs`; then `parse_decimal` or `str::parse` reads it.
+#[inline]
+pub(super) fn parse_short_decimal(window: &[u8], len: usize, max_abs: u64) -> Option<f64> {
+    let negative = window.first()? == &b'-';
+    let start = usize::from(negative || window[0] == b'+');
+    let w = u64::from_le_bytes(window.get(start..start + 8)?.try_into().ok()?);
+    let int_digits = non_digits(w).trailing_zeros() / 8;
+    if int_digits == 8 {
+        return None;
+    }
+    let point = start + int_digits as usize;
+    let int = leading_digits(w, int_digits);
+    let (m, decimals) = if point == len {
+        (int, 0)
+    } else if window[point] == b'.' {
+        let f = u64::from_le_bytes(window.get(point + 1..point + 9)?.try_into().ok()?);
+        let decimals = non_digits(f).trailing_zeros() / 8;
+        if point + 1 + decimals as usize != len || decimals == 8 {
+            return None;
+        }
+        let decimals = decimals as usize;
+        (int * POW10_INT[decimals] + leading_digits(f, decimals as u32), decimals)
+    } else {
+        return None;
+    };
+    // Seven digits or fewer on each side: m < 10^14 < 2^53 is exact, as is 10^decimals.
+    if int_digits as usize + decimals == 0 || m > max_abs * POW10_INT[decimals] {
+        return None;
+    }
+    let v = m as f64 / POW10[decimals];
+    Some(if negative { -v } else { v })
+}
+
+/// 10^k as integers, k = 0..=8.
+const POW10_INT: [u64; 9] = [
+    1,
+    10,
+    100,
+    1000,
+    10_000,
+    100_000,
+    1_000_000,
+    10_000_000,
+    100_000_000,
+];
+
 /// `m / 10^decimals` correctly rounded (ties to even), for `m` beyond 2^53 (so not zero) and
 /// `decimals` <= 22, by integer division: 10^d = 5^d 2^d, 5^22 < 2^52.
 fn divide_exactly(m: u64, decimals: usize) -> f64 {
@@ -106,6 +179,15 @@ mod tests {
     /// when `fast` says it must.
     fn check(text: &str) -> bool {
         let want = text.parse::<f64>().ok().map(f64::to_bits);
+        // The eight-bytes path, with the text a reader finds after a cell, and with digits or
+        // a point after it (the fields of a quoted record are run together).
+        for after in [",1.5,-3\n", "\r\n", "12345678.12345678", ".5,,,,,,,,", "e5,,,,,,,,"] {
+            let window = format!("{text}{after}");
+            if let Some(v) = parse_short_decimal(window.as_bytes(), text.len(), 1_000_000_000) {
+                assert_eq!(Some(v.to_bits()), want, "{text:?} then {after:?}");
+                assert!(v.abs() <= 1e9, "{text:?}");
+            }
+        }
         match parse_decimal(text.as_bytes()) {
             Some(v) => {
                 assert_eq!(Some(v.to_bits()), want, "{text:?}");
@@ -152,6 +234,17 @@ mod tests {
         ];
         for text in fast {
             assert!(check(text), "{text:?} took str::parse");
+        }
+        // The joint readings and short lengths of a usual file take the eight-bytes path.
+        for text in ["44.18", "-88.505", "0", "+0.5", "460.0132", "-1234567.1234567", "5.", ".5"] {
+            let window = format!("{text},1,2,3,4,5,6\n");
+            let v = parse_short_decimal(window.as_bytes(), text.len(), 1_000_000_000);
+            assert_eq!(v, text.parse().ok(), "{text:?}");
+        }
+        for text in ["12345678", "1.12345678", "1e5", "-", ".", "1.2.3", " 1", "1 ", "2000000000"] {
+            let window = format!("{text},1,2,3,4,5,6,7\n");
+            let v = parse_short_decimal(window.as_bytes(), text.len(), 1_000_000_000);
+            assert_eq!(v, None, "{text:?}");
         }
         let slow = [
             "",

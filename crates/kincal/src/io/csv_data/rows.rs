@@ -109,7 +109,7 @@ impl<'a> Rows<'a> {
             self.q[j] = if kind == ObservationKind::Distance {
                 0.0
             } else {
-                parse_num(ctx, line, &layout.names[c], rec.get(c))?
+                parse_num(ctx, line, &layout.names[c], rec.get(c), rec.window(c))?
             };
         }
         let observation = self.observation(ctx, rec, kind)?;
@@ -180,7 +180,7 @@ impl<'a> Rows<'a> {
         let (layout, fixture, line) = (self.layout, self.fixture, rec.line);
         let num = |col: Col| -> Result<f64, IoError> {
             let c = layout.col(col).expect("required column present");
-            parse_num(ctx, line, &layout.names[c], rec.get(c))
+            parse_num(ctx, line, &layout.names[c], rec.get(c), rec.window(c))
         };
         let vec3 = |a: Col, b: Col, c: Col| -> Result<Vector3<f64>, IoError> {
             Ok(Vector3::new(num(a)?, num(b)?, num(c)?))
@@ -275,7 +275,7 @@ fn socket_row<'r>(
     };
     let num = |col: Col| -> Result<f64, IoError> {
         let c = layout.col(col).expect("required column present");
-        parse_num(ctx, line, &layout.names[c], cell(c))
+        parse_num(ctx, line, &layout.names[c], cell(c), cell(c).as_bytes())
     };
     let a = socket_id(Col::Socket)?;
     if kind == ObservationKind::Socket {
