@@ -233,6 +233,38 @@ impl<'p, R: Read> Records<'p, R> {
         }
     }
 
+    /// Records of text that continues a file at line `line` (no byte order mark, no test for
+    /// binary text: that was the file's start).
+    pub fn continuing(reader: R, path: &'p Path, line: usize) -> Self {
+        let mut records = Records::new(reader, path);
+        records.lines.at_start = false;
+        records.lines.line = line;
+        records
+    }
+
+    /// The rest of the current block (reading the next one if it is done) as whole lines, and
+    /// the number of its first line, for [`Records::continuing`]; `None` at the end, and when
+    /// the block holds a double quote (a quoted field may run on into the next block: the
+    /// caller reads on record by record).
+    pub fn take_block(&mut self) -> Result<Option<(String, usize)>, IoError> {
+        let lines = &mut self.lines;
+        while lines.pos >= lines.text.len() {
+            if lines.eof && lines.raw.is_empty() {
+                return Ok(None);
+            }
+            lines.refill()?;
+        }
+        let rest = &lines.text[lines.pos..];
+        if rest.contains('"') {
+            return Ok(None);
+        }
+        let first_line = lines.line;
+        lines.line += rest.bytes().filter(|&b| b == b'\n').count();
+        let text = rest.to_string();
+        lines.pos = lines.text.len();
+        Ok(Some((text, first_line)))
+    }
+
     /// The next record with a non-blank field; `None` at the end.
     pub fn next_record(&mut self) -> Result<Option<Record<'_>>, IoError> {
         loop {

@@ -30,6 +30,10 @@ impl Layout {
     pub fn col(&self, c: Col) -> Option<usize> {
         self.at[c as usize]
     }
+    /// The header name of known column `c`, which the file has.
+    pub fn name_of(&self, c: Col) -> &str {
+        &self.names[self.col(c).expect("a column the row's kind needs")]
+    }
 }
 
 /// The layout of header record `header` (at `line`) against the model's joints.

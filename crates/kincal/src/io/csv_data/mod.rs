@@ -39,6 +39,7 @@
 //! `duplicates`, `units` (the metres and radians checks) and `report` (errors and warnings
 //! naming file, line and column); records come from `io::csv_records`.
 
+mod blocks;
 mod cells;
 mod columns;
 mod duplicates;
@@ -58,12 +59,17 @@ use crate::model::Model;
 use columns::Col;
 use header::{implied_kind, parse_header};
 use report::Ctx;
-use rows::Rows;
+use blocks::read_blocks;
+use rows::{RowParser, Rows};
 use units::check_units;
 
 pub(in crate::io) use cells::resolve_bar;
 pub(in crate::io) use columns::{Class, classify, kind_word};
 pub use report::MAX_LISTED_WARNINGS;
+
+/// Files of at least this many bytes have their rows parsed in blocks on
+/// the rayon pool; the result is the same.
+const PARALLEL_BYTES: usize = 1 << 20;
 
 /// How to read a measurement CSV.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -117,12 +123,7 @@ fn read_dataset<R: std::io::Read>(
     fixture: &Fixture,
     options: &CsvOptions,
 ) -> Result<Loaded<Dataset>, IoError> {
-    let mut ctx = Ctx {
-        path,
-        warnings: Vec::new(),
-        listed: [0; 3],
-        not_listed: 0,
-    };
+    let mut ctx = Ctx::new(path);
     let mut records = Records::new(source, path);
     let Some(header) = records.next_record()? else {
         return Err(IoError::new(
@@ -147,11 +148,22 @@ fn read_dataset<R: std::io::Read>(
     } else {
         Some(implied_kind(&ctx, header_line, &layout)?)
     };
-    let mut rows = Rows::new(&layout, fixed_kind, model, fixture, header_line);
+    let parser = RowParser {
+        layout: &layout,
+        fixed_kind,
+        fixture,
+        header_line,
+    };
+    let mut rows = Rows::new(&layout, model, fixture);
     rows.data.reserve(size / (first.bytes() + 1) + 1);
-    rows.read(&mut ctx, &first)?;
+    rows.read(&parser, &mut ctx, &first)?;
+    // Large files in blocks on the thread pool, then what is left (all of it on one thread)
+    // record by record.
+    if size >= PARALLEL_BYTES {
+        read_blocks(&mut records, &parser, &mut rows, &mut ctx, path)?;
+    }
     while let Some(record) = records.next_record()? {
-        rows.read(&mut ctx, &record)?;
+        rows.read(&parser, &mut ctx, &record)?;
     }
     let Rows {
         mut data, units, ..

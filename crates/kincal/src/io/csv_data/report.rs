@@ -19,7 +19,15 @@ pub(super) struct Ctx<'a> {
     pub not_listed: usize,
 }
 
-impl Ctx<'_> {
+impl<'a> Ctx<'a> {
+    pub fn new(path: &'a Path) -> Self {
+        Ctx {
+            path,
+            warnings: Vec::new(),
+            listed: [0; 3],
+            not_listed: 0,
+        }
+    }
     pub fn err(
         &self,
         kind: IoErrorKind,

@@ -1,0 +1,155 @@
+//! The data rows of a large file parsed block by block on rayon's pool, then taken in file
+//! order: the same dataset, warnings and first error as reading row by row.
+//!
+//! Parsing (splitting, numbers, ids, one row's errors) is most of the work and needs no other
+//! row; what does (repeats, row numbers, the warnings' order and limits, the unit evidence) is
+//! done by [`Rows::accept`] in file order. A block holding a double quote ends the blocks: a
+//! quoted field may span blocks, so the rest is read record by record.
+
+use std::path::Path;
+
+use rayon::prelude::*;
+
+use super::cells::trim;
+use super::columns::Col;
+use super::report::Ctx;
+use super::rows::{Parsed, RowParser, Rows};
+use crate::io::IoError;
+use crate::io::csv_records::Records;
+
+/// One block's rows, parsed.
+struct ParsedBlock {
+    rows: Vec<Parsed>,
+    /// Joint readings, row-major.
+    q: Vec<f64>,
+    /// Per row, the station (trimmed) then each extra cell, as ranges of `strings`.
+    cells: Vec<(usize, usize)>,
+    strings: String,
+    /// The block's first error; its rows before it are in `rows`.
+    error: Option<IoError>,
+}
+
+/// Blocks parsed at a time per thread of the pool.
+const BLOCKS_PER_THREAD: usize = 2;
+
+/// Reads the data rows from `records` into `rows` in blocks parsed on the current rayon pool
+/// (one thread: nothing is read here). Returns at the end of the data or at a block with a
+/// double quote; the caller reads what is left record by record.
+pub(super) fn read_blocks<R: std::io::Read>(
+    records: &mut Records<'_, R>,
+    parser: &RowParser,
+    rows: &mut Rows,
+    ctx: &mut Ctx,
+    path: &Path,
+) -> Result<(), IoError> {
+    let threads = rayon::current_num_threads();
+    if threads < 2 {
+        return Ok(());
+    }
+    let batch_len = BLOCKS_PER_THREAD * threads;
+    let n_joints = rows.q.len();
+    let mut parsed: Vec<ParsedBlock> = Vec::new();
+    loop {
+        let mut batch = Vec::with_capacity(batch_len);
+        let mut stop = Ok(false);
+        while batch.len() < batch_len {
+            match records.take_block() {
+                Ok(Some(block)) => batch.push(block),
+                Ok(None) => {
+                    stop = Ok(true);
+                    break;
+                }
+                Err(e) => {
+                    stop = Err(e);
+                    break;
+                }
+            }
+        }
+        // The previous batch is taken in while this one is parsed.
+        let (taken, next) = rayon::join(
+            || accept(rows, ctx, std::mem::take(&mut parsed)),
+            || {
+                batch
+                    .par_iter()
+                    .map(|(text, line)| parse_block(parser, path, text, *line, n_joints))
+                    .collect::<Vec<_>>()
+            },
+        );
+        taken?;
+        parsed = next;
+        if !matches!(stop, Ok(false)) {
+            accept(rows, ctx, parsed)?;
+            return stop.map(|_| ());
+        }
+    }
+}
+
+/// Takes parsed blocks in order into `rows`; the first error found ends it.
+fn accept(rows: &mut Rows, ctx: &mut Ctx, blocks: Vec<ParsedBlock>) -> Result<(), IoError> {
+    let n = rows.q.len();
+    for block in blocks {
+        let width = block.cells.len() / block.rows.len().max(1);
+        for (i, p) in block.rows.iter().enumerate() {
+            rows.q.copy_from_slice(&block.q[i * n..(i + 1) * n]);
+            let cells = &block.cells[i * width..(i + 1) * width];
+            let text = |&(a, b): &(usize, usize)| &block.strings[a..b];
+            rows.accept(ctx, p, text(&cells[0]), cells[1..].iter().map(text));
+        }
+        if let Some(e) = block.error {
+            return Err(e);
+        }
+    }
+    Ok(())
+}
+
+/// Parses the rows of `text`, whose first line is line `line` of the file.
+fn parse_block(
+    parser: &RowParser,
+    path: &Path,
+    text: &str,
+    line: usize,
+    n_joints: usize,
+) -> ParsedBlock {
+    let ctx = Ctx::new(path);
+    let layout = parser.layout;
+    let mut records = Records::continuing(text.as_bytes(), path, line);
+    let mut out = ParsedBlock {
+        rows: Vec::new(),
+        q: Vec::new(),
+        cells: Vec::new(),
+        strings: String::new(),
+        error: None,
+    };
+    let mut q = vec![0.0; n_joints];
+    let cell = |out: &mut ParsedBlock, s: &str| {
+        let a = out.strings.len();
+        out.strings.push_str(s);
+        out.cells.push((a, out.strings.len()));
+    };
+    loop {
+        let rec = match records.next_record() {
+            Ok(Some(rec)) => rec,
+            Ok(None) => break,
+            Err(e) => {
+                out.error = Some(e);
+                break;
+            }
+        };
+        match parser.parse(&ctx, &rec, &mut q) {
+            Ok(p) => {
+                out.rows.push(p);
+                out.q.extend_from_slice(&q);
+                let station = layout.col(Col::Station).map_or("", |c| trim(rec.get(c)));
+                cell(&mut out, station);
+                for &c in &layout.extras {
+                    cell(&mut out, rec.get(c));
+                }
+            }
+            Err(e) => {
+                out.error = Some(e);
+                break;
+            }
+        }
+    }
+    out
+}
