@@ -70,7 +70,7 @@ pub(super) fn parse_decimal(s: &[u8]) -> Option<f64> {
     } else {
         divide_exactly(m, decimals)
     };
-    Some(if negative { -v } else { v })
+    Some(with_sign(v, negative))
 }
 
 /// High bit set in the first byte of `w` (in memory order) that is not an ASCII digit, and
@@ -130,7 +130,13 @@ pub(super) fn parse_short_decimal(window: &[u8], len: usize, max_abs: u64) -> Op
         return None;
     }
     let v = m as f64 / POW10[decimals];
-    Some(if negative { -v } else { v })
+    Some(with_sign(v, negative))
+}
+
+/// `v` (not negative), negated when `negative`: without a branch, as signs are random.
+#[inline(always)]
+fn with_sign(v: f64, negative: bool) -> f64 {
+    f64::from_bits(v.to_bits() | (u64::from(negative) << 63))
 }
 
 /// 10^k as integers, k = 0..=8.
