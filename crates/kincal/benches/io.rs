@@ -1,4 +1,5 @@
-//! Reading speed of the measurement CSV (MB/s; a ball-bar row is about 80 bytes).
+//! Reading speed of the measurement CSV (MB/s; a ball-bar row is about 80 bytes), on a rayon
+//! pool of 1 and 2 threads (files of 1 MB or more are parsed in blocks on the pool).
 //!
 //! `cargo bench -p kincal --bench io`. The data are those of `kincal simulate --random N`: the
 //! PUMA 560 with the default manufacturing errors and noise (encoder readings quantised to
@@ -18,6 +19,14 @@ fn main() {
 }
 
 const SIZES: [usize; 2] = [8000, 100_000];
+const THREADS: [usize; 2] = [1, 2];
+
+fn pool(threads: usize) -> rayon::ThreadPool {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .unwrap()
+}
 
 fn csv_text(n: usize) -> String {
     let fixture = paper_fixture();
@@ -27,37 +36,43 @@ fn csv_text(n: usize) -> String {
 }
 
 /// Parsing text already in memory.
-#[divan::bench(args = SIZES, sample_count = 10)]
-fn parse_dataset(bencher: divan::Bencher, n: usize) {
+#[divan::bench(consts = THREADS, args = SIZES, sample_count = 10)]
+fn parse_dataset<const THREADS: usize>(bencher: divan::Bencher, n: usize) {
     let text = csv_text(n);
     let (model, fixture) = (puma560(), paper_fixture());
+    let pool = pool(THREADS);
     bencher
         .counter(BytesCount::new(text.len()))
         .bench_local(|| {
-            let d = io::parse_dataset(
-                black_box(&text),
-                Path::new("bench.csv"),
-                &model,
-                &fixture,
-                &CsvOptions::default(),
-            )
-            .unwrap();
+            let d = pool.install(|| {
+                io::parse_dataset(
+                    black_box(&text),
+                    Path::new("bench.csv"),
+                    &model,
+                    &fixture,
+                    &CsvOptions::default(),
+                )
+                .unwrap()
+            });
             black_box(d.value.len())
         });
 }
 
 /// Reading a file (from the page cache), as `kincal calibrate --data` does.
-#[divan::bench(args = SIZES, sample_count = 10)]
-fn load_dataset(bencher: divan::Bencher, n: usize) {
+#[divan::bench(consts = THREADS, args = SIZES, sample_count = 10)]
+fn load_dataset<const THREADS: usize>(bencher: divan::Bencher, n: usize) {
     let text = csv_text(n);
     let path: PathBuf =
         std::env::temp_dir().join(format!("kincal-bench-io-{}-{n}.csv", std::process::id()));
     std::fs::write(&path, &text).unwrap();
     let (model, fixture) = (puma560(), paper_fixture());
+    let pool = pool(THREADS);
     bencher
         .counter(BytesCount::new(text.len()))
         .bench_local(|| {
-            let d = io::load_dataset(&path, &model, &fixture, &CsvOptions::default()).unwrap();
+            let d = pool
+                .install(|| io::load_dataset(&path, &model, &fixture, &CsvOptions::default()))
+                .unwrap();
             black_box(d.value.len())
         });
     let _ = std::fs::remove_file(&path);
