@@ -31,7 +31,10 @@ fn edited_file(n: usize) -> Edits {
     let written = io::write_dataset(&data, &model, &fixture).unwrap();
     let mut lines = written.lines();
     let header = lines.next().unwrap();
-    assert!(header.starts_with("pose,chuck,sphere,bar,q1_deg"), "{header}");
+    assert!(
+        header.starts_with("pose,chuck,sphere,bar,q1_deg"),
+        "{header}"
+    );
     let q1_upper = model.reading_joints().next().unwrap().upper;
     let bar = &fixture.bars[0];
     let mut out = Edits {
@@ -54,8 +57,12 @@ fn edited_file(n: usize) -> Edits {
                 out.outside_limits.push(*line);
             }
         }
-        let station = if out.rows % 7 == 0 { "s2" } else { "" };
-        let end = if out.rows % 5 == 0 { "\r\n" } else { "\n" };
+        let station = if out.rows.is_multiple_of(7) { "s2" } else { "" };
+        let end = if out.rows.is_multiple_of(5) {
+            "\r\n"
+        } else {
+            "\n"
+        };
         out.text
             .push_str(&format!("{row},note {},{station}{end}", out.rows));
     };
@@ -103,7 +110,10 @@ fn read_on(threads: usize, text: &str, path: &Path) -> Result<Loaded<Dataset>, I
 }
 
 fn temp_path(name: &str) -> std::path::PathBuf {
-    std::env::temp_dir().join(format!("kincal-csv-blocks-{}-{name}.csv", std::process::id()))
+    std::env::temp_dir().join(format!(
+        "kincal-csv-blocks-{}-{name}.csv",
+        std::process::id()
+    ))
 }
 
 #[test]
@@ -113,7 +123,11 @@ fn threads_read_a_large_file_as_one_thread_does() {
     let path = temp_path("good");
     let one = read_on(1, &edits.text, &path).unwrap();
     for threads in [2, 3] {
-        assert_eq!(read_on(threads, &edits.text, &path).unwrap(), one, "{threads} threads");
+        assert_eq!(
+            read_on(threads, &edits.text, &path).unwrap(),
+            one,
+            "{threads} threads"
+        );
     }
     let _ = std::fs::remove_file(&path);
 
@@ -121,7 +135,10 @@ fn threads_read_a_large_file_as_one_thread_does() {
     let data = &one.value;
     assert_eq!(data.len(), edits.rows);
     assert_eq!(data.extra_names, ["note"]);
-    assert_eq!(data.extra_values[edits.rows - 1], format!("note {}", edits.rows));
+    assert_eq!(
+        data.extra_values[edits.rows - 1],
+        format!("note {}", edits.rows)
+    );
     assert_eq!(data.station_names, ["s2"]);
     assert_eq!(data.station(6), 0);
     let last_line = edits.text.lines().count();
@@ -129,7 +146,10 @@ fn threads_read_a_large_file_as_one_thread_does() {
 
     // Warnings in file order (within a line: travel, repeat, limits), and their counts.
     let lines: Vec<usize> = one.warnings.iter().map(|w| w.line.unwrap()).collect();
-    assert!(lines.windows(2).all(|w| w[0] <= w[1]), "warnings out of order");
+    assert!(
+        lines.windows(2).all(|w| w[0] <= w[1]),
+        "warnings out of order"
+    );
     let count = |kind| one.warnings.iter().filter(|w| w.kind == kind).count();
     let listed = [
         WarningKind::Duplicate,
@@ -139,7 +159,10 @@ fn threads_read_a_large_file_as_one_thread_does() {
     .map(count);
     assert_eq!(listed[0], edits.repeats.len());
     assert_eq!(listed[2], edits.outside_limits.len());
-    assert_eq!(listed[1], edits.outside_travel.min(io::csv_data::MAX_LISTED_WARNINGS));
+    assert_eq!(
+        listed[1],
+        edits.outside_travel.min(io::csv_data::MAX_LISTED_WARNINGS)
+    );
     assert_eq!(
         one.warnings_not_listed,
         edits.outside_travel - listed[1],
@@ -161,7 +184,10 @@ fn threads_report_the_first_error_in_file_order() {
     let lines: Vec<&str> = edits.text.lines().collect();
     // Errors late in the file, in different blocks: a word for a number, then a short row.
     let row_at = |from: usize| (from..).find(|&i| lines[i].contains("bar460")).unwrap();
-    let (first, second) = (row_at(lines.len() * 85 / 100), row_at(lines.len() * 95 / 100));
+    let (first, second) = (
+        row_at(lines.len() * 85 / 100),
+        row_at(lines.len() * 95 / 100),
+    );
     let mut cells: Vec<String> = lines[first].split(',').map(String::from).collect();
     cells[6] = "12.5x".into();
     let mut edited: Vec<String> = lines.iter().map(|l| l.to_string()).collect();
@@ -175,7 +201,11 @@ fn threads_report_the_first_error_in_file_order() {
     assert!(one.to_string().contains("q3_deg"), "{one}");
     assert!(one.message.contains("\"12.5x\" is not a number"), "{one}");
     for threads in [2, 3] {
-        assert_eq!(read_on(threads, &text, &path).unwrap_err(), one, "{threads} threads");
+        assert_eq!(
+            read_on(threads, &text, &path).unwrap_err(),
+            one,
+            "{threads} threads"
+        );
     }
     // Without the first error, the second is the first.
     edited[first] = lines[first].to_string();

@@ -56,10 +56,10 @@ use super::{IoError, IoErrorKind, Loaded};
 use crate::measure::fixture::Fixture;
 use crate::measure::measurement::Dataset;
 use crate::model::Model;
+use blocks::read_blocks;
 use columns::Col;
 use header::{implied_kind, parse_header};
 use report::Ctx;
-use blocks::read_blocks;
 use rows::{RowParser, Rows};
 use units::check_units;
 

@@ -121,7 +121,10 @@ pub(super) fn parse_short_decimal(window: &[u8], len: usize, max_abs: u64) -> Op
             return None;
         }
         let decimals = decimals as usize;
-        (int * POW10_INT[decimals] + leading_digits(f, decimals as u32), decimals)
+        (
+            int * POW10_INT[decimals] + leading_digits(f, decimals as u32),
+            decimals,
+        )
     } else {
         return None;
     };
@@ -187,7 +190,13 @@ mod tests {
         let want = text.parse::<f64>().ok().map(f64::to_bits);
         // The eight-bytes path, with the text a reader finds after a cell, and with digits or
         // a point after it (the fields of a quoted record are run together).
-        for after in [",1.5,-3\n", "\r\n", "12345678.12345678", ".5,,,,,,,,", "e5,,,,,,,,"] {
+        for after in [
+            ",1.5,-3\n",
+            "\r\n",
+            "12345678.12345678",
+            ".5,,,,,,,,",
+            "e5,,,,,,,,",
+        ] {
             let window = format!("{text}{after}");
             if let Some(v) = parse_short_decimal(window.as_bytes(), text.len(), 1_000_000_000) {
                 assert_eq!(Some(v.to_bits()), want, "{text:?} then {after:?}");
@@ -242,12 +251,31 @@ mod tests {
             assert!(check(text), "{text:?} took str::parse");
         }
         // The joint readings and short lengths of a usual file take the eight-bytes path.
-        for text in ["44.18", "-88.505", "0", "+0.5", "460.0132", "-1234567.1234567", "5.", ".5"] {
+        for text in [
+            "44.18",
+            "-88.505",
+            "0",
+            "+0.5",
+            "460.0132",
+            "-1234567.1234567",
+            "5.",
+            ".5",
+        ] {
             let window = format!("{text},1,2,3,4,5,6\n");
             let v = parse_short_decimal(window.as_bytes(), text.len(), 1_000_000_000);
             assert_eq!(v, text.parse().ok(), "{text:?}");
         }
-        for text in ["12345678", "1.12345678", "1e5", "-", ".", "1.2.3", " 1", "1 ", "2000000000"] {
+        for text in [
+            "12345678",
+            "1.12345678",
+            "1e5",
+            "-",
+            ".",
+            "1.2.3",
+            " 1",
+            "1 ",
+            "2000000000",
+        ] {
             let window = format!("{text},1,2,3,4,5,6,7\n");
             let v = parse_short_decimal(window.as_bytes(), text.len(), 1_000_000_000);
             assert_eq!(v, None, "{text:?}");

@@ -206,7 +206,12 @@ impl<'a> Rows<'a> {
         let parsed = parser.parse(ctx, rec, &mut self.q)?;
         let layout = self.layout;
         let station = layout.col(Col::Station).map_or("", |c| trim(rec.get(c)));
-        self.accept(ctx, &parsed, station, layout.extras.iter().map(|&c| rec.get(c)));
+        self.accept(
+            ctx,
+            &parsed,
+            station,
+            layout.extras.iter().map(|&c| rec.get(c)),
+        );
         Ok(())
     }
 
@@ -227,14 +232,19 @@ impl<'a> Rows<'a> {
             Observation::BallBar { bar, length_mm, .. } => {
                 let b = &fixture.bars[bar];
                 if !b.in_travel(length_mm) {
-                    ctx.warn(WarningKind::OutsideTravel, line, layout.name_of(Col::Length), || {
-                        format!(
-                            "{length_mm} mm is outside the travel of bar {} ({}..{} mm)",
-                            b.name,
-                            b.min_length_mm(),
-                            b.max_length_mm()
-                        )
-                    });
+                    ctx.warn(
+                        WarningKind::OutsideTravel,
+                        line,
+                        layout.name_of(Col::Length),
+                        || {
+                            format!(
+                                "{length_mm} mm is outside the travel of bar {} ({}..{} mm)",
+                                b.name,
+                                b.min_length_mm(),
+                                b.max_length_mm()
+                            )
+                        },
+                    );
                 }
                 self.units
                     .ballbar(line, bar, length_mm, b.reference_length_mm);
