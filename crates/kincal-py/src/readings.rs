@@ -70,7 +70,10 @@ impl Readings {
         fixture: &PyFixture,
         check_units: bool,
     ) -> PyResult<Readings> {
-        let options = CsvOptions { check_units };
+        let options = CsvOptions {
+            check_units,
+            ..CsvOptions::default()
+        };
         let loaded = io::load_dataset(&path, &model.model, &fixture.file.fixture, &options)
             .map_err(io_err)?;
         Ok(Readings {

@@ -1,5 +1,6 @@
 //! Reading speed of the measurement CSV (MB/s; a ball-bar row is about 80 bytes), on a rayon
-//! pool of 1 and 2 threads (files of 1 MB or more are parsed in blocks on the pool).
+//! pool of 1 and 2 threads (with 2, files of 1 MB or more are parsed in blocks on the pool:
+//! `CsvOptions::parallel`).
 //!
 //! `cargo bench -p kincal --bench io`. The data are those of `kincal simulate --random N`: the
 //! PUMA 560 with the default manufacturing errors and noise (encoder readings quantised to
@@ -20,6 +21,14 @@ fn main() {
 
 const SIZES: [usize; 2] = [8000, 100_000];
 const THREADS: [usize; 2] = [1, 2];
+
+/// Blocks in parallel from two threads on.
+fn options(threads: usize) -> CsvOptions {
+    CsvOptions {
+        parallel: threads > 1,
+        ..CsvOptions::default()
+    }
+}
 
 fn pool(threads: usize) -> rayon::ThreadPool {
     rayon::ThreadPoolBuilder::new()
@@ -50,7 +59,7 @@ fn parse_dataset<const THREADS: usize>(bencher: divan::Bencher, n: usize) {
                     Path::new("bench.csv"),
                     &model,
                     &fixture,
-                    &CsvOptions::default(),
+                    &options(THREADS),
                 )
                 .unwrap()
             });
@@ -71,7 +80,7 @@ fn load_dataset<const THREADS: usize>(bencher: divan::Bencher, n: usize) {
         .counter(BytesCount::new(text.len()))
         .bench_local(|| {
             let d = pool
-                .install(|| io::load_dataset(&path, &model, &fixture, &CsvOptions::default()))
+                .install(|| io::load_dataset(&path, &model, &fixture, &options(THREADS)))
                 .unwrap();
             black_box(d.value.len())
         });

@@ -99,7 +99,10 @@ fn read_on(threads: usize, text: &str, path: &Path) -> Result<Loaded<Dataset>, I
         .build()
         .unwrap();
     let (model, fixture) = (puma560(), paper_fixture());
-    let options = CsvOptions::default();
+    let options = CsvOptions {
+        parallel: true,
+        ..CsvOptions::default()
+    };
     pool.install(|| {
         let parsed = io::parse_dataset(text, path, &model, &fixture, &options);
         std::fs::write(path, text).unwrap();
@@ -228,7 +231,11 @@ fn threads_report_the_first_error_in_file_order() {
             .num_threads(threads)
             .build()
             .unwrap();
-        pool.install(|| io::load_dataset(&path_bytes, &model, &fixture, &CsvOptions::default()))
+        let options = CsvOptions {
+            parallel: true,
+            ..CsvOptions::default()
+        };
+        pool.install(|| io::load_dataset(&path_bytes, &model, &fixture, &options))
     };
     let serial = on(1).unwrap_err();
     assert!(

@@ -743,7 +743,10 @@ fn csv_error_display_matches_the_documented_form() {
 fn csv_unit_checks_can_be_turned_off() {
     let model = puma560();
     let fixture = paper_fixture();
-    let off = CsvOptions { check_units: false };
+    let off = CsvOptions {
+        check_units: false,
+        ..CsvOptions::default()
+    };
     for file in ["metres.csv", "radians.csv"] {
         let got = io::load_dataset(&bad(file), &model, &fixture, &off)
             .unwrap_or_else(|e| panic!("{file}: {e}"));

@@ -67,8 +67,8 @@ pub(in crate::io) use cells::resolve_bar;
 pub(in crate::io) use columns::{Class, classify, kind_word};
 pub use report::MAX_LISTED_WARNINGS;
 
-/// Files of at least this many bytes have their rows parsed in blocks on
-/// the rayon pool; the result is the same.
+/// Files of at least this many bytes have their rows parsed in blocks on the rayon pool, with
+/// [`CsvOptions::parallel`].
 const PARALLEL_BYTES: usize = 1 << 20;
 
 /// How to read a measurement CSV.
@@ -81,11 +81,18 @@ pub struct CsvOptions {
     /// - every revolute reading within ±2π while some revolute joint's limits span 180 deg or
     ///   more (radians, not degrees; needs two rows or more and a reading that is not zero).
     pub check_units: bool,
+    /// Parse files of 1 MB or more in blocks on the current rayon pool (default `false`): the
+    /// same dataset, warnings and first error as one thread. It pays only with idle cores; on a
+    /// loaded machine the fork-join costs more than it saves.
+    pub parallel: bool,
 }
 
 impl Default for CsvOptions {
     fn default() -> Self {
-        CsvOptions { check_units: true }
+        CsvOptions {
+            check_units: true,
+            parallel: false,
+        }
     }
 }
 
@@ -159,7 +166,7 @@ fn read_dataset<R: std::io::Read>(
     rows.read(&parser, &mut ctx, &first)?;
     // Large files in blocks on the thread pool, then what is left (all of it on one thread)
     // record by record.
-    if size >= PARALLEL_BYTES {
+    if options.parallel && size >= PARALLEL_BYTES {
         read_blocks(&mut records, &parser, &mut rows, &mut ctx, path)?;
     }
     while let Some(record) = records.next_record()? {
