@@ -98,14 +98,17 @@ fn leading_digits(w: u64, n: u32) -> u64 {
 }
 
 /// The cell of `len` bytes at the start of `window` (the cell and whatever text follows it) read
-/// as [`parse_decimal`] reads it, when it has at most 8 digits before the point and 8 after:
-/// without a loop over its bytes, eight of them at a time. `None` for anything else, also when
-/// it is beyond `max_abs`; then `parse_decimal` or `str::parse` reads it.
+/// as [`parse_decimal`] reads it, when it has at most 7 digits before the point, 15 after and 19
+/// in all: without a loop over its bytes, eight of them at a time. `None` for anything else,
+/// also when it is beyond `max_abs`; then `parse_decimal` or `str::parse` reads it.
 #[inline]
 pub(super) fn parse_short_decimal(window: &[u8], len: usize, max_abs: u64) -> Option<f64> {
+    let word = |at: usize| -> Option<u64> {
+        Some(u64::from_le_bytes(window.get(at..at + 8)?.try_into().ok()?))
+    };
     let negative = window.first()? == &b'-';
     let start = usize::from(negative || window[0] == b'+');
-    let w = u64::from_le_bytes(window.get(start..start + 8)?.try_into().ok()?);
+    let w = word(start)?;
     let int_digits = non_digits(w).trailing_zeros() / 8;
     if int_digits == 8 {
         return None;
@@ -115,24 +118,37 @@ pub(super) fn parse_short_decimal(window: &[u8], len: usize, max_abs: u64) -> Op
     let (m, decimals) = if point == len {
         (int, 0)
     } else if window[point] == b'.' {
-        let f = u64::from_le_bytes(window.get(point + 1..point + 9)?.try_into().ok()?);
-        let decimals = non_digits(f).trailing_zeros() / 8;
-        if point + 1 + decimals as usize != len || decimals == 8 {
+        let f = word(point + 1)?;
+        let first = non_digits(f).trailing_zeros() / 8;
+        let (frac, decimals) = if first < 8 {
+            (leading_digits(f, first), first as usize)
+        } else {
+            // Eight decimals and more: the next word, up to seven of them.
+            let g = word(point + 9)?;
+            let more = non_digits(g).trailing_zeros() / 8;
+            if more == 8 {
+                return None;
+            }
+            let high = leading_digits(f, 8) * POW10_INT[more as usize];
+            (high + leading_digits(g, more), 8 + more as usize)
+        };
+        if point + 1 + decimals != len || int_digits as usize + decimals > 19 {
             return None;
         }
-        let decimals = decimals as usize;
-        (
-            int * POW10_INT[decimals] + leading_digits(f, decimals as u32),
-            decimals,
-        )
+        // At most 19 digits: no overflow.
+        (int * POW10_INT[decimals] + frac, decimals)
     } else {
         return None;
     };
-    // Seven digits or fewer on each side: m < 10^14 < 2^53 is exact, as is 10^decimals.
-    if int_digits as usize + decimals == 0 || m > max_abs * POW10_INT[decimals] {
+    if int_digits as usize + decimals == 0 || m > max_abs.saturating_mul(POW10_INT[decimals]) {
         return None;
     }
-    let v = m as f64 / POW10[decimals];
+    let v = if m <= 1 << 53 {
+        // Both exact: their quotient is the correctly rounded value.
+        m as f64 / POW10[decimals]
+    } else {
+        divide_exactly(m, decimals)
+    };
     Some(with_sign(v, negative))
 }
 
@@ -142,18 +158,16 @@ fn with_sign(v: f64, negative: bool) -> f64 {
     f64::from_bits(v.to_bits() | (u64::from(negative) << 63))
 }
 
-/// 10^k as integers, k = 0..=8.
-const POW10_INT: [u64; 9] = [
-    1,
-    10,
-    100,
-    1000,
-    10_000,
-    100_000,
-    1_000_000,
-    10_000_000,
-    100_000_000,
-];
+/// 10^k as integers, k = 0..=19.
+const POW10_INT: [u64; 20] = {
+    let mut p = [1u64; 20];
+    let mut k = 1;
+    while k < 20 {
+        p[k] = p[k - 1] * 10;
+        k += 1;
+    }
+    p
+};
 
 /// `m / 10^decimals` correctly rounded (ties to even), for `m` beyond 2^53 (so not zero) and
 /// `decimals` <= 22, by integer division: 10^d = 5^d 2^d, 5^22 < 2^52.
@@ -260,6 +274,10 @@ mod tests {
             "-1234567.1234567",
             "5.",
             ".5",
+            "1747.9822724749283",
+            "-0.123456789012345",
+            "1.12345678",
+            "9999.999999999999999",
         ] {
             let window = format!("{text},1,2,3,4,5,6\n");
             let v = parse_short_decimal(window.as_bytes(), text.len(), 1_000_000_000);
@@ -267,7 +285,8 @@ mod tests {
         }
         for text in [
             "12345678",
-            "1.12345678",
+            "1.1234567812345678",
+            "1234567.1234567812345",
             "1e5",
             "-",
             ".",
