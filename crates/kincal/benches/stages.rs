@@ -65,7 +65,10 @@ fn report_figures(bencher: divan::Bencher, n: usize) {
         let sites = PredictionSites::Readings {
             max_configs: PREDICTION_MAX_CONFIGURATIONS,
         };
-        black_box(unc.predicted_position_errors(&problem, params, &sites).unwrap())
+        black_box(
+            unc.predicted_position_errors(&problem, params, &sites)
+                .unwrap(),
+        )
     });
 }
 
