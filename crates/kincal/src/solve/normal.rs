@@ -60,6 +60,9 @@ struct Buffers {
     ws: Workspace,
     residuals: Vec<f64>,
     jacobian: Vec<f64>,
+    /// A block's rows and the factor's scratch ([`accumulate_with_factor`] only).
+    block_rows: Vec<f64>,
+    qr_scratch: Vec<f64>,
 }
 
 impl Buffers {
@@ -68,6 +71,8 @@ impl Buffers {
             ws: Workspace::new(chain),
             residuals: Vec::with_capacity(6 * CHUNK_READINGS),
             jacobian: Vec::with_capacity(6 * CHUNK_READINGS * padded(np)),
+            block_rows: Vec::new(),
+            qr_scratch: Vec::new(),
         }
     }
 }
@@ -344,7 +349,7 @@ fn task_with_factor(
         n_residuals: 0,
         blocks: Some(Vec::new()),
     };
-    let mut block_rows = Vec::new();
+    let mut block_rows = std::mem::take(&mut buf.block_rows);
     for block_start in task.clone().step_by(block) {
         let block_end = (block_start + block).min(task.end);
         block_rows.clear();
@@ -395,12 +400,13 @@ fn task_with_factor(
         }
         if let (Some(blocks), true) = (&mut sums.blocks, finite) {
             let mut part = StreamedQr::new(np);
-            part.add_rows(&block_rows);
+            part.add_rows_using(&block_rows, &mut buf.qr_scratch);
             blocks.push((part, 0.5 * block_rho));
         } else {
             sums.blocks = None;
         }
     }
+    buf.block_rows = block_rows;
     sums
 }
 

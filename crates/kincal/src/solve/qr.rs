@@ -94,6 +94,14 @@ impl StreamedQr {
         self.fold_block(m, false);
     }
 
+    /// [`StreamedQr::add_rows`] with the caller's scratch for the block (about
+    /// `rows.len() * 8` bytes, reused across many small factorisations, which then hold none).
+    pub fn add_rows_using(&mut self, rows: &[f64], scratch: &mut Vec<f64>) {
+        std::mem::swap(&mut self.block, scratch);
+        self.add_rows(rows);
+        std::mem::swap(&mut self.block, scratch);
+    }
+
     /// Folds in another factorisation of more rows of the same matrix (its `R` rows are rows of
     /// an equivalent matrix). The result depends on the order of merges only through rounding.
     pub fn merge(&mut self, other: &StreamedQr) {

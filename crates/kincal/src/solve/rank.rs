@@ -143,7 +143,9 @@ pub fn scaled_factor(
                     row += d;
                 }
                 let mut part = StreamedQr::new(np);
-                part.add_rows(&rows);
+                // The block's scratch goes with `rows`, not with the part kept until the merge.
+                let mut scratch = Vec::new();
+                part.add_rows_using(&rows, &mut scratch);
                 Ok((part, 0.5 * rho))
             })
             .collect();
