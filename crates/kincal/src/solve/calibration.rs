@@ -287,7 +287,12 @@ pub fn calibrate_with_progress(
     if options.choice == HeldChoice::Identifiability {
         progress(Progress::Identifiability);
     }
-    let (free, identifiability, start) = choose_free(problem, options, &initial)?;
+    let (free, identifiability, mut start) = choose_free(problem, options, &initial)?;
+    // The start pass's residuals are those at the design values, for the figures "before".
+    let before_weighted = start
+        .as_mut()
+        .map(|s| std::mem::take(&mut s.ne.weighted_residuals))
+        .unwrap_or_default();
     times.identifiability_s = clock.lap();
     let solver = CalibrationOptions {
         free: Some(free.clone()),
@@ -296,7 +301,11 @@ pub fn calibrate_with_progress(
     let mut summary = lm::calibrate_from(problem, &solver, start, progress)?;
     times.solve_s = clock.lap();
     progress(Progress::Report);
-    let before = Residuals::at(problem, &initial);
+    let before = if before_weighted.len() == problem.n_residuals() {
+        Residuals::from_weighted(problem, before_weighted)
+    } else {
+        Residuals::at(problem, &initial)
+    };
     let residuals_before = before.statistics();
     times.report_s = clock.lap();
     let (unc, uncertainty_error) =

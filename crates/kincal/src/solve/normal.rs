@@ -43,6 +43,9 @@ pub struct NormalEquations {
     pub cost: f64,
     /// Number of scalar residuals.
     pub n_residuals: usize,
+    /// Every weighted residual (in sigma, before the loss) in reading order, when the pass kept
+    /// them ([`accumulate_with_factor`] with its factor); else empty.
+    pub weighted_residuals: Vec<f64>,
 }
 
 /// The cost alone (no Jacobian), for checking a trial step.
@@ -258,6 +261,7 @@ fn normal_equations(
         jtr,
         cost,
         n_residuals,
+        weighted_residuals: Vec::new(),
     }
 }
 
@@ -270,6 +274,7 @@ struct TaskSums {
     cost: f64,
     n_residuals: usize,
     blocks: Option<Vec<(StreamedQr, f64)>>,
+    residuals: Vec<f64>,
 }
 
 /// [`accumulate`] and [`scaled_factor`](crate::solve::rank::scaled_factor) at the same unknowns from one evaluation of the rows,
@@ -300,6 +305,7 @@ pub fn accumulate_with_factor(
     let (mut cost, mut n_residuals) = (0.0, 0);
     let mut qr = Some(StreamedQr::new(np));
     let mut factor_cost = 0.0;
+    let mut residuals = Vec::with_capacity(problem.n_residuals());
     for wave in task_ranges(problem.data.len()).chunks(WAVE_TASKS) {
         let partials: Vec<TaskSums> = wave
             .par_iter()
@@ -314,6 +320,7 @@ pub fn accumulate_with_factor(
             g.iter_mut().zip(&t.jtr).for_each(|(u, v)| *u += v);
             cost += t.cost;
             n_residuals += t.n_residuals;
+            residuals.extend_from_slice(&t.residuals);
             match (&mut qr, t.blocks) {
                 (Some(q), Some(blocks)) => {
                     for (part, c) in &blocks {
@@ -325,8 +332,11 @@ pub fn accumulate_with_factor(
             }
         }
     }
-    let ne = normal_equations(&upper, g, np, None, cost, n_residuals);
+    let mut ne = normal_equations(&upper, g, np, None, cost, n_residuals);
     let factor = qr.map(|q| ScaledFactor::from_qr(problem, &q, factor_cost, opts.rank_tolerance));
+    if factor.is_some() {
+        ne.weighted_residuals = residuals;
+    }
     (ne, factor)
 }
 
@@ -348,6 +358,7 @@ fn task_with_factor(
         cost: 0.0,
         n_residuals: 0,
         blocks: Some(Vec::new()),
+        residuals: Vec::new(),
     };
     let mut block_rows = std::mem::take(&mut buf.block_rows);
     for block_start in task.clone().step_by(block) {
@@ -369,6 +380,7 @@ fn task_with_factor(
                 w,
             );
             finite &= buf.jacobian.iter().all(|v| v.is_finite());
+            sums.residuals.extend_from_slice(&buf.residuals);
             // Each reading's rho enters the chunk's sum (the normal equations) and the block's
             // (the factor), each in reading order.
             let mut chunk_rho = 0.0;
@@ -633,6 +645,16 @@ mod tests {
                     .build()
                     .unwrap()
                     .install(|| accumulate_with_factor(&problem, &params, &loss, &opts));
+                // The residuals it keeps are those of a residual pass, before the loss.
+                assert_eq!(
+                    ne.weighted_residuals,
+                    all_residuals(&problem, &params),
+                    "residuals, {threads} threads"
+                );
+                let ne = NormalEquations {
+                    weighted_residuals: Vec::new(),
+                    ..ne
+                };
                 assert_eq!(ne, separate.0, "normal equations, {threads} threads");
                 assert_eq!(
                     factor.as_ref(),

@@ -259,7 +259,9 @@ fn calibrate_on_pool(
         0.0
     };
     let undetermined = free_idx.len().saturating_sub(rank);
-    let (residuals, inlier, weighted_residuals) = fit_statistics(problem, &p, &loss, rank, finite);
+    let known = std::mem::take(&mut ne.weighted_residuals);
+    let (residuals, inlier, weighted_residuals) =
+        fit_statistics(problem, &p, &loss, rank, finite, known);
     let (usable, usable_reason) = verdict(&Verdict {
         options,
         finite,
@@ -314,11 +316,17 @@ fn fit_statistics(
     loss: &Loss,
     rank: usize,
     finite: bool,
+    known: Vec<f64>,
 ) -> (Vec<ResidualStats>, Option<InlierFit>, Vec<f64>) {
     if !finite {
         return (Vec::new(), None, Vec::new());
     }
-    let residuals = Residuals::at(problem, p);
+    // The last pass at `p` may have kept them.
+    let residuals = if known.len() == problem.n_residuals() {
+        Residuals::from_weighted(problem, known)
+    } else {
+        Residuals::at(problem, p)
+    };
     let inlier = match *loss {
         Loss::Huber { scale } | Loss::Cauchy { scale } => Some(residuals.inlier_fit(scale, rank)),
         Loss::Squared => None,
