@@ -61,7 +61,12 @@ fn report_figures(bencher: divan::Bencher, n: usize) {
     bencher.bench(|| {
         let after = Residuals::at(&problem, params);
         black_box((after.statistics(), after.outliers(3.0), after.groups()));
-        black_box(systematic_residuals_from(&after, params, Some(unc)));
+        black_box(systematic_residuals_from(
+            &after,
+            params,
+            Some(unc),
+            &report.summary.bar_jacobian_sums,
+        ));
         let sites = PredictionSites::Readings {
             max_configs: PREDICTION_MAX_CONFIGURATIONS,
         };

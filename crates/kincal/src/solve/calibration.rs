@@ -376,7 +376,12 @@ pub fn calibrate_with_progress(
             );
         }
     }
-    let systematic = systematic_residuals_from(&after, &summary.params, unc.as_ref());
+    let systematic = systematic_residuals_from(
+        &after,
+        &summary.params,
+        unc.as_ref(),
+        &summary.bar_jacobian_sums,
+    );
     summary.weighted_residuals = after.into_weighted();
     Ok(CalibrationReport {
         unexcited_joints,

@@ -18,6 +18,7 @@ use std::ops::Range;
 use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
 
+use crate::measure::measurement::Observation;
 use crate::measure::problem::Problem;
 use crate::model::kinematics::{Chain, Workspace};
 use crate::solve::loss::Loss;
@@ -46,6 +47,11 @@ pub struct NormalEquations {
     /// Every weighted residual (in sigma, before the loss) in reading order, when the pass kept
     /// them ([`accumulate_with_factor`] with its factor); else empty.
     pub weighted_residuals: Vec<f64>,
+    /// Per bar, the sum over its ball-bar rows of the weighted Jacobian row divided by the row's
+    /// sigma (`n_bars x P`, row-major): the bar offsets' columns against every unknown, for the
+    /// test of a bar's offset ([`crate::solve::systematic`]). Kept with the residuals when the
+    /// bar offsets are not unknowns already; else empty.
+    pub bar_jacobian_sums: Vec<f64>,
 }
 
 /// The cost alone (no Jacobian), for checking a trial step.
@@ -262,6 +268,7 @@ fn normal_equations(
         cost,
         n_residuals,
         weighted_residuals: Vec::new(),
+        bar_jacobian_sums: Vec::new(),
     }
 }
 
@@ -275,6 +282,7 @@ struct TaskSums {
     n_residuals: usize,
     blocks: Option<Vec<(StreamedQr, f64)>>,
     residuals: Vec<f64>,
+    bar_sums: Vec<f64>,
 }
 
 /// [`accumulate`] and [`scaled_factor`](crate::solve::rank::scaled_factor) at the same unknowns from one evaluation of the rows,
@@ -306,6 +314,7 @@ pub fn accumulate_with_factor(
     let mut qr = Some(StreamedQr::new(np));
     let mut factor_cost = 0.0;
     let mut residuals = Vec::with_capacity(problem.n_residuals());
+    let mut bar_sums = vec![0.0; bar_columns(problem) * np];
     for wave in task_ranges(problem.data.len()).chunks(WAVE_TASKS) {
         let partials: Vec<TaskSums> = wave
             .par_iter()
@@ -321,6 +330,10 @@ pub fn accumulate_with_factor(
             cost += t.cost;
             n_residuals += t.n_residuals;
             residuals.extend_from_slice(&t.residuals);
+            bar_sums
+                .iter_mut()
+                .zip(&t.bar_sums)
+                .for_each(|(u, v)| *u += v);
             match (&mut qr, t.blocks) {
                 (Some(q), Some(blocks)) => {
                     for (part, c) in &blocks {
@@ -336,6 +349,7 @@ pub fn accumulate_with_factor(
     let factor = qr.map(|q| ScaledFactor::from_qr(problem, &q, factor_cost, opts.rank_tolerance));
     if factor.is_some() {
         ne.weighted_residuals = residuals;
+        ne.bar_jacobian_sums = bar_sums;
     }
     (ne, factor)
 }
@@ -359,6 +373,7 @@ fn task_with_factor(
         n_residuals: 0,
         blocks: Some(Vec::new()),
         residuals: Vec::new(),
+        bar_sums: vec![0.0; bar_columns(problem) * np],
     };
     let mut block_rows = std::mem::take(&mut buf.block_rows);
     for block_start in task.clone().step_by(block) {
@@ -381,6 +396,7 @@ fn task_with_factor(
             );
             finite &= buf.jacobian.iter().all(|v| v.is_finite());
             sums.residuals.extend_from_slice(&buf.residuals);
+            add_bar_rows(problem, start..end, &buf.jacobian, w, &mut sums.bar_sums);
             // Each reading's rho enters the chunk's sum (the normal equations) and the block's
             // (the factor), each in reading order.
             let mut chunk_rho = 0.0;
@@ -420,6 +436,45 @@ fn task_with_factor(
     }
     buf.block_rows = block_rows;
     sums
+}
+
+/// Bars whose offsets [`NormalEquations::bar_jacobian_sums`] covers: every bar of the fixture,
+/// or none when the offsets are unknowns.
+fn bar_columns(problem: &Problem) -> usize {
+    if problem.identify_bar_offsets {
+        0
+    } else {
+        problem.fixture.bars.len()
+    }
+}
+
+/// Adds the weighted Jacobian rows (stride `w`) of the readings `range` to their bars' sums.
+fn add_bar_rows(
+    problem: &Problem,
+    range: Range<usize>,
+    jacobian: &[f64],
+    w: usize,
+    sums: &mut [f64],
+) {
+    let np = problem.n_params();
+    let n_bars = sums.len() / np.max(1);
+    if n_bars == 0 {
+        return;
+    }
+    let mut row = 0;
+    for i in range {
+        let obs = problem.data.reading(i).observation;
+        if let Observation::BallBar { bar, .. } = obs
+            && bar < n_bars
+        {
+            let sigma = problem.sigmas.row_sigma(&obs, 0);
+            let jr = &jacobian[row * w..row * w + np];
+            for (u, v) in sums[bar * np..(bar + 1) * np].iter_mut().zip(jr) {
+                *u += v / sigma;
+            }
+        }
+        row += obs.dim();
+    }
 }
 
 /// The cost at unknowns `params` without any Jacobian (a forward-kinematics pass only).
@@ -651,8 +706,31 @@ mod tests {
                     all_residuals(&problem, &params),
                     "residuals, {threads} threads"
                 );
+                // The bars' Jacobian sums: every ball-bar row of a bar, divided by its sigma.
+                let np = problem.n_params();
+                let n_bars = if offsets { 0 } else { fixture.bars.len() };
+                let mut want = vec![0.0; n_bars * np];
+                let (mut r, mut jac) = (Vec::new(), Vec::new());
+                let chain = problem.chain(&params);
+                let mut ws = crate::model::kinematics::Workspace::new(&chain);
+                let n = problem.data.len();
+                problem.evaluate_rows(&chain, &mut ws, &params, 0..n, &mut r, Some(&mut jac));
+                for b in problem.row_blocks() {
+                    let obs = problem.data.reading(b.reading).observation;
+                    if let (Observation::BallBar { bar, .. }, true) = (obs, n_bars > 0) {
+                        let sigma = problem.sigmas.row_sigma(&obs, 0);
+                        for c in 0..np {
+                            want[bar * np + c] += jac[b.first_row * np + c] / sigma;
+                        }
+                    }
+                }
+                assert_eq!(ne.bar_jacobian_sums.len(), want.len());
+                for (got, w) in ne.bar_jacobian_sums.iter().zip(&want) {
+                    assert!((got - w).abs() <= 1e-12 * w.abs().max(1.0), "{got} vs {w}");
+                }
                 let ne = NormalEquations {
                     weighted_residuals: Vec::new(),
+                    bar_jacobian_sums: Vec::new(),
                     ..ne
                 };
                 assert_eq!(ne, separate.0, "normal equations, {threads} threads");

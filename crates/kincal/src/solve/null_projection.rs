@@ -129,6 +129,7 @@ mod tests {
             cost: 0.5 * r.norm_squared(),
             n_residuals: 3,
             weighted_residuals: Vec::new(),
+            bar_jacobian_sums: Vec::new(),
         };
         let free = [0, 1, 2];
         let c = NullConstraint::at_start(&ne, &free, 1e-6).expect("one null direction");

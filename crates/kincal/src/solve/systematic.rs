@@ -77,14 +77,17 @@ pub fn systematic_residuals(
     params: &[f64],
     unc: Option<&Uncertainty>,
 ) -> SystematicResiduals {
-    systematic_residuals_from(&Residuals::at(problem, params), params, unc)
+    systematic_residuals_from(&Residuals::at(problem, params), params, unc, &[])
 }
 
-/// [`systematic_residuals`] from the residuals at the solution `params`, already evaluated.
+/// [`systematic_residuals`] from the residuals at the solution `params`, already evaluated, and
+/// the bars' Jacobian sums there if a pass kept them
+/// ([`crate::solve::normal::NormalEquations::bar_jacobian_sums`]; else empty: one more pass).
 pub fn systematic_residuals_from(
     residuals: &Residuals,
     params: &[f64],
     unc: Option<&Uncertainty>,
+    bar_jacobian_sums: &[f64],
 ) -> SystematicResiduals {
     let (problem, weighted) = (residuals.problem(), residuals.weighted());
     let mut out = SystematicResiduals {
@@ -92,7 +95,7 @@ pub fn systematic_residuals_from(
         ..Default::default()
     };
     if !problem.identify_bar_offsets {
-        out.bars = bar_biases(problem, params, unc, weighted);
+        out.bars = bar_biases(problem, params, unc, weighted, bar_jacobian_sums);
     }
     if problem.data.station_names.len() > 1 {
         out.stations = station_biases(problem, weighted);
@@ -145,8 +148,10 @@ fn bar_biases(
     params: &[f64],
     unc: Option<&Uncertainty>,
     weighted: &[f64],
+    known_sums: &[f64],
 ) -> Vec<BarBias> {
     let n_bars = problem.fixture.bars.len();
+    let known = (known_sums.len() == n_bars * problem.n_params()).then_some(known_sums);
     // `(J^T J)^+` of the free columns: the covariance without its `s^2`.
     let (cols, pinv, s) = match unc {
         Some(u) if u.residual_sigma.is_finite() && u.residual_sigma > 0.0 => {
@@ -176,8 +181,17 @@ fn bar_biases(
             let mut sums = BarSums::new(n_bars, p);
             let mut ws = Workspace::new(&chain);
             let (mut res, mut jac) = (Vec::new(), Vec::new());
-            let want_rows = if pinv.is_some() { Some(&mut jac) } else { None };
-            problem.evaluate_rows(&chain, &mut ws, params, range.clone(), &mut res, want_rows);
+            let jacobian = pinv.is_some() && known.is_none();
+            if jacobian {
+                problem.evaluate_rows(
+                    &chain,
+                    &mut ws,
+                    params,
+                    range.clone(),
+                    &mut res,
+                    Some(&mut jac),
+                );
+            }
             let mut row = 0;
             for i in range {
                 let obs = problem.data.reading(i).observation;
@@ -193,8 +207,10 @@ fn bar_biases(
                         // The offset's weighted column is 1 / sigma on the bar's rows.
                         sums.g[bar] += r / sigma;
                         sums.aa[bar] += 1.0 / (sigma * sigma);
-                        for (a, &c) in cols.iter().enumerate() {
-                            sums.u[bar][a] += jac[(row + k) * np + c] / sigma;
+                        if jacobian {
+                            for (a, &c) in cols.iter().enumerate() {
+                                sums.u[bar][a] += jac[(row + k) * np + c] / sigma;
+                            }
                         }
                     }
                 }
@@ -206,6 +222,13 @@ fn bar_biases(
     let mut total = BarSums::new(n_bars, p);
     for part in &parts {
         total.add(part);
+    }
+    if let Some(k) = known {
+        for (b, u) in total.u.iter_mut().enumerate() {
+            for (a, &c) in cols.iter().enumerate() {
+                u[a] = k[b * np + c];
+            }
+        }
     }
     let BarSums {
         count,

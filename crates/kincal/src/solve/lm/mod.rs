@@ -260,6 +260,7 @@ fn calibrate_on_pool(
     };
     let undetermined = free_idx.len().saturating_sub(rank);
     let known = std::mem::take(&mut ne.weighted_residuals);
+    let bar_jacobian_sums = std::mem::take(&mut ne.bar_jacobian_sums);
     let (residuals, inlier, weighted_residuals) =
         fit_statistics(problem, &p, &loss, rank, finite, known);
     let (usable, usable_reason) = verdict(&Verdict {
@@ -304,6 +305,7 @@ fn calibrate_on_pool(
         inlier,
         factor,
         weighted_residuals,
+        bar_jacobian_sums,
         sensor_placement,
     })
 }

@@ -118,6 +118,10 @@ pub struct CalibrationSummary {
     /// when the solution is not finite): the residual figures reuse it.
     #[serde(skip)]
     pub weighted_residuals: Vec<f64>,
+    /// [`crate::solve::normal::NormalEquations::bar_jacobian_sums`] at the solution, when its
+    /// last pass kept them; else empty.
+    #[serde(skip)]
+    pub bar_jacobian_sums: Vec<f64>,
     /// The closed-form placement of the sensor frame the solve started from, if it applied
     /// ([`CalibrationOptions::place_sensor_frame`]).
     pub sensor_placement: Option<SensorPlacement>,
