@@ -5,11 +5,11 @@
 use std::hint::black_box;
 
 use kincal::cell::plan::{PlanOptions, plan_shells};
-use kincal::cell::simulate::{NoiseModel, perturb, random_ballbar_dataset};
-use kincal::paper::paper_tolerances;
 use kincal::samples::{paper_fixture, puma560};
 use kincal::solve::identifiability::{IdentifiabilityOptions, analyze};
 use kincal::{NoiseSigmas, Problem};
+
+mod common;
 
 fn main() {
     divan::main();
@@ -19,14 +19,7 @@ fn main() {
 /// (streamed QR over blocks of readings; 10^5 shows the streaming at scale).
 #[divan::bench(args = [8000, 100_000], sample_count = 10, sample_size = 1)]
 fn identifiability(bencher: divan::Bencher, n: usize) {
-    let fixture = paper_fixture();
-    let truth = perturb(&puma560(), &paper_tolerances(), 1);
-    let noise = NoiseModel {
-        lvdt_mm: 0.02,
-        ..NoiseModel::none()
-    };
-    let data = random_ballbar_dataset(&truth, &fixture, 0, n, &noise, 1).unwrap();
-    let model = puma560();
+    let (model, fixture, data) = common::simulated(n);
     let problem = Problem::new(&model, &fixture, &data, NoiseSigmas::default());
     let p = problem.initial_params();
     let options = IdentifiabilityOptions::default();

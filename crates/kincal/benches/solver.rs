@@ -5,43 +5,19 @@
 
 use std::hint::black_box;
 
-use kincal::cell::simulate::{NoiseModel, perturb, random_ballbar_dataset};
-use kincal::measure::measurement::Dataset;
+use kincal::Problem;
 use kincal::model::FreeSet;
-use kincal::model::Model;
 use kincal::model::kinematics::{Chain, Workspace, forward_kinematics, point_param_row};
-use kincal::paper::paper_tolerances;
 use kincal::samples::{paper_fixture, puma560};
 use kincal::solve::lm::{CalibrationOptions, calibrate};
 use kincal::solve::loss::Loss;
 use kincal::solve::normal::{accumulate, evaluate_cost};
-use kincal::{Fixture, NoiseSigmas, Problem};
+
+mod common;
+use common::{sigmas, simulated};
 
 fn main() {
     divan::main();
-}
-
-/// The problem `kincal benchmark` times (and peer_bench.py --mode dist solves): a PUMA 560 with
-/// every parameter perturbed (the paper's tolerances), `n` ball-bar readings at random
-/// configurations over the nine pairings, 0.02 mm LVDT noise and no other error.
-fn simulated(n: usize) -> (Model, Fixture, Dataset) {
-    let fixture = paper_fixture();
-    let truth = perturb(&puma560(), &paper_tolerances(), 1);
-    let noise = NoiseModel {
-        lvdt_mm: NOISE_MM,
-        ..NoiseModel::none()
-    };
-    let data = random_ballbar_dataset(&truth, &fixture, 0, n, &noise, 1).unwrap();
-    (puma560(), fixture, data)
-}
-
-const NOISE_MM: f64 = 0.02;
-
-fn sigmas() -> NoiseSigmas {
-    NoiseSigmas {
-        ballbar_mm: NOISE_MM,
-        ..NoiseSigmas::default()
-    }
 }
 
 #[divan::bench]

@@ -7,36 +7,18 @@
 
 use std::hint::black_box;
 
-use kincal::cell::simulate::{NoiseModel, perturb, random_ballbar_dataset};
-use kincal::paper::paper_tolerances;
-use kincal::samples::{paper_fixture, puma560};
+use kincal::Problem;
 use kincal::solve::calibration::{WorkflowOptions, calibrate_with_report};
 use kincal::solve::diagnostics::Residuals;
 use kincal::solve::endpoint_prediction::{PREDICTION_MAX_CONFIGURATIONS, PredictionSites};
 use kincal::solve::systematic::systematic_residuals_from;
 use kincal::solve::uncertainty::summary_uncertainty;
-use kincal::{Dataset, Fixture, Model, NoiseSigmas, Problem};
+
+mod common;
+use common::{sigmas, simulated};
 
 fn main() {
     divan::main();
-}
-
-fn simulated(n: usize) -> (Model, Fixture, Dataset) {
-    let fixture = paper_fixture();
-    let truth = perturb(&puma560(), &paper_tolerances(), 1);
-    let noise = NoiseModel {
-        lvdt_mm: 0.02,
-        ..NoiseModel::none()
-    };
-    let data = random_ballbar_dataset(&truth, &fixture, 0, n, &noise, 1).unwrap();
-    (puma560(), fixture, data)
-}
-
-fn sigmas() -> NoiseSigmas {
-    NoiseSigmas {
-        ballbar_mm: 0.02,
-        ..NoiseSigmas::default()
-    }
 }
 
 /// The whole library workflow, as `kincal calibrate` runs it after reading.

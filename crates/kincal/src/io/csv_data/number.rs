@@ -64,13 +64,7 @@ pub(super) fn parse_decimal(s: &[u8]) -> Option<f64> {
     if i != s.len() || n_digits == 0 || n_digits > 19 || decimals >= POW10.len() {
         return None;
     }
-    let v = if m <= 1 << 53 {
-        // Both exact: their quotient is the correctly rounded value.
-        m as f64 / POW10[decimals]
-    } else {
-        divide_exactly(m, decimals)
-    };
-    Some(with_sign(v, negative))
+    Some(decimal(m, decimals, negative))
 }
 
 /// High bit set in the first byte of `w` (in memory order) that is not an ASCII digit, and
@@ -143,13 +137,19 @@ pub(super) fn parse_short_decimal(window: &[u8], len: usize, max_abs: u64) -> Op
     if int_digits as usize + decimals == 0 || m > max_abs.saturating_mul(POW10_INT[decimals]) {
         return None;
     }
+    Some(decimal(m, decimals, negative))
+}
+
+/// `m / 10^decimals`, correctly rounded, negated when `negative`.
+#[inline(always)]
+fn decimal(m: u64, decimals: usize, negative: bool) -> f64 {
     let v = if m <= 1 << 53 {
         // Both exact: their quotient is the correctly rounded value.
         m as f64 / POW10[decimals]
     } else {
         divide_exactly(m, decimals)
     };
-    Some(with_sign(v, negative))
+    with_sign(v, negative)
 }
 
 /// `v` (not negative), negated when `negative`: without a branch, as signs are random.
