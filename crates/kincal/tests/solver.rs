@@ -849,3 +849,75 @@ fn a_robust_fit_is_judged_on_its_inliers() {
         );
     }
 }
+
+/// The bar offset test at the solution, from the Jacobian sums a factor pass keeps (as the
+/// solve's last pass does) and from a pass of its own (`systematic_residuals`): the same
+/// figures, and the workflow's; a bar read 0.3 mm long shows against the other.
+#[test]
+fn the_bar_test_from_the_solve_pass_equals_its_own_pass() {
+    use kincal::cell::simulate::{NoiseModel, random_ballbar_dataset};
+    use kincal::solve::calibration::{WorkflowOptions, calibrate_with_report};
+    use kincal::solve::diagnostics::Residuals;
+    use kincal::solve::normal::accumulate_with_factor;
+    use kincal::solve::systematic::{systematic_residuals, systematic_residuals_from};
+    let fixture = paper_fixture();
+    let mut rng = ChaCha8Rng::seed_from_u64(41);
+    let truth = perturbed(&puma560(), &mut rng, 0.5, 0.05, 2e-4);
+    let noise = NoiseModel {
+        lvdt_mm: 0.02,
+        ..NoiseModel::none()
+    };
+    let mut data = Dataset::new(6);
+    for (bar, seed, bias_mm) in [(0, 1, 0.0), (1, 2, 0.3)] {
+        let part = random_ballbar_dataset(&truth, &fixture, bar, 3000, &noise, seed).unwrap();
+        for i in 0..part.len() {
+            let mut reading = *part.reading(i);
+            if let Observation::BallBar { length_mm, .. } = &mut reading.observation {
+                *length_mm += bias_mm;
+            }
+            data.push(part.q(i), reading);
+        }
+    }
+    let model = puma560();
+    let sigmas = NoiseSigmas {
+        ballbar_mm: 0.02,
+        ..NoiseSigmas::default()
+    };
+    let problem = Problem::new(&model, &fixture, &data, sigmas);
+    let report = calibrate_with_report(&problem, &WorkflowOptions::default()).unwrap();
+    let params = &report.summary.params;
+    let unc = report.uncertainty.as_ref();
+    // A factor pass at the solution, as the solve's last one is when it guesses it.
+    let (ne, factor) =
+        accumulate_with_factor(&problem, params, &Loss::Squared, &Default::default());
+    assert!(factor.is_some());
+    assert_eq!(
+        ne.bar_jacobian_sums.len(),
+        fixture.bars.len() * problem.n_params()
+    );
+    let kept = systematic_residuals_from(
+        &Residuals::from_weighted(&problem, ne.weighted_residuals.clone()),
+        params,
+        unc,
+        &ne.bar_jacobian_sums,
+    );
+    let own = systematic_residuals(&problem, params, unc);
+    assert_eq!(own.bars.len(), 2);
+    for (a, b) in own
+        .bars
+        .iter()
+        .zip(kept.bars.iter().chain(&report.systematic.bars))
+    {
+        assert_eq!(a.readings, b.readings);
+        let (oa, ob) = (a.offset_mm.unwrap(), b.offset_mm.unwrap());
+        assert!((oa - ob).abs() <= 1e-9 * oa.abs().max(1e-3), "{oa} vs {ob}");
+        let (za, zb) = (a.z.unwrap(), b.z.unwrap());
+        assert!((za - zb).abs() <= 1e-9 * za.abs().max(1.0), "{za} vs {zb}");
+        assert_eq!(a.significant, b.significant);
+    }
+    // Each bar tested alone against a fit that split the 0.3 mm between them: the long bar
+    // (bar610) wants a negative offset, the other a positive one, both far beyond their sigma.
+    let offset = |i: usize| own.bars[i].offset_mm.unwrap();
+    assert!(offset(1) < 0.0 && offset(0) > 0.0, "{:?}", own.bars);
+    assert!(own.bars.iter().all(|b| b.significant), "{:?}", own.bars);
+}

@@ -8,6 +8,7 @@ use serde::Serialize;
 
 use crate::measure::problem::Problem;
 use crate::measure::residual::NoiseSigmas;
+use crate::measure::unknowns::Unknowns;
 use crate::model::{FreeSet, Model, ModelError};
 use crate::solve::diagnostics::{GroupStats, Outlier, PointErrorStats, ResidualStats, Residuals};
 use crate::solve::endpoint_prediction::{
@@ -320,33 +321,8 @@ pub fn calibrate_with_progress(
     };
     let (outliers, outliers_beyond_fitted_sigma) =
         outliers_both_ways(&after, threshold, unc.as_ref());
-    // One prediction at the readings serves the data's accuracy and its summary.
-    let at_readings = unc.as_ref().and_then(|u| {
-        u.predicted_position_errors(
-            problem,
-            &summary.params,
-            &PredictionSites::Readings {
-                max_configs: PREDICTION_MAX_CONFIGURATIONS,
-            },
-        )
-        .ok()
-    });
-    let predicted_accuracy = at_readings
-        .as_ref()
-        .map(|e| DataAccuracy::from_errors(problem.data.len(), e));
-    let predicted_at_readings = at_readings.map(EndpointPrediction::from);
-    let endpoint = |sites: PredictionSites| {
-        unc.as_ref()
-            .and_then(|u| {
-                u.predicted_position_errors(problem, &summary.params, &sites)
-                    .ok()
-            })
-            .map(EndpointPrediction::from)
-    };
-    let predicted_workspace = endpoint(PredictionSites::Workspace {
-        n: PREDICTION_CONFIGS,
-        seed: PREDICTION_SEED,
-    });
+    let (predicted_accuracy, predicted_at_readings, predicted_workspace) =
+        predictions(problem, &summary.params, unc.as_ref());
     let gauge = identifiability.as_ref().and_then(|i| i.gauge.as_ref());
     judge_prediction(
         &mut summary,
@@ -360,22 +336,7 @@ pub fn calibrate_with_progress(
     let point_errors_after = after.point_errors();
     let groups = after.groups();
     let unexcited_joints = unexcited_joints(problem);
-    for issue in &unexcited_joints {
-        if let ExperimentIssue::JointBarelyMoved { joint, range, unit } = issue {
-            let held = unknowns
-                .find(&format!("J{joint}.scale"))
-                .is_some_and(|i| summary.free.is_fixed(i));
-            summary.usable_reason += &format!(
-                "; joint {joint} barely moved (q{joint} spans {range:.3} {unit}: jitter, not \
-                 excitation): J{joint}.scale {}",
-                if held {
-                    "held at its start value"
-                } else {
-                    "is fitted to noise"
-                }
-            );
-        }
-    }
+    note_unexcited_joints(&mut summary, &unknowns, &unexcited_joints);
     let systematic = systematic_residuals_from(
         &after,
         &summary.params,
@@ -417,6 +378,61 @@ pub fn calibrate_with_progress(
             ..times
         },
     })
+}
+
+/// The predicted end-point errors the report shows: at the readings (the data's accuracy and
+/// its summary, from one prediction) and over the joints' ranges.
+fn predictions(
+    problem: &Problem,
+    params: &[f64],
+    unc: Option<&Uncertainty>,
+) -> (
+    Option<DataAccuracy>,
+    Option<EndpointPrediction>,
+    Option<EndpointPrediction>,
+) {
+    let Some(u) = unc else {
+        return (None, None, None);
+    };
+    let at = |sites: PredictionSites| u.predicted_position_errors(problem, params, &sites).ok();
+    let at_readings = at(PredictionSites::Readings {
+        max_configs: PREDICTION_MAX_CONFIGURATIONS,
+    });
+    let workspace = at(PredictionSites::Workspace {
+        n: PREDICTION_CONFIGS,
+        seed: PREDICTION_SEED,
+    });
+    (
+        at_readings
+            .as_ref()
+            .map(|e| DataAccuracy::from_errors(problem.data.len(), e)),
+        at_readings.map(EndpointPrediction::from),
+        workspace.map(EndpointPrediction::from),
+    )
+}
+
+/// Says in the verdict's reason, for each joint that barely moved, whether its scale was held.
+fn note_unexcited_joints(
+    summary: &mut CalibrationSummary,
+    unknowns: &Unknowns,
+    issues: &[ExperimentIssue],
+) {
+    for issue in issues {
+        if let ExperimentIssue::JointBarelyMoved { joint, range, unit } = issue {
+            let held = unknowns
+                .find(&format!("J{joint}.scale"))
+                .is_some_and(|i| summary.free.is_fixed(i));
+            summary.usable_reason += &format!(
+                "; joint {joint} barely moved (q{joint} spans {range:.3} {unit}: jitter, not \
+                 excitation): J{joint}.scale {}",
+                if held {
+                    "held at its start value"
+                } else {
+                    "is fitted to noise"
+                }
+            );
+        }
+    }
 }
 
 /// The experiment's joints that barely moved (see [`ExperimentIssue::JointBarelyMoved`]).

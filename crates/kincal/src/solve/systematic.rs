@@ -7,13 +7,15 @@
 //! standard deviation; a bar whose offset the free unknowns absorb whole is "not testable". For
 //! a station it is the mean 3-D residual of its readings against their scatter.
 
+use std::ops::Range;
+
 use nalgebra::{DVector, Vector3};
 use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::measure::measurement::Observation;
 use crate::measure::problem::Problem;
-use crate::model::kinematics::Workspace;
+use crate::model::kinematics::{Chain, Workspace};
 use crate::solve::diagnostics::Residuals;
 use crate::solve::uncertainty::Uncertainty;
 
@@ -173,51 +175,18 @@ fn bar_biases(
     for b in problem.row_blocks().step_by(CHUNK) {
         chunk_rows.push(b.first_row);
     }
+    let chunk = BarChunk {
+        problem,
+        chain: &chain,
+        params,
+        weighted,
+        cols: &cols,
+        jacobian: pinv.is_some() && known.is_none(),
+    };
     let parts: Vec<BarSums> = chunk_rows
         .par_iter()
         .enumerate()
-        .map(|(c, &row0)| {
-            let range = c * CHUNK..((c + 1) * CHUNK).min(n);
-            let mut sums = BarSums::new(n_bars, p);
-            let mut ws = Workspace::new(&chain);
-            let (mut res, mut jac) = (Vec::new(), Vec::new());
-            let jacobian = pinv.is_some() && known.is_none();
-            if jacobian {
-                problem.evaluate_rows(
-                    &chain,
-                    &mut ws,
-                    params,
-                    range.clone(),
-                    &mut res,
-                    Some(&mut jac),
-                );
-            }
-            let mut row = 0;
-            for i in range {
-                let obs = problem.data.reading(i).observation;
-                for k in 0..obs.dim() {
-                    if let Observation::BallBar { bar, .. } = obs
-                        && bar < n_bars
-                    {
-                        let sigma = problem.sigmas.row_sigma(&obs, 0);
-                        let r = weighted[row0 + row];
-                        sums.count[bar] += 1;
-                        sums.sum[bar] += r * sigma;
-                        sums.sq[bar] += (r * sigma).powi(2);
-                        // The offset's weighted column is 1 / sigma on the bar's rows.
-                        sums.g[bar] += r / sigma;
-                        sums.aa[bar] += 1.0 / (sigma * sigma);
-                        if jacobian {
-                            for (a, &c) in cols.iter().enumerate() {
-                                sums.u[bar][a] += jac[(row + k) * np + c] / sigma;
-                            }
-                        }
-                    }
-                }
-                row += obs.dim();
-            }
-            sums
-        })
+        .map(|(c, &row0)| chunk.sums(c * CHUNK..((c + 1) * CHUNK).min(n), row0, n_bars))
         .collect();
     let mut total = BarSums::new(n_bars, p);
     for part in &parts {
@@ -265,6 +234,55 @@ fn bar_biases(
             }
         })
         .collect()
+}
+
+/// One chunk's share of the bar sums: the residuals `weighted` at `params`, and the free columns
+/// `cols` of the Jacobian when `jacobian` (else the bars' Jacobian sums are known).
+struct BarChunk<'a> {
+    problem: &'a Problem<'a>,
+    chain: &'a Chain,
+    params: &'a [f64],
+    weighted: &'a [f64],
+    cols: &'a [usize],
+    jacobian: bool,
+}
+
+impl BarChunk<'_> {
+    /// The sums over the readings `range`, whose first residual row is `row0`.
+    fn sums(&self, range: Range<usize>, row0: usize, n_bars: usize) -> BarSums {
+        let (problem, cols) = (self.problem, self.cols);
+        let np = problem.n_params();
+        let mut sums = BarSums::new(n_bars, cols.len());
+        let (mut res, mut jac) = (Vec::new(), Vec::new());
+        if self.jacobian {
+            let mut ws = Workspace::new(self.chain);
+            let (params, r) = (self.params, range.clone());
+            problem.evaluate_rows(self.chain, &mut ws, params, r, &mut res, Some(&mut jac));
+        }
+        let mut row = 0;
+        for i in range {
+            let obs = problem.data.reading(i).observation;
+            if let Observation::BallBar { bar, .. } = obs
+                && bar < n_bars
+            {
+                let sigma = problem.sigmas.row_sigma(&obs, 0);
+                let r = self.weighted[row0 + row];
+                sums.count[bar] += 1;
+                sums.sum[bar] += r * sigma;
+                sums.sq[bar] += (r * sigma).powi(2);
+                // The offset's weighted column is 1 / sigma on the bar's rows.
+                sums.g[bar] += r / sigma;
+                sums.aa[bar] += 1.0 / (sigma * sigma);
+                if self.jacobian {
+                    for (a, &c) in cols.iter().enumerate() {
+                        sums.u[bar][a] += jac[row * np + c] / sigma;
+                    }
+                }
+            }
+            row += obs.dim();
+        }
+        sums
+    }
 }
 
 /// Per bar: readings, sum of physical residuals and their squares, `a^T r`, `a^T a`, `J^T a`.

@@ -259,10 +259,9 @@ fn calibrate_on_pool(
         0.0
     };
     let undetermined = free_idx.len().saturating_sub(rank);
-    let known = std::mem::take(&mut ne.weighted_residuals);
     let bar_jacobian_sums = std::mem::take(&mut ne.bar_jacobian_sums);
     let (residuals, inlier, weighted_residuals) =
-        fit_statistics(problem, &p, &loss, rank, finite, known);
+        fit_statistics(problem, &p, &loss, rank, finite, &mut ne);
     let (usable, usable_reason) = verdict(&Verdict {
         options,
         finite,
@@ -318,12 +317,13 @@ fn fit_statistics(
     loss: &Loss,
     rank: usize,
     finite: bool,
-    known: Vec<f64>,
+    ne: &mut NormalEquations,
 ) -> (Vec<ResidualStats>, Option<InlierFit>, Vec<f64>) {
     if !finite {
         return (Vec::new(), None, Vec::new());
     }
     // The last pass at `p` may have kept them.
+    let known = std::mem::take(&mut ne.weighted_residuals);
     let residuals = if known.len() == problem.n_residuals() {
         Residuals::from_weighted(problem, known)
     } else {
