@@ -47,7 +47,11 @@ fn report_figures(bencher: divan::Bencher, n: usize) {
             &after,
             params,
             Some(unc),
-            &report.summary.bar_jacobian_sums,
+            report
+                .summary
+                .at_solution
+                .as_ref()
+                .and_then(|k| k.bar_jacobian_sums.as_deref()),
         ));
         let sites = PredictionSites::Readings {
             max_configs: PREDICTION_MAX_CONFIGURATIONS,

@@ -891,15 +891,14 @@ fn the_bar_test_from_the_solve_pass_equals_its_own_pass() {
     let (ne, factor) =
         accumulate_with_factor(&problem, params, &Loss::Squared, &Default::default());
     assert!(factor.is_some());
-    assert_eq!(
-        ne.bar_jacobian_sums.len(),
-        fixture.bars.len() * problem.n_params()
-    );
+    let rows = ne.kept.expect("kept with the factor");
+    let sums = rows.bar_jacobian_sums.expect("the bars' sums");
+    assert_eq!(sums.len(), fixture.bars.len() * problem.n_params());
     let kept = systematic_residuals_from(
-        &Residuals::from_weighted(&problem, ne.weighted_residuals.clone()),
+        &Residuals::from_weighted(&problem, rows.weighted_residuals),
         params,
         unc,
-        &ne.bar_jacobian_sums,
+        Some(&sums),
     );
     let own = systematic_residuals(&problem, params, unc);
     assert_eq!(own.bars.len(), 2);

@@ -21,7 +21,7 @@ use crate::solve::identifiability::{
 };
 use crate::solve::lm::{self, CalibrationOptions, CalibrationSummary, SolveError, StartPass};
 use crate::solve::loss::Loss;
-use crate::solve::normal::accumulate_with_factor;
+use crate::solve::normal::{KeptRows, accumulate_with_factor};
 use crate::solve::rank::DEFAULT_BLOCK_READINGS;
 use crate::solve::sockets::{StationSocketFigures, socket_figures};
 use crate::solve::systematic::{SystematicResiduals, systematic_residuals_from};
@@ -290,10 +290,7 @@ pub fn calibrate_with_progress(
     }
     let (free, identifiability, mut start) = choose_free(problem, options, &initial)?;
     // The start pass's residuals are those at the design values, for the figures "before".
-    let before_weighted = start
-        .as_mut()
-        .map(|s| std::mem::take(&mut s.ne.weighted_residuals))
-        .unwrap_or_default();
+    let before_kept = start.as_mut().and_then(|s| s.ne.kept.take());
     times.identifiability_s = clock.lap();
     let solver = CalibrationOptions {
         free: Some(free.clone()),
@@ -302,10 +299,9 @@ pub fn calibrate_with_progress(
     let mut summary = lm::calibrate_from(problem, &solver, start, progress)?;
     times.solve_s = clock.lap();
     progress(Progress::Report);
-    let before = if before_weighted.len() == problem.n_residuals() {
-        Residuals::from_weighted(problem, before_weighted)
-    } else {
-        Residuals::at(problem, &initial)
+    let before = match before_kept {
+        Some(k) => Residuals::from_weighted(problem, k.weighted_residuals),
+        None => Residuals::at(problem, &initial),
     };
     let residuals_before = before.statistics();
     times.report_s = clock.lap();
@@ -315,9 +311,12 @@ pub fn calibrate_with_progress(
             Err(e) => (None, Some(e.to_string())),
         };
     times.uncertainty_s = clock.lap();
-    let after = match std::mem::take(&mut summary.weighted_residuals) {
-        w if w.len() == problem.n_residuals() => Residuals::from_weighted(problem, w),
-        _ => Residuals::at(problem, &summary.params),
+    let (after, bar_jacobian_sums) = match summary.at_solution.take() {
+        Some(k) => (
+            Residuals::from_weighted(problem, k.weighted_residuals),
+            k.bar_jacobian_sums,
+        ),
+        None => (Residuals::at(problem, &summary.params), None),
     };
     let (outliers, outliers_beyond_fitted_sigma) =
         outliers_both_ways(&after, threshold, unc.as_ref());
@@ -341,9 +340,12 @@ pub fn calibrate_with_progress(
         &after,
         &summary.params,
         unc.as_ref(),
-        &summary.bar_jacobian_sums,
+        bar_jacobian_sums.as_deref(),
     );
-    summary.weighted_residuals = after.into_weighted();
+    summary.at_solution = Some(KeptRows {
+        weighted_residuals: after.into_weighted(),
+        bar_jacobian_sums,
+    });
     Ok(CalibrationReport {
         unexcited_joints,
         systematic,

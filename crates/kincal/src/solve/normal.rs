@@ -44,14 +44,20 @@ pub struct NormalEquations {
     pub cost: f64,
     /// Number of scalar residuals.
     pub n_residuals: usize,
-    /// Every weighted residual (in sigma, before the loss) in reading order, when the pass kept
-    /// them ([`accumulate_with_factor`] with its factor); else empty.
+    /// What the pass kept of its rows: only [`accumulate_with_factor`] with its factor does.
+    pub kept: Option<KeptRows>,
+}
+
+/// What a pass keeps of its rows, so that the figures at its unknowns need no pass of their own.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct KeptRows {
+    /// Every weighted residual (in sigma, before the loss) in reading order.
     pub weighted_residuals: Vec<f64>,
     /// Per bar, the sum over its ball-bar rows of the weighted Jacobian row divided by the row's
     /// sigma (`n_bars x P`, row-major): the bar offsets' columns against every unknown, for the
-    /// test of a bar's offset ([`crate::solve::systematic`]). Kept with the residuals when the
-    /// bar offsets are not unknowns already; else empty.
-    pub bar_jacobian_sums: Vec<f64>,
+    /// test of a bar's offset ([`crate::solve::systematic`]). `None` when the pass did not keep
+    /// them, or the bar offsets are unknowns already.
+    pub bar_jacobian_sums: Option<Vec<f64>>,
 }
 
 /// The cost alone (no Jacobian), for checking a trial step.
@@ -267,8 +273,7 @@ fn normal_equations(
         jtr,
         cost,
         n_residuals,
-        weighted_residuals: Vec::new(),
-        bar_jacobian_sums: Vec::new(),
+        kept: None,
     }
 }
 
@@ -348,8 +353,10 @@ pub fn accumulate_with_factor(
     let mut ne = normal_equations(&upper, g, np, None, cost, n_residuals);
     let factor = qr.map(|q| ScaledFactor::from_qr(problem, &q, factor_cost, opts.rank_tolerance));
     if factor.is_some() {
-        ne.weighted_residuals = residuals;
-        ne.bar_jacobian_sums = bar_sums;
+        ne.kept = Some(KeptRows {
+            weighted_residuals: residuals,
+            bar_jacobian_sums: (!problem.identify_bar_offsets).then_some(bar_sums),
+        });
     }
     (ne, factor)
 }
@@ -448,8 +455,9 @@ fn bar_columns(problem: &Problem) -> usize {
     }
 }
 
-/// Adds the weighted Jacobian rows (stride `w`) of the readings `range` to their bars' sums.
-fn add_bar_rows(
+/// Adds the weighted Jacobian rows (stride `w`) of the readings `range` to their bars' sums
+/// (see [`KeptRows::bar_jacobian_sums`]; `sums` is `n_bars x P`).
+pub(crate) fn add_bar_rows(
     problem: &Problem,
     range: Range<usize>,
     jacobian: &[f64],
@@ -701,8 +709,9 @@ mod tests {
                     .unwrap()
                     .install(|| accumulate_with_factor(&problem, &params, &loss, &opts));
                 // The residuals it keeps are those of a residual pass, before the loss.
+                let kept = ne.kept.clone().expect("kept with the factor");
                 assert_eq!(
-                    ne.weighted_residuals,
+                    kept.weighted_residuals,
                     all_residuals(&problem, &params),
                     "residuals, {threads} threads"
                 );
@@ -724,15 +733,12 @@ mod tests {
                         }
                     }
                 }
-                assert_eq!(ne.bar_jacobian_sums.len(), want.len());
-                for (got, w) in ne.bar_jacobian_sums.iter().zip(&want) {
+                let sums = kept.bar_jacobian_sums.unwrap_or_default();
+                assert_eq!(sums.len(), want.len());
+                for (got, w) in sums.iter().zip(&want) {
                     assert!((got - w).abs() <= 1e-12 * w.abs().max(1.0), "{got} vs {w}");
                 }
-                let ne = NormalEquations {
-                    weighted_residuals: Vec::new(),
-                    bar_jacobian_sums: Vec::new(),
-                    ..ne
-                };
+                let ne = NormalEquations { kept: None, ..ne };
                 assert_eq!(ne, separate.0, "normal equations, {threads} threads");
                 assert_eq!(
                     factor.as_ref(),

@@ -128,8 +128,7 @@ mod tests {
             jtr: jtr.clone(),
             cost: 0.5 * r.norm_squared(),
             n_residuals: 3,
-            weighted_residuals: Vec::new(),
-            bar_jacobian_sums: Vec::new(),
+            kept: None,
         };
         let free = [0, 1, 2];
         let c = NullConstraint::at_start(&ne, &free, 1e-6).expect("one null direction");

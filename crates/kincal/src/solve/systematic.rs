@@ -17,6 +17,7 @@ use crate::measure::measurement::Observation;
 use crate::measure::problem::Problem;
 use crate::model::kinematics::{Chain, Workspace};
 use crate::solve::diagnostics::Residuals;
+use crate::solve::normal::add_bar_rows;
 use crate::solve::uncertainty::Uncertainty;
 
 /// A group whose |z| is at least this is reported as systematic: 3.5 sigma, so that clean data
@@ -79,17 +80,17 @@ pub fn systematic_residuals(
     params: &[f64],
     unc: Option<&Uncertainty>,
 ) -> SystematicResiduals {
-    systematic_residuals_from(&Residuals::at(problem, params), params, unc, &[])
+    systematic_residuals_from(&Residuals::at(problem, params), params, unc, None)
 }
 
 /// [`systematic_residuals`] from the residuals at the solution `params`, already evaluated, and
 /// the bars' Jacobian sums there if a pass kept them
-/// ([`crate::solve::normal::NormalEquations::bar_jacobian_sums`]; else empty: one more pass).
+/// ([`crate::solve::normal::KeptRows::bar_jacobian_sums`]; else one more pass).
 pub fn systematic_residuals_from(
     residuals: &Residuals,
     params: &[f64],
     unc: Option<&Uncertainty>,
-    bar_jacobian_sums: &[f64],
+    bar_jacobian_sums: Option<&[f64]>,
 ) -> SystematicResiduals {
     let (problem, weighted) = (residuals.problem(), residuals.weighted());
     let mut out = SystematicResiduals {
@@ -150,10 +151,10 @@ fn bar_biases(
     params: &[f64],
     unc: Option<&Uncertainty>,
     weighted: &[f64],
-    known_sums: &[f64],
+    known_sums: Option<&[f64]>,
 ) -> Vec<BarBias> {
     let n_bars = problem.fixture.bars.len();
-    let known = (known_sums.len() == n_bars * problem.n_params()).then_some(known_sums);
+    let known = known_sums.filter(|k| k.len() == n_bars * problem.n_params());
     // `(J^T J)^+` of the free columns: the covariance without its `s^2`.
     let (cols, pinv, s) = match unc {
         Some(u) if u.residual_sigma.is_finite() && u.residual_sigma > 0.0 => {
@@ -180,7 +181,6 @@ fn bar_biases(
         chain: &chain,
         params,
         weighted,
-        cols: &cols,
         jacobian: pinv.is_some() && known.is_none(),
     };
     let parts: Vec<BarSums> = chunk_rows
@@ -188,16 +188,9 @@ fn bar_biases(
         .enumerate()
         .map(|(c, &row0)| chunk.sums(c * CHUNK..((c + 1) * CHUNK).min(n), row0, n_bars))
         .collect();
-    let mut total = BarSums::new(n_bars, p);
+    let mut total = BarSums::new(n_bars, np);
     for part in &parts {
         total.add(part);
-    }
-    if let Some(k) = known {
-        for (b, u) in total.u.iter_mut().enumerate() {
-            for (a, &c) in cols.iter().enumerate() {
-                u[a] = k[b * np + c];
-            }
-        }
     }
     let BarSums {
         count,
@@ -205,8 +198,13 @@ fn bar_biases(
         sq,
         g,
         aa,
-        u,
+        jacobian_sums,
     } = total;
+    // `J^T a` over the free columns, from the pass that kept it or from the chunks'.
+    let jacobian_sums = known.unwrap_or(&jacobian_sums);
+    let u: Vec<DVector<f64>> = (0..n_bars)
+        .map(|b| DVector::from_fn(p, |a, _| jacobian_sums[b * np + cols[a]]))
+        .collect();
     (0..n_bars)
         .filter(|&b| count[b] > 0)
         .map(|b| {
@@ -236,28 +234,28 @@ fn bar_biases(
         .collect()
 }
 
-/// One chunk's share of the bar sums: the residuals `weighted` at `params`, and the free columns
-/// `cols` of the Jacobian when `jacobian` (else the bars' Jacobian sums are known).
+/// One chunk's share of the bar sums: the residuals `weighted` at `params`, and the bars'
+/// Jacobian sums when `jacobian` (else they are known).
 struct BarChunk<'a> {
     problem: &'a Problem<'a>,
     chain: &'a Chain,
     params: &'a [f64],
     weighted: &'a [f64],
-    cols: &'a [usize],
     jacobian: bool,
 }
 
 impl BarChunk<'_> {
     /// The sums over the readings `range`, whose first residual row is `row0`.
     fn sums(&self, range: Range<usize>, row0: usize, n_bars: usize) -> BarSums {
-        let (problem, cols) = (self.problem, self.cols);
+        let problem = self.problem;
         let np = problem.n_params();
-        let mut sums = BarSums::new(n_bars, cols.len());
-        let (mut res, mut jac) = (Vec::new(), Vec::new());
+        let mut sums = BarSums::new(n_bars, np);
         if self.jacobian {
+            let (mut res, mut jac) = (Vec::new(), Vec::new());
             let mut ws = Workspace::new(self.chain);
             let (params, r) = (self.params, range.clone());
             problem.evaluate_rows(self.chain, &mut ws, params, r, &mut res, Some(&mut jac));
+            add_bar_rows(problem, range.clone(), &jac, np, &mut sums.jacobian_sums);
         }
         let mut row = 0;
         for i in range {
@@ -273,11 +271,6 @@ impl BarChunk<'_> {
                 // The offset's weighted column is 1 / sigma on the bar's rows.
                 sums.g[bar] += r / sigma;
                 sums.aa[bar] += 1.0 / (sigma * sigma);
-                if self.jacobian {
-                    for (a, &c) in cols.iter().enumerate() {
-                        sums.u[bar][a] += jac[row * np + c] / sigma;
-                    }
-                }
             }
             row += obs.dim();
         }
@@ -285,25 +278,26 @@ impl BarChunk<'_> {
     }
 }
 
-/// Per bar: readings, sum of physical residuals and their squares, `a^T r`, `a^T a`, `J^T a`.
+/// Per bar: readings, sum of physical residuals and their squares, `a^T r`, `a^T a`, and `J^T a`
+/// over every unknown (`n_bars x P`, as [`crate::solve::normal::KeptRows::bar_jacobian_sums`]).
 struct BarSums {
     count: Vec<usize>,
     sum: Vec<f64>,
     sq: Vec<f64>,
     g: Vec<f64>,
     aa: Vec<f64>,
-    u: Vec<DVector<f64>>,
+    jacobian_sums: Vec<f64>,
 }
 
 impl BarSums {
-    fn new(n_bars: usize, p: usize) -> BarSums {
+    fn new(n_bars: usize, np: usize) -> BarSums {
         BarSums {
             count: vec![0; n_bars],
             sum: vec![0.0; n_bars],
             sq: vec![0.0; n_bars],
             g: vec![0.0; n_bars],
             aa: vec![0.0; n_bars],
-            u: vec![DVector::zeros(p); n_bars],
+            jacobian_sums: vec![0.0; n_bars * np],
         }
     }
 
@@ -314,8 +308,9 @@ impl BarSums {
             self.sq[b] += o.sq[b];
             self.g[b] += o.g[b];
             self.aa[b] += o.aa[b];
-            self.u[b] += &o.u[b];
         }
+        let sums = self.jacobian_sums.iter_mut().zip(&o.jacobian_sums);
+        sums.for_each(|(u, v)| *u += v);
     }
 }
 

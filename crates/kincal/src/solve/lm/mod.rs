@@ -25,7 +25,7 @@ use crate::model::{FreeSet, LINK_PARAMS};
 use crate::solve::diagnostics::{InlierFit, ResidualStats, Residuals};
 use crate::solve::experiment::experiment_limits;
 use crate::solve::loss::Loss;
-use crate::solve::normal::{NormalEquations, accumulate, all_residuals};
+use crate::solve::normal::{KeptRows, NormalEquations, accumulate, all_residuals};
 use crate::solve::null_projection::NullConstraint;
 use crate::solve::placement::{SensorPlacement, sensor_placement};
 use crate::solve::rank::{ScaledFactor, free_and_all_ranks};
@@ -259,9 +259,8 @@ fn calibrate_on_pool(
         0.0
     };
     let undetermined = free_idx.len().saturating_sub(rank);
-    let bar_jacobian_sums = std::mem::take(&mut ne.bar_jacobian_sums);
-    let (residuals, inlier, weighted_residuals) =
-        fit_statistics(problem, &p, &loss, rank, finite, &mut ne);
+    let (residuals, inlier, at_solution) =
+        fit_statistics(problem, &p, &loss, rank, finite, ne.kept.take());
     let (usable, usable_reason) = verdict(&Verdict {
         options,
         finite,
@@ -303,8 +302,7 @@ fn calibrate_on_pool(
         held_directions,
         inlier,
         factor,
-        weighted_residuals,
-        bar_jacobian_sums,
+        at_solution,
         sensor_placement,
     })
 }
@@ -317,23 +315,29 @@ fn fit_statistics(
     loss: &Loss,
     rank: usize,
     finite: bool,
-    ne: &mut NormalEquations,
-) -> (Vec<ResidualStats>, Option<InlierFit>, Vec<f64>) {
+    kept: Option<KeptRows>,
+) -> (Vec<ResidualStats>, Option<InlierFit>, Option<KeptRows>) {
     if !finite {
-        return (Vec::new(), None, Vec::new());
+        return (Vec::new(), None, None);
     }
-    // The last pass at `p` may have kept them.
-    let known = std::mem::take(&mut ne.weighted_residuals);
-    let residuals = if known.len() == problem.n_residuals() {
-        Residuals::from_weighted(problem, known)
-    } else {
-        Residuals::at(problem, p)
+    // What the last pass at `p` kept, else one residual pass.
+    let (residuals, bar_jacobian_sums) = match kept {
+        Some(k) => (
+            Residuals::from_weighted(problem, k.weighted_residuals),
+            k.bar_jacobian_sums,
+        ),
+        None => (Residuals::at(problem, p), None),
     };
     let inlier = match *loss {
         Loss::Huber { scale } | Loss::Cauchy { scale } => Some(residuals.inlier_fit(scale, rank)),
         Loss::Squared => None,
     };
-    (residuals.statistics(), inlier, residuals.into_weighted())
+    let statistics = residuals.statistics();
+    let at_solution = KeptRows {
+        weighted_residuals: residuals.into_weighted(),
+        bar_jacobian_sums,
+    };
+    (statistics, inlier, Some(at_solution))
 }
 
 /// What the verdict of a solve is judged on.

@@ -7,6 +7,7 @@ use serde::Serialize;
 use crate::model::FreeSet;
 use crate::solve::diagnostics::{InlierFit, ResidualStats};
 use crate::solve::loss::Loss;
+use crate::solve::normal::KeptRows;
 use crate::solve::placement::SensorPlacement;
 use crate::solve::rank::ScaledFactor;
 
@@ -114,14 +115,10 @@ pub struct CalibrationSummary {
     /// ranks, or the solution is not finite. The uncertainty figures reuse it.
     #[serde(skip)]
     pub factor: Option<ScaledFactor>,
-    /// The weighted residual of every row at the solution (in sigma, no loss applied; empty
-    /// when the solution is not finite): the residual figures reuse it.
+    /// The residuals at the solution (and the bars' Jacobian sums, when its last pass kept
+    /// them), which the residual figures reuse; `None` when the solution is not finite.
     #[serde(skip)]
-    pub weighted_residuals: Vec<f64>,
-    /// [`crate::solve::normal::NormalEquations::bar_jacobian_sums`] at the solution, when its
-    /// last pass kept them; else empty.
-    #[serde(skip)]
-    pub bar_jacobian_sums: Vec<f64>,
+    pub at_solution: Option<KeptRows>,
     /// The closed-form placement of the sensor frame the solve started from, if it applied
     /// ([`CalibrationOptions::place_sensor_frame`]).
     pub sensor_placement: Option<SensorPlacement>,
