@@ -11,7 +11,8 @@
 //! `select::DEFAULT_JOINT_NOISE_DEG`, 0.02 deg, the cell's repeatability), `LINK_RADIUS_MM` for
 //! the planner's arm check, `SELECT_NOISE=cell` to weigh the selection's readings by the simulated
 //! cell's own noise instead (the LVDT's sigma and the joint readings' quantisation and backlash),
-//! `NO_BOUND` to skip the information bound, `PREDICT_ONLY` to stop
+//! `CRITERIA` (e.g. `i,d`) for the selections to run, `NO_RANDOM` to skip the
+//! random subsets, `NO_BOUND` to skip the information bound, `PREDICT_ONLY` to stop
 //! before the Monte Carlo, `BRANCHES` for the IK branches per pairing in the pool
 //! (`plan::plan_shell_branches`; default 1), `MAX_PAIRINGS` for the selection's cap on bar
 //! mountings, `SEED_BASE` to simulate seeds `SEED_BASE + 1 ..= SEED_BASE + SEEDS` (development runs
@@ -204,6 +205,12 @@ fn main() {
         (120, Criterion::E),
         (120, Criterion::I),
     ] {
+        // CRITERIA=i (say) runs only those criteria's selections.
+        if std::env::var("CRITERIA")
+            .is_ok_and(|c| !c.split(',').any(|c| Criterion::parse(c) == Some(criterion)))
+        {
+            continue;
+        }
         let t = std::time::Instant::now();
         let opts = SelectOptions {
             size: SelectSize::Readings(n),
@@ -252,8 +259,13 @@ fn main() {
     if std::env::var("PREDICT_ONLY").is_ok() {
         return;
     }
-    // Random subsets of the same candidates, connected the same way.
-    for n in [60, 120] {
+    // Random subsets of the same candidates, connected the same way (NO_RANDOM skips them).
+    let random_sizes: &[usize] = if std::env::var("NO_RANDOM").is_ok() {
+        &[]
+    } else {
+        &[60, 120]
+    };
+    for &n in random_sizes {
         let mut plans = Vec::new();
         let mut rng = rng_from_seed(0xabc + n as u64);
         for _ in 0..seeds as usize * subsets {
