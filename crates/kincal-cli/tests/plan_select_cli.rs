@@ -30,6 +30,8 @@ fn select_predict_script_and_log() {
     assert!(text.contains("selected 40 of "), "{text}");
     // By default the readings are weighed by the documented joint repeatability.
     assert!(text.contains("with joint noise 0.02 deg"), "{text}");
+    // ... and the starts compared with the documented backlash, whose error the summary says.
+    assert!(text.contains("backlash 0.004 deg alone leaves"), "{text}");
     assert!(text.contains("predicted 1-sigma end-point error"), "{text}");
     let first = std::fs::read(&csv).unwrap();
     ok_stdout(&args);

@@ -12,7 +12,9 @@
 //! the planner's arm check, `SELECT_NOISE=cell` to weigh the selection's readings by the simulated
 //! cell's own noise instead (the LVDT's sigma and the joint readings' quantisation and backlash),
 //! `CRITERIA` (e.g. `i,d`) for the selections to run, `NO_RANDOM` to skip the
-//! random subsets, `NO_BOUND` to skip the information bound, `PREDICT_ONLY` to stop
+//! random subsets, `SELECT_BACKLASH_DEG` for the backlash the selection compares its starts by
+//! (default `select::DEFAULT_BACKLASH_DEG`; 0: the least criterion), `BIAS` to print each
+//! selection's held-out error from the backlash alone, `NO_BOUND` to skip the information bound, `PREDICT_ONLY` to stop
 //! before the Monte Carlo, `BRANCHES` for the IK branches per pairing in the pool
 //! (`plan::plan_shell_branches`; default 1), `MAX_PAIRINGS` for the selection's cap on bar
 //! mountings, `SEED_BASE` to simulate seeds `SEED_BASE + 1 ..= SEED_BASE + SEEDS` (development runs
@@ -216,6 +218,8 @@ fn main() {
             size: SelectSize::Readings(n),
             criterion,
             joint_noise_deg,
+            backlash_deg: std::env::var("SELECT_BACKLASH_DEG")
+                .map_or(select::DEFAULT_BACKLASH_DEG, |v| v.parse().unwrap()),
             restarts,
             max_pairings: std::env::var("MAX_PAIRINGS")
                 .ok()
@@ -233,8 +237,9 @@ fn main() {
         )
         .unwrap();
         eprintln!(
-            "select {n} {criterion:?}: {:.2} s, {} exchanges (start {}), {} pairings, {} vias, {} kept paths, predicted {:.4} mm{}",
+            "select {n} {criterion:?}: {:.2} s, backlash error {:.4} mm, {} exchanges (start {}), {} pairings, {} vias, {} kept paths, predicted {:.4} mm{}",
             t.elapsed().as_secs_f64(),
+            report.backlash_error_mm,
             report.exchanges,
             report.start,
             report.pairings,
@@ -250,6 +255,17 @@ fn main() {
                 String::new()
             }
         );
+        if std::env::var("BIAS").is_ok() {
+            // The backlash alone on the nominal robot: the held-out error its fit leaves.
+            let backlash = kincal::cell::simulate::NoiseModel {
+                backlash_deg: noise.backlash_deg,
+                ..kincal::cell::simulate::NoiseModel::none()
+            };
+            let bias = held_out(
+                &nominal, &nominal, &fixture, &plan, sigmas, &backlash, 0, &region,
+            );
+            eprintln!("  backlash-only held-out error {bias:.4} mm");
+        }
         designs.push(Design {
             name: format!("select {n} {criterion:?}"),
             predicted_rms_mm: predicted(&plan),

@@ -14,7 +14,8 @@ use kincal::cell::plan::{
 };
 use kincal::cell::predict::Prediction;
 use kincal::cell::select::{
-    DEFAULT_JOINT_NOISE_DEG, SelectOptions, SelectReport, SelectSize, select_plan,
+    DEFAULT_BACKLASH_DEG, DEFAULT_JOINT_NOISE_DEG, SelectOptions, SelectReport, SelectSize,
+    select_plan,
 };
 use kincal::io;
 use kincal::io::plan_csv::write_plan_csv;
@@ -78,8 +79,13 @@ pub struct PlanArgs {
     /// and the backlash, in quadrature) with --sigma at the sensor's own (docs/usage.md).
     #[arg(long, default_value_t = DEFAULT_JOINT_NOISE_DEG)]
     joint_noise_deg: f64,
+    /// Gear backlash half-play of each joint (deg): every start's design is run on the nominal
+    /// robot with this backlash alone and calibrated, and the one of least predicted error plus
+    /// the error its backlash leaves wins; 0 keeps the design of best criterion (docs/usage.md).
+    #[arg(long, default_value_t = DEFAULT_BACKLASH_DEG)]
+    backlash_deg: f64,
     /// Random starts of the exchange, after the greedy one.
-    #[arg(long, default_value_t = 2)]
+    #[arg(long, default_value_t = SelectOptions::default().restarts)]
     restarts: usize,
     /// Where the accuracy matters, for the prediction and criterion i: `plan` (the plan's data
     /// points; with a selection, the candidates'), `shells:BAR`, `random:N` or a plan CSV.
@@ -267,6 +273,7 @@ pub fn run(args: PlanArgs) -> Result<()> {
                 restarts: args.restarts,
                 seed: args.seed,
                 joint_noise_deg: args.joint_noise_deg,
+                backlash_deg: args.backlash_deg,
             };
             let (plan, r) = select_plan(&model, &fixture, sigmas, &grid, &opts, &region, &sel)?;
             (plan, Some(r))
@@ -365,6 +372,7 @@ fn plan_options(args: &PlanArgs, bar: usize, select: bool) -> Result<PlanOptions
         ("--min-manipulability", args.min_manipulability),
         ("--link-radius-mm", args.link_radius_mm),
         ("--joint-noise-deg", args.joint_noise_deg),
+        ("--backlash-deg", args.backlash_deg),
     ] {
         if !(v.is_finite() && v >= 0.0) {
             bail!("{name} {v}: want a finite number, 0 or more");
@@ -491,6 +499,13 @@ fn render_selection(s: &mut String, r: &SelectReport, criterion: &str) -> Result
         "predicted RMS over the region: all {} candidates {:.4} mm, the selection {:.4} mm",
         r.candidates, r.candidates_predicted_rms_mm, r.predicted_rms_mm
     )?;
+    if r.backlash_deg > 0.0 {
+        writeln!(
+            s,
+            "backlash {} deg alone leaves {:.4} mm RMS over the region in a calibration from the selection (not in the prediction)",
+            r.backlash_deg, r.backlash_error_mm
+        )?;
+    }
     for (n, rms) in &r.sizes_tried {
         writeln!(s, "  tried {n} readings: {rms:.4} mm")?;
     }

@@ -619,6 +619,47 @@ pub fn select(
     weight: Option<&DMatrix<f64>>,
     opts: &ExchangeOptions,
 ) -> Result<Selection, ExchangeError> {
+    Ok(select_starts(c, weight, opts)?.swap_remove(0))
+}
+
+/// Every start's design, each exchanged to convergence, best first (least loss; ties: the
+/// earlier start): the greedy start and the `opts.restarts` random ones
+/// ([`Selection::start`] says which).
+pub fn select_starts(
+    c: &CandidateRows,
+    weight: Option<&DMatrix<f64>>,
+    opts: &ExchangeOptions,
+) -> Result<Vec<Selection>, ExchangeError> {
+    let mut starts: Vec<(usize, Vec<usize>, usize, f64)> = exchanged_starts(c, weight, opts)?
+        .into_iter()
+        .enumerate()
+        .map(|(k, (members, made, loss))| (k, members, made, loss))
+        .collect();
+    starts.sort_by(|a, b| a.3.total_cmp(&b.3).then(a.0.cmp(&b.0)));
+    Ok(starts
+        .into_iter()
+        .map(|(start, selected, exchanges, _)| {
+            let mut groups: Vec<usize> = selected.iter().map(|&i| c.groups[i]).collect();
+            groups.sort_unstable();
+            groups.dedup();
+            Selection {
+                value: criterion_value(c, &selected, opts.criterion, weight),
+                selected,
+                criterion: opts.criterion,
+                exchanges,
+                start,
+                groups: groups.len(),
+            }
+        })
+        .collect())
+}
+
+/// Each start's members, exchanges made and loss (with the ridge), in start order.
+fn exchanged_starts(
+    c: &CandidateRows,
+    weight: Option<&DMatrix<f64>>,
+    opts: &ExchangeOptions,
+) -> Result<Vec<(Vec<usize>, usize, f64)>, ExchangeError> {
     if opts.n == 0 {
         return Err(ExchangeError::Zero);
     }
@@ -655,9 +696,9 @@ pub fn select(
     state.criterion = opts.criterion;
     state.refresh();
     let made = exchange(&mut state, opts);
-    let mut best = (state.members(), made, 0, state.loss());
+    let mut starts = vec![(state.members(), made, state.loss())];
     let mut rng = rng_from_seed(opts.seed);
-    for start in 1..=opts.restarts {
+    for _ in 1..=opts.restarts {
         let mut s = State::new(c, opts.criterion, weight, opts.ridge);
         let mut tries = 0;
         while s.members().len() < opts.n && tries < 100 * c.len() {
@@ -671,23 +712,9 @@ pub fn select(
         s.m = c.information(&s.members()) + DMatrix::identity(c.dim, c.dim) * s.ridge;
         s.refresh();
         let made = exchange(&mut s, opts);
-        let loss = s.loss();
-        if loss < best.3 {
-            best = (s.members(), made, start, loss);
-        }
+        starts.push((s.members(), made, s.loss()));
     }
-    let (selected, exchanges, start, _) = best;
-    let mut groups: Vec<usize> = selected.iter().map(|&i| c.groups[i]).collect();
-    groups.sort_unstable();
-    groups.dedup();
-    Ok(Selection {
-        value: criterion_value(c, &selected, opts.criterion, weight),
-        selected,
-        criterion: opts.criterion,
-        exchanges,
-        start,
-        groups: groups.len(),
-    })
+    Ok(starts)
 }
 
 #[cfg(test)]

@@ -15,12 +15,15 @@ use serde::Serialize;
 use crate::cell::exchange::{self, CandidateRows, Criterion, ExchangeOptions, Selection};
 use crate::cell::plan::{self, Plan, PlanOptions, ReconnectReport};
 use crate::cell::predict::{self, PredictError, Region};
+use crate::cell::simulate::{self, NoiseModel, SimulateError};
 use crate::measure::fixture::Fixture;
 use crate::measure::problem::Problem;
 use crate::measure::residual::NoiseSigmas;
 use crate::model::Model;
 use crate::model::kinematics::{Workspace, forward_kinematics, point_param_jacobian};
+use crate::solve::calibration::{WorkflowOptions, calibrate_with_report};
 use crate::solve::identifiability::{self, IdentifiabilityOptions};
+use crate::solve::validate::endpoint_position_errors;
 
 /// The joint noise a selection assumes unless told ([`SelectOptions::joint_noise_deg`], deg,
 /// 1 sigma): the servo repeatability of a PUMA-class arm (about 0.1 mm at a 0.5 m lever), which
@@ -47,7 +50,9 @@ pub struct SelectOptions {
     pub criterion: Criterion,
     /// At most this many chuck/sphere pairings (bar mountings). Default `None`.
     pub max_pairings: Option<usize>,
-    /// Seeded random starts after the greedy one. Default 2.
+    /// Seeded random starts after the greedy one. Default 8: designs of nearly the same
+    /// criterion differ in their backlash error, so more starts give more to choose from
+    /// ([`SelectOptions::backlash_deg`]).
     pub restarts: usize,
     pub seed: u64,
     /// Noise of each joint's reading (deg, 1 sigma; servo repeatability) that the readings carry
@@ -56,7 +61,18 @@ pub struct SelectOptions {
     /// noise moves most; the reported predictions stay at the sigmas alone. 0 weighs by the
     /// sigmas alone. Default [`DEFAULT_JOINT_NOISE_DEG`].
     pub joint_noise_deg: f64,
+    /// Gear backlash half-play of each joint (deg): the link lags its encoder by this much
+    /// against the joint's last motion, a pattern the plan's path sets and the fit partly takes
+    /// into the joint offsets. Each start's design is connected and run on the nominal model
+    /// with the backlash alone, and the design of least predicted mean squared error plus the
+    /// square of its backlash error ([`backlash_error_mm`]) wins. 0 keeps the design of least
+    /// criterion. Default [`DEFAULT_BACKLASH_DEG`].
+    pub backlash_deg: f64,
 }
+
+/// The backlash a selection assumes unless told ([`SelectOptions::backlash_deg`], deg): a gear
+/// half-play of a PUMA-class arm, as in the demo cell's simulation.
+pub const DEFAULT_BACKLASH_DEG: f64 = 0.004;
 
 impl Default for SelectOptions {
     fn default() -> Self {
@@ -64,9 +80,10 @@ impl Default for SelectOptions {
             size: SelectSize::Readings(120),
             criterion: Criterion::I,
             max_pairings: None,
-            restarts: 2,
+            restarts: 8,
             seed: 1,
             joint_noise_deg: DEFAULT_JOINT_NOISE_DEG,
+            backlash_deg: DEFAULT_BACKLASH_DEG,
         }
     }
 }
@@ -82,6 +99,8 @@ pub enum SelectError {
     Exchange(#[from] exchange::ExchangeError),
     #[error("planning: {0}")]
     Plan(#[from] plan::PlanError),
+    #[error("running the plan with backlash: {0}")]
+    Simulate(#[from] SimulateError),
     #[error(
         "no plan from these candidates reaches {target_mm} mm: all {candidates} give \
          {best_mm:.4} mm predicted RMS"
@@ -256,6 +275,41 @@ pub fn predicted_rms_mm(info: &Information, weight: &DMatrix<f64>, members: &[us
         .sqrt()
 }
 
+/// The RMS end-point error (mm) over `region` that a gear backlash of `backlash_deg` on every
+/// joint leaves in a calibration from `plan`: the plan run on `model` itself with the backlash
+/// alone (each link lags its encoder against the joint's last motion, via points included),
+/// calibrated by the default workflow, and the result compared with `model`. `None` when that
+/// calibration fails. A backlash of the same sign at every reading is a joint offset, which the
+/// fit takes in whole; the robot in use has none of it.
+pub fn backlash_error_mm(
+    model: &Model,
+    fixture: &Fixture,
+    sigmas: NoiseSigmas,
+    plan: &Plan,
+    region: &Region,
+    backlash_deg: f64,
+) -> Result<Option<f64>, SelectError> {
+    let noise = NoiseModel {
+        backlash_deg,
+        ..NoiseModel::none()
+    };
+    let run = simulate::simulate(model, fixture, plan, &noise, 0)?;
+    let problem = Problem::new(model, fixture, &run.data, sigmas);
+    let calibrated = calibrate_with_report(&problem, &WorkflowOptions::default())
+        .ok()
+        .and_then(|report| report.calibrated_model(model).ok());
+    Ok(calibrated.and_then(|c| {
+        endpoint_position_errors(
+            model,
+            &c,
+            &region.point_in_endpoint_mm,
+            &region.configurations,
+        )
+        .ok()
+        .map(|e| e.rms_mm)
+    }))
+}
+
 /// What [`select_plan`] chose.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct SelectReport {
@@ -264,6 +318,10 @@ pub struct SelectReport {
     pub criterion: Criterion,
     /// The joint noise the readings were weighed by (deg, 1 sigma; [`SelectOptions`]).
     pub joint_noise_deg: f64,
+    /// The backlash the starts were compared by (deg), and the chosen plan's backlash error over
+    /// the region ([`backlash_error_mm`]; 0 without backlash or when its calibration fails).
+    pub backlash_deg: f64,
+    pub backlash_error_mm: f64,
     /// The criterion's value ([`exchange::Selection::value`]) on the weighed readings.
     pub criterion_value: f64,
     /// Chuck/sphere pairings used: bar mountings.
@@ -310,7 +368,15 @@ pub fn select_plan(
     let all: Vec<usize> = (0..info.rows.len()).collect();
     let pool_rms = predicted_rms_mm(&info, &weight, &all);
     let chosen_on = noise_weighted(&problem, &info, opts.joint_noise_deg);
-    let run = |n: usize| -> Result<(Selection, f64), SelectError> {
+    let connect = |selected: &[usize]| {
+        let mut keep = vec![false; candidates.n_data()];
+        for &s in selected {
+            keep[data_index[data.reading(s).pose_id as usize]] = true;
+        }
+        plan::reconnect(model, fixture, plan_opts, candidates, &keep)
+    };
+    // A design of `n` readings, its predicted RMS and its backlash error (mm).
+    let run = |n: usize| -> Result<(Selection, f64, f64), SelectError> {
         let ex = ExchangeOptions {
             n,
             criterion: opts.criterion,
@@ -319,12 +385,32 @@ pub fn select_plan(
             seed: opts.seed,
             ..ExchangeOptions::default()
         };
-        let s = exchange::select(&chosen_on.rows, Some(&weight), &ex)?;
-        let rms = predicted_rms_mm(&info, &weight, &s.selected);
-        Ok((s, rms))
+        let mut starts = exchange::select_starts(&chosen_on.rows, Some(&weight), &ex)?;
+        if opts.backlash_deg <= 0.0 {
+            let s = starts.swap_remove(0);
+            let rms = predicted_rms_mm(&info, &weight, &s.selected);
+            return Ok((s, rms, 0.0));
+        }
+        // Best criterion first: it stays unless another's total is smaller.
+        let mut best: Option<(Selection, f64, f64)> = None;
+        for s in starts {
+            let rms = predicted_rms_mm(&info, &weight, &s.selected);
+            let (plan, _) = connect(&s.selected)?;
+            let err = backlash_error_mm(model, fixture, sigmas, &plan, region, opts.backlash_deg)?;
+            let total =
+                |rms: f64, err: Option<f64>| rms * rms + err.map_or(f64::INFINITY, |e| e * e);
+            let better = best
+                .as_ref()
+                .is_none_or(|b| total(rms, err) < total(b.1, Some(b.2)));
+            if better {
+                best = Some((s, rms, err.unwrap_or(f64::INFINITY)));
+            }
+        }
+        let (s, rms, err) = best.expect("the greedy start is always there");
+        Ok((s, rms, if err.is_finite() { err } else { 0.0 }))
     };
     let mut sizes_tried = Vec::new();
-    let (selection, rms) = match opts.size {
+    let (selection, rms, backlash_err) = match opts.size {
         SelectSize::Readings(n) => run(n)?,
         SelectSize::TargetRmsMm(target) => {
             if !(target > 0.0 && target.is_finite()) {
@@ -357,12 +443,7 @@ pub fn select_plan(
             best
         }
     };
-    let mut keep = vec![false; candidates.n_data()];
-    for &s in &selection.selected {
-        let pose = data.reading(s).pose_id as usize;
-        keep[data_index[pose]] = true;
-    }
-    let (plan, reconnect) = plan::reconnect(model, fixture, plan_opts, candidates, &keep)?;
+    let (plan, reconnect) = connect(&selection.selected)?;
     Ok((
         plan,
         SelectReport {
@@ -370,6 +451,8 @@ pub fn select_plan(
             selected: selection.selected.len(),
             criterion: selection.criterion,
             joint_noise_deg: opts.joint_noise_deg,
+            backlash_deg: opts.backlash_deg,
+            backlash_error_mm: backlash_err,
             criterion_value: selection.value,
             pairings: selection.groups,
             candidates_predicted_rms_mm: pool_rms,
