@@ -295,7 +295,11 @@ pub fn backlash_error_mm(
     };
     let run = simulate::simulate(model, fixture, plan, &noise, 0)?;
     let problem = Problem::new(model, fixture, &run.data, sigmas);
-    let calibrated = calibrate_with_report(&problem, &WorkflowOptions::default())
+    // One thread: a few hundred readings gain nothing from more, and a selection runs this
+    // once a start.
+    let mut workflow = WorkflowOptions::default();
+    workflow.solver.threads = Some(1);
+    let calibrated = calibrate_with_report(&problem, &workflow)
         .ok()
         .and_then(|report| report.calibrated_model(model).ok());
     Ok(calibrated.and_then(|c| {
