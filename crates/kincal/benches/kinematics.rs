@@ -5,6 +5,10 @@ use divan::{Bencher, black_box};
 use kincal::model::kinematics::{
     Chain, DEG, Workspace, forward_kinematics, point_param_jacobian, point_param_row, sin_cos_deg,
 };
+use kincal::model::lanes::{
+    F4, LANES, LaneFrames, add3, dot3, forward_kinematics_lanes, point_param_rows_lanes,
+    rotate_point,
+};
 use kincal::samples::{paper_fixture, puma560};
 use nalgebra::Vector3;
 use rand::{RngExt, SeedableRng};
@@ -79,6 +83,34 @@ fn fk_point_and_ballbar_row(b: Bencher) {
                 let u = p.normalize();
                 point_param_row(&chain, &ws, &p, &u, &mut row);
                 acc += row[20];
+            }
+            acc
+        });
+}
+
+/// The same, four readings at a time ([`kincal::model::lanes`]).
+#[divan::bench]
+fn fk_point_and_ballbar_row_lanes(b: Bencher) {
+    let model = puma560();
+    let chain = Chain::new(&model);
+    let mut frames = LaneFrames::new(&chain);
+    let qs = configurations(N);
+    let s = paper_fixture().spheres_mm[0];
+    let sphere = [F4::splat(s.x), F4::splat(s.y), F4::splat(s.z)];
+    let mut rows = vec![0.0; LANES * 54];
+    b.counter(divan::counter::ItemsCount::new(N))
+        .bench_local(|| {
+            let mut acc = 0.0;
+            for q in qs.chunks_exact(LANES) {
+                forward_kinematics_lanes(&chain, &mut frames, std::array::from_fn(|k| &q[k][..]));
+                let p = add3(
+                    &rotate_point(&frames.rotation, &sphere),
+                    &frames.translation_mm,
+                );
+                let norm = dot3(&p, &p).sqrt();
+                let u = p.map(|c| c / norm);
+                point_param_rows_lanes(&chain, &frames, &p, &u, &mut rows, 54);
+                acc += rows[20] + rows[54 + 20];
             }
             acc
         });

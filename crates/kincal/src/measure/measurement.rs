@@ -228,6 +228,27 @@ impl Dataset {
         self.push(q, reading);
         self.extra_values.extend_from_slice(extra);
     }
+    /// The smallest and largest reading of each of the first `n` joints over every reading (NaN
+    /// readings skipped; `(inf, -inf)` when there are none).
+    pub fn joint_ranges(&self, n: usize) -> Vec<(f64, f64)> {
+        let n = n.min(self.n_joints);
+        let mut range = vec![(f64::INFINITY, f64::NEG_INFINITY); n];
+        if n == 0 {
+            return range;
+        }
+        // One pass over the rows (the data may be 10^6 long), without f64::min's NaN checks.
+        for row in self.q.chunks_exact(self.n_joints) {
+            for ((lo, hi), &v) in range.iter_mut().zip(&row[..n]) {
+                if v < *lo {
+                    *lo = v;
+                }
+                if v > *hi {
+                    *hi = v;
+                }
+            }
+        }
+        range
+    }
     /// Joint readings of reading `i`.
     pub fn q(&self, i: usize) -> &[f64] {
         &self.q[i * self.n_joints..(i + 1) * self.n_joints]

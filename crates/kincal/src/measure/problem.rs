@@ -11,11 +11,14 @@ use std::ops::Range;
 
 use crate::measure::fixture::Fixture;
 use crate::measure::measurement::{Dataset, Observation, ReadingRef};
-use crate::measure::residual::{NoiseSigmas, weighted_residuals};
+use crate::measure::residual::{
+    BarReading, NoiseSigmas, ballbar_residuals_lanes, weighted_residuals,
+};
 use crate::measure::station_residual::{Columns, station_rows};
 use crate::measure::stations::{CellState, Stations};
 use crate::measure::unknowns::{Unknown, UnknownKind, Unknowns};
 use crate::model::kinematics::{Chain, Workspace};
+use crate::model::lanes::{LANES, LaneFrames};
 use crate::model::{FreeSet, Model, ModelError, Unit};
 
 /// Why a problem's data, set-up or unknowns cannot be evaluated.
@@ -470,42 +473,118 @@ impl<'a> Problem<'a> {
         }
         let np_model = self.model.n_params();
         debug_assert!(row_stride >= self.n_params());
+        let want_jac = jacobian.is_some();
+        let offset = |bar: Option<usize>, r: f64| match bar {
+            // The offset adds to the measured length: d(computed)/d(offset) = -1.
+            Some(b) => r + params[np_model + b] / self.sigmas.ballbar_mm,
+            None => r,
+        };
+        let bar_column = |row: &mut [f64], bar: Option<usize>| {
+            if let Some(b) = bar {
+                row[np_model + b] = -1.0 / self.sigmas.ballbar_mm;
+            }
+        };
         let mut r = [0.0; 6];
         let mut rows = vec![0.0; 6 * np_model];
-        for i in range {
+        let mut frames = LaneFrames::new(chain);
+        let mut i = range.start;
+        while i < range.end {
+            if let Some(bars) = self.bar_lanes(i, range.end) {
+                let mut r4 = [0.0; LANES];
+                // The lanes write their rows in place, after the rows so far.
+                let mut block = jacobian.as_deref_mut().map(|jac| {
+                    let start = jac.len();
+                    jac.resize(start + LANES * row_stride, 0.0);
+                    &mut jac[start..]
+                });
+                ballbar_residuals_lanes(
+                    chain,
+                    &mut frames,
+                    self.fixture,
+                    &self.sigmas,
+                    std::array::from_fn(|k| self.data.q(i + k)),
+                    &bars.map(|b| b.0),
+                    &mut r4,
+                    block.as_deref_mut().map(|b| (b, row_stride)),
+                );
+                for (k, (_, bar)) in bars.iter().enumerate() {
+                    residuals.push(offset(*bar, r4[k]));
+                    if let Some(b) = block.as_deref_mut() {
+                        bar_column(&mut b[k * row_stride..(k + 1) * row_stride], *bar);
+                    }
+                }
+                i += LANES;
+                continue;
+            }
             let obs = &self.data.reading(i).observation;
-            let q = self.data.q(i);
-            let want_jac = jacobian.is_some();
             let n = weighted_residuals(
                 chain,
                 ws,
                 self.fixture,
                 &self.sigmas,
-                q,
+                self.data.q(i),
                 obs,
                 &mut r,
                 want_jac.then_some(&mut rows[..]),
             );
-            let bar = match *obs {
-                Observation::BallBar { bar, .. } if self.identify_bar_offsets => Some(bar),
-                _ => None,
-            };
-            if let Some(b) = bar {
-                r[0] += params[np_model + b] / self.sigmas.ballbar_mm;
-            }
-            residuals.extend_from_slice(&r[..n]);
+            let bar = self.bar_offset_column(obs);
+            residuals.push(offset(bar, r[0]));
+            residuals.extend_from_slice(&r[1..n]);
             if let Some(jac) = jacobian.as_deref_mut() {
-                for k in 0..n {
-                    jac.extend_from_slice(&rows[k * np_model..(k + 1) * np_model]);
+                for row in rows[..n * np_model].chunks_exact(np_model) {
                     let start = jac.len();
-                    jac.resize(start + (row_stride - np_model), 0.0);
-                    if let Some(b) = bar {
-                        // The offset adds to the measured length: d(computed)/d(offset) = -1.
-                        jac[start + b] = -1.0 / self.sigmas.ballbar_mm;
-                    }
+                    jac.extend_from_slice(row);
+                    jac.resize(start + row_stride, 0.0);
+                    bar_column(&mut jac[start..], bar);
                 }
             }
+            i += 1;
         }
+    }
+
+    /// The bar whose offset column reading `obs` has, if bar offsets are unknowns.
+    fn bar_offset_column(&self, obs: &Observation) -> Option<usize> {
+        match *obs {
+            Observation::BallBar { bar, .. } if self.identify_bar_offsets => Some(bar),
+            _ => None,
+        }
+    }
+
+    /// Readings `i..i + LANES` (all before `end`) when every one is a ball-bar reading: each one's
+    /// chuck, sphere and length, and its bar offset column.
+    fn bar_lanes(&self, i: usize, end: usize) -> Option<[(BarReading, Option<usize>); LANES]> {
+        if i + LANES > end {
+            return None;
+        }
+        let mut out = [(
+            BarReading {
+                chuck: 0,
+                sphere: 0,
+                length_mm: 0.0,
+            },
+            None,
+        ); LANES];
+        for (k, slot) in out.iter_mut().enumerate() {
+            let obs = &self.data.reading(i + k).observation;
+            let Observation::BallBar {
+                chuck,
+                sphere,
+                length_mm,
+                ..
+            } = *obs
+            else {
+                return None;
+            };
+            *slot = (
+                BarReading {
+                    chuck,
+                    sphere,
+                    length_mm,
+                },
+                self.bar_offset_column(obs),
+            );
+        }
+        Some(out)
     }
 
     /// [`Problem::evaluate_rows_strided`] with stations: every reading through
@@ -617,4 +696,96 @@ fn check_prior(list: &Unknowns, unknown: usize, value: f64, sigma: f64) -> Resul
         ));
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::measure::measurement::Reading;
+    use crate::samples::{paper_fixture, puma560};
+    use nalgebra::Vector3;
+    use rand::{RngExt, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    /// Runs of ball-bar readings go four at a time, the rest one at a time: the rows of a range
+    /// are those of its readings evaluated alone, bit for bit, bar offsets and padding included.
+    #[test]
+    fn rows_of_a_range_are_those_of_its_readings_one_by_one() {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let model = puma560();
+        let mut fixture = paper_fixture();
+        fixture.bars.push(fixture.bars[0].clone());
+        let mut data = Dataset::new(6);
+        for i in 0..61 {
+            let q: Vec<f64> = (0..6).map(|_| rng.random_range(-150.0..150.0)).collect();
+            let observation = if i % 9 == 4 {
+                Observation::Position {
+                    sphere: i % 3,
+                    position_mm: Vector3::new(100.0, -200.0, 300.0),
+                }
+            } else {
+                Observation::BallBar {
+                    chuck: i % 3,
+                    sphere: (i / 3) % 3,
+                    bar: i % 2,
+                    length_mm: rng.random_range(400.0..500.0),
+                }
+            };
+            data.push(
+                &q,
+                Reading {
+                    pose_id: i as u64,
+                    observation,
+                },
+            );
+        }
+        for offsets in [false, true] {
+            let mut problem = Problem::new(&model, &fixture, &data, NoiseSigmas::default());
+            problem.identify_bar_offsets = offsets;
+            let mut params = problem.initial_params();
+            for v in &mut params[model.n_params()..] {
+                *v = rng.random_range(-0.5..0.5);
+            }
+            params[9] += 0.3;
+            let chain = problem.chain(&params);
+            let mut ws = Workspace::new(&chain);
+            let stride = problem.n_params() + 3;
+            let (mut r, mut jac) = (Vec::new(), Vec::new());
+            let range = 2..data.len();
+            problem.evaluate_rows_strided(
+                &chain,
+                &mut ws,
+                &params,
+                range.clone(),
+                &mut r,
+                Some(&mut jac),
+                stride,
+            );
+            let (mut r1, mut jac1) = (Vec::new(), Vec::new());
+            for i in range {
+                problem.evaluate_rows_strided(
+                    &chain,
+                    &mut ws,
+                    &params,
+                    i..i + 1,
+                    &mut r1,
+                    Some(&mut jac1),
+                    stride,
+                );
+            }
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&r), bits(&r1), "residuals, offsets {offsets}");
+            assert_eq!(bits(&jac), bits(&jac1), "rows, offsets {offsets}");
+            // Without rows, the same residuals.
+            let mut r0 = Vec::new();
+            problem.evaluate_rows_strided(&chain, &mut ws, &params, 2..61, &mut r0, None, stride);
+            assert_eq!(bits(&r0), bits(&r1));
+            // The offset's column and value are there.
+            if offsets {
+                let first_bar_row = &jac[..stride];
+                let sigma = problem.sigmas.ballbar_mm;
+                assert!(first_bar_row[model.n_params()..].contains(&(-1.0 / sigma)));
+            }
+        }
+    }
 }

@@ -11,6 +11,10 @@ use crate::model::kinematics::{
     Chain, DEG, Workspace, forward_kinematics, orientation_param_jacobian, point_param_jacobian,
     point_param_row, rotation_vector,
 };
+use crate::model::lanes::{
+    F4, LANES, LaneFrames, V4, add3, dot3, forward_kinematics_lanes, point_param_rows_lanes,
+    rotate_point, sub3,
+};
 
 /// Standard deviation of each kind of observation: the weights of the least-squares problem.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
@@ -210,6 +214,56 @@ pub fn weighted_residuals(
             }
             n
         }
+    }
+}
+
+/// A ball-bar reading's chuck, sphere and measured length (mm).
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct BarReading {
+    pub chuck: usize,
+    pub sphere: usize,
+    pub length_mm: f64,
+}
+
+/// [`weighted_residuals`] of [`LANES`] ball-bar readings at once, with its bits: `residuals[k]`
+/// and, if `jacobian` is given, `jacobian[k * row_stride..][..P]` are reading `k`'s.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn ballbar_residuals_lanes(
+    chain: &Chain,
+    frames: &mut LaneFrames,
+    fixture: &Fixture,
+    sigmas: &NoiseSigmas,
+    q: [&[f64]; LANES],
+    bars: &[BarReading; LANES],
+    residuals: &mut [f64; LANES],
+    jacobian: Option<(&mut [f64], usize)>,
+) {
+    forward_kinematics_lanes(chain, frames, q);
+    let gather = |points: &[Vector3<f64>], pick: fn(&BarReading) -> usize| -> V4 {
+        std::array::from_fn(|i| F4(std::array::from_fn(|k| points[pick(&bars[k])][i])))
+    };
+    let sphere = gather(&fixture.spheres_mm, |b| b.sphere);
+    let chuck = gather(&fixture.chucks_mm, |b| b.chuck);
+    let p = add3(
+        &rotate_point(&frames.rotation, &sphere),
+        &frames.translation_mm,
+    );
+    let d = sub3(&p, &chuck);
+    let length = dot3(&d, &d).sqrt();
+    let w = 1.0 / sigmas.ballbar_mm;
+    for k in 0..LANES {
+        residuals[k] = (bars[k].length_mm - length.0[k]) * w;
+    }
+    if let Some((jac, row_stride)) = jacobian {
+        // Zero length has no direction (and cannot be a reading).
+        let ws = F4::splat(w);
+        let direction = d.map(|c| {
+            let u = c / length;
+            F4(std::array::from_fn(|k| {
+                if length.0[k] > 0.0 { u.0[k] } else { 0.0 }
+            })) * ws
+        });
+        point_param_rows_lanes(chain, frames, &p, &direction, jac, row_stride);
     }
 }
 

@@ -248,6 +248,40 @@ impl Chain {
         let j = &self.joints[joint];
         j.offset + j.scale * q
     }
+
+    /// Joint `joint`'s reading from the actuated joints' readings `q` (a mimic joint's from its
+    /// master's).
+    #[inline(always)]
+    pub(crate) fn joint_reading(&self, joint: usize, q: &[f64]) -> f64 {
+        if self.n_readings == self.joints.len() {
+            q[joint]
+        } else {
+            self.sources[joint].value(q, |j, qj| self.joint_value(j, qj))
+        }
+    }
+
+    /// Joint `joint`'s encoder offset (deg or mm) and scale.
+    #[inline(always)]
+    pub(crate) fn joint_offset_scale(&self, joint: usize) -> (f64, f64) {
+        (self.joints[joint].offset, self.joints[joint].scale)
+    }
+
+    #[inline(always)]
+    pub(crate) fn joint_kind(&self, joint: usize) -> JointKind {
+        self.joints[joint].kind
+    }
+
+    /// Link `link`'s constant rotation and translation (mm).
+    #[inline(always)]
+    pub(crate) fn link_transform(&self, link: usize) -> (&Matrix3<f64>, &Vector3<f64>) {
+        (&self.links[link].rotation, &self.links[link].translation_mm)
+    }
+
+    /// The axes link `link`'s three chart angles turn about, in its proximal frame.
+    #[inline(always)]
+    pub(crate) fn link_angle_axes(&self, link: usize) -> [Vector3<f64>; 3] {
+        self.links[link].angle_axes
+    }
 }
 
 /// Frames of one evaluation, filled by [`forward_kinematics`].
@@ -416,13 +450,22 @@ pub fn point_param_row(
         c[6] = d_value;
         c[7] = d_value * ws.q[l];
     }
-    mimic_chain_rule(chain, ws, |from, to, factor| row[to] += row[from] * factor);
+    mimic_chain_rule(
+        chain,
+        |j| ws.q[j],
+        |from, to, factor| row[to] += row[from] * factor,
+    );
 }
 
 /// Adds each mimic joint's share to its master's offset and scale columns: the mimic's value
 /// moves with `theta_master` by `scale_mimic * multiplier`. `add(from, to, factor)` adds column
 /// `from` (the mimic's offset column, `d/d theta_mimic`) times `factor` to column `to`.
-fn mimic_chain_rule(chain: &Chain, ws: &Workspace, mut add: impl FnMut(usize, usize, f64)) {
+/// `reading(j)` is joint `j`'s reading at the evaluation.
+pub(crate) fn mimic_chain_rule(
+    chain: &Chain,
+    reading: impl Fn(usize) -> f64,
+    mut add: impl FnMut(usize, usize, f64),
+) {
     if chain.n_readings == chain.joints.len() {
         return;
     }
@@ -435,7 +478,7 @@ fn mimic_chain_rule(chain: &Chain, ws: &Workspace, mut add: impl FnMut(usize, us
             let factor = chain.joints[j].scale * multiplier;
             let (from, to) = (stride * j + 6, stride * master + 6);
             add(from, to, factor);
-            add(from, to + 1, factor * ws.q[master]);
+            add(from, to + 1, factor * reading(master));
         }
     }
 }
@@ -480,11 +523,15 @@ pub fn point_param_jacobian(
         put(s + 6, d_value);
         put(s + 7, d_value * ws.q[l]);
     }
-    mimic_chain_rule(chain, ws, |from, to, factor| {
-        for r in [&mut *rx, &mut *ry, &mut *rz] {
-            r[to] += r[from] * factor;
-        }
-    });
+    mimic_chain_rule(
+        chain,
+        |j| ws.q[j],
+        |from, to, factor| {
+            for r in [&mut *rx, &mut *ry, &mut *rz] {
+                r[to] += r[from] * factor;
+            }
+        },
+    );
 }
 
 /// Derivative of the end-point orientation with respect to every parameter, as the world-frame
@@ -518,11 +565,15 @@ pub fn orientation_param_jacobian(chain: &Chain, ws: &Workspace, rows: [&mut [f6
         put(s + 6, d_value);
         put(s + 7, d_value * ws.q[l]);
     }
-    mimic_chain_rule(chain, ws, |from, to, factor| {
-        for r in [&mut *rx, &mut *ry, &mut *rz] {
-            r[to] += r[from] * factor;
-        }
-    });
+    mimic_chain_rule(
+        chain,
+        |j| ws.q[j],
+        |from, to, factor| {
+            for r in [&mut *rx, &mut *ry, &mut *rz] {
+                r[to] += r[from] * factor;
+            }
+        },
+    );
 }
 
 /// Joint-space Jacobian of a point fixed to the end-point and of the end-point orientation:

@@ -14,6 +14,7 @@ pub mod align;
 pub mod chart;
 pub mod free_set;
 pub mod kinematics;
+pub mod lanes;
 pub mod mimic;
 pub mod structural;
 pub mod trig;

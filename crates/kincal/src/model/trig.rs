@@ -12,6 +12,49 @@ pub const DEG: f64 = std::f64::consts::PI / 180.0;
 /// (musl's branch-free form), valid on [-pi/4, pi/4]. Non-finite input gives NaN.
 #[inline]
 pub fn sin_cos_deg(x_deg: f64) -> (f64, f64) {
+    let k = quarter_turns(x_deg);
+    let (sin, cos) = sin_cos_kernels(reduced_rad(x_deg, k));
+    to_quadrant(k, sin, cos)
+}
+
+/// The arithmetic of the sine and cosine kernels: one value, or several lanes at once.
+pub(crate) trait KernelArith:
+    Copy + std::ops::Add<Output = Self> + std::ops::Sub<Output = Self> + std::ops::Mul<Output = Self>
+{
+    fn splat(v: f64) -> Self;
+    /// `a * b + c`, fused as [`fma`] is.
+    fn fma(a: Self, b: Self, c: Self) -> Self;
+}
+
+impl KernelArith for f64 {
+    #[inline(always)]
+    fn splat(v: f64) -> f64 {
+        v
+    }
+    #[inline(always)]
+    fn fma(a: f64, b: f64, c: f64) -> f64 {
+        fma(a, b, c)
+    }
+}
+
+/// The nearest whole number of quarter turns in `x_deg`.
+#[inline(always)]
+pub(crate) fn quarter_turns(x_deg: f64) -> f64 {
+    (x_deg * (1.0 / 90.0)).round_ties_even()
+}
+
+/// `x_deg - 90 k` in radians. Exact before the conversion: both terms are multiples of ulp(x)
+/// and the difference is smaller than |x|.
+#[inline(always)]
+pub(crate) fn reduced_rad<T: KernelArith>(x_deg: T, k: T) -> T {
+    (x_deg - T::splat(90.0) * k) * T::splat(DEG)
+}
+
+/// fdlibm's sine and cosine kernels on [-pi/4, pi/4] (radians).
+#[inline(always)]
+pub(crate) fn sin_cos_kernels<T: KernelArith>(x: T) -> (T, T) {
+    let c = T::splat;
+    let fma = T::fma;
     const S1: f64 = -1.666_666_666_666_663_2e-1;
     const S2: f64 = 8.333_333_333_322_49e-3;
     const S3: f64 = -1.984_126_982_985_795e-4;
@@ -24,20 +67,24 @@ pub fn sin_cos_deg(x_deg: f64) -> (f64, f64) {
     const C4: f64 = -2.755_731_435_139_066_3e-7;
     const C5: f64 = 2.087_572_321_298_175e-9;
     const C6: f64 = -1.135_964_755_778_819_5e-11;
-    let k = (x_deg * (1.0 / 90.0)).round_ties_even();
-    // Exact: both terms are multiples of ulp(x) and the difference is smaller than |x|.
-    let x = (x_deg - 90.0 * k) * DEG;
     let z = x * x;
     let w = z * z;
-    let r = fma(z, fma(z, S4, S3), S2) + z * w * fma(z, S6, S5);
-    let sin = fma(z * x, fma(z, r, S1), x);
-    let r = z * fma(z, fma(z, C3, C2), C1) + w * w * fma(z, fma(z, C6, C5), C4);
-    let hz = 0.5 * z;
-    let one_minus_hz = 1.0 - hz;
-    let cos = one_minus_hz + (((1.0 - one_minus_hz) - hz) + z * r);
-    // Quadrant, without branches (random angles would mispredict a jump table): odd quarter
-    // turns swap sin and cos; sin is negative in quadrants 2 and 3, cos in 1 and 2. A NaN k casts
-    // to 0 and the NaN passes through the polynomials.
+    let r = fma(z, fma(z, c(S4), c(S3)), c(S2)) + z * w * fma(z, c(S6), c(S5));
+    let sin = fma(z * x, fma(z, r, c(S1)), x);
+    let r = z * fma(z, fma(z, c(C3), c(C2)), c(C1)) + w * w * fma(z, fma(z, c(C6), c(C5)), c(C4));
+    let hz = c(0.5) * z;
+    let one_minus_hz = c(1.0) - hz;
+    let cos = one_minus_hz + (((c(1.0) - one_minus_hz) - hz) + z * r);
+    (sin, cos)
+}
+
+/// `(sin, cos)` of `x + k` quarter turns from those of `x`.
+///
+/// Without branches (random angles would mispredict a jump table): odd quarter turns swap sin
+/// and cos; sin is negative in quadrants 2 and 3, cos in 1 and 2. A NaN k casts to 0 and the NaN
+/// passes through the polynomials.
+#[inline(always)]
+pub(crate) fn to_quadrant(k: f64, sin: f64, cos: f64) -> (f64, f64) {
     let quadrant = k as i64 as u64;
     let odd = quadrant & 1 == 1;
     let (s, c) = (if odd { cos } else { sin }, if odd { sin } else { cos });

@@ -352,14 +352,7 @@ fn joint_motion_issues(problem: &Problem, issues: &mut Vec<ExperimentIssue>, max
     let n = data.len();
     let nj = model.n_readings().min(data.n_joints());
     let reading_joints: Vec<&crate::model::Joint> = model.reading_joints().collect();
-    // Range of every joint's readings, in one pass over the rows (the data may be 10^6 long).
-    let (mut lo, mut hi) = (vec![f64::INFINITY; nj], vec![f64::NEG_INFINITY; nj]);
-    for i in 0..n {
-        for (j, &v) in data.q(i)[..nj].iter().enumerate() {
-            lo[j] = lo[j].min(v);
-            hi[j] = hi[j].max(v);
-        }
-    }
+    let (lo, hi): (Vec<f64>, Vec<f64>) = data.joint_ranges(nj).into_iter().unzip();
     let one_config = n > 1 && (0..nj).all(|j| lo[j] == hi[j]);
     if one_config {
         issues.push(ExperimentIssue::OneConfiguration { readings: n });
