@@ -469,19 +469,24 @@ pub(crate) fn add_bar_rows(
     if n_bars == 0 {
         return;
     }
+    // Every ball-bar row has the same sigma: the chunk's rows are summed, then divided once.
+    let sigma = problem.sigmas.ballbar_mm;
+    let mut chunk = vec![0.0; n_bars * np];
     let mut row = 0;
     for i in range {
         let obs = problem.data.reading(i).observation;
         if let Observation::BallBar { bar, .. } = obs
             && bar < n_bars
         {
-            let sigma = problem.sigmas.row_sigma(&obs, 0);
             let jr = &jacobian[row * w..row * w + np];
-            for (u, v) in sums[bar * np..(bar + 1) * np].iter_mut().zip(jr) {
-                *u += v / sigma;
+            for (u, v) in chunk[bar * np..(bar + 1) * np].iter_mut().zip(jr) {
+                *u += v;
             }
         }
         row += obs.dim();
+    }
+    for (u, v) in sums.iter_mut().zip(&chunk) {
+        *u += v / sigma;
     }
 }
 
