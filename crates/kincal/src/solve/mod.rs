@@ -18,6 +18,7 @@ pub mod normal;
 pub mod null_projection;
 pub mod placement;
 pub mod qr;
+mod qr_simd;
 pub mod rank;
 mod rank_k;
 pub mod sockets;

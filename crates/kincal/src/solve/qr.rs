@@ -14,6 +14,10 @@
 
 use nalgebra::DMatrix;
 
+#[cfg(target_arch = "x86_64")]
+use crate::solve::qr_simd::avx512::Avx512;
+use crate::solve::qr_simd::{self, Baseline, Kernel, lane_sum};
+
 /// The running `R` factor of the rows seen so far.
 #[derive(Clone, Debug, PartialEq)]
 pub struct StreamedQr {
@@ -71,27 +75,26 @@ impl StreamedQr {
     /// Folds in `rows`, row-major with `n_cols` entries per row. Panics if the length is not a
     /// multiple of `n_cols` (a caller's bug, not bad data).
     pub fn add_rows(&mut self, rows: &[f64]) {
+        self.add_rows_on(rows, Isa::best());
+    }
+
+    fn add_rows_on(&mut self, rows: &[f64], isa: Isa) {
         let n = self.n_cols;
         if n == 0 || rows.is_empty() {
             return;
         }
         assert_eq!(rows.len() % n, 0, "rows must have {n} entries each");
         let m = rows.len() / n;
-        // Transpose the block into column-major scratch, a tile of rows at a time so that each
-        // column receives a whole cache line (row by row, every write is a cache and TLB miss).
-        const TILE: usize = 8;
-        self.block.clear();
-        self.block.resize(m * n, 0.0);
-        for (t, tile) in rows.chunks(TILE * n).enumerate() {
-            let i0 = t * TILE;
-            for (j, col) in self.block.chunks_exact_mut(m).enumerate() {
-                for (dst, row) in col[i0..].iter_mut().zip(tile.chunks_exact(n)) {
-                    *dst = row[j];
-                }
-            }
+        let ld = column_stride(m);
+        let a = columns(&mut self.block, n, ld);
+        match isa {
+            Isa::Baseline => transpose(rows, n, ld, a),
+            // SAFETY: the kernel exists only where the CPU has AVX-512F.
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx512(kernel) => unsafe { qr_simd::avx512::transpose(kernel, rows, n, ld, a) },
         }
         self.n_rows += m;
-        self.fold_block(m, false);
+        fold_on(isa, &mut self.r, a, n, ld, m, false);
     }
 
     /// [`StreamedQr::add_rows`] with the caller's scratch for the block (about
@@ -105,96 +108,100 @@ impl StreamedQr {
     /// Folds in another factorisation of more rows of the same matrix (its `R` rows are rows of
     /// an equivalent matrix). The result depends on the order of merges only through rounding.
     pub fn merge(&mut self, other: &StreamedQr) {
+        self.merge_on(other, Isa::best());
+    }
+
+    fn merge_on(&mut self, other: &StreamedQr, isa: Isa) {
         let n = self.n_cols;
         assert_eq!(n, other.n_cols, "column count");
         if n == 0 {
             return;
         }
-        self.block.clear();
-        self.block.resize(n * n, 0.0);
+        let ld = column_stride(n);
+        let a = columns(&mut self.block, n, ld);
+        a.fill(0.0);
         for (i, row) in other.r.chunks_exact(n).enumerate() {
             for (j, &v) in row.iter().enumerate().skip(i) {
-                self.block[j * n + i] = v;
+                a[j * ld + i] = v;
             }
         }
         self.n_rows += other.n_rows;
-        self.fold_block(n, true);
+        fold_on(isa, &mut self.r, a, n, ld, n, true);
     }
+}
 
-    /// Folds the column-major `m`-row block in scratch into `R`: panels of [`PANEL`] reflectors,
-    /// each built and applied within its panel one by one, then applied to the columns right of
-    /// the panel together. `triangular`: the block is upper triangular (another `R`), so column
-    /// `j` is zero below row `j` and stays so (each reflector is a combination of earlier
-    /// columns), and a panel's reflectors reach only the rows down to its last column.
-    fn fold_block(&mut self, m: usize, triangular: bool) {
-        let n = self.n_cols;
-        let (r, a) = (&mut self.r, &mut self.block);
-        for k0 in (0..n).step_by(PANEL) {
-            let nb = PANEL.min(n - k0);
-            let mr = if triangular { m.min(k0 + nb) } else { m };
-            let mut tau = [0.0; PANEL];
-            for p in 0..nb {
-                let k = k0 + p;
-                // The reflector zeroes column k of the block against R[k][k]; rows of R other
-                // than k are untouched (they are zero in column k already).
-                let (head, tail) = a.split_at_mut((k + 1) * m);
-                let ak = &mut head[k * m..k * m + mr];
-                let s = dot(ak, ak);
-                if s == 0.0 {
-                    // No reflector (tau 0); a column whose squares underflow is dropped.
-                    ak.fill(0.0);
-                    continue;
-                }
-                let rkk = r[k * n + k];
-                let norm = (rkk * rkk + s).sqrt();
-                // alpha = -sign(rkk) norm, so that v0 = rkk - alpha never cancels. The reflector
-                // is scaled to v0 = 1 (block part a_k / v0, entries at most 1 in size), so that
-                // tau = 2 v0^2 / (v0^2 + s) = -v0 / alpha lies in [1, 2] even where the column
-                // is rounding residue near underflow (a block of fewer rows than columns).
-                let alpha = if rkk >= 0.0 { -norm } else { norm };
-                let v0_raw = rkk - alpha;
-                if v0_raw.abs() >= 1e-300 {
-                    let inv = 1.0 / v0_raw;
-                    ak.iter_mut().for_each(|x| *x *= inv);
-                } else {
-                    ak.iter_mut().for_each(|x| *x /= v0_raw);
-                }
-                tau[p] = -v0_raw / alpha;
-                let ak = &*ak;
-                for (jj, aj) in tail.chunks_exact_mut(m).take(k0 + nb - k - 1).enumerate() {
-                    let j = k + 1 + jj;
-                    let aj = &mut aj[..mr];
-                    let f = tau[p] * (r[k * n + j] + dot(ak, aj));
-                    r[k * n + j] -= f;
-                    for (y, x) in aj.iter_mut().zip(ak) {
-                        *y -= f * x;
-                    }
-                }
-                r[k * n + k] = alpha;
-            }
-            if k0 + nb < n {
-                let (head, trailing) = a.split_at_mut((k0 + PANEL) * m);
-                let v: [&[f64]; PANEL] =
-                    std::array::from_fn(|p| &head[(k0 + p) * m..(k0 + p) * m + mr]);
-                let panel = Panel {
-                    k0,
-                    v,
-                    tau,
-                    gram: panel_gram(&v),
-                };
-                for (g, cols) in trailing.chunks_mut(GROUP * m).enumerate() {
-                    let j0 = k0 + PANEL + g * GROUP;
-                    if cols.len() == GROUP * m {
-                        panel.apply::<GROUP>(r, n, j0, cols, m, mr);
-                    } else {
-                        for (q, col) in cols.chunks_exact_mut(m).enumerate() {
-                            panel.apply::<1>(r, n, j0 + q, col, m, mr);
-                        }
-                    }
-                }
-            }
-        }
+/// Column stride of an `m`-row block: whole cache lines, and not a multiple of 4 kB (columns
+/// that far apart share one set of the L1 cache, which holds only a few of them).
+fn column_stride(m: usize) -> usize {
+    let ld = m.next_multiple_of(8);
+    if ld % 512 == 0 { ld + 8 } else { ld }
+}
+
+/// The scratch as `n` columns of `ld` entries, the first on a 64-byte boundary (a vector load
+/// across two cache lines costs two). Entries are left as they were.
+fn columns(block: &mut Vec<f64>, n: usize, ld: usize) -> &mut [f64] {
+    let len = n * ld + 7;
+    if block.len() < len {
+        block.resize(len, 0.0);
     }
+    let off = (block.as_ptr() as usize).wrapping_neg() % 64 / 8;
+    &mut block[off..off + n * ld]
+}
+
+/// Folds the column-major `m`-row block `a` (columns `ld` apart) into `R` (see [`fold`]).
+fn fold_on(
+    isa: Isa,
+    r: &mut [f64],
+    a: &mut [f64],
+    n: usize,
+    ld: usize,
+    m: usize,
+    triangular: bool,
+) {
+    match isa {
+        Isa::Baseline => fold::<LANES, PANEL, GROUP, _>(Baseline, r, a, n, ld, m, triangular),
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: the kernel exists only where the CPU has AVX-512F; the build enables AVX2 and
+        // FMA.
+        Isa::Avx512(kernel) => unsafe { fold_avx512(kernel, r, a, n, ld, m, triangular) },
+    }
+}
+
+/// The vector loops a fold runs on.
+#[derive(Clone, Copy)]
+enum Isa {
+    /// The build's own: AVX2/FMA on this project's machines, plain loops elsewhere.
+    Baseline,
+    /// Eight lanes, where the CPU has AVX-512F (checked at run time).
+    #[cfg(target_arch = "x86_64")]
+    Avx512(Avx512),
+}
+
+impl Isa {
+    /// The widest the CPU has.
+    fn best() -> Isa {
+        #[cfg(target_arch = "x86_64")]
+        if let Some(kernel) = Avx512::new() {
+            return Isa::Avx512(kernel);
+        }
+        Isa::Baseline
+    }
+}
+
+/// [`fold`] on eight lanes, the whole fold compiled for AVX-512 (its scalar and reflector loops
+/// too).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx2,fma")]
+fn fold_avx512(
+    kernel: Avx512,
+    r: &mut [f64],
+    a: &mut [f64],
+    n: usize,
+    ld: usize,
+    m: usize,
+    triangular: bool,
+) {
+    fold::<8, PANEL, GROUP, _>(kernel, r, a, n, ld, m, triangular);
 }
 
 /// Reflectors per panel. Applied one at a time, each reflector costs two passes over every
@@ -202,38 +209,141 @@ impl StreamedQr {
 const PANEL: usize = 4;
 /// Columns right of a panel taken together, so that each reflector entry loaded serves both.
 const GROUP: usize = 2;
-/// Rows per step of the inner loops (an AVX2 register holds four doubles).
+/// Rows per step of the baseline's inner loops (an AVX2 register holds four doubles).
 const LANES: usize = 4;
+
+/// Folds the column-major `m`-row block `a` into `R` (row-major `n x n`): panels of `P`
+/// reflectors, each built and applied within its panel one by one, then applied to the columns
+/// right of the panel together, `G` at a time, `L` rows per step. `triangular`: the block is
+/// upper triangular (another `R`), so column `j` is zero below row `j` and stays so (each
+/// reflector is a combination of earlier columns), and a panel's reflectors reach only the rows
+/// down to its last column.
+#[inline(always)]
+fn fold<const L: usize, const P: usize, const G: usize, K: Kernel<L>>(
+    kernel: K,
+    r: &mut [f64],
+    a: &mut [f64],
+    n: usize,
+    ld: usize,
+    m: usize,
+    triangular: bool,
+) {
+    for k0 in (0..n).step_by(P) {
+        let nb = P.min(n - k0);
+        let mr = if triangular { m.min(k0 + nb) } else { m };
+        let tau = reflect_panel::<L, P, K>(kernel, r, a, n, ld, mr, k0, nb);
+        if k0 + nb < n {
+            let (head, trailing) = a.split_at_mut((k0 + P) * ld);
+            let v: [&[f64]; P] = std::array::from_fn(|p| &head[(k0 + p) * ld..(k0 + p) * ld + mr]);
+            let panel = Panel {
+                k0,
+                v,
+                tau,
+                gram: panel_gram(kernel, &v),
+            };
+            for (g, cols) in trailing.chunks_mut(G * ld).enumerate() {
+                let j0 = k0 + P + g * G;
+                if cols.len() == G * ld {
+                    panel.apply::<L, G, K>(kernel, r, n, j0, cols, ld, mr);
+                } else {
+                    for (q, col) in cols.chunks_exact_mut(ld).enumerate() {
+                        panel.apply::<L, 1, K>(kernel, r, n, j0 + q, col, ld, mr);
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Builds the reflectors of panel columns `k0..k0 + nb` one by one, each applied to the panel's
+/// later columns at once; returns their `tau` (the block holds their vectors, `R` their rows).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn reflect_panel<const L: usize, const P: usize, K: Kernel<L>>(
+    kernel: K,
+    r: &mut [f64],
+    a: &mut [f64],
+    n: usize,
+    ld: usize,
+    mr: usize,
+    k0: usize,
+    nb: usize,
+) -> [f64; P] {
+    let mut tau = [0.0; P];
+    for p in 0..nb {
+        let k = k0 + p;
+        // The reflector zeroes column k of the block against R[k][k]; rows of R other than k
+        // are untouched (they are zero in column k already).
+        let (head, tail) = a.split_at_mut((k + 1) * ld);
+        let ak = &mut head[k * ld..k * ld + mr];
+        let s = dot(kernel, ak, ak);
+        if s == 0.0 {
+            // No reflector (tau 0); a column whose squares underflow is dropped.
+            ak.fill(0.0);
+            continue;
+        }
+        let rkk = r[k * n + k];
+        let norm = (rkk * rkk + s).sqrt();
+        // alpha = -sign(rkk) norm, so that v0 = rkk - alpha never cancels. The reflector is
+        // scaled to v0 = 1 (block part a_k / v0, entries at most 1 in size), so that
+        // tau = 2 v0^2 / (v0^2 + s) = -v0 / alpha lies in [1, 2] even where the column is
+        // rounding residue near underflow (a block of fewer rows than columns).
+        let alpha = if rkk >= 0.0 { -norm } else { norm };
+        let v0_raw = rkk - alpha;
+        if v0_raw.abs() >= 1e-300 {
+            let inv = 1.0 / v0_raw;
+            ak.iter_mut().for_each(|x| *x *= inv);
+        } else {
+            ak.iter_mut().for_each(|x| *x /= v0_raw);
+        }
+        tau[p] = -v0_raw / alpha;
+        let ak = &*ak;
+        for (jj, aj) in tail.chunks_exact_mut(ld).take(k0 + nb - k - 1).enumerate() {
+            let j = k + 1 + jj;
+            let aj = &mut aj[..mr];
+            let f = tau[p] * (r[k * n + j] + dot(kernel, ak, aj));
+            r[k * n + j] -= f;
+            for (y, x) in aj.iter_mut().zip(ak) {
+                *y -= f * x;
+            }
+        }
+        r[k * n + k] = alpha;
+    }
+    tau
+}
 
 /// The reflectors `H_p = I - tau_p v_p v_p^T` of one panel, as the stacked `[R; block]` sees
 /// them: `v_p` is 1 in row `k0 + p` of `R` and `v[p]` in the block (`tau_p = 0`: no reflector).
-struct Panel<'a> {
+struct Panel<'a, const P: usize> {
     k0: usize,
-    v: [&'a [f64]; PANEL],
-    tau: [f64; PANEL],
+    v: [&'a [f64]; P],
+    tau: [f64; P],
     /// `v_p . v_q` for `q < p` (block parts only: their `R` parts lie in different rows).
-    gram: [[f64; PANEL]; PANEL],
+    gram: [[f64; P]; P],
 }
 
-impl Panel<'_> {
-    /// Applies `H_{PANEL-1} .. H_1 H_0` to the `C` block columns `cols` (each `m` long, of which
-    /// the first `mr` are reached) and to their `R` entries, columns `j0..j0 + C`. With
+impl<const P: usize> Panel<'_, P> {
+    /// Applies `H_{P-1} .. H_1 H_0` to the `C` block columns `cols` (each `m` long, of which the
+    /// first `mr` are reached) and to their `R` entries, columns `j0..j0 + C`. With
     /// `y_p = tau_p v_p . (column after H_0 .. H_{p-1})`, expanded through the Gram entries, all
     /// dot products come first, then one pass subtracts `sum_p y_p v_p`.
-    fn apply<const C: usize>(
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    fn apply<const L: usize, const C: usize, K: Kernel<L>>(
         &self,
+        kernel: K,
         r: &mut [f64],
         n: usize,
         j0: usize,
         cols: &mut [f64],
-        m: usize,
+        ld: usize,
         mr: usize,
     ) {
-        let mut it = cols.chunks_exact_mut(m);
+        let mut it = cols.chunks_exact_mut(ld);
         let mut cols: [&mut [f64]; C] = std::array::from_fn(|_| &mut it.next().unwrap()[..mr]);
-        let w = panel_dots(&self.v, &cols);
-        let mut y = [[0.0; C]; PANEL];
-        for p in 0..PANEL {
+        let w = panel_dots(kernel, &self.v, &cols);
+        let mut y = [[0.0; C]; P];
+        for p in 0..P {
             let rp = &mut r[(self.k0 + p) * n + j0..][..C];
             for q in 0..C {
                 let mut s = rp[q] + w[p][q];
@@ -244,227 +354,104 @@ impl Panel<'_> {
                 rp[q] -= y[p][q];
             }
         }
-        panel_update(&self.v, &y, &mut cols);
+        panel_update(kernel, &self.v, &y, &mut cols);
     }
 }
 
-fn panel_gram(v: &[&[f64]; PANEL]) -> [[f64; PANEL]; PANEL] {
-    let mut g = [[0.0; PANEL]; PANEL];
-    for p in 0..PANEL {
+#[inline(always)]
+fn panel_gram<const L: usize, const P: usize, K: Kernel<L>>(
+    kernel: K,
+    v: &[&[f64]; P],
+) -> [[f64; P]; P] {
+    let mut g = [[0.0; P]; P];
+    for p in 0..P {
         for q in 0..p {
-            g[p][q] = dot(v[p], v[q]);
+            g[p][q] = dot(kernel, v[p], v[q]);
         }
     }
     g
 }
 
-/// `v[p] . c[q]` for every pair, in one pass over the rows (`PANEL * C` independent sums of
-/// [`LANES`] lanes each, the lanes added as `(0 + 2) + (1 + 3)`, then the rows past whole steps).
-fn panel_dots<const C: usize>(v: &[&[f64]; PANEL], c: &[&mut [f64]; C]) -> [[f64; C]; PANEL] {
+/// `v[p] . c[q]` for every pair, in one pass over the rows (`P * C` independent sums of `L`
+/// lanes each, the lanes added pairwise, then the rows past whole steps).
+#[inline(always)]
+fn panel_dots<const L: usize, const P: usize, const C: usize, K: Kernel<L>>(
+    kernel: K,
+    v: &[&[f64]; P],
+    c: &[&mut [f64]; C],
+) -> [[f64; C]; P] {
     let mr = c[0].len();
-    let nt = mr / LANES;
-    let vc: [&[[f64; LANES]]; PANEL] = std::array::from_fn(|p| &v[p].as_chunks().0[..nt]);
-    let cc: [&[[f64; LANES]]; C] = std::array::from_fn(|q| &c[q].as_chunks().0[..nt]);
-    let acc = lanes::dots(&vc, &cc);
-    let mut out = [[0.0; C]; PANEL];
-    for p in 0..PANEL {
+    let nt = mr / L;
+    let vc: [&[[f64; L]]; P] = std::array::from_fn(|p| &v[p].as_chunks().0[..nt]);
+    let cc: [&[[f64; L]]; C] = std::array::from_fn(|q| &c[q].as_chunks().0[..nt]);
+    let acc = kernel.dots(&vc, &cc);
+    let mut out = [[0.0; C]; P];
+    for p in 0..P {
         for q in 0..C {
-            let a = acc[p][q];
-            let tail: f64 = (nt * LANES..mr).map(|i| v[p][i] * c[q][i]).sum();
-            out[p][q] = (a[0] + a[2]) + (a[1] + a[3]) + tail;
+            let tail: f64 = (nt * L..mr).map(|i| v[p][i] * c[q][i]).sum();
+            out[p][q] = lane_sum(acc[p][q]) + tail;
         }
     }
     out
 }
 
 /// `c[q] -= sum_p y[p][q] v[p]`, in one pass over the rows (each entry's terms in order of `p`).
-fn panel_update<const C: usize>(
-    v: &[&[f64]; PANEL],
-    y: &[[f64; C]; PANEL],
+#[inline(always)]
+fn panel_update<const L: usize, const P: usize, const C: usize, K: Kernel<L>>(
+    kernel: K,
+    v: &[&[f64]; P],
+    y: &[[f64; C]; P],
     c: &mut [&mut [f64]; C],
 ) {
     use crate::model::kinematics::fma;
     let mr = c[0].len();
-    let nt = mr / LANES;
-    let vc: [&[[f64; LANES]]; PANEL] = std::array::from_fn(|p| &v[p].as_chunks().0[..nt]);
-    let neg_y: [[f64; C]; PANEL] = y.map(|row| row.map(|x| -x));
+    let nt = mr / L;
+    let vc: [&[[f64; L]]; P] = std::array::from_fn(|p| &v[p].as_chunks().0[..nt]);
+    let neg_y: [[f64; C]; P] = y.map(|row| row.map(|x| -x));
     {
-        let mut cc: [&mut [[f64; LANES]]; C] =
-            c.each_mut().map(|col| &mut col.as_chunks_mut().0[..nt]);
-        lanes::update(&vc, &neg_y, &mut cc);
+        let mut cc: [&mut [[f64; L]]; C] = c.each_mut().map(|col| &mut col.as_chunks_mut().0[..nt]);
+        kernel.update(&vc, &neg_y, &mut cc);
     }
     for q in 0..C {
-        for i in nt * LANES..mr {
-            for p in 0..PANEL {
+        for i in nt * L..mr {
+            for p in 0..P {
                 c[q][i] = fma(neg_y[p][q], v[p][i], c[q][i]);
             }
         }
     }
 }
 
-/// The two inner loops of a panel, on whole steps of [`LANES`] rows: AVX2/FMA registers where the
-/// build targets them (the compiler does not keep the `PANEL x GROUP` sums of plain loops in
-/// registers), plain loops elsewhere. Both give the same bits (each lane one fused chain).
-#[cfg(all(
-    target_arch = "x86_64",
-    target_feature = "avx2",
-    target_feature = "fma"
-))]
-use avx2 as lanes;
-#[cfg(not(all(
-    target_arch = "x86_64",
-    target_feature = "avx2",
-    target_feature = "fma"
-)))]
-use portable as lanes;
-
-#[cfg(all(
-    target_arch = "x86_64",
-    target_feature = "avx2",
-    target_feature = "fma"
-))]
-mod avx2 {
-    use super::{LANES, PANEL};
-    use std::arch::x86_64::{
-        __m256d, _mm256_fmadd_pd, _mm256_loadu_pd, _mm256_set1_pd, _mm256_storeu_pd,
-    };
-
-    #[inline(always)]
-    fn load(x: &[f64; LANES]) -> __m256d {
-        // SAFETY: reads four f64 from a four-f64 array; the build enables AVX.
-        unsafe { _mm256_loadu_pd(x.as_ptr()) }
-    }
-
-    #[inline(always)]
-    fn store(x: &mut [f64; LANES], value: __m256d) {
-        // SAFETY: writes four f64 into a four-f64 array; the build enables AVX.
-        unsafe { _mm256_storeu_pd(x.as_mut_ptr(), value) }
-    }
-
-    /// `a * b + c`, one rounding per lane.
-    #[inline(always)]
-    fn fmadd(a: __m256d, b: __m256d, c: __m256d) -> __m256d {
-        // SAFETY: the build enables FMA.
-        unsafe { _mm256_fmadd_pd(a, b, c) }
-    }
-
-    #[inline(always)]
-    fn splat(x: f64) -> __m256d {
-        // SAFETY: the build enables AVX.
-        unsafe { _mm256_set1_pd(x) }
-    }
-
-    /// Lane sums of `v[p] . c[q]` (every slice the same length).
-    #[inline(always)]
-    pub(super) fn dots<const C: usize>(
-        v: &[&[[f64; LANES]]; PANEL],
-        c: &[&[[f64; LANES]]; C],
-    ) -> [[[f64; LANES]; C]; PANEL] {
-        let nt = c[0].len();
-        let mut acc = [[splat(0.0); C]; PANEL];
-        for t in 0..nt {
-            let x: [__m256d; C] = std::array::from_fn(|q| load(&c[q][t]));
-            for p in 0..PANEL {
-                let u = load(&v[p][t]);
-                for q in 0..C {
-                    acc[p][q] = fmadd(u, x[q], acc[p][q]);
-                }
+/// `rows` (row-major, `n` entries each) into `block` column-major (columns `ld` apart), a tile
+/// of rows at a time so that each column receives a whole cache line (row by row, every write is
+/// a cache and TLB miss); the tile's rows are fixed in number, so that the compiler unrolls them.
+pub(super) fn transpose(rows: &[f64], n: usize, ld: usize, block: &mut [f64]) {
+    const TILE: usize = 8;
+    let mut tiles = rows.chunks_exact(TILE * n);
+    for (t, tile) in tiles.by_ref().enumerate() {
+        let i0 = t * TILE;
+        let src: [&[f64]; TILE] = std::array::from_fn(|r| &tile[r * n..(r + 1) * n]);
+        for (j, col) in block.chunks_exact_mut(ld).enumerate() {
+            let dst: &mut [f64; TILE] = (&mut col[i0..i0 + TILE]).try_into().expect("tile");
+            for r in 0..TILE {
+                dst[r] = src[r][j];
             }
         }
-        let mut out = [[[0.0; LANES]; C]; PANEL];
-        for p in 0..PANEL {
-            for q in 0..C {
-                store(&mut out[p][q], acc[p][q]);
-            }
-        }
-        out
     }
-
-    /// `c[q] += sum_p neg_y[p][q] v[p]`, the terms in order of `p`.
-    #[inline(always)]
-    pub(super) fn update<const C: usize>(
-        v: &[&[[f64; LANES]]; PANEL],
-        neg_y: &[[f64; C]; PANEL],
-        c: &mut [&mut [[f64; LANES]]; C],
-    ) {
-        let nt = v[0].len();
-        let y: [[__m256d; C]; PANEL] = neg_y.map(|row| row.map(splat));
-        for t in 0..nt {
-            let u: [__m256d; PANEL] = std::array::from_fn(|p| load(&v[p][t]));
-            for q in 0..C {
-                let mut x = load(&c[q][t]);
-                for p in 0..PANEL {
-                    x = fmadd(y[p][q], u[p], x);
-                }
-                store(&mut c[q][t], x);
-            }
+    let i0 = rows.len() / n / TILE * TILE;
+    for (i, row) in tiles.remainder().chunks_exact(n).enumerate() {
+        for (j, &x) in row.iter().enumerate() {
+            block[j * ld + i0 + i] = x;
         }
     }
 }
 
-#[cfg_attr(
-    all(
-        target_arch = "x86_64",
-        target_feature = "avx2",
-        target_feature = "fma"
-    ),
-    cfg(test)
-)]
-mod portable {
-    use super::{LANES, PANEL};
-    use crate::model::kinematics::fma;
-
-    /// Lane sums of `v[p] . c[q]` (every slice the same length).
-    pub(super) fn dots<const C: usize>(
-        v: &[&[[f64; LANES]]; PANEL],
-        c: &[&[[f64; LANES]]; C],
-    ) -> [[[f64; LANES]; C]; PANEL] {
-        let mut acc = [[[0.0; LANES]; C]; PANEL];
-        for t in 0..c[0].len() {
-            for p in 0..PANEL {
-                for q in 0..C {
-                    for l in 0..LANES {
-                        acc[p][q][l] = fma(v[p][t][l], c[q][t][l], acc[p][q][l]);
-                    }
-                }
-            }
-        }
-        acc
-    }
-
-    /// `c[q] += sum_p neg_y[p][q] v[p]`, the terms in order of `p`.
-    pub(super) fn update<const C: usize>(
-        v: &[&[[f64; LANES]]; PANEL],
-        neg_y: &[[f64; C]; PANEL],
-        c: &mut [&mut [[f64; LANES]]; C],
-    ) {
-        for t in 0..v[0].len() {
-            for q in 0..C {
-                for p in 0..PANEL {
-                    for l in 0..LANES {
-                        c[q][t][l] = fma(neg_y[p][q], v[p][t][l], c[q][t][l]);
-                    }
-                }
-            }
-        }
-    }
-}
-
-/// `x . y` in eight independent sums, so that the compiler can use SIMD lanes (a single running
-/// sum is a chain of dependent additions it may not reorder).
-#[inline]
-fn dot(x: &[f64], y: &[f64]) -> f64 {
-    const L: usize = 8;
-    let mut acc = [0.0f64; L];
-    let (xs, xt) = x.split_at(x.len() / L * L);
-    let (ys, yt) = y.split_at(xs.len());
-    for (a, b) in xs.chunks_exact(L).zip(ys.chunks_exact(L)) {
-        for l in 0..L {
-            acc[l] = crate::model::kinematics::fma(a[l], b[l], acc[l]);
-        }
-    }
+/// `x . y`: whole steps of `L` rows in the kernel's interleaved sums, then the rest.
+#[inline(always)]
+fn dot<const L: usize, K: Kernel<L>>(kernel: K, x: &[f64], y: &[f64]) -> f64 {
+    let (xs, xt) = x.as_chunks::<L>();
+    let (ys, yt) = y.as_chunks::<L>();
     let tail: f64 = xt.iter().zip(yt).map(|(a, b)| a * b).sum();
-    (acc[0] + acc[4]) + (acc[1] + acc[5]) + (acc[2] + acc[6]) + (acc[3] + acc[7]) + tail
+    lane_sum(kernel.dot(xs, ys)) + tail
 }
 
 #[cfg(test)]
@@ -668,33 +655,5 @@ mod tests {
         assert!((rm.transpose() * &rm - rf.transpose() * &rf).amax() < 1e-15 * scale);
         assert_eq!(merged.n_rows(), 700);
         assert!(gram_error(&a, &rm) < 1e-14);
-    }
-
-    #[cfg(all(
-        target_arch = "x86_64",
-        target_feature = "avx2",
-        target_feature = "fma"
-    ))]
-    #[test]
-    fn simd_loops_give_the_bits_of_the_plain_loops() {
-        let mut rng = ChaCha8Rng::seed_from_u64(4);
-        let mut draw = |len: usize| -> Vec<[f64; LANES]> {
-            (0..len)
-                .map(|_| std::array::from_fn(|_| rng.random_range(-1.0..1.0)))
-                .collect()
-        };
-        let v: Vec<Vec<[f64; LANES]>> = (0..PANEL).map(|_| draw(37)).collect();
-        let v: [&[[f64; LANES]]; PANEL] = std::array::from_fn(|p| &v[p][..]);
-        let (c0, c1) = (draw(37), draw(37));
-        assert_eq!(
-            avx2::dots(&v, &[&c0[..], &c1[..]]),
-            portable::dots(&v, &[&c0[..], &c1[..]])
-        );
-        assert_eq!(avx2::dots(&v, &[&c1[..]]), portable::dots(&v, &[&c1[..]]));
-        let neg_y = [[0.5, -2.0], [1.5, 3.0], [-0.25, 7.0], [1e-3, -1e3]];
-        let (mut s0, mut s1, mut p0, mut p1) = (c0.clone(), c1.clone(), c0, c1);
-        avx2::update(&v, &neg_y, &mut [&mut s0[..], &mut s1[..]]);
-        portable::update(&v, &neg_y, &mut [&mut p0[..], &mut p1[..]]);
-        assert_eq!((s0, s1), (p0, p1));
     }
 }
