@@ -583,18 +583,14 @@ mod tests {
     fn blocked_kernel_matches_a_plain_householder_qr_on_hard_columns() {
         // The PUMA's 54 columns and an odd count (a part panel, one column left over in the
         // pairs); uneven blocks (fewer rows than columns, rows not in whole SIMD steps), merged.
-        for (m, n, seed) in [(3001, 54, 1), (1300, 13, 2)] {
+        // Both the build's loops and the CPU's widest.
+        let cases = [(3001, 54, 1), (1300, 13, 2)];
+        for ((m, n, seed), isa) in cases
+            .into_iter()
+            .flat_map(|case| [(case, Isa::Baseline), (case, Isa::best())])
+        {
             let a = hard_matrix(m, n, seed);
-            let rows: Vec<f64> = (0..m)
-                .flat_map(|i| a.row(i).iter().copied().collect::<Vec<_>>())
-                .collect();
-            let mut qr = StreamedQr::new(n);
-            let cuts = [0, 3, 10, 10 + m / 3, 2 * m / 3 + 1, m];
-            for w in cuts.windows(2) {
-                let mut part = StreamedQr::new(n);
-                part.add_rows(&rows[w[0] * n..w[1] * n]);
-                qr.merge(&part);
-            }
+            let qr = factor_in_parts(&a, isa);
             assert_eq!(qr.n_rows(), m);
             let r = qr.r();
             let r_ref = reference_r(&a);
@@ -655,5 +651,70 @@ mod tests {
         assert!((rm.transpose() * &rm - rf.transpose() * &rf).amax() < 1e-15 * scale);
         assert_eq!(merged.n_rows(), 700);
         assert!(gram_error(&a, &rm) < 1e-14);
+    }
+
+    /// Factors `a` as the callers feed it: parts of uneven size (fewer rows than columns, rows
+    /// not in whole SIMD steps), each folded fresh, then merged in order.
+    fn factor_in_parts(a: &DMatrix<f64>, isa: Isa) -> StreamedQr {
+        let (m, n) = a.shape();
+        let rows: Vec<f64> = (0..m)
+            .flat_map(|i| a.row(i).iter().copied().collect::<Vec<_>>())
+            .collect();
+        let mut qr = StreamedQr::new(n);
+        let cuts = [0, 3, 10, 10 + m / 3, 2 * m / 3 + 1, m];
+        for w in cuts.windows(2) {
+            let mut part = StreamedQr::new(n);
+            part.add_rows_on(&rows[w[0] * n..w[1] * n], isa);
+            qr.merge_on(&part, isa);
+        }
+        qr
+    }
+
+    /// The AVX-512 loops sum in other orders than the baseline's, so the two `R` differ by
+    /// rounding. Rows above the first exact redundancy are unique, and equal to rounding; the
+    /// rows from there on are built from rounding residue (any orthogonal mix of them is as
+    /// good), so only their Gram matrix is compared, through all of `R^T R`.
+    #[test]
+    fn avx512_path_gives_the_r_of_the_baseline_path() {
+        if !matches!(Isa::best(), Isa::Avx512(_)) {
+            eprintln!("skipped: this CPU has no AVX-512F, so there is no AVX-512 path to compare");
+            return;
+        }
+        // The last: fewer rows than columns in every part and in all.
+        for (m, n, seed) in [(3001, 54, 1), (1300, 13, 2), (45, 54, 5)] {
+            let a = hard_matrix(m, n, seed);
+            let (wide, narrow) = (
+                factor_in_parts(&a, Isa::best()),
+                factor_in_parts(&a, Isa::Baseline),
+            );
+            assert_eq!(wide.n_rows(), narrow.n_rows());
+            let norms: Vec<f64> = a.column_iter().map(|c| c.norm()).collect();
+            let redundant = (0..n)
+                .find(|&k| norms[k] > 0.0 && narrow.r_entry(k, k).abs() < 1e-8 * norms[k])
+                .unwrap_or(n);
+            assert!(
+                redundant > 6 && redundant < n,
+                "{m} x {n}: first redundancy {redundant}"
+            );
+            for i in 0..redundant {
+                for j in i..n {
+                    let d = (wide.r_entry(i, j) - narrow.r_entry(i, j)).abs();
+                    assert!(d <= 1e-12 * norms[j], "{m} x {n}, ({i}, {j}): {d:e}");
+                }
+            }
+            let (gw, gn) = (
+                wide.r().transpose() * wide.r(),
+                narrow.r().transpose() * narrow.r(),
+            );
+            for i in 0..n {
+                for j in 0..n {
+                    let d = (gw[(i, j)] - gn[(i, j)]).abs();
+                    assert!(
+                        d <= 1e-12 * norms[i] * norms[j],
+                        "{m} x {n}, gram ({i}, {j})"
+                    );
+                }
+            }
+        }
     }
 }

@@ -428,6 +428,7 @@ mod tests {
     use rand_chacha::ChaCha8Rng;
 
     /// A kernel against the plain loops of its width, bit for bit, for one and two columns.
+    #[inline(always)]
     fn check_bits<const L: usize>(kernel: impl Kernel<L>) {
         const P: usize = 4;
         let mut rng = ChaCha8Rng::seed_from_u64(4);
@@ -449,6 +450,13 @@ mod tests {
         kernel.update(&v, &neg_y, &mut [&mut s0[..], &mut s1[..]]);
         Portable.update(&v, &neg_y, &mut [&mut p0[..], &mut p1[..]]);
         assert_eq!((s0, s1), (p0, p1));
+        // Whole and part rounds of the interleaved sums.
+        for len in [37, 36, 3] {
+            assert_eq!(
+                kernel.dot(&v[0][..len], &v[1][..len]),
+                Portable.dot(&v[0][..len], &v[1][..len])
+            );
+        }
     }
 
     #[cfg(all(
@@ -476,6 +484,30 @@ mod tests {
     #[target_feature(enable = "avx512f,avx2,fma")]
     fn check_avx512(kernel: avx512::Avx512) {
         check_bits(kernel);
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn avx512_transpose_equals_the_plain_one() {
+        let Some(kernel) = avx512::Avx512::new() else {
+            eprintln!("skipped: this CPU has no AVX-512F");
+            return;
+        };
+        // Whole tiles and part ones in both directions; columns `ld` apart with padding.
+        for (m, n) in [(37usize, 54), (16, 13), (5, 8), (3, 3)] {
+            let rows: Vec<f64> = (0..m * n).map(|x| x as f64).collect();
+            let ld = m.next_multiple_of(8) + 8;
+            let (mut wide, mut plain) = (vec![-1.0; n * ld], vec![-1.0; n * ld]);
+            // SAFETY: the kernel exists only where the CPU has AVX-512F.
+            unsafe { avx512::transpose(kernel, &rows, n, ld, &mut wide) };
+            crate::solve::qr::transpose(&rows, n, ld, &mut plain);
+            assert_eq!(wide, plain, "{m} x {n}");
+            for i in 0..m {
+                for j in 0..n {
+                    assert_eq!(plain[j * ld + i], rows[i * n + j]);
+                }
+            }
+        }
     }
 
     #[test]
