@@ -134,7 +134,7 @@ impl StreamedQr {
 /// that far apart share one set of the L1 cache, which holds only a few of them).
 fn column_stride(m: usize) -> usize {
     let ld = m.next_multiple_of(8);
-    if ld % 512 == 0 { ld + 8 } else { ld }
+    if ld.is_multiple_of(512) { ld + 8 } else { ld }
 }
 
 /// The scratch as `n` columns of `ld` entries, the first on a 64-byte boundary (a vector load
