@@ -88,7 +88,7 @@ impl StreamedQr {
         let ld = column_stride(m);
         let a = columns(&mut self.block, n, ld);
         match isa {
-            Isa::Baseline => transpose(rows, n, ld, a),
+            Isa::Baseline => qr_simd::transpose(rows, n, ld, a),
             // SAFETY: the kernel exists only where the CPU has AVX-512F.
             #[cfg(target_arch = "x86_64")]
             Isa::Avx512(kernel) => unsafe { qr_simd::avx512::transpose(kernel, rows, n, ld, a) },
@@ -417,30 +417,6 @@ fn panel_update<const L: usize, const P: usize, const C: usize, K: Kernel<L>>(
             for p in 0..P {
                 c[q][i] = fma(neg_y[p][q], v[p][i], c[q][i]);
             }
-        }
-    }
-}
-
-/// `rows` (row-major, `n` entries each) into `block` column-major (columns `ld` apart), a tile
-/// of rows at a time so that each column receives a whole cache line (row by row, every write is
-/// a cache and TLB miss); the tile's rows are fixed in number, so that the compiler unrolls them.
-pub(super) fn transpose(rows: &[f64], n: usize, ld: usize, block: &mut [f64]) {
-    const TILE: usize = 8;
-    let mut tiles = rows.chunks_exact(TILE * n);
-    for (t, tile) in tiles.by_ref().enumerate() {
-        let i0 = t * TILE;
-        let src: [&[f64]; TILE] = std::array::from_fn(|r| &tile[r * n..(r + 1) * n]);
-        for (j, col) in block.chunks_exact_mut(ld).enumerate() {
-            let dst: &mut [f64; TILE] = (&mut col[i0..i0 + TILE]).try_into().expect("tile");
-            for r in 0..TILE {
-                dst[r] = src[r][j];
-            }
-        }
-    }
-    let i0 = rows.len() / n / TILE * TILE;
-    for (i, row) in tiles.remainder().chunks_exact(n).enumerate() {
-        for (j, &x) in row.iter().enumerate() {
-            block[j * ld + i0 + i] = x;
         }
     }
 }

@@ -1,8 +1,9 @@
-//! The two inner loops of the streamed QR's panels ([`super::qr`]), on whole steps of `L` rows:
+//! The two inner loops of the streamed QR's panels (`solve::qr`), on whole steps of `L` rows:
 //! AVX-512 (8 lanes, chosen at run time where the CPU has it), AVX2/FMA (4 lanes, where the build
 //! targets them) and plain loops (other targets, and the tests' reference). The compiler does not
 //! keep the `P x C` sums of plain loops in registers. Each version gives the bits of the plain
-//! loops of its width (each lane one fused chain, the terms in the same order).
+//! loops of its width (each lane one fused chain, the terms in the same order). Also the
+//! transpose of a block of rows into the columns the panels run on, plain and on AVX-512.
 
 /// `P` reflectors against `C` columns, `L` rows per step.
 pub(super) trait Kernel<const L: usize>: Copy {
@@ -113,6 +114,30 @@ impl<const L: usize> Kernel<L> for Portable {
     target_feature = "fma"
 )))]
 pub(super) use Portable as Baseline;
+/// `rows` (row-major, `n` entries each) into `block` column-major (columns `ld` apart), a tile
+/// of rows at a time so that each column receives a whole cache line (row by row, every write is
+/// a cache and TLB miss); the tile's rows are fixed in number, so that the compiler unrolls them.
+pub(super) fn transpose(rows: &[f64], n: usize, ld: usize, block: &mut [f64]) {
+    const TILE: usize = 8;
+    let mut tiles = rows.chunks_exact(TILE * n);
+    for (t, tile) in tiles.by_ref().enumerate() {
+        let i0 = t * TILE;
+        let src: [&[f64]; TILE] = std::array::from_fn(|r| &tile[r * n..(r + 1) * n]);
+        for (j, col) in block.chunks_exact_mut(ld).enumerate() {
+            let dst: &mut [f64; TILE] = (&mut col[i0..i0 + TILE]).try_into().expect("tile");
+            for r in 0..TILE {
+                dst[r] = src[r][j];
+            }
+        }
+    }
+    let i0 = rows.len() / n / TILE * TILE;
+    for (i, row) in tiles.remainder().chunks_exact(n).enumerate() {
+        for (j, &x) in row.iter().enumerate() {
+            block[j * ld + i0 + i] = x;
+        }
+    }
+}
+
 /// The build's own vector loops: AVX2/FMA where it targets them, plain loops elsewhere.
 #[cfg(all(
     target_arch = "x86_64",
@@ -349,7 +374,7 @@ pub(super) mod avx512 {
         }
     }
 
-    /// The streamed QR's transpose ([`crate::solve::qr::transpose`]) on 8 x 8 tiles, each
+    /// [`super::transpose`] on 8 x 8 tiles, each
     /// loaded as eight rows and stored as eight columns (whole cache lines both ways); the
     /// columns and rows past whole tiles one by one.
     #[target_feature(enable = "avx512f")]
@@ -381,7 +406,7 @@ pub(super) mod avx512 {
                 }
             }
         }
-        super::super::qr::transpose(&rows[whole * n..], n, ld, &mut block[whole..]);
+        super::transpose(&rows[whole * n..], n, ld, &mut block[whole..]);
     }
 
     /// Rows `r[i]` (entries `j`) to columns (entries `i`): pairs of rows interleaved, then
@@ -500,7 +525,7 @@ mod tests {
             let (mut wide, mut plain) = (vec![-1.0; n * ld], vec![-1.0; n * ld]);
             // SAFETY: the kernel exists only where the CPU has AVX-512F.
             unsafe { avx512::transpose(kernel, &rows, n, ld, &mut wide) };
-            crate::solve::qr::transpose(&rows, n, ld, &mut plain);
+            transpose(&rows, n, ld, &mut plain);
             assert_eq!(wide, plain, "{m} x {n}");
             for i in 0..m {
                 for j in 0..n {
