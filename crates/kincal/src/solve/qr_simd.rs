@@ -449,12 +449,13 @@ pub(super) mod avx512 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use rand::{RngExt, SeedableRng};
-    use rand_chacha::ChaCha8Rng;
 
     /// A kernel against the plain loops of its width, bit for bit, for one and two columns.
+    #[cfg(target_feature = "fma")]
     #[inline(always)]
     fn check_bits<const L: usize>(kernel: impl Kernel<L>) {
+        use rand::{RngExt, SeedableRng};
+        use rand_chacha::ChaCha8Rng;
         const P: usize = 4;
         let mut rng = ChaCha8Rng::seed_from_u64(4);
         let mut draw = |len: usize| -> Vec<[f64; L]> {
@@ -494,7 +495,8 @@ mod tests {
         check_bits(avx2::Avx2);
     }
 
-    #[cfg(target_arch = "x86_64")]
+    // The plain loops fuse only where the build has FMA (a build without it rounds twice).
+    #[cfg(all(target_arch = "x86_64", target_feature = "fma"))]
     #[test]
     fn avx512_loops_give_the_bits_of_the_plain_loops() {
         let Some(kernel) = avx512::Avx512::new() else {
@@ -505,7 +507,7 @@ mod tests {
         unsafe { check_avx512(kernel) };
     }
 
-    #[cfg(target_arch = "x86_64")]
+    #[cfg(all(target_arch = "x86_64", target_feature = "fma"))]
     #[target_feature(enable = "avx512f,avx2,fma")]
     fn check_avx512(kernel: avx512::Avx512) {
         check_bits(kernel);
