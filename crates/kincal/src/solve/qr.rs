@@ -78,6 +78,7 @@ impl StreamedQr {
         self.add_rows_on(rows, Isa::best());
     }
 
+    /// [`StreamedQr::add_rows`] on the given loops (the tests compare them).
     fn add_rows_on(&mut self, rows: &[f64], isa: Isa) {
         let n = self.n_cols;
         if n == 0 || rows.is_empty() {
@@ -111,6 +112,7 @@ impl StreamedQr {
         self.merge_on(other, Isa::best());
     }
 
+    /// [`StreamedQr::merge`] on the given loops.
     fn merge_on(&mut self, other: &StreamedQr, isa: Isa) {
         let n = self.n_cols;
         assert_eq!(n, other.n_cols, "column count");
@@ -161,8 +163,7 @@ fn fold_on(
     match isa {
         Isa::Baseline => fold::<LANES, PANEL, GROUP, _>(Baseline, r, a, n, ld, m, triangular),
         #[cfg(target_arch = "x86_64")]
-        // SAFETY: the kernel exists only where the CPU has AVX-512F; the build enables AVX2 and
-        // FMA.
+        // SAFETY: the kernel exists only where the CPU has AVX-512F, AVX2 and FMA.
         Isa::Avx512(kernel) => unsafe { fold_avx512(kernel, r, a, n, ld, m, triangular) },
     }
 }
@@ -188,8 +189,7 @@ impl Isa {
     }
 }
 
-/// [`fold`] on eight lanes, the whole fold compiled for AVX-512 (its scalar and reflector loops
-/// too).
+/// [`fold`] on eight lanes, the whole fold compiled for AVX-512 (its reflector loops too).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx2,fma")]
 fn fold_avx512(

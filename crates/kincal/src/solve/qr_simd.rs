@@ -264,14 +264,18 @@ pub(super) mod avx512 {
         _mm512_storeu_pd, _mm512_unpackhi_pd, _mm512_unpacklo_pd,
     };
 
-    /// Eight lanes. A value proves that the CPU has AVX-512F: only [`Avx512::new`] makes one.
+    /// Eight lanes. A value proves that the CPU has AVX-512F, AVX2 and FMA: only
+    /// [`Avx512::new`] makes one.
     #[derive(Clone, Copy)]
     pub(in crate::solve) struct Avx512(());
 
     impl Avx512 {
-        /// The kernel, where the CPU has AVX-512F (checked at run time).
+        /// The kernel, where the CPU has AVX-512F, AVX2 and FMA (checked at run time).
         pub(in crate::solve) fn new() -> Option<Avx512> {
-            std::is_x86_feature_detected!("avx512f").then_some(Avx512(()))
+            let has = std::is_x86_feature_detected!("avx512f")
+                && std::is_x86_feature_detected!("avx2")
+                && std::is_x86_feature_detected!("fma");
+            has.then_some(Avx512(()))
         }
     }
 
