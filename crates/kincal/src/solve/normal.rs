@@ -382,6 +382,8 @@ fn task_with_factor(
         residuals: Vec::new(),
         bar_sums: vec![0.0; bar_columns(problem) * np],
     };
+    // A block's rows are evaluated into one buffer (padded, `w` apart), chunk by chunk: each
+    // chunk feeds the normal equations, the whole block the factor, without a copy.
     let mut block_rows = std::mem::take(&mut buf.block_rows);
     for block_start in task.clone().step_by(block) {
         let block_end = (block_start + block).min(task.end);
@@ -391,19 +393,20 @@ fn task_with_factor(
         for start in (block_start..block_end).step_by(CHUNK_READINGS) {
             let end = (start + CHUNK_READINGS).min(block_end);
             buf.residuals.clear();
-            buf.jacobian.clear();
+            let first = block_rows.len();
             problem.evaluate_rows_strided(
                 chain,
                 &mut buf.ws,
                 params,
                 start..end,
                 &mut buf.residuals,
-                Some(&mut buf.jacobian),
+                Some(&mut block_rows),
                 w,
             );
-            finite &= buf.jacobian.iter().all(|v| v.is_finite());
+            let jacobian = &mut block_rows[first..];
+            finite &= jacobian.iter().all(|v| v.is_finite());
             sums.residuals.extend_from_slice(&buf.residuals);
-            add_bar_rows(problem, start..end, &buf.jacobian, w, &mut sums.bar_sums);
+            add_bar_rows(problem, start..end, jacobian, w, &mut sums.bar_sums);
             // Each reading's rho enters the chunk's sum (the normal equations) and the block's
             // (the factor), each in reading order.
             let mut chunk_rho = 0.0;
@@ -412,7 +415,7 @@ fn task_with_factor(
                 let d = problem.data.reading(i).observation.dim();
                 let rho = loss.correct_block(
                     &mut buf.residuals[row..row + d],
-                    &mut buf.jacobian[row * w..(row + d) * w],
+                    &mut jacobian[row * w..(row + d) * w],
                     w,
                 );
                 chunk_rho += rho;
@@ -421,11 +424,8 @@ fn task_with_factor(
             }
             sums.cost += 0.5 * chunk_rho;
             sums.n_residuals += buf.residuals.len();
-            for r in buf.jacobian.chunks_exact(w) {
-                block_rows.extend_from_slice(&r[..np]);
-            }
             add_padded_chunk(
-                &buf.jacobian,
+                jacobian,
                 &buf.residuals,
                 w,
                 np,
@@ -435,7 +435,7 @@ fn task_with_factor(
         }
         if let (Some(blocks), true) = (&mut sums.blocks, finite) {
             let mut part = StreamedQr::new(np);
-            part.add_rows_using(&block_rows, &mut buf.qr_scratch);
+            part.add_strided_rows_using(&block_rows, w, &mut buf.qr_scratch);
             blocks.push((part, 0.5 * block_rho));
         } else {
             sums.blocks = None;

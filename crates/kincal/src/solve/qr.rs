@@ -75,24 +75,32 @@ impl StreamedQr {
     /// Folds in `rows`, row-major with `n_cols` entries per row. Panics if the length is not a
     /// multiple of `n_cols` (a caller's bug, not bad data).
     pub fn add_rows(&mut self, rows: &[f64]) {
-        self.add_rows_on(rows, Isa::best());
+        self.add_rows_on(rows, self.n_cols, Isa::best());
     }
 
-    /// [`StreamedQr::add_rows`] on the given loops (the tests compare them).
-    fn add_rows_on(&mut self, rows: &[f64], isa: Isa) {
+    /// [`StreamedQr::add_rows`] on the given loops (the tests compare them), the rows `stride`
+    /// apart (their first `n_cols` entries used).
+    fn add_rows_on(&mut self, rows: &[f64], stride: usize, isa: Isa) {
         let n = self.n_cols;
         if n == 0 || rows.is_empty() {
             return;
         }
-        assert_eq!(rows.len() % n, 0, "rows must have {n} entries each");
-        let m = rows.len() / n;
+        assert!(stride >= n, "a row stride of {stride} for {n} columns");
+        assert_eq!(
+            rows.len() % stride,
+            0,
+            "rows must have {stride} entries each"
+        );
+        let m = rows.len() / stride;
         let ld = column_stride(m);
         let a = columns(&mut self.block, n, ld);
         match isa {
-            Isa::Baseline => qr_simd::transpose(rows, n, ld, a),
+            Isa::Baseline => qr_simd::transpose(rows, n, stride, ld, a),
             // SAFETY: the kernel exists only where the CPU has AVX-512F.
             #[cfg(target_arch = "x86_64")]
-            Isa::Avx512(kernel) => unsafe { qr_simd::avx512::transpose(kernel, rows, n, ld, a) },
+            Isa::Avx512(kernel) => unsafe {
+                qr_simd::avx512::transpose(kernel, rows, n, stride, ld, a)
+            },
         }
         self.n_rows += m;
         fold_on(isa, &mut self.r, a, n, ld, m, false);
@@ -101,8 +109,14 @@ impl StreamedQr {
     /// [`StreamedQr::add_rows`] with the caller's scratch for the block (about
     /// `rows.len() * 8` bytes, reused across many small factorisations, which then hold none).
     pub fn add_rows_using(&mut self, rows: &[f64], scratch: &mut Vec<f64>) {
+        self.add_strided_rows_using(rows, self.n_cols, scratch);
+    }
+
+    /// [`StreamedQr::add_rows_using`] on rows `stride >= n_cols` apart, of which the first
+    /// `n_cols` entries are the row (a padded layout read in place).
+    pub fn add_strided_rows_using(&mut self, rows: &[f64], stride: usize, scratch: &mut Vec<f64>) {
         std::mem::swap(&mut self.block, scratch);
-        self.add_rows(rows);
+        self.add_rows_on(rows, stride, Isa::best());
         std::mem::swap(&mut self.block, scratch);
     }
 
@@ -607,6 +621,28 @@ mod tests {
         }
     }
 
+    /// Rows read in place from a padded layout give the bits of the same rows packed.
+    #[test]
+    fn strided_rows_give_the_bits_of_packed_rows() {
+        let (m, n, stride) = (1000, 54, 56);
+        let a = hard_matrix(m, n, 9);
+        let packed: Vec<f64> = (0..m)
+            .flat_map(|i| (0..n).map(move |j| (i, j)))
+            .map(|(i, j)| a[(i, j)])
+            .collect();
+        let mut padded = vec![7.0; m * stride];
+        for i in 0..m {
+            padded[i * stride..i * stride + n].copy_from_slice(&packed[i * n..(i + 1) * n]);
+        }
+        let mut one = StreamedQr::new(n);
+        one.add_rows(&packed);
+        let mut two = StreamedQr::new(n);
+        two.add_strided_rows_using(&padded, stride, &mut Vec::new());
+        let bits = |q: &StreamedQr| q.r.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&one), bits(&two));
+        assert_eq!(one.n_rows(), two.n_rows());
+    }
+
     #[test]
     fn triangular_merge_equals_folding_the_rows() {
         let n = 54;
@@ -640,7 +676,7 @@ mod tests {
         let cuts = [0, 3, 10, 10 + m / 3, 2 * m / 3 + 1, m];
         for w in cuts.windows(2) {
             let mut part = StreamedQr::new(n);
-            part.add_rows_on(&rows[w[0] * n..w[1] * n], isa);
+            part.add_rows_on(&rows[w[0] * n..w[1] * n], n, isa);
             qr.merge_on(&part, isa);
         }
         qr

@@ -117,22 +117,22 @@ pub(super) use Portable as Baseline;
 /// `rows` (row-major, `n` entries each) into `block` column-major (columns `ld` apart), a tile
 /// of rows at a time so that each column receives a whole cache line (row by row, every write is
 /// a cache and TLB miss); the tile's rows are fixed in number, so that the compiler unrolls them.
-pub(super) fn transpose(rows: &[f64], n: usize, ld: usize, block: &mut [f64]) {
+pub(super) fn transpose(rows: &[f64], n: usize, stride: usize, ld: usize, block: &mut [f64]) {
     const TILE: usize = 8;
-    let mut tiles = rows.chunks_exact(TILE * n);
+    let mut tiles = rows.chunks_exact(TILE * stride);
     for (t, tile) in tiles.by_ref().enumerate() {
         let i0 = t * TILE;
-        let src: [&[f64]; TILE] = std::array::from_fn(|r| &tile[r * n..(r + 1) * n]);
-        for (j, col) in block.chunks_exact_mut(ld).enumerate() {
+        let src: [&[f64]; TILE] = std::array::from_fn(|r| &tile[r * stride..r * stride + n]);
+        for (j, col) in block.chunks_exact_mut(ld).take(n).enumerate() {
             let dst: &mut [f64; TILE] = (&mut col[i0..i0 + TILE]).try_into().expect("tile");
             for r in 0..TILE {
                 dst[r] = src[r][j];
             }
         }
     }
-    let i0 = rows.len() / n / TILE * TILE;
-    for (i, row) in tiles.remainder().chunks_exact(n).enumerate() {
-        for (j, &x) in row.iter().enumerate() {
+    let i0 = rows.len() / stride / TILE * TILE;
+    for (i, row) in tiles.remainder().chunks_exact(stride).enumerate() {
+        for (j, &x) in row[..n].iter().enumerate() {
             block[j * ld + i0 + i] = x;
         }
     }
@@ -386,17 +386,18 @@ pub(super) mod avx512 {
         k: Avx512,
         rows: &[f64],
         n: usize,
+        stride: usize,
         ld: usize,
         block: &mut [f64],
     ) {
-        let m = rows.len() / n;
+        let m = rows.len() / stride;
         let whole = m / 8 * 8;
         for i0 in (0..whole).step_by(8) {
-            let tile = &rows[i0 * n..(i0 + 8) * n];
+            let tile = &rows[i0 * stride..(i0 + 8) * stride];
             let mut j0 = 0;
             while j0 + 8 <= n {
                 let r: [__m512d; 8] = std::array::from_fn(|i| {
-                    load(k, tile[i * n + j0..][..8].try_into().expect("eight"))
+                    load(k, tile[i * stride + j0..][..8].try_into().expect("eight"))
                 });
                 for (j, c) in transpose8(r).into_iter().enumerate() {
                     let dst = &mut block[(j0 + j) * ld + i0..][..8];
@@ -406,11 +407,11 @@ pub(super) mod avx512 {
             }
             for j in j0..n {
                 for i in 0..8 {
-                    block[j * ld + i0 + i] = tile[i * n + j];
+                    block[j * ld + i0 + i] = tile[i * stride + j];
                 }
             }
         }
-        super::transpose(&rows[whole * n..], n, ld, &mut block[whole..]);
+        super::transpose(&rows[whole * stride..], n, stride, ld, &mut block[whole..]);
     }
 
     /// Rows `r[i]` (entries `j`) to columns (entries `i`): pairs of rows interleaved, then
@@ -530,8 +531,8 @@ mod tests {
             let ld = m.next_multiple_of(8) + 8;
             let (mut wide, mut plain) = (vec![-1.0; n * ld], vec![-1.0; n * ld]);
             // SAFETY: the kernel exists only where the CPU has AVX-512F.
-            unsafe { avx512::transpose(kernel, &rows, n, ld, &mut wide) };
-            transpose(&rows, n, ld, &mut plain);
+            unsafe { avx512::transpose(kernel, &rows, n, n, ld, &mut wide) };
+            transpose(&rows, n, n, ld, &mut plain);
             assert_eq!(wide, plain, "{m} x {n}");
             for i in 0..m {
                 for j in 0..n {
