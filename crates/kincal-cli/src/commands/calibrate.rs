@@ -31,8 +31,8 @@ use super::calibrate_text::{
     Sections, scales_cost_line, text_sections, validation_text, verdict_line,
 };
 use super::inputs::{
-    DataArgs, ExitWith, Inputs, build_stations, check_names, check_outputs, emit, emit_json,
-    json_document, load_inputs_showing, print_warnings, require_suffix, split_names,
+    DataArgs, ExitWith, Inputs, build_stations, check_names, check_outputs, csv_options, emit,
+    emit_json, json_document, load_inputs_showing, print_warnings, require_suffix, split_names,
 };
 use super::progress::{progress_text, spinner_for_data};
 
@@ -233,12 +233,7 @@ fn load_held_out(args: &CalibrateArgs, inputs: &mut Inputs) -> Result<Option<Dat
     let Some(path) = &args.validate_data else {
         return Ok(None);
     };
-    let loaded = io::load_dataset(
-        path,
-        &inputs.model,
-        &inputs.fixture.fixture,
-        &io::CsvOptions::default(),
-    )?;
+    let loaded = io::load_dataset(path, &inputs.model, &inputs.fixture.fixture, &csv_options())?;
     print_warnings(&loaded.warnings, loaded.warnings_not_listed);
     inputs.files.push(path.clone());
     Ok(Some(loaded.value))

@@ -11,7 +11,7 @@
 //! task order. The result is therefore bit-identical for any number of threads.
 //!
 //! [`accumulate_with_factor`] builds the rank service's `R` factor ([`crate::solve::rank`]) from
-//! the same rows in the same pass.
+//! the same rows in the same pass, and takes `J^T J` from it.
 
 use std::ops::Range;
 
@@ -24,7 +24,7 @@ use crate::model::kinematics::{Chain, Workspace};
 use crate::solve::loss::Loss;
 use crate::solve::qr::StreamedQr;
 use crate::solve::rank::{RankOptions, ScaledFactor};
-use crate::solve::rank_k::{add_padded_chunk, padded};
+use crate::solve::rank_k::{add_jtr, add_padded_chunk, padded};
 
 /// Readings per chunk: the row block folded into `J^T J` by one matrix product.
 pub const CHUNK_READINGS: usize = 256;
@@ -281,7 +281,6 @@ fn normal_equations(
 /// factor of each of its blocks with the block's cost (`None` when a block's Jacobian is not
 /// finite).
 struct TaskSums {
-    upper: Vec<f64>,
     jtr: Vec<f64>,
     cost: f64,
     n_residuals: usize,
@@ -290,12 +289,14 @@ struct TaskSums {
     bar_sums: Vec<f64>,
 }
 
-/// [`accumulate`] and [`scaled_factor`](crate::solve::rank::scaled_factor) at the same unknowns from one evaluation of the rows,
-/// each bit for bit what its own pass gives: the rows of a block of `opts.block_readings`
-/// readings feed the rank-k update chunk by chunk and the block's Householder factor whole, and
-/// every sum runs in the order of its own pass. The factor is `None` where `scaled_factor`
-/// would fail (unknowns out of range, a non-finite Jacobian entry: call it for the error) or
-/// when the blocks do not tile the tasks (then it is not built).
+/// [`accumulate`] and [`scaled_factor`](crate::solve::rank::scaled_factor) at the same unknowns
+/// from one evaluation of the rows. The factor is bit for bit `scaled_factor`'s: the rows of a
+/// block of `opts.block_readings` readings feed the block's Householder factor whole, merged in
+/// block order. `J^T J` is that factor's `R^T R` (the rank-k update's sum to rounding, without
+/// its cost); `J^T r`, the cost and the kept rows are bit for bit those of their own passes. The
+/// factor is `None` where `scaled_factor` would fail (unknowns out of range, a non-finite
+/// Jacobian entry: call it for the error; `J^T J` is then NaN) or when the blocks do not tile
+/// the tasks (then it is not built and the normal equations are [`accumulate`]'s).
 pub fn accumulate_with_factor(
     problem: &Problem,
     params: &[f64],
@@ -309,11 +310,9 @@ pub fn accumulate_with_factor(
         return (accumulate(problem, params, loss), None);
     }
     let np = problem.n_params();
-    let w = padded(np);
     let chain = problem.chain(params);
     // Waves of tasks bound the block factors held at once, as `scaled_factor`'s waves do.
     const WAVE_TASKS: usize = 32;
-    let mut upper = vec![0.0; w * w];
     let mut g = vec![0.0; np];
     let (mut cost, mut n_residuals) = (0.0, 0);
     let mut qr = Some(StreamedQr::new(np));
@@ -330,7 +329,6 @@ pub fn accumulate_with_factor(
             .collect();
         // Task sums in task order, block factors in block order: as the separate passes.
         for t in partials {
-            upper.iter_mut().zip(&t.upper).for_each(|(u, v)| *u += v);
             g.iter_mut().zip(&t.jtr).for_each(|(u, v)| *u += v);
             cost += t.cost;
             n_residuals += t.n_residuals;
@@ -350,7 +348,17 @@ pub fn accumulate_with_factor(
             }
         }
     }
-    let mut ne = normal_equations(&upper, g, np, None, cost, n_residuals);
+    // J^T J is the factor's R^T R; a Jacobian that is not finite (no factor) leaves it so.
+    let jtj = qr
+        .as_ref()
+        .map_or_else(|| DMatrix::from_element(np, np, f64::NAN), StreamedQr::gram);
+    let mut ne = NormalEquations {
+        jtj,
+        jtr: DVector::from_vec(g),
+        cost,
+        n_residuals,
+        kept: None,
+    };
     let factor = qr.map(|q| ScaledFactor::from_qr(problem, &q, factor_cost, opts.rank_tolerance));
     if factor.is_some() {
         ne.kept = Some(KeptRows {
@@ -374,7 +382,6 @@ fn task_with_factor(
     let np = problem.n_params();
     let w = padded(np);
     let mut sums = TaskSums {
-        upper: vec![0.0; w * w],
         jtr: vec![0.0; np],
         cost: 0.0,
         n_residuals: 0,
@@ -424,14 +431,7 @@ fn task_with_factor(
             }
             sums.cost += 0.5 * chunk_rho;
             sums.n_residuals += buf.residuals.len();
-            add_padded_chunk(
-                jacobian,
-                &buf.residuals,
-                w,
-                np,
-                &mut sums.upper,
-                &mut sums.jtr,
-            );
+            add_jtr(jacobian, &buf.residuals, w, np, &mut sums.jtr);
         }
         if let (Some(blocks), true) = (&mut sums.blocks, finite) {
             let mut part = StreamedQr::new(np);
@@ -684,7 +684,7 @@ mod tests {
     }
 
     #[test]
-    fn one_pass_gives_the_separate_passes_bit_for_bit() {
+    fn one_pass_gives_the_separate_passes() {
         use crate::solve::rank::{RankOptions, scaled_factor};
         let fixture = paper_fixture();
         let model = puma560();
@@ -707,6 +707,7 @@ mod tests {
                 accumulate(&problem, &params, &loss),
                 scaled_factor(&problem, &params, &loss, &opts).unwrap(),
             );
+            let mut one_thread = None;
             for threads in [1, 2] {
                 let (ne, factor) = rayon::ThreadPoolBuilder::new()
                     .num_threads(threads)
@@ -744,7 +745,26 @@ mod tests {
                     assert!((got - w).abs() <= 1e-12 * w.abs().max(1.0), "{got} vs {w}");
                 }
                 let ne = NormalEquations { kept: None, ..ne };
-                assert_eq!(ne, separate.0, "normal equations, {threads} threads");
+                // J^T r and the cost bit for bit; J^T J (the factor's R^T R) to rounding of the
+                // diagonal scale, against the rank-k update's sum.
+                let sep = &separate.0;
+                assert_eq!(ne.jtr, sep.jtr, "J^T r, {threads} threads");
+                assert_eq!(ne.cost.to_bits(), sep.cost.to_bits());
+                assert_eq!(ne.n_residuals, sep.n_residuals);
+                for i in 0..np {
+                    for j in 0..np {
+                        let scale = (sep.jtj[(i, i)] * sep.jtj[(j, j)]).sqrt();
+                        let (a, b) = (ne.jtj[(i, j)], sep.jtj[(i, j)]);
+                        assert!(
+                            (a - b).abs() <= 1e-12 * scale,
+                            "J^T J ({i}, {j}): {a} vs {b}"
+                        );
+                        assert_eq!(a.to_bits(), ne.jtj[(j, i)].to_bits(), "symmetric");
+                    }
+                }
+                // The same bits on any number of threads.
+                let first = one_thread.get_or_insert_with(|| ne.clone());
+                assert_eq!(&ne, first, "normal equations, {threads} threads");
                 assert_eq!(
                     factor.as_ref(),
                     Some(&separate.1),

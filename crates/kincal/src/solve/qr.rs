@@ -72,6 +72,21 @@ impl StreamedQr {
             .collect()
     }
 
+    /// `R^T R`: the Gram matrix `A^T A` of the rows folded in, to rounding.
+    pub fn gram(&self) -> DMatrix<f64> {
+        let n = self.n_cols;
+        let mut g = DMatrix::zeros(n, n);
+        for i in 0..n {
+            for j in i..n {
+                // R is upper triangular: only rows k <= i meet both columns.
+                let v: f64 = (0..=i).map(|k| self.r[k * n + i] * self.r[k * n + j]).sum();
+                g[(i, j)] = v;
+                g[(j, i)] = v;
+            }
+        }
+        g
+    }
+
     /// Folds in `rows`, row-major with `n_cols` entries per row. Panics if the length is not a
     /// multiple of `n_cols` (a caller's bug, not bad data).
     pub fn add_rows(&mut self, rows: &[f64]) {

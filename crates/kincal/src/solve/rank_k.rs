@@ -60,10 +60,16 @@ pub(crate) fn add_padded_chunk(
     }
     #[cfg(not(target_arch = "x86_64"))]
     add_chunk_generic::<false>(xp, rows, stride, w, upper);
-    for k in 0..rows {
+    add_jtr(xp, r, stride, nk, jtr);
+}
+
+/// Adds a chunk's rows `xp` (`stride` apart, `nk` entries used) times their residuals `r` into
+/// `J^T r`: [`add_padded_chunk`]'s gradient part, in its order.
+pub(crate) fn add_jtr(xp: &[f64], r: &[f64], stride: usize, nk: usize, jtr: &mut [f64]) {
+    for (k, &rk) in r.iter().enumerate() {
         let row = &xp[k * stride..k * stride + nk];
         for (g, &v) in jtr.iter_mut().zip(row) {
-            *g += r[k] * v;
+            *g += rk * v;
         }
     }
 }
