@@ -82,6 +82,12 @@ impl Uncertainty {
         let free_idx = self.free.free_indices();
         let nf = free_idx.len();
         let cov_ok = self.covariance.nrows() == nf && self.covariance.ncols() == nf;
+        // C = L L^T when C is positive definite: each site's variance is then |L^T j|^2 over
+        // its three rows, half the products of j^T C j.
+        let lower = cov_ok
+            .then(|| self.covariance.clone().cholesky())
+            .flatten()
+            .map(|c| c.l());
         // Fixed chunks, summed in chunk order: the same bits for any number of threads.
         let chunks: Vec<(Vec<PredictedSite>, Vec<f64>)> = configurations
             .par_chunks(SITE_CHUNK)
@@ -95,7 +101,9 @@ impl Uncertainty {
                 for (reading, q, point) in chunk {
                     let p = forward_kinematics(&chain, &mut ws, q).transform_point(point);
                     self.free_point_rows(&chain, &ws, &p, &free_idx, &mut rows, &mut jf);
-                    let variance_mm2 = if cov_ok {
+                    let variance_mm2 = if let Some(l) = &lower {
+                        factored_variance(&jf, l)
+                    } else if cov_ok {
                         propagated_variance(&jf, &self.covariance, &mut scratch)
                     } else {
                         let m = DMatrix::from_row_slice(3, nf, &jf);
@@ -138,6 +146,27 @@ impl Uncertainty {
 
 /// Sites per task of [`Uncertainty::predicted_position_errors`].
 const SITE_CHUNK: usize = 256;
+
+/// `trace(J C J^T)` of a 3-row `jf` (row-major, `n` free unknowns a row) with `C = L L^T`:
+/// `sum |L^T j_r|^2`, column `a` of `L` from its diagonal down meeting `j_r[a..]`.
+fn factored_variance(jf: &[f64], l: &DMatrix<f64>) -> f64 {
+    let n = l.nrows();
+    let (j0, rest) = jf.split_at(n);
+    let (j1, j2) = rest.split_at(n);
+    let c = l.as_slice();
+    let mut sum = 0.0;
+    for a in 0..n {
+        let col = &c[a * n + a..(a + 1) * n];
+        let (mut z0, mut z1, mut z2) = (0.0, 0.0, 0.0);
+        for (((&lb, &x0), &x1), &x2) in col.iter().zip(&j0[a..]).zip(&j1[a..]).zip(&j2[a..]) {
+            z0 += lb * x0;
+            z1 += lb * x1;
+            z2 += lb * x2;
+        }
+        sum += z0 * z0 + z1 * z1 + z2 * z2;
+    }
+    sum
+}
 
 /// `trace(J C J^T)` of a 3-row `jf` (row-major, `n` free unknowns a row) and a symmetric `n x n`
 /// `cov`: one sweep over `cov`'s columns feeds the three rows' products `C j_r` at once, in
@@ -366,6 +395,32 @@ mod tests {
     use crate::model::kinematics::{Chain, point_world_mm};
     use crate::samples::{paper_fixture, puma560};
     use nalgebra::DMatrix;
+
+    /// `|L^T j|^2` with `C = L L^T` is `j^T C j` summed over the three rows, against an explicit
+    /// triple sum.
+    #[test]
+    fn factored_variance_is_the_quadratic_form() {
+        let n = 7;
+        let a = DMatrix::from_fn(n + 3, n, |i, j| ((i * 7 + j * 3) % 11) as f64 - 4.5);
+        let cov = a.transpose() * &a * 1e-4;
+        let jf: Vec<f64> = (0..3 * n)
+            .map(|k| ((k * 5) % 13) as f64 * 0.3 - 1.7)
+            .collect();
+        let mut want = 0.0;
+        for r in 0..3 {
+            for x in 0..n {
+                for y in 0..n {
+                    want += jf[r * n + x] * cov[(x, y)] * jf[r * n + y];
+                }
+            }
+        }
+        let l = cov.clone().cholesky().expect("positive definite").l();
+        let got = factored_variance(&jf, &l);
+        assert!((got - want).abs() <= 1e-12 * want, "{got} vs {want}");
+        let mut scratch = vec![0.0; 3 * n];
+        let plain = propagated_variance(&jf, &cov, &mut scratch);
+        assert!((plain - want).abs() <= 1e-12 * want);
+    }
 
     /// The predicted error is `sqrt(trace(J C J^T))` with `J` the point's parameter Jacobian:
     /// checked against central differences of the forward kinematics and an explicit sum.
