@@ -457,6 +457,20 @@ pub fn point_param_row(
     );
 }
 
+/// [`mimic_chain_rule`] on three rows at the evaluation in `ws`.
+fn mimic_chain_rule_rows(chain: &Chain, ws: &Workspace, rows: [&mut [f64]; 3]) {
+    let [rx, ry, rz] = rows;
+    mimic_chain_rule(
+        chain,
+        |j| ws.q[j],
+        |from, to, factor| {
+            for r in [&mut *rx, &mut *ry, &mut *rz] {
+                r[to] += r[from] * factor;
+            }
+        },
+    );
+}
+
 /// Adds each mimic joint's share to its master's offset and scale columns: the mimic's value
 /// moves with `theta_master` by `scale_mimic * multiplier`. `add(from, to, factor)` adds column
 /// `from` (the mimic's offset column, `d/d theta_mimic`) times `factor` to column `to`.
@@ -523,15 +537,7 @@ pub fn point_param_jacobian(
         put(s + 6, d_value);
         put(s + 7, d_value * ws.q[l]);
     }
-    mimic_chain_rule(
-        chain,
-        |j| ws.q[j],
-        |from, to, factor| {
-            for r in [&mut *rx, &mut *ry, &mut *rz] {
-                r[to] += r[from] * factor;
-            }
-        },
-    );
+    mimic_chain_rule_rows(chain, ws, [rx, ry, rz]);
 }
 
 /// Derivative of the end-point orientation with respect to every parameter, as the world-frame
@@ -565,15 +571,7 @@ pub fn orientation_param_jacobian(chain: &Chain, ws: &Workspace, rows: [&mut [f6
         put(s + 6, d_value);
         put(s + 7, d_value * ws.q[l]);
     }
-    mimic_chain_rule(
-        chain,
-        |j| ws.q[j],
-        |from, to, factor| {
-            for r in [&mut *rx, &mut *ry, &mut *rz] {
-                r[to] += r[from] * factor;
-            }
-        },
-    );
+    mimic_chain_rule_rows(chain, ws, [rx, ry, rz]);
 }
 
 /// Joint-space Jacobian of a point fixed to the end-point and of the end-point orientation:
@@ -617,7 +615,7 @@ pub fn joint_jacobian(
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::model::{Joint, Model};
     use crate::samples::puma560;
@@ -625,7 +623,7 @@ mod tests {
     use rand_chacha::ChaCha8Rng;
 
     /// A random chain of `n` joints, some prismatic, with arbitrary geometry.
-    fn random_model(rng: &mut ChaCha8Rng, n: usize) -> Model {
+    pub(crate) fn random_model(rng: &mut ChaCha8Rng, n: usize) -> Model {
         let joints = (0..n)
             .map(|j| Joint {
                 name: format!("j{j}"),

@@ -336,49 +336,24 @@ pub fn point_param_rows_lanes(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::model::kinematics::tests::random_model;
     use crate::model::kinematics::{Workspace, forward_kinematics, point_param_row};
-    use crate::model::{Joint, JointKind, Mimic, Model};
+    use crate::model::{Mimic, Model};
     use nalgebra::Vector3;
     use rand::{RngExt, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 
     /// The PUMA, and random chains with prismatic joints, one with a mimic joint.
     fn models(rng: &mut ChaCha8Rng) -> Vec<Model> {
-        let mut out = vec![crate::samples::puma560()];
-        for n in [3, 7] {
-            let joints = (0..n)
-                .map(|j| Joint {
-                    name: format!("j{j}"),
-                    kind: if j % 3 == 1 {
-                        JointKind::Prismatic
-                    } else {
-                        JointKind::Revolute
-                    },
-                    lower: -180.0,
-                    upper: 180.0,
-                })
-                .collect();
-            let params = (0..crate::model::param_count(n))
-                .map(|i| match i % 8 {
-                    0..=2 => rng.random_range(-400.0..400.0),
-                    3..=5 => rng.random_range(-180.0..180.0),
-                    6 => rng.random_range(-90.0..90.0),
-                    _ => rng.random_range(0.8..1.2),
-                })
-                .collect();
-            let mut m = Model::try_new("random", joints, params).unwrap();
-            if n == 7 {
-                let mut mimic = vec![None; n];
-                mimic[5] = Some(Mimic {
-                    master: 2,
-                    multiplier: -1.5,
-                    offset: 3.0,
-                });
-                m.set_mimics(mimic).unwrap();
-            }
-            out.push(m);
-        }
-        out
+        let mut with_mimic = random_model(rng, 7);
+        let mut mimic = vec![None; 7];
+        mimic[5] = Some(Mimic {
+            master: 2,
+            multiplier: -1.5,
+            offset: 3.0,
+        });
+        with_mimic.set_mimics(mimic).unwrap();
+        vec![crate::samples::puma560(), random_model(rng, 3), with_mimic]
     }
 
     #[test]
