@@ -80,15 +80,55 @@ struct Buffers {
     qr_scratch: Vec<f64>,
 }
 
+/// A worker's vectors of [`Buffers`] between passes.
+type SpareVectors = [Vec<f64>; 4];
+
+thread_local! {
+    /// Each worker thread keeps its buffers' vectors from one pass to the next: fresh ones cost
+    /// a page fault per 4 kB written (about 1 100 of a run's 1 800 at 8000 readings).
+    static SPARE: std::cell::RefCell<Vec<SpareVectors>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
 impl Buffers {
     fn new(chain: &Chain, np: usize) -> Buffers {
+        let spare = SPARE.with(|s| s.borrow_mut().pop());
+        let [mut residuals, mut jacobian, mut block_rows, mut qr_scratch] =
+            spare.unwrap_or_default();
+        for v in [
+            &mut residuals,
+            &mut jacobian,
+            &mut block_rows,
+            &mut qr_scratch,
+        ] {
+            v.clear();
+        }
+        residuals.reserve(6 * CHUNK_READINGS);
+        jacobian.reserve(6 * CHUNK_READINGS * padded(np));
         Buffers {
             ws: Workspace::new(chain),
-            residuals: Vec::with_capacity(6 * CHUNK_READINGS),
-            jacobian: Vec::with_capacity(6 * CHUNK_READINGS * padded(np)),
-            block_rows: Vec::new(),
-            qr_scratch: Vec::new(),
+            residuals,
+            jacobian,
+            block_rows,
+            qr_scratch,
         }
+    }
+}
+
+impl Drop for Buffers {
+    fn drop(&mut self) {
+        let vectors = [
+            std::mem::take(&mut self.residuals),
+            std::mem::take(&mut self.jacobian),
+            std::mem::take(&mut self.block_rows),
+            std::mem::take(&mut self.qr_scratch),
+        ];
+        // At most a few sets a thread (a pass splits its tasks into a few jobs a worker).
+        SPARE.with(|s| {
+            let mut s = s.borrow_mut();
+            if s.len() < 4 {
+                s.push(vectors);
+            }
+        });
     }
 }
 
