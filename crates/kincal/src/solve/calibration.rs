@@ -194,6 +194,7 @@ impl CalibrationReport {
 fn requested_free_set(
     problem: &Problem,
     options: &WorkflowOptions,
+    unexcited: &[ExperimentIssue],
 ) -> Result<(FreeSet, Vec<usize>, Vec<usize>), WorkflowError> {
     let unknowns = problem.unknowns();
     let resolve = |field, names: &[String]| {
@@ -217,7 +218,7 @@ fn requested_free_set(
         set.fix(i);
     }
     // A joint that only jitters would have its scale fitted to noise.
-    for joint in unexcited_joints(problem).iter().filter_map(jitter_joint) {
+    for joint in unexcited.iter().filter_map(jitter_joint) {
         let scale = unknowns.find(&format!("J{joint}.scale"));
         if let Some(i) = scale.filter(|i| !free.contains(i)) {
             set.fix(i);
@@ -288,7 +289,9 @@ pub fn calibrate_with_progress(
     if options.choice == HeldChoice::Identifiability {
         progress(Progress::Identifiability);
     }
-    let (free, identifiability, mut start) = choose_free(problem, options, &initial)?;
+    let unexcited_joints = unexcited_joints(problem);
+    let (free, identifiability, mut start) =
+        choose_free(problem, options, &initial, &unexcited_joints)?;
     // The start pass's residuals are those at the design values, for the figures "before".
     let before_kept = start.as_mut().and_then(|s| s.ne.kept.take());
     times.identifiability_s = clock.lap();
@@ -334,7 +337,6 @@ pub fn calibrate_with_progress(
         station_figures(problem, &summary.params)?;
     let point_errors_after = after.point_errors();
     let groups = after.groups();
-    let unexcited_joints = unexcited_joints(problem);
     note_unexcited_joints(&mut summary, &unknowns, &unexcited_joints);
     let systematic = systematic_residuals_from(
         &after,
@@ -461,8 +463,9 @@ fn choose_free(
     problem: &Problem,
     options: &WorkflowOptions,
     initial: &[f64],
+    unexcited: &[ExperimentIssue],
 ) -> Result<(FreeSet, Option<Identifiability>, Option<StartPass>), WorkflowError> {
-    let (requested, _, free_names) = requested_free_set(problem, options)?;
+    let (requested, _, free_names) = requested_free_set(problem, options, unexcited)?;
     let unknowns = problem.unknowns();
     Ok(match options.choice {
         HeldChoice::AllFree => (requested, None, None),

@@ -413,25 +413,21 @@ pub fn point_error_statistics(problem: &Problem, params: &[f64]) -> Vec<PointErr
 impl Residuals<'_> {
     /// Per-point 3-D position errors of every position and pose reading.
     pub fn point_errors(&self) -> Vec<PointErrorStats> {
-        let rows = self.rows();
+        let problem = self.problem;
         let mut groups: [Vec<f64>; 2] = Default::default();
-        let mut i = 0;
-        while i < rows.len() {
-            let r = rows[i];
-            let g = match r.kind {
+        // The first three rows of a position or pose reading are its position (mm).
+        for b in problem.row_blocks() {
+            let kind = problem.data.reading(b.reading).observation.kind();
+            let g = match ResidualKind::of(kind, 0) {
                 ResidualKind::Position => 0,
                 ResidualKind::PosePosition => 1,
-                _ => {
-                    i += 1;
-                    continue;
-                }
+                _ => continue,
             };
-            let d = rows[i..i + 3]
-                .iter()
-                .map(|r| r.value * r.value)
+            let d = (0..3)
+                .map(|k| self.weighted[b.first_row + k] * problem.sigmas.sigma(kind, k))
+                .map(|v| v * v)
                 .sum::<f64>();
             groups[g].push(d.sqrt());
-            i += 3;
         }
         [ResidualKind::Position, ResidualKind::PosePosition]
             .into_iter()
@@ -485,7 +481,6 @@ impl Residuals<'_> {
     pub fn groups(&self) -> Vec<GroupStats> {
         use crate::measure::measurement::Observation;
         let problem = self.problem;
-        let rows = self.rows();
         let mut labels: Vec<(String, ResidualKind)> = Vec::new();
         let mut sums: Vec<(usize, f64, f64, f64)> = Vec::new();
         // The group of each distinct key; a label is made once per key, not per reading.
@@ -520,9 +515,13 @@ impl Residuals<'_> {
                     g
                 }
             };
-            let block = &rows[b.first_row..b.first_row + b.rows.min(3)];
-            let signed = block[0].value;
-            let size = block.iter().map(|r| r.value * r.value).sum::<f64>().sqrt();
+            let kind = obs.kind();
+            let value = |k: usize| self.weighted[b.first_row + k] * problem.sigmas.sigma(kind, k);
+            let signed = value(0);
+            let size = (0..b.rows.min(3))
+                .map(|k| value(k) * value(k))
+                .sum::<f64>()
+                .sqrt();
             let s = &mut sums[g];
             s.0 += 1;
             s.1 += signed;
