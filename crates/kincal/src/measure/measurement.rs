@@ -140,6 +140,8 @@ pub struct Dataset {
     pub station_names: Vec<String>,
     /// The CSV line of the first `lines.len()` readings (empty for data made in memory).
     lines: SourceLines,
+    /// Scalar residual rows of the readings (kept as they are pushed: the passes ask often).
+    n_residuals: usize,
 }
 
 impl Dataset {
@@ -173,6 +175,7 @@ impl Dataset {
     pub fn push(&mut self, q: &[f64], reading: Reading) {
         assert_eq!(q.len(), self.n_joints, "joint reading count");
         self.q.extend_from_slice(q);
+        self.n_residuals += reading.observation.dim();
         self.readings.push(reading);
         if !self.stations.is_empty() {
             self.stations.push(0);
@@ -236,15 +239,12 @@ impl Dataset {
         if n == 0 {
             return range;
         }
-        // One pass over the rows (the data may be 10^6 long), without f64::min's NaN checks.
+        // One pass over the rows (the data may be 10^6 long); selects, not branches (random
+        // readings mispredict) and not f64::min's NaN checks: x86's min and max.
         for row in self.q.chunks_exact(self.n_joints) {
             for ((lo, hi), &v) in range.iter_mut().zip(&row[..n]) {
-                if v < *lo {
-                    *lo = v;
-                }
-                if v > *hi {
-                    *hi = v;
-                }
+                *lo = if v < *lo { v } else { *lo };
+                *hi = if v > *hi { v } else { *hi };
             }
         }
         range
@@ -261,7 +261,7 @@ impl Dataset {
     }
     /// Total number of scalar residuals.
     pub fn n_residuals(&self) -> usize {
-        self.readings.iter().map(|r| r.observation.dim()).sum()
+        self.n_residuals
     }
     /// Extra column `name` parsed as numbers, where present and numeric.
     pub fn extra_f64(&self, name: &str) -> Option<Vec<Option<f64>>> {
@@ -287,6 +287,7 @@ impl Dataset {
                     _ => lines_kept = false,
                 }
                 out.q.extend_from_slice(self.q(i));
+                out.n_residuals += self.readings[i].observation.dim();
                 out.readings.push(self.readings[i]);
                 out.extra_values
                     .extend_from_slice(&self.extra_values[i * w..(i + 1) * w]);
