@@ -82,12 +82,12 @@ impl Uncertainty {
         let free_idx = self.free.free_indices();
         let nf = free_idx.len();
         let cov_ok = self.covariance.nrows() == nf && self.covariance.ncols() == nf;
-        // C = L L^T when C is positive definite: each site's variance is then |L^T j|^2 over
-        // its three rows, half the products of j^T C j.
-        let lower = cov_ok
+        // C = U^T U (U = L^T of its Cholesky factor) when C is positive definite: each site's
+        // variance is then |U j|^2 over its three rows, half the products of j^T C j.
+        let upper = cov_ok
             .then(|| self.covariance.clone().cholesky())
             .flatten()
-            .map(|c| c.l());
+            .map(|c| c.l().transpose());
         // Fixed chunks, summed in chunk order: the same bits for any number of threads.
         let chunks: Vec<(Vec<PredictedSite>, Vec<f64>)> = configurations
             .par_chunks(SITE_CHUNK)
@@ -101,8 +101,8 @@ impl Uncertainty {
                 for (reading, q, point) in chunk {
                     let p = forward_kinematics(&chain, &mut ws, q).transform_point(point);
                     self.free_point_rows(&chain, &ws, &p, &free_idx, &mut rows, &mut jf);
-                    let variance_mm2 = if let Some(l) = &lower {
-                        factored_variance(&jf, l)
+                    let variance_mm2 = if let Some(u) = &upper {
+                        factored_variance(&jf, u, &mut scratch)
                     } else if cov_ok {
                         propagated_variance(&jf, &self.covariance, &mut scratch)
                     } else {
@@ -147,25 +147,28 @@ impl Uncertainty {
 /// Sites per task of [`Uncertainty::predicted_position_errors`].
 const SITE_CHUNK: usize = 256;
 
-/// `trace(J C J^T)` of a 3-row `jf` (row-major, `n` free unknowns a row) with `C = L L^T`:
-/// `sum |L^T j_r|^2`, column `a` of `L` from its diagonal down meeting `j_r[a..]`.
-fn factored_variance(jf: &[f64], l: &DMatrix<f64>) -> f64 {
-    let n = l.nrows();
+/// `trace(J C J^T)` of a 3-row `jf` (row-major, `n` free unknowns a row) with `C = U^T U`
+/// (`upper` = `U`, column-major): `sum |U j_r|^2`, `U j_r` built column by column over the rows
+/// each column reaches (contiguous lanes, half the products of [`propagated_variance`]).
+fn factored_variance(jf: &[f64], upper: &DMatrix<f64>, scratch: &mut [f64]) -> f64 {
+    let n = upper.nrows();
     let (j0, rest) = jf.split_at(n);
     let (j1, j2) = rest.split_at(n);
-    let c = l.as_slice();
-    let mut sum = 0.0;
-    for a in 0..n {
-        let col = &c[a * n + a..(a + 1) * n];
-        let (mut z0, mut z1, mut z2) = (0.0, 0.0, 0.0);
-        for (((&lb, &x0), &x1), &x2) in col.iter().zip(&j0[a..]).zip(&j1[a..]).zip(&j2[a..]) {
-            z0 += lb * x0;
-            z1 += lb * x1;
-            z2 += lb * x2;
+    let u = upper.as_slice();
+    scratch.fill(0.0);
+    let (z0, rest) = scratch.split_at_mut(n);
+    let (z1, z2) = rest.split_at_mut(n);
+    for b in 0..n {
+        let col = &u[b * n..b * n + b + 1];
+        let (a0, a1, a2) = (j0[b], j1[b], j2[b]);
+        for (((v0, v1), v2), ub) in z0.iter_mut().zip(z1.iter_mut()).zip(z2.iter_mut()).zip(col) {
+            *v0 += ub * a0;
+            *v1 += ub * a1;
+            *v2 += ub * a2;
         }
-        sum += z0 * z0 + z1 * z1 + z2 * z2;
     }
-    sum
+    let square = |z: &[f64]| z.iter().map(|x| x * x).sum::<f64>();
+    square(z0) + square(z1) + square(z2)
 }
 
 /// `trace(J C J^T)` of a 3-row `jf` (row-major, `n` free unknowns a row) and a symmetric `n x n`
@@ -396,7 +399,7 @@ mod tests {
     use crate::samples::{paper_fixture, puma560};
     use nalgebra::DMatrix;
 
-    /// `|L^T j|^2` with `C = L L^T` is `j^T C j` summed over the three rows, against an explicit
+    /// `|U j|^2` with `C = U^T U` is `j^T C j` summed over the three rows, against an explicit
     /// triple sum.
     #[test]
     fn factored_variance_is_the_quadratic_form() {
@@ -414,10 +417,15 @@ mod tests {
                 }
             }
         }
-        let l = cov.clone().cholesky().expect("positive definite").l();
-        let got = factored_variance(&jf, &l);
-        assert!((got - want).abs() <= 1e-12 * want, "{got} vs {want}");
+        let u = cov
+            .clone()
+            .cholesky()
+            .expect("positive definite")
+            .l()
+            .transpose();
         let mut scratch = vec![0.0; 3 * n];
+        let got = factored_variance(&jf, &u, &mut scratch);
+        assert!((got - want).abs() <= 1e-12 * want, "{got} vs {want}");
         let plain = propagated_variance(&jf, &cov, &mut scratch);
         assert!((plain - want).abs() <= 1e-12 * want);
     }
