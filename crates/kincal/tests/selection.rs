@@ -2,6 +2,8 @@
 //! independent finite-difference covariance, selected and reconnected plans, and the URScript
 //! program and log round trips.
 
+mod common;
+use common::random_rows;
 use std::collections::HashMap;
 use std::path::Path;
 use std::sync::OnceLock;
@@ -13,7 +15,6 @@ use kincal::cell::select::{self, SelectOptions, SelectSize, select_plan};
 use kincal::cell::simulate::{NoiseModel, perturb, simulate};
 use kincal::io::urscript::{self, UrScriptOptions, WaitFor};
 use kincal::paper::paper_tolerances;
-use kincal::random::{rng_from_seed, standard_normal};
 use kincal::samples::{paper_fixture, puma560};
 use kincal::solve::identifiability::{IdentifiabilityOptions, analyze};
 use kincal::*;
@@ -32,16 +33,6 @@ fn pool() -> &'static (Plan, PlanOptions) {
         let (plan, _) = plan_shells(&puma560(), &paper_fixture(), &opts).unwrap();
         (plan, opts)
     })
-}
-
-fn random_rows(n: usize, p: usize, seed: u64) -> CandidateRows {
-    let mut rng = rng_from_seed(seed);
-    CandidateRows {
-        dim: p,
-        rows: (0..n * p).map(|_| standard_normal(&mut rng)).collect(),
-        starts: (0..=n).collect(),
-        groups: vec![0; n],
-    }
 }
 
 /// Every `k`-subset of `0..n`.

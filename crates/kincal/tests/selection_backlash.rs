@@ -1,26 +1,17 @@
 //! The selection's backlash term: every start's design in loss order, the backlash error of a
 //! plan against the offsets a one-way approach shifts, and the selection that weighs it.
 
-use kincal::cell::exchange::{self, CandidateRows, Criterion, ExchangeOptions};
+mod common;
+use common::random_rows;
+use kincal::cell::exchange::{self, Criterion, ExchangeOptions};
 use kincal::cell::plan::*;
 use kincal::cell::predict::{Region, plate_centre_mm};
 use kincal::cell::select::{self, SelectOptions, SelectSize, select_plan};
 use kincal::model::{JointParam, ParamKind, param_index};
-use kincal::random::{rng_from_seed, standard_normal};
 use kincal::samples::{paper_fixture, puma560};
 use kincal::solve::validate::endpoint_position_errors;
 use kincal::*;
 use nalgebra::DMatrix;
-
-fn random_rows(n: usize, p: usize, seed: u64) -> CandidateRows {
-    let mut rng = rng_from_seed(seed);
-    CandidateRows {
-        dim: p,
-        rows: (0..n * p).map(|_| standard_normal(&mut rng)).collect(),
-        starts: (0..=n).collect(),
-        groups: vec![0; n],
-    }
-}
 
 /// `select_starts` gives every start once, best loss first (computed here by explicit inverses
 /// and determinants), and `select` is its first.

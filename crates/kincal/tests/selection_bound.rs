@@ -2,26 +2,17 @@
 //! whose optimum is known in closed form, and the noise-weighted rows of the selection
 //! (`select::noise_weighted`) against a finite-difference derivative written here.
 
+mod common;
+use common::random_rows;
 use kincal::cell::exchange::CandidateRows;
 use kincal::cell::exchange_bound::approximate_i_bound;
 use kincal::cell::plan::{PlanOptions, linspace, plan_shells};
 use kincal::cell::predict;
 use kincal::cell::select;
 use kincal::model::kinematics::{Chain, Workspace, point_world_mm};
-use kincal::random::{rng_from_seed, standard_normal};
 use kincal::samples::{paper_fixture, puma560};
 use kincal::{NoiseSigmas, Observation, Problem};
 use nalgebra::DMatrix;
-
-fn random_rows(n: usize, p: usize, seed: u64) -> CandidateRows {
-    let mut rng = rng_from_seed(seed);
-    CandidateRows {
-        dim: p,
-        rows: (0..n * p).map(|_| standard_normal(&mut rng)).collect(),
-        starts: (0..=n).collect(),
-        groups: vec![0; n],
-    }
-}
 
 /// `tr(W M^-1)` of every `k`-subset, the smallest, by explicit inverse.
 fn brute_force_i(c: &CandidateRows, w: &DMatrix<f64>, k: usize) -> f64 {

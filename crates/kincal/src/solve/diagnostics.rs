@@ -4,7 +4,7 @@
 use serde::Serialize;
 
 use crate::measure::measurement::{ObservationKind, ReadingRef};
-use crate::measure::problem::Problem;
+use crate::measure::problem::{Problem, RowBlock};
 use crate::solve::normal::all_residuals;
 
 /// A kind of scalar residual, with its physical unit.
@@ -168,6 +168,11 @@ impl<'p> Residuals<'p> {
         find_outliers(self.problem, &self.weighted, threshold_sigma)
     }
 
+    /// Row `k` of block `b` (a reading of `kind`) in its physical unit (mm or deg).
+    fn physical(&self, b: &RowBlock, kind: ObservationKind, k: usize) -> f64 {
+        self.weighted[b.first_row + k] * self.problem.sigmas.sigma(kind, k)
+    }
+
     /// Every scalar residual in its physical unit, in reading order.
     pub fn rows(&self) -> Vec<RowResidual> {
         let problem = self.problem;
@@ -178,7 +183,7 @@ impl<'p> Residuals<'p> {
                 out.push(RowResidual {
                     reading: b.reading,
                     kind: ResidualKind::of(kind, k),
-                    value: self.weighted[b.first_row + k] * problem.sigmas.sigma(kind, k),
+                    value: self.physical(&b, kind, k),
                 });
             }
         }
@@ -424,7 +429,7 @@ impl Residuals<'_> {
                 _ => continue,
             };
             let d = (0..3)
-                .map(|k| self.weighted[b.first_row + k] * problem.sigmas.sigma(kind, k))
+                .map(|k| self.physical(&b, kind, k))
                 .map(|v| v * v)
                 .sum::<f64>();
             groups[g].push(d.sqrt());
@@ -516,7 +521,7 @@ impl Residuals<'_> {
                 }
             };
             let kind = obs.kind();
-            let value = |k: usize| self.weighted[b.first_row + k] * problem.sigmas.sigma(kind, k);
+            let value = |k: usize| self.physical(&b, kind, k);
             let signed = value(0);
             let size = (0..b.rows.min(3))
                 .map(|k| value(k) * value(k))

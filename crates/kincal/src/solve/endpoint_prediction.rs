@@ -148,51 +148,49 @@ impl Uncertainty {
 const SITE_CHUNK: usize = 256;
 
 /// `trace(J C J^T)` of a 3-row `jf` (row-major, `n` free unknowns a row) with `C = U^T U`
-/// (`upper` = `U`, column-major): `sum |U j_r|^2`, `U j_r` built column by column over the rows
-/// each column reaches (contiguous lanes, half the products of [`propagated_variance`]).
+/// (`upper` = `U`, column-major): `sum |U j_r|^2`, each column of `U` over the rows it reaches
+/// (half the products of [`propagated_variance`]).
 fn factored_variance(jf: &[f64], upper: &DMatrix<f64>, scratch: &mut [f64]) -> f64 {
-    let n = upper.nrows();
-    let (j0, rest) = jf.split_at(n);
-    let (j1, j2) = rest.split_at(n);
-    let u = upper.as_slice();
-    scratch.fill(0.0);
-    let (z0, rest) = scratch.split_at_mut(n);
-    let (z1, z2) = rest.split_at_mut(n);
-    for b in 0..n {
-        let col = &u[b * n..b * n + b + 1];
-        let (a0, a1, a2) = (j0[b], j1[b], j2[b]);
-        for (((v0, v1), v2), ub) in z0.iter_mut().zip(z1.iter_mut()).zip(z2.iter_mut()).zip(col) {
-            *v0 += ub * a0;
-            *v1 += ub * a1;
-            *v2 += ub * a2;
-        }
-    }
+    times_three_rows(upper, jf, |b| b + 1, scratch);
     let square = |z: &[f64]| z.iter().map(|x| x * x).sum::<f64>();
+    let [z0, z1, z2] = three_rows(scratch, upper.nrows());
     square(z0) + square(z1) + square(z2)
 }
 
 /// `trace(J C J^T)` of a 3-row `jf` (row-major, `n` free unknowns a row) and a symmetric `n x n`
-/// `cov`: one sweep over `cov`'s columns feeds the three rows' products `C j_r` at once, in
-/// contiguous lanes.
+/// `cov`: `sum j_r . (C j_r)`.
 fn propagated_variance(jf: &[f64], cov: &DMatrix<f64>, scratch: &mut [f64]) -> f64 {
     let n = cov.nrows();
-    let (j0, rest) = jf.split_at(n);
-    let (j1, j2) = rest.split_at(n);
-    let c = cov.as_slice();
-    scratch.fill(0.0);
-    let (y0, rest) = scratch.split_at_mut(n);
+    times_three_rows(cov, jf, |_| n, scratch);
+    let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
+    let ([j0, j1, j2], [y0, y1, y2]) = (three_rows(jf, n), three_rows(scratch, n));
+    dot(j0, y0) + dot(j1, y1) + dot(j2, y2)
+}
+
+/// The three `n`-entry rows of `v`.
+fn three_rows(v: &[f64], n: usize) -> [&[f64]; 3] {
+    [&v[..n], &v[n..2 * n], &v[2 * n..3 * n]]
+}
+
+/// `M j_r` of the three rows of `jf` into `out` (three `n`-vectors), `M` column-major `n x n`
+/// with column `b` taken over its first `rows(b)` entries: one sweep over the columns feeds the
+/// three products at once, in contiguous lanes.
+fn times_three_rows(m: &DMatrix<f64>, jf: &[f64], rows: impl Fn(usize) -> usize, out: &mut [f64]) {
+    let n = m.nrows();
+    let [j0, j1, j2] = three_rows(jf, n);
+    let c = m.as_slice();
+    out.fill(0.0);
+    let (y0, rest) = out.split_at_mut(n);
     let (y1, y2) = rest.split_at_mut(n);
     for b in 0..n {
-        let col = &c[b * n..(b + 1) * n];
+        let col = &c[b * n..b * n + rows(b)];
         let (a0, a1, a2) = (j0[b], j1[b], j2[b]);
-        for (((v0, v1), v2), cb) in y0.iter_mut().zip(y1.iter_mut()).zip(y2.iter_mut()).zip(col) {
-            *v0 += cb * a0;
-            *v1 += cb * a1;
-            *v2 += cb * a2;
+        for (((v0, v1), v2), mb) in y0.iter_mut().zip(y1.iter_mut()).zip(y2.iter_mut()).zip(col) {
+            *v0 += mb * a0;
+            *v1 += mb * a1;
+            *v2 += mb * a2;
         }
     }
-    let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
-    dot(j0, y0) + dot(j1, y1) + dot(j2, y2)
 }
 
 /// The point (end-point frame, mm) reading `i` measures: its sphere, or the end-point origin.

@@ -5,8 +5,10 @@
 
 pub mod urdf_fk;
 
+use kincal::cell::exchange::CandidateRows;
 use kincal::model::Model;
 use kincal::model::kinematics::{Chain, Pose, Workspace, forward_kinematics, rotation_vector};
+use kincal::random::{rng_from_seed, standard_normal};
 use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 
@@ -71,4 +73,15 @@ pub fn pose_gap(a: &Pose, b: &Pose) -> (f64, f64) {
         (a.translation_mm - b.translation_mm).norm(),
         rotation_vector(&(a.rotation.transpose() * b.rotation)).norm(),
     )
+}
+
+/// `n` candidate readings of one row each, `p` standard normal entries a row, one group.
+pub fn random_rows(n: usize, p: usize, seed: u64) -> CandidateRows {
+    let mut rng = rng_from_seed(seed);
+    CandidateRows {
+        dim: p,
+        rows: (0..n * p).map(|_| standard_normal(&mut rng)).collect(),
+        starts: (0..=n).collect(),
+        groups: vec![0; n],
+    }
 }

@@ -12,9 +12,9 @@ use crate::model::{JointKind, Model};
 use crate::random::rng_from_seed;
 
 use super::options::{PlanError, PlanOptions};
-use super::planner::{Planner, narrowed_models};
+use super::planner::{PlanStart, Planner, plan_start};
 use super::shells::plan_shells;
-use super::types::{Pairing, Plan, PlanReport, PointKind, all_pairings};
+use super::types::{Pairing, Plan, PlanReport, PointKind};
 
 /// Two configurations are of different branches when some joint differs by more than this (deg,
 /// revolute joints modulo 360; mm for prismatic joints).
@@ -133,17 +133,12 @@ pub fn plan_shell_branches(
         let (plan, report) = plan_shells(model, fixture, opts)?;
         return Ok((plan, vec![report]));
     }
-    let (narrowed, relaxed) = narrowed_models(model, opts)?;
-    let pairings = if opts.pairings.is_empty() {
-        all_pairings(fixture)
-    } else {
-        opts.pairings.clone()
-    };
-    let mid_q: Vec<f64> = narrowed
-        .reading_joints()
-        .map(|j| 0.5 * (j.lower + j.upper))
-        .collect();
-    let start_q = opts.start_q.clone().unwrap_or(mid_q);
+    let PlanStart {
+        narrowed,
+        relaxed,
+        pairings,
+        start_q,
+    } = plan_start(model, fixture, opts)?;
     let mut planner = Planner::new(&narrowed, relaxed, fixture, opts);
     planner.radius_mm = fixture.bars[opts.bar].reference_length_mm;
     // Per pairing: the plans of its distinct branches.

@@ -12,6 +12,7 @@ use crate::model::{Joint, JointKind, Model};
 
 use super::interference::ArmCheck;
 use super::options::{PlanError, PlanOptions};
+use super::types::{Pairing, all_pairings};
 
 /// The normalised Yoshikawa measure `det J_n` (signed; see the module docs) at the last
 /// [`forward_kinematics`] in `ws`. The model must have 6 joints.
@@ -342,6 +343,40 @@ pub(super) fn lat_lon_deg(dir: &Vector3<f64>) -> (f64, f64) {
         lon += 360.0;
     }
     (lat, lon)
+}
+
+/// What a planning run starts from: the narrowed and relaxed models ([`narrowed_models`]), the
+/// pairings (all of the fixture's if `opts` names none) and the start configuration (the
+/// joints' mid-range unless `opts` gives one).
+pub(super) struct PlanStart {
+    pub narrowed: Model,
+    pub relaxed: Model,
+    pub pairings: Vec<Pairing>,
+    pub start_q: Vec<f64>,
+}
+
+pub(super) fn plan_start(
+    model: &Model,
+    fixture: &Fixture,
+    opts: &PlanOptions,
+) -> Result<PlanStart, PlanError> {
+    let (narrowed, relaxed) = narrowed_models(model, opts)?;
+    let pairings = if opts.pairings.is_empty() {
+        all_pairings(fixture)
+    } else {
+        opts.pairings.clone()
+    };
+    let mid_q: Vec<f64> = narrowed
+        .reading_joints()
+        .map(|j| 0.5 * (j.lower + j.upper))
+        .collect();
+    let start_q = opts.start_q.clone().unwrap_or(mid_q);
+    Ok(PlanStart {
+        narrowed,
+        relaxed,
+        pairings,
+        start_q,
+    })
 }
 
 /// The model with limits narrowed by the margin (everything the planner checks sees only

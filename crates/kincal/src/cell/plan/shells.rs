@@ -7,10 +7,8 @@ use crate::model::kinematics::Chain;
 
 use super::interference::table_height_mm;
 use super::options::{PlanError, PlanOptions};
-use super::planner::{Node, Planner, Stage, lat_lon_deg, narrowed_models};
-use super::types::{
-    Pairing, PairingReport, Plan, PlanPoint, PlanReport, PointKind, Rejections, all_pairings,
-};
+use super::planner::{Node, PlanStart, Planner, Stage, lat_lon_deg, plan_start};
+use super::types::{Pairing, PairingReport, Plan, PlanPoint, PlanReport, PointKind, Rejections};
 
 /// Plans the shells of `opts.pairings` (all pairings if empty) on `model` (the nominal robot).
 pub fn plan_shells(
@@ -19,18 +17,13 @@ pub fn plan_shells(
     opts: &PlanOptions,
 ) -> Result<(Plan, PlanReport), PlanError> {
     opts.validate(model, fixture)?;
-    let (narrowed, relaxed) = narrowed_models(model, opts)?;
-    let pairings = if opts.pairings.is_empty() {
-        all_pairings(fixture)
-    } else {
-        opts.pairings.clone()
-    };
+    let PlanStart {
+        narrowed,
+        relaxed,
+        pairings,
+        start_q,
+    } = plan_start(model, fixture, opts)?;
     let bar = &fixture.bars[opts.bar];
-    let mid_q: Vec<f64> = narrowed
-        .reading_joints()
-        .map(|j| 0.5 * (j.lower + j.upper))
-        .collect();
-    let start_q = opts.start_q.clone().unwrap_or(mid_q);
     let mut planner = Planner::new(&narrowed, relaxed, fixture, opts);
     planner.radius_mm = bar.reference_length_mm;
     let mut plan = Plan::default();
