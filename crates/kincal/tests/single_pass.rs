@@ -6,12 +6,14 @@
 use kincal::cell::simulate::{NoiseModel, perturb, random_ballbar_dataset};
 use kincal::paper::paper_tolerances;
 use kincal::samples::{paper_fixture, puma560};
-use kincal::solve::calibration::{WorkflowOptions, calibrate_with_report};
+use kincal::solve::calibration::{HeldChoice, WorkflowOptions, calibrate_with_report};
 use kincal::solve::identifiability::{IdentifiabilityOptions, analyze};
 use kincal::solve::lm::{CalibrationOptions, calibrate};
 use kincal::solve::loss::Loss;
-use kincal::solve::rank::{RankOptions, scaled_factor};
-use kincal::solve::uncertainty::{UncertaintyOptions, estimate_uncertainty};
+use kincal::solve::normal::accumulate;
+use kincal::solve::uncertainty::{
+    UncertaintyOptions, estimate_uncertainty, uncertainty_from_normal,
+};
 use kincal::{NoiseSigmas, Problem};
 
 fn assert_close(a: f64, b: f64, what: &str) {
@@ -60,13 +62,18 @@ fn one_pass_workflow_equals_the_separate_computations() {
             (summary.rank, summary.rank_start, summary.rank_all_unknowns)
         );
         assert_eq!(fast.iterations, summary.iterations);
-        // ... the factor at the solution and the covariance by a pass of their own.
-        let factor = fast
-            .factor
+        // ... and the covariance by a factor pass of its own. The free columns are well
+        // conditioned here, so the solve built no factor at its end: the figures come from
+        // the normal equations of its last pass.
+        assert!(fast.factor.is_none(), "no factor at the solution");
+        let jtj = fast
+            .normal_at_solution
             .as_ref()
-            .expect("the last pass built the factor");
-        let own = scaled_factor(&problem, &fast.params, &loss, &RankOptions::default()).unwrap();
-        assert_eq!(factor, &own);
+            .expect("J^T J at the solution");
+        let own = accumulate(&problem, &fast.params, &loss);
+        for (a, b) in jtj.iter().zip(own.jtj.iter()) {
+            assert_eq!(a.to_bits(), b.to_bits(), "J^T J at the solution");
+        }
         let unc = estimate_uncertainty(
             &problem,
             &fast.params,
@@ -93,5 +100,60 @@ fn one_pass_workflow_equals_the_separate_computations() {
                 (x, y) => assert_eq!(x, y, "{}", a.name),
             }
         }
+        // And against the textbook formula: s^2 times the inverse of the free J^T J.
+        let free_idx = fast.free.free_indices();
+        let nf = free_idx.len();
+        let sub = nalgebra::DMatrix::from_fn(nf, nf, |i, k| own.jtj[(free_idx[i], free_idx[k])]);
+        let inverse = sub.try_inverse().expect("free J^T J invertible");
+        let s2 = 2.0 * fast.final_cost / (fast.n_residuals - nf) as f64;
+        for i in 0..nf {
+            for k in 0..nf {
+                let want = s2 * inverse[(i, k)];
+                let got = fast_unc.covariance[(i, k)];
+                assert!(
+                    (got - want).abs() <= 1e-8 * scale,
+                    "covariance ({i}, {k}): {got} against the inverse's {want}"
+                );
+            }
+        }
+    }
+}
+
+/// With every unknown free the free `J^T J` is singular (the model's redundancies): the normal
+/// equations do not decide the figures, which come from a factor, as from a pass of their own.
+#[test]
+fn a_singular_free_set_takes_its_figures_from_a_factor() {
+    let (model, fixture) = (puma560(), paper_fixture());
+    let truth = perturb(&model, &paper_tolerances(), 3);
+    let data = random_ballbar_dataset(&truth, &fixture, 1, 600, &NoiseModel::default(), 8).unwrap();
+    let problem = Problem::new(&model, &fixture, &data, NoiseSigmas::default());
+    let options = WorkflowOptions {
+        choice: HeldChoice::AllFree,
+        ..WorkflowOptions::default()
+    };
+    let report = calibrate_with_report(&problem, &options).unwrap();
+    let fast = &report.summary;
+    let jtj = fast
+        .normal_at_solution
+        .as_ref()
+        .expect("J^T J at the solution");
+    let opts = UncertaintyOptions::default();
+    let from_normal = uncertainty_from_normal(
+        &problem,
+        &fast.params,
+        &fast.free,
+        jtj,
+        fast.final_cost,
+        &opts,
+    );
+    assert_eq!(from_normal, Ok(None), "a singular J^T J decides nothing");
+    let own =
+        estimate_uncertainty(&problem, &fast.params, &fast.free, &Loss::Squared, &opts).unwrap();
+    let unc = report.uncertainty.as_ref().unwrap();
+    assert_eq!((unc.rank, unc.undetermined.len()), (36, 18));
+    assert_eq!(unc.rank, own.rank);
+    let scale = own.covariance.amax();
+    for (a, b) in unc.covariance.iter().zip(own.covariance.iter()) {
+        assert!((a - b).abs() <= 1e-9 * scale, "covariance {a} against {b}");
     }
 }

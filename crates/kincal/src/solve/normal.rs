@@ -44,7 +44,8 @@ pub struct NormalEquations {
     pub cost: f64,
     /// Number of scalar residuals.
     pub n_residuals: usize,
-    /// What the pass kept of its rows: only [`accumulate_with_factor`] with its factor does.
+    /// What the pass kept of its rows: [`accumulate_keeping`], and [`accumulate_with_factor`]
+    /// with its factor.
     pub kept: Option<KeptRows>,
 }
 
@@ -170,7 +171,13 @@ fn correct_chunk(
 /// Accumulates the loss-corrected normal equations at unknowns `params` (`problem.n_params()`
 /// entries). Runs on the current rayon pool; the result does not depend on its size.
 pub fn accumulate(problem: &Problem, params: &[f64], loss: &Loss) -> NormalEquations {
-    accumulate_columns(problem, params, loss, None)
+    accumulate_over(problem, params, loss, None, false)
+}
+
+/// [`accumulate`] that also keeps the rows' residuals and bar sums ([`NormalEquations::kept`]),
+/// bit for bit those [`accumulate_with_factor`] keeps, for the figures at `params`.
+pub fn accumulate_keeping(problem: &Problem, params: &[f64], loss: &Loss) -> NormalEquations {
+    accumulate_over(problem, params, loss, None, true)
 }
 
 /// [`accumulate`] for the unknowns `free` marks only: the rows and columns of the others are
@@ -188,7 +195,7 @@ pub fn accumulate_free(
     if cols.len() == free.len() {
         return accumulate(problem, params, loss);
     }
-    accumulate_columns(problem, params, loss, Some(&cols))
+    accumulate_over(problem, params, loss, Some(&cols), false)
 }
 
 /// Moves columns `cols` (ascending) of every padded row of `xp` (`stride` apart) to the row's
@@ -203,12 +210,25 @@ fn compact_rows(xp: &mut [f64], stride: usize, cols: &[usize], width: usize) {
     }
 }
 
-/// The accumulation over every column (`cols` = `None`) or over `cols` only.
-fn accumulate_columns(
+/// One task's sums in [`accumulate_over`]: the row-major upper triangle of its `J^T J`, its
+/// `J^T r`, cost and residual count, and what it keeps of its rows.
+struct ColumnSums {
+    upper: Vec<f64>,
+    jtr: Vec<f64>,
+    cost: f64,
+    n_residuals: usize,
+    residuals: Vec<f64>,
+    bar_sums: Vec<f64>,
+}
+
+/// The accumulation over every column (`cols` = `None`) or over `cols` only; `keep`: the
+/// weighted residuals and bar sums too, as [`task_with_factor`] keeps them.
+fn accumulate_over(
     problem: &Problem,
     params: &[f64],
     loss: &Loss,
     cols: Option<&[usize]>,
+    keep: bool,
 ) -> NormalEquations {
     let np = problem.n_params();
     // Columns in the kernel: all, or the chosen ones packed to the front of each row.
@@ -216,18 +236,22 @@ fn accumulate_columns(
     let wk = padded(nk);
     let chain = problem.chain(params);
     let tasks = task_ranges(problem.data.len());
-    let partials: Vec<(Vec<f64>, Vec<f64>, f64, usize)> = tasks
+    let n_bar_sums = if keep { bar_columns(problem) * np } else { 0 };
+    let partials: Vec<ColumnSums> = tasks
         .into_par_iter()
         .map_init(
             || Buffers::new(&chain, np),
             |buf, task| {
-                // Row-major upper triangle of this task's J^T J, and its J^T r. The rows are
-                // written straight into the kernel's padded layout (stride w).
+                // The rows are written straight into the kernel's padded layout (stride w).
                 let w = padded(np);
-                let mut upper = vec![0.0; wk * wk];
-                let mut jtr = vec![0.0; nk];
-                let mut cost = 0.0;
-                let mut m = 0;
+                let mut sums = ColumnSums {
+                    upper: vec![0.0; wk * wk],
+                    jtr: vec![0.0; nk],
+                    cost: 0.0,
+                    n_residuals: 0,
+                    residuals: Vec::new(),
+                    bar_sums: vec![0.0; n_bar_sums],
+                };
                 let mut start = task.start;
                 while start < task.end {
                     let end = (start + CHUNK_READINGS).min(task.end);
@@ -242,6 +266,10 @@ fn accumulate_columns(
                         Some(&mut buf.jacobian),
                         w,
                     );
+                    if keep {
+                        sums.residuals.extend_from_slice(&buf.residuals);
+                        add_bar_rows(problem, start..end, &buf.jacobian, w, &mut sums.bar_sums);
+                    }
                     // The zero padding stays zero under the loss correction.
                     let (rho, _) = correct_chunk(
                         problem,
@@ -251,15 +279,22 @@ fn accumulate_columns(
                         &mut buf.jacobian,
                         w,
                     );
-                    cost += 0.5 * rho;
-                    m += buf.residuals.len();
+                    sums.cost += 0.5 * rho;
+                    sums.n_residuals += buf.residuals.len();
                     if let Some(cols) = cols {
                         compact_rows(&mut buf.jacobian, w, cols, wk);
                     }
-                    add_padded_chunk(&buf.jacobian, &buf.residuals, w, nk, &mut upper, &mut jtr);
+                    add_padded_chunk(
+                        &buf.jacobian,
+                        &buf.residuals,
+                        w,
+                        nk,
+                        &mut sums.upper,
+                        &mut sums.jtr,
+                    );
                     start = end;
                 }
-                (upper, jtr, cost, m)
+                sums
             },
         )
         .collect();
@@ -268,13 +303,27 @@ fn accumulate_columns(
     let mut g = vec![0.0; nk];
     let mut cost = 0.0;
     let mut n_residuals = 0;
-    for (a, b, c, m) in &partials {
-        upper.iter_mut().zip(a).for_each(|(u, v)| *u += v);
-        g.iter_mut().zip(b).for_each(|(u, v)| *u += v);
-        cost += c;
-        n_residuals += m;
+    let mut residuals = Vec::with_capacity(if keep { problem.n_residuals() } else { 0 });
+    let mut bar_sums = vec![0.0; n_bar_sums];
+    for t in &partials {
+        upper.iter_mut().zip(&t.upper).for_each(|(u, v)| *u += v);
+        g.iter_mut().zip(&t.jtr).for_each(|(u, v)| *u += v);
+        cost += t.cost;
+        n_residuals += t.n_residuals;
+        residuals.extend_from_slice(&t.residuals);
+        bar_sums
+            .iter_mut()
+            .zip(&t.bar_sums)
+            .for_each(|(u, v)| *u += v);
     }
-    normal_equations(&upper, g, np, cols, cost, n_residuals)
+    let mut ne = normal_equations(&upper, g, np, cols, cost, n_residuals);
+    if keep {
+        ne.kept = Some(KeptRows {
+            weighted_residuals: residuals,
+            bar_jacobian_sums: (!problem.identify_bar_offsets).then_some(bar_sums),
+        });
+    }
+    ne
 }
 
 /// The normal equations from the row-major upper triangle `upper` (width `padded` of the kernel's
@@ -719,6 +768,39 @@ mod tests {
                     };
                     assert_eq!(part.jtj[(i, j)].to_bits(), want.to_bits(), "jtj {i} {j}");
                 }
+            }
+        }
+    }
+
+    #[test]
+    fn the_keeping_pass_keeps_what_the_factor_pass_keeps() {
+        use crate::solve::rank::RankOptions;
+        let fixture = paper_fixture();
+        let model = puma560();
+        let data = data(2 * TASK_READINGS + 300, &fixture);
+        for (offsets, loss) in [
+            (false, Loss::Squared),
+            (true, Loss::Cauchy { scale: 200.0 }),
+        ] {
+            let mut problem = Problem::new(&model, &fixture, &data, NoiseSigmas::default());
+            problem.identify_bar_offsets = offsets;
+            let mut params = problem.initial_params();
+            params[3] += 0.01;
+            let (with_factor, _) =
+                accumulate_with_factor(&problem, &params, &loss, &RankOptions::default());
+            let plain = accumulate(&problem, &params, &loss);
+            for threads in [1, 2] {
+                let ne = rayon::ThreadPoolBuilder::new()
+                    .num_threads(threads)
+                    .build()
+                    .unwrap()
+                    .install(|| accumulate_keeping(&problem, &params, &loss));
+                assert_eq!(ne.kept, with_factor.kept, "kept rows, {threads} threads");
+                assert_eq!(
+                    NormalEquations { kept: None, ..ne },
+                    plain,
+                    "normal equations, {threads} threads"
+                );
             }
         }
     }

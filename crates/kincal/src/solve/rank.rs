@@ -174,18 +174,7 @@ impl ScaledFactor {
     ) -> ScaledFactor {
         let np = problem.n_params();
         let column_norms = qr.column_norms();
-        // A column is unseen when it is nothing beside the largest column of its own unit:
-        // norms of mm, deg and unitless columns are not comparable (a joint scale's column is
-        // thousands of times a translation's).
-        let units: Vec<_> = (0..np).map(|j| problem.param_unit(j)).collect();
-        let largest_of = |unit| {
-            (0..np)
-                .filter(|&j| units[j] == unit)
-                .fold(0.0f64, |m, j| m.max(column_norms[j]))
-        };
-        let unseen: Vec<bool> = (0..np)
-            .map(|j| column_norms[j] <= rank_tolerance * largest_of(units[j]))
-            .collect();
+        let unseen = unseen_columns(problem, &column_norms, rank_tolerance);
         let mut r_scaled = qr.r();
         for j in 0..np {
             let s = if unseen[j] {
@@ -219,6 +208,27 @@ impl ScaledFactor {
     pub fn rank(&self, cols: &[usize], rank_tolerance: f64) -> usize {
         numerical_rank(&self.singular_values(cols), rank_tolerance)
     }
+}
+
+/// The columns the data do not see: a column is unseen when its norm (`column_norms`, one per
+/// unknown) is at most `rank_tolerance` times the largest of its own unit's. Norms of mm, deg and
+/// unitless columns are not comparable (a joint scale's column is thousands of times a
+/// translation's).
+pub(crate) fn unseen_columns(
+    problem: &Problem,
+    column_norms: &[f64],
+    rank_tolerance: f64,
+) -> Vec<bool> {
+    let np = column_norms.len();
+    let units: Vec<_> = (0..np).map(|j| problem.param_unit(j)).collect();
+    let largest_of = |unit| {
+        (0..np)
+            .filter(|&j| units[j] == unit)
+            .fold(0.0f64, |m, j| m.max(column_norms[j]))
+    };
+    (0..np)
+        .map(|j| column_norms[j] <= rank_tolerance * largest_of(units[j]))
+        .collect()
 }
 
 /// Singular values of a matrix, descending, with bounded work ([`crate::solve::bounded`]). If

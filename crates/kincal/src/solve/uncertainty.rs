@@ -139,18 +139,79 @@ pub fn summary_uncertainty(
     summary: &CalibrationSummary,
     options: &UncertaintyOptions,
 ) -> Result<Uncertainty, UncertaintyError> {
-    match &summary.factor {
-        Some(f) if f.rank_tolerance == options.rank_tolerance => {
-            uncertainty_from_factor(problem, &summary.params, &summary.free, f, options)
-        }
-        _ => estimate_uncertainty(
+    if let Some(f) = &summary.factor
+        && f.rank_tolerance == options.rank_tolerance
+    {
+        return uncertainty_from_factor(problem, &summary.params, &summary.free, f, options);
+    }
+    if let Some(jtj) = &summary.normal_at_solution {
+        let from_normal = uncertainty_from_normal(
             problem,
             &summary.params,
             &summary.free,
-            &summary.loss,
+            jtj,
+            summary.final_cost,
             options,
-        ),
+        )?;
+        if let Some(u) = from_normal {
+            return Ok(u);
+        }
     }
+    estimate_uncertainty(
+        problem,
+        &summary.params,
+        &summary.free,
+        &summary.loss,
+        options,
+    )
+}
+
+/// The uncertainty from the normal equations `jtj` (every column, loss-corrected) at `params`,
+/// whose cost (`1/2 sum rho`) is `cost`, when they decide it as well as the factor would
+/// ([`clearly_determined`]); `None` when they do not.
+pub fn uncertainty_from_normal(
+    problem: &Problem,
+    params: &[f64],
+    free: &FreeSet,
+    jtj: &DMatrix<f64>,
+    cost: f64,
+    options: &UncertaintyOptions,
+) -> Result<Option<Uncertainty>, UncertaintyError> {
+    options.validate()?;
+    check_lengths(problem, params, free)?;
+    if jtj.nrows() != problem.n_params() || jtj.ncols() != problem.n_params() {
+        return Ok(None);
+    }
+    let free_idx = free.free_indices();
+    let Some(spectrum) = FreeSpectrum::of_normal(problem, jtj, &free_idx, options.rank_tolerance)
+    else {
+        return Ok(None);
+    };
+    let rows = Rows {
+        n: problem.n_residuals(),
+        cost,
+    };
+    finish(problem, params, free, &spectrum, rows, options, true).map(Some)
+}
+
+/// The smallest eigenvalue of the column-scaled free `J^T J` below which its normal equations do
+/// not decide the uncertainty, relative to the largest: the free columns' condition number is
+/// then at most 1e3, so every singular value is far above any rank tolerance used (rounding in
+/// `J^T J` moves its eigenvalues by about 1e-14 of the largest), and the covariance from `J^T J`
+/// is that of the factor to about `1e6 eps`, 1e-10.
+const NORMAL_MIN_EIGEN_RATIO: f64 = 1e-6;
+
+/// Whether the normal equations `jtj` (every column) at a point decide the uncertainty of the
+/// free unknowns `free_idx` there without the factor: every free column seen and the scaled free
+/// `J^T J` well conditioned ([`NORMAL_MIN_EIGEN_RATIO`]). The solve builds no factor at its end
+/// when this holds at its start.
+pub(crate) fn clearly_determined(
+    problem: &Problem,
+    jtj: &DMatrix<f64>,
+    free_idx: &[usize],
+    rank_tolerance: f64,
+) -> bool {
+    FreeSpectrum::of_normal(problem, jtj, free_idx, rank_tolerance).is_some()
 }
 
 /// Uncertainty at unknowns `params` with free set `free` (both over `problem.n_params()`).
@@ -243,21 +304,52 @@ fn from_factor(
     if !factor.cost.is_finite() || factor.r_scaled.iter().any(|v| !v.is_finite()) {
         return Err(UncertaintyError::NonFinite);
     }
+    let spectrum = FreeSpectrum::of(factor, &free.free_indices(), options.rank_tolerance)?;
+    let rows = Rows {
+        n: factor.n_rows,
+        cost: factor.cost,
+    };
+    finish(
+        problem,
+        params,
+        free,
+        &spectrum,
+        rows,
+        options,
+        from_residuals,
+    )
+}
+
+/// The residual rows behind a spectrum: their number and `1/2 sum rho`.
+struct Rows {
+    n: usize,
+    cost: f64,
+}
+
+/// The figures from the free columns' spectrum.
+fn finish(
+    problem: &Problem,
+    params: &[f64],
+    free: &FreeSet,
+    spectrum: &FreeSpectrum,
+    rows: Rows,
+    options: &UncertaintyOptions,
+    from_residuals: bool,
+) -> Result<Uncertainty, UncertaintyError> {
     let free_idx = free.free_indices();
     let unknowns = problem.unknowns();
-    let spectrum = FreeSpectrum::of(factor, &free_idx, options.rank_tolerance)?;
     let rank = spectrum.kept.len();
-    let m = factor.n_rows;
+    let m = rows.n;
     if from_residuals && m <= rank {
         return Err(UncertaintyError::NoDegreesOfFreedom { residuals: m, rank });
     }
     let dof = m.saturating_sub(rank);
     let s2 = if from_residuals {
-        2.0 * factor.cost / dof as f64
+        2.0 * rows.cost / dof as f64
     } else {
         1.0
     };
-    let cov = spectrum.covariance(factor, &free_idx, s2);
+    let cov = spectrum.covariance(s2);
     let determined = spectrum.determined(options.undetermined_component);
     let params_out = free_idx
         .iter()
@@ -289,6 +381,8 @@ fn from_factor(
 struct FreeSpectrum {
     /// `V^T`: rows are directions, columns the free unknowns (scaled).
     v_t: DMatrix<f64>,
+    /// Per free unknown, `1 / |J e_j|` (1 for an unseen column): back to interface units.
+    d_inv: Vec<f64>,
     singular_values: Vec<f64>,
     max: f64,
     kept: Vec<usize>,
@@ -309,22 +403,7 @@ impl FreeSpectrum {
         let cut = rank_tolerance * max;
         let kept: Vec<usize> = (0..sv.len()).filter(|&k| sv[k] > cut).collect();
         let null: Vec<usize> = (0..sv.len()).filter(|&k| sv[k] <= cut).collect();
-        Ok(FreeSpectrum {
-            v_t,
-            singular_values: sv,
-            max,
-            kept,
-            null,
-        })
-    }
-
-    /// The pseudo-inverse `s2 D^-1 V S^-2 V^T D^-1` over the kept directions, in interface
-    /// units (squared), free unknowns in `free_idx` order.
-    fn covariance(&self, factor: &ScaledFactor, free_idx: &[usize], s2: f64) -> DMatrix<f64> {
-        let nf = free_idx.len();
-        let (v_t, sv) = (&self.v_t, &self.singular_values);
-        // Per-column scale back to interface units: J = J_s D.
-        let d_inv: Vec<f64> = free_idx
+        let d_inv = free_idx
             .iter()
             .map(|&j| {
                 let n = factor.column_norms[j];
@@ -335,6 +414,63 @@ impl FreeSpectrum {
                 }
             })
             .collect();
+        Ok(FreeSpectrum {
+            v_t,
+            d_inv,
+            singular_values: sv,
+            max,
+            kept,
+            null,
+        })
+    }
+
+    /// The same from the normal equations `jtj` (every column): the eigen-decomposition of the
+    /// scaled free `J^T J = V S^2 V^T`, when every free column is seen and its smallest
+    /// eigenvalue is at least [`NORMAL_MIN_EIGEN_RATIO`] of the largest (and the singular
+    /// values clear of `rank_tolerance`); `None` otherwise.
+    fn of_normal(
+        problem: &Problem,
+        jtj: &DMatrix<f64>,
+        free_idx: &[usize],
+        rank_tolerance: f64,
+    ) -> Option<FreeSpectrum> {
+        let norms: Vec<f64> = (0..jtj.nrows()).map(|j| jtj[(j, j)].sqrt()).collect();
+        if free_idx.is_empty() || norms.iter().any(|n| !n.is_finite()) {
+            return None;
+        }
+        let unseen = crate::solve::rank::unseen_columns(problem, &norms, rank_tolerance);
+        if free_idx.iter().any(|&j| unseen[j] || norms[j] <= 0.0) {
+            return None;
+        }
+        let nf = free_idx.len();
+        let a = DMatrix::from_fn(nf, nf, |i, k| {
+            jtj[(free_idx[i], free_idx[k])] / (norms[free_idx[i]] * norms[free_idx[k]])
+        });
+        let eig = crate::solve::bounded::symmetric_eigen(a)?;
+        let mut order: Vec<usize> = (0..nf).collect();
+        order.sort_by(|&x, &y| eig.eigenvalues[y].total_cmp(&eig.eigenvalues[x]));
+        let (largest, smallest) = (eig.eigenvalues[order[0]], eig.eigenvalues[order[nf - 1]]);
+        let min_ratio = NORMAL_MIN_EIGEN_RATIO.max((10.0 * rank_tolerance).powi(2));
+        if !(largest > 0.0 && smallest >= min_ratio * largest) {
+            return None;
+        }
+        let v_t = DMatrix::from_fn(nf, nf, |k, i| eig.eigenvectors[(i, order[k])]);
+        let singular_values: Vec<f64> = order.iter().map(|&k| eig.eigenvalues[k].sqrt()).collect();
+        Some(FreeSpectrum {
+            v_t,
+            d_inv: free_idx.iter().map(|&j| 1.0 / norms[j]).collect(),
+            max: singular_values[0],
+            singular_values,
+            kept: (0..nf).collect(),
+            null: Vec::new(),
+        })
+    }
+
+    /// The pseudo-inverse `s2 D^-1 V S^-2 V^T D^-1` over the kept directions, in interface
+    /// units (squared), free unknowns in the spectrum's order.
+    fn covariance(&self, s2: f64) -> DMatrix<f64> {
+        let (v_t, sv, d_inv) = (&self.v_t, &self.singular_values, &self.d_inv);
+        let nf = d_inv.len();
         let mut cov = DMatrix::<f64>::zeros(nf, nf);
         for &k in &self.kept {
             let w = 1.0 / (sv[k] * sv[k]);

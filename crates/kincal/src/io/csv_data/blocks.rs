@@ -29,59 +29,74 @@ struct ParsedBlock {
     error: Option<IoError>,
 }
 
-/// Blocks parsed at a time per thread of the pool.
-const BLOCKS_PER_THREAD: usize = 2;
+/// Text parsed by one task: a block's lines cut at the first line end after this many bytes, so
+/// that a file of a few blocks still feeds every thread.
+const PIECE_BYTES: usize = 32 * 1024;
 
 /// Reads the data rows from `records` into `rows` in blocks parsed on the current rayon pool
 /// (one thread: nothing is read here). Returns at the end of the data or at a block with a
-/// double quote; the caller reads what is left record by record.
-pub(super) fn read_blocks<R: std::io::Read>(
+/// double quote; the caller reads what is left record by record. A block's pieces are parsed
+/// while the previous block is taken in and the next one read.
+pub(super) fn read_blocks<R: std::io::Read + Send>(
     records: &mut Records<'_, R>,
     parser: &RowParser,
     rows: &mut Rows,
     ctx: &mut Ctx,
     path: &Path,
 ) -> Result<(), IoError> {
-    let threads = rayon::current_num_threads();
-    if threads < 2 {
+    if rayon::current_num_threads() < 2 {
         return Ok(());
     }
-    let batch_len = BLOCKS_PER_THREAD * threads;
     let n_joints = rows.q.len();
     let mut parsed: Vec<ParsedBlock> = Vec::new();
+    let mut block = records.take_block();
     loop {
-        let mut batch = Vec::with_capacity(batch_len);
-        let mut stop = Ok(false);
-        while batch.len() < batch_len {
-            match records.take_block() {
-                Ok(Some(block)) => batch.push(block),
-                Ok(None) => {
-                    stop = Ok(true);
-                    break;
-                }
-                Err(e) => {
-                    stop = Err(e);
-                    break;
-                }
+        let current = match block {
+            Ok(Some(b)) => b,
+            stop => {
+                accept(rows, ctx, parsed)?;
+                return stop.map(|_| ());
             }
-        }
-        // The previous batch is taken in while this one is parsed.
-        let (taken, next) = rayon::join(
-            || accept(rows, ctx, std::mem::take(&mut parsed)),
+        };
+        let (text, line) = &current;
+        // The previous block is taken in, and the next one read, while this one is parsed.
+        let ((taken, next_block), next) = rayon::join(
             || {
-                batch
+                (
+                    accept(rows, ctx, std::mem::take(&mut parsed)),
+                    records.take_block(),
+                )
+            },
+            || {
+                pieces(text, *line)
                     .par_iter()
-                    .map(|(text, line)| parse_block(parser, path, text, *line, n_joints))
+                    .map(|&(piece, first)| parse_block(parser, path, piece, first, n_joints))
                     .collect::<Vec<_>>()
             },
         );
         taken?;
         parsed = next;
-        if !matches!(stop, Ok(false)) {
-            accept(rows, ctx, parsed)?;
-            return stop.map(|_| ());
-        }
+        block = next_block;
     }
+}
+
+/// `text` (whole lines, the first being line `line` of the file) cut into pieces of about
+/// [`PIECE_BYTES`] at line ends, each with the number of its first line.
+fn pieces(text: &str, line: usize) -> Vec<(&str, usize)> {
+    let bytes = text.as_bytes();
+    let mut out = Vec::with_capacity(bytes.len() / PIECE_BYTES + 1);
+    let (mut start, mut line) = (0, line);
+    while start < bytes.len() {
+        let cut = (start + PIECE_BYTES).min(bytes.len());
+        let end = bytes[cut..]
+            .iter()
+            .position(|&b| b == b'\n')
+            .map_or(bytes.len(), |k| cut + k + 1);
+        out.push((&text[start..end], line));
+        line += bytes[start..end].iter().filter(|&&b| b == b'\n').count();
+        start = end;
+    }
+    out
 }
 
 /// Takes parsed blocks in order into `rows`; the first error found ends it.

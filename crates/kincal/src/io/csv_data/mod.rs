@@ -69,7 +69,7 @@ pub use report::MAX_LISTED_WARNINGS;
 
 /// Files of at least this many bytes have their rows parsed in blocks on the rayon pool, with
 /// [`CsvOptions::parallel`].
-const PARALLEL_BYTES: usize = 1 << 20;
+const PARALLEL_BYTES: usize = 128 * 1024;
 
 /// How to read a measurement CSV.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -122,7 +122,7 @@ pub fn parse_dataset(
 
 /// The measurement CSV from any source of bytes; `size` (bytes, 0 if unknown) sizes the
 /// readings up front.
-fn read_dataset<R: std::io::Read>(
+fn read_dataset<R: std::io::Read + Send>(
     source: R,
     size: usize,
     path: &Path,

@@ -9,7 +9,8 @@ use crate::measure::problem::Problem;
 use crate::model::FreeSet;
 use crate::model::chart::retract;
 use crate::solve::normal::{
-    NormalEquations, accumulate, accumulate_free, accumulate_with_factor, evaluate_cost,
+    NormalEquations, accumulate, accumulate_free, accumulate_keeping, accumulate_with_factor,
+    evaluate_cost,
 };
 use crate::solve::null_projection::NullConstraint;
 use crate::solve::rank::NORMAL_EQUATIONS_FLOOR;
@@ -65,9 +66,22 @@ pub(super) struct Lm<'a> {
     pub(super) free_idx: &'a [usize],
     /// Whether every unknown is free (then every pass has all columns).
     pub(super) all_free: bool,
-    /// Whether the last-step guess also builds the rank service's factor.
-    pub(super) end_factor: bool,
+    /// What the last-step guess's pass builds besides the normal equations.
+    pub(super) end_pass: EndPass,
     pub(super) null_constraint: Option<NullConstraint>,
+}
+
+/// What the pass of the step that looks like the last one builds, for the figures at the
+/// solution.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(super) enum EndPass {
+    /// The normal equations only.
+    Plain,
+    /// And the rows' residuals and bar sums.
+    KeepRows,
+    /// And those rows and the rank service's factor (the free set's `J^T J` alone does not
+    /// decide the uncertainty figures).
+    Factor,
 }
 
 /// The state of the iterations.
@@ -132,7 +146,7 @@ impl<'a> Lm<'a> {
         problem: &'a Problem<'a>,
         options: &'a CalibrationOptions,
         (free, free_idx): (&'a FreeSet, &'a [usize]),
-        end_factor: bool,
+        end_pass: EndPass,
         ne: &NormalEquations,
     ) -> Self {
         // J^T J resolves no null direction below its floor (rounding squares the condition).
@@ -143,7 +157,7 @@ impl<'a> Lm<'a> {
             free,
             free_idx,
             all_free: free_idx.len() == free.len(),
-            end_factor,
+            end_pass,
             null_constraint: NullConstraint::at_start(ne, free_idx, null_tol),
         }
     }
@@ -151,17 +165,19 @@ impl<'a> Lm<'a> {
 
 impl Lm<'_> {
     /// The normal equations at `at`: the free columns only, unless `full`. A trial that looks
-    /// like the last one (its predicted decrease near the tolerance) gets all columns and the
-    /// rank service's factor, so that the last pass usually serves the end's ranks and the
-    /// uncertainty figures too.
+    /// like the last one (its predicted decrease near the tolerance) gets all columns and what
+    /// [`EndPass`] asks, so that the last pass usually serves the end's ranks and the
+    /// figures at the solution too.
     fn normal(&self, at: &[f64], full: bool) -> (NormalEquations, Option<ScaledFactor>) {
         let loss = &self.options.loss;
-        if full && self.end_factor {
+        if full && self.end_pass == EndPass::Factor {
             let opts = RankOptions {
                 rank_tolerance: self.options.rank_tolerance,
                 ..RankOptions::default()
             };
             accumulate_with_factor(self.problem, at, loss, &opts)
+        } else if full && self.end_pass == EndPass::KeepRows {
+            (accumulate_keeping(self.problem, at, loss), None)
         } else if full || self.all_free {
             (accumulate(self.problem, at, loss), None)
         } else {

@@ -25,12 +25,15 @@ use crate::model::{FreeSet, LINK_PARAMS};
 use crate::solve::diagnostics::{InlierFit, ResidualStats, Residuals};
 use crate::solve::experiment::experiment_limits;
 use crate::solve::loss::Loss;
-use crate::solve::normal::{KeptRows, NormalEquations, accumulate, all_residuals};
+use crate::solve::normal::{
+    KeptRows, NormalEquations, accumulate, accumulate_keeping, all_residuals,
+};
 use crate::solve::null_projection::NullConstraint;
 use crate::solve::placement::{SensorPlacement, sensor_placement};
 use crate::solve::rank::{ScaledFactor, free_and_all_ranks};
 use crate::solve::timing::{Progress, no_progress};
-use iterate::{Iterate, Lm};
+use crate::solve::uncertainty::clearly_determined;
+use iterate::{EndPass, Iterate, Lm};
 
 mod iterate;
 mod options;
@@ -220,7 +223,16 @@ fn calibrate_on_pool(
         )
     };
     let (rank_start, rank_all_start, _) = ranks(&params, &ne.jtj, start_factor)?;
-    let lm = Lm::new(problem, options, (&free, &free_idx), end_factor, &ne);
+    // The factor at the end only where the free columns' J^T J does not decide the figures
+    // there (it costs a QR of every column, the normal equations a rank-k update).
+    let end_pass = if !end_factor {
+        EndPass::Plain
+    } else if clearly_determined(problem, &ne.jtj, &free_idx, options.rank_tolerance) {
+        EndPass::KeepRows
+    } else {
+        EndPass::Factor
+    };
+    let lm = Lm::new(problem, options, (&free, &free_idx), end_pass, &ne);
     let held_directions = lm
         .null_constraint
         .as_ref()
@@ -241,7 +253,11 @@ fn calibrate_on_pool(
     // The rank over every unknown needs the held columns too: one more pass when the last
     // step was not guessed.
     let last_factor = if finite && !ne_full {
-        ne = accumulate(problem, &p, &loss);
+        ne = if end_pass == EndPass::Plain {
+            accumulate(problem, &p, &loss)
+        } else {
+            accumulate_keeping(problem, &p, &loss)
+        };
         None
     } else {
         last_factor
@@ -302,6 +318,7 @@ fn calibrate_on_pool(
         held_directions,
         inlier,
         factor,
+        normal_at_solution: finite.then(|| ne.jtj.clone()),
         at_solution,
         sensor_placement,
     })

@@ -115,6 +115,12 @@ pub struct CalibrationSummary {
     /// ranks, or the solution is not finite. The uncertainty figures reuse it.
     #[serde(skip)]
     pub factor: Option<ScaledFactor>,
+    /// `J^T J` over every unknown at the solution (loss-corrected, interface units); `None`
+    /// when the solution is not finite. Where no factor was built, the uncertainty figures come
+    /// from it when it decides them as well
+    /// ([`crate::solve::uncertainty::uncertainty_from_normal`]).
+    #[serde(skip)]
+    pub normal_at_solution: Option<nalgebra::DMatrix<f64>>,
     /// The residuals at the solution (and the bars' Jacobian sums, when its last pass kept
     /// them), which the residual figures reuse; `None` when the solution is not finite.
     #[serde(skip)]
