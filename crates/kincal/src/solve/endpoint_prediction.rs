@@ -83,11 +83,12 @@ impl Uncertainty {
         let nf = free_idx.len();
         let cov_ok = self.covariance.nrows() == nf && self.covariance.ncols() == nf;
         // C = U^T U (U = L^T of its Cholesky factor) when C is positive definite: each site's
-        // variance is then |U j|^2 over its three rows, half the products of j^T C j.
-        let upper = cov_ok
+        // variance is then |U j|^2 over its three rows, for a chunk's sites at once as the rows
+        // of J U^T (one matrix product).
+        let upper_t = cov_ok
             .then(|| self.covariance.clone().cholesky())
             .flatten()
-            .map(|c| c.l().transpose());
+            .map(|c| c.l().clone_owned());
         // Fixed chunks, summed in chunk order: the same bits for any number of threads.
         let chunks: Vec<(Vec<PredictedSite>, Vec<f64>)> = configurations
             .par_chunks(SITE_CHUNK)
@@ -98,11 +99,18 @@ impl Uncertainty {
                 let mut scratch = vec![0.0; 3 * nf];
                 let mut share = vec![0.0; nf];
                 let mut out = Vec::with_capacity(chunk.len());
-                for (reading, q, point) in chunk {
+                // The chunk's Jacobian rows, three a site (column-major).
+                let mut jacobian = DMatrix::<f64>::zeros(3 * chunk.len(), nf);
+                for (s, (reading, q, point)) in chunk.iter().enumerate() {
                     let p = forward_kinematics(&chain, &mut ws, q).transform_point(point);
                     self.free_point_rows(&chain, &ws, &p, &free_idx, &mut rows, &mut jf);
-                    let variance_mm2 = if let Some(u) = &upper {
-                        factored_variance(&jf, u, &mut scratch)
+                    let variance_mm2 = if upper_t.is_some() {
+                        for (c, mut col) in jacobian.column_iter_mut().enumerate() {
+                            for r in 0..3 {
+                                col[3 * s + r] = jf[r * nf + c];
+                            }
+                        }
+                        0.0
                     } else if cov_ok {
                         propagated_variance(&jf, &self.covariance, &mut scratch)
                     } else {
@@ -120,6 +128,12 @@ impl Uncertainty {
                         point_world_mm: [p.x, p.y, p.z],
                         variance_mm2: variance_mm2.max(0.0),
                     });
+                }
+                if let Some(l) = &upper_t {
+                    let z = &jacobian * l;
+                    for (s, site) in out.iter_mut().enumerate() {
+                        site.variance_mm2 = site_sum_of_squares(&z, s);
+                    }
                 }
                 (out, share)
             })
@@ -147,21 +161,18 @@ impl Uncertainty {
 /// Sites per task of [`Uncertainty::predicted_position_errors`].
 const SITE_CHUNK: usize = 256;
 
-/// `trace(J C J^T)` of a 3-row `jf` (row-major, `n` free unknowns a row) with `C = U^T U`
-/// (`upper` = `U`, column-major): `sum |U j_r|^2`, each column of `U` over the rows it reaches
-/// (half the products of [`propagated_variance`]).
-fn factored_variance(jf: &[f64], upper: &DMatrix<f64>, scratch: &mut [f64]) -> f64 {
-    times_three_rows(upper, jf, |b| b + 1, scratch);
-    let square = |z: &[f64]| z.iter().map(|x| x * x).sum::<f64>();
-    let [z0, z1, z2] = three_rows(scratch, upper.nrows());
-    square(z0) + square(z1) + square(z2)
+/// `sum |z|^2` over the three rows `3 s .. 3 s + 3` of `z`: site `s`'s `|U j_r|^2`.
+fn site_sum_of_squares(z: &DMatrix<f64>, s: usize) -> f64 {
+    z.column_iter()
+        .map(|col| col[3 * s].powi(2) + col[3 * s + 1].powi(2) + col[3 * s + 2].powi(2))
+        .sum::<f64>()
 }
 
 /// `trace(J C J^T)` of a 3-row `jf` (row-major, `n` free unknowns a row) and a symmetric `n x n`
 /// `cov`: `sum j_r . (C j_r)`.
 fn propagated_variance(jf: &[f64], cov: &DMatrix<f64>, scratch: &mut [f64]) -> f64 {
     let n = cov.nrows();
-    times_three_rows(cov, jf, |_| n, scratch);
+    times_three_rows(cov, jf, scratch);
     let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
     let ([j0, j1, j2], [y0, y1, y2]) = (three_rows(jf, n), three_rows(scratch, n));
     dot(j0, y0) + dot(j1, y1) + dot(j2, y2)
@@ -172,10 +183,9 @@ fn three_rows(v: &[f64], n: usize) -> [&[f64]; 3] {
     [&v[..n], &v[n..2 * n], &v[2 * n..3 * n]]
 }
 
-/// `M j_r` of the three rows of `jf` into `out` (three `n`-vectors), `M` column-major `n x n`
-/// with column `b` taken over its first `rows(b)` entries: one sweep over the columns feeds the
-/// three products at once, in contiguous lanes.
-fn times_three_rows(m: &DMatrix<f64>, jf: &[f64], rows: impl Fn(usize) -> usize, out: &mut [f64]) {
+/// `M j_r` of the three rows of `jf` into `out` (three `n`-vectors), `M` column-major `n x n`:
+/// one sweep over the columns feeds the three products at once, in contiguous lanes.
+fn times_three_rows(m: &DMatrix<f64>, jf: &[f64], out: &mut [f64]) {
     let n = m.nrows();
     let [j0, j1, j2] = three_rows(jf, n);
     let c = m.as_slice();
@@ -183,7 +193,7 @@ fn times_three_rows(m: &DMatrix<f64>, jf: &[f64], rows: impl Fn(usize) -> usize,
     let (y0, rest) = out.split_at_mut(n);
     let (y1, y2) = rest.split_at_mut(n);
     for b in 0..n {
-        let col = &c[b * n..b * n + rows(b)];
+        let col = &c[b * n..(b + 1) * n];
         let (a0, a1, a2) = (j0[b], j1[b], j2[b]);
         for (((v0, v1), v2), mb) in y0.iter_mut().zip(y1.iter_mut()).zip(y2.iter_mut()).zip(col) {
             *v0 += mb * a0;
@@ -400,7 +410,7 @@ mod tests {
     /// `|U j|^2` with `C = U^T U` is `j^T C j` summed over the three rows, against an explicit
     /// triple sum.
     #[test]
-    fn factored_variance_is_the_quadratic_form() {
+    fn the_factored_variance_is_the_quadratic_form() {
         let n = 7;
         let a = DMatrix::from_fn(n + 3, n, |i, j| ((i * 7 + j * 3) % 11) as f64 - 4.5);
         let cov = a.transpose() * &a * 1e-4;
@@ -415,15 +425,12 @@ mod tests {
                 }
             }
         }
-        let u = cov
-            .clone()
-            .cholesky()
-            .expect("positive definite")
-            .l()
-            .transpose();
-        let mut scratch = vec![0.0; 3 * n];
-        let got = factored_variance(&jf, &u, &mut scratch);
+        // The rows of J L, L the Cholesky factor: J U^T with C = U^T U.
+        let l = cov.clone().cholesky().expect("positive definite").l();
+        let jacobian = DMatrix::from_row_slice(3, n, &jf);
+        let got = site_sum_of_squares(&(&jacobian * &l), 0);
         assert!((got - want).abs() <= 1e-12 * want, "{got} vs {want}");
+        let mut scratch = vec![0.0; 3 * n];
         let plain = propagated_variance(&jf, &cov, &mut scratch);
         assert!((plain - want).abs() <= 1e-12 * want);
     }

@@ -285,6 +285,60 @@ pub fn rank_from_normal(
     (clear == s.len() || clear >= max_rank).then_some(clear)
 }
 
+/// The smallest eigenvalue of the column-scaled free `J^T J`, relative to the largest, at which
+/// its normal equations decide the free unknowns' figures as well as the factor: the free
+/// columns' condition number is then at most 1e3, so every singular value is far above any rank
+/// tolerance used (rounding in `J^T J` moves its eigenvalues by about 1e-14 of the largest), and
+/// the covariance from `J^T J` is that of the factor to about `1e6 eps`, 1e-10.
+pub const NORMAL_MIN_EIGEN_RATIO: f64 = 1e-6;
+
+/// The eigen-decomposition of the column-scaled free `J^T J`, `A = V S^2 V^T`.
+pub(crate) struct NormalSpectrum {
+    /// `S^2`, descending.
+    pub eigenvalues: Vec<f64>,
+    /// `V`: a column per eigenvalue, a row per free unknown.
+    pub eigenvectors: DMatrix<f64>,
+    /// `|J e_j|` of each free unknown.
+    pub column_norms: Vec<f64>,
+}
+
+/// The spectrum of the free unknowns `free_idx` from the normal equations `jtj` (every column)
+/// when it decides their rank and figures without the factor: every free column seen
+/// ([`unseen_columns`]) and the smallest eigenvalue at least [`NORMAL_MIN_EIGEN_RATIO`] of the
+/// largest (and the singular values ten times clear of `rank_tolerance`); `None` otherwise.
+pub(crate) fn clear_normal_spectrum(
+    problem: &Problem,
+    jtj: &DMatrix<f64>,
+    free_idx: &[usize],
+    rank_tolerance: f64,
+) -> Option<NormalSpectrum> {
+    let norms: Vec<f64> = (0..jtj.nrows()).map(|j| jtj[(j, j)].sqrt()).collect();
+    if free_idx.is_empty() || norms.iter().any(|n| !n.is_finite()) {
+        return None;
+    }
+    let unseen = unseen_columns(problem, &norms, rank_tolerance);
+    if free_idx.iter().any(|&j| unseen[j] || norms[j] <= 0.0) {
+        return None;
+    }
+    let nf = free_idx.len();
+    let a = DMatrix::from_fn(nf, nf, |i, k| {
+        jtj[(free_idx[i], free_idx[k])] / (norms[free_idx[i]] * norms[free_idx[k]])
+    });
+    let eig = crate::solve::bounded::symmetric_eigen(a)?;
+    let mut order: Vec<usize> = (0..nf).collect();
+    order.sort_by(|&x, &y| eig.eigenvalues[y].total_cmp(&eig.eigenvalues[x]));
+    let (largest, smallest) = (eig.eigenvalues[order[0]], eig.eigenvalues[order[nf - 1]]);
+    let min_ratio = NORMAL_MIN_EIGEN_RATIO.max((10.0 * rank_tolerance).powi(2));
+    if !(largest > 0.0 && smallest >= min_ratio * largest) {
+        return None;
+    }
+    Some(NormalSpectrum {
+        eigenvalues: order.iter().map(|&k| eig.eigenvalues[k]).collect(),
+        eigenvectors: DMatrix::from_fn(nf, nf, |i, k| eig.eigenvectors[(i, order[k])]),
+        column_norms: free_idx.iter().map(|&j| norms[j]).collect(),
+    })
+}
+
 /// The numerical ranks of the free unknowns `free_idx` and of all unknowns at `params`: from
 /// the normal equations `jtj` (every column) where they decide it, else on the scaled factor:
 /// `known` (built by the pass that gave `jtj`, with this `loss` and `rank_tolerance`) or one more

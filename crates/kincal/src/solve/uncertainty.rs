@@ -20,7 +20,9 @@ use crate::model::FreeSet;
 use crate::model::kinematics::{Chain, Workspace, forward_kinematics, point_param_jacobian};
 use crate::solve::lm::CalibrationSummary;
 use crate::solve::loss::Loss;
-use crate::solve::rank::{DEFAULT_RANK_TOLERANCE, RankOptions, ScaledFactor, scaled_factor};
+use crate::solve::rank::{
+    DEFAULT_RANK_TOLERANCE, RankOptions, ScaledFactor, clear_normal_spectrum, scaled_factor,
+};
 
 /// How to compute the uncertainty figures.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
@@ -168,7 +170,7 @@ pub fn summary_uncertainty(
 
 /// The uncertainty from the normal equations `jtj` (every column, loss-corrected) at `params`,
 /// whose cost (`1/2 sum rho`) is `cost`, when they decide it as well as the factor would
-/// ([`clearly_determined`]); `None` when they do not.
+/// ([`crate::solve::rank::clear_normal_spectrum`]); `None` when they do not.
 pub fn uncertainty_from_normal(
     problem: &Problem,
     params: &[f64],
@@ -192,26 +194,6 @@ pub fn uncertainty_from_normal(
         cost,
     };
     finish(problem, params, free, &spectrum, rows, options, true).map(Some)
-}
-
-/// The smallest eigenvalue of the column-scaled free `J^T J` below which its normal equations do
-/// not decide the uncertainty, relative to the largest: the free columns' condition number is
-/// then at most 1e3, so every singular value is far above any rank tolerance used (rounding in
-/// `J^T J` moves its eigenvalues by about 1e-14 of the largest), and the covariance from `J^T J`
-/// is that of the factor to about `1e6 eps`, 1e-10.
-const NORMAL_MIN_EIGEN_RATIO: f64 = 1e-6;
-
-/// Whether the normal equations `jtj` (every column) at a point decide the uncertainty of the
-/// free unknowns `free_idx` there without the factor: every free column seen and the scaled free
-/// `J^T J` well conditioned ([`NORMAL_MIN_EIGEN_RATIO`]). The solve builds no factor at its end
-/// when this holds at its start.
-pub(crate) fn clearly_determined(
-    problem: &Problem,
-    jtj: &DMatrix<f64>,
-    free_idx: &[usize],
-    rank_tolerance: f64,
-) -> bool {
-    FreeSpectrum::of_normal(problem, jtj, free_idx, rank_tolerance).is_some()
 }
 
 /// Uncertainty at unknowns `params` with free set `free` (both over `problem.n_params()`).
@@ -424,41 +406,20 @@ impl FreeSpectrum {
         })
     }
 
-    /// The same from the normal equations `jtj` (every column): the eigen-decomposition of the
-    /// scaled free `J^T J = V S^2 V^T`, when every free column is seen and its smallest
-    /// eigenvalue is at least [`NORMAL_MIN_EIGEN_RATIO`] of the largest (and the singular
-    /// values clear of `rank_tolerance`); `None` otherwise.
+    /// The same from the normal equations `jtj` (every column), when they decide it
+    /// ([`clear_normal_spectrum`]); `None` otherwise.
     fn of_normal(
         problem: &Problem,
         jtj: &DMatrix<f64>,
         free_idx: &[usize],
         rank_tolerance: f64,
     ) -> Option<FreeSpectrum> {
-        let norms: Vec<f64> = (0..jtj.nrows()).map(|j| jtj[(j, j)].sqrt()).collect();
-        if free_idx.is_empty() || norms.iter().any(|n| !n.is_finite()) {
-            return None;
-        }
-        let unseen = crate::solve::rank::unseen_columns(problem, &norms, rank_tolerance);
-        if free_idx.iter().any(|&j| unseen[j] || norms[j] <= 0.0) {
-            return None;
-        }
+        let spectrum = clear_normal_spectrum(problem, jtj, free_idx, rank_tolerance)?;
         let nf = free_idx.len();
-        let a = DMatrix::from_fn(nf, nf, |i, k| {
-            jtj[(free_idx[i], free_idx[k])] / (norms[free_idx[i]] * norms[free_idx[k]])
-        });
-        let eig = crate::solve::bounded::symmetric_eigen(a)?;
-        let mut order: Vec<usize> = (0..nf).collect();
-        order.sort_by(|&x, &y| eig.eigenvalues[y].total_cmp(&eig.eigenvalues[x]));
-        let (largest, smallest) = (eig.eigenvalues[order[0]], eig.eigenvalues[order[nf - 1]]);
-        let min_ratio = NORMAL_MIN_EIGEN_RATIO.max((10.0 * rank_tolerance).powi(2));
-        if !(largest > 0.0 && smallest >= min_ratio * largest) {
-            return None;
-        }
-        let v_t = DMatrix::from_fn(nf, nf, |k, i| eig.eigenvectors[(i, order[k])]);
-        let singular_values: Vec<f64> = order.iter().map(|&k| eig.eigenvalues[k].sqrt()).collect();
+        let singular_values: Vec<f64> = spectrum.eigenvalues.iter().map(|l| l.sqrt()).collect();
         Some(FreeSpectrum {
-            v_t,
-            d_inv: free_idx.iter().map(|&j| 1.0 / norms[j]).collect(),
+            v_t: spectrum.eigenvectors.transpose(),
+            d_inv: spectrum.column_norms.iter().map(|n| 1.0 / n).collect(),
             max: singular_values[0],
             singular_values,
             kept: (0..nf).collect(),

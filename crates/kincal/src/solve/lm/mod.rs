@@ -30,9 +30,8 @@ use crate::solve::normal::{
 };
 use crate::solve::null_projection::NullConstraint;
 use crate::solve::placement::{SensorPlacement, sensor_placement};
-use crate::solve::rank::{ScaledFactor, free_and_all_ranks};
+use crate::solve::rank::{ScaledFactor, clear_normal_spectrum, free_and_all_ranks};
 use crate::solve::timing::{Progress, no_progress};
-use crate::solve::uncertainty::clearly_determined;
 use iterate::{EndPass, Iterate, Lm};
 
 mod iterate;
@@ -227,7 +226,7 @@ fn calibrate_on_pool(
     // there (it costs a QR of every column, the normal equations a rank-k update).
     let end_pass = if !end_factor {
         EndPass::Plain
-    } else if clearly_determined(problem, &ne.jtj, &free_idx, options.rank_tolerance) {
+    } else if clear_normal_spectrum(problem, &ne.jtj, &free_idx, options.rank_tolerance).is_some() {
         EndPass::KeepRows
     } else {
         EndPass::Factor
