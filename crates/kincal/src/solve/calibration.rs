@@ -321,10 +321,29 @@ pub fn calibrate_with_progress(
         ),
         None => (Residuals::at(problem, &summary.params), None),
     };
-    let (outliers, outliers_beyond_fitted_sigma) =
-        outliers_both_ways(&after, threshold, unc.as_ref());
-    let (predicted_accuracy, predicted_at_readings, predicted_workspace) =
-        predictions(problem, &summary.params, unc.as_ref());
+    // The predictions (on the pool) beside the residual figures (one thread).
+    let ((predicted_accuracy, predicted_at_readings, predicted_workspace), figures) = rayon::join(
+        || predictions(problem, &summary.params, unc.as_ref()),
+        || ResidualFigures {
+            outliers: outliers_both_ways(&after, threshold, unc.as_ref()),
+            point_errors_before: before.point_errors(),
+            point_errors_after: after.point_errors(),
+            groups: after.groups(),
+            systematic: systematic_residuals_from(
+                &after,
+                &summary.params,
+                unc.as_ref(),
+                bar_jacobian_sums.as_deref(),
+            ),
+        },
+    );
+    let ResidualFigures {
+        outliers: (outliers, outliers_beyond_fitted_sigma),
+        point_errors_before,
+        point_errors_after,
+        groups,
+        systematic,
+    } = figures;
     let gauge = identifiability.as_ref().and_then(|i| i.gauge.as_ref());
     judge_prediction(
         &mut summary,
@@ -335,15 +354,7 @@ pub fn calibrate_with_progress(
     let parameters = parameter_rows(problem, &summary, unc.as_ref(), &initial);
     let (station_readings, sockets_before, sockets_after) =
         station_figures(problem, &summary.params)?;
-    let point_errors_after = after.point_errors();
-    let groups = after.groups();
     note_unexcited_joints(&mut summary, &unknowns, &unexcited_joints);
-    let systematic = systematic_residuals_from(
-        &after,
-        &summary.params,
-        unc.as_ref(),
-        bar_jacobian_sums.as_deref(),
-    );
     summary.at_solution = Some(KeptRows {
         weighted_residuals: after.into_weighted(),
         bar_jacobian_sums,
@@ -369,7 +380,7 @@ pub fn calibrate_with_progress(
         outliers,
         stated_sigmas: problem.sigmas,
         outliers_beyond_fitted_sigma,
-        point_errors_before: before.point_errors(),
+        point_errors_before,
         point_errors_after,
         groups,
         predicted_accuracy,
@@ -382,6 +393,15 @@ pub fn calibrate_with_progress(
             ..times
         },
     })
+}
+
+/// The report's figures made from the residuals at the solution (and the point errors before).
+struct ResidualFigures {
+    outliers: (Vec<Outlier>, usize),
+    point_errors_before: Vec<PointErrorStats>,
+    point_errors_after: Vec<PointErrorStats>,
+    groups: Vec<GroupStats>,
+    systematic: SystematicResiduals,
 }
 
 /// The predicted end-point errors the report shows: at the readings (the data's accuracy and
