@@ -288,13 +288,17 @@ pub fn warn_placement(model: &Model, fixture: &Fixture) {
 /// Prints reader warnings to stderr: the first few in full, then a count.
 /// `not_listed` counts warnings the reader found but did not list.
 pub fn print_warnings(warnings: &[Warning], not_listed: usize) {
+    use std::fmt::Write as _;
+    // One write: stderr is unbuffered, and a warning's parts would be a system call each.
+    let mut text = String::new();
     for w in warnings.iter().take(MAX_WARNINGS_SHOWN) {
-        eprintln!("warning: {w}");
+        let _ = writeln!(text, "warning: {w}");
     }
     let more = warnings.len().saturating_sub(MAX_WARNINGS_SHOWN) + not_listed;
     if more > 0 {
-        eprintln!("warning: ... and {more} more warnings like these");
+        let _ = writeln!(text, "warning: ... and {more} more warnings like these");
     }
+    eprint!("{text}");
 }
 
 /// Loads the fixture, the model and the measurement CSV.
