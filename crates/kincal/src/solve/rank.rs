@@ -272,12 +272,12 @@ pub fn rank_from_normal(
     let a = DMatrix::from_fn(cols.len(), cols.len(), |i, k| {
         jtj[(cols[i], cols[k])] / (d[i] * d[k]).sqrt()
     });
-    let mut s: Vec<f64> = crate::solve::bounded::symmetric_eigen(a)?
-        .eigenvalues
+    // The singular values of the positive semi-definite `a` are its eigenvalues (rounding's
+    // negative ones as their size, far below the floor), descending, without eigenvectors.
+    let s: Vec<f64> = crate::solve::bounded::singular_values(&a)?
         .iter()
-        .map(|&l| l.max(0.0).sqrt())
+        .map(|&l| l.sqrt())
         .collect();
-    s.sort_by(|a, b| b.total_cmp(a));
     if rank_tolerance >= NORMAL_EQUATIONS_FLOOR {
         return Some(numerical_rank(&s, rank_tolerance));
     }
@@ -312,6 +312,39 @@ pub(crate) fn clear_normal_spectrum(
     free_idx: &[usize],
     rank_tolerance: f64,
 ) -> Option<NormalSpectrum> {
+    let (a, column_norms) = scaled_free_normal(problem, jtj, free_idx, rank_tolerance)?;
+    let nf = free_idx.len();
+    let eig = crate::solve::bounded::symmetric_eigen(a)?;
+    let mut order: Vec<usize> = (0..nf).collect();
+    order.sort_by(|&x, &y| eig.eigenvalues[y].total_cmp(&eig.eigenvalues[x]));
+    let eigenvalues: Vec<f64> = order.iter().map(|&k| eig.eigenvalues[k]).collect();
+    clear_spectrum(&eigenvalues, rank_tolerance).then(|| NormalSpectrum {
+        eigenvalues,
+        eigenvectors: DMatrix::from_fn(nf, nf, |i, k| eig.eigenvectors[(i, order[k])]),
+        column_norms,
+    })
+}
+
+/// Whether [`clear_normal_spectrum`] is `Some`, from the eigenvalues alone.
+pub(crate) fn normal_spectrum_is_clear(
+    problem: &Problem,
+    jtj: &DMatrix<f64>,
+    free_idx: &[usize],
+    rank_tolerance: f64,
+) -> bool {
+    scaled_free_normal(problem, jtj, free_idx, rank_tolerance)
+        .and_then(|(a, _)| crate::solve::bounded::singular_values(&a))
+        .is_some_and(|s| clear_spectrum(&s, rank_tolerance))
+}
+
+/// The column-scaled free `J^T J` and its free columns' norms `|J e_j|`; `None` when a free
+/// column is unseen, or a norm not finite.
+fn scaled_free_normal(
+    problem: &Problem,
+    jtj: &DMatrix<f64>,
+    free_idx: &[usize],
+    rank_tolerance: f64,
+) -> Option<(DMatrix<f64>, Vec<f64>)> {
     let norms: Vec<f64> = (0..jtj.nrows()).map(|j| jtj[(j, j)].sqrt()).collect();
     if free_idx.is_empty() || norms.iter().any(|n| !n.is_finite()) {
         return None;
@@ -324,19 +357,17 @@ pub(crate) fn clear_normal_spectrum(
     let a = DMatrix::from_fn(nf, nf, |i, k| {
         jtj[(free_idx[i], free_idx[k])] / (norms[free_idx[i]] * norms[free_idx[k]])
     });
-    let eig = crate::solve::bounded::symmetric_eigen(a)?;
-    let mut order: Vec<usize> = (0..nf).collect();
-    order.sort_by(|&x, &y| eig.eigenvalues[y].total_cmp(&eig.eigenvalues[x]));
-    let (largest, smallest) = (eig.eigenvalues[order[0]], eig.eigenvalues[order[nf - 1]]);
+    Some((a, free_idx.iter().map(|&j| norms[j]).collect()))
+}
+
+/// Eigenvalues (descending) whose smallest is at least [`NORMAL_MIN_EIGEN_RATIO`] of the largest,
+/// and whose singular values are ten times clear of `rank_tolerance`.
+fn clear_spectrum(eigenvalues: &[f64], rank_tolerance: f64) -> bool {
+    let (Some(&largest), Some(&smallest)) = (eigenvalues.first(), eigenvalues.last()) else {
+        return false;
+    };
     let min_ratio = NORMAL_MIN_EIGEN_RATIO.max((10.0 * rank_tolerance).powi(2));
-    if !(largest > 0.0 && smallest >= min_ratio * largest) {
-        return None;
-    }
-    Some(NormalSpectrum {
-        eigenvalues: order.iter().map(|&k| eig.eigenvalues[k]).collect(),
-        eigenvectors: DMatrix::from_fn(nf, nf, |i, k| eig.eigenvectors[(i, order[k])]),
-        column_norms: free_idx.iter().map(|&j| norms[j]).collect(),
-    })
+    largest > 0.0 && smallest >= min_ratio * largest
 }
 
 /// The numerical ranks of the free unknowns `free_idx` and of all unknowns at `params`: from

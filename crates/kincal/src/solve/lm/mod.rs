@@ -30,7 +30,7 @@ use crate::solve::normal::{
 };
 use crate::solve::null_projection::NullConstraint;
 use crate::solve::placement::{SensorPlacement, sensor_placement};
-use crate::solve::rank::{ScaledFactor, clear_normal_spectrum, free_and_all_ranks};
+use crate::solve::rank::{ScaledFactor, free_and_all_ranks, normal_spectrum_is_clear};
 use crate::solve::timing::{Progress, no_progress};
 use iterate::{EndPass, Iterate, Lm};
 
@@ -226,7 +226,7 @@ fn calibrate_on_pool(
     // there (it costs a QR of every column, the normal equations a rank-k update).
     let end_pass = if !end_factor {
         EndPass::Plain
-    } else if clear_normal_spectrum(problem, &ne.jtj, &free_idx, options.rank_tolerance).is_some() {
+    } else if normal_spectrum_is_clear(problem, &ne.jtj, &free_idx, options.rank_tolerance) {
         EndPass::KeepRows
     } else {
         EndPass::Factor
