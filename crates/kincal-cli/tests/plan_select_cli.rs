@@ -164,6 +164,11 @@ fn bad_selection_options_are_errors() {
         (vec!["--select", "10", "--format", "xml"], "--format"),
         (vec!["--select", "10", "--wait", "din:9"], "--wait"),
         (vec!["--select", "10", "--region", "random:x"], "random:N"),
+        (
+            vec!["--select", "10", "--approach-deg=-1"],
+            "--approach-deg",
+        ),
+        (vec!["--approach-deg", "NaN"], "--approach-deg"),
     ] {
         let mut a = vec!["plan", "--out", &out];
         a.extend(GRID);
@@ -172,6 +177,78 @@ fn bad_selection_options_are_errors() {
         assert!(!r.status.success(), "{a:?}");
         let err = String::from_utf8_lossy(&r.stderr);
         assert!(err.contains(want), "{a:?}: {err}");
+    }
+}
+
+/// `--approach-deg`: every reading of a selected plan comes after a via point below it on every
+/// joint, and the summary says so; `model convert --centre-backlash-deg` moves each offset.
+#[test]
+fn approached_selection_and_centred_model() {
+    let csv = p_out("approached.csv");
+    let mut args = vec![
+        "plan",
+        "--select",
+        "40",
+        "--approach-deg",
+        "1",
+        "--out",
+        &csv,
+    ];
+    args.extend(GRID);
+    let text = ok_stdout(&args);
+    assert!(
+        text.contains("approach: 40 data points approached"),
+        "{text}"
+    );
+    assert!(
+        text.contains("its offsets centred on the backlash"),
+        "{text}"
+    );
+    let rows: Vec<Vec<String>> = std::fs::read_to_string(&csv)
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(str::to_string).collect())
+        .collect();
+    let joints =
+        |r: &[String]| -> Vec<f64> { r[8..14].iter().map(|v| v.parse().unwrap()).collect() };
+    let mut readings = 0;
+    for (k, r) in rows.iter().enumerate() {
+        if r[1] == "data" {
+            readings += 1;
+            let before = &rows[k - 1];
+            assert_eq!(before[1], "via", "row {k}");
+            let (a, b) = (joints(before), joints(r));
+            assert!(
+                a.iter().zip(&b).all(|(a, b)| a < b),
+                "row {k}: {a:?} -> {b:?}"
+            );
+        }
+    }
+    assert_eq!(readings, 40);
+
+    let (plain, centred) = (p_out("plain.toml"), p_out("centred.toml"));
+    ok_stdout(&["model", "convert", "puma560", "-o", &plain]);
+    ok_stdout(&[
+        "model",
+        "convert",
+        "puma560",
+        "-o",
+        &centred,
+        "--centre-backlash-deg",
+        "0.01",
+    ]);
+    let (a, b) = (
+        kincal::io::load_model(std::path::Path::new(&plain)).unwrap(),
+        kincal::io::load_model(std::path::Path::new(&centred)).unwrap(),
+    );
+    for (k, (x, y)) in a.params().iter().zip(b.params()).enumerate() {
+        // Offsets are parameter 6 of each joint's 8; scales are 1 in puma560.
+        let want = if k % 8 == 6 && k < 48 { x + 0.01 } else { *x };
+        assert!(
+            (y - want).abs() < 1e-12,
+            "parameter {k}: {y} against {want}"
+        );
     }
 }
 

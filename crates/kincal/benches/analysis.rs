@@ -111,11 +111,16 @@ fn select_120_of_5000(bencher: divan::Bencher, criterion: &str) {
 }
 
 /// The whole of `kincal plan --select 120` after the pool is planned: nominal readings, the
-/// identifiability analysis, rows, the exchange (criterion I) and the reconnected paths.
-#[divan::bench(sample_count = 3, sample_size = 1)]
-fn select_plan_120_of_5000(bencher: divan::Bencher) {
+/// identifiability analysis, rows, the exchange (criterion I) and the reconnected paths, with
+/// the starts' backlash runs (approach 0 deg) or the approach points (1 deg).
+#[divan::bench(args = [0.0, 1.0], sample_count = 3, sample_size = 1)]
+fn select_plan_120_of_5000(bencher: divan::Bencher, approach_deg: f64) {
     use kincal::cell::select::{SelectOptions, select_plan};
     let (model, fixture, pool, opts, region) = selection_inputs();
+    let opts = PlanOptions {
+        approach_deg,
+        ..opts
+    };
     let sel = SelectOptions::default();
     bencher.bench(|| {
         black_box(

@@ -18,7 +18,11 @@
 //! before the Monte Carlo, `BRANCHES` for the IK branches per pairing in the pool
 //! (`plan::plan_shell_branches`; default 1), `MAX_PAIRINGS` for the selection's cap on bar
 //! mountings, `SEED_BASE` to simulate seeds `SEED_BASE + 1 ..= SEED_BASE + SEEDS` (development runs
-//! on other seeds than the evaluation's).
+//! on other seeds than the evaluation's), `APPROACH_DEG` for the unidirectional approach
+//! (`PlanOptions::approach_deg`) of the selections and random subsets, which adds the grid
+//! approached the same way beside the paper's grid (the ratios are printed against both), and
+//! `CENTRE_DEG` for the backlash the approached plans' calibrations are centred on (default the
+//! selection's, `SELECT_BACKLASH_DEG`; 0: not centred).
 
 use kincal::cell::exchange::Criterion;
 use kincal::cell::exchange_bound::approximate_i_bound;
@@ -37,9 +41,13 @@ struct Design {
     name: String,
     plans: Vec<Plan>,
     predicted_rms_mm: f64,
+    /// Approached plans' calibrations are centred on the stated backlash
+    /// (`plan::centred_on_backlash`, `CENTRE_DEG`).
+    centre_deg: f64,
 }
 
-/// Held-out RMS end-point error (mm) of a calibration from `plan`'s simulated readings.
+/// Held-out RMS end-point error (mm) of a calibration from `plan`'s simulated readings, its
+/// revolute joints' offsets moved by `centre_deg` (`plan::centred_on_backlash`).
 fn held_out(
     nominal: &Model,
     truth: &Model,
@@ -49,11 +57,13 @@ fn held_out(
     noise: &kincal::cell::simulate::NoiseModel,
     seed: u64,
     region: &Region,
+    centre_deg: f64,
 ) -> f64 {
     let data = simulate(truth, fixture, plan, noise, seed).unwrap().data;
     let problem = Problem::new(nominal, fixture, &data, sigmas);
     let report = calibrate_with_report(&problem, &WorkflowOptions::default()).unwrap();
-    let calibrated = report.calibrated_model(nominal).unwrap();
+    let calibrated =
+        plan::centred_on_backlash(&report.calibrated_model(nominal).unwrap(), centre_deg).unwrap();
     endpoint_position_errors(
         truth,
         &calibrated,
@@ -154,6 +164,21 @@ fn main() {
     if let Ok(r) = std::env::var("LINK_RADIUS_MM") {
         pool_opts.link_radius_mm = r.parse().unwrap();
     }
+    // The pool is planned without the approach: the selections and random subsets get theirs
+    // when they are connected (plan::reconnect).
+    let approach_deg: f64 = std::env::var("APPROACH_DEG").map_or(0.0, |v| v.parse().unwrap());
+    let select_backlash_deg: f64 = std::env::var("SELECT_BACKLASH_DEG")
+        .map_or(select::DEFAULT_BACKLASH_DEG, |v| v.parse().unwrap());
+    // An approached plan's calibration is centred on the stated backlash, as its user would.
+    let centre_deg: f64 = if approach_deg > 0.0 {
+        std::env::var("CENTRE_DEG").map_or(select_backlash_deg, |v| v.parse().unwrap())
+    } else {
+        0.0
+    };
+    let select_opts = PlanOptions {
+        approach_deg,
+        ..pool_opts.clone()
+    };
     let t = std::time::Instant::now();
     let branches: usize = std::env::var("BRANCHES").map_or(1, |v| v.parse().unwrap());
     let (pool, _) = plan::plan_shell_branches(&nominal, &fixture, &pool_opts, branches).unwrap();
@@ -198,7 +223,25 @@ fn main() {
         name: format!("grid {}", grid.n_data()),
         predicted_rms_mm: predicted(&grid),
         plans: vec![grid.clone()],
+        centre_deg: 0.0,
     }];
+    if approach_deg > 0.0 {
+        let opts = PlanOptions {
+            approach_deg,
+            ..fit_opts.clone()
+        };
+        let (approached, report) = plan::plan_shells(&nominal, &fixture, &opts).unwrap();
+        eprintln!(
+            "grid approached by {approach_deg} deg: {} approach vias, {} unapproached",
+            report.approach.via_points, report.approach.unapproached
+        );
+        designs.push(Design {
+            name: format!("grid {} appr", approached.n_data()),
+            predicted_rms_mm: predicted(&approached),
+            plans: vec![approached],
+            centre_deg,
+        });
+    }
     for (n, criterion) in [
         (60, Criterion::D),
         (60, Criterion::I),
@@ -218,8 +261,7 @@ fn main() {
             size: SelectSize::Readings(n),
             criterion,
             joint_noise_deg,
-            backlash_deg: std::env::var("SELECT_BACKLASH_DEG")
-                .map_or(select::DEFAULT_BACKLASH_DEG, |v| v.parse().unwrap()),
+            backlash_deg: select_backlash_deg,
             restarts,
             max_pairings: std::env::var("MAX_PAIRINGS")
                 .ok()
@@ -231,19 +273,21 @@ fn main() {
             &fixture,
             select_sigmas,
             &pool,
-            &pool_opts,
+            &select_opts,
             &region,
             &opts,
         )
         .unwrap();
         eprintln!(
-            "select {n} {criterion:?}: {:.2} s, backlash error {:.4} mm, {} exchanges (start {}), {} pairings, {} vias, {} kept paths, predicted {:.4} mm{}",
+            "select {n} {criterion:?}: {:.2} s, backlash error {:.4} mm, {} exchanges (start {}), {} pairings, {} vias (+{} approach, {} unapproached), {} kept paths, predicted {:.4} mm{}",
             t.elapsed().as_secs_f64(),
             report.backlash_error_mm,
             report.exchanges,
             report.start,
             report.pairings,
             report.reconnect.via_points,
+            report.reconnect.approach.via_points,
+            report.reconnect.approach.unapproached,
             report.reconnect.kept_paths,
             report.predicted_rms_mm,
             if criterion == Criterion::I {
@@ -262,7 +306,7 @@ fn main() {
                 ..kincal::cell::simulate::NoiseModel::none()
             };
             let bias = held_out(
-                &nominal, &nominal, &fixture, &plan, sigmas, &backlash, 0, &region,
+                &nominal, &nominal, &fixture, &plan, sigmas, &backlash, 0, &region, centre_deg,
             );
             eprintln!("  backlash-only held-out error {bias:.4} mm");
         }
@@ -270,6 +314,7 @@ fn main() {
             name: format!("select {n} {criterion:?}"),
             predicted_rms_mm: predicted(&plan),
             plans: vec![plan],
+            centre_deg,
         });
     }
     if std::env::var("PREDICT_ONLY").is_ok() {
@@ -295,7 +340,7 @@ fn main() {
                 }
             }
             plans.push(
-                plan::reconnect(&nominal, &fixture, &pool_opts, &pool, &keep)
+                plan::reconnect(&nominal, &fixture, &select_opts, &pool, &keep)
                     .unwrap()
                     .0,
             );
@@ -305,6 +350,7 @@ fn main() {
             name: format!("random {n}"),
             predicted_rms_mm: median(&pred),
             plans,
+            centre_deg,
         });
     }
     println!(
@@ -315,8 +361,10 @@ fn main() {
         "{:<16} {:>9} {:>11} {:>11} {:>11} {:>11} {:>10}",
         "design", "readings", "predicted", "MC rms", "median", "p90", "MC/pred"
     );
-    let mut grid_median = 0.0;
-    for d in &designs {
+    // The paper's grid first, then (with APPROACH_DEG) the grid approached: the references of
+    // the MC/grid ratios (RMS over seeds) and the median/grid one.
+    let (mut grid_mc, mut grid_median, mut approached_mc) = (0.0, 0.0, None);
+    for (index, d) in designs.iter().enumerate() {
         let mut errs = Vec::new();
         for seed in seed_base + 1..=seed_base + seeds {
             let truth = perturb(&nominal, &paper_tolerances(), seed);
@@ -337,19 +385,22 @@ fn main() {
                     &noise,
                     seed ^ 0x460,
                     &region,
+                    d.centre_deg,
                 ));
             }
         }
         let mc = (errs.iter().map(|e| e * e).sum::<f64>() / errs.len() as f64).sqrt();
         let med = median(&errs);
-        if d.name.starts_with("grid") {
-            grid_median = med;
+        if index == 0 {
+            (grid_mc, grid_median) = (mc, med);
+        } else if d.name.ends_with("appr") {
+            approached_mc = Some(mc);
         }
         let mut s = errs.clone();
         s.sort_by(f64::total_cmp);
         let p90 = s[((0.9 * s.len() as f64).ceil() as usize).clamp(1, s.len()) - 1];
         println!(
-            "{:<16} {:>9} {:>9.4}mm {:>9.4}mm {:>9.4}mm {:>9.4}mm {:>10.2}   median/grid {:.2}",
+            "{:<16} {:>9} {:>9.4}mm {:>9.4}mm {:>9.4}mm {:>9.4}mm {:>10.2}   median/grid {:.2}  MC/grid {:.2}{}",
             d.name,
             d.plans[0]
                 .points
@@ -361,7 +412,9 @@ fn main() {
             med,
             p90,
             mc / d.predicted_rms_mm,
-            med / grid_median
+            med / grid_median,
+            mc / grid_mc,
+            approached_mc.map_or(String::new(), |a| format!("  MC/grid appr {:.2}", mc / a))
         );
     }
 }

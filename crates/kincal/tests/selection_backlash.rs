@@ -80,7 +80,7 @@ fn backlash_error_of_a_one_way_approach_is_that_of_shifted_offsets() {
     let region = Region::random(&model, &fixture, 80, 20.0, plate_centre_mm(&fixture), 3);
     let sigmas = NoiseSigmas::default();
     let error = |b: f64| {
-        select::backlash_error_mm(&model, &fixture, sigmas, &one_way, &region, b)
+        select::backlash_error_mm(&model, &fixture, sigmas, &one_way, &region, b, false)
             .unwrap()
             .unwrap()
     };
@@ -138,9 +138,17 @@ fn selection_with_backlash_weighs_each_designs_backlash_error() {
     });
     assert_eq!(plain.backlash_error_mm, 0.0);
     let error = |plan: &Plan| {
-        select::backlash_error_mm(&model, &fixture, sigmas, plan, &region, sel.backlash_deg)
-            .unwrap()
-            .unwrap()
+        select::backlash_error_mm(
+            &model,
+            &fixture,
+            sigmas,
+            plan,
+            &region,
+            sel.backlash_deg,
+            false,
+        )
+        .unwrap()
+        .unwrap()
     };
     assert!((weighed.backlash_error_mm - error(&plan)).abs() < 1e-12);
     assert!(weighed.backlash_error_mm > 0.0);

@@ -2,8 +2,9 @@
 
 use std::path::PathBuf;
 
-use anyhow::{Context, Result};
+use anyhow::{Context, Result, bail};
 use clap::Subcommand;
+use kincal::cell::plan::centred_on_backlash;
 use kincal::{Model, io};
 
 use super::inputs::{
@@ -38,6 +39,11 @@ pub enum ModelCommand {
         /// Output TOML file (written atomically; never over the input).
         #[arg(short, long = "out", visible_alias = "output")]
         output: PathBuf,
+        /// Move every revolute joint's offset by its scale times this backlash half-play (deg):
+        /// a model calibrated from an approached plan (`plan --approach-deg`), centred for
+        /// programs that come to their targets from either side (docs/usage.md, "Approach").
+        #[arg(long, default_value_t = 0.0)]
+        centre_backlash_deg: f64,
     },
 }
 
@@ -71,9 +77,19 @@ pub fn run(cmd: ModelCommand) -> Result<()> {
             model,
             chain,
             output,
+            centre_backlash_deg,
         } => {
             require_suffix("-o", &output, &["toml"], "model TOML")?;
+            if !centre_backlash_deg.is_finite() {
+                bail!("--centre-backlash-deg {centre_backlash_deg}: want a finite number of deg");
+            }
             let (m, files) = resolve_model(&model, &chain)?;
+            let m = if centre_backlash_deg != 0.0 {
+                centred_on_backlash(&m, centre_backlash_deg)
+                    .context("the centred offsets make no valid model")?
+            } else {
+                m
+            };
             check_outputs(&[output.as_path()], &files)?;
             io::save_model(&output, &m).with_context(|| format!("writing model {}", m.name()))?;
             eprintln!("wrote {} ({} parameters)", output.display(), m.n_params());

@@ -10,7 +10,8 @@ use clap::Args;
 use kincal::cell::exchange::Criterion;
 use kincal::cell::plan::interference::{Obstacle, check_plan};
 use kincal::cell::plan::{
-    MAX_GRID_LINES, Pairing, Plan, PlanOptions, PlanReport, linspace, plan_file, plan_shells,
+    ApproachReport, MAX_GRID_LINES, Pairing, Plan, PlanOptions, PlanReport, linspace, plan_file,
+    plan_shells,
 };
 use kincal::cell::predict::Prediction;
 use kincal::cell::select::{
@@ -84,6 +85,11 @@ pub struct PlanArgs {
     /// the error its backlash leaves wins; 0 keeps the design of best criterion (docs/usage.md).
     #[arg(long, default_value_t = DEFAULT_BACKLASH_DEG)]
     backlash_deg: f64,
+    /// Unidirectional approach: a via point before each reading at its joints minus this angle on
+    /// every revolute joint (deg), so that each joint comes to every reading turning the same way
+    /// and a gear backlash becomes a joint offset; 0 is off (docs/usage.md, "Approach").
+    #[arg(long, default_value_t = PlanOptions::default().approach_deg)]
+    approach_deg: f64,
     /// Random starts of the exchange, after the greedy one.
     #[arg(long, default_value_t = SelectOptions::default().restarts)]
     restarts: usize,
@@ -261,7 +267,16 @@ pub fn run(args: PlanArgs) -> Result<()> {
         (None, None) => None,
     };
     let opts = plan_options(&args, bar, size.is_some())?;
-    let (grid, report) = plan_shells(&model, &fixture, &opts)?;
+    // A selection's pool goes unapproached: the selected readings get theirs when connected.
+    let pool_opts = if size.is_some() {
+        PlanOptions {
+            approach_deg: 0.0,
+            ..opts.clone()
+        }
+    } else {
+        opts.clone()
+    };
+    let (grid, report) = plan_shells(&model, &fixture, &pool_opts)?;
     let region = predict::parse_region(&args.region, &grid, &model, &fixture, args.seed)?;
     let (plan, selection) = match size {
         None => (grid, None),
@@ -358,6 +373,7 @@ fn plan_options(args: &PlanArgs, bar: usize, select: bool) -> Result<PlanOptions
         travel_margin_mm: args.travel_margin_mm,
         min_manipulability: args.min_manipulability,
         link_radius_mm: args.link_radius_mm,
+        approach_deg: args.approach_deg,
         ..PlanOptions::default()
     };
     if select {
@@ -373,6 +389,7 @@ fn plan_options(args: &PlanArgs, bar: usize, select: bool) -> Result<PlanOptions
         ("--link-radius-mm", args.link_radius_mm),
         ("--joint-noise-deg", args.joint_noise_deg),
         ("--backlash-deg", args.backlash_deg),
+        ("--approach-deg", args.approach_deg),
     ] {
         if !(v.is_finite() && v >= 0.0) {
             bail!("{name} {v}: want a finite number, 0 or more");
@@ -474,6 +491,28 @@ fn render_report(s: &mut String, report: &PlanReport, model: &str, pool: bool) -
             p.max_bar_deviation_mm
         )?;
     }
+    render_approach(s, &report.approach)
+}
+
+/// The unidirectional approach's line, when it is on.
+fn render_approach(s: &mut String, a: &ApproachReport) -> Result<()> {
+    if a.approach_deg > 0.0 {
+        writeln!(
+            s,
+            "approach: {} data points approached with every joint turning positively (up to {} deg, {} via points){}",
+            a.approached,
+            a.approach_deg,
+            a.via_points,
+            if a.unapproached > 0 {
+                format!(
+                    "; {} not: no approach point passes the checks there",
+                    a.unapproached
+                )
+            } else {
+                String::new()
+            }
+        )?;
+    }
     Ok(())
 }
 
@@ -499,11 +538,18 @@ fn render_selection(s: &mut String, r: &SelectReport, criterion: &str) -> Result
         "predicted RMS over the region: all {} candidates {:.4} mm, the selection {:.4} mm",
         r.candidates, r.candidates_predicted_rms_mm, r.predicted_rms_mm
     )?;
+    render_approach(s, &r.reconnect.approach)?;
     if r.backlash_deg > 0.0 {
         writeln!(
             s,
-            "backlash {} deg alone leaves {:.4} mm RMS over the region in a calibration from the selection (not in the prediction)",
-            r.backlash_deg, r.backlash_error_mm
+            "backlash {} deg alone leaves {:.4} mm RMS over the region in a calibration from the selection{} (not in the prediction)",
+            r.backlash_deg,
+            r.backlash_error_mm,
+            if r.reconnect.approach.approach_deg > 0.0 {
+                ", its offsets centred on the backlash"
+            } else {
+                ""
+            }
         )?;
     }
     for (n, rms) in &r.sizes_tried {

@@ -66,7 +66,9 @@ pub struct SelectOptions {
     /// into the joint offsets. Each start's design is connected and run on the nominal model
     /// with the backlash alone, and the design of least predicted mean squared error plus the
     /// square of its backlash error ([`backlash_error_mm`]) wins. 0 keeps the design of least
-    /// criterion. Default [`DEFAULT_BACKLASH_DEG`].
+    /// criterion, as does an approached plan ([`PlanOptions::approach_deg`]), whose backlash is
+    /// an offset; its report gives the backlash error of its calibration centred on this
+    /// backlash. Default [`DEFAULT_BACKLASH_DEG`].
     pub backlash_deg: f64,
 }
 
@@ -280,7 +282,9 @@ pub fn predicted_rms_mm(info: &Information, weight: &DMatrix<f64>, members: &[us
 /// alone (each link lags its encoder against the joint's last motion, via points included),
 /// calibrated by the default workflow, and the result compared with `model`. `None` when that
 /// calibration fails. A backlash of the same sign at every reading is a joint offset, which the
-/// fit takes in whole; the robot in use has none of it.
+/// fit takes in whole; the robot in use has none of it. For an `approached` plan
+/// ([`mod@plan::approach`]) the calibrated model is first centred on the backlash
+/// ([`plan::centred_on_backlash`]), as its user does.
 pub fn backlash_error_mm(
     model: &Model,
     fixture: &Fixture,
@@ -288,6 +292,7 @@ pub fn backlash_error_mm(
     plan: &Plan,
     region: &Region,
     backlash_deg: f64,
+    approached: bool,
 ) -> Result<Option<f64>, SelectError> {
     let noise = NoiseModel {
         backlash_deg,
@@ -301,7 +306,14 @@ pub fn backlash_error_mm(
     workflow.solver.threads = Some(1);
     let calibrated = calibrate_with_report(&problem, &workflow)
         .ok()
-        .and_then(|report| report.calibrated_model(model).ok());
+        .and_then(|report| report.calibrated_model(model).ok())
+        .and_then(|c| {
+            if approached {
+                plan::centred_on_backlash(&c, backlash_deg)
+            } else {
+                Some(c)
+            }
+        });
     Ok(calibrated.and_then(|c| {
         endpoint_position_errors(
             model,
@@ -323,7 +335,8 @@ pub struct SelectReport {
     /// The joint noise the readings were weighed by (deg, 1 sigma; [`SelectOptions`]).
     pub joint_noise_deg: f64,
     /// The backlash the starts were compared by (deg), and the chosen plan's backlash error over
-    /// the region ([`backlash_error_mm`]; 0 without backlash or when its calibration fails).
+    /// the region ([`backlash_error_mm`], centred for an approached plan; 0 without backlash or
+    /// when its calibration fails).
     pub backlash_deg: f64,
     pub backlash_error_mm: f64,
     /// The criterion's value ([`exchange::Selection::value`]) on the weighed readings.
@@ -379,6 +392,10 @@ pub fn select_plan(
         }
         plan::reconnect(model, fixture, plan_opts, candidates, &keep)
     };
+    // Approached designs all turn the backlash into an offset (but at the points no approach
+    // passes), so their starts are compared by the criterion alone and the chosen plan's
+    // backlash error is reported once.
+    let approached = plan_opts.approach_deg > 0.0;
     // A design of `n` readings, its predicted RMS and its backlash error (mm).
     let run = |n: usize| -> Result<(Selection, f64, f64), SelectError> {
         let ex = ExchangeOptions {
@@ -390,7 +407,7 @@ pub fn select_plan(
             ..ExchangeOptions::default()
         };
         let mut starts = exchange::select_starts(&chosen_on.rows, Some(&weight), &ex)?;
-        if opts.backlash_deg <= 0.0 {
+        if opts.backlash_deg <= 0.0 || approached {
             let s = starts.swap_remove(0);
             let rms = predicted_rms_mm(&info, &weight, &s.selected);
             return Ok((s, rms, 0.0));
@@ -400,7 +417,15 @@ pub fn select_plan(
         for s in starts {
             let rms = predicted_rms_mm(&info, &weight, &s.selected);
             let (plan, _) = connect(&s.selected)?;
-            let err = backlash_error_mm(model, fixture, sigmas, &plan, region, opts.backlash_deg)?;
+            let err = backlash_error_mm(
+                model,
+                fixture,
+                sigmas,
+                &plan,
+                region,
+                opts.backlash_deg,
+                false,
+            )?;
             let total =
                 |rms: f64, err: Option<f64>| rms * rms + err.map_or(f64::INFINITY, |e| e * e);
             let better = best
@@ -448,6 +473,20 @@ pub fn select_plan(
         }
     };
     let (plan, reconnect) = connect(&selection.selected)?;
+    let backlash_err = if approached && opts.backlash_deg > 0.0 {
+        backlash_error_mm(
+            model,
+            fixture,
+            sigmas,
+            &plan,
+            region,
+            opts.backlash_deg,
+            true,
+        )?
+        .unwrap_or(0.0)
+    } else {
+        backlash_err
+    };
     Ok((
         plan,
         SelectReport {

@@ -25,23 +25,27 @@
 //! threshold and its sign fixed cannot have changed branch (elbow, shoulder or wrist flip), for
 //! each change passes through `det J = 0`.
 
+pub mod approach;
 mod branches;
 pub mod interference;
+mod mounting;
 mod options;
 mod planner;
 mod reconnect;
 mod shells;
 mod types;
 
+pub use approach::{approach, centred_on_backlash};
 pub use branches::{BRANCH_SEPARATION, plan_shell_branches};
+pub use mounting::mountings;
 pub use options::{
     MAX_GRID_LINES, MAX_GRID_POINTS, MAX_VIA_DEPTH, MIN_PATH_SAMPLE_STEP, OrientationStrategy,
     PlanError, PlanOptions, linspace,
 };
 pub use planner::signed_manipulability;
-pub use reconnect::{ReconnectReport, mountings, reconnect};
+pub use reconnect::{ReconnectReport, reconnect};
 pub use shells::plan_shells;
 pub use types::{
-    Pairing, PairingReport, Plan, PlanFile, PlanPoint, PlanRecord, PlanReport, PointKind,
-    Rejections, all_pairings, data_indices, plan_file,
+    ApproachReport, Pairing, PairingReport, Plan, PlanFile, PlanPoint, PlanRecord, PlanReport,
+    PointKind, Rejections, all_pairings, data_indices, plan_file,
 };

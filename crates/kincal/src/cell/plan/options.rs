@@ -125,6 +125,11 @@ pub struct PlanOptions {
     /// prismatic joints), so that servo repeatability and backlash never carry the real joint past
     /// a limit. Default 1.
     pub joint_limit_margin: f64,
+    /// Unidirectional approach ([`mod@super::approach`]): a via point before each data point at its
+    /// joints minus this angle on every revolute joint (deg), so that every revolute joint comes
+    /// to every reading turning positively and a gear backlash is a constant offset. Default 0:
+    /// off (the paper's plan).
+    pub approach_deg: f64,
     /// Settings of the IK solves. Default [`IkOptions::default`].
     pub ik: IkOptions,
 }
@@ -151,6 +156,7 @@ impl Default for PlanOptions {
             max_via_depth: 5,
             start_q: None,
             joint_limit_margin: 1.0,
+            approach_deg: 0.0,
             ik: IkOptions::default(),
         }
     }
@@ -309,6 +315,12 @@ impl PlanOptions {
             if !(v > 0.0 && v.is_finite()) {
                 return bad(format!("{name} must be positive, got {v}"));
             }
+        }
+        if !(self.approach_deg >= 0.0 && self.approach_deg <= self.max_joint_step) {
+            return bad(format!(
+                "approach_deg must be in [0, max_joint_step {}], got {}",
+                self.max_joint_step, self.approach_deg
+            ));
         }
         if self.fallback_cone_deg > self.max_bar_angle_deg {
             return bad("fallback_cone_deg must not exceed max_bar_angle_deg".into());

@@ -40,6 +40,7 @@ pub fn plan_shells(
         total.arm_interference += r.rejected.arm_interference;
         total.no_path += r.rejected.no_path;
     }
+    let (plan, approach) = super::approach::approach(model, fixture, opts, &plan)?;
     let report = PlanReport {
         bar: bar.name.clone(),
         shell_radius_mm: bar.reference_length_mm,
@@ -51,6 +52,7 @@ pub fn plan_shells(
         via_points: reports.iter().map(|r| r.via_points).sum(),
         rejected: total,
         pairings: reports,
+        approach,
     };
     Ok((plan, report))
 }

@@ -83,6 +83,20 @@ pub fn data_indices(plan: &Plan) -> Vec<usize> {
         .collect()
 }
 
+/// What [`super::approach()`] did.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct ApproachReport {
+    /// The approach angle asked for (deg on every revolute joint; 0: off).
+    pub approach_deg: f64,
+    /// Data points whose last move turns every revolute joint positively.
+    pub approached: usize,
+    /// Data points for which no approach point passed the checks: their last move is the
+    /// plan's own, and a backlash there has the sign that move gives it.
+    pub unapproached: usize,
+    /// Via points added: the approach points and those connecting them.
+    pub via_points: usize,
+}
+
 /// Grid points rejected, by the furthest check any orientation candidate passed.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
 pub struct Rejections {
@@ -146,6 +160,9 @@ pub struct PlanReport {
     pub planned: usize,
     pub via_points: usize,
     pub rejected: Rejections,
+    /// The unidirectional approach ([`mod@super::approach`]): its via points are not in
+    /// `via_points`.
+    pub approach: ApproachReport,
 }
 
 /// The normalised Yoshikawa measure `det J_n` (signed; see the module docs) at the last
