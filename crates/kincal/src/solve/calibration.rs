@@ -14,7 +14,7 @@ use crate::solve::diagnostics::{GroupStats, Outlier, PointErrorStats, ResidualSt
 use crate::solve::endpoint_prediction::{
     DataAccuracy, EndpointPrediction, PREDICTION_MAX_CONFIGURATIONS, PredictionSites,
 };
-use crate::solve::experiment::{ExperimentIssue, experiment_limits};
+use crate::solve::experiment::{ExperimentIssue, ExperimentLimits, experiment_limits};
 use crate::solve::gauge::Gauge;
 use crate::solve::identifiability::{
     self, Identifiability, IdentifiabilityError, IdentifiabilityOptions,
@@ -289,9 +289,11 @@ pub fn calibrate_with_progress(
     if options.choice == HeldChoice::Identifiability {
         progress(Progress::Identifiability);
     }
-    let unexcited_joints = unexcited_joints(problem);
+    // What the data and set-up alone allow: once, for the analysis, the solve and the report.
+    let limits = experiment_limits(problem);
+    let unexcited_joints = unexcited_joints(&limits);
     let (free, identifiability, mut start) =
-        choose_free(problem, options, &initial, &unexcited_joints)?;
+        choose_free(problem, options, &initial, &limits, &unexcited_joints)?;
     // The start pass's residuals are those at the design values, for the figures "before".
     let before_kept = start.as_mut().and_then(|s| s.ne.kept.take());
     times.identifiability_s = clock.lap();
@@ -460,11 +462,12 @@ fn note_unexcited_joints(
 }
 
 /// The experiment's joints that barely moved (see [`ExperimentIssue::JointBarelyMoved`]).
-fn unexcited_joints(problem: &Problem) -> Vec<ExperimentIssue> {
-    experiment_limits(problem)
+fn unexcited_joints(limits: &ExperimentLimits) -> Vec<ExperimentIssue> {
+    limits
         .issues
-        .into_iter()
+        .iter()
         .filter(|i| jitter_joint(i).is_some())
+        .cloned()
         .collect()
 }
 
@@ -483,6 +486,7 @@ fn choose_free(
     problem: &Problem,
     options: &WorkflowOptions,
     initial: &[f64],
+    limits: &ExperimentLimits,
     unexcited: &[ExperimentIssue],
 ) -> Result<(FreeSet, Option<Identifiability>, Option<StartPass>), WorkflowError> {
     let (requested, _, free_names) = requested_free_set(problem, options, unexcited)?;
@@ -498,7 +502,7 @@ fn choose_free(
                     .collect(),
                 ..options.identifiability.clone()
             };
-            let (ident, start) = analyze_at_start(problem, options, initial, &opts)?;
+            let (ident, start) = analyze_at_start(problem, options, initial, &opts, limits)?;
             (ident.free_set(), Some(ident), start)
         }
     })
@@ -512,6 +516,7 @@ fn analyze_at_start(
     options: &WorkflowOptions,
     initial: &[f64],
     opts: &IdentifiabilityOptions,
+    limits: &ExperimentLimits,
 ) -> Result<(Identifiability, Option<StartPass>), WorkflowError> {
     // Bad options or a bad problem: the separate analysis reports them as it always has.
     if options.solver.loss != Loss::Squared
@@ -528,7 +533,7 @@ fn analyze_at_start(
         // The separate analysis says why there is no factor.
         return Ok((identifiability::analyze(problem, initial, opts)?, None));
     };
-    let ident = identifiability::analyze_factor(problem, &factor, opts)?;
+    let ident = identifiability::analyze_factor_with(problem, &factor, opts, limits)?;
     // The solve's ranks use the factor only if it is the one they would build.
     let same_factor = rank_options.block_readings == DEFAULT_BLOCK_READINGS;
     let start = StartPass {
@@ -536,6 +541,7 @@ fn analyze_at_start(
         loss: Loss::Squared,
         ne,
         factor: same_factor.then_some(factor),
+        limits: Some(limits.clone()),
     };
     Ok((ident, Some(start)))
 }

@@ -674,6 +674,16 @@ pub fn analyze_factor(
     factor: &ScaledFactor,
     opts: &IdentifiabilityOptions,
 ) -> Result<Identifiability, IdentifiabilityError> {
+    analyze_factor_with(problem, factor, opts, &experiment_limits(problem))
+}
+
+/// [`analyze_factor`] with the problem's [`experiment_limits`] already known.
+pub(crate) fn analyze_factor_with(
+    problem: &Problem,
+    factor: &ScaledFactor,
+    opts: &IdentifiabilityOptions,
+    limits: &ExperimentLimits,
+) -> Result<Identifiability, IdentifiabilityError> {
     opts.validate()?;
     let forced = Forced::resolve(problem, opts)?;
     let gauge = world_gauge(problem);
@@ -705,9 +715,8 @@ pub fn analyze_factor(
         max_identifiable += bars_used(problem);
     }
 
-    let limits = experiment_limits(problem);
     let mut notes = analysis_notes(&NotesInput {
-        limits: &limits,
+        limits,
         rank,
         max_identifiable,
         rank_gap,
@@ -751,7 +760,7 @@ pub fn analyze_factor(
         condition_number,
         free_min_singular_value,
         combinations,
-        experiment: limits.issues,
+        experiment: limits.issues.clone(),
         experiment_max_identifiable: limits.max_identifiable,
         notes,
         gauge,

@@ -23,7 +23,7 @@ use nalgebra::DMatrix;
 use crate::measure::problem::Problem;
 use crate::model::{FreeSet, LINK_PARAMS};
 use crate::solve::diagnostics::{InlierFit, ResidualStats, Residuals};
-use crate::solve::experiment::experiment_limits;
+use crate::solve::experiment::{ExperimentLimits, experiment_limits};
 use crate::solve::loss::Loss;
 use crate::solve::normal::{
     KeptRows, NormalEquations, accumulate, accumulate_keeping, all_residuals,
@@ -58,6 +58,8 @@ pub struct StartPass {
     pub loss: Loss,
     pub ne: NormalEquations,
     pub factor: Option<ScaledFactor>,
+    /// The problem's [`experiment_limits`], when the caller has them.
+    pub limits: Option<ExperimentLimits>,
 }
 
 /// [`calibrate`] for a caller that also wants the uncertainty figures: it starts from `start`
@@ -192,10 +194,11 @@ fn start_normal(
 fn calibrate_on_pool(
     problem: &Problem,
     options: &CalibrationOptions,
-    start_pass: Option<StartPass>,
+    mut start_pass: Option<StartPass>,
     end_factor: bool,
     progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<CalibrationSummary, SolveError> {
+    let known_limits = start_pass.as_mut().and_then(|s| s.limits.take());
     let Start {
         free,
         free_idx,
@@ -207,7 +210,7 @@ fn calibrate_on_pool(
     let (ne, start_factor) = start_normal(problem, &params, loss, start_pass)?;
     let initial_cost = ne.cost;
     // The ranks at the start: the free set must be as determined there as at the solution.
-    let limits = experiment_limits(problem);
+    let limits = known_limits.unwrap_or_else(|| experiment_limits(problem));
     let kind_max_identifiable = limits.kind_max_identifiable;
     let ranks = |at: &[f64], jtj: &DMatrix<f64>, known: Option<ScaledFactor>| {
         free_and_all_ranks(
