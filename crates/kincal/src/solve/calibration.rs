@@ -308,7 +308,6 @@ pub fn calibrate_with_progress(
         Some(k) => Residuals::from_weighted(problem, k.weighted_residuals),
         None => Residuals::at(problem, &initial),
     };
-    let residuals_before = before.statistics();
     times.report_s = clock.lap();
     let (unc, uncertainty_error) =
         match uncertainty::summary_uncertainty(problem, &summary, &options.uncertainty) {
@@ -327,6 +326,7 @@ pub fn calibrate_with_progress(
     let ((predicted_accuracy, predicted_at_readings, predicted_workspace), figures) = rayon::join(
         || predictions(problem, &summary.params, unc.as_ref()),
         || ResidualFigures {
+            before: before.statistics(),
             outliers: outliers_both_ways(&after, threshold, unc.as_ref()),
             point_errors_before: before.point_errors(),
             point_errors_after: after.point_errors(),
@@ -340,6 +340,7 @@ pub fn calibrate_with_progress(
         },
     );
     let ResidualFigures {
+        before: residuals_before,
         outliers: (outliers, outliers_beyond_fitted_sigma),
         point_errors_before,
         point_errors_after,
@@ -397,8 +398,9 @@ pub fn calibrate_with_progress(
     })
 }
 
-/// The report's figures made from the residuals at the solution (and the point errors before).
+/// The report's figures made from the residuals before and at the solution.
 struct ResidualFigures {
+    before: Vec<ResidualStats>,
     outliers: (Vec<Outlier>, usize),
     point_errors_before: Vec<PointErrorStats>,
     point_errors_after: Vec<PointErrorStats>,
