@@ -318,7 +318,12 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
             report.uncertainty.as_ref(),
         )
     });
-    let mut sections = text_sections(&report);
+    // The text is printed, or written into a report; `--json` alone needs none.
+    let mut sections = if args.json && form.is_none() {
+        Sections(Vec::new())
+    } else {
+        text_sections(&report)
+    };
     if let Some(h) = &held {
         sections.0.push((
             "Validation on held-out data".to_string(),
