@@ -689,6 +689,21 @@ mod tests {
         d
     }
 
+    /// The test problem, with the bar offsets as unknowns or not, and unknowns a little off
+    /// its design values.
+    fn perturbed<'a>(
+        model: &'a crate::model::Model,
+        fixture: &'a Fixture,
+        data: &'a Dataset,
+        offsets: bool,
+    ) -> (Problem<'a>, Vec<f64>) {
+        let mut problem = Problem::new(model, fixture, data, NoiseSigmas::default());
+        problem.identify_bar_offsets = offsets;
+        let mut params = problem.initial_params();
+        params[3] += 0.01;
+        (problem, params)
+    }
+
     #[test]
     fn chunked_parallel_sums_equal_the_dense_product() {
         let fixture = paper_fixture();
@@ -702,10 +717,7 @@ mod tests {
             (false, Loss::Squared),
             (false, Loss::Cauchy { scale: 200.0 }),
         ] {
-            let mut problem = Problem::new(&model, &fixture, &data, NoiseSigmas::default());
-            problem.identify_bar_offsets = offsets;
-            let mut params = problem.initial_params();
-            params[3] += 0.01;
+            let (problem, params) = perturbed(&model, &fixture, &data, offsets);
             let np = problem.n_params();
             // Dense reference: the whole J, loss-corrected, then J^T J by plain loops.
             let chain = problem.chain(&params);
@@ -782,10 +794,7 @@ mod tests {
             (false, Loss::Squared),
             (true, Loss::Cauchy { scale: 200.0 }),
         ] {
-            let mut problem = Problem::new(&model, &fixture, &data, NoiseSigmas::default());
-            problem.identify_bar_offsets = offsets;
-            let mut params = problem.initial_params();
-            params[3] += 0.01;
+            let (problem, params) = perturbed(&model, &fixture, &data, offsets);
             let (with_factor, _) =
                 accumulate_with_factor(&problem, &params, &loss, &RankOptions::default());
             let plain = accumulate(&problem, &params, &loss);
@@ -817,10 +826,7 @@ mod tests {
             (true, Loss::Cauchy { scale: 200.0 }, 1024),
             (false, Loss::Huber { scale: 50.0 }, 256),
         ] {
-            let mut problem = Problem::new(&model, &fixture, &data, NoiseSigmas::default());
-            problem.identify_bar_offsets = offsets;
-            let mut params = problem.initial_params();
-            params[3] += 0.01;
+            let (problem, params) = perturbed(&model, &fixture, &data, offsets);
             let opts = RankOptions {
                 block_readings: block,
                 ..RankOptions::default()
