@@ -277,6 +277,10 @@ pub(crate) fn not_utf8_text(bytes: &[u8]) -> Option<&'static str> {
     if bytes.starts_with(b"\xFF\xFE") || bytes.starts_with(b"\xFE\xFF") {
         return Some("the file is UTF-16 (it starts with a UTF-16 byte order mark)");
     }
+    // A NUL anywhere, 64 bytes at a time (a minimum the compiler vectorises), then where.
+    if !bytes.chunks(64).any(|c| c.iter().fold(u8::MAX, |m, &b| m.min(b)) == 0) {
+        return None;
+    }
     let nul = bytes.iter().position(|&b| b == 0)?;
     let head = &bytes[..bytes.len().min(512)];
     let (even, odd) = head.iter().enumerate().fold((0, 0), |(e, o), (i, &b)| {
