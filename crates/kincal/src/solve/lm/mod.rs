@@ -64,9 +64,10 @@ pub struct StartPass {
 
 /// [`calibrate`] for a caller that also wants the uncertainty figures: it starts from `start`
 /// when that was made at the solve's start point with its loss (else it is ignored), and the
-/// pass of the step that looks like the last one also builds the rank service's factor, left in
-/// [`CalibrationSummary::factor`] when it is the solution's. The result is the same as
-/// [`calibrate`]'s, with one pass over the data fewer at each end.
+/// pass of the step that looks like the last one also keeps its rows
+/// ([`CalibrationSummary::at_solution`]) and, where the free columns' `J^T J` does not decide
+/// the figures, builds the rank service's factor ([`CalibrationSummary::factor`]). The result is
+/// the same as [`calibrate`]'s, with one pass over the data fewer at each end.
 /// `progress` is told each iteration as it starts.
 pub fn calibrate_from(
     problem: &Problem,
@@ -81,12 +82,12 @@ fn calibrate_on(
     problem: &Problem,
     options: &CalibrationOptions,
     start: Option<StartPass>,
-    end_factor: bool,
+    end_figures: bool,
     progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<CalibrationSummary, SolveError> {
     options.validate()?;
     on_pool(options, || {
-        calibrate_on_pool(problem, options, start, end_factor, progress)
+        calibrate_on_pool(problem, options, start, end_figures, progress)
     })?
 }
 
@@ -195,7 +196,7 @@ fn calibrate_on_pool(
     problem: &Problem,
     options: &CalibrationOptions,
     mut start_pass: Option<StartPass>,
-    end_factor: bool,
+    end_figures: bool,
     progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<CalibrationSummary, SolveError> {
     let known_limits = start_pass.as_mut().and_then(|s| s.limits.take());
@@ -227,7 +228,7 @@ fn calibrate_on_pool(
     let (rank_start, rank_all_start, _) = ranks(&params, &ne.jtj, start_factor)?;
     // The factor at the end only where the free columns' J^T J does not decide the figures
     // there (it costs a QR of every column, the normal equations a rank-k update).
-    let end_pass = if !end_factor {
+    let end_pass = if !end_figures {
         EndPass::Plain
     } else if normal_spectrum_is_clear(problem, &ne.jtj, &free_idx, options.rank_tolerance) {
         EndPass::KeepRows
