@@ -278,7 +278,10 @@ pub(crate) fn not_utf8_text(bytes: &[u8]) -> Option<&'static str> {
         return Some("the file is UTF-16 (it starts with a UTF-16 byte order mark)");
     }
     // A NUL anywhere, 64 bytes at a time (a minimum the compiler vectorises), then where.
-    if !bytes.chunks(64).any(|c| c.iter().fold(u8::MAX, |m, &b| m.min(b)) == 0) {
+    if !bytes
+        .chunks(64)
+        .any(|c| c.iter().fold(u8::MAX, |m, &b| m.min(b)) == 0)
+    {
         return None;
     }
     let nul = bytes.iter().position(|&b| b == 0)?;

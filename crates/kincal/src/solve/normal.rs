@@ -237,84 +237,88 @@ fn accumulate_over(
     let chain = problem.chain(params);
     let tasks = task_ranges(problem.data.len());
     let n_bar_sums = if keep { bar_columns(problem) * np } else { 0 };
-    let partials: Vec<ColumnSums> = tasks
-        .into_par_iter()
-        .map_init(
-            || Buffers::new(&chain, np),
-            |buf, task| {
-                // The rows are written straight into the kernel's padded layout (stride w).
-                let w = padded(np);
-                let mut sums = ColumnSums {
-                    upper: vec![0.0; wk * wk],
-                    jtr: vec![0.0; nk],
-                    cost: 0.0,
-                    n_residuals: 0,
-                    residuals: Vec::new(),
-                    bar_sums: vec![0.0; n_bar_sums],
-                };
-                let mut start = task.start;
-                while start < task.end {
-                    let end = (start + CHUNK_READINGS).min(task.end);
-                    buf.residuals.clear();
-                    buf.jacobian.clear();
-                    problem.evaluate_rows_strided(
-                        &chain,
-                        &mut buf.ws,
-                        params,
-                        start..end,
-                        &mut buf.residuals,
-                        Some(&mut buf.jacobian),
-                        w,
-                    );
-                    if keep {
-                        sums.residuals.extend_from_slice(&buf.residuals);
-                        add_bar_rows(problem, start..end, &buf.jacobian, w, &mut sums.bar_sums);
-                    }
-                    // The zero padding stays zero under the loss correction.
-                    let (rho, _) = correct_chunk(
-                        problem,
-                        loss,
-                        start..end,
-                        &mut buf.residuals,
-                        &mut buf.jacobian,
-                        w,
-                    );
-                    sums.cost += 0.5 * rho;
-                    sums.n_residuals += buf.residuals.len();
-                    if let Some(cols) = cols {
-                        compact_rows(&mut buf.jacobian, w, cols, wk);
-                    }
-                    add_padded_chunk(
-                        &buf.jacobian,
-                        &buf.residuals,
-                        w,
-                        nk,
-                        &mut sums.upper,
-                        &mut sums.jtr,
-                    );
-                    start = end;
-                }
-                sums
-            },
-        )
-        .collect();
-    // Task sums added in task order: the same for any thread count.
+    // Task sums added in task order: the same for any thread count. Waves of tasks bound the
+    // partial sums held at once.
+    const WAVE_TASKS: usize = 32;
     let mut upper = vec![0.0; wk * wk];
     let mut g = vec![0.0; nk];
     let mut cost = 0.0;
     let mut n_residuals = 0;
     let mut residuals = Vec::with_capacity(if keep { problem.n_residuals() } else { 0 });
     let mut bar_sums = vec![0.0; n_bar_sums];
-    for t in &partials {
-        upper.iter_mut().zip(&t.upper).for_each(|(u, v)| *u += v);
-        g.iter_mut().zip(&t.jtr).for_each(|(u, v)| *u += v);
-        cost += t.cost;
-        n_residuals += t.n_residuals;
-        residuals.extend_from_slice(&t.residuals);
-        bar_sums
-            .iter_mut()
-            .zip(&t.bar_sums)
-            .for_each(|(u, v)| *u += v);
+    for wave in tasks.chunks(WAVE_TASKS) {
+        let partials: Vec<ColumnSums> = wave
+            .par_iter()
+            .map_init(
+                || Buffers::new(&chain, np),
+                |buf, task| {
+                    // The rows are written straight into the kernel's padded layout (stride w).
+                    let w = padded(np);
+                    let mut sums = ColumnSums {
+                        upper: vec![0.0; wk * wk],
+                        jtr: vec![0.0; nk],
+                        cost: 0.0,
+                        n_residuals: 0,
+                        residuals: Vec::new(),
+                        bar_sums: vec![0.0; n_bar_sums],
+                    };
+                    let mut start = task.start;
+                    while start < task.end {
+                        let end = (start + CHUNK_READINGS).min(task.end);
+                        buf.residuals.clear();
+                        buf.jacobian.clear();
+                        problem.evaluate_rows_strided(
+                            &chain,
+                            &mut buf.ws,
+                            params,
+                            start..end,
+                            &mut buf.residuals,
+                            Some(&mut buf.jacobian),
+                            w,
+                        );
+                        if keep {
+                            sums.residuals.extend_from_slice(&buf.residuals);
+                            add_bar_rows(problem, start..end, &buf.jacobian, w, &mut sums.bar_sums);
+                        }
+                        // The zero padding stays zero under the loss correction.
+                        let (rho, _) = correct_chunk(
+                            problem,
+                            loss,
+                            start..end,
+                            &mut buf.residuals,
+                            &mut buf.jacobian,
+                            w,
+                        );
+                        sums.cost += 0.5 * rho;
+                        sums.n_residuals += buf.residuals.len();
+                        if let Some(cols) = cols {
+                            compact_rows(&mut buf.jacobian, w, cols, wk);
+                        }
+                        add_padded_chunk(
+                            &buf.jacobian,
+                            &buf.residuals,
+                            w,
+                            nk,
+                            &mut sums.upper,
+                            &mut sums.jtr,
+                        );
+                        start = end;
+                    }
+                    sums
+                },
+            )
+            .collect();
+        for t in &partials {
+            upper.iter_mut().zip(&t.upper).for_each(|(u, v)| *u += v);
+            g.iter_mut().zip(&t.jtr).for_each(|(u, v)| *u += v);
+            cost += t.cost;
+            n_residuals += t.n_residuals;
+            residuals.extend_from_slice(&t.residuals);
+            bar_sums
+                .iter_mut()
+                .zip(&t.bar_sums)
+                .for_each(|(u, v)| *u += v);
+        }
     }
     let mut ne = normal_equations(&upper, g, np, cols, cost, n_residuals);
     if keep {
