@@ -22,7 +22,8 @@
 //! (`PlanOptions::approach_deg`) of the selections and random subsets, which adds the grid
 //! approached the same way beside the paper's grid (the ratios are printed against both), and
 //! `CENTRE_DEG` for the backlash the approached plans' calibrations are centred on (default the
-//! selection's, `SELECT_BACKLASH_DEG`; 0: not centred).
+//! selection's, `SELECT_BACKLASH_DEG`; 0: not centred), and `SELECT_SEED` for the selection's
+//! seed of random starts (default 1).
 
 use kincal::cell::exchange::Criterion;
 use kincal::cell::exchange_bound::approximate_i_bound;
@@ -263,10 +264,10 @@ fn main() {
             joint_noise_deg,
             backlash_deg: select_backlash_deg,
             restarts,
+            seed: std::env::var("SELECT_SEED").map_or(1, |v| v.parse().unwrap()),
             max_pairings: std::env::var("MAX_PAIRINGS")
                 .ok()
                 .map(|v| v.parse().unwrap()),
-            ..SelectOptions::default()
         };
         let (plan, report) = select_plan(
             &nominal,

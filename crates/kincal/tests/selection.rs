@@ -113,6 +113,32 @@ fn exchange_finds_the_brute_force_optimum() {
     }
 }
 
+/// Larger pools: 24 candidates, 6 chosen (134596 designs, every one tried here), criterion I.
+/// The selection (the greedy start and 2 random ones) finds the optimum of each of 12; from the
+/// greedy start alone one of them (seed 103) stops 4.7% above it, where no single swap helps.
+#[test]
+fn exchange_finds_the_brute_force_optimum_of_a_larger_pool() {
+    let (n, p, k) = (24, 4, 6);
+    let w = DMatrix::from_fn(p, p, |i, j| if i == j { 2.0 + i as f64 } else { 0.1 });
+    let all = subsets(n, k);
+    for seed in 100..112 {
+        let c = random_rows(n, p, seed);
+        let loss = |s: &[usize]| (&w * gram(&c, s).try_inverse().unwrap()).trace();
+        let best = all.iter().map(|s| loss(s)).fold(f64::INFINITY, f64::min);
+        let opts = ExchangeOptions {
+            n: k,
+            criterion: Criterion::I,
+            seed,
+            ..ExchangeOptions::default()
+        };
+        let got = loss(&exchange::select(&c, Some(&w), &opts).unwrap().selected);
+        assert!(
+            got <= best * (1.0 + 1e-9),
+            "seed {seed}: {got} against the optimum {best}"
+        );
+    }
+}
+
 #[test]
 fn exchange_is_deterministic_and_caps_groups() {
     let mut c = random_rows(300, 6, 9);
@@ -511,19 +537,21 @@ fn default_selection_weighs_readings_by_the_joint_repeatability() {
     );
 }
 
-/// Where the exchange stops, none of the 8 best candidates to add (by the loss of the design
-/// with it, computed here by explicit inverses) pairs with a removal that improves the design.
+/// Where the exchange stops, no swap of a member for a candidate (every pair: the pool is
+/// smaller than the candidates a Fedorov step tries; losses by explicit inverses) improves the
+/// design.
 #[test]
-fn exchange_stops_where_no_near_best_swap_improves() {
+fn exchange_stops_where_no_swap_improves() {
     let (n, p, k) = (60, 5, 12);
     let w = DMatrix::from_fn(p, p, |i, j| if i == j { 1.0 + i as f64 } else { 0.3 });
     for seed in 1..=4 {
         let c = random_rows(n, p, 40 + seed);
-        for crit in [Criterion::D, Criterion::I] {
+        for crit in [Criterion::D, Criterion::A, Criterion::I] {
             let loss = |s: &[usize]| -> f64 {
                 let m = gram(&c, s);
                 match crit {
                     Criterion::D => -m.determinant().ln(),
+                    Criterion::A => m.try_inverse().unwrap().trace(),
                     _ => (&w * m.try_inverse().unwrap()).trace(),
                 }
             };
@@ -548,7 +576,7 @@ fn exchange_stops_where_no_near_best_swap_improves() {
                 })
                 .collect();
             adds.sort_by(|a, b| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0)));
-            for &(add, _) in adds.iter().take(8) {
+            for &(add, _) in &adds {
                 for &out in &sel.selected {
                     let mut s: Vec<usize> =
                         sel.selected.iter().copied().filter(|&i| i != out).collect();

@@ -1,5 +1,5 @@
-//! Optimal choice of readings from a candidate pool: a greedy start and DETMAX-style exchanges
-//! on the Fisher information, by rank-one updates.
+//! Optimal choice of readings from a candidate pool: a greedy start, DETMAX-style exchanges and
+//! then Fedorov-type ones on the Fisher information, by rank-one updates.
 //!
 //! Each candidate contributes the rows `X_i` (`k_i x P`, one per scalar residual) of the scaled,
 //! weighted identification Jacobian; a design's information is `M = sum X_i^T X_i`. The
@@ -20,12 +20,17 @@
 //! decomposition each).
 //!
 //! The start is greedy on `M + ridge I` (a small ridge keeps `M^-1` finite while the design is
-//! still rank-deficient); E starts from the D-greedy design. An exchange adds a candidate, then
-//! removes the member whose removal costs least (not the one just added); the best few
-//! candidates to add are tried in turn, and the first pair that improves the criterion is made.
-//! The exchanges stop when none of them does. Seeded random starts, each exchanged to convergence, may
-//! find a better design; the best is kept. Ties go to the lowest index, so the result depends
-//! only on the inputs and the seed.
+//! still rank-deficient); E starts from the D-greedy design. A DETMAX-style exchange adds a
+//! candidate, then removes the member whose removal costs least (not the one just added); the
+//! best few candidates to add are tried in turn, and the first pair that improves the criterion
+//! is made. Where none does, Fedorov-type exchanges follow (D, A, I): the best of every swap of a
+//! member for one of the 256 best candidates to add, each by its exact change, a rank-two update
+//! `M + x_j x_j^T - x_i x_i^T` whose only new terms are `x_j . M^-1 x_i` and
+//! `x_j . M^-1 W M^-1 x_i` (two matrix products for all pairs at once). They find better designs
+//! than the first kind alone, whose steps are cheaper and so go first. The exchanges stop when
+//! no swap improves the criterion. Seeded random starts, each exchanged to convergence, may find
+//! a better design; the best is kept. Ties go to the lowest index, so the result depends only on
+//! the inputs and the seed.
 
 use nalgebra::{DMatrix, DVector};
 use rand::RngExt;
@@ -216,8 +221,72 @@ fn small_trace_solve(l: &[f64], b: &[f64], k: usize) -> f64 {
     tr
 }
 
+/// Four partial sums, so that the compiler can vectorise (a single sum's order forbids it).
 fn dot(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| x * y).sum()
+    let n = a.len().min(b.len());
+    let (a, b) = (&a[..n], &b[..n]);
+    let mut acc = [0.0; 4];
+    let (ca, cb) = (a.chunks_exact(4), b.chunks_exact(4));
+    let tail: f64 = ca
+        .remainder()
+        .iter()
+        .zip(cb.remainder())
+        .map(|(x, y)| x * y)
+        .sum();
+    for (x, y) in ca.zip(cb) {
+        for t in 0..4 {
+            acc[t] += x[t] * y[t];
+        }
+    }
+    (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
+}
+
+/// `(tr(S^-1 H), det S)` of the small `n x n` matrices in `s` (overwritten) and `h`, by
+/// Gaussian elimination with partial pivoting (`S` of a swap is indefinite); `None` when `S`
+/// is singular or not finite.
+fn small_lu_trace(s: &mut [f64], h: &[f64], n: usize) -> Option<(f64, f64)> {
+    let mut x = [0.0; SWAP_MAX * SWAP_MAX];
+    x[..n * n].copy_from_slice(&h[..n * n]);
+    let mut det = 1.0;
+    for col in 0..n {
+        let piv =
+            (col..n).max_by(|&a, &b| s[a * n + col].abs().total_cmp(&s[b * n + col].abs()))?;
+        let pv = s[piv * n + col];
+        if !(pv.abs() > 0.0 && pv.is_finite()) {
+            return None;
+        }
+        if piv != col {
+            for t in 0..n {
+                s.swap(piv * n + t, col * n + t);
+                x.swap(piv * n + t, col * n + t);
+            }
+            det = -det;
+        }
+        det *= pv;
+        for r in col + 1..n {
+            let f = s[r * n + col] / pv;
+            if f != 0.0 {
+                for t in col..n {
+                    s[r * n + t] -= f * s[col * n + t];
+                }
+                for t in 0..n {
+                    x[r * n + t] -= f * x[col * n + t];
+                }
+            }
+        }
+    }
+    // Back substitution, only the diagonal of S^-1 H is needed but every row feeds it.
+    for r in (0..n).rev() {
+        for t in 0..n {
+            let mut v = x[r * n + t];
+            for u in r + 1..n {
+                v -= s[r * n + u] * x[u * n + t];
+            }
+            x[r * n + t] = v / s[r * n + r];
+        }
+    }
+    let tr: f64 = (0..n).map(|r| x[r * n + r]).sum();
+    (tr.is_finite() && det.is_finite()).then_some((tr, det))
 }
 
 /// The selector's state for one design.
@@ -386,6 +455,17 @@ impl<'a> State<'a> {
     fn delta(&self, i: usize, sign: f64) -> Option<f64> {
         let k = self.c.n_rows(i);
         let kk = self.kmax * self.kmax;
+        if k == 1 {
+            // One row: the 1 x 1 blocks in closed form.
+            let g = 1.0 + sign * self.d[i * kk];
+            if g.is_nan() || g <= 0.0 {
+                return None;
+            }
+            return Some(match self.criterion {
+                Criterion::D | Criterion::E => -g.ln(),
+                Criterion::A | Criterion::I => -sign * self.a[i * kk] / g,
+            });
+        }
         let mut blk = [0.0; 64];
         for t in 0..k * k {
             blk[t] = sign * self.d[i * kk + t];
@@ -525,6 +605,148 @@ impl<'a> State<'a> {
         (0..self.c.len()).filter(|&i| self.member[i]).collect()
     }
 
+    /// Non-members (whatever their group) by the loss change of adding them, best first (ties:
+    /// lowest index), at most `k`.
+    fn add_order(&self, k: usize) -> Vec<usize> {
+        let mut scored: Vec<(usize, f64)> = (0..self.c.len())
+            .filter(|&i| !self.member[i])
+            .filter_map(|i| self.delta(i, 1.0).map(|d| (i, d)))
+            .collect();
+        let order = |a: &(usize, f64), b: &(usize, f64)| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0));
+        if k < scored.len() {
+            scored.select_nth_unstable_by(k, order);
+            scored.truncate(k);
+        }
+        scored.sort_by(order);
+        scored.into_iter().map(|s| s.0).collect()
+    }
+
+    /// The swap (add `j` from `adds`, remove member `i`) of least exact loss change, by the
+    /// rank-`(k_j + k_i)` update `M' = M + U C U^T`, `U = [X_j^T X_i^T]`, `C = diag(I, -I)`:
+    /// with `S = C + U^T M^-1 U` and `H = U^T B U` (`B = M^-1 W M^-1`), the loss changes by
+    /// `-tr(S^-1 H)` (A, I) or `-log(det C det S)` (D). Only the cross blocks
+    /// `X_j M^-1 X_i^T`, `X_j B X_i^T` are new; the rest are the maintained blocks. Swaps that
+    /// would use more than `max_groups` groups are skipped. `(j, i, change)`; ties: the first.
+    fn best_swap(&self, adds: &[usize], max_groups: Option<usize>) -> Option<(usize, usize, f64)> {
+        let p = self.c.dim;
+        let kk = self.kmax * self.kmax;
+        let members = self.members();
+        let b = self.tracks_a().then(|| {
+            let w = match self.weight {
+                Some(w) if self.criterion == Criterion::I => w * &self.minv,
+                _ => self.minv.clone(),
+            };
+            &self.minv * w
+        });
+        // The cross blocks of every (add, member) pair at once, as two matrix products:
+        // rows `add_first[a]..` of `dc` are add `a`'s, columns `first[m]..` member `m`'s.
+        let stack = |list: &[usize]| {
+            let mut first = Vec::with_capacity(list.len() + 1);
+            let mut n = 0;
+            for &i in list {
+                first.push(n);
+                n += self.c.n_rows(i);
+            }
+            first.push(n);
+            let mut x = DMatrix::zeros(n, p);
+            for (&i, &f) in list.iter().zip(&first) {
+                for r in 0..self.c.n_rows(i) {
+                    for (t, v) in self.c.row(self.c.starts[i] + r).iter().enumerate() {
+                        x[(f + r, t)] = *v;
+                    }
+                }
+            }
+            (x, first)
+        };
+        let (xa, add_first) = stack(adds);
+        let (xm, first) = stack(&members);
+        let xmt = xm.transpose();
+        let dcm = &xa * (&self.minv * &xmt);
+        let acm = b.as_ref().map(|b| &xa * (b * &xmt));
+        let used = self.group_count.iter().filter(|&&n| n > 0).count();
+        let mut best: Option<(usize, usize, f64)> = None;
+        let mut sm = [0.0; SWAP_MAX * SWAP_MAX];
+        let mut hm = [0.0; SWAP_MAX * SWAP_MAX];
+        for (aj, &j) in adds.iter().enumerate() {
+            let kj = self.c.n_rows(j);
+            let gj = self.c.groups[j];
+            let fj = add_first[aj];
+            for (mi, &i) in members.iter().enumerate() {
+                let gi = self.c.groups[i];
+                if let Some(cap) = max_groups {
+                    let freed = usize::from(self.group_count[gi] == 1 && gi != gj);
+                    let opened = usize::from(self.group_count[gj] == 0);
+                    if used - freed + opened > cap {
+                        continue;
+                    }
+                }
+                let ki = self.c.n_rows(i);
+                let fi = first[mi];
+                if kj == 1 && ki == 1 {
+                    // The 2 x 2 system in closed form (ball-bar readings: one row each).
+                    let dji = dcm[(fj, fi)];
+                    let (dj, di) = (self.d[j * kk], self.d[i * kk]);
+                    // det(C) det(S) = det(M') / det(M), positive for a nonsingular swap.
+                    let ratio = (1.0 + dj) * (1.0 - di) + dji * dji;
+                    // NaN fails too.
+                    if ratio.is_nan() || ratio <= 0.0 {
+                        continue;
+                    }
+                    let change = match &acm {
+                        Some(acm) => {
+                            let aji = acm[(fj, fi)];
+                            let (aj, ai) = (self.a[j * kk], self.a[i * kk]);
+                            ((1.0 + dj) * ai - (1.0 - di) * aj - 2.0 * dji * aji) / ratio
+                        }
+                        None => -ratio.ln(),
+                    };
+                    if change.is_finite() && best.is_none_or(|(_, _, c)| change < c) {
+                        best = Some((j, i, change));
+                    }
+                    continue;
+                }
+                let n = kj + ki;
+                for r in 0..n {
+                    for t in 0..n {
+                        let (d, a) = match (r < kj, t < kj) {
+                            (true, true) => {
+                                (self.d[j * kk + r * kj + t], self.a[j * kk + r * kj + t])
+                            }
+                            (false, false) => {
+                                let (r, t) = (r - kj, t - kj);
+                                (self.d[i * kk + r * ki + t], self.a[i * kk + r * ki + t])
+                            }
+                            (true, false) => (
+                                dcm[(fj + r, fi + t - kj)],
+                                acm.as_ref().map_or(0.0, |m| m[(fj + r, fi + t - kj)]),
+                            ),
+                            (false, true) => (
+                                dcm[(fj + t, fi + r - kj)],
+                                acm.as_ref().map_or(0.0, |m| m[(fj + t, fi + r - kj)]),
+                            ),
+                        };
+                        sm[r * n + t] = d;
+                        hm[r * n + t] = a;
+                    }
+                    sm[r * n + r] += if r < kj { 1.0 } else { -1.0 };
+                }
+                let Some((tr, det)) = small_lu_trace(&mut sm[..n * n], &hm[..n * n], n) else {
+                    continue;
+                };
+                let det_c_s = if ki.is_multiple_of(2) { det } else { -det };
+                let change = match self.criterion {
+                    Criterion::A | Criterion::I => -tr,
+                    _ if det_c_s > 0.0 => -det_c_s.ln(),
+                    _ => continue,
+                };
+                if best.is_none_or(|(_, _, c)| change < c) {
+                    best = Some((j, i, change));
+                }
+            }
+        }
+        best
+    }
+
     /// The loss of the current design with the ridge (what the steps compare).
     fn loss(&self) -> f64 {
         criterion_loss(&self.m, self.criterion, self.weight)
@@ -612,6 +834,60 @@ fn exchange(state: &mut State, opts: &ExchangeOptions) -> usize {
     made
 }
 
+/// Candidate rows a swap's small system holds at most: two candidates of up to 8 rows.
+const SWAP_MAX: usize = 16;
+
+/// Fedorov-type exchanges: the best swap of the [`SWAP_ADDS`] best candidates to add against
+/// every member, by its exact loss change ([`State::best_swap`]), until none improves the loss.
+/// Returns the number made.
+fn exchange_pairs(state: &mut State, max_exchanges: usize, max_groups: Option<usize>) -> usize {
+    let mut made = 0;
+    let mut loss = state.loss();
+    while made < max_exchanges {
+        let adds = state.add_order(SWAP_ADDS);
+        let Some((j, i, change)) = state.best_swap(&adds, max_groups) else {
+            break;
+        };
+        let tol = 1e-10 * loss.abs().max(1.0);
+        if change.is_nan() || change >= -tol {
+            break;
+        }
+        state.apply(j, 1.0);
+        state.apply(i, -1.0);
+        let new_loss = state.loss();
+        // The exact loss guards against the maintained blocks' drift.
+        if new_loss.is_nan() || new_loss >= loss - tol {
+            state.apply(i, 1.0);
+            state.apply(j, -1.0);
+            break;
+        }
+        loss = new_loss;
+        made += 1;
+        if made % 64 == 0 {
+            state.refresh();
+        }
+    }
+    state.refresh();
+    made
+}
+
+/// Candidates to add that a Fedorov exchange pairs with every member.
+const SWAP_ADDS: usize = 256;
+
+/// Exchanges a start to convergence: DETMAX-style exchanges (cheap steps), then the
+/// Fedorov-type ones from where they stop (D, A, I; E has no exact swap change).
+fn exchange_start(state: &mut State, opts: &ExchangeOptions) -> usize {
+    let made = exchange(state, opts);
+    if state.criterion == Criterion::E {
+        return made;
+    }
+    made + exchange_pairs(
+        state,
+        opts.max_exchanges.saturating_sub(made),
+        opts.max_groups,
+    )
+}
+
 /// Chooses `opts.n` of the candidates by the criterion (see the module docs). `weight` is the
 /// `P x P` matrix of criterion I (ignored by the others).
 pub fn select(
@@ -672,6 +948,18 @@ fn exchanged_starts(
     if opts.max_groups == Some(0) {
         return Err(ExchangeError::NoGroups);
     }
+    let consistent = c.starts.len() == c.len() + 1
+        && c.starts.first() == Some(&0)
+        && c.starts.windows(2).all(|w| w[0] <= w[1])
+        && c.starts[c.len()] * c.dim == c.rows.len();
+    if !consistent {
+        return Err(ExchangeError::Invalid(
+            "the candidates' row ranges do not match their rows",
+        ));
+    }
+    if (0..c.len()).any(|i| c.n_rows(i) > SWAP_MAX / 2) {
+        return Err(ExchangeError::Invalid("a candidate has more than 8 rows"));
+    }
     if !(opts.ridge > 0.0 && opts.ridge.is_finite()) {
         return Err(ExchangeError::Invalid("ridge must be positive"));
     }
@@ -695,7 +983,7 @@ fn exchanged_starts(
     }
     state.criterion = opts.criterion;
     state.refresh();
-    let made = exchange(&mut state, opts);
+    let made = exchange_start(&mut state, opts);
     let mut starts = vec![(state.members(), made, state.loss())];
     let mut rng = rng_from_seed(opts.seed);
     for _ in 1..=opts.restarts {
@@ -711,7 +999,7 @@ fn exchanged_starts(
         }
         s.m = c.information(&s.members()) + DMatrix::identity(c.dim, c.dim) * s.ridge;
         s.refresh();
-        let made = exchange(&mut s, opts);
+        let made = exchange_start(&mut s, opts);
         starts.push((s.members(), made, s.loss()));
     }
     Ok(starts)
@@ -754,5 +1042,151 @@ mod tests {
                 assert!((x - y).abs() < 1e-6 * scale, "{x} vs {y}");
             }
         }
+    }
+
+    fn weight(p: usize) -> DMatrix<f64> {
+        DMatrix::from_fn(p, p, |i, j| if i == j { 2.0 + i as f64 } else { 0.1 })
+    }
+
+    /// A state with `members` in it, by the direct information (as a random start is made).
+    fn state_with<'a>(
+        c: &'a CandidateRows,
+        criterion: Criterion,
+        w: &'a DMatrix<f64>,
+        members: &[usize],
+    ) -> State<'a> {
+        let mut s = State::new(c, criterion, Some(w), 1e-3);
+        for &i in members {
+            s.member[i] = true;
+            s.group_count[c.groups[i]] += 1;
+        }
+        s.m = c.information(members) + DMatrix::identity(c.dim, c.dim) * 1e-3;
+        s.refresh();
+        s
+    }
+
+    /// The loss of `members` (with the ridge) straight from its definition, by nalgebra's
+    /// inverse and determinant.
+    fn direct_loss(
+        c: &CandidateRows,
+        members: &[usize],
+        criterion: Criterion,
+        w: &DMatrix<f64>,
+        ridge: f64,
+    ) -> f64 {
+        let p = c.dim;
+        let mut m = DMatrix::identity(p, p) * ridge;
+        for &i in members {
+            for r in c.starts[i]..c.starts[i + 1] {
+                let x = DVector::from_column_slice(&c.rows[r * p..(r + 1) * p]);
+                m += &x * x.transpose();
+            }
+        }
+        match criterion {
+            Criterion::D => -m.determinant().ln(),
+            Criterion::A => m.try_inverse().unwrap().trace(),
+            _ => (w * m.try_inverse().unwrap()).trace(),
+        }
+    }
+
+    /// Every swap's change from `best_swap` (one add at a time, so its best member is the
+    /// scan's answer) against the direct losses of every swap: the best member and its change.
+    #[test]
+    fn swap_changes_match_a_direct_computation() {
+        for (k, criterion) in [
+            (1, Criterion::I),
+            (1, Criterion::A),
+            (1, Criterion::D),
+            (3, Criterion::I),
+            (3, Criterion::D),
+        ] {
+            let c = random_rows(30, 5, k, 11);
+            let w = weight(5);
+            let members = [0, 4, 7, 9, 13, 18, 22, 27];
+            let s = state_with(&c, criterion, &w, &members);
+            let before = direct_loss(&c, &members, criterion, &w, 1e-3);
+            for j in (0..30).filter(|j| !members.contains(j)) {
+                let (jj, i, change) = s.best_swap(&[j], None).unwrap();
+                assert_eq!(jj, j);
+                let direct = |out: usize| {
+                    let mut m: Vec<usize> = members.iter().copied().filter(|&x| x != out).collect();
+                    m.push(j);
+                    direct_loss(&c, &m, criterion, &w, 1e-3) - before
+                };
+                let (best_i, best) = members
+                    .iter()
+                    .map(|&out| (out, direct(out)))
+                    .min_by(|a, b| a.1.total_cmp(&b.1))
+                    .unwrap();
+                let tol = 1e-7 * before.abs().max(1.0);
+                assert!(
+                    (change - direct(i)).abs() < tol,
+                    "{criterion:?} k={k}: {change} vs {}",
+                    direct(i)
+                );
+                assert!(
+                    i == best_i || (direct(i) - best).abs() < tol,
+                    "{criterion:?}: {i} vs {best_i}"
+                );
+            }
+        }
+    }
+
+    /// The Fedorov-type exchanges never end worse than where they start, and from a random
+    /// start on a larger pool they end no worse than the DETMAX-style ones alone.
+    #[test]
+    fn pair_exchanges_never_end_worse_than_their_start() {
+        let c = random_rows(200, 8, 1, 5);
+        let w = weight(8);
+        let opts = ExchangeOptions {
+            n: 20,
+            criterion: Criterion::I,
+            ..ExchangeOptions::default()
+        };
+        for start in 0..4u64 {
+            let mut rng = rng_from_seed(start);
+            let mut members: Vec<usize> = Vec::new();
+            while members.len() < 20 {
+                let i = rng.random_range(0..200);
+                if !members.contains(&i) {
+                    members.push(i);
+                }
+            }
+            let mut s = state_with(&c, Criterion::I, &w, &members);
+            let before = s.loss();
+            exchange_pairs(&mut s, 2000, None);
+            assert!(s.loss() <= before);
+            let mut detmax = state_with(&c, Criterion::I, &w, &members);
+            exchange(&mut detmax, &opts);
+            let after_detmax = detmax.loss();
+            exchange_start(&mut detmax, &opts);
+            assert!(
+                detmax.loss() <= after_detmax,
+                "{} > {after_detmax}",
+                detmax.loss()
+            );
+            assert_eq!(s.members().len(), 20);
+        }
+    }
+
+    /// Inconsistent row ranges and oversized candidates are errors, not panics.
+    #[test]
+    fn malformed_candidates_are_errors() {
+        let mut c = random_rows(10, 3, 1, 1);
+        c.starts.pop();
+        let opts = ExchangeOptions {
+            n: 4,
+            ..ExchangeOptions::default()
+        };
+        assert!(matches!(
+            select(&c, None, &opts),
+            Err(ExchangeError::Invalid(_))
+        ));
+        let big = random_rows(3, 2, 9, 1);
+        let two = ExchangeOptions { n: 2, ..opts };
+        assert!(matches!(
+            select(&big, None, &two),
+            Err(ExchangeError::Invalid(_))
+        ));
     }
 }
