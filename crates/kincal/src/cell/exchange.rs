@@ -639,7 +639,7 @@ impl<'a> State<'a> {
             &self.minv * w
         });
         // The cross blocks of every (add, member) pair at once, as two matrix products:
-        // rows `add_first[a]..` of `dc` are add `a`'s, columns `first[m]..` member `m`'s.
+        // rows `add_first[a]..` are add `a`'s, columns `first[m]..` member `m`'s.
         let stack = |list: &[usize]| {
             let mut first = Vec::with_capacity(list.len() + 1);
             let mut n = 0;
