@@ -15,6 +15,10 @@ use super::{IoError, IoErrorKind};
 /// Bytes read from the source at a time (a line longer than this grows the buffer).
 const BLOCK_BYTES: usize = 256 * 1024;
 
+/// Bytes of the first read: the header and the first rows are read and checked before any
+/// parallel parsing starts, so that read is short.
+const FIRST_BLOCK_BYTES: usize = 32 * 1024;
+
 /// Complete lines of UTF-8 text, a block at a time.
 struct Lines<'p, R> {
     reader: R,
@@ -59,7 +63,12 @@ impl<R: Read> Lines<'_, R> {
     fn refill(&mut self) -> Result<(), IoError> {
         let complete = loop {
             let have = self.raw.len();
-            let want = have.max(BLOCK_BYTES);
+            let block = if self.offset == 0 {
+                FIRST_BLOCK_BYTES
+            } else {
+                BLOCK_BYTES
+            };
+            let want = have.max(block);
             if !self.eof {
                 self.raw.reserve(want);
                 let got = (&mut self.reader)
