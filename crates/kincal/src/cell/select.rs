@@ -396,6 +396,17 @@ pub fn select_plan(
     // passes), so their starts are compared by the criterion alone and the chosen plan's
     // backlash error is reported once.
     let approached = plan_opts.approach_deg > 0.0;
+    let backlash_error = |plan: &Plan, approached: bool| {
+        backlash_error_mm(
+            model,
+            fixture,
+            sigmas,
+            plan,
+            region,
+            opts.backlash_deg,
+            approached,
+        )
+    };
     // A design of `n` readings, its predicted RMS and its backlash error (mm).
     let run = |n: usize| -> Result<(Selection, f64, f64), SelectError> {
         let ex = ExchangeOptions {
@@ -417,15 +428,7 @@ pub fn select_plan(
         for s in starts {
             let rms = predicted_rms_mm(&info, &weight, &s.selected);
             let (plan, _) = connect(&s.selected)?;
-            let err = backlash_error_mm(
-                model,
-                fixture,
-                sigmas,
-                &plan,
-                region,
-                opts.backlash_deg,
-                false,
-            )?;
+            let err = backlash_error(&plan, false)?;
             let total =
                 |rms: f64, err: Option<f64>| rms * rms + err.map_or(f64::INFINITY, |e| e * e);
             let better = best
@@ -474,16 +477,7 @@ pub fn select_plan(
     };
     let (plan, reconnect) = connect(&selection.selected)?;
     let backlash_err = if approached && opts.backlash_deg > 0.0 {
-        backlash_error_mm(
-            model,
-            fixture,
-            sigmas,
-            &plan,
-            region,
-            opts.backlash_deg,
-            true,
-        )?
-        .unwrap_or(0.0)
+        backlash_error(&plan, true)?.unwrap_or(0.0)
     } else {
         backlash_err
     };

@@ -104,6 +104,7 @@ impl Uncertainty {
                 for (s, (reading, q, point)) in chunk.iter().enumerate() {
                     let p = forward_kinematics(&chain, &mut ws, q).transform_point(point);
                     self.free_point_rows(&chain, &ws, &p, &free_idx, &mut rows, &mut jf);
+                    // With the factor, the variance comes from the chunk's product below.
                     let variance_mm2 = if upper_t.is_some() {
                         for (c, mut col) in jacobian.column_iter_mut().enumerate() {
                             for r in 0..3 {

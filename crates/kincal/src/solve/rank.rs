@@ -265,13 +265,7 @@ pub fn rank_from_normal(
     if cols.is_empty() {
         return Some(0);
     }
-    let d: Vec<f64> = cols.iter().map(|&j| jtj[(j, j)]).collect();
-    if d.iter().any(|&v| !(v.is_finite() && v > 0.0)) {
-        return None;
-    }
-    let a = DMatrix::from_fn(cols.len(), cols.len(), |i, k| {
-        jtj[(cols[i], cols[k])] / (d[i] * d[k]).sqrt()
-    });
+    let a = scaled_normal(jtj, cols)?;
     // The singular values of the positive semi-definite `a` are its eigenvalues (rounding's
     // negative ones as their size, far below the floor), descending, without eigenvectors.
     let s: Vec<f64> = crate::solve::bounded::singular_values(&a)?
@@ -283,6 +277,19 @@ pub fn rank_from_normal(
     }
     let clear = numerical_rank(&s, NORMAL_EQUATIONS_FLOOR);
     (clear == s.len() || clear >= max_rank).then_some(clear)
+}
+
+/// The columns `cols` of `jtj`, rows and columns scaled to a unit diagonal (the normal matrix of
+/// `J D^-1`); `None` when a diagonal entry is not finite and positive.
+fn scaled_normal(jtj: &DMatrix<f64>, cols: &[usize]) -> Option<DMatrix<f64>> {
+    let d: Vec<f64> = cols.iter().map(|&j| jtj[(j, j)]).collect();
+    if d.iter().any(|&v| !(v.is_finite() && v > 0.0)) {
+        return None;
+    }
+    let norms: Vec<f64> = d.iter().map(|v| v.sqrt()).collect();
+    Some(DMatrix::from_fn(cols.len(), cols.len(), |i, k| {
+        jtj[(cols[i], cols[k])] / (norms[i] * norms[k])
+    }))
 }
 
 /// The smallest eigenvalue of the column-scaled free `J^T J`, relative to the largest, at which
@@ -350,13 +357,10 @@ fn scaled_free_normal(
         return None;
     }
     let unseen = unseen_columns(problem, &norms, rank_tolerance);
-    if free_idx.iter().any(|&j| unseen[j] || norms[j] <= 0.0) {
+    if free_idx.iter().any(|&j| unseen[j]) {
         return None;
     }
-    let nf = free_idx.len();
-    let a = DMatrix::from_fn(nf, nf, |i, k| {
-        jtj[(free_idx[i], free_idx[k])] / (norms[free_idx[i]] * norms[free_idx[k]])
-    });
+    let a = scaled_normal(jtj, free_idx)?;
     Some((a, free_idx.iter().map(|&j| norms[j]).collect()))
 }
 

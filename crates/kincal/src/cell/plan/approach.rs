@@ -12,8 +12,8 @@ use crate::model::{JointKind, JointParam, Model, ParamKind, param_index};
 
 use super::mounting::mountings;
 use super::options::{PlanError, PlanOptions};
-use super::planner::{Node, Planner, lat_lon_deg, narrowed_models};
-use super::types::{ApproachReport, Plan, PlanPoint, PointKind};
+use super::planner::{Node, Planner, narrowed_models};
+use super::types::{ApproachReport, Plan, PointKind};
 
 /// Approach angles tried, as fractions of [`PlanOptions::approach_deg`], largest first: a
 /// smaller one keeps the sign where the full one leaves the limits or the bar's travel.
@@ -136,16 +136,7 @@ pub fn approach(
             Some(vias) => {
                 report.approached += 1;
                 report.via_points += vias.len();
-                for v in vias {
-                    let (latitude_deg, longitude_deg) = lat_lon_deg(&v.dir);
-                    out.points.push(PlanPoint {
-                        kind: PointKind::Via,
-                        latitude_deg,
-                        longitude_deg,
-                        q: v.q,
-                        ..p.clone()
-                    });
-                }
+                out.points.extend(vias.into_iter().map(|v| v.via_point(p)));
             }
             None => report.unapproached += 1,
         }

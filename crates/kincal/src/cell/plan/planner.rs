@@ -12,7 +12,7 @@ use crate::model::{Joint, JointKind, Model};
 
 use super::interference::ArmCheck;
 use super::options::{PlanError, PlanOptions};
-use super::types::{Pairing, all_pairings};
+use super::types::{Pairing, PlanPoint, PointKind, all_pairings};
 
 /// The normalised Yoshikawa measure `det J_n` (signed; see the module docs) at the last
 /// [`forward_kinematics`] in `ws`. The model must have 6 joints.
@@ -45,6 +45,20 @@ pub(super) struct Node {
     /// Unit direction from the chuck to the sphere (world).
     pub(super) dir: Vector3<f64>,
     pub(super) q: Vec<f64>,
+}
+
+impl Node {
+    /// This node as a via point of `like`'s pairing, bar and shell.
+    pub(super) fn via_point(self, like: &PlanPoint) -> PlanPoint {
+        let (latitude_deg, longitude_deg) = lat_lon_deg(&self.dir);
+        PlanPoint {
+            kind: PointKind::Via,
+            latitude_deg,
+            longitude_deg,
+            q: self.q,
+            ..like.clone()
+        }
+    }
 }
 
 /// The furthest stage a candidate reached, in order of the checks.

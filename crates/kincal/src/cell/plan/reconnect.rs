@@ -8,7 +8,7 @@ use crate::model::Model;
 use super::approach::approach;
 use super::mounting::mountings;
 use super::options::{PlanError, PlanOptions};
-use super::planner::{Node, Planner, lat_lon_deg, narrowed_models};
+use super::planner::{Node, Planner, narrowed_models};
 use super::types::{ApproachReport, Plan, PlanPoint, PointKind};
 
 /// What [`reconnect`] did.
@@ -76,16 +76,7 @@ pub fn reconnect(
                 Some(vias) => {
                     report.replanned_moves += 1;
                     report.via_points += vias.len();
-                    for v in vias {
-                        let (lat, lon) = lat_lon_deg(&v.dir);
-                        out.points.push(PlanPoint {
-                            kind: PointKind::Via,
-                            latitude_deg: lat,
-                            longitude_deg: lon,
-                            q: v.q,
-                            ..p.clone()
-                        });
-                    }
+                    out.points.extend(vias.into_iter().map(|v| v.via_point(p)));
                 }
                 None => {
                     report.kept_paths += 1;
