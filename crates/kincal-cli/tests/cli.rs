@@ -231,6 +231,13 @@ fn an_unusable_result_exits_2_and_writes_no_model_unless_allowed() {
     assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
     assert!(stderr(&out).contains("not usable"), "{}", stderr(&out));
     assert!(!cal.exists(), "no model is written for an unusable result");
+    // Nor is the model staged beside it while the figures were computed left behind.
+    let staged: Vec<_> = std::fs::read_dir(cal.parent().unwrap())
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with(".unusable.toml"))
+        .collect();
+    assert!(staged.is_empty(), "{staged:?}");
 
     let out = ok(&[
         "calibrate",

@@ -1051,6 +1051,45 @@ fn write_atomic_replaces_whole_files_and_leaves_no_temporaries() {
 }
 
 #[test]
+fn staged_files_appear_only_when_committed() {
+    let dir = std::env::temp_dir().join(format!("kincal-io-staged-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let (a, b) = (dir.join("a.toml"), dir.join("b.toml"));
+    std::fs::write(&a, "old a").unwrap();
+    let names = || {
+        let mut n: Vec<String> = std::fs::read_dir(&dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        n.sort();
+        n
+    };
+    // Staged: both written and flushed under hidden names, the targets untouched.
+    let staged = io::stage_all(&[(&a, b"new a"), (&b, b"new b")]).unwrap();
+    assert_eq!(std::fs::read(&a).unwrap(), b"old a");
+    assert!(!b.exists());
+    assert_eq!(names().len(), 3, "{:?}", names());
+    // Dropped: the temporaries go, the targets stay as they were.
+    drop(staged);
+    assert_eq!(names(), ["a.toml"]);
+    assert_eq!(std::fs::read(&a).unwrap(), b"old a");
+    // Committed: both in place, nothing else left.
+    io::stage_all(&[(&a, b"new a"), (&b, b"new b")])
+        .unwrap()
+        .commit()
+        .unwrap();
+    assert_eq!(names(), ["a.toml", "b.toml"]);
+    assert_eq!(std::fs::read(&a).unwrap(), b"new a");
+    assert_eq!(std::fs::read(&b).unwrap(), b"new b");
+    // A path given twice is refused before anything is written.
+    let err = io::stage_all(&[(&a, b"x"), (&dir.join("./a.toml"), b"y")]).unwrap_err();
+    assert_eq!(err.kind, IoErrorKind::Invalid);
+    assert_eq!(std::fs::read(&a).unwrap(), b"new a");
+    assert_eq!(names(), ["a.toml", "b.toml"]);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
 fn ensure_not_input_sees_through_other_spellings_of_a_path() {
     let dir = std::env::temp_dir().join(format!("kincal-io-inputs-{}", std::process::id()));
     std::fs::create_dir_all(dir.join("sub")).unwrap();

@@ -15,7 +15,7 @@ use std::path::PathBuf;
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use kincal::solve::calibration::{
-    CalibrationReport, HeldChoice, WorkflowOptions, calibrate_with_progress, calibrate_with_report,
+    CalibrationReport, HeldChoice, WorkflowOptions, calibrate_with_report, solve_workflow,
 };
 use kincal::solve::identifiability::IdentifiabilityOptions;
 use kincal::solve::lm::CalibrationOptions;
@@ -299,15 +299,28 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
     };
     let (options, user_fix) = workflow_options(&args, &problem, loss)?;
     let check_s = clock.lap();
-    let mut report =
-        calibrate_with_progress(&problem, &options, &|p| bar.set_message(progress_text(p)))?;
+    let progress = |p| bar.set_message(progress_text(p));
+    let solved = solve_workflow(&problem, &options, &progress)?;
+    // The model is staged (written and flushed beside its path) while the figures are computed,
+    // and put in place at the end if the result is usable.
+    let calibrated = solved.calibrated_model(model)?;
+    let (report, staged) = std::thread::scope(|s| {
+        let staging = s.spawn(|| io::stage_model(&args.out, &calibrated));
+        let report = solved.report(&progress);
+        let staged = staging
+            .join()
+            .unwrap_or_else(|panic| std::panic::resume_unwind(panic));
+        (report, staged)
+    });
+    let mut report = report?;
     bar.finish_and_clear();
     let scales_cost = scales_cost(&args, &problem, &options, user_fix, &report)?;
     clock.lap();
-    let calibrated = report.calibrated_model(model)?;
     let usable = report.summary.usable;
     let write_model = usable || args.allow_unusable;
     let written = write_model.then_some(&args.out);
+    // Not usable: the staged file is removed unasked, and a failure to stage it is no error.
+    let staged = if write_model { Some(staged?) } else { None };
 
     let held_problem = held_data.as_ref().map(|d| Problem { data: d, ..problem });
     let held = held_problem.as_ref().map(|p| {
@@ -355,8 +368,8 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
         report_files = write_report(form, &problem, &report, &text, held_pair, &json)?;
     }
     // The model last: a failure above (say, an unwritable report) leaves no model behind.
-    if write_model {
-        io::save_model(&args.out, &calibrated)?;
+    if let Some(staged) = staged {
+        staged.commit()?;
     }
     let times = &mut report.stage_times_s;
     times.read_s = read_s;

@@ -116,6 +116,23 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), IoError> {
 /// and every temporary file written and flushed before the first rename, so that a bad path,
 /// a missing directory or a full disk leaves every output untouched.
 pub fn write_all_atomic(files: &[(&Path, &[u8])]) -> Result<(), IoError> {
+    stage_all(files)?.commit()
+}
+
+/// Files written and flushed to disk under temporary names beside their targets, not yet in
+/// place: [`StagedFiles::commit`] renames them over the targets; dropping them removes them.
+/// Staging is the slow part of an atomic write (the fsync), so it can run beside other work
+/// and the outputs still appear only once the work has succeeded.
+#[must_use = "staged files are removed unless committed"]
+#[derive(Debug)]
+pub struct StagedFiles {
+    /// (as the caller named it, for errors; the checked target; its temporary file)
+    files: Vec<(PathBuf, PathBuf, PathBuf)>,
+}
+
+/// The first half of [`write_all_atomic`]: the checks, and every temporary file written and
+/// flushed.
+pub fn stage_all(files: &[(&Path, &[u8])]) -> Result<StagedFiles, IoError> {
     static COUNTER: AtomicU64 = AtomicU64::new(0);
     let mut targets: Vec<PathBuf> = Vec::with_capacity(files.len());
     for (k, (path, _)) in files.iter().enumerate() {
@@ -129,14 +146,12 @@ pub fn write_all_atomic(files: &[(&Path, &[u8])]) -> Result<(), IoError> {
         }
         targets.push(target);
     }
-    let mut temps: Vec<PathBuf> = Vec::with_capacity(files.len());
-    let cleanup = |temps: &[PathBuf]| {
-        for t in temps {
-            let _ = fs::remove_file(t);
-        }
+    // On an error, dropping `staged` removes the temporary files made so far.
+    let mut staged = StagedFiles {
+        files: Vec::with_capacity(files.len()),
     };
-    for ((path, bytes), target) in files.iter().zip(&targets) {
-        let dir = parent_dir(target);
+    for ((path, bytes), target) in files.iter().zip(targets) {
+        let dir = parent_dir(&target);
         let name = target.file_name().expect("checked: names a file");
         let tmp = dir.join(format!(
             ".{}.tmp-{}-{}",
@@ -144,29 +159,41 @@ pub fn write_all_atomic(files: &[(&Path, &[u8])]) -> Result<(), IoError> {
             std::process::id(),
             COUNTER.fetch_add(1, Ordering::Relaxed)
         ));
-        let written = (|| -> std::io::Result<()> {
-            let mut f = File::create_new(&tmp)?;
-            temps.push(tmp.clone());
-            f.write_all(bytes)?;
-            f.sync_all()
-        })();
-        if let Err(e) = written {
-            cleanup(&temps);
-            return Err(IoError::os(path, "writing", &e));
+        let mut f = File::create_new(&tmp).map_err(|e| IoError::os(path, "writing", &e))?;
+        staged.files.push((path.to_path_buf(), target, tmp));
+        f.write_all(bytes)
+            .and_then(|()| f.sync_all())
+            .map_err(|e| IoError::os(path, "writing", &e))?;
+    }
+    Ok(staged)
+}
+
+impl StagedFiles {
+    /// Renames every staged file over its target, in order.
+    pub fn commit(mut self) -> Result<(), IoError> {
+        let files = std::mem::take(&mut self.files);
+        for (k, (path, target, tmp)) in files.iter().enumerate() {
+            if let Err(e) = fs::rename(tmp, target) {
+                // The rest are removed with `self`.
+                self.files = files[k..].to_vec();
+                return Err(IoError::os(path, "writing", &e));
+            }
+            // Make the rename itself durable. Some systems cannot open a directory; the data is
+            // already safe on disk, so that is not an error.
+            if let Ok(d) = File::open(parent_dir(target)) {
+                let _ = d.sync_all();
+            }
+        }
+        Ok(())
+    }
+}
+
+impl Drop for StagedFiles {
+    fn drop(&mut self) {
+        for (_, _, tmp) in &self.files {
+            let _ = fs::remove_file(tmp);
         }
     }
-    for (k, ((path, _), target)) in files.iter().zip(&targets).enumerate() {
-        if let Err(e) = fs::rename(&temps[k], target) {
-            cleanup(&temps[k..]);
-            return Err(IoError::os(path, "writing", &e));
-        }
-        // Make the rename itself durable. Some systems cannot open a directory; the data is
-        // already safe on disk, so that is not an error.
-        if let Ok(d) = File::open(parent_dir(target)) {
-            let _ = d.sync_all();
-        }
-    }
-    Ok(())
 }
 
 /// Refuses an output path that is one of the inputs (compared after resolving `.`/`..` and

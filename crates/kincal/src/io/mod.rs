@@ -29,13 +29,16 @@ pub mod urscript;
 use std::fmt;
 use std::path::{Path, PathBuf};
 
-pub use atomic::{check_output, ensure_not_input, same_file, write_all_atomic, write_atomic};
+pub use atomic::{
+    StagedFiles, check_output, ensure_not_input, same_file, stage_all, write_all_atomic,
+    write_atomic,
+};
 pub use csv_data::{CsvOptions, load_dataset, parse_dataset};
 pub use csv_write::{save_dataset, write_dataset};
 pub use fixture_toml::{
     FixtureFile, PoseMmDeg, fixture_to_toml, load_fixture, parse_fixture, save_fixture,
 };
-pub use model_toml::{load_model, model_to_toml, parse_model, save_model};
+pub use model_toml::{load_model, model_to_toml, parse_model, save_model, stage_model};
 
 /// What kind of problem an [`IoError`] reports, for callers that branch on it.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]

@@ -459,6 +459,11 @@ pub fn save_model(path: &Path, model: &Model) -> Result<(), IoError> {
     atomic::write_atomic(path, model_to_toml(model).as_bytes())
 }
 
+/// The model TOML staged for an atomic write ([`atomic::stage_all`]): in place once committed.
+pub fn stage_model(path: &Path, model: &Model) -> Result<atomic::StagedFiles, IoError> {
+    atomic::stage_all(&[(path, model_to_toml(model).as_bytes())])
+}
+
 fn push_fixed(out: &mut String, keys: &[&str]) {
     if !keys.is_empty() {
         let list: Vec<String> = keys.iter().map(|k| quote(k)).collect();

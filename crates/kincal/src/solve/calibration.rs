@@ -186,8 +186,12 @@ pub struct CalibrationReport {
 impl CalibrationReport {
     /// `model` with the calibrated parameter values.
     pub fn calibrated_model(&self, model: &Model) -> Result<Model, ModelError> {
-        model.with_params(&self.summary.params[..model.n_params()])
+        calibrated_model(model, &self.summary)
     }
+}
+
+fn calibrated_model(model: &Model, summary: &CalibrationSummary) -> Result<Model, ModelError> {
+    model.with_params(&summary.params[..model.n_params()])
 }
 
 /// The free set the workflow starts from: the model file's fixed list, less `free`, plus `fix`.
@@ -280,11 +284,20 @@ pub fn calibrate_with_progress(
     options: &WorkflowOptions,
     progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<CalibrationReport, WorkflowError> {
+    solve_workflow(problem, options, progress)?.report(progress)
+}
+
+/// The workflow up to the solution: the held-fixed choice and the solve. Its
+/// [`report`](SolvedWorkflow::report) computes the figures; in between, a caller can already
+/// use the calibrated values (say, write the model while the figures are computed).
+pub fn solve_workflow<'a>(
+    problem: &'a Problem<'a>,
+    options: &'a WorkflowOptions,
+    progress: &(dyn Fn(Progress) + Sync),
+) -> Result<SolvedWorkflow<'a>, WorkflowError> {
     options.validate()?;
-    let threshold = options.outlier_threshold_sigma;
     let mut clock = StageClock::start();
     let mut times = StageTimes::default();
-    let unknowns = problem.unknowns();
     let initial = problem.initial_params();
     if options.choice == HeldChoice::Identifiability {
         progress(Progress::Identifiability);
@@ -301,101 +314,164 @@ pub fn calibrate_with_progress(
         free: Some(free.clone()),
         ..options.solver.clone()
     };
-    let mut summary = lm::calibrate_from(problem, &solver, start, progress)?;
+    let summary = lm::calibrate_from(problem, &solver, start, progress)?;
     times.solve_s = clock.lap();
-    progress(Progress::Report);
-    let before = match before_kept {
-        Some(k) => Residuals::from_weighted(problem, k.weighted_residuals),
-        None => Residuals::at(problem, &initial),
-    };
-    times.report_s = clock.lap();
-    let (unc, uncertainty_error) =
-        match uncertainty::summary_uncertainty(problem, &summary, &options.uncertainty) {
-            Ok(u) => (Some(u), None),
-            Err(e) => (None, Some(e.to_string())),
-        };
-    times.uncertainty_s = clock.lap();
-    let (after, bar_jacobian_sums) = match summary.at_solution.take() {
-        Some(k) => (
-            Residuals::from_weighted(problem, k.weighted_residuals),
-            k.bar_jacobian_sums,
-        ),
-        None => (Residuals::at(problem, &summary.params), None),
-    };
-    // The predictions (on the pool) beside the residual figures (one thread).
-    let ((predicted_accuracy, predicted_at_readings, predicted_workspace), figures) = rayon::join(
-        || predictions(problem, &summary.params, unc.as_ref()),
-        || ResidualFigures {
-            before: before.statistics(),
-            outliers: outliers_both_ways(&after, threshold, unc.as_ref()),
-            point_errors_before: before.point_errors(),
-            point_errors_after: after.point_errors(),
-            groups: after.groups(),
-            systematic: systematic_residuals_from(
-                &after,
-                &summary.params,
-                unc.as_ref(),
-                bar_jacobian_sums.as_deref(),
-            ),
-        },
-    );
-    let ResidualFigures {
-        before: residuals_before,
-        outliers: (outliers, outliers_beyond_fitted_sigma),
-        point_errors_before,
-        point_errors_after,
-        groups,
-        systematic,
-    } = figures;
-    let gauge = identifiability.as_ref().and_then(|i| i.gauge.as_ref());
-    judge_prediction(
-        &mut summary,
-        predicted_workspace.as_ref(),
-        options.max_predicted_error_mm,
-        gauge,
-    );
-    let parameters = parameter_rows(problem, &summary, unc.as_ref(), &initial);
-    let (station_readings, sockets_before, sockets_after) =
-        station_figures(problem, &summary.params)?;
-    note_unexcited_joints(&mut summary, &unknowns, &unexcited_joints);
-    summary.at_solution = Some(KeptRows {
-        weighted_residuals: after.into_weighted(),
-        bar_jacobian_sums,
-    });
-    Ok(CalibrationReport {
+    Ok(SolvedWorkflow {
+        problem,
+        options,
+        initial,
         unexcited_joints,
-        systematic,
-        station_readings,
-        sockets_before,
-        sockets_after,
-        model_name: problem.model.name().to_string(),
-        n_readings: problem.data.len(),
-        held_fixed_by: options.choice,
-        held_fixed: unknowns.fixed_names(&free),
+        free,
         identifiability,
-        residuals_before,
+        before_kept,
         summary,
-        parameters,
-        uncertainty: unc,
-        uncertainty_error,
-        correlation_threshold: options.uncertainty.correlation_threshold,
-        outlier_threshold_sigma: threshold,
-        outliers,
-        stated_sigmas: problem.sigmas,
-        outliers_beyond_fitted_sigma,
-        point_errors_before,
-        point_errors_after,
-        groups,
-        predicted_accuracy,
-        bar_offsets_identified: problem.identify_bar_offsets,
-        predicted_at_readings,
-        predicted_workspace,
-        stage_times_s: StageTimes {
-            report_s: times.report_s + clock.lap(),
-            total_s: clock.total(),
-            ..times
-        },
+        clock,
+        times,
     })
+}
+
+/// The workflow solved, before its figures: see [`solve_workflow`].
+pub struct SolvedWorkflow<'a> {
+    problem: &'a Problem<'a>,
+    options: &'a WorkflowOptions,
+    initial: Vec<f64>,
+    unexcited_joints: Vec<ExperimentIssue>,
+    free: FreeSet,
+    identifiability: Option<Identifiability>,
+    /// The start pass's rows, for the figures "before".
+    before_kept: Option<KeptRows>,
+    summary: CalibrationSummary,
+    clock: StageClock,
+    times: StageTimes,
+}
+
+impl SolvedWorkflow<'_> {
+    /// The solver's summary (its `usable` is final only in the report, which also judges the
+    /// predicted accuracy).
+    pub fn summary(&self) -> &CalibrationSummary {
+        &self.summary
+    }
+
+    /// `model` with the calibrated parameter values, as [`CalibrationReport::calibrated_model`].
+    pub fn calibrated_model(&self, model: &Model) -> Result<Model, ModelError> {
+        calibrated_model(model, &self.summary)
+    }
+
+    /// Every figure of the report: residuals before and after, the covariance, the predicted
+    /// accuracy (which may make the result not usable) and the parameter table.
+    pub fn report(
+        self,
+        progress: &(dyn Fn(Progress) + Sync),
+    ) -> Result<CalibrationReport, WorkflowError> {
+        let SolvedWorkflow {
+            problem,
+            options,
+            initial,
+            unexcited_joints,
+            free,
+            identifiability,
+            before_kept,
+            mut summary,
+            mut clock,
+            mut times,
+        } = self;
+        let threshold = options.outlier_threshold_sigma;
+        let unknowns = problem.unknowns();
+        progress(Progress::Report);
+        let before = match before_kept {
+            Some(k) => Residuals::from_weighted(problem, k.weighted_residuals),
+            None => Residuals::at(problem, &initial),
+        };
+        times.report_s = clock.lap();
+        let (unc, uncertainty_error) =
+            match uncertainty::summary_uncertainty(problem, &summary, &options.uncertainty) {
+                Ok(u) => (Some(u), None),
+                Err(e) => (None, Some(e.to_string())),
+            };
+        times.uncertainty_s = clock.lap();
+        let (after, bar_jacobian_sums) = match summary.at_solution.take() {
+            Some(k) => (
+                Residuals::from_weighted(problem, k.weighted_residuals),
+                k.bar_jacobian_sums,
+            ),
+            None => (Residuals::at(problem, &summary.params), None),
+        };
+        // The predictions (on the pool) beside the residual figures (one thread).
+        let ((predicted_accuracy, predicted_at_readings, predicted_workspace), figures) =
+            rayon::join(
+                || predictions(problem, &summary.params, unc.as_ref()),
+                || ResidualFigures {
+                    before: before.statistics(),
+                    outliers: outliers_both_ways(&after, threshold, unc.as_ref()),
+                    point_errors_before: before.point_errors(),
+                    point_errors_after: after.point_errors(),
+                    groups: after.groups(),
+                    systematic: systematic_residuals_from(
+                        &after,
+                        &summary.params,
+                        unc.as_ref(),
+                        bar_jacobian_sums.as_deref(),
+                    ),
+                },
+            );
+        let ResidualFigures {
+            before: residuals_before,
+            outliers: (outliers, outliers_beyond_fitted_sigma),
+            point_errors_before,
+            point_errors_after,
+            groups,
+            systematic,
+        } = figures;
+        let gauge = identifiability.as_ref().and_then(|i| i.gauge.as_ref());
+        judge_prediction(
+            &mut summary,
+            predicted_workspace.as_ref(),
+            options.max_predicted_error_mm,
+            gauge,
+        );
+        let parameters = parameter_rows(problem, &summary, unc.as_ref(), &initial);
+        let (station_readings, sockets_before, sockets_after) =
+            station_figures(problem, &summary.params)?;
+        note_unexcited_joints(&mut summary, &unknowns, &unexcited_joints);
+        summary.at_solution = Some(KeptRows {
+            weighted_residuals: after.into_weighted(),
+            bar_jacobian_sums,
+        });
+        Ok(CalibrationReport {
+            unexcited_joints,
+            systematic,
+            station_readings,
+            sockets_before,
+            sockets_after,
+            model_name: problem.model.name().to_string(),
+            n_readings: problem.data.len(),
+            held_fixed_by: options.choice,
+            held_fixed: unknowns.fixed_names(&free),
+            identifiability,
+            residuals_before,
+            summary,
+            parameters,
+            uncertainty: unc,
+            uncertainty_error,
+            correlation_threshold: options.uncertainty.correlation_threshold,
+            outlier_threshold_sigma: threshold,
+            outliers,
+            stated_sigmas: problem.sigmas,
+            outliers_beyond_fitted_sigma,
+            point_errors_before,
+            point_errors_after,
+            groups,
+            predicted_accuracy,
+            bar_offsets_identified: problem.identify_bar_offsets,
+            predicted_at_readings,
+            predicted_workspace,
+            stage_times_s: StageTimes {
+                report_s: times.report_s + clock.lap(),
+                total_s: clock.total(),
+                ..times
+            },
+        })
+    }
 }
 
 /// The report's figures made from the residuals before and at the solution.
