@@ -7,6 +7,7 @@
 //! lines of blank fields only. A UTF-8 byte order mark at the start is dropped, and text that is
 //! not UTF-8 is an error naming the line and the byte, as [`super::decode_text`] words it.
 
+use std::borrow::Cow;
 use std::io::Read;
 use std::path::Path;
 
@@ -25,8 +26,9 @@ struct Lines<'p, R> {
     path: &'p Path,
     /// Bytes read but not yet validated (a partial last line at most, between refills).
     raw: Vec<u8>,
-    /// Validated whole lines of the current block, and where the next one starts.
-    text: String,
+    /// Validated whole lines of the current block (borrowed for [`Records::over_text`]), and
+    /// where the next one starts.
+    text: Cow<'p, str>,
     pos: usize,
     eof: bool,
     at_start: bool,
@@ -34,6 +36,9 @@ struct Lines<'p, R> {
     line: usize,
     /// Bytes of the file (after a byte order mark) before `raw`.
     offset: usize,
+    /// Buffers of blocks handed out and given back ([`Records::give_back`]), for the next reads:
+    /// fresh memory costs a page fault every 4 kB.
+    spare: Vec<Vec<u8>>,
 }
 
 impl<R: Read> Lines<'_, R> {
@@ -100,12 +105,17 @@ impl<R: Read> Lines<'_, R> {
                 break last + 1;
             }
         };
-        let mut next = std::mem::take(&mut self.text).into_bytes();
+        let mut next = std::mem::take(&mut self.text).into_owned().into_bytes();
+        if next.capacity() == 0
+            && let Some(spare) = self.spare.pop()
+        {
+            next = spare;
+        }
         next.clear();
         next.extend_from_slice(&self.raw[complete..]);
         self.raw.truncate(complete);
         let bytes = std::mem::replace(&mut self.raw, next);
-        self.text = String::from_utf8(bytes).map_err(|e| {
+        self.text = Cow::Owned(String::from_utf8(bytes).map_err(|e| {
             let good = &e.as_bytes()[..e.utf8_error().valid_up_to()];
             let line = self.line + good.iter().filter(|&&b| b == b'\n').count();
             IoError::new(
@@ -117,7 +127,7 @@ impl<R: Read> Lines<'_, R> {
                 ),
             )
             .at_line(line)
-        })?;
+        })?);
         self.pos = 0;
         self.offset += complete;
         Ok(())
@@ -230,12 +240,13 @@ impl<'p, R: Read> Records<'p, R> {
                 reader,
                 path,
                 raw: Vec::new(),
-                text: String::new(),
+                text: Cow::Borrowed(""),
                 pos: 0,
                 eof: false,
                 at_start: true,
                 line: 1,
                 offset: 0,
+                spare: Vec::new(),
             },
             bounds: Vec::new(),
             unquoted: Vec::new(),
@@ -250,6 +261,20 @@ impl<'p, R: Read> Records<'p, R> {
         records.lines.line = line;
         records
     }
+}
+
+impl<'p> Records<'p, std::io::Empty> {
+    /// Records of whole lines of text already read and checked (a block from
+    /// [`Records::take_block`]) that continue a file at line `line`; the text is not copied.
+    pub fn over_text(text: &'p str, path: &'p Path, line: usize) -> Self {
+        let mut records = Records::continuing(std::io::empty(), path, line);
+        records.lines.text = Cow::Borrowed(text);
+        records.lines.eof = true;
+        records
+    }
+}
+
+impl<'p, R: Read> Records<'p, R> {
 
     /// The rest of the current block (reading the next one if it is done) as whole lines, and
     /// the number of its first line, for [`Records::continuing`]; `None` at the end, and when
@@ -269,9 +294,22 @@ impl<'p, R: Read> Records<'p, R> {
         }
         let first_line = lines.line;
         lines.line += rest.bytes().filter(|&b| b == b'\n').count();
-        let text = rest.to_string();
+        // A whole block is handed out as it is, without a copy.
+        let text = if lines.pos == 0 {
+            std::mem::take(&mut lines.text).into_owned()
+        } else {
+            rest.to_string()
+        };
         lines.pos = lines.text.len();
         Ok(Some((text, first_line)))
+    }
+
+    /// A block's text from [`Records::take_block`], done with: its memory serves the next reads.
+    pub fn give_back(&mut self, text: String) {
+        // Two are in use at a time (one parsed, one read); more would only hold memory.
+        if self.lines.spare.len() < 2 {
+            self.lines.spare.push(text.into_bytes());
+        }
     }
 
     /// The next record with a non-blank field; `None` at the end.

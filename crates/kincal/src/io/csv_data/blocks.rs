@@ -7,6 +7,7 @@
 //! quoted field may span blocks, so the rest is read record by record.
 
 use std::path::Path;
+use std::sync::Mutex;
 
 use rayon::prelude::*;
 
@@ -18,6 +19,7 @@ use crate::io::IoError;
 use crate::io::csv_records::Records;
 
 /// One block's rows, parsed.
+#[derive(Default)]
 struct ParsedBlock {
     rows: Vec<Parsed>,
     /// Joint readings, row-major.
@@ -49,12 +51,15 @@ pub(super) fn read_blocks<R: std::io::Read + Send>(
     }
     let n_joints = rows.q.len();
     let mut parsed: Vec<ParsedBlock> = Vec::new();
+    // Parsed blocks taken in, emptied, for the next pieces: fresh memory costs a page fault
+    // every 4 kB, more than parsing it.
+    let spare = Mutex::new(Vec::new());
     let mut block = records.take_block();
     loop {
         let current = match block {
             Ok(Some(b)) => b,
             stop => {
-                accept(rows, ctx, parsed)?;
+                accept(rows, ctx, parsed, &spare)?;
                 return stop.map(|_| ());
             }
         };
@@ -63,18 +68,22 @@ pub(super) fn read_blocks<R: std::io::Read + Send>(
         let ((taken, next_block), next) = rayon::join(
             || {
                 (
-                    accept(rows, ctx, std::mem::take(&mut parsed)),
+                    accept(rows, ctx, std::mem::take(&mut parsed), &spare),
                     records.take_block(),
                 )
             },
             || {
                 pieces(text, *line)
                     .par_iter()
-                    .map(|&(piece, first)| parse_block(parser, path, piece, first, n_joints))
+                    .map(|&(piece, first)| {
+                        let reused = spare.lock().ok().and_then(|mut s| s.pop());
+                        parse_block(parser, path, piece, first, n_joints, reused)
+                    })
                     .collect::<Vec<_>>()
             },
         );
         taken?;
+        records.give_back(current.0);
         parsed = next;
         block = next_block;
     }
@@ -99,10 +108,16 @@ fn pieces(text: &str, line: usize) -> Vec<(&str, usize)> {
     out
 }
 
-/// Takes parsed blocks in order into `rows`; the first error found ends it.
-fn accept(rows: &mut Rows, ctx: &mut Ctx, blocks: Vec<ParsedBlock>) -> Result<(), IoError> {
+/// Takes parsed blocks in order into `rows`, and gives them back emptied to `spare`; the first
+/// error found ends it.
+fn accept(
+    rows: &mut Rows,
+    ctx: &mut Ctx,
+    blocks: Vec<ParsedBlock>,
+    spare: &Mutex<Vec<ParsedBlock>>,
+) -> Result<(), IoError> {
     let n = rows.q.len();
-    for block in blocks {
+    for mut block in blocks {
         let width = block.cells.len() / block.rows.len().max(1);
         for (i, p) in block.rows.iter().enumerate() {
             rows.q.copy_from_slice(&block.q[i * n..(i + 1) * n]);
@@ -110,31 +125,34 @@ fn accept(rows: &mut Rows, ctx: &mut Ctx, blocks: Vec<ParsedBlock>) -> Result<()
             let text = |&(a, b): &(usize, usize)| &block.strings[a..b];
             rows.accept(ctx, p, text(&cells[0]), cells[1..].iter().map(text));
         }
-        if let Some(e) = block.error {
+        if let Some(e) = block.error.take() {
             return Err(e);
+        }
+        block.rows.clear();
+        block.q.clear();
+        block.cells.clear();
+        block.strings.clear();
+        if let Ok(mut s) = spare.lock() {
+            s.push(block);
         }
     }
     Ok(())
 }
 
-/// Parses the rows of `text`, whose first line is line `line` of the file.
+/// Parses the rows of `text`, whose first line is line `line` of the file, into `out` (empty;
+/// a new one when `None`).
 fn parse_block(
     parser: &RowParser,
     path: &Path,
     text: &str,
     line: usize,
     n_joints: usize,
+    out: Option<ParsedBlock>,
 ) -> ParsedBlock {
     let ctx = Ctx::new(path);
     let layout = parser.layout;
-    let mut records = Records::continuing(text.as_bytes(), path, line);
-    let mut out = ParsedBlock {
-        rows: Vec::new(),
-        q: Vec::new(),
-        cells: Vec::new(),
-        strings: String::new(),
-        error: None,
-    };
+    let mut records = Records::over_text(text, path, line);
+    let mut out = out.unwrap_or_default();
     let mut q = vec![0.0; n_joints];
     let cell = |out: &mut ParsedBlock, s: &str| {
         let a = out.strings.len();
