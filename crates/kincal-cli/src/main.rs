@@ -1,6 +1,7 @@
 //! `kincal`: the command-line tool. It parses arguments, calls the library and prints; it holds
 //! no domain logic.
 
+use std::ffi::OsString;
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
@@ -52,8 +53,47 @@ enum Command {
     Compensate(commands::compensate::CompensateArgs),
 }
 
+/// `kincal NAME ARGS...` parsed with only subcommand `NAME`'s arguments built; `None` on any
+/// error, help or version request, which the whole command line then answers as clap words it.
+fn parse_one<A: clap::Args + clap::FromArgMatches>(
+    name: &'static str,
+    args: &[OsString],
+) -> Option<A> {
+    let root = clap::Command::new("kincal").subcommand(A::augment_args(clap::Command::new(name)));
+    let matches = root.try_get_matches_from(args).ok()?;
+    A::from_arg_matches(matches.subcommand_matches(name)?).ok()
+}
+
+/// The subcommand parsed alone ([`parse_one`]) when it has no subcommands of its own: `None`
+/// for the others, `Some(None)` where that parse declined.
+fn parse_alone(args: &[OsString]) -> Option<Option<Command>> {
+    let a = args;
+    Some(match args.get(1)?.to_str()? {
+        "benchmark" => parse_one("benchmark", a).map(Command::Benchmark),
+        "demo" => parse_one("demo", a).map(Command::Demo),
+        "plan" => parse_one("plan", a).map(Command::Plan),
+        "predict" => parse_one("predict", a).map(Command::Predict),
+        "simulate" => parse_one("simulate", a).map(Command::Simulate),
+        "calibrate" => parse_one("calibrate", a).map(Command::Calibrate),
+        "validate" => parse_one("validate", a).map(Command::Validate),
+        "identifiability" => parse_one("identifiability", a).map(Command::Identifiability),
+        "compensate" => parse_one("compensate", a).map(Command::Compensate),
+        _ => return None,
+    })
+}
+
+/// The command line. clap builds every subcommand's arguments to parse any one of them (about
+/// 0.4 ms, a tenth of a small calibration's run), so a subcommand without subcommands of its own
+/// is parsed alone first; anything else, and every error, by the whole command line.
+fn parse_from(args: Vec<OsString>) -> Cli {
+    match parse_alone(&args) {
+        Some(Some(command)) => Cli { command },
+        _ => Cli::parse_from(args),
+    }
+}
+
 fn main() -> ExitCode {
-    let cli = Cli::parse();
+    let cli = parse_from(std::env::args_os().collect());
     let result = match cli.command {
         Command::Benchmark(args) => commands::benchmark::run(args),
         Command::Demo(args) => commands::demo::run(args),
@@ -85,6 +125,72 @@ fn main() -> ExitCode {
                 eprintln!("  caused by: {cause}");
             }
             ExitCode::FAILURE
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::CommandFactory;
+
+    fn line(words: &[&str]) -> Vec<OsString> {
+        words.iter().map(Into::into).collect()
+    }
+
+    /// What a parse gave, by subcommand name.
+    fn name_of(command: &Command) -> &'static str {
+        match command {
+            Command::Benchmark(_) => "benchmark",
+            Command::Demo(_) => "demo",
+            Command::Model(_) => "model",
+            Command::Fixture(_) => "fixture",
+            Command::Plan(_) => "plan",
+            Command::Predict(_) => "predict",
+            Command::Import(_) => "import",
+            Command::Simulate(_) => "simulate",
+            Command::Calibrate(_) => "calibrate",
+            Command::Validate(_) => "validate",
+            Command::Identifiability(_) => "identifiability",
+            Command::Compensate(_) => "compensate",
+        }
+    }
+
+    #[test]
+    fn exactly_the_leaf_subcommands_are_parsed_alone() {
+        for sub in Cli::command().get_subcommands() {
+            let name = sub.get_name();
+            let leaf = sub.get_subcommands().next().is_none();
+            // Handled alone or not; an unknown option is declined, for the whole line to word.
+            let alone = parse_alone(&line(&["kincal", name, "--no-such-option"]));
+            assert_eq!(alone.is_some(), leaf, "{name}");
+            assert!(alone.flatten().is_none(), "{name}");
+        }
+    }
+
+    #[test]
+    fn a_subcommand_parsed_alone_is_the_one_the_whole_line_gives() {
+        for words in [
+            &[
+                "kincal",
+                "calibrate",
+                "--data",
+                "d.csv",
+                "--out",
+                "o.toml",
+                "--json",
+            ][..],
+            &["kincal", "validate", "--model", "m.toml", "--data", "d.csv"],
+            &["kincal", "identifiability", "--data", "d.csv", "--json"],
+            &["kincal", "simulate", "--random", "10", "--out", "d.csv"],
+            &["kincal", "plan", "--out", "p.csv"],
+            &["kincal", "demo"],
+            &["kincal", "benchmark", "--readings", "100"],
+        ] {
+            let args = line(words);
+            let alone = parse_alone(&args).flatten().expect("parsed alone");
+            let whole = Cli::try_parse_from(&args).expect("parsed whole").command;
+            assert_eq!(name_of(&alone), name_of(&whole), "{words:?}");
         }
     }
 }

@@ -275,7 +275,6 @@ impl<'p> Records<'p, std::io::Empty> {
 }
 
 impl<'p, R: Read> Records<'p, R> {
-
     /// The rest of the current block (reading the next one if it is done) as whole lines, and
     /// the number of its first line, for [`Records::continuing`]; `None` at the end, and when
     /// the block holds a double quote (a quoted field may run on into the next block: the
