@@ -236,8 +236,10 @@ fn fold_avx512(
 /// Reflectors per panel. Applied one at a time, each reflector costs two passes over every
 /// column right of it (a dot product, then an update); a panel applies its four in two passes.
 const PANEL: usize = 4;
-/// Columns right of a panel taken together, so that each reflector entry loaded serves both.
-const GROUP: usize = 2;
+/// Columns right of a panel taken together, so that each reflector entry loaded serves all of
+/// them (three: a panel's 4 x 3 sums fill 12 of AVX2's 16 registers; four would spill, and two
+/// measured 11 % slower at 10^5 rows).
+const GROUP: usize = 3;
 /// Rows per step of the baseline's inner loops (an AVX2 register holds four doubles).
 const LANES: usize = 4;
 
