@@ -33,6 +33,25 @@ pub fn singular_values(m: &DMatrix<f64>) -> Option<Vec<f64>> {
     Some(s)
 }
 
+/// Eigenvalues of the symmetric matrix `m`, descending; `None` if `m` is not finite. Without
+/// eigenvectors, a third cheaper than the singular values of the same matrix. nalgebra bounds
+/// no iteration here, but on a finite matrix scaled to 1 the shifted tridiagonal QR converges
+/// (the NaN and overflow that keep it from converging are what the check and the scale rule
+/// out).
+pub fn symmetric_eigenvalues(m: &DMatrix<f64>) -> Option<Vec<f64>> {
+    let scale = finite_scale(m)?;
+    if m.is_empty() || scale == 0.0 {
+        return Some(vec![0.0; m.nrows()]);
+    }
+    let mut e: Vec<f64> = (m / scale)
+        .symmetric_eigenvalues()
+        .iter()
+        .map(|v| v * scale)
+        .collect();
+    e.sort_by(|a, b| b.total_cmp(a));
+    Some(e)
+}
+
 /// The SVD of `m` (with `U`, `V^T` as asked); `None` if `m` is not finite or the SVD does not
 /// converge. Singular values come unsorted, as nalgebra gives them.
 pub fn svd(m: &DMatrix<f64>, u: bool, v: bool) -> Option<SVD<f64, nalgebra::Dyn, nalgebra::Dyn>> {
@@ -88,5 +107,18 @@ mod tests {
         for (e, s) in ev.iter().zip(&reference) {
             assert!((e - s * s).abs() < 1e-10 * s * s);
         }
+        // The eigenvalues alone: descending, scaled back, against the closed form.
+        for scale in [1.0, 1e-150, 1e150] {
+            let gram = base.transpose() * &base * scale;
+            let e = symmetric_eigenvalues(&gram).unwrap();
+            for (e, s) in e.iter().zip(&reference) {
+                assert!((e / scale - s * s).abs() < 1e-12 * s * s, "{e} at {scale}");
+            }
+        }
+        assert!(symmetric_eigenvalues(&DMatrix::from_element(2, 2, f64::NAN)).is_none());
+        assert_eq!(
+            symmetric_eigenvalues(&DMatrix::zeros(2, 2)),
+            Some(vec![0.0, 0.0])
+        );
     }
 }

@@ -266,17 +266,23 @@ pub fn rank_from_normal(
         return Some(0);
     }
     let a = scaled_normal(jtj, cols)?;
-    // The singular values of the positive semi-definite `a` are its eigenvalues (rounding's
-    // negative ones as their size, far below the floor), descending, without eigenvectors.
-    let s: Vec<f64> = crate::solve::bounded::singular_values(&a)?
-        .iter()
-        .map(|&l| l.sqrt())
-        .collect();
+    let s = normal_singular_values(&a)?;
     if rank_tolerance >= NORMAL_EQUATIONS_FLOOR {
         return Some(numerical_rank(&s, rank_tolerance));
     }
     let clear = numerical_rank(&s, NORMAL_EQUATIONS_FLOOR);
     (clear == s.len() || clear >= max_rank).then_some(clear)
+}
+
+/// The singular values (descending) of `J` from its normal matrix `a = J^T J`: the square roots
+/// of its eigenvalues, rounding's negative ones (far below any floor used here) as their size.
+fn normal_singular_values(a: &DMatrix<f64>) -> Option<Vec<f64>> {
+    let mut s: Vec<f64> = crate::solve::bounded::symmetric_eigenvalues(a)?
+        .iter()
+        .map(|l| l.abs().sqrt())
+        .collect();
+    s.sort_by(|a, b| b.total_cmp(a));
+    Some(s)
 }
 
 /// The columns `cols` of `jtj`, rows and columns scaled to a unit diagonal (the normal matrix of
@@ -340,8 +346,8 @@ pub(crate) fn normal_spectrum_is_clear(
     rank_tolerance: f64,
 ) -> bool {
     scaled_free_normal(problem, jtj, free_idx, rank_tolerance)
-        .and_then(|(a, _)| crate::solve::bounded::singular_values(&a))
-        .is_some_and(|s| clear_spectrum(&s, rank_tolerance))
+        .and_then(|(a, _)| crate::solve::bounded::symmetric_eigenvalues(&a))
+        .is_some_and(|e| clear_spectrum(&e, rank_tolerance))
 }
 
 /// The column-scaled free `J^T J` and its free columns' norms `|J e_j|`; `None` when a free
@@ -391,7 +397,7 @@ pub fn free_and_all_ranks(
 ) -> Result<(usize, usize, Option<ScaledFactor>), ProblemError> {
     let all_idx: Vec<usize> = (0..params.len()).collect();
     let quick = |cols: &[usize]| rank_from_normal(jtj, cols, rank_tolerance, max_rank);
-    let (quick_free, quick_all) = (quick(free_idx), quick(&all_idx));
+    let (quick_free, quick_all) = rayon::join(|| quick(free_idx), || quick(&all_idx));
     let known = known.filter(|f| f.rank_tolerance == rank_tolerance);
     let factor = if known.is_some() {
         known
