@@ -213,7 +213,9 @@ pub fn experiment_limits(problem: &Problem) -> ExperimentLimits {
         max += bars_used(problem);
     }
     let full = max;
-    let used = Usage::of(problem);
+    // Two passes over the readings, side by side (the data may be 10^6 long).
+    let nj = model.n_readings().min(problem.data.n_joints());
+    let (used, ranges) = rayon::join(|| Usage::of(problem), || problem.data.joint_ranges(nj));
 
     // What the kind of data could identify at best.
     let mut kind_max = full;
@@ -234,7 +236,7 @@ pub fn experiment_limits(problem: &Problem) -> ExperimentLimits {
             identifiable: full,
         });
     }
-    joint_motion_issues(problem, &mut issues, &mut max);
+    joint_motion_issues(problem, &ranges, &mut issues, &mut max);
     if used.pairings.len() == 1 && !used.has_position && !used.has_pose {
         let (chuck, sphere) = used.pairings[0];
         issues.push(ExperimentIssue::OnePairing {
@@ -345,14 +347,19 @@ impl Usage {
     }
 }
 
-/// One configuration only, or joints that never (or barely) move; a joint that never moves
-/// takes its parameters off `max`.
-fn joint_motion_issues(problem: &Problem, issues: &mut Vec<ExperimentIssue>, max: &mut usize) {
+/// One configuration only, or joints that never (or barely) move (`ranges`: the readings' lowest
+/// and highest value of each joint); a joint that never moves takes its parameters off `max`.
+fn joint_motion_issues(
+    problem: &Problem,
+    ranges: &[(f64, f64)],
+    issues: &mut Vec<ExperimentIssue>,
+    max: &mut usize,
+) {
     let (model, data) = (problem.model, problem.data);
     let n = data.len();
-    let nj = model.n_readings().min(data.n_joints());
+    let nj = ranges.len();
     let reading_joints: Vec<&crate::model::Joint> = model.reading_joints().collect();
-    let (lo, hi): (Vec<f64>, Vec<f64>) = data.joint_ranges(nj).into_iter().unzip();
+    let (lo, hi): (Vec<f64>, Vec<f64>) = ranges.iter().copied().unzip();
     let one_config = n > 1 && (0..nj).all(|j| lo[j] == hi[j]);
     if one_config {
         issues.push(ExperimentIssue::OneConfiguration { readings: n });
