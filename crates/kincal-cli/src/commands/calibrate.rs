@@ -302,14 +302,17 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
     let progress = |p| bar.set_message(progress_text(p));
     let solved = solve_workflow(&problem, &options, &progress)?;
     // The model is staged (written and flushed beside its path) while the figures are computed,
-    // and put in place at the end if the result is usable.
+    // and put in place at the end if the result is usable. The figures can only take
+    // usability away: a solve that is not usable stages nothing (unless --allow-unusable).
+    let may_write = solved.summary().usable || args.allow_unusable;
     let calibrated = solved.calibrated_model(model)?;
     let (report, staged) = std::thread::scope(|s| {
-        let staging = s.spawn(|| io::stage_model(&args.out, &calibrated));
+        let staging = may_write.then(|| s.spawn(|| io::stage_model(&args.out, &calibrated)));
         let report = solved.report(&progress);
-        let staged = staging
-            .join()
-            .unwrap_or_else(|panic| std::panic::resume_unwind(panic));
+        let staged = staging.map(|h| {
+            h.join()
+                .unwrap_or_else(|panic| std::panic::resume_unwind(panic))
+        });
         (report, staged)
     });
     let mut report = report?;
@@ -320,7 +323,12 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
     let write_model = usable || args.allow_unusable;
     let written = write_model.then_some(&args.out);
     // Not usable: the staged file is removed unasked, and a failure to stage it is no error.
-    let staged = if write_model { Some(staged?) } else { None };
+    let staged = match staged {
+        Some(staged) if write_model => Some(staged?),
+        // (Not reached: a usable report comes from a usable solve.)
+        None if write_model => Some(io::stage_model(&args.out, &calibrated)?),
+        _ => None,
+    };
 
     let held_problem = held_data.as_ref().map(|d| Problem { data: d, ..problem });
     let held = held_problem.as_ref().map(|p| {
