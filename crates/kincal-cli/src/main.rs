@@ -94,7 +94,15 @@ fn parse_from(args: Vec<OsString>) -> Cli {
 
 fn main() -> ExitCode {
     let cli = parse_from(std::env::args_os().collect());
-    let result = match cli.command {
+    // The command runs on a thread of rayon's pool, not beside it: each parallel part is then
+    // split from a worker that takes its share, instead of handed to the pool and waited for.
+    // Its threads get the main thread's stack (8 MiB; rayon's default is 2), so that deep input
+    // recursing in a parser fails the same way on either. (RAYON_NUM_THREADS still sets their
+    // number; building fails only if the pool exists, and then it is used as it is.)
+    let _ = rayon::ThreadPoolBuilder::new()
+        .stack_size(8 << 20)
+        .build_global();
+    let result = rayon::scope(|_| match cli.command {
         Command::Benchmark(args) => commands::benchmark::run(args),
         Command::Demo(args) => commands::demo::run(args),
         Command::Model(cmd) => commands::model::run(cmd),
@@ -107,7 +115,7 @@ fn main() -> ExitCode {
         Command::Validate(args) => commands::validate::run(args),
         Command::Identifiability(args) => commands::identifiability::run(args),
         Command::Compensate(args) => commands::compensate::run(args),
-    };
+    });
     match result {
         Ok(()) => ExitCode::SUCCESS,
         // A closed pipe (`kincal ... | head`) is the reader's choice, not a failure.
