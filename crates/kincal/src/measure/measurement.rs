@@ -160,16 +160,18 @@ impl Dataset {
     pub fn is_empty(&self) -> bool {
         self.readings.is_empty()
     }
-    /// Room for `additional` more readings (without extra columns).
+    /// Room for `additional` more readings (without extra columns), with their CSV lines.
     pub fn reserve(&mut self, additional: usize) {
         self.q.reserve(additional * self.n_joints);
         self.readings.reserve(additional);
+        self.lines.0.reserve(additional);
     }
     /// Gives back room reserved beyond the readings held.
     pub fn shrink_to_fit(&mut self) {
         self.q.shrink_to_fit();
         self.readings.shrink_to_fit();
         self.extra_values.shrink_to_fit();
+        self.lines.0.shrink_to_fit();
     }
     /// Appends a reading; `q` must have `n_joints` entries.
     pub fn push(&mut self, q: &[f64], reading: Reading) {

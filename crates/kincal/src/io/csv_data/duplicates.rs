@@ -26,8 +26,6 @@ pub(super) fn key_of(r: &Reading) -> Key {
 pub(super) struct Duplicates {
     run: Vec<(Key, usize)>,
     map: Option<HashMap<Key, usize>>,
-    /// Line of every reading so far, to build the map.
-    lines: Vec<usize>,
 }
 
 /// Readings of one pose id searched one by one before the map takes over.
@@ -42,14 +40,15 @@ impl Duplicates {
             if pose.is_some_and(|p| key.1 < p) || self.run.len() >= MAX_RUN {
                 let mut map = HashMap::with_capacity(2 * data.len());
                 for (r, reading) in data.readings().iter().enumerate() {
-                    map.entry(key_of(reading)).or_insert(self.lines[r]);
+                    // Every reading taken in so far has its line.
+                    let line = data.reading_ref(r).line.unwrap_or(r + 1);
+                    map.entry(key_of(reading)).or_insert(line);
                 }
                 self.map = Some(map);
             } else if pose.is_some_and(|p| key.1 > p) {
                 self.run.clear();
             }
         }
-        self.lines.push(line);
         if let Some(map) = &mut self.map {
             return match map.entry(key) {
                 std::collections::hash_map::Entry::Occupied(e) => Some(*e.get()),

@@ -135,6 +135,12 @@ fn task_with_factor(
     for block_start in task.clone().step_by(block) {
         let block_end = (block_start + block).min(task.end);
         block_rows.clear();
+        // Room for the block at once: grown by doubling, it would be copied and its fresh
+        // memory faulted in more than once.
+        let rows: usize = (block_start..block_end)
+            .map(|i| problem.data.reading(i).observation.dim())
+            .sum();
+        block_rows.reserve(rows * w);
         let mut block_rho = 0.0;
         let mut finite = true;
         for start in (block_start..block_end).step_by(CHUNK_READINGS) {
