@@ -755,6 +755,39 @@ fn csv_unit_checks_can_be_turned_off() {
 }
 
 #[test]
+fn a_repeat_after_pose_ids_go_back_names_the_first_line() {
+    // Pose ids that decrease switch the repeat check from the current pose's readings to a map
+    // of every reading, seeded with their lines (a comment shifts lines from row numbers).
+    let text = "pose,chuck,sphere,bar,q1_deg,q2_deg,q3_deg,q4_deg,q5_deg,q6_deg,length_mm\n\
+                # first shell\n\
+                5,1,1,bar460,10,-40,160,20,-50,30,460\n\
+                6,1,2,bar460,11,-41,161,21,-51,31,460\n\
+                1,2,1,bar460,12,-42,162,22,-52,32,460\n\
+                5,1,1,bar460,13,-43,163,23,-53,33,460\n";
+    let got = io::parse_dataset(
+        text,
+        Path::new("back.csv"),
+        &puma560(),
+        &paper_fixture(),
+        &CsvOptions::default(),
+    )
+    .unwrap();
+    assert_eq!(got.value.len(), 4);
+    let repeats: Vec<_> = got
+        .warnings
+        .iter()
+        .filter(|w| w.kind == WarningKind::Duplicate)
+        .collect();
+    assert_eq!(repeats.len(), 1, "{:?}", got.warnings);
+    assert_eq!(repeats[0].line, Some(6));
+    assert!(
+        repeats[0].to_string().contains("repeats line 3"),
+        "{}",
+        repeats[0]
+    );
+}
+
+#[test]
 fn csv_corpus_warnings_name_line_and_column() {
     let model = puma560();
     let fixture = paper_fixture();
