@@ -699,16 +699,20 @@ pub(crate) fn analyze_factor_with(
     let fixed: Vec<usize> = (0..np).filter(|i| !free.contains(i)).collect();
 
     let free_columns = select_columns(&factor.r_scaled, &free);
-    let sf = sorted_singular_values(&free_columns);
+    // The free set's conditioning beside the held unknowns' combinations.
+    let (sf, combinations) = rayon::join(
+        || sorted_singular_values(&free_columns),
+        || {
+            let fit = FreeColumns::new(free_columns.clone());
+            fixed
+                .iter()
+                .map(|&f| combination(problem, factor, &free, &fit, f, opts.combination_drop))
+                .collect::<Vec<Combination>>()
+        },
+    );
     let free_min = sf.last().copied().unwrap_or(0.0);
     let condition_number = (!free.is_empty() && free_min > 0.0).then(|| sf[0] / free_min);
     let free_min_singular_value = if smax > 0.0 { free_min / smax } else { 0.0 };
-
-    let fit = FreeColumns::new(free_columns);
-    let combinations: Vec<Combination> = fixed
-        .iter()
-        .map(|&f| combination(problem, factor, &free, &fit, f, opts.combination_drop))
-        .collect();
 
     let mut max_identifiable = crate::model::structural::max_identifiable(problem.model);
     if problem.identify_bar_offsets {

@@ -225,12 +225,20 @@ fn calibrate_on_pool(
             known,
         )
     };
-    let (rank_start, rank_all_start, _) = ranks(&params, &ne.jtj, start_factor)?;
     // The factor at the end only where the free columns' J^T J does not decide the figures
-    // there (it costs a QR of every column, the normal equations a rank-k update).
+    // there (it costs a QR of every column, the normal equations a rank-k update); that test
+    // beside the ranks at the start.
+    let (start_ranks, clear) = rayon::join(
+        || ranks(&params, &ne.jtj, start_factor),
+        || {
+            end_figures
+                && normal_spectrum_is_clear(problem, &ne.jtj, &free_idx, options.rank_tolerance)
+        },
+    );
+    let (rank_start, rank_all_start, _) = start_ranks?;
     let end_pass = if !end_figures {
         EndPass::Plain
-    } else if normal_spectrum_is_clear(problem, &ne.jtj, &free_idx, options.rank_tolerance) {
+    } else if clear {
         EndPass::KeepRows
     } else {
         EndPass::Factor
