@@ -159,8 +159,11 @@ impl Uncertainty {
     }
 }
 
-/// Sites per task of [`Uncertainty::predicted_position_errors`].
-const SITE_CHUNK: usize = 256;
+/// Sites per task of [`Uncertainty::predicted_position_errors`]. A task's Jacobian and product
+/// (3 rows a site) are then about 50 kB each, memory the allocator reuses; at 256 sites they were
+/// 200 kB, above its threshold for fresh pages, and faulted in anew for each (2000 + 400 sites:
+/// report stage 2.3 -> 1.9 ms on 2 threads).
+const SITE_CHUNK: usize = 64;
 
 /// `sum |z|^2` over the three rows `3 s .. 3 s + 3` of `z`: site `s`'s `|U j_r|^2`.
 fn site_sum_of_squares(z: &DMatrix<f64>, s: usize) -> f64 {
