@@ -92,7 +92,34 @@ fn parse_from(args: Vec<OsString>) -> Cli {
     }
 }
 
+/// glibc's allocator gives blocks of 128 kB and more back to the system when they are freed
+/// (and the heap's top past 128 kB), so the next such block is fresh memory, faulted in a 4 kB
+/// page at a time (2 to 3 us a page on this project's VMs). The passes, the reader and the
+/// predictions free and take such blocks over and over: keep them for reuse (blocks up to
+/// 32 MB, glibc's largest setting; above it the data set's own vectors, made once). At 8000
+/// readings on 2 threads, 0.8 ms of 15; the peak at 10^6 readings 7 MB higher (159 MB).
+#[cfg(all(target_os = "linux", target_env = "gnu"))]
+fn keep_freed_memory() {
+    unsafe extern "C" {
+        fn mallopt(param: i32, value: i32) -> i32;
+    }
+    // <malloc.h>'s parameter numbers.
+    const M_TRIM_THRESHOLD: i32 = -1;
+    const M_TOP_PAD: i32 = -2;
+    const M_MMAP_THRESHOLD: i32 = -3;
+    // SAFETY: mallopt only sets the allocator's parameters; no other thread runs yet.
+    unsafe {
+        mallopt(M_MMAP_THRESHOLD, 32 << 20);
+        mallopt(M_TRIM_THRESHOLD, 128 << 20);
+        mallopt(M_TOP_PAD, 16 << 20);
+    }
+}
+
+#[cfg(not(all(target_os = "linux", target_env = "gnu")))]
+fn keep_freed_memory() {}
+
 fn main() -> ExitCode {
+    keep_freed_memory();
     let cli = parse_from(std::env::args_os().collect());
     // The command runs on a thread of rayon's pool, not beside it: each parallel part is then
     // split from a worker that takes its share, instead of handed to the pool and waited for.
