@@ -20,7 +20,8 @@ pub struct StageTimes {
     pub uncertainty_s: f64,
     /// Residual statistics before, outliers, the parameter table and the report text.
     pub report_s: f64,
-    /// Writing the report and the calibrated model.
+    /// Writing the report and putting the calibrated model in place (the CLI writes and
+    /// flushes the model file beside its path during `report_s`, and renames it here).
     pub write_s: f64,
     /// From the first stage's start to the last one's end.
     pub total_s: f64,

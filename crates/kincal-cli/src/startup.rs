@@ -1,0 +1,138 @@
+//! What runs before a command: the command line parsed cheaply, and the allocator's settings.
+
+use std::ffi::OsString;
+
+use clap::Parser;
+
+use crate::{Cli, Command};
+
+/// `kincal NAME ARGS...` parsed with only subcommand `NAME`'s arguments built; `None` on any
+/// error, help or version request, which the whole command line then answers as clap words it.
+fn parse_one<A: clap::Args + clap::FromArgMatches>(
+    name: &'static str,
+    args: &[OsString],
+) -> Option<A> {
+    let root = clap::Command::new("kincal").subcommand(A::augment_args(clap::Command::new(name)));
+    let matches = root.try_get_matches_from(args).ok()?;
+    A::from_arg_matches(matches.subcommand_matches(name)?).ok()
+}
+
+/// The subcommand parsed alone ([`parse_one`]) when it has no subcommands of its own: `None`
+/// for the others, `Some(None)` where that parse declined.
+fn parse_alone(args: &[OsString]) -> Option<Option<Command>> {
+    let a = args;
+    Some(match args.get(1)?.to_str()? {
+        "benchmark" => parse_one("benchmark", a).map(Command::Benchmark),
+        "demo" => parse_one("demo", a).map(Command::Demo),
+        "plan" => parse_one("plan", a).map(Command::Plan),
+        "predict" => parse_one("predict", a).map(Command::Predict),
+        "simulate" => parse_one("simulate", a).map(Command::Simulate),
+        "calibrate" => parse_one("calibrate", a).map(Command::Calibrate),
+        "validate" => parse_one("validate", a).map(Command::Validate),
+        "identifiability" => parse_one("identifiability", a).map(Command::Identifiability),
+        "compensate" => parse_one("compensate", a).map(Command::Compensate),
+        _ => return None,
+    })
+}
+
+/// The command line. clap builds every subcommand's arguments to parse any one of them (about
+/// 0.4 ms, a tenth of a small calibration's run), so a subcommand without subcommands of its own
+/// is parsed alone first; anything else, and every error, by the whole command line.
+pub fn parse_from(args: Vec<OsString>) -> Cli {
+    match parse_alone(&args) {
+        Some(Some(command)) => Cli { command },
+        _ => Cli::parse_from(args),
+    }
+}
+
+/// glibc's allocator gives blocks of 128 kB and more back to the system when they are freed
+/// (and the heap's top past 128 kB), so the next such block is fresh memory, faulted in a 4 kB
+/// page at a time (2 to 3 us a page on this project's VMs). The passes, the reader and the
+/// predictions free and take such blocks over and over: keep them for reuse (blocks up to
+/// 32 MB, glibc's largest setting; above it the data set's own vectors, made once). At 8000
+/// readings on 2 threads, 0.8 ms of 15; the peak at 10^6 readings 7 MB higher (159 MB).
+#[cfg(all(target_os = "linux", target_env = "gnu"))]
+pub fn keep_freed_memory() {
+    unsafe extern "C" {
+        fn mallopt(param: i32, value: i32) -> i32;
+    }
+    // <malloc.h>'s parameter numbers.
+    const M_TRIM_THRESHOLD: i32 = -1;
+    const M_TOP_PAD: i32 = -2;
+    const M_MMAP_THRESHOLD: i32 = -3;
+    // SAFETY: mallopt only sets the allocator's parameters; no other thread runs yet.
+    unsafe {
+        mallopt(M_MMAP_THRESHOLD, 32 << 20);
+        mallopt(M_TRIM_THRESHOLD, 128 << 20);
+        mallopt(M_TOP_PAD, 16 << 20);
+    }
+}
+
+#[cfg(not(all(target_os = "linux", target_env = "gnu")))]
+pub fn keep_freed_memory() {}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::CommandFactory;
+
+    fn line(words: &[&str]) -> Vec<OsString> {
+        words.iter().map(Into::into).collect()
+    }
+
+    /// What a parse gave, by subcommand name.
+    fn name_of(command: &Command) -> &'static str {
+        match command {
+            Command::Benchmark(_) => "benchmark",
+            Command::Demo(_) => "demo",
+            Command::Model(_) => "model",
+            Command::Fixture(_) => "fixture",
+            Command::Plan(_) => "plan",
+            Command::Predict(_) => "predict",
+            Command::Import(_) => "import",
+            Command::Simulate(_) => "simulate",
+            Command::Calibrate(_) => "calibrate",
+            Command::Validate(_) => "validate",
+            Command::Identifiability(_) => "identifiability",
+            Command::Compensate(_) => "compensate",
+        }
+    }
+
+    #[test]
+    fn exactly_the_leaf_subcommands_are_parsed_alone() {
+        for sub in Cli::command().get_subcommands() {
+            let name = sub.get_name();
+            let leaf = sub.get_subcommands().next().is_none();
+            // Handled alone or not; an unknown option is declined, for the whole line to word.
+            let alone = parse_alone(&line(&["kincal", name, "--no-such-option"]));
+            assert_eq!(alone.is_some(), leaf, "{name}");
+            assert!(alone.flatten().is_none(), "{name}");
+        }
+    }
+
+    #[test]
+    fn a_subcommand_parsed_alone_is_the_one_the_whole_line_gives() {
+        for words in [
+            &[
+                "kincal",
+                "calibrate",
+                "--data",
+                "d.csv",
+                "--out",
+                "o.toml",
+                "--json",
+            ][..],
+            &["kincal", "validate", "--model", "m.toml", "--data", "d.csv"],
+            &["kincal", "identifiability", "--data", "d.csv", "--json"],
+            &["kincal", "simulate", "--random", "10", "--out", "d.csv"],
+            &["kincal", "plan", "--out", "p.csv"],
+            &["kincal", "demo"],
+            &["kincal", "benchmark", "--readings", "100"],
+        ] {
+            let args = line(words);
+            let alone = parse_alone(&args).flatten().expect("parsed alone");
+            let whole = Cli::try_parse_from(&args).expect("parsed whole").command;
+            assert_eq!(name_of(&alone), name_of(&whole), "{words:?}");
+        }
+    }
+}
