@@ -265,6 +265,7 @@ def plan(
     latitudes_deg: Optional[Sequence[float]] = None,
     longitudes_deg: Optional[Sequence[float]] = None,
     pairings: Optional[Sequence[tuple[int, int]]] = None,
+    approach_deg: Optional[float] = None,
 ) -> Plan: ...
 
 def simulate(

@@ -225,10 +225,13 @@ impl PyPlan {
 /// Plans ball-bar shells off-line (IK, joint limits, singularities, via points) for bar `bar`
 /// (name or number from 1): the shell radius is its reference length. `latitudes_deg` and
 /// `longitudes_deg` are the grid (default 12..72 deg in 7 lines, 120..240 deg in 15 lines);
-/// `pairings` lists `(chuck, sphere)` pairs numbered from 1 (default: all).
+/// `pairings` lists `(chuck, sphere)` pairs numbered from 1 (default: all). `approach_deg`
+/// (default 0: none) puts a via point before each reading at its joints minus that angle on
+/// every revolute joint, so that each comes to every reading turning positively and a gear
+/// backlash is one constant offset (as `kincal plan --approach-deg`).
 #[pyfunction]
 #[pyo3(signature = (model, fixture, *, bar = None, latitudes_deg = None, longitudes_deg = None,
-    pairings = None))]
+    pairings = None, approach_deg = None))]
 pub fn plan(
     py: Python<'_>,
     model: &PyModel,
@@ -237,6 +240,7 @@ pub fn plan(
     latitudes_deg: Option<Vec<f64>>,
     longitudes_deg: Option<Vec<f64>>,
     pairings: Option<Vec<(usize, usize)>>,
+    approach_deg: Option<f64>,
 ) -> PyResult<PyPlan> {
     let fx = &fixture.file.fixture;
     let defaults = PlanOptions::default();
@@ -258,6 +262,7 @@ pub fn plan(
         latitudes_deg: latitudes_deg.unwrap_or(defaults.latitudes_deg.clone()),
         longitudes_deg: longitudes_deg.unwrap_or(defaults.longitudes_deg.clone()),
         pairings,
+        approach_deg: approach_deg.unwrap_or(defaults.approach_deg),
         ..defaults
     };
     let m = &model.model;

@@ -25,6 +25,17 @@ def test_plan_and_simulate_match_the_cli(kincal_bin, puma, paper, small_plan, tm
     assert small_plan.n_data > 0 and small_plan.joints.shape[1] == 6
     assert small_plan.report()["planned"] == small_plan.n_data
 
+    # The unidirectional approach, as the CLI plans it.
+    run(kincal_bin, "plan", "--out", tmp_path / "approach.csv", "--latitudes", "20,60,3",
+        "--longitudes", "150,210,3", "--pairings", "1-1,2-3", "--approach-deg", 1)
+    approached = kincal.plan(puma, paper, latitudes_deg=[20, 40, 60],
+                             longitudes_deg=[150, 180, 210], pairings=[(1, 1), (2, 3)],
+                             approach_deg=1.0)
+    assert approached.to_csv() == (tmp_path / "approach.csv").read_text()
+    assert approached.n_via > small_plan.n_via
+    with pytest.raises(kincal.KincalError, match="approach_deg"):
+        kincal.plan(puma, paper, approach_deg=-1.0)
+
     run(kincal_bin, "simulate", "--plan", tmp_path / "plan.csv", "--seed", 4,
         "--out", tmp_path / "data.csv", "--truth-out", tmp_path / "truth.toml")
     sim = kincal.simulate(puma, paper, small_plan, seed=4)
