@@ -304,6 +304,8 @@ pub fn run(args: CalibrateArgs) -> Result<()> {
     // The model is staged (written and flushed beside its path) while the figures are computed,
     // and put in place at the end if the result is usable. The figures can only take
     // usability away: a solve that is not usable stages nothing (unless --allow-unusable).
+    // The staging thread stays off rayon's pool: on one thread, the pool's only worker is this
+    // one, which waits for it.
     let may_write = solved.summary().usable || args.allow_unusable;
     let calibrated = solved.calibrated_model(model)?;
     let (report, staged) = std::thread::scope(|s| {
