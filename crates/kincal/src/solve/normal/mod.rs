@@ -211,15 +211,58 @@ fn compact_rows(xp: &mut [f64], stride: usize, cols: &[usize], width: usize) {
     }
 }
 
-/// One task's sums in [`accumulate_over`]: the row-major upper triangle of its `J^T J`, its
-/// `J^T r`, cost and residual count, and what it keeps of its rows.
-struct ColumnSums {
-    upper: Vec<f64>,
+/// What a pass adds up of its rows besides `J^T J`, a task's or the running total of the
+/// tasks: `J^T r`, the cost and residual count, and what the pass keeps (the weighted residuals
+/// and each bar's Jacobian sums; both empty when it keeps nothing).
+struct RowSums {
     jtr: Vec<f64>,
     cost: f64,
     n_residuals: usize,
     residuals: Vec<f64>,
     bar_sums: Vec<f64>,
+}
+
+impl RowSums {
+    /// Zero sums: `n_jtr` gradient entries, `n_bar_sums` bar sums, room for `kept` residuals.
+    fn new(n_jtr: usize, n_bar_sums: usize, kept: usize) -> RowSums {
+        RowSums {
+            jtr: vec![0.0; n_jtr],
+            cost: 0.0,
+            n_residuals: 0,
+            residuals: Vec::with_capacity(kept),
+            bar_sums: vec![0.0; n_bar_sums],
+        }
+    }
+
+    /// Adds the next task's sums (tasks in order: the same bits for any thread count).
+    fn add(&mut self, task: &RowSums) {
+        self.jtr
+            .iter_mut()
+            .zip(&task.jtr)
+            .for_each(|(u, v)| *u += v);
+        self.cost += task.cost;
+        self.n_residuals += task.n_residuals;
+        self.residuals.extend_from_slice(&task.residuals);
+        self.bar_sums
+            .iter_mut()
+            .zip(&task.bar_sums)
+            .for_each(|(u, v)| *u += v);
+    }
+
+    /// The kept rows (the bar sums only where the bar offsets are not unknowns already).
+    fn into_kept(self, problem: &Problem) -> KeptRows {
+        KeptRows {
+            weighted_residuals: self.residuals,
+            bar_jacobian_sums: (!problem.identify_bar_offsets).then_some(self.bar_sums),
+        }
+    }
+}
+
+/// One task's sums in [`accumulate_over`]: the row-major upper triangle of its `J^T J` and the
+/// rest.
+struct ColumnSums {
+    upper: Vec<f64>,
+    rows: RowSums,
 }
 
 /// The accumulation over every column (`cols` = `None`) or over `cols` only; `keep`: the
@@ -242,11 +285,8 @@ fn accumulate_over(
     // partial sums held at once.
     const WAVE_TASKS: usize = 32;
     let mut upper = vec![0.0; wk * wk];
-    let mut g = vec![0.0; nk];
-    let mut cost = 0.0;
-    let mut n_residuals = 0;
-    let mut residuals = Vec::with_capacity(if keep { problem.n_residuals() } else { 0 });
-    let mut bar_sums = vec![0.0; n_bar_sums];
+    let kept = if keep { problem.n_residuals() } else { 0 };
+    let mut total = RowSums::new(nk, n_bar_sums, kept);
     for wave in tasks.chunks(WAVE_TASKS) {
         let partials: Vec<ColumnSums> = wave
             .par_iter()
@@ -255,14 +295,8 @@ fn accumulate_over(
                 |buf, task| {
                     // The rows are written straight into the kernel's padded layout (stride w).
                     let w = padded(np);
-                    let mut sums = ColumnSums {
-                        upper: vec![0.0; wk * wk],
-                        jtr: vec![0.0; nk],
-                        cost: 0.0,
-                        n_residuals: 0,
-                        residuals: Vec::new(),
-                        bar_sums: vec![0.0; n_bar_sums],
-                    };
+                    let mut upper = vec![0.0; wk * wk];
+                    let mut sums = RowSums::new(nk, n_bar_sums, 0);
                     let mut start = task.start;
                     while start < task.end {
                         let end = (start + CHUNK_READINGS).min(task.end);
@@ -300,33 +334,24 @@ fn accumulate_over(
                             &buf.residuals,
                             w,
                             nk,
-                            &mut sums.upper,
+                            &mut upper,
                             &mut sums.jtr,
                         );
                         start = end;
                     }
-                    sums
+                    ColumnSums { upper, rows: sums }
                 },
             )
             .collect();
         for t in &partials {
             upper.iter_mut().zip(&t.upper).for_each(|(u, v)| *u += v);
-            g.iter_mut().zip(&t.jtr).for_each(|(u, v)| *u += v);
-            cost += t.cost;
-            n_residuals += t.n_residuals;
-            residuals.extend_from_slice(&t.residuals);
-            bar_sums
-                .iter_mut()
-                .zip(&t.bar_sums)
-                .for_each(|(u, v)| *u += v);
+            total.add(&t.rows);
         }
     }
-    let mut ne = normal_equations(&upper, g, np, cols, cost, n_residuals);
+    let g = std::mem::take(&mut total.jtr);
+    let mut ne = normal_equations(&upper, g, np, cols, total.cost, total.n_residuals);
     if keep {
-        ne.kept = Some(KeptRows {
-            weighted_residuals: residuals,
-            bar_jacobian_sums: (!problem.identify_bar_offsets).then_some(bar_sums),
-        });
+        ne.kept = Some(total.into_kept(problem));
     }
     ne
 }

@@ -7,7 +7,7 @@ use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
 
 use super::{
-    Buffers, CHUNK_READINGS, KeptRows, NormalEquations, TASK_READINGS, accumulate, add_bar_rows,
+    Buffers, CHUNK_READINGS, NormalEquations, RowSums, TASK_READINGS, accumulate, add_bar_rows,
     bar_columns, task_ranges,
 };
 use crate::measure::problem::Problem;
@@ -17,16 +17,11 @@ use crate::solve::qr::StreamedQr;
 use crate::solve::rank::{RankOptions, ScaledFactor};
 use crate::solve::rank_k::{add_jtr, padded};
 
-/// One task's sums in [`accumulate_with_factor`]: its normal equations' part and the `R`
-/// factor of each of its blocks with the block's cost (`None` when a block's Jacobian is not
-/// finite).
+/// One task's sums in [`accumulate_with_factor`]: its rows' sums and the `R` factor of each of
+/// its blocks with the block's cost (`None` when a block's Jacobian is not finite).
 struct TaskSums {
-    jtr: Vec<f64>,
-    cost: f64,
-    n_residuals: usize,
+    rows: RowSums,
     blocks: Option<Vec<(StreamedQr, f64)>>,
-    residuals: Vec<f64>,
-    bar_sums: Vec<f64>,
 }
 
 /// [`accumulate`] and [`scaled_factor`](crate::solve::rank::scaled_factor) at the same unknowns
@@ -53,12 +48,9 @@ pub fn accumulate_with_factor(
     let chain = problem.chain(params);
     // Waves of tasks bound the block factors held at once, as `scaled_factor`'s waves do.
     const WAVE_TASKS: usize = 32;
-    let mut g = vec![0.0; np];
-    let (mut cost, mut n_residuals) = (0.0, 0);
+    let mut total = RowSums::new(np, bar_columns(problem) * np, problem.n_residuals());
     let mut qr = Some(StreamedQr::new(np));
     let mut factor_cost = 0.0;
-    let mut residuals = Vec::with_capacity(problem.n_residuals());
-    let mut bar_sums = vec![0.0; bar_columns(problem) * np];
     for wave in task_ranges(problem.data.len()).chunks(WAVE_TASKS) {
         let partials: Vec<TaskSums> = wave
             .par_iter()
@@ -69,14 +61,7 @@ pub fn accumulate_with_factor(
             .collect();
         // Task sums in task order, block factors in block order: as the separate passes.
         for t in partials {
-            g.iter_mut().zip(&t.jtr).for_each(|(u, v)| *u += v);
-            cost += t.cost;
-            n_residuals += t.n_residuals;
-            residuals.extend_from_slice(&t.residuals);
-            bar_sums
-                .iter_mut()
-                .zip(&t.bar_sums)
-                .for_each(|(u, v)| *u += v);
+            total.add(&t.rows);
             match (&mut qr, t.blocks) {
                 (Some(q), Some(blocks)) => {
                     for (part, c) in &blocks {
@@ -94,17 +79,14 @@ pub fn accumulate_with_factor(
         .map_or_else(|| DMatrix::from_element(np, np, f64::NAN), StreamedQr::gram);
     let mut ne = NormalEquations {
         jtj,
-        jtr: DVector::from_vec(g),
-        cost,
-        n_residuals,
+        jtr: DVector::from_vec(std::mem::take(&mut total.jtr)),
+        cost: total.cost,
+        n_residuals: total.n_residuals,
         kept: None,
     };
     let factor = qr.map(|q| ScaledFactor::from_qr(problem, &q, factor_cost, opts.rank_tolerance));
     if factor.is_some() {
-        ne.kept = Some(KeptRows {
-            weighted_residuals: residuals,
-            bar_jacobian_sums: (!problem.identify_bar_offsets).then_some(bar_sums),
-        });
+        ne.kept = Some(total.into_kept(problem));
     }
     (ne, factor)
 }
@@ -121,14 +103,8 @@ fn task_with_factor(
 ) -> TaskSums {
     let np = problem.n_params();
     let w = padded(np);
-    let mut sums = TaskSums {
-        jtr: vec![0.0; np],
-        cost: 0.0,
-        n_residuals: 0,
-        blocks: Some(Vec::new()),
-        residuals: Vec::new(),
-        bar_sums: vec![0.0; bar_columns(problem) * np],
-    };
+    let mut sums = RowSums::new(np, bar_columns(problem) * np, 0);
+    let mut blocks = Some(Vec::new());
     // A block's rows are evaluated into one buffer (padded, `w` apart), chunk by chunk: each
     // chunk feeds the normal equations, the whole block the factor, without a copy.
     let mut block_rows = std::mem::take(&mut buf.block_rows);
@@ -179,14 +155,14 @@ fn task_with_factor(
             sums.n_residuals += buf.residuals.len();
             add_jtr(jacobian, &buf.residuals, w, np, &mut sums.jtr);
         }
-        if let (Some(blocks), true) = (&mut sums.blocks, finite) {
+        if let (Some(parts), true) = (&mut blocks, finite) {
             let mut part = StreamedQr::new(np);
             part.add_strided_rows_using(&block_rows, w, &mut buf.qr_scratch);
-            blocks.push((part, 0.5 * block_rho));
+            parts.push((part, 0.5 * block_rho));
         } else {
-            sums.blocks = None;
+            blocks = None;
         }
     }
     buf.block_rows = block_rows;
-    sums
+    TaskSums { rows: sums, blocks }
 }
