@@ -20,17 +20,16 @@ fn parse_one<A: clap::Args + clap::FromArgMatches>(
 /// The subcommand parsed alone ([`parse_one`]) when it has no subcommands of its own: `None`
 /// for the others, `Some(None)` where that parse declined.
 fn parse_alone(args: &[OsString]) -> Option<Option<Command>> {
-    let a = args;
     Some(match args.get(1)?.to_str()? {
-        "benchmark" => parse_one("benchmark", a).map(Command::Benchmark),
-        "demo" => parse_one("demo", a).map(Command::Demo),
-        "plan" => parse_one("plan", a).map(Command::Plan),
-        "predict" => parse_one("predict", a).map(Command::Predict),
-        "simulate" => parse_one("simulate", a).map(Command::Simulate),
-        "calibrate" => parse_one("calibrate", a).map(Command::Calibrate),
-        "validate" => parse_one("validate", a).map(Command::Validate),
-        "identifiability" => parse_one("identifiability", a).map(Command::Identifiability),
-        "compensate" => parse_one("compensate", a).map(Command::Compensate),
+        "benchmark" => parse_one("benchmark", args).map(Command::Benchmark),
+        "demo" => parse_one("demo", args).map(Command::Demo),
+        "plan" => parse_one("plan", args).map(Command::Plan),
+        "predict" => parse_one("predict", args).map(Command::Predict),
+        "simulate" => parse_one("simulate", args).map(Command::Simulate),
+        "calibrate" => parse_one("calibrate", args).map(Command::Calibrate),
+        "validate" => parse_one("validate", args).map(Command::Validate),
+        "identifiability" => parse_one("identifiability", args).map(Command::Identifiability),
+        "compensate" => parse_one("compensate", args).map(Command::Compensate),
         _ => return None,
     })
 }

@@ -82,10 +82,10 @@ impl Uncertainty {
         let free_idx = self.free.free_indices();
         let nf = free_idx.len();
         let cov_ok = self.covariance.nrows() == nf && self.covariance.ncols() == nf;
-        // C = U^T U (U = L^T of its Cholesky factor) when C is positive definite: each site's
-        // variance is then |U j|^2 over its three rows, for a chunk's sites at once as the rows
-        // of J U^T (one matrix product).
-        let upper_t = cov_ok
+        // C = L L^T (its Cholesky factor) when C is positive definite: each site's variance is
+        // then |L^T j|^2 over its three rows, for a chunk's sites at once as the rows of J L
+        // (one matrix product).
+        let lower = cov_ok
             .then(|| self.covariance.clone().cholesky())
             .flatten()
             .map(|c| c.l().clone_owned());
@@ -105,7 +105,7 @@ impl Uncertainty {
                     let p = forward_kinematics(&chain, &mut ws, q).transform_point(point);
                     self.free_point_rows(&chain, &ws, &p, &free_idx, &mut rows, &mut jf);
                     // With the factor, the variance comes from the chunk's product below.
-                    let variance_mm2 = if upper_t.is_some() {
+                    let variance_mm2 = if lower.is_some() {
                         for (c, mut col) in jacobian.column_iter_mut().enumerate() {
                             for r in 0..3 {
                                 col[3 * s + r] = jf[r * nf + c];
@@ -130,7 +130,7 @@ impl Uncertainty {
                         variance_mm2: variance_mm2.max(0.0),
                     });
                 }
-                if let Some(l) = &upper_t {
+                if let Some(l) = &lower {
                     let z = &jacobian * l;
                     for (s, site) in out.iter_mut().enumerate() {
                         site.variance_mm2 = site_sum_of_squares(&z, s);
@@ -161,11 +161,11 @@ impl Uncertainty {
 
 /// Sites per task of [`Uncertainty::predicted_position_errors`]. A task's Jacobian and product
 /// (3 rows a site) are then about 50 kB each, memory the allocator reuses; at 256 sites they were
-/// 200 kB, above its threshold for fresh pages, and faulted in anew for each (2000 + 400 sites:
-/// report stage 2.3 -> 1.9 ms on 2 threads).
+/// 200 kB, above glibc's default threshold for fresh pages, and faulted in anew for each
+/// (2000 + 400 sites: report stage 2.3 -> 1.9 ms on 2 threads).
 const SITE_CHUNK: usize = 64;
 
-/// `sum |z|^2` over the three rows `3 s .. 3 s + 3` of `z`: site `s`'s `|U j_r|^2`.
+/// `sum |z|^2` over the three rows `3 s .. 3 s + 3` of `z = J L`: site `s`'s `|L^T j_r|^2`.
 fn site_sum_of_squares(z: &DMatrix<f64>, s: usize) -> f64 {
     z.column_iter()
         .map(|col| col[3 * s].powi(2) + col[3 * s + 1].powi(2) + col[3 * s + 2].powi(2))
@@ -411,8 +411,8 @@ mod tests {
     use crate::samples::{paper_fixture, puma560};
     use nalgebra::DMatrix;
 
-    /// `|U j|^2` with `C = U^T U` is `j^T C j` summed over the three rows, against an explicit
-    /// triple sum.
+    /// `|L^T j|^2` with `C = L L^T` is `j^T C j` summed over the three rows, against an
+    /// explicit triple sum.
     #[test]
     fn the_factored_variance_is_the_quadratic_form() {
         let n = 7;
@@ -429,7 +429,7 @@ mod tests {
                 }
             }
         }
-        // The rows of J L, L the Cholesky factor: J U^T with C = U^T U.
+        // The rows of J L, L the Cholesky factor (C = L L^T).
         let l = cov.clone().cholesky().expect("positive definite").l();
         let jacobian = DMatrix::from_row_slice(3, n, &jf);
         let got = site_sum_of_squares(&(&jacobian * &l), 0);
