@@ -252,22 +252,16 @@ impl<'p, R: Read> Records<'p, R> {
             unquoted: Vec::new(),
         }
     }
-
-    /// Records of text that continues a file at line `line` (no byte order mark, no test for
-    /// binary text: that was the file's start).
-    pub fn continuing(reader: R, path: &'p Path, line: usize) -> Self {
-        let mut records = Records::new(reader, path);
-        records.lines.at_start = false;
-        records.lines.line = line;
-        records
-    }
 }
 
 impl<'p> Records<'p, std::io::Empty> {
     /// Records of whole lines of text already read and checked (a block from
-    /// [`Records::take_block`]) that continue a file at line `line`; the text is not copied.
+    /// [`Records::take_block`]) that continue a file at line `line`: no byte order mark, no test
+    /// for binary text (that was the file's start), and the text is not copied.
     pub fn over_text(text: &'p str, path: &'p Path, line: usize) -> Self {
-        let mut records = Records::continuing(std::io::empty(), path, line);
+        let mut records = Records::new(std::io::empty(), path);
+        records.lines.at_start = false;
+        records.lines.line = line;
         records.lines.text = Cow::Borrowed(text);
         records.lines.eof = true;
         records
@@ -276,7 +270,7 @@ impl<'p> Records<'p, std::io::Empty> {
 
 impl<'p, R: Read> Records<'p, R> {
     /// The rest of the current block (reading the next one if it is done) as whole lines, and
-    /// the number of its first line, for [`Records::continuing`]; `None` at the end, and when
+    /// the number of its first line, for [`Records::over_text`]; `None` at the end, and when
     /// the block holds a double quote (a quoted field may run on into the next block: the
     /// caller reads on record by record).
     pub fn take_block(&mut self) -> Result<Option<(String, usize)>, IoError> {
