@@ -70,6 +70,41 @@ pub fn keep_freed_memory() {
 #[cfg(not(all(target_os = "linux", target_env = "gnu")))]
 pub fn keep_freed_memory() {}
 
+/// Lets the calling thread's glibc heap take its fresh memory in 2 MB pages (the kernel's
+/// transparent huge pages, here only for memory advised so): one fault and one clearing per
+/// 2 MB instead of 512 faults of 2 to 3 us. A calibration's first touches of its data set and
+/// buffers were most of its page faults (10^5 readings: 4380 of them, 12 ms of 180 on one
+/// thread). Call it on each worker before the work: glibc gives each thread a heap of its own,
+/// a 64 MB-aligned reservation of 64 MB. The heap is first made usable over 30 MB (a block
+/// taken and given back; kept, as freed memory is) and advised whole; its first 2 MB, already
+/// touched in 4 kB pages, is left to a block never used, so the work's memory starts beyond
+/// it. Advice only: if the heap is not where this expects, nothing changes but the speed.
+#[cfg(all(target_os = "linux", target_env = "gnu"))]
+pub fn huge_pages_for_heap() {
+    unsafe extern "C" {
+        fn madvise(addr: *mut core::ffi::c_void, len: usize, advice: i32) -> i32;
+    }
+    const MADV_HUGEPAGE: i32 = 14;
+    // glibc's HEAP_MAX_SIZE on 64-bit systems, and the x86-64 huge page.
+    const HEAP: usize = 64 << 20;
+    const HUGE: usize = 2 << 20;
+    // Under the 32 MB beyond which blocks are mapped apart (`keep_freed_memory`).
+    // (black_box: an allocation never used may be left out.)
+    let grow = std::hint::black_box(Vec::<u8>::with_capacity(30 << 20));
+    let start = grow.as_ptr() as usize;
+    let heap = start & !(HEAP - 1);
+    // SAFETY: advice on the address range only; no memory is read, written or unmapped.
+    unsafe {
+        madvise(heap as *mut _, HEAP, MADV_HUGEPAGE);
+    }
+    drop(grow);
+    let first_huge_page = Vec::<u8>::with_capacity((heap + HUGE).saturating_sub(start + 64));
+    std::mem::forget(std::hint::black_box(first_huge_page));
+}
+
+#[cfg(not(all(target_os = "linux", target_env = "gnu")))]
+pub fn huge_pages_for_heap() {}
+
 #[cfg(test)]
 mod tests {
     use super::*;
