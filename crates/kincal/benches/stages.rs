@@ -74,3 +74,24 @@ fn uncertainty(bencher: divan::Bencher, n: usize) {
         black_box(summary_uncertainty(&problem, &report.summary, &options.uncertainty).unwrap())
     });
 }
+
+/// The report's predicted end-point errors: at (up to 2000 of) the readings and at the 400
+/// random workspace configurations, from the covariance at the solution.
+#[divan::bench(args = [8000], sample_count = 30)]
+fn predicted_errors(bencher: divan::Bencher, n: usize) {
+    let (model, fixture, data) = simulated(n);
+    let problem = Problem::new(&model, &fixture, &data, sigmas());
+    let options = WorkflowOptions::default();
+    let report = calibrate_with_report(&problem, &options).unwrap();
+    let params = &report.summary.params;
+    let unc = report.uncertainty.as_ref().unwrap();
+    let at_readings = PredictionSites::Readings {
+        max_configs: PREDICTION_MAX_CONFIGURATIONS,
+    };
+    let workspace = PredictionSites::Workspace { n: 400, seed: 7 };
+    bencher.bench(|| {
+        let a = unc.predicted_position_errors(&problem, params, &at_readings);
+        let b = unc.predicted_position_errors(&problem, params, &workspace);
+        black_box((a.unwrap(), b.unwrap()))
+    });
+}

@@ -333,11 +333,63 @@ pub fn point_param_rows_lanes(
     }
 }
 
+/// [`crate::model::kinematics::point_param_jacobian`] for each lane, with its bits: `jacobian[j]`
+/// gets `d point / d param_j` (x, y, z) of every lane's reading; `jacobian` has P entries. Call
+/// after [`forward_kinematics_lanes`] on the same `frames`.
+pub fn point_jacobian_lanes(
+    chain: &Chain,
+    frames: &LaneFrames,
+    point_world_mm: &V4,
+    jacobian: &mut [V4],
+) {
+    let n = chain.n_joints();
+    assert_eq!(jacobian.len(), chain.n_params(), "jacobian length");
+    let stride = crate::model::LINK_PARAMS + 2;
+    let deg = F4::splat(DEG);
+    let scale = |v: &V4, s: F4| [v[0] * s, v[1] * s, v[2] * s];
+    for l in 0..=n {
+        let base = &frames.link_base_rotation[l];
+        let columns = &mut jacobian[stride * l..];
+        for c in 0..3 {
+            columns[c] = [base[0][c], base[1][c], base[2][c]];
+        }
+        // The joint's origin is the link's (a prismatic joint moves the next link's).
+        let lever = sub3(point_world_mm, &frames.link_origin_mm[l]);
+        for (c, axis) in chain.link_angle_axes(l).iter().enumerate() {
+            let turned = rotate_point(base, &splat_vector(axis));
+            columns[3 + c] = scale(&cross3(&turned, &lever), deg);
+        }
+        if l == n {
+            break;
+        }
+        let axis = &frames.joint_axis[l];
+        let d_value = match chain.joint_kind(l) {
+            JointKind::Revolute => scale(&cross3(axis, &lever), deg),
+            JointKind::Prismatic => *axis,
+        };
+        columns[6] = d_value;
+        columns[7] = scale(&d_value, frames.q[l]);
+    }
+    for k in 0..LANES {
+        mimic_chain_rule(
+            chain,
+            |j| frames.q[j].0[k],
+            |from, to, factor| {
+                for axis in 0..3 {
+                    jacobian[to][axis].0[k] += jacobian[from][axis].0[k] * factor;
+                }
+            },
+        );
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::model::kinematics::tests::random_model;
-    use crate::model::kinematics::{Workspace, forward_kinematics, point_param_row};
+    use crate::model::kinematics::{
+        Workspace, forward_kinematics, point_param_jacobian, point_param_row,
+    };
     use crate::model::{Mimic, Model};
     use nalgebra::Vector3;
     use rand::{RngExt, SeedableRng};
@@ -384,6 +436,8 @@ mod tests {
                 let dir: V4 = std::array::from_fn(|i| F4(std::array::from_fn(|k| dir_lanes[k][i])));
                 let mut rows = vec![0.0; LANES * np];
                 point_param_rows_lanes(&chain, &frames, &p_lanes, &dir, &mut rows, np);
+                let mut point_columns = vec![[F4::default(); 3]; np];
+                point_jacobian_lanes(&chain, &frames, &p_lanes, &mut point_columns);
                 for k in 0..LANES {
                     let pose = forward_kinematics(&chain, &mut ws, &q[k]);
                     let p = pose.transform_point(&Vector3::from(point));
@@ -397,6 +451,17 @@ mod tests {
                         for j in 0..3 {
                             let lane = frames.rotation[i][j].0[k];
                             assert_eq!(pose.rotation[(i, j)].to_bits(), lane.to_bits());
+                        }
+                    }
+                    let mut jacobian = vec![vec![0.0; np]; 3];
+                    let [jx, jy, jz] = &mut jacobian[..] else {
+                        unreachable!()
+                    };
+                    point_param_jacobian(&chain, &ws, &p, [jx, jy, jz]);
+                    for (axis, want) in jacobian.iter().enumerate() {
+                        for (j, a) in want.iter().enumerate() {
+                            let b = point_columns[j][axis].0[k];
+                            assert_eq!(a.to_bits(), b.to_bits(), "{} d{axis}/d{j}", model.name());
                         }
                     }
                     let mut row = vec![0.0; np];

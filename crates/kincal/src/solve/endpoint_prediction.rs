@@ -13,7 +13,11 @@ use serde::Serialize;
 
 use crate::measure::measurement::Observation;
 use crate::measure::problem::Problem;
-use crate::model::kinematics::{Workspace, forward_kinematics};
+use std::array::from_fn;
+
+use crate::model::lanes::{
+    F4, LANES, LaneFrames, add3, forward_kinematics_lanes, point_jacobian_lanes, rotate_point,
+};
 use rayon::prelude::*;
 
 use crate::solve::uncertainty::{Uncertainty, UncertaintyError, check_configuration};
@@ -93,43 +97,69 @@ impl Uncertainty {
         let chunks: Vec<(Vec<PredictedSite>, Vec<f64>)> = configurations
             .par_chunks(SITE_CHUNK)
             .map(|chunk| {
-                let mut ws = Workspace::new(&chain);
-                let mut rows = Vec::new();
+                let np = chain.n_params();
+                let mut frames = LaneFrames::new(&chain);
+                // A group's point Jacobian: per unknown of the chain, its x, y, z rows by lane.
+                let mut columns = vec![[F4::default(); 3]; np];
                 let mut jf = vec![0.0; 3 * nf];
                 let mut scratch = vec![0.0; 3 * nf];
-                let mut share = vec![0.0; nf];
                 let mut out = Vec::with_capacity(chunk.len());
                 // The chunk's Jacobian rows, three a site (column-major).
-                let mut jacobian = DMatrix::<f64>::zeros(3 * chunk.len(), nf);
-                for (s, (reading, q, point)) in chunk.iter().enumerate() {
-                    let p = forward_kinematics(&chain, &mut ws, q).transform_point(point);
-                    self.free_point_rows(&chain, &ws, &p, &free_idx, &mut rows, &mut jf);
-                    // With the factor, the variance comes from the chunk's product below.
-                    let variance_mm2 = if lower.is_some() {
-                        for (c, mut col) in jacobian.column_iter_mut().enumerate() {
+                let rows = 3 * chunk.len();
+                let mut jacobian = DMatrix::<f64>::zeros(rows, nf);
+                // Four sites at a time (the last group filled up with its last site).
+                for (g, group) in chunk.chunks(LANES).enumerate() {
+                    let site = |k: usize| &group[k.min(group.len() - 1)];
+                    forward_kinematics_lanes(&chain, &mut frames, from_fn(|k| &site(k).1[..]));
+                    let point = from_fn(|a| F4(from_fn(|k| site(k).2[a])));
+                    let p = add3(
+                        &rotate_point(&frames.rotation, &point),
+                        &frames.translation_mm,
+                    );
+                    point_jacobian_lanes(&chain, &frames, &p, &mut columns);
+                    for (k, (reading, _, _)) in group.iter().enumerate() {
+                        let s = g * LANES + k;
+                        let j = jacobian.as_mut_slice();
+                        for (c, &u) in free_idx.iter().enumerate() {
                             for r in 0..3 {
-                                col[3 * s + r] = jf[r * nf + c];
+                                j[c * rows + 3 * s + r] =
+                                    if u < np { columns[u][r].0[k] } else { 0.0 };
                             }
                         }
-                        0.0
-                    } else if cov_ok {
-                        propagated_variance(&jf, &self.covariance, &mut scratch)
-                    } else {
-                        let m = DMatrix::from_row_slice(3, nf, &jf);
-                        (&m * &self.covariance * m.transpose()).trace()
-                    };
-                    for (c, s) in share.iter_mut().enumerate() {
-                        let col = jf[c] * jf[c]
-                            + jf[nf + c] * jf[nf + c]
-                            + jf[2 * nf + c] * jf[2 * nf + c];
-                        *s += col * self.covariance[(c, c)].max(0.0);
+                        // With the factor, the variance comes from the chunk's product below.
+                        let variance_mm2 = if lower.is_some() {
+                            0.0
+                        } else {
+                            for c in 0..nf {
+                                for r in 0..3 {
+                                    jf[r * nf + c] = j[c * rows + 3 * s + r];
+                                }
+                            }
+                            if cov_ok {
+                                propagated_variance(&jf, &self.covariance, &mut scratch)
+                            } else {
+                                let m = DMatrix::from_row_slice(3, nf, &jf);
+                                (&m * &self.covariance * m.transpose()).trace()
+                            }
+                        };
+                        out.push(PredictedSite {
+                            reading: *reading,
+                            point_world_mm: [p[0].0[k], p[1].0[k], p[2].0[k]],
+                            variance_mm2: variance_mm2.max(0.0),
+                        });
                     }
-                    out.push(PredictedSite {
-                        reading: *reading,
-                        point_world_mm: [p.x, p.y, p.z],
-                        variance_mm2: variance_mm2.max(0.0),
-                    });
                 }
+                // Each free unknown's own variance, site by site.
+                let share: Vec<f64> = jacobian
+                    .column_iter()
+                    .enumerate()
+                    .map(|(c, col)| {
+                        let variance = self.covariance[(c, c)].max(0.0);
+                        col.as_slice().chunks_exact(3).fold(0.0, |sum, j| {
+                            sum + (j[0] * j[0] + j[1] * j[1] + j[2] * j[2]) * variance
+                        })
+                    })
+                    .collect();
                 if let Some(l) = &lower {
                     let z = &jacobian * l;
                     for (s, site) in out.iter_mut().enumerate() {
@@ -407,7 +437,7 @@ mod tests {
     use crate::measure::measurement::{Dataset, Observation, Reading};
     use crate::measure::residual::NoiseSigmas;
     use crate::model::FreeSet;
-    use crate::model::kinematics::{Chain, point_world_mm};
+    use crate::model::kinematics::{Chain, Workspace, forward_kinematics, point_world_mm};
     use crate::samples::{paper_fixture, puma560};
     use nalgebra::DMatrix;
 
