@@ -78,7 +78,8 @@ impl Uncertainty {
         params: &[f64],
         sites: &PredictionSites,
     ) -> Result<PositionErrors, UncertaintyError> {
-        let configurations = site_configurations(problem, sites)?;
+        let mut drawn = Vec::new();
+        let configurations = site_configurations(problem, sites, &mut drawn)?;
         for (_, q, _) in &configurations {
             check_configuration(problem, params, q)?;
         }
@@ -87,8 +88,7 @@ impl Uncertainty {
         let nf = free_idx.len();
         let cov_ok = self.covariance.nrows() == nf && self.covariance.ncols() == nf;
         // C = L L^T (its Cholesky factor) when C is positive definite: each site's variance is
-        // then |L^T j|^2 over its three rows, for a chunk's sites at once as the rows of J L
-        // (one matrix product).
+        // then |L^T j|^2 over its three rows, for a chunk's sites at once (the rows of J L).
         let lower = cov_ok
             .then(|| self.covariance.clone().cholesky())
             .flatten()
@@ -110,7 +110,7 @@ impl Uncertainty {
                 // Four sites at a time (the last group filled up with its last site).
                 for (g, group) in chunk.chunks(LANES).enumerate() {
                     let site = |k: usize| &group[k.min(group.len() - 1)];
-                    forward_kinematics_lanes(&chain, &mut frames, from_fn(|k| &site(k).1[..]));
+                    forward_kinematics_lanes(&chain, &mut frames, from_fn(|k| site(k).1));
                     let point = from_fn(|a| F4(from_fn(|k| site(k).2[a])));
                     let p = add3(
                         &rotate_point(&frames.rotation, &point),
@@ -150,20 +150,20 @@ impl Uncertainty {
                     }
                 }
                 // Each free unknown's own variance, site by site.
-                let share: Vec<f64> = jacobian
-                    .column_iter()
-                    .enumerate()
-                    .map(|(c, col)| {
-                        let variance = self.covariance[(c, c)].max(0.0);
-                        col.as_slice().chunks_exact(3).fold(0.0, |sum, j| {
-                            sum + (j[0] * j[0] + j[1] * j[1] + j[2] * j[2]) * variance
-                        })
-                    })
-                    .collect();
+                let variances: Vec<f64> =
+                    (0..nf).map(|c| self.covariance[(c, c)].max(0.0)).collect();
+                let mut share = vec![0.0; nf];
+                let j = jacobian.as_slice();
+                for s in 0..chunk.len() {
+                    for (c, (sum, v)) in share.iter_mut().zip(&variances).enumerate() {
+                        let r = &j[c * rows + 3 * s..][..3];
+                        *sum += (r[0] * r[0] + r[1] * r[1] + r[2] * r[2]) * v;
+                    }
+                }
                 if let Some(l) = &lower {
-                    let z = &jacobian * l;
-                    for (s, site) in out.iter_mut().enumerate() {
-                        site.variance_mm2 = site_sum_of_squares(&z, s);
+                    let squares = row_squares_times_lower(&jacobian, l);
+                    for (site, z) in out.iter_mut().zip(squares.chunks_exact(3)) {
+                        site.variance_mm2 = z[0] + z[1] + z[2];
                     }
                 }
                 (out, share)
@@ -195,11 +195,43 @@ impl Uncertainty {
 /// (2000 + 400 sites: report stage 2.3 -> 1.9 ms on 2 threads).
 const SITE_CHUNK: usize = 64;
 
-/// `sum |z|^2` over the three rows `3 s .. 3 s + 3` of `z = J L`: site `s`'s `|L^T j_r|^2`.
-fn site_sum_of_squares(z: &DMatrix<f64>, s: usize) -> f64 {
-    z.column_iter()
-        .map(|col| col[3 * s].powi(2) + col[3 * s + 1].powi(2) + col[3 * s + 2].powi(2))
-        .sum::<f64>()
+/// Rows of `J L` a strip at a time: a strip's sums stay in registers.
+const STRIP: usize = 16;
+
+/// `|row_i(J L)|^2` of every row of the column-major `j` (`m x n`) times the lower triangular
+/// `n x n` `l`: each row's `|L^T j_i|^2`, without forming the product (half its multiplications
+/// vanish on `L`'s zeros).
+fn row_squares_times_lower(j: &DMatrix<f64>, l: &DMatrix<f64>) -> Vec<f64> {
+    let (m, n) = j.shape();
+    let (js, ls) = (j.as_slice(), l.as_slice());
+    let mut out = vec![0.0; m];
+    let mut start = 0;
+    while start < m {
+        let rows = STRIP.min(m - start);
+        let mut squares = [0.0; STRIP];
+        for k in 0..n {
+            // Entry k of L^T j for the strip's rows: sum over i >= k of j_i L[i][k].
+            let mut z = [0.0; STRIP];
+            for (i, &lik) in ls[k * n..(k + 1) * n].iter().enumerate().skip(k) {
+                let col = &js[i * m + start..][..rows];
+                if let Ok(col) = <&[f64; STRIP]>::try_from(col) {
+                    for r in 0..STRIP {
+                        z[r] += col[r] * lik;
+                    }
+                } else {
+                    for (zr, &jr) in z.iter_mut().zip(col) {
+                        *zr += jr * lik;
+                    }
+                }
+            }
+            for r in 0..STRIP {
+                squares[r] += z[r] * z[r];
+            }
+        }
+        out[start..start + rows].copy_from_slice(&squares[..rows]);
+        start += rows;
+    }
+    out
 }
 
 /// `trace(J C J^T)` of a 3-row `jf` (row-major, `n` free unknowns a row) and a symmetric `n x n`
@@ -250,12 +282,14 @@ fn reading_point(problem: &Problem, i: usize) -> Vector3<f64> {
 }
 
 /// (reading, joint values, point in the end-point frame in mm) of every site.
-type Site = (Option<usize>, Vec<f64>, Vector3<f64>);
+type Site<'a> = (Option<usize>, &'a [f64], Vector3<f64>);
 
-fn site_configurations(
-    problem: &Problem,
-    sites: &PredictionSites,
-) -> Result<Vec<Site>, UncertaintyError> {
+/// The sites of `sites`; random workspace configurations are drawn into `drawn`.
+fn site_configurations<'a>(
+    problem: &'a Problem,
+    sites: &PredictionSites<'a>,
+    drawn: &'a mut Vec<f64>,
+) -> Result<Vec<Site<'a>>, UncertaintyError> {
     let n_readings = problem.data.len();
     Ok(match *sites {
         PredictionSites::Readings { max_configs } => {
@@ -265,13 +299,7 @@ fn site_configurations(
             let step = n_readings.div_ceil(max_configs.max(1)).max(1);
             (0..n_readings)
                 .step_by(step)
-                .map(|i| {
-                    (
-                        Some(i),
-                        problem.data.q(i).to_vec(),
-                        reading_point(problem, i),
-                    )
-                })
+                .map(|i| (Some(i), problem.data.q(i), reading_point(problem, i)))
                 .collect()
         }
         PredictionSites::Workspace { n, seed } => {
@@ -279,15 +307,17 @@ fn site_configurations(
             let mut rng = crate::random::rng_from_seed(seed);
             let joints: Vec<&crate::model::Joint> = problem.model.reading_joints().collect();
             let m = n_readings.max(1);
+            drawn.clear();
+            for _ in 0..n {
+                drawn.extend(joints.iter().map(|j| {
+                    let (lo, hi) = j.finite_limits();
+                    rng.random_range(lo..=hi)
+                }));
+            }
+            let drawn: &'a [f64] = drawn;
             (0..n)
                 .map(|k| {
-                    let q = joints
-                        .iter()
-                        .map(|j| {
-                            let (lo, hi) = j.finite_limits();
-                            rng.random_range(lo..=hi)
-                        })
-                        .collect();
+                    let q = &drawn[k * joints.len()..(k + 1) * joints.len()];
                     (None, q, reading_point(problem, k % m))
                 })
                 .collect()
@@ -297,7 +327,7 @@ fn site_configurations(
             point_in_endpoint_mm,
         } => q_list
             .iter()
-            .map(|q| (None, q.clone(), point_in_endpoint_mm))
+            .map(|q| (None, &q[..], point_in_endpoint_mm))
             .collect(),
     })
 }
@@ -462,11 +492,24 @@ mod tests {
         // The rows of J L, L the Cholesky factor (C = L L^T).
         let l = cov.clone().cholesky().expect("positive definite").l();
         let jacobian = DMatrix::from_row_slice(3, n, &jf);
-        let got = site_sum_of_squares(&(&jacobian * &l), 0);
+        let got: f64 = row_squares_times_lower(&jacobian, &l).iter().sum();
         assert!((got - want).abs() <= 1e-12 * want, "{got} vs {want}");
         let mut scratch = vec![0.0; 3 * n];
         let plain = propagated_variance(&jf, &cov, &mut scratch);
         assert!((plain - want).abs() <= 1e-12 * want);
+        // Rows over whole strips and a part of one: each row's j^T C j, summed here.
+        let rows = 2 * STRIP + 5;
+        let tall = DMatrix::from_fn(rows, n, |i, j| ((i * 3 + j * 7) % 17) as f64 * 0.2 - 1.3);
+        let got = row_squares_times_lower(&tall, &l);
+        for (i, g) in got.iter().enumerate() {
+            let mut want = 0.0;
+            for x in 0..n {
+                for y in 0..n {
+                    want += tall[(i, x)] * cov[(x, y)] * tall[(i, y)];
+                }
+            }
+            assert!((g - want).abs() <= 1e-12 * want, "row {i}: {g} vs {want}");
+        }
     }
 
     /// The predicted error is `sqrt(trace(J C J^T))` with `J` the point's parameter Jacobian:
