@@ -40,6 +40,15 @@ fn one_pass_workflow_equals_the_separate_computations() {
             ..WorkflowOptions::default()
         };
         let report = calibrate_with_report(&problem, &options).unwrap();
+        // Every stage's wall time is charged once: they add up to the total.
+        let t = report.stage_times_s;
+        let stages = [t.identifiability_s, t.solve_s, t.uncertainty_s, t.report_s];
+        assert!(stages.iter().all(|&s| s >= 0.0), "{t:?}");
+        let sum: f64 = stages.iter().sum();
+        assert!(
+            sum <= t.total_s && sum >= 0.95 * t.total_s - 1e-4,
+            "{sum} against {t:?}"
+        );
 
         // Separately: the analysis at the design values by its own pass, ...
         let initial = problem.initial_params();

@@ -382,13 +382,6 @@ impl SolvedWorkflow<'_> {
             Some(k) => Residuals::from_weighted(problem, k.weighted_residuals),
             None => Residuals::at(problem, &initial),
         };
-        times.report_s = clock.lap();
-        let (unc, uncertainty_error) =
-            match uncertainty::summary_uncertainty(problem, &summary, &options.uncertainty) {
-                Ok(u) => (Some(u), None),
-                Err(e) => (None, Some(e.to_string())),
-            };
-        times.uncertainty_s = clock.lap();
         let (after, bar_jacobian_sums) = match summary.at_solution.take() {
             Some(k) => (
                 Residuals::from_weighted(problem, k.weighted_residuals),
@@ -396,32 +389,54 @@ impl SolvedWorkflow<'_> {
             ),
             None => (Residuals::at(problem, &summary.params), None),
         };
-        // The predictions (on the pool) beside the residual figures (one thread).
-        let ((predicted_accuracy, predicted_at_readings, predicted_workspace), figures) =
-            rayon::join(
-                || predictions(problem, &summary.params, unc.as_ref()),
-                || ResidualFigures {
-                    before: before.statistics(),
-                    outliers: outliers_both_ways(&after, threshold, unc.as_ref()),
-                    point_errors_before: before.point_errors(),
-                    point_errors_after: after.point_errors(),
-                    groups: after.groups(),
-                    systematic: systematic_residuals_from(
+        times.report_s = clock.lap();
+        // The covariance beside the residual figures that do without it.
+        let ((unc, uncertainty_s), plain) = rayon::join(
+            || {
+                let clock = StageClock::start();
+                let unc = uncertainty::summary_uncertainty(problem, &summary, &options.uncertainty);
+                (unc, clock.total())
+            },
+            || PlainFigures {
+                before: before.statistics(),
+                point_errors_before: before.point_errors(),
+                point_errors_after: after.point_errors(),
+                groups: after.groups(),
+            },
+        );
+        // The stages add up to the total: the figures beside it count as the report's.
+        let joined_s = clock.lap();
+        times.uncertainty_s = uncertainty_s.min(joined_s);
+        times.report_s += joined_s - times.uncertainty_s;
+        let (unc, uncertainty_error) = match unc {
+            Ok(u) => (Some(u), None),
+            Err(e) => (None, Some(e.to_string())),
+        };
+        // The predictions (on the pool) beside the figures that need the covariance.
+        let (
+            (predicted_accuracy, predicted_at_readings, predicted_workspace),
+            (outliers, systematic),
+        ) = rayon::join(
+            || predictions(problem, &summary.params, unc.as_ref()),
+            || {
+                (
+                    outliers_both_ways(&after, threshold, unc.as_ref()),
+                    systematic_residuals_from(
                         &after,
                         &summary.params,
                         unc.as_ref(),
                         bar_jacobian_sums.as_deref(),
                     ),
-                },
-            );
-        let ResidualFigures {
+                )
+            },
+        );
+        let (outliers, outliers_beyond_fitted_sigma) = outliers;
+        let PlainFigures {
             before: residuals_before,
-            outliers: (outliers, outliers_beyond_fitted_sigma),
             point_errors_before,
             point_errors_after,
             groups,
-            systematic,
-        } = figures;
+        } = plain;
         let gauge = identifiability.as_ref().and_then(|i| i.gauge.as_ref());
         judge_prediction(
             &mut summary,
@@ -474,14 +489,13 @@ impl SolvedWorkflow<'_> {
     }
 }
 
-/// The report's figures made from the residuals before and at the solution.
-struct ResidualFigures {
+/// The report's figures made from the residuals before and at the solution alone (the outliers
+/// and the systematic residuals also need the covariance).
+struct PlainFigures {
     before: Vec<ResidualStats>,
-    outliers: (Vec<Outlier>, usize),
     point_errors_before: Vec<PointErrorStats>,
     point_errors_after: Vec<PointErrorStats>,
     groups: Vec<GroupStats>,
-    systematic: SystematicResiduals,
 }
 
 /// The predicted end-point errors the report shows: at the readings (the data's accuracy and

@@ -22,7 +22,7 @@ use nalgebra::DMatrix;
 
 use crate::measure::problem::Problem;
 use crate::model::{FreeSet, LINK_PARAMS};
-use crate::solve::diagnostics::{InlierFit, ResidualStats, Residuals};
+use crate::solve::diagnostics::{InlierFit, Residuals};
 use crate::solve::experiment::{ExperimentLimits, experiment_limits};
 use crate::solve::loss::Loss;
 use crate::solve::normal::{
@@ -273,11 +273,19 @@ fn calibrate_on_pool(
     } else {
         last_factor
     };
-    let (rank, rank_all_end, factor) = if finite {
-        ranks(&p, &ne.jtj, last_factor)?
-    } else {
-        (0, 0, None)
-    };
+    // The ranks at the solution beside its residual statistics.
+    let kept = ne.kept.take();
+    let (end_ranks, fit) = rayon::join(
+        || {
+            if finite {
+                ranks(&p, &ne.jtj, last_factor)
+            } else {
+                Ok((0, 0, None))
+            }
+        },
+        || fit_residuals(problem, &p, finite, kept),
+    );
+    let (rank, rank_all_end, factor) = end_ranks?;
     let rank_all_unknowns = rank_all_end.min(rank_all_start);
     let dof = m.saturating_sub(rank);
     let reduced_chi_square = if dof > 0 {
@@ -286,8 +294,26 @@ fn calibrate_on_pool(
         0.0
     };
     let undetermined = free_idx.len().saturating_sub(rank);
-    let (residuals, inlier, at_solution) =
-        fit_statistics(problem, &p, &loss, rank, finite, ne.kept.take());
+    // The residual statistics and, for a robust loss, the fit of its inliers (a robust fit is
+    // judged on the readings it treats as Gaussian); the rows kept for the report.
+    let (residuals, inlier, at_solution) = match fit {
+        Some((r, bar_jacobian_sums)) => {
+            let inlier = match loss {
+                Loss::Huber { scale } | Loss::Cauchy { scale } => Some(r.inlier_fit(scale, rank)),
+                Loss::Squared => None,
+            };
+            let kept = KeptRows {
+                weighted_residuals: Vec::new(),
+                bar_jacobian_sums,
+            };
+            (r.statistics(), inlier, Some((r, kept)))
+        }
+        None => (Vec::new(), None, None),
+    };
+    let at_solution = at_solution.map(|(r, kept)| KeptRows {
+        weighted_residuals: r.into_weighted(),
+        ..kept
+    });
     let (usable, usable_reason) = verdict(&Verdict {
         options,
         finite,
@@ -335,37 +361,24 @@ fn calibrate_on_pool(
     })
 }
 
-/// The residual statistics at the solution and, for a robust loss, the fit of its inliers (a
-/// robust fit is judged on the readings it treats as Gaussian).
-fn fit_statistics(
-    problem: &Problem,
+/// The residuals at the solution `p` (what the last pass there kept, else one residual pass)
+/// and the bar sums that pass kept; `None` when the solution is not finite.
+fn fit_residuals<'a>(
+    problem: &'a Problem<'a>,
     p: &[f64],
-    loss: &Loss,
-    rank: usize,
     finite: bool,
     kept: Option<KeptRows>,
-) -> (Vec<ResidualStats>, Option<InlierFit>, Option<KeptRows>) {
+) -> Option<(Residuals<'a>, Option<Vec<f64>>)> {
     if !finite {
-        return (Vec::new(), None, None);
+        return None;
     }
-    // What the last pass at `p` kept, else one residual pass.
-    let (residuals, bar_jacobian_sums) = match kept {
+    Some(match kept {
         Some(k) => (
             Residuals::from_weighted(problem, k.weighted_residuals),
             k.bar_jacobian_sums,
         ),
         None => (Residuals::at(problem, p), None),
-    };
-    let inlier = match *loss {
-        Loss::Huber { scale } | Loss::Cauchy { scale } => Some(residuals.inlier_fit(scale, rank)),
-        Loss::Squared => None,
-    };
-    let statistics = residuals.statistics();
-    let at_solution = KeptRows {
-        weighted_residuals: residuals.into_weighted(),
-        bar_jacobian_sums,
-    };
-    (statistics, inlier, Some(at_solution))
+    })
 }
 
 /// What the verdict of a solve is judged on.
