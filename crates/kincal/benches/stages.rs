@@ -8,7 +8,7 @@
 use std::hint::black_box;
 
 use kincal::Problem;
-use kincal::solve::calibration::{WorkflowOptions, calibrate_with_report};
+use kincal::solve::calibration::{CalibrationReport, WorkflowOptions, calibrate_with_report};
 use kincal::solve::diagnostics::Residuals;
 use kincal::solve::endpoint_prediction::{PREDICTION_MAX_CONFIGURATIONS, PredictionSites};
 use kincal::solve::systematic::systematic_residuals_from;
@@ -34,44 +34,40 @@ fn workflow(bencher: divan::Bencher, n: usize) {
 /// groups and point errors, the bar score test, and the predicted error at the readings.
 #[divan::bench(args = [8000, 100_000], sample_count = 10, sample_size = 1)]
 fn report_figures(bencher: divan::Bencher, n: usize) {
-    let (model, fixture, data) = simulated(n);
-    let problem = Problem::new(&model, &fixture, &data, sigmas());
-    let options = WorkflowOptions::default();
-    let report = calibrate_with_report(&problem, &options).unwrap();
-    let params = &report.summary.params;
-    let unc = report.uncertainty.as_ref().unwrap();
-    bencher.bench(|| {
-        let after = Residuals::at(&problem, params);
-        black_box((after.statistics(), after.outliers(3.0), after.groups()));
-        black_box(systematic_residuals_from(
-            &after,
-            params,
-            Some(unc),
-            report
-                .summary
-                .at_solution
-                .as_ref()
-                .and_then(|k| k.bar_jacobian_sums.as_deref()),
-        ));
-        let sites = PredictionSites::Readings {
-            max_configs: PREDICTION_MAX_CONFIGURATIONS,
-        };
-        black_box(
-            unc.predicted_position_errors(&problem, params, &sites)
-                .unwrap(),
-        )
+    at_solution(n, |problem, report| {
+        let params = &report.summary.params;
+        let unc = report.uncertainty.as_ref().unwrap();
+        bencher.bench(|| {
+            let after = Residuals::at(problem, params);
+            black_box((after.statistics(), after.outliers(3.0), after.groups()));
+            black_box(systematic_residuals_from(
+                &after,
+                params,
+                Some(unc),
+                report
+                    .summary
+                    .at_solution
+                    .as_ref()
+                    .and_then(|k| k.bar_jacobian_sums.as_deref()),
+            ));
+            let sites = PredictionSites::Readings {
+                max_configs: PREDICTION_MAX_CONFIGURATIONS,
+            };
+            black_box(
+                unc.predicted_position_errors(problem, params, &sites)
+                    .unwrap(),
+            )
+        });
     });
 }
 
 /// The covariance, standard deviations and correlations from the solve's factor.
 #[divan::bench(args = [8000], sample_count = 20)]
 fn uncertainty(bencher: divan::Bencher, n: usize) {
-    let (model, fixture, data) = simulated(n);
-    let problem = Problem::new(&model, &fixture, &data, sigmas());
-    let options = WorkflowOptions::default();
-    let report = calibrate_with_report(&problem, &options).unwrap();
-    bencher.bench(|| {
-        black_box(summary_uncertainty(&problem, &report.summary, &options.uncertainty).unwrap())
+    let options = WorkflowOptions::default().uncertainty;
+    at_solution(n, |problem, report| {
+        bencher
+            .bench(|| black_box(summary_uncertainty(problem, &report.summary, &options).unwrap()));
     });
 }
 
@@ -79,19 +75,25 @@ fn uncertainty(bencher: divan::Bencher, n: usize) {
 /// random workspace configurations, from the covariance at the solution.
 #[divan::bench(args = [8000], sample_count = 30)]
 fn predicted_errors(bencher: divan::Bencher, n: usize) {
-    let (model, fixture, data) = simulated(n);
-    let problem = Problem::new(&model, &fixture, &data, sigmas());
-    let options = WorkflowOptions::default();
-    let report = calibrate_with_report(&problem, &options).unwrap();
-    let params = &report.summary.params;
-    let unc = report.uncertainty.as_ref().unwrap();
     let at_readings = PredictionSites::Readings {
         max_configs: PREDICTION_MAX_CONFIGURATIONS,
     };
     let workspace = PredictionSites::Workspace { n: 400, seed: 7 };
-    bencher.bench(|| {
-        let a = unc.predicted_position_errors(&problem, params, &at_readings);
-        let b = unc.predicted_position_errors(&problem, params, &workspace);
-        black_box((a.unwrap(), b.unwrap()))
+    at_solution(n, |problem, report| {
+        let params = &report.summary.params;
+        let unc = report.uncertainty.as_ref().unwrap();
+        bencher.bench(|| {
+            let a = unc.predicted_position_errors(problem, params, &at_readings);
+            let b = unc.predicted_position_errors(problem, params, &workspace);
+            black_box((a.unwrap(), b.unwrap()))
+        });
     });
+}
+
+/// The bench's `n`-reading problem calibrated by the workflow: `f` gets it and its report.
+fn at_solution(n: usize, f: impl FnOnce(&Problem, &CalibrationReport)) {
+    let (model, fixture, data) = simulated(n);
+    let problem = Problem::new(&model, &fixture, &data, sigmas());
+    let report = calibrate_with_report(&problem, &WorkflowOptions::default()).unwrap();
+    f(&problem, &report);
 }

@@ -189,10 +189,9 @@ impl Uncertainty {
     }
 }
 
-/// Sites per task of [`Uncertainty::predicted_position_errors`]. A task's Jacobian and product
-/// (3 rows a site) are then about 50 kB each, memory the allocator reuses; at 256 sites they were
-/// 200 kB, above glibc's default threshold for fresh pages, and faulted in anew for each
-/// (2000 + 400 sites: report stage 2.3 -> 1.9 ms on 2 threads).
+/// Sites per task of [`Uncertainty::predicted_position_errors`]. A task's Jacobian (3 rows a
+/// site) is then about 50 kB, memory the allocator reuses; at 256 sites it was 200 kB, above
+/// glibc's default threshold for fresh pages, and faulted in anew for each.
 const SITE_CHUNK: usize = 64;
 
 /// Rows of `J L` a strip at a time: a strip's sums stay in registers.
