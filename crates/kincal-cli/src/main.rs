@@ -64,7 +64,11 @@ fn main() -> ExitCode {
     let _ = rayon::ThreadPoolBuilder::new()
         .stack_size(8 << 20)
         .build_global();
-    rayon::broadcast(|_| startup::huge_pages_for_heap());
+    rayon::broadcast(|worker| {
+        if worker.index() < startup::HUGE_PAGE_HEAPS {
+            startup::huge_pages_for_heap();
+        }
+    });
     let result = rayon::scope(|_| match cli.command {
         Command::Benchmark(args) => commands::benchmark::run(args),
         Command::Demo(args) => commands::demo::run(args),

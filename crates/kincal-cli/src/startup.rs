@@ -59,7 +59,7 @@ pub fn keep_freed_memory() {
     const M_TRIM_THRESHOLD: i32 = -1;
     const M_TOP_PAD: i32 = -2;
     const M_MMAP_THRESHOLD: i32 = -3;
-    // SAFETY: mallopt only sets the allocator's parameters; no other thread runs yet.
+    // SAFETY: mallopt only sets the allocator's parameters (under its lock).
     unsafe {
         mallopt(M_MMAP_THRESHOLD, 32 << 20);
         mallopt(M_TRIM_THRESHOLD, 128 << 20);
@@ -70,12 +70,18 @@ pub fn keep_freed_memory() {
 #[cfg(not(all(target_os = "linux", target_env = "gnu")))]
 pub fn keep_freed_memory() {}
 
+/// Pool threads whose heaps take huge pages: each heap so advised holds 2 MB once its thread
+/// allocates past its first 2 MB, so a many-core machine's further threads (each with a smaller
+/// share of the work) keep 4 kB pages.
+pub const HUGE_PAGE_HEAPS: usize = 16;
+
 /// Lets the calling thread's glibc heap take its fresh memory in 2 MB pages (the kernel's
 /// transparent huge pages, here only for memory advised so): one fault and one clearing per
 /// 2 MB instead of 512 faults of 2 to 3 us. A calibration's first touches of its data set and
 /// buffers were most of its page faults (10^5 readings: 4380 of them, 12 ms of 180 on one
-/// thread). Call it on each worker before the work: glibc gives each thread a heap of its own,
-/// a 64 MB-aligned reservation of 64 MB. The heap is first made usable over 30 MB (a block
+/// thread). Call it on each worker before the work, after [`keep_freed_memory`] (so that the
+/// heap, not a mapping apart, serves blocks up to 32 MB): glibc gives each thread a heap of its
+/// own, a 64 MB-aligned reservation of 64 MB. The heap is first made usable over 30 MB (a block
 /// taken and given back; kept, as freed memory is) and advised whole; its first 2 MB, already
 /// touched in 4 kB pages, is left to a block never used, so the work's memory starts beyond
 /// it. Advice only: if the heap is not where this expects, nothing changes but the speed.
@@ -109,6 +115,52 @@ pub fn huge_pages_for_heap() {}
 mod tests {
     use super::*;
     use clap::CommandFactory;
+
+    /// Kilobytes of 2 MB pages in the mapping of this process that holds `address`.
+    fn huge_kb_at(address: usize) -> Option<u64> {
+        let smaps = std::fs::read_to_string("/proc/self/smaps").ok()?;
+        let mut inside = false;
+        for line in smaps.lines() {
+            let range = line
+                .split_whitespace()
+                .next()
+                .and_then(|r| r.split_once('-'));
+            if let Some((a, b)) = range
+                && let (Ok(a), Ok(b)) = (usize::from_str_radix(a, 16), usize::from_str_radix(b, 16))
+            {
+                inside = (a..b).contains(&address);
+            } else if inside && let Some(kb) = line.strip_prefix("AnonHugePages:") {
+                return kb.trim().trim_end_matches("kB").trim().parse().ok();
+            }
+        }
+        None
+    }
+
+    #[test]
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    fn a_heap_advised_for_huge_pages_takes_them() {
+        // Only where the kernel gives huge pages to memory advised so.
+        let mode = std::fs::read_to_string("/sys/kernel/mm/transparent_hugepage/enabled");
+        if !mode.is_ok_and(|m| m.contains("[madvise]") || m.contains("[always]")) {
+            return;
+        }
+        // As `main` sets it first: blocks under 32 MB from the heap, not mapped apart.
+        keep_freed_memory();
+        // A thread of its own: a heap of its own, untouched but for its start.
+        let huge_kb = std::thread::spawn(|| {
+            huge_pages_for_heap();
+            let mut block = vec![0u8; 8 << 20];
+            for k in (0..block.len()).step_by(4096) {
+                block[k] = 1;
+            }
+            let at = std::hint::black_box(&block).as_ptr() as usize + (4 << 20);
+            huge_kb_at(at)
+        })
+        .join()
+        .unwrap();
+        let kb = huge_kb.expect("the block's mapping in /proc/self/smaps");
+        assert!(kb >= 4096, "{kb} kB in 2 MB pages");
+    }
 
     fn line(words: &[&str]) -> Vec<OsString> {
         words.iter().map(Into::into).collect()
