@@ -55,20 +55,22 @@ enum Command {
 
 fn main() -> ExitCode {
     startup::keep_freed_memory();
-    let cli = startup::parse_from(std::env::args_os().collect());
     // The command runs on a thread of rayon's pool, not beside it: each parallel part is then
     // split from a worker that takes its share, instead of handed to the pool and waited for.
     // Its threads get the main thread's stack (8 MiB; rayon's default is 2), so that deep input
     // recursing in a parser fails the same way on either. (RAYON_NUM_THREADS still sets their
-    // number; building fails only if the pool exists, and then it is used as it is.)
+    // number; building fails only if the pool exists, and then it is used as it is.) The pool's
+    // threads set up their heaps while this one parses the command line; the command's job waits
+    // behind that.
     let _ = rayon::ThreadPoolBuilder::new()
         .stack_size(8 << 20)
         .build_global();
-    rayon::broadcast(|worker| {
+    rayon::spawn_broadcast(|worker| {
         if worker.index() < startup::HUGE_PAGE_HEAPS {
             startup::huge_pages_for_heap();
         }
     });
+    let cli = startup::parse_from(std::env::args_os().collect());
     let result = rayon::scope(|_| match cli.command {
         Command::Benchmark(args) => commands::benchmark::run(args),
         Command::Demo(args) => commands::demo::run(args),

@@ -106,6 +106,11 @@ pub fn huge_pages_for_heap() {
     drop(grow);
     let first_huge_page = Vec::<u8>::with_capacity((heap + HUGE).saturating_sub(start + 64));
     std::mem::forget(std::hint::black_box(first_huge_page));
+    // The next 2 MB page is faulted in and cleared now, beside the other threads' and the
+    // command line's parsing, not in the middle of the work.
+    let mut first_use = Vec::<u8>::with_capacity(4096);
+    first_use.push(1);
+    std::hint::black_box(&first_use);
 }
 
 #[cfg(not(all(target_os = "linux", target_env = "gnu")))]
