@@ -22,7 +22,7 @@ use nalgebra::DMatrix;
 
 use crate::measure::problem::Problem;
 use crate::model::{FreeSet, LINK_PARAMS};
-use crate::solve::diagnostics::{InlierFit, Residuals};
+use crate::solve::diagnostics::{InlierFit, ResidualStats, Residuals};
 use crate::solve::experiment::{ExperimentLimits, experiment_limits};
 use crate::solve::loss::Loss;
 use crate::solve::normal::{
@@ -273,7 +273,7 @@ fn calibrate_on_pool(
     } else {
         last_factor
     };
-    // The ranks at the solution beside its residual statistics.
+    // The ranks at the solution beside its residuals' statistics.
     let kept = ne.kept.take();
     let (end_ranks, fit) = rayon::join(
         || {
@@ -294,26 +294,28 @@ fn calibrate_on_pool(
         0.0
     };
     let undetermined = free_idx.len().saturating_sub(rank);
-    // The residual statistics and, for a robust loss, the fit of its inliers (a robust fit is
-    // judged on the readings it treats as Gaussian); the rows kept for the report.
+    // For a robust loss, the fit of its inliers (a robust fit is judged on the readings it
+    // treats as Gaussian); the rows kept for the report.
     let (residuals, inlier, at_solution) = match fit {
-        Some((r, bar_jacobian_sums)) => {
+        Some(Fit {
+            residuals,
+            statistics,
+            bar_jacobian_sums,
+        }) => {
             let inlier = match loss {
-                Loss::Huber { scale } | Loss::Cauchy { scale } => Some(r.inlier_fit(scale, rank)),
+                Loss::Huber { scale } | Loss::Cauchy { scale } => {
+                    Some(residuals.inlier_fit(scale, rank))
+                }
                 Loss::Squared => None,
             };
             let kept = KeptRows {
-                weighted_residuals: Vec::new(),
+                weighted_residuals: residuals.into_weighted(),
                 bar_jacobian_sums,
             };
-            (r.statistics(), inlier, Some((r, kept)))
+            (statistics, inlier, Some(kept))
         }
         None => (Vec::new(), None, None),
     };
-    let at_solution = at_solution.map(|(r, kept)| KeptRows {
-        weighted_residuals: r.into_weighted(),
-        ..kept
-    });
     let (usable, usable_reason) = verdict(&Verdict {
         options,
         finite,
@@ -361,23 +363,36 @@ fn calibrate_on_pool(
     })
 }
 
+/// The residuals at the solution and their statistics.
+struct Fit<'a> {
+    residuals: Residuals<'a>,
+    statistics: Vec<ResidualStats>,
+    /// The bar sums the last pass kept.
+    bar_jacobian_sums: Option<Vec<f64>>,
+}
+
 /// The residuals at the solution `p` (what the last pass there kept, else one residual pass)
-/// and the bar sums that pass kept; `None` when the solution is not finite.
+/// and their statistics; `None` when the solution is not finite.
 fn fit_residuals<'a>(
     problem: &'a Problem<'a>,
     p: &[f64],
     finite: bool,
     kept: Option<KeptRows>,
-) -> Option<(Residuals<'a>, Option<Vec<f64>>)> {
+) -> Option<Fit<'a>> {
     if !finite {
         return None;
     }
-    Some(match kept {
+    let (residuals, bar_jacobian_sums) = match kept {
         Some(k) => (
             Residuals::from_weighted(problem, k.weighted_residuals),
             k.bar_jacobian_sums,
         ),
         None => (Residuals::at(problem, p), None),
+    };
+    Some(Fit {
+        statistics: residuals.statistics(),
+        residuals,
+        bar_jacobian_sums,
     })
 }
 
