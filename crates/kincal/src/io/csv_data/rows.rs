@@ -178,6 +178,9 @@ pub(super) struct Rows<'a> {
     revolute: Vec<usize>,
     duplicates: Duplicates,
     pub units: UnitEvidence,
+    /// Per bar, the outside-travel warning's text after the length (made at its first use: a
+    /// random-pose file warns on every row).
+    travel_text: Vec<Option<String>>,
 }
 
 impl<'a> Rows<'a> {
@@ -198,6 +201,7 @@ impl<'a> Rows<'a> {
                 .collect(),
             duplicates: Duplicates::default(),
             units: UnitEvidence::new(model),
+            travel_text: vec![None; fixture.bars.len()],
         }
     }
 
@@ -232,17 +236,23 @@ impl<'a> Rows<'a> {
             Observation::BallBar { bar, length_mm, .. } => {
                 let b = &fixture.bars[bar];
                 if !b.in_travel(length_mm) {
+                    let text = &mut self.travel_text[bar];
                     ctx.warn(
                         WarningKind::OutsideTravel,
                         line,
                         layout.name_of(Col::Length),
                         || {
-                            format!(
-                                "{length_mm} mm is outside the travel of bar {} ({}..{} mm)",
-                                b.name,
-                                b.min_length_mm(),
-                                b.max_length_mm()
-                            )
+                            let rest = text.get_or_insert_with(|| {
+                                format!(
+                                    " mm is outside the travel of bar {} ({}..{} mm)",
+                                    b.name,
+                                    b.min_length_mm(),
+                                    b.max_length_mm()
+                                )
+                            });
+                            let mut message = length_mm.to_string();
+                            message.push_str(rest);
+                            message
                         },
                     );
                 }
