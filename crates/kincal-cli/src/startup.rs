@@ -70,9 +70,9 @@ pub fn keep_freed_memory() {
 #[cfg(not(all(target_os = "linux", target_env = "gnu")))]
 pub fn keep_freed_memory() {}
 
-/// Pool threads whose heaps take huge pages: each heap so advised holds 2 MB once its thread
-/// allocates past its first 2 MB, so a many-core machine's further threads (each with a smaller
-/// share of the work) keep 4 kB pages.
+/// Pool threads whose heaps take huge pages: each heap so advised holds a 2 MB page from the
+/// start (taken while the command line is parsed), so a many-core machine's further threads
+/// (each with a smaller share of the work) keep 4 kB pages.
 pub const HUGE_PAGE_HEAPS: usize = 16;
 
 /// Lets the calling thread's glibc heap take its fresh memory in 2 MB pages (the kernel's
