@@ -60,16 +60,11 @@ fn main() -> ExitCode {
     // Its threads get the main thread's stack (8 MiB; rayon's default is 2), so that deep input
     // recursing in a parser fails the same way on either. (RAYON_NUM_THREADS still sets their
     // number; building fails only if the pool exists, and then it is used as it is.) The pool's
-    // threads set up their heaps while this one parses the command line; the command's job waits
-    // behind that.
+    // threads set up their heaps while this one parses the command line.
     let _ = rayon::ThreadPoolBuilder::new()
         .stack_size(8 << 20)
         .build_global();
-    rayon::spawn_broadcast(|worker| {
-        if worker.index() < startup::HUGE_PAGE_HEAPS {
-            startup::huge_pages_for_heap();
-        }
-    });
+    startup::huge_pages_for_pool_heaps();
     let cli = startup::parse_from(std::env::args_os().collect());
     let result = rayon::scope(|_| match cli.command {
         Command::Benchmark(args) => commands::benchmark::run(args),

@@ -73,7 +73,17 @@ pub fn keep_freed_memory() {}
 /// Pool threads whose heaps take huge pages: each heap so advised holds a 2 MB page from the
 /// start (taken while the command line is parsed), so a many-core machine's further threads
 /// (each with a smaller share of the work) keep 4 kB pages.
-pub const HUGE_PAGE_HEAPS: usize = 16;
+const HUGE_PAGE_HEAPS: usize = 16;
+
+/// [`huge_pages_for_heap`] on the global pool's first [`HUGE_PAGE_HEAPS`] threads, not waited
+/// for: they do it while the caller goes on.
+pub fn huge_pages_for_pool_heaps() {
+    rayon::spawn_broadcast(|worker| {
+        if worker.index() < HUGE_PAGE_HEAPS {
+            huge_pages_for_heap();
+        }
+    });
+}
 
 /// Lets the calling thread's glibc heap take its fresh memory in 2 MB pages (the kernel's
 /// transparent huge pages, here only for memory advised so): one fault and one clearing per

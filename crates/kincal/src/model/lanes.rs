@@ -94,6 +94,12 @@ pub fn add3(a: &V4, b: &V4) -> V4 {
     [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
 }
 
+/// nalgebra's `v * s`: every component times `s`.
+#[inline(always)]
+fn scale3(v: &V4, s: F4) -> V4 {
+    [v[0] * s, v[1] * s, v[2] * s]
+}
+
 /// `a - b` component by component.
 #[inline(always)]
 pub fn sub3(a: &V4, b: &V4) -> V4 {
@@ -242,7 +248,7 @@ pub fn forward_kinematics_lanes(chain: &Chain, frames: &mut LaneFrames, q: [&[f6
         let axis = [rot[0][2], rot[1][2], rot[2][2]];
         frames.joint_axis[l] = axis;
         if kind == JointKind::Prismatic {
-            pos = add3(&pos, &[axis[0] * value, axis[1] * value, axis[2] * value]);
+            pos = add3(&pos, &scale3(&axis, value));
         }
     }
     frames.rotation = rot;
@@ -346,7 +352,6 @@ pub fn point_jacobian_lanes(
     assert_eq!(jacobian.len(), chain.n_params(), "jacobian length");
     let stride = crate::model::LINK_PARAMS + 2;
     let deg = F4::splat(DEG);
-    let scale = |v: &V4, s: F4| [v[0] * s, v[1] * s, v[2] * s];
     for l in 0..=n {
         let base = &frames.link_base_rotation[l];
         let columns = &mut jacobian[stride * l..];
@@ -357,18 +362,18 @@ pub fn point_jacobian_lanes(
         let lever = sub3(point_world_mm, &frames.link_origin_mm[l]);
         for (c, axis) in chain.link_angle_axes(l).iter().enumerate() {
             let turned = rotate_point(base, &splat_vector(axis));
-            columns[3 + c] = scale(&cross3(&turned, &lever), deg);
+            columns[3 + c] = scale3(&cross3(&turned, &lever), deg);
         }
         if l == n {
             break;
         }
         let axis = &frames.joint_axis[l];
         let d_value = match chain.joint_kind(l) {
-            JointKind::Revolute => scale(&cross3(axis, &lever), deg),
+            JointKind::Revolute => scale3(&cross3(axis, &lever), deg),
             JointKind::Prismatic => *axis,
         };
         columns[6] = d_value;
-        columns[7] = scale(&d_value, frames.q[l]);
+        columns[7] = scale3(&d_value, frames.q[l]);
     }
     for k in 0..LANES {
         mimic_chain_rule(

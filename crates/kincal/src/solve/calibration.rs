@@ -360,42 +360,32 @@ impl SolvedWorkflow<'_> {
     /// Every figure of the report: residuals before and after, the covariance, the predicted
     /// accuracy (which may make the result not usable) and the parameter table.
     pub fn report(
-        self,
+        mut self,
         progress: &(dyn Fn(Progress) + Sync),
     ) -> Result<CalibrationReport, WorkflowError> {
-        let SolvedWorkflow {
-            problem,
-            options,
-            initial,
-            unexcited_joints,
-            free,
-            identifiability,
-            before_kept,
-            mut summary,
-            mut clock,
-            mut times,
-        } = self;
+        let (problem, options) = (self.problem, self.options);
         let threshold = options.outlier_threshold_sigma;
         let unknowns = problem.unknowns();
         progress(Progress::Report);
-        let before = match before_kept {
+        let before = match self.before_kept {
             Some(k) => Residuals::from_weighted(problem, k.weighted_residuals),
-            None => Residuals::at(problem, &initial),
+            None => Residuals::at(problem, &self.initial),
         };
-        let (after, bar_jacobian_sums) = match summary.at_solution.take() {
+        let (after, bar_jacobian_sums) = match self.summary.at_solution.take() {
             Some(k) => (
                 Residuals::from_weighted(problem, k.weighted_residuals),
                 k.bar_jacobian_sums,
             ),
-            None => (Residuals::at(problem, &summary.params), None),
+            None => (Residuals::at(problem, &self.summary.params), None),
         };
-        times.report_s = clock.lap();
+        self.times.report_s = self.clock.lap();
         // The covariance beside the residual figures that do without it.
         let ((unc, uncertainty_s), plain) = rayon::join(
             || {
-                let clock = StageClock::start();
-                let unc = uncertainty::summary_uncertainty(problem, &summary, &options.uncertainty);
-                (unc, clock.total())
+                let own = StageClock::start();
+                let unc =
+                    uncertainty::summary_uncertainty(problem, &self.summary, &options.uncertainty);
+                (unc, own.total())
             },
             || PlainFigures {
                 before: before.statistics(),
@@ -405,9 +395,9 @@ impl SolvedWorkflow<'_> {
             },
         );
         // The stages add up to the total: the figures beside it count as the report's.
-        let joined_s = clock.lap();
-        times.uncertainty_s = uncertainty_s.min(joined_s);
-        times.report_s += joined_s - times.uncertainty_s;
+        let joined_s = self.clock.lap();
+        self.times.uncertainty_s = uncertainty_s.min(joined_s);
+        self.times.report_s += joined_s - self.times.uncertainty_s;
         let (unc, uncertainty_error) = match unc {
             Ok(u) => (Some(u), None),
             Err(e) => (None, Some(e.to_string())),
@@ -417,13 +407,13 @@ impl SolvedWorkflow<'_> {
             (predicted_accuracy, predicted_at_readings, predicted_workspace),
             (outliers, systematic),
         ) = rayon::join(
-            || predictions(problem, &summary.params, unc.as_ref()),
+            || predictions(problem, &self.summary.params, unc.as_ref()),
             || {
                 (
                     outliers_both_ways(&after, threshold, unc.as_ref()),
                     systematic_residuals_from(
                         &after,
-                        &summary.params,
+                        &self.summary.params,
                         unc.as_ref(),
                         bar_jacobian_sums.as_deref(),
                     ),
@@ -437,23 +427,23 @@ impl SolvedWorkflow<'_> {
             point_errors_after,
             groups,
         } = plain;
-        let gauge = identifiability.as_ref().and_then(|i| i.gauge.as_ref());
+        let gauge = self.identifiability.as_ref().and_then(|i| i.gauge.as_ref());
         judge_prediction(
-            &mut summary,
+            &mut self.summary,
             predicted_workspace.as_ref(),
             options.max_predicted_error_mm,
             gauge,
         );
-        let parameters = parameter_rows(problem, &summary, unc.as_ref(), &initial);
+        let parameters = parameter_rows(problem, &self.summary, unc.as_ref(), &self.initial);
         let (station_readings, sockets_before, sockets_after) =
-            station_figures(problem, &summary.params)?;
-        note_unexcited_joints(&mut summary, &unknowns, &unexcited_joints);
-        summary.at_solution = Some(KeptRows {
+            station_figures(problem, &self.summary.params)?;
+        note_unexcited_joints(&mut self.summary, &unknowns, &self.unexcited_joints);
+        self.summary.at_solution = Some(KeptRows {
             weighted_residuals: after.into_weighted(),
             bar_jacobian_sums,
         });
         Ok(CalibrationReport {
-            unexcited_joints,
+            unexcited_joints: self.unexcited_joints,
             systematic,
             station_readings,
             sockets_before,
@@ -461,10 +451,10 @@ impl SolvedWorkflow<'_> {
             model_name: problem.model.name().to_string(),
             n_readings: problem.data.len(),
             held_fixed_by: options.choice,
-            held_fixed: unknowns.fixed_names(&free),
-            identifiability,
+            held_fixed: unknowns.fixed_names(&self.free),
+            identifiability: self.identifiability,
             residuals_before,
-            summary,
+            summary: self.summary,
             parameters,
             uncertainty: unc,
             uncertainty_error,
@@ -481,9 +471,9 @@ impl SolvedWorkflow<'_> {
             predicted_at_readings,
             predicted_workspace,
             stage_times_s: StageTimes {
-                report_s: times.report_s + clock.lap(),
-                total_s: clock.total(),
-                ..times
+                report_s: self.times.report_s + self.clock.lap(),
+                total_s: self.clock.total(),
+                ..self.times
             },
         })
     }

@@ -93,6 +93,8 @@ impl Uncertainty {
             .then(|| self.covariance.clone().cholesky())
             .flatten()
             .map(|c| c.l().clone_owned());
+        // Each free unknown's variance alone, for its share.
+        let variances: Vec<f64> = (0..nf).map(|c| self.covariance[(c, c)].max(0.0)).collect();
         // Fixed chunks, summed in chunk order: the same bits for any number of threads.
         let chunks: Vec<(Vec<PredictedSite>, Vec<f64>)> = configurations
             .par_chunks(SITE_CHUNK)
@@ -150,8 +152,6 @@ impl Uncertainty {
                     }
                 }
                 // Each free unknown's own variance, site by site.
-                let variances: Vec<f64> =
-                    (0..nf).map(|c| self.covariance[(c, c)].max(0.0)).collect();
                 let mut share = vec![0.0; nf];
                 let j = jacobian.as_slice();
                 for s in 0..chunk.len() {

@@ -294,28 +294,8 @@ fn calibrate_on_pool(
         0.0
     };
     let undetermined = free_idx.len().saturating_sub(rank);
-    // For a robust loss, the fit of its inliers (a robust fit is judged on the readings it
-    // treats as Gaussian); the rows kept for the report.
-    let (residuals, inlier, at_solution) = match fit {
-        Some(Fit {
-            residuals,
-            statistics,
-            bar_jacobian_sums,
-        }) => {
-            let inlier = match loss {
-                Loss::Huber { scale } | Loss::Cauchy { scale } => {
-                    Some(residuals.inlier_fit(scale, rank))
-                }
-                Loss::Squared => None,
-            };
-            let kept = KeptRows {
-                weighted_residuals: residuals.into_weighted(),
-                bar_jacobian_sums,
-            };
-            (statistics, inlier, Some(kept))
-        }
-        None => (Vec::new(), None, None),
-    };
+    let (residuals, inlier, at_solution) =
+        fit.map_or((Vec::new(), None, None), |f| f.finish(&loss, rank));
     let (usable, usable_reason) = verdict(&Verdict {
         options,
         finite,
@@ -369,6 +349,29 @@ struct Fit<'a> {
     statistics: Vec<ResidualStats>,
     /// The bar sums the last pass kept.
     bar_jacobian_sums: Option<Vec<f64>>,
+}
+
+impl Fit<'_> {
+    /// The statistics, for a robust loss the fit of its inliers (a robust fit is judged on the
+    /// readings it treats as Gaussian) with the free set's `rank`, and the rows kept for the
+    /// report.
+    fn finish(
+        self,
+        loss: &Loss,
+        rank: usize,
+    ) -> (Vec<ResidualStats>, Option<InlierFit>, Option<KeptRows>) {
+        let inlier = match *loss {
+            Loss::Huber { scale } | Loss::Cauchy { scale } => {
+                Some(self.residuals.inlier_fit(scale, rank))
+            }
+            Loss::Squared => None,
+        };
+        let kept = KeptRows {
+            weighted_residuals: self.residuals.into_weighted(),
+            bar_jacobian_sums: self.bar_jacobian_sums,
+        };
+        (self.statistics, inlier, Some(kept))
+    }
 }
 
 /// The residuals at the solution `p` (what the last pass there kept, else one residual pass)
