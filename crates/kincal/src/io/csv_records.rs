@@ -45,11 +45,8 @@ impl<R: Read> Lines<'_, R> {
     /// The next line without its line end, as its 1-based number and its range in `text`;
     /// `None` at the end.
     fn next_line(&mut self) -> Result<Option<(usize, usize, usize)>, IoError> {
-        while self.pos >= self.text.len() {
-            if self.eof && self.raw.is_empty() {
-                return Ok(None);
-            }
-            self.refill()?;
+        if !self.fill()? {
+            return Ok(None);
         }
         let rest = &self.text.as_bytes()[self.pos..];
         let len = rest.iter().position(|&b| b == b'\n').unwrap_or(rest.len());
@@ -61,6 +58,17 @@ impl<R: Read> Lines<'_, R> {
         let number = self.line;
         self.line += 1;
         Ok(Some((number, start, end)))
+    }
+
+    /// Reads on until a line is left in `text`; `false` at the end.
+    fn fill(&mut self) -> Result<bool, IoError> {
+        while self.pos >= self.text.len() {
+            if self.eof && self.raw.is_empty() {
+                return Ok(false);
+            }
+            self.refill()?;
+        }
+        Ok(true)
     }
 
     /// Reads the next block and validates its whole lines into `text`. The block's bytes become
@@ -275,11 +283,8 @@ impl<'p, R: Read> Records<'p, R> {
     /// caller reads on record by record).
     pub fn take_block(&mut self) -> Result<Option<(String, usize)>, IoError> {
         let lines = &mut self.lines;
-        while lines.pos >= lines.text.len() {
-            if lines.eof && lines.raw.is_empty() {
-                return Ok(None);
-            }
-            lines.refill()?;
+        if !lines.fill()? {
+            return Ok(None);
         }
         let rest = &lines.text[lines.pos..];
         if rest.contains('"') {
@@ -303,6 +308,28 @@ impl<'p, R: Read> Records<'p, R> {
         if self.lines.spare.len() < 2 {
             self.lines.spare.push(text.into_bytes());
         }
+    }
+
+    /// The text from the next line's start to the end of its block (whole lines), and the line's
+    /// number, for a caller that reads the line in place and then moves past it
+    /// ([`Records::skip_line`]) or leaves it to [`Records::next_record`]; `None` at the end.
+    #[inline]
+    pub fn peek_line(&mut self) -> Result<Option<(usize, &[u8])>, IoError> {
+        let lines = &mut self.lines;
+        if !lines.fill()? {
+            return Ok(None);
+        }
+        Ok(Some((lines.line, &lines.text.as_bytes()[lines.pos..])))
+    }
+
+    /// Moves past the line seen by [`Records::peek_line`], whose line end (`\n`, or the `\r` of
+    /// `\r\n`) is `len` bytes after its start.
+    #[inline]
+    pub fn skip_line(&mut self, len: usize) {
+        let lines = &mut self.lines;
+        let cr = usize::from(lines.text.as_bytes()[lines.pos + len] == b'\r');
+        lines.pos += len + cr + 1;
+        lines.line += 1;
     }
 
     /// The next record with a non-blank field; `None` at the end.

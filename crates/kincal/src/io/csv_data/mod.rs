@@ -155,12 +155,7 @@ fn read_dataset<R: std::io::Read + Send>(
     } else {
         Some(implied_kind(&ctx, header_line, &layout)?)
     };
-    let parser = RowParser {
-        layout: &layout,
-        fixed_kind,
-        fixture,
-        header_line,
-    };
+    let parser = RowParser::new(&layout, fixed_kind, fixture, header_line);
     let mut rows = Rows::new(&layout, model, fixture);
     rows.data.reserve(size / (first.bytes() + 1) + 1);
     rows.read(&parser, &mut ctx, &first)?;
@@ -169,7 +164,16 @@ fn read_dataset<R: std::io::Read + Send>(
     if options.parallel && size >= PARALLEL_BYTES {
         read_blocks(&mut records, &parser, &mut rows, &mut ctx, path)?;
     }
-    while let Some(record) = records.next_record()? {
+    // Rows read in place when they can be; any other, and every error, record by record.
+    while let Some((line, text)) = records.peek_line()? {
+        if let Some((parsed, len)) = parser.parse_plain(line, text, &mut rows.q) {
+            records.skip_line(len);
+            rows.accept(&mut ctx, &parsed, "", std::iter::empty());
+            continue;
+        }
+        let Some(record) = records.next_record()? else {
+            break;
+        };
         rows.read(&parser, &mut ctx, &record)?;
     }
     let Rows {

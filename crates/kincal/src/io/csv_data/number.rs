@@ -97,6 +97,21 @@ fn leading_digits(w: u64, n: u32) -> u64 {
 /// also when it is beyond `max_abs`; then `parse_decimal` or `str::parse` reads it.
 #[inline]
 pub(super) fn parse_short_decimal(window: &[u8], len: usize, max_abs: u64) -> Option<f64> {
+    short_decimal(window, Some(len), max_abs).map(|(v, _)| v)
+}
+
+/// The decimal at the start of `window` read as [`parse_short_decimal`] reads a cell, the cell
+/// being its digits (and point): the value and the cell's length, for a caller that checks the
+/// separator after it.
+#[inline]
+pub(super) fn parse_short_decimal_end(window: &[u8], max_abs: u64) -> Option<(f64, usize)> {
+    short_decimal(window, None, max_abs)
+}
+
+/// [`parse_short_decimal`] on a cell of `len` bytes, or (`None`) on the decimal the window
+/// starts with; the value and the cell's length.
+#[inline(always)]
+fn short_decimal(window: &[u8], len: Option<usize>, max_abs: u64) -> Option<(f64, usize)> {
     let word = |at: usize| -> Option<u64> {
         Some(u64::from_le_bytes(window.get(at..at + 8)?.try_into().ok()?))
     };
@@ -109,9 +124,12 @@ pub(super) fn parse_short_decimal(window: &[u8], len: usize, max_abs: u64) -> Op
     }
     let point = start + int_digits as usize;
     let int = leading_digits(w, int_digits);
-    let (m, decimals) = if point == len {
-        (int, 0)
-    } else if window[point] == b'.' {
+    let (m, decimals, end) = if len == Some(point) || window[point] != b'.' {
+        if len.is_some_and(|l| l != point) {
+            return None;
+        }
+        (int, 0, point)
+    } else {
         let f = word(point + 1)?;
         let first = non_digits(f).trailing_zeros() / 8;
         let (frac, decimals) = if first < 8 {
@@ -126,18 +144,31 @@ pub(super) fn parse_short_decimal(window: &[u8], len: usize, max_abs: u64) -> Op
             let high = leading_digits(f, 8) * POW10_INT[more as usize];
             (high + leading_digits(g, more), 8 + more as usize)
         };
-        if point + 1 + decimals != len || int_digits as usize + decimals > 19 {
+        if len.is_some_and(|l| l != point + 1 + decimals) || int_digits as usize + decimals > 19 {
             return None;
         }
         // At most 19 digits: no overflow.
-        (int * POW10_INT[decimals] + frac, decimals)
-    } else {
-        return None;
+        (
+            int * POW10_INT[decimals] + frac,
+            decimals,
+            point + 1 + decimals,
+        )
     };
     if int_digits as usize + decimals == 0 || m > max_abs.saturating_mul(POW10_INT[decimals]) {
         return None;
     }
-    Some(decimal(m, decimals, negative))
+    Some((decimal(m, decimals, negative), end))
+}
+
+/// The whole number of 1 to 7 digits at the start of `window` (which has 8 bytes or more) and
+/// its length; `None` otherwise.
+#[inline]
+pub(super) fn parse_short_digits(window: &[u8]) -> Option<(u64, usize)> {
+    let w = u64::from_le_bytes(window.get(..8)?.try_into().ok()?);
+    let n = non_digits(w).trailing_zeros() / 8;
+    (1..8)
+        .contains(&n)
+        .then(|| (leading_digits(w, n), n as usize))
 }
 
 /// `m / 10^decimals`, correctly rounded, negated when `negative`.
@@ -215,6 +246,14 @@ mod tests {
             if let Some(v) = parse_short_decimal(window.as_bytes(), text.len(), 1_000_000_000) {
                 assert_eq!(Some(v.to_bits()), want, "{text:?} then {after:?}");
                 assert!(v.abs() <= 1e9, "{text:?}");
+            }
+            // Read up to where the number ends: the value of that prefix.
+            if let Some((v, end)) = parse_short_decimal_end(window.as_bytes(), 1_000_000_000) {
+                let prefix = window[..end].parse::<f64>().ok().map(f64::to_bits);
+                assert_eq!(Some(v.to_bits()), prefix, "{text:?} then {after:?}: {end}");
+                if end == text.len() {
+                    assert_eq!(Some(v.to_bits()), want, "{text:?} then {after:?}");
+                }
             }
         }
         match parse_decimal(text.as_bytes()) {

@@ -7,10 +7,11 @@ use super::cells::{parse_id, parse_kind, parse_num, parse_u64, resolve_bar, trim
 use super::columns::{Col, col_label, kind_word, required};
 use super::duplicates::{Duplicates, key_of};
 use super::header::Layout;
+use super::number::{parse_short_decimal_end, parse_short_digits};
 use super::report::Ctx;
 use super::units::UnitEvidence;
 use crate::io::csv_records::Record;
-use crate::io::{IoError, IoErrorKind, WarningKind};
+use crate::io::{IoError, IoErrorKind, MAX_ABS_VALUE, WarningKind};
 use crate::measure::fixture::Fixture;
 use crate::measure::measurement::{Dataset, Observation, ObservationKind, Reading};
 use crate::model::{JointKind, Model};
@@ -32,9 +33,155 @@ pub(super) struct RowParser<'a> {
     pub fixed_kind: Option<ObservationKind>,
     pub fixture: &'a Fixture,
     pub header_line: usize,
+    /// The columns, when every row is a ball-bar reading that [`RowParser::parse_plain`] can
+    /// read in place.
+    plain: Option<Vec<Plain>>,
 }
 
-impl RowParser<'_> {
+/// A column of a file of ball-bar readings alone, as [`RowParser::parse_plain`] reads it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Plain {
+    Pose,
+    Chuck,
+    Sphere,
+    Bar,
+    Joint(usize),
+    Length,
+}
+
+impl<'a> RowParser<'a> {
+    pub fn new(
+        layout: &'a Layout,
+        fixed_kind: Option<ObservationKind>,
+        fixture: &'a Fixture,
+        header_line: usize,
+    ) -> Self {
+        let mut parser = RowParser {
+            layout,
+            fixed_kind,
+            fixture,
+            header_line,
+            plain: None,
+        };
+        parser.plain = parser.plain_columns();
+        parser
+    }
+
+    /// The columns of a file whose rows are all ball-bar readings (no kind, station or extra
+    /// column; a fixture with bars), each one a pose, id, bar, joint or length.
+    fn plain_columns(&self) -> Option<Vec<Plain>> {
+        let layout = self.layout;
+        let ballbar = self.fixed_kind == Some(ObservationKind::BallBar);
+        let needed = [Col::Chuck, Col::Sphere, Col::Length];
+        if !ballbar
+            || self.fixture.bars.is_empty()
+            || !layout.extras.is_empty()
+            || !needed.iter().all(|&c| layout.has(c))
+        {
+            return None;
+        }
+        let known = [
+            (Col::Pose, Plain::Pose),
+            (Col::Chuck, Plain::Chuck),
+            (Col::Sphere, Plain::Sphere),
+            (Col::Bar, Plain::Bar),
+            (Col::Length, Plain::Length),
+        ];
+        (0..layout.n_cols)
+            .map(|c| match layout.joints.iter().position(|&jc| jc == c) {
+                Some(j) => Some(Plain::Joint(j)),
+                None => known
+                    .iter()
+                    .find(|&&(col, _)| layout.col(col) == Some(c))
+                    .map(|&(_, p)| p),
+            })
+            .collect()
+    }
+
+    /// Data row `line` read in place from `text` (the row and the rest of its block), when the
+    /// file allows it and every cell is plain and valid: digits for ids, decimals that
+    /// [`super::number::parse_short_decimal`] reads, a bar's name or index, commas, a line end.
+    /// Returns the row as [`RowParser::parse`] reads it (its joint readings in `q`) and the
+    /// bytes before its line end; `None` for anything else (a comment, a blank, a quote, white
+    /// space, another form of number, an error), which `parse` then reads. Most rows need no
+    /// record of their cells.
+    #[inline]
+    pub fn parse_plain(&self, line: usize, text: &[u8], q: &mut [f64]) -> Option<(Parsed, usize)> {
+        let columns = self.plain.as_deref()?;
+        let fixture = self.fixture;
+        let id =
+            |v: u64, available: usize| (v >= 1 && v <= available as u64).then(|| v as usize - 1);
+        let (mut pose_id, mut chuck, mut sphere, mut bar, mut length_mm) = (None, 0, 0, 0, 0.0);
+        let mut at = 0;
+        for (k, &column) in columns.iter().enumerate() {
+            let cell = text.get(at..)?;
+            let len = match column {
+                Plain::Joint(j) => {
+                    let (v, n) = parse_short_decimal_end(cell, MAX_ABS_VALUE as u64)?;
+                    q[j] = v;
+                    n
+                }
+                Plain::Length => {
+                    let (v, n) = parse_short_decimal_end(cell, MAX_ABS_VALUE as u64)?;
+                    length_mm = v;
+                    n
+                }
+                Plain::Pose => {
+                    let (v, n) = parse_short_digits(cell)?;
+                    pose_id = Some(v);
+                    n
+                }
+                Plain::Chuck => {
+                    let (v, n) = parse_short_digits(cell)?;
+                    chuck = id(v, fixture.chucks_mm.len())?;
+                    n
+                }
+                Plain::Sphere => {
+                    let (v, n) = parse_short_digits(cell)?;
+                    sphere = id(v, fixture.spheres_mm.len())?;
+                    n
+                }
+                Plain::Bar => {
+                    let n = cell
+                        .iter()
+                        .position(|&b| matches!(b, b',' | b'\r' | b'\n' | b'"'))?;
+                    bar = resolve_bar(std::str::from_utf8(&cell[..n]).ok()?, fixture)?;
+                    n
+                }
+            };
+            at += len;
+            let end = *text.get(at)?;
+            if k + 1 < columns.len() {
+                if end != b',' {
+                    return None;
+                }
+                at += 1;
+            } else if !(end == b'\n' || (end == b'\r' && text.get(at + 1) == Some(&b'\n'))) {
+                return None;
+            }
+        }
+        // Not a length: `parse` words the error.
+        if length_mm <= 0.0 {
+            return None;
+        }
+        let observation = Observation::BallBar {
+            chuck,
+            sphere,
+            bar,
+            length_mm,
+        };
+        let kind = ObservationKind::BallBar;
+        Some((
+            Parsed {
+                line,
+                kind,
+                pose_id,
+                observation,
+            },
+            at,
+        ))
+    }
+
     /// The row's kind: the file's, or its `kind` cell (whose columns must be present).
     fn kind(&self, ctx: &Ctx, rec: &Record) -> Result<ObservationKind, IoError> {
         if let Some(k) = self.fixed_kind {
@@ -404,4 +551,133 @@ fn parse_bar<'r>(
             ),
         )
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use std::path::Path;
+
+    use rand::{RngExt, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    use super::super::header::{implied_kind, parse_header};
+    use super::*;
+    use crate::io::csv_records::Records;
+    use crate::samples::{paper_fixture, puma560};
+
+    /// A random data row for `header`'s columns, sometimes with a cell changed into one of the
+    /// forms the in-place reader must leave to `parse` (or read the same).
+    fn random_row(rng: &mut ChaCha8Rng, header: &[&str]) -> String {
+        let cells: Vec<String> = header
+            .iter()
+            .map(|&name| {
+                let plain = match name {
+                    "pose" => rng.random_range(0..2_000_000u32).to_string(),
+                    "chuck" | "sphere" => rng.random_range(1..=4u32).to_string(),
+                    "bar" => ["bar460", "1", "bar460", "2"][rng.random_range(0..4)].to_string(),
+                    "length_mm" => format!("{:?}", rng.random_range(300.0..2000.0f64)),
+                    "station" => "".to_string(),
+                    _ => {
+                        let digits = rng.random_range(0..6);
+                        format!("{:.digits$}", rng.random_range(-400.0..400.0f64))
+                    }
+                };
+                if !rng.random_bool(0.15) {
+                    return plain;
+                }
+                let odd = [
+                    "",
+                    " ",
+                    "+1.5",
+                    "1e2",
+                    "\"7\"",
+                    "0",
+                    "-0",
+                    "-3",
+                    "5.",
+                    ".5",
+                    "00012",
+                    "1 ",
+                    " 1",
+                    "12345678",
+                    "0.1234567890123456789",
+                    "1234567.1234567",
+                    "12345678.5",
+                    "bar9",
+                    "3",
+                    "x",
+                    "#",
+                    "1,",
+                    "1.2.3",
+                    "-",
+                    "inf",
+                    "NaN",
+                    "9999999999",
+                    "1000000000.5",
+                ];
+                if rng.random_bool(0.5) {
+                    odd[rng.random_range(0..odd.len())].to_string()
+                } else {
+                    format!("{plain}{}", odd[rng.random_range(0..odd.len())])
+                }
+            })
+            .collect();
+        let mut row = cells.join(",");
+        match rng.random_range(0..12) {
+            0 => row.push_str("\r\n"),
+            1 => row.push_str(",\n"),
+            2 => row.insert(0, '#'),
+            3 => {
+                row.pop();
+                row.push('\n');
+            }
+            _ => row.push('\n'),
+        }
+        row
+    }
+
+    #[test]
+    fn a_row_read_in_place_is_the_row_parse_reads() {
+        let (model, fixture) = (puma560(), paper_fixture());
+        let path = Path::new("t.csv");
+        let ctx = Ctx::new(path);
+        let joints = ["q1_deg", "q2_deg", "q3_deg", "q4_deg", "q5_deg", "q6_deg"];
+        let mut writer = vec!["pose", "chuck", "sphere", "bar"];
+        writer.extend(joints);
+        writer.push("length_mm");
+        let mut shuffled = vec!["length_mm", "sphere"];
+        shuffled.extend(joints.iter().rev());
+        shuffled.push("chuck");
+        let mut station = writer.clone();
+        station.push("station");
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let mut in_place = 0;
+        for (header, plain) in [(&writer, true), (&shuffled, true), (&station, false)] {
+            let header_text = format!("{}\n", header.join(","));
+            let mut records = Records::over_text(&header_text, path, 1);
+            let header_record = records.next_record().unwrap().unwrap();
+            let layout = parse_header(&ctx, 1, &header_record, &model).unwrap();
+            let kind = Some(implied_kind(&ctx, 1, &layout).unwrap());
+            let parser = RowParser::new(&layout, kind, &fixture, 1);
+            assert_eq!(parser.plain.is_some(), plain, "{header:?}");
+            for _ in 0..4000 {
+                let row = random_row(&mut rng, header);
+                // The rest of the block after the row, as the reader sees it.
+                let text = format!("{row}{}", "1,2,3,4,5,6,7,8,9,10,11\n".repeat(2));
+                let (mut q_in_place, mut q) = (vec![7.0; 6], vec![0.0; 6]);
+                let Some((p, len)) = parser.parse_plain(5, text.as_bytes(), &mut q_in_place) else {
+                    continue;
+                };
+                in_place += 1;
+                let mut records = Records::over_text(&text, path, 5);
+                let record = records.next_record().unwrap().unwrap();
+                let want = parser.parse(&ctx, &record, &mut q).unwrap();
+                assert_eq!(format!("{p:?}"), format!("{want:?}"), "{row:?}");
+                let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&q_in_place), bits(&q), "{row:?}");
+                assert_eq!(len, row.trim_end_matches(['\r', '\n']).len(), "{row:?}");
+            }
+        }
+        assert!(in_place > 800, "only {in_place} rows read in place");
+    }
 }
