@@ -145,7 +145,12 @@ impl<'a> RowParser<'a> {
                     let n = cell
                         .iter()
                         .position(|&b| matches!(b, b',' | b'\r' | b'\n' | b'"'))?;
-                    bar = resolve_bar(std::str::from_utf8(&cell[..n]).ok()?, fixture)?;
+                    // A bar's name, as `resolve_bar` tries first, without a UTF-8 check.
+                    let name = &cell[..n];
+                    bar = match fixture.bars.iter().position(|b| b.name.as_bytes() == name) {
+                        Some(k) => k,
+                        None => resolve_bar(std::str::from_utf8(name).ok()?, fixture)?,
+                    };
                     n
                 }
             };
