@@ -110,7 +110,7 @@ impl StreamedQr {
         let ld = column_stride(m);
         let a = columns(&mut self.block, n, ld);
         match isa {
-            Isa::Baseline => qr_simd::transpose(rows, n, stride, ld, a),
+            Isa::Baseline => qr_simd::baseline_transpose(rows, n, stride, ld, a),
             // SAFETY: the kernel exists only where the CPU has AVX-512F.
             #[cfg(target_arch = "x86_64")]
             Isa::Avx512(kernel) => unsafe {

@@ -146,6 +146,20 @@ pub(super) fn transpose(rows: &[f64], n: usize, stride: usize, ld: usize, block:
 ))]
 pub(super) use avx2::Avx2 as Baseline;
 
+/// The build's own transpose into a block: in AVX2 registers where it targets them.
+#[cfg(all(
+    target_arch = "x86_64",
+    target_feature = "avx2",
+    target_feature = "fma"
+))]
+pub(super) use avx2::transpose as baseline_transpose;
+#[cfg(not(all(
+    target_arch = "x86_64",
+    target_feature = "avx2",
+    target_feature = "fma"
+)))]
+pub(super) use transpose as baseline_transpose;
+
 #[cfg(all(
     target_arch = "x86_64",
     target_feature = "avx2",
@@ -154,7 +168,8 @@ pub(super) use avx2::Avx2 as Baseline;
 pub(super) mod avx2 {
     use super::{CHAINS, Kernel};
     use std::arch::x86_64::{
-        __m256d, _mm256_fmadd_pd, _mm256_loadu_pd, _mm256_set1_pd, _mm256_storeu_pd,
+        __m256d, _mm256_fmadd_pd, _mm256_loadu_pd, _mm256_permute2f128_pd, _mm256_set1_pd,
+        _mm256_storeu_pd, _mm256_unpackhi_pd, _mm256_unpacklo_pd,
     };
 
     /// Four lanes; the build enables AVX2 and FMA.
@@ -184,6 +199,67 @@ pub(super) mod avx2 {
     fn splat(x: f64) -> __m256d {
         // SAFETY: the build enables AVX.
         unsafe { _mm256_set1_pd(x) }
+    }
+
+    /// [`super::transpose`] on tiles of 8 rows x 4 columns, each loaded as eight row pieces and
+    /// stored as four column pieces of 8 (a whole cache line each); the columns and rows past
+    /// whole tiles one by one.
+    pub(in crate::solve) fn transpose(
+        rows: &[f64],
+        n: usize,
+        stride: usize,
+        ld: usize,
+        block: &mut [f64],
+    ) {
+        let m = rows.len() / stride;
+        let whole = m / 8 * 8;
+        for i0 in (0..whole).step_by(8) {
+            let tile = &rows[i0 * stride..(i0 + 8) * stride];
+            let mut j0 = 0;
+            while j0 + 4 <= n {
+                let r: [__m256d; 8] = std::array::from_fn(|i| {
+                    load(tile[i * stride + j0..][..4].try_into().expect("four"))
+                });
+                let (top, bottom) = (transpose4(&r[..4]), transpose4(&r[4..]));
+                for j in 0..4 {
+                    let dst = &mut block[(j0 + j) * ld + i0..][..8];
+                    let (a, b) = dst.split_at_mut(4);
+                    store(a.try_into().expect("four"), top[j]);
+                    store(b.try_into().expect("four"), bottom[j]);
+                }
+                j0 += 4;
+            }
+            for j in j0..n {
+                for i in 0..8 {
+                    block[j * ld + i0 + i] = tile[i * stride + j];
+                }
+            }
+        }
+        super::transpose(&rows[whole * stride..], n, stride, ld, &mut block[whole..]);
+    }
+
+    /// Four rows (entries `j`) to four columns (entries `i`): pairs of rows interleaved, then
+    /// 128-bit halves gathered.
+    #[inline(always)]
+    fn transpose4(r: &[__m256d]) -> [__m256d; 4] {
+        // SAFETY: the build enables AVX.
+        unsafe {
+            // Rows 0, 1 at columns 0 and 2 / 1 and 3; rows 2, 3 likewise.
+            let (a, b) = (
+                _mm256_unpacklo_pd(r[0], r[1]),
+                _mm256_unpackhi_pd(r[0], r[1]),
+            );
+            let (c, d) = (
+                _mm256_unpacklo_pd(r[2], r[3]),
+                _mm256_unpackhi_pd(r[2], r[3]),
+            );
+            [
+                _mm256_permute2f128_pd::<0x20>(a, c),
+                _mm256_permute2f128_pd::<0x20>(b, d),
+                _mm256_permute2f128_pd::<0x31>(a, c),
+                _mm256_permute2f128_pd::<0x31>(b, d),
+            ]
+        }
     }
 
     impl Kernel<4> for Avx2 {
@@ -539,6 +615,19 @@ mod tests {
                     assert_eq!(plain[j * ld + i], rows[i * n + j]);
                 }
             }
+        }
+    }
+
+    /// The build's transpose against the plain one, whole tiles and part ones both ways.
+    #[test]
+    fn baseline_transpose_equals_the_plain_one() {
+        for (m, n) in [(37usize, 54), (16, 13), (5, 8), (3, 3), (9, 4)] {
+            let rows: Vec<f64> = (0..m * n).map(|x| x as f64).collect();
+            let ld = m.next_multiple_of(8) + 8;
+            let (mut fast, mut plain) = (vec![-1.0; n * ld], vec![-1.0; n * ld]);
+            baseline_transpose(&rows, n, n, ld, &mut fast);
+            transpose(&rows, n, n, ld, &mut plain);
+            assert_eq!(fast, plain, "{m} x {n}");
         }
     }
 
