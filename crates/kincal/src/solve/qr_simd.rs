@@ -138,6 +138,36 @@ pub(super) fn transpose(rows: &[f64], n: usize, stride: usize, ld: usize, block:
     }
 }
 
+/// [`transpose`] by tiles of 8 rows x `W` columns in registers: `tile(src, dst)` moves one, `src`
+/// being the text of its 8 rows from its first column (rows `stride` apart) and `dst` the block
+/// from its first column at its first row (columns `ld` apart). The columns and rows past whole
+/// tiles one by one.
+#[inline(always)]
+pub(super) fn transpose_by_tiles<const W: usize>(
+    rows: &[f64],
+    n: usize,
+    stride: usize,
+    ld: usize,
+    block: &mut [f64],
+    mut tile: impl FnMut(&[f64], &mut [f64]),
+) {
+    let whole = rows.len() / stride / 8 * 8;
+    for i0 in (0..whole).step_by(8) {
+        let src = &rows[i0 * stride..(i0 + 8) * stride];
+        let mut j0 = 0;
+        while j0 + W <= n {
+            tile(&src[j0..], &mut block[j0 * ld + i0..]);
+            j0 += W;
+        }
+        for j in j0..n {
+            for i in 0..8 {
+                block[j * ld + i0 + i] = src[i * stride + j];
+            }
+        }
+    }
+    transpose(&rows[whole * stride..], n, stride, ld, &mut block[whole..]);
+}
+
 /// The build's own vector loops: AVX2/FMA where it targets them, plain loops elsewhere.
 #[cfg(all(
     target_arch = "x86_64",
@@ -202,8 +232,7 @@ pub(super) mod avx2 {
     }
 
     /// [`super::transpose`] on tiles of 8 rows x 4 columns, each loaded as eight row pieces and
-    /// stored as four column pieces of 8 (a whole cache line each); the columns and rows past
-    /// whole tiles one by one.
+    /// stored as four column pieces of 8 (a whole cache line each).
     pub(in crate::solve) fn transpose(
         rows: &[f64],
         n: usize,
@@ -211,31 +240,16 @@ pub(super) mod avx2 {
         ld: usize,
         block: &mut [f64],
     ) {
-        let m = rows.len() / stride;
-        let whole = m / 8 * 8;
-        for i0 in (0..whole).step_by(8) {
-            let tile = &rows[i0 * stride..(i0 + 8) * stride];
-            let mut j0 = 0;
-            while j0 + 4 <= n {
-                let r: [__m256d; 8] = std::array::from_fn(|i| {
-                    load(tile[i * stride + j0..][..4].try_into().expect("four"))
-                });
-                let (top, bottom) = (transpose4(&r[..4]), transpose4(&r[4..]));
-                for j in 0..4 {
-                    let dst = &mut block[(j0 + j) * ld + i0..][..8];
-                    let (a, b) = dst.split_at_mut(4);
-                    store(a.try_into().expect("four"), top[j]);
-                    store(b.try_into().expect("four"), bottom[j]);
-                }
-                j0 += 4;
+        super::transpose_by_tiles::<4>(rows, n, stride, ld, block, |src, dst| {
+            let r: [__m256d; 8] =
+                std::array::from_fn(|i| load(src[i * stride..][..4].try_into().expect("four")));
+            let (top, bottom) = (transpose4(&r[..4]), transpose4(&r[4..]));
+            for j in 0..4 {
+                let (a, b) = dst[j * ld..][..8].split_at_mut(4);
+                store(a.try_into().expect("four"), top[j]);
+                store(b.try_into().expect("four"), bottom[j]);
             }
-            for j in j0..n {
-                for i in 0..8 {
-                    block[j * ld + i0 + i] = tile[i * stride + j];
-                }
-            }
-        }
-        super::transpose(&rows[whole * stride..], n, stride, ld, &mut block[whole..]);
+        });
     }
 
     /// Four rows (entries `j`) to four columns (entries `i`): pairs of rows interleaved, then
@@ -455,8 +469,7 @@ pub(super) mod avx512 {
     }
 
     /// [`super::transpose`] on 8 x 8 tiles, each
-    /// loaded as eight rows and stored as eight columns (whole cache lines both ways); the
-    /// columns and rows past whole tiles one by one.
+    /// loaded as eight rows and stored as eight columns (whole cache lines both ways).
     #[target_feature(enable = "avx512f")]
     pub(in crate::solve) fn transpose(
         k: Avx512,
@@ -466,28 +479,13 @@ pub(super) mod avx512 {
         ld: usize,
         block: &mut [f64],
     ) {
-        let m = rows.len() / stride;
-        let whole = m / 8 * 8;
-        for i0 in (0..whole).step_by(8) {
-            let tile = &rows[i0 * stride..(i0 + 8) * stride];
-            let mut j0 = 0;
-            while j0 + 8 <= n {
-                let r: [__m512d; 8] = std::array::from_fn(|i| {
-                    load(k, tile[i * stride + j0..][..8].try_into().expect("eight"))
-                });
-                for (j, c) in transpose8(r).into_iter().enumerate() {
-                    let dst = &mut block[(j0 + j) * ld + i0..][..8];
-                    store(k, dst.try_into().expect("eight"), c);
-                }
-                j0 += 8;
+        super::transpose_by_tiles::<8>(rows, n, stride, ld, block, |src, dst| {
+            let r: [__m512d; 8] =
+                std::array::from_fn(|i| load(k, src[i * stride..][..8].try_into().expect("eight")));
+            for (j, c) in transpose8(r).into_iter().enumerate() {
+                store(k, (&mut dst[j * ld..][..8]).try_into().expect("eight"), c);
             }
-            for j in j0..n {
-                for i in 0..8 {
-                    block[j * ld + i0 + i] = tile[i * stride + j];
-                }
-            }
-        }
-        super::transpose(&rows[whole * stride..], n, stride, ld, &mut block[whole..]);
+        });
     }
 
     /// Rows `r[i]` (entries `j`) to columns (entries `i`): pairs of rows interleaved, then
