@@ -96,7 +96,7 @@ pub fn huge_pages_for_pool_heaps() {
 /// touched in 4 kB pages, is left to a block never used, so the work's memory starts beyond
 /// it. Advice only: if the heap is not where this expects, nothing changes but the speed.
 #[cfg(all(target_os = "linux", target_env = "gnu"))]
-pub fn huge_pages_for_heap() {
+fn huge_pages_for_heap() {
     unsafe extern "C" {
         fn madvise(addr: *mut core::ffi::c_void, len: usize, advice: i32) -> i32;
     }
@@ -124,7 +124,7 @@ pub fn huge_pages_for_heap() {
 }
 
 #[cfg(not(all(target_os = "linux", target_env = "gnu")))]
-pub fn huge_pages_for_heap() {}
+fn huge_pages_for_heap() {}
 
 #[cfg(test)]
 mod tests {

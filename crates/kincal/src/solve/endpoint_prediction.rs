@@ -8,18 +8,17 @@
 //! (scaled) sigmas; systematic errors the model lacks (backlash, compliance, thermal drift) add
 //! to it.
 
+use std::array::from_fn;
+
 use nalgebra::{DMatrix, Vector3};
+use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::measure::measurement::Observation;
 use crate::measure::problem::Problem;
-use std::array::from_fn;
-
 use crate::model::lanes::{
     F4, LANES, LaneFrames, add3, forward_kinematics_lanes, point_jacobian_lanes, rotate_point,
 };
-use rayon::prelude::*;
-
 use crate::solve::uncertainty::{Uncertainty, UncertaintyError, check_configuration};
 
 /// At most this many configurations of a data set are propagated for its [`DataAccuracy`]; a
@@ -124,6 +123,7 @@ impl Uncertainty {
                         let j = jacobian.as_mut_slice();
                         for (c, &u) in free_idx.iter().enumerate() {
                             for r in 0..3 {
+                                // An unknown beyond the chain (a bar offset, a station frame) moves no point.
                                 j[c * rows + 3 * s + r] =
                                     if u < np { columns[u][r].0[k] } else { 0.0 };
                             }

@@ -601,7 +601,7 @@ impl Uncertainty {
 
     /// The free point Jacobian into `jf`, row-major (3 rows of the free unknowns
     /// `free_idx`), without allocating.
-    pub(crate) fn free_point_rows(
+    fn free_point_rows(
         &self,
         chain: &Chain,
         ws: &Workspace,

@@ -160,17 +160,14 @@ fn parse_block(
         out.cells.push((a, out.strings.len()));
     };
     loop {
-        match records.peek_line() {
-            Ok(Some((line, text))) => {
-                if let Some((parsed, len)) = parser.parse_plain(line, text, &mut q) {
-                    records.skip_line(len);
-                    out.rows.push(parsed);
-                    out.q.extend_from_slice(&q);
-                    cell(&mut out, "");
-                    continue;
-                }
+        match parser.next_plain(&mut records, &mut q) {
+            Ok(Some(parsed)) => {
+                out.rows.push(parsed);
+                out.q.extend_from_slice(&q);
+                cell(&mut out, "");
+                continue;
             }
-            Ok(None) => break,
+            Ok(None) => {}
             Err(e) => {
                 out.error = Some(e);
                 break;

@@ -131,15 +131,31 @@ pub(super) fn parse_id(
     what: &str,
 ) -> Result<usize, IoError> {
     let id = parse_u64(ctx, line, column, cell)?;
-    if id == 0 || id > available as u64 {
+    let Some(index) = id_index(id, available) else {
         return Err(ctx.err(
             IoErrorKind::UnknownId,
             line,
             Some(column),
             format!("{id} is not in the fixture, which has {available} {what} (ids are 1-based: 1..{available})"),
         ));
+    };
+    Ok(index)
+}
+
+/// The 0-based index of 1-based id `id` among `available`; `None` outside `1..=available`.
+#[inline]
+pub(super) fn id_index(id: u64, available: usize) -> Option<usize> {
+    (id >= 1 && id <= available as u64).then(|| id as usize - 1)
+}
+
+/// [`resolve_bar`] on a cell's bytes: a bar's name matched byte for byte first (no UTF-8 check
+/// for the usual cell), then as `resolve_bar` reads it.
+#[inline]
+pub(super) fn resolve_bar_bytes(cell: &[u8], fixture: &Fixture) -> Option<usize> {
+    match fixture.bars.iter().position(|b| b.name.as_bytes() == cell) {
+        Some(k) => Some(k),
+        None => resolve_bar(std::str::from_utf8(cell).ok()?, fixture),
     }
-    Ok(id as usize - 1)
 }
 
 /// A bar cell: a bar's name, else its 1-based index.

@@ -165,9 +165,8 @@ fn read_dataset<R: std::io::Read + Send>(
         read_blocks(&mut records, &parser, &mut rows, &mut ctx, path)?;
     }
     // Rows read in place when they can be; any other, and every error, record by record.
-    while let Some((line, text)) = records.peek_line()? {
-        if let Some((parsed, len)) = parser.parse_plain(line, text, &mut rows.q) {
-            records.skip_line(len);
+    loop {
+        if let Some(parsed) = parser.next_plain(&mut records, &mut rows.q)? {
             rows.accept(&mut ctx, &parsed, "", std::iter::empty());
             continue;
         }

@@ -3,14 +3,16 @@
 
 use nalgebra::Vector3;
 
-use super::cells::{parse_id, parse_kind, parse_num, parse_u64, resolve_bar, trim};
+use super::cells::{
+    id_index, parse_id, parse_kind, parse_num, parse_u64, resolve_bar, resolve_bar_bytes, trim,
+};
 use super::columns::{Col, col_label, kind_word, required};
 use super::duplicates::{Duplicates, key_of};
 use super::header::Layout;
 use super::number::{parse_short_decimal_end, parse_short_digits};
 use super::report::Ctx;
 use super::units::UnitEvidence;
-use crate::io::csv_records::Record;
+use crate::io::csv_records::{Record, Records};
 use crate::io::{IoError, IoErrorKind, MAX_ABS_VALUE, WarningKind};
 use crate::measure::fixture::Fixture;
 use crate::measure::measurement::{Dataset, Observation, ObservationKind, Reading};
@@ -109,8 +111,6 @@ impl<'a> RowParser<'a> {
     pub fn parse_plain(&self, line: usize, text: &[u8], q: &mut [f64]) -> Option<(Parsed, usize)> {
         let columns = self.plain.as_deref()?;
         let fixture = self.fixture;
-        let id =
-            |v: u64, available: usize| (v >= 1 && v <= available as u64).then(|| v as usize - 1);
         let (mut pose_id, mut chuck, mut sphere, mut bar, mut length_mm) = (None, 0, 0, 0, 0.0);
         let mut at = 0;
         for (k, &column) in columns.iter().enumerate() {
@@ -133,24 +133,19 @@ impl<'a> RowParser<'a> {
                 }
                 Plain::Chuck => {
                     let (v, n) = parse_short_digits(cell)?;
-                    chuck = id(v, fixture.chucks_mm.len())?;
+                    chuck = id_index(v, fixture.chucks_mm.len())?;
                     n
                 }
                 Plain::Sphere => {
                     let (v, n) = parse_short_digits(cell)?;
-                    sphere = id(v, fixture.spheres_mm.len())?;
+                    sphere = id_index(v, fixture.spheres_mm.len())?;
                     n
                 }
                 Plain::Bar => {
                     let n = cell
                         .iter()
                         .position(|&b| matches!(b, b',' | b'\r' | b'\n' | b'"'))?;
-                    // A bar's name, as `resolve_bar` tries first, without a UTF-8 check.
-                    let name = &cell[..n];
-                    bar = match fixture.bars.iter().position(|b| b.name.as_bytes() == name) {
-                        Some(k) => k,
-                        None => resolve_bar(std::str::from_utf8(name).ok()?, fixture)?,
-                    };
+                    bar = resolve_bar_bytes(&cell[..n], fixture)?;
                     n
                 }
             };
@@ -185,6 +180,24 @@ impl<'a> RowParser<'a> {
             },
             at,
         ))
+    }
+
+    /// The next row of `records` read in place ([`RowParser::parse_plain`], its joint readings in
+    /// `q`) and moved past; `None` at the end and when the next line is for
+    /// [`Records::next_record`].
+    #[inline]
+    pub fn next_plain<R: std::io::Read>(
+        &self,
+        records: &mut Records<'_, R>,
+        q: &mut [f64],
+    ) -> Result<Option<Parsed>, IoError> {
+        let Some((line, text)) = records.peek_line()? else {
+            return Ok(None);
+        };
+        Ok(self.parse_plain(line, text, q).map(|(parsed, len)| {
+            records.skip_line(len);
+            parsed
+        }))
     }
 
     /// The row's kind: the file's, or its `kind` cell (whose columns must be present).
