@@ -178,6 +178,29 @@ fn third_party_urdfs_identify_every_parameter_end_point_data_can() {
     assert!((l2[4] - 90.0).abs() < 1e-6, "UR5 L2 beta {}", l2[4]);
 }
 
+/// Published URDFs whose fixed joints carry a zero `<axis>` (Kinova's Jaco 2, the SO-101; see
+/// `tests/urdf.rs`): a perturbed copy of each is calibrated back to the noise floor.
+#[test]
+fn arms_with_zero_axes_on_fixed_joints_calibrate_to_the_noise_floor() {
+    for (model, want, seed) in [
+        (urdf("kinova.urdf", "base", "j2s6s200_end_effector"), 36, 11),
+        (
+            urdf("so101.urdf", "base_link", "gripper_frame_link"),
+            31,
+            12,
+        ),
+    ] {
+        assert_eq!(model.max_identifiable(), want, "{}", model.name());
+        let truth = perturb(&model, &ToleranceModel::default(), seed);
+        let data = ballbar_data(&truth, 90 * model.n_joints(), seed);
+        let f = fit(&model, &truth, &data, &CalibrationOptions::default());
+        let name = model.name();
+        assert_eq!(f.rank, want, "{name}");
+        assert!(f.summary.usable, "{name}: {}", f.summary.usable_reason);
+        assert!(f.held_out_mm < 0.05, "{name}: {} mm", f.held_out_mm);
+    }
+}
+
 #[test]
 fn ur10_calibrations_are_usable_for_every_seed() {
     let nominal = ur10();

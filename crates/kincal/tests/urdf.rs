@@ -479,6 +479,35 @@ fn panda_imports_exactly() {
     assert_same_fk(&import.model, &again, 15, "Panda export and re-import");
 }
 
+/// Published URDFs whose fixed joints carry `<axis xyz="0 0 0"/>` (URDF's fixed joints use no
+/// axis; exporters write one anyway): Kinova's Jaco 2 at its mounting block, the SO-101 at its
+/// gripper frame. Their chains import with the reference's forward kinematics.
+#[test]
+fn fixed_joints_with_zero_axes_import_exactly() {
+    let kinova = std::fs::read_to_string(data("kinova.urdf")).unwrap();
+    let jaco = import_and_check(&kinova, "base", "j2s6s200_end_effector", 21);
+    assert_eq!(jaco.n_joints(), 6);
+    let import = read_urdf(
+        &data("kinova.urdf"),
+        &ImportOptions::between("base", "j2s6s200_end_effector"),
+    )
+    .unwrap();
+    assert_eq!(
+        import.folded_fixed_joints.first().unwrap(),
+        "jaco_mounting_block_to_j2s6s200_link_base"
+    );
+    let so101 = std::fs::read_to_string(data("so101.urdf")).unwrap();
+    let arm = import_and_check(&so101, "base_link", "gripper_frame_link", 22);
+    assert_eq!(arm.n_joints(), 5);
+    // The tip's link is past the fixed joint: the tool frame is that joint's origin.
+    let import = read_urdf(
+        &data("so101.urdf"),
+        &ImportOptions::between("base_link", "gripper_frame_link"),
+    )
+    .unwrap();
+    assert_eq!(import.folded_fixed_joints, ["gripper_frame_joint"]);
+}
+
 // ---------------------------------------------------------------------------------------------
 // Errors: they name the file, and the line where there is one.
 
@@ -572,6 +601,28 @@ fn bad_number_reports_line_and_attribute() {
 }
 
 #[test]
+fn a_zero_axis_is_refused_on_a_moving_joint_of_the_chain_only() {
+    let text = SMALL.replace(r#"<axis xyz="0 1 0"/>"#, r#"<axis xyz="0 0 0"/>"#);
+    let e = import_err(&text, &ImportOptions::default());
+    assert!(matches!(e, UrdfError::Element { line: 9, .. }), "{e:?}");
+    assert!(
+        e.to_string()
+            .contains(r#"bad.urdf:9: joint "j1" <axis> attribute xyz: the axis is zero"#),
+        "{e}"
+    );
+    // The chain below it does not hold it.
+    let below = parse_urdf(&text, "bad.urdf", &ImportOptions::between("b", "c")).unwrap();
+    assert_eq!(below.model.n_joints(), 1);
+    // On a fixed joint it is not read.
+    let fixed = SMALL
+        .replace(r#"type="revolute""#, r#"type="fixed""#)
+        .replace(r#"<axis xyz="0 1 0"/>"#, r#"<axis xyz="0 0 0"/>"#);
+    let import = parse_urdf(&fixed, "fixed.urdf", &ImportOptions::default()).unwrap();
+    assert_eq!(import.model.n_joints(), 1);
+    assert_eq!(import.folded_fixed_joints, ["j1"]);
+}
+
+#[test]
 fn unsupported_joint_types_report_line() {
     for kind in ["floating", "planar"] {
         let text = SMALL.replace("type=\"prismatic\"", &format!("type=\"{kind}\""));
@@ -661,6 +712,14 @@ fn structural_errors_are_reported() {
     // Only fixed joints between base and tip.
     let e = import_err(&two_leaves, &ImportOptions::between("a", "d"));
     assert!(matches!(e, UrdfError::NoMovingJoint { .. }), "{e:?}");
+    // No link at all (as example-robot-data's ur3.urdf, a xacro stub), and every link a child.
+    let e = import_err("<robot name=\"stub\"/>", &ImportOptions::default());
+    assert_eq!(e.to_string(), "bad.urdf: no <link> in this file");
+    let rootless = r#"<robot name="loop"><link name="x"/><link name="y"/>
+  <joint name="k1" type="fixed"><parent link="x"/><child link="y"/></joint>
+  <joint name="k2" type="fixed"><parent link="y"/><child link="x"/></joint></robot>"#;
+    let e = import_err(rootless, &ImportOptions::default());
+    assert!(e.to_string().contains("no root link"), "{e}");
     // Options.
     let bad = ImportOptions {
         continuous_limit_deg: -1.0,

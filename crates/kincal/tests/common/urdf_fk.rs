@@ -121,11 +121,12 @@ pub fn reference_fk(path: &[RefJoint], q_urdf: &[f64]) -> Pose {
     let mut t = Isometry3::identity();
     for (j, p) in path.iter().zip(&position) {
         t *= j.origin;
-        let axis = Unit::new_normalize(j.axis);
+        // A fixed joint's axis is not used (and may be written as zero).
+        let axis = || Unit::new_normalize(j.axis);
         match j.kind.as_str() {
             "fixed" => {}
-            "prismatic" => t *= Translation3::from(axis.into_inner() * p.unwrap()),
-            _ => t *= UnitQuaternion::from_axis_angle(&axis, p.unwrap()),
+            "prismatic" => t *= Translation3::from(axis().into_inner() * p.unwrap()),
+            _ => t *= UnitQuaternion::from_axis_angle(&axis(), p.unwrap()),
         }
     }
     Pose {

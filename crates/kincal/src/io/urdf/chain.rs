@@ -65,6 +65,10 @@ fn base_link(file: &str, options: &ImportOptions, tree: &UrdfTree) -> Result<Str
                 .collect();
             match roots.as_slice() {
                 [one] => Ok((*one).clone()),
+                [] if tree.link_order.is_empty() => Err(UrdfError::Ambiguous {
+                    file: file.into(),
+                    message: "no <link> in this file".into(),
+                }),
                 [] => Err(UrdfError::Ambiguous {
                     file: file.into(),
                     message: "no root link (every link is some joint's child); name the base link"
@@ -220,6 +224,14 @@ fn build_model(
                 });
             }
         };
+        if j.axis == Vector3::zeros() {
+            return Err(UrdfError::Element {
+                file: file.into(),
+                line: j.axis_line,
+                element: format!("joint {:?} <axis> attribute xyz", j.name),
+                message: "the axis is zero".into(),
+            });
+        }
         let (lower, upper) = match (j.kind, j.limit) {
             (UrdfJointType::Continuous, _) => {
                 (-options.continuous_limit_deg, options.continuous_limit_deg)

@@ -11,7 +11,9 @@
 //!   front of the following one, so the joint turns (or slides) about our local z. This is exact:
 //!   `Rot(axis, q) = A * Rz(q) * A^T`.
 //! - Fixed joints are folded into the neighbouring link (exact). The last link `L(n+1)` is the
-//!   transform from the last moving joint to the tip link.
+//!   transform from the last moving joint to the tip link. A fixed joint's `<axis>` is not used
+//!   (exporters often write `0 0 0` there); a zero axis is an error on a moving joint of the path
+//!   only.
 //! - `revolute` and `continuous` become revolute joints (readings in degrees; a continuous joint
 //!   gets the limits `±ImportOptions::continuous_limit_deg`), `prismatic` becomes prismatic
 //!   (readings and limits in mm). Encoder offsets are 0 and scales 1.

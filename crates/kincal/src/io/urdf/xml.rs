@@ -116,8 +116,11 @@ pub(crate) struct UrdfJoint {
     pub(crate) parent: String,
     pub(crate) child: String,
     pub(crate) parent_from_joint: Pose,
-    /// Unit axis in the joint frame.
+    /// Unit axis in the joint frame; zero where the file's is (URDF's fixed and floating joints
+    /// do not use theirs, so only a moving joint of the chain is refused for it).
     pub(crate) axis: Vector3<f64>,
+    /// The line of the axis' `xyz` (of the joint without one).
+    pub(crate) axis_line: u32,
     /// `(lower, upper)` in URDF units (rad or m).
     pub(crate) limit: Option<(f64, f64)>,
     pub(crate) mimic: Option<UrdfMimic>,
@@ -179,16 +182,18 @@ impl<'a> Parser<'a> {
         element: String,
         message: String,
     ) -> UrdfError {
-        let line = node
-            .attribute_node(attr)
-            .map(|a| self.line_at(a.range().start))
-            .unwrap_or_else(|| self.line(node));
         UrdfError::Element {
             file: self.file.to_string(),
-            line,
+            line: self.attr_line(node, attr),
             element,
             message,
         }
+    }
+
+    /// The line of `node`'s attribute `attr`, or of `node` without it.
+    fn attr_line(&self, node: roxmltree::Node, attr: &str) -> u32 {
+        node.attribute_node(attr)
+            .map_or_else(|| self.line(node), |a| self.line_at(a.range().start))
     }
 
     pub(crate) fn required_attr<'n, 'input>(
@@ -329,7 +334,7 @@ impl<'a> Parser<'a> {
                 * crate::model::kinematics::rot_x(rpy[0]),
             translation_mm: Vector3::from(xyz_m) * MM_PER_M,
         };
-        let axis = match self.child(node, "axis") {
+        let (axis, axis_line) = match self.child(node, "axis") {
             Some(a) => {
                 let v = Vector3::from(self.numbers::<3>(
                     a,
@@ -338,18 +343,15 @@ impl<'a> Parser<'a> {
                     Some([1.0, 0.0, 0.0]),
                 )?);
                 let norm = v.norm();
-                if norm <= 1e-9 {
-                    return Err(self.attr_error(
-                        a,
-                        "xyz",
-                        format!("{} attribute xyz", ctx("axis")),
-                        "the axis is zero".into(),
-                    ));
-                }
-                v / norm
+                let unit = if norm > 1e-9 {
+                    v / norm
+                } else {
+                    Vector3::zeros()
+                };
+                (unit, self.attr_line(a, "xyz"))
             }
             // URDF's default axis.
-            None => Vector3::x(),
+            None => (Vector3::x(), self.line(node)),
         };
         let limit = match self.child(node, "limit") {
             Some(l) => {
@@ -386,6 +388,7 @@ impl<'a> Parser<'a> {
             child,
             parent_from_joint,
             axis,
+            axis_line,
             limit,
             mimic,
         })
