@@ -1,5 +1,7 @@
 //! The calibration cell: shell plans, the simulated robot and a calibration that recovers it.
 
+mod common;
+
 use std::sync::OnceLock;
 
 use kincal::cell::plan::*;
@@ -28,66 +30,6 @@ fn plans() -> &'static [(Plan, PlanReport); 2] {
     })
 }
 
-/// Checks every point and every move of `plan` independently of the planner: limits, the data
-/// points on the shell, and the bar's length inside its travel on 0.25-deg samples of each
-/// straight joint move between consecutive points of one pairing.
-fn check_plan(plan: &Plan, bar: usize) -> f64 {
-    let (model, fixture) = (puma560(), paper_fixture());
-    let chain = Chain::new(&model);
-    let mut ws = Workspace::new(&chain);
-    let b = &fixture.bars[bar];
-    let length = |ws: &mut Workspace, q: &[f64], c: usize, s: usize| {
-        let p = forward_kinematics(&chain, ws, q).transform_point(&fixture.spheres_mm[s]);
-        (p - fixture.chucks_mm[c]).norm()
-    };
-    let mut worst: f64 = 0.0;
-    for (i, p) in plan.points.iter().enumerate() {
-        assert!(
-            model.within_limits(&p.q),
-            "point {i} outside limits: {:?}",
-            p.q
-        );
-        assert_eq!(p.bar, bar);
-        if p.kind == PointKind::Data {
-            let l = length(&mut ws, &p.q, p.chuck, p.sphere);
-            assert!(
-                (l - b.reference_length_mm).abs() < 1e-6,
-                "point {i}: {l} mm"
-            );
-        }
-        let Some(prev) = i.checked_sub(1).map(|k| &plan.points[k]) else {
-            continue;
-        };
-        if (prev.chuck, prev.sphere) != (p.chuck, p.sphere) {
-            continue; // The bar is moved to the next pairing by hand.
-        }
-        let step = prev
-            .q
-            .iter()
-            .zip(&p.q)
-            .map(|(a, b)| (a - b).abs())
-            .fold(0.0, f64::max);
-        let n = (step / 0.25).ceil().max(1.0) as usize;
-        for s in 0..=n {
-            let t = s as f64 / n as f64;
-            let q: Vec<f64> = prev
-                .q
-                .iter()
-                .zip(&p.q)
-                .map(|(a, b)| a + (b - a) * t)
-                .collect();
-            let l = length(&mut ws, &q, p.chuck, p.sphere);
-            assert!(
-                b.in_travel(l),
-                "move {}->{i} at t = {t}: bar length {l} mm outside travel",
-                i - 1
-            );
-            worst = worst.max((l - b.reference_length_mm).abs());
-        }
-    }
-    worst
-}
-
 #[test]
 fn nine_pairings_on_460_mm_shells_give_about_800_points_in_travel_along_every_move() {
     let (plan, report) = &plans()[0];
@@ -110,7 +52,7 @@ fn nine_pairings_on_460_mm_shells_give_about_800_points_in_travel_along_every_mo
         assert_eq!(p.planned + p.rejected.total(), p.grid_points);
         assert!(p.min_manipulability >= PlanOptions::default().min_manipulability);
     }
-    let worst = check_plan(plan, 0);
+    let worst = common::check_plan(&puma560(), &paper_fixture(), plan, 0);
     assert!(worst <= 37.5 - PlanOptions::default().travel_margin_mm + 1e-9);
 }
 
@@ -119,7 +61,7 @@ fn the_610_mm_shells_are_mostly_reachable_and_in_travel() {
     let (plan, report) = &plans()[1];
     assert!(plan.n_data() >= 650, "{} data points", plan.n_data());
     assert_eq!(report.shell_radius_mm, 610.0);
-    check_plan(plan, 1);
+    common::check_plan(&puma560(), &paper_fixture(), plan, 1);
 }
 
 #[test]

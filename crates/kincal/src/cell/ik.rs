@@ -17,8 +17,9 @@ use crate::model::kinematics::{
 };
 use crate::model::{JointKind, Model};
 
-/// The most joints the solver handles (its matrices are fixed-size).
-pub const MAX_IK_JOINTS: usize = 6;
+/// The most joints the solver handles (its matrices are fixed-size: 6 columns for arms of up
+/// to 6 joints, 8 for a redundant arm of 7 or 8).
+pub const MAX_IK_JOINTS: usize = 8;
 
 /// What the end-point orientation should be.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -143,18 +144,19 @@ pub enum IkError {
     },
 }
 
-type Jac = SMatrix<f64, 6, MAX_IK_JOINTS>;
+/// The Jacobian of the residual, `N >= n` columns (the unused ones zero).
+type Jac<const N: usize> = SMatrix<f64, 6, N>;
 type Err6 = SVector<f64, 6>;
 
 /// Residual (rows padded to 6) of `q` at the current FK in `ws`; returns (rows used, position
 /// error mm, orientation excess deg).
-fn residual(
+fn residual<const N: usize>(
     chain: &Chain,
     ws: &mut Workspace,
     q: &[f64],
     target: &IkTarget,
     weight: f64,
-    want_jacobian: Option<&mut Jac>,
+    want_jacobian: Option<&mut Jac<N>>,
 ) -> (Err6, f64, f64) {
     let pose = forward_kinematics(chain, ws, q);
     let p = pose.transform_point(&target.point_endpoint_mm);
@@ -239,9 +241,25 @@ fn clamp_to_limits(model: &Model, q: &mut [f64]) {
     }
 }
 
-/// One start of the iteration from `q` (already inside the limits). Returns the final q, its
-/// position error, orientation excess and iterations.
+/// One start of the iteration from `q` (already inside the limits), on `N` columns: 6 for up to 6
+/// joints, 8 for more. Returns the final q, its position error, orientation excess and
+/// iterations.
 fn solve_from(
+    model: &Model,
+    chain: &Chain,
+    ws: &mut Workspace,
+    target: &IkTarget,
+    opts: &IkOptions,
+    q: &mut [f64],
+) -> (f64, f64, usize) {
+    if q.len() <= 6 {
+        solve_from_on::<6>(model, chain, ws, target, opts, q)
+    } else {
+        solve_from_on::<MAX_IK_JOINTS>(model, chain, ws, target, opts, q)
+    }
+}
+
+fn solve_from_on<const N: usize>(
     model: &Model,
     chain: &Chain,
     ws: &mut Workspace,
@@ -252,7 +270,7 @@ fn solve_from(
     let n = q.len();
     let w = opts.orientation_weight_mm_per_rad;
     let rot_tol = orientation_tolerance_deg(&target.orientation);
-    let mut jac = Jac::zeros();
+    let mut jac = Jac::<N>::zeros();
     let (mut e, mut pos_err, mut rot_err) = residual(chain, ws, q, target, w, Some(&mut jac));
     let mut cost = e.norm_squared();
     let mut lambda = 1e-3;
@@ -267,7 +285,7 @@ fn solve_from(
         let mut improved = false;
         for _ in 0..8 {
             let mut a = jtj;
-            for j in 0..MAX_IK_JOINTS {
+            for j in 0..N {
                 a[(j, j)] += if j < n {
                     lambda * (1.0 + jtj[(j, j)])
                 } else {
@@ -289,7 +307,7 @@ fn solve_from(
                 trial[j] = q[j] + dq[j] * shrink;
             }
             clamp_to_limits(model, &mut trial);
-            let (e2, p2, r2) = residual(chain, ws, &trial, target, w, None);
+            let (e2, p2, r2) = residual::<N>(chain, ws, &trial, target, w, None);
             let c2 = e2.norm_squared();
             if c2 < cost {
                 q.copy_from_slice(&trial);

@@ -6,6 +6,8 @@
 pub mod urdf_fk;
 
 use kincal::cell::exchange::CandidateRows;
+use kincal::cell::plan::{Plan, PointKind};
+use kincal::measure::fixture::Fixture;
 use kincal::model::Model;
 use kincal::model::kinematics::{Chain, Pose, Workspace, forward_kinematics, rotation_vector};
 use kincal::random::{rng_from_seed, standard_normal};
@@ -84,4 +86,72 @@ pub fn random_rows(n: usize, p: usize, seed: u64) -> CandidateRows {
         starts: (0..=n).collect(),
         groups: vec![0; n],
     }
+}
+
+/// Checks every point and every move of `plan` (for `model` in `fixture`) independently of the
+/// planner: limits, the data points on the shell at their latitude (above the chuck's plane)
+/// and longitude (about world z from +x), and the bar's length inside its travel on 0.25-deg
+/// samples of each straight joint move between consecutive points of one pairing. Returns the
+/// largest length deviation from the shell along the moves (mm).
+pub fn check_plan(model: &Model, fixture: &Fixture, plan: &Plan, bar: usize) -> f64 {
+    let chain = Chain::new(model);
+    let mut ws = Workspace::new(&chain);
+    let b = &fixture.bars[bar];
+    let length = |ws: &mut Workspace, q: &[f64], c: usize, s: usize| {
+        let p = forward_kinematics(&chain, ws, q).transform_point(&fixture.spheres_mm[s]);
+        (p - fixture.chucks_mm[c]).norm()
+    };
+    let mut worst: f64 = 0.0;
+    for (i, p) in plan.points.iter().enumerate() {
+        assert!(
+            model.within_limits(&p.q),
+            "point {i} outside limits: {:?}",
+            p.q
+        );
+        assert_eq!(p.bar, bar);
+        if p.kind == PointKind::Data {
+            let (lat, lon) = (p.latitude_deg.to_radians(), p.longitude_deg.to_radians());
+            let on_shell = fixture.chucks_mm[p.chuck]
+                + b.reference_length_mm
+                    * nalgebra::Vector3::new(
+                        lat.cos() * lon.cos(),
+                        lat.cos() * lon.sin(),
+                        lat.sin(),
+                    );
+            let sphere = forward_kinematics(&chain, &mut ws, &p.q)
+                .transform_point(&fixture.spheres_mm[p.sphere]);
+            let gap = (sphere - on_shell).norm();
+            assert!(gap < 1e-6, "point {i}: {gap} mm from its shell point");
+        }
+        let Some(prev) = i.checked_sub(1).map(|k| &plan.points[k]) else {
+            continue;
+        };
+        if (prev.chuck, prev.sphere) != (p.chuck, p.sphere) {
+            continue; // The bar is moved to the next pairing by hand.
+        }
+        let step = prev
+            .q
+            .iter()
+            .zip(&p.q)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        let n = (step / 0.25).ceil().max(1.0) as usize;
+        for s in 0..=n {
+            let t = s as f64 / n as f64;
+            let q: Vec<f64> = prev
+                .q
+                .iter()
+                .zip(&p.q)
+                .map(|(a, b)| a + (b - a) * t)
+                .collect();
+            let l = length(&mut ws, &q, p.chuck, p.sphere);
+            assert!(
+                b.in_travel(l),
+                "move {}->{i} at t = {t}: bar length {l} mm outside travel",
+                i - 1
+            );
+            worst = worst.max((l - b.reference_length_mm).abs());
+        }
+    }
+    worst
 }

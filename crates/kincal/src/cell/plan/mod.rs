@@ -23,7 +23,10 @@
 //! Jacobian, with linear rows divided by [`PlanOptions::characteristic_length_mm`] and revolute
 //! columns per radian. Its sign tells the IK branch apart: a path that keeps `|det J_n|` above the
 //! threshold and its sign fixed cannot have changed branch (elbow, shoulder or wrist flip), for
-//! each change passes through `det J = 0`.
+//! each change passes through `det J = 0`. A redundant arm (7 or 8 joints: a Panda, an xArm 7)
+//! has `sqrt(det(J_n J_n^T))` instead, the same measure for a square `J_n` but without a sign:
+//! its self-motion joins configurations that a 6-joint arm's singularities separate, so only the
+//! margin is checked, and the IK, seeded from the previous point, keeps the path continuous.
 
 pub mod approach;
 mod branches;

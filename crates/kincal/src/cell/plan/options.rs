@@ -1,7 +1,7 @@
 //! Plan options: the grid, the orientation strategy, the checks' thresholds, and their
 //! validation against the model and the fixture.
 
-use crate::cell::ik::IkOptions;
+use crate::cell::ik::{IkOptions, MAX_IK_JOINTS};
 use crate::measure::fixture::Fixture;
 use crate::model::Model;
 
@@ -360,8 +360,11 @@ impl PlanOptions {
                 model.n_readings()
             ));
         }
-        if model.n_readings() != 6 {
-            return bad("shell planning needs a 6-joint arm".into());
+        if !(6..=MAX_IK_JOINTS).contains(&model.n_readings()) {
+            return bad(format!(
+                "shell planning needs an arm of 6 to {MAX_IK_JOINTS} joints, the model has {}",
+                model.n_readings()
+            ));
         }
         Ok(())
     }

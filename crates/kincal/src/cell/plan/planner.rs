@@ -1,7 +1,7 @@
 //! The planner: IK at each data point, the dense checks of every move, and via-point bisection
 //! on the shell.
 
-use nalgebra::{Matrix3, Matrix6, Vector3};
+use nalgebra::{DMatrix, Matrix3, Matrix6, Vector3};
 
 use crate::cell::ik::{IkTarget, OrientationGoal, solve_ik};
 use crate::measure::fixture::Fixture;
@@ -14,8 +14,9 @@ use super::interference::ArmCheck;
 use super::options::{PlanError, PlanOptions};
 use super::types::{Pairing, PlanPoint, PointKind, all_pairings};
 
-/// The normalised Yoshikawa measure `det J_n` (signed; see the module docs) at the last
-/// [`forward_kinematics`] in `ws`. The model must have 6 joints.
+/// The normalised Yoshikawa measure at the last [`forward_kinematics`] in `ws`: `det J_n` of a
+/// 6-joint arm (signed; see the module docs), `sqrt(det(J_n J_n^T))` of another (not negative;
+/// zero for fewer than 6 joints).
 pub fn signed_manipulability(
     chain: &Chain,
     ws: &Workspace,
@@ -25,7 +26,7 @@ pub fn signed_manipulability(
     // The determinant does not depend on the reference point of the linear rows.
     let origin = ws.world_from_endpoint().translation_mm;
     let cols = joint_jacobian(chain, ws, &origin);
-    let mut j = Matrix6::zeros();
+    let mut j = DMatrix::zeros(6, cols.len());
     for (c, col) in cols.iter().enumerate() {
         let per = match joints[c].kind {
             JointKind::Revolute => 1.0 / DEG,
@@ -36,7 +37,11 @@ pub fn signed_manipulability(
             j[(3 + k, c)] = col[3 + k] * per;
         }
     }
-    j.determinant()
+    if cols.len() == 6 {
+        Matrix6::from_iterator(j.iter().copied()).determinant()
+    } else {
+        (&j * j.transpose()).determinant().max(0.0).sqrt()
+    }
 }
 
 /// A point on the shell with its orientation and joint readings.
@@ -214,7 +219,7 @@ impl<'a> Planner<'a> {
         };
         let mut q = sol.q;
         let mut m = self.manipulability(&q);
-        if self.branch.is_some_and(|b| b * m < 0.0) {
+        if q.len() == 6 && self.branch.is_some_and(|b| b * m < 0.0) {
             // Most often the wrist flipped (q4 + 180, -q5, q6 + 180 is the same pose for a
             // spherical wrist): retry from the flipped seed, which lies in the other branch.
             let mut flipped = q.clone();

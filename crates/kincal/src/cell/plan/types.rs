@@ -137,7 +137,7 @@ pub struct PairingReport {
     pub planned: usize,
     pub via_points: usize,
     pub rejected: Rejections,
-    /// Smallest `|det J_n|` over the data points.
+    /// Smallest `|det J_n|` over the data points (`sqrt(det(J_n J_n^T))` for a redundant arm).
     pub min_manipulability: f64,
     /// Largest |bar length - reference| (mm, nominal model) over all dense move samples.
     pub max_bar_deviation_mm: f64,
@@ -165,7 +165,6 @@ pub struct PlanReport {
     pub approach: ApproachReport,
 }
 
-/// The normalised Yoshikawa measure `det J_n` (signed; see the module docs) at the last
 /// One point of a plan as the neutral JSON plan file writes it (ids 1-based, as in every file).
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct PlanRecord {
