@@ -241,25 +241,9 @@ fn clamp_to_limits(model: &Model, q: &mut [f64]) {
     }
 }
 
-/// One start of the iteration from `q` (already inside the limits), on `N` columns: 6 for up to 6
-/// joints, 8 for more. Returns the final q, its position error, orientation excess and
-/// iterations.
-fn solve_from(
-    model: &Model,
-    chain: &Chain,
-    ws: &mut Workspace,
-    target: &IkTarget,
-    opts: &IkOptions,
-    q: &mut [f64],
-) -> (f64, f64, usize) {
-    if q.len() <= 6 {
-        solve_from_on::<6>(model, chain, ws, target, opts, q)
-    } else {
-        solve_from_on::<MAX_IK_JOINTS>(model, chain, ws, target, opts, q)
-    }
-}
-
-fn solve_from_on<const N: usize>(
+/// One start of the iteration from `q` (already inside the limits), on `N >= q.len()` columns.
+/// Returns the final q, its position error, orientation excess and iterations.
+fn solve_from<const N: usize>(
     model: &Model,
     chain: &Chain,
     ws: &mut Workspace,
@@ -371,6 +355,12 @@ pub fn solve_ik(
         }
     }
     let rot_tol = orientation_tolerance_deg(&target.orientation);
+    // 6 columns up to 6 joints, 8 for a redundant arm.
+    let solve = if n <= 6 {
+        solve_from::<6>
+    } else {
+        solve_from::<MAX_IK_JOINTS>
+    };
     let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
     let mut best: Option<(f64, f64, Vec<f64>)> = None;
     let starts = seeds.len() + opts.random_restarts;
@@ -386,7 +376,7 @@ pub fn solve_ik(
                 q[j] = rng.random_range(lo..=hi);
             }
         }
-        let (pos_err, rot_err, iterations) = solve_from(model, chain, ws, target, opts, &mut q);
+        let (pos_err, rot_err, iterations) = solve(model, chain, ws, target, opts, &mut q);
         if pos_err <= opts.position_tolerance_mm && rot_err <= rot_tol {
             return Ok(IkSolution {
                 q,
