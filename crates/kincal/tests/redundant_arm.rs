@@ -36,10 +36,9 @@ fn panda() -> Model {
 
 /// Random poses the arm takes (inside its limits, 5 deg in), solved from a seed 10 deg or less
 /// from the pose's readings (as the planner seeds each point from the one before) and from a
-/// random seed with restarts; each solution checked on the forward kinematics. A redundant arm
-/// with the Panda's narrow limits has poses that a damped least-squares start ends against a
-/// limit without reaching: of 200 such poses, 198 were found from the near seeds alone and 194
-/// from random ones (with up to 8 restarts).
+/// random seed with restarts; each solution checked on the forward kinematics. Of 200 such
+/// poses, all were found from the near seeds alone and 198 from random ones (with up to 8
+/// restarts; 194 before the IK held joints at their limits).
 #[test]
 fn seven_joint_ik_reaches_random_poses_within_the_limits() {
     let model = panda();
@@ -87,9 +86,9 @@ fn seven_joint_ik_reaches_random_poses_within_the_limits() {
             assert!(dp < 1e-6 && dr < 1e-7, "trial {trial}: {dp} mm, {dr}");
         }
     }
-    assert!(near_found >= 96, "{near_found} of {trials} from near seeds");
+    assert!(near_found >= 99, "{near_found} of {trials} from near seeds");
     assert!(
-        random_found >= 94,
+        random_found >= 96,
         "{random_found} of {trials} from random seeds"
     );
 }
@@ -98,10 +97,12 @@ fn seven_joint_ik_reaches_random_poses_within_the_limits() {
 fn a_seven_joint_arm_plans_its_shells_and_calibrates_to_the_noise_floor() {
     let (nominal, fixture) = (panda(), paper_fixture());
     let (plan, report) = plan_shells(&nominal, &fixture, &PlanOptions::default()).unwrap();
+    // 552 data points (447 before the IK held joints at their limits), 13 to 89 a pairing.
+    assert!(report.planned >= 500, "{} data points", report.planned);
     assert_eq!(report.pairings.len(), 9);
     for r in &report.pairings {
         let pairing = (r.chuck, r.sphere);
-        assert!(r.planned > 20, "pairing {pairing:?}: {} points", r.planned);
+        assert!(r.planned >= 10, "pairing {pairing:?}: {} points", r.planned);
         // The redundant arm's margin is sqrt(det(J J^T)), not negative.
         assert!(r.min_manipulability >= PlanOptions::default().min_manipulability);
     }

@@ -280,7 +280,10 @@ fn solve_from<const N: usize>(
                 lambda *= 10.0;
                 continue;
             };
-            let dq = chol.solve(&jte);
+            let mut dq = chol.solve(&jte);
+            if n > 6 {
+                hold_at_limits(model, q, &a, &jte, &mut dq);
+            }
             let big = dq.rows(0, n).amax();
             let shrink = if big > opts.max_step {
                 opts.max_step / big
@@ -309,6 +312,40 @@ fn solve_from<const N: usize>(
         }
     }
     (pos_err, rot_err, opts.max_iterations)
+}
+
+/// A redundant arm's step `dq` of `a dq = jte`, solved again with the joints held that sit at a
+/// limit the descent direction `jte` pushes them past. Self-motion often ends on a limit, where
+/// clipping the step would leave the arm creeping along it. Held by the gradient's sign, not the
+/// step's, so that a joint the step would take off the limit stays free.
+fn hold_at_limits<const N: usize>(
+    model: &Model,
+    q: &[f64],
+    a: &SMatrix<f64, N, N>,
+    jte: &SVector<f64, N>,
+    dq: &mut SVector<f64, N>,
+) {
+    let held: Vec<usize> = model
+        .reading_joints()
+        .enumerate()
+        .filter(|&(j, joint)| {
+            (q[j] >= joint.upper && jte[j] > 0.0) || (q[j] <= joint.lower && jte[j] < 0.0)
+        })
+        .map(|(j, _)| j)
+        .collect();
+    if held.is_empty() {
+        return;
+    }
+    let (mut a, mut jte) = (*a, *jte);
+    for &j in &held {
+        a.row_mut(j).fill(0.0);
+        a.column_mut(j).fill(0.0);
+        a[(j, j)] = 1.0;
+        jte[j] = 0.0;
+    }
+    if let Some(chol) = a.cholesky() {
+        *dq = chol.solve(&jte);
+    }
 }
 
 /// Solves IK on `chain` (built from `model`, whose joint limits are respected). Starts are the
