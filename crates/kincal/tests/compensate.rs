@@ -306,3 +306,89 @@ fn targets_files_name_the_line_and_column_of_bad_input() {
     assert!(lines[0].ends_with(",status,position_residual_mm,orientation_residual_deg,message"));
     assert!(lines[1].starts_with("a,") && lines[2].starts_with("b,"));
 }
+
+/// A nominal model whose base sits elsewhere (here 500 mm along x, as a URDF robot's calibrated
+/// model keeps a fixture's placement in its first link) is refused before any row: each
+/// "compensated" target would move the robot by that much.
+#[test]
+fn models_in_different_base_frames_are_refused() {
+    use kincal::cell::compensate::CompensateError;
+    let nominal = puma560();
+    let mut moved = nominal.clone();
+    let mut p = moved.params().to_vec();
+    p[0] += 500.0;
+    moved.set_params(&p).unwrap();
+    let targets = inner_configurations(&nominal, 5, 9);
+    let e = compensate_joint_targets(&moved, &nominal, &targets, &CompensateOptions::default())
+        .unwrap_err();
+    let CompensateError::ModelsApart { gap_mm, .. } = &e else {
+        panic!("{e:?}");
+    };
+    assert!((gap_mm - 500.0).abs() < 1e-9, "{gap_mm} mm");
+    assert!(
+        e.to_string()
+            .contains("not the same robot in the same base frame")
+    );
+    let poses: Vec<PoseTarget> = targets
+        .iter()
+        .map(|q| PoseTarget {
+            pose: fk(&nominal, q).to_link_params(),
+            joint_hint: None,
+        })
+        .collect();
+    assert!(matches!(
+        compensate_pose_targets(&moved, &nominal, &poses, &CompensateOptions::default()),
+        Err(CompensateError::ModelsApart { .. })
+    ));
+    // A calibration-sized difference passes: every parameter perturbed, twice the default.
+    let tol = ToleranceModel {
+        length_mm: 2.0 * ToleranceModel::default().length_mm,
+        angle_deg: 2.0 * ToleranceModel::default().angle_deg,
+        ..ToleranceModel::default()
+    };
+    let truth = perturb(&nominal, &tol, 10);
+    assert!(
+        compensate_joint_targets(&truth, &nominal, &targets, &CompensateOptions::default()).is_ok()
+    );
+}
+
+/// A 7-joint arm (the published Panda URDF) compensated for a perturbed copy of itself: every
+/// well-conditioned target reached on the truth's forward kinematics, by a small joint change
+/// (of all 100 targets, the median change 0.45 deg, one near a singularity 13 deg).
+#[test]
+fn a_seven_joint_program_is_compensated() {
+    let path =
+        std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/data/urdf/panda.urdf");
+    let options = kincal::io::urdf::ImportOptions::between("panda_link0", "panda_hand_tcp");
+    let nominal = kincal::io::urdf::read_urdf(&path, &options).unwrap().model;
+    assert_eq!(nominal.n_readings(), 7);
+    let truth = perturb(&nominal, &ToleranceModel::default(), 11);
+    let targets: Vec<Vec<f64>> = inner_configurations(&nominal, 100, 12)
+        .into_iter()
+        .filter(|q| well_conditioned(&nominal, q))
+        .collect();
+    assert!(targets.len() > 50);
+    let rows = compensate_joint_targets(&truth, &nominal, &targets, &CompensateOptions::default())
+        .unwrap();
+    let ok = rows.iter().filter(|r| r.status == RowStatus::Ok).count();
+    for (row, q) in rows.iter().zip(&targets) {
+        if row.status != RowStatus::Ok {
+            continue;
+        }
+        let (dp, dr) = pose_gap(&fk(&truth, &row.output), &fk(&nominal, q));
+        assert!(
+            dp < 1e-6 && dr < 1e-6,
+            "row {}: {dp:e} mm, {dr:e} deg",
+            row.row
+        );
+        assert!(truth.within_limits(&row.output));
+        let change = row
+            .output
+            .iter()
+            .zip(q)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        assert!(change < 10.0, "row {}: joints moved {change} deg", row.row);
+    }
+    assert_eq!(ok, targets.len());
+}

@@ -305,6 +305,58 @@ pub enum CompensateError {
         "the calibrated model's joints ({calibrated}) do not match the nominal model's ({nominal}): count and kinds must agree"
     )]
     JointMismatch { calibrated: String, nominal: String },
+    #[error(
+        "the calibrated and the nominal model put the end-point {gap_mm:.1} mm apart at the same joint readings (at {at}), more than the {MAX_MODEL_GAP_MM} mm a calibration moves it: they are not the same robot in the same base frame (a URDF robot calibrated with a fixture's [root_in_world] has that placement in its calibrated first link: compare it with the nominal placed the same way, or export it with `kincal model export-urdf --fixture` and compensate that file)"
+    )]
+    ModelsApart { gap_mm: f64, at: String },
+}
+
+/// The largest end-point distance (mm) at which a calibrated model and its nominal one are taken
+/// for the same robot in the same frame: a calibration moves the end-point by millimetres (the
+/// paper's PUMA 12 mm RMS, a Panda's 10 mm), a base frame placed elsewhere by far more.
+pub const MAX_MODEL_GAP_MM: f64 = 50.0;
+
+/// Joint readings at which [`check_same_frame`] compares the two models: the middle of every
+/// joint's range, then each joint a quarter range either side of it.
+fn frame_check_configurations(model: &Model) -> Vec<Vec<f64>> {
+    let ranges: Vec<(f64, f64)> = model.reading_joints().map(|j| j.finite_limits()).collect();
+    let mid: Vec<f64> = ranges.iter().map(|(lo, hi)| 0.5 * (lo + hi)).collect();
+    let mut out = vec![mid.clone()];
+    for (j, (lo, hi)) in ranges.iter().enumerate() {
+        for side in [-0.25, 0.25] {
+            let mut q = mid.clone();
+            q[j] += side * (hi - lo);
+            out.push(q);
+        }
+    }
+    out
+}
+
+/// Refuses two models whose end-points are more than [`MAX_MODEL_GAP_MM`] apart at the same
+/// joint readings: a compensation between them would move the robot by that much.
+fn check_same_frame(calibrated: &Model, nominal: &Model) -> Result<(), CompensateError> {
+    let (cal, nom) = (Chain::new(calibrated), Chain::new(nominal));
+    let (mut cal_ws, mut nom_ws) = (Workspace::new(&cal), Workspace::new(&nom));
+    let mut worst: Option<(f64, Vec<f64>)> = None;
+    for q in frame_check_configurations(nominal) {
+        let a = forward_kinematics(&cal, &mut cal_ws, &q).translation_mm;
+        let b = forward_kinematics(&nom, &mut nom_ws, &q).translation_mm;
+        let gap = (a - b).norm();
+        if worst.as_ref().is_none_or(|(w, _)| gap > *w) {
+            worst = Some((gap, q));
+        }
+    }
+    match worst {
+        Some((gap_mm, q)) if gap_mm > MAX_MODEL_GAP_MM => Err(CompensateError::ModelsApart {
+            gap_mm,
+            at: q
+                .iter()
+                .map(|v| format!("{v:.1}"))
+                .collect::<Vec<_>>()
+                .join(", "),
+        }),
+        _ => Ok(()),
+    }
 }
 
 fn check_same_joints(calibrated: &Model, nominal: &Model) -> Result<(), CompensateError> {
@@ -341,6 +393,7 @@ fn compensate_rows<T: Sync>(
     solve_row: impl Fn(&mut Kin, usize, &T) -> CompensatedRow + Sync + Send,
 ) -> Result<Vec<CompensatedRow>, CompensateError> {
     check_same_joints(calibrated, nominal)?;
+    check_same_frame(calibrated, nominal)?;
     Ok(targets
         .par_iter()
         .enumerate()
