@@ -6,7 +6,8 @@ mod common;
 
 use common::{fk, random_q_inset};
 use kincal::cell::compensate::{
-    CompensateOptions, PoseTarget, RowStatus, compensate_joint_targets, compensate_pose_targets,
+    CompensateOptions, CompensatedRow, PoseTarget, RowStatus, compensate_joint_targets,
+    compensate_pose_targets,
 };
 use kincal::cell::plan::{PlanOptions, PointKind, plan_shells};
 use kincal::cell::simulate::{ToleranceModel, perturb, simulate};
@@ -49,6 +50,25 @@ fn well_conditioned(model: &Model, q: &[f64]) -> bool {
     sv.min() > 0.05 * sv.max()
 }
 
+/// Row `row` of joint target `q` reaches the nominal pose at `q` on `truth` (within 1e-6 mm and
+/// deg), inside the limits, on the same branch: a small correction, not another solution.
+fn assert_reached_nearby(truth: &Model, nominal: &Model, row: &CompensatedRow, q: &[f64]) {
+    let (dp, dr) = pose_gap(&fk(truth, &row.output), &fk(nominal, q));
+    assert!(
+        dp < 1e-6 && dr < 1e-6,
+        "row {}: {dp:e} mm, {dr:e} deg",
+        row.row
+    );
+    assert!(truth.within_limits(&row.output));
+    let change = row
+        .output
+        .iter()
+        .zip(q)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0, f64::max);
+    assert!(change < 10.0, "row {}: joints moved {change} deg", row.row);
+}
+
 #[test]
 fn truth_as_calibrated_reaches_the_intended_poses() {
     let nominal = puma560();
@@ -69,23 +89,8 @@ fn truth_as_calibrated_reaches_the_intended_poses() {
             row.row,
             row.message
         );
-        let intended = fk(&nominal, q);
-        let (dp, dr) = pose_gap(&fk(&truth, &row.output), &intended);
-        assert!(
-            dp < 1e-6 && dr < 1e-6,
-            "row {}: {dp:e} mm, {dr:e} deg",
-            row.row
-        );
-        assert!(truth.within_limits(&row.output));
-        before_max = before_max.max(pose_gap(&fk(&truth, q), &intended).0);
-        // The same branch: a small correction, not another solution.
-        let change = row
-            .output
-            .iter()
-            .zip(q)
-            .map(|(a, b)| (a - b).abs())
-            .fold(0.0, f64::max);
-        assert!(change < 10.0, "row {}: joints moved {change} deg", row.row);
+        assert_reached_nearby(&truth, &nominal, row, q);
+        before_max = before_max.max(pose_gap(&fk(&truth, q), &fk(&nominal, q)).0);
     }
     assert!(
         before_max > 1.0,
@@ -375,20 +380,7 @@ fn a_seven_joint_program_is_compensated() {
         if row.status != RowStatus::Ok {
             continue;
         }
-        let (dp, dr) = pose_gap(&fk(&truth, &row.output), &fk(&nominal, q));
-        assert!(
-            dp < 1e-6 && dr < 1e-6,
-            "row {}: {dp:e} mm, {dr:e} deg",
-            row.row
-        );
-        assert!(truth.within_limits(&row.output));
-        let change = row
-            .output
-            .iter()
-            .zip(q)
-            .map(|(a, b)| (a - b).abs())
-            .fold(0.0, f64::max);
-        assert!(change < 10.0, "row {}: joints moved {change} deg", row.row);
+        assert_reached_nearby(&truth, &nominal, row, q);
     }
     assert_eq!(ok, targets.len());
 }
