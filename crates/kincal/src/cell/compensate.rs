@@ -306,7 +306,7 @@ pub enum CompensateError {
     )]
     JointMismatch { calibrated: String, nominal: String },
     #[error(
-        "the calibrated and the nominal model put the end-point {gap_mm:.1} mm apart at the same joint readings (at {at}), more than the {MAX_MODEL_GAP_MM} mm a calibration moves it: they are not the same robot in the same base frame (a URDF robot calibrated with a fixture's [root_in_world] has that placement in its calibrated first link: compare it with the nominal placed the same way, or export it with `kincal model export-urdf --fixture` and compensate that file)"
+        "the calibrated and the nominal model put the end-point {gap_mm:.1} mm apart at the same joint readings ({at}; deg, or mm for a prismatic joint), more than the {MAX_MODEL_GAP_MM} mm a calibration moves it: they are not the same robot in the same base frame (a URDF robot calibrated with a fixture's [root_in_world] has that placement in its calibrated first link: compare it with the nominal placed the same way, or export it with `kincal model export-urdf --fixture` and compensate that file)"
     )]
     ModelsApart { gap_mm: f64, at: String },
 }
