@@ -335,12 +335,11 @@ fn frame_check_configurations(model: &Model) -> Vec<Vec<f64>> {
 /// Refuses two models whose end-points are more than [`MAX_MODEL_GAP_MM`] apart at the same
 /// joint readings: a compensation between them would move the robot by that much.
 fn check_same_frame(calibrated: &Model, nominal: &Model) -> Result<(), CompensateError> {
-    let (cal, nom) = (Chain::new(calibrated), Chain::new(nominal));
-    let (mut cal_ws, mut nom_ws) = (Workspace::new(&cal), Workspace::new(&nom));
+    let mut kin = Kin::new(calibrated, nominal);
     let mut worst: Option<(f64, Vec<f64>)> = None;
     for q in frame_check_configurations(nominal) {
-        let a = forward_kinematics(&cal, &mut cal_ws, &q).translation_mm;
-        let b = forward_kinematics(&nom, &mut nom_ws, &q).translation_mm;
+        let a = forward_kinematics(&kin.cal_chain, &mut kin.cal_ws, &q).translation_mm;
+        let b = forward_kinematics(&kin.nom_chain, &mut kin.nom_ws, &q).translation_mm;
         let gap = (a - b).norm();
         if worst.as_ref().is_none_or(|(w, _)| gap > *w) {
             worst = Some((gap, q));

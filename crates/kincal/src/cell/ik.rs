@@ -325,25 +325,19 @@ fn hold_at_limits<const N: usize>(
     jte: &SVector<f64, N>,
     dq: &mut SVector<f64, N>,
 ) {
-    let held: Vec<usize> = model
-        .reading_joints()
-        .enumerate()
-        .filter(|&(j, joint)| {
-            (q[j] >= joint.upper && jte[j] > 0.0) || (q[j] <= joint.lower && jte[j] < 0.0)
-        })
-        .map(|(j, _)| j)
-        .collect();
-    if held.is_empty() {
-        return;
+    let mut held: Option<(SMatrix<f64, N, N>, SVector<f64, N>)> = None;
+    for (j, joint) in model.reading_joints().enumerate() {
+        if (q[j] >= joint.upper && jte[j] > 0.0) || (q[j] <= joint.lower && jte[j] < 0.0) {
+            let (a, jte) = held.get_or_insert((*a, *jte));
+            a.row_mut(j).fill(0.0);
+            a.column_mut(j).fill(0.0);
+            a[(j, j)] = 1.0;
+            jte[j] = 0.0;
+        }
     }
-    let (mut a, mut jte) = (*a, *jte);
-    for &j in &held {
-        a.row_mut(j).fill(0.0);
-        a.column_mut(j).fill(0.0);
-        a[(j, j)] = 1.0;
-        jte[j] = 0.0;
-    }
-    if let Some(chol) = a.cholesky() {
+    if let Some((a, jte)) = held
+        && let Some(chol) = a.cholesky()
+    {
         *dq = chol.solve(&jte);
     }
 }

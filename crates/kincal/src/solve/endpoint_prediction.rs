@@ -123,7 +123,8 @@ impl Uncertainty {
                         let j = jacobian.as_mut_slice();
                         for (c, &u) in free_idx.iter().enumerate() {
                             for r in 0..3 {
-                                // An unknown beyond the chain (a bar offset, a station frame) moves no point.
+                                // An unknown beyond the chain (a bar offset, a station
+                                // frame) moves no point.
                                 j[c * rows + 3 * s + r] =
                                     if u < np { columns[u][r].0[k] } else { 0.0 };
                             }

@@ -468,8 +468,8 @@ pub(super) mod avx512 {
         }
     }
 
-    /// [`super::transpose`] on 8 x 8 tiles, each
-    /// loaded as eight rows and stored as eight columns (whole cache lines both ways).
+    /// [`super::transpose`] on 8 x 8 tiles, each loaded as eight rows and stored as eight columns
+    /// (whole cache lines both ways).
     #[target_feature(enable = "avx512f")]
     pub(in crate::solve) fn transpose(
         k: Avx512,

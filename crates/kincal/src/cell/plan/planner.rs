@@ -26,20 +26,23 @@ pub fn signed_manipulability(
     // The determinant does not depend on the reference point of the linear rows.
     let origin = ws.world_from_endpoint().translation_mm;
     let cols = joint_jacobian(chain, ws, &origin);
-    let mut j = DMatrix::zeros(6, cols.len());
-    for (c, col) in cols.iter().enumerate() {
+    // Entry (r, c) of J_n: linear rows per characteristic length, columns per rad (or per
+    // characteristic length of travel).
+    let entry = |r: usize, c: usize| {
         let per = match joints[c].kind {
             JointKind::Revolute => 1.0 / DEG,
             JointKind::Prismatic => characteristic_length_mm,
         };
-        for k in 0..3 {
-            j[(k, c)] = col[k] * per / characteristic_length_mm;
-            j[(3 + k, c)] = col[3 + k] * per;
+        if r < 3 {
+            cols[c][r] * per / characteristic_length_mm
+        } else {
+            cols[c][r] * per
         }
-    }
+    };
     if cols.len() == 6 {
-        Matrix6::from_iterator(j.iter().copied()).determinant()
+        Matrix6::from_fn(entry).determinant()
     } else {
+        let j = DMatrix::from_fn(6, cols.len(), entry);
         (&j * j.transpose()).determinant().max(0.0).sqrt()
     }
 }
